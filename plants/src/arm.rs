@@ -1,0 +1,182 @@
+//! The rigid-arm abstraction: joint-space dynamics
+//!
+//! M(q) q̈ + C(q, q̇) q̇ + g(q) + F_v q̇ + F_c sgn(q̇) = τ + Jᵀ(q) F_ext
+//!
+//! and its task-space form (4.1)–(4.2), M_x(x) ẍ + N_x(x, ẋ) = T + F, with x the end-effector
+//! position of a planar arm.
+
+use crate::kinematics::PlanarChain;
+use crate::linalg::{seed, sgn_vec};
+use crate::Real;
+use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
+
+/// Joint positions and velocities.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ArmState<const N: usize> {
+    pub q: SVector<f64, N>,
+    pub qd: SVector<f64, N>,
+}
+
+impl<const N: usize> ArmState<N> {
+    pub fn at_rest(q: SVector<f64, N>) -> Self {
+        Self { q, qd: SVector::zeros() }
+    }
+
+    pub fn is_finite(&self) -> bool {
+        self.q.iter().chain(self.qd.iter()).all(|v| v.is_finite())
+    }
+}
+
+/// Joint friction: viscous F_v q̇ and Coulomb F_c sgn(q̇) (diagonal), as in (4.71).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Friction<const N: usize> {
+    pub viscous: [f64; N],
+    pub coulomb: [f64; N],
+}
+
+impl<const N: usize> Friction<N> {
+    pub const NONE: Self = Self { viscous: [0.0; N], coulomb: [0.0; N] };
+
+    pub fn viscous_torque(&self, qd: &SVector<f64, N>) -> SVector<f64, N> {
+        SVector::from_fn(|i, _| self.viscous[i] * qd[i])
+    }
+
+    /// Coulomb torque F_c sgn(q̇), with sgn(0) = 0 — the model a controller can cancel. The
+    /// simulated plant instead treats Coulomb friction as set-valued (it sticks); see
+    /// [`crate::integrate`].
+    pub fn coulomb_torque(&self, qd: &SVector<f64, N>) -> SVector<f64, N> {
+        let s = sgn_vec(qd);
+        SVector::from_fn(|i, _| self.coulomb[i] * s[i])
+    }
+
+    pub fn has_coulomb(&self) -> bool {
+        self.coulomb.iter().any(|&c| c != 0.0)
+    }
+}
+
+/// A planar rigid arm of `N` revolute joints.
+///
+/// Implementors give the inertia matrix generically over the scalar type, so that every time
+/// derivative the laws need (Ṁ, ∂M/∂q_k) is computed exactly by forward-mode dual numbers.
+/// The Coriolis matrix defaults to the Christoffel symbols of M, which makes Ṁ − 2C skew
+/// symmetric by construction.
+pub trait Arm<const N: usize> {
+    fn chain(&self) -> &PlanarChain<N>;
+
+    /// M(q), symmetric positive definite.
+    fn mass_matrix_generic<D: Real>(&self, q: &SVector<D, N>) -> SMatrix<D, N, N>;
+
+    fn friction(&self) -> &Friction<N>;
+
+    fn mass_matrix(&self, q: &SVector<f64, N>) -> SMatrix<f64, N, N> {
+        self.mass_matrix_generic(q)
+    }
+
+    /// Ṁ(q, q̇) = Σ_k ∂M/∂q_k q̇_k, exact.
+    fn mass_matrix_dot(&self, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> SMatrix<f64, N, N> {
+        self.mass_matrix_generic(&seed(q, qd)).map(|d| d.eps)
+    }
+
+    /// ∂M/∂q_k, exact.
+    fn mass_matrix_partial(&self, q: &SVector<f64, N>, k: usize) -> SMatrix<f64, N, N> {
+        let mut e = SVector::<f64, N>::zeros();
+        e[k] = 1.0;
+        self.mass_matrix_dot(q, &e)
+    }
+
+    /// C(q, q̇) such that C q̇ is the Coriolis/centripetal torque.
+    fn coriolis_matrix(&self, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> SMatrix<f64, N, N> {
+        christoffel_coriolis(self, q, qd)
+    }
+
+    /// Gravity torque g(q). The planar arms of the thesis move in a horizontal plane, so the
+    /// default is zero.
+    fn gravity(&self, _q: &SVector<f64, N>) -> SVector<f64, N> {
+        SVector::zeros()
+    }
+
+    /// C(q, q̇) q̇ + g(q): the smooth bias torques without friction.
+    fn bias_torque(&self, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> SVector<f64, N> {
+        self.coriolis_matrix(q, qd) * qd + self.gravity(q)
+    }
+
+    fn kinetic_energy(&self, s: &ArmState<N>) -> f64 {
+        0.5 * s.qd.dot(&(self.mass_matrix(&s.q) * s.qd))
+    }
+}
+
+/// Coriolis matrix from the Christoffel symbols of the first kind,
+/// C_ij = Σ_k ½(∂M_ij/∂q_k + ∂M_ik/∂q_j − ∂M_jk/∂q_i) q̇_k
+///      = ½ Ṁ_ij + ½ (∂M/∂q_j · q̇)_i − ½ (∂M/∂q_i · q̇)_j.
+pub fn christoffel_coriolis<A: Arm<N> + ?Sized, const N: usize>(
+    arm: &A,
+    q: &SVector<f64, N>,
+    qd: &SVector<f64, N>,
+) -> SMatrix<f64, N, N> {
+    let mdot = arm.mass_matrix_dot(q, qd);
+    // g[:, j] = ∂M/∂q_j · q̇
+    let mut g = SMatrix::<f64, N, N>::zeros();
+    for j in 0..N {
+        let col = arm.mass_matrix_partial(q, j) * qd;
+        g.set_column(j, &col);
+    }
+    (mdot + g - g.transpose()) * 0.5
+}
+
+/// The task-space model of a two-joint planar arm whose task coordinates are the end-effector
+/// position, x = f(q) ∈ ℝ²: (4.1)–(4.2) with
+///
+/// * M_x = J⁻ᵀ M J⁻¹,
+/// * N_x = J⁻ᵀ (C q̇ + g + F_v q̇ + F_c sgn q̇) − M_x J̇ q̇,
+/// * Ṁ_x = Ȧᵀ M A + Aᵀ Ṁ A + Aᵀ M Ȧ with A = J⁻¹, Ȧ = −A J̇ A (exact),
+///
+/// so that M_x ẍ + N_x = T + F_ext with joint torque τ = Jᵀ T.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TaskModel {
+    pub x: Vector2<f64>,
+    pub xd: Vector2<f64>,
+    pub jacobian: Matrix2<f64>,
+    pub jacobian_inv: Matrix2<f64>,
+    pub m_x: Matrix2<f64>,
+    pub m_x_dot: Matrix2<f64>,
+    /// N_x including both friction terms (the full model the UMIF assumes known).
+    pub n_x: Vector2<f64>,
+}
+
+/// Below this |det J| (m²) the task-space model is refused: the arm is at or near a
+/// singularity where M_x is unbounded.
+pub const SINGULAR_DET: f64 = 1e-6;
+
+impl TaskModel {
+    pub fn of<A: Arm<2> + ?Sized>(arm: &A, s: &ArmState<2>) -> Option<Self> {
+        let chain = arm.chain();
+        let j = chain.jacobian(&s.q);
+        if j.determinant().abs() < SINGULAR_DET {
+            return None;
+        }
+        let a = j.try_inverse()?;
+        let jd = chain.jacobian_dot(&s.q, &s.qd);
+        let m = arm.mass_matrix(&s.q);
+        let mdot = arm.mass_matrix_dot(&s.q, &s.qd);
+        let ad = -a * jd * a;
+        let m_x = a.transpose() * m * a;
+        let m_x_dot = ad.transpose() * m * a + a.transpose() * mdot * a + a.transpose() * m * ad;
+        let fr = arm.friction();
+        let h = arm.bias_torque(&s.q, &s.qd) + fr.viscous_torque(&s.qd) + fr.coulomb_torque(&s.qd);
+        let n_x = a.transpose() * h - m_x * (jd * s.qd);
+        Some(Self {
+            x: chain.end_effector(&s.q),
+            xd: j * s.qd,
+            jacobian: j,
+            jacobian_inv: a,
+            m_x: crate::linalg::sym(&m_x),
+            m_x_dot: crate::linalg::sym(&m_x_dot),
+            n_x,
+        })
+    }
+
+    /// Joint torque that realises the task-space force `t`: τ = Jᵀ T.
+    pub fn joint_torque(&self, t: &Vector2<f64>) -> Vector2<f64> {
+        self.jacobian.transpose() * t
+    }
+}

@@ -1,0 +1,171 @@
+//! Kinematics of a planar revolute chain: positions of every joint and of any point along a
+//! link, their Jacobians and the Jacobians' time derivatives, all in closed form.
+//!
+//! Joint `i` rotates link `i`; the absolute angle of link `i` is θᵢ = q₀ + … + qᵢ. This is the
+//! convention of (4.69)–(4.70): x = l₁cos q₁ + l₄cos(q₁+q₄), y = l₁sin q₁ + l₄sin(q₁+q₄).
+//! (The thesis prints l₂ in (4.69) and l₄ in (4.70); both mean the second link, l₄ = 0.32 m.)
+
+use crate::Real;
+use nalgebra::{SMatrix, SVector, Vector2};
+
+/// A planar chain of `N` revolute joints, link `i` of length `lengths[i]`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlanarChain<const N: usize> {
+    pub lengths: [f64; N],
+}
+
+impl<const N: usize> PlanarChain<N> {
+    pub fn new(lengths: [f64; N]) -> Self {
+        Self { lengths }
+    }
+
+    /// Absolute link angles θᵢ = Σ_{k≤i} q_k.
+    pub fn absolute_angles<D: Real>(q: &SVector<D, N>) -> [D; N] {
+        let mut th = [D::zero(); N];
+        let mut acc = D::zero();
+        for i in 0..N {
+            acc += q[i];
+            th[i] = acc;
+        }
+        th
+    }
+
+    /// Position of the point at fraction `s ∈ [0, 1]` along link `link` (0 = its joint,
+    /// 1 = the next joint or the end effector).
+    pub fn point<D: Real>(&self, q: &SVector<D, N>, link: usize, s: f64) -> Vector2<D> {
+        let th = Self::absolute_angles(q);
+        let mut p = Vector2::new(D::zero(), D::zero());
+        for (i, &t) in th.iter().enumerate().take(link + 1) {
+            let l = if i == link { self.lengths[i] * s } else { self.lengths[i] };
+            p[0] += t.cos() * l;
+            p[1] += t.sin() * l;
+        }
+        p
+    }
+
+    /// Jacobian ∂p/∂q of the point at fraction `s` along link `link` (columns beyond the link
+    /// are zero: those joints do not move it).
+    pub fn point_jacobian<D: Real>(
+        &self,
+        q: &SVector<D, N>,
+        link: usize,
+        s: f64,
+    ) -> SMatrix<D, 2, N> {
+        let th = Self::absolute_angles(q);
+        let mut j = SMatrix::<D, 2, N>::zeros();
+        for k in 0..=link {
+            for (i, &t) in th.iter().enumerate().take(link + 1).skip(k) {
+                let l = if i == link { self.lengths[i] * s } else { self.lengths[i] };
+                j[(0, k)] -= t.sin() * l;
+                j[(1, k)] += t.cos() * l;
+            }
+        }
+        j
+    }
+
+    /// J̇ = d/dt ∂p/∂q along q̇, in closed form.
+    pub fn point_jacobian_dot(
+        &self,
+        q: &SVector<f64, N>,
+        qd: &SVector<f64, N>,
+        link: usize,
+        s: f64,
+    ) -> SMatrix<f64, 2, N> {
+        let th = Self::absolute_angles(q);
+        let thd = Self::absolute_angles(qd);
+        let mut jd = SMatrix::<f64, 2, N>::zeros();
+        for k in 0..=link {
+            for i in k..=link {
+                let l = if i == link { self.lengths[i] * s } else { self.lengths[i] };
+                jd[(0, k)] -= th[i].cos() * thd[i] * l;
+                jd[(1, k)] -= th[i].sin() * thd[i] * l;
+            }
+        }
+        jd
+    }
+
+    /// End-effector position (end of the last link).
+    pub fn end_effector<D: Real>(&self, q: &SVector<D, N>) -> Vector2<D> {
+        self.point(q, N - 1, 1.0)
+    }
+
+    pub fn jacobian<D: Real>(&self, q: &SVector<D, N>) -> SMatrix<D, 2, N> {
+        self.point_jacobian(q, N - 1, 1.0)
+    }
+
+    pub fn jacobian_dot(&self, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> SMatrix<f64, 2, N> {
+        self.point_jacobian_dot(q, qd, N - 1, 1.0)
+    }
+
+    /// Positions of the base, every joint and the end effector: `N + 1` points after the base.
+    /// Index 0 is the base (origin), index `i` the far end of link `i - 1`.
+    pub fn joint_positions(&self, q: &SVector<f64, N>) -> [Vector2<f64>; 8] {
+        assert!(N < 8, "joint_positions supports chains of up to 7 links");
+        let mut out = [Vector2::zeros(); 8];
+        for (i, o) in out.iter_mut().enumerate().skip(1).take(N) {
+            *o = self.point(q, i - 1, 1.0);
+        }
+        out
+    }
+
+    /// Midpoint of every link.
+    pub fn link_midpoints(&self, q: &SVector<f64, N>) -> [Vector2<f64>; N] {
+        let mut out = [Vector2::zeros(); N];
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = self.point(q, i, 0.5);
+        }
+        out
+    }
+
+    /// Longest reach of the chain, Σ lᵢ.
+    pub fn reach(&self) -> f64 {
+        self.lengths.iter().sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector2 as V2;
+
+    #[test]
+    fn two_link_matches_thesis_4_69_and_4_70() {
+        let c = PlanarChain::new([0.558, 0.32]);
+        let q = SVector::<f64, 2>::new(-45f64.to_radians(), 100f64.to_radians());
+        let (q1, q4) = (q[0], q[1]);
+        let x = V2::new(
+            0.558 * q1.cos() + 0.32 * (q1 + q4).cos(),
+            0.558 * q1.sin() + 0.32 * (q1 + q4).sin(),
+        );
+        assert!((c.end_effector(&q) - x).norm() < 1e-15);
+        let j = c.jacobian(&q);
+        let jt = SMatrix::<f64, 2, 2>::new(
+            -0.558 * q1.sin() - 0.32 * (q1 + q4).sin(),
+            -0.32 * (q1 + q4).sin(),
+            0.558 * q1.cos() + 0.32 * (q1 + q4).cos(),
+            0.32 * (q1 + q4).cos(),
+        );
+        assert!((j - jt).norm() < 1e-15);
+    }
+
+    #[test]
+    fn jacobian_and_its_derivative_agree_with_dual_numbers() {
+        use num_dual::Dual64;
+        let c = PlanarChain::new([0.4, 0.3, 0.2]);
+        let q = SVector::<f64, 3>::new(0.3, -0.7, 1.1);
+        let qd = SVector::<f64, 3>::new(0.5, 1.5, -2.0);
+        for link in 0..3 {
+            for &s in &[0.5, 1.0] {
+                // dp/dt along q̇ with duals must equal J q̇.
+                let qdual = SVector::<Dual64, 3>::from_fn(|i, _| Dual64::new(q[i], qd[i]));
+                let p = c.point(&qdual, link, s);
+                let jqd = c.point_jacobian(&q, link, s) * qd;
+                assert!((p[0].eps - jqd[0]).abs() < 1e-12 && (p[1].eps - jqd[1]).abs() < 1e-12);
+                // dJ/dt along q̇ with duals must equal the closed-form J̇.
+                let jd = c.point_jacobian(&qdual, link, s).map(|d| d.eps);
+                let jd_closed = c.point_jacobian_dot(&q, &qd, link, s);
+                assert!((jd - jd_closed).norm() < 1e-12);
+            }
+        }
+    }
+}
