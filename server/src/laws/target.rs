@@ -1,0 +1,175 @@
+//! The dynamic target systems that generate the desired trajectory:
+//! MIF (4.20)–(4.23), n-dimensional, and UMIF (4.48)–(4.50), 2n-dimensional.
+//!
+//! ξ̇_d = γ [φ(ξ_p); 0] + η_d                                   (4.20) / (4.48)
+//! M_T η̇_d + B_T η_d + K_T λ_d = u                              (4.21) / (4.49)
+//! λ_d = ξ_d − ξ_d(t₀) − γ [∫φ(ξ_p) dτ; 0]                       (4.23) / (4.50), anchored
+//!
+//! with u = F = F_H + F_E for MIF and u = (M̄ M_T⁻¹)⁻¹ F̂ = M_T M̄⁻¹ F̂ for UMIF. The field acts
+//! on the first two components (the planar position ξ_p, or ξ_{1p} of ξ₁ for UMIF).
+//!
+//! # The anchor ξ_d(t₀) (a documented deviation)
+//!
+//! As printed, (4.23) has no rest position: with γ = 0 it is M_T ξ̈ + B_T ξ̇ + K_T ξ = F (4.25),
+//! whose spring pulls the desired trajectory — and so the master handle — to the origin of the
+//! task frame, i.e. into the robot's base (where the WAM of (4.69) cannot even reach, since
+//! l₁ > l₄). The experiments evidently started at rest where they were. We therefore anchor
+//! the spring at the start: λ_d(t₀) = 0. Nothing in the analysis changes (it is a constant
+//! shift of coordinates, Appendices A, C, F), and with γ = 1 and no force, η_d stays zero and
+//! ξ_d flows exactly along φ.
+
+use super::field::VelocityField;
+use nalgebra::{SVector, Vector2};
+
+/// Diagonal target impedance and the assist switch γ.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TargetParams<const K: usize> {
+    pub m_t: SVector<f64, K>,
+    pub b_t: SVector<f64, K>,
+    pub k_t: SVector<f64, K>,
+    /// γ = 1 when true (assist on), γ = 0 when false.
+    pub assist: bool,
+    pub field: VelocityField,
+}
+
+/// The target system's state: ξ_d, η_d and Φ = ∫ φ(ξ_p) dτ.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Target<const K: usize> {
+    pub params: TargetParams<K>,
+    pub xi: SVector<f64, K>,
+    pub eta: SVector<f64, K>,
+    pub phi_int: Vector2<f64>,
+    pub anchor: SVector<f64, K>,
+}
+
+#[derive(Clone, Copy)]
+struct Rates<const K: usize> {
+    xi: SVector<f64, K>,
+    eta: SVector<f64, K>,
+    phi: Vector2<f64>,
+}
+
+impl<const K: usize> Target<K> {
+    pub fn new(params: TargetParams<K>, xi0: SVector<f64, K>) -> Self {
+        assert!(K >= 2, "the velocity field needs a planar position part");
+        Self { params, xi: xi0, eta: SVector::zeros(), phi_int: Vector2::zeros(), anchor: xi0 }
+    }
+
+    fn gamma(&self) -> f64 {
+        if self.params.assist { 1.0 } else { 0.0 }
+    }
+
+    fn position(xi: &SVector<f64, K>) -> Vector2<f64> {
+        Vector2::new(xi[0], xi[1])
+    }
+
+    /// γ [φ(ξ_p); 0].
+    fn field_term(&self, xi: &SVector<f64, K>) -> SVector<f64, K> {
+        let mut v = SVector::zeros();
+        if self.params.assist {
+            let p = self.params.field.phi(&Self::position(xi));
+            v[0] = p[0];
+            v[1] = p[1];
+        }
+        v
+    }
+
+    fn lambda_of(&self, xi: &SVector<f64, K>, phi_int: &Vector2<f64>) -> SVector<f64, K> {
+        let mut l = xi - self.anchor;
+        l[0] -= self.gamma() * phi_int[0];
+        l[1] -= self.gamma() * phi_int[1];
+        l
+    }
+
+    fn rates(&self, xi: &SVector<f64, K>, eta: &SVector<f64, K>, phi_int: &Vector2<f64>, u: &SVector<f64, K>) -> Rates<K> {
+        let p = &self.params;
+        let lambda = self.lambda_of(xi, phi_int);
+        let eta_dot = (u - p.b_t.component_mul(eta) - p.k_t.component_mul(&lambda)).component_div(&p.m_t);
+        let phi = if p.assist { p.field.phi(&Self::position(xi)) } else { Vector2::zeros() };
+        Rates { xi: self.field_term(xi) + eta, eta: eta_dot, phi }
+    }
+
+    /// λ_d now.
+    pub fn lambda(&self) -> SVector<f64, K> {
+        self.lambda_of(&self.xi, &self.phi_int)
+    }
+
+    /// ξ̇_d now (exact, from (4.20)/(4.48)).
+    pub fn xi_dot(&self) -> SVector<f64, K> {
+        self.field_term(&self.xi) + self.eta
+    }
+
+    /// η̇_d now under drive `u` (exact, from (4.21)/(4.49)).
+    pub fn eta_dot(&self, u: &SVector<f64, K>) -> SVector<f64, K> {
+        self.rates(&self.xi, &self.eta, &self.phi_int, u).eta
+    }
+
+    /// γ d/dt [φ(ξ_p); 0] now (exact).
+    pub fn field_term_dot(&self) -> SVector<f64, K> {
+        let mut v = SVector::zeros();
+        if self.params.assist {
+            let xd = self.xi_dot();
+            let d = self.params.field.phi_dot(&Self::position(&self.xi), &Vector2::new(xd[0], xd[1]));
+            v[0] = d[0];
+            v[1] = d[1];
+        }
+        v
+    }
+
+    /// ξ̈_d = γ d/dt[φ; 0] + η̇_d under drive `u`.
+    pub fn xi_ddot(&self, u: &SVector<f64, K>) -> SVector<f64, K> {
+        self.field_term_dot() + self.eta_dot(u)
+    }
+
+    /// Advances the target from t_k to t_k + h with the drive `u` held (RK4).
+    pub fn advance(&mut self, u: &SVector<f64, K>, h: f64) {
+        let (x0, e0, p0) = (self.xi, self.eta, self.phi_int);
+        let k1 = self.rates(&x0, &e0, &p0, u);
+        let k2 = self.rates(&(x0 + k1.xi * (h / 2.0)), &(e0 + k1.eta * (h / 2.0)), &(p0 + k1.phi * (h / 2.0)), u);
+        let k3 = self.rates(&(x0 + k2.xi * (h / 2.0)), &(e0 + k2.eta * (h / 2.0)), &(p0 + k2.phi * (h / 2.0)), u);
+        let k4 = self.rates(&(x0 + k3.xi * h), &(e0 + k3.eta * h), &(p0 + k3.phi * h), u);
+        self.xi = x0 + (k1.xi + k2.xi * 2.0 + k3.xi * 2.0 + k4.xi) * (h / 6.0);
+        self.eta = e0 + (k1.eta + k2.eta * 2.0 + k3.eta * 2.0 + k4.eta) * (h / 6.0);
+        self.phi_int = p0 + (k1.phi + k2.phi * 2.0 + k3.phi * 2.0 + k4.phi) * (h / 6.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector2 as V2;
+
+    fn params(assist: bool) -> TargetParams<2> {
+        TargetParams { m_t: V2::new(1.0, 1.0), b_t: V2::new(1.0, 1.0), k_t: V2::new(1.0, 1.0), assist, field: VelocityField::thesis() }
+    }
+
+    /// γ = 0: a constant force F displaces the target by K_T⁻¹ F at rest, and the transient is
+    /// the mass–spring–damper M_T, B_T, K_T predict (overshoot exp(−ζπ/√(1−ζ²)) for ζ = ½).
+    #[test]
+    fn impedance_steady_state_and_overshoot() {
+        let xi0 = V2::new(0.578, -0.1325);
+        let mut t = Target::new(params(false), xi0);
+        let f = V2::new(0.1, -0.05);
+        let mut peak: f64 = 0.0;
+        for _ in 0..30_000 {
+            t.advance(&f, 1e-3);
+            peak = peak.max((t.xi - xi0)[0]);
+        }
+        assert!(((t.xi - xi0) - f).norm() < 1e-6);
+        let zeta: f64 = 0.5;
+        let overshoot = (-zeta * std::f64::consts::PI / (1.0 - zeta * zeta).sqrt()).exp();
+        assert!((peak / 0.1 - 1.0 - overshoot).abs() < 1e-3, "peak {peak}");
+    }
+
+    /// γ = 1 and no force: η_d stays 0 and ξ_d flows along φ onto the circle.
+    #[test]
+    fn assist_alone_settles_on_the_circle() {
+        let mut t = Target::new(params(true), V2::new(0.578, -0.1325));
+        for _ in 0..20_000 {
+            t.advance(&V2::zeros(), 1e-3);
+        }
+        assert!(t.eta.norm() < 1e-12, "η drifted: {}", t.eta);
+        let r = (V2::new(t.xi[0], t.xi[1]) - V2::new(0.5, -0.2)).norm();
+        assert!((r - 0.2).abs() < 1e-4, "radius {r}");
+    }
+}
