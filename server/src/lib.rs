@@ -1,1 +1,7 @@
+//! The teleop server: the Chapter 4 coordination laws ([`laws`]), headless sessions
+//! ([`sim`]), MCAP recording ([`record`]) and figures ([`plot`]).
+
 pub mod laws;
+pub mod plot;
+pub mod record;
+pub mod sim;

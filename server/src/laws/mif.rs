@@ -91,6 +91,6 @@ impl<const N: usize, const N2: usize> Mif<N, N2> {
         self.target.advance(&(m.f_h + m.f_e), h);
 
         let (e11, e12) = split::<N, N2>(&e1);
-        LawOutput { t1, t2, e11, e12, xi, xi_dot, f_hat: SVector::zeros(), e2 }
+        LawOutput { t1, t2, e11, e12, xi, xi_dot, xi_d: stack::<N, N2>(&xi, &zero), f_hat: SVector::zeros(), e2 }
     }
 }

@@ -80,6 +80,8 @@ pub struct LawOutput<const N: usize, const N2: usize> {
     /// The master's desired trajectory (ξ_d of (4.20) for MIF, ξ₁ of (4.48) for UMIF).
     pub xi: SVector<f64, N>,
     pub xi_dot: SVector<f64, N>,
+    /// The whole desired trajectory: [ξ_d; 0] for MIF, [ξ₁; ξ₂] for UMIF.
+    pub xi_d: SVector<f64, N2>,
     /// Force observer F̂ (4.61); zero for MIF.
     pub f_hat: SVector<f64, N2>,
     /// The auxiliary signal e₂ (4.16) / (4.45).

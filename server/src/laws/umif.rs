@@ -118,6 +118,6 @@ impl<const N: usize, const N2: usize> Umif<N, N2> {
         self.target.advance(&u, h);
 
         let (e11, e12) = split::<N, N2>(&e1);
-        Ok(LawOutput { t1, t2, e11, e12, xi: xi1, xi_dot: xi1_dot, f_hat, e2 })
+        Ok(LawOutput { t1, t2, e11, e12, xi: xi1, xi_dot: xi1_dot, xi_d, f_hat, e2 })
     }
 }

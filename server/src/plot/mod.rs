@@ -1,0 +1,1 @@
+//! Figures from recordings (to be filled: see the plot task).

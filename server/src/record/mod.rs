@@ -1,0 +1,1 @@
+//! MCAP recording of sessions (to be filled: see the recorder task).

@@ -1,0 +1,46 @@
+//! Headless sessions: scenarios, the tick loop and its summary.
+
+pub mod scenario;
+pub mod session;
+pub mod summary;
+
+pub use scenario::{LawConfig, Scenario, ScenarioError};
+pub use session::{Law, Session, SimError, Tick};
+pub use summary::{Summary, SummaryBuilder};
+
+/// Runs a scenario to the end (or until it stops), handing every tick to `sink`. The law's
+/// compute time is measured around `Session::update` only.
+pub fn run<F: FnMut(&Tick)>(sc: &Scenario, mut sink: F, mut progress: impl FnMut(u64)) -> Summary {
+    let mut summary = SummaryBuilder::new(sc);
+    let ticks = (sc.run.duration * sc.run.rate_hz).round() as u64;
+    let mut session = match Session::new(sc) {
+        Ok(s) => s,
+        Err(e) => return summary.finish(Some(e)),
+    };
+    let mut stopped = None;
+    for k in 0..ticks {
+        let sampled = match session.read() {
+            Ok(s) => s,
+            Err(e) => {
+                stopped = Some(e);
+                break;
+            }
+        };
+        let t0 = std::time::Instant::now();
+        let out = session.update(&sampled);
+        let ns = t0.elapsed().as_nanos() as u64;
+        let tick = match out.and_then(|o| session.write(&sampled, &o)) {
+            Ok(t) => t,
+            Err(e) => {
+                stopped = Some(e);
+                break;
+            }
+        };
+        summary.add(&tick, ns);
+        sink(&tick);
+        if k % 1024 == 0 {
+            progress(k);
+        }
+    }
+    summary.finish(stopped)
+}

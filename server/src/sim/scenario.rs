@@ -1,0 +1,322 @@
+//! Scenario files: everything a headless master+slave session needs, in TOML.
+//!
+//! See `scenarios/*.toml` for complete examples and the README for the format.
+
+use crate::laws::VelocityField;
+use serde::{Deserialize, Serialize};
+use teleop_plants::environment::Environment;
+use teleop_plants::operator::Operator;
+use teleop_plants::{CoriolisForm, Integrator};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    pub run: RunConfig,
+    pub law: LawConfig,
+    /// The assist field (used when the law's `assist` is on, and for the summary's contour
+    /// statistics). Defaults to the thesis' circle.
+    #[serde(default = "VelocityField::thesis")]
+    pub field: VelocityField,
+    #[serde(default)]
+    pub master: ArmConfig,
+    #[serde(default)]
+    pub slave: ArmConfig,
+    #[serde(default)]
+    pub operator: Operator,
+    #[serde(default)]
+    pub environment: Environment,
+    #[serde(default)]
+    pub record: RecordConfig,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// Simulated seconds.
+    pub duration: f64,
+    /// Servo rate (Hz): the law runs once per tick, outputs held in between.
+    pub rate_hz: f64,
+    /// Length (s) of the final window the summary's "tail" statistics cover.
+    #[serde(default = "RunConfig::default_tail")]
+    pub tail: f64,
+    #[serde(default)]
+    pub integrator: Integrator,
+    /// Plant integration steps per servo tick (the physics may run finer than the law).
+    #[serde(default = "RunConfig::default_substeps")]
+    pub plant_substeps: u32,
+}
+
+impl RunConfig {
+    fn default_tail() -> f64 {
+        5.0
+    }
+    fn default_substeps() -> u32 {
+        1
+    }
+}
+
+/// Which law, with its gains and target impedance (diagonals).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum LawConfig {
+    /// (4.26), (4.34) with the target (4.20)–(4.21): n = 2 diagonals.
+    Mif {
+        assist: bool,
+        ks: f64,
+        beta: f64,
+        alpha1: f64,
+        alpha2: f64,
+        m_t: [f64; 2],
+        b_t: [f64; 2],
+        k_t: [f64; 2],
+    },
+    /// (4.54), (4.57), (4.61) with the target (4.48)–(4.49): 2n = 4 diagonals.
+    Umif {
+        assist: bool,
+        ks: f64,
+        beta: f64,
+        alpha: f64,
+        m_t: [f64; 4],
+        b_t: [f64; 4],
+        k_t: [f64; 4],
+    },
+}
+
+impl LawConfig {
+    pub fn assist(&self) -> bool {
+        match self {
+            LawConfig::Mif { assist, .. } | LawConfig::Umif { assist, .. } => *assist,
+        }
+    }
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            LawConfig::Mif { .. } => "MIF",
+            LawConfig::Umif { .. } => "UMIF",
+        }
+    }
+}
+
+/// A two-link WAM (4.69)–(4.71) as master or slave.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArmConfig {
+    /// Start pose in degrees for joints 1 and 4 (the thesis: −45°, 100°).
+    #[serde(default = "ArmConfig::default_q0")]
+    pub q0_deg: [f64; 2],
+    #[serde(default)]
+    pub qd0: [f64; 2],
+    /// [p₁, p₂, p₃] (kg·m²).
+    #[serde(default = "ArmConfig::default_p")]
+    pub p: [f64; 3],
+    /// Viscous friction f_d per joint (N·m·s).
+    #[serde(default = "ArmConfig::default_friction")]
+    pub viscous: [f64; 2],
+    /// Coulomb friction f_s per joint (N·m).
+    #[serde(default = "ArmConfig::default_friction")]
+    pub coulomb: [f64; 2],
+    #[serde(default)]
+    pub coriolis: CoriolisForm,
+}
+
+impl ArmConfig {
+    fn default_q0() -> [f64; 2] {
+        [-45.0, 100.0]
+    }
+    fn default_p() -> [f64; 3] {
+        [teleop_plants::Wam2::P1, teleop_plants::Wam2::P2, teleop_plants::Wam2::P3]
+    }
+    fn default_friction() -> [f64; 2] {
+        [teleop_plants::Wam2::FRICTION; 2]
+    }
+
+    pub fn arm(&self) -> teleop_plants::Wam2 {
+        let mut a = teleop_plants::Wam2::thesis().with_coriolis(self.coriolis);
+        a.p1 = self.p[0];
+        a.p2 = self.p[1];
+        a.p3 = self.p[2];
+        a.friction = teleop_plants::Friction { viscous: self.viscous, coulomb: self.coulomb };
+        a
+    }
+}
+
+impl Default for ArmConfig {
+    fn default() -> Self {
+        Self {
+            q0_deg: Self::default_q0(),
+            qd0: [0.0; 2],
+            p: Self::default_p(),
+            viscous: Self::default_friction(),
+            coulomb: Self::default_friction(),
+            coriolis: CoriolisForm::Christoffel,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordConfig {
+    /// Write an MCAP recording of every tick.
+    #[serde(default = "RecordConfig::default_enabled")]
+    pub enabled: bool,
+    /// Where (default `out/<name>.mcap`).
+    #[serde(default)]
+    pub path: Option<String>,
+}
+
+impl RecordConfig {
+    fn default_enabled() -> bool {
+        true
+    }
+}
+
+impl Default for RecordConfig {
+    fn default() -> Self {
+        Self { enabled: true, path: None }
+    }
+}
+
+/// Why a scenario is refused, in words that say what to change.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    #[error("cannot parse the scenario: {0}")]
+    Parse(#[from] toml::de::Error),
+    #[error("{field}: {why}")]
+    Invalid { field: &'static str, why: String },
+}
+
+fn invalid(field: &'static str, why: impl Into<String>) -> ScenarioError {
+    ScenarioError::Invalid { field, why: why.into() }
+}
+
+fn positive(field: &'static str, v: &[f64]) -> Result<(), ScenarioError> {
+    if v.iter().all(|x| x.is_finite() && *x > 0.0) {
+        Ok(())
+    } else {
+        Err(invalid(field, format!("must be finite and > 0, got {v:?}")))
+    }
+}
+
+fn finite(field: &'static str, v: &[f64]) -> Result<(), ScenarioError> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(invalid(field, format!("must be finite, got {v:?}")))
+    }
+}
+
+/// Highest servo rate accepted (the laws are cheap; this bounds memory of a recording).
+pub const MAX_RATE_HZ: f64 = 100_000.0;
+/// Longest simulated run accepted.
+pub const MAX_DURATION_S: f64 = 3600.0;
+
+impl Scenario {
+    pub fn from_toml(text: &str) -> Result<Self, ScenarioError> {
+        let sc: Scenario = toml::from_str(text)?;
+        sc.validate()?;
+        Ok(sc)
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("a scenario always serializes")
+    }
+
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        let r = &self.run;
+        if !(r.duration.is_finite() && r.duration > 0.0 && r.duration <= MAX_DURATION_S) {
+            return Err(invalid("run.duration", format!("must be in (0, {MAX_DURATION_S}] s, got {}", r.duration)));
+        }
+        if !(r.rate_hz.is_finite() && (10.0..=MAX_RATE_HZ).contains(&r.rate_hz)) {
+            return Err(invalid("run.rate_hz", format!("must be in [10, {MAX_RATE_HZ}] Hz, got {}", r.rate_hz)));
+        }
+        if !(r.tail.is_finite() && r.tail > 0.0) {
+            return Err(invalid("run.tail", format!("must be > 0 s, got {}", r.tail)));
+        }
+        if r.plant_substeps == 0 || r.plant_substeps > 1000 {
+            return Err(invalid("run.plant_substeps", "must be in 1..=1000"));
+        }
+        match &self.law {
+            LawConfig::Mif { ks, beta, alpha1, alpha2, m_t, b_t, k_t, .. } => {
+                positive("law.ks/beta/alpha1/alpha2", &[*ks, *beta, *alpha1, *alpha2])?;
+                positive("law.m_t", m_t)?;
+                positive("law.b_t", b_t)?;
+                positive("law.k_t", k_t)?;
+            }
+            LawConfig::Umif { ks, beta, alpha, m_t, b_t, k_t, .. } => {
+                positive("law.ks/beta/alpha", &[*ks, *beta, *alpha])?;
+                positive("law.m_t", m_t)?;
+                positive("law.b_t", b_t)?;
+                positive("law.k_t", k_t)?;
+            }
+        }
+        let f = &self.field;
+        positive("field.k0/eps/c0", &[f.k0, f.eps, f.c0])?;
+        if !(f.mu.is_finite() && f.mu >= 0.0) {
+            return Err(invalid("field.mu", "must be ≥ 0"));
+        }
+        for (name, arm) in [("master", &self.master), ("slave", &self.slave)] {
+            let _ = name;
+            finite("master/slave.q0_deg/qd0", &[arm.q0_deg[0], arm.q0_deg[1], arm.qd0[0], arm.qd0[1]])?;
+            positive("master/slave.p", &arm.p)?;
+            if arm.p[0] * arm.p[2] - arm.p[2] * arm.p[2] - arm.p[1] * arm.p[1] <= 0.0 {
+                return Err(invalid("master/slave.p", "p₁p₃ − p₃² − p₂² must be > 0 for M to be positive definite"));
+            }
+            finite("master/slave.viscous/coulomb", &[arm.viscous[0], arm.viscous[1], arm.coulomb[0], arm.coulomb[1]])?;
+            if arm.viscous.iter().chain(arm.coulomb.iter()).any(|v| *v < 0.0) {
+                return Err(invalid("master/slave.viscous/coulomb", "friction must be ≥ 0"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Output path of the recording.
+    pub fn record_path(&self) -> std::path::PathBuf {
+        match &self.record.path {
+            Some(p) => p.into(),
+            None => std::path::Path::new("out").join(format!("{}.mcap", self.name)),
+        }
+    }
+}
+
+/// The scenarios shipped with the binary (also in `scenarios/`).
+pub const BUILTIN: &[(&str, &str)] = &[
+    ("umif-assist", include_str!("../../../scenarios/umif-assist.toml")),
+    ("umif-noassist", include_str!("../../../scenarios/umif-noassist.toml")),
+    ("mif-assist", include_str!("../../../scenarios/mif-assist.toml")),
+    ("mif-noassist", include_str!("../../../scenarios/mif-noassist.toml")),
+];
+
+/// The embedded default: the seed's UMIF experiment with the assist on.
+pub const DEFAULT_SCENARIO: &str = "umif-assist";
+
+pub fn builtin(name: &str) -> Option<&'static str> {
+    BUILTIN.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_builtin_scenario_parses_and_validates() {
+        for (name, text) in BUILTIN {
+            let sc = Scenario::from_toml(text).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(&sc.name, name);
+            let back = Scenario::from_toml(&sc.to_toml()).unwrap();
+            assert_eq!(back, sc, "{name} does not round-trip through TOML");
+        }
+    }
+
+    #[test]
+    fn bad_values_are_refused_with_the_field_named() {
+        let text = builtin(DEFAULT_SCENARIO).unwrap().replace("rate_hz = 1000", "rate_hz = -5");
+        let err = Scenario::from_toml(&text).unwrap_err().to_string();
+        assert!(err.contains("run.rate_hz"), "{err}");
+        let text = builtin(DEFAULT_SCENARIO).unwrap().replace("[run]", "[run]\nbogus = 1");
+        let err = Scenario::from_toml(&text).unwrap_err().to_string();
+        assert!(err.contains("bogus"), "{err}");
+    }
+}

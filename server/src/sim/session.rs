@@ -1,0 +1,261 @@
+//! One master+slave session stepped tick by tick: read → update → write.
+//!
+//! * **read**: sample both arms (task-space state and model) and the forces F_H (operator on
+//!   the master) and F_E (environment on the slave);
+//! * **update**: run the law on those samples — the only part timed as "law compute";
+//! * **write**: turn T₁, T₂ into joint torques τ = Jᵀ T, hold them, and integrate both plants
+//!   to the next tick, with the operator's and the environment's forces acting continuously.
+//!
+//! Deterministic: the same scenario gives the same ticks bit for bit.
+
+use super::scenario::{LawConfig, Scenario};
+use crate::laws::{LawOutput, Measured, Mif, MifGains, Models, PassivityIntegral, TargetParams, Umif, UmifGains};
+use nalgebra::{SVector, Vector2};
+use teleop_plants::environment::Environment;
+use teleop_plants::integrate::{step, StepInput};
+use teleop_plants::operator::Hand;
+use teleop_plants::{ArmState, Integrator, TaskModel, Wam2};
+
+/// The law of a session, monomorphised for the planar two-link case (n = 2, 2n = 4).
+#[derive(Clone, Copy, Debug)]
+pub enum Law {
+    Mif(Mif<2, 4>),
+    Umif(Umif<2, 4>),
+}
+
+impl Law {
+    pub fn from_config(cfg: &LawConfig, field: crate::laws::VelocityField, x_m0: Vector2<f64>) -> Self {
+        match *cfg {
+            LawConfig::Mif { assist, ks, beta, alpha1, alpha2, m_t, b_t, k_t } => Law::Mif(Mif::new(
+                MifGains { ks, beta, alpha1, alpha2 },
+                TargetParams { m_t: m_t.into(), b_t: b_t.into(), k_t: k_t.into(), assist, field },
+                x_m0,
+            )),
+            LawConfig::Umif { assist, ks, beta, alpha, m_t, b_t, k_t } => Law::Umif(Umif::new(
+                UmifGains { ks, beta, alpha },
+                TargetParams { m_t: m_t.into(), b_t: b_t.into(), k_t: k_t.into(), assist, field },
+                x_m0,
+            )),
+        }
+    }
+
+    pub fn set_assist(&mut self, on: bool) {
+        match self {
+            Law::Mif(l) => l.set_assist(on),
+            Law::Umif(l) => l.set_assist(on),
+        }
+    }
+}
+
+/// Everything sampled at the start of a tick.
+#[derive(Clone, Copy, Debug)]
+pub struct Sampled {
+    pub master: TaskModel,
+    pub slave: TaskModel,
+    pub measured: Measured<2>,
+    pub models: Models<2>,
+}
+
+/// One tick as recorded: the samples of t_k, what the law made of them, and the torques held
+/// over [t_k, t_{k+1}).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tick {
+    pub k: u64,
+    pub t: f64,
+    pub q_m: [f64; 2],
+    pub qd_m: [f64; 2],
+    pub q_s: [f64; 2],
+    pub qd_s: [f64; 2],
+    pub x_m: [f64; 2],
+    pub xd_m: [f64; 2],
+    pub x_s: [f64; 2],
+    pub xd_s: [f64; 2],
+    pub f_h: [f64; 2],
+    pub f_e: [f64; 2],
+    /// Task-space control forces.
+    pub t1: [f64; 2],
+    pub t2: [f64; 2],
+    /// Joint torques applied (Jᵀ T).
+    pub tau_m: [f64; 2],
+    pub tau_s: [f64; 2],
+    pub e11: [f64; 2],
+    pub e12: [f64; 2],
+    /// The master's desired trajectory ξ (ξ_d for MIF, ξ₁ for UMIF).
+    pub xi: [f64; 2],
+    /// ξ_d in full: [ξ, 0, 0] for MIF, [ξ₁; ξ₂] for UMIF.
+    pub xi_full: [f64; 4],
+    pub f_hat: [f64; 4],
+    /// P(t_k) of (4.6).
+    pub passivity: f64,
+    pub assist: bool,
+}
+
+/// Why a session stopped early.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum SimError {
+    #[error("the {0} arm reached a kinematic singularity at t = {1:.4} s")]
+    Singular(&'static str, f64),
+    #[error("the simulation diverged at t = {0:.4} s (non-finite or runaway state)")]
+    Diverged(f64),
+}
+
+/// Joint speed beyond which a run is called diverged (rad/s): no WAM joint gets near it.
+pub const RUNAWAY_JOINT_SPEED: f64 = 200.0;
+
+pub struct Session {
+    pub h: f64,
+    integrator: Integrator,
+    substeps: u32,
+    pub master: Wam2,
+    pub slave: Wam2,
+    pub ms: ArmState<2>,
+    pub ss: ArmState<2>,
+    hand: Hand,
+    env: Environment,
+    pub law: Law,
+    passivity: PassivityIntegral,
+    k: u64,
+}
+
+impl Session {
+    pub fn new(sc: &Scenario) -> Result<Self, SimError> {
+        let master = sc.master.arm();
+        let slave = sc.slave.arm();
+        let deg = |a: [f64; 2]| Vector2::new(a[0].to_radians(), a[1].to_radians());
+        let ms = ArmState { q: deg(sc.master.q0_deg), qd: sc.master.qd0.into() };
+        let ss = ArmState { q: deg(sc.slave.q0_deg), qd: sc.slave.qd0.into() };
+        let tm = TaskModel::of(&master, &ms).ok_or(SimError::Singular("master", 0.0))?;
+        TaskModel::of(&slave, &ss).ok_or(SimError::Singular("slave", 0.0))?;
+        Ok(Self {
+            h: 1.0 / sc.run.rate_hz,
+            integrator: sc.run.integrator,
+            substeps: sc.run.plant_substeps,
+            master,
+            slave,
+            ms,
+            ss,
+            hand: Hand::new(sc.operator, tm.x),
+            env: sc.environment.clone(),
+            law: Law::from_config(&sc.law, sc.field, tm.x),
+            passivity: PassivityIntegral::default(),
+            k: 0,
+        })
+    }
+
+    pub fn time(&self) -> f64 {
+        self.k as f64 * self.h
+    }
+
+    pub fn tick_index(&self) -> u64 {
+        self.k
+    }
+
+    /// Read: sample both sides at t_k.
+    pub fn read(&self) -> Result<Sampled, SimError> {
+        let t = self.time();
+        let master = TaskModel::of(&self.master, &self.ms).ok_or(SimError::Singular("master", t))?;
+        let slave = TaskModel::of(&self.slave, &self.ss).ok_or(SimError::Singular("slave", t))?;
+        let f_h = self.hand.force(t, &master.x, &master.xd);
+        let f_e = self.env.force(t, &self.slave, &self.ss, &slave);
+        Ok(Sampled {
+            master,
+            slave,
+            measured: Measured { x_m: master.x, xd_m: master.xd, x_s: slave.x, xd_s: slave.xd, f_h, f_e },
+            models: Models {
+                m1: master.m_x,
+                m1_dot: master.m_x_dot,
+                n1: master.n_x,
+                m2: slave.m_x,
+                m2_dot: slave.m_x_dot,
+                n2: slave.n_x,
+            },
+        })
+    }
+
+    /// Update: the law alone (pure, allocation-free).
+    pub fn update(&mut self, s: &Sampled) -> Result<LawOutput<2, 4>, SimError> {
+        let t = self.time();
+        let out = match &mut self.law {
+            Law::Mif(l) => l.step(&s.measured, self.h),
+            Law::Umif(l) => l.step(&s.measured, &s.models, self.h).map_err(|_| SimError::Singular("master or slave", t))?,
+        };
+        if out.is_finite() { Ok(out) } else { Err(SimError::Diverged(t)) }
+    }
+
+    /// Write: hold τ = Jᵀ T on both arms and integrate them to t_{k+1}.
+    pub fn write(&mut self, s: &Sampled, out: &LawOutput<2, 4>) -> Result<Tick, SimError> {
+        let t = self.time();
+        let tau_m = s.master.joint_torque(&out.t1);
+        let tau_s = s.slave.joint_torque(&out.t2);
+        let passivity = self.passivity.update(&s.measured.xd_m, &s.measured.f_h, &s.measured.xd_s, &s.measured.f_e, self.h);
+        let tick = Tick {
+            k: self.k,
+            t,
+            q_m: self.ms.q.into(),
+            qd_m: self.ms.qd.into(),
+            q_s: self.ss.q.into(),
+            qd_s: self.ss.qd.into(),
+            x_m: s.master.x.into(),
+            xd_m: s.master.xd.into(),
+            x_s: s.slave.x.into(),
+            xd_s: s.slave.xd.into(),
+            f_h: s.measured.f_h.into(),
+            f_e: s.measured.f_e.into(),
+            t1: out.t1.into(),
+            t2: out.t2.into(),
+            tau_m: tau_m.into(),
+            tau_s: tau_s.into(),
+            e11: out.e11.into(),
+            e12: out.e12.into(),
+            xi: out.xi.into(),
+            xi_full: out.xi_d.into(),
+            f_hat: out.f_hat.into(),
+            passivity,
+            assist: self.assist(),
+        };
+
+        let dt = self.h / self.substeps as f64;
+        let (hand, env, master, slave) = (&self.hand, &self.env, &self.master, &self.slave);
+        for i in 0..self.substeps {
+            let ti = t + i as f64 * dt;
+            let ext_m = |tt: f64, st: &ArmState<2>| -> SVector<f64, 2> {
+                let j = master.chain.jacobian(&st.q);
+                let x = master.chain.end_effector(&st.q);
+                j.transpose() * hand.force(tt, &x, &(j * st.qd))
+            };
+            self.ms = step(master, self.integrator, &self.ms, ti, dt, &StepInput { tau: tau_m }, ext_m)
+                .ok_or(SimError::Diverged(ti))?;
+            let ext_s = |tt: f64, st: &ArmState<2>| -> SVector<f64, 2> {
+                match TaskModel::of(slave, st) {
+                    Some(tm) => tm.jacobian.transpose() * env.force(tt, slave, st, &tm),
+                    None => SVector::zeros(),
+                }
+            };
+            self.ss = step(slave, self.integrator, &self.ss, ti, dt, &StepInput { tau: tau_s }, ext_s)
+                .ok_or(SimError::Diverged(ti))?;
+        }
+        if self.ms.qd.amax() > RUNAWAY_JOINT_SPEED || self.ss.qd.amax() > RUNAWAY_JOINT_SPEED {
+            return Err(SimError::Diverged(t));
+        }
+        self.k += 1;
+        Ok(tick)
+    }
+
+    pub fn assist(&self) -> bool {
+        match &self.law {
+            Law::Mif(l) => l.target.params.assist,
+            Law::Umif(l) => l.target.params.assist,
+        }
+    }
+
+    /// A whole tick: read → update → write.
+    pub fn tick(&mut self) -> Result<Tick, SimError> {
+        let s = self.read()?;
+        let out = self.update(&s)?;
+        self.write(&s, &out)
+    }
+
+    pub fn passivity_min(&self) -> f64 {
+        self.passivity.min()
+    }
+}

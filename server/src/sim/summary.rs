@@ -1,0 +1,166 @@
+//! The end-of-run summary of a session: tail errors, passivity, how well ξ₁ holds the contour,
+//! and what the law cost per tick.
+
+use super::scenario::Scenario;
+use super::session::{SimError, Tick};
+use serde::Serialize;
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Summary {
+    pub scenario: String,
+    pub law: String,
+    pub assist: bool,
+    pub rate_hz: f64,
+    pub duration: f64,
+    pub ticks: u64,
+    /// Why the run stopped before `duration`, if it did.
+    pub stopped_early: Option<String>,
+    /// Start of the tail window (s).
+    pub tail_from: f64,
+    pub e11_max_tail: f64,
+    pub e12_max_tail: f64,
+    pub e11_final: f64,
+    pub e12_final: f64,
+    pub passivity_min: f64,
+    pub passivity_final: f64,
+    /// Mean and standard deviation of ‖ξ₁ − contour centre‖ over the tail (m).
+    pub xi_radius_mean_tail: f64,
+    pub xi_radius_std_tail: f64,
+    pub contour_radius: Option<f64>,
+    /// Law compute time per tick (ns): mean, median, 99th percentile, max.
+    pub law_ns_mean: f64,
+    pub law_ns_p50: u64,
+    pub law_ns_p99: u64,
+    pub law_ns_max: u64,
+}
+
+impl Summary {
+    /// Stable: ran to the end with finite, bounded signals.
+    pub fn completed(&self) -> bool {
+        self.stopped_early.is_none()
+    }
+}
+
+pub struct SummaryBuilder {
+    s: Summary,
+    centre: Option<[f64; 2]>,
+    r_n: u64,
+    r_mean: f64,
+    r_m2: f64,
+    law_ns: Vec<u32>,
+}
+
+impl SummaryBuilder {
+    pub fn new(sc: &Scenario) -> Self {
+        let contour_radius = match sc.field.contour {
+            crate::laws::Contour::Circle { radius, .. } => Some(radius),
+            _ => None,
+        };
+        let ticks_expected = (sc.run.duration * sc.run.rate_hz).round() as usize;
+        Self {
+            s: Summary {
+                scenario: sc.name.clone(),
+                law: sc.law.name().into(),
+                assist: sc.law.assist(),
+                rate_hz: sc.run.rate_hz,
+                duration: 0.0,
+                ticks: 0,
+                stopped_early: None,
+                tail_from: (sc.run.duration - sc.run.tail).max(0.0),
+                e11_max_tail: 0.0,
+                e12_max_tail: 0.0,
+                e11_final: f64::NAN,
+                e12_final: f64::NAN,
+                passivity_min: 0.0,
+                passivity_final: 0.0,
+                xi_radius_mean_tail: f64::NAN,
+                xi_radius_std_tail: f64::NAN,
+                contour_radius,
+                law_ns_mean: 0.0,
+                law_ns_p50: 0,
+                law_ns_p99: 0,
+                law_ns_max: 0,
+            },
+            centre: sc.field.contour.centre(),
+            r_n: 0,
+            r_mean: 0.0,
+            r_m2: 0.0,
+            law_ns: Vec::with_capacity(ticks_expected.min(50_000_000)),
+        }
+    }
+
+    pub fn add(&mut self, t: &Tick, law_ns: u64) {
+        let norm = |v: [f64; 2]| (v[0] * v[0] + v[1] * v[1]).sqrt();
+        let (e11, e12) = (norm(t.e11), norm(t.e12));
+        self.s.ticks += 1;
+        self.s.duration = t.t;
+        self.s.e11_final = e11;
+        self.s.e12_final = e12;
+        self.s.passivity_min = self.s.passivity_min.min(t.passivity);
+        self.s.passivity_final = t.passivity;
+        if t.t >= self.s.tail_from {
+            self.s.e11_max_tail = self.s.e11_max_tail.max(e11);
+            self.s.e12_max_tail = self.s.e12_max_tail.max(e12);
+            if let Some(c) = self.centre {
+                let r = norm([t.xi[0] - c[0], t.xi[1] - c[1]]);
+                self.r_n += 1;
+                let d = r - self.r_mean;
+                self.r_mean += d / self.r_n as f64;
+                self.r_m2 += d * (r - self.r_mean);
+            }
+        }
+        self.law_ns.push(law_ns.min(u32::MAX as u64) as u32);
+    }
+
+    pub fn finish(mut self, stopped: Option<SimError>) -> Summary {
+        self.s.stopped_early = stopped.map(|e| e.to_string());
+        if self.s.stopped_early.is_some() {
+            self.s.e11_max_tail = f64::INFINITY;
+            self.s.e12_max_tail = f64::INFINITY;
+        }
+        if self.r_n > 0 {
+            self.s.xi_radius_mean_tail = self.r_mean;
+            self.s.xi_radius_std_tail = (self.r_m2 / self.r_n as f64).sqrt();
+        }
+        if !self.law_ns.is_empty() {
+            let n = self.law_ns.len();
+            self.s.law_ns_mean = self.law_ns.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
+            self.law_ns.sort_unstable();
+            self.s.law_ns_p50 = self.law_ns[n / 2] as u64;
+            self.s.law_ns_p99 = self.law_ns[((n as f64 * 0.99) as usize).min(n - 1)] as u64;
+            self.s.law_ns_max = self.law_ns[n - 1] as u64;
+        }
+        self.s
+    }
+}
+
+impl std::fmt::Display for Summary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let s = self;
+        writeln!(f, "scenario      {} ({}, assist {}, {} Hz)", s.scenario, s.law, if s.assist { "on" } else { "off" }, s.rate_hz)?;
+        match &s.stopped_early {
+            Some(why) => writeln!(f, "result        STOPPED after {} ticks: {why}", s.ticks)?,
+            None => writeln!(f, "result        completed {} ticks ({:.3} s)", s.ticks, s.duration)?,
+        }
+        writeln!(f, "tail window   t ≥ {:.2} s", s.tail_from)?;
+        writeln!(f, "‖e11‖         max over tail {:.3e} m, final {:.3e} m", s.e11_max_tail, s.e11_final)?;
+        writeln!(f, "‖e12‖         max over tail {:.3e} m, final {:.3e} m", s.e12_max_tail, s.e12_final)?;
+        writeln!(f, "passivity ∫   min {:.4e} J, final {:.4e} J", s.passivity_min, s.passivity_final)?;
+        if s.xi_radius_mean_tail.is_finite() {
+            write!(f, "ξ₁ to centre  mean {:.4} m, std {:.4} m over tail", s.xi_radius_mean_tail, s.xi_radius_std_tail)?;
+            match s.contour_radius {
+                Some(r) => writeln!(f, " (circle radius {r} m)")?,
+                None => writeln!(f)?,
+            }
+        }
+        writeln!(
+            f,
+            "law compute   mean {:.0} ns, p50 {} ns, p99 {} ns, max {} ns per tick ({:.2} % of the tick at p99)",
+            s.law_ns_mean,
+            s.law_ns_p50,
+            s.law_ns_p99,
+            s.law_ns_max,
+            s.law_ns_p99 as f64 * s.rate_hz * 1e-7
+        )
+    }
+}
