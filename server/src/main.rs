@@ -1,27 +1,278 @@
+//! `teleop-server`: headless simulation, plots and stability sweeps of the Chapter 4 laws.
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use teleop_server::sim::{self, Scenario};
+use teleop_server::sim::{self, scenario, Scenario};
+
+#[derive(Parser)]
+#[command(name = "teleop-server", version, about = "Networked teleoperation server — Chapter 4 MIF/UMIF coordination laws", long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum ImageFormat {
+    Png,
+    Svg,
+}
+
+impl From<ImageFormat> for teleop_server::plot::Format {
+    fn from(f: ImageFormat) -> Self {
+        match f {
+            ImageFormat::Png => teleop_server::plot::Format::Png,
+            ImageFormat::Svg => teleop_server::plot::Format::Svg,
+        }
+    }
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a master+slave session headless from a scenario, record it to MCAP, plot it and
+    /// print a summary.
+    Simulate {
+        /// A scenario file (.toml) or the name of a built-in one (see `scenarios`).
+        #[arg(default_value = scenario::DEFAULT_SCENARIO)]
+        scenario: String,
+        /// Override the servo rate (Hz).
+        #[arg(long)]
+        rate: Option<f64>,
+        /// Override the duration (s).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Recording path (default: the scenario's, else out/<name>.mcap).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Do not write a recording.
+        #[arg(long)]
+        no_record: bool,
+        /// Directory for the figures (default: out/<name>/).
+        #[arg(long)]
+        plots: Option<PathBuf>,
+        /// Do not draw figures.
+        #[arg(long)]
+        no_plots: bool,
+        #[arg(long, value_enum, default_value_t = ImageFormat::Png)]
+        format: ImageFormat,
+        /// Print the summary as JSON instead of text.
+        #[arg(long)]
+        json: bool,
+        /// No progress bar.
+        #[arg(long, short)]
+        quiet: bool,
+    },
+    /// Draw the thesis' figures (4.2–4.16) from a recording.
+    Plot {
+        /// The recording (.mcap) written by `simulate`.
+        recording: PathBuf,
+        /// A second recording to overlay on the desired-path figure (e.g. assist off vs on).
+        #[arg(long)]
+        compare: Option<PathBuf>,
+        /// Output directory (default: next to the recording, named after it).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long, value_enum, default_value_t = ImageFormat::Png)]
+        format: ImageFormat,
+    },
+    /// Run scenarios at several servo rates and print the stability table.
+    Sweep {
+        /// Scenario files or built-in names (default: every built-in).
+        scenarios: Vec<String>,
+        /// Servo rates (Hz), comma-separated.
+        #[arg(long, value_delimiter = ',', default_values_t = vec![1000.0, 2000.0, 5000.0, 10000.0, 20000.0])]
+        rates: Vec<f64>,
+        /// Override the duration (s).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Print JSON lines instead of a Markdown table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// List the built-in scenarios, or print one as TOML.
+    Scenarios {
+        /// Print this scenario's TOML.
+        #[arg(long)]
+        show: Option<String>,
+    },
+}
+
+fn load_scenario(arg: &str) -> Result<Scenario> {
+    let path = Path::new(arg);
+    let text = if path.extension().is_some_and(|e| e == "toml") || path.exists() {
+        std::fs::read_to_string(path).with_context(|| format!("cannot read scenario file {arg}"))?
+    } else if let Some(t) = scenario::builtin(arg) {
+        t.to_string()
+    } else {
+        let names: Vec<_> = scenario::BUILTIN.iter().map(|(n, _)| *n).collect();
+        bail!("no scenario file or built-in scenario named {arg:?}; built-ins: {}", names.join(", "));
+    };
+    Scenario::from_toml(&text).with_context(|| format!("scenario {arg}"))
+}
+
+fn apply_overrides(sc: &mut Scenario, rate: Option<f64>, duration: Option<f64>) -> Result<()> {
+    if let Some(r) = rate {
+        sc.run.rate_hz = r;
+    }
+    if let Some(d) = duration {
+        sc.run.duration = d;
+        sc.run.tail = sc.run.tail.min(d);
+    }
+    sc.validate().context("after the command-line overrides")?;
+    Ok(())
+}
+
+fn progress_bar(total: u64, quiet: bool, label: &str) -> indicatif::ProgressBar {
+    if quiet {
+        return indicatif::ProgressBar::hidden();
+    }
+    let pb = indicatif::ProgressBar::new(total);
+    pb.set_style(
+        indicatif::ProgressStyle::with_template("{msg} [{bar:40.cyan/blue}] {pos}/{len} ticks ({eta})")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    pb.set_message(label.to_string());
+    pb
+}
+
+#[allow(clippy::too_many_arguments)]
+fn simulate(
+    arg: &str,
+    rate: Option<f64>,
+    duration: Option<f64>,
+    out: Option<PathBuf>,
+    no_record: bool,
+    plots: Option<PathBuf>,
+    no_plots: bool,
+    format: ImageFormat,
+    json: bool,
+    quiet: bool,
+) -> Result<bool> {
+    let mut sc = load_scenario(arg)?;
+    apply_overrides(&mut sc, rate, duration)?;
+    let record = sc.record.enabled && !no_record;
+    let path = out.unwrap_or_else(|| sc.record_path());
+    let total = (sc.run.duration * sc.run.rate_hz).round() as u64;
+    let pb = progress_bar(total, quiet || json, &sc.name);
+
+    let recorder = if record {
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        }
+        Some(teleop_server::record::RecorderThread::spawn(&path, &sc).with_context(|| format!("cannot record to {}", path.display()))?)
+    } else {
+        None
+    };
+    let summary = sim::run(
+        &sc,
+        |t| {
+            if let Some(r) = &recorder {
+                r.send(*t);
+            }
+        },
+        |k| pb.set_position(k),
+    );
+    pb.finish_and_clear();
+    if let Some(r) = recorder {
+        let n = r.finish(&summary).context("finishing the recording")?;
+        if !json {
+            println!("recording     {} ({n} ticks on {})", path.display(), teleop_server::record::TICK_TOPIC);
+        }
+        if !no_plots {
+            let dir = plots.unwrap_or_else(|| path.with_extension(""));
+            let rec = teleop_server::record::read(&path)?;
+            let files = teleop_server::plot::figures(&rec, None, &dir, format.into())?;
+            if !json {
+                println!("figures       {} files in {}", files.len(), dir.display());
+            }
+        }
+    }
+    if json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print!("{summary}");
+    }
+    Ok(summary.completed())
+}
+
+fn sweep(args: &[String], rates: &[f64], duration: Option<f64>, json: bool) -> Result<()> {
+    let names: Vec<String> = if args.is_empty() {
+        scenario::BUILTIN.iter().map(|(n, _)| n.to_string()).collect()
+    } else {
+        args.to_vec()
+    };
+    if !json {
+        println!("| scenario | rate (Hz) | result | max ‖e11‖ tail (m) | max ‖e12‖ tail (m) | min ∫passivity (J) | ξ₁ radius mean ± std (m) |");
+        println!("|---|---:|---|---:|---:|---:|---:|");
+    }
+    for name in &names {
+        for &rate in rates {
+            let mut sc = load_scenario(name)?;
+            apply_overrides(&mut sc, Some(rate), duration)?;
+            let s = sim::run(&sc, |_| {}, |_| {});
+            if json {
+                println!("{}", serde_json::to_string(&s)?);
+            } else {
+                let result = match &s.stopped_early {
+                    None => "stable".to_string(),
+                    Some(why) => format!("**unstable**: {why}"),
+                };
+                println!(
+                    "| {} | {} | {} | {:.2e} | {:.2e} | {:.3e} | {:.4} ± {:.4} |",
+                    s.scenario, rate, result, s.e11_max_tail, s.e12_max_tail, s.passivity_min, s.xi_radius_mean_tail, s.xi_radius_std_tail
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+fn run() -> Result<ExitCode> {
+    match Cli::parse().command {
+        Command::Simulate { scenario, rate, duration, out, no_record, plots, no_plots, format, json, quiet } => {
+            let ok = simulate(&scenario, rate, duration, out, no_record, plots, no_plots, format, json, quiet)?;
+            Ok(if ok { ExitCode::SUCCESS } else { ExitCode::from(3) })
+        }
+        Command::Plot { recording, compare, out, format } => {
+            let rec = teleop_server::record::read(&recording).with_context(|| format!("cannot read {}", recording.display()))?;
+            let cmp = match &compare {
+                Some(p) => Some(teleop_server::record::read(p).with_context(|| format!("cannot read {}", p.display()))?),
+                None => None,
+            };
+            let dir = out.unwrap_or_else(|| recording.with_extension(""));
+            let files = teleop_server::plot::figures(&rec, cmp.as_ref(), &dir, format.into())?;
+            for f in files {
+                println!("{}", f.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Sweep { scenarios, rates, duration, json } => {
+            sweep(&scenarios, &rates, duration, json)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Scenarios { show } => {
+            match show {
+                Some(name) => print!("{}", load_scenario(&name)?.to_toml()),
+                None => {
+                    for (name, text) in scenario::BUILTIN {
+                        let sc = Scenario::from_toml(text)?;
+                        println!("{name:16} {}", sc.description);
+                    }
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
 
 fn main() -> ExitCode {
-    let args: Vec<String> = std::env::args().collect();
-    let text = match args.get(1) {
-        Some(p) if std::path::Path::new(p).exists() => std::fs::read_to_string(p).unwrap(),
-        Some(name) => sim::scenario::builtin(name).unwrap().to_string(),
-        None => sim::scenario::builtin(sim::scenario::DEFAULT_SCENARIO).unwrap().to_string(),
-    };
-    let mut sc = Scenario::from_toml(&text).unwrap();
-    if let Some(r) = args.get(2) {
-        sc.run.rate_hz = r.parse().unwrap();
+    match run() {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
     }
-    if let Some(d) = args.get(3) {
-        sc.run.duration = d.parse().unwrap();
-    }
-    let every = std::env::var("DBG_EVERY").ok().and_then(|v| v.parse::<u64>().ok());
-    let s = sim::run(&sc, |t| {
-        if let Some(e) = every { if t.k % e == 0 {
-            println!("{:.3} xm=({:.4},{:.4}) xs=({:.4},{:.4}) xi=({:.4},{:.4}) xi2=({:.4},{:.4}) fh=({:.3},{:.3}) fe=({:.3},{:.3}) fhat=({:.3},{:.3},{:.3},{:.3}) T1=({:.2},{:.2}) T2=({:.2},{:.2}) qdm=({:.3},{:.3}) qds=({:.3},{:.3})",
-              t.t, t.x_m[0], t.x_m[1], t.x_s[0], t.x_s[1], t.xi[0], t.xi[1], t.xi_full[2], t.xi_full[3], t.f_h[0], t.f_h[1], t.f_e[0], t.f_e[1], t.f_hat[0], t.f_hat[1], t.f_hat[2], t.f_hat[3], t.t1[0], t.t1[1], t.t2[0], t.t2[1], t.qd_m[0], t.qd_m[1], t.qd_s[0], t.qd_s[1]);
-        }}
-    }, |_| {});
-    println!("{s}");
-    ExitCode::SUCCESS
 }
