@@ -25,6 +25,32 @@ pub enum Integrator {
     SemiImplicitEuler,
 }
 
+/// How the simulated plant realises Coulomb friction.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CoulombModel {
+    /// Set-valued stick–slip friction as a velocity-level impulse (physical; the default).
+    #[default]
+    StickSlip,
+    /// The printed F_c sgn(q̇) with sgn(0) = 0, evaluated at every integrator stage: what a
+    /// naive simulation of (4.71) does. The joint never sticks (any torque moves it from rest)
+    /// and the velocity chatters by ~F_c h / M around zero.
+    Sgn,
+}
+
+/// Integration settings of a plant.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StepConfig {
+    pub integrator: Integrator,
+    pub coulomb: CoulombModel,
+}
+
+impl From<Integrator> for StepConfig {
+    fn from(integrator: Integrator) -> Self {
+        Self { integrator, coulomb: CoulombModel::StickSlip }
+    }
+}
+
 /// Joint torque held over the step (the controller's zero-order hold).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepInput<const N: usize> {
@@ -49,7 +75,7 @@ pub fn smooth_acceleration<A: Arm<N>, const N: usize>(
 /// within the step. Returns `None` if M(q) stops being positive definite (a diverged state).
 pub fn step<A, E, const N: usize>(
     arm: &A,
-    integrator: Integrator,
+    cfg: impl Into<StepConfig>,
     s: &ArmState<N>,
     t: f64,
     h: f64,
@@ -60,8 +86,19 @@ where
     A: Arm<N>,
     E: Fn(f64, &ArmState<N>) -> SVector<f64, N>,
 {
-    let acc = |t: f64, st: &ArmState<N>| smooth_acceleration(arm, st, &(input.tau + ext(t, st)));
-    let next = match integrator {
+    let cfg: StepConfig = cfg.into();
+    let sgn_friction = cfg.coulomb == CoulombModel::Sgn;
+    let acc = |t: f64, st: &ArmState<N>| {
+        let mut tau = input.tau + ext(t, st);
+        if sgn_friction {
+            tau -= arm.friction().coulomb_torque(&st.qd);
+        }
+        smooth_acceleration(arm, st, &tau)
+    };
+    let coulomb = |free: &ArmState<N>| {
+        if sgn_friction { Some(SVector::zeros()) } else { coulomb_velocity_change(arm, free, h) }
+    };
+    let next = match cfg.integrator {
         Integrator::Rk4 => {
             let k1v = acc(t, s)?;
             let k1q = s.qd;
@@ -78,7 +115,7 @@ where
                 q: s.q + (k1q + k2q * 2.0 + k3q * 2.0 + k4q) * (h / 6.0),
                 qd: s.qd + (k1v + k2v * 2.0 + k3v * 2.0 + k4v) * (h / 6.0),
             };
-            let dv = coulomb_velocity_change(arm, &smooth, h)?;
+            let dv = coulomb(&smooth)?;
             // The friction impulse acts as a force constant over the step, whose displacement
             // is ½ h Δv. A joint that was at rest and stays stuck did not move at all: keep its
             // position exactly, so that sticking never creeps (the smooth stages let velocity-
@@ -95,7 +132,7 @@ where
         Integrator::SemiImplicitEuler => {
             let a = acc(t, s)?;
             let free = ArmState { q: s.q, qd: s.qd + a * h };
-            let dv = coulomb_velocity_change(arm, &free, h)?;
+            let dv = coulomb(&free)?;
             let qd = free.qd + dv;
             ArmState { q: s.q + qd * h, qd }
         }

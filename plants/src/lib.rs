@@ -26,7 +26,7 @@ pub mod planar;
 pub mod wam2;
 
 pub use arm::{Arm, ArmState, Friction, TaskModel};
-pub use integrate::{Integrator, StepInput};
+pub use integrate::{CoulombModel, Integrator, StepConfig, StepInput};
 pub use kinematics::PlanarChain;
 pub use planar::{LinkParams, PlanarArm};
 pub use wam2::{CoriolisForm, Wam2};

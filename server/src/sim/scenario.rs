@@ -6,7 +6,7 @@ use crate::laws::VelocityField;
 use serde::{Deserialize, Serialize};
 use teleop_plants::environment::Environment;
 use teleop_plants::operator::Operator;
-use teleop_plants::{CoriolisForm, Integrator};
+use teleop_plants::{CoriolisForm, CoulombModel, Integrator};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -44,6 +44,10 @@ pub struct RunConfig {
     pub tail: f64,
     #[serde(default)]
     pub integrator: Integrator,
+    /// How the plants realise Coulomb friction (`stick_slip`, physical; or `sgn`, the printed
+    /// F_s sgn(q̇) as a naive simulation evaluates it).
+    #[serde(default)]
+    pub coulomb: CoulombModel,
     /// Plant integration steps per servo tick (the physics may run finer than the law).
     #[serde(default = "RunConfig::default_substeps")]
     pub plant_substeps: u32,

@@ -14,7 +14,7 @@ use nalgebra::{SVector, Vector2};
 use teleop_plants::environment::Environment;
 use teleop_plants::integrate::{step, StepInput};
 use teleop_plants::operator::Hand;
-use teleop_plants::{ArmState, Integrator, TaskModel, Wam2};
+use teleop_plants::{ArmState, StepConfig, TaskModel, Wam2};
 
 /// The law of a session, monomorphised for the planar two-link case (n = 2, 2n = 4).
 #[derive(Clone, Copy, Debug)]
@@ -104,7 +104,7 @@ pub const RUNAWAY_JOINT_SPEED: f64 = 200.0;
 
 pub struct Session {
     pub h: f64,
-    integrator: Integrator,
+    step_cfg: StepConfig,
     substeps: u32,
     pub master: Wam2,
     pub slave: Wam2,
@@ -128,7 +128,7 @@ impl Session {
         TaskModel::of(&slave, &ss).ok_or(SimError::Singular("slave", 0.0))?;
         Ok(Self {
             h: 1.0 / sc.run.rate_hz,
-            integrator: sc.run.integrator,
+            step_cfg: StepConfig { integrator: sc.run.integrator, coulomb: sc.run.coulomb },
             substeps: sc.run.plant_substeps,
             master,
             slave,
@@ -223,7 +223,7 @@ impl Session {
                 let x = master.chain.end_effector(&st.q);
                 j.transpose() * hand.force(tt, &x, &(j * st.qd))
             };
-            self.ms = step(master, self.integrator, &self.ms, ti, dt, &StepInput { tau: tau_m }, ext_m)
+            self.ms = step(master, self.step_cfg, &self.ms, ti, dt, &StepInput { tau: tau_m }, ext_m)
                 .ok_or(SimError::Diverged(ti))?;
             let ext_s = |tt: f64, st: &ArmState<2>| -> SVector<f64, 2> {
                 match TaskModel::of(slave, st) {
@@ -231,7 +231,7 @@ impl Session {
                     None => SVector::zeros(),
                 }
             };
-            self.ss = step(slave, self.integrator, &self.ss, ti, dt, &StepInput { tau: tau_s }, ext_s)
+            self.ss = step(slave, self.step_cfg, &self.ss, ti, dt, &StepInput { tau: tau_s }, ext_s)
                 .ok_or(SimError::Diverged(ti))?;
         }
         if self.ms.qd.amax() > RUNAWAY_JOINT_SPEED || self.ss.qd.amax() > RUNAWAY_JOINT_SPEED {
