@@ -1,9 +1,22 @@
 //! MCAP recording of sessions: every tick on one topic, in a `ros2msg` schema with CDR
-//! payloads, so that Foxglove and the Python `mcap` + `mcap-ros2-support` readers decode it.
+//! payloads, so that Foxglove and the Python `mcap` + `mcap-ros2-support` readers decode it
+//! without this project's code — the recording is the evidence, so it must be checkable by an
+//! independent reader.
 //!
-//! (The writer and reader are being built; the types below are the agreed interface.)
+//! The scenario (TOML) and the end-of-run summary (JSON) ride along as MCAP metadata records,
+//! so a recording alone says what produced it and what the run concluded.
 
-use crate::sim::{Scenario, Tick};
+pub mod cdr;
+pub mod msg;
+
+use crate::sim::{Scenario, Summary, Tick};
+use anyhow::{anyhow, bail, Context};
+use std::collections::{BTreeMap, HashSet};
+use std::fs::File;
+use std::io::{BufWriter, Seek, Write};
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{sync_channel, SyncSender};
+use std::thread::JoinHandle;
 
 /// A recording read back: the scenario it was made from (stored as MCAP metadata), the
 /// summary JSON (metadata), and every tick.
@@ -17,25 +30,531 @@ pub struct Recording {
 /// The topic every tick is published on.
 pub const TICK_TOPIC: &str = "/teleop/tick";
 
-/// Writes recordings on its own thread (interface; implementation pending).
+/// Metadata record holding the scenario, under key [`SCENARIO_KEY`].
+pub const SCENARIO_METADATA: &str = "scenario";
+pub const SCENARIO_KEY: &str = "toml";
+/// Metadata record holding the summary, under key [`SUMMARY_KEY`].
+pub const SUMMARY_METADATA: &str = "summary";
+pub const SUMMARY_KEY: &str = "json";
+
+/// Ticks queued between the session and the writer thread: enough to ride out a slow chunk
+/// compression or a disk hiccup without stalling the loop, small enough (≈ 1.5 MB) not to
+/// matter.
+pub const QUEUE_TICKS: usize = 4096;
+
+/// Where a recording goes: a file, or (in tests) a stream that fails on purpose.
+pub trait Sink: Write + Seek + Send {}
+impl<T: Write + Seek + Send> Sink for T {}
+
+/// Writes one recording synchronously. [`RecorderThread`] runs one on its own thread; tests
+/// and tools that already own a thread use it directly.
+pub struct Recorder {
+    writer: mcap::Writer<BufWriter<Box<dyn Sink>>>,
+    channel: u16,
+    /// Reused for every payload: a recording is millions of same-sized messages.
+    buf: Vec<u8>,
+    written: u64,
+    path: PathBuf,
+}
+
+impl Recorder {
+    /// Creates (truncates) `path` and writes the schema, the channel and the scenario, so that
+    /// even a recording cut short by a crash says what it was a recording of.
+    pub fn create(path: &Path, scenario: &Scenario) -> anyhow::Result<Self> {
+        let file =
+            File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+        Self::to_sink(Box::new(file), path, scenario)
+    }
+
+    /// [`create`](Self::create) on any seekable stream; `path` only names it in errors.
+    pub fn to_sink(sink: Box<dyn Sink>, path: &Path, scenario: &Scenario) -> anyhow::Result<Self> {
+        let mut writer = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Lz4))
+            .profile("ros2")
+            .create(BufWriter::new(sink))
+            .with_context(|| format!("cannot start an MCAP file at {}", path.display()))?;
+        let schema = writer.add_schema(
+            msg::SCHEMA_NAME,
+            msg::SCHEMA_ENCODING,
+            msg::SCHEMA_TEXT.as_bytes(),
+        )?;
+        let channel =
+            writer.add_channel(schema, TICK_TOPIC, msg::MESSAGE_ENCODING, &BTreeMap::new())?;
+        writer.write_metadata(&mcap::records::Metadata {
+            name: SCENARIO_METADATA.into(),
+            metadata: BTreeMap::from([(SCENARIO_KEY.into(), scenario.to_toml())]),
+        })?;
+        Ok(Self {
+            writer,
+            channel,
+            buf: Vec::with_capacity(512),
+            written: 0,
+            path: path.to_path_buf(),
+        })
+    }
+
+    pub fn write(&mut self, tick: &Tick) -> anyhow::Result<()> {
+        msg::encode(tick, &mut self.buf);
+        let ns = msg::time_ns(tick.t);
+        let header = mcap::records::MessageHeader {
+            channel_id: self.channel,
+            sequence: tick.k.min(u32::MAX as u64) as u32,
+            log_time: ns,
+            publish_time: ns,
+        };
+        self.writer
+            .write_to_known_channel(&header, &self.buf)
+            .with_context(|| format!("writing tick {} to {}", tick.k, self.path.display()))?;
+        self.written += 1;
+        Ok(())
+    }
+
+    /// Ticks written so far.
+    pub fn written(&self) -> u64 {
+        self.written
+    }
+
+    /// Writes the summary, closes the MCAP (summary section, footer) and flushes the file, so
+    /// that an error on the last bytes is reported rather than lost in a drop.
+    pub fn finish(self, summary: &Summary) -> anyhow::Result<u64> {
+        let Recorder {
+            mut writer,
+            written,
+            path,
+            ..
+        } = self;
+        let json = serde_json::to_string(summary).context("serializing the summary")?;
+        let fail = || format!("finishing {}", path.display());
+        writer
+            .write_metadata(&mcap::records::Metadata {
+                name: SUMMARY_METADATA.into(),
+                metadata: BTreeMap::from([(SUMMARY_KEY.into(), json)]),
+            })
+            .with_context(fail)?;
+        writer.finish().with_context(fail)?;
+        writer
+            .into_inner()
+            .into_inner()
+            .map_err(|e| e.into_error())
+            .with_context(fail)?;
+        Ok(written)
+    }
+}
+
+/// Writes recordings on its own thread, so that compression and disk latency stay out of the
+/// servo loop.
 pub struct RecorderThread {
-    _private: (),
+    /// `None` only once `finish` or `drop` has closed the queue.
+    tx: Option<SyncSender<Tick>>,
+    /// Hands the recorder back (to finish it) or the first error that stopped it.
+    handle: Option<JoinHandle<anyhow::Result<Recorder>>>,
 }
 
 impl RecorderThread {
-    pub fn spawn(_path: &std::path::Path, _scenario: &Scenario) -> anyhow::Result<Self> {
-        anyhow::bail!("recording is not implemented yet")
+    /// Creates the file here, not on the thread, so that a bad path fails the call at once.
+    pub fn spawn(path: &Path, scenario: &Scenario) -> anyhow::Result<Self> {
+        Self::start(Recorder::create(path, scenario)?)
+    }
+
+    /// Moves a recorder onto a new thread.
+    pub fn start(mut recorder: Recorder) -> anyhow::Result<Self> {
+        let (tx, rx) = sync_channel::<Tick>(QUEUE_TICKS);
+        let handle = std::thread::Builder::new()
+            .name("teleop-recorder".into())
+            .spawn(move || {
+                // On an error the thread returns, dropping `rx`: later sends fail at once
+                // instead of blocking on a queue nobody drains.
+                for tick in rx {
+                    recorder.write(&tick)?;
+                }
+                Ok(recorder)
+            })
+            .context("cannot start the recorder thread")?;
+        Ok(Self {
+            tx: Some(tx),
+            handle: Some(handle),
+        })
     }
 
     /// Queues a tick; blocks when the queue is full (a headless run never drops ticks).
-    pub fn send(&self, _tick: Tick) {}
+    /// Never fails: if the writer has stopped on an error, the tick is discarded and the error
+    /// comes out of [`finish`](Self::finish), where the caller can act on it.
+    pub fn send(&self, tick: Tick) {
+        if let Some(tx) = &self.tx {
+            let _ = tx.send(tick);
+        }
+    }
 
     /// Flushes, writes the summary metadata and returns the number of ticks written.
-    pub fn finish(self, _summary: &crate::sim::Summary) -> anyhow::Result<u64> {
-        anyhow::bail!("recording is not implemented yet")
+    pub fn finish(mut self, summary: &Summary) -> anyhow::Result<u64> {
+        drop(self.tx.take());
+        let handle = self
+            .handle
+            .take()
+            .expect("the recorder thread is joined only once");
+        let recorder = handle
+            .join()
+            .map_err(|_| anyhow!("the recorder thread panicked"))??;
+        recorder.finish(summary)
     }
 }
 
-pub fn read(_path: &std::path::Path) -> anyhow::Result<Recording> {
-    anyhow::bail!("reading recordings is not implemented yet")
+impl Drop for RecorderThread {
+    /// Without `finish` (an early return or a panic in the caller), still let the thread write
+    /// what it has queued; the MCAP writer then closes the file without a summary.
+    fn drop(&mut self) {
+        drop(self.tx.take());
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+/// Reads a recording whole. Anything that is not a well-formed tick recording is an error
+/// that says where, never a panic: recordings come from disk and may be truncated or foreign.
+pub fn read(path: &Path) -> anyhow::Result<Recording> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    read_bytes(&bytes)
+        .with_context(|| format!("{} is not a readable teleop recording", path.display()))
+}
+
+/// [`read`] on a recording already in memory.
+pub fn read_bytes(bytes: &[u8]) -> anyhow::Result<Recording> {
+    let mut rec = Recording::default();
+    // Metadata records sit between chunks; one cheap pass over the top-level records finds
+    // them (and fails early on a file that is not MCAP or is cut short).
+    for record in mcap::read::LinearReader::new(bytes).context("not an MCAP file")? {
+        let record = match record {
+            Err(mcap::McapError::BadMagic) => {
+                bail!("not an MCAP file (no MCAP magic bytes at both ends)")
+            }
+            other => other.context("damaged or truncated MCAP file")?,
+        };
+        if let mcap::records::Record::Metadata(m) = record {
+            match m.name.as_str() {
+                SCENARIO_METADATA => {
+                    let text = m.metadata.get(SCENARIO_KEY).with_context(|| {
+                        format!("metadata `{SCENARIO_METADATA}` has no `{SCENARIO_KEY}` key")
+                    })?;
+                    rec.scenario = Some(Scenario::from_toml(text).with_context(|| {
+                        format!("the scenario in metadata `{SCENARIO_METADATA}`")
+                    })?);
+                }
+                SUMMARY_METADATA => {
+                    let json = m.metadata.get(SUMMARY_KEY).with_context(|| {
+                        format!("metadata `{SUMMARY_METADATA}` has no `{SUMMARY_KEY}` key")
+                    })?;
+                    rec.summary_json = Some(json.clone());
+                }
+                _ => {}
+            }
+        }
+    }
+
+    let rate_hz = rec.scenario.as_ref().map(|s| s.run.rate_hz);
+    let mut checked = HashSet::new();
+    // Chunk CRCs are checked: a flipped bit inside a chunk would otherwise decode into wrong
+    // numbers that nothing downstream could tell from real ones.
+    let options = mcap::read::Options::ValidateChunkCrcs.into();
+    for (i, message) in mcap::MessageStream::new_with_options(bytes, options)
+        .context("not an MCAP file")?
+        .enumerate()
+    {
+        let m = message.with_context(|| format!("reading message {i}"))?;
+        if m.channel.topic != TICK_TOPIC {
+            continue;
+        }
+        let where_ = || {
+            format!(
+                "channel {} ({TICK_TOPIC}), message {i} of the file (tick #{} on the topic, sequence {})",
+                m.channel.id,
+                rec.ticks.len(),
+                m.sequence
+            )
+        };
+        if checked.insert(m.channel.id) {
+            check_channel(&m.channel).with_context(where_)?;
+        }
+        let (ns, mut tick) = msg::decode(&m.data)
+            .map_err(|e| anyhow!("{}: cannot decode the tick: {e}", where_()))?;
+        tick.t = exact_time(tick.k, ns, rate_hz);
+        rec.ticks.push(tick);
+    }
+    Ok(rec)
+}
+
+fn check_channel(ch: &mcap::Channel) -> anyhow::Result<()> {
+    if ch.message_encoding != msg::MESSAGE_ENCODING {
+        bail!(
+            "message encoding is `{}`, expected `{}`",
+            ch.message_encoding,
+            msg::MESSAGE_ENCODING
+        );
+    }
+    let Some(schema) = &ch.schema else {
+        bail!("the channel has no schema, expected `{}`", msg::SCHEMA_NAME)
+    };
+    if schema.name != msg::SCHEMA_NAME || schema.encoding != msg::SCHEMA_ENCODING {
+        bail!(
+            "schema is `{}` ({}), expected `{}` ({})",
+            schema.name,
+            schema.encoding,
+            msg::SCHEMA_NAME,
+            msg::SCHEMA_ENCODING
+        );
+    }
+    Ok(())
+}
+
+/// The tick's time as the session computed it. The stamp holds t only to the nanosecond, but
+/// consumers compare recordings with live runs bit for bit; a session's clock is t_k = k·h
+/// with h = 1 / rate (`Session::time`), so when that value rounds to the stored stamp it is taken
+/// as the recorded t (and is exactly it for every tick a session writes). Ticks not on that
+/// clock, or a recording without its scenario, get the stamp.
+fn exact_time(k: u64, stamp_ns: u64, rate_hz: Option<f64>) -> f64 {
+    if let Some(rate) = rate_hz {
+        let t = k as f64 * (1.0 / rate);
+        if msg::time_ns(t) == stamp_ns {
+            return t;
+        }
+    }
+    stamp_ns as f64 / 1e9
+}
+
+#[cfg(test)]
+mod tests {
+    use super::msg::{assert_bits_eq, synthetic_tick};
+    use super::*;
+    use crate::sim::scenario::{builtin, DEFAULT_SCENARIO};
+    use crate::sim::SummaryBuilder;
+
+    /// A fresh file under the workspace's target dir, unique per test and process (the debug
+    /// and release test binaries may run at the same time).
+    fn scratch_file(name: &str) -> PathBuf {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/test-scratch/record-unit");
+        std::fs::create_dir_all(&dir).unwrap();
+        dir.join(format!("{name}-{}.mcap", std::process::id()))
+    }
+
+    fn scenario() -> Scenario {
+        Scenario::from_toml(builtin(DEFAULT_SCENARIO).unwrap()).unwrap()
+    }
+
+    fn summary_of(sc: &Scenario, ticks: &[Tick]) -> Summary {
+        let mut b = SummaryBuilder::new(sc);
+        for t in ticks {
+            b.add(t, 100);
+        }
+        b.finish(None)
+    }
+
+    #[test]
+    fn a_thousand_ticks_read_back_bit_for_bit_with_scenario_and_summary() {
+        let sc = scenario();
+        let h = 1.0 / sc.run.rate_hz;
+        let ticks: Vec<Tick> = (0..1000).map(|k| synthetic_tick(k, h)).collect();
+        let path = scratch_file("thousand");
+        let mut rec = Recorder::create(&path, &sc).unwrap();
+        for t in &ticks {
+            rec.write(t).unwrap();
+        }
+        assert_eq!(rec.finish(&summary_of(&sc, &ticks)).unwrap(), 1000);
+
+        let back = read(&path).unwrap();
+        assert_eq!(back.ticks.len(), 1000);
+        for (a, b) in ticks.iter().zip(&back.ticks) {
+            assert_bits_eq(a, b);
+        }
+        assert_eq!(back.scenario.as_ref(), Some(&sc));
+        let summary: serde_json::Value =
+            serde_json::from_str(back.summary_json.as_deref().unwrap()).unwrap();
+        assert_eq!(summary["ticks"], 1000);
+        std::fs::remove_file(&path).unwrap();
+    }
+
+    #[test]
+    fn the_thread_writes_every_tick_through_a_full_queue() {
+        let sc = scenario();
+        let h = 1.0 / sc.run.rate_hz;
+        let n = 3 * QUEUE_TICKS as u64;
+        let ticks: Vec<Tick> = (0..n).map(|k| synthetic_tick(k, h)).collect();
+        let path = scratch_file("thread");
+        let rt = RecorderThread::spawn(&path, &sc).unwrap();
+        for t in &ticks {
+            rt.send(*t);
+        }
+        assert_eq!(rt.finish(&summary_of(&sc, &ticks)).unwrap(), n);
+        let back = read(&path).unwrap();
+        assert_eq!(back.ticks.len() as u64, n);
+        assert_bits_eq(&ticks[n as usize - 1], &back.ticks[n as usize - 1]);
+        std::fs::remove_file(&path).unwrap();
+    }
+
+    /// A disk that fills up after `room` bytes.
+    struct FillsUp {
+        data: std::io::Cursor<Vec<u8>>,
+        room: u64,
+    }
+
+    impl Write for FillsUp {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            if self.data.position() + buf.len() as u64 > self.room {
+                return Err(std::io::Error::new(
+                    std::io::ErrorKind::StorageFull,
+                    "disk full",
+                ));
+            }
+            self.data.write(buf)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl Seek for FillsUp {
+        fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+            self.data.seek(pos)
+        }
+    }
+
+    #[test]
+    fn a_write_error_on_the_thread_comes_out_of_finish_not_send() {
+        let sc = scenario();
+        let sink = FillsUp {
+            data: Default::default(),
+            room: 200_000,
+        };
+        let rec = Recorder::to_sink(Box::new(sink), Path::new("the full disk"), &sc).unwrap();
+        let rt = RecorderThread::start(rec).unwrap();
+        // Several 1 MiB chunks' worth: the first chunk written overflows the room.
+        for k in 0..20_000 {
+            rt.send(synthetic_tick(k, 1e-3));
+        }
+        let err = format!("{:#}", rt.finish(&summary_of(&sc, &[])).unwrap_err());
+        assert!(
+            err.contains("the full disk") && err.contains("disk full"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn ticks_off_the_session_clock_keep_their_stamp() {
+        let (k, rate) = (3, 10.0);
+        assert_eq!(
+            exact_time(k, 300_000_000, Some(rate)).to_bits(),
+            (3.0 * (1.0 / 10.0f64)).to_bits()
+        );
+        assert_eq!(exact_time(k, 300_000_001, Some(rate)), 0.300_000_001);
+        assert_eq!(exact_time(k, 300_000_000, None), 0.3);
+    }
+
+    #[test]
+    fn a_file_that_is_not_mcap_is_an_error() {
+        let path = scratch_file("not-mcap");
+        std::fs::write(
+            &path,
+            b"this is not an MCAP file, just some bytes\n".repeat(10),
+        )
+        .unwrap();
+        let err = read(&path).unwrap_err();
+        assert!(format!("{err:#}").contains("not an MCAP file"), "{err:#}");
+        assert!(format!("{err:#}").contains("not-mcap"), "{err:#}");
+        std::fs::remove_file(&path).unwrap();
+        assert!(read_bytes(&[]).is_err());
+    }
+
+    /// A file with a tick channel whose schema or payload is not ours.
+    fn foreign(schema_name: &str, payload: &[u8]) -> Vec<u8> {
+        let mut out = std::io::Cursor::new(Vec::new());
+        {
+            let mut w = mcap::Writer::new(&mut out).unwrap();
+            let s = w
+                .add_schema(
+                    schema_name,
+                    msg::SCHEMA_ENCODING,
+                    msg::SCHEMA_TEXT.as_bytes(),
+                )
+                .unwrap();
+            let c = w
+                .add_channel(s, TICK_TOPIC, msg::MESSAGE_ENCODING, &BTreeMap::new())
+                .unwrap();
+            let header = mcap::records::MessageHeader {
+                channel_id: c,
+                sequence: 0,
+                log_time: 0,
+                publish_time: 0,
+            };
+            w.write_to_known_channel(&header, payload).unwrap();
+            w.finish().unwrap();
+        }
+        out.into_inner()
+    }
+
+    #[test]
+    fn a_wrong_schema_or_a_bad_payload_names_the_channel_and_message() {
+        let mut good = Vec::new();
+        msg::encode(&synthetic_tick(0, 1e-3), &mut good);
+        assert_eq!(
+            read_bytes(&foreign(msg::SCHEMA_NAME, &good))
+                .unwrap()
+                .ticks
+                .len(),
+            1
+        );
+
+        let err = format!(
+            "{:#}",
+            read_bytes(&foreign("geometry_msgs/msg/Point", &good)).unwrap_err()
+        );
+        assert!(
+            err.contains("channel 1") && err.contains("message 0"),
+            "{err}"
+        );
+        assert!(err.contains("geometry_msgs/msg/Point"), "{err}");
+
+        let err = format!(
+            "{:#}",
+            read_bytes(&foreign(msg::SCHEMA_NAME, &good[..100])).unwrap_err()
+        );
+        assert!(
+            err.contains("channel 1") && err.contains("message 0") && err.contains("cannot decode"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn a_truncated_or_corrupted_recording_is_an_error() {
+        let sc = scenario();
+        let ticks: Vec<Tick> = (0..500)
+            .map(|k| synthetic_tick(k, 1.0 / sc.run.rate_hz))
+            .collect();
+        let path = scratch_file("truncated");
+        let mut rec = Recorder::create(&path, &sc).unwrap();
+        for t in &ticks {
+            rec.write(t).unwrap();
+        }
+        rec.finish(&summary_of(&sc, &ticks)).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        for cut in [
+            0,
+            7,
+            8,
+            100,
+            bytes.len() / 2,
+            bytes.len() - 9,
+            bytes.len() - 1,
+        ] {
+            assert!(
+                read_bytes(&bytes[..cut]).is_err(),
+                "a recording cut to {cut} of {} bytes read",
+                bytes.len()
+            );
+        }
+        // One flipped bit in the middle of the (only) chunk.
+        let mut flipped = bytes.clone();
+        flipped[bytes.len() / 2] ^= 0x10;
+        let err = format!("{:#}", read_bytes(&flipped).unwrap_err());
+        assert!(err.contains("CRC"), "{err}");
+    }
 }

@@ -1,0 +1,121 @@
+#!/usr/bin/env python3
+"""Checks a teleop MCAP recording with readers that share no code with the server.
+
+    python check_recording.py FILE.mcap EXPECTED_TICKS
+
+Decodes every message on /teleop/tick with `mcap` + `mcap-ros2-support` (the same stack
+Foxglove-compatible tooling uses), so a recording that passes is readable outside this project.
+Prints a one-line JSON report; exits non-zero with the reason on the first failure.
+"""
+
+import json
+import math
+import sys
+
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+TOPIC = "/teleop/tick"
+SCHEMA_NAME = "teleop_msgs/msg/CoordinationTick"
+
+# Every float field of the message, scalar or fixed array.
+FLOAT_FIELDS = [
+    "q_m", "qd_m", "q_s", "qd_s", "x_m", "xd_m", "x_s", "xd_s", "f_h", "f_e",
+    "t1", "t2", "tau_m", "tau_s", "e11", "e12", "xi", "xi_full", "f_hat", "passivity",
+]
+
+
+class CheckFailed(Exception):
+    pass
+
+
+def fail(why):
+    raise CheckFailed(why)
+
+
+def floats(value):
+    if isinstance(value, float):
+        return [value]
+    return list(value)
+
+
+def check(path, expected):
+    count = 0
+    first = last = None
+    prev_stamp = None
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, channel, message, tick in reader.iter_decoded_messages(topics=[TOPIC]):
+            if schema is None or schema.name != SCHEMA_NAME:
+                fail(f"message {count}: schema is {schema and schema.name!r}, expected {SCHEMA_NAME!r}")
+            if schema.encoding != "ros2msg" or channel.message_encoding != "cdr":
+                fail(f"message {count}: encodings {schema.encoding!r}/{channel.message_encoding!r}, "
+                     "expected 'ros2msg'/'cdr'")
+            if tick.tick != count:
+                fail(f"message {count}: tick index is {tick.tick}, expected {count}")
+            stamp = tick.stamp.sec * 1_000_000_000 + tick.stamp.nanosec
+            if prev_stamp is not None and stamp <= prev_stamp:
+                fail(f"tick {count}: stamp {stamp} ns does not increase (previous {prev_stamp} ns)")
+            if message.log_time != stamp:
+                fail(f"tick {count}: log_time {message.log_time} ns differs from the stamp {stamp} ns")
+            prev_stamp = stamp
+            for name in FLOAT_FIELDS:
+                vals = floats(getattr(tick, name))
+                if not all(math.isfinite(v) for v in vals):
+                    fail(f"tick {count}: {name} = {vals} is not finite")
+            if not isinstance(tick.assist, bool):
+                fail(f"tick {count}: assist = {tick.assist!r} is not a bool")
+            if first is None:
+                first = tick
+            last = tick
+            count += 1
+
+        meta = {}
+        for record in reader.iter_metadata():
+            meta[record.name] = record.metadata
+
+    if count != expected:
+        fail(f"{count} ticks on {TOPIC}, expected {expected}")
+    if "scenario" not in meta or not meta["scenario"].get("toml", "").strip():
+        fail("no 'scenario' metadata with a non-empty 'toml' key")
+    if "summary" not in meta or "json" not in meta["summary"]:
+        fail("no 'summary' metadata with a 'json' key")
+    try:
+        summary = json.loads(meta["summary"]["json"])
+    except ValueError as e:
+        fail(f"the summary metadata is not JSON: {e}")
+    if summary.get("ticks") != count:
+        fail(f"the summary says {summary.get('ticks')} ticks, the recording has {count}")
+
+    return {
+        "count": count,
+        "first_tick": first.tick if first else None,
+        "last_tick": last.tick if last else None,
+        "first_x_m": list(first.x_m) if first else None,
+        "last_e12": list(last.e12) if last else None,
+    }
+
+
+def main(argv):
+    if len(argv) != 3:
+        print(f"usage: {argv[0]} FILE.mcap EXPECTED_TICKS", file=sys.stderr)
+        return 2
+    try:
+        expected = int(argv[2])
+    except ValueError:
+        print(f"EXPECTED_TICKS must be an integer, got {argv[2]!r}", file=sys.stderr)
+        return 2
+    try:
+        report = check(argv[1], expected)
+    except CheckFailed as e:
+        print(f"check_recording: {argv[1]}: {e}", file=sys.stderr)
+        return 1
+    except Exception as e:  # a reader error: the file is not a readable MCAP recording
+        print(f"check_recording: {argv[1]}: cannot read: {type(e).__name__}: {e}", file=sys.stderr)
+        return 1
+    print(json.dumps(report))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))
