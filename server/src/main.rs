@@ -59,6 +59,10 @@ enum Command {
         /// Print the summary as JSON instead of text.
         #[arg(long)]
         json: bool,
+        /// Override any scenario value, e.g. `--set law.ks=30 --set run.coulomb=sgn`
+        /// (repeatable; values are TOML).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
         /// No progress bar.
         #[arg(long, short)]
         quiet: bool,
@@ -89,6 +93,9 @@ enum Command {
         /// Print JSON lines instead of a Markdown table.
         #[arg(long)]
         json: bool,
+        /// Override any scenario value (repeatable; see `simulate --help`).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
     },
     /// List the built-in scenarios, or print one as TOML.
     Scenarios {
@@ -96,6 +103,40 @@ enum Command {
         #[arg(long)]
         show: Option<String>,
     },
+}
+
+/// Applies `key.path=value` overrides (TOML values: `law.ks=30`, `run.coulomb="sgn"`,
+/// `master.coulomb=[0,0]`) to a scenario's TOML text.
+fn apply_sets(text: &str, sets: &[String]) -> Result<String> {
+    if sets.is_empty() {
+        return Ok(text.to_string());
+    }
+    let mut root: toml::Table = toml::from_str(text).context("scenario is not valid TOML")?;
+    for set in sets {
+        let (key, value) = set.split_once('=').with_context(|| format!("--set {set:?}: expected KEY=VALUE, e.g. law.ks=30"))?;
+        let parsed: toml::Table = toml::from_str(&format!("v = {value}"))
+            .or_else(|_| toml::from_str(&format!("v = {value:?}")))
+            .with_context(|| format!("--set {set:?}: {value:?} is not a TOML value"))?;
+        let parts: Vec<&str> = key.trim().split('.').collect();
+        let mut table = &mut root;
+        for part in &parts[..parts.len() - 1] {
+            table = table
+                .entry(part.to_string())
+                .or_insert_with(|| toml::Value::Table(Default::default()))
+                .as_table_mut()
+                .with_context(|| format!("--set {set:?}: {part} is not a table"))?;
+        }
+        table.insert(parts[parts.len() - 1].to_string(), parsed["v"].clone());
+    }
+    Ok(toml::to_string(&root)?)
+}
+
+fn load_scenario_with(arg: &str, sets: &[String]) -> Result<Scenario> {
+    let sc = load_scenario(arg)?;
+    if sets.is_empty() {
+        return Ok(sc);
+    }
+    Scenario::from_toml(&apply_sets(&sc.to_toml(), sets)?).with_context(|| format!("scenario {arg} with --set overrides"))
 }
 
 fn load_scenario(arg: &str) -> Result<Scenario> {
@@ -149,8 +190,9 @@ fn simulate(
     format: ImageFormat,
     json: bool,
     quiet: bool,
+    sets: &[String],
 ) -> Result<bool> {
-    let mut sc = load_scenario(arg)?;
+    let mut sc = load_scenario_with(arg, sets)?;
     apply_overrides(&mut sc, rate, duration)?;
     let record = sc.record.enabled && !no_record;
     let path = out.unwrap_or_else(|| sc.record_path());
@@ -197,7 +239,7 @@ fn simulate(
     Ok(summary.completed())
 }
 
-fn sweep(args: &[String], rates: &[f64], duration: Option<f64>, json: bool) -> Result<()> {
+fn sweep(args: &[String], rates: &[f64], duration: Option<f64>, json: bool, sets: &[String]) -> Result<()> {
     let names: Vec<String> = if args.is_empty() {
         scenario::BUILTIN.iter().map(|(n, _)| n.to_string()).collect()
     } else {
@@ -209,7 +251,7 @@ fn sweep(args: &[String], rates: &[f64], duration: Option<f64>, json: bool) -> R
     }
     for name in &names {
         for &rate in rates {
-            let mut sc = load_scenario(name)?;
+            let mut sc = load_scenario_with(name, sets)?;
             apply_overrides(&mut sc, Some(rate), duration)?;
             let s = sim::run(&sc, |_| {}, |_| {});
             if json {
@@ -231,8 +273,8 @@ fn sweep(args: &[String], rates: &[f64], duration: Option<f64>, json: bool) -> R
 
 fn run() -> Result<ExitCode> {
     match Cli::parse().command {
-        Command::Simulate { scenario, rate, duration, out, no_record, plots, no_plots, format, json, quiet } => {
-            let ok = simulate(&scenario, rate, duration, out, no_record, plots, no_plots, format, json, quiet)?;
+        Command::Simulate { scenario, rate, duration, out, no_record, plots, no_plots, format, json, sets, quiet } => {
+            let ok = simulate(&scenario, rate, duration, out, no_record, plots, no_plots, format, json, quiet, &sets)?;
             Ok(if ok { ExitCode::SUCCESS } else { ExitCode::from(3) })
         }
         Command::Plot { recording, compare, out, format } => {
@@ -248,8 +290,8 @@ fn run() -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Sweep { scenarios, rates, duration, json } => {
-            sweep(&scenarios, &rates, duration, json)?;
+        Command::Sweep { scenarios, rates, duration, json, sets } => {
+            sweep(&scenarios, &rates, duration, json, &sets)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Scenarios { show } => {
@@ -258,7 +300,7 @@ fn run() -> Result<ExitCode> {
                 None => {
                     for (name, text) in scenario::BUILTIN {
                         let sc = Scenario::from_toml(text)?;
-                        println!("{name:16} {}", sc.description);
+                        println!("{name:20} {}", sc.description);
                     }
                 }
             }

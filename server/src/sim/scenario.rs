@@ -291,9 +291,13 @@ pub const BUILTIN: &[(&str, &str)] = &[
     ("umif-noassist", include_str!("../../../scenarios/umif-noassist.toml")),
     ("mif-assist", include_str!("../../../scenarios/mif-assist.toml")),
     ("mif-noassist", include_str!("../../../scenarios/mif-noassist.toml")),
+    ("umif-seed-assist", include_str!("../../../scenarios/umif-seed-assist.toml")),
+    ("umif-seed-noassist", include_str!("../../../scenarios/umif-seed-noassist.toml")),
+    ("mif-seed-assist", include_str!("../../../scenarios/mif-seed-assist.toml")),
+    ("mif-seed-noassist", include_str!("../../../scenarios/mif-seed-noassist.toml")),
 ];
 
-/// The embedded default: the seed's UMIF experiment with the assist on.
+/// The embedded default: the seed's UMIF experiment (seed gains) with the assist on.
 pub const DEFAULT_SCENARIO: &str = "umif-assist";
 
 pub fn builtin(name: &str) -> Option<&'static str> {
