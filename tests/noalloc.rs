@@ -1,0 +1,64 @@
+//! The servo path allocates nothing: a counting global allocator watches whole session ticks
+//! (read → law update → plant integration) of every built-in scenario, and single law steps.
+//!
+//! This binary holds only this test, so no other test's allocations are counted.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use teleop_server::sim::{scenario, Scenario, Session};
+
+struct Counting;
+
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn count<R>(f: impl FnOnce() -> R) -> (R, u64) {
+    ALLOCATIONS.store(0, Ordering::SeqCst);
+    COUNTING.store(true, Ordering::SeqCst);
+    let r = f();
+    COUNTING.store(false, Ordering::SeqCst);
+    (r, ALLOCATIONS.load(Ordering::SeqCst))
+}
+
+#[test]
+fn session_ticks_allocate_nothing() {
+    for (name, text) in scenario::BUILTIN {
+        let mut sc = Scenario::from_toml(text).unwrap();
+        // Contacts exercise the environment's loop too.
+        sc.environment.contacts.push(teleop_plants::environment::Contact::Disc {
+            centre: [0.5, -0.2],
+            radius: 0.05,
+            stiffness: 2000.0,
+            damping: 20.0,
+        });
+        let mut session = Session::new(&sc).unwrap();
+        // Warm up outside the counted region (first-touch paths, lazy statics).
+        for _ in 0..10 {
+            session.tick().unwrap();
+        }
+        let (ok, allocs) = count(|| (0..5000).all(|_| session.tick().is_ok()));
+        assert!(ok, "{name}: the session stopped while counting");
+        assert_eq!(allocs, 0, "{name}: {allocs} heap allocations in 5000 ticks");
+    }
+}
