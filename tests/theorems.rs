@@ -1,1 +1,209 @@
-//! (being written)
+//! The claims of the thesis' Theorems 1–4, reproduced in simulation with numbers.
+//!
+//! Every bound below was measured first (see docs/STABILITY.md for the same runs across servo
+//! rates) and then stated with a margin of 2–5× — tight enough that a regression in a law, a
+//! plant or the discretization fails them. Run in release mode: these simulate minutes of
+//! servo time.
+
+use nalgebra::{Matrix2, Vector2};
+use teleop_plants::environment::Environment;
+use teleop_plants::operator::{ForceProfile, HandTarget, Operator};
+use teleop_server::sim::{self, scenario, LawConfig, Scenario, Summary, Tick};
+
+fn builtin(name: &str) -> Scenario {
+    Scenario::from_toml(scenario::builtin(name).expect("built-in scenario")).expect("valid")
+}
+
+fn run(sc: &Scenario) -> (Summary, Vec<Tick>) {
+    let mut ticks = Vec::new();
+    let s = sim::run(sc, |t| ticks.push(*t), |_| {});
+    assert!(s.completed(), "{} stopped early: {:?}", sc.name, s.stopped_early);
+    (s, ticks)
+}
+
+fn norm(v: [f64; 2]) -> f64 {
+    Vector2::from(v).norm()
+}
+
+/// Theorem 3 (UMIF, γ = 1): e₁₁ → 0 (tracking) and e₁₂ → 0 (coordination), and ξ₁ settles on
+/// the circle (4.76). Measured at 1 kHz: tail max ‖e₁₁‖ 1.6e-4 m, ‖e₁₂‖ 2.4e-4 m, ξ₁ at
+/// 0.2001 ± 0.0001 m from the centre.
+#[test]
+fn umif_with_assist_coordinates_tracks_and_draws_the_circle() {
+    let (s, ticks) = run(&builtin("umif-assist"));
+    assert!(s.e11_max_tail < 5e-4, "tail ‖e11‖ {:e}", s.e11_max_tail);
+    assert!(s.e12_max_tail < 1e-3, "tail ‖e12‖ {:e}", s.e12_max_tail);
+    assert!((s.xi_radius_mean_tail - 0.2).abs() < 1e-3, "ξ₁ radius {}", s.xi_radius_mean_tail);
+    assert!(s.xi_radius_std_tail < 1e-3, "ξ₁ radius spread {}", s.xi_radius_std_tail);
+    // Convergence, not just smallness: the last second is better than the first.
+    let early = ticks.iter().take(1000).map(|t| norm(t.e12)).fold(0.0, f64::max);
+    let late = ticks.iter().rev().take(1000).map(|t| norm(t.e12)).fold(0.0, f64::max);
+    assert!(late < early, "‖e12‖ did not decrease: first s {early:e}, last s {late:e}");
+    // The master and slave both follow ξ₁ round the circle: their own radii match too.
+    let last = ticks.last().unwrap();
+    for x in [last.x_m, last.x_s] {
+        let r = (Vector2::from(x) - Vector2::new(0.5, -0.2)).norm();
+        assert!((r - 0.2).abs() < 2e-3, "arm at radius {r}");
+    }
+}
+
+/// Theorem 4 (UMIF, γ = 0) with a hand on the master: the passivity integral (4.6) stays
+/// bounded below — its minimum over the second half of a 30 s run is no lower than over the
+/// first half (no drift), and small.
+#[test]
+fn umif_without_assist_is_passive() {
+    let mut sc = builtin("umif-noassist");
+    sc.run.duration = 30.0;
+    sc.operator = hand_tracing_a_circle(200.0);
+    let (s, ticks) = run(&sc);
+    let half = ticks.len() / 2;
+    let min_first = ticks[..half].iter().map(|t| t.passivity).fold(f64::INFINITY, f64::min);
+    let min_second = ticks[half..].iter().map(|t| t.passivity).fold(f64::INFINITY, f64::min);
+    assert!(s.passivity_min > -0.05, "∫ went down to {} J", s.passivity_min);
+    assert!(min_second >= min_first - 1e-3, "∫ drifts down: {min_first} then {min_second}");
+    assert!(s.e12_max_tail < 2e-3, "coordination lost: {:e}", s.e12_max_tail);
+}
+
+/// Theorem 2 (MIF, γ = 0) with a hand on the master: the same passivity property.
+#[test]
+fn mif_without_assist_is_passive() {
+    let mut sc = builtin("mif-noassist");
+    sc.run.duration = 30.0;
+    sc.operator = hand_tracing_a_circle(20.0);
+    let (s, ticks) = run(&sc);
+    let half = ticks.len() / 2;
+    let min_first = ticks[..half].iter().map(|t| t.passivity).fold(f64::INFINITY, f64::min);
+    let min_second = ticks[half..].iter().map(|t| t.passivity).fold(f64::INFINITY, f64::min);
+    assert!(s.passivity_min > -0.05, "∫ went down to {} J", s.passivity_min);
+    assert!(min_second >= min_first - 1e-3, "∫ drifts down: {min_first} then {min_second}");
+}
+
+/// The thesis: "the passivity objective is not met when the user assist mechanism is
+/// enabled". A relaxed hand on the handle (a pure damper, 5 N·s/m) while the assist drives it
+/// round the circle absorbs energy without bound: the integral (4.6) keeps falling, roughly
+/// linearly (≈ −B v² t with v = c₀ = 0.2 m/s, i.e. −0.2 J/s).
+#[test]
+fn assist_on_is_not_passive() {
+    let mut sc = builtin("umif-assist");
+    sc.run.duration = 30.0;
+    sc.operator = Operator::SpringDamper { stiffness: 0.0, damping: 5.0, target: HandTarget::Hold, push: None };
+    sc.environment = Environment::default();
+    let (_, ticks) = run(&sc);
+    let at = |sec: f64| ticks[(sec * sc.run.rate_hz) as usize].passivity;
+    assert!(at(29.9) < at(20.0) && at(20.0) < at(10.0), "∫: {} {} {}", at(10.0), at(20.0), at(29.9));
+    let slope = (at(29.9) - at(10.0)) / 19.9;
+    assert!((-0.3..-0.1).contains(&slope), "∫ falls at {slope} J/s, expected ≈ −0.2");
+}
+
+/// Theorem 1 (MIF) with the tuned gains, γ = 1: coordination and tracking below the bounds
+/// measured (tail max ‖e₁₁‖ 2.3e-2 m, ‖e₁₂‖ 1.1e-2 m at 1 kHz) and ξ near the circle despite
+/// the (4.75) forcing at the target's resonance.
+#[test]
+fn mif_with_assist_coordinates_and_tracks() {
+    let (s, _) = run(&builtin("mif-assist"));
+    assert!(s.e11_max_tail < 5e-2, "tail ‖e11‖ {:e}", s.e11_max_tail);
+    assert!(s.e12_max_tail < 3e-2, "tail ‖e12‖ {:e}", s.e12_max_tail);
+    assert!((s.xi_radius_mean_tail - 0.2).abs() < 0.03, "ξ radius {}", s.xi_radius_mean_tail);
+}
+
+/// With the environment force off, the MIF target (4.20) under γ = 1 is the pure velocity
+/// field flow: ξ settles exactly on the circle, and the master follows it.
+#[test]
+fn mif_assist_without_forcing_settles_on_the_circle() {
+    let mut sc = builtin("mif-assist");
+    sc.environment = Environment::default();
+    let (s, _) = run(&sc);
+    assert!((s.xi_radius_mean_tail - 0.2).abs() < 1e-4, "ξ radius {}", s.xi_radius_mean_tail);
+    assert!(s.xi_radius_std_tail < 1e-4);
+    assert!(s.e11_max_tail < 5e-2 && s.e12_max_tail < 3e-2, "{s}");
+}
+
+/// MIF impedance (4.25): a constant hand force F displaces the target to ξ₀ + K_T⁻¹F at rest,
+/// and the master follows it there.
+#[test]
+fn mif_constant_force_displaces_the_target_by_kt_inverse_f() {
+    let mut sc = builtin("mif-noassist");
+    sc.environment = Environment::default();
+    sc.run.duration = 30.0;
+    let f = [0.03, -0.02];
+    sc.operator = Operator::Force { profile: ForceProfile::Constant { force: f, start: 0.0, end: None, ramp: 1.0 } };
+    if let LawConfig::Mif { k_t, .. } = &mut sc.law {
+        *k_t = [1.0, 2.0];
+    }
+    let (_, ticks) = run(&sc);
+    let (first, last) = (ticks[0], *ticks.last().unwrap());
+    let moved = Vector2::from(last.xi) - Vector2::from(first.xi);
+    let predicted = Vector2::new(f[0] / 1.0, f[1] / 2.0);
+    assert!((moved - predicted).norm() < 0.01 * predicted.norm(), "moved {moved}, predicted {predicted}");
+    assert!((Vector2::from(last.x_m) - Vector2::from(last.xi)).norm() < 2e-3, "master did not follow");
+}
+
+/// UMIF impedance (4.52): the observer converges to the true force, F̂ → F̄ = [F_H; 0] with
+/// F_E off, and the target settles where (4.49) puts it at rest:
+/// K_T λ = M_T M̄⁻¹ F̂, whose master part is ξ₁ − ξ₁(t₀) = K_T⁻¹ M_T M₁⁻¹ F_H
+/// (M̄⁻¹ = [M₁⁻¹ M₁⁻¹; M₁⁻¹ M₁⁻¹ + M₂⁻¹], so F_E does not enter ξ₁).
+#[test]
+fn umif_constant_force_is_observed_and_displaces_the_target_as_predicted() {
+    let mut sc = builtin("umif-noassist");
+    sc.environment = Environment::default();
+    sc.run.duration = 10.0;
+    let f = [0.4, -0.3];
+    sc.operator = Operator::Force { profile: ForceProfile::Constant { force: f, start: 0.0, end: None, ramp: 0.5 } };
+    let (_, ticks) = run(&sc);
+    // The sgn(e₂) term makes F̂ chatter by ±0.15 N around F̄ at 1 kHz (β h per tick, a
+    // sliding mode); its mean over the last 4 s is the estimate.
+    let tail = &ticks[ticks.len() - 4000..];
+    let mean = |f: &dyn Fn(&Tick) -> f64| tail.iter().map(f).sum::<f64>() / tail.len() as f64;
+    let f_hat: Vec<f64> = (0..4).map(|i| mean(&|t: &Tick| t.f_hat[i])).collect();
+    let err1 = (Vector2::new(f_hat[0], f_hat[1]) - Vector2::from(f)).norm();
+    assert!(err1 < 0.02 * Vector2::from(f).norm(), "mean F̂₁ = {f_hat:?}, F_H = {f:?}");
+    assert!(Vector2::new(f_hat[2], f_hat[3]).norm() < 0.02 * Vector2::from(f).norm(), "mean F̂₂ = {f_hat:?}");
+    // Predict with the master's task inertia at its final pose.
+    let last = *ticks.last().unwrap();
+    let arm = sc.master.arm();
+    let st = teleop_plants::ArmState::at_rest(Vector2::from(last.q_m));
+    let m1: Matrix2<f64> = teleop_plants::TaskModel::of(&arm, &st).unwrap().m_x;
+    let (m_t, k_t) = (0.5, 8.0);
+    let predicted = m1.try_inverse().unwrap() * Vector2::from(f) * (m_t / k_t);
+    let xi_mean = Vector2::new(mean(&|t: &Tick| t.xi[0]), mean(&|t: &Tick| t.xi[1]));
+    let moved = xi_mean - Vector2::from(ticks[0].xi);
+    assert!((moved - predicted).norm() < 0.01 * predicted.norm(), "moved {moved}, predicted {predicted}");
+}
+
+/// The UMIF default holds at every servo rate from 1 to 20 kHz, and its tail errors shrink as
+/// the rate grows (the discretization error is what remains).
+#[test]
+fn umif_is_stable_from_1_to_20_khz() {
+    let mut prev = f64::INFINITY;
+    for rate in [1000.0, 2000.0, 5000.0, 10_000.0, 20_000.0] {
+        let mut sc = builtin("umif-assist");
+        sc.run.rate_hz = rate;
+        sc.run.duration = 10.0;
+        let (s, _) = run(&sc);
+        assert!(s.e12_max_tail < 1e-3, "{rate} Hz: {:e}", s.e12_max_tail);
+        assert!(s.e12_max_tail < prev, "{rate} Hz: error did not shrink ({:e} ≥ {prev:e})", s.e12_max_tail);
+        prev = s.e12_max_tail;
+    }
+}
+
+/// Deterministic replay: the same scenario gives the same ticks bit for bit.
+#[test]
+fn sessions_are_deterministic() {
+    let mut sc = builtin("umif-assist");
+    sc.run.duration = 2.0;
+    let (_, a) = run(&sc);
+    let (_, b) = run(&sc);
+    assert_eq!(a.len(), b.len());
+    assert!(a.iter().zip(&b).all(|(x, y)| x == y), "two runs of one scenario differ");
+}
+
+/// A hand that tries to trace a circle of its own (offset and smaller than the assist's):
+/// what a trainee does. Stiffness in N/m.
+fn hand_tracing_a_circle(stiffness: f64) -> Operator {
+    Operator::SpringDamper {
+        stiffness,
+        damping: 0.1 * stiffness,
+        target: HandTarget::Circle { centre: [0.55, -0.15], radius: 0.05, period: 6.0, phase: 0.0 },
+        push: None,
+    }
+}
