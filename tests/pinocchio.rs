@@ -35,10 +35,7 @@ fn check<const N: usize>(links: [LinkParams; N], gravity: [f64; 2]) {
     let mut seed = 0x5eed_0000 + N as u64;
     let states: Vec<(SVector<f64, N>, SVector<f64, N>)> = (0..20)
         .map(|_| {
-            (
-                SVector::from_fn(|_, _| lcg(&mut seed, -3.1, 3.1)),
-                SVector::from_fn(|_, _| lcg(&mut seed, -4.0, 4.0)),
-            )
+            (SVector::from_fn(|_, _| lcg(&mut seed, -3.1, 3.1)), SVector::from_fn(|_, _| lcg(&mut seed, -4.0, 4.0)))
         })
         .collect();
     let request = json!({
@@ -55,10 +52,18 @@ fn check<const N: usize>(links: [LinkParams; N], gravity: [f64; 2]) {
         for i in 0..N {
             for j in 0..N {
                 let pm = r["M"][i][j].as_f64().unwrap();
-                assert!((m[(i, j)] - pm).abs() < 1e-10 * (1.0 + pm.abs()), "M[{i}][{j}] at q={q}: ours {} pinocchio {pm}", m[(i, j)]);
+                assert!(
+                    (m[(i, j)] - pm).abs() < 1e-10 * (1.0 + pm.abs()),
+                    "M[{i}][{j}] at q={q}: ours {} pinocchio {pm}",
+                    m[(i, j)]
+                );
             }
             let pn = r["nle"][i].as_f64().unwrap();
-            assert!((bias[i] - pn).abs() < 1e-9 * (1.0 + pn.abs()), "bias[{i}] at q={q}, v={v}: ours {} pinocchio {pn}", bias[i]);
+            assert!(
+                (bias[i] - pn).abs() < 1e-9 * (1.0 + pn.abs()),
+                "bias[{i}] at q={q}, v={v}: ours {} pinocchio {pn}",
+                bias[i]
+            );
         }
     }
 }

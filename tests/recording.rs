@@ -11,8 +11,7 @@ use teleop_tests as support;
 const TICKS: usize = 4000;
 
 fn scenario() -> Scenario {
-    let mut sc =
-        Scenario::from_toml(builtin("umif-assist").expect("built-in umif-assist")).unwrap();
+    let mut sc = Scenario::from_toml(builtin("umif-assist").expect("built-in umif-assist")).unwrap();
     sc.run.duration = 2.0;
     sc.run.rate_hz = 2000.0;
     sc
@@ -43,8 +42,8 @@ fn scratch(name: &str) -> PathBuf {
 fn bits(t: &Tick) -> Vec<u64> {
     let mut v = vec![t.k, t.t.to_bits(), t.assist as u64, t.passivity.to_bits()];
     for a in [
-        &t.q_m, &t.qd_m, &t.q_s, &t.qd_s, &t.x_m, &t.xd_m, &t.x_s, &t.xd_s, &t.f_h, &t.f_e, &t.t1,
-        &t.t2, &t.tau_m, &t.tau_s, &t.e11, &t.e12, &t.xi,
+        &t.q_m, &t.qd_m, &t.q_s, &t.qd_s, &t.x_m, &t.xd_m, &t.x_s, &t.xd_s, &t.f_h, &t.f_e, &t.t1, &t.t2, &t.tau_m,
+        &t.tau_s, &t.e11, &t.e12, &t.xi,
     ] {
         v.extend(a.iter().map(|x| x.to_bits()));
     }
@@ -64,20 +63,10 @@ fn a_recorded_session_reads_back_bit_for_bit_here_and_in_python() {
     let rec = record::read(&path).unwrap();
     assert_eq!(rec.ticks.len(), TICKS);
     for (a, b) in ticks.iter().zip(&rec.ticks) {
-        assert_eq!(
-            bits(a),
-            bits(b),
-            "tick {} differs after the round trip",
-            a.k
-        );
+        assert_eq!(bits(a), bits(b), "tick {} differs after the round trip", a.k);
     }
-    assert_eq!(
-        rec.scenario.as_ref(),
-        Some(&sc),
-        "the scenario does not round-trip"
-    );
-    let json: serde_json::Value =
-        serde_json::from_str(rec.summary_json.as_deref().unwrap()).unwrap();
+    assert_eq!(rec.scenario.as_ref(), Some(&sc), "the scenario does not round-trip");
+    let json: serde_json::Value = serde_json::from_str(rec.summary_json.as_deref().unwrap()).unwrap();
     assert_eq!(json["ticks"], summary.ticks);
 
     // (b) an independent reader
@@ -90,11 +79,7 @@ fn a_recorded_session_reads_back_bit_for_bit_here_and_in_python() {
         .expect("run the Python checker");
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        out.status.success(),
-        "check_recording.py failed ({}):\n{stderr}{stdout}",
-        out.status
-    );
+    assert!(out.status.success(), "check_recording.py failed ({}):\n{stderr}{stdout}", out.status);
     let report: serde_json::Value = serde_json::from_str(stdout.trim())
         .unwrap_or_else(|e| panic!("the checker's report is not JSON ({e}): {stdout}"));
     assert_eq!(report["count"], TICKS);
@@ -120,10 +105,7 @@ fn a_truncated_recording_is_an_error_not_a_panic() {
 
     let err = record::read(&cut).expect_err("half a recording was read as a whole one");
     let msg = format!("{err:#}");
-    assert!(
-        msg.contains("half.mcap"),
-        "the error does not name the file: {msg}"
-    );
+    assert!(msg.contains("half.mcap"), "the error does not name the file: {msg}");
 
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -15,10 +15,7 @@ pub fn python() -> PathBuf {
         return p.into();
     }
     let venv = workspace_root().join(".venv/bin/python");
-    assert!(
-        venv.exists(),
-        "no Python with the checkers: run `scripts/setup-python` (or set TELEOP_PYTHON) first"
-    );
+    assert!(venv.exists(), "no Python with the checkers: run `scripts/setup-python` (or set TELEOP_PYTHON) first");
     venv
 }
 

@@ -82,9 +82,7 @@ impl Contact {
     /// clamping at zero).
     pub fn force(&self, x: &Vector2<f64>, xd: &Vector2<f64>) -> Vector2<f64> {
         let (k, b) = match *self {
-            Contact::Wall { stiffness, damping, .. } | Contact::Disc { stiffness, damping, .. } => {
-                (stiffness, damping)
-            }
+            Contact::Wall { stiffness, damping, .. } | Contact::Disc { stiffness, damping, .. } => (stiffness, damping),
         };
         let (depth, n) = self.penetration(x);
         if depth <= 0.0 {

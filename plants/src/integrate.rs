@@ -96,7 +96,11 @@ where
         smooth_acceleration(arm, st, &tau)
     };
     let coulomb = |free: &ArmState<N>| {
-        if sgn_friction { Some(SVector::zeros()) } else { coulomb_velocity_change(arm, free, h) }
+        if sgn_friction {
+            Some(SVector::zeros())
+        } else {
+            coulomb_velocity_change(arm, free, h)
+        }
     };
     let next = match cfg.integrator {
         Integrator::Rk4 => {
@@ -296,8 +300,7 @@ mod tests {
         let mut s = ArmState { q: Wam2::start_pose(), qd: Vector2::new(3.0, -4.0) };
         let mut e = arm.kinetic_energy(&s);
         for k in 0..2000 {
-            s = step(&arm, Integrator::Rk4, &s, k as f64 * h, h, &StepInput { tau: Vector2::zeros() }, no_ext)
-                .unwrap();
+            s = step(&arm, Integrator::Rk4, &s, k as f64 * h, h, &StepInput { tau: Vector2::zeros() }, no_ext).unwrap();
             let e2 = arm.kinetic_energy(&s);
             assert!(e2 <= e + 1e-12, "energy rose at step {k}: {e} -> {e2}");
             e = e2;

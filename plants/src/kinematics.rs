@@ -45,12 +45,7 @@ impl<const N: usize> PlanarChain<N> {
 
     /// Jacobian ∂p/∂q of the point at fraction `s` along link `link` (columns beyond the link
     /// are zero: those joints do not move it).
-    pub fn point_jacobian<D: Real>(
-        &self,
-        q: &SVector<D, N>,
-        link: usize,
-        s: f64,
-    ) -> SMatrix<D, 2, N> {
+    pub fn point_jacobian<D: Real>(&self, q: &SVector<D, N>, link: usize, s: f64) -> SMatrix<D, 2, N> {
         let th = Self::absolute_angles(q);
         let mut j = SMatrix::<D, 2, N>::zeros();
         for k in 0..=link {
@@ -133,10 +128,7 @@ mod tests {
         let c = PlanarChain::new([0.558, 0.32]);
         let q = SVector::<f64, 2>::new(-45f64.to_radians(), 100f64.to_radians());
         let (q1, q4) = (q[0], q[1]);
-        let x = V2::new(
-            0.558 * q1.cos() + 0.32 * (q1 + q4).cos(),
-            0.558 * q1.sin() + 0.32 * (q1 + q4).sin(),
-        );
+        let x = V2::new(0.558 * q1.cos() + 0.32 * (q1 + q4).cos(), 0.558 * q1.sin() + 0.32 * (q1 + q4).sin());
         assert!((c.end_effector(&q) - x).norm() < 1e-15);
         let j = c.jacobian(&q);
         let jt = SMatrix::<f64, 2, 2>::new(

@@ -41,29 +41,17 @@ pub fn sym<const N: usize>(m: &SMatrix<f64, N, N>) -> SMatrix<f64, N, N> {
     (m + m.transpose()) * 0.5
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn sgn_is_zero_at_zero() {
-        assert_eq!(sgn(0.0), 0.0);
-        assert_eq!(sgn(-0.0), 0.0);
-        assert_eq!(sgn(1e-300), 1.0);
-        assert_eq!(sgn(-3.0), -1.0);
-    }
-}
-
 /// Solves A x = b by Gaussian elimination with partial pivoting, on the stack, for any static
 /// size (nalgebra's LU needs type-level dimension bounds a const-generic caller cannot state).
 pub fn solve<const N: usize>(a: &SMatrix<f64, N, N>, b: &SVector<f64, N>) -> Option<SVector<f64, N>> {
     let mut a = *a;
     let mut x = *b;
     for col in 0..N {
-        let (piv, max) = (col..N)
-            .map(|r| (r, a[(r, col)].abs()))
-            .fold((col, -1.0), |best, cur| if cur.1 > best.1 { cur } else { best });
-        if !(max > 1e-300) {
+        let (piv, max) =
+            (col..N)
+                .map(|r| (r, a[(r, col)].abs()))
+                .fold((col, -1.0), |best, cur| if cur.1 > best.1 { cur } else { best });
+        if max.is_nan() || max <= 1e-300 {
             return None;
         }
         if piv != col {
@@ -88,4 +76,17 @@ pub fn solve<const N: usize>(a: &SMatrix<f64, N, N>, b: &SVector<f64, N>) -> Opt
         x[col] = s / a[(col, col)];
     }
     Some(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sgn_is_zero_at_zero() {
+        assert_eq!(sgn(0.0), 0.0);
+        assert_eq!(sgn(-0.0), 0.0);
+        assert_eq!(sgn(1e-300), 1.0);
+        assert_eq!(sgn(-3.0), -1.0);
+    }
 }

@@ -17,7 +17,13 @@ pub enum HandTarget {
     Hold,
     /// A point moving on a circle: centre (m), radius (m), period (s, negative for clockwise),
     /// starting angle (rad).
-    Circle { centre: [f64; 2], radius: f64, period: f64, #[serde(default)] phase: f64 },
+    Circle {
+        centre: [f64; 2],
+        radius: f64,
+        period: f64,
+        #[serde(default)]
+        phase: f64,
+    },
 }
 
 /// A scripted force profile (N), zero before `start` (s).

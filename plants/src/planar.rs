@@ -32,12 +32,7 @@ pub struct PlanarArm<const N: usize> {
 
 impl<const N: usize> PlanarArm<N> {
     pub fn new(links: [LinkParams; N]) -> Self {
-        Self {
-            chain: PlanarChain::new(links.map(|l| l.length)),
-            links,
-            friction: Friction::NONE,
-            gravity: [0.0, 0.0],
-        }
+        Self { chain: PlanarChain::new(links.map(|l| l.length)), links, friction: Friction::NONE, gravity: [0.0, 0.0] }
     }
 
     pub fn with_friction(mut self, friction: Friction<N>) -> Self {
@@ -57,9 +52,7 @@ impl<const N: usize> PlanarArm<N> {
     /// Potential energy −Σ mᵢ g·cᵢ(q).
     pub fn potential_energy(&self, q: &SVector<f64, N>) -> f64 {
         let g = Vector2::new(self.gravity[0], self.gravity[1]);
-        (0..N)
-            .map(|i| -self.links[i].mass * g.dot(&self.chain.point(q, i, self.com_fraction(i))))
-            .sum()
+        (0..N).map(|i| -self.links[i].mass * g.dot(&self.chain.point(q, i, self.com_fraction(i)))).sum()
     }
 }
 

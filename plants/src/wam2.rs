@@ -90,11 +90,7 @@ impl Wam2 {
 
     /// The Christoffel C of the printed inertia in closed form (cross-checks the generic
     /// derivation).
-    pub fn consistent_coriolis_closed_form(
-        &self,
-        q: &SVector<f64, 2>,
-        qd: &SVector<f64, 2>,
-    ) -> Matrix2<f64> {
+    pub fn consistent_coriolis_closed_form(&self, q: &SVector<f64, 2>, qd: &SVector<f64, 2>) -> Matrix2<f64> {
         let c = self.p2 * q[1].cos();
         Matrix2::new(c * qd[1], c * (qd[0] + qd[1]), -c * qd[0], 0.0)
     }

@@ -113,7 +113,8 @@ fn apply_sets(text: &str, sets: &[String]) -> Result<String> {
     }
     let mut root: toml::Table = toml::from_str(text).context("scenario is not valid TOML")?;
     for set in sets {
-        let (key, value) = set.split_once('=').with_context(|| format!("--set {set:?}: expected KEY=VALUE, e.g. law.ks=30"))?;
+        let (key, value) =
+            set.split_once('=').with_context(|| format!("--set {set:?}: expected KEY=VALUE, e.g. law.ks=30"))?;
         let parsed: toml::Table = toml::from_str(&format!("v = {value}"))
             .or_else(|_| toml::from_str(&format!("v = {value:?}")))
             .with_context(|| format!("--set {set:?}: {value:?} is not a TOML value"))?;
@@ -136,7 +137,8 @@ fn load_scenario_with(arg: &str, sets: &[String]) -> Result<Scenario> {
     if sets.is_empty() {
         return Ok(sc);
     }
-    Scenario::from_toml(&apply_sets(&sc.to_toml(), sets)?).with_context(|| format!("scenario {arg} with --set overrides"))
+    Scenario::from_toml(&apply_sets(&sc.to_toml(), sets)?)
+        .with_context(|| format!("scenario {arg} with --set overrides"))
 }
 
 fn load_scenario(arg: &str) -> Result<Scenario> {
@@ -203,7 +205,10 @@ fn simulate(
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         }
-        Some(teleop_server::record::RecorderThread::spawn(&path, &sc).with_context(|| format!("cannot record to {}", path.display()))?)
+        Some(
+            teleop_server::record::RecorderThread::spawn(&path, &sc)
+                .with_context(|| format!("cannot record to {}", path.display()))?,
+        )
     } else {
         None
     };
@@ -240,11 +245,8 @@ fn simulate(
 }
 
 fn sweep(args: &[String], rates: &[f64], duration: Option<f64>, json: bool, sets: &[String]) -> Result<()> {
-    let names: Vec<String> = if args.is_empty() {
-        scenario::BUILTIN.iter().map(|(n, _)| n.to_string()).collect()
-    } else {
-        args.to_vec()
-    };
+    let names: Vec<String> =
+        if args.is_empty() { scenario::BUILTIN.iter().map(|(n, _)| n.to_string()).collect() } else { args.to_vec() };
     if !json {
         println!("| scenario | rate (Hz) | result | max ‖e11‖ tail (m) | max ‖e12‖ tail (m) | min ∫passivity (J) | ξ₁ radius mean ± std (m) |");
         println!("|---|---:|---|---:|---:|---:|---:|");
@@ -263,7 +265,14 @@ fn sweep(args: &[String], rates: &[f64], duration: Option<f64>, json: bool, sets
                 };
                 println!(
                     "| {} | {} | {} | {:.2e} | {:.2e} | {:.3e} | {:.4} ± {:.4} |",
-                    s.scenario, rate, result, s.e11_max_tail, s.e12_max_tail, s.passivity_min, s.xi_radius_mean_tail, s.xi_radius_std_tail
+                    s.scenario,
+                    rate,
+                    result,
+                    s.e11_max_tail,
+                    s.e12_max_tail,
+                    s.passivity_min,
+                    s.xi_radius_mean_tail,
+                    s.xi_radius_std_tail
                 );
             }
         }
@@ -278,9 +287,12 @@ fn run() -> Result<ExitCode> {
             Ok(if ok { ExitCode::SUCCESS } else { ExitCode::from(3) })
         }
         Command::Plot { recording, compare, out, format } => {
-            let rec = teleop_server::record::read(&recording).with_context(|| format!("cannot read {}", recording.display()))?;
+            let rec = teleop_server::record::read(&recording)
+                .with_context(|| format!("cannot read {}", recording.display()))?;
             let cmp = match &compare {
-                Some(p) => Some(teleop_server::record::read(p).with_context(|| format!("cannot read {}", p.display()))?),
+                Some(p) => {
+                    Some(teleop_server::record::read(p).with_context(|| format!("cannot read {}", p.display()))?)
+                }
                 None => None,
             };
             let dir = out.unwrap_or_else(|| recording.with_extension(""));

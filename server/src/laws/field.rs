@@ -214,7 +214,7 @@ mod tests {
         let (rx, ry, r0) = (0.5, -0.2, 0.2);
         for &(x, y) in &[(0.578, -0.1325), (0.3, -0.4), (0.71, -0.2), (0.9, 0.3)] {
             let fv: f64 = (x - rx) * (x - rx) + (y - ry) * (y - ry) - r0 * r0;
-            let grad_norm = 2.0 * ((x - rx) * (x - rx) + (y - ry) * (y - ry) as f64).sqrt();
+            let grad_norm = 2.0 * ((x - rx) * (x - rx) + (y - ry) * (y - ry)).sqrt();
             let k = 0.2 / ((fv * fv).sqrt() * grad_norm + 0.005);
             let c = 0.2 * (-20.0 * (fv * fv).sqrt()).exp() / grad_norm;
             let want = Vector2::new(
@@ -246,7 +246,10 @@ mod tests {
                 contour: Contour::Ellipse { centre: [0.5, -0.2], semi_axes: [0.25, 0.15], angle: 0.4 },
                 ..VelocityField::thesis()
             },
-            VelocityField { contour: Contour::Line { point: [0.5, -0.2], direction: [1.0, 1.0] }, ..VelocityField::thesis() },
+            VelocityField {
+                contour: Contour::Line { point: [0.5, -0.2], direction: [1.0, 1.0] },
+                ..VelocityField::thesis()
+            },
         ] {
             let p = Vector2::new(0.61, -0.05);
             let j = field.jacobian(&p);
@@ -255,7 +258,12 @@ mod tests {
                 let mut dp = Vector2::zeros();
                 dp[k] = h;
                 let fd = (field.phi(&(p + dp)) - field.phi(&(p - dp))) / (2.0 * h);
-                assert!((fd - j.column(k)).norm() < 1e-5 * (1.0 + fd.norm()), "{:?}: {fd} vs {}", field.contour, j.column(k));
+                assert!(
+                    (fd - j.column(k)).norm() < 1e-5 * (1.0 + fd.norm()),
+                    "{:?}: {fd} vs {}",
+                    field.contour,
+                    j.column(k)
+                );
             }
         }
     }
@@ -271,7 +279,10 @@ mod tests {
 
     #[test]
     fn line_field_converges_onto_and_along_the_line() {
-        let field = VelocityField { contour: Contour::Line { point: [0.0, 0.0], direction: [1.0, 0.0] }, ..VelocityField::thesis() };
+        let field = VelocityField {
+            contour: Contour::Line { point: [0.0, 0.0], direction: [1.0, 0.0] },
+            ..VelocityField::thesis()
+        };
         let mut p = Vector2::<f64>::new(0.0, 0.3);
         for _ in 0..20_000 {
             p += field.phi(&p) * 1e-3;

@@ -56,7 +56,11 @@ impl<const K: usize> Target<K> {
     }
 
     fn gamma(&self) -> f64 {
-        if self.params.assist { 1.0 } else { 0.0 }
+        if self.params.assist {
+            1.0
+        } else {
+            0.0
+        }
     }
 
     fn position(xi: &SVector<f64, K>) -> Vector2<f64> {
@@ -81,7 +85,13 @@ impl<const K: usize> Target<K> {
         l
     }
 
-    fn rates(&self, xi: &SVector<f64, K>, eta: &SVector<f64, K>, phi_int: &Vector2<f64>, u: &SVector<f64, K>) -> Rates<K> {
+    fn rates(
+        &self,
+        xi: &SVector<f64, K>,
+        eta: &SVector<f64, K>,
+        phi_int: &Vector2<f64>,
+        u: &SVector<f64, K>,
+    ) -> Rates<K> {
         let p = &self.params;
         let lambda = self.lambda_of(xi, phi_int);
         let eta_dot = (u - p.b_t.component_mul(eta) - p.k_t.component_mul(&lambda)).component_div(&p.m_t);
@@ -140,7 +150,13 @@ mod tests {
     use nalgebra::Vector2 as V2;
 
     fn params(assist: bool) -> TargetParams<2> {
-        TargetParams { m_t: V2::new(1.0, 1.0), b_t: V2::new(1.0, 1.0), k_t: V2::new(1.0, 1.0), assist, field: VelocityField::thesis() }
+        TargetParams {
+            m_t: V2::new(1.0, 1.0),
+            b_t: V2::new(1.0, 1.0),
+            k_t: V2::new(1.0, 1.0),
+            assist,
+            field: VelocityField::thesis(),
+        }
     }
 
     /// γ = 0: a constant force F displaces the target by K_T⁻¹ F at rest, and the transient is

@@ -42,7 +42,11 @@ pub fn s_matrix<const N: usize, const N2: usize>() -> SMatrix<f64, N2, N2> {
     let () = super::Dims::<N, N2>::OK;
     SMatrix::from_fn(|r, c| {
         if r < N {
-            if r == c { 1.0 } else { 0.0 }
+            if r == c {
+                1.0
+            } else {
+                0.0
+            }
         } else if c == r - N {
             1.0
         } else if c == r {

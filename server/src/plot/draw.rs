@@ -20,12 +20,7 @@ static FONT_OK: AtomicBool = AtomicBool::new(false);
 /// Registers the embedded font once per process.
 pub(super) fn ensure_font() -> anyhow::Result<()> {
     FONT_INIT.call_once(|| {
-        let ok = plotters::style::register_font(
-            FONT,
-            FontStyle::Normal,
-            epaint_default_fonts::UBUNTU_LIGHT,
-        )
-        .is_ok();
+        let ok = plotters::style::register_font(FONT, FontStyle::Normal, epaint_default_fonts::UBUNTU_LIGHT).is_ok();
         FONT_OK.store(ok, Ordering::Release);
     });
     if FONT_OK.load(Ordering::Acquire) {
@@ -131,11 +126,7 @@ pub(super) fn render(fig: &Figure, path: &Path, format: Format) -> anyhow::Resul
     Ok(())
 }
 
-fn draw_figure<DB: DrawingBackend>(
-    root: &DrawingArea<DB, Shift>,
-    fig: &Figure,
-    raster: bool,
-) -> anyhow::Result<()>
+fn draw_figure<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure, raster: bool) -> anyhow::Result<()>
 where
     DB::ErrorType: 'static,
 {
@@ -160,26 +151,13 @@ where
     Ok(())
 }
 
-fn draw_panel<DB: DrawingBackend>(
-    area: &DrawingArea<DB, Shift>,
-    panel: &Panel,
-    sz: Sizes,
-) -> anyhow::Result<()>
+fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel, sz: Sizes) -> anyhow::Result<()>
 where
     DB::ErrorType: 'static,
 {
     match panel {
-        Panel::Path {
-            title,
-            series,
-            contour,
-        } => draw_path(area, title, series, contour.as_deref(), sz),
-        Panel::Time {
-            title,
-            y_desc,
-            series,
-            log,
-        } => draw_time(area, title, y_desc, series, *log, sz),
+        Panel::Path { title, series, contour } => draw_path(area, title, series, contour.as_deref(), sz),
+        Panel::Time { title, y_desc, series, log } => draw_time(area, title, y_desc, series, *log, sz),
     }
 }
 
@@ -192,31 +170,20 @@ pub(super) struct Span {
 
 impl Span {
     fn of(values: impl Iterator<Item = f64>) -> Option<Self> {
-        values
-            .filter(|v| v.is_finite())
-            .fold(None, |acc: Option<Span>, v| match acc {
-                None => Some(Span { lo: v, hi: v }),
-                Some(s) => Some(Span {
-                    lo: s.lo.min(v),
-                    hi: s.hi.max(v),
-                }),
-            })
+        values.filter(|v| v.is_finite()).fold(None, |acc: Option<Span>, v| match acc {
+            None => Some(Span { lo: v, hi: v }),
+            Some(s) => Some(Span { lo: s.lo.min(v), hi: s.hi.max(v) }),
+        })
     }
 
     /// Widened by `frac` of its length on each side; a degenerate span gets a width.
     fn padded(self, frac: f64) -> Self {
         let w = self.hi - self.lo;
         if w > 1e-12 * self.lo.abs().max(self.hi.abs()) && w > f64::MIN_POSITIVE {
-            Span {
-                lo: self.lo - frac * w,
-                hi: self.hi + frac * w,
-            }
+            Span { lo: self.lo - frac * w, hi: self.hi + frac * w }
         } else {
             let d = (0.1 * self.lo.abs()).max(1e-6);
-            Span {
-                lo: self.lo - d,
-                hi: self.hi + d,
-            }
+            Span { lo: self.lo - d, hi: self.hi + d }
         }
     }
 
@@ -235,16 +202,7 @@ pub(super) fn equal_aspect(x: Span, y: Span, (w, h): (u32, u32)) -> (Span, Span)
     let (w, h) = (f64::from(w.max(1)), f64::from(h.max(1)));
     let per_px = (x.len() / w).max(y.len() / h);
     let (hx, hy) = (0.5 * per_px * w, 0.5 * per_px * h);
-    (
-        Span {
-            lo: x.mid() - hx,
-            hi: x.mid() + hx,
-        },
-        Span {
-            lo: y.mid() - hy,
-            hi: y.mid() + hy,
-        },
-    )
+    (Span { lo: x.mid() - hx, hi: x.mid() + hx }, Span { lo: y.mid() - hy, hi: y.mid() + hy })
 }
 
 /// Whether a polyline ends where it starts (to a nanometre).
@@ -256,20 +214,10 @@ fn is_closed(c: &[(f64, f64)]) -> bool {
 }
 
 /// The part of the segment a–b inside the box `x` × `y` (Liang–Barsky), if any.
-fn clip_segment(
-    a: (f64, f64),
-    b: (f64, f64),
-    x: Span,
-    y: Span,
-) -> Option<((f64, f64), (f64, f64))> {
+fn clip_segment(a: (f64, f64), b: (f64, f64), x: Span, y: Span) -> Option<((f64, f64), (f64, f64))> {
     let d = (b.0 - a.0, b.1 - a.1);
     let (mut t0, mut t1) = (0.0f64, 1.0f64);
-    for (p, q) in [
-        (-d.0, a.0 - x.lo),
-        (d.0, x.hi - a.0),
-        (-d.1, a.1 - y.lo),
-        (d.1, y.hi - a.1),
-    ] {
+    for (p, q) in [(-d.0, a.0 - x.lo), (d.0, x.hi - a.0), (-d.1, a.1 - y.lo), (d.1, y.hi - a.1)] {
         if p == 0.0 {
             if q < 0.0 {
                 return None;
@@ -290,17 +238,9 @@ fn linear_label(span: Span, labels: usize) -> impl Fn(&f64) -> String {
     let big = span.lo.abs().max(span.hi.abs());
     let step = nice_step(span.len(), labels);
     let scientific = big >= 1e5 || (step > 0.0 && step < 1e-5);
-    let decimals = if step > 0.0 {
-        (-step.log10().floor()).clamp(0.0, 6.0) as usize
-    } else {
-        2
-    };
+    let decimals = if step > 0.0 { (-step.log10().floor()).clamp(0.0, 6.0) as usize } else { 2 };
     move |v: &f64| {
-        let text = if scientific {
-            format!("{v:.2e}")
-        } else {
-            format!("{v:.decimals$}")
-        };
+        let text = if scientific { format!("{v:.2e}") } else { format!("{v:.decimals$}") };
         match text.strip_prefix('-') {
             Some(rest) if rest.bytes().all(|b| b == b'0' || b == b'.') => rest.to_string(),
             _ => text,
@@ -315,11 +255,7 @@ fn nice_step(len: f64, labels: usize) -> f64 {
     }
     let n = labels.max(1) as f64;
     let base = 10f64.powf((len / n).log10().floor());
-    [1.0, 2.0, 5.0, 10.0]
-        .iter()
-        .map(|m| m * base)
-        .find(|s| len / s <= n * (1.0 + 1e-9))
-        .unwrap_or(10.0 * base)
+    [1.0, 2.0, 5.0, 10.0].iter().map(|m| m * base).find(|s| len / s <= n * (1.0 + 1e-9)).unwrap_or(10.0 * base)
 }
 
 /// Draws the series `$s` 2 px wide, labelled in the legend: natively on vector output, with
@@ -331,10 +267,7 @@ macro_rules! draw_line {
             raster_line($chart.plotting_area(), s)?;
             $chart.draw_series(std::iter::empty::<PathElement<(f64, f64)>>())?
         } else {
-            $chart.draw_series(LineSeries::new(
-                s.points.iter().copied(),
-                s.color.stroke_width(2),
-            ))?
+            $chart.draw_series(LineSeries::new(s.points.iter().copied(), s.color.stroke_width(2)))?
         };
         anno.label(s.label.as_str()).legend(legend_line(s.color));
     }};
@@ -415,21 +348,13 @@ where
         .y_label_area_size(sz.y_label_area);
     // The plotting area's pixel size, to make metres per pixel equal on both axes (the
     // probe chart draws nothing).
-    let px = builder
-        .build_cartesian_2d(0f64..1f64, 0f64..1f64)?
-        .plotting_area()
-        .dim_in_pixel();
+    let px = builder.build_cartesian_2d(0f64..1f64, 0f64..1f64)?.plotting_area().dim_in_pixel();
 
     // A closed contour is framed with the data; an open one (a straight guide, drawn as a
     // long segment) is clipped to the data's frame instead.
     let closed = contour.is_some_and(is_closed);
     let framed = contour.filter(|_| closed);
-    let all = || {
-        series
-            .iter()
-            .flat_map(|s| s.points.iter())
-            .chain(framed.into_iter().flatten())
-    };
+    let all = || series.iter().flat_map(|s| s.points.iter()).chain(framed.into_iter().flatten());
     let xs = Span::of(all().map(|p| p.0)).unwrap_or(Span { lo: -1.0, hi: 1.0 });
     let ys = Span::of(all().map(|p| p.1)).unwrap_or(Span { lo: -1.0, hi: 1.0 });
     let (xr, yr) = equal_aspect(xs.padded(0.06), ys.padded(0.06), px);
@@ -454,20 +379,12 @@ where
         if closed {
             c.to_vec()
         } else {
-            c.windows(2)
-                .filter_map(|w| clip_segment(w[0], w[1], xr, yr))
-                .flat_map(|(a, b)| [a, b])
-                .collect()
+            c.windows(2).filter_map(|w| clip_segment(w[0], w[1], xr, yr)).flat_map(|(a, b)| [a, b]).collect()
         }
     });
     if let Some(c) = clipped.as_deref().filter(|c| c.len() >= 2) {
         chart
-            .draw_series(DashedLineSeries::new(
-                c.iter().copied(),
-                9,
-                6,
-                CONTOUR.stroke_width(2),
-            ))?
+            .draw_series(DashedLineSeries::new(c.iter().copied(), 9, 6, CONTOUR.stroke_width(2)))?
             .label("assist contour")
             .legend(|(x, y)| {
                 EmptyElement::at((x, y))
@@ -479,18 +396,12 @@ where
         draw_line!(chart, s, sz.raster);
     }
     // The start of each path: a filled dot in the path's colour, ringed in black.
-    let mut starts = series
-        .iter()
-        .filter_map(|s| s.points.first().map(|p| (*p, s.color)))
-        .peekable();
+    let mut starts = series.iter().filter_map(|s| s.points.first().map(|p| (*p, s.color))).peekable();
     if starts.peek().is_some() {
         let dots: Vec<_> = starts.collect();
         chart.draw_series(dots.iter().map(|(p, c)| Circle::new(*p, 6, c.filled())))?;
         chart
-            .draw_series(
-                dots.iter()
-                    .map(|(p, _)| Circle::new(*p, 7, BLACK.stroke_width(2))),
-            )?
+            .draw_series(dots.iter().map(|(p, _)| Circle::new(*p, 7, BLACK.stroke_width(2))))?
             .label("start")
             .legend(|(x, y)| Circle::new((x + 11, y), 6, BLACK.stroke_width(2)));
     }
@@ -569,20 +480,13 @@ where
     if log {
         // Values are positive here (the caller clamps them to a floor); give the axis a
         // little room in log space.
-        let ys = Span::of(all().map(|p| p.1).filter(|v| *v > 0.0))
-            .unwrap_or(Span { lo: 1e-12, hi: 1.0 });
-        let (lo, hi) = if ys.hi > ys.lo {
-            (ys.lo / 1.5, ys.hi * 1.5)
-        } else {
-            (ys.lo / 10.0, ys.hi * 10.0)
-        };
+        let ys = Span::of(all().map(|p| p.1).filter(|v| *v > 0.0)).unwrap_or(Span { lo: 1e-12, hi: 1.0 });
+        let (lo, hi) = if ys.hi > ys.lo { (ys.lo / 1.5, ys.hi * 1.5) } else { (ys.lo / 10.0, ys.hi * 10.0) };
         let chart = builder.build_cartesian_2d(ts.lo..ts.hi, (lo..hi).log_scale())?;
         let fmt: &dyn Fn(&f64) -> String = &log_label;
         finish!(chart, Some(fmt));
     } else {
-        let ys = Span::of(all().map(|p| p.1))
-            .unwrap_or(Span { lo: -1.0, hi: 1.0 })
-            .padded(0.05);
+        let ys = Span::of(all().map(|p| p.1)).unwrap_or(Span { lo: -1.0, hi: 1.0 }).padded(0.05);
         let chart = builder.build_cartesian_2d(ts.lo..ts.hi, ys.lo..ys.hi)?;
         let y_fmt = linear_label(ys, 8);
         let fmt: &dyn Fn(&f64) -> String = &y_fmt;
@@ -598,16 +502,8 @@ mod tests {
     #[test]
     fn equal_aspect_gives_the_same_units_per_pixel_on_both_axes() {
         for (x, y, px) in [
-            (
-                Span { lo: 0.3, hi: 0.7 },
-                Span { lo: -0.4, hi: 0.0 },
-                (1000, 600),
-            ),
-            (
-                Span { lo: 0.0, hi: 10.0 },
-                Span { lo: 0.0, hi: 1.0 },
-                (500, 800),
-            ),
+            (Span { lo: 0.3, hi: 0.7 }, Span { lo: -0.4, hi: 0.0 }, (1000, 600)),
+            (Span { lo: 0.0, hi: 10.0 }, Span { lo: 0.0, hi: 1.0 }, (500, 800)),
         ] {
             let (xr, yr) = equal_aspect(x, y, px);
             let (ux, uy) = (xr.len() / px.0 as f64, yr.len() / px.1 as f64);
@@ -618,13 +514,7 @@ mod tests {
 
     #[test]
     fn linear_labels_have_enough_decimals_and_no_negative_zero() {
-        let f = linear_label(
-            Span {
-                lo: -0.45,
-                hi: 0.02,
-            },
-            10,
-        );
+        let f = linear_label(Span { lo: -0.45, hi: 0.02 }, 10);
         assert_eq!(f(&-1e-17), "0.00");
         assert_eq!(f(&-0.15), "-0.15");
         let p = linear_label(Span { lo: 0.1, hi: 0.9 }, 10);
@@ -641,22 +531,10 @@ mod tests {
     #[test]
     fn circles_and_ellipses_are_closed_lines_are_not() {
         use crate::laws::field::Contour;
-        let pts = |c: Contour| -> Vec<(f64, f64)> {
-            c.polyline(360).into_iter().map(|p| (p[0], p[1])).collect()
-        };
-        assert!(is_closed(&pts(Contour::Circle {
-            centre: [0.5, -0.2],
-            radius: 0.2
-        })));
-        assert!(is_closed(&pts(Contour::Ellipse {
-            centre: [0.5, -0.2],
-            semi_axes: [0.3, 0.1],
-            angle: 0.5
-        })));
-        assert!(!is_closed(&pts(Contour::Line {
-            point: [0.5, -0.2],
-            direction: [1.0, 1.0]
-        })));
+        let pts = |c: Contour| -> Vec<(f64, f64)> { c.polyline(360).into_iter().map(|p| (p[0], p[1])).collect() };
+        assert!(is_closed(&pts(Contour::Circle { centre: [0.5, -0.2], radius: 0.2 })));
+        assert!(is_closed(&pts(Contour::Ellipse { centre: [0.5, -0.2], semi_axes: [0.3, 0.1], angle: 0.5 })));
+        assert!(!is_closed(&pts(Contour::Line { point: [0.5, -0.2], direction: [1.0, 1.0] })));
     }
 
     #[test]

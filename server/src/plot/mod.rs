@@ -80,19 +80,12 @@ fn decimated(ticks: &[Tick], max: usize) -> impl Iterator<Item = &Tick> + Clone 
 
 /// (x, y) of `f(tick)` over the decimated ticks, finite points only.
 fn path_of(ticks: &[Tick], f: impl Fn(&Tick) -> [f64; 2]) -> Vec<(f64, f64)> {
-    decimated(ticks, MAX_POINTS)
-        .map(f)
-        .filter(|p| p[0].is_finite() && p[1].is_finite())
-        .map(|p| (p[0], p[1]))
-        .collect()
+    decimated(ticks, MAX_POINTS).map(f).filter(|p| p[0].is_finite() && p[1].is_finite()).map(|p| (p[0], p[1])).collect()
 }
 
 /// (t, f(tick)) over the decimated ticks, finite points only.
 fn time_of(ticks: &[Tick], f: impl Fn(&Tick) -> f64) -> Vec<(f64, f64)> {
-    decimated(ticks, MAX_POINTS)
-        .map(|t| (t.t, f(t)))
-        .filter(|p| p.0.is_finite() && p.1.is_finite())
-        .collect()
+    decimated(ticks, MAX_POINTS).map(|t| (t.t, f(t))).filter(|p| p.0.is_finite() && p.1.is_finite()).collect()
 }
 
 /// The recording's γ as a legend: from its ticks' `assist` flags.
@@ -108,14 +101,7 @@ fn assist_label(rec: &Recording) -> &'static str {
 }
 
 fn contour_of(rec: &Recording) -> Option<Vec<(f64, f64)>> {
-    rec.scenario.as_ref().map(|s| {
-        s.field
-            .contour
-            .polyline(360)
-            .into_iter()
-            .map(|p| (p[0], p[1]))
-            .collect()
-    })
+    rec.scenario.as_ref().map(|s| s.field.contour.polyline(360).into_iter().map(|p| (p[0], p[1])).collect())
 }
 
 /// " [scenario name]" for titles, or nothing.
@@ -130,40 +116,23 @@ fn name_suffix(rec: &Recording) -> String {
 fn desired_series(rec: &Recording, compare: Option<&Recording>, sym: &str) -> Vec<Series> {
     let xi = |t: &Tick| t.xi;
     let label = assist_label(rec);
-    let mut out = vec![Series {
-        label: format!("{sym}, {label}"),
-        color: BLUE_,
-        points: path_of(&rec.ticks, xi),
-    }];
+    let mut out = vec![Series { label: format!("{sym}, {label}"), color: BLUE_, points: path_of(&rec.ticks, xi) }];
     if let Some(c) = compare {
         let mut other = assist_label(c).to_string();
         if other == label {
             other.push_str(", compared run");
         }
         out[0].label = label.to_string();
-        out.push(Series {
-            label: other,
-            color: RED_,
-            points: path_of(&c.ticks, xi),
-        });
+        out.push(Series { label: other, color: RED_, points: path_of(&c.ticks, xi) });
     }
     out
 }
 
-fn components(
-    ticks: &[Tick],
-    sym: &str,
-    n: usize,
-    f: impl Fn(&Tick) -> [f64; 4] + Copy,
-) -> Vec<Series> {
+fn components(ticks: &[Tick], sym: &str, n: usize, f: impl Fn(&Tick) -> [f64; 4] + Copy) -> Vec<Series> {
     const AXES: [&str; 2] = ["x", "y"];
     (0..n)
         .map(|i| Series {
-            label: if n == 2 {
-                format!("{sym},{}", AXES[i])
-            } else {
-                format!("{sym},{}", i + 1)
-            },
+            label: if n == 2 { format!("{sym},{}", AXES[i]) } else { format!("{sym},{}", i + 1) },
             color: PALETTE[i % PALETTE.len()],
             points: time_of(ticks, |t| f(t)[i]),
         })
@@ -176,35 +145,18 @@ fn two(a: [f64; 2]) -> [f64; 4] {
 
 /// ‖v‖ clamped to a floor, for a log axis: the floor is the smallest positive norm, but at
 /// most 10 decades below the largest.
-fn norm_series(
-    ticks: &[Tick],
-    label: &str,
-    color: plotters::style::RGBColor,
-    f: impl Fn(&Tick) -> [f64; 2],
-) -> Series {
+fn norm_series(ticks: &[Tick], label: &str, color: plotters::style::RGBColor, f: impl Fn(&Tick) -> [f64; 2]) -> Series {
     let mut points = time_of(ticks, |t| {
         let v = f(t);
         v[0].hypot(v[1])
     });
     let hi = points.iter().map(|p| p.1).fold(0.0, f64::max);
-    let min_pos = points
-        .iter()
-        .map(|p| p.1)
-        .filter(|v| *v > 0.0)
-        .fold(f64::INFINITY, f64::min);
-    let floor = if hi > 0.0 {
-        min_pos.max(hi * 1e-10)
-    } else {
-        1e-12
-    };
+    let min_pos = points.iter().map(|p| p.1).filter(|v| *v > 0.0).fold(f64::INFINITY, f64::min);
+    let floor = if hi > 0.0 { min_pos.max(hi * 1e-10) } else { 1e-12 };
     for p in &mut points {
         p.1 = p.1.max(floor);
     }
-    Series {
-        label: label.to_string(),
-        color,
-        points,
-    }
+    Series { label: label.to_string(), color, points }
 }
 
 /// Draws the thesis' figures for the recording's law into `out_dir`; returns the files.
@@ -242,22 +194,13 @@ pub fn figures(
         size: PATH_SIZE,
         title: None,
         cols: 1,
-        panels: vec![Panel::Path {
-            title: t,
-            series,
-            contour: contour.clone(),
-        }],
+        panels: vec![Panel::Path { title: t, series, contour: contour.clone() }],
     };
     let time_fig = |t: String, y_desc: &str, series: Vec<Series>| Figure {
         size: TIME_SIZE,
         title: None,
         cols: 1,
-        panels: vec![Panel::Time {
-            title: t,
-            y_desc: y_desc.to_string(),
-            series,
-            log: false,
-        }],
+        panels: vec![Panel::Time { title: t, y_desc: y_desc.to_string(), series, log: false }],
     };
 
     let desired_caption = match kind {
@@ -267,31 +210,20 @@ pub fn figures(
     let mut figs: Vec<(String, Figure)> = vec![
         (
             format!("fig4_{first:02}_desired_path"),
-            path_fig(
-                title(first, &desired_caption),
-                desired_series(rec, compare, xi_sym),
-            ),
+            path_fig(title(first, &desired_caption), desired_series(rec, compare, xi_sym)),
         ),
         (
             format!("fig4_{:02}_master_path", first + 1),
             path_fig(
                 title(first + 1, "master end-effector path x_m"),
-                vec![Series {
-                    label: "x_m".into(),
-                    color: BLUE_,
-                    points: path_of(ticks, |t| t.x_m),
-                }],
+                vec![Series { label: "x_m".into(), color: BLUE_, points: path_of(ticks, |t| t.x_m) }],
             ),
         ),
         (
             format!("fig4_{:02}_slave_path", first + 2),
             path_fig(
                 title(first + 2, "slave end-effector path x_s"),
-                vec![Series {
-                    label: "x_s".into(),
-                    color: ORANGE_,
-                    points: path_of(ticks, |t| t.x_s),
-                }],
+                vec![Series { label: "x_s".into(), color: ORANGE_, points: path_of(ticks, |t| t.x_s) }],
             ),
         ),
         (
@@ -394,9 +326,7 @@ mod tests {
         BUILTIN
             .iter()
             .map(|(name, text)| Scenario::from_toml(text).unwrap_or_else(|e| panic!("{name}: {e}")))
-            .find(|sc| {
-                matches!(sc.law, LawConfig::Umif { .. }) == umif && sc.law.assist() == assist
-            })
+            .find(|sc| matches!(sc.law, LawConfig::Umif { .. }) == umif && sc.law.assist() == assist)
             .expect("a built-in scenario for this law and assist")
     }
 
@@ -408,29 +338,15 @@ mod tests {
         let ticks = (0..n)
             .map(|k| {
                 let t = k as f64 * h;
-                let r = if assist {
-                    0.2 - 0.12 * (-0.5 * t).exp()
-                } else {
-                    0.08 + 0.01 * t
-                };
+                let r = if assist { 0.2 - 0.12 * (-0.5 * t).exp() } else { 0.08 + 0.01 * t };
                 let a = 0.6 * t - 0.6;
                 let xi = [0.5 + r * a.cos(), -0.2 + r * a.sin()];
                 let decay = (-t).exp();
-                let e11 = [
-                    0.01 * decay * (5.0 * t).cos(),
-                    0.008 * decay * (3.0 * t).sin(),
-                ];
-                let e12 = [
-                    0.004 * decay * (4.0 * t).sin(),
-                    -0.003 * decay * (2.0 * t).cos(),
-                ];
+                let e11 = [0.01 * decay * (5.0 * t).cos(), 0.008 * decay * (3.0 * t).sin()];
+                let e12 = [0.004 * decay * (4.0 * t).sin(), -0.003 * decay * (2.0 * t).cos()];
                 let x_m = [xi[0] - e11[0], xi[1] - e11[1]];
                 let x_s = [x_m[0] + e12[0], x_m[1] + e12[1]];
-                let f_hat = if umif {
-                    [2.0 * decay, -decay, 0.5 * t.sin(), 0.2]
-                } else {
-                    [0.0; 4]
-                };
+                let f_hat = if umif { [2.0 * decay, -decay, 0.5 * t.sin(), 0.2] } else { [0.0; 4] };
                 Tick {
                     k: k as u64,
                     t,
@@ -458,42 +374,24 @@ mod tests {
                 }
             })
             .collect();
-        Recording {
-            scenario,
-            summary_json: None,
-            ticks,
-        }
+        Recording { scenario, summary_json: None, ticks }
     }
 
     fn scratch(name: &str) -> PathBuf {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../target/test-scratch")
-            .join(format!("plot-{name}"));
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/test-scratch").join(format!("plot-{name}"));
         let _ = std::fs::remove_dir_all(&dir);
         dir
     }
 
     fn names(files: &[PathBuf]) -> Vec<String> {
-        files
-            .iter()
-            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
-            .collect()
+        files.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect()
     }
 
     fn check_pngs(files: &[PathBuf]) {
         for f in files {
             let bytes = std::fs::read(f).unwrap();
-            assert!(
-                bytes.starts_with(b"\x89PNG\r\n\x1a\n"),
-                "{} is not a PNG",
-                f.display()
-            );
-            assert!(
-                bytes.len() > 10_000,
-                "{} is only {} bytes",
-                f.display(),
-                bytes.len()
-            );
+            assert!(bytes.starts_with(b"\x89PNG\r\n\x1a\n"), "{} is not a PNG", f.display());
+            assert!(bytes.len() > 10_000, "{} is only {} bytes", f.display(), bytes.len());
         }
     }
 
@@ -538,11 +436,7 @@ mod tests {
         let svg = std::fs::read_to_string(&files[0]).unwrap();
         assert!(svg.starts_with("<svg"), "{}", &svg[..svg.len().min(100)]);
         assert!(svg.contains("Fig. 4.9 —"), "the title is missing");
-        assert!(
-            svg.contains("assist on (γ = 1)")
-                && svg.contains("assist contour")
-                && svg.contains("start")
-        );
+        assert!(svg.contains("assist on (γ = 1)") && svg.contains("assist contour") && svg.contains("start"));
         let f16 = std::fs::read_to_string(&files[7]).unwrap();
         assert!(f16.contains("4.16") && f16.contains("F_hat,4"));
     }
@@ -560,10 +454,7 @@ mod tests {
         let files = figures(&on, Some(&off), &dir, Format::Svg).unwrap();
         let svg = std::fs::read_to_string(&files[0]).unwrap();
         assert!(svg.contains("Fig. 4.2 —"));
-        assert!(
-            svg.contains("assist on (γ = 1)") && svg.contains("assist off (γ = 0)"),
-            "legends missing"
-        );
+        assert!(svg.contains("assist on (γ = 1)") && svg.contains("assist off (γ = 0)"), "legends missing");
         let overview = std::fs::read_to_string(files.last().unwrap()).unwrap();
         assert!(overview.contains("MIF overview") && overview.contains("Passivity integral"));
     }
@@ -588,10 +479,7 @@ mod tests {
     fn an_open_contour_is_drawn_clipped() {
         let mut rec = synthetic(true, 400, true, true);
         if let Some(sc) = rec.scenario.as_mut() {
-            sc.field.contour = crate::laws::Contour::Line {
-                point: [0.5, -0.2],
-                direction: [1.0, 0.5],
-            };
+            sc.field.contour = crate::laws::Contour::Line { point: [0.5, -0.2], direction: [1.0, 0.5] };
         }
         let dir = scratch("line-contour-svg");
         let files = figures(&rec, None, &dir, Format::Svg).unwrap();
@@ -603,15 +491,11 @@ mod tests {
     fn errors_are_reported_not_panicked() {
         let empty = Recording::default();
         let dir = scratch("errors");
-        let err = figures(&empty, None, &dir, Format::Png)
-            .unwrap_err()
-            .to_string();
+        let err = figures(&empty, None, &dir, Format::Png).unwrap_err().to_string();
         assert!(err.contains("no ticks"), "{err}");
 
         let rec = synthetic(true, 50, true, true);
-        let err = figures(&rec, Some(&empty), &dir, Format::Png)
-            .unwrap_err()
-            .to_string();
+        let err = figures(&rec, Some(&empty), &dir, Format::Png).unwrap_err().to_string();
         assert!(err.contains("compare") && err.contains("no ticks"), "{err}");
 
         // A directory below a regular file cannot be created.
@@ -619,10 +503,7 @@ mod tests {
         let file = dir.join("not-a-dir");
         std::fs::write(&file, b"x").unwrap();
         let err = figures(&rec, None, &file.join("sub"), Format::Svg).unwrap_err();
-        assert!(
-            format!("{err:#}").contains("cannot create the plot directory"),
-            "{err:#}"
-        );
+        assert!(format!("{err:#}").contains("cannot create the plot directory"), "{err:#}");
     }
 
     #[test]

@@ -17,17 +17,10 @@ pub const HEADER_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 pub enum CdrError {
     #[error("payload of {len} bytes is too short for the 4-byte CDR encapsulation header")]
     NoHeader { len: usize },
-    #[error(
-        "unsupported CDR encapsulation {0:02x?} (only plain little-endian CDR, 00 01, is read)"
-    )]
+    #[error("unsupported CDR encapsulation {0:02x?} (only plain little-endian CDR, 00 01, is read)")]
     Encapsulation([u8; 2]),
     #[error("payload ends at byte {len} but a {what} needs bytes {at}..{end}")]
-    Truncated {
-        what: &'static str,
-        at: usize,
-        end: usize,
-        len: usize,
-    },
+    Truncated { what: &'static str, at: usize, end: usize, len: usize },
     #[error("byte {at} holds {value} where a bool (0 or 1) was expected")]
     BadBool { at: usize, value: u8 },
     #[error("{extra} bytes left over after the message (a different message layout?)")]
@@ -111,12 +104,7 @@ impl<'a> Reader<'a> {
         let rel = self.pos - 4;
         let at = self.pos + (N - rel % N) % N;
         let end = at + N;
-        let bytes = self.data.get(at..end).ok_or(CdrError::Truncated {
-            what,
-            at,
-            end,
-            len: self.data.len(),
-        })?;
+        let bytes = self.data.get(at..end).ok_or(CdrError::Truncated { what, at, end, len: self.data.len() })?;
         self.pos = end;
         Ok(bytes.try_into().expect("slice has length N"))
     }
@@ -201,10 +189,7 @@ mod tests {
         w.u64(3);
         assert_eq!(buf.len(), 4 + 16);
         assert_eq!(&buf[..4], &HEADER_LE);
-        assert_eq!(
-            &buf[4..20],
-            &[1, 0, 0, 0, 2, 0, 0, 0, 3, 0, 0, 0, 0, 0, 0, 0]
-        );
+        assert_eq!(&buf[4..20], &[1, 0, 0, 0, 2, 0, 0, 0, 3, 0, 0, 0, 0, 0, 0, 0]);
 
         // Alignment is relative to the payload, not the buffer: after one bool the next
         // uint64 starts 8 bytes past the header (buffer offset 12), not at buffer offset 8.

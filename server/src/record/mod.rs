@@ -61,8 +61,7 @@ impl Recorder {
     /// Creates (truncates) `path` and writes the schema, the channel and the scenario, so that
     /// even a recording cut short by a crash says what it was a recording of.
     pub fn create(path: &Path, scenario: &Scenario) -> anyhow::Result<Self> {
-        let file =
-            File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+        let file = File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
         Self::to_sink(Box::new(file), path, scenario)
     }
 
@@ -73,24 +72,13 @@ impl Recorder {
             .profile("ros2")
             .create(BufWriter::new(sink))
             .with_context(|| format!("cannot start an MCAP file at {}", path.display()))?;
-        let schema = writer.add_schema(
-            msg::SCHEMA_NAME,
-            msg::SCHEMA_ENCODING,
-            msg::SCHEMA_TEXT.as_bytes(),
-        )?;
-        let channel =
-            writer.add_channel(schema, TICK_TOPIC, msg::MESSAGE_ENCODING, &BTreeMap::new())?;
+        let schema = writer.add_schema(msg::SCHEMA_NAME, msg::SCHEMA_ENCODING, msg::SCHEMA_TEXT.as_bytes())?;
+        let channel = writer.add_channel(schema, TICK_TOPIC, msg::MESSAGE_ENCODING, &BTreeMap::new())?;
         writer.write_metadata(&mcap::records::Metadata {
             name: SCENARIO_METADATA.into(),
             metadata: BTreeMap::from([(SCENARIO_KEY.into(), scenario.to_toml())]),
         })?;
-        Ok(Self {
-            writer,
-            channel,
-            buf: Vec::with_capacity(512),
-            written: 0,
-            path: path.to_path_buf(),
-        })
+        Ok(Self { writer, channel, buf: Vec::with_capacity(512), written: 0, path: path.to_path_buf() })
     }
 
     pub fn write(&mut self, tick: &Tick) -> anyhow::Result<()> {
@@ -117,12 +105,7 @@ impl Recorder {
     /// Writes the summary, closes the MCAP (summary section, footer) and flushes the file, so
     /// that an error on the last bytes is reported rather than lost in a drop.
     pub fn finish(self, summary: &Summary) -> anyhow::Result<u64> {
-        let Recorder {
-            mut writer,
-            written,
-            path,
-            ..
-        } = self;
+        let Recorder { mut writer, written, path, .. } = self;
         let json = serde_json::to_string(summary).context("serializing the summary")?;
         let fail = || format!("finishing {}", path.display());
         writer
@@ -132,11 +115,7 @@ impl Recorder {
             })
             .with_context(fail)?;
         writer.finish().with_context(fail)?;
-        writer
-            .into_inner()
-            .into_inner()
-            .map_err(|e| e.into_error())
-            .with_context(fail)?;
+        writer.into_inner().into_inner().map_err(|e| e.into_error()).with_context(fail)?;
         Ok(written)
     }
 }
@@ -170,10 +149,7 @@ impl RecorderThread {
                 Ok(recorder)
             })
             .context("cannot start the recorder thread")?;
-        Ok(Self {
-            tx: Some(tx),
-            handle: Some(handle),
-        })
+        Ok(Self { tx: Some(tx), handle: Some(handle) })
     }
 
     /// Queues a tick; blocks when the queue is full (a headless run never drops ticks).
@@ -188,13 +164,8 @@ impl RecorderThread {
     /// Flushes, writes the summary metadata and returns the number of ticks written.
     pub fn finish(mut self, summary: &Summary) -> anyhow::Result<u64> {
         drop(self.tx.take());
-        let handle = self
-            .handle
-            .take()
-            .expect("the recorder thread is joined only once");
-        let recorder = handle
-            .join()
-            .map_err(|_| anyhow!("the recorder thread panicked"))??;
+        let handle = self.handle.take().expect("the recorder thread is joined only once");
+        let recorder = handle.join().map_err(|_| anyhow!("the recorder thread panicked"))??;
         recorder.finish(summary)
     }
 }
@@ -214,8 +185,7 @@ impl Drop for RecorderThread {
 /// that says where, never a panic: recordings come from disk and may be truncated or foreign.
 pub fn read(path: &Path) -> anyhow::Result<Recording> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    read_bytes(&bytes)
-        .with_context(|| format!("{} is not a readable teleop recording", path.display()))
+    read_bytes(&bytes).with_context(|| format!("{} is not a readable teleop recording", path.display()))
 }
 
 /// [`read`] on a recording already in memory.
@@ -233,17 +203,20 @@ pub fn read_bytes(bytes: &[u8]) -> anyhow::Result<Recording> {
         if let mcap::records::Record::Metadata(m) = record {
             match m.name.as_str() {
                 SCENARIO_METADATA => {
-                    let text = m.metadata.get(SCENARIO_KEY).with_context(|| {
-                        format!("metadata `{SCENARIO_METADATA}` has no `{SCENARIO_KEY}` key")
-                    })?;
-                    rec.scenario = Some(Scenario::from_toml(text).with_context(|| {
-                        format!("the scenario in metadata `{SCENARIO_METADATA}`")
-                    })?);
+                    let text = m
+                        .metadata
+                        .get(SCENARIO_KEY)
+                        .with_context(|| format!("metadata `{SCENARIO_METADATA}` has no `{SCENARIO_KEY}` key"))?;
+                    rec.scenario = Some(
+                        Scenario::from_toml(text)
+                            .with_context(|| format!("the scenario in metadata `{SCENARIO_METADATA}`"))?,
+                    );
                 }
                 SUMMARY_METADATA => {
-                    let json = m.metadata.get(SUMMARY_KEY).with_context(|| {
-                        format!("metadata `{SUMMARY_METADATA}` has no `{SUMMARY_KEY}` key")
-                    })?;
+                    let json = m
+                        .metadata
+                        .get(SUMMARY_KEY)
+                        .with_context(|| format!("metadata `{SUMMARY_METADATA}` has no `{SUMMARY_KEY}` key"))?;
                     rec.summary_json = Some(json.clone());
                 }
                 _ => {}
@@ -256,10 +229,7 @@ pub fn read_bytes(bytes: &[u8]) -> anyhow::Result<Recording> {
     // Chunk CRCs are checked: a flipped bit inside a chunk would otherwise decode into wrong
     // numbers that nothing downstream could tell from real ones.
     let options = mcap::read::Options::ValidateChunkCrcs.into();
-    for (i, message) in mcap::MessageStream::new_with_options(bytes, options)
-        .context("not an MCAP file")?
-        .enumerate()
-    {
+    for (i, message) in mcap::MessageStream::new_with_options(bytes, options).context("not an MCAP file")?.enumerate() {
         let m = message.with_context(|| format!("reading message {i}"))?;
         if m.channel.topic != TICK_TOPIC {
             continue;
@@ -275,8 +245,7 @@ pub fn read_bytes(bytes: &[u8]) -> anyhow::Result<Recording> {
         if checked.insert(m.channel.id) {
             check_channel(&m.channel).with_context(where_)?;
         }
-        let (ns, mut tick) = msg::decode(&m.data)
-            .map_err(|e| anyhow!("{}: cannot decode the tick: {e}", where_()))?;
+        let (ns, mut tick) = msg::decode(&m.data).map_err(|e| anyhow!("{}: cannot decode the tick: {e}", where_()))?;
         tick.t = exact_time(tick.k, ns, rate_hz);
         rec.ticks.push(tick);
     }
@@ -285,15 +254,9 @@ pub fn read_bytes(bytes: &[u8]) -> anyhow::Result<Recording> {
 
 fn check_channel(ch: &mcap::Channel) -> anyhow::Result<()> {
     if ch.message_encoding != msg::MESSAGE_ENCODING {
-        bail!(
-            "message encoding is `{}`, expected `{}`",
-            ch.message_encoding,
-            msg::MESSAGE_ENCODING
-        );
+        bail!("message encoding is `{}`, expected `{}`", ch.message_encoding, msg::MESSAGE_ENCODING);
     }
-    let Some(schema) = &ch.schema else {
-        bail!("the channel has no schema, expected `{}`", msg::SCHEMA_NAME)
-    };
+    let Some(schema) = &ch.schema else { bail!("the channel has no schema, expected `{}`", msg::SCHEMA_NAME) };
     if schema.name != msg::SCHEMA_NAME || schema.encoding != msg::SCHEMA_ENCODING {
         bail!(
             "schema is `{}` ({}), expected `{}` ({})",
@@ -366,8 +329,7 @@ mod tests {
             assert_bits_eq(a, b);
         }
         assert_eq!(back.scenario.as_ref(), Some(&sc));
-        let summary: serde_json::Value =
-            serde_json::from_str(back.summary_json.as_deref().unwrap()).unwrap();
+        let summary: serde_json::Value = serde_json::from_str(back.summary_json.as_deref().unwrap()).unwrap();
         assert_eq!(summary["ticks"], 1000);
         std::fs::remove_file(&path).unwrap();
     }
@@ -399,10 +361,7 @@ mod tests {
     impl Write for FillsUp {
         fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
             if self.data.position() + buf.len() as u64 > self.room {
-                return Err(std::io::Error::new(
-                    std::io::ErrorKind::StorageFull,
-                    "disk full",
-                ));
+                return Err(std::io::Error::new(std::io::ErrorKind::StorageFull, "disk full"));
             }
             self.data.write(buf)
         }
@@ -420,10 +379,7 @@ mod tests {
     #[test]
     fn a_write_error_on_the_thread_comes_out_of_finish_not_send() {
         let sc = scenario();
-        let sink = FillsUp {
-            data: Default::default(),
-            room: 200_000,
-        };
+        let sink = FillsUp { data: Default::default(), room: 200_000 };
         let rec = Recorder::to_sink(Box::new(sink), Path::new("the full disk"), &sc).unwrap();
         let rt = RecorderThread::start(rec).unwrap();
         // Several 1 MiB chunks' worth: the first chunk written overflows the room.
@@ -431,19 +387,13 @@ mod tests {
             rt.send(synthetic_tick(k, 1e-3));
         }
         let err = format!("{:#}", rt.finish(&summary_of(&sc, &[])).unwrap_err());
-        assert!(
-            err.contains("the full disk") && err.contains("disk full"),
-            "{err}"
-        );
+        assert!(err.contains("the full disk") && err.contains("disk full"), "{err}");
     }
 
     #[test]
     fn ticks_off_the_session_clock_keep_their_stamp() {
         let (k, rate) = (3, 10.0);
-        assert_eq!(
-            exact_time(k, 300_000_000, Some(rate)).to_bits(),
-            (3.0 * (1.0 / 10.0f64)).to_bits()
-        );
+        assert_eq!(exact_time(k, 300_000_000, Some(rate)).to_bits(), (3.0 * (1.0 / 10.0f64)).to_bits());
         assert_eq!(exact_time(k, 300_000_001, Some(rate)), 0.300_000_001);
         assert_eq!(exact_time(k, 300_000_000, None), 0.3);
     }
@@ -451,11 +401,7 @@ mod tests {
     #[test]
     fn a_file_that_is_not_mcap_is_an_error() {
         let path = scratch_file("not-mcap");
-        std::fs::write(
-            &path,
-            b"this is not an MCAP file, just some bytes\n".repeat(10),
-        )
-        .unwrap();
+        std::fs::write(&path, b"this is not an MCAP file, just some bytes\n".repeat(10)).unwrap();
         let err = read(&path).unwrap_err();
         assert!(format!("{err:#}").contains("not an MCAP file"), "{err:#}");
         assert!(format!("{err:#}").contains("not-mcap"), "{err:#}");
@@ -468,22 +414,9 @@ mod tests {
         let mut out = std::io::Cursor::new(Vec::new());
         {
             let mut w = mcap::Writer::new(&mut out).unwrap();
-            let s = w
-                .add_schema(
-                    schema_name,
-                    msg::SCHEMA_ENCODING,
-                    msg::SCHEMA_TEXT.as_bytes(),
-                )
-                .unwrap();
-            let c = w
-                .add_channel(s, TICK_TOPIC, msg::MESSAGE_ENCODING, &BTreeMap::new())
-                .unwrap();
-            let header = mcap::records::MessageHeader {
-                channel_id: c,
-                sequence: 0,
-                log_time: 0,
-                publish_time: 0,
-            };
+            let s = w.add_schema(schema_name, msg::SCHEMA_ENCODING, msg::SCHEMA_TEXT.as_bytes()).unwrap();
+            let c = w.add_channel(s, TICK_TOPIC, msg::MESSAGE_ENCODING, &BTreeMap::new()).unwrap();
+            let header = mcap::records::MessageHeader { channel_id: c, sequence: 0, log_time: 0, publish_time: 0 };
             w.write_to_known_channel(&header, payload).unwrap();
             w.finish().unwrap();
         }
@@ -494,40 +427,20 @@ mod tests {
     fn a_wrong_schema_or_a_bad_payload_names_the_channel_and_message() {
         let mut good = Vec::new();
         msg::encode(&synthetic_tick(0, 1e-3), &mut good);
-        assert_eq!(
-            read_bytes(&foreign(msg::SCHEMA_NAME, &good))
-                .unwrap()
-                .ticks
-                .len(),
-            1
-        );
+        assert_eq!(read_bytes(&foreign(msg::SCHEMA_NAME, &good)).unwrap().ticks.len(), 1);
 
-        let err = format!(
-            "{:#}",
-            read_bytes(&foreign("geometry_msgs/msg/Point", &good)).unwrap_err()
-        );
-        assert!(
-            err.contains("channel 1") && err.contains("message 0"),
-            "{err}"
-        );
+        let err = format!("{:#}", read_bytes(&foreign("geometry_msgs/msg/Point", &good)).unwrap_err());
+        assert!(err.contains("channel 1") && err.contains("message 0"), "{err}");
         assert!(err.contains("geometry_msgs/msg/Point"), "{err}");
 
-        let err = format!(
-            "{:#}",
-            read_bytes(&foreign(msg::SCHEMA_NAME, &good[..100])).unwrap_err()
-        );
-        assert!(
-            err.contains("channel 1") && err.contains("message 0") && err.contains("cannot decode"),
-            "{err}"
-        );
+        let err = format!("{:#}", read_bytes(&foreign(msg::SCHEMA_NAME, &good[..100])).unwrap_err());
+        assert!(err.contains("channel 1") && err.contains("message 0") && err.contains("cannot decode"), "{err}");
     }
 
     #[test]
     fn a_truncated_or_corrupted_recording_is_an_error() {
         let sc = scenario();
-        let ticks: Vec<Tick> = (0..500)
-            .map(|k| synthetic_tick(k, 1.0 / sc.run.rate_hz))
-            .collect();
+        let ticks: Vec<Tick> = (0..500).map(|k| synthetic_tick(k, 1.0 / sc.run.rate_hz)).collect();
         let path = scratch_file("truncated");
         let mut rec = Recorder::create(&path, &sc).unwrap();
         for t in &ticks {
@@ -536,20 +449,8 @@ mod tests {
         rec.finish(&summary_of(&sc, &ticks)).unwrap();
         let bytes = std::fs::read(&path).unwrap();
         std::fs::remove_file(&path).unwrap();
-        for cut in [
-            0,
-            7,
-            8,
-            100,
-            bytes.len() / 2,
-            bytes.len() - 9,
-            bytes.len() - 1,
-        ] {
-            assert!(
-                read_bytes(&bytes[..cut]).is_err(),
-                "a recording cut to {cut} of {} bytes read",
-                bytes.len()
-            );
+        for cut in [0, 7, 8, 100, bytes.len() / 2, bytes.len() - 9, bytes.len() - 1] {
+            assert!(read_bytes(&bytes[..cut]).is_err(), "a recording cut to {cut} of {} bytes read", bytes.len());
         }
         // One flipped bit in the middle of the (only) chunk.
         let mut flipped = bytes.clone();

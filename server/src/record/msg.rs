@@ -167,12 +167,7 @@ pub(crate) fn synthetic_tick(k: u64, h: f64) -> Tick {
     // Distinct, awkward values per field (irrational-ish, signed, tiny and huge) so a swapped
     // or shifted field cannot go unnoticed.
     let x = k as f64;
-    let v2 = |i: f64| {
-        [
-            (x * 0.37 + i).sin() * 10f64.powi((i as i32 % 7) - 3),
-            -(x + i).sqrt() / 3.0,
-        ]
-    };
+    let v2 = |i: f64| [(x * 0.37 + i).sin() * 10f64.powi((i as i32 % 7) - 3), -(x + i).sqrt() / 3.0];
     Tick {
         k,
         t: x * h,
@@ -206,8 +201,8 @@ pub(crate) fn assert_bits_eq(a: &Tick, b: &Tick) {
     let flat = |t: &Tick| {
         let mut v = vec![t.t];
         for a in [
-            &t.q_m, &t.qd_m, &t.q_s, &t.qd_s, &t.x_m, &t.xd_m, &t.x_s, &t.xd_s, &t.f_h, &t.f_e,
-            &t.t1, &t.t2, &t.tau_m, &t.tau_s, &t.e11, &t.e12, &t.xi,
+            &t.q_m, &t.qd_m, &t.q_s, &t.qd_s, &t.x_m, &t.xd_m, &t.x_s, &t.xd_s, &t.f_h, &t.f_e, &t.t1, &t.t2, &t.tau_m,
+            &t.tau_s, &t.e11, &t.e12, &t.xi,
         ] {
             v.extend_from_slice(a);
         }
@@ -231,16 +226,9 @@ mod tests {
         encode(&tick, &mut buf);
         // header 4 + Time 8 + uint64 8 + 43 float64 + bool 1
         assert_eq!(buf.len(), 4 + 8 + 8 + 43 * 8 + 1);
-        assert_eq!(
-            &buf[4..12],
-            &[12, 0, 0, 0, 0x40, 0x48, 0x90, 0x14],
-            "12.345 s"
-        );
+        assert_eq!(&buf[4..12], &[12, 0, 0, 0, 0x40, 0x48, 0x90, 0x14], "12.345 s");
         assert_eq!(u64::from_le_bytes(buf[12..20].try_into().unwrap()), 12_345);
-        assert_eq!(
-            f64::from_le_bytes(buf[20..28].try_into().unwrap()).to_bits(),
-            tick.q_m[0].to_bits()
-        );
+        assert_eq!(f64::from_le_bytes(buf[20..28].try_into().unwrap()).to_bits(), tick.q_m[0].to_bits());
         let (ns, back) = decode(&buf).unwrap();
         assert_eq!(ns, 12_345_000_000);
         assert_bits_eq(&back, &Tick { t: 12.345, ..tick });
@@ -251,23 +239,14 @@ mod tests {
         let mut buf = Vec::new();
         encode(&synthetic_tick(7, 1e-3), &mut buf);
         for cut in 0..buf.len() {
-            assert!(
-                decode(&buf[..cut]).is_err(),
-                "decoded a payload cut to {cut} bytes"
-            );
+            assert!(decode(&buf[..cut]).is_err(), "decoded a payload cut to {cut} bytes");
         }
         let mut long = buf.clone();
         long.extend_from_slice(&[0; 8]);
-        assert!(matches!(
-            decode(&long),
-            Err(DecodeError::Cdr(CdrError::TrailingBytes { extra: 8 }))
-        ));
+        assert!(matches!(decode(&long), Err(DecodeError::Cdr(CdrError::TrailingBytes { extra: 8 }))));
         let mut neg = buf.clone();
         neg[4..8].copy_from_slice(&(-1i32).to_le_bytes());
-        assert!(matches!(
-            decode(&neg),
-            Err(DecodeError::Stamp { sec: -1, .. })
-        ));
+        assert!(matches!(decode(&neg), Err(DecodeError::Stamp { sec: -1, .. })));
     }
 
     #[test]
@@ -282,19 +261,12 @@ mod tests {
         assert_eq!(fields.len(), 23, "{fields:#?}");
         assert_eq!(fields[0], "builtin_interfaces/Time stamp");
         assert_eq!(fields[22], "bool assist");
-        let sep = format!(
-            "\n{}\nMSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n",
-            "=".repeat(80)
-        );
+        let sep = format!("\n{}\nMSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n", "=".repeat(80));
         assert!(SCHEMA_TEXT.ends_with(&sep));
         assert!(SCHEMA_TEXT.is_ascii());
         // Every field has a comment line right above it.
         let lines: Vec<&str> = SCHEMA_TEXT.lines().collect();
-        for (i, l) in lines
-            .iter()
-            .enumerate()
-            .take_while(|(_, l)| !l.starts_with("===="))
-        {
+        for (i, l) in lines.iter().enumerate().take_while(|(_, l)| !l.starts_with("====")) {
             if !l.is_empty() && !l.starts_with('#') {
                 assert!(lines[i - 1].starts_with('#'), "field `{l}` has no comment");
             }

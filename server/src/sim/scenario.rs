@@ -67,26 +67,9 @@ impl RunConfig {
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum LawConfig {
     /// (4.26), (4.34) with the target (4.20)–(4.21): n = 2 diagonals.
-    Mif {
-        assist: bool,
-        ks: f64,
-        beta: f64,
-        alpha1: f64,
-        alpha2: f64,
-        m_t: [f64; 2],
-        b_t: [f64; 2],
-        k_t: [f64; 2],
-    },
+    Mif { assist: bool, ks: f64, beta: f64, alpha1: f64, alpha2: f64, m_t: [f64; 2], b_t: [f64; 2], k_t: [f64; 2] },
     /// (4.54), (4.57), (4.61) with the target (4.48)–(4.49): 2n = 4 diagonals.
-    Umif {
-        assist: bool,
-        ks: f64,
-        beta: f64,
-        alpha: f64,
-        m_t: [f64; 4],
-        b_t: [f64; 4],
-        k_t: [f64; 4],
-    },
+    Umif { assist: bool, ks: f64, beta: f64, alpha: f64, m_t: [f64; 4], b_t: [f64; 4], k_t: [f64; 4] },
 }
 
 impl LawConfig {

@@ -177,9 +177,15 @@ impl Session {
         let t = self.time();
         let out = match &mut self.law {
             Law::Mif(l) => l.step(&s.measured, self.h),
-            Law::Umif(l) => l.step(&s.measured, &s.models, self.h).map_err(|_| SimError::Singular("master or slave", t))?,
+            Law::Umif(l) => {
+                l.step(&s.measured, &s.models, self.h).map_err(|_| SimError::Singular("master or slave", t))?
+            }
         };
-        if out.is_finite() { Ok(out) } else { Err(SimError::Diverged(t)) }
+        if out.is_finite() {
+            Ok(out)
+        } else {
+            Err(SimError::Diverged(t))
+        }
     }
 
     /// Write: hold τ = Jᵀ T on both arms and integrate them to t_{k+1}.
@@ -187,7 +193,8 @@ impl Session {
         let t = self.time();
         let tau_m = s.master.joint_torque(&out.t1);
         let tau_s = s.slave.joint_torque(&out.t2);
-        let passivity = self.passivity.update(&s.measured.xd_m, &s.measured.f_h, &s.measured.xd_s, &s.measured.f_e, self.h);
+        let passivity =
+            self.passivity.update(&s.measured.xd_m, &s.measured.f_h, &s.measured.xd_s, &s.measured.f_e, self.h);
         let tick = Tick {
             k: self.k,
             t,

@@ -137,7 +137,14 @@ impl SummaryBuilder {
 impl std::fmt::Display for Summary {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let s = self;
-        writeln!(f, "scenario      {} ({}, assist {}, {} Hz)", s.scenario, s.law, if s.assist { "on" } else { "off" }, s.rate_hz)?;
+        writeln!(
+            f,
+            "scenario      {} ({}, assist {}, {} Hz)",
+            s.scenario,
+            s.law,
+            if s.assist { "on" } else { "off" },
+            s.rate_hz
+        )?;
         match &s.stopped_early {
             Some(why) => writeln!(f, "result        STOPPED after {} ticks: {why}", s.ticks)?,
             None => writeln!(f, "result        completed {} ticks ({:.3} s)", s.ticks, s.duration)?,
@@ -147,7 +154,11 @@ impl std::fmt::Display for Summary {
         writeln!(f, "‖e12‖         max over tail {:.3e} m, final {:.3e} m", s.e12_max_tail, s.e12_final)?;
         writeln!(f, "passivity ∫   min {:.4e} J, final {:.4e} J", s.passivity_min, s.passivity_final)?;
         if s.xi_radius_mean_tail.is_finite() {
-            write!(f, "ξ₁ to centre  mean {:.4} m, std {:.4} m over tail", s.xi_radius_mean_tail, s.xi_radius_std_tail)?;
+            write!(
+                f,
+                "ξ₁ to centre  mean {:.4} m, std {:.4} m over tail",
+                s.xi_radius_mean_tail, s.xi_radius_std_tail
+            )?;
             match s.contour_radius {
                 Some(r) => writeln!(f, " (circle radius {r} m)")?,
                 None => writeln!(f)?,
