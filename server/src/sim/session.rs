@@ -102,6 +102,7 @@ pub enum SimError {
 /// Joint speed beyond which a run is called diverged (rad/s): no WAM joint gets near it.
 pub const RUNAWAY_JOINT_SPEED: f64 = 200.0;
 
+#[derive(Clone)]
 pub struct Session {
     pub h: f64,
     step_cfg: StepConfig,

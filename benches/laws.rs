@@ -1,0 +1,56 @@
+//! Cost of one servo tick: the law alone (MIF, UMIF) and the law with both plants (read →
+//! update → write of a whole session), to set against the 1 ms (1 kHz) and 100 µs (10 kHz)
+//! tick budgets. Figures and the command are in BENCHMARKS.md.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use std::hint::black_box;
+use teleop_benches::session_at;
+use teleop_server::sim::Law;
+
+fn law_only(c: &mut Criterion) {
+    let mut g = c.benchmark_group("law_step");
+    for (name, scenario) in [("mif", "mif-assist"), ("umif", "umif-assist")] {
+        let (session, measured, models) = session_at(scenario, 2000);
+        let h = session.h;
+        let mut law = session.law;
+        g.bench_function(name, |b| {
+            b.iter(|| match &mut law {
+                Law::Mif(l) => black_box(l.step(black_box(&measured), h)),
+                Law::Umif(l) => black_box(l.step(black_box(&measured), black_box(&models), h).expect("step")),
+            })
+        });
+    }
+    g.finish();
+}
+
+fn whole_tick(c: &mut Criterion) {
+    let mut g = c.benchmark_group("session_tick");
+    for (name, scenario) in [("mif", "mif-assist"), ("umif", "umif-assist")] {
+        let (mut session, _, _) = session_at(scenario, 2000);
+        // A tick integrates both arms (RK4, four stages each) and runs the law; restart the
+        // session every 10 000 ticks so the measurement stays within the 20 s scenario.
+        let start = session_at(scenario, 2000).0;
+        let mut n = 0u32;
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                n += 1;
+                if n == 10_000 {
+                    n = 0;
+                    session = start.clone();
+                }
+                black_box(session.tick().expect("tick"))
+            })
+        });
+    }
+    g.finish();
+}
+
+fn task_model(c: &mut Criterion) {
+    let (session, _, _) = session_at("umif-assist", 2000);
+    c.bench_function("task_model_wam2", |b| {
+        b.iter(|| black_box(teleop_plants::TaskModel::of(black_box(&session.master), black_box(&session.ms))))
+    });
+}
+
+criterion_group!(benches, law_only, whole_tick, task_model);
+criterion_main!(benches);
