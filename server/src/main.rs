@@ -260,19 +260,24 @@ fn sweep(args: &[String], rates: &[f64], duration: Option<f64>, json: bool, sets
                 println!("{}", serde_json::to_string(&s)?);
             } else {
                 let result = match &s.stopped_early {
-                    None => "stable".to_string(),
-                    Some(why) => format!("**unstable**: {why}"),
+                    None => s.verdict().to_string(),
+                    Some(why) => format!("**diverged**: {why}"),
                 };
+                let radius = if s.xi_radius_mean_tail.is_finite() {
+                    format!("{:.4} ± {:.4}", s.xi_radius_mean_tail, s.xi_radius_std_tail)
+                } else {
+                    "—".to_string()
+                };
+                let err = |v: f64| if v.is_finite() { format!("{v:.2e}") } else { "—".to_string() };
                 println!(
-                    "| {} | {} | {} | {:.2e} | {:.2e} | {:.3e} | {:.4} ± {:.4} |",
+                    "| {} | {} | {} | {} | {} | {:.3e} | {} |",
                     s.scenario,
                     rate,
                     result,
-                    s.e11_max_tail,
-                    s.e12_max_tail,
+                    err(s.e11_max_tail),
+                    err(s.e12_max_tail),
                     s.passivity_min,
-                    s.xi_radius_mean_tail,
-                    s.xi_radius_std_tail
+                    radius
                 );
             }
         }

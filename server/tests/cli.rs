@@ -86,5 +86,5 @@ fn sweep_prints_a_markdown_table() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success());
     assert_eq!(stdout.lines().filter(|l| l.starts_with("| umif-assist")).count(), 2, "{stdout}");
-    assert!(stdout.contains("stable"));
+    assert!(stdout.contains("converged"), "{stdout}");
 }

@@ -34,10 +34,25 @@ pub struct Summary {
     pub law_ns_max: u64,
 }
 
+/// Tail error (m) below which a run counts as converged in [`Summary::verdict`].
+pub const CONVERGED_TOL: f64 = 0.01;
+
 impl Summary {
-    /// Stable: ran to the end with finite, bounded signals.
+    /// Ran to the end with finite signals and the arms clear of singularities.
     pub fn completed(&self) -> bool {
         self.stopped_early.is_none()
+    }
+
+    /// One word for the stability table: `diverged` (stopped early), `converged` (both tail
+    /// errors below [`CONVERGED_TOL`]) or `bounded` (ran to the end, errors larger).
+    pub fn verdict(&self) -> &'static str {
+        if !self.completed() {
+            "diverged"
+        } else if self.e11_max_tail < CONVERGED_TOL && self.e12_max_tail < CONVERGED_TOL {
+            "converged"
+        } else {
+            "bounded"
+        }
     }
 }
 
