@@ -240,25 +240,30 @@ mod tests {
     }
 
     /// Friction and input off: the consistent model conserves kinetic energy to RK4's
-    /// truncation error (relative drift below 1e-7 over 10 s at 1 kHz, spinning at ~3 rad/s).
+    /// truncation error (measured 8e-13 relative over 10 s at 1 kHz, spinning at ~3 rad/s;
+    /// asserted below 1e-10).
     #[test]
     fn consistent_wam_conserves_energy_with_rk4() {
         let arm = Wam2::thesis().without_friction();
         let drift = energy_drift(&arm, Integrator::Rk4, 1000.0, 10.0);
-        assert!(drift < 1e-7, "relative energy drift {drift:e}");
+        assert!(drift < 1e-10, "relative energy drift {drift:e}");
     }
 
     /// Semi-implicit Euler does not conserve energy exactly for a configuration-dependent
-    /// inertia, but its error stays bounded at O(h): below 1 % over 10 s at 1 kHz.
+    /// inertia, but its error stays bounded (no drift: measured 0.97 % at 1 kHz over 10 s) and
+    /// is first order in h (0.096 % at 10 kHz).
     #[test]
-    fn semi_implicit_euler_energy_error_is_bounded() {
+    fn semi_implicit_euler_energy_error_is_bounded_and_first_order() {
         let arm = Wam2::thesis().without_friction();
-        let drift = energy_drift(&arm, Integrator::SemiImplicitEuler, 1000.0, 10.0);
-        assert!(drift < 1e-2, "relative energy error {drift:e}");
+        let coarse = energy_drift(&arm, Integrator::SemiImplicitEuler, 1000.0, 10.0);
+        let fine = energy_drift(&arm, Integrator::SemiImplicitEuler, 10_000.0, 10.0);
+        assert!(coarse < 2e-2, "relative energy error {coarse:e} at 1 kHz");
+        assert!(fine < coarse / 5.0, "not first order: {coarse:e} at 1 kHz, {fine:e} at 10 kHz");
     }
 
     /// The printed (4.71) Coriolis terms make the same unforced arm change its energy by far more
-    /// than any integrator error (here by more than 5 %).
+    /// than any integrator error: it gains energy until the state overflows within 10 s (at 1 and
+    /// 10 kHz alike); asserted as a change of more than 5 %.
     #[test]
     fn printed_wam_does_not_conserve_energy() {
         let arm = Wam2::thesis().without_friction().with_coriolis(CoriolisForm::Printed);
