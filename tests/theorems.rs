@@ -96,18 +96,34 @@ fn assist_on_is_not_passive() {
 }
 
 /// Theorem 1 (MIF) with the tuned gains, γ = 1: coordination and tracking below the bounds
-/// measured (tail max ‖e₁₁‖ 2.3e-2 m, ‖e₁₂‖ 1.1e-2 m at 1 kHz) and ξ near the circle despite
-/// the (4.75) forcing at the target's resonance.
+/// measured (tail max ‖e₁₁‖ 6.3e-4 m, ‖e₁₂‖ 5.5e-4 m at 1 kHz) and ξ near the circle despite
+/// the (4.75) forcing at the target's resonance (0.212 ± 0.018 m).
 #[test]
 fn mif_with_assist_coordinates_and_tracks() {
     let (s, _) = run(&builtin("mif-assist"));
-    assert!(s.e11_max_tail < 5e-2, "tail ‖e11‖ {:e}", s.e11_max_tail);
-    assert!(s.e12_max_tail < 3e-2, "tail ‖e12‖ {:e}", s.e12_max_tail);
+    assert!(s.e11_max_tail < 2e-3, "tail ‖e11‖ {:e}", s.e11_max_tail);
+    assert!(s.e12_max_tail < 2e-3, "tail ‖e12‖ {:e}", s.e12_max_tail);
     assert!((s.xi_radius_mean_tail - 0.2).abs() < 0.03, "ξ radius {}", s.xi_radius_mean_tail);
 }
 
+/// The seed's MIF gains do not deliver Theorem 1 in this simulation (they violate its
+/// α₁, α₂ > 2 and fall far short of (4.39)): decimetre tail errors, recorded here so that the
+/// claim in docs/DESIGN.md stays true.
+#[test]
+fn mif_seed_gains_leave_decimetre_errors() {
+    let mut sc = builtin("mif-assist");
+    sc.law = match sc.law {
+        LawConfig::Mif { assist, m_t, b_t, k_t, .. } => {
+            LawConfig::Mif { assist, ks: 10.0, beta: 3.0, alpha1: 1.5, alpha2: 1.0, m_t, b_t, k_t }
+        }
+        other => other,
+    };
+    let (s, _) = run(&sc);
+    assert!(s.e11_max_tail > 0.1, "seed gains unexpectedly track: {:e}", s.e11_max_tail);
+}
+
 /// With the environment force off, the MIF target (4.20) under γ = 1 is the pure velocity
-/// field flow: ξ settles exactly on the circle, and the master follows it.
+/// field flow: ξ settles exactly on the circle, and master and slave follow it within 2 mm.
 #[test]
 fn mif_assist_without_forcing_settles_on_the_circle() {
     let mut sc = builtin("mif-assist");
@@ -115,7 +131,7 @@ fn mif_assist_without_forcing_settles_on_the_circle() {
     let (s, _) = run(&sc);
     assert!((s.xi_radius_mean_tail - 0.2).abs() < 1e-4, "ξ radius {}", s.xi_radius_mean_tail);
     assert!(s.xi_radius_std_tail < 1e-4);
-    assert!(s.e11_max_tail < 5e-2 && s.e12_max_tail < 3e-2, "{s}");
+    assert!(s.e11_max_tail < 2e-3 && s.e12_max_tail < 2e-3, "{s}");
 }
 
 /// MIF impedance (4.25): a constant hand force F displaces the target to ξ₀ + K_T⁻¹F at rest,
