@@ -186,6 +186,57 @@ fn umif_constant_force_is_observed_and_displaces_the_target_as_predicted() {
     assert!((moved - predicted).norm() < 0.01 * predicted.norm(), "moved {moved}, predicted {predicted}");
 }
 
+/// Virtual environment, MIF: a stiff wall across the circle is felt — F_E pushes the target
+/// back, the slave stays within 2 cm of the wall surface (penalty penetration ≈ F_E / 2000 N/m)
+/// and coordination holds throughout the contact (‖e₁₂‖ < 1 mm).
+#[test]
+fn mif_wall_is_felt_and_not_penetrated() {
+    let (s, ticks) = run(&builtin("mif-wall"));
+    let deepest = ticks.iter().map(|t| t.x_s[0] - 0.65).fold(f64::NEG_INFINITY, f64::max);
+    let contacts = ticks.iter().filter(|t| t.f_e[0] < -1.0).count();
+    assert!(contacts > 1000, "the slave touched the wall for only {contacts} ticks");
+    assert!(deepest < 0.02, "penetrated {deepest} m");
+    assert!(ticks.iter().map(|t| t.xi[0]).fold(f64::NEG_INFINITY, f64::max) < 0.70, "target went through the wall");
+    assert!(s.e12_max_tail < 1e-3, "coordination lost in contact: {:e}", s.e12_max_tail);
+}
+
+/// Virtual environment, UMIF: as (4.49) is printed, the environment force never reaches the
+/// master's target — the drive of ξ₁ is (M̄⁻¹F̂)₁ = M₁⁻¹(F̂₁ + F̂₂) and F̄₁ + F̄₂ = F_H — so a
+/// wall in the slave's path is not felt: the master follows the assist through it, the observer
+/// sees the wall (F̂ ≈ [F_E; −F_E]) and the slave is held back by it, opening the coordination
+/// error. This pins down the structural finding reported in docs/DESIGN.md.
+#[test]
+fn umif_environment_force_does_not_reach_the_master() {
+    let free = run(&builtin("umif-assist")).1;
+    let mut sc = builtin("umif-assist");
+    sc.environment.contacts.push(teleop_plants::environment::Contact::Wall {
+        point: [0.65, 0.0],
+        normal: [-1.0, 0.0],
+        stiffness: 2000.0,
+        damping: 20.0,
+    });
+    sc.environment.thesis_force = None;
+    let (_, walled) = run(&sc);
+    // The master goes past the wall as if it were not there…
+    let master_past = walled.iter().map(|t| t.x_m[0]).fold(f64::NEG_INFINITY, f64::max);
+    assert!(master_past > 0.69, "the master felt the wall: max x {master_past}");
+    // …while the slave is held near the wall surface…
+    let slave_past = walled.iter().map(|t| t.x_s[0]).fold(f64::NEG_INFINITY, f64::max);
+    assert!(slave_past < 0.68, "slave at {slave_past}");
+    let worst_e12 = walled.iter().map(|t| norm(t.e12)).fold(0.0, f64::max);
+    assert!(worst_e12 > 0.01, "coordination unexpectedly kept: {worst_e12}");
+    // …and the observer sees the wall force on both halves, F̂ ≈ [F_E; −F_E].
+    let hard: Vec<&Tick> = walled.iter().filter(|t| t.f_e[0] < -10.0).collect();
+    assert!(hard.len() > 500, "{} ticks in hard contact", hard.len());
+    let mean = |f: &dyn Fn(&Tick) -> f64| hard.iter().map(|t| f(t)).sum::<f64>() / hard.len() as f64;
+    let (fe, fh0, fh2) = (mean(&|t| t.f_e[0]), mean(&|t| t.f_hat[0]), mean(&|t| t.f_hat[2]));
+    assert!((fh0 - fe).abs() < 0.1 * fe.abs() && (fh2 + fe).abs() < 0.1 * fe.abs(), "F_E {fe}, F̂ {fh0}, {fh2}");
+    // Without the wall the same master path (to within the observer's chatter).
+    let n = free.len().min(walled.len());
+    let dev = (0..n).map(|k| (Vector2::from(free[k].x_m) - Vector2::from(walled[k].x_m)).norm()).fold(0.0, f64::max);
+    assert!(dev < 5e-3, "the master's path changed by {dev} m");
+}
+
 /// The UMIF default holds at every servo rate from 1 to 20 kHz, and its tail errors shrink as
 /// the rate grows (the discretization error is what remains).
 #[test]

@@ -274,6 +274,7 @@ pub const BUILTIN: &[(&str, &str)] = &[
     ("umif-noassist", include_str!("../../../scenarios/umif-noassist.toml")),
     ("mif-assist", include_str!("../../../scenarios/mif-assist.toml")),
     ("mif-noassist", include_str!("../../../scenarios/mif-noassist.toml")),
+    ("mif-wall", include_str!("../../../scenarios/mif-wall.toml")),
     ("umif-seed-assist", include_str!("../../../scenarios/umif-seed-assist.toml")),
     ("umif-seed-noassist", include_str!("../../../scenarios/umif-seed-noassist.toml")),
     ("mif-seed-assist", include_str!("../../../scenarios/mif-seed-assist.toml")),
