@@ -248,8 +248,8 @@ fn sweep(args: &[String], rates: &[f64], duration: Option<f64>, json: bool, sets
     let names: Vec<String> =
         if args.is_empty() { scenario::BUILTIN.iter().map(|(n, _)| n.to_string()).collect() } else { args.to_vec() };
     if !json {
-        println!("| scenario | rate (Hz) | result | max ‖e11‖ tail (m) | max ‖e12‖ tail (m) | min ∫passivity (J) | ξ₁ radius mean ± std (m) |");
-        println!("|---|---:|---|---:|---:|---:|---:|");
+        println!("| scenario | rate (Hz) | result | max ‖e11‖ tail (m) | max ‖e12‖ tail (m) | min ∫passivity (J) | ξ₁ radius mean ± std (m) | master travel (m) |");
+        println!("|---|---:|---|---:|---:|---:|---:|---:|");
     }
     for name in &names {
         for &rate in rates {
@@ -270,14 +270,15 @@ fn sweep(args: &[String], rates: &[f64], duration: Option<f64>, json: bool, sets
                 };
                 let err = |v: f64| if v.is_finite() { format!("{v:.2e}") } else { "—".to_string() };
                 println!(
-                    "| {} | {} | {} | {} | {} | {:.3e} | {} |",
+                    "| {} | {} | {} | {} | {} | {:.3e} | {} | {:.2} |",
                     s.scenario,
                     rate,
                     result,
                     err(s.e11_max_tail),
                     err(s.e12_max_tail),
                     s.passivity_min,
-                    radius
+                    radius,
+                    s.master_travel
                 );
             }
         }

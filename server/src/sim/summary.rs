@@ -27,6 +27,9 @@ pub struct Summary {
     pub xi_radius_mean_tail: f64,
     pub xi_radius_std_tail: f64,
     pub contour_radius: Option<f64>,
+    /// Distance the master's end effector travelled over the whole run (m): tells a converged
+    /// run from one where nothing moved.
+    pub master_travel: f64,
     /// Law compute time per tick (ns): mean, median, 99th percentile, max.
     pub law_ns_mean: f64,
     pub law_ns_p50: u64,
@@ -62,6 +65,7 @@ pub struct SummaryBuilder {
     r_n: u64,
     r_mean: f64,
     r_m2: f64,
+    last_x_m: Option<[f64; 2]>,
     law_ns: Vec<u32>,
 }
 
@@ -91,6 +95,7 @@ impl SummaryBuilder {
                 xi_radius_mean_tail: f64::NAN,
                 xi_radius_std_tail: f64::NAN,
                 contour_radius,
+                master_travel: 0.0,
                 law_ns_mean: 0.0,
                 law_ns_p50: 0,
                 law_ns_p99: 0,
@@ -100,6 +105,7 @@ impl SummaryBuilder {
             r_n: 0,
             r_mean: 0.0,
             r_m2: 0.0,
+            last_x_m: None,
             law_ns: Vec::with_capacity(ticks_expected.min(50_000_000)),
         }
     }
@@ -113,6 +119,10 @@ impl SummaryBuilder {
         self.s.e12_final = e12;
         self.s.passivity_min = self.s.passivity_min.min(t.passivity);
         self.s.passivity_final = t.passivity;
+        if let Some(p) = self.last_x_m {
+            self.s.master_travel += norm([t.x_m[0] - p[0], t.x_m[1] - p[1]]);
+        }
+        self.last_x_m = Some(t.x_m);
         if t.t >= self.s.tail_from {
             self.s.e11_max_tail = self.s.e11_max_tail.max(e11);
             self.s.e12_max_tail = self.s.e12_max_tail.max(e12);
@@ -167,6 +177,7 @@ impl std::fmt::Display for Summary {
         writeln!(f, "tail window   t ≥ {:.2} s", s.tail_from)?;
         writeln!(f, "‖e11‖         max over tail {:.3e} m, final {:.3e} m", s.e11_max_tail, s.e11_final)?;
         writeln!(f, "‖e12‖         max over tail {:.3e} m, final {:.3e} m", s.e12_max_tail, s.e12_final)?;
+        writeln!(f, "master travel {:.3} m", s.master_travel)?;
         writeln!(f, "passivity ∫   min {:.4e} J, final {:.4e} J", s.passivity_min, s.passivity_final)?;
         if s.xi_radius_mean_tail.is_finite() {
             write!(
