@@ -47,6 +47,21 @@ fn umif_with_assist_coordinates_tracks_and_draws_the_circle() {
     }
 }
 
+/// The assist's purpose, with a trainee whose hand (5 N/m) tries to draw a smaller circle off
+/// centre: with γ = 1 the desired path ends near the assist's 0.2 m circle (measured
+/// 0.191 ± 0.013 m from its centre over the last 10 s); with γ = 0 it follows the hand's
+/// (0.095 ± 0.020 m).
+#[test]
+fn umif_assist_keeps_a_trainee_on_the_circle() {
+    let (on, _) = run(&builtin("umif-trainee-assist"));
+    let (off, _) = run(&builtin("umif-trainee-noassist"));
+    assert!((on.xi_radius_mean_tail - 0.2).abs() < 0.02 && on.xi_radius_std_tail < 0.03, "assist on: {on}");
+    assert!(off.xi_radius_mean_tail < 0.15, "assist off still on the circle: {off}");
+    for s in [&on, &off] {
+        assert!(s.e11_max_tail < 1e-3 && s.e12_max_tail < 1e-3, "{s}");
+    }
+}
+
 /// Theorem 4 (UMIF, γ = 0) with a hand on the master: the passivity integral (4.6) stays
 /// bounded below — its minimum over the second half of a 30 s run is no lower than over the
 /// first half (no drift), and small.
