@@ -160,7 +160,7 @@ fn apply_overrides(sc: &mut Scenario, rate: Option<f64>, duration: Option<f64>) 
     }
     if let Some(d) = duration {
         sc.run.duration = d;
-        sc.run.tail = sc.run.tail.min(d);
+        sc.run.tail = sc.run.tail.min(d / 2.0);
     }
     sc.validate().context("after the command-line overrides")?;
     Ok(())

@@ -82,7 +82,7 @@ fn bad_input_is_refused_with_a_reason() {
 
 #[test]
 fn sweep_prints_a_markdown_table() {
-    let out = bin().args(["sweep", "umif-assist", "--rates", "1000,2000", "--duration", "2"]).output().unwrap();
+    let out = bin().args(["sweep", "umif-assist", "--rates", "1000,2000", "--duration", "8"]).output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success());
     assert_eq!(stdout.lines().filter(|l| l.starts_with("| umif-assist")).count(), 2, "{stdout}");
