@@ -268,6 +268,23 @@ fn umif_is_stable_from_1_to_20_khz() {
     }
 }
 
+/// The contour is a plug-in: with an ellipse (semi-axes 0.22 × 0.14 m, tilted 0.5 rad) in
+/// place of the circle, the UMIF assist draws the ellipse — ξ₁ ends within 1 mm of the curve
+/// (distance |f| / ‖∇f‖) and keeps moving along it.
+#[test]
+fn umif_assist_follows_an_ellipse_too() {
+    let mut sc = builtin("umif-assist");
+    sc.field.contour =
+        teleop_server::laws::Contour::Ellipse { centre: [0.5, -0.2], semi_axes: [0.22, 0.14], angle: 0.5 };
+    let (s, ticks) = run(&sc);
+    let tail = &ticks[ticks.len() - 5000..];
+    let worst = tail.iter().map(|t| sc.field.contour.distance_estimate(&Vector2::from(t.xi))).fold(0.0, f64::max);
+    assert!(worst < 1e-3, "ξ₁ up to {worst} m off the ellipse");
+    let travelled: f64 = tail.windows(2).map(|w| (Vector2::from(w[1].xi) - Vector2::from(w[0].xi)).norm()).sum();
+    assert!((travelled / 5.0 - 0.2).abs() < 0.02, "speed along the ellipse {} m/s, c₀ = 0.2", travelled / 5.0);
+    assert!(s.e12_max_tail < 1e-3, "{s}");
+}
+
 /// Deterministic replay: the same scenario gives the same ticks bit for bit.
 #[test]
 fn sessions_are_deterministic() {

@@ -112,6 +112,13 @@ impl<const N: usize> PlanarChain<N> {
         out
     }
 
+    /// Joint torques τ = J_pᵀ F of a planar force `f` (N) applied at the point at fraction `s`
+    /// along link `link`: how an external task-space wrench at any point of the arm (a hand on
+    /// the handle, a contact on a link) enters the joint-space dynamics.
+    pub fn wrench_torque(&self, q: &SVector<f64, N>, link: usize, s: f64, f: &Vector2<f64>) -> SVector<f64, N> {
+        self.point_jacobian(q, link, s).transpose() * f
+    }
+
     /// Longest reach of the chain, Σ lᵢ.
     pub fn reach(&self) -> f64 {
         self.lengths.iter().sum()
@@ -138,6 +145,24 @@ mod tests {
             0.32 * (q1 + q4).cos(),
         );
         assert!((j - jt).norm() < 1e-15);
+    }
+
+    /// Virtual work: a force at a point does work F·ṗ = F·J q̇ = τ·q̇.
+    #[test]
+    fn wrench_torque_does_the_same_work_as_the_force() {
+        let c = PlanarChain::new([0.4, 0.3, 0.2]);
+        let q = SVector::<f64, 3>::new(0.3, -0.7, 1.1);
+        let qd = SVector::<f64, 3>::new(0.5, 1.5, -2.0);
+        let f = Vector2::new(2.0, -1.0);
+        for link in 0..3 {
+            let tau = c.wrench_torque(&q, link, 0.5, &f);
+            let pdot = c.point_jacobian(&q, link, 0.5) * qd;
+            assert!((tau.dot(&qd) - f.dot(&pdot)).abs() < 1e-12);
+            // Joints beyond the link feel nothing.
+            for k in link + 1..3 {
+                assert_eq!(tau[k], 0.0);
+            }
+        }
     }
 
     #[test]
