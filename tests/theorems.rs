@@ -71,11 +71,7 @@ fn umif_without_assist_is_passive() {
     sc.run.duration = 30.0;
     sc.operator = hand_tracing_a_circle(200.0);
     let (s, ticks) = run(&sc);
-    let half = ticks.len() / 2;
-    let min_first = ticks[..half].iter().map(|t| t.passivity).fold(f64::INFINITY, f64::min);
-    let min_second = ticks[half..].iter().map(|t| t.passivity).fold(f64::INFINITY, f64::min);
-    assert!(s.passivity_min > -0.05, "∫ went down to {} J", s.passivity_min);
-    assert!(min_second >= min_first - 1e-3, "∫ drifts down: {min_first} then {min_second}");
+    assert_passive(&s, &ticks);
     assert!(s.e12_max_tail < 2e-3, "coordination lost: {:e}", s.e12_max_tail);
 }
 
@@ -86,11 +82,7 @@ fn mif_without_assist_is_passive() {
     sc.run.duration = 30.0;
     sc.operator = hand_tracing_a_circle(20.0);
     let (s, ticks) = run(&sc);
-    let half = ticks.len() / 2;
-    let min_first = ticks[..half].iter().map(|t| t.passivity).fold(f64::INFINITY, f64::min);
-    let min_second = ticks[half..].iter().map(|t| t.passivity).fold(f64::INFINITY, f64::min);
-    assert!(s.passivity_min > -0.05, "∫ went down to {} J", s.passivity_min);
-    assert!(min_second >= min_first - 1e-3, "∫ drifts down: {min_first} then {min_second}");
+    assert_passive(&s, &ticks);
 }
 
 /// The thesis: "the passivity objective is not met when the user assist mechanism is
@@ -294,6 +286,16 @@ fn sessions_are_deterministic() {
     let (_, b) = run(&sc);
     assert_eq!(a.len(), b.len());
     assert!(a.iter().zip(&b).all(|(x, y)| x == y), "two runs of one scenario differ");
+}
+
+/// (4.6) bounded below: the integral never goes below −0.05 J, and its minimum over the second
+/// half of the run is no lower than over the first (no downward drift).
+fn assert_passive(s: &Summary, ticks: &[Tick]) {
+    let half = ticks.len() / 2;
+    let min_first = ticks[..half].iter().map(|t| t.passivity).fold(f64::INFINITY, f64::min);
+    let min_second = ticks[half..].iter().map(|t| t.passivity).fold(f64::INFINITY, f64::min);
+    assert!(s.passivity_min > -0.05, "∫ went down to {} J", s.passivity_min);
+    assert!(min_second >= min_first - 1e-3, "∫ drifts down: {min_first} then {min_second}");
 }
 
 /// A hand that tries to trace a circle of its own (offset and smaller than the assist's):

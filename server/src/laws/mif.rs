@@ -11,9 +11,8 @@
 
 use super::target::{Target, TargetParams};
 use super::transform::{s_mul, split, st_mul, st_mul_stacked, stack};
-use super::{LawOutput, Measured};
+use super::{LawOutput, Measured, RiseIntegrals};
 use nalgebra::SVector;
-use teleop_plants::linalg::sgn_vec;
 
 /// The gains of (4.16) and (4.34).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -34,26 +33,14 @@ impl MifGains {
 pub struct Mif<const N: usize, const N2: usize> {
     pub gains: MifGains,
     pub target: Target<N>,
-    e2_0: SVector<f64, N2>,
-    int_e2: SVector<f64, N2>,
-    int_sgn: SVector<f64, N2>,
-    prev_e2: SVector<f64, N2>,
-    started: bool,
+    rise: RiseIntegrals<N2>,
 }
 
 impl<const N: usize, const N2: usize> Mif<N, N2> {
     /// A law whose target starts at `xi0` (normally the master's start position).
     pub fn new(gains: MifGains, target: TargetParams<N>, xi0: SVector<f64, N>) -> Self {
         let () = super::Dims::<N, N2>::OK;
-        Self {
-            gains,
-            target: Target::new(target, xi0),
-            e2_0: SVector::zeros(),
-            int_e2: SVector::zeros(),
-            int_sgn: SVector::zeros(),
-            prev_e2: SVector::zeros(),
-            started: false,
-        }
+        Self { gains, target: Target::new(target, xi0), rise: RiseIntegrals::new() }
     }
 
     /// Sets γ at a tick boundary (live reconfiguration).
@@ -73,16 +60,8 @@ impl<const N: usize, const N2: usize> Mif<N, N2> {
         let e1_dot = stack::<N, N2>(&xi_dot, &zero) - xd;
         let e2 = e1_dot + e1 * g.alpha2;
 
-        if self.started {
-            self.int_e2 += (self.prev_e2 + e2) * (h / 2.0);
-            self.int_sgn += (sgn_vec(&self.prev_e2) + sgn_vec(&e2)) * (h / 2.0);
-        } else {
-            self.e2_0 = e2;
-            self.started = true;
-        }
-        self.prev_e2 = e2;
-
-        let u_bar = (e2 - self.e2_0 + self.int_e2 * g.alpha1) * (g.ks + 1.0) + self.int_sgn * g.beta;
+        let r = self.rise.update(&e2, h);
+        let u_bar = (r.e2_rel + r.int_e2 * g.alpha1) * (g.ks + 1.0) + r.int_sgn * g.beta;
         let f_bar: SVector<f64, N2> = st_mul(&m.f_h, &m.f_e);
         let t_bar = u_bar - f_bar;
         let (t1, t2) = split::<N, N2>(&st_mul_stacked::<N, N2>(&t_bar));

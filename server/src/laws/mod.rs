@@ -94,6 +94,54 @@ impl<const N: usize, const N2: usize> LawOutput<N, N2> {
     }
 }
 
+/// The integral part shared by the RISE-type terms of MIF (4.34) and the UMIF observer (4.61):
+/// e₂(t₀), ∫e₂ and ∫sgn(e₂), integrated by the trapezoidal rule from tick to tick.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct RiseIntegrals<const N2: usize> {
+    e2_0: SVector<f64, N2>,
+    int_e2: SVector<f64, N2>,
+    int_sgn: SVector<f64, N2>,
+    prev_e2: SVector<f64, N2>,
+    started: bool,
+}
+
+/// What the RISE terms need at tick k.
+pub(crate) struct RiseTerms<const N2: usize> {
+    /// e₂(t) − e₂(t₀): zero at the first tick, so that ū(t₀) = 0 and F̂(t₀) = 0.
+    pub e2_rel: SVector<f64, N2>,
+    /// ∫_{t₀}^{t} e₂ dτ.
+    pub int_e2: SVector<f64, N2>,
+    /// ∫_{t₀}^{t} sgn(e₂) dτ, with sgn(0) = 0.
+    pub int_sgn: SVector<f64, N2>,
+}
+
+impl<const N2: usize> RiseIntegrals<N2> {
+    pub(crate) fn new() -> Self {
+        Self {
+            e2_0: SVector::zeros(),
+            int_e2: SVector::zeros(),
+            int_sgn: SVector::zeros(),
+            prev_e2: SVector::zeros(),
+            started: false,
+        }
+    }
+
+    /// Takes the sample e₂(t_k), advances both integrals from t_{k−1} (trapezoid) and returns
+    /// the terms at t_k.
+    pub(crate) fn update(&mut self, e2: &SVector<f64, N2>, h: f64) -> RiseTerms<N2> {
+        use teleop_plants::linalg::sgn_vec;
+        if self.started {
+            self.int_e2 += (self.prev_e2 + e2) * (h / 2.0);
+            self.int_sgn += (sgn_vec(&self.prev_e2) + sgn_vec(e2)) * (h / 2.0);
+        } else {
+            self.e2_0 = *e2;
+            self.started = true;
+        }
+        self.prev_e2 = *e2;
+        RiseTerms { e2_rel: e2 - self.e2_0, int_e2: self.int_e2, int_sgn: self.int_sgn }
+    }
+}
+
 /// Compile-time check that `N2 == 2 N` (stable Rust cannot write `2 * N` in a type).
 pub(crate) struct Dims<const N: usize, const N2: usize>;
 impl<const N: usize, const N2: usize> Dims<N, N2> {

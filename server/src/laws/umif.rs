@@ -12,9 +12,9 @@
 
 use super::target::{Target, TargetParams};
 use super::transform::{congruence, inverse_congruence, s_mul, split, st_mul, st_mul_stacked, stack};
-use super::{LawOutput, Measured, Models};
+use super::{LawOutput, Measured, Models, RiseIntegrals};
 use nalgebra::{SMatrix, SVector};
-use teleop_plants::linalg::{sgn_vec, spd_inverse};
+use teleop_plants::linalg::spd_inverse;
 
 /// The gains of (4.45) and (4.61).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -34,11 +34,7 @@ impl UmifGains {
 pub struct Umif<const N: usize, const N2: usize> {
     pub gains: UmifGains,
     pub target: Target<N2>,
-    e2_0: SVector<f64, N2>,
-    int_e2: SVector<f64, N2>,
-    int_sgn: SVector<f64, N2>,
-    prev_e2: SVector<f64, N2>,
-    started: bool,
+    rise: RiseIntegrals<N2>,
 }
 
 /// Why a UMIF tick could not be computed.
@@ -54,15 +50,7 @@ impl<const N: usize, const N2: usize> Umif<N, N2> {
     pub fn new(gains: UmifGains, target: TargetParams<N2>, xi1_0: SVector<f64, N>) -> Self {
         let () = super::Dims::<N, N2>::OK;
         let xi0 = stack::<N, N2>(&xi1_0, &SVector::zeros());
-        Self {
-            gains,
-            target: Target::new(target, xi0),
-            e2_0: SVector::zeros(),
-            int_e2: SVector::zeros(),
-            int_sgn: SVector::zeros(),
-            prev_e2: SVector::zeros(),
-            started: false,
-        }
+        Self { gains, target: Target::new(target, xi0), rise: RiseIntegrals::new() }
     }
 
     pub fn set_assist(&mut self, on: bool) {
@@ -90,16 +78,8 @@ impl<const N: usize, const N2: usize> Umif<N, N2> {
         let e1_dot = xi_d_dot - xd;
         let e2 = mbar * (e1_dot + e1 * g.alpha);
 
-        if self.started {
-            self.int_e2 += (self.prev_e2 + e2) * (h / 2.0);
-            self.int_sgn += (sgn_vec(&self.prev_e2) + sgn_vec(&e2)) * (h / 2.0);
-        } else {
-            self.e2_0 = e2;
-            self.started = true;
-        }
-        self.prev_e2 = e2;
-
-        let f_hat = -(e2 - self.e2_0 + self.int_e2) * (g.ks + 1.0) - self.int_sgn * g.beta;
+        let r = self.rise.update(&e2, h);
+        let f_hat = -(r.e2_rel + r.int_e2) * (g.ks + 1.0) - r.int_sgn * g.beta;
 
         let p = &self.target.params;
         let impedance = p.b_t.component_mul(&self.target.eta) + p.k_t.component_mul(&self.target.lambda());
