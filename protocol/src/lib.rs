@@ -1,11 +1,33 @@
-//! The teleop wire protocol, sans-IO.
+//! The teleop wire protocol, sans-IO (like `quinn-proto` beside `quinn`): pure encode and
+//! decode of the streaming messages, their authentication and replay protection, with no
+//! sockets, threads, clocks or heap allocation. The byte layout is documented in PROTOCOL.md.
 //!
-//! This crate will hold the streaming (UDP) and session-control message layouts; the
-//! networked-server issue fills it in. For now it fixes the protocol version and the limits
-//! every other crate must agree on.
+//! * [`stream::MasterSample`] — master → server at servo rate: pose/position, velocity, handle
+//!   wrench (flagged measured or not), clutch and dead-man buttons.
+//! * [`stream::ServerSample`] — server → master: the echoed sequence and send time, server
+//!   receive and send times, the force to render (T₁), slave pose and velocity, e₁₁, e₁₂, F̂,
+//!   the passivity integral and the session state.
+//! * [`auth`] — every datagram carries a 128-bit HMAC-SHA-256 tag under the session key agreed
+//!   at join; [`auth::ReplayWindow`] rejects replayed and stale sequence numbers.
+//!
+//! ITP, the historical anchor, had sequence numbers but no timestamps and a disabled checksum;
+//! every message here is versioned, timestamped by its sender, length-exact, validated field by
+//! field and authenticated.
+
+pub mod auth;
+pub mod error;
+pub mod stream;
+mod wire;
+
+pub use auth::{ReplayWindow, SeqVerdict, SessionKey, TAG_LEN};
+pub use error::DecodeError;
+pub use stream::{Header, Kind, MasterSample, ServerSample, MASTER_LEN, SERVER_LEN};
 
 /// Version of the wire format; bumped on any change of layout.
 pub const PROTOCOL_VERSION: u16 = 1;
+
+/// The first four bytes of every teleop datagram.
+pub const MAGIC: [u8; 4] = *b"TLOP";
 
 /// Largest task-space dimension a master or slave may have (a full pose: 3 position + 3
 /// orientation coordinates).

@@ -1,0 +1,351 @@
+//! The streaming (UDP) messages: fixed length, little-endian, versioned, authenticated.
+//! Byte offsets are in PROTOCOL.md; `tests::layout_matches_protocol_md` pins them.
+
+use crate::auth::{SessionKey, TAG_LEN};
+use crate::error::DecodeError;
+use crate::wire::{Reader, Writer};
+use crate::{MAGIC, MAX_TASK_DIM, PROTOCOL_VERSION};
+
+/// Length of the common header.
+pub const HEADER_LEN: usize = 32;
+/// Length of a [`MasterSample`] datagram, tag included.
+pub const MASTER_LEN: usize = 200;
+/// Length of a [`ServerSample`] datagram, tag included.
+pub const SERVER_LEN: usize = 424;
+
+/// Largest |position| component accepted (m, or rad for orientation coordinates).
+pub const MAX_POSITION: f64 = 100.0;
+/// Largest |velocity| component accepted (m/s or rad/s).
+pub const MAX_VELOCITY: f64 = 1000.0;
+/// Largest |force| or |torque| component accepted (N or N·m).
+pub const MAX_FORCE: f64 = 1.0e4;
+/// Largest |observer| component accepted (N).
+pub const MAX_OBSERVER: f64 = 1.0e6;
+/// Largest |passivity integral| accepted (J).
+pub const MAX_ENERGY: f64 = 1.0e9;
+
+/// Message kinds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Kind {
+    Master = 1,
+    Server = 2,
+}
+
+impl Kind {
+    fn from_u8(v: u8) -> Result<Self, DecodeError> {
+        match v {
+            1 => Ok(Kind::Master),
+            2 => Ok(Kind::Server),
+            other => Err(DecodeError::UnknownKind(other)),
+        }
+    }
+
+    fn len(self) -> usize {
+        match self {
+            Kind::Master => MASTER_LEN,
+            Kind::Server => SERVER_LEN,
+        }
+    }
+}
+
+/// The header every datagram starts with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Header {
+    pub version: u16,
+    pub kind: Kind,
+    pub flags: u8,
+    pub session: u64,
+    pub seq: u64,
+    /// The sender's clock when it sent the datagram (ns, monotonic, sender's epoch).
+    pub send_time_ns: u64,
+}
+
+/// Reads and checks the header without authenticating: enough to find the session (and so the
+/// key) a datagram claims to belong to. Checks magic, version, kind and the exact length.
+pub fn peek(buf: &[u8]) -> Result<Header, DecodeError> {
+    if buf.len() < HEADER_LEN {
+        return Err(DecodeError::BadLength { got: buf.len(), want: HEADER_LEN });
+    }
+    let mut r = Reader::new(buf);
+    if r.bytes::<4>() != MAGIC {
+        return Err(DecodeError::BadMagic);
+    }
+    let version = r.u16();
+    if version != PROTOCOL_VERSION {
+        return Err(DecodeError::UnsupportedVersion(version));
+    }
+    let kind = Kind::from_u8(r.u8())?;
+    if buf.len() != kind.len() {
+        return Err(DecodeError::BadLength { got: buf.len(), want: kind.len() });
+    }
+    Ok(Header { version, kind, flags: r.u8(), session: r.u64(), seq: r.u64(), send_time_ns: r.u64() })
+}
+
+fn write_header(w: &mut Writer, kind: Kind, flags: u8, session: u64, seq: u64, send_time_ns: u64) {
+    w.bytes(&MAGIC);
+    w.u16(PROTOCOL_VERSION);
+    w.u8(kind as u8);
+    w.u8(flags);
+    w.u64(session);
+    w.u64(seq);
+    w.u64(send_time_ns);
+}
+
+/// Peeks, checks the kind and the tag: the common front half of every decode.
+fn open<'a>(buf: &'a [u8], want: Kind, key: &SessionKey) -> Result<(Header, Reader<'a>), DecodeError> {
+    let h = peek(buf)?;
+    if h.kind != want {
+        return Err(DecodeError::WrongKind { got: h.kind as u8, want: want as u8 });
+    }
+    let (body, tag) = buf.split_at(buf.len() - TAG_LEN);
+    if !key.verify(body, tag) {
+        return Err(DecodeError::BadTag);
+    }
+    let mut r = Reader::new(body);
+    r.bytes::<HEADER_LEN>();
+    Ok((h, r))
+}
+
+fn seal(buf: &mut [u8], key: &SessionKey) {
+    let n = buf.len() - TAG_LEN;
+    let tag = key.tag(&buf[..n]);
+    buf[n..].copy_from_slice(&tag);
+}
+
+fn check_dim(dim: u8) -> Result<usize, DecodeError> {
+    if (1..=MAX_TASK_DIM as u8).contains(&dim) {
+        Ok(dim as usize)
+    } else {
+        Err(DecodeError::BadDimension(dim))
+    }
+}
+
+/// Every component finite and within `limit`; components past `used` exactly zero.
+fn check_vec(field: &'static str, v: &[f64], used: usize, limit: f64) -> Result<(), DecodeError> {
+    for (index, &x) in v.iter().enumerate() {
+        if !x.is_finite() {
+            return Err(DecodeError::NonFinite { field, index });
+        }
+        if x.abs() > limit {
+            return Err(DecodeError::OutOfRange { field, index, limit });
+        }
+        if index >= used && x != 0.0 {
+            return Err(DecodeError::UnusedNotZero { field, index });
+        }
+    }
+    Ok(())
+}
+
+fn check_reserved(r: &mut Reader, n: usize) -> Result<(), DecodeError> {
+    for _ in 0..n {
+        if r.u8() != 0 {
+            return Err(DecodeError::ReservedNotZero);
+        }
+    }
+    Ok(())
+}
+
+/// Master → server, once per master servo tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MasterSample {
+    pub session: u64,
+    pub seq: u64,
+    pub send_time_ns: u64,
+    /// Task dimension n (2 for the planar WAM; up to 6 for a full pose).
+    pub dim: u8,
+    /// x_m: position (and orientation angles) of the master handle.
+    pub position: [f64; MAX_TASK_DIM],
+    /// ẋ_m.
+    pub velocity: [f64; MAX_TASK_DIM],
+    /// F_H: the operator's wrench on the handle.
+    pub wrench: [f64; MAX_TASK_DIM],
+    /// F_H comes from a force sensor (MIF can use it); otherwise it is an estimate or absent.
+    pub wrench_measured: bool,
+    pub clutch: bool,
+    pub deadman: bool,
+}
+
+const MASTER_FLAG_MEASURED: u8 = 1;
+const BUTTON_CLUTCH: u8 = 1;
+const BUTTON_DEADMAN: u8 = 2;
+
+impl MasterSample {
+    pub fn encode(&self, key: &SessionKey, out: &mut [u8; MASTER_LEN]) {
+        let flags = if self.wrench_measured { MASTER_FLAG_MEASURED } else { 0 };
+        let mut w = Writer::new(out);
+        write_header(&mut w, Kind::Master, flags, self.session, self.seq, self.send_time_ns);
+        w.u8(self.dim);
+        w.u8((u8::from(self.clutch) * BUTTON_CLUTCH) | (u8::from(self.deadman) * BUTTON_DEADMAN));
+        w.zeros(6);
+        w.f64s(&self.position);
+        w.f64s(&self.velocity);
+        w.f64s(&self.wrench);
+        debug_assert_eq!(w.pos(), MASTER_LEN - TAG_LEN);
+        seal(out, key);
+    }
+
+    /// Decodes and validates a datagram: length, magic, version, kind, tag, flags, reserved
+    /// bytes, dimension, and every number (finite, in range, zero beyond the dimension).
+    /// Replay is the session's to check, with [`crate::ReplayWindow`], after this succeeds.
+    pub fn decode(buf: &[u8], key: &SessionKey) -> Result<Self, DecodeError> {
+        let (h, mut r) = open(buf, Kind::Master, key)?;
+        if h.flags & !MASTER_FLAG_MEASURED != 0 {
+            return Err(DecodeError::UnknownFlags(h.flags));
+        }
+        let dim_byte = r.u8();
+        let buttons = r.u8();
+        if buttons & !(BUTTON_CLUTCH | BUTTON_DEADMAN) != 0 {
+            return Err(DecodeError::ReservedNotZero);
+        }
+        check_reserved(&mut r, 6)?;
+        let dim = check_dim(dim_byte)?;
+        let position = r.f64s::<MAX_TASK_DIM>();
+        let velocity = r.f64s::<MAX_TASK_DIM>();
+        let wrench = r.f64s::<MAX_TASK_DIM>();
+        debug_assert_eq!(r.pos(), MASTER_LEN - TAG_LEN);
+        check_vec("position", &position, dim, MAX_POSITION)?;
+        check_vec("velocity", &velocity, dim, MAX_VELOCITY)?;
+        check_vec("wrench", &wrench, dim, MAX_FORCE)?;
+        Ok(Self {
+            session: h.session,
+            seq: h.seq,
+            send_time_ns: h.send_time_ns,
+            dim: dim_byte,
+            position,
+            velocity,
+            wrench,
+            wrench_measured: h.flags & MASTER_FLAG_MEASURED != 0,
+            clutch: buttons & BUTTON_CLUTCH != 0,
+            deadman: buttons & BUTTON_DEADMAN != 0,
+        })
+    }
+}
+
+/// Session state flags carried by every [`ServerSample`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SessionState {
+    pub running: bool,
+    pub assist: bool,
+    /// The watchdog has fired: no master input within its timeout.
+    pub watchdog: bool,
+    /// Master force ramped to zero, slave holding.
+    pub safe_state: bool,
+}
+
+impl SessionState {
+    const BITS: u8 = 0b1111;
+
+    fn to_bits(self) -> u8 {
+        u8::from(self.running)
+            | (u8::from(self.assist) << 1)
+            | (u8::from(self.watchdog) << 2)
+            | (u8::from(self.safe_state) << 3)
+    }
+
+    fn from_bits(b: u8) -> Self {
+        Self { running: b & 1 != 0, assist: b & 2 != 0, watchdog: b & 4 != 0, safe_state: b & 8 != 0 }
+    }
+}
+
+/// Server → master, once per servo tick of the session.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ServerSample {
+    pub session: u64,
+    pub seq: u64,
+    /// The server's clock when it sent this (ns).
+    pub send_time_ns: u64,
+    /// The newest master sequence number the server had when it computed this tick.
+    pub echo_seq: u64,
+    /// That master sample's send time, echoed (for the client's RTT).
+    pub echo_send_time_ns: u64,
+    /// The server's clock when that master sample arrived (ns).
+    pub recv_time_ns: u64,
+    pub dim: u8,
+    pub state: SessionState,
+    /// T₁: the force to render on the master device.
+    pub force: [f64; MAX_TASK_DIM],
+    pub slave_position: [f64; MAX_TASK_DIM],
+    pub slave_velocity: [f64; MAX_TASK_DIM],
+    pub e11: [f64; MAX_TASK_DIM],
+    pub e12: [f64; MAX_TASK_DIM],
+    /// F̂ of (4.61) (2n components; zero for MIF).
+    pub f_hat: [f64; 2 * MAX_TASK_DIM],
+    /// The passivity integral (4.6), J.
+    pub passivity: f64,
+}
+
+impl ServerSample {
+    pub fn encode(&self, key: &SessionKey, out: &mut [u8; SERVER_LEN]) {
+        let mut w = Writer::new(out);
+        write_header(&mut w, Kind::Server, 0, self.session, self.seq, self.send_time_ns);
+        w.u64(self.echo_seq);
+        w.u64(self.echo_send_time_ns);
+        w.u64(self.recv_time_ns);
+        w.u8(self.dim);
+        w.u8(self.state.to_bits());
+        w.zeros(6);
+        w.f64s(&self.force);
+        w.f64s(&self.slave_position);
+        w.f64s(&self.slave_velocity);
+        w.f64s(&self.e11);
+        w.f64s(&self.e12);
+        w.f64s(&self.f_hat);
+        w.f64(self.passivity);
+        debug_assert_eq!(w.pos(), SERVER_LEN - TAG_LEN);
+        seal(out, key);
+    }
+
+    /// Decodes and validates as [`MasterSample::decode`] does.
+    pub fn decode(buf: &[u8], key: &SessionKey) -> Result<Self, DecodeError> {
+        let (h, mut r) = open(buf, Kind::Server, key)?;
+        if h.flags != 0 {
+            return Err(DecodeError::UnknownFlags(h.flags));
+        }
+        let echo_seq = r.u64();
+        let echo_send_time_ns = r.u64();
+        let recv_time_ns = r.u64();
+        let dim_byte = r.u8();
+        let state = r.u8();
+        if state & !SessionState::BITS != 0 {
+            return Err(DecodeError::ReservedNotZero);
+        }
+        check_reserved(&mut r, 6)?;
+        let dim = check_dim(dim_byte)?;
+        let force = r.f64s::<MAX_TASK_DIM>();
+        let slave_position = r.f64s::<MAX_TASK_DIM>();
+        let slave_velocity = r.f64s::<MAX_TASK_DIM>();
+        let e11 = r.f64s::<MAX_TASK_DIM>();
+        let e12 = r.f64s::<MAX_TASK_DIM>();
+        let f_hat = r.f64s::<{ 2 * MAX_TASK_DIM }>();
+        let passivity = r.f64();
+        debug_assert_eq!(r.pos(), SERVER_LEN - TAG_LEN);
+        check_vec("force", &force, dim, MAX_FORCE)?;
+        check_vec("slave_position", &slave_position, dim, MAX_POSITION)?;
+        check_vec("slave_velocity", &slave_velocity, dim, MAX_VELOCITY)?;
+        check_vec("e11", &e11, dim, MAX_POSITION)?;
+        check_vec("e12", &e12, dim, MAX_POSITION)?;
+        check_vec("f_hat", &f_hat, 2 * dim, MAX_OBSERVER)?;
+        check_vec("passivity", &[passivity], 1, MAX_ENERGY)?;
+        Ok(Self {
+            session: h.session,
+            seq: h.seq,
+            send_time_ns: h.send_time_ns,
+            echo_seq,
+            echo_send_time_ns,
+            recv_time_ns,
+            dim: dim_byte,
+            state: SessionState::from_bits(state),
+            force,
+            slave_position,
+            slave_velocity,
+            e11,
+            e12,
+            f_hat,
+            passivity,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,270 @@
+use super::*;
+use crate::auth::{ReplayWindow, KEY_LEN};
+use proptest::prelude::*;
+
+fn key() -> SessionKey {
+    SessionKey::new(&[0x42; KEY_LEN])
+}
+
+fn master() -> MasterSample {
+    MasterSample {
+        session: 0x1122_3344_5566_7788,
+        seq: 9,
+        send_time_ns: 123_456_789,
+        dim: 2,
+        position: [0.578, -0.132, 0.0, 0.0, 0.0, 0.0],
+        velocity: [0.1, -0.2, 0.0, 0.0, 0.0, 0.0],
+        wrench: [1.5, -2.5, 0.0, 0.0, 0.0, 0.0],
+        wrench_measured: true,
+        clutch: false,
+        deadman: true,
+    }
+}
+
+fn server() -> ServerSample {
+    ServerSample {
+        session: 7,
+        seq: 1000,
+        send_time_ns: 55,
+        echo_seq: 9,
+        echo_send_time_ns: 123_456_789,
+        recv_time_ns: 44,
+        dim: 2,
+        state: SessionState { running: true, assist: true, watchdog: false, safe_state: false },
+        force: [3.0, -1.0, 0.0, 0.0, 0.0, 0.0],
+        slave_position: [0.5, -0.2, 0.0, 0.0, 0.0, 0.0],
+        slave_velocity: [0.0, 0.1, 0.0, 0.0, 0.0, 0.0],
+        e11: [1e-4, -2e-4, 0.0, 0.0, 0.0, 0.0],
+        e12: [3e-4, 0.0, 0.0, 0.0, 0.0, 0.0],
+        f_hat: [0.1, 0.2, 0.3, 0.4, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        passivity: -0.016,
+    }
+}
+
+fn encoded_master(m: &MasterSample) -> [u8; MASTER_LEN] {
+    let mut buf = [0u8; MASTER_LEN];
+    m.encode(&key(), &mut buf);
+    buf
+}
+
+/// Re-signs a datagram after tampering with its body, to reach the checks behind the tag.
+fn resign(buf: &mut [u8]) {
+    seal(buf, &key());
+}
+
+#[test]
+fn layout_matches_protocol_md() {
+    let b = encoded_master(&master());
+    assert_eq!(&b[0..4], b"TLOP");
+    assert_eq!(u16::from_le_bytes([b[4], b[5]]), PROTOCOL_VERSION);
+    assert_eq!(b[6], 1, "kind at 6");
+    assert_eq!(b[7], 1, "flags at 7: wrench measured");
+    assert_eq!(u64::from_le_bytes(b[8..16].try_into().unwrap()), 0x1122_3344_5566_7788);
+    assert_eq!(u64::from_le_bytes(b[16..24].try_into().unwrap()), 9);
+    assert_eq!(u64::from_le_bytes(b[24..32].try_into().unwrap()), 123_456_789);
+    assert_eq!(b[32], 2, "dim at 32");
+    assert_eq!(b[33], 2, "buttons at 33: dead-man");
+    assert_eq!(f64::from_le_bytes(b[40..48].try_into().unwrap()), 0.578, "position at 40");
+    assert_eq!(f64::from_le_bytes(b[88..96].try_into().unwrap()), 0.1, "velocity at 88");
+    assert_eq!(f64::from_le_bytes(b[136..144].try_into().unwrap()), 1.5, "wrench at 136");
+    assert_eq!(&b[184..200], &key().tag(&b[..184]), "tag at 184");
+
+    let mut s = [0u8; SERVER_LEN];
+    server().encode(&key(), &mut s);
+    assert_eq!(s[6], 2);
+    assert_eq!(u64::from_le_bytes(s[32..40].try_into().unwrap()), 9, "echo_seq at 32");
+    assert_eq!(u64::from_le_bytes(s[40..48].try_into().unwrap()), 123_456_789, "echo time at 40");
+    assert_eq!(u64::from_le_bytes(s[48..56].try_into().unwrap()), 44, "recv time at 48");
+    assert_eq!(s[56], 2, "dim at 56");
+    assert_eq!(s[57], 0b0011, "state at 57");
+    assert_eq!(f64::from_le_bytes(s[64..72].try_into().unwrap()), 3.0, "force at 64");
+    assert_eq!(f64::from_le_bytes(s[112..120].try_into().unwrap()), 0.5, "slave position at 112");
+    assert_eq!(f64::from_le_bytes(s[160..168].try_into().unwrap()), 0.0, "slave velocity at 160");
+    assert_eq!(f64::from_le_bytes(s[208..216].try_into().unwrap()), 1e-4, "e11 at 208");
+    assert_eq!(f64::from_le_bytes(s[256..264].try_into().unwrap()), 3e-4, "e12 at 256");
+    assert_eq!(f64::from_le_bytes(s[304..312].try_into().unwrap()), 0.1, "f_hat at 304");
+    assert_eq!(f64::from_le_bytes(s[400..408].try_into().unwrap()), -0.016, "passivity at 400");
+    assert_eq!(&s[408..424], &key().tag(&s[..408]), "tag at 408");
+}
+
+#[test]
+fn every_refusal_is_named() {
+    let k = key();
+    let good = encoded_master(&master());
+    assert_eq!(MasterSample::decode(&good, &k), Ok(master()));
+
+    let err = |b: &[u8]| MasterSample::decode(b, &k).unwrap_err();
+    assert_eq!(err(&good[..MASTER_LEN - 1]), DecodeError::BadLength { got: 199, want: 200 }, "truncated");
+    assert_eq!(err(&good[..10]), DecodeError::BadLength { got: 10, want: 32 }, "shorter than a header");
+    let mut long = [0u8; MASTER_LEN + 1];
+    long[..MASTER_LEN].copy_from_slice(&good);
+    assert_eq!(err(&long), DecodeError::BadLength { got: 201, want: 200 }, "oversized");
+
+    let mut b = good;
+    b[0] = b'X';
+    assert_eq!(err(&b), DecodeError::BadMagic);
+    let mut b = good;
+    b[4] = 2;
+    assert_eq!(err(&b), DecodeError::UnsupportedVersion(2));
+    let mut b = good;
+    b[6] = 9;
+    assert_eq!(err(&b), DecodeError::UnknownKind(9));
+
+    let mut b = good;
+    b[184..].fill(0);
+    assert_eq!(err(&b), DecodeError::BadTag, "unauthenticated");
+    let mut b = good;
+    b[50] ^= 0x01;
+    assert_eq!(err(&b), DecodeError::BadTag, "forged body");
+    assert_eq!(
+        MasterSample::decode(&good, &SessionKey::new(&[1; KEY_LEN])).unwrap_err(),
+        DecodeError::BadTag,
+        "other key"
+    );
+
+    // Behind a valid tag: the field checks.
+    let mut b = good;
+    b[40..48].copy_from_slice(&f64::NAN.to_le_bytes());
+    resign(&mut b);
+    assert_eq!(err(&b), DecodeError::NonFinite { field: "position", index: 0 });
+    let mut b = good;
+    b[144..152].copy_from_slice(&f64::INFINITY.to_le_bytes());
+    resign(&mut b);
+    assert_eq!(err(&b), DecodeError::NonFinite { field: "wrench", index: 1 });
+    let mut b = good;
+    b[88..96].copy_from_slice(&1e5f64.to_le_bytes());
+    resign(&mut b);
+    assert!(matches!(err(&b), DecodeError::OutOfRange { field: "velocity", index: 0, .. }));
+    let mut b = good;
+    b[56..64].copy_from_slice(&1.0f64.to_le_bytes());
+    resign(&mut b);
+    assert_eq!(err(&b), DecodeError::UnusedNotZero { field: "position", index: 2 });
+    let mut b = good;
+    b[32] = 7;
+    resign(&mut b);
+    assert_eq!(err(&b), DecodeError::BadDimension(7));
+    let mut b = good;
+    b[7] = 0x81;
+    resign(&mut b);
+    assert_eq!(err(&b), DecodeError::UnknownFlags(0x81));
+    let mut b = good;
+    b[35] = 1;
+    resign(&mut b);
+    assert_eq!(err(&b), DecodeError::ReservedNotZero);
+
+    let mut s = [0u8; SERVER_LEN];
+    server().encode(&k, &mut s);
+    assert_eq!(MasterSample::decode(&s, &k).unwrap_err(), DecodeError::WrongKind { got: 2, want: 1 });
+    assert_eq!(ServerSample::decode(&s, &k), Ok(server()));
+}
+
+#[test]
+fn replayed_datagrams_are_refused_after_authentication() {
+    let k = key();
+    let mut window = ReplayWindow::new();
+    let mut accept = |b: &[u8]| MasterSample::decode(b, &k).and_then(|m| window.accept(m.seq).map(|_| m.seq));
+    let mut m = master();
+    let first = encoded_master(&m);
+    m.seq = 10;
+    let second = encoded_master(&m);
+    assert_eq!(accept(&first), Ok(9));
+    assert_eq!(accept(&second), Ok(10));
+    assert_eq!(accept(&first), Err(DecodeError::Replayed(9)));
+    assert_eq!(accept(&second), Err(DecodeError::Replayed(10)));
+}
+
+#[test]
+fn every_reason_has_a_distinct_name() {
+    let all = [
+        DecodeError::BadLength { got: 0, want: 0 },
+        DecodeError::BadMagic,
+        DecodeError::UnsupportedVersion(0),
+        DecodeError::UnknownKind(0),
+        DecodeError::WrongKind { got: 0, want: 0 },
+        DecodeError::UnknownFlags(0),
+        DecodeError::ReservedNotZero,
+        DecodeError::BadDimension(0),
+        DecodeError::NonFinite { field: "", index: 0 },
+        DecodeError::OutOfRange { field: "", index: 0, limit: 0.0 },
+        DecodeError::UnusedNotZero { field: "", index: 0 },
+        DecodeError::BadTag,
+        DecodeError::Replayed(0),
+        DecodeError::Stale { seq: 0, newest: 0 },
+    ];
+    let names: std::collections::HashSet<_> = all.iter().map(|e| e.reason()).collect();
+    assert_eq!(names.len(), all.len());
+}
+
+fn vec6(dim: usize, lim: f64) -> impl Strategy<Value = [f64; 6]> {
+    proptest::array::uniform6(-lim..lim).prop_map(move |mut a| {
+        a.iter_mut().skip(dim).for_each(|x| *x = 0.0);
+        a
+    })
+}
+
+fn arb_master() -> impl Strategy<Value = MasterSample> {
+    (1usize..=6).prop_flat_map(|dim| {
+        (
+            any::<u64>(),
+            any::<u64>(),
+            any::<u64>(),
+            vec6(dim, 100.0),
+            vec6(dim, 1000.0),
+            vec6(dim, 1e4),
+            any::<[bool; 3]>(),
+        )
+            .prop_map(move |(session, seq, t, position, velocity, wrench, b)| MasterSample {
+                session,
+                seq,
+                send_time_ns: t,
+                dim: dim as u8,
+                position,
+                velocity,
+                wrench,
+                wrench_measured: b[0],
+                clutch: b[1],
+                deadman: b[2],
+            })
+    })
+}
+
+proptest! {
+    #[test]
+    fn master_round_trips(m in arb_master()) {
+        prop_assert_eq!(MasterSample::decode(&encoded_master(&m), &key()), Ok(m));
+    }
+
+    #[test]
+    fn server_round_trips(dim in 2usize..=6, f in vec6(6, 1e4), p in -1e9..1e9f64, state in 0u8..16, seq in any::<u64>()) {
+        let mut s = server();
+        s.dim = dim as u8;
+        s.seq = seq;
+        s.force = f;
+        s.force.iter_mut().skip(dim).for_each(|x| *x = 0.0);
+        s.passivity = p;
+        s.state = SessionState::from_bits(state);
+        let mut buf = [0u8; SERVER_LEN];
+        s.encode(&key(), &mut buf);
+        prop_assert_eq!(ServerSample::decode(&buf, &key()), Ok(s));
+    }
+
+    /// Any byte string decodes or is refused — never a panic — as either message kind.
+    #[test]
+    fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..500)) {
+        let _ = MasterSample::decode(&bytes, &key());
+        let _ = ServerSample::decode(&bytes, &key());
+        let _ = peek(&bytes);
+    }
+
+    /// Correctly framed, correctly signed datagrams with random bodies: still never a panic,
+    /// and whatever decodes re-encodes to the same bytes.
+    #[test]
+    fn signed_random_bodies_never_panic(body in proptest::collection::vec(any::<u8>(), MASTER_LEN - HEADER_LEN - TAG_LEN)) {
+        let mut buf = encoded_master(&master());
+        buf[HEADER_LEN..MASTER_LEN - TAG_LEN].copy_from_slice(&body);
+        resign(&mut buf);
+        if let Ok(m) = MasterSample::decode(&buf, &key()) {
+            prop_assert_eq!(encoded_master(&m), buf);
+        }
+    }
+}
