@@ -1,20 +1,29 @@
 //! The servo path allocates nothing: a counting global allocator watches whole session ticks
 //! (read → law update → plant integration) of every built-in scenario, and single law steps.
 //!
-//! This binary holds only this test, so no other test's allocations are counted.
+//! Only allocations made by the counting thread itself are counted (a thread-local switch), so
+//! the test harness's own threads cannot disturb the count.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
 use teleop_server::sim::{scenario, Scenario, Session};
 
 struct Counting;
 
-static COUNTING: AtomicBool = AtomicBool::new(false);
 static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+fn counting() -> bool {
+    COUNTING.try_with(|c| c.get()).unwrap_or(false)
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
+        if counting() {
             ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
         }
         unsafe { System.alloc(layout) }
@@ -23,7 +32,7 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
+        if counting() {
             ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
         }
         unsafe { System.realloc(ptr, layout, new_size) }
@@ -35,14 +44,18 @@ static GLOBAL: Counting = Counting;
 
 fn count<R>(f: impl FnOnce() -> R) -> (R, u64) {
     ALLOCATIONS.store(0, Ordering::SeqCst);
-    COUNTING.store(true, Ordering::SeqCst);
+    COUNTING.with(|c| c.set(true));
     let r = f();
-    COUNTING.store(false, Ordering::SeqCst);
+    COUNTING.with(|c| c.set(false));
     (r, ALLOCATIONS.load(Ordering::SeqCst))
 }
 
 #[test]
 fn session_ticks_allocate_nothing() {
+    // The counter itself works: one Vec is one allocation.
+    let (v, n) = count(|| std::hint::black_box(vec![1u8; 10]));
+    assert_eq!((v.len(), n), (10, 1), "the counting allocator missed an allocation");
+
     for (name, text) in scenario::BUILTIN {
         let mut sc = Scenario::from_toml(text).unwrap();
         // Contacts exercise the environment's loop too.

@@ -173,8 +173,8 @@ fn umif_constant_force_is_observed_and_displaces_the_target_as_predicted() {
     let f = [0.4, -0.3];
     sc.operator = Operator::Force { profile: ForceProfile::Constant { force: f, start: 0.0, end: None, ramp: 0.5 } };
     let (_, ticks) = run(&sc);
-    // The sgn(e₂) term makes F̂ chatter by ±0.15 N around F̄ at 1 kHz (β h per tick, a
-    // sliding mode); its mean over the last 4 s is the estimate.
+    // The sign feedback of (4.61) makes F̂ fluctuate around F̄ (std 0.11 N at 1 kHz, a
+    // discrete-time limit cycle); its mean over the last 4 s is the estimate.
     let tail = &ticks[ticks.len() - 4000..];
     let mean = |f: &dyn Fn(&Tick) -> f64| tail.iter().map(f).sum::<f64>() / tail.len() as f64;
     let f_hat: Vec<f64> = (0..4).map(|i| mean(&|t: &Tick| t.f_hat[i])).collect();

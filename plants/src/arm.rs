@@ -143,15 +143,17 @@ pub struct TaskModel {
     pub n_x: Vector2<f64>,
 }
 
-/// Below this |det J| (m²) the task-space model is refused: the arm is at or near a
-/// singularity where M_x is unbounded.
-pub const SINGULAR_DET: f64 = 1e-6;
+/// Below this |det J| / (l₁ l₂) — |sin q₂| for a two-link chain — the task-space model is
+/// refused: the arm is at or near its elbow singularity, where M_x grows as 1/sin² q₂ (at 1e-3
+/// already a million times M).
+pub const SINGULAR_SIN: f64 = 1e-3;
 
 impl TaskModel {
     pub fn of<A: Arm<2> + ?Sized>(arm: &A, s: &ArmState<2>) -> Option<Self> {
         let chain = arm.chain();
         let j = chain.jacobian(&s.q);
-        if j.determinant().abs() < SINGULAR_DET {
+        let [l1, l2] = chain.lengths;
+        if j.determinant().abs() < SINGULAR_SIN * l1 * l2 {
             return None;
         }
         let a = j.try_inverse()?;

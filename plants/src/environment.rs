@@ -10,8 +10,8 @@
 //! (4.71), while its laws (4.1)–(4.2) are task-space and its circle is in metres. We read it
 //! literally ([`ForceSpace::Joint`], the default): the environment applies the joint torque
 //! τ_E = 0.1 M₂(q_s)[−sin t, −cos t]ᵀ, which in the task-space model is F_E = J⁻ᵀ τ_E
-//! (≈ 0.2–0.4 N at the start pose). [`ForceSpace::Task`] instead uses the task inertia,
-//! F_E = 0.1 M_x [−sin t, −cos t]ᵀ (≈ 0.3–1 N). Either way, with the MIF target K_T = 1 N/m
+//! (up to 0.17 N at the start pose, 0.31 N round the circle). [`ForceSpace::Task`] instead uses the task inertia,
+//! F_E = 0.1 M_x [−sin t, −cos t]ᵀ (up to 0.28 N at the start, 1.1 N round the circle). Either way, with the MIF target K_T = 1 N/m
 //! the forcing, at the target's resonance (1 rad/s with M_T = B_T = K_T = I), moves the desired
 //! trajectory by tens of centimetres — comparable to the 0.2 m circle. See docs/DESIGN.md.
 

@@ -2,6 +2,7 @@
 //! ([`sim`]), MCAP recording ([`record`]) and figures ([`plot`]).
 
 pub mod laws;
+pub mod metrics;
 pub mod plot;
 pub mod record;
 pub mod sim;

@@ -76,8 +76,8 @@ impl Contour {
         }
     }
 
-    /// A point on the contour nearest to `p`'s direction from its centre (for plots), and a
-    /// representative "radius" distance function: |f| / ‖∇f‖ ≈ distance to the curve.
+    /// First-order distance from `p` to the curve, |f| / ‖∇f‖ (exact for a line, and for a
+    /// circle near it); infinite where ∇f = 0.
     pub fn distance_estimate(&self, p: &Vector2<f64>) -> f64 {
         let g = self.gradient(p).norm();
         if g < 1e-12 {
@@ -169,15 +169,16 @@ impl VelocityField {
     pub fn phi<D: Real>(&self, p: &Vector2<D>) -> Vector2<D> {
         let f = self.contour.value(p);
         let g = self.contour.gradient(p);
-        let gn = (g[0] * g[0] + g[1] * g[1]).sqrt();
+        let gn2 = g[0] * g[0] + g[1] * g[1];
         let fa = f.abs();
+        if gn2.re() < 1e-24 {
+            // At the centre of a closed contour ∇f = 0: the approach term vanishes there and the
+            // circulation direction is undefined (√ of a dual zero would give a NaN derivative).
+            return Vector2::new(D::from(0.0) * fa, D::from(0.0) * fa);
+        }
+        let gn = gn2.sqrt();
         let k = (fa * gn + self.eps).recip() * self.k0;
         let approach = g * (-(k * f));
-        if gn.re() < 1e-12 {
-            // At the centre of a closed contour the circulation direction is undefined; the
-            // approach term alone is well defined there.
-            return approach;
-        }
         let c = (fa * (-self.mu)).exp() * self.c0 / gn;
         let sign = if self.clockwise { -1.0 } else { 1.0 };
         let rot = Vector2::new(-g[1], g[0]) * (c * sign);
@@ -266,6 +267,15 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn field_and_its_derivatives_are_finite_at_the_centre() {
+        let f = VelocityField::thesis();
+        let c = Vector2::new(0.5, -0.2);
+        assert_eq!(f.phi(&c), Vector2::zeros());
+        assert!(f.jacobian(&c).iter().all(|v| v.is_finite()));
+        assert!(f.phi_dot(&c, &Vector2::new(0.1, 0.2)).iter().all(|v| v.is_finite()));
     }
 
     #[test]

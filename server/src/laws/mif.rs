@@ -45,7 +45,7 @@ impl<const N: usize, const N2: usize> Mif<N, N2> {
 
     /// Sets γ at a tick boundary (live reconfiguration).
     pub fn set_assist(&mut self, on: bool) {
-        self.target.params.assist = on;
+        self.target.set_assist(on);
     }
 
     /// One servo tick of length `h`: outputs for tick k, states advanced to t_{k+1}.

@@ -99,6 +99,21 @@ impl<const K: usize> Target<K> {
         Rates { xi: self.field_term(xi) + eta, eta: eta_dot, phi }
     }
 
+    /// Switches γ at a tick boundary without a jump in λ_d: the integral γ∫φ accumulated so far
+    /// is folded into the anchor and restarted, so that the target's spring force K_T λ_d is
+    /// continuous. (ξ̇_d still changes by φ(ξ_p): the assist's velocity appears or vanishes.)
+    pub fn set_assist(&mut self, on: bool) {
+        if self.params.assist == on {
+            return;
+        }
+        if self.params.assist {
+            self.anchor[0] += self.phi_int[0];
+            self.anchor[1] += self.phi_int[1];
+        }
+        self.phi_int = Vector2::zeros();
+        self.params.assist = on;
+    }
+
     /// λ_d now.
     pub fn lambda(&self) -> SVector<f64, K> {
         self.lambda_of(&self.xi, &self.phi_int)
@@ -175,6 +190,24 @@ mod tests {
         let zeta: f64 = 0.5;
         let overshoot = (-zeta * std::f64::consts::PI / (1.0 - zeta * zeta).sqrt()).exp();
         assert!((peak / 0.1 - 1.0 - overshoot).abs() < 1e-3, "peak {peak}");
+    }
+
+    /// Toggling γ mid-run (live reconfiguration) leaves λ_d, and so the spring force, continuous.
+    #[test]
+    fn toggling_the_assist_keeps_lambda_continuous() {
+        let mut t = Target::new(params(true), V2::new(0.578, -0.1325));
+        let f = V2::new(0.02, 0.01);
+        for _ in 0..3000 {
+            t.advance(&f, 1e-3);
+        }
+        for on in [false, true, false] {
+            let before = t.lambda();
+            t.set_assist(on);
+            assert!((t.lambda() - before).norm() < 1e-15, "λ jumped by {}", t.lambda() - before);
+            for _ in 0..2000 {
+                t.advance(&f, 1e-3);
+            }
+        }
     }
 
     /// γ = 1 and no force: η_d stays 0 and ξ_d flows along φ onto the circle.

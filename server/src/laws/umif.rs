@@ -54,7 +54,7 @@ impl<const N: usize, const N2: usize> Umif<N, N2> {
     }
 
     pub fn set_assist(&mut self, on: bool) {
-        self.target.params.assist = on;
+        self.target.set_assist(on);
     }
 
     /// One servo tick of length `h`. `m.f_h` and `m.f_e` are not used: UMIF observes them.

@@ -2,10 +2,10 @@
 //!
 //! See `scenarios/*.toml` for complete examples and the README for the format.
 
-use crate::laws::VelocityField;
+use crate::laws::{Contour, VelocityField};
 use serde::{Deserialize, Serialize};
-use teleop_plants::environment::Environment;
-use teleop_plants::operator::Operator;
+use teleop_plants::environment::{Contact, Environment};
+use teleop_plants::operator::{ForceProfile, HandTarget, Operator};
 use teleop_plants::{CoriolisForm, CoulombModel, Integrator};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -195,6 +195,101 @@ fn finite(field: &'static str, v: &[f64]) -> Result<(), ScenarioError> {
     }
 }
 
+fn nonzero_vector(field: &'static str, v: [f64; 2]) -> Result<(), ScenarioError> {
+    finite(field, &v)?;
+    if v[0] == 0.0 && v[1] == 0.0 {
+        return Err(invalid(field, "must not be the zero vector"));
+    }
+    Ok(())
+}
+
+fn non_negative(field: &'static str, v: &[f64]) -> Result<(), ScenarioError> {
+    if v.iter().all(|x| x.is_finite() && *x >= 0.0) {
+        Ok(())
+    } else {
+        Err(invalid(field, format!("must be finite and ≥ 0, got {v:?}")))
+    }
+}
+
+fn validate_contour(c: &Contour) -> Result<(), ScenarioError> {
+    match *c {
+        Contour::Circle { centre, radius } => {
+            finite("field.contour.centre", &centre)?;
+            positive("field.contour.radius", &[radius])
+        }
+        Contour::Ellipse { centre, semi_axes, angle } => {
+            finite("field.contour.centre/angle", &[centre[0], centre[1], angle])?;
+            positive("field.contour.semi_axes", &semi_axes)
+        }
+        Contour::Line { point, direction } => {
+            finite("field.contour.point", &point)?;
+            nonzero_vector("field.contour.direction", direction)
+        }
+    }
+}
+
+fn validate_profile(p: &ForceProfile) -> Result<(), ScenarioError> {
+    match *p {
+        ForceProfile::Constant { force, start, end, ramp } => {
+            finite("operator force profile", &[force[0], force[1], start, end.unwrap_or(0.0)])?;
+            non_negative("operator force profile ramp", &[ramp])
+        }
+        ForceProfile::Sine { amplitude, frequency, phase, offset, start } => {
+            finite(
+                "operator force profile",
+                &[amplitude[0], amplitude[1], phase[0], phase[1], offset[0], offset[1], start],
+            )?;
+            non_negative("operator force profile frequency", &[frequency])
+        }
+    }
+}
+
+fn validate_operator(op: &Operator) -> Result<(), ScenarioError> {
+    match op {
+        Operator::HandsOff => Ok(()),
+        Operator::Force { profile } => validate_profile(profile),
+        Operator::SpringDamper { stiffness, damping, target, push } => {
+            non_negative("operator.stiffness/damping", &[*stiffness, *damping])?;
+            match *target {
+                HandTarget::Fixed { point } => finite("operator.target.point", &point)?,
+                HandTarget::Hold => {}
+                HandTarget::Circle { centre, radius, period, phase } => {
+                    finite("operator.target.centre/phase", &[centre[0], centre[1], phase])?;
+                    non_negative("operator.target.radius", &[radius])?;
+                    if !(period.is_finite() && period != 0.0) {
+                        return Err(invalid(
+                            "operator.target.period",
+                            "must be finite and non-zero (negative: clockwise)",
+                        ));
+                    }
+                }
+            }
+            push.as_ref().map_or(Ok(()), validate_profile)
+        }
+    }
+}
+
+fn validate_environment(env: &Environment) -> Result<(), ScenarioError> {
+    if let Some(f) = env.thesis_force {
+        finite("environment.thesis_force.scale", &[f.scale])?;
+    }
+    for c in &env.contacts {
+        match *c {
+            Contact::Wall { point, normal, stiffness, damping } => {
+                finite("environment.contacts.point", &point)?;
+                nonzero_vector("environment.contacts.normal", normal)?;
+                non_negative("environment.contacts.stiffness/damping", &[stiffness, damping])?;
+            }
+            Contact::Disc { centre, radius, stiffness, damping } => {
+                finite("environment.contacts.centre", &centre)?;
+                positive("environment.contacts.radius", &[radius])?;
+                non_negative("environment.contacts.stiffness/damping", &[stiffness, damping])?;
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Highest servo rate accepted (the laws are cheap; this bounds memory of a recording).
 pub const MAX_RATE_HZ: f64 = 100_000.0;
 /// Longest simulated run accepted.
@@ -244,8 +339,10 @@ impl Scenario {
         if !(f.mu.is_finite() && f.mu >= 0.0) {
             return Err(invalid("field.mu", "must be ≥ 0"));
         }
-        for (name, arm) in [("master", &self.master), ("slave", &self.slave)] {
-            let _ = name;
+        validate_contour(&self.field.contour)?;
+        validate_operator(&self.operator)?;
+        validate_environment(&self.environment)?;
+        for arm in [&self.master, &self.slave] {
             finite("master/slave.q0_deg/qd0", &[arm.q0_deg[0], arm.q0_deg[1], arm.qd0[0], arm.qd0[1]])?;
             positive("master/slave.p", &arm.p)?;
             if arm.p[0] * arm.p[2] - arm.p[2] * arm.p[2] - arm.p[1] * arm.p[1] <= 0.0 {
@@ -311,6 +408,15 @@ mod tests {
         let text = builtin(DEFAULT_SCENARIO).unwrap().replace("rate_hz = 1000", "rate_hz = -5");
         let err = Scenario::from_toml(&text).unwrap_err().to_string();
         assert!(err.contains("run.rate_hz"), "{err}");
+        for (from, to, field) in [
+            ("radius = 0.2 }", "radius = 0.0 }", "field.contour.radius"),
+            ("kind = \"hands_off\"", "kind = \"spring_damper\"\nstiffness = 5.0\ndamping = 1.0\ntarget = { kind = \"circle\", centre = [0.5, -0.2], radius = 0.1, period = 0.0 }", "operator.target.period"),
+            ("[environment]", "[[environment.contacts]]\nkind = \"wall\"\npoint = [0.6, 0.0]\nnormal = [0.0, 0.0]\nstiffness = 100.0\ndamping = 1.0\n\n[environment]", "environment.contacts.normal"),
+        ] {
+            let text = builtin(DEFAULT_SCENARIO).unwrap().replacen(from, to, 1);
+            let err = Scenario::from_toml(&text).map(|_| ()).unwrap_err().to_string();
+            assert!(err.contains(field), "{field}: {err}");
+        }
         let text = builtin(DEFAULT_SCENARIO).unwrap().replace("[run]", "[run]\nbogus = 1");
         let err = Scenario::from_toml(&text).unwrap_err().to_string();
         assert!(err.contains("bogus"), "{err}");

@@ -178,9 +178,9 @@ impl Session {
         let t = self.time();
         let out = match &mut self.law {
             Law::Mif(l) => l.step(&s.measured, self.h),
-            Law::Umif(l) => {
-                l.step(&s.measured, &s.models, self.h).map_err(|_| SimError::Singular("master or slave", t))?
-            }
+            Law::Umif(l) => l
+                .step(&s.measured, &s.models, self.h)
+                .map_err(|_| SimError::Singular("master or slave (task inertia not positive definite)", t))?,
         };
         if out.is_finite() {
             Ok(out)
@@ -233,6 +233,8 @@ impl Session {
             };
             self.ms = step(master, self.step_cfg, &self.ms, ti, dt, &StepInput { tau: tau_m }, ext_m)
                 .ok_or(SimError::Diverged(ti))?;
+            // A slave at its singularity has no task model; its F_E is zero for that stage and
+            // the next read stops the session as singular.
             let ext_s = |tt: f64, st: &ArmState<2>| -> SVector<f64, 2> {
                 match TaskModel::of(slave, st) {
                     Some(tm) => tm.jacobian.transpose() * env.force(tt, slave, st, &tm),

@@ -30,7 +30,7 @@ pub struct Summary {
     /// Distance the master's end effector travelled over the whole run (m): tells a converged
     /// run from one where nothing moved.
     pub master_travel: f64,
-    /// Law compute time per tick (ns): mean, median, 99th percentile, max.
+    /// Law compute time per tick (ns): mean, median, 99th percentile (within 6 %), max.
     pub law_ns_mean: f64,
     pub law_ns_p50: u64,
     pub law_ns_p99: u64,
@@ -66,7 +66,8 @@ pub struct SummaryBuilder {
     r_mean: f64,
     r_m2: f64,
     last_x_m: Option<[f64; 2]>,
-    law_ns: Vec<u32>,
+    law_ns: crate::metrics::Histogram,
+    rate_hz: f64,
 }
 
 impl SummaryBuilder {
@@ -75,7 +76,6 @@ impl SummaryBuilder {
             crate::laws::Contour::Circle { radius, .. } => Some(radius),
             _ => None,
         };
-        let ticks_expected = (sc.run.duration * sc.run.rate_hz).round() as usize;
         Self {
             s: Summary {
                 scenario: sc.name.clone(),
@@ -106,7 +106,8 @@ impl SummaryBuilder {
             r_mean: 0.0,
             r_m2: 0.0,
             last_x_m: None,
-            law_ns: Vec::with_capacity(ticks_expected.min(50_000_000)),
+            law_ns: crate::metrics::Histogram::new(),
+            rate_hz: sc.run.rate_hz,
         }
     }
 
@@ -114,7 +115,7 @@ impl SummaryBuilder {
         let norm = |v: [f64; 2]| (v[0] * v[0] + v[1] * v[1]).sqrt();
         let (e11, e12) = (norm(t.e11), norm(t.e12));
         self.s.ticks += 1;
-        self.s.duration = t.t;
+        self.s.duration = self.s.ticks as f64 / self.rate_hz;
         self.s.e11_final = e11;
         self.s.e12_final = e12;
         self.s.passivity_min = self.s.passivity_min.min(t.passivity);
@@ -134,7 +135,7 @@ impl SummaryBuilder {
                 self.r_m2 += d * (r - self.r_mean);
             }
         }
-        self.law_ns.push(law_ns.min(u32::MAX as u64) as u32);
+        self.law_ns.record(law_ns);
     }
 
     pub fn finish(mut self, stopped: Option<SimError>) -> Summary {
@@ -147,13 +148,11 @@ impl SummaryBuilder {
             self.s.xi_radius_mean_tail = self.r_mean;
             self.s.xi_radius_std_tail = (self.r_m2 / self.r_n as f64).sqrt();
         }
-        if !self.law_ns.is_empty() {
-            let n = self.law_ns.len();
-            self.s.law_ns_mean = self.law_ns.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
-            self.law_ns.sort_unstable();
-            self.s.law_ns_p50 = self.law_ns[n / 2] as u64;
-            self.s.law_ns_p99 = self.law_ns[((n as f64 * 0.99) as usize).min(n - 1)] as u64;
-            self.s.law_ns_max = self.law_ns[n - 1] as u64;
+        if self.law_ns.count() > 0 {
+            self.s.law_ns_mean = self.law_ns.mean();
+            self.s.law_ns_p50 = self.law_ns.quantile(0.5);
+            self.s.law_ns_p99 = self.law_ns.quantile(0.99);
+            self.s.law_ns_max = self.law_ns.max();
         }
         self.s
     }
