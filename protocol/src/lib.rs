@@ -7,6 +7,9 @@
 //! * [`stream::ServerSample`] — server → master: the echoed sequence and send time, server
 //!   receive and send times, the force to render (T₁), slave pose and velocity, e₁₁, e₁₂, F̂,
 //!   the passivity integral and the session state.
+//! * [`control`] — session control over a reliable stream (TCP): join, reconfigure, observe,
+//!   leave, as JSON lines; the session key is derived at join from a shared credential and
+//!   both sides' nonces, and never sent.
 //! * [`auth`] — every datagram carries a 128-bit HMAC-SHA-256 tag under the session key agreed
 //!   at join; [`auth::ReplayWindow`] rejects replayed and stale sequence numbers.
 //!
@@ -15,6 +18,7 @@
 //! field and authenticated.
 
 pub mod auth;
+pub mod control;
 pub mod error;
 pub mod stream;
 mod wire;
