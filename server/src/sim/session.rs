@@ -45,6 +45,55 @@ impl Law {
             Law::Umif(l) => l.set_assist(on),
         }
     }
+
+    pub fn assist(&self) -> bool {
+        match self {
+            Law::Mif(l) => l.target.params.assist,
+            Law::Umif(l) => l.target.params.assist,
+        }
+    }
+
+    /// One tick of the law at time `t` (for error reports): MIF uses the measured forces, UMIF
+    /// the models.
+    pub fn step(&mut self, m: &Measured<2>, models: &Models<2>, h: f64, t: f64) -> Result<LawOutput<2, 4>, SimError> {
+        let out = match self {
+            Law::Mif(l) => l.step(m, h),
+            Law::Umif(l) => l
+                .step(m, models, h)
+                .map_err(|_| SimError::Singular("master or slave (task inertia not positive definite)", t))?,
+        };
+        if out.is_finite() {
+            Ok(out)
+        } else {
+            Err(SimError::Diverged(t))
+        }
+    }
+}
+
+/// The models the UMIF needs, from both arms' task models.
+pub fn models_of(master: &TaskModel, slave: &TaskModel) -> Models<2> {
+    Models { m1: master.m_x, m1_dot: master.m_x_dot, n1: master.n_x, m2: slave.m_x, m2_dot: slave.m_x_dot, n2: slave.n_x }
+}
+
+/// Integrates the slave one (sub)step under the held torque `tau` and the environment's force,
+/// evaluated at every integrator stage. A slave at its singularity has no task model; its F_E
+/// is zero for that stage and the next read stops the session as singular.
+pub fn step_slave(
+    slave: &Wam2,
+    env: &Environment,
+    cfg: StepConfig,
+    ss: &ArmState<2>,
+    t: f64,
+    dt: f64,
+    tau: &SVector<f64, 2>,
+) -> Result<ArmState<2>, SimError> {
+    let ext = |tt: f64, st: &ArmState<2>| -> SVector<f64, 2> {
+        match TaskModel::of(slave, st) {
+            Some(tm) => tm.jacobian.transpose() * env.force(tt, slave, st, &tm),
+            None => SVector::zeros(),
+        }
+    };
+    step(slave, cfg, ss, t, dt, &StepInput { tau: *tau }, ext).ok_or(SimError::Diverged(t))
 }
 
 /// Everything sampled at the start of a tick.
@@ -162,31 +211,13 @@ impl Session {
             master,
             slave,
             measured: Measured { x_m: master.x, xd_m: master.xd, x_s: slave.x, xd_s: slave.xd, f_h, f_e },
-            models: Models {
-                m1: master.m_x,
-                m1_dot: master.m_x_dot,
-                n1: master.n_x,
-                m2: slave.m_x,
-                m2_dot: slave.m_x_dot,
-                n2: slave.n_x,
-            },
+            models: models_of(&master, &slave),
         })
     }
 
     /// Update: the law alone (pure, allocation-free).
     pub fn update(&mut self, s: &Sampled) -> Result<LawOutput<2, 4>, SimError> {
-        let t = self.time();
-        let out = match &mut self.law {
-            Law::Mif(l) => l.step(&s.measured, self.h),
-            Law::Umif(l) => l
-                .step(&s.measured, &s.models, self.h)
-                .map_err(|_| SimError::Singular("master or slave (task inertia not positive definite)", t))?,
-        };
-        if out.is_finite() {
-            Ok(out)
-        } else {
-            Err(SimError::Diverged(t))
-        }
+        self.law.step(&s.measured, &s.models, self.h, self.time())
     }
 
     /// Write: hold τ = Jᵀ T on both arms and integrate them to t_{k+1}.
@@ -233,16 +264,7 @@ impl Session {
             };
             self.ms = step(master, self.step_cfg, &self.ms, ti, dt, &StepInput { tau: tau_m }, ext_m)
                 .ok_or(SimError::Diverged(ti))?;
-            // A slave at its singularity has no task model; its F_E is zero for that stage and
-            // the next read stops the session as singular.
-            let ext_s = |tt: f64, st: &ArmState<2>| -> SVector<f64, 2> {
-                match TaskModel::of(slave, st) {
-                    Some(tm) => tm.jacobian.transpose() * env.force(tt, slave, st, &tm),
-                    None => SVector::zeros(),
-                }
-            };
-            self.ss = step(slave, self.step_cfg, &self.ss, ti, dt, &StepInput { tau: tau_s }, ext_s)
-                .ok_or(SimError::Diverged(ti))?;
+            self.ss = step_slave(slave, env, self.step_cfg, &self.ss, ti, dt, &tau_s)?;
         }
         if self.ms.qd.amax() > RUNAWAY_JOINT_SPEED || self.ss.qd.amax() > RUNAWAY_JOINT_SPEED {
             return Err(SimError::Diverged(t));
@@ -252,10 +274,7 @@ impl Session {
     }
 
     pub fn assist(&self) -> bool {
-        match &self.law {
-            Law::Mif(l) => l.target.params.assist,
-            Law::Umif(l) => l.target.params.assist,
-        }
+        self.law.assist()
     }
 
     /// A whole tick: read → update → write.
