@@ -7,6 +7,7 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
+use teleop_server::serve::{MasterInput, RemoteSession, WatchdogConfig};
 use teleop_server::sim::{scenario, Scenario, Session};
 
 struct Counting;
@@ -74,4 +75,31 @@ fn session_ticks_allocate_nothing() {
         assert!(ok, "{name}: the session stopped while counting");
         assert_eq!(allocs, 0, "{name}: {allocs} heap allocations in 5000 ticks");
     }
+}
+
+/// The remote-master session (what the networked servo loop steps): normal ticks, held
+/// samples, the safe state and re-synchronisation allocate nothing either.
+#[test]
+fn remote_session_ticks_allocate_nothing() {
+    let sc = Scenario::from_toml(scenario::builtin("umif-assist").unwrap()).unwrap();
+    let mut remote = RemoteSession::new(&sc, WatchdogConfig::default_for(sc.run.rate_hz)).unwrap();
+    let x0 = nalgebra::Vector2::new(0.5781, -0.1324);
+    let sample = |k: u64| MasterInput {
+        seq: k,
+        x: x0 + nalgebra::Vector2::new(0.0, 1e-5 * k as f64),
+        xd: nalgebra::Vector2::new(0.0, 0.01),
+        f_h: nalgebra::Vector2::zeros(),
+    };
+    for k in 0..10 {
+        remote.tick(Some(sample(k))).unwrap();
+    }
+    let (ok, allocs) = count(|| {
+        (10..3000u64).all(|k| {
+            let input = (!(1000..1500).contains(&k) && k % 7 != 0).then(|| sample(k));
+            remote.tick(input).is_ok()
+        })
+    });
+    assert!(ok, "the remote session stopped while counting");
+    assert!(remote.stats.watchdog_trips == 1 && remote.stats.held > 500, "{:?}", remote.stats);
+    assert_eq!(allocs, 0, "{allocs} heap allocations in the remote session");
 }

@@ -125,6 +125,22 @@ impl<const N: usize> PlanarChain<N> {
     }
 }
 
+impl PlanarChain<2> {
+    /// Inverse kinematics of a two-link chain: the joint angles that put the end effector at
+    /// `x`, on the elbow branch whose q₂ has the sign of `elbow` (the branch a session started
+    /// on). None when `x` is out of reach.
+    pub fn inverse(&self, x: &Vector2<f64>, elbow: f64) -> Option<SVector<f64, 2>> {
+        let [l1, l2] = self.lengths;
+        let c2 = (x.norm_squared() - l1 * l1 - l2 * l2) / (2.0 * l1 * l2);
+        if !(-1.0..=1.0).contains(&c2) {
+            return None;
+        }
+        let q2 = c2.acos().copysign(if elbow < 0.0 { -1.0 } else { 1.0 });
+        let q1 = x[1].atan2(x[0]) - (l2 * q2.sin()).atan2(l1 + l2 * q2.cos());
+        Some(SVector::<f64, 2>::new(q1, q2))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -145,6 +161,19 @@ mod tests {
             0.32 * (q1 + q4).cos(),
         );
         assert!((j - jt).norm() < 1e-15);
+    }
+
+    #[test]
+    fn two_link_inverse_kinematics_inverts_the_forward() {
+        let c = PlanarChain::new([0.558, 0.32]);
+        for &(q1, q2) in &[(-0.785, 1.745), (0.3, -1.2), (2.5, 0.4), (-3.0, -2.9)] {
+            let q = SVector::<f64, 2>::new(q1, q2);
+            let back = c.inverse(&c.end_effector(&q), q2).unwrap();
+            assert!((c.end_effector(&back) - c.end_effector(&q)).norm() < 1e-12);
+            assert!((back[1] - q2).abs() < 1e-9, "wrong elbow branch");
+        }
+        assert!(c.inverse(&Vector2::new(1.0, 0.0), 1.0).is_none(), "beyond reach");
+        assert!(c.inverse(&Vector2::new(0.1, 0.0), 1.0).is_none(), "inside the inner hole");
     }
 
     /// Virtual work: a force at a point does work F·ṗ = F·J q̇ = τ·q̇.

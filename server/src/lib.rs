@@ -5,4 +5,5 @@ pub mod laws;
 pub mod metrics;
 pub mod plot;
 pub mod record;
+pub mod serve;
 pub mod sim;

@@ -72,7 +72,14 @@ impl Law {
 
 /// The models the UMIF needs, from both arms' task models.
 pub fn models_of(master: &TaskModel, slave: &TaskModel) -> Models<2> {
-    Models { m1: master.m_x, m1_dot: master.m_x_dot, n1: master.n_x, m2: slave.m_x, m2_dot: slave.m_x_dot, n2: slave.n_x }
+    Models {
+        m1: master.m_x,
+        m1_dot: master.m_x_dot,
+        n1: master.n_x,
+        m2: slave.m_x,
+        m2_dot: slave.m_x_dot,
+        n2: slave.n_x,
+    }
 }
 
 /// Integrates the slave one (sub)step under the held torque `tau` and the environment's force,

@@ -1,0 +1,7 @@
+//! Serving sessions to remote masters. [`remote`] is the pure core: one session whose master
+//! arrives as samples (from the network or shared memory) and whose slave is simulated here,
+//! stepped once per servo tick. The IO shells (sockets, the servo thread) build on it.
+
+pub mod remote;
+
+pub use remote::{MasterInput, RemoteSession, RemoteStats, RemoteTick, WatchdogConfig};

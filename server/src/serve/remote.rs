@@ -1,0 +1,320 @@
+//! A session whose master is remote: each servo tick takes the newest master sample (or none),
+//! runs the law against the simulated slave, and returns the force to render on the master.
+//!
+//! What the law sees when samples are missing, explicitly:
+//!
+//! * **late or lost sample**: the last sample is held and extrapolated along its own velocity
+//!   (x = x_last + ẋ_last · age · h; velocity and force held) and the tick is counted as
+//!   `held`; the law keeps running on it. A plain zero-order hold of the position would show the
+//!   law a step back of ẋ h per lost sample, which UMIF's observer reads as a force spike;
+//! * **no sample for `timeout` ticks** (the watchdog, 30 ms by default as in dVRK): the session
+//!   enters the **safe state** — the law is frozen, the force sent to the master ramps linearly
+//!   to zero over `ramp` ticks, and the slave holds the position it had, under a critically
+//!   damped computed-torque PD through its own (known, simulated) model;
+//! * **samples again**: the session first re-synchronises — the slave is brought to the
+//!   master's position along a setpoint that moves with the master and closes on it at
+//!   [`RESYNC_SPEED`], the master force
+//!   still zero — and once they are within [`RESYNC_TOL`] the law restarts from there (target
+//!   anchored at the master, integrals reset) and the force ramps back up over `ramp` ticks.
+//!   Restarting the law on a large coordination error instead would command a violent
+//!   correction (UMIF's α = 22 s⁻¹ on a 0.2 m error).
+//!
+//! The master's task-space model (needed by UMIF) is computed from the sampled x_m, ẋ_m by the
+//! two-link inverse kinematics on the elbow branch the session started on. Deterministic and
+//! allocation-free, like the rest of the servo path.
+
+use crate::laws::VelocityField;
+use crate::laws::{Measured, PassivityIntegral};
+use crate::sim::scenario::{LawConfig, Scenario};
+use crate::sim::session::{models_of, step_slave, Law, SimError, RUNAWAY_JOINT_SPEED};
+use nalgebra::Vector2;
+use teleop_plants::environment::Environment;
+use teleop_plants::{ArmState, StepConfig, TaskModel, Wam2};
+
+/// One master sample as the servo loop uses it (already decoded and validated).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MasterInput {
+    pub seq: u64,
+    pub x: Vector2<f64>,
+    pub xd: Vector2<f64>,
+    pub f_h: Vector2<f64>,
+}
+
+/// Watchdog timing, in ticks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct WatchdogConfig {
+    /// Ticks without a new master sample before the safe state.
+    pub timeout: u32,
+    /// Ticks over which the master force ramps to zero (and back after resuming).
+    pub ramp: u32,
+}
+
+impl WatchdogConfig {
+    /// 30 ms timeout and a 30 ms ramp at `rate_hz`.
+    pub fn default_for(rate_hz: f64) -> Self {
+        let ticks = ((0.030 * rate_hz).round() as u32).max(1);
+        Self { timeout: ticks, ramp: ticks }
+    }
+}
+
+/// Counters a session keeps for its metrics.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RemoteStats {
+    pub ticks: u64,
+    /// Ticks that ran on a held (not new) master sample.
+    pub held: u64,
+    /// Samples whose position the master arm cannot reach (treated as missing).
+    pub unreachable: u64,
+    pub watchdog_trips: u64,
+    pub resumes: u64,
+}
+
+/// What a tick produced.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RemoteTick {
+    pub k: u64,
+    pub t: f64,
+    /// The newest master sequence number used.
+    pub echo_seq: u64,
+    pub x_m: [f64; 2],
+    pub xd_m: [f64; 2],
+    pub f_h: [f64; 2],
+    pub x_s: [f64; 2],
+    pub xd_s: [f64; 2],
+    pub f_e: [f64; 2],
+    /// The force to render on the master (T₁, scaled by the safe-state ramp).
+    pub force: [f64; 2],
+    pub t2: [f64; 2],
+    pub e11: [f64; 2],
+    pub e12: [f64; 2],
+    pub f_hat: [f64; 4],
+    pub passivity: f64,
+    pub assist: bool,
+    pub held: bool,
+    pub watchdog: bool,
+    pub safe_state: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Mode {
+    Running,
+    Safe {
+        hold: Vector2<f64>,
+    },
+    /// Bringing the slave back to the master before the law restarts; `setpoint` moves toward
+    /// the master at RESYNC_SPEED.
+    Resync {
+        setpoint: Vector2<f64>,
+    },
+}
+
+/// Speed (m/s) at which the slave's re-synchronisation setpoint closes on the master, on top of
+/// moving with the master's own velocity.
+pub const RESYNC_SPEED: f64 = 0.2;
+/// Distance between slave and master at which the law restarts (m).
+pub const RESYNC_TOL: f64 = 2e-3;
+
+/// Bandwidth (rad/s) of the slave's hold in the safe state: a computed-torque task-space PD
+/// through the slave's own model, critically damped, T₂ = M₂(ω²(x_hold − x_s) − 2ω ẋ_s) + N₂.
+const HOLD_BANDWIDTH: f64 = 20.0;
+
+#[derive(Clone)]
+pub struct RemoteSession {
+    h: f64,
+    k: u64,
+    step_cfg: StepConfig,
+    substeps: u32,
+    master_model: Wam2,
+    elbow: f64,
+    slave: Wam2,
+    ss: ArmState<2>,
+    env: Environment,
+    law_config: LawConfig,
+    field: VelocityField,
+    law: Law,
+    passivity: PassivityIntegral,
+    watchdog: WatchdogConfig,
+    mode: Mode,
+    last: Option<MasterInput>,
+    age: u32,
+    /// 0..=1: the share of T₁ sent to the master (ramps in the safe state and after resuming).
+    scale: f64,
+    last_force: Vector2<f64>,
+    pub stats: RemoteStats,
+}
+
+impl RemoteSession {
+    /// A session for `sc`: its slave, environment, law and servo rate; its `master` section
+    /// describes the remote device's model (for UMIF) and start pose.
+    pub fn new(sc: &Scenario, watchdog: WatchdogConfig) -> Result<Self, SimError> {
+        let deg = |a: [f64; 2]| Vector2::new(a[0].to_radians(), a[1].to_radians());
+        let master_model = sc.master.arm();
+        let q_m0 = deg(sc.master.q0_deg);
+        let slave = sc.slave.arm();
+        let ss = ArmState { q: deg(sc.slave.q0_deg), qd: sc.slave.qd0.into() };
+        TaskModel::of(&slave, &ss).ok_or(SimError::Singular("slave", 0.0))?;
+        let x_m0 = master_model.chain.end_effector(&q_m0);
+        Ok(Self {
+            h: 1.0 / sc.run.rate_hz,
+            k: 0,
+            step_cfg: StepConfig { integrator: sc.run.integrator, coulomb: sc.run.coulomb },
+            substeps: sc.run.plant_substeps,
+            master_model,
+            elbow: q_m0[1],
+            slave,
+            ss,
+            env: sc.environment.clone(),
+            law_config: sc.law.clone(),
+            field: sc.field,
+            law: Law::from_config(&sc.law, sc.field, x_m0),
+            passivity: PassivityIntegral::default(),
+            watchdog,
+            mode: Mode::Running,
+            last: None,
+            age: 0,
+            scale: 1.0,
+            last_force: Vector2::zeros(),
+            stats: RemoteStats::default(),
+        })
+    }
+
+    pub fn time(&self) -> f64 {
+        self.k as f64 * self.h
+    }
+
+    /// In the safe state or re-synchronising out of it: the law is not running.
+    pub fn in_safe_state(&self) -> bool {
+        !matches!(self.mode, Mode::Running)
+    }
+
+    pub fn set_assist(&mut self, on: bool) {
+        self.law.set_assist(on);
+    }
+
+    /// The master's task model from a sample, or None if the arm cannot be there.
+    fn master_model_at(&self, s: &MasterInput) -> Option<TaskModel> {
+        let q = self.master_model.chain.inverse(&s.x, self.elbow)?;
+        let j = self.master_model.chain.jacobian(&q);
+        let qd = j.try_inverse()? * s.xd;
+        TaskModel::of(&self.master_model, &ArmState { q, qd })
+    }
+
+    /// One servo tick with the newest master sample, if a new one arrived since the last tick.
+    pub fn tick(&mut self, input: Option<MasterInput>) -> Result<RemoteTick, SimError> {
+        let t = self.time();
+        self.stats.ticks += 1;
+        let fresh = input.filter(|s| {
+            let ok = self.master_model_at(s).is_some();
+            if !ok {
+                self.stats.unreachable += 1;
+            }
+            ok
+        });
+        let ramp_step = 1.0 / self.watchdog.ramp.max(1) as f64;
+        match fresh {
+            Some(s) => {
+                self.last = Some(s);
+                self.age = 0;
+            }
+            None => {
+                self.age = self.age.saturating_add(1);
+                self.stats.held += 1;
+            }
+        }
+        let slave_tm = TaskModel::of(&self.slave, &self.ss).ok_or(SimError::Singular("slave", t))?;
+        if self.age >= self.watchdog.timeout && !matches!(self.mode, Mode::Safe { .. }) {
+            self.mode = Mode::Safe { hold: slave_tm.x };
+            self.stats.watchdog_trips += 1;
+        } else if self.age == 0 {
+            if let Mode::Safe { hold } = self.mode {
+                self.mode = Mode::Resync { setpoint: hold };
+            }
+        }
+        // What the law sees of the master: the newest sample, extrapolated while held.
+        let seen = self.last.map(|l| MasterInput { x: l.x + l.xd * (self.age as f64 * self.h), ..l });
+        if let (Mode::Resync { setpoint }, Some(m)) = (self.mode, seen) {
+            if (slave_tm.x - m.x).norm() < RESYNC_TOL && (setpoint - m.x).norm() < RESYNC_TOL {
+                self.law = Law::from_config(&self.law_config, self.field, m.x);
+                self.mode = Mode::Running;
+                self.stats.resumes += 1;
+            }
+        }
+        let f_e = self.env.force(t, &self.slave, &self.ss, &slave_tm);
+
+        let w = HOLD_BANDWIDTH;
+        let track = |target: Vector2<f64>, target_v: Vector2<f64>| {
+            slave_tm.m_x * ((target - slave_tm.x) * (w * w) + (target_v - slave_tm.xd) * (2.0 * w)) + slave_tm.n_x
+        };
+        let hold_at = |target: Vector2<f64>| track(target, Vector2::zeros());
+        let (force, t2, e11, e12, f_hat, master) = match (self.mode, seen) {
+            (Mode::Running, Some(m)) => match self.master_model_at(&m) {
+                Some(master) => {
+                    let measured =
+                        Measured { x_m: m.x, xd_m: m.xd, x_s: slave_tm.x, xd_s: slave_tm.xd, f_h: m.f_h, f_e };
+                    let out = self.law.step(&measured, &models_of(&master, &slave_tm), self.h, t)?;
+                    self.scale = (self.scale + ramp_step).min(1.0);
+                    self.last_force = out.t1;
+                    (out.t1 * self.scale, out.t2, out.e11, out.e12, out.f_hat.into(), Some(m))
+                }
+                // Extrapolated out of reach: hold the slave and send nothing this tick.
+                None => (Vector2::zeros(), hold_at(slave_tm.x), Vector2::zeros(), slave_tm.x - m.x, [0.0; 4], Some(m)),
+            },
+            (Mode::Safe { hold }, m) => {
+                self.scale = (self.scale - ramp_step).max(0.0);
+                let x_m = m.map_or(slave_tm.x, |l| l.x);
+                (self.last_force * self.scale, hold_at(hold), Vector2::zeros(), slave_tm.x - x_m, [0.0; 4], m)
+            }
+            (Mode::Resync { setpoint }, Some(m)) => {
+                let carried = setpoint + m.xd * self.h;
+                let to_go = m.x - carried;
+                let max_step = RESYNC_SPEED * self.h;
+                let next = if to_go.norm() <= max_step { m.x } else { carried + to_go * (max_step / to_go.norm()) };
+                self.mode = Mode::Resync { setpoint: next };
+                self.scale = 0.0;
+                let v = (next - setpoint) / self.h;
+                (Vector2::zeros(), track(next, v), Vector2::zeros(), slave_tm.x - m.x, [0.0; 4], Some(m))
+            }
+            (_, None) => {
+                // No master sample yet: hold the slave where it is.
+                (Vector2::zeros(), hold_at(slave_tm.x), Vector2::zeros(), Vector2::zeros(), [0.0; 4], None)
+            }
+        };
+        let (x_m, xd_m, f_h) = master.map_or((slave_tm.x, Vector2::zeros(), Vector2::zeros()), |m| (m.x, m.xd, m.f_h));
+        let passivity = self.passivity.update(&xd_m, &f_h, &slave_tm.xd, &f_e, self.h);
+
+        let tau_s = slave_tm.joint_torque(&t2);
+        let dt = self.h / self.substeps as f64;
+        for i in 0..self.substeps {
+            self.ss = step_slave(&self.slave, &self.env, self.step_cfg, &self.ss, t + i as f64 * dt, dt, &tau_s)?;
+        }
+        if self.ss.qd.amax() > RUNAWAY_JOINT_SPEED {
+            return Err(SimError::Diverged(t));
+        }
+        let tick = RemoteTick {
+            k: self.k,
+            t,
+            echo_seq: self.last.map_or(0, |l| l.seq),
+            x_m: x_m.into(),
+            xd_m: xd_m.into(),
+            f_h: f_h.into(),
+            x_s: slave_tm.x.into(),
+            xd_s: slave_tm.xd.into(),
+            f_e: f_e.into(),
+            force: force.into(),
+            t2: t2.into(),
+            e11: e11.into(),
+            e12: e12.into(),
+            f_hat,
+            passivity,
+            assist: self.law.assist(),
+            held: fresh.is_none(),
+            watchdog: self.age >= self.watchdog.timeout,
+            safe_state: self.in_safe_state(),
+        };
+        self.k += 1;
+        Ok(tick)
+    }
+}
+
+#[cfg(test)]
+mod tests;

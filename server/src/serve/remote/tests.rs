@@ -1,0 +1,117 @@
+use super::*;
+use crate::sim::{self, scenario, Tick};
+
+fn builtin(name: &str) -> Scenario {
+    Scenario::from_toml(scenario::builtin(name).unwrap()).unwrap()
+}
+
+fn headless(sc: &Scenario) -> Vec<Tick> {
+    let mut ticks = Vec::new();
+    let s = sim::run(sc, |t| ticks.push(*t), |_| {});
+    assert!(s.completed());
+    ticks
+}
+
+fn input(t: &Tick) -> MasterInput {
+    MasterInput { seq: t.k, x: t.x_m.into(), xd: t.xd_m.into(), f_h: t.f_h.into() }
+}
+
+/// Fed the master samples of a headless run, tick for tick, the remote session computes the
+/// same law: the same force for the master (to 1e-9 N — the inverse kinematics round-trip is
+/// the only difference) and the same slave motion.
+#[test]
+fn remote_core_reproduces_the_headless_session() {
+    for name in ["umif-assist", "mif-assist"] {
+        let mut sc = builtin(name);
+        sc.run.duration = 5.0;
+        let ticks = headless(&sc);
+        let mut remote = RemoteSession::new(&sc, WatchdogConfig::default_for(sc.run.rate_hz)).unwrap();
+        let (mut df, mut dx) = (0.0f64, 0.0f64);
+        for t in &ticks {
+            let r = remote.tick(Some(input(t))).unwrap();
+            df = df.max((Vector2::from(r.force) - Vector2::from(t.t1)).norm());
+            dx = dx.max((Vector2::from(r.x_s) - Vector2::from(t.x_s)).norm());
+            assert!(!r.held && !r.safe_state);
+        }
+        assert!(df < 1e-9, "{name}: force differs by {df:e} N");
+        assert!(dx < 1e-9, "{name}: slave differs by {dx:e} m");
+    }
+}
+
+/// Every 10th sample lost (10 % loss): the law runs on the held, extrapolated sample, each
+/// hold is counted, and coordination degrades but stays within 5 mm (measured 2.7 mm, against
+/// 0.14 mm with no loss, over t > 2 s).
+#[test]
+fn lost_samples_are_held_and_counted() {
+    let mut sc = builtin("umif-assist");
+    sc.run.duration = 5.0;
+    let ticks = headless(&sc);
+    let mut remote = RemoteSession::new(&sc, WatchdogConfig::default_for(sc.run.rate_hz)).unwrap();
+    let mut worst: f64 = 0.0;
+    for t in &ticks {
+        let r = remote.tick((t.k % 10 != 9).then(|| input(t))).unwrap();
+        assert_eq!(r.held, t.k % 10 == 9);
+        if t.t > 2.0 {
+            worst = worst.max((Vector2::from(r.x_s) - Vector2::from(t.x_m)).norm());
+        }
+    }
+    assert_eq!(remote.stats.held, ticks.len() as u64 / 10);
+    assert_eq!(remote.stats.watchdog_trips, 0);
+    assert!(worst < 5e-3, "slave off the master by {worst} m");
+}
+
+/// The master goes silent at t = 2 s: within the 30 ms timeout the session is in the safe
+/// state, the master force ramps to exactly zero within the 30 ms ramp, and the slave holds
+/// (it stops within 3 cm of where it was — it was moving at 0.2 m/s — and then stays put to
+/// 0.5 mm). When samples return, the slave is walked back to
+/// the master at ≤ 0.1 m/s, the law restarts, and coordination is regained.
+#[test]
+fn watchdog_enters_the_safe_state_and_resumes() {
+    let mut sc = builtin("umif-assist");
+    sc.run.duration = 6.0;
+    let ticks = headless(&sc);
+    let wd = WatchdogConfig::default_for(sc.run.rate_hz);
+    assert_eq!((wd.timeout, wd.ramp), (30, 30));
+    let mut remote = RemoteSession::new(&sc, wd).unwrap();
+    let silent = 2000..3000;
+    let mut out = Vec::new();
+    for t in &ticks {
+        out.push(remote.tick((!silent.contains(&(t.k as usize))).then(|| input(t))).unwrap());
+    }
+    let trip = out.iter().position(|r| r.safe_state).expect("never entered the safe state");
+    assert_eq!(trip, 2000 + 30 - 1, "tripped at tick {trip}");
+    assert!(out[trip + 30].force == [0.0, 0.0], "force not ramped to zero: {:?}", out[trip + 30].force);
+    assert!(out[trip - 1].force != [0.0, 0.0]);
+    let hold = Vector2::from(out[trip].x_s);
+    let stop = out[trip..3000].iter().map(|r| (Vector2::from(r.x_s) - hold).norm()).fold(0.0, f64::max);
+    assert!(stop < 0.03, "slave ran {stop} m past the hold point");
+    let settled = Vector2::from(out[trip + 300].x_s);
+    let drift = out[trip + 300..3000].iter().map(|r| (Vector2::from(r.x_s) - settled).norm()).fold(0.0, f64::max);
+    assert!(drift < 5e-4, "slave drifted {drift} m while holding");
+    let resumed = out[3000..].iter().position(|r| !r.safe_state).expect("never resumed") + 3000;
+    let walk: f64 = out[3000..resumed]
+        .windows(2)
+        .map(|w| (Vector2::from(w[1].x_s) - Vector2::from(w[0].x_s)).norm())
+        .fold(0.0, f64::max);
+    // The setpoint moves with the master (≈ 0.2 m/s) plus the 0.2 m/s closing speed.
+    assert!(walk < 0.5e-3, "slave moved {walk} m in one tick while re-synchronising");
+    assert_eq!((remote.stats.watchdog_trips, remote.stats.resumes), (1, 1));
+    let last = out.last().unwrap();
+    assert!(
+        last.force != [0.0, 0.0] && Vector2::from(last.e12).norm() < 2e-3,
+        "not coordinated after resuming: {last:?}"
+    );
+}
+
+/// A sample the master arm could not produce (out of reach) is treated as missing, counted,
+/// and never reaches the law.
+#[test]
+fn unreachable_master_positions_are_refused() {
+    let sc = builtin("umif-assist");
+    let mut remote = RemoteSession::new(&sc, WatchdogConfig::default_for(1000.0)).unwrap();
+    let bad = MasterInput { seq: 1, x: Vector2::new(5.0, 0.0), xd: Vector2::zeros(), f_h: Vector2::zeros() };
+    let r = remote.tick(Some(bad)).unwrap();
+    assert!(r.held);
+    assert_eq!(remote.stats.unreachable, 1);
+    assert!(r.force.iter().all(|f| f.is_finite()));
+}
