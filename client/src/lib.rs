@@ -1,4 +1,10 @@
-//! Remote master client. The networked-server issue gives it its transport; the master-device
-//! backends it will drive are the simulated operator and arm models of `teleop-plants`.
+//! Remote master client: joins a session over the control channel, streams master samples over
+//! UDP and receives the force to render. [`master::SimMaster`] is the simulated master device
+//! (the WAM model pushed by the simulated operator), so everything runs without hardware.
 
+pub mod connection;
+pub mod master;
+
+pub use connection::{Connection, JoinError};
+pub use master::SimMaster;
 pub use teleop_protocol::PROTOCOL_VERSION;

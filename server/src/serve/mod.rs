@@ -2,6 +2,10 @@
 //! arrives as samples (from the network or shared memory) and whose slave is simulated here,
 //! stepped once per servo tick. The IO shells (sockets, the servo thread) build on it.
 
+pub mod clock;
+pub mod net;
 pub mod remote;
+pub mod servo;
 
+pub use net::{Server, ServerConfig};
 pub use remote::{MasterInput, RemoteSession, RemoteStats, RemoteTick, WatchdogConfig};

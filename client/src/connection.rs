@@ -1,0 +1,175 @@
+//! One session seen from the client.
+
+use std::io::{BufRead, BufReader, Write};
+use std::net::{SocketAddr, TcpStream, UdpSocket};
+use std::time::Duration;
+use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg};
+use teleop_protocol::{DecodeError, MasterSample, ReplayWindow, ServerSample, SessionKey, MASTER_LEN, SERVER_LEN};
+
+/// Why a join failed.
+#[derive(Debug)]
+pub enum JoinError {
+    Io(std::io::Error),
+    /// The server refused, with its reason and the offending field.
+    Refused {
+        reason: String,
+        field: Option<String>,
+    },
+    Protocol(String),
+}
+
+impl std::fmt::Display for JoinError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            JoinError::Io(e) => write!(f, "cannot reach the server: {e}"),
+            JoinError::Refused { reason, field: Some(field) } => write!(f, "refused ({field}): {reason}"),
+            JoinError::Refused { reason, field: None } => write!(f, "refused: {reason}"),
+            JoinError::Protocol(e) => write!(f, "unexpected answer from the server: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for JoinError {}
+
+impl From<std::io::Error> for JoinError {
+    fn from(e: std::io::Error) -> Self {
+        JoinError::Io(e)
+    }
+}
+
+/// A joined session: the control connection (closing it ends the session), the UDP socket, the
+/// key and the sequence state of both directions.
+pub struct Connection {
+    control: TcpStream,
+    control_reader: BufReader<TcpStream>,
+    udp: UdpSocket,
+    pub session: u64,
+    pub rate_hz: f64,
+    key: SessionKey,
+    seq: u64,
+    window: ReplayWindow,
+    epoch: std::time::Instant,
+    /// Server samples refused, by reason.
+    pub refused: u64,
+    pub late: u64,
+    last_sent: [u8; MASTER_LEN],
+}
+
+impl Connection {
+    /// Joins `server` (its control address) with a credential and a scenario.
+    pub fn join(
+        server: SocketAddr,
+        credential_id: &str,
+        secret: &[u8],
+        scenario: ScenarioRequest,
+    ) -> Result<Self, JoinError> {
+        let control = TcpStream::connect(server)?;
+        control.set_nodelay(true)?;
+        let mut nonce = [0u8; control::NONCE_LEN];
+        getrandom::fill(&mut nonce).map_err(|e| JoinError::Protocol(e.to_string()))?;
+        let join = ClientMsg::Join {
+            version: teleop_protocol::PROTOCOL_VERSION,
+            client: "teleop-client".into(),
+            credential_id: credential_id.into(),
+            nonce: control::hex(&nonce),
+            proof: control::hex(&control::join_proof(secret, &nonce)),
+            scenario,
+        };
+        let mut writer = control.try_clone()?;
+        writer.write_all(control::to_line(&join).as_bytes())?;
+        let mut reader = BufReader::new(control.try_clone()?);
+        let mut line = String::new();
+        reader.read_line(&mut line)?;
+        match control::parse_server(line.trim_end()).map_err(|e| JoinError::Protocol(e.to_string()))? {
+            ServerMsg::Joined { session, nonce: server_nonce, udp_port, rate_hz, .. } => {
+                let server_nonce = control::parse_nonce("server nonce", &server_nonce)
+                    .map_err(|e| JoinError::Protocol(e.to_string()))?;
+                let key = SessionKey::new(&control::session_key(secret, session, &nonce, &server_nonce));
+                let bind: SocketAddr = if server.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }.parse().expect("literal");
+                let udp = UdpSocket::bind(bind)?;
+                udp.connect(SocketAddr::new(server.ip(), udp_port))?;
+                udp.set_nonblocking(true)?;
+                Ok(Self {
+                    control: writer,
+                    control_reader: reader,
+                    udp,
+                    session,
+                    rate_hz,
+                    key,
+                    seq: 0,
+                    window: ReplayWindow::new(),
+                    epoch: std::time::Instant::now(),
+                    refused: 0,
+                    late: 0,
+                    last_sent: [0; MASTER_LEN],
+                })
+            }
+            ServerMsg::Refused { reason, field } => Err(JoinError::Refused { reason, field }),
+            other => Err(JoinError::Protocol(format!("{other:?}"))),
+        }
+    }
+
+    /// The client's clock (ns since the join).
+    pub fn now_ns(&self) -> u64 {
+        self.epoch.elapsed().as_nanos() as u64
+    }
+
+    /// Sends one master sample (planar: the first two components).
+    pub fn send(&mut self, x: [f64; 2], xd: [f64; 2], f_h: [f64; 2]) -> std::io::Result<u64> {
+        self.seq += 1;
+        let pad = |v: [f64; 2]| [v[0], v[1], 0.0, 0.0, 0.0, 0.0];
+        let m = MasterSample {
+            session: self.session,
+            seq: self.seq,
+            send_time_ns: self.now_ns(),
+            dim: 2,
+            position: pad(x),
+            velocity: pad(xd),
+            wrench: pad(f_h),
+            wrench_measured: true,
+            clutch: false,
+            deadman: true,
+        };
+        m.encode(&self.key, &mut self.last_sent);
+        self.udp.send(&self.last_sent)?;
+        Ok(self.seq)
+    }
+
+    /// Sends the last datagram again, byte for byte (a network duplicate, or a replay attack:
+    /// the server must refuse it).
+    pub fn resend_last(&self) -> std::io::Result<()> {
+        self.udp.send(&self.last_sent).map(|_| ())
+    }
+
+    /// The newest valid server sample that arrived since the last call, if any. Invalid,
+    /// replayed and late ones are counted and skipped.
+    pub fn receive(&mut self) -> Option<(ServerSample, u64)> {
+        let mut buf = [0u8; SERVER_LEN + 1];
+        let mut newest = None;
+        while let Ok(n) = self.udp.recv(&mut buf) {
+            let at = self.now_ns();
+            match ServerSample::decode(&buf[..n], &self.key).and_then(|s| self.window.accept(s.seq).map(|v| (s, v))) {
+                Ok((s, teleop_protocol::SeqVerdict::Newest { .. })) => newest = Some((s, at)),
+                Ok((_, teleop_protocol::SeqVerdict::Late { .. })) => self.late += 1,
+                Err(DecodeError::Replayed(_)) | Err(_) => self.refused += 1,
+            }
+        }
+        newest
+    }
+
+    /// Asks for live changes (e.g. `law.assist=false`); returns the server's answer.
+    pub fn reconfigure(&mut self, set: &[&str]) -> std::io::Result<ServerMsg> {
+        let msg = ClientMsg::Reconfigure { set: set.iter().map(|s| s.to_string()).collect() };
+        self.control.write_all(control::to_line(&msg).as_bytes())?;
+        self.control.set_read_timeout(Some(Duration::from_secs(2)))?;
+        let mut line = String::new();
+        self.control_reader.read_line(&mut line)?;
+        control::parse_server(line.trim_end())
+            .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()))
+    }
+
+    /// Leaves the session (also done by dropping the connection).
+    pub fn leave(mut self) -> std::io::Result<()> {
+        self.control.write_all(control::to_line(&ClientMsg::Leave {}).as_bytes())
+    }
+}

@@ -1,0 +1,49 @@
+//! The simulated master device: the two-link WAM model of (4.69)–(4.71), pushed by a simulated
+//! operator's hand and by the force the server sends back.
+
+use nalgebra::{SVector, Vector2};
+use teleop_plants::integrate::{step, StepInput};
+use teleop_plants::operator::{Hand, Operator};
+use teleop_plants::{ArmState, StepConfig, Wam2};
+
+pub struct SimMaster {
+    pub arm: Wam2,
+    pub state: ArmState<2>,
+    hand: Hand,
+    cfg: StepConfig,
+    t: f64,
+}
+
+impl SimMaster {
+    pub fn new(arm: Wam2, q0: Vector2<f64>, operator: Operator, cfg: StepConfig) -> Self {
+        let x0 = arm.chain.end_effector(&q0);
+        Self { arm, state: ArmState::at_rest(q0), hand: Hand::new(operator, x0), cfg, t: 0.0 }
+    }
+
+    /// Handle position, velocity and the hand's force on it now.
+    pub fn sample(&self) -> ([f64; 2], [f64; 2], [f64; 2]) {
+        let x = self.arm.chain.end_effector(&self.state.q);
+        let xd = self.arm.chain.jacobian(&self.state.q) * self.state.qd;
+        let f = self.hand.force(self.t, &x, &xd);
+        (x.into(), xd.into(), f.into())
+    }
+
+    /// Applies the rendered task force `t1` (held) for `h` seconds, the hand acting throughout.
+    pub fn step(&mut self, t1: [f64; 2], h: f64) -> bool {
+        let j = self.arm.chain.jacobian(&self.state.q);
+        let tau = j.transpose() * Vector2::from(t1);
+        let (arm, hand) = (&self.arm, &self.hand);
+        let ext = |tt: f64, st: &ArmState<2>| -> SVector<f64, 2> {
+            let j = arm.chain.jacobian(&st.q);
+            j.transpose() * hand.force(tt, &arm.chain.end_effector(&st.q), &(j * st.qd))
+        };
+        match step(&self.arm, self.cfg, &self.state, self.t, h, &StepInput { tau }, ext) {
+            Some(s) => {
+                self.state = s;
+                self.t += h;
+                true
+            }
+            None => false,
+        }
+    }
+}

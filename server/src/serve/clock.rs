@@ -1,0 +1,67 @@
+//! The servo thread's clock: CLOCK_MONOTONIC nanoseconds and sleeping until an absolute
+//! deadline (clock_nanosleep with TIMER_ABSTIME), so that ticks do not drift by the sum of the
+//! work and wake-up latencies as a relative sleep would.
+
+/// Nanoseconds on CLOCK_MONOTONIC.
+pub fn now_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (returns at once if it has).
+pub fn sleep_until(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: a valid absolute timespec; a null remainder is allowed with TIMER_ABSTIME.
+        let rc =
+            unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
+        if rc != libc::EINTR {
+            return;
+        }
+    }
+}
+
+/// Tries to make the calling thread real-time: SCHED_FIFO at `priority`, pinned to `cpu`, and
+/// all memory locked. Returns what was refused, for the caller to log; the thread carries on
+/// either way (an unprivileged run simply has more jitter).
+pub fn try_realtime(priority: i32, cpu: Option<usize>) -> Vec<String> {
+    let mut refused = Vec::new();
+    // SAFETY: plain syscalls on the calling thread with arguments we own.
+    unsafe {
+        let param = libc::sched_param { sched_priority: priority };
+        if libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) != 0 {
+            refused.push(format!("SCHED_FIFO priority {priority}"));
+        }
+        if let Some(cpu) = cpu {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+                refused.push(format!("CPU affinity to core {cpu}"));
+            }
+        }
+        if libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) != 0 {
+            refused.push("mlockall".to_string());
+        }
+    }
+    refused
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sleeps_until_an_absolute_deadline() {
+        let start = now_ns();
+        sleep_until(start + 2_000_000);
+        assert!(now_ns() >= start + 2_000_000, "woke before the deadline");
+        let t = now_ns();
+        sleep_until(t - 1);
+        sleep_until(0);
+    }
+}

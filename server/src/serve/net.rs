@@ -1,0 +1,438 @@
+//! The network shells around the servo thread: session control over TCP (JSON lines, see
+//! `teleop_protocol::control`) and streaming over UDP (authenticated fixed-size datagrams).
+//!
+//! Threads: one accepts control connections (and one per connection reads its lines), one
+//! receives datagrams, one sends the servo thread's outputs, and the servo thread itself. Only
+//! the servo thread is real-time; the others may lock and allocate.
+
+use super::clock::now_ns;
+use super::remote::{MasterInput, RemoteSession, WatchdogConfig};
+use super::servo::{self, Command, Inbound, Shared};
+use crate::sim::scenario::{self, Scenario};
+use nalgebra::Vector2;
+use std::collections::HashMap;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{SocketAddr, TcpListener, TcpStream, UdpSocket};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Duration;
+use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg};
+use teleop_protocol::stream::SessionState;
+use teleop_protocol::{DecodeError, MasterSample, ReplayWindow, ServerSample, SessionKey, SERVER_LEN};
+
+/// How the server is set up.
+#[derive(Clone, Debug)]
+pub struct ServerConfig {
+    /// Control (TCP) address; port 0 picks one.
+    pub control: SocketAddr,
+    /// Streaming (UDP) address; port 0 picks one.
+    pub stream: SocketAddr,
+    pub rate_hz: f64,
+    pub max_sessions: usize,
+    pub watchdog: WatchdogConfig,
+    /// Credentials clients may join with: id → shared secret.
+    pub credentials: Vec<(String, Vec<u8>)>,
+    /// Try SCHED_FIFO, affinity and mlockall on the servo thread.
+    pub realtime: bool,
+}
+
+/// Drops and arrivals counted by the network threads.
+#[derive(Default)]
+pub struct NetCounters {
+    pub received: AtomicU64,
+    pub accepted: AtomicU64,
+    pub late: AtomicU64,
+    pub skipped: AtomicU64,
+    pub sent: AtomicU64,
+    /// Refused datagrams by reason (`DecodeError::reason`), and `unknown_session`.
+    pub dropped: Mutex<HashMap<&'static str, u64>>,
+}
+
+impl NetCounters {
+    fn drop_reason(&self, reason: &'static str) {
+        *self.dropped.lock().expect("counter lock").entry(reason).or_insert(0) += 1;
+    }
+
+    pub fn dropped(&self, reason: &str) -> u64 {
+        self.dropped.lock().expect("counter lock").get(reason).copied().unwrap_or(0)
+    }
+}
+
+/// The streaming state of one session, on the network side.
+struct NetSession {
+    slot: usize,
+    key: SessionKey,
+    window: ReplayWindow,
+    peer: Option<SocketAddr>,
+    seq_out: u64,
+    dim: u8,
+}
+
+struct State {
+    shared: Arc<Shared>,
+    sessions: Mutex<HashMap<u64, NetSession>>,
+    free: Mutex<Vec<usize>>,
+    counters: NetCounters,
+    config: ServerConfig,
+    udp: UdpSocket,
+    udp_addr: SocketAddr,
+    epoch_ns: u64,
+}
+
+/// A running server.
+pub struct Server {
+    state: Arc<State>,
+    pub control_addr: SocketAddr,
+    pub stream_addr: SocketAddr,
+    threads: Vec<JoinHandle<()>>,
+    /// What the servo thread could not get (real-time scheduling etc.).
+    pub realtime_refused: Vec<String>,
+}
+
+fn random_u64() -> u64 {
+    getrandom::u64().expect("the OS random source is available")
+}
+
+fn random_nonce() -> [u8; control::NONCE_LEN] {
+    let mut n = [0u8; control::NONCE_LEN];
+    getrandom::fill(&mut n).expect("the OS random source is available");
+    n
+}
+
+impl Server {
+    pub fn start(config: ServerConfig) -> std::io::Result<Self> {
+        let shared = Arc::new(Shared::new(config.max_sessions, config.rate_hz));
+        let listener = TcpListener::bind(config.control)?;
+        let udp = UdpSocket::bind(config.stream)?;
+        udp.set_read_timeout(Some(Duration::from_millis(20)))?;
+        let (control_addr, stream_addr) = (listener.local_addr()?, udp.local_addr()?);
+        let state = Arc::new(State {
+            shared: shared.clone(),
+            sessions: Mutex::new(HashMap::new()),
+            free: Mutex::new((0..config.max_sessions).rev().collect()),
+            counters: NetCounters::default(),
+            udp: udp.try_clone()?,
+            udp_addr: stream_addr,
+            config: config.clone(),
+            epoch_ns: now_ns(),
+        });
+        let mut threads = Vec::new();
+
+        let tx_state = state.clone();
+        let sender = std::thread::Builder::new().name("teleop-tx".into()).spawn(move || send_loop(&tx_state))?;
+        let sender_thread = sender.thread().clone();
+        threads.push(sender);
+
+        let (rt_tx, rt_rx) = std::sync::mpsc::channel();
+        let servo_shared = shared.clone();
+        let realtime = config.realtime;
+        threads.push(std::thread::Builder::new().name("teleop-servo".into()).spawn(move || {
+            let refused = if realtime { super::clock::try_realtime(80, None) } else { vec!["not requested".into()] };
+            let _ = rt_tx.send(refused);
+            servo::run(servo_shared, || sender_thread.unpark());
+        })?);
+        let realtime_refused = rt_rx.recv().unwrap_or_default();
+
+        let rx_state = state.clone();
+        threads.push(std::thread::Builder::new().name("teleop-rx".into()).spawn(move || receive_loop(&rx_state))?);
+
+        let ctl_state = state.clone();
+        listener.set_nonblocking(true)?;
+        threads.push(std::thread::Builder::new().name("teleop-control".into()).spawn(move || {
+            while !ctl_state.shared.stop.load(Ordering::Relaxed) {
+                match listener.accept() {
+                    Ok((stream, _)) => {
+                        let st = ctl_state.clone();
+                        let _ = std::thread::Builder::new().name("teleop-conn".into()).spawn(move || {
+                            let _ = serve_connection(&st, stream);
+                        });
+                    }
+                    Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                        std::thread::sleep(Duration::from_millis(5));
+                        while ctl_state.shared.graveyard.pop().is_some() {}
+                    }
+                    Err(_) => std::thread::sleep(Duration::from_millis(5)),
+                }
+            }
+        })?);
+        Ok(Self { state, control_addr, stream_addr, threads, realtime_refused })
+    }
+
+    pub fn counters(&self) -> &NetCounters {
+        &self.state.counters
+    }
+
+    pub fn servo_stats(&self) -> &servo::ServoStats {
+        &self.state.shared.stats
+    }
+
+    pub fn active_sessions(&self) -> usize {
+        self.state.sessions.lock().expect("sessions lock").len()
+    }
+
+    /// Stops every thread and waits for them.
+    pub fn stop(mut self) {
+        self.state.shared.stop.store(true, Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            t.thread().unpark();
+            let _ = t.join();
+        }
+    }
+}
+
+fn receive_loop(st: &State) {
+    let mut buf = [0u8; 2048];
+    while !st.shared.stop.load(Ordering::Relaxed) {
+        let (n, from) = match st.udp.recv_from(&mut buf) {
+            Ok(r) => r,
+            Err(_) => continue,
+        };
+        let recv_ns = now_ns() - st.epoch_ns;
+        st.counters.received.fetch_add(1, Ordering::Relaxed);
+        let data = &buf[..n];
+        let header = match teleop_protocol::stream::peek(data) {
+            Ok(h) => h,
+            Err(e) => {
+                st.counters.drop_reason(e.reason());
+                continue;
+            }
+        };
+        let mut sessions = st.sessions.lock().expect("sessions lock");
+        let Some(ns) = sessions.get_mut(&header.session) else {
+            drop(sessions);
+            st.counters.drop_reason("unknown_session");
+            continue;
+        };
+        let verdict = MasterSample::decode(data, &ns.key).and_then(|m| ns.window.accept(m.seq).map(|v| (m, v)));
+        match verdict {
+            Ok((m, v)) => {
+                ns.peer = Some(from);
+                match v {
+                    teleop_protocol::SeqVerdict::Late { .. } => {
+                        // Older than what the law already has: counted, not used.
+                        st.counters.late.fetch_add(1, Ordering::Relaxed);
+                        continue;
+                    }
+                    teleop_protocol::SeqVerdict::Newest { skipped } => {
+                        st.counters.skipped.fetch_add(skipped, Ordering::Relaxed);
+                    }
+                }
+                st.counters.accepted.fetch_add(1, Ordering::Relaxed);
+                let input = MasterInput {
+                    seq: m.seq,
+                    x: Vector2::new(m.position[0], m.position[1]),
+                    xd: Vector2::new(m.velocity[0], m.velocity[1]),
+                    f_h: Vector2::new(m.wrench[0], m.wrench[1]),
+                };
+                let inbound = Inbound { input, client_send_ns: m.send_time_ns, server_recv_ns: recv_ns };
+                let _ = st.shared.slots[ns.slot].inbox.force_push(inbound);
+            }
+            Err(e) => {
+                drop(sessions);
+                let reason: &'static str = match e {
+                    DecodeError::BadTag => "bad_tag",
+                    other => other.reason(),
+                };
+                st.counters.drop_reason(reason);
+            }
+        }
+    }
+}
+
+fn send_loop(st: &State) {
+    let mut buf = [0u8; SERVER_LEN];
+    while !st.shared.stop.load(Ordering::Relaxed) {
+        std::thread::park_timeout(Duration::from_millis(5));
+        let mut sessions = st.sessions.lock().expect("sessions lock");
+        for (&id, ns) in sessions.iter_mut() {
+            let slot = &st.shared.slots[ns.slot];
+            while let Some(out) = slot.outbox.pop() {
+                let Some(peer) = ns.peer else { continue };
+                let t = &out.tick;
+                let pad = |v: [f64; 2]| [v[0], v[1], 0.0, 0.0, 0.0, 0.0];
+                let mut f_hat = [0.0; 12];
+                f_hat[..4].copy_from_slice(&t.f_hat);
+                ns.seq_out += 1;
+                let sample = ServerSample {
+                    session: id,
+                    seq: ns.seq_out,
+                    send_time_ns: now_ns() - st.epoch_ns,
+                    echo_seq: t.echo_seq,
+                    echo_send_time_ns: out.echo_send_ns,
+                    recv_time_ns: out.echo_recv_ns,
+                    dim: ns.dim,
+                    state: SessionState {
+                        running: true,
+                        assist: t.assist,
+                        watchdog: t.watchdog,
+                        safe_state: t.safe_state,
+                    },
+                    force: pad(t.force),
+                    slave_position: pad(t.x_s),
+                    slave_velocity: pad(t.xd_s),
+                    e11: pad(t.e11),
+                    e12: pad(t.e12),
+                    f_hat,
+                    passivity: t.passivity,
+                };
+                sample.encode(&ns.key, &mut buf);
+                if st.udp.send_to(&buf, peer).is_ok() {
+                    st.counters.sent.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        }
+    }
+}
+
+fn refuse(reason: impl Into<String>, field: Option<&str>) -> ServerMsg {
+    ServerMsg::Refused { reason: reason.into(), field: field.map(str::to_string) }
+}
+
+/// Handles one control connection; the session it created ends with it.
+fn serve_connection(st: &State, stream: TcpStream) -> std::io::Result<()> {
+    stream.set_read_timeout(Some(Duration::from_millis(200)))?;
+    let mut writer = stream.try_clone()?;
+    let mut reader = BufReader::new(stream.take(u64::MAX));
+    let mut joined: Option<(u64, usize)> = None;
+    let mut line = String::new();
+    let result = loop {
+        if st.shared.stop.load(Ordering::Relaxed) {
+            break Ok(());
+        }
+        line.clear();
+        // Bound the line: read at most MAX_LINE + 1 bytes of it.
+        reader.get_mut().set_limit(control::MAX_LINE as u64 + 2);
+        match reader.read_line(&mut line) {
+            Ok(0) => break Ok(()),
+            Ok(_) => {}
+            Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => continue,
+            Err(e) => break Err(e),
+        }
+        let reply = match control::parse_client(line.trim_end()) {
+            Err(e) => refuse(e.to_string(), None),
+            Ok(ClientMsg::Join { version, credential_id, nonce, proof, scenario, .. }) => {
+                if joined.is_some() {
+                    refuse("this connection already has a session", None)
+                } else {
+                    match join(st, version, &credential_id, &nonce, &proof, scenario) {
+                        Ok((reply, session, slot)) => {
+                            joined = Some((session, slot));
+                            reply
+                        }
+                        Err(reply) => reply,
+                    }
+                }
+            }
+            Ok(ClientMsg::Reconfigure { set }) => match joined {
+                None => refuse("join first", None),
+                Some((_, slot)) => reconfigure(st, slot, &set),
+            },
+            Ok(ClientMsg::Observe { .. }) => refuse("observing is not available in this version", None),
+            Ok(ClientMsg::Leave {}) => break Ok(()),
+        };
+        writer.write_all(control::to_line(&reply).as_bytes())?;
+    };
+    if let Some((session, slot)) = joined {
+        end_session(st, session, slot);
+    }
+    result
+}
+
+fn end_session(st: &State, session: u64, slot: usize) {
+    st.sessions.lock().expect("sessions lock").remove(&session);
+    let mut cmd = Command::Remove { slot };
+    while let Err(back) = st.shared.commands.push(cmd) {
+        cmd = back;
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    st.free.lock().expect("free lock").push(slot);
+}
+
+fn reconfigure(st: &State, slot: usize, set: &[String]) -> ServerMsg {
+    let mut assist = None;
+    for kv in set {
+        match kv.split_once('=').map(|(k, v)| (k.trim(), v.trim())) {
+            Some(("law.assist", "true")) => assist = Some(true),
+            Some(("law.assist", "false")) => assist = Some(false),
+            _ => {
+                return refuse(
+                    format!("{kv:?}: only law.assist=true|false can change live in this version"),
+                    Some("set"),
+                )
+            }
+        }
+    }
+    if let Some(on) = assist {
+        if st.shared.commands.push(Command::SetAssist { slot, on }).is_err() {
+            return refuse("the servo loop is busy; try again", None);
+        }
+    }
+    ServerMsg::Reconfigured { tick: st.shared.stats.ticks.load(Ordering::Relaxed) }
+}
+
+fn join(
+    st: &State,
+    version: u16,
+    credential_id: &str,
+    nonce: &str,
+    proof: &str,
+    request: ScenarioRequest,
+) -> Result<(ServerMsg, u64, usize), ServerMsg> {
+    if version != teleop_protocol::PROTOCOL_VERSION {
+        return Err(refuse(
+            format!("protocol version {version}; this server speaks {}", teleop_protocol::PROTOCOL_VERSION),
+            Some("version"),
+        ));
+    }
+    let client_nonce = control::parse_nonce("nonce", nonce).map_err(|e| refuse(e.to_string(), Some("nonce")))?;
+    let secret = st
+        .config
+        .credentials
+        .iter()
+        .find(|(id, _)| id == credential_id)
+        .map(|(_, s)| s.clone())
+        .ok_or_else(|| refuse("unknown credential", Some("credential_id")))?;
+    if !control::verify_join_proof(&secret, &client_nonce, proof) {
+        return Err(refuse("the proof does not match the credential", Some("proof")));
+    }
+    let sc = match request {
+        ScenarioRequest::Builtin { name } => scenario::builtin(&name)
+            .ok_or_else(|| refuse(format!("no built-in scenario {name:?}"), Some("scenario.name")))
+            .and_then(|t| Scenario::from_toml(t).map_err(|e| refuse(e.to_string(), Some("scenario"))))?,
+        ScenarioRequest::Toml { text } => {
+            Scenario::from_toml(&text).map_err(|e| refuse(e.to_string(), Some("scenario")))?
+        }
+    };
+    if (sc.run.rate_hz - st.config.rate_hz).abs() > 1e-9 {
+        return Err(refuse(
+            format!(
+                "the scenario runs at {} Hz; this server's servo loop runs at {} Hz",
+                sc.run.rate_hz, st.config.rate_hz
+            ),
+            Some("run.rate_hz"),
+        ));
+    }
+    let session = RemoteSession::new(&sc, st.config.watchdog).map_err(|e| refuse(e.to_string(), Some("scenario")))?;
+    let slot = st.free.lock().expect("free lock").pop().ok_or_else(|| refuse("the server is full", None))?;
+    let id = random_u64();
+    let server_nonce = random_nonce();
+    let key = SessionKey::new(&control::session_key(&secret, id, &client_nonce, &server_nonce));
+    st.sessions
+        .lock()
+        .expect("sessions lock")
+        .insert(id, NetSession { slot, key, window: ReplayWindow::new(), peer: None, seq_out: 0, dim: 2 });
+    let mut cmd = Command::Add { slot, session: Box::new(session) };
+    while let Err(back) = st.shared.commands.push(cmd) {
+        cmd = back;
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let reply = ServerMsg::Joined {
+        session: id,
+        nonce: control::hex(&server_nonce),
+        udp_port: st.udp_addr.port(),
+        rate_hz: st.config.rate_hz,
+        dim: 2,
+    };
+    Ok((reply, id, slot))
+}

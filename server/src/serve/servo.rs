@@ -1,0 +1,165 @@
+//! The servo thread: every tick, against absolute deadlines, it steps every session — newest
+//! master sample in, law and slave plant, output out — through preallocated lock-free queues.
+//! On this thread: no allocation, no locks, no logging; the only blocking call is the sleep to
+//! the next deadline. Sessions arrive boxed (allocated by the control thread) and leave through
+//! a graveyard queue so that they are freed elsewhere.
+
+use super::clock::{now_ns, sleep_until};
+use super::remote::{MasterInput, RemoteSession, RemoteTick};
+use crossbeam_queue::ArrayQueue;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+
+/// A master sample as it arrived, with the times the server sample will echo.
+#[derive(Clone, Copy, Debug)]
+pub struct Inbound {
+    pub input: MasterInput,
+    pub client_send_ns: u64,
+    pub server_recv_ns: u64,
+}
+
+/// What the servo thread hands the network thread per session and tick.
+#[derive(Clone, Copy, Debug)]
+pub struct Outbound {
+    pub tick: RemoteTick,
+    pub echo_send_ns: u64,
+    pub echo_recv_ns: u64,
+}
+
+/// The lock-free exchange of one session slot between the network and servo threads.
+pub struct Slot {
+    /// Network → servo. The servo thread drains it and uses the newest sample.
+    pub inbox: ArrayQueue<Inbound>,
+    /// Servo → network. When full (the network thread stalled), the oldest sample is dropped
+    /// and counted: a stale server sample is worth nothing to the master.
+    pub outbox: ArrayQueue<Outbound>,
+    pub outbox_dropped: AtomicU64,
+}
+
+impl Slot {
+    fn new() -> Self {
+        Self { inbox: ArrayQueue::new(64), outbox: ArrayQueue::new(256), outbox_dropped: AtomicU64::new(0) }
+    }
+}
+
+/// Commands from the control thread, applied at a tick boundary.
+pub enum Command {
+    Add { slot: usize, session: Box<RemoteSession> },
+    Remove { slot: usize },
+    SetAssist { slot: usize, on: bool },
+}
+
+/// Servo-loop counters, readable from any thread.
+#[derive(Default)]
+pub struct ServoStats {
+    pub ticks: AtomicU64,
+    /// Ticks whose work finished after the next deadline.
+    pub overruns: AtomicU64,
+    pub compute_ns_max: AtomicU64,
+    pub compute_ns_sum: AtomicU64,
+    /// Largest lateness of a wake-up past its deadline (ns).
+    pub wake_late_ns_max: AtomicU64,
+    /// Sessions stopped by their law (diverged or singular).
+    pub sessions_failed: AtomicU64,
+}
+
+/// Everything the servo thread shares.
+pub struct Shared {
+    pub slots: Vec<Slot>,
+    pub commands: ArrayQueue<Command>,
+    pub graveyard: ArrayQueue<Box<RemoteSession>>,
+    pub stop: AtomicBool,
+    pub stats: ServoStats,
+    pub period_ns: u64,
+}
+
+impl Shared {
+    pub fn new(capacity: usize, rate_hz: f64) -> Self {
+        Self {
+            slots: (0..capacity).map(|_| Slot::new()).collect(),
+            commands: ArrayQueue::new(capacity * 2 + 16),
+            graveyard: ArrayQueue::new(capacity + 16),
+            stop: AtomicBool::new(false),
+            stats: ServoStats::default(),
+            period_ns: (1e9 / rate_hz).round() as u64,
+        }
+    }
+}
+
+/// Runs until `shared.stop`; `wake` is called after each tick (to unpark the sender thread).
+pub fn run(shared: Arc<Shared>, wake: impl Fn()) {
+    let mut sessions: Vec<Option<Box<RemoteSession>>> = (0..shared.slots.len()).map(|_| None).collect();
+    // The newest sample's (client send, server receive) times per slot: echoed until a newer one.
+    let mut echo: Vec<(u64, u64)> = vec![(0, 0); shared.slots.len()];
+    let mut deadline = now_ns() + shared.period_ns;
+    while !shared.stop.load(Ordering::Relaxed) {
+        let start = now_ns();
+        while let Some(cmd) = shared.commands.pop() {
+            match cmd {
+                Command::Add { slot, session } => {
+                    while shared.slots[slot].inbox.pop().is_some() {}
+                    echo[slot] = (0, 0);
+                    if let Some(old) = sessions[slot].replace(session) {
+                        let _ = shared.graveyard.push(old);
+                    }
+                }
+                Command::Remove { slot } => {
+                    if let Some(old) = sessions[slot].take() {
+                        let _ = shared.graveyard.push(old);
+                    }
+                }
+                Command::SetAssist { slot, on } => {
+                    if let Some(s) = sessions[slot].as_mut() {
+                        s.set_assist(on);
+                    }
+                }
+            }
+        }
+        for (i, entry) in sessions.iter_mut().enumerate() {
+            let Some(session) = entry.as_mut() else { continue };
+            let slot = &shared.slots[i];
+            let mut newest = None;
+            while let Some(inb) = slot.inbox.pop() {
+                newest = Some(inb);
+            }
+            if let Some(n) = newest {
+                echo[i] = (n.client_send_ns, n.server_recv_ns);
+            }
+            match session.tick(newest.map(|n| n.input)) {
+                Ok(tick) => {
+                    let (echo_send_ns, echo_recv_ns) = echo[i];
+                    if slot.outbox.force_push(Outbound { tick, echo_send_ns, echo_recv_ns }).is_some() {
+                        slot.outbox_dropped.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+                Err(_) => {
+                    shared.stats.sessions_failed.fetch_add(1, Ordering::Relaxed);
+                    if let Some(old) = entry.take() {
+                        let _ = shared.graveyard.push(old);
+                    }
+                }
+            }
+        }
+        let end = now_ns();
+        let compute = end - start;
+        let st = &shared.stats;
+        st.ticks.fetch_add(1, Ordering::Relaxed);
+        st.compute_ns_sum.fetch_add(compute, Ordering::Relaxed);
+        st.compute_ns_max.fetch_max(compute, Ordering::Relaxed);
+        if end > deadline {
+            st.overruns.fetch_add(1, Ordering::Relaxed);
+        }
+        wake();
+        sleep_until(deadline);
+        st.wake_late_ns_max.fetch_max(now_ns().saturating_sub(deadline), Ordering::Relaxed);
+        deadline += shared.period_ns;
+        // After a long stall, skip missed deadlines rather than running a burst of late ticks.
+        let now = now_ns();
+        if now > deadline + 10 * shared.period_ns {
+            deadline = now + shared.period_ns;
+        }
+    }
+    for s in sessions.into_iter().flatten() {
+        let _ = shared.graveyard.push(s);
+    }
+}

@@ -1,0 +1,219 @@
+//! The networked server on loopback, with real sockets: a remote simulated master joins over
+//! TCP, streams over UDP at 1 kHz, and renders the force the server sends back.
+//!
+//! These tests run in real time (a few seconds each) and assert errors and counts, never times.
+
+use nalgebra::Vector2;
+use std::net::{SocketAddr, UdpSocket};
+use std::time::{Duration, Instant};
+use teleop_client::{Connection, JoinError, SimMaster};
+use teleop_plants::StepConfig;
+use teleop_protocol::control::ScenarioRequest;
+use teleop_protocol::ServerSample;
+use teleop_server::serve::{Server, ServerConfig, WatchdogConfig};
+use teleop_server::sim::{scenario, Scenario};
+
+const SECRET: &[u8] = b"test-secret";
+
+fn server() -> Server {
+    Server::start(ServerConfig {
+        control: "127.0.0.1:0".parse().unwrap(),
+        stream: "127.0.0.1:0".parse().unwrap(),
+        rate_hz: 1000.0,
+        max_sessions: 64,
+        watchdog: WatchdogConfig::default_for(1000.0),
+        credentials: vec![("test".into(), SECRET.to_vec())],
+        realtime: false,
+    })
+    .expect("server starts")
+}
+
+fn builtin(name: &str) -> Scenario {
+    Scenario::from_toml(scenario::builtin(name).unwrap()).unwrap()
+}
+
+/// Runs a simulated master for `seconds` against the server, sending for the first
+/// `send_for` seconds only; returns every server sample received.
+fn run_master(addr: SocketAddr, name: &str, seconds: f64, send_for: f64) -> (Vec<ServerSample>, Connection) {
+    run_master_with(addr, name, seconds, send_for, |_, _| {})
+}
+
+/// As [`run_master`], calling `hook(k, connection)` after each tick's send.
+fn run_master_with(
+    addr: SocketAddr,
+    name: &str,
+    seconds: f64,
+    send_for: f64,
+    mut hook: impl FnMut(u64, &Connection),
+) -> (Vec<ServerSample>, Connection) {
+    let sc = builtin(name);
+    let mut conn =
+        Connection::join(addr, "test", SECRET, ScenarioRequest::Builtin { name: name.into() }).expect("join");
+    let q0 = Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
+    let mut master = SimMaster::new(
+        sc.master.arm(),
+        q0,
+        sc.operator,
+        StepConfig { integrator: sc.run.integrator, coulomb: sc.run.coulomb },
+    );
+    let h = 1.0 / sc.run.rate_hz;
+    let mut force = [0.0; 2];
+    let mut got = Vec::new();
+    let start = Instant::now();
+    for k in 0..(seconds * sc.run.rate_hz) as u64 {
+        let (x, xd, f) = master.sample();
+        if (k as f64) * h < send_for {
+            conn.send(x, xd, f).expect("send");
+        }
+        hook(k, &conn);
+        if let Some((s, _)) = conn.receive() {
+            force = [s.force[0], s.force[1]];
+            got.push(s);
+        }
+        assert!(master.step(force, h), "the master plant diverged");
+        let deadline = start + Duration::from_secs_f64((k + 1) as f64 * h);
+        if let Some(wait) = deadline.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+    }
+    (got, conn)
+}
+
+fn norm2(v: &[f64; 6]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1]).sqrt()
+}
+
+/// A remote simulated master reaches the coordination of the headless run. Headless (same
+/// scenario): tail ‖e₁₂‖ 0.24 mm. Over the network the law sees each master sample 1–2 ticks
+/// late and its force returns a tick later (2–3 ms of loop delay at 1 kHz, plus scheduling
+/// jitter on a shared machine), so the bound is 5 mm; the slave must also be on the assist's
+/// circle (within 5 mm of 0.2 m from its centre).
+#[test]
+fn remote_master_coordinates_through_the_server() {
+    let srv = server();
+    let (got, conn) = run_master(srv.control_addr, "umif-assist", 8.0, 8.0);
+    assert!(got.len() > 6000, "only {} server samples in 8 s", got.len());
+    let tail = &got[got.len() - 1500..];
+    let e12 = tail.iter().map(|s| norm2(&s.e12)).fold(0.0, f64::max);
+    let radius: Vec<f64> = tail
+        .iter()
+        .map(|s| (Vector2::new(s.slave_position[0], s.slave_position[1]) - Vector2::new(0.5, -0.2)).norm())
+        .collect();
+    let mean = radius.iter().sum::<f64>() / radius.len() as f64;
+    println!("network: tail max ‖e12‖ {e12:.3e} m, slave radius {mean:.4} m, {} samples", got.len());
+    assert!(e12 < 5e-3, "coordination over the network: ‖e12‖ up to {e12} m");
+    assert!((mean - 0.2).abs() < 5e-3, "slave not on the circle: radius {mean}");
+    assert_eq!(conn.refused, 0);
+    // The server echoes the client's clock: RTTs are measurable and positive.
+    assert!(tail.iter().all(|s| s.echo_seq > 0 && s.echo_send_time_ns > 0));
+    drop(conn);
+    srv.stop();
+}
+
+/// A client that stops sending (killed, cable pulled) puts its session in the safe state: the
+/// server's samples say so, and the force they carry ramps to exactly zero.
+#[test]
+fn silent_master_goes_to_the_safe_state() {
+    let srv = server();
+    let (got, conn) = run_master(srv.control_addr, "umif-assist", 3.0, 2.0);
+    let safe_at = got.iter().position(|s| s.state.safe_state).expect("never reported the safe state");
+    let after = &got[safe_at..];
+    assert!(after.len() > 500, "too few samples after the trip");
+    let last = after.last().unwrap();
+    assert!(last.state.watchdog && last.state.safe_state);
+    assert_eq!([last.force[0], last.force[1]], [0.0, 0.0], "force not ramped to zero");
+    assert!(srv.servo_stats().ticks.load(std::sync::atomic::Ordering::Relaxed) > 2500);
+    drop(conn);
+    srv.stop();
+}
+
+/// Malformed, truncated, oversized, wrong-version, unknown-session, unauthenticated, forged
+/// and replayed datagrams are dropped and counted by reason; the session streaming beside them
+/// is not disturbed.
+#[test]
+fn bad_datagrams_are_dropped_and_counted() {
+    let srv = server();
+    let stream = srv.stream_addr;
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let sample = |session: u64| teleop_protocol::MasterSample {
+        session,
+        seq: 1_000_000,
+        send_time_ns: 1,
+        dim: 2,
+        position: [0.5, -0.2, 0.0, 0.0, 0.0, 0.0],
+        velocity: [0.0; 6],
+        wrench: [0.0; 6],
+        wrench_measured: false,
+        clutch: false,
+        deadman: true,
+    };
+    let mut rounds = 0u64;
+    let (got, conn) = run_master_with(srv.control_addr, "umif-assist", 4.0, 4.0, |k, conn| {
+        if k < 500 || k % 50 != 0 || rounds == 40 {
+            return;
+        }
+        rounds += 1;
+        let mut forged = [0u8; teleop_protocol::MASTER_LEN];
+        sample(conn.session).encode(&teleop_protocol::SessionKey::new(&[9; 32]), &mut forged);
+        let mut unsigned = forged;
+        unsigned[teleop_protocol::MASTER_LEN - 16..].fill(0);
+        let mut junk = [0x55u8; teleop_protocol::MASTER_LEN];
+        junk[..4].copy_from_slice(b"XXXX");
+        let mut v2 = forged;
+        v2[4] = 2;
+        let mut stranger = [0u8; teleop_protocol::MASTER_LEN];
+        sample(42).encode(&teleop_protocol::SessionKey::new(&[9; 32]), &mut stranger);
+        let mut oversized = [0u8; teleop_protocol::MASTER_LEN + 100];
+        oversized[..teleop_protocol::MASTER_LEN].copy_from_slice(&forged);
+        for d in
+            [&junk[..], b"garbage", &forged[..100], &oversized[..], &v2[..], &stranger[..], &forged[..], &unsigned[..]]
+        {
+            sock.send_to(d, stream).unwrap();
+        }
+        conn.resend_last().unwrap(); // a replay of the session's own last datagram
+    });
+    // Let the receive thread drain before reading the counters.
+    std::thread::sleep(Duration::from_millis(100));
+    let c = srv.counters();
+    for (reason, n) in [
+        ("bad_magic", 40),
+        ("bad_length", 120),
+        ("unsupported_version", 40),
+        ("unknown_session", 40),
+        ("bad_tag", 80),
+        ("replayed", 40),
+    ] {
+        assert_eq!(c.dropped(reason), n, "{reason}");
+    }
+    let tail = &got[got.len() - 1000..];
+    let e12 = tail.iter().map(|s| norm2(&s.e12)).fold(0.0, f64::max);
+    assert!(e12 < 5e-3, "the honest session was disturbed: ‖e12‖ {e12}");
+    drop(conn);
+    srv.stop();
+}
+
+/// Joining with a wrong credential, an unknown scenario or a scenario at another servo rate is
+/// refused with the reason and the field.
+#[test]
+fn bad_joins_are_refused_with_reasons() {
+    let srv = server();
+    let a = srv.control_addr;
+    match Connection::join(a, "test", b"wrong", ScenarioRequest::Builtin { name: "umif-assist".into() }) {
+        Err(JoinError::Refused { field: Some(f), .. }) => assert_eq!(f, "proof"),
+        other => panic!("wrong secret: {:?}", other.err()),
+    }
+    match Connection::join(a, "nobody", SECRET, ScenarioRequest::Builtin { name: "umif-assist".into() }) {
+        Err(JoinError::Refused { field: Some(f), .. }) => assert_eq!(f, "credential_id"),
+        other => panic!("unknown credential: {:?}", other.err()),
+    }
+    match Connection::join(a, "test", SECRET, ScenarioRequest::Builtin { name: "nope".into() }) {
+        Err(JoinError::Refused { field: Some(f), .. }) => assert_eq!(f, "scenario.name"),
+        other => panic!("unknown scenario: {:?}", other.err()),
+    }
+    let text = scenario::builtin("umif-assist").unwrap().replace("rate_hz = 1000", "rate_hz = 2000");
+    match Connection::join(a, "test", SECRET, ScenarioRequest::Toml { text }) {
+        Err(JoinError::Refused { field: Some(f), reason }) => assert_eq!(f, "run.rate_hz", "{reason}"),
+        other => panic!("other rate: {:?}", other.err()),
+    }
+    srv.stop();
+}
