@@ -72,6 +72,13 @@ impl Wam2 {
         self
     }
 
+    /// The thesis' model with its viscous friction but no Coulomb friction (the plant of the
+    /// shipped non-seed scenarios).
+    pub fn without_coulomb(mut self) -> Self {
+        self.friction.coulomb = [0.0; 2];
+        self
+    }
+
     pub fn with_coriolis(mut self, form: CoriolisForm) -> Self {
         self.coriolis = form;
         self

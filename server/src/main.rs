@@ -97,6 +97,32 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
     },
+    /// Serve sessions to remote masters: control over TCP, streaming over UDP, one servo thread.
+    Serve {
+        /// Control (TCP) address.
+        #[arg(long, default_value = "127.0.0.1:7700")]
+        control: std::net::SocketAddr,
+        /// Streaming (UDP) address.
+        #[arg(long, default_value = "127.0.0.1:7701")]
+        stream: std::net::SocketAddr,
+        /// Servo rate (Hz); sessions' scenarios must run at it.
+        #[arg(long, default_value_t = 1000.0)]
+        rate: f64,
+        #[arg(long, default_value_t = 64)]
+        max_sessions: usize,
+        /// Watchdog timeout (ms) without master input before the safe state.
+        #[arg(long, default_value_t = 30.0)]
+        watchdog_ms: f64,
+        /// A credential clients may join with, ID:SECRET (repeatable).
+        #[arg(long = "credential", value_name = "ID:SECRET", required = true)]
+        credentials: Vec<String>,
+        /// Try real-time scheduling, CPU affinity and locked memory for the servo thread.
+        #[arg(long)]
+        realtime: bool,
+        /// Stop after this many seconds (default: run until killed).
+        #[arg(long)]
+        duration: Option<f64>,
+    },
     /// List the built-in scenarios, or print one as TOML.
     Scenarios {
         /// Print this scenario's TOML.
@@ -286,6 +312,85 @@ fn sweep(args: &[String], rates: &[f64], duration: Option<f64>, json: bool, sets
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
+fn serve(
+    control: std::net::SocketAddr,
+    stream: std::net::SocketAddr,
+    rate: f64,
+    max_sessions: usize,
+    watchdog_ms: f64,
+    credentials: &[String],
+    realtime: bool,
+    duration: Option<f64>,
+) -> Result<()> {
+    use std::sync::atomic::Ordering::Relaxed;
+    use teleop_server::serve::{Server, ServerConfig, WatchdogConfig};
+    if !(10.0..=scenario::MAX_RATE_HZ).contains(&rate) {
+        bail!("--rate must be in [10, {}] Hz", scenario::MAX_RATE_HZ);
+    }
+    if !(watchdog_ms > 0.0 && watchdog_ms.is_finite()) {
+        bail!("--watchdog-ms must be > 0");
+    }
+    if max_sessions == 0 || max_sessions > 4096 {
+        bail!("--max-sessions must be in 1..=4096");
+    }
+    let credentials = credentials
+        .iter()
+        .map(|c| {
+            c.split_once(':')
+                .filter(|(id, secret)| !id.is_empty() && secret.len() >= 8)
+                .map(|(id, secret)| (id.to_string(), secret.as_bytes().to_vec()))
+                .with_context(|| {
+                    format!("--credential {c:?}: expected ID:SECRET with a secret of at least 8 characters")
+                })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let ticks = ((watchdog_ms * 1e-3 * rate).round() as u32).max(1);
+    let srv = Server::start(ServerConfig {
+        control,
+        stream,
+        rate_hz: rate,
+        max_sessions,
+        watchdog: WatchdogConfig { timeout: ticks, ramp: ticks },
+        credentials,
+        realtime,
+    })
+    .context("cannot start the server")?;
+    println!("serving: control tcp://{} stream udp://{} at {rate} Hz", srv.control_addr, srv.stream_addr);
+    if realtime && !srv.realtime_refused.is_empty() {
+        eprintln!("warning: the servo thread runs without {} (carrying on)", srv.realtime_refused.join(", "));
+    }
+    let start = std::time::Instant::now();
+    let mut last_ticks = 0;
+    loop {
+        std::thread::sleep(std::time::Duration::from_secs(1));
+        let st = srv.servo_stats();
+        let ticks = st.ticks.load(Relaxed);
+        let c = srv.counters();
+        println!(
+            "sessions {:3}  ticks/s {:6}  overruns {:5}  compute max {:7} ns  rx {:8} accepted {:8} late {:5} lost {:5} tx {:8}",
+            srv.active_sessions(),
+            ticks - last_ticks,
+            st.overruns.load(Relaxed),
+            st.compute_ns_max.load(Relaxed),
+            c.received.load(Relaxed),
+            c.accepted.load(Relaxed),
+            c.late.load(Relaxed),
+            c.skipped.load(Relaxed),
+            c.sent.load(Relaxed),
+        );
+        last_ticks = ticks;
+        if duration.is_some_and(|d| start.elapsed().as_secs_f64() >= d) {
+            break;
+        }
+    }
+    let dropped: Vec<String> =
+        srv.counters().dropped.lock().expect("lock").iter().map(|(k, v)| format!("{k} {v}")).collect();
+    println!("dropped: {}", if dropped.is_empty() { "none".to_string() } else { dropped.join(", ") });
+    srv.stop();
+    Ok(())
+}
+
 fn run() -> Result<ExitCode> {
     match Cli::parse().command {
         Command::Simulate { scenario, rate, duration, out, no_record, plots, no_plots, format, json, sets, quiet } => {
@@ -310,6 +415,10 @@ fn run() -> Result<ExitCode> {
         }
         Command::Sweep { scenarios, rates, duration, json, sets } => {
             sweep(&scenarios, &rates, duration, json, &sets)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Serve { control, stream, rate, max_sessions, watchdog_ms, credentials, realtime, duration } => {
+            serve(control, stream, rate, max_sessions, watchdog_ms, &credentials, realtime, duration)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Scenarios { show } => {
