@@ -217,3 +217,89 @@ fn bad_joins_are_refused_with_reasons() {
     }
     srv.stop();
 }
+
+/// 32 clients at 1 kHz for 10 s, each with its own session: every session stays coordinated
+/// (tail ‖e₁₂‖ < 1 cm even with 32 real-time client threads sharing two cores with the server),
+/// every client's round trips are measured, and no datagram is unaccounted for — what the
+/// clients sent, the server received and accepted (or counted as late); what the server sent,
+/// the clients received.
+#[test]
+fn thirty_two_clients_at_1khz_for_10s() {
+    use std::sync::atomic::Ordering::Relaxed;
+    let srv = server();
+    let addr = srv.control_addr;
+    let kernel_drops_before = udp_receive_buffer_errors();
+    let clients: Vec<_> = (0..32)
+        .map(|_| {
+            std::thread::spawn(move || {
+                let sc = builtin("umif-assist");
+                let mut conn =
+                    Connection::join(addr, "test", SECRET, ScenarioRequest::Builtin { name: "umif-assist".into() })
+                        .expect("join");
+                let q0 = Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
+                let mut master = SimMaster::new(sc.master.arm(), q0, sc.operator, StepConfig::default());
+                let mut report = teleop_client::drive(&mut conn, &mut master, 10.0).expect("drive");
+                report.received += conn.finish().expect("leave");
+                (report.refused, report.late) = (conn.refused, conn.late);
+                (report, conn.session)
+            })
+        })
+        .collect();
+    let results: Vec<_> = clients.into_iter().map(|c| c.join().expect("client thread")).collect();
+    std::thread::sleep(Duration::from_millis(100));
+    let c = srv.counters();
+    let sent: u64 = results.iter().map(|(r, _)| r.sent).sum();
+    let received: u64 = results.iter().map(|(r, _)| r.received + r.refused + r.late).sum();
+    let dropped: u64 = c.dropped.lock().unwrap().values().sum();
+    println!(
+        "32 clients: sent {sent}, server rx {} (accepted {}, late {}, dropped {dropped}), server tx {}, clients rx {received}, servo overruns {}",
+        c.received.load(Relaxed),
+        c.accepted.load(Relaxed),
+        c.late.load(Relaxed),
+        c.sent.load(Relaxed),
+        srv.servo_stats().overruns.load(Relaxed)
+    );
+    // Loopback loses nothing in flight; a datagram the kernel could not queue (a receiver
+    // descheduled too long) is counted by the kernel as a receive-buffer error.
+    let kernel_drops = udp_receive_buffer_errors() - kernel_drops_before;
+    println!("kernel UDP receive-buffer drops: {kernel_drops}");
+    assert_eq!(
+        sent - c.received.load(Relaxed) + c.sent.load(Relaxed) - received,
+        kernel_drops,
+        "datagrams unaccounted for"
+    );
+    assert_eq!(c.accepted.load(Relaxed) + c.late.load(Relaxed) + dropped, c.received.load(Relaxed));
+    assert_eq!(dropped, 0);
+    assert!(kernel_drops * 1000 < sent, "more than 0.1 % dropped by the kernel: {kernel_drops}");
+    let mut all_rtt: Vec<i64> = Vec::new();
+    for (i, (r, session)) in results.iter().enumerate() {
+        assert_eq!(r.refused, 0, "client {i}");
+        assert!(
+            r.exchanges.len() as f64 > 0.8 * r.sent as f64,
+            "client {i}: only {} RTTs for {} samples",
+            r.exchanges.len(),
+            r.sent
+        );
+        assert!(r.e12_max_tail < 1e-2, "client {i} (session {session:x}) lost coordination: ‖e12‖ {}", r.e12_max_tail);
+        all_rtt.extend(r.exchanges.iter().map(|e| e.total_rtt()));
+    }
+    let p = teleop_client::drive::percentiles(&mut all_rtt, &[0.5, 0.99, 1.0]);
+    println!(
+        "RTT over {} exchanges: p50 {} µs, p99 {} µs, max {} µs",
+        all_rtt.len(),
+        p[0] / 1000,
+        p[1] / 1000,
+        p[2] / 1000
+    );
+    drop(results);
+    srv.stop();
+}
+
+/// The kernel's count of UDP datagrams dropped for lack of receive-buffer space (all sockets).
+fn udp_receive_buffer_errors() -> u64 {
+    let snmp = std::fs::read_to_string("/proc/net/snmp").expect("/proc/net/snmp");
+    let mut udp = snmp.lines().filter(|l| l.starts_with("Udp:"));
+    let (names, values) = (udp.next().expect("Udp header"), udp.next().expect("Udp values"));
+    let col = names.split_whitespace().position(|n| n == "RcvbufErrors").expect("RcvbufErrors column");
+    values.split_whitespace().nth(col).and_then(|v| v.parse().ok()).expect("RcvbufErrors value")
+}

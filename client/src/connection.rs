@@ -4,7 +4,7 @@ use std::io::{BufRead, BufReader, Write};
 use std::net::{SocketAddr, TcpStream, UdpSocket};
 use std::time::Duration;
 use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg};
-use teleop_protocol::{DecodeError, MasterSample, ReplayWindow, ServerSample, SessionKey, MASTER_LEN, SERVER_LEN};
+use teleop_protocol::{MasterSample, ReplayWindow, ServerSample, SessionKey, MASTER_LEN, SERVER_LEN};
 
 /// Why a join failed.
 #[derive(Debug)]
@@ -89,6 +89,7 @@ impl Connection {
                 let udp = UdpSocket::bind(bind)?;
                 udp.connect(SocketAddr::new(server.ip(), udp_port))?;
                 udp.set_nonblocking(true)?;
+                grow_receive_buffer(&udp, 1 << 20);
                 Ok(Self {
                     control: writer,
                     control_reader: reader,
@@ -141,6 +142,21 @@ impl Connection {
         self.udp.send(&self.last_sent).map(|_| ())
     }
 
+    /// The next valid server sample waiting, with its arrival time on the client clock, if any.
+    /// Invalid, replayed and late ones are counted and skipped.
+    pub fn receive_one(&mut self) -> Option<(ServerSample, u64)> {
+        let mut buf = [0u8; SERVER_LEN + 1];
+        while let Ok(n) = self.udp.recv(&mut buf) {
+            let at = self.now_ns();
+            match ServerSample::decode(&buf[..n], &self.key).and_then(|s| self.window.accept(s.seq).map(|v| (s, v))) {
+                Ok((s, teleop_protocol::SeqVerdict::Newest { .. })) => return Some((s, at)),
+                Ok((_, teleop_protocol::SeqVerdict::Late { .. })) => self.late += 1,
+                Err(_) => self.refused += 1,
+            }
+        }
+        None
+    }
+
     /// The newest valid server sample that arrived since the last call, if any. Invalid,
     /// replayed and late ones are counted and skipped.
     pub fn receive(&mut self) -> Option<(ServerSample, u64)> {
@@ -151,7 +167,7 @@ impl Connection {
             match ServerSample::decode(&buf[..n], &self.key).and_then(|s| self.window.accept(s.seq).map(|v| (s, v))) {
                 Ok((s, teleop_protocol::SeqVerdict::Newest { .. })) => newest = Some((s, at)),
                 Ok((_, teleop_protocol::SeqVerdict::Late { .. })) => self.late += 1,
-                Err(DecodeError::Replayed(_)) | Err(_) => self.refused += 1,
+                Err(_) => self.refused += 1,
             }
         }
         newest
@@ -168,8 +184,45 @@ impl Connection {
             .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()))
     }
 
+    /// Leaves the session, waits until the server has closed it (so that it sends nothing
+    /// more), and returns how many valid server samples were still waiting; `refused` and
+    /// `late` then hold the final counts.
+    pub fn finish(&mut self) -> std::io::Result<u64> {
+        self.control.write_all(control::to_line(&ClientMsg::Leave {}).as_bytes())?;
+        self.control_reader.get_ref().set_read_timeout(Some(Duration::from_secs(5)))?;
+        let mut rest = Vec::new();
+        let _ = std::io::Read::read_to_end(&mut self.control_reader, &mut rest);
+        let mut n = 0;
+        while self.receive_one().is_some() {
+            n += 1;
+        }
+        Ok(n)
+    }
+
     /// Leaves the session (also done by dropping the connection).
     pub fn leave(mut self) -> std::io::Result<()> {
         self.control.write_all(control::to_line(&ClientMsg::Leave {}).as_bytes())
+    }
+}
+
+/// A larger receive buffer, so that a client thread descheduled for a few milliseconds does not
+/// lose server samples (forced past `rmem_max` when privileged).
+fn grow_receive_buffer(sock: &UdpSocket, bytes: i32) {
+    use std::os::fd::AsRawFd;
+    let fd = sock.as_raw_fd();
+    let set = |opt: libc::c_int| {
+        // SAFETY: setsockopt on a socket we own with a valid int option value.
+        unsafe {
+            libc::setsockopt(
+                fd,
+                libc::SOL_SOCKET,
+                opt,
+                (&bytes as *const i32).cast(),
+                std::mem::size_of::<i32>() as libc::socklen_t,
+            )
+        }
+    };
+    if set(libc::SO_RCVBUFFORCE) != 0 {
+        set(libc::SO_RCVBUF);
     }
 }

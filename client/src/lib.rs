@@ -3,8 +3,10 @@
 //! (the WAM model pushed by the simulated operator), so everything runs without hardware.
 
 pub mod connection;
+pub mod drive;
 pub mod master;
 
 pub use connection::{Connection, JoinError};
+pub use drive::{drive, DriveReport, Exchange};
 pub use master::SimMaster;
 pub use teleop_protocol::PROTOCOL_VERSION;

@@ -51,6 +51,32 @@ pub fn try_realtime(priority: i32, cpu: Option<usize>) -> Vec<String> {
     refused
 }
 
+/// Asks for a large socket receive buffer (`bytes`), forcing past `rmem_max` when privileged:
+/// at 32 × 1 kHz a default-sized UDP buffer overflows whenever the receiving thread is
+/// descheduled for a few milliseconds. Returns the size the kernel granted.
+pub fn grow_receive_buffer(fd: std::os::fd::RawFd, bytes: i32) -> i32 {
+    let set = |opt: libc::c_int| {
+        // SAFETY: setsockopt on a socket we own with a valid int option value.
+        unsafe {
+            libc::setsockopt(
+                fd,
+                libc::SOL_SOCKET,
+                opt,
+                (&bytes as *const i32).cast(),
+                std::mem::size_of::<i32>() as libc::socklen_t,
+            )
+        }
+    };
+    if set(libc::SO_RCVBUFFORCE) != 0 {
+        set(libc::SO_RCVBUF);
+    }
+    let mut got: i32 = 0;
+    let mut len = std::mem::size_of::<i32>() as libc::socklen_t;
+    // SAFETY: getsockopt into an int we own.
+    unsafe { libc::getsockopt(fd, libc::SOL_SOCKET, libc::SO_RCVBUF, (&mut got as *mut i32).cast(), &mut len) };
+    got
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

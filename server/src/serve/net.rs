@@ -106,6 +106,7 @@ impl Server {
         let listener = TcpListener::bind(config.control)?;
         let udp = UdpSocket::bind(config.stream)?;
         udp.set_read_timeout(Some(Duration::from_millis(20)))?;
+        super::clock::grow_receive_buffer(std::os::fd::AsRawFd::as_raw_fd(&udp), 8 << 20);
         let (control_addr, stream_addr) = (listener.local_addr()?, udp.local_addr()?);
         let state = Arc::new(State {
             shared: shared.clone(),

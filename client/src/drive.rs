@@ -1,0 +1,110 @@
+//! Driving a session from a simulated master at the server's rate, with per-sample timing.
+
+use crate::{Connection, SimMaster};
+use std::time::{Duration, Instant};
+
+/// The four timestamps of one exchange (NTP-style): client send t₁, server receive t₂, server
+/// send t₃ (server clock), client receive t₄ (client clock), all ns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Exchange {
+    pub t1: u64,
+    pub t2: u64,
+    pub t3: u64,
+    pub t4: u64,
+}
+
+impl Exchange {
+    /// Round trip as the master sees it: from sending a sample to receiving the first server
+    /// sample that used it (includes the wait for the server's next servo tick).
+    pub fn total_rtt(&self) -> i64 {
+        self.t4 as i64 - self.t1 as i64
+    }
+
+    /// The network's share of it: the total minus the time the sample spent in the server.
+    pub fn network_rtt(&self) -> i64 {
+        self.total_rtt() - (self.t3 as i64 - self.t2 as i64)
+    }
+
+    /// Client → server one-way delay estimate, assuming a symmetric path (NTP's offset
+    /// estimate θ = ((t₂ − t₁) + (t₃ − t₄)) / 2 removed).
+    pub fn uplink(&self) -> i64 {
+        self.network_rtt() / 2
+    }
+}
+
+/// What one client saw.
+#[derive(Clone, Debug, Default)]
+pub struct DriveReport {
+    pub sent: u64,
+    pub received: u64,
+    /// Server samples that repeated an echo already seen (the server ticked without a new
+    /// master sample in between): received, but no new exchange.
+    pub repeated_echo: u64,
+    pub exchanges: Vec<Exchange>,
+    /// max ‖e₁₂‖ over the last quarter of the run (m).
+    pub e12_max_tail: f64,
+    pub safe_state_seen: bool,
+    pub refused: u64,
+    pub late: u64,
+    /// Ticks whose work finished after the client's own deadline.
+    pub client_overruns: u64,
+}
+
+/// Streams `master` for `seconds` at the connection's rate against absolute deadlines.
+pub fn drive(conn: &mut Connection, master: &mut SimMaster, seconds: f64) -> std::io::Result<DriveReport> {
+    let h = 1.0 / conn.rate_hz;
+    let ticks = (seconds * conn.rate_hz) as u64;
+    let mut r = DriveReport { exchanges: Vec::with_capacity(ticks as usize), ..Default::default() };
+    let mut force = [0.0; 2];
+    let mut last_echo = 0;
+    let start = Instant::now();
+    for k in 0..ticks {
+        let (x, xd, f) = master.sample();
+        conn.send(x, xd, f)?;
+        r.sent += 1;
+        while let Some((s, t4)) = conn.receive_one() {
+            r.received += 1;
+            force = [s.force[0], s.force[1]];
+            if s.echo_seq != last_echo {
+                last_echo = s.echo_seq;
+                r.exchanges.push(Exchange { t1: s.echo_send_time_ns, t2: s.recv_time_ns, t3: s.send_time_ns, t4 });
+            } else {
+                r.repeated_echo += 1;
+            }
+            if k >= ticks * 3 / 4 {
+                r.e12_max_tail = r.e12_max_tail.max((s.e12[0] * s.e12[0] + s.e12[1] * s.e12[1]).sqrt());
+            }
+            r.safe_state_seen |= s.state.safe_state;
+        }
+        if !master.step(force, h) {
+            return Err(std::io::Error::other("the simulated master diverged"));
+        }
+        let deadline = start + Duration::from_secs_f64((k + 1) as f64 * h);
+        match deadline.checked_duration_since(Instant::now()) {
+            Some(wait) => std::thread::sleep(wait),
+            None => r.client_overruns += 1,
+        }
+    }
+    // Collect what is still in flight.
+    std::thread::sleep(Duration::from_millis(20));
+    while conn.receive_one().is_some() {
+        r.received += 1;
+    }
+    r.refused = conn.refused;
+    r.late = conn.late;
+    Ok(r)
+}
+
+/// Percentiles (nearest rank) of a set of values.
+pub fn percentiles(values: &mut [i64], qs: &[f64]) -> Vec<i64> {
+    values.sort_unstable();
+    qs.iter()
+        .map(|q| {
+            if values.is_empty() {
+                0
+            } else {
+                values[((q * values.len() as f64).ceil() as usize).clamp(1, values.len()) - 1]
+            }
+        })
+        .collect()
+}
