@@ -24,6 +24,7 @@ fn server() -> Server {
         watchdog: WatchdogConfig::default_for(1000.0),
         credentials: vec![("test".into(), SECRET.to_vec())],
         realtime: false,
+        servo_thread_hook: None,
     })
     .expect("server starts")
 }

@@ -22,10 +22,17 @@ fn counting() -> bool {
     COUNTING.try_with(|c| c.get()).unwrap_or(false)
 }
 
+fn on_servo_thread() -> bool {
+    IS_SERVO.try_with(|c| c.get()).unwrap_or(false)
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         if counting() {
             ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        if on_servo_thread() {
+            SERVO_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
         }
         unsafe { System.alloc(layout) }
     }
@@ -35,6 +42,9 @@ unsafe impl GlobalAlloc for Counting {
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
         if counting() {
             ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        if on_servo_thread() {
+            SERVO_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
         }
         unsafe { System.realloc(ptr, layout, new_size) }
     }
@@ -75,6 +85,63 @@ fn session_ticks_allocate_nothing() {
         assert!(ok, "{name}: the session stopped while counting");
         assert_eq!(allocs, 0, "{name}: {allocs} heap allocations in 5000 ticks");
     }
+}
+
+static SERVO_ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+thread_local! {
+    static IS_SERVO: Cell<bool> = const { Cell::new(false) };
+}
+
+fn mark_servo_thread() {
+    IS_SERVO.with(|c| c.set(true));
+}
+
+/// The running server's servo thread, with four remote masters streaming to it over loopback
+/// UDP (and one going silent into the safe state): not one allocation on that thread after its
+/// loop starts. (The network and control threads may allocate; they are not the servo loop.)
+#[test]
+fn servo_thread_allocates_nothing_while_sessions_run() {
+    use teleop_client::{Connection, SimMaster};
+    let srv = teleop_server::serve::Server::start(teleop_server::serve::ServerConfig {
+        control: "127.0.0.1:0".parse().unwrap(),
+        stream: "127.0.0.1:0".parse().unwrap(),
+        rate_hz: 1000.0,
+        max_sessions: 8,
+        watchdog: WatchdogConfig::default_for(1000.0),
+        credentials: vec![("t".into(), b"secret-secret".to_vec())],
+        realtime: false,
+        servo_thread_hook: Some(mark_servo_thread),
+    })
+    .unwrap();
+    let addr = srv.control_addr;
+    let clients: Vec<_> = (0..4)
+        .map(|i| {
+            std::thread::spawn(move || {
+                let req = teleop_protocol::control::ScenarioRequest::Builtin { name: "umif-assist".into() };
+                let mut conn = Connection::join(addr, "t", b"secret-secret", req).unwrap();
+                let mut master = SimMaster::new(
+                    teleop_plants::Wam2::thesis().without_coulomb(),
+                    teleop_plants::Wam2::start_pose(),
+                    teleop_plants::operator::Operator::HandsOff,
+                    teleop_plants::StepConfig::default(),
+                );
+                let seconds = if i == 0 { 1.0 } else { 2.0 };
+                teleop_client::drive(&mut conn, &mut master, seconds).unwrap();
+                if i == 0 {
+                    std::thread::sleep(std::time::Duration::from_millis(500)); // silent: safe state
+                }
+                conn.finish().unwrap();
+            })
+        })
+        .collect();
+    for c in clients {
+        c.join().unwrap();
+    }
+    let ticks = srv.servo_stats().ticks.load(Ordering::Relaxed);
+    srv.stop();
+    assert!(ticks > 1500, "the servo loop ran only {ticks} ticks");
+    assert_eq!(SERVO_ALLOCATIONS.load(Ordering::SeqCst), 0, "allocations on the servo thread");
 }
 
 /// The remote-master session (what the networked servo loop steps): normal ticks, held

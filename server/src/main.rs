@@ -354,6 +354,7 @@ fn serve(
         watchdog: WatchdogConfig { timeout: ticks, ramp: ticks },
         credentials,
         realtime,
+        servo_thread_hook: None,
     })
     .context("cannot start the server")?;
     println!("serving: control tcp://{} stream udp://{} at {rate} Hz", srv.control_addr, srv.stream_addr);

@@ -35,6 +35,9 @@ pub struct ServerConfig {
     pub credentials: Vec<(String, Vec<u8>)>,
     /// Try SCHED_FIFO, affinity and mlockall on the servo thread.
     pub realtime: bool,
+    /// Called on the servo thread just before its first tick, after its set-up (tests use it
+    /// to watch that thread's allocations).
+    pub servo_thread_hook: Option<fn()>,
 }
 
 /// Drops and arrivals counted by the network threads.
@@ -128,10 +131,11 @@ impl Server {
         let (rt_tx, rt_rx) = std::sync::mpsc::channel();
         let servo_shared = shared.clone();
         let realtime = config.realtime;
+        let hook = config.servo_thread_hook;
         threads.push(std::thread::Builder::new().name("teleop-servo".into()).spawn(move || {
             let refused = if realtime { super::clock::try_realtime(80, None) } else { vec!["not requested".into()] };
             let _ = rt_tx.send(refused);
-            servo::run(servo_shared, || sender_thread.unpark());
+            servo::run(servo_shared, || sender_thread.unpark(), || hook.into_iter().for_each(|h| h()));
         })?);
         let realtime_refused = rt_rx.recv().unwrap_or_default();
 

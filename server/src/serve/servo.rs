@@ -86,11 +86,13 @@ impl Shared {
     }
 }
 
-/// Runs until `shared.stop`; `wake` is called after each tick (to unpark the sender thread).
-pub fn run(shared: Arc<Shared>, wake: impl Fn()) {
+/// Runs until `shared.stop`; `wake` is called after each tick (to unpark the sender thread),
+/// `on_loop_start` once, after the thread's own set-up and just before the first tick.
+pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
     let mut sessions: Vec<Option<Box<RemoteSession>>> = (0..shared.slots.len()).map(|_| None).collect();
     // The newest sample's (client send, server receive) times per slot: echoed until a newer one.
     let mut echo: Vec<(u64, u64)> = vec![(0, 0); shared.slots.len()];
+    on_loop_start();
     let mut deadline = now_ns() + shared.period_ns;
     while !shared.stop.load(Ordering::Relaxed) {
         let start = now_ns();
