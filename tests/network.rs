@@ -304,3 +304,62 @@ fn udp_receive_buffer_errors() -> u64 {
     let col = names.split_whitespace().position(|n| n == "RcvbufErrors").expect("RcvbufErrors column");
     values.split_whitespace().nth(col).and_then(|v| v.parse().ok()).expect("RcvbufErrors value")
 }
+
+/// Through an impairment proxy — 2 ± 1 ms delay each way, 5 % loss, 2 % duplicates, 5 %
+/// reordered by an extra 3 ms, both directions — coordination degrades but stays bounded
+/// (tail ‖e₁₂‖ below 2 cm), and the server names what it saw: duplicates refused as replays,
+/// reordered samples counted late, losses counted as skipped sequence numbers.
+#[test]
+fn impaired_link_degrades_coordination_boundedly() {
+    use std::sync::atomic::Ordering::Relaxed;
+    use teleop_client::impair::{Impairment, Proxy};
+    let srv = server();
+    let imp = Impairment {
+        delay_ms: 2.0,
+        jitter_ms: 1.0,
+        loss: 0.05,
+        duplicate: 0.02,
+        reorder: 0.05,
+        reorder_ms: 3.0,
+        seed: 7,
+    };
+    let proxy = Proxy::start(srv.stream_addr, imp).unwrap();
+    let sc = builtin("umif-assist");
+    let mut conn = Connection::join_via(
+        srv.control_addr,
+        "test",
+        SECRET,
+        ScenarioRequest::Builtin { name: "umif-assist".into() },
+        Some(proxy.addr),
+    )
+    .expect("join");
+    let q0 = Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
+    let mut master = SimMaster::new(sc.master.arm(), q0, sc.operator, StepConfig::default());
+    let r = teleop_client::drive(&mut conn, &mut master, 8.0).expect("drive");
+    conn.finish().unwrap();
+    let c = srv.counters();
+    let mut rtt: Vec<i64> = r.exchanges.iter().map(|e| e.total_rtt()).collect();
+    let p = teleop_client::drive::percentiles(&mut rtt, &[0.5, 0.99]);
+    println!(
+        "impaired: tail ‖e12‖ {:.3e} m; server: replayed {}, late {}, skipped {}; proxy dropped {}, duplicated {}, reordered {}; RTT p50 {} µs p99 {} µs; client late {}",
+        r.e12_max_tail,
+        c.dropped("replayed"),
+        c.late.load(Relaxed),
+        c.skipped.load(Relaxed),
+        proxy.stats.dropped.load(Relaxed),
+        proxy.stats.duplicated.load(Relaxed),
+        proxy.stats.reordered.load(Relaxed),
+        p[0] / 1000,
+        p[1] / 1000,
+        r.late,
+    );
+    assert!(r.e12_max_tail < 2e-2, "coordination lost: ‖e12‖ {}", r.e12_max_tail);
+    assert!(!r.safe_state_seen, "a 2 ms link should never trip the 30 ms watchdog");
+    assert!(
+        c.dropped("replayed") > 0 && c.late.load(Relaxed) > 0 && c.skipped.load(Relaxed) > 0,
+        "impairments not seen"
+    );
+    assert!(p[0] > 4_000_000, "RTT p50 {} ns does not include the 2 × 2 ms delay", p[0]);
+    drop(proxy);
+    srv.stop();
+}

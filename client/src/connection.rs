@@ -63,6 +63,18 @@ impl Connection {
         secret: &[u8],
         scenario: ScenarioRequest,
     ) -> Result<Self, JoinError> {
+        Self::join_via(server, credential_id, secret, scenario, None)
+    }
+
+    /// As [`Connection::join`], streaming through `via` (e.g. an impairment proxy) instead of
+    /// straight to the server's UDP port.
+    pub fn join_via(
+        server: SocketAddr,
+        credential_id: &str,
+        secret: &[u8],
+        scenario: ScenarioRequest,
+        via: Option<SocketAddr>,
+    ) -> Result<Self, JoinError> {
         let control = TcpStream::connect(server)?;
         control.set_nodelay(true)?;
         let mut nonce = [0u8; control::NONCE_LEN];
@@ -87,7 +99,7 @@ impl Connection {
                 let key = SessionKey::new(&control::session_key(secret, session, &nonce, &server_nonce));
                 let bind: SocketAddr = if server.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }.parse().expect("literal");
                 let udp = UdpSocket::bind(bind)?;
-                udp.connect(SocketAddr::new(server.ip(), udp_port))?;
+                udp.connect(via.unwrap_or(SocketAddr::new(server.ip(), udp_port)))?;
                 udp.set_nonblocking(true)?;
                 grow_receive_buffer(&udp, 1 << 20);
                 Ok(Self {

@@ -4,6 +4,7 @@
 
 pub mod connection;
 pub mod drive;
+pub mod impair;
 pub mod master;
 
 pub use connection::{Connection, JoinError};
