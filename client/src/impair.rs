@@ -40,6 +40,9 @@ pub struct Proxy {
     thread: Option<JoinHandle<()>>,
 }
 
+/// A datagram waiting in the proxy: release time, arrival order, destination, bytes.
+type Held = Reverse<(Instant, u64, SocketAddr, Vec<u8>)>;
+
 struct Rng(u64);
 
 impl Rng {
@@ -65,7 +68,7 @@ impl Proxy {
         let thread = std::thread::Builder::new().name("impair-proxy".into()).spawn(move || {
             let mut rng = Rng(imp.seed);
             let mut client: Option<SocketAddr> = None;
-            let mut queue: BinaryHeap<Reverse<(Instant, u64, SocketAddr, Vec<u8>)>> = BinaryHeap::new();
+            let mut queue: BinaryHeap<Held> = BinaryHeap::new();
             let mut n = 0u64;
             let mut buf = [0u8; 2048];
             while !stop2.load(Ordering::Relaxed) {
