@@ -52,6 +52,8 @@ pub struct Connection {
     /// Server samples refused, by reason.
     pub refused: u64,
     pub late: u64,
+    /// Server sequence numbers never received (lost, or so late they were refused as stale).
+    pub skipped: u64,
     last_sent: [u8; MASTER_LEN],
 }
 
@@ -114,6 +116,7 @@ impl Connection {
                     epoch: std::time::Instant::now(),
                     refused: 0,
                     late: 0,
+                    skipped: 0,
                     last_sent: [0; MASTER_LEN],
                 })
             }
@@ -161,12 +164,53 @@ impl Connection {
         while let Ok(n) = self.udp.recv(&mut buf) {
             let at = self.now_ns();
             match ServerSample::decode(&buf[..n], &self.key).and_then(|s| self.window.accept(s.seq).map(|v| (s, v))) {
-                Ok((s, teleop_protocol::SeqVerdict::Newest { .. })) => return Some((s, at)),
-                Ok((_, teleop_protocol::SeqVerdict::Late { .. })) => self.late += 1,
+                Ok((s, teleop_protocol::SeqVerdict::Newest { skipped })) => {
+                    self.skipped += skipped;
+                    return Some((s, at));
+                }
+                Ok((_, teleop_protocol::SeqVerdict::Late { .. })) => {
+                    self.late += 1;
+                    self.skipped = self.skipped.saturating_sub(1);
+                }
                 Err(_) => self.refused += 1,
             }
         }
         None
+    }
+
+    /// Waits until `deadline`, handing every valid server sample to `on_sample` the moment it
+    /// arrives (so its arrival time is exact, not rounded up to the next loop iteration).
+    pub fn receive_until(
+        &mut self,
+        deadline: std::time::Instant,
+        mut on_sample: impl FnMut(ServerSample, u64),
+    ) -> std::io::Result<()> {
+        self.udp.set_nonblocking(false)?;
+        while let Some(wait) = deadline.checked_duration_since(std::time::Instant::now()).filter(|w| !w.is_zero()) {
+            self.udp.set_read_timeout(Some(wait))?;
+            let mut buf = [0u8; SERVER_LEN + 1];
+            match self.udp.recv(&mut buf) {
+                Ok(n) => {
+                    let at = self.now_ns();
+                    match ServerSample::decode(&buf[..n], &self.key)
+                        .and_then(|s| self.window.accept(s.seq).map(|v| (s, v)))
+                    {
+                        Ok((s, teleop_protocol::SeqVerdict::Newest { skipped })) => {
+                            self.skipped += skipped;
+                            on_sample(s, at);
+                        }
+                        Ok((_, teleop_protocol::SeqVerdict::Late { .. })) => {
+                            self.late += 1;
+                            self.skipped = self.skipped.saturating_sub(1);
+                        }
+                        Err(_) => self.refused += 1,
+                    }
+                }
+                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => break,
+                Err(e) => return Err(e),
+            }
+        }
+        self.udp.set_nonblocking(true)
     }
 
     /// The newest valid server sample that arrived since the last call, if any. Invalid,

@@ -62,7 +62,16 @@ pub fn drive(conn: &mut Connection, master: &mut SimMaster, seconds: f64) -> std
         let (x, xd, f) = master.sample();
         conn.send(x, xd, f)?;
         r.sent += 1;
-        while let Some((s, t4)) = conn.receive_one() {
+        if !master.step(force, h) {
+            return Err(std::io::Error::other("the simulated master diverged"));
+        }
+        let deadline = start + Duration::from_secs_f64((k + 1) as f64 * h);
+        if Instant::now() > deadline {
+            r.client_overruns += 1;
+        }
+        // Wait for the next tick while receiving: every server sample is timestamped on arrival
+        // and its force is held from the next tick on.
+        conn.receive_until(deadline, |s, t4| {
             r.received += 1;
             force = [s.force[0], s.force[1]];
             if s.echo_seq != last_echo {
@@ -75,15 +84,7 @@ pub fn drive(conn: &mut Connection, master: &mut SimMaster, seconds: f64) -> std
                 r.e12_max_tail = r.e12_max_tail.max((s.e12[0] * s.e12[0] + s.e12[1] * s.e12[1]).sqrt());
             }
             r.safe_state_seen |= s.state.safe_state;
-        }
-        if !master.step(force, h) {
-            return Err(std::io::Error::other("the simulated master diverged"));
-        }
-        let deadline = start + Duration::from_secs_f64((k + 1) as f64 * h);
-        match deadline.checked_duration_since(Instant::now()) {
-            Some(wait) => std::thread::sleep(wait),
-            None => r.client_overruns += 1,
-        }
+        })?;
     }
     // Collect what is still in flight.
     std::thread::sleep(Duration::from_millis(20));

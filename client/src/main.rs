@@ -9,28 +9,46 @@ use teleop_plants::operator::Operator;
 use teleop_plants::{StepConfig, Wam2};
 use teleop_protocol::control::ScenarioRequest;
 
-const USAGE: &str = "usage: teleop-client run [--server ADDR] --credential ID:SECRET [--scenario NAME] [--duration S]
+const USAGE: &str =
+    "usage: teleop-client run     [--server ADDR] --credential ID:SECRET [--scenario NAME] [--duration S]
+       teleop-client latency [--server ADDR] --credential ID:SECRET [--scenario NAME] [--duration S]
+                             [--clients N] [--processes P] [--json]
 
-Joins a session on a teleop server (its control address, default 127.0.0.1:7700) with a built-in
-scenario (default umif-assist), streams a simulated WAM master at the server's rate, renders the
-returned force, and prints the coordination error and round-trip times once a second.";
+run      joins a session on a teleop server (its control address, default 127.0.0.1:7700) with a
+         built-in scenario (default umif-assist), streams a simulated WAM master at the server's
+         rate, renders the returned force, and prints the coordination error and round-trip
+         times once a second.
+latency  runs N such clients at once (threads; with --processes P, spread over P processes) for
+         the duration (default 10 s) and reports per client and overall: round trips (p50, p90,
+         p99, p99.9, max; total, and the network's share without the server's hold), one-way
+         estimates, jitter, lost and late samples — as a table, or JSON lines with --json.";
 
 struct Args {
+    latency: bool,
     server: SocketAddr,
     credential: (String, Vec<u8>),
     scenario: String,
     duration: f64,
+    clients: usize,
+    processes: usize,
+    json: bool,
 }
 
 fn parse(args: &[String]) -> Result<Args, String> {
-    if args.first().map(String::as_str) != Some("run") {
-        return Err(USAGE.into());
-    }
+    let latency = match args.first().map(String::as_str) {
+        Some("run") => false,
+        Some("latency") => true,
+        _ => return Err(USAGE.into()),
+    };
     let mut a = Args {
+        latency,
         server: "127.0.0.1:7700".parse().expect("literal"),
         credential: (String::new(), Vec::new()),
         scenario: "umif-assist".into(),
         duration: 10.0,
+        clients: 1,
+        processes: 1,
+        json: false,
     };
     let mut it = args[1..].iter();
     while let Some(flag) = it.next() {
@@ -49,12 +67,18 @@ fn parse(args: &[String]) -> Result<Args, String> {
                     return Err("--duration must be in (0, 3600] s".into());
                 }
             }
+            "--clients" => a.clients = value()?.parse().map_err(|e| format!("--clients: {e}"))?,
+            "--processes" => a.processes = value()?.parse().map_err(|e| format!("--processes: {e}"))?,
+            "--json" => a.json = true,
             "-h" | "--help" => return Err(USAGE.into()),
             other => return Err(format!("unknown option {other}\n\n{USAGE}")),
         }
     }
     if a.credential.0.is_empty() {
         return Err(format!("--credential is required\n\n{USAGE}"));
+    }
+    if !(1..=1024).contains(&a.clients) || !(1..=64).contains(&a.processes) || a.processes > a.clients {
+        return Err("--clients must be in 1..=1024 and --processes in 1..=64, at most one process per client".into());
     }
     Ok(a)
 }
@@ -75,6 +99,9 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    if args.latency {
+        return latency::main(&args, &argv);
+    }
     let mut conn = match Connection::join(
         args.server,
         &args.credential.0,
@@ -143,4 +170,200 @@ fn main() -> ExitCode {
     );
     let _ = conn.leave();
     ExitCode::SUCCESS
+}
+
+mod latency {
+    use super::{percentile_i64, Args};
+    use std::process::{Command, ExitCode, Stdio};
+    use teleop_client::{drive, Connection, SimMaster};
+    use teleop_plants::operator::Operator;
+    use teleop_plants::{StepConfig, Wam2};
+    use teleop_protocol::control::ScenarioRequest;
+
+    /// One client's figures (µs unless named otherwise), one JSON line each.
+    struct Row {
+        session: u64,
+        sent: u64,
+        received: u64,
+        lost: u64,
+        late: u64,
+        rtt: [f64; 5],
+        net_p50: f64,
+        uplink_p50: f64,
+        jitter: f64,
+        e12_tail: f64,
+    }
+
+    impl Row {
+        fn json(&self) -> String {
+            format!(
+                "{{\"session\":\"{:016x}\",\"sent\":{},\"received\":{},\"lost\":{},\"late\":{},\"rtt_us\":{{\"p50\":{:.1},\"p90\":{:.1},\"p99\":{:.1},\"p999\":{:.1},\"max\":{:.1}}},\"network_rtt_p50_us\":{:.1},\"uplink_p50_us\":{:.1},\"jitter_us\":{:.1},\"e12_tail_m\":{:e}}}",
+                self.session, self.sent, self.received, self.lost, self.late, self.rtt[0], self.rtt[1], self.rtt[2], self.rtt[3], self.rtt[4],
+                self.net_p50, self.uplink_p50, self.jitter, self.e12_tail
+            )
+        }
+    }
+
+    fn one_client(a: &Args) -> Result<Row, String> {
+        let mut conn = Connection::join(
+            a.server,
+            &a.credential.0,
+            &a.credential.1,
+            ScenarioRequest::Builtin { name: a.scenario.clone() },
+        )
+        .map_err(|e| e.to_string())?;
+        let mut master = SimMaster::new(
+            Wam2::thesis().without_coulomb(),
+            Wam2::start_pose(),
+            Operator::HandsOff,
+            StepConfig::default(),
+        );
+        let mut r = drive(&mut conn, &mut master, a.duration).map_err(|e| e.to_string())?;
+        r.received += conn.finish().map_err(|e| e.to_string())?;
+        let us = |v: i64| v as f64 / 1e3;
+        let mut total: Vec<i64> = r.exchanges.iter().map(|e| e.total_rtt()).collect();
+        let jitter = if total.len() > 1 {
+            total.windows(2).map(|w| (w[1] - w[0]).abs() as f64).sum::<f64>() / (total.len() - 1) as f64 / 1e3
+        } else {
+            0.0
+        };
+        let mut net: Vec<i64> = r.exchanges.iter().map(|e| e.network_rtt()).collect();
+        let mut up: Vec<i64> = r.exchanges.iter().map(|e| e.uplink()).collect();
+        total.sort_unstable();
+        net.sort_unstable();
+        up.sort_unstable();
+        Ok(Row {
+            session: conn.session,
+            sent: r.sent,
+            received: r.received,
+            lost: conn.skipped,
+            late: conn.late,
+            rtt: [0.5, 0.9, 0.99, 0.999, 1.0].map(|q| us(percentile_i64(&total, q))),
+            net_p50: us(percentile_i64(&net, 0.5)),
+            uplink_p50: us(percentile_i64(&up, 0.5)),
+            jitter,
+            e12_tail: r.e12_max_tail,
+        })
+    }
+
+    pub fn main(a: &Args, argv: &[String]) -> ExitCode {
+        let mut lines: Vec<String> = Vec::new();
+        if a.processes > 1 {
+            // Spread the clients over child processes of this binary, each reporting JSON lines.
+            let exe = match std::env::current_exe() {
+                Ok(e) => e,
+                Err(e) => {
+                    eprintln!("error: cannot find this executable to spawn processes: {e}");
+                    return ExitCode::from(1);
+                }
+            };
+            let mut children = Vec::new();
+            for p in 0..a.processes {
+                let share = a.clients / a.processes + usize::from(p < a.clients % a.processes);
+                let mut args: Vec<String> = argv.iter().filter(|s| *s != "--json").cloned().collect();
+                if let Some(i) = args.iter().position(|s| s == "--processes") {
+                    args.drain(i..i + 2);
+                }
+                if let Some(i) = args.iter().position(|s| s == "--clients") {
+                    args.drain(i..i + 2);
+                }
+                args.extend(["--clients".into(), share.to_string(), "--json".into()]);
+                match Command::new(&exe).args(&args).stdout(Stdio::piped()).spawn() {
+                    Ok(c) => children.push(c),
+                    Err(e) => {
+                        eprintln!("error: cannot spawn a client process: {e}");
+                        return ExitCode::from(1);
+                    }
+                }
+            }
+            for c in children {
+                match c.wait_with_output() {
+                    Ok(out) if out.status.success() => lines.extend(
+                        String::from_utf8_lossy(&out.stdout)
+                            .lines()
+                            .filter(|l| l.starts_with('{') && !l.contains("\"total\""))
+                            .map(String::from),
+                    ),
+                    Ok(out) => {
+                        eprintln!("error: a client process failed ({})", out.status);
+                        return ExitCode::from(1);
+                    }
+                    Err(e) => {
+                        eprintln!("error: {e}");
+                        return ExitCode::from(1);
+                    }
+                }
+            }
+        } else {
+            let handles: Vec<_> = (0..a.clients)
+                .map(|_| {
+                    let a = Args { credential: a.credential.clone(), scenario: a.scenario.clone(), ..*a };
+                    std::thread::spawn(move || one_client(&a))
+                })
+                .collect();
+            for h in handles {
+                match h.join() {
+                    Ok(Ok(row)) => lines.push(row.json()),
+                    Ok(Err(e)) => {
+                        eprintln!("error: a client failed: {e}");
+                        return ExitCode::from(1);
+                    }
+                    Err(_) => {
+                        eprintln!("error: a client thread panicked");
+                        return ExitCode::from(1);
+                    }
+                }
+            }
+        }
+        if a.json {
+            for l in &lines {
+                println!("{l}");
+            }
+        } else {
+            println!("| session | sent | received | lost | late | RTT p50 | p90 | p99 | p99.9 | max (µs) | net RTT p50 | uplink p50 | jitter (µs) | tail ‖e12‖ (m) |");
+            println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+            for l in &lines {
+                println!("{}", table_row(l));
+            }
+        }
+        ExitCode::SUCCESS
+    }
+
+    /// A JSON line back to a table row (the lines are ours: simple field extraction suffices).
+    fn table_row(line: &str) -> String {
+        let get = |key: &str| -> String {
+            let pat = format!("\"{key}\":");
+            line.find(&pat)
+                .map(|i| {
+                    let rest = &line[i + pat.len()..];
+                    let end = rest.find([',', '}']).unwrap_or(rest.len());
+                    rest[..end].trim_matches('"').to_string()
+                })
+                .unwrap_or_default()
+        };
+        format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            get("session"),
+            get("sent"),
+            get("received"),
+            get("lost"),
+            get("late"),
+            get("p50"),
+            get("p90"),
+            get("p99"),
+            get("p999"),
+            get("max"),
+            get("network_rtt_p50_us"),
+            get("uplink_p50_us"),
+            get("jitter_us"),
+            get("e12_tail_m")
+        )
+    }
+}
+
+fn percentile_i64(sorted: &[i64], q: f64) -> i64 {
+    if sorted.is_empty() {
+        return 0;
+    }
+    sorted[((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1]
 }
