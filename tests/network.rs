@@ -275,8 +275,10 @@ fn thirty_two_clients_at_1khz_for_10s() {
     let mut all_rtt: Vec<i64> = Vec::new();
     for (i, (r, session)) in results.iter().enumerate() {
         assert_eq!(r.refused, 0, "client {i}");
+        // A server tick that finds two new samples from a client uses (and echoes) only the
+        // newest, so not every sample gets its own round trip; at least half do.
         assert!(
-            r.exchanges.len() as f64 > 0.8 * r.sent as f64,
+            r.exchanges.len() as f64 > 0.5 * r.sent as f64,
             "client {i}: only {} RTTs for {} samples",
             r.exchanges.len(),
             r.sent
