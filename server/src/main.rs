@@ -123,6 +123,22 @@ enum Command {
         #[arg(long)]
         duration: Option<f64>,
     },
+    /// Measure the servo loop: period jitter and overruns with N sessions at each rate, beside a
+    /// naive relative-sleep loop, and the most sessions stepped without overruns.
+    BenchServo {
+        #[arg(long, value_delimiter = ',', default_values_t = vec![1000.0, 10000.0])]
+        rates: Vec<f64>,
+        #[arg(long, value_delimiter = ',', default_values_t = vec![1usize, 16, 64, 256])]
+        sessions: Vec<usize>,
+        /// Seconds per measurement.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+        /// Also search for the most sessions without overruns at each rate.
+        #[arg(long)]
+        find_max: bool,
+        #[arg(long)]
+        realtime: bool,
+    },
     /// List the built-in scenarios, or print one as TOML.
     Scenarios {
         /// Print this scenario's TOML.
@@ -392,6 +408,61 @@ fn serve(
     Ok(())
 }
 
+fn bench_servo(rates: &[f64], sessions: &[usize], seconds: f64, find_max: bool, realtime: bool) -> Result<()> {
+    use teleop_server::serve::bench;
+    if !(seconds > 0.0 && seconds <= 600.0) || rates.iter().any(|r| !(10.0..=100_000.0).contains(r)) || sessions.iter().any(|&n| n == 0 || n > 4096) {
+        bail!("--seconds in (0, 600], --rates in [10, 100000] Hz, --sessions in 1..=4096");
+    }
+    let sc = load_scenario("umif-assist")?;
+    let us = |ns: u64| ns as f64 / 1e3;
+    println!("| loop | rate (Hz) | sessions | ticks | overruns | wake-up late p50 / p99 / p99.9 / max (µs) | work per tick p50 / p99 (µs) |");
+    println!("|---|---:|---:|---:|---:|---|---|");
+    for &rate in rates {
+        let (late, perr) = bench::naive_sleep_loop(rate, seconds);
+        println!(
+            "| naive sleep (baseline) | {rate} | 0 | {} | — | drift: {:.1} / {:.1} / {:.1} / {:.1}; period error p50 {:.1}, p99 {:.1}, max {:.1} | — |",
+            late.count(),
+            us(late.quantile(0.5)),
+            us(late.quantile(0.99)),
+            us(late.quantile(0.999)),
+            us(late.max()),
+            us(perr.quantile(0.5)),
+            us(perr.quantile(0.99)),
+            us(perr.max())
+        );
+        for &n in sessions {
+            let b = bench::servo(&sc, rate, n, seconds, realtime);
+            println!(
+                "| servo (absolute deadlines) | {rate} | {n} | {} | {} | {:.1} / {:.1} / {:.1} / {:.1} | {:.1} / {:.1} |",
+                b.ticks,
+                b.overruns,
+                us(b.wake_late.quantile(0.5)),
+                us(b.wake_late.quantile(0.99)),
+                us(b.wake_late.quantile(0.999)),
+                us(b.wake_late.max()),
+                us(b.compute.quantile(0.5)),
+                us(b.compute.quantile(0.99))
+            );
+        }
+        if find_max {
+            // Doubling, then bisection, on "no tick's work exceeded 90 % of the period at p99.9".
+            let budget = 0.9e9 / rate;
+            let fits = |n: usize| bench::servo(&sc, rate, n, seconds.min(2.0), realtime).compute.quantile(0.999) as f64 <= budget;
+            let (mut lo, mut hi) = (0usize, 1usize);
+            while hi <= 65536 && fits(hi) {
+                lo = hi;
+                hi *= 2;
+            }
+            while hi - lo > 1 && hi - lo > lo / 20 {
+                let mid = (lo + hi) / 2;
+                if fits(mid) { lo = mid } else { hi = mid }
+            }
+            println!("| most sessions with p99.9 work ≤ 90 % of the period | {rate} | {lo} | | | | |");
+        }
+    }
+    Ok(())
+}
+
 fn run() -> Result<ExitCode> {
     match Cli::parse().command {
         Command::Simulate { scenario, rate, duration, out, no_record, plots, no_plots, format, json, sets, quiet } => {
@@ -420,6 +491,10 @@ fn run() -> Result<ExitCode> {
         }
         Command::Serve { control, stream, rate, max_sessions, watchdog_ms, credentials, realtime, duration } => {
             serve(control, stream, rate, max_sessions, watchdog_ms, &credentials, realtime, duration)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::BenchServo { rates, sessions, seconds, find_max, realtime } => {
+            bench_servo(&rates, &sessions, seconds, find_max, realtime)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Scenarios { show } => {

@@ -89,6 +89,48 @@ impl Histogram {
     }
 }
 
+/// The same buckets with atomic counters: recorded by the servo thread without locks or
+/// allocation, read by any other thread (a snapshot may straddle a tick; counts never go back).
+pub struct AtomicHistogram {
+    counts: Box<[std::sync::atomic::AtomicU64]>,
+    max: std::sync::atomic::AtomicU64,
+}
+
+impl Default for AtomicHistogram {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl AtomicHistogram {
+    pub fn new() -> Self {
+        Self {
+            counts: (0..SUB * (OCTAVES + 1)).map(|_| std::sync::atomic::AtomicU64::new(0)).collect(),
+            max: std::sync::atomic::AtomicU64::new(0),
+        }
+    }
+
+    pub fn record(&self, v: u64) {
+        use std::sync::atomic::Ordering::Relaxed;
+        self.counts[bucket(v)].fetch_add(1, Relaxed);
+        self.max.fetch_max(v, Relaxed);
+    }
+
+    /// A plain copy, for percentiles.
+    pub fn snapshot(&self) -> Histogram {
+        use std::sync::atomic::Ordering::Relaxed;
+        let mut h = Histogram::new();
+        for (b, c) in self.counts.iter().enumerate() {
+            let c = c.load(Relaxed);
+            h.counts[b] = c;
+            h.n += c;
+            h.sum += c as u128 * bucket_top(b) as u128;
+        }
+        h.max = self.max.load(Relaxed);
+        h
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -118,5 +160,17 @@ mod tests {
         assert_eq!(h.max(), 100_000);
         assert!((h.mean() - 50_005.0).abs() < 1e-9);
         assert_eq!(Histogram::new().quantile(0.5), 0);
+    }
+
+    #[test]
+    fn atomic_histogram_snapshot_agrees() {
+        let a = AtomicHistogram::new();
+        for v in [3u64, 1000, 1000, 250_000] {
+            a.record(v);
+        }
+        let h = a.snapshot();
+        assert_eq!(h.count(), 4);
+        assert_eq!(h.max(), 250_000);
+        assert!(h.quantile(0.5) >= 1000 && h.quantile(0.5) <= 1063);
     }
 }

@@ -2,6 +2,7 @@
 //! arrives as samples (from the network or shared memory) and whose slave is simulated here,
 //! stepped once per servo tick. The IO shells (sockets, the servo thread) build on it.
 
+pub mod bench;
 pub mod clock;
 pub mod net;
 pub mod remote;

@@ -61,6 +61,10 @@ pub struct ServoStats {
     pub wake_late_ns_max: AtomicU64,
     /// Sessions stopped by their law (diverged or singular).
     pub sessions_failed: AtomicU64,
+    /// Distribution of wake-up lateness past each deadline (ns): the loop's jitter.
+    pub wake_late: crate::metrics::AtomicHistogram,
+    /// Distribution of the work per tick (ns).
+    pub compute: crate::metrics::AtomicHistogram,
 }
 
 /// Everything the servo thread shares.
@@ -92,6 +96,10 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
     let mut sessions: Vec<Option<Box<RemoteSession>>> = (0..shared.slots.len()).map(|_| None).collect();
     // The newest sample's (client send, server receive) times per slot: echoed until a newer one.
     let mut echo: Vec<(u64, u64)> = vec![(0, 0); shared.slots.len()];
+    // Timer slack (50 µs by default for normal threads) would delay every wake-up by up to that
+    // much; the servo thread wants its deadlines to the microsecond.
+    // SAFETY: prctl on the calling thread with an integer argument.
+    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) };
     on_loop_start();
     let mut deadline = now_ns() + shared.period_ns;
     while !shared.stop.load(Ordering::Relaxed) {
@@ -148,12 +156,15 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
         st.ticks.fetch_add(1, Ordering::Relaxed);
         st.compute_ns_sum.fetch_add(compute, Ordering::Relaxed);
         st.compute_ns_max.fetch_max(compute, Ordering::Relaxed);
+        st.compute.record(compute);
         if end > deadline {
             st.overruns.fetch_add(1, Ordering::Relaxed);
         }
         wake();
         sleep_until(deadline);
-        st.wake_late_ns_max.fetch_max(now_ns().saturating_sub(deadline), Ordering::Relaxed);
+        let late = now_ns().saturating_sub(deadline);
+        st.wake_late_ns_max.fetch_max(late, Ordering::Relaxed);
+        st.wake_late.record(late);
         deadline += shared.period_ns;
         // After a long stall, skip missed deadlines rather than running a burst of late ticks.
         let now = now_ns();

@@ -1,0 +1,89 @@
+//! Measuring the servo loop itself: period jitter with N sessions streaming (a feeder thread
+//! plays the network side), against a naive relative-sleep loop as the baseline, and the most
+//! sessions one servo thread steps without overruns.
+
+use super::clock::{now_ns, sleep_until};
+use super::remote::{MasterInput, RemoteSession, WatchdogConfig};
+use super::servo::{self, Command, Inbound, Shared};
+use crate::metrics::Histogram;
+use crate::sim::Scenario;
+use nalgebra::Vector2;
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+
+/// What one servo-loop run measured.
+pub struct ServoBench {
+    pub rate_hz: f64,
+    pub sessions: usize,
+    pub ticks: u64,
+    pub overruns: u64,
+    /// Wake-up lateness past each absolute deadline (ns).
+    pub wake_late: Histogram,
+    /// Work per tick (ns).
+    pub compute: Histogram,
+}
+
+/// Runs the servo loop at `rate_hz` with `sessions` copies of `sc`, each fed a master sample
+/// per tick moving round the assist's circle, for `seconds`.
+pub fn servo(sc: &Scenario, rate_hz: f64, sessions: usize, seconds: f64, realtime: bool) -> ServoBench {
+    let mut sc = sc.clone();
+    sc.run.rate_hz = rate_hz;
+    let shared = Arc::new(Shared::new(sessions, rate_hz));
+    for slot in 0..sessions {
+        let session = RemoteSession::new(&sc, WatchdogConfig::default_for(rate_hz)).expect("scenario starts");
+        let mut cmd = Command::Add { slot, session: Box::new(session) };
+        while let Err(back) = shared.commands.push(cmd) {
+            cmd = back;
+        }
+    }
+    let servo_shared = shared.clone();
+    let servo = std::thread::spawn(move || {
+        if realtime {
+            let _ = super::clock::try_realtime(80, None);
+        }
+        servo::run(servo_shared, || {}, || {})
+    });
+    // The feeder: what the receive thread would do, one sample per session per tick.
+    let period = shared.period_ns;
+    let start = now_ns();
+    let ticks = (seconds * rate_hz) as u64;
+    let x0 = Vector2::new(0.578, -0.1324);
+    for k in 0..ticks {
+        let a = k as f64 / rate_hz;
+        let input = MasterInput { seq: k + 1, x: x0 + Vector2::new(0.0, 0.01 * a.sin()), xd: Vector2::new(0.0, 0.01 * a.cos()), f_h: Vector2::zeros() };
+        for slot in &shared.slots {
+            let _ = slot.inbox.force_push(Inbound { input, client_send_ns: 0, server_recv_ns: 0 });
+            while slot.outbox.pop().is_some() {}
+        }
+        sleep_until(start + (k + 1) * period);
+    }
+    shared.stop.store(true, Ordering::Relaxed);
+    servo.join().expect("servo thread");
+    ServoBench {
+        rate_hz,
+        sessions,
+        ticks: shared.stats.ticks.load(Ordering::Relaxed),
+        overruns: shared.stats.overruns.load(Ordering::Relaxed),
+        wake_late: shared.stats.wake_late.snapshot(),
+        compute: shared.stats.compute.snapshot(),
+    }
+}
+
+/// The baseline: `loop { work; sleep(period) }` with a relative sleep, as naive loops are
+/// written. Returns the lateness of each iteration against the ideal schedule k·period (ns) —
+/// it drifts by the work and the wake-up latency of every iteration — and the error of each
+/// period, |Δt − period| (ns).
+pub fn naive_sleep_loop(rate_hz: f64, seconds: f64) -> (Histogram, Histogram) {
+    let period = (1e9 / rate_hz) as u64;
+    let (mut late, mut period_err) = (Histogram::new(), Histogram::new());
+    let start = now_ns();
+    let mut prev = start;
+    for k in 1..=(seconds * rate_hz) as u64 {
+        std::thread::sleep(std::time::Duration::from_nanos(period));
+        let now = now_ns();
+        late.record(now.saturating_sub(start + k * period));
+        period_err.record((now - prev).abs_diff(period));
+        prev = now;
+    }
+    (late, period_err)
+}
