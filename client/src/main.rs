@@ -12,7 +12,7 @@ use teleop_protocol::control::ScenarioRequest;
 const USAGE: &str =
     "usage: teleop-client run     [--server ADDR] --credential ID:SECRET [--scenario NAME] [--duration S]
        teleop-client latency [--server ADDR] --credential ID:SECRET [--scenario NAME] [--duration S]
-                             [--clients N] [--processes P] [--json]
+                             [--clients N] [--processes P] [--json] [--baseline]
 
 run      joins a session on a teleop server (its control address, default 127.0.0.1:7700) with a
          built-in scenario (default umif-assist), streams a simulated WAM master at the server's
@@ -21,7 +21,9 @@ run      joins a session on a teleop server (its control address, default 127.0.
 latency  runs N such clients at once (threads; with --processes P, spread over P processes) for
          the duration (default 10 s) and reports per client and overall: round trips (p50, p90,
          p99, p99.9, max; total, and the network's share without the server's hold), one-way
-         estimates, jitter, lost and late samples — as a table, or JSON lines with --json.";
+         estimates, jitter, lost and late samples — as a table, or JSON lines with --json.
+         --baseline first measures a bare UDP echo on loopback at the same rate, in the same
+         run, to set the figures against.";
 
 struct Args {
     latency: bool,
@@ -32,6 +34,7 @@ struct Args {
     clients: usize,
     processes: usize,
     json: bool,
+    baseline: bool,
 }
 
 fn parse(args: &[String]) -> Result<Args, String> {
@@ -49,6 +52,7 @@ fn parse(args: &[String]) -> Result<Args, String> {
         clients: 1,
         processes: 1,
         json: false,
+        baseline: false,
     };
     let mut it = args[1..].iter();
     while let Some(flag) = it.next() {
@@ -70,6 +74,7 @@ fn parse(args: &[String]) -> Result<Args, String> {
             "--clients" => a.clients = value()?.parse().map_err(|e| format!("--clients: {e}"))?,
             "--processes" => a.processes = value()?.parse().map_err(|e| format!("--processes: {e}"))?,
             "--json" => a.json = true,
+            "--baseline" => a.baseline = true,
             "-h" | "--help" => return Err(USAGE.into()),
             other => return Err(format!("unknown option {other}\n\n{USAGE}")),
         }
@@ -246,8 +251,64 @@ mod latency {
         })
     }
 
+    /// Round trips of a bare UDP echo on loopback at the clients' rate: the floor any server
+    /// path is compared with.
+    fn bare_echo(rate_hz: f64, seconds: f64) -> std::io::Result<Vec<i64>> {
+        use std::net::UdpSocket;
+        use std::time::{Duration, Instant};
+        let echo = UdpSocket::bind("127.0.0.1:0")?;
+        let echo_addr = echo.local_addr()?;
+        echo.set_read_timeout(Some(Duration::from_millis(200)))?;
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let stop2 = stop.clone();
+        let t = std::thread::spawn(move || {
+            let mut buf = [0u8; 512];
+            while !stop2.load(std::sync::atomic::Ordering::Relaxed) {
+                if let Ok((n, from)) = echo.recv_from(&mut buf) {
+                    let _ = echo.send_to(&buf[..n], from);
+                }
+            }
+        });
+        let sock = UdpSocket::bind("127.0.0.1:0")?;
+        sock.connect(echo_addr)?;
+        let payload = [0u8; teleop_protocol::MASTER_LEN];
+        let mut rtts = Vec::new();
+        let start = Instant::now();
+        for k in 0..(seconds * rate_hz) as u64 {
+            let sent = Instant::now();
+            sock.send(&payload)?;
+            let deadline = start + Duration::from_secs_f64((k + 1) as f64 / rate_hz);
+            sock.set_read_timeout(Some(
+                deadline.saturating_duration_since(Instant::now()).max(Duration::from_micros(10)),
+            ))?;
+            let mut buf = [0u8; 512];
+            if sock.recv(&mut buf).is_ok() {
+                rtts.push(sent.elapsed().as_nanos() as i64);
+            }
+            if let Some(w) = deadline.checked_duration_since(Instant::now()) {
+                std::thread::sleep(w);
+            }
+        }
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let _ = t.join();
+        rtts.sort_unstable();
+        Ok(rtts)
+    }
+
     pub fn main(a: &Args, argv: &[String]) -> ExitCode {
         let mut lines: Vec<String> = Vec::new();
+        if a.baseline && !a.json {
+            match bare_echo(1000.0, a.duration.min(5.0)) {
+                Ok(r) => {
+                    let p = [0.5, 0.9, 0.99, 0.999, 1.0].map(|q| percentile_i64(&r, q) as f64 / 1e3);
+                    println!(
+                        "baseline: bare UDP echo on loopback, {} round trips: p50 {:.1} µs, p90 {:.1}, p99 {:.1}, p99.9 {:.1}, max {:.1}",
+                        r.len(), p[0], p[1], p[2], p[3], p[4]
+                    );
+                }
+                Err(e) => eprintln!("warning: the echo baseline failed: {e}"),
+            }
+        }
         if a.processes > 1 {
             // Spread the clients over child processes of this binary, each reporting JSON lines.
             let exe = match std::env::current_exe() {

@@ -410,7 +410,10 @@ fn serve(
 
 fn bench_servo(rates: &[f64], sessions: &[usize], seconds: f64, find_max: bool, realtime: bool) -> Result<()> {
     use teleop_server::serve::bench;
-    if !(seconds > 0.0 && seconds <= 600.0) || rates.iter().any(|r| !(10.0..=100_000.0).contains(r)) || sessions.iter().any(|&n| n == 0 || n > 4096) {
+    if !(seconds > 0.0 && seconds <= 600.0)
+        || rates.iter().any(|r| !(10.0..=100_000.0).contains(r))
+        || sessions.iter().any(|&n| n == 0 || n > 4096)
+    {
         bail!("--seconds in (0, 600], --rates in [10, 100000] Hz, --sessions in 1..=4096");
     }
     let sc = load_scenario("umif-assist")?;
@@ -447,7 +450,9 @@ fn bench_servo(rates: &[f64], sessions: &[usize], seconds: f64, find_max: bool, 
         if find_max {
             // Doubling, then bisection, on "no tick's work exceeded 90 % of the period at p99.9".
             let budget = 0.9e9 / rate;
-            let fits = |n: usize| bench::servo(&sc, rate, n, seconds.min(2.0), realtime).compute.quantile(0.999) as f64 <= budget;
+            let fits = |n: usize| {
+                bench::servo(&sc, rate, n, seconds.min(2.0), realtime).compute.quantile(0.999) as f64 <= budget
+            };
             let (mut lo, mut hi) = (0usize, 1usize);
             while hi <= 65536 && fits(hi) {
                 lo = hi;
@@ -455,7 +460,11 @@ fn bench_servo(rates: &[f64], sessions: &[usize], seconds: f64, find_max: bool, 
             }
             while hi - lo > 1 && hi - lo > lo / 20 {
                 let mid = (lo + hi) / 2;
-                if fits(mid) { lo = mid } else { hi = mid }
+                if fits(mid) {
+                    lo = mid
+                } else {
+                    hi = mid
+                }
             }
             println!("| most sessions with p99.9 work ≤ 90 % of the period | {rate} | {lo} | | | | |");
         }

@@ -50,7 +50,12 @@ pub fn servo(sc: &Scenario, rate_hz: f64, sessions: usize, seconds: f64, realtim
     let x0 = Vector2::new(0.578, -0.1324);
     for k in 0..ticks {
         let a = k as f64 / rate_hz;
-        let input = MasterInput { seq: k + 1, x: x0 + Vector2::new(0.0, 0.01 * a.sin()), xd: Vector2::new(0.0, 0.01 * a.cos()), f_h: Vector2::zeros() };
+        let input = MasterInput {
+            seq: k + 1,
+            x: x0 + Vector2::new(0.0, 0.01 * a.sin()),
+            xd: Vector2::new(0.0, 0.01 * a.cos()),
+            f_h: Vector2::zeros(),
+        };
         for slot in &shared.slots {
             let _ = slot.inbox.force_push(Inbound { input, client_send_ns: 0, server_recv_ns: 0 });
             while slot.outbox.pop().is_some() {}
