@@ -24,6 +24,7 @@ fn server() -> Server {
         watchdog: WatchdogConfig::default_for(1000.0),
         credentials: vec![("test".into(), SECRET.to_vec())],
         realtime: false,
+        record_dir: None,
         servo_thread_hook: None,
     })
     .expect("server starts")
@@ -364,4 +365,54 @@ fn impaired_link_degrades_coordination_boundedly() {
     assert!(p[0] > 4_000_000, "RTT p50 {} ns does not include the 2 × 2 ms delay", p[0]);
     drop(proxy);
     srv.stop();
+}
+
+/// Every tick of a served session is recorded, off the servo thread, without a gap: the
+/// recording's ticks are 0, 1, …, N−1 for the whole session, their slave states are those the
+/// client was sent, and the independent Python reader decodes all N.
+#[test]
+fn served_sessions_are_recorded_without_dropped_ticks() {
+    let dir = teleop_tests::scratch("served-recording");
+    let srv = Server::start(ServerConfig {
+        control: "127.0.0.1:0".parse().unwrap(),
+        stream: "127.0.0.1:0".parse().unwrap(),
+        rate_hz: 1000.0,
+        max_sessions: 4,
+        watchdog: WatchdogConfig::default_for(1000.0),
+        credentials: vec![("test".into(), SECRET.to_vec())],
+        realtime: false,
+        record_dir: Some(dir.clone()),
+        servo_thread_hook: None,
+    })
+    .unwrap();
+    let (got, mut conn) = run_master(srv.control_addr, "umif-assist", 3.0, 3.0);
+    let session = conn.session;
+    conn.finish().unwrap();
+    srv.stop();
+    let path = dir.join(format!("session-{session:016x}.mcap"));
+    let rec = teleop_server::record::read(&path).expect("recording readable");
+    let n = rec.ticks.len();
+    assert!(n >= 2900, "only {n} ticks recorded");
+    assert!(rec.ticks.iter().enumerate().all(|(i, t)| t.k == i as u64), "the recording has gaps");
+    // Everything the client was sent is in the recording, bit for bit.
+    let recorded: std::collections::HashSet<[u64; 2]> = rec.ticks.iter().map(|t| t.x_s.map(f64::to_bits)).collect();
+    let mut checked = 0;
+    for s in &got {
+        let x = [s.slave_position[0].to_bits(), s.slave_position[1].to_bits()];
+        assert!(recorded.contains(&x), "server sample {} is not in the recording", s.seq);
+        checked += 1;
+    }
+    assert!(checked > 2500, "only {checked} samples matched to recorded ticks");
+    let out = std::process::Command::new(teleop_tests::python())
+        .arg(teleop_tests::workspace_root().join("tests/py/check_recording.py"))
+        .arg(&path)
+        .arg(n.to_string())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "python reader: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
 }

@@ -122,6 +122,9 @@ enum Command {
         /// Stop after this many seconds (default: run until killed).
         #[arg(long)]
         duration: Option<f64>,
+        /// Record every session to DIR/session-<id>.mcap.
+        #[arg(long, value_name = "DIR")]
+        record: Option<PathBuf>,
     },
     /// Measure the servo loop: period jitter and overruns with N sessions at each rate, beside a
     /// naive relative-sleep loop, and the most sessions stepped without overruns.
@@ -338,6 +341,7 @@ fn serve(
     credentials: &[String],
     realtime: bool,
     duration: Option<f64>,
+    record: Option<PathBuf>,
 ) -> Result<()> {
     use std::sync::atomic::Ordering::Relaxed;
     use teleop_server::serve::{Server, ServerConfig, WatchdogConfig};
@@ -370,6 +374,7 @@ fn serve(
         watchdog: WatchdogConfig { timeout: ticks, ramp: ticks },
         credentials,
         realtime,
+        record_dir: record,
         servo_thread_hook: None,
     })
     .context("cannot start the server")?;
@@ -498,8 +503,18 @@ fn run() -> Result<ExitCode> {
             sweep(&scenarios, &rates, duration, json, &sets)?;
             Ok(ExitCode::SUCCESS)
         }
-        Command::Serve { control, stream, rate, max_sessions, watchdog_ms, credentials, realtime, duration } => {
-            serve(control, stream, rate, max_sessions, watchdog_ms, &credentials, realtime, duration)?;
+        Command::Serve {
+            control,
+            stream,
+            rate,
+            max_sessions,
+            watchdog_ms,
+            credentials,
+            realtime,
+            duration,
+            record,
+        } => {
+            serve(control, stream, rate, max_sessions, watchdog_ms, &credentials, realtime, duration, record)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::BenchServo { rates, sessions, seconds, find_max, realtime } => {

@@ -35,6 +35,8 @@ pub struct ServerConfig {
     pub credentials: Vec<(String, Vec<u8>)>,
     /// Try SCHED_FIFO, affinity and mlockall on the servo thread.
     pub realtime: bool,
+    /// Record every tick of every session to `<dir>/session-<id>.mcap` (off the servo thread).
+    pub record_dir: Option<std::path::PathBuf>,
     /// Called on the servo thread just before its first tick, after its set-up (tests use it
     /// to watch that thread's allocations).
     pub servo_thread_hook: Option<fn()>,
@@ -70,6 +72,7 @@ struct NetSession {
     peer: Option<SocketAddr>,
     seq_out: u64,
     dim: u8,
+    recorder: Option<(crate::record::RecorderThread, crate::sim::SummaryBuilder)>,
 }
 
 struct State {
@@ -253,6 +256,11 @@ fn send_loop(st: &State) {
         for (&id, ns) in sessions.iter_mut() {
             let slot = &st.shared.slots[ns.slot];
             while let Some(out) = slot.outbox.pop() {
+                if let Some((rec, summary)) = ns.recorder.as_mut() {
+                    let tick = out.tick.to_tick();
+                    summary.add(&tick, 0);
+                    rec.send(tick);
+                }
                 let Some(peer) = ns.peer else { continue };
                 let t = &out.tick;
                 let pad = |v: [f64; 2]| [v[0], v[1], 0.0, 0.0, 0.0, 0.0];
@@ -345,12 +353,25 @@ fn serve_connection(st: &State, stream: TcpStream) -> std::io::Result<()> {
 }
 
 fn end_session(st: &State, session: u64, slot: usize) {
-    st.sessions.lock().expect("sessions lock").remove(&session);
     let mut cmd = Command::Remove { slot };
     while let Err(back) = st.shared.commands.push(cmd) {
         cmd = back;
         std::thread::sleep(Duration::from_millis(1));
     }
+    // Let the servo thread apply the removal, so that its last outputs are in the outbox.
+    std::thread::sleep(Duration::from_nanos(3 * st.shared.period_ns) + Duration::from_millis(5));
+    let ns = st.sessions.lock().expect("sessions lock").remove(&session);
+    if let Some(mut ns) = ns {
+        if let Some((rec, mut summary)) = ns.recorder.take() {
+            while let Some(out) = st.shared.slots[slot].outbox.pop() {
+                let tick = out.tick.to_tick();
+                summary.add(&tick, 0);
+                rec.send(tick);
+            }
+            let _ = rec.finish(&summary.finish(None));
+        }
+    }
+    while st.shared.slots[slot].outbox.pop().is_some() {}
     st.free.lock().expect("free lock").push(slot);
 }
 
@@ -419,14 +440,25 @@ fn join(
         ));
     }
     let session = RemoteSession::new(&sc, st.config.watchdog).map_err(|e| refuse(e.to_string(), Some("scenario")))?;
-    let slot = st.free.lock().expect("free lock").pop().ok_or_else(|| refuse("the server is full", None))?;
     let id = random_u64();
+    let recorder = match &st.config.record_dir {
+        None => None,
+        Some(dir) => {
+            let path = dir.join(format!("session-{id:016x}.mcap"));
+            let rec = std::fs::create_dir_all(dir)
+                .map_err(anyhow::Error::from)
+                .and_then(|_| crate::record::RecorderThread::spawn(&path, &sc))
+                .map_err(|e| refuse(format!("cannot record the session: {e}"), None))?;
+            Some((rec, crate::sim::SummaryBuilder::new(&sc)))
+        }
+    };
+    let slot = st.free.lock().expect("free lock").pop().ok_or_else(|| refuse("the server is full", None))?;
     let server_nonce = random_nonce();
     let key = SessionKey::new(&control::session_key(&secret, id, &client_nonce, &server_nonce));
     st.sessions
         .lock()
         .expect("sessions lock")
-        .insert(id, NetSession { slot, key, window: ReplayWindow::new(), peer: None, seq_out: 0, dim: 2 });
+        .insert(id, NetSession { slot, key, window: ReplayWindow::new(), peer: None, seq_out: 0, dim: 2, recorder });
     let mut cmd = Command::Add { slot, session: Box::new(session) };
     while let Err(back) = st.shared.commands.push(cmd) {
         cmd = back;

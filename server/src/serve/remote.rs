@@ -93,6 +93,48 @@ pub struct RemoteTick {
     pub held: bool,
     pub watchdog: bool,
     pub safe_state: bool,
+    /// Master joints from the inverse kinematics of x_m (zero before the first sample).
+    pub q_m: [f64; 2],
+    pub qd_m: [f64; 2],
+    pub q_s: [f64; 2],
+    pub qd_s: [f64; 2],
+    /// Joint torques: what `force` means at the master's joints, and what the slave got.
+    pub tau_m: [f64; 2],
+    pub tau_s: [f64; 2],
+    /// The master's desired trajectory (x_m while the law is not running).
+    pub xi: [f64; 2],
+    pub xi_full: [f64; 4],
+}
+
+impl RemoteTick {
+    /// The same tick in the recorder's (and the headless simulation's) terms.
+    pub fn to_tick(&self) -> crate::sim::Tick {
+        crate::sim::Tick {
+            k: self.k,
+            t: self.t,
+            q_m: self.q_m,
+            qd_m: self.qd_m,
+            q_s: self.q_s,
+            qd_s: self.qd_s,
+            x_m: self.x_m,
+            xd_m: self.xd_m,
+            x_s: self.x_s,
+            xd_s: self.xd_s,
+            f_h: self.f_h,
+            f_e: self.f_e,
+            t1: self.force,
+            t2: self.t2,
+            tau_m: self.tau_m,
+            tau_s: self.tau_s,
+            e11: self.e11,
+            e12: self.e12,
+            xi: self.xi,
+            xi_full: self.xi_full,
+            f_hat: self.f_hat,
+            passivity: self.passivity,
+            assist: self.assist,
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -246,6 +288,7 @@ impl RemoteSession {
             slave_tm.m_x * ((target - slave_tm.x) * (w * w) + (target_v - slave_tm.xd) * (2.0 * w)) + slave_tm.n_x
         };
         let hold_at = |target: Vector2<f64>| track(target, Vector2::zeros());
+        let mut xi_d: Option<([f64; 2], [f64; 4])> = None;
         let (force, t2, e11, e12, f_hat, master) = match (self.mode, seen) {
             (Mode::Running, Some(m)) => match self.master_model_at(&m) {
                 Some(master) => {
@@ -254,6 +297,7 @@ impl RemoteSession {
                     let out = self.law.step(&measured, &models_of(&master, &slave_tm), self.h, t)?;
                     self.scale = (self.scale + ramp_step).min(1.0);
                     self.last_force = out.t1;
+                    xi_d = Some((out.xi.into(), out.xi_d.into()));
                     (out.t1 * self.scale, out.t2, out.e11, out.e12, out.f_hat.into(), Some(m))
                 }
                 // Extrapolated out of reach: hold the slave and send nothing this tick.
@@ -283,6 +327,15 @@ impl RemoteSession {
         let passivity = self.passivity.update(&xd_m, &f_h, &slave_tm.xd, &f_e, self.h);
 
         let tau_s = slave_tm.joint_torque(&t2);
+        let pre_step = self.ss;
+        let (q_m, qd_m) = master
+            .and_then(|m| {
+                let q = self.master_model.chain.inverse(&m.x, self.elbow)?;
+                Some((q, self.master_model.chain.jacobian(&q).try_inverse()? * m.xd))
+            })
+            .unwrap_or((Vector2::zeros(), Vector2::zeros()));
+        let tau_m = self.master_model.chain.jacobian(&q_m).transpose() * force;
+        let (xi, xi_full) = xi_d.unwrap_or(([x_m[0], x_m[1]], [x_m[0], x_m[1], 0.0, 0.0]));
         let dt = self.h / self.substeps as f64;
         for i in 0..self.substeps {
             self.ss = step_slave(&self.slave, &self.env, self.step_cfg, &self.ss, t + i as f64 * dt, dt, &tau_s)?;
@@ -310,6 +363,14 @@ impl RemoteSession {
             held: fresh.is_none(),
             watchdog: self.age >= self.watchdog.timeout,
             safe_state: self.in_safe_state(),
+            q_m: q_m.into(),
+            qd_m: qd_m.into(),
+            q_s: pre_step.q.into(),
+            qd_s: pre_step.qd.into(),
+            tau_m: tau_m.into(),
+            tau_s: tau_s.into(),
+            xi,
+            xi_full,
         };
         self.k += 1;
         Ok(tick)

@@ -38,7 +38,7 @@ pub struct Slot {
 
 impl Slot {
     fn new() -> Self {
-        Self { inbox: ArrayQueue::new(64), outbox: ArrayQueue::new(256), outbox_dropped: AtomicU64::new(0) }
+        Self { inbox: ArrayQueue::new(64), outbox: ArrayQueue::new(4096), outbox_dropped: AtomicU64::new(0) }
     }
 }
 

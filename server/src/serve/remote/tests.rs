@@ -31,6 +31,12 @@ fn remote_core_reproduces_the_headless_session() {
             let r = remote.tick(Some(input(t))).unwrap();
             df = df.max((Vector2::from(r.force) - Vector2::from(t.t1)).norm());
             dx = dx.max((Vector2::from(r.x_s) - Vector2::from(t.x_s)).norm());
+            // What the recorder gets from a served session matches the headless tick.
+            let rt = r.to_tick();
+            dx = dx.max((Vector2::from(rt.xi) - Vector2::from(t.xi)).norm());
+            dx = dx.max((Vector2::from(rt.q_m) - Vector2::from(t.q_m)).norm());
+            dx = dx.max((Vector2::from(rt.q_s) - Vector2::from(t.q_s)).norm());
+            df = df.max((Vector2::from(rt.tau_s) - Vector2::from(t.tau_s)).norm());
             assert!(!r.held && !r.safe_state);
         }
         assert!(df < 1e-9, "{name}: force differs by {df:e} N");
