@@ -363,6 +363,12 @@ fn impaired_link_degrades_coordination_boundedly() {
         "impairments not seen"
     );
     assert!(p[0] > 4_000_000, "RTT p50 {} ns does not include the 2 × 2 ms delay", p[0]);
+    std::thread::sleep(Duration::from_millis(50));
+    let ended = srv.ended_sessions();
+    let (_, per) = ended.iter().find(|(id, _)| *id == conn.session).expect("the session's own counters");
+    println!("session counters: {per:?}");
+    assert!(per.late > 0 && per.lost > 0 && per.refused > 0, "per-session counters missed the impairments: {per:?}");
+    assert_eq!(per.accepted + per.late + per.lost, r.sent, "per-session accounting: {per:?} for {} sent", r.sent);
     drop(proxy);
     srv.stop();
 }

@@ -73,6 +73,18 @@ struct NetSession {
     seq_out: u64,
     dim: u8,
     recorder: Option<(crate::record::RecorderThread, crate::sim::SummaryBuilder)>,
+    stats: SessionCounters,
+}
+
+/// Per-session streaming counters, reported when the session ends.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SessionCounters {
+    pub accepted: u64,
+    pub late: u64,
+    /// Master sequence numbers never received.
+    pub lost: u64,
+    pub refused: u64,
+    pub sent: u64,
 }
 
 struct State {
@@ -80,6 +92,8 @@ struct State {
     sessions: Mutex<HashMap<u64, NetSession>>,
     free: Mutex<Vec<usize>>,
     counters: NetCounters,
+    /// Sessions that ended, with their counters (for the shutdown report and tests).
+    ended: Mutex<Vec<(u64, SessionCounters)>>,
     config: ServerConfig,
     udp: UdpSocket,
     udp_addr: SocketAddr,
@@ -119,6 +133,7 @@ impl Server {
             sessions: Mutex::new(HashMap::new()),
             free: Mutex::new((0..config.max_sessions).rev().collect()),
             counters: NetCounters::default(),
+            ended: Mutex::new(Vec::new()),
             udp: udp.try_clone()?,
             udp_addr: stream_addr,
             config: config.clone(),
@@ -175,6 +190,11 @@ impl Server {
         &self.state.shared.stats
     }
 
+    /// The sessions that have ended, with their streaming counters.
+    pub fn ended_sessions(&self) -> Vec<(u64, SessionCounters)> {
+        self.state.ended.lock().expect("ended lock").clone()
+    }
+
     pub fn active_sessions(&self) -> usize {
         self.state.sessions.lock().expect("sessions lock").len()
     }
@@ -220,13 +240,17 @@ fn receive_loop(st: &State) {
                     teleop_protocol::SeqVerdict::Late { .. } => {
                         // Older than what the law already has: counted, not used.
                         st.counters.late.fetch_add(1, Ordering::Relaxed);
+                        ns.stats.late += 1;
+                        ns.stats.lost = ns.stats.lost.saturating_sub(1);
                         continue;
                     }
                     teleop_protocol::SeqVerdict::Newest { skipped } => {
                         st.counters.skipped.fetch_add(skipped, Ordering::Relaxed);
+                        ns.stats.lost += skipped;
                     }
                 }
                 st.counters.accepted.fetch_add(1, Ordering::Relaxed);
+                ns.stats.accepted += 1;
                 let input = MasterInput {
                     seq: m.seq,
                     x: Vector2::new(m.position[0], m.position[1]),
@@ -237,6 +261,7 @@ fn receive_loop(st: &State) {
                 let _ = st.shared.slots[ns.slot].inbox.force_push(inbound);
             }
             Err(e) => {
+                ns.stats.refused += 1;
                 drop(sessions);
                 let reason: &'static str = match e {
                     DecodeError::BadTag => "bad_tag",
@@ -292,6 +317,7 @@ fn send_loop(st: &State) {
                 sample.encode(&ns.key, &mut buf);
                 if st.udp.send_to(&buf, peer).is_ok() {
                     st.counters.sent.fetch_add(1, Ordering::Relaxed);
+                    ns.stats.sent += 1;
                 }
             }
         }
@@ -362,6 +388,12 @@ fn end_session(st: &State, session: u64, slot: usize) {
     std::thread::sleep(Duration::from_nanos(3 * st.shared.period_ns) + Duration::from_millis(5));
     let ns = st.sessions.lock().expect("sessions lock").remove(&session);
     if let Some(mut ns) = ns {
+        let c = ns.stats;
+        eprintln!(
+            "session {session:016x} ended: master samples accepted {}, late {}, lost {}, refused {}; server samples sent {}",
+            c.accepted, c.late, c.lost, c.refused, c.sent
+        );
+        st.ended.lock().expect("ended lock").push((session, c));
         if let Some((rec, mut summary)) = ns.recorder.take() {
             while let Some(out) = st.shared.slots[slot].outbox.pop() {
                 let tick = out.tick.to_tick();
@@ -455,10 +487,19 @@ fn join(
     let slot = st.free.lock().expect("free lock").pop().ok_or_else(|| refuse("the server is full", None))?;
     let server_nonce = random_nonce();
     let key = SessionKey::new(&control::session_key(&secret, id, &client_nonce, &server_nonce));
-    st.sessions
-        .lock()
-        .expect("sessions lock")
-        .insert(id, NetSession { slot, key, window: ReplayWindow::new(), peer: None, seq_out: 0, dim: 2, recorder });
+    st.sessions.lock().expect("sessions lock").insert(
+        id,
+        NetSession {
+            slot,
+            key,
+            window: ReplayWindow::new(),
+            peer: None,
+            seq_out: 0,
+            dim: 2,
+            recorder,
+            stats: SessionCounters::default(),
+        },
+    );
     let mut cmd = Command::Add { slot, session: Box::new(session) };
     while let Err(back) = st.shared.commands.push(cmd) {
         cmd = back;
