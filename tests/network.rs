@@ -24,6 +24,7 @@ fn server() -> Server {
         watchdog: WatchdogConfig::default_for(1000.0),
         credentials: vec![("test".into(), SECRET.to_vec())],
         realtime: false,
+        grace: std::time::Duration::from_secs(10),
         record_dir: None,
         servo_thread_hook: None,
     })
@@ -387,6 +388,7 @@ fn served_sessions_are_recorded_without_dropped_ticks() {
         watchdog: WatchdogConfig::default_for(1000.0),
         credentials: vec![("test".into(), SECRET.to_vec())],
         realtime: false,
+        grace: std::time::Duration::from_secs(10),
         record_dir: Some(dir.clone()),
         servo_thread_hook: None,
     })
@@ -421,4 +423,37 @@ fn served_sessions_are_recorded_without_dropped_ticks() {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+/// A master whose connection is lost (the process killed: no `leave`) can resume its session
+/// within the grace period from a new connection: the server had it in the safe state, takes
+/// the new key, walks the slave back and restarts the law, and coordination is regained. The
+/// old key no longer works, and a resume of a session nobody lost is refused.
+#[test]
+fn a_lost_session_resumes_from_a_new_connection() {
+    let srv = server();
+    let sc = builtin("umif-assist");
+    let q0 = Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
+    let mut master = SimMaster::new(sc.master.arm(), q0, sc.operator, StepConfig::default());
+    let mut first =
+        Connection::join(srv.control_addr, "test", SECRET, ScenarioRequest::Builtin { name: "umif-assist".into() })
+            .unwrap();
+    let session = first.session;
+    teleop_client::drive(&mut first, &mut master, 2.0).unwrap();
+    match Connection::resume(srv.control_addr, "test", SECRET, session) {
+        Err(JoinError::Refused { field: Some(f), .. }) => assert_eq!(f, "resume", "resumed a live session"),
+        other => panic!("resume of a live session: {:?}", other.err()),
+    }
+    drop(first); // the connection is lost, not left
+    std::thread::sleep(Duration::from_millis(300));
+    let mut second =
+        Connection::resume(srv.control_addr, "test", SECRET, session).expect("resume within the grace period");
+    assert_eq!(second.session, session);
+    let r = teleop_client::drive(&mut second, &mut master, 5.0).unwrap();
+    assert!(r.safe_state_seen, "the lost session was not in the safe state when resumed");
+    assert!(r.e12_max_tail < 5e-3, "coordination not regained after resuming: ‖e12‖ {}", r.e12_max_tail);
+    second.finish().unwrap();
+    std::thread::sleep(Duration::from_millis(50));
+    assert!(srv.active_sessions() == 0, "a left session lingers");
+    srv.stop();
 }

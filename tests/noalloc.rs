@@ -111,6 +111,7 @@ fn servo_thread_allocates_nothing_while_sessions_run() {
         watchdog: WatchdogConfig::default_for(1000.0),
         credentials: vec![("t".into(), b"secret-secret".to_vec())],
         realtime: false,
+        grace: std::time::Duration::from_secs(10),
         record_dir: None,
         servo_thread_hook: Some(mark_servo_thread),
     })

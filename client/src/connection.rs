@@ -68,6 +68,19 @@ impl Connection {
         Self::join_via(server, credential_id, secret, scenario, None)
     }
 
+    /// Re-attaches to `session` after its connection was lost (within the server's grace
+    /// period); the session continues with a fresh key.
+    pub fn resume(server: SocketAddr, credential_id: &str, secret: &[u8], session: u64) -> Result<Self, JoinError> {
+        Self::connect(
+            server,
+            credential_id,
+            secret,
+            ScenarioRequest::Builtin { name: String::new() },
+            None,
+            Some(session),
+        )
+    }
+
     /// As [`Connection::join`], streaming through `via` (e.g. an impairment proxy) instead of
     /// straight to the server's UDP port.
     pub fn join_via(
@@ -76,6 +89,17 @@ impl Connection {
         secret: &[u8],
         scenario: ScenarioRequest,
         via: Option<SocketAddr>,
+    ) -> Result<Self, JoinError> {
+        Self::connect(server, credential_id, secret, scenario, via, None)
+    }
+
+    fn connect(
+        server: SocketAddr,
+        credential_id: &str,
+        secret: &[u8],
+        scenario: ScenarioRequest,
+        via: Option<SocketAddr>,
+        resume: Option<u64>,
     ) -> Result<Self, JoinError> {
         let control = TcpStream::connect(server)?;
         control.set_nodelay(true)?;
@@ -88,6 +112,7 @@ impl Connection {
             nonce: control::hex(&nonce),
             proof: control::hex(&control::join_proof(secret, &nonce)),
             scenario,
+            resume,
         };
         let mut writer = control.try_clone()?;
         writer.write_all(control::to_line(&join).as_bytes())?;
@@ -238,6 +263,12 @@ impl Connection {
         self.control_reader.read_line(&mut line)?;
         control::parse_server(line.trim_end())
             .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()))
+    }
+
+    /// Drops the control connection without leaving (as a crash or a cut cable would): the
+    /// server keeps the session for its grace period.
+    pub fn lose_control_connection(&self) -> std::io::Result<()> {
+        self.control.shutdown(std::net::Shutdown::Both)
     }
 
     /// Leaves the session, waits until the server has closed it (so that it sends nothing

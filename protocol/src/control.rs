@@ -37,7 +37,13 @@ pub enum ClientMsg {
         nonce: String,
         /// HMAC-SHA-256(credential, "teleop v1 join" ‖ nonce), hex: proves the credential.
         proof: String,
+        /// The scenario (ignored when resuming).
         scenario: ScenarioRequest,
+        /// Re-attach to this session, whose connection was lost less than the server's grace
+        /// period ago, instead of starting one. The same credential must prove itself; the
+        /// session gets a fresh key and replay window.
+        #[serde(default)]
+        resume: Option<u64>,
     },
     /// Change the running session at the next tick boundary: the same KEY=VALUE overrides as
     /// `teleop-server simulate --set` (e.g. `law.assist=false`, `law.k_t=[2.0,2.0]`).
@@ -198,6 +204,7 @@ mod tests {
             nonce: hex(&nonce),
             proof: hex(&join_proof(b"secret", &nonce)),
             scenario: ScenarioRequest::Builtin { name: "umif-assist".into() },
+            resume: None,
         }
     }
 
@@ -208,6 +215,14 @@ mod tests {
         assert_eq!(parse_client(line.trim_end()), Ok(join()));
         let joined = ServerMsg::Joined { session: 5, nonce: hex(&[9; 16]), udp_port: 4000, rate_hz: 1000.0, dim: 2 };
         assert_eq!(parse_server(to_line(&joined).trim_end()), Ok(joined));
+    }
+
+    #[test]
+    fn resume_is_optional_on_the_wire() {
+        let line = to_line(&join());
+        let without = line.replace(",\"resume\":null", "");
+        assert_ne!(line, without, "the field is serialised");
+        assert_eq!(parse_client(without.trim_end()), Ok(join()));
     }
 
     #[test]

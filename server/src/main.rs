@@ -125,6 +125,9 @@ enum Command {
         /// Record every session to DIR/session-<id>.mcap.
         #[arg(long, value_name = "DIR")]
         record: Option<PathBuf>,
+        /// Seconds a session whose connection was lost waits (in the safe state) to be resumed.
+        #[arg(long, default_value_t = 10.0)]
+        grace_s: f64,
     },
     /// Measure the servo loop: period jitter and overruns with N sessions at each rate, beside a
     /// naive relative-sleep loop, and the most sessions stepped without overruns.
@@ -342,6 +345,7 @@ fn serve(
     realtime: bool,
     duration: Option<f64>,
     record: Option<PathBuf>,
+    grace: std::time::Duration,
 ) -> Result<()> {
     use std::sync::atomic::Ordering::Relaxed;
     use teleop_server::serve::{Server, ServerConfig, WatchdogConfig};
@@ -374,6 +378,7 @@ fn serve(
         watchdog: WatchdogConfig { timeout: ticks, ramp: ticks },
         credentials,
         realtime,
+        grace,
         record_dir: record,
         servo_thread_hook: None,
     })
@@ -513,8 +518,13 @@ fn run() -> Result<ExitCode> {
             realtime,
             duration,
             record,
+            grace_s,
         } => {
-            serve(control, stream, rate, max_sessions, watchdog_ms, &credentials, realtime, duration, record)?;
+            if !(0.0..=3600.0).contains(&grace_s) {
+                bail!("--grace-s must be in [0, 3600]");
+            }
+            let grace = std::time::Duration::from_secs_f64(grace_s);
+            serve(control, stream, rate, max_sessions, watchdog_ms, &credentials, realtime, duration, record, grace)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::BenchServo { rates, sessions, seconds, find_max, realtime } => {

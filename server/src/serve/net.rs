@@ -35,6 +35,9 @@ pub struct ServerConfig {
     pub credentials: Vec<(String, Vec<u8>)>,
     /// Try SCHED_FIFO, affinity and mlockall on the servo thread.
     pub realtime: bool,
+    /// How long a session whose control connection was lost (without `leave`) stays, in the
+    /// safe state, for a `join` with `resume` to re-attach it.
+    pub grace: Duration,
     /// Record every tick of every session to `<dir>/session-<id>.mcap` (off the servo thread).
     pub record_dir: Option<std::path::PathBuf>,
     /// Called on the servo thread just before its first tick, after its set-up (tests use it
@@ -74,6 +77,9 @@ struct NetSession {
     dim: u8,
     recorder: Option<(crate::record::RecorderThread, crate::sim::SummaryBuilder)>,
     stats: SessionCounters,
+    credential_id: String,
+    /// When its control connection was lost (None while attached).
+    orphaned: Option<std::time::Instant>,
 }
 
 /// Per-session streaming counters, reported when the session ends.
@@ -174,6 +180,7 @@ impl Server {
                     Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
                         std::thread::sleep(Duration::from_millis(5));
                         while ctl_state.shared.graveyard.pop().is_some() {}
+                        reap_orphans(&ctl_state);
                     }
                     Err(_) => std::thread::sleep(Duration::from_millis(5)),
                 }
@@ -334,6 +341,7 @@ fn serve_connection(st: &State, stream: TcpStream) -> std::io::Result<()> {
     let mut writer = stream.try_clone()?;
     let mut reader = BufReader::new(stream.take(u64::MAX));
     let mut joined: Option<(u64, usize)> = None;
+    let mut left = false;
     let mut line = String::new();
     let result = loop {
         if st.shared.stop.load(Ordering::Relaxed) {
@@ -350,11 +358,11 @@ fn serve_connection(st: &State, stream: TcpStream) -> std::io::Result<()> {
         }
         let reply = match control::parse_client(line.trim_end()) {
             Err(e) => refuse(e.to_string(), None),
-            Ok(ClientMsg::Join { version, credential_id, nonce, proof, scenario, .. }) => {
+            Ok(ClientMsg::Join { version, credential_id, nonce, proof, scenario, resume, .. }) => {
                 if joined.is_some() {
                     refuse("this connection already has a session", None)
                 } else {
-                    match join(st, version, &credential_id, &nonce, &proof, scenario) {
+                    match join(st, version, &credential_id, &nonce, &proof, scenario, resume) {
                         Ok((reply, session, slot)) => {
                             joined = Some((session, slot));
                             reply
@@ -368,14 +376,40 @@ fn serve_connection(st: &State, stream: TcpStream) -> std::io::Result<()> {
                 Some((_, slot)) => reconfigure(st, slot, &set),
             },
             Ok(ClientMsg::Observe { .. }) => refuse("observing is not available in this version", None),
-            Ok(ClientMsg::Leave {}) => break Ok(()),
+            Ok(ClientMsg::Leave {}) => {
+                left = true;
+                break Ok(());
+            }
         };
-        writer.write_all(control::to_line(&reply).as_bytes())?;
+        if let Err(e) = writer.write_all(control::to_line(&reply).as_bytes()) {
+            break Err(e);
+        }
     };
     if let Some((session, slot)) = joined {
-        end_session(st, session, slot);
+        if left || st.shared.stop.load(Ordering::Relaxed) {
+            end_session(st, session, slot);
+        } else if let Some(ns) = st.sessions.lock().expect("sessions lock").get_mut(&session) {
+            // Lost, not left: keep the session (the watchdog has it in the safe state) for the
+            // grace period, for a resume.
+            ns.orphaned = Some(std::time::Instant::now());
+        }
     }
     result
+}
+
+/// Ends the sessions whose connection was lost longer than the grace period ago.
+fn reap_orphans(st: &State) {
+    let expired: Vec<(u64, usize)> = st
+        .sessions
+        .lock()
+        .expect("sessions lock")
+        .iter()
+        .filter(|(_, ns)| ns.orphaned.is_some_and(|t| t.elapsed() > st.config.grace))
+        .map(|(&id, ns)| (id, ns.slot))
+        .collect();
+    for (id, slot) in expired {
+        end_session(st, id, slot);
+    }
 }
 
 fn end_session(st: &State, session: u64, slot: usize) {
@@ -436,6 +470,7 @@ fn join(
     nonce: &str,
     proof: &str,
     request: ScenarioRequest,
+    resume: Option<u64>,
 ) -> Result<(ServerMsg, u64, usize), ServerMsg> {
     if version != teleop_protocol::PROTOCOL_VERSION {
         return Err(refuse(
@@ -453,6 +488,26 @@ fn join(
         .ok_or_else(|| refuse("unknown credential", Some("credential_id")))?;
     if !control::verify_join_proof(&secret, &client_nonce, proof) {
         return Err(refuse("the proof does not match the credential", Some("proof")));
+    }
+    if let Some(id) = resume {
+        let mut sessions = st.sessions.lock().expect("sessions lock");
+        let ns =
+            sessions.get_mut(&id).filter(|ns| ns.credential_id == credential_id && ns.orphaned.is_some()).ok_or_else(
+                || refuse("no session of this credential is waiting to be resumed under that id", Some("resume")),
+            )?;
+        let server_nonce = random_nonce();
+        ns.key = SessionKey::new(&control::session_key(&secret, id, &client_nonce, &server_nonce));
+        ns.window = ReplayWindow::new();
+        ns.peer = None;
+        ns.orphaned = None;
+        let reply = ServerMsg::Joined {
+            session: id,
+            nonce: control::hex(&server_nonce),
+            udp_port: st.udp_addr.port(),
+            rate_hz: st.config.rate_hz,
+            dim: ns.dim,
+        };
+        return Ok((reply, id, ns.slot));
     }
     let sc = match request {
         ScenarioRequest::Builtin { name } => scenario::builtin(&name)
@@ -498,6 +553,8 @@ fn join(
             dim: 2,
             recorder,
             stats: SessionCounters::default(),
+            credential_id: credential_id.to_string(),
+            orphaned: None,
         },
     );
     let mut cmd = Command::Add { slot, session: Box::new(session) };
