@@ -36,6 +36,3 @@ pub const MAGIC: [u8; 4] = *b"TLOP";
 /// Largest task-space dimension a master or slave may have (a full pose: 3 position + 3
 /// orientation coordinates).
 pub const MAX_TASK_DIM: usize = 6;
-
-/// Largest joint count of a plant (the continuum robot of Chapter 3 has nine actuators).
-pub const MAX_JOINTS: usize = 9;

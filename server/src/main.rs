@@ -395,16 +395,21 @@ fn serve(
         let ticks = st.ticks.load(Relaxed);
         let c = srv.counters();
         println!(
-            "sessions {:3}  ticks/s {:6}  overruns {:5}  compute max {:7} ns  rx {:8} accepted {:8} late {:5} lost {:5} tx {:8}",
+            "sessions {:3} (failed {})  ticks/s {:6}  overruns {:5}  work mean {:6.0} max {:7} ns  wake-up late p99 {:6} max {:7} ns  rx {:8} accepted {:8} late {:5} lost {:5} tx {:8} outbox drops {}",
             srv.active_sessions(),
+            st.sessions_failed.load(Relaxed),
             ticks - last_ticks,
             st.overruns.load(Relaxed),
+            st.compute_ns_sum.load(Relaxed) as f64 / ticks.max(1) as f64,
             st.compute_ns_max.load(Relaxed),
+            st.wake_late.snapshot().quantile(0.99),
+            st.wake_late_ns_max.load(Relaxed),
             c.received.load(Relaxed),
             c.accepted.load(Relaxed),
             c.late.load(Relaxed),
             c.skipped.load(Relaxed),
             c.sent.load(Relaxed),
+            srv.outbox_dropped(),
         );
         last_ticks = ticks;
         if duration.is_some_and(|d| start.elapsed().as_secs_f64() >= d) {

@@ -197,6 +197,12 @@ impl Server {
         &self.state.shared.stats
     }
 
+    /// Server samples the servo thread dropped because a session's outbox was full (the send
+    /// thread stalled), summed over all slots.
+    pub fn outbox_dropped(&self) -> u64 {
+        self.state.shared.slots.iter().map(|s| s.outbox_dropped.load(Ordering::Relaxed)).sum()
+    }
+
     /// The sessions that have ended, with their streaming counters.
     pub fn ended_sessions(&self) -> Vec<(u64, SessionCounters)> {
         self.state.ended.lock().expect("ended lock").clone()

@@ -234,24 +234,25 @@ impl RemoteSession {
     }
 
     /// The master's task model from a sample, or None if the arm cannot be there.
-    fn master_model_at(&self, s: &MasterInput) -> Option<TaskModel> {
+    /// The master's joint state for a sample (inverse kinematics on the session's elbow
+    /// branch), or None if the arm cannot be there.
+    fn master_state_at(&self, s: &MasterInput) -> Option<ArmState<2>> {
         let q = self.master_model.chain.inverse(&s.x, self.elbow)?;
-        let j = self.master_model.chain.jacobian(&q);
-        let qd = j.try_inverse()? * s.xd;
-        TaskModel::of(&self.master_model, &ArmState { q, qd })
+        let qd = self.master_model.chain.jacobian(&q).try_inverse()? * s.xd;
+        Some(ArmState { q, qd })
     }
 
     /// One servo tick with the newest master sample, if a new one arrived since the last tick.
     pub fn tick(&mut self, input: Option<MasterInput>) -> Result<RemoteTick, SimError> {
         let t = self.time();
         self.stats.ticks += 1;
-        let fresh = input.filter(|s| {
-            let ok = self.master_model_at(s).is_some();
-            if !ok {
-                self.stats.unreachable += 1;
-            }
-            ok
-        });
+        // The inverse kinematics runs once per tick: on the fresh sample, or on the held one's
+        // extrapolation below.
+        let fresh_state = input.and_then(|s| self.master_state_at(&s).map(|st| (s, st)));
+        if input.is_some() && fresh_state.is_none() {
+            self.stats.unreachable += 1;
+        }
+        let fresh = fresh_state.map(|(s, _)| s);
         let ramp_step = 1.0 / self.watchdog.ramp.max(1) as f64;
         match fresh {
             Some(s) => {
@@ -274,6 +275,10 @@ impl RemoteSession {
         }
         // What the law sees of the master: the newest sample, extrapolated while held.
         let seen = self.last.map(|l| MasterInput { x: l.x + l.xd * (self.age as f64 * self.h), ..l });
+        let seen_state = match fresh_state {
+            Some((_, st)) => Some(st),
+            None => seen.and_then(|m| self.master_state_at(&m)),
+        };
         if let (Mode::Resync { setpoint }, Some(m)) = (self.mode, seen) {
             if (slave_tm.x - m.x).norm() < RESYNC_TOL && (setpoint - m.x).norm() < RESYNC_TOL {
                 self.law = Law::from_config(&self.law_config, self.field, m.x);
@@ -290,7 +295,7 @@ impl RemoteSession {
         let hold_at = |target: Vector2<f64>| track(target, Vector2::zeros());
         let mut xi_d: Option<([f64; 2], [f64; 4])> = None;
         let (force, t2, e11, e12, f_hat, master) = match (self.mode, seen) {
-            (Mode::Running, Some(m)) => match self.master_model_at(&m) {
+            (Mode::Running, Some(m)) => match seen_state.and_then(|st| TaskModel::of(&self.master_model, &st)) {
                 Some(master) => {
                     let measured =
                         Measured { x_m: m.x, xd_m: m.xd, x_s: slave_tm.x, xd_s: slave_tm.xd, f_h: m.f_h, f_e };
@@ -328,12 +333,7 @@ impl RemoteSession {
 
         let tau_s = slave_tm.joint_torque(&t2);
         let pre_step = self.ss;
-        let (q_m, qd_m) = master
-            .and_then(|m| {
-                let q = self.master_model.chain.inverse(&m.x, self.elbow)?;
-                Some((q, self.master_model.chain.jacobian(&q).try_inverse()? * m.xd))
-            })
-            .unwrap_or((Vector2::zeros(), Vector2::zeros()));
+        let (q_m, qd_m) = seen_state.map_or((Vector2::zeros(), Vector2::zeros()), |st| (st.q, st.qd));
         let tau_m = self.master_model.chain.jacobian(&q_m).transpose() * force;
         let (xi, xi_full) = xi_d.unwrap_or(([x_m[0], x_m[1]], [x_m[0], x_m[1], 0.0, 0.0]));
         let dt = self.h / self.substeps as f64;
