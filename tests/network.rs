@@ -106,7 +106,7 @@ fn remote_master_coordinates_through_the_server() {
     println!("network: tail max ‖e12‖ {e12:.3e} m, slave radius {mean:.4} m, {} samples", got.len());
     assert!(e12 < 5e-3, "coordination over the network: ‖e12‖ up to {e12} m");
     assert!((mean - 0.2).abs() < 5e-3, "slave not on the circle: radius {mean}");
-    assert_eq!(conn.refused, 0);
+    assert_eq!(conn.down.refused, 0);
     // The server echoes the client's clock: RTTs are measurable and positive.
     assert!(tail.iter().all(|s| s.echo_seq > 0 && s.echo_send_time_ns > 0));
     drop(conn);
@@ -243,7 +243,7 @@ fn thirty_two_clients_at_1khz_for_10s() {
                 let mut master = SimMaster::new(sc.master.arm(), q0, sc.operator, StepConfig::default());
                 let mut report = teleop_client::drive(&mut conn, &mut master, 10.0).expect("drive");
                 report.received += conn.finish().expect("leave");
-                (report.refused, report.late) = (conn.refused, conn.late);
+                (report.refused, report.late) = (conn.down.refused, conn.down.late);
                 (report, conn.session)
             })
         })

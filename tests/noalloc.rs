@@ -98,7 +98,7 @@ fn mark_servo_thread() {
 }
 
 /// The running server's servo thread, with four remote masters streaming to it over loopback
-/// UDP (and one going silent into the safe state): not one allocation on that thread after its
+/// UDP (one going silent into the safe state, one reconfigured live): not one allocation on that thread after its
 /// loop starts. (The network and control threads may allocate; they are not the servo loop.)
 #[test]
 fn servo_thread_allocates_nothing_while_sessions_run() {
@@ -130,6 +130,12 @@ fn servo_thread_allocates_nothing_while_sessions_run() {
                 );
                 let seconds = if i == 0 { 1.0 } else { 2.0 };
                 teleop_client::drive(&mut conn, &mut master, seconds).unwrap();
+                if i == 1 {
+                    // A live reconfiguration is applied by the servo thread too.
+                    let reply = conn.reconfigure(&["law.assist=false", "law.ks=25"]).unwrap();
+                    assert!(matches!(reply, teleop_protocol::control::ServerMsg::Reconfigured { .. }), "{reply:?}");
+                    teleop_client::drive(&mut conn, &mut master, 0.5).unwrap();
+                }
                 if i == 0 {
                     std::thread::sleep(std::time::Duration::from_millis(500)); // silent: safe state
                 }

@@ -1,10 +1,15 @@
-//! One session seen from the client.
+//! One session seen from the client: a master's [`Connection`], or an [`Observer`]'s
+//! read-only subscription.
 
-use std::io::{BufRead, BufReader, Write};
-use std::net::{SocketAddr, TcpStream, UdpSocket};
+use crate::control_link::{ControlLink, Event};
+use crate::downlink::{grow_receive_buffer, Downlink};
+use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
 use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg};
-use teleop_protocol::{MasterSample, ReplayWindow, ServerSample, SessionKey, MASTER_LEN, SERVER_LEN};
+use teleop_protocol::{MasterSample, ServerSample, SessionKey, MASTER_LEN};
+
+/// How long a join or a request waits for the server's answer.
+const REPLY_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// Why a join failed.
 #[derive(Debug)]
@@ -40,21 +45,28 @@ impl From<std::io::Error> for JoinError {
 /// A joined session: the control connection (closing it ends the session), the UDP socket, the
 /// key and the sequence state of both directions.
 pub struct Connection {
-    control: TcpStream,
-    control_reader: BufReader<TcpStream>,
-    udp: UdpSocket,
+    link: ControlLink,
+    /// The server → client stream and its counters.
+    pub down: Downlink,
     pub session: u64,
     pub rate_hz: f64,
     key: SessionKey,
     seq: u64,
-    window: ReplayWindow,
-    epoch: std::time::Instant,
-    /// Server samples refused, by reason.
-    pub refused: u64,
-    pub late: u64,
-    /// Server sequence numbers never received (lost, or so late they were refused as stale).
-    pub skipped: u64,
     last_sent: [u8; MASTER_LEN],
+}
+
+fn fresh_nonce() -> Result<[u8; control::NONCE_LEN], JoinError> {
+    let mut nonce = [0u8; control::NONCE_LEN];
+    getrandom::fill(&mut nonce).map_err(|e| JoinError::Protocol(e.to_string()))?;
+    Ok(nonce)
+}
+
+fn unspecified_like(server: SocketAddr) -> SocketAddr {
+    if server.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }.parse().expect("literal")
+}
+
+fn server_nonce(hex: &str) -> Result<[u8; control::NONCE_LEN], JoinError> {
+    control::parse_nonce("server nonce", hex).map_err(|e| JoinError::Protocol(e.to_string()))
 }
 
 impl Connection {
@@ -101,11 +113,9 @@ impl Connection {
         via: Option<SocketAddr>,
         resume: Option<u64>,
     ) -> Result<Self, JoinError> {
-        let control = TcpStream::connect(server)?;
-        control.set_nodelay(true)?;
-        let mut nonce = [0u8; control::NONCE_LEN];
-        getrandom::fill(&mut nonce).map_err(|e| JoinError::Protocol(e.to_string()))?;
-        let join = ClientMsg::Join {
+        let mut link = ControlLink::new(std::net::TcpStream::connect(server)?)?;
+        let nonce = fresh_nonce()?;
+        link.send(&ClientMsg::Join {
             version: teleop_protocol::PROTOCOL_VERSION,
             client: "teleop-client".into(),
             credential_id: credential_id.into(),
@@ -113,35 +123,21 @@ impl Connection {
             proof: control::hex(&control::join_proof(secret, &nonce)),
             scenario,
             resume,
-        };
-        let mut writer = control.try_clone()?;
-        writer.write_all(control::to_line(&join).as_bytes())?;
-        let mut reader = BufReader::new(control.try_clone()?);
-        let mut line = String::new();
-        reader.read_line(&mut line)?;
-        match control::parse_server(line.trim_end()).map_err(|e| JoinError::Protocol(e.to_string()))? {
-            ServerMsg::Joined { session, nonce: server_nonce, udp_port, rate_hz, .. } => {
-                let server_nonce = control::parse_nonce("server nonce", &server_nonce)
-                    .map_err(|e| JoinError::Protocol(e.to_string()))?;
-                let key = SessionKey::new(&control::session_key(secret, session, &nonce, &server_nonce));
-                let bind: SocketAddr = if server.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }.parse().expect("literal");
-                let udp = UdpSocket::bind(bind)?;
+        })?;
+        match link.reply(REPLY_TIMEOUT)? {
+            ServerMsg::Joined { session, nonce: theirs, udp_port, rate_hz, .. } => {
+                let key = SessionKey::new(&control::session_key(secret, session, &nonce, &server_nonce(&theirs)?));
+                let udp = UdpSocket::bind(unspecified_like(server))?;
                 udp.connect(via.unwrap_or(SocketAddr::new(server.ip(), udp_port)))?;
                 udp.set_nonblocking(true)?;
                 grow_receive_buffer(&udp, 1 << 20);
                 Ok(Self {
-                    control: writer,
-                    control_reader: reader,
-                    udp,
+                    link,
+                    down: Downlink::new(udp, key.clone()),
                     session,
                     rate_hz,
                     key,
                     seq: 0,
-                    window: ReplayWindow::new(),
-                    epoch: std::time::Instant::now(),
-                    refused: 0,
-                    late: 0,
-                    skipped: 0,
                     last_sent: [0; MASTER_LEN],
                 })
             }
@@ -152,7 +148,7 @@ impl Connection {
 
     /// The client's clock (ns since the join).
     pub fn now_ns(&self) -> u64 {
-        self.epoch.elapsed().as_nanos() as u64
+        self.down.now_ns()
     }
 
     /// Sends one master sample (planar: the first two components).
@@ -172,113 +168,64 @@ impl Connection {
             deadman: true,
         };
         m.encode(&self.key, &mut self.last_sent);
-        self.udp.send(&self.last_sent)?;
+        self.down.udp.send(&self.last_sent)?;
         Ok(self.seq)
     }
 
     /// Sends the last datagram again, byte for byte (a network duplicate, or a replay attack:
     /// the server must refuse it).
     pub fn resend_last(&self) -> std::io::Result<()> {
-        self.udp.send(&self.last_sent).map(|_| ())
+        self.down.udp.send(&self.last_sent).map(|_| ())
     }
 
     /// The next valid server sample waiting, with its arrival time on the client clock, if any.
-    /// Invalid, replayed and late ones are counted and skipped.
     pub fn receive_one(&mut self) -> Option<(ServerSample, u64)> {
-        let mut buf = [0u8; SERVER_LEN + 1];
-        while let Ok(n) = self.udp.recv(&mut buf) {
-            let at = self.now_ns();
-            match ServerSample::decode(&buf[..n], &self.key).and_then(|s| self.window.accept(s.seq).map(|v| (s, v))) {
-                Ok((s, teleop_protocol::SeqVerdict::Newest { skipped })) => {
-                    self.skipped += skipped;
-                    return Some((s, at));
-                }
-                Ok((_, teleop_protocol::SeqVerdict::Late { .. })) => {
-                    self.late += 1;
-                    self.skipped = self.skipped.saturating_sub(1);
-                }
-                Err(_) => self.refused += 1,
-            }
-        }
-        None
+        self.down.receive_one()
     }
 
-    /// Waits until `deadline`, handing every valid server sample to `on_sample` the moment it
-    /// arrives (so its arrival time is exact, not rounded up to the next loop iteration).
+    /// See [`Downlink::receive_until`].
     pub fn receive_until(
         &mut self,
         deadline: std::time::Instant,
-        mut on_sample: impl FnMut(ServerSample, u64),
+        on_sample: impl FnMut(ServerSample, u64),
     ) -> std::io::Result<()> {
-        self.udp.set_nonblocking(false)?;
-        while let Some(wait) = deadline.checked_duration_since(std::time::Instant::now()).filter(|w| !w.is_zero()) {
-            self.udp.set_read_timeout(Some(wait))?;
-            let mut buf = [0u8; SERVER_LEN + 1];
-            match self.udp.recv(&mut buf) {
-                Ok(n) => {
-                    let at = self.now_ns();
-                    match ServerSample::decode(&buf[..n], &self.key)
-                        .and_then(|s| self.window.accept(s.seq).map(|v| (s, v)))
-                    {
-                        Ok((s, teleop_protocol::SeqVerdict::Newest { skipped })) => {
-                            self.skipped += skipped;
-                            on_sample(s, at);
-                        }
-                        Ok((_, teleop_protocol::SeqVerdict::Late { .. })) => {
-                            self.late += 1;
-                            self.skipped = self.skipped.saturating_sub(1);
-                        }
-                        Err(_) => self.refused += 1,
-                    }
-                }
-                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => break,
-                Err(e) => return Err(e),
-            }
-        }
-        self.udp.set_nonblocking(true)
+        self.down.receive_until(deadline, on_sample)
     }
 
-    /// The newest valid server sample that arrived since the last call, if any. Invalid,
-    /// replayed and late ones are counted and skipped.
+    /// The newest valid server sample that arrived since the last call, if any.
     pub fn receive(&mut self) -> Option<(ServerSample, u64)> {
-        let mut buf = [0u8; SERVER_LEN + 1];
-        let mut newest = None;
-        while let Ok(n) = self.udp.recv(&mut buf) {
-            let at = self.now_ns();
-            match ServerSample::decode(&buf[..n], &self.key).and_then(|s| self.window.accept(s.seq).map(|v| (s, v))) {
-                Ok((s, teleop_protocol::SeqVerdict::Newest { .. })) => newest = Some((s, at)),
-                Ok((_, teleop_protocol::SeqVerdict::Late { .. })) => self.late += 1,
-                Err(_) => self.refused += 1,
-            }
-        }
-        newest
+        self.down.receive()
     }
 
-    /// Asks for live changes (e.g. `law.assist=false`); returns the server's answer.
+    /// Asks for live changes (e.g. `law.assist=false`, `law.k_t=[4,4,4,4]`); returns the
+    /// server's answer (`Reconfigured` with the tick they took effect at, or `Refused`).
     pub fn reconfigure(&mut self, set: &[&str]) -> std::io::Result<ServerMsg> {
-        let msg = ClientMsg::Reconfigure { set: set.iter().map(|s| s.to_string()).collect() };
-        self.control.write_all(control::to_line(&msg).as_bytes())?;
-        self.control.set_read_timeout(Some(Duration::from_secs(2)))?;
-        let mut line = String::new();
-        self.control_reader.read_line(&mut line)?;
-        control::parse_server(line.trim_end())
-            .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()))
+        self.link.send(&ClientMsg::Reconfigure { set: set.iter().map(|s| s.to_string()).collect() })?;
+        self.link.reply(REPLY_TIMEOUT)
+    }
+
+    /// The session's events received so far, oldest first.
+    pub fn events(&mut self) -> std::io::Result<Vec<Event>> {
+        self.link.events()
+    }
+
+    /// Waits up to `timeout` for the event `what` (e.g. `safe_state`).
+    pub fn wait_event(&mut self, what: &str, timeout: Duration) -> std::io::Result<Option<Event>> {
+        self.link.wait_event(what, timeout)
     }
 
     /// Drops the control connection without leaving (as a crash or a cut cable would): the
     /// server keeps the session for its grace period.
     pub fn lose_control_connection(&self) -> std::io::Result<()> {
-        self.control.shutdown(std::net::Shutdown::Both)
+        self.link.shutdown()
     }
 
     /// Leaves the session, waits until the server has closed it (so that it sends nothing
-    /// more), and returns how many valid server samples were still waiting; `refused` and
-    /// `late` then hold the final counts.
+    /// more), and returns how many valid server samples were still waiting; the downlink's
+    /// counters then hold the final counts, and [`events`](Self::events) ends with `ended`.
     pub fn finish(&mut self) -> std::io::Result<u64> {
-        self.control.write_all(control::to_line(&ClientMsg::Leave {}).as_bytes())?;
-        self.control_reader.get_ref().set_read_timeout(Some(Duration::from_secs(5)))?;
-        let mut rest = Vec::new();
-        let _ = std::io::Read::read_to_end(&mut self.control_reader, &mut rest);
+        self.link.send(&ClientMsg::Leave {})?;
+        self.link.drain_until_closed(REPLY_TIMEOUT)?;
         let mut n = 0;
         while self.receive_one().is_some() {
             n += 1;
@@ -288,28 +235,69 @@ impl Connection {
 
     /// Leaves the session (also done by dropping the connection).
     pub fn leave(mut self) -> std::io::Result<()> {
-        self.control.write_all(control::to_line(&ClientMsg::Leave {}).as_bytes())
+        self.link.send(&ClientMsg::Leave {})
     }
 }
 
-/// A larger receive buffer, so that a client thread descheduled for a few milliseconds does not
-/// lose server samples (forced past `rmem_max` when privileged).
-fn grow_receive_buffer(sock: &UdpSocket, bytes: i32) {
-    use std::os::fd::AsRawFd;
-    let fd = sock.as_raw_fd();
-    let set = |opt: libc::c_int| {
-        // SAFETY: setsockopt on a socket we own with a valid int option value.
-        unsafe {
-            libc::setsockopt(
-                fd,
-                libc::SOL_SOCKET,
-                opt,
-                (&bytes as *const i32).cast(),
-                std::mem::size_of::<i32>() as libc::socklen_t,
-            )
+/// A read-only subscription to a running session: its server samples (under the observer's
+/// own key) and its events. Dropping it unsubscribes.
+pub struct Observer {
+    link: ControlLink,
+    pub down: Downlink,
+    pub session: u64,
+    pub observer: u64,
+    pub rate_hz: f64,
+}
+
+impl Observer {
+    pub fn connect(server: SocketAddr, credential_id: &str, secret: &[u8], session: u64) -> Result<Self, JoinError> {
+        let udp = UdpSocket::bind(SocketAddr::new(
+            if server.is_ipv4() { [0, 0, 0, 0].into() } else { std::net::Ipv6Addr::UNSPECIFIED.into() },
+            0,
+        ))?;
+        let udp_port = udp.local_addr()?.port();
+        let mut link = ControlLink::new(std::net::TcpStream::connect(server)?)?;
+        let nonce = fresh_nonce()?;
+        link.send(&ClientMsg::Observe {
+            version: teleop_protocol::PROTOCOL_VERSION,
+            credential_id: credential_id.into(),
+            nonce: control::hex(&nonce),
+            proof: control::hex(&control::join_proof(secret, &nonce)),
+            session,
+            udp_port,
+        })?;
+        match link.reply(REPLY_TIMEOUT)? {
+            ServerMsg::Observing { session, observer, nonce: theirs, rate_hz, .. } => {
+                let key = SessionKey::new(&control::session_key(secret, observer, &nonce, &server_nonce(&theirs)?));
+                udp.set_nonblocking(true)?;
+                grow_receive_buffer(&udp, 1 << 20);
+                Ok(Self { link, down: Downlink::new(udp, key), session, observer, rate_hz })
+            }
+            ServerMsg::Refused { reason, field } => Err(JoinError::Refused { reason, field }),
+            other => Err(JoinError::Protocol(format!("{other:?}"))),
         }
-    };
-    if set(libc::SO_RCVBUFFORCE) != 0 {
-        set(libc::SO_RCVBUF);
+    }
+
+    /// See [`Downlink::receive_until`].
+    pub fn receive_until(
+        &mut self,
+        deadline: std::time::Instant,
+        on_sample: impl FnMut(ServerSample, u64),
+    ) -> std::io::Result<()> {
+        self.down.receive_until(deadline, on_sample)
+    }
+
+    pub fn events(&mut self) -> std::io::Result<Vec<Event>> {
+        self.link.events()
+    }
+
+    pub fn wait_event(&mut self, what: &str, timeout: Duration) -> std::io::Result<Option<Event>> {
+        self.link.wait_event(what, timeout)
+    }
+
+    /// Asks the server for a reconfiguration (which it refuses: observers only watch).
+    pub fn try_reconfigure(&mut self, set: &[&str]) -> std::io::Result<ServerMsg> {
+        self.link.send(&ClientMsg::Reconfigure { set: set.iter().map(|s| s.to_string()).collect() })?;
+        self.link.reply(REPLY_TIMEOUT)
     }
 }

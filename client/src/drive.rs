@@ -91,8 +91,8 @@ pub fn drive(conn: &mut Connection, master: &mut SimMaster, seconds: f64) -> std
     while conn.receive_one().is_some() {
         r.received += 1;
     }
-    r.refused = conn.refused;
-    r.late = conn.late;
+    r.refused = conn.down.refused;
+    r.late = conn.down.late;
     Ok(r)
 }
 

@@ -3,11 +3,15 @@
 //! (the WAM model pushed by the simulated operator), so everything runs without hardware.
 
 pub mod connection;
+pub mod control_link;
+pub mod downlink;
 pub mod drive;
 pub mod impair;
 pub mod master;
 
-pub use connection::{Connection, JoinError};
+pub use connection::{Connection, JoinError, Observer};
+pub use control_link::Event;
+pub use downlink::Downlink;
 pub use drive::{drive, DriveReport, Exchange};
 pub use master::SimMaster;
 pub use teleop_protocol::PROTOCOL_VERSION;

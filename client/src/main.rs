@@ -170,8 +170,8 @@ fn main() -> ExitCode {
         percentile(&rtts, 0.5) as f64 / 1e3,
         percentile(&rtts, 0.99) as f64 / 1e3,
         rtts.last().copied().unwrap_or(0) as f64 / 1e3,
-        conn.refused,
-        conn.late
+        conn.down.refused,
+        conn.down.late
     );
     let _ = conn.leave();
     ExitCode::SUCCESS
@@ -241,8 +241,8 @@ mod latency {
             session: conn.session,
             sent: r.sent,
             received: r.received,
-            lost: conn.skipped,
-            late: conn.late,
+            lost: conn.down.skipped,
+            late: conn.down.late,
             rtt: [0.5, 0.9, 0.99, 0.999, 1.0].map(|q| us(percentile_i64(&total, q))),
             net_p50: us(percentile_i64(&net, 0.5)),
             uplink_p50: us(percentile_i64(&up, 0.5)),

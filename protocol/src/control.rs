@@ -50,9 +50,20 @@ pub enum ClientMsg {
     Reconfigure {
         set: Vec<String>,
     },
-    /// Subscribe read-only to another session's stream.
+    /// Subscribe read-only to a session's stream, instead of joining: the server sends this
+    /// connection's client every server sample of `session` (to `udp_port` on the control
+    /// connection's host), authenticated under the observer's own key, and the session's
+    /// events. Observing needs a credential but not the session's: trainers watch trainees.
     Observe {
+        version: u16,
+        credential_id: String,
+        /// 16 bytes, hex.
+        nonce: String,
+        /// As for `join`.
+        proof: String,
         session: u64,
+        /// The UDP port the observer receives on, on the control connection's host.
+        udp_port: u16,
     },
     Leave {},
 }
@@ -79,17 +90,27 @@ pub enum ServerMsg {
         dim: u8,
     },
     /// The request was refused; `field` names the offending setting when there is one.
-    Refused {
-        reason: String,
-        field: Option<String>,
+    Refused { reason: String, field: Option<String> },
+    /// An observer was subscribed; its streaming key is derived as for a join, with
+    /// `observer` in place of the session id.
+    Observing {
+        session: u64,
+        observer: u64,
+        /// 16 bytes, hex.
+        nonce: String,
+        rate_hz: f64,
+        dim: u8,
     },
-    Reconfigured {
-        tick: u64,
-    },
-    /// Something happened to the session: `watchdog`, `safe_state`, `resumed`, `ended`.
+    /// The settings took effect from session tick `tick` on.
+    Reconfigured { tick: u64 },
+    /// Something happened to the session at session tick `tick`: `safe_state`,
+    /// `master_back`, `resumed`, `assist`, `reconfigured`, `connection_lost`, `reattached`,
+    /// `observer`, `ended` (PROTOCOL.md says when each is sent).
     Event {
         what: String,
         tick: u64,
+        #[serde(default)]
+        detail: String,
     },
 }
 

@@ -153,40 +153,12 @@ enum Command {
     },
 }
 
-/// Applies `key.path=value` overrides (TOML values: `law.ks=30`, `run.coulomb="sgn"`,
-/// `master.coulomb=[0,0]`) to a scenario's TOML text.
-fn apply_sets(text: &str, sets: &[String]) -> Result<String> {
-    if sets.is_empty() {
-        return Ok(text.to_string());
-    }
-    let mut root: toml::Table = toml::from_str(text).context("scenario is not valid TOML")?;
-    for set in sets {
-        let (key, value) =
-            set.split_once('=').with_context(|| format!("--set {set:?}: expected KEY=VALUE, e.g. law.ks=30"))?;
-        let parsed: toml::Table = toml::from_str(&format!("v = {value}"))
-            .or_else(|_| toml::from_str(&format!("v = {value:?}")))
-            .with_context(|| format!("--set {set:?}: {value:?} is not a TOML value"))?;
-        let parts: Vec<&str> = key.trim().split('.').collect();
-        let mut table = &mut root;
-        for part in &parts[..parts.len() - 1] {
-            table = table
-                .entry(part.to_string())
-                .or_insert_with(|| toml::Value::Table(Default::default()))
-                .as_table_mut()
-                .with_context(|| format!("--set {set:?}: {part} is not a table"))?;
-        }
-        table.insert(parts[parts.len() - 1].to_string(), parsed["v"].clone());
-    }
-    Ok(toml::to_string(&root)?)
-}
-
 fn load_scenario_with(arg: &str, sets: &[String]) -> Result<Scenario> {
     let sc = load_scenario(arg)?;
     if sets.is_empty() {
         return Ok(sc);
     }
-    Scenario::from_toml(&apply_sets(&sc.to_toml(), sets)?)
-        .with_context(|| format!("scenario {arg} with --set overrides"))
+    sc.with_sets(sets).with_context(|| format!("scenario {arg} with --set overrides"))
 }
 
 fn load_scenario(arg: &str) -> Result<Scenario> {

@@ -4,7 +4,8 @@
     python check_recording.py FILE.mcap EXPECTED_TICKS
 
 Decodes every message on /teleop/tick with `mcap` + `mcap-ros2-support` (the same stack
-Foxglove-compatible tooling uses), so a recording that passes is readable outside this project.
+Foxglove-compatible tooling uses), so a recording that passes is readable outside this project,
+and every message on /teleop/event as JSON against its JSON Schema's required fields.
 Prints a one-line JSON report; exits non-zero with the reason on the first failure.
 """
 
@@ -16,6 +17,8 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 TOPIC = "/teleop/tick"
+EVENT_TOPIC = "/teleop/event"
+BOOL_FIELDS = ["assist", "held", "watchdog", "safe_state"]
 SCHEMA_NAME = "teleop_msgs/msg/CoordinationTick"
 
 # Every float field of the message, scalar or fixed array.
@@ -43,6 +46,8 @@ def check(path, expected):
     count = 0
     first = last = None
     prev_stamp = None
+    safe_ticks = 0
+    events = []
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         for schema, channel, message, tick in reader.iter_decoded_messages(topics=[TOPIC]):
@@ -63,12 +68,23 @@ def check(path, expected):
                 vals = floats(getattr(tick, name))
                 if not all(math.isfinite(v) for v in vals):
                     fail(f"tick {count}: {name} = {vals} is not finite")
-            if not isinstance(tick.assist, bool):
-                fail(f"tick {count}: assist = {tick.assist!r} is not a bool")
+            for name in BOOL_FIELDS:
+                if not isinstance(getattr(tick, name), bool):
+                    fail(f"tick {count}: {name} = {getattr(tick, name)!r} is not a bool")
+            safe_ticks += tick.safe_state
             if first is None:
                 first = tick
             last = tick
             count += 1
+
+        for schema, channel, message in reader.iter_messages(topics=[EVENT_TOPIC]):
+            if schema is None or schema.encoding != "jsonschema" or channel.message_encoding != "json":
+                fail(f"event {len(events)}: not a jsonschema/json channel")
+            required = json.loads(schema.data)["required"]
+            event = json.loads(message.data)
+            if sorted(event) != sorted(required):
+                fail(f"event {len(events)}: fields {sorted(event)}, schema requires {sorted(required)}")
+            events.append([event["what"], event["tick"]])
 
         meta = {}
         for record in reader.iter_metadata():
@@ -93,6 +109,8 @@ def check(path, expected):
         "last_tick": last.tick if last else None,
         "first_x_m": list(first.x_m) if first else None,
         "last_e12": list(last.e12) if last else None,
+        "safe_state_ticks": safe_ticks,
+        "events": events,
     }
 
 

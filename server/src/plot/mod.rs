@@ -371,10 +371,13 @@ mod tests {
                     f_hat,
                     passivity: 0.5 * (1.0 - decay) + 0.01 * t,
                     assist,
+                    held: false,
+                    watchdog: false,
+                    safe_state: false,
                 }
             })
             .collect();
-        Recording { scenario, summary_json: None, ticks }
+        Recording { scenario, summary_json: None, ticks, events: Vec::new() }
     }
 
     fn scratch(name: &str) -> PathBuf {

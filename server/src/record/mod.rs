@@ -25,7 +25,29 @@ pub struct Recording {
     pub scenario: Option<Scenario>,
     pub summary_json: Option<String>,
     pub ticks: Vec<Tick>,
+    /// What happened to a served session, in order (empty for headless runs).
+    pub events: Vec<Event>,
 }
+
+/// Something that happened to a session at a tick: it entered the safe state, was
+/// reconfigured, lost its connection… Recorded on [`EVENT_TOPIC`] as JSON, beside the ticks.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Event {
+    /// The session tick it happened at (the next tick for things that arrive between ticks).
+    pub tick: u64,
+    /// A name from a small fixed set (see `serve::events`).
+    pub what: String,
+    /// Free text for people: the settings changed, the reason…
+    #[serde(default)]
+    pub detail: String,
+}
+
+/// The topic session events are published on.
+pub const EVENT_TOPIC: &str = "/teleop/event";
+/// JSON Schema of an [`Event`] message, for Foxglove and other generic readers.
+pub const EVENT_SCHEMA_NAME: &str = "teleop_msgs/Event";
+pub const EVENT_SCHEMA: &str = r#"{"type":"object","title":"teleop session event","properties":{"tick":{"type":"integer","minimum":0,"description":"session tick"},"what":{"type":"string"},"detail":{"type":"string"}},"required":["tick","what","detail"],"additionalProperties":false}"#;
 
 /// The topic every tick is published on.
 pub const TICK_TOPIC: &str = "/teleop/tick";
@@ -51,6 +73,9 @@ impl<T: Write + Seek + Send> Sink for T {}
 pub struct Recorder {
     writer: mcap::Writer<BufWriter<Box<dyn Sink>>>,
     channel: u16,
+    event_channel: u16,
+    events: u32,
+    rate_hz: f64,
     /// Reused for every payload: a recording is millions of same-sized messages.
     buf: Vec<u8>,
     written: u64,
@@ -74,11 +99,38 @@ impl Recorder {
             .with_context(|| format!("cannot start an MCAP file at {}", path.display()))?;
         let schema = writer.add_schema(msg::SCHEMA_NAME, msg::SCHEMA_ENCODING, msg::SCHEMA_TEXT.as_bytes())?;
         let channel = writer.add_channel(schema, TICK_TOPIC, msg::MESSAGE_ENCODING, &BTreeMap::new())?;
+        let event_schema = writer.add_schema(EVENT_SCHEMA_NAME, "jsonschema", EVENT_SCHEMA.as_bytes())?;
+        let event_channel = writer.add_channel(event_schema, EVENT_TOPIC, "json", &BTreeMap::new())?;
         writer.write_metadata(&mcap::records::Metadata {
             name: SCENARIO_METADATA.into(),
             metadata: BTreeMap::from([(SCENARIO_KEY.into(), scenario.to_toml())]),
         })?;
-        Ok(Self { writer, channel, buf: Vec::with_capacity(512), written: 0, path: path.to_path_buf() })
+        Ok(Self {
+            writer,
+            channel,
+            event_channel,
+            events: 0,
+            rate_hz: scenario.run.rate_hz,
+            buf: Vec::with_capacity(512),
+            written: 0,
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// Writes an event, stamped with its tick's time.
+    pub fn write_event(&mut self, event: &Event) -> anyhow::Result<()> {
+        let json = serde_json::to_vec(event).context("serializing an event")?;
+        let ns = msg::time_ns(event.tick as f64 / self.rate_hz);
+        let header = mcap::records::MessageHeader {
+            channel_id: self.event_channel,
+            sequence: self.events,
+            log_time: ns,
+            publish_time: ns,
+        };
+        self.events += 1;
+        self.writer
+            .write_to_known_channel(&header, &json)
+            .with_context(|| format!("writing event {:?} to {}", event.what, self.path.display()))
     }
 
     pub fn write(&mut self, tick: &Tick) -> anyhow::Result<()> {
@@ -124,9 +176,17 @@ impl Recorder {
 /// servo loop.
 pub struct RecorderThread {
     /// `None` only once `finish` or `drop` has closed the queue.
-    tx: Option<SyncSender<Tick>>,
+    tx: Option<SyncSender<Item>>,
     /// Hands the recorder back (to finish it) or the first error that stopped it.
     handle: Option<JoinHandle<anyhow::Result<Recorder>>>,
+}
+
+/// What a [`RecorderThread`] is handed. Ticks are the common case and travel inline (no
+/// allocation per tick); the rare event is the smaller variant.
+#[allow(clippy::large_enum_variant)]
+enum Item {
+    Tick(Tick),
+    Event(Event),
 }
 
 impl RecorderThread {
@@ -137,14 +197,17 @@ impl RecorderThread {
 
     /// Moves a recorder onto a new thread.
     pub fn start(mut recorder: Recorder) -> anyhow::Result<Self> {
-        let (tx, rx) = sync_channel::<Tick>(QUEUE_TICKS);
+        let (tx, rx) = sync_channel::<Item>(QUEUE_TICKS);
         let handle = std::thread::Builder::new()
             .name("teleop-recorder".into())
             .spawn(move || {
                 // On an error the thread returns, dropping `rx`: later sends fail at once
                 // instead of blocking on a queue nobody drains.
-                for tick in rx {
-                    recorder.write(&tick)?;
+                for item in rx {
+                    match item {
+                        Item::Tick(tick) => recorder.write(&tick)?,
+                        Item::Event(event) => recorder.write_event(&event)?,
+                    }
                 }
                 Ok(recorder)
             })
@@ -157,7 +220,14 @@ impl RecorderThread {
     /// comes out of [`finish`](Self::finish), where the caller can act on it.
     pub fn send(&self, tick: Tick) {
         if let Some(tx) = &self.tx {
-            let _ = tx.send(tick);
+            let _ = tx.send(Item::Tick(tick));
+        }
+    }
+
+    /// Queues an event, like [`send`](Self::send).
+    pub fn send_event(&self, event: Event) {
+        if let Some(tx) = &self.tx {
+            let _ = tx.send(Item::Event(event));
         }
     }
 
@@ -231,6 +301,12 @@ pub fn read_bytes(bytes: &[u8]) -> anyhow::Result<Recording> {
     let options = mcap::read::Options::ValidateChunkCrcs.into();
     for (i, message) in mcap::MessageStream::new_with_options(bytes, options).context("not an MCAP file")?.enumerate() {
         let m = message.with_context(|| format!("reading message {i}"))?;
+        if m.channel.topic == EVENT_TOPIC {
+            let event: Event = serde_json::from_slice(&m.data)
+                .with_context(|| format!("message {i} on {EVENT_TOPIC} is not an event"))?;
+            rec.events.push(event);
+            continue;
+        }
         if m.channel.topic != TICK_TOPIC {
             continue;
         }

@@ -66,6 +66,13 @@ float64[4] f_hat
 float64 passivity
 # Whether the assist (the velocity field) was on for this tick.
 bool assist
+# Served sessions: the master sample was held (late or lost) this tick, not a new one.
+bool held
+# Served sessions: no master input for the watchdog timeout.
+bool watchdog
+# Served sessions: the safe state (law frozen, master force ramped to zero, slave holding),
+# or re-synchronising out of it. Headless runs record all three as false.
+bool safe_state
 ================================================================================
 MSG: builtin_interfaces/Time
 int32 sec
@@ -121,6 +128,9 @@ pub fn encode(tick: &Tick, buf: &mut Vec<u8>) {
     w.f64s(&tick.f_hat);
     w.f64(tick.passivity);
     w.bool(tick.assist);
+    w.bool(tick.held);
+    w.bool(tick.watchdog);
+    w.bool(tick.safe_state);
 }
 
 /// Parses a payload back into its stamp (ns) and a tick whose `t` is the stamp in seconds;
@@ -157,6 +167,9 @@ pub fn decode(data: &[u8]) -> Result<(u64, Tick), DecodeError> {
         f_hat: r.f64s()?,
         passivity: r.f64()?,
         assist: r.bool()?,
+        held: r.bool()?,
+        watchdog: r.bool()?,
+        safe_state: r.bool()?,
     };
     r.finish()?;
     Ok((ns, tick))
@@ -192,6 +205,9 @@ pub(crate) fn synthetic_tick(k: u64, h: f64) -> Tick {
         f_hat: [f64::EPSILON * x, x.ln_1p(), -0.0, 1.0 / (x + 3.0)],
         passivity: -x.exp2().recip(),
         assist: k % 3 == 0,
+        held: k % 5 == 1,
+        watchdog: k % 7 == 2,
+        safe_state: k % 2 == 1,
     }
 }
 
@@ -211,7 +227,7 @@ pub(crate) fn assert_bits_eq(a: &Tick, b: &Tick) {
         v.push(t.passivity);
         v.into_iter().map(f64::to_bits).collect::<Vec<_>>()
     };
-    assert_eq!((a.k, a.assist), (b.k, b.assist));
+    assert_eq!((a.k, a.assist, a.held, a.watchdog, a.safe_state), (b.k, b.assist, b.held, b.watchdog, b.safe_state));
     assert_eq!(flat(a), flat(b), "tick {}", a.k);
 }
 
@@ -224,8 +240,8 @@ mod tests {
         let tick = synthetic_tick(12_345, 1e-3);
         let mut buf = Vec::new();
         encode(&tick, &mut buf);
-        // header 4 + Time 8 + uint64 8 + 43 float64 + bool 1
-        assert_eq!(buf.len(), 4 + 8 + 8 + 43 * 8 + 1);
+        // header 4 + Time 8 + uint64 8 + 43 float64 + 4 bool
+        assert_eq!(buf.len(), 4 + 8 + 8 + 43 * 8 + 4);
         assert_eq!(&buf[4..12], &[12, 0, 0, 0, 0x40, 0x48, 0x90, 0x14], "12.345 s");
         assert_eq!(u64::from_le_bytes(buf[12..20].try_into().unwrap()), 12_345);
         assert_eq!(f64::from_le_bytes(buf[20..28].try_into().unwrap()).to_bits(), tick.q_m[0].to_bits());
@@ -258,9 +274,9 @@ mod tests {
             .lines()
             .filter(|l| !l.trim().is_empty() && !l.starts_with('#'))
             .collect();
-        assert_eq!(fields.len(), 23, "{fields:#?}");
+        assert_eq!(fields.len(), 26, "{fields:#?}");
         assert_eq!(fields[0], "builtin_interfaces/Time stamp");
-        assert_eq!(fields[22], "bool assist");
+        assert_eq!(fields[22..], ["bool assist", "bool held", "bool watchdog", "bool safe_state"]);
         let sep = format!("\n{}\nMSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n", "=".repeat(80));
         assert!(SCHEMA_TEXT.ends_with(&sep));
         assert!(SCHEMA_TEXT.is_ascii());

@@ -4,6 +4,7 @@
 
 pub mod bench;
 pub mod clock;
+pub mod events;
 pub mod net;
 pub mod remote;
 pub mod servo;

@@ -6,6 +6,7 @@
 //! the servo thread is real-time; the others may lock and allocate.
 
 use super::clock::now_ns;
+use super::events::{self, Flags};
 use super::remote::{MasterInput, RemoteSession, WatchdogConfig};
 use super::servo::{self, Command, Inbound, Shared};
 use crate::sim::scenario::{self, Scenario};
@@ -14,6 +15,7 @@ use std::collections::HashMap;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream, UdpSocket};
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, Sender};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
@@ -53,6 +55,8 @@ pub struct NetCounters {
     pub late: AtomicU64,
     pub skipped: AtomicU64,
     pub sent: AtomicU64,
+    /// Server samples sent to observers.
+    pub observed: AtomicU64,
     /// Refused datagrams by reason (`DecodeError::reason`), and `unknown_session`.
     pub dropped: Mutex<HashMap<&'static str, u64>>,
 }
@@ -80,6 +84,42 @@ struct NetSession {
     credential_id: String,
     /// When its control connection was lost (None while attached).
     orphaned: Option<std::time::Instant>,
+    /// The scenario as currently configured (live reconfiguration edits it).
+    scenario: Scenario,
+    /// The flags of the last tick sent, to tell events.
+    flags: Flags,
+    /// The last session tick sent (events between ticks are stamped with the next one).
+    last_k: u64,
+    /// Messages for the master's control connection (None while orphaned).
+    control: Option<Sender<ServerMsg>>,
+    observers: Vec<Observer>,
+}
+
+/// A read-only subscriber to a session's stream.
+struct Observer {
+    id: u64,
+    key: SessionKey,
+    addr: SocketAddr,
+    control: Sender<ServerMsg>,
+}
+
+/// Observers one session accepts.
+pub const MAX_OBSERVERS: usize = 8;
+
+impl NetSession {
+    /// Reports an event to the master, the observers and the recording.
+    fn emit(&mut self, tick: u64, what: &'static str, detail: String) {
+        if let Some((rec, _)) = &self.recorder {
+            rec.send_event(crate::record::Event { tick, what: what.to_string(), detail: detail.clone() });
+        }
+        let msg = ServerMsg::Event { what: what.to_string(), tick, detail };
+        if let Some(c) = &self.control {
+            let _ = c.send(msg.clone());
+        }
+        for o in &self.observers {
+            let _ = o.control.send(msg.clone());
+        }
+    }
 }
 
 /// Per-session streaming counters, reported when the session ends.
@@ -104,6 +144,8 @@ struct State {
     udp: UdpSocket,
     udp_addr: SocketAddr,
     epoch_ns: u64,
+    /// Tickets for reconfiguration commands (acknowledged by the servo thread).
+    tickets: AtomicU64,
 }
 
 /// A running server.
@@ -144,6 +186,7 @@ impl Server {
             udp_addr: stream_addr,
             config: config.clone(),
             epoch_ns: now_ns(),
+            tickets: AtomicU64::new(0),
         });
         let mut threads = Vec::new();
 
@@ -299,7 +342,14 @@ fn send_loop(st: &State) {
                     summary.add(&tick, 0);
                     rec.send(tick);
                 }
-                let Some(peer) = ns.peer else { continue };
+                let flags = Flags::of(&out.tick);
+                for (what, detail) in events::changes(ns.flags, flags) {
+                    ns.emit(out.tick.k, what, detail.to_string());
+                }
+                (ns.flags, ns.last_k) = (flags, out.tick.k);
+                if ns.peer.is_none() && ns.observers.is_empty() {
+                    continue;
+                }
                 let t = &out.tick;
                 let pad = |v: [f64; 2]| [v[0], v[1], 0.0, 0.0, 0.0, 0.0];
                 let mut f_hat = [0.0; 12];
@@ -327,10 +377,18 @@ fn send_loop(st: &State) {
                     f_hat,
                     passivity: t.passivity,
                 };
-                sample.encode(&ns.key, &mut buf);
-                if st.udp.send_to(&buf, peer).is_ok() {
-                    st.counters.sent.fetch_add(1, Ordering::Relaxed);
-                    ns.stats.sent += 1;
+                if let Some(peer) = ns.peer {
+                    sample.encode(&ns.key, &mut buf);
+                    if st.udp.send_to(&buf, peer).is_ok() {
+                        st.counters.sent.fetch_add(1, Ordering::Relaxed);
+                        ns.stats.sent += 1;
+                    }
+                }
+                for o in &ns.observers {
+                    sample.encode(&o.key, &mut buf);
+                    if st.udp.send_to(&buf, o.addr).is_ok() {
+                        st.counters.observed.fetch_add(1, Ordering::Relaxed);
+                    }
                 }
             }
         }
@@ -341,47 +399,92 @@ fn refuse(reason: impl Into<String>, field: Option<&str>) -> ServerMsg {
     ServerMsg::Refused { reason: reason.into(), field: field.map(str::to_string) }
 }
 
-/// Handles one control connection; the session it created ends with it.
+/// What a control connection is for, once its first message was accepted.
+#[derive(Clone, Copy)]
+enum Role {
+    Master { session: u64, slot: usize },
+    Observer { session: u64, observer: u64 },
+}
+
+/// How long a control connection waits for a line before passing on the session's events.
+const CONTROL_POLL: Duration = Duration::from_millis(10);
+
+/// Handles one control connection: a master's (the session it created ends with it) or an
+/// observer's. Events for it arrive on a channel and are written between lines.
 fn serve_connection(st: &State, stream: TcpStream) -> std::io::Result<()> {
-    stream.set_read_timeout(Some(Duration::from_millis(200)))?;
+    stream.set_read_timeout(Some(CONTROL_POLL))?;
+    let peer_ip = stream.peer_addr()?.ip();
     let mut writer = stream.try_clone()?;
     let mut reader = BufReader::new(stream.take(u64::MAX));
-    let mut joined: Option<(u64, usize)> = None;
+    let (events_tx, events_rx): (Sender<ServerMsg>, Receiver<ServerMsg>) = std::sync::mpsc::channel();
+    let mut role: Option<Role> = None;
     let mut left = false;
-    let mut line = String::new();
-    let result = loop {
+    // A line may arrive over several reads (and poll timeouts): kept, as bytes (a read may
+    // end inside a UTF-8 character), until its newline.
+    let mut line: Vec<u8> = Vec::new();
+    let result = 'conn: loop {
         if st.shared.stop.load(Ordering::Relaxed) {
             break Ok(());
         }
-        line.clear();
+        for msg in events_rx.try_iter() {
+            let ended = matches!(&msg, ServerMsg::Event { what, .. } if what == events::ENDED);
+            if let Err(e) = writer.write_all(control::to_line(&msg).as_bytes()) {
+                break 'conn Err(e);
+            }
+            if ended && matches!(role, Some(Role::Observer { .. })) {
+                break 'conn Ok(());
+            }
+        }
         // Bound the line: read at most MAX_LINE + 1 bytes of it.
-        reader.get_mut().set_limit(control::MAX_LINE as u64 + 2);
-        match reader.read_line(&mut line) {
-            Ok(0) => break Ok(()),
+        reader.get_mut().set_limit((control::MAX_LINE as u64 + 2).saturating_sub(line.len() as u64));
+        match reader.read_until(b'\n', &mut line) {
+            Ok(0) if line.is_empty() => break Ok(()),
+            // No newline: either the line is too long (the limit stopped the read; refused
+            // below) or the peer closed in the middle of it.
+            Ok(_) if !line.ends_with(b"\n") && reader.get_ref().limit() > 0 => break Ok(()),
             Ok(_) => {}
             Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => continue,
             Err(e) => break Err(e),
         }
-        let reply = match control::parse_client(line.trim_end()) {
+        let bytes = std::mem::take(&mut line);
+        let parsed = match std::str::from_utf8(&bytes) {
+            Ok(text) => control::parse_client(text.trim_end()),
+            Err(_) => Err(control::ControlError::Malformed("the line is not UTF-8".into())),
+        };
+        let reply = match parsed {
             Err(e) => refuse(e.to_string(), None),
-            Ok(ClientMsg::Join { version, credential_id, nonce, proof, scenario, resume, .. }) => {
-                if joined.is_some() {
-                    refuse("this connection already has a session", None)
-                } else {
-                    match join(st, version, &credential_id, &nonce, &proof, scenario, resume) {
+            Ok(ClientMsg::Join { version, credential_id, nonce, proof, scenario, resume, .. }) => match role {
+                Some(_) => refuse("this connection already has a session", None),
+                None => {
+                    let auth = Auth { version, credential_id: &credential_id, nonce: &nonce, proof: &proof };
+                    match join(st, auth, scenario, resume, events_tx.clone()) {
                         Ok((reply, session, slot)) => {
-                            joined = Some((session, slot));
+                            role = Some(Role::Master { session, slot });
                             reply
                         }
                         Err(reply) => reply,
                     }
                 }
-            }
-            Ok(ClientMsg::Reconfigure { set }) => match joined {
-                None => refuse("join first", None),
-                Some((_, slot)) => reconfigure(st, slot, &set),
             },
-            Ok(ClientMsg::Observe { .. }) => refuse("observing is not available in this version", None),
+            Ok(ClientMsg::Observe { version, credential_id, nonce, proof, session, udp_port }) => match role {
+                Some(_) => refuse("this connection already has a session", None),
+                None => {
+                    let auth = Auth { version, credential_id: &credential_id, nonce: &nonce, proof: &proof };
+                    let addr = SocketAddr::new(peer_ip, udp_port);
+                    match observe(st, auth, session, addr, events_tx.clone()) {
+                        Ok((reply, observer)) => {
+                            role = Some(Role::Observer { session, observer });
+                            reply
+                        }
+                        Err(reply) => reply,
+                    }
+                }
+            },
+            Ok(ClientMsg::Reconfigure { set }) => match role {
+                Some(Role::Master { session, slot }) => reconfigure(st, session, slot, &set),
+                Some(Role::Observer { .. }) => refuse("observers cannot reconfigure the session", None),
+                None => refuse("join first", None),
+            },
             Ok(ClientMsg::Leave {}) => {
                 left = true;
                 break Ok(());
@@ -391,14 +494,25 @@ fn serve_connection(st: &State, stream: TcpStream) -> std::io::Result<()> {
             break Err(e);
         }
     };
-    if let Some((session, slot)) = joined {
-        if left || st.shared.stop.load(Ordering::Relaxed) {
-            end_session(st, session, slot);
-        } else if let Some(ns) = st.sessions.lock().expect("sessions lock").get_mut(&session) {
-            // Lost, not left: keep the session (the watchdog has it in the safe state) for the
-            // grace period, for a resume.
-            ns.orphaned = Some(std::time::Instant::now());
+    match role {
+        Some(Role::Master { session, slot }) => {
+            if left || st.shared.stop.load(Ordering::Relaxed) {
+                end_session(st, session, slot);
+            } else if let Some(ns) = st.sessions.lock().expect("sessions lock").get_mut(&session) {
+                // Lost, not left: keep the session (the watchdog has it in the safe state) for
+                // the grace period, for a resume.
+                ns.orphaned = Some(std::time::Instant::now());
+                ns.control = None;
+                let at = ns.last_k + 1;
+                ns.emit(at, events::CONNECTION_LOST, format!("waiting {:?} to be resumed", st.config.grace));
+            }
         }
+        Some(Role::Observer { session, observer }) => {
+            if let Some(ns) = st.sessions.lock().expect("sessions lock").get_mut(&session) {
+                ns.observers.retain(|o| o.id != observer);
+            }
+        }
+        None => {}
     }
     result
 }
@@ -434,12 +548,17 @@ fn end_session(st: &State, session: u64, slot: usize) {
             c.accepted, c.late, c.lost, c.refused, c.sent
         );
         st.ended.lock().expect("ended lock").push((session, c));
-        if let Some((rec, mut summary)) = ns.recorder.take() {
+        if let Some((rec, summary)) = ns.recorder.as_mut() {
             while let Some(out) = st.shared.slots[slot].outbox.pop() {
                 let tick = out.tick.to_tick();
                 summary.add(&tick, 0);
                 rec.send(tick);
+                ns.last_k = out.tick.k;
             }
+        }
+        let at = ns.last_k + 1;
+        ns.emit(at, events::ENDED, String::new());
+        if let Some((rec, summary)) = ns.recorder.take() {
             let _ = rec.finish(&summary.finish(None));
         }
     }
@@ -447,54 +566,128 @@ fn end_session(st: &State, session: u64, slot: usize) {
     st.free.lock().expect("free lock").push(slot);
 }
 
-fn reconfigure(st: &State, slot: usize, set: &[String]) -> ServerMsg {
-    let mut assist = None;
+/// Applies `law.*` overrides to a running session at a tick boundary and answers with the
+/// session tick they took effect at. Anything else needs a new session, and says so.
+fn reconfigure(st: &State, session: u64, slot: usize, set: &[String]) -> ServerMsg {
+    if set.is_empty() {
+        return refuse("nothing to change: give KEY=VALUE settings, e.g. law.assist=false", Some("set"));
+    }
     for kv in set {
-        match kv.split_once('=').map(|(k, v)| (k.trim(), v.trim())) {
-            Some(("law.assist", "true")) => assist = Some(true),
-            Some(("law.assist", "false")) => assist = Some(false),
-            _ => {
-                return refuse(
-                    format!("{kv:?}: only law.assist=true|false can change live in this version"),
-                    Some("set"),
-                )
-            }
+        let key = kv.split_once('=').map_or(kv.as_str(), |(k, _)| k).trim();
+        if !key.starts_with("law.") || key == "law.kind" {
+            return refuse(
+                format!(
+                    "{key}: only law settings (assist, gains, target impedance) change live; \
+                     start a new session to change this one"
+                ),
+                Some(key),
+            );
         }
     }
-    if let Some(on) = assist {
-        if st.shared.commands.push(Command::SetAssist { slot, on }).is_err() {
-            return refuse("the servo loop is busy; try again", None);
-        }
+    let current = match st.sessions.lock().expect("sessions lock").get(&session) {
+        Some(ns) => ns.scenario.clone(),
+        None => return refuse("the session has ended", None),
+    };
+    let updated = match current.with_sets(set) {
+        Ok(sc) => sc,
+        Err(e) => return refuse(e.to_string(), Some("set")),
+    };
+    let ticket = st.tickets.fetch_add(1, Ordering::Relaxed) + 1;
+    if st.shared.commands.push(Command::Retune { slot, law: updated.law, ticket }).is_err() {
+        return refuse("the servo loop is busy; try again", None);
     }
-    ServerMsg::Reconfigured { tick: st.shared.stats.ticks.load(Ordering::Relaxed) }
+    // The servo thread applies it at its next tick boundary.
+    let slot_ref = &st.shared.slots[slot];
+    let give_up =
+        std::time::Instant::now() + Duration::from_millis(500) + Duration::from_nanos(10 * st.shared.period_ns);
+    while slot_ref.retuned.load(Ordering::Acquire) < ticket {
+        if std::time::Instant::now() > give_up {
+            return refuse("the servo loop did not apply the change in time; it may still apply", None);
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    let at = slot_ref.retuned_at.load(Ordering::Relaxed);
+    if at == u64::MAX {
+        return refuse("the session is no longer running", None);
+    }
+    if let Some(ns) = st.sessions.lock().expect("sessions lock").get_mut(&session) {
+        ns.scenario = updated;
+        ns.emit(at, events::RECONFIGURED, set.join(" "));
+    }
+    ServerMsg::Reconfigured { tick: at }
 }
 
-fn join(
-    st: &State,
+/// The authentication every join and observe carries.
+struct Auth<'a> {
     version: u16,
-    credential_id: &str,
-    nonce: &str,
-    proof: &str,
-    request: ScenarioRequest,
-    resume: Option<u64>,
-) -> Result<(ServerMsg, u64, usize), ServerMsg> {
-    if version != teleop_protocol::PROTOCOL_VERSION {
+    credential_id: &'a str,
+    nonce: &'a str,
+    proof: &'a str,
+}
+
+/// Checks the version and the proof; returns the credential's secret and the client's nonce.
+fn authenticate(st: &State, auth: &Auth) -> Result<(Vec<u8>, [u8; control::NONCE_LEN]), ServerMsg> {
+    if auth.version != teleop_protocol::PROTOCOL_VERSION {
         return Err(refuse(
-            format!("protocol version {version}; this server speaks {}", teleop_protocol::PROTOCOL_VERSION),
+            format!("protocol version {}; this server speaks {}", auth.version, teleop_protocol::PROTOCOL_VERSION),
             Some("version"),
         ));
     }
-    let client_nonce = control::parse_nonce("nonce", nonce).map_err(|e| refuse(e.to_string(), Some("nonce")))?;
+    let client_nonce = control::parse_nonce("nonce", auth.nonce).map_err(|e| refuse(e.to_string(), Some("nonce")))?;
     let secret = st
         .config
         .credentials
         .iter()
-        .find(|(id, _)| id == credential_id)
+        .find(|(id, _)| id == auth.credential_id)
         .map(|(_, s)| s.clone())
         .ok_or_else(|| refuse("unknown credential", Some("credential_id")))?;
-    if !control::verify_join_proof(&secret, &client_nonce, proof) {
+    if !control::verify_join_proof(&secret, &client_nonce, auth.proof) {
         return Err(refuse("the proof does not match the credential", Some("proof")));
     }
+    Ok((secret, client_nonce))
+}
+
+fn observe(
+    st: &State,
+    auth: Auth,
+    session: u64,
+    addr: SocketAddr,
+    events_tx: Sender<ServerMsg>,
+) -> Result<(ServerMsg, u64), ServerMsg> {
+    let (secret, client_nonce) = authenticate(st, &auth)?;
+    if addr.port() == 0 {
+        return Err(refuse("udp_port must be the port the observer receives on", Some("udp_port")));
+    }
+    let mut sessions = st.sessions.lock().expect("sessions lock");
+    let ns = sessions.get_mut(&session).ok_or_else(|| refuse("no such session", Some("session")))?;
+    if ns.observers.len() >= MAX_OBSERVERS {
+        return Err(refuse(format!("the session already has {MAX_OBSERVERS} observers"), Some("session")));
+    }
+    let observer = random_u64();
+    let server_nonce = random_nonce();
+    let key = SessionKey::new(&control::session_key(&secret, observer, &client_nonce, &server_nonce));
+    ns.observers.push(Observer { id: observer, key, addr, control: events_tx });
+    let at = ns.last_k + 1;
+    ns.emit(at, events::OBSERVER, format!("{} observes from {addr}", auth.credential_id));
+    let reply = ServerMsg::Observing {
+        session,
+        observer,
+        nonce: control::hex(&server_nonce),
+        rate_hz: st.config.rate_hz,
+        dim: ns.dim,
+    };
+    Ok((reply, observer))
+}
+
+fn join(
+    st: &State,
+    auth: Auth,
+    request: ScenarioRequest,
+    resume: Option<u64>,
+    events_tx: Sender<ServerMsg>,
+) -> Result<(ServerMsg, u64, usize), ServerMsg> {
+    let (secret, client_nonce) = authenticate(st, &auth)?;
+    let credential_id = auth.credential_id;
     if let Some(id) = resume {
         let mut sessions = st.sessions.lock().expect("sessions lock");
         let ns =
@@ -506,6 +699,9 @@ fn join(
         ns.window = ReplayWindow::new();
         ns.peer = None;
         ns.orphaned = None;
+        ns.control = Some(events_tx);
+        let at = ns.last_k + 1;
+        ns.emit(at, events::REATTACHED, String::new());
         let reply = ServerMsg::Joined {
             session: id,
             nonce: control::hex(&server_nonce),
@@ -548,6 +744,7 @@ fn join(
     let slot = st.free.lock().expect("free lock").pop().ok_or_else(|| refuse("the server is full", None))?;
     let server_nonce = random_nonce();
     let key = SessionKey::new(&control::session_key(&secret, id, &client_nonce, &server_nonce));
+    let flags = Flags { assist: sc.law.assist(), watchdog: false, safe_state: false };
     st.sessions.lock().expect("sessions lock").insert(
         id,
         NetSession {
@@ -561,6 +758,11 @@ fn join(
             stats: SessionCounters::default(),
             credential_id: credential_id.to_string(),
             orphaned: None,
+            scenario: sc,
+            flags,
+            last_k: 0,
+            control: Some(events_tx),
+            observers: Vec::new(),
         },
     );
     let mut cmd = Command::Add { slot, session: Box::new(session) };

@@ -133,6 +133,9 @@ impl RemoteTick {
             f_hat: self.f_hat,
             passivity: self.passivity,
             assist: self.assist,
+            held: self.held,
+            watchdog: self.watchdog,
+            safe_state: self.safe_state,
         }
     }
 }
@@ -206,7 +209,7 @@ impl RemoteSession {
             slave,
             ss,
             env: sc.environment.clone(),
-            law_config: sc.law.clone(),
+            law_config: sc.law,
             field: sc.field,
             law: Law::from_config(&sc.law, sc.field, x_m0),
             passivity: PassivityIntegral::default(),
@@ -229,8 +232,19 @@ impl RemoteSession {
         !matches!(self.mode, Mode::Running)
     }
 
-    pub fn set_assist(&mut self, on: bool) {
-        self.law.set_assist(on);
+    /// Live reconfiguration (see [`Law::retune`]); the new settings also hold for a law
+    /// restarted after a safe state. False, changing nothing, for the other law.
+    pub fn retune(&mut self, cfg: &LawConfig) -> bool {
+        if !self.law.retune(cfg) {
+            return false;
+        }
+        self.law_config = *cfg;
+        true
+    }
+
+    /// The session tick the next `tick` call computes.
+    pub fn tick_index(&self) -> u64 {
+        self.k
     }
 
     /// The master's task model from a sample, or None if the arm cannot be there.

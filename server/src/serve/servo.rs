@@ -34,19 +34,40 @@ pub struct Slot {
     /// and counted: a stale server sample is worth nothing to the master.
     pub outbox: ArrayQueue<Outbound>,
     pub outbox_dropped: AtomicU64,
+    /// The last [`Command::Retune`] ticket applied, and the session tick it took effect at
+    /// (`u64::MAX` when the session refused it).
+    pub retuned: AtomicU64,
+    pub retuned_at: AtomicU64,
 }
 
 impl Slot {
     fn new() -> Self {
-        Self { inbox: ArrayQueue::new(64), outbox: ArrayQueue::new(4096), outbox_dropped: AtomicU64::new(0) }
+        Self {
+            inbox: ArrayQueue::new(64),
+            outbox: ArrayQueue::new(4096),
+            outbox_dropped: AtomicU64::new(0),
+            retuned: AtomicU64::new(0),
+            retuned_at: AtomicU64::new(0),
+        }
     }
 }
 
 /// Commands from the control thread, applied at a tick boundary.
 pub enum Command {
-    Add { slot: usize, session: Box<RemoteSession> },
-    Remove { slot: usize },
-    SetAssist { slot: usize, on: bool },
+    Add {
+        slot: usize,
+        session: Box<RemoteSession>,
+    },
+    Remove {
+        slot: usize,
+    },
+    /// New law settings (same law) from the next tick on; acknowledged through the slot's
+    /// `retuned`/`retuned_at` under `ticket`.
+    Retune {
+        slot: usize,
+        law: crate::sim::scenario::LawConfig,
+        ticket: u64,
+    },
 }
 
 /// Servo-loop counters, readable from any thread.
@@ -118,10 +139,11 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
                         let _ = shared.graveyard.push(old);
                     }
                 }
-                Command::SetAssist { slot, on } => {
-                    if let Some(s) = sessions[slot].as_mut() {
-                        s.set_assist(on);
-                    }
+                Command::Retune { slot, law, ticket } => {
+                    let retune = |s: &mut Box<RemoteSession>| if s.retune(&law) { s.tick_index() } else { u64::MAX };
+                    let at = sessions[slot].as_mut().map_or(u64::MAX, retune);
+                    shared.slots[slot].retuned_at.store(at, Ordering::Relaxed);
+                    shared.slots[slot].retuned.store(ticket, Ordering::Release);
                 }
             }
         }

@@ -63,7 +63,7 @@ impl RunConfig {
 }
 
 /// Which law, with its gains and target impedance (diagonals).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum LawConfig {
     /// (4.26), (4.34) with the target (4.20)–(4.21): n = 2 diagonals.
@@ -292,6 +292,19 @@ fn validate_environment(env: &Environment) -> Result<(), ScenarioError> {
 
 /// Highest servo rate accepted (the laws are cheap; this bounds memory of a recording).
 pub const MAX_RATE_HZ: f64 = 100_000.0;
+/// Why a `KEY=VALUE` override could not be applied.
+#[derive(Debug, thiserror::Error)]
+pub enum SetError {
+    #[error("{set:?}: expected KEY=VALUE, e.g. law.ks=30")]
+    NotKeyValue { set: String },
+    #[error("{set:?}: {value:?} is not a TOML value")]
+    NotAValue { set: String, value: String },
+    #[error("{set:?}: {part} is not a table")]
+    NotATable { set: String, part: String },
+    #[error(transparent)]
+    Invalid(#[from] ScenarioError),
+}
+
 /// Longest simulated run accepted.
 pub const MAX_DURATION_S: f64 = 3600.0;
 
@@ -300,6 +313,34 @@ impl Scenario {
         let sc: Scenario = toml::from_str(text)?;
         sc.validate()?;
         Ok(sc)
+    }
+
+    /// This scenario with `key.path=value` overrides (TOML values: `law.ks=30`,
+    /// `run.coulomb="sgn"`, `master.coulomb=[0,0]`), validated. Used by `simulate --set` and by
+    /// live reconfiguration, so both read the same way.
+    pub fn with_sets(&self, sets: &[String]) -> Result<Self, SetError> {
+        if sets.is_empty() {
+            return Ok(self.clone());
+        }
+        let mut root: toml::Table = toml::from_str(&self.to_toml()).map_err(ScenarioError::from)?;
+        for set in sets {
+            let (key, value) = set.split_once('=').ok_or_else(|| SetError::NotKeyValue { set: set.clone() })?;
+            let parsed: toml::Table = toml::from_str(&format!("v = {value}"))
+                .or_else(|_| toml::from_str(&format!("v = {value:?}")))
+                .map_err(|_| SetError::NotAValue { set: set.clone(), value: value.to_string() })?;
+            let parts: Vec<&str> = key.trim().split('.').collect();
+            let mut table = &mut root;
+            for part in &parts[..parts.len() - 1] {
+                table = table
+                    .entry(part.to_string())
+                    .or_insert_with(|| toml::Value::Table(Default::default()))
+                    .as_table_mut()
+                    .ok_or_else(|| SetError::NotATable { set: set.clone(), part: part.to_string() })?;
+            }
+            table.insert(parts[parts.len() - 1].to_string(), parsed["v"].clone());
+        }
+        let text = toml::to_string(&root).expect("a TOML table always serializes");
+        Ok(Self::from_toml(&text)?)
     }
 
     pub fn to_toml(&self) -> String {

@@ -46,6 +46,31 @@ impl Law {
         }
     }
 
+    /// Live reconfiguration at a tick boundary: new gains and target impedance (and γ) for the
+    /// same law, keeping every state — ξ_d, η_d, the RISE integrals, the observer. The outputs
+    /// step with the gains (u = (k_s+1)(e₂ − e₂(t₀) + α∫e₂) + β∫sgn e₂ is not re-based), as any
+    /// gain change does; γ switches without a jump in λ_d (`Target::set_assist`). Returns
+    /// false, changing nothing, when `cfg` is the other law.
+    pub fn retune(&mut self, cfg: &LawConfig) -> bool {
+        match (self, *cfg) {
+            (Law::Mif(l), LawConfig::Mif { assist, ks, beta, alpha1, alpha2, m_t, b_t, k_t }) => {
+                l.gains = MifGains { ks, beta, alpha1, alpha2 };
+                let p = &mut l.target.params;
+                (p.m_t, p.b_t, p.k_t) = (m_t.into(), b_t.into(), k_t.into());
+                l.set_assist(assist);
+                true
+            }
+            (Law::Umif(l), LawConfig::Umif { assist, ks, beta, alpha, m_t, b_t, k_t }) => {
+                l.gains = UmifGains { ks, beta, alpha };
+                let p = &mut l.target.params;
+                (p.m_t, p.b_t, p.k_t) = (m_t.into(), b_t.into(), k_t.into());
+                l.set_assist(assist);
+                true
+            }
+            _ => false,
+        }
+    }
+
     pub fn assist(&self) -> bool {
         match self {
             Law::Mif(l) => l.target.params.assist,
@@ -144,6 +169,12 @@ pub struct Tick {
     /// P(t_k) of (4.6).
     pub passivity: f64,
     pub assist: bool,
+    /// A served session's master sample was held (late or lost) this tick, not new.
+    pub held: bool,
+    /// A served session had no master input for its watchdog timeout.
+    pub watchdog: bool,
+    /// A served session was in the safe state (law frozen, slave holding) or re-synchronising.
+    pub safe_state: bool,
 }
 
 /// Why a session stopped early.
@@ -258,6 +289,9 @@ impl Session {
             f_hat: out.f_hat.into(),
             passivity,
             assist: self.assist(),
+            held: false,
+            watchdog: false,
+            safe_state: false,
         };
 
         let dt = self.h / self.substeps as f64;

@@ -121,3 +121,98 @@ fn unreachable_master_positions_are_refused() {
     assert_eq!(remote.stats.unreachable, 1);
     assert!(r.force.iter().all(|f| f.is_finite()));
 }
+
+fn retuned(sc: &Scenario, sets: &[&str]) -> Scenario {
+    sc.with_sets(&sets.iter().map(|s| s.to_string()).collect::<Vec<_>>()).unwrap()
+}
+
+/// Retuning at tick 0 is the same as starting with those settings, bit for bit, for both laws:
+/// every gain and impedance entry reaches the law.
+#[test]
+fn a_retune_before_the_first_tick_equals_starting_with_the_settings() {
+    for (name, sets) in [
+        (
+            "umif-assist",
+            &[
+                "law.ks=25",
+                "law.beta=6",
+                "law.alpha=18",
+                "law.m_t=[0.4,0.6,0.5,0.7]",
+                "law.b_t=[6,7,8,9]",
+                "law.k_t=[5,6,7,8]",
+                "law.assist=false",
+            ][..],
+        ),
+        (
+            "mif-assist",
+            &[
+                "law.ks=12",
+                "law.beta=150",
+                "law.alpha1=2.5",
+                "law.alpha2=3.5",
+                "law.m_t=[1.5,2]",
+                "law.b_t=[3,4]",
+                "law.k_t=[2,3]",
+                "law.assist=false",
+            ][..],
+        ),
+    ] {
+        let mut sc = builtin(name);
+        sc.run.duration = 1.0;
+        let ticks = headless(&sc);
+        let target = retuned(&sc, sets);
+        let wd = WatchdogConfig::default_for(sc.run.rate_hz);
+        let mut fresh = RemoteSession::new(&target, wd).unwrap();
+        let mut live = RemoteSession::new(&sc, wd).unwrap();
+        assert!(live.retune(&target.law));
+        for t in &ticks {
+            let (a, b) = (fresh.tick(Some(input(t))).unwrap(), live.tick(Some(input(t))).unwrap());
+            assert_eq!(a.force.map(f64::to_bits), b.force.map(f64::to_bits), "{name}: tick {}", t.k);
+            assert_eq!(a.x_s.map(f64::to_bits), b.x_s.map(f64::to_bits), "{name}: tick {}", t.k);
+        }
+    }
+}
+
+/// A retune mid-run keeps the law's state: the desired trajectory does not jump at the switch
+/// (ξ at the switch tick is the unretuned session's, bit for bit), the outputs change from that
+/// tick on, and a retune to the other law is refused without touching anything.
+#[test]
+fn a_retune_mid_run_keeps_the_state_and_changes_the_outputs() {
+    let mut sc = builtin("umif-assist");
+    sc.run.duration = 3.0;
+    let ticks = headless(&sc);
+    let wd = WatchdogConfig::default_for(sc.run.rate_hz);
+    let mut a = RemoteSession::new(&sc, wd).unwrap();
+    for t in &ticks[..1500] {
+        a.tick(Some(input(t))).unwrap();
+    }
+    let mut b = a.clone();
+    assert!(!b.retune(&builtin("mif-assist").law), "a UMIF session took MIF settings");
+    let (ra, rb) = (a.tick(Some(input(&ticks[1500]))).unwrap(), b.tick(Some(input(&ticks[1500]))).unwrap());
+    assert_eq!(format!("{ra:?}"), format!("{rb:?}"), "a refused retune changed the session");
+    assert!(b.retune(&retuned(&sc, &["law.ks=30", "law.k_t=[16,16,16,16]"]).law));
+    let (ra, rb) = (a.tick(Some(input(&ticks[1501]))).unwrap(), b.tick(Some(input(&ticks[1501]))).unwrap());
+    assert_eq!(ra.xi.map(f64::to_bits), rb.xi.map(f64::to_bits), "ξ jumped at the retune");
+    let df = (Vector2::from(ra.force) - Vector2::from(rb.force)).norm();
+    assert!(df > 1e-6, "the new gains did not reach the law (force differs by {df:e} N)");
+}
+
+/// Settings changed live survive a safe state: the law restarted after the watchdog runs with
+/// them (here: the assist switched off stays off), not with the scenario's originals.
+#[test]
+fn retuned_settings_survive_a_safe_state_and_resume() {
+    let mut sc = builtin("umif-assist");
+    sc.run.duration = 5.0;
+    let ticks = headless(&sc);
+    let mut s = RemoteSession::new(&sc, WatchdogConfig::default_for(sc.run.rate_hz)).unwrap();
+    let mut out = Vec::new();
+    for t in &ticks {
+        if t.k == 500 {
+            assert!(s.retune(&retuned(&sc, &["law.assist=false"]).law));
+        }
+        out.push(s.tick((!(1000..1500).contains(&t.k)).then(|| input(t))).unwrap());
+    }
+    assert_eq!((s.stats.watchdog_trips, s.stats.resumes), (1, 1));
+    assert!(out[499].assist && !out[500].assist);
+    assert!(out[1500..].iter().all(|r| !r.assist), "the assist came back on after the resume");
+}

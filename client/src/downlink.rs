@@ -1,0 +1,124 @@
+//! The server → client stream of one subscription (a master's session, or an observer's):
+//! the UDP socket, the key, the replay window and the counts of what was refused.
+
+use std::net::UdpSocket;
+use teleop_protocol::{ReplayWindow, SeqVerdict, ServerSample, SessionKey, SERVER_LEN};
+
+pub struct Downlink {
+    pub(crate) udp: UdpSocket,
+    key: SessionKey,
+    window: ReplayWindow,
+    epoch: std::time::Instant,
+    /// Server samples refused (bad tag, bad length, bad values…).
+    pub refused: u64,
+    /// Older than the newest already received: counted, not used.
+    pub late: u64,
+    /// Server sequence numbers never received (lost, or so late they were refused as stale).
+    pub skipped: u64,
+}
+
+impl Downlink {
+    pub(crate) fn new(udp: UdpSocket, key: SessionKey) -> Self {
+        Self {
+            udp,
+            key,
+            window: ReplayWindow::new(),
+            epoch: std::time::Instant::now(),
+            refused: 0,
+            late: 0,
+            skipped: 0,
+        }
+    }
+
+    /// The client's clock (ns since the subscription started).
+    pub fn now_ns(&self) -> u64 {
+        self.epoch.elapsed().as_nanos() as u64
+    }
+
+    /// Decodes and sequences one datagram; `Some` for a new valid sample.
+    fn accept(&mut self, data: &[u8]) -> Option<ServerSample> {
+        match ServerSample::decode(data, &self.key).and_then(|s| self.window.accept(s.seq).map(|v| (s, v))) {
+            Ok((s, SeqVerdict::Newest { skipped })) => {
+                self.skipped += skipped;
+                Some(s)
+            }
+            Ok((_, SeqVerdict::Late { .. })) => {
+                self.late += 1;
+                self.skipped = self.skipped.saturating_sub(1);
+                None
+            }
+            Err(_) => {
+                self.refused += 1;
+                None
+            }
+        }
+    }
+
+    /// The next valid server sample waiting, with its arrival time, if any.
+    pub fn receive_one(&mut self) -> Option<(ServerSample, u64)> {
+        let mut buf = [0u8; SERVER_LEN + 1];
+        while let Ok(n) = self.udp.recv(&mut buf) {
+            let at = self.now_ns();
+            if let Some(s) = self.accept(&buf[..n]) {
+                return Some((s, at));
+            }
+        }
+        None
+    }
+
+    /// The newest valid server sample that arrived since the last call, if any.
+    pub fn receive(&mut self) -> Option<(ServerSample, u64)> {
+        let mut newest = None;
+        while let Some(s) = self.receive_one() {
+            newest = Some(s);
+        }
+        newest
+    }
+
+    /// Waits until `deadline`, handing every valid server sample to `on_sample` the moment it
+    /// arrives (so its arrival time is exact, not rounded up to the next loop iteration).
+    pub fn receive_until(
+        &mut self,
+        deadline: std::time::Instant,
+        mut on_sample: impl FnMut(ServerSample, u64),
+    ) -> std::io::Result<()> {
+        self.udp.set_nonblocking(false)?;
+        while let Some(wait) = deadline.checked_duration_since(std::time::Instant::now()).filter(|w| !w.is_zero()) {
+            self.udp.set_read_timeout(Some(wait))?;
+            let mut buf = [0u8; SERVER_LEN + 1];
+            match self.udp.recv(&mut buf) {
+                Ok(n) => {
+                    let at = self.now_ns();
+                    if let Some(s) = self.accept(&buf[..n]) {
+                        on_sample(s, at);
+                    }
+                }
+                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => break,
+                Err(e) => return Err(e),
+            }
+        }
+        self.udp.set_nonblocking(true)
+    }
+}
+
+/// A larger receive buffer, so that a client thread descheduled for a few milliseconds does not
+/// lose server samples (forced past `rmem_max` when privileged).
+pub(crate) fn grow_receive_buffer(sock: &UdpSocket, bytes: i32) {
+    use std::os::fd::AsRawFd;
+    let fd = sock.as_raw_fd();
+    let set = |opt: libc::c_int| {
+        // SAFETY: setsockopt on a socket we own with a valid int option value.
+        unsafe {
+            libc::setsockopt(
+                fd,
+                libc::SOL_SOCKET,
+                opt,
+                (&bytes as *const i32).cast(),
+                std::mem::size_of::<i32>() as libc::socklen_t,
+            )
+        }
+    };
+    if set(libc::SO_RCVBUFFORCE) != 0 {
+        set(libc::SO_RCVBUF);
+    }
+}

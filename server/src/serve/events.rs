@@ -1,0 +1,79 @@
+//! Session events: what changed between two consecutive ticks of a served session, named for
+//! the client's control channel (`ServerMsg::Event`) and for the recording (`/teleop/event`).
+//! Pure: the send thread feeds it the flags of each tick in order.
+//!
+//! | event | when |
+//! |---|---|
+//! | `safe_state` | the watchdog fired: no master input for its timeout; the master force ramps to zero, the slave holds |
+//! | `master_back` | master input again after the watchdog fired; the slave re-synchronises to the master |
+//! | `resumed` | slave and master met again; the law restarted |
+//! | `assist` | the assist (γ) switched; detail `on` or `off` |
+//!
+//! The network shell adds `reconfigured` (detail: the settings), `connection_lost`,
+//! `reattached`, `observer` (an observer subscribed) and `ended`.
+
+use super::remote::RemoteTick;
+
+pub const SAFE_STATE: &str = "safe_state";
+pub const MASTER_BACK: &str = "master_back";
+pub const RESUMED: &str = "resumed";
+pub const ASSIST: &str = "assist";
+pub const RECONFIGURED: &str = "reconfigured";
+pub const CONNECTION_LOST: &str = "connection_lost";
+pub const REATTACHED: &str = "reattached";
+pub const OBSERVER: &str = "observer";
+pub const ENDED: &str = "ended";
+
+/// The per-tick flags events are derived from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Flags {
+    pub assist: bool,
+    pub watchdog: bool,
+    pub safe_state: bool,
+}
+
+impl Flags {
+    pub fn of(t: &RemoteTick) -> Self {
+        Self { assist: t.assist, watchdog: t.watchdog, safe_state: t.safe_state }
+    }
+}
+
+/// The events between a tick with flags `prev` and the next one with `now`, in the order they
+/// happened, as (name, detail).
+pub fn changes(prev: Flags, now: Flags) -> impl Iterator<Item = (&'static str, &'static str)> {
+    let safe = (!prev.safe_state && now.safe_state).then_some((SAFE_STATE, "no master input for the watchdog timeout"));
+    let back = (prev.watchdog && !now.watchdog).then_some((MASTER_BACK, "re-synchronising the slave to the master"));
+    let resumed = (prev.safe_state && !now.safe_state).then_some((RESUMED, "the law restarted"));
+    let assist = (prev.assist != now.assist).then_some((ASSIST, if now.assist { "on" } else { "off" }));
+    [safe, back, resumed, assist].into_iter().flatten()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn f(assist: bool, watchdog: bool, safe_state: bool) -> Flags {
+        Flags { assist, watchdog, safe_state }
+    }
+
+    #[test]
+    fn a_watchdog_episode_reads_as_safe_state_master_back_resumed() {
+        let run = f(true, false, false);
+        let tripped = f(true, true, true);
+        let resync = f(true, false, true);
+        let names = |a, b| changes(a, b).map(|(n, _)| n).collect::<Vec<_>>();
+        assert_eq!(names(run, run), Vec::<&str>::new(), "steady running is silent");
+        assert_eq!(names(run, tripped), [SAFE_STATE]);
+        assert_eq!(names(tripped, tripped), Vec::<&str>::new());
+        assert_eq!(names(tripped, resync), [MASTER_BACK]);
+        assert_eq!(names(resync, run), [RESUMED]);
+        // A master back and caught up within one tick gives both, in order.
+        assert_eq!(names(tripped, run), [MASTER_BACK, RESUMED]);
+    }
+
+    #[test]
+    fn assist_switches_carry_their_direction() {
+        assert_eq!(changes(f(true, false, false), f(false, false, false)).collect::<Vec<_>>(), [(ASSIST, "off")]);
+        assert_eq!(changes(f(false, false, false), f(true, false, false)).collect::<Vec<_>>(), [(ASSIST, "on")]);
+    }
+}

@@ -1,0 +1,233 @@
+//! Session control on a running server, on loopback with real sockets: live reconfiguration at
+//! a tick boundary, the session's events on the control channel and in the recording, and
+//! observers (read-only subscribers to a session's stream).
+
+use nalgebra::Vector2;
+use std::net::SocketAddr;
+use std::time::{Duration, Instant};
+use teleop_client::{Connection, JoinError, Observer, SimMaster};
+use teleop_plants::StepConfig;
+use teleop_protocol::control::{ScenarioRequest, ServerMsg};
+use teleop_protocol::ServerSample;
+use teleop_server::serve::{Server, ServerConfig, WatchdogConfig};
+use teleop_server::sim::{scenario, Scenario};
+
+const SECRET: &[u8] = b"test-secret";
+const TRAINER: &[u8] = b"trainer-secret";
+
+fn server(record_dir: Option<std::path::PathBuf>) -> Server {
+    Server::start(ServerConfig {
+        control: "127.0.0.1:0".parse().unwrap(),
+        stream: "127.0.0.1:0".parse().unwrap(),
+        rate_hz: 1000.0,
+        max_sessions: 8,
+        watchdog: WatchdogConfig::default_for(1000.0),
+        credentials: vec![("test".into(), SECRET.to_vec()), ("trainer".into(), TRAINER.to_vec())],
+        realtime: false,
+        grace: Duration::from_secs(10),
+        record_dir,
+        servo_thread_hook: None,
+    })
+    .expect("server starts")
+}
+
+fn umif() -> Scenario {
+    Scenario::from_toml(scenario::builtin("umif-assist").unwrap()).unwrap()
+}
+
+/// A simulated master streaming at 1 kHz in real time; `hook(k, conn)` runs after each send,
+/// `send(k)` says whether tick k sends.
+struct Master {
+    conn: Connection,
+    device: SimMaster,
+    force: [f64; 2],
+    k: u64,
+    got: Vec<ServerSample>,
+}
+
+impl Master {
+    fn join(addr: SocketAddr) -> Self {
+        let sc = umif();
+        let conn = Connection::join(addr, "test", SECRET, ScenarioRequest::Builtin { name: "umif-assist".into() })
+            .expect("join");
+        let q0 = Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
+        let device = SimMaster::new(sc.master.arm(), q0, sc.operator, StepConfig::default());
+        Self { conn, device, force: [0.0; 2], k: 0, got: Vec::new() }
+    }
+
+    /// Runs `ticks` ticks, sending only when `send` says so.
+    fn run(&mut self, ticks: u64, send: bool) {
+        let start = Instant::now();
+        for i in 0..ticks {
+            let (x, xd, f) = self.device.sample();
+            if send {
+                self.conn.send(x, xd, f).expect("send");
+            }
+            if let Some((s, _)) = self.conn.receive() {
+                self.force = [s.force[0], s.force[1]];
+                self.got.push(s);
+            }
+            assert!(self.device.step(self.force, 1e-3), "the master plant diverged");
+            self.k += 1;
+            let deadline = start + Duration::from_micros(1000 * (i + 1));
+            if let Some(wait) = deadline.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+        }
+    }
+}
+
+/// Gains, impedance and the assist change live: the server answers with the session tick the
+/// change took effect at, the server samples show it from that tick on (assist flag), the
+/// session stays coordinated, and the change is an event on the control channel and in the
+/// recording. Settings that cannot change live, bad values and the other law are refused
+/// with the setting named, and the session carries on untouched.
+#[test]
+fn live_reconfiguration_applies_at_a_tick_boundary() {
+    let dir = teleop_tests::scratch("live-reconfiguration");
+    let srv = server(Some(dir.clone()));
+    let mut m = Master::join(srv.control_addr);
+    m.run(1500, true);
+    let tick = match m.conn.reconfigure(&["law.assist=false", "law.k_t=[12,12,12,12]", "law.ks=25"]).unwrap() {
+        ServerMsg::Reconfigured { tick } => tick,
+        other => panic!("reconfigure refused: {other:?}"),
+    };
+    assert!((1000..3000).contains(&tick), "took effect at session tick {tick}");
+    for (set, field) in [
+        (&["run.rate_hz=2000"][..], "run.rate_hz"),
+        (&["law.kind=\"mif\""][..], "law.kind"),
+        (&["slave.coulomb=[1,1]"][..], "slave.coulomb"),
+        (&["law.ks=-3"][..], "set"),
+        (&["law.alpha1=2"][..], "set"),
+        (&["law.k_t=[1,2]"][..], "set"),
+        (&[][..], "set"),
+    ] {
+        match m.conn.reconfigure(set).unwrap() {
+            ServerMsg::Refused { field: Some(f), reason } => {
+                assert_eq!(f, field, "{set:?}: {reason}");
+                println!("{set:?} refused: {reason}");
+            }
+            other => panic!("{set:?} was not refused: {other:?}"),
+        }
+    }
+    m.run(2500, true);
+    let events = m.conn.events().unwrap();
+    let reconf: Vec<_> = events.iter().filter(|e| e.what == "reconfigured").collect();
+    assert_eq!(reconf.len(), 1, "events: {events:?}");
+    assert_eq!(reconf[0].tick, tick);
+    assert!(reconf[0].detail.contains("law.k_t"), "{:?}", reconf[0]);
+    let assist_off = events.iter().find(|e| e.what == "assist").expect("no assist event");
+    assert_eq!((assist_off.tick, assist_off.detail.as_str()), (tick, "off"));
+    // Server samples carry no tick index, but the assist flag switches exactly once.
+    let switches = m.got.windows(2).filter(|w| w[0].state.assist != w[1].state.assist).count();
+    assert_eq!(switches, 1);
+    assert!(m.got.first().unwrap().state.assist && !m.got.last().unwrap().state.assist);
+    let tail = &m.got[m.got.len() - 1000..];
+    let e12 = tail.iter().map(|s| (s.e12[0].powi(2) + s.e12[1].powi(2)).sqrt()).fold(0.0, f64::max);
+    println!("after reconfiguring at tick {tick}: tail ‖e12‖ {e12:.3e} m");
+    assert!(e12 < 5e-3, "not coordinated after the reconfiguration: ‖e12‖ {e12}");
+    let session = m.conn.session;
+    m.conn.finish().unwrap();
+    srv.stop();
+    let rec = teleop_server::record::read(&dir.join(format!("session-{session:016x}.mcap"))).unwrap();
+    let t = &rec.ticks;
+    assert!(t[tick as usize - 1].assist && !t[tick as usize].assist, "the recording switches at another tick");
+    let names: Vec<_> = rec.events.iter().map(|e| (e.what.as_str(), e.tick)).collect();
+    assert!(names.contains(&("reconfigured", tick)) && names.contains(&("assist", tick)), "{names:?}");
+    assert_eq!(rec.events.last().unwrap().what, "ended");
+}
+
+/// A master that falls silent: the client is told `safe_state` (within the 30 ms watchdog,
+/// which the tick stamps show), then `master_back` and `resumed` when it streams again; the
+/// recording holds the same events and the per-tick flags.
+#[test]
+fn watchdog_events_reach_the_client_and_the_recording() {
+    let dir = teleop_tests::scratch("watchdog-events");
+    let srv = server(Some(dir.clone()));
+    let mut m = Master::join(srv.control_addr);
+    m.run(1000, true);
+    m.run(300, false);
+    let safe = m.conn.wait_event("safe_state", Duration::from_secs(2)).unwrap().expect("no safe_state event");
+    m.run(2000, true);
+    let back = m.conn.wait_event("master_back", Duration::from_secs(2)).unwrap().expect("no master_back event");
+    let resumed = m.conn.wait_event("resumed", Duration::from_secs(2)).unwrap().expect("no resumed event");
+    assert!(safe.tick < back.tick && back.tick <= resumed.tick, "{safe:?} {back:?} {resumed:?}");
+    let session = m.conn.session;
+    m.conn.finish().unwrap();
+    srv.stop();
+    let rec = teleop_server::record::read(&dir.join(format!("session-{session:016x}.mcap"))).unwrap();
+    let t = &rec.ticks;
+    let k = safe.tick as usize;
+    assert!(!t[k - 1].safe_state && t[k].safe_state && t[k].watchdog, "the recorded flags switch elsewhere");
+    // 30 ticks without a sample trip it: the 30 before it were all held.
+    assert!(t[k - 29..=k].iter().all(|x| x.held), "the watchdog tripped without 30 held ticks");
+    assert!(!t[resumed.tick as usize].safe_state && t[resumed.tick as usize - 1].safe_state);
+    let names: Vec<_> = rec.events.iter().map(|e| e.what.as_str()).collect();
+    assert_eq!(names, ["safe_state", "master_back", "resumed", "ended"], "{:?}", rec.events);
+    assert_eq!(rec.events[0].tick, safe.tick);
+    // The independent reader sees the same flags and events.
+    let path = dir.join(format!("session-{session:016x}.mcap"));
+    let out = std::process::Command::new(teleop_tests::python())
+        .arg(teleop_tests::workspace_root().join("tests/py/check_recording.py"))
+        .arg(&path)
+        .arg(t.len().to_string())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "python reader: {}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["safe_state_ticks"], t.iter().filter(|x| x.safe_state).count());
+    let py_events: Vec<(String, u64)> = serde_json::from_value(report["events"].clone()).unwrap();
+    let ours: Vec<(String, u64)> = rec.events.iter().map(|e| (e.what.clone(), e.tick)).collect();
+    assert_eq!(py_events, ours);
+}
+
+/// An observer (another credential: a trainer watching a trainee) gets the session's stream
+/// under its own key — the same server samples the master gets — and its events, cannot
+/// reconfigure it, and is told when it ends. Bad observe requests are refused with the field.
+#[test]
+fn observers_watch_a_session_read_only() {
+    let srv = server(None);
+    let mut m = Master::join(srv.control_addr);
+    m.run(300, true);
+    match Observer::connect(srv.control_addr, "trainer", b"wrong", m.conn.session) {
+        Err(JoinError::Refused { field: Some(f), .. }) => assert_eq!(f, "proof"),
+        other => panic!("a bad proof observed: {:?}", other.err()),
+    }
+    match Observer::connect(srv.control_addr, "trainer", TRAINER, m.conn.session ^ 1) {
+        Err(JoinError::Refused { field: Some(f), .. }) => assert_eq!(f, "session"),
+        other => panic!("observed a session that does not exist: {:?}", other.err()),
+    }
+    let mut obs = Observer::connect(srv.control_addr, "trainer", TRAINER, m.conn.session).expect("observe");
+    assert_eq!(obs.session, m.conn.session);
+    let watcher = std::thread::spawn(move || {
+        let mut seen = Vec::new();
+        obs.receive_until(Instant::now() + Duration::from_millis(2500), |s, _| seen.push(s)).unwrap();
+        (obs, seen)
+    });
+    m.run(2000, true);
+    m.run(200, false); // a safe state the observer should hear of
+    let (mut obs, seen) = watcher.join().unwrap();
+    assert!(seen.len() > 1500, "the observer got only {} samples", seen.len());
+    assert_eq!(obs.down.refused, 0, "observer samples failed to authenticate");
+    // The observer's samples are the master's, field for field.
+    let by_seq: std::collections::HashMap<u64, &ServerSample> = m.got.iter().map(|s| (s.seq, s)).collect();
+    let mut same = 0;
+    for s in &seen {
+        if let Some(g) = by_seq.get(&s.seq) {
+            assert_eq!(format!("{s:?}"), format!("{g:?}"), "sample {} differs", s.seq);
+            same += 1;
+        }
+    }
+    assert!(same > 1000, "only {same} samples seen by both");
+    match obs.try_reconfigure(&["law.assist=false"]).unwrap() {
+        ServerMsg::Refused { reason, .. } => assert!(reason.contains("observers"), "{reason}"),
+        other => panic!("an observer reconfigured the session: {other:?}"),
+    }
+    assert!(obs.wait_event("safe_state", Duration::from_secs(1)).unwrap().is_some(), "observer missed safe_state");
+    let master_events = m.conn.events().unwrap();
+    assert!(master_events.iter().any(|e| e.what == "observer" && e.detail.contains("trainer")), "{master_events:?}");
+    m.conn.finish().unwrap();
+    assert!(obs.wait_event("ended", Duration::from_secs(2)).unwrap().is_some(), "observer not told the session ended");
+    assert!(srv.counters().observed.load(std::sync::atomic::Ordering::Relaxed) >= seen.len() as u64);
+    srv.stop();
+}
