@@ -7,17 +7,23 @@ use std::time::{Duration, Instant};
 use teleop_client::{Connection, SimMaster};
 use teleop_plants::operator::Operator;
 use teleop_plants::{StepConfig, Wam2};
-use teleop_protocol::control::ScenarioRequest;
+use teleop_protocol::control::{ScenarioRequest, ServerMsg};
 
 const USAGE: &str =
     "usage: teleop-client run     [--server ADDR] --credential ID:SECRET [--scenario NAME] [--duration S]
+                             [--at T:KEY=VALUE[,KEY=VALUE…]]…
+       teleop-client observe [--server ADDR] --credential ID:SECRET --session ID [--duration S]
        teleop-client latency [--server ADDR] --credential ID:SECRET [--scenario NAME] [--duration S]
                              [--clients N] [--processes P] [--json] [--baseline]
 
 run      joins a session on a teleop server (its control address, default 127.0.0.1:7700) with a
          built-in scenario (default umif-assist), streams a simulated WAM master at the server's
          rate, renders the returned force, and prints the coordination error and round-trip
-         times once a second.
+         times once a second, and the session's events as they happen. --at 5:law.assist=false
+         reconfigures the session live 5 s in (law settings only: assist, gains ks/beta/alpha…,
+         impedance m_t/b_t/k_t); repeat it for several changes.
+observe  watches a running session read-only (its id in hex, as `run` prints it; any valid
+         credential may observe): its coordination error, state and events once a second.
 latency  runs N such clients at once (threads; with --processes P, spread over P processes) for
          the duration (default 10 s) and reports per client and overall: round trips (p50, p90,
          p99, p99.9, max; total, and the network's share without the server's hold), one-way
@@ -25,8 +31,19 @@ latency  runs N such clients at once (threads; with --processes P, spread over P
          --baseline first measures a bare UDP echo on loopback at the same rate, in the same
          run, to set the figures against.";
 
+#[derive(Clone, Copy, PartialEq)]
+enum Mode {
+    Run,
+    Observe,
+    Latency,
+}
+
+#[derive(Clone)]
 struct Args {
-    latency: bool,
+    mode: Mode,
+    /// Reconfigurations: at t seconds, these settings.
+    at: Vec<(f64, Vec<String>)>,
+    session: Option<u64>,
     server: SocketAddr,
     credential: (String, Vec<u8>),
     scenario: String,
@@ -38,13 +55,16 @@ struct Args {
 }
 
 fn parse(args: &[String]) -> Result<Args, String> {
-    let latency = match args.first().map(String::as_str) {
-        Some("run") => false,
-        Some("latency") => true,
+    let mode = match args.first().map(String::as_str) {
+        Some("run") => Mode::Run,
+        Some("observe") => Mode::Observe,
+        Some("latency") => Mode::Latency,
         _ => return Err(USAGE.into()),
     };
     let mut a = Args {
-        latency,
+        mode,
+        at: Vec::new(),
+        session: None,
         server: "127.0.0.1:7700".parse().expect("literal"),
         credential: (String::new(), Vec::new()),
         scenario: "umif-assist".into(),
@@ -65,6 +85,25 @@ fn parse(args: &[String]) -> Result<Args, String> {
                 a.credential = (id.into(), secret.as_bytes().to_vec());
             }
             "--scenario" => a.scenario = value()?,
+            "--at" => {
+                let v = value()?;
+                let (t, sets) = v.split_once(':').ok_or("--at: expected T:KEY=VALUE, e.g. 5:law.assist=false")?;
+                let t: f64 = t.parse().map_err(|e| format!("--at {v}: the time {t:?}: {e}"))?;
+                if !(t.is_finite() && t >= 0.0) {
+                    return Err(format!("--at {v}: the time must be ≥ 0 s"));
+                }
+                let sets: Vec<String> = sets.split(',').map(str::to_string).collect();
+                if let Some(bad) = sets.iter().find(|s| !s.contains('=')) {
+                    return Err(format!("--at {v}: {bad:?} is not KEY=VALUE"));
+                }
+                a.at.push((t, sets));
+            }
+            "--session" => {
+                let v = value()?;
+                let id = u64::from_str_radix(v.trim_start_matches("0x"), 16)
+                    .map_err(|e| format!("--session {v}: expected the session id in hex: {e}"))?;
+                a.session = Some(id);
+            }
             "--duration" => {
                 a.duration = value()?.parse().map_err(|e| format!("--duration: {e}"))?;
                 if !(a.duration > 0.0 && a.duration <= 3600.0) {
@@ -82,6 +121,10 @@ fn parse(args: &[String]) -> Result<Args, String> {
     if a.credential.0.is_empty() {
         return Err(format!("--credential is required\n\n{USAGE}"));
     }
+    if a.mode == Mode::Observe && a.session.is_none() {
+        return Err(format!("observe needs --session ID\n\n{USAGE}"));
+    }
+    a.at.sort_by(|x, y| x.0.total_cmp(&y.0));
     if !(1..=1024).contains(&a.clients) || !(1..=64).contains(&a.processes) || a.processes > a.clients {
         return Err("--clients must be in 1..=1024 and --processes in 1..=64, at most one process per client".into());
     }
@@ -104,8 +147,10 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    if args.latency {
-        return latency::main(&args, &argv);
+    match args.mode {
+        Mode::Latency => return latency::main(&args, &argv),
+        Mode::Observe => return observe(&args),
+        Mode::Run => {}
     }
     let mut conn = match Connection::join(
         args.server,
@@ -129,7 +174,19 @@ fn main() -> ExitCode {
     let mut rtts: Vec<u64> = Vec::with_capacity((args.duration * conn.rate_hz) as usize);
     let start = Instant::now();
     let (mut e12_max, mut last_print, mut safe) = (0.0f64, 0.0, false);
+    let mut pending = args.at.iter().peekable();
     for k in 0..(args.duration * conn.rate_hz) as u64 {
+        if let Some((_, sets)) = pending.next_if(|(at, _)| *at <= k as f64 * h) {
+            let sets: Vec<&str> = sets.iter().map(String::as_str).collect();
+            match conn.reconfigure(&sets) {
+                Ok(ServerMsg::Reconfigured { tick }) => println!("reconfigured from tick {tick}: {}", sets.join(" ")),
+                Ok(ServerMsg::Refused { reason, field }) => {
+                    eprintln!("reconfiguration refused ({}): {reason}", field.unwrap_or_default())
+                }
+                Ok(other) => eprintln!("unexpected answer to a reconfiguration: {other:?}"),
+                Err(e) => eprintln!("reconfiguration failed: {e}"),
+            }
+        }
         let (x, xd, f) = master.sample();
         if let Err(e) = conn.send(x, xd, f) {
             eprintln!("error: send failed: {e}");
@@ -147,6 +204,7 @@ fn main() -> ExitCode {
         }
         let t = (k + 1) as f64 * h;
         if t - last_print >= 1.0 {
+            print_events(conn.events());
             let mut recent = rtts[rtts.len().saturating_sub(1000)..].to_vec();
             recent.sort_unstable();
             println!(
@@ -174,6 +232,60 @@ fn main() -> ExitCode {
         conn.down.late
     );
     let _ = conn.leave();
+    ExitCode::SUCCESS
+}
+
+fn print_events(events: std::io::Result<Vec<teleop_client::Event>>) {
+    match events {
+        Ok(events) => {
+            for e in events {
+                println!("event at tick {}: {} {}", e.tick, e.what, e.detail);
+            }
+        }
+        Err(e) => eprintln!("the control connection failed: {e}"),
+    }
+}
+
+/// `observe`: a read-only view of a running session, once a second.
+fn observe(args: &Args) -> ExitCode {
+    let session = args.session.expect("checked by parse");
+    let mut obs = match teleop_client::Observer::connect(args.server, &args.credential.0, &args.credential.1, session)
+    {
+        Ok(o) => o,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    println!("observing session {session:016x} at {} Hz", obs.rate_hz);
+    let end = Instant::now() + Duration::from_secs_f64(args.duration);
+    while Instant::now() < end {
+        let (mut n, mut e12_max, mut state) = (0u64, 0.0f64, None);
+        let second = (Instant::now() + Duration::from_secs(1)).min(end);
+        if let Err(e) = obs.receive_until(second, |s, _| {
+            n += 1;
+            e12_max = e12_max.max((s.e12[0] * s.e12[0] + s.e12[1] * s.e12[1]).sqrt());
+            state = Some(s.state);
+        }) {
+            eprintln!("error: {e}");
+            return ExitCode::from(1);
+        }
+        let events = obs.events();
+        let ended = events.as_ref().is_ok_and(|v| v.iter().any(|e| e.what == "ended"));
+        print_events(events);
+        match state {
+            Some(st) => println!(
+                "{n:5} samples  max ‖e12‖ {e12_max:.2e} m  {}{}",
+                if st.safe_state { "SAFE STATE" } else { "running" },
+                if st.assist { ", assist on" } else { "" }
+            ),
+            None => println!("no samples this second"),
+        }
+        if ended {
+            println!("the session ended");
+            return ExitCode::SUCCESS;
+        }
+    }
     ExitCode::SUCCESS
 }
 
@@ -358,7 +470,7 @@ mod latency {
         } else {
             let handles: Vec<_> = (0..a.clients)
                 .map(|_| {
-                    let a = Args { credential: a.credential.clone(), scenario: a.scenario.clone(), ..*a };
+                    let a = a.clone();
                     std::thread::spawn(move || one_client(&a))
                 })
                 .collect();
