@@ -27,6 +27,7 @@ fn server() -> Server {
         grace: std::time::Duration::from_secs(10),
         record_dir: None,
         servo_thread_hook: None,
+        metrics: None,
     })
     .expect("server starts")
 }
@@ -149,6 +150,8 @@ fn bad_datagrams_are_dropped_and_counted() {
         wrench_measured: false,
         clutch: false,
         deadman: true,
+        echo_server_send_ns: 0,
+        hold_ns: 0,
     };
     let mut rounds = 0u64;
     let (got, conn) = run_master_with(srv.control_addr, "umif-assist", 4.0, 4.0, |k, conn| {
@@ -391,6 +394,7 @@ fn served_sessions_are_recorded_without_dropped_ticks() {
         grace: std::time::Duration::from_secs(10),
         record_dir: Some(dir.clone()),
         servo_thread_hook: None,
+        metrics: None,
     })
     .unwrap();
     let (got, mut conn) = run_master(srv.control_addr, "umif-assist", 3.0, 3.0);

@@ -114,6 +114,7 @@ fn servo_thread_allocates_nothing_while_sessions_run() {
         grace: std::time::Duration::from_secs(10),
         record_dir: None,
         servo_thread_hook: Some(mark_servo_thread),
+        metrics: None,
     })
     .unwrap();
     let addr = srv.control_addr;

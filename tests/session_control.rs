@@ -16,6 +16,10 @@ const SECRET: &[u8] = b"test-secret";
 const TRAINER: &[u8] = b"trainer-secret";
 
 fn server(record_dir: Option<std::path::PathBuf>) -> Server {
+    server_with(record_dir, None)
+}
+
+fn server_with(record_dir: Option<std::path::PathBuf>, metrics: Option<SocketAddr>) -> Server {
     Server::start(ServerConfig {
         control: "127.0.0.1:0".parse().unwrap(),
         stream: "127.0.0.1:0".parse().unwrap(),
@@ -27,6 +31,7 @@ fn server(record_dir: Option<std::path::PathBuf>) -> Server {
         grace: Duration::from_secs(10),
         record_dir,
         servo_thread_hook: None,
+        metrics,
     })
     .expect("server starts")
 }
@@ -229,5 +234,59 @@ fn observers_watch_a_session_read_only() {
     m.conn.finish().unwrap();
     assert!(obs.wait_event("ended", Duration::from_secs(2)).unwrap().is_some(), "observer not told the session ended");
     assert!(srv.counters().observed.load(std::sync::atomic::Ordering::Relaxed) >= seen.len() as u64);
+    srv.stop();
+}
+
+fn http_get(addr: SocketAddr, request: &[u8]) -> String {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(addr).unwrap();
+    s.write_all(request).unwrap();
+    let mut out = String::new();
+    s.read_to_string(&mut out).unwrap();
+    out
+}
+
+/// The value of the sample line `name{labels}` in a Prometheus text page.
+fn metric(page: &str, name_labels: &str) -> f64 {
+    page.lines()
+        .find_map(|l| l.strip_prefix(name_labels).and_then(|rest| rest.strip_prefix(' ')))
+        .unwrap_or_else(|| panic!("no {name_labels} in\n{page}"))
+        .parse()
+        .unwrap()
+}
+
+/// `serve --metrics`: a Prometheus scrape shows the servo loop, the drop counters by reason
+/// and, per session, its counters and its round trip as the server measures it from the echo
+/// in every master sample (server → client → server, the client's hold taken out). Anything
+/// but `GET /metrics` gets a 404 and changes nothing.
+#[test]
+fn metrics_are_served_in_the_prometheus_text_format() {
+    let srv = server_with(None, Some("127.0.0.1:0".parse().unwrap()));
+    let addr = srv.metrics_addr.expect("metrics served");
+    let mut m = Master::join(srv.control_addr);
+    m.run(1500, true);
+    let forged = [0u8; teleop_protocol::MASTER_LEN];
+    let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.send_to(&forged, srv.stream_addr).unwrap();
+    std::thread::sleep(Duration::from_millis(50));
+    assert!(http_get(addr, b"GET /secrets HTTP/1.0\r\n\r\n").starts_with("HTTP/1.0 404"));
+    assert!(http_get(addr, b"\x00\xff garbage\r\n\r\n").starts_with("HTTP/1.0 404"));
+    let page = http_get(addr, b"GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n");
+    assert!(page.starts_with("HTTP/1.0 200 OK\r\n"), "{page}");
+    assert!(page.contains("Content-Type: text/plain; version=0.0.4"));
+    let id = format!("session=\"{:016x}\"", m.conn.session);
+    assert!(metric(&page, "teleop_servo_ticks_total") >= 1500.0);
+    assert_eq!(metric(&page, "teleop_datagrams_dropped_total{reason=\"bad_magic\"}"), 1.0);
+    assert_eq!(metric(&page, "teleop_sessions"), 1.0);
+    let accepted = metric(&page, &format!("teleop_session_accepted_total{{{id}}}"));
+    assert!(accepted > 1000.0, "{accepted} accepted");
+    let n = metric(&page, &format!("teleop_session_rtt_seconds_count{{{id}}}"));
+    let p50 = metric(&page, &format!("teleop_session_rtt_seconds{{{id},quantile=\"0.5\"}}"));
+    let max = metric(&page, &format!("teleop_session_rtt_seconds{{{id},quantile=\"1\"}}"));
+    println!("server-side RTT of the session: {n} round trips, p50 {:.1} µs, max {:.1} µs", p50 * 1e6, max * 1e6);
+    // Every accepted sample after the first server sample carries an echo.
+    assert!(n > 0.9 * accepted && n <= accepted, "{n} round trips for {accepted} samples");
+    assert!(p50 > 0.0 && p50 <= max && max < 1.0, "p50 {p50} s, max {max} s");
+    m.conn.finish().unwrap();
     srv.stop();
 }

@@ -155,10 +155,17 @@ impl Connection {
     pub fn send(&mut self, x: [f64; 2], xd: [f64; 2], f_h: [f64; 2]) -> std::io::Result<u64> {
         self.seq += 1;
         let pad = |v: [f64; 2]| [v[0], v[1], 0.0, 0.0, 0.0, 0.0];
+        let now = self.now_ns();
+        let (echo_server_send_ns, hold_ns) = match self.down.newest {
+            Some((sent, arrived)) if sent > 0 => {
+                (sent, now.saturating_sub(arrived).min(teleop_protocol::stream::MAX_HOLD_NS))
+            }
+            _ => (0, 0),
+        };
         let m = MasterSample {
             session: self.session,
             seq: self.seq,
-            send_time_ns: self.now_ns(),
+            send_time_ns: now,
             dim: 2,
             position: pad(x),
             velocity: pad(xd),
@@ -166,6 +173,8 @@ impl Connection {
             wrench_measured: true,
             clutch: false,
             deadman: true,
+            echo_server_send_ns,
+            hold_ns,
         };
         m.encode(&self.key, &mut self.last_sent);
         self.down.udp.send(&self.last_sent)?;

@@ -15,6 +15,9 @@ pub struct Downlink {
     pub late: u64,
     /// Server sequence numbers never received (lost, or so late they were refused as stale).
     pub skipped: u64,
+    /// The newest server sample's send time (server clock) and its arrival (client clock),
+    /// echoed in master samples so that the server measures every client's round trip.
+    pub(crate) newest: Option<(u64, u64)>,
 }
 
 impl Downlink {
@@ -27,6 +30,7 @@ impl Downlink {
             refused: 0,
             late: 0,
             skipped: 0,
+            newest: None,
         }
     }
 
@@ -36,10 +40,11 @@ impl Downlink {
     }
 
     /// Decodes and sequences one datagram; `Some` for a new valid sample.
-    fn accept(&mut self, data: &[u8]) -> Option<ServerSample> {
+    fn accept(&mut self, data: &[u8], at: u64) -> Option<ServerSample> {
         match ServerSample::decode(data, &self.key).and_then(|s| self.window.accept(s.seq).map(|v| (s, v))) {
             Ok((s, SeqVerdict::Newest { skipped })) => {
                 self.skipped += skipped;
+                self.newest = Some((s.send_time_ns, at));
                 Some(s)
             }
             Ok((_, SeqVerdict::Late { .. })) => {
@@ -59,7 +64,7 @@ impl Downlink {
         let mut buf = [0u8; SERVER_LEN + 1];
         while let Ok(n) = self.udp.recv(&mut buf) {
             let at = self.now_ns();
-            if let Some(s) = self.accept(&buf[..n]) {
+            if let Some(s) = self.accept(&buf[..n], at) {
                 return Some((s, at));
             }
         }
@@ -89,7 +94,7 @@ impl Downlink {
             match self.udp.recv(&mut buf) {
                 Ok(n) => {
                     let at = self.now_ns();
-                    if let Some(s) = self.accept(&buf[..n]) {
+                    if let Some(s) = self.accept(&buf[..n], at) {
                         on_sample(s, at);
                     }
                 }

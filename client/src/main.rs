@@ -249,8 +249,7 @@ fn print_events(events: std::io::Result<Vec<teleop_client::Event>>) {
 /// `observe`: a read-only view of a running session, once a second.
 fn observe(args: &Args) -> ExitCode {
     let session = args.session.expect("checked by parse");
-    let mut obs = match teleop_client::Observer::connect(args.server, &args.credential.0, &args.credential.1, session)
-    {
+    let mut obs = match teleop_client::Observer::connect(args.server, &args.credential.0, &args.credential.1, session) {
         Ok(o) => o,
         Err(e) => {
             eprintln!("error: {e}");

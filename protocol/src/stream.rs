@@ -9,7 +9,7 @@ use crate::{MAGIC, MAX_TASK_DIM, PROTOCOL_VERSION};
 /// Length of the common header.
 pub const HEADER_LEN: usize = 32;
 /// Length of a [`MasterSample`] datagram, tag included.
-pub const MASTER_LEN: usize = 200;
+pub const MASTER_LEN: usize = 216;
 /// Length of a [`ServerSample`] datagram, tag included.
 pub const SERVER_LEN: usize = 424;
 
@@ -164,7 +164,17 @@ pub struct MasterSample {
     pub wrench_measured: bool,
     pub clutch: bool,
     pub deadman: bool,
+    /// The `send_time_ns` of the newest server sample the master had when sending (the
+    /// server's clock; 0 before the first). With `hold_ns` it gives the server the round trip
+    /// of every client, on its own clock: RTT = arrival − echo − hold.
+    pub echo_server_send_ns: u64,
+    /// How long the master held that server sample before sending this one (its own clock,
+    /// ns, at most [`MAX_HOLD_NS`]; 0 when there is no echo).
+    pub hold_ns: u64,
 }
+
+/// Longest hold a master sample may report (10 s).
+pub const MAX_HOLD_NS: u64 = 10_000_000_000;
 
 const MASTER_FLAG_MEASURED: u8 = 1;
 const BUTTON_CLUTCH: u8 = 1;
@@ -181,6 +191,8 @@ impl MasterSample {
         w.f64s(&self.position);
         w.f64s(&self.velocity);
         w.f64s(&self.wrench);
+        w.u64(self.echo_server_send_ns);
+        w.u64(self.hold_ns);
         debug_assert_eq!(w.pos(), MASTER_LEN - TAG_LEN);
         seal(out, key);
     }
@@ -203,7 +215,12 @@ impl MasterSample {
         let position = r.f64s::<MAX_TASK_DIM>();
         let velocity = r.f64s::<MAX_TASK_DIM>();
         let wrench = r.f64s::<MAX_TASK_DIM>();
+        let echo_server_send_ns = r.u64();
+        let hold_ns = r.u64();
         debug_assert_eq!(r.pos(), MASTER_LEN - TAG_LEN);
+        if hold_ns > MAX_HOLD_NS || (echo_server_send_ns == 0 && hold_ns != 0) {
+            return Err(DecodeError::OutOfRange { field: "hold_ns", index: 0, limit: MAX_HOLD_NS as f64 });
+        }
         check_vec("position", &position, dim, MAX_POSITION)?;
         check_vec("velocity", &velocity, dim, MAX_VELOCITY)?;
         check_vec("wrench", &wrench, dim, MAX_FORCE)?;
@@ -218,6 +235,8 @@ impl MasterSample {
             wrench_measured: h.flags & MASTER_FLAG_MEASURED != 0,
             clutch: buttons & BUTTON_CLUTCH != 0,
             deadman: buttons & BUTTON_DEADMAN != 0,
+            echo_server_send_ns,
+            hold_ns,
         })
     }
 }

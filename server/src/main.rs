@@ -128,6 +128,9 @@ enum Command {
         /// Seconds a session whose connection was lost waits (in the safe state) to be resumed.
         #[arg(long, default_value_t = 10.0)]
         grace_s: f64,
+        /// Serve metrics in the Prometheus text format at http://ADDR/metrics (e.g. 127.0.0.1:9700).
+        #[arg(long, value_name = "ADDR")]
+        metrics: Option<std::net::SocketAddr>,
     },
     /// Measure the servo loop: period jitter and overruns with N sessions at each rate, beside a
     /// naive relative-sleep loop, and the most sessions stepped without overruns.
@@ -307,6 +310,14 @@ fn sweep(args: &[String], rates: &[f64], duration: Option<f64>, json: bool, sets
 }
 
 #[allow(clippy::too_many_arguments)]
+struct ServeOptions {
+    realtime: bool,
+    duration: Option<f64>,
+    record: Option<PathBuf>,
+    grace: std::time::Duration,
+    metrics: Option<std::net::SocketAddr>,
+}
+
 fn serve(
     control: std::net::SocketAddr,
     stream: std::net::SocketAddr,
@@ -314,11 +325,9 @@ fn serve(
     max_sessions: usize,
     watchdog_ms: f64,
     credentials: &[String],
-    realtime: bool,
-    duration: Option<f64>,
-    record: Option<PathBuf>,
-    grace: std::time::Duration,
+    opts: ServeOptions,
 ) -> Result<()> {
+    let ServeOptions { realtime, duration, record, grace, metrics } = opts;
     use std::sync::atomic::Ordering::Relaxed;
     use teleop_server::serve::{Server, ServerConfig, WatchdogConfig};
     if !(10.0..=scenario::MAX_RATE_HZ).contains(&rate) {
@@ -353,9 +362,13 @@ fn serve(
         grace,
         record_dir: record,
         servo_thread_hook: None,
+        metrics,
     })
     .context("cannot start the server")?;
     println!("serving: control tcp://{} stream udp://{} at {rate} Hz", srv.control_addr, srv.stream_addr);
+    if let Some(m) = srv.metrics_addr {
+        println!("metrics: http://{m}/metrics");
+    }
     if realtime && !srv.realtime_refused.is_empty() {
         eprintln!("warning: the servo thread runs without {} (carrying on)", srv.realtime_refused.join(", "));
     }
@@ -366,8 +379,9 @@ fn serve(
         let st = srv.servo_stats();
         let ticks = st.ticks.load(Relaxed);
         let c = srv.counters();
+        let rtt = srv.rtt();
         println!(
-            "sessions {:3} (failed {})  ticks/s {:6}  overruns {:5}  work mean {:6.0} max {:7} ns  wake-up late p99 {:6} max {:7} ns  rx {:8} accepted {:8} late {:5} lost {:5} tx {:8} outbox drops {}",
+            "sessions {:3} (failed {})  ticks/s {:6}  overruns {:5}  work mean {:6.0} max {:7} ns  wake-up late p99 {:6} max {:7} ns  rx {:8} accepted {:8} late {:5} lost {:5} tx {:8} outbox drops {}  client RTT (since start) p50 {:.1} p99 {:.1} µs",
             srv.active_sessions(),
             st.sessions_failed.load(Relaxed),
             ticks - last_ticks,
@@ -382,6 +396,8 @@ fn serve(
             c.skipped.load(Relaxed),
             c.sent.load(Relaxed),
             srv.outbox_dropped(),
+            rtt.quantile(0.5) as f64 / 1e3,
+            rtt.quantile(0.99) as f64 / 1e3,
         );
         last_ticks = ticks;
         if duration.is_some_and(|d| start.elapsed().as_secs_f64() >= d) {
@@ -496,12 +512,14 @@ fn run() -> Result<ExitCode> {
             duration,
             record,
             grace_s,
+            metrics,
         } => {
             if !(0.0..=3600.0).contains(&grace_s) {
                 bail!("--grace-s must be in [0, 3600]");
             }
             let grace = std::time::Duration::from_secs_f64(grace_s);
-            serve(control, stream, rate, max_sessions, watchdog_ms, &credentials, realtime, duration, record, grace)?;
+            let opts = ServeOptions { realtime, duration, record, grace, metrics };
+            serve(control, stream, rate, max_sessions, watchdog_ms, &credentials, opts)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::BenchServo { rates, sessions, seconds, find_max, realtime } => {

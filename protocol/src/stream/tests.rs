@@ -18,6 +18,8 @@ fn master() -> MasterSample {
         wrench_measured: true,
         clutch: false,
         deadman: true,
+        echo_server_send_ns: 555_000,
+        hold_ns: 321,
     }
 }
 
@@ -67,7 +69,9 @@ fn layout_matches_protocol_md() {
     assert_eq!(f64::from_le_bytes(b[40..48].try_into().unwrap()), 0.578, "position at 40");
     assert_eq!(f64::from_le_bytes(b[88..96].try_into().unwrap()), 0.1, "velocity at 88");
     assert_eq!(f64::from_le_bytes(b[136..144].try_into().unwrap()), 1.5, "wrench at 136");
-    assert_eq!(&b[184..200], &key().tag(&b[..184]), "tag at 184");
+    assert_eq!(u64::from_le_bytes(b[184..192].try_into().unwrap()), 555_000, "echo of the server's time at 184");
+    assert_eq!(u64::from_le_bytes(b[192..200].try_into().unwrap()), 321, "hold at 192");
+    assert_eq!(&b[200..216], &key().tag(&b[..200]), "tag at 200");
 
     let mut s = [0u8; SERVER_LEN];
     server().encode(&key(), &mut s);
@@ -94,11 +98,11 @@ fn every_refusal_is_named() {
     assert_eq!(MasterSample::decode(&good, &k), Ok(master()));
 
     let err = |b: &[u8]| MasterSample::decode(b, &k).unwrap_err();
-    assert_eq!(err(&good[..MASTER_LEN - 1]), DecodeError::BadLength { got: 199, want: 200 }, "truncated");
+    assert_eq!(err(&good[..MASTER_LEN - 1]), DecodeError::BadLength { got: 215, want: 216 }, "truncated");
     assert_eq!(err(&good[..10]), DecodeError::BadLength { got: 10, want: 32 }, "shorter than a header");
     let mut long = [0u8; MASTER_LEN + 1];
     long[..MASTER_LEN].copy_from_slice(&good);
-    assert_eq!(err(&long), DecodeError::BadLength { got: 201, want: 200 }, "oversized");
+    assert_eq!(err(&long), DecodeError::BadLength { got: 217, want: 216 }, "oversized");
 
     let mut b = good;
     b[0] = b'X';
@@ -111,7 +115,7 @@ fn every_refusal_is_named() {
     assert_eq!(err(&b), DecodeError::UnknownKind(9));
 
     let mut b = good;
-    b[184..].fill(0);
+    b[200..].fill(0);
     assert_eq!(err(&b), DecodeError::BadTag, "unauthenticated");
     let mut b = good;
     b[50] ^= 0x01;
@@ -151,6 +155,14 @@ fn every_refusal_is_named() {
     b[35] = 1;
     resign(&mut b);
     assert_eq!(err(&b), DecodeError::ReservedNotZero);
+    let mut b = good;
+    b[192..200].copy_from_slice(&(MAX_HOLD_NS + 1).to_le_bytes());
+    resign(&mut b);
+    assert!(matches!(err(&b), DecodeError::OutOfRange { field: "hold_ns", .. }), "a hold over 10 s");
+    let mut b = good;
+    b[184..192].fill(0);
+    resign(&mut b);
+    assert!(matches!(err(&b), DecodeError::OutOfRange { field: "hold_ns", .. }), "a hold without an echo");
 
     let mut s = [0u8; SERVER_LEN];
     server().encode(&k, &mut s);
@@ -212,8 +224,9 @@ fn arb_master() -> impl Strategy<Value = MasterSample> {
             vec6(dim, 1000.0),
             vec6(dim, 1e4),
             any::<[bool; 3]>(),
+            (1u64.., 0..=MAX_HOLD_NS),
         )
-            .prop_map(move |(session, seq, t, position, velocity, wrench, b)| MasterSample {
+            .prop_map(move |(session, seq, t, position, velocity, wrench, b, (echo, hold))| MasterSample {
                 session,
                 seq,
                 send_time_ns: t,
@@ -224,6 +237,8 @@ fn arb_master() -> impl Strategy<Value = MasterSample> {
                 wrench_measured: b[0],
                 clutch: b[1],
                 deadman: b[2],
+                echo_server_send_ns: echo,
+                hold_ns: hold,
             })
     })
 }

@@ -6,6 +6,7 @@ pub mod bench;
 pub mod clock;
 pub mod events;
 pub mod net;
+pub mod prometheus;
 pub mod remote;
 pub mod servo;
 

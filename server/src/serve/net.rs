@@ -45,6 +45,8 @@ pub struct ServerConfig {
     /// Called on the servo thread just before its first tick, after its set-up (tests use it
     /// to watch that thread's allocations).
     pub servo_thread_hook: Option<fn()>,
+    /// Serve the metrics in the Prometheus text format at `GET /metrics` on this TCP address.
+    pub metrics: Option<SocketAddr>,
 }
 
 /// Drops and arrivals counted by the network threads.
@@ -90,6 +92,9 @@ struct NetSession {
     flags: Flags,
     /// The last session tick sent (events between ticks are stamped with the next one).
     last_k: u64,
+    /// Round trips server → client → server (ns, the server's clock, without the client's
+    /// hold), from the echo in every master sample.
+    rtt: crate::metrics::Histogram,
     /// Messages for the master's control connection (None while orphaned).
     control: Option<Sender<ServerMsg>>,
     observers: Vec<Observer>,
@@ -146,6 +151,8 @@ struct State {
     epoch_ns: u64,
     /// Tickets for reconfiguration commands (acknowledged by the servo thread).
     tickets: AtomicU64,
+    /// Every session's round trips (see `NetSession::rtt`), for the live line.
+    rtt: crate::metrics::AtomicHistogram,
 }
 
 /// A running server.
@@ -153,6 +160,8 @@ pub struct Server {
     state: Arc<State>,
     pub control_addr: SocketAddr,
     pub stream_addr: SocketAddr,
+    /// Where the metrics are served, if they are.
+    pub metrics_addr: Option<SocketAddr>,
     threads: Vec<JoinHandle<()>>,
     /// What the servo thread could not get (real-time scheduling etc.).
     pub realtime_refused: Vec<String>,
@@ -187,6 +196,7 @@ impl Server {
             config: config.clone(),
             epoch_ns: now_ns(),
             tickets: AtomicU64::new(0),
+            rtt: crate::metrics::AtomicHistogram::new(),
         });
         let mut threads = Vec::new();
 
@@ -229,7 +239,32 @@ impl Server {
                 }
             }
         })?);
-        Ok(Self { state, control_addr, stream_addr, threads, realtime_refused })
+        let metrics_addr = match config.metrics {
+            None => None,
+            Some(addr) => {
+                let listener = TcpListener::bind(addr)?;
+                listener.set_nonblocking(true)?;
+                let local = listener.local_addr()?;
+                let m_state = state.clone();
+                threads.push(
+                    std::thread::Builder::new()
+                        .name("teleop-metrics".into())
+                        .spawn(move || serve_metrics(&m_state, &listener))?,
+                );
+                Some(local)
+            }
+        };
+        Ok(Self { state, control_addr, stream_addr, metrics_addr, threads, realtime_refused })
+    }
+
+    /// Every metric at this moment (what `GET /metrics` renders).
+    pub fn snapshot(&self) -> super::prometheus::Snapshot {
+        snapshot(&self.state)
+    }
+
+    /// Round trips server → client → server of every session so far (ns).
+    pub fn rtt(&self) -> crate::metrics::Histogram {
+        self.state.rtt.snapshot()
     }
 
     pub fn counters(&self) -> &NetCounters {
@@ -262,6 +297,81 @@ impl Server {
             t.thread().unpark();
             let _ = t.join();
         }
+    }
+}
+
+fn snapshot(st: &State) -> super::prometheus::Snapshot {
+    let shared = &st.shared;
+    let c = &st.counters;
+    let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
+    let mut dropped: Vec<(&'static str, u64)> =
+        c.dropped.lock().expect("counter lock").iter().map(|(k, v)| (*k, *v)).collect();
+    dropped.sort();
+    let mut sessions: Vec<super::prometheus::SessionSnapshot> = st
+        .sessions
+        .lock()
+        .expect("sessions lock")
+        .iter()
+        .map(|(&id, ns)| super::prometheus::SessionSnapshot {
+            id,
+            counters: ns.stats,
+            rtt: ns.rtt.clone(),
+            observers: ns.observers.len(),
+            orphaned: ns.orphaned.is_some(),
+        })
+        .collect();
+    sessions.sort_by_key(|s| s.id);
+    super::prometheus::Snapshot {
+        rate_hz: st.config.rate_hz,
+        ticks: load(&shared.stats.ticks),
+        overruns: load(&shared.stats.overruns),
+        sessions_failed: load(&shared.stats.sessions_failed),
+        wake_late: shared.stats.wake_late.snapshot(),
+        compute: shared.stats.compute.snapshot(),
+        received: load(&c.received),
+        accepted: load(&c.accepted),
+        late: load(&c.late),
+        skipped: load(&c.skipped),
+        sent: load(&c.sent),
+        observed: load(&c.observed),
+        outbox_dropped: shared.slots.iter().map(|s| load(&s.outbox_dropped)).sum(),
+        dropped,
+        sessions,
+    }
+}
+
+/// A minimal HTTP/1.0 responder: `GET /metrics` gets the text format, anything else a 404.
+/// Requests are read with a bound on size and time, one connection at a time.
+fn serve_metrics(st: &State, listener: &TcpListener) {
+    while !st.shared.stop.load(Ordering::Relaxed) {
+        let mut stream = match listener.accept() {
+            Ok((s, _)) => s,
+            Err(_) => {
+                std::thread::sleep(Duration::from_millis(20));
+                continue;
+            }
+        };
+        let _ = stream.set_nonblocking(false);
+        let _ = stream.set_read_timeout(Some(Duration::from_millis(500)));
+        let mut req = Vec::new();
+        let mut buf = [0u8; 1024];
+        while req.len() < 8192 && !req.windows(4).any(|w| w == b"\r\n\r\n") {
+            match stream.read(&mut buf) {
+                Ok(0) | Err(_) => break,
+                Ok(n) => req.extend_from_slice(&buf[..n]),
+            }
+        }
+        let first = req.split(|&b| b == b'\n').next().unwrap_or_default();
+        let (status, body) = if first.starts_with(b"GET /metrics ") || first.starts_with(b"GET /metrics?") {
+            ("200 OK", super::prometheus::render(&snapshot(st)))
+        } else {
+            ("404 Not Found", "only GET /metrics is served here\n".to_string())
+        };
+        let head = format!(
+            "HTTP/1.0 {status}\r\nContent-Type: text/plain; version=0.0.4; charset=utf-8\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
+            body.len()
+        );
+        let _ = stream.write_all(head.as_bytes()).and_then(|_| stream.write_all(body.as_bytes()));
     }
 }
 
@@ -307,6 +417,13 @@ fn receive_loop(st: &State) {
                 }
                 st.counters.accepted.fetch_add(1, Ordering::Relaxed);
                 ns.stats.accepted += 1;
+                if m.echo_server_send_ns != 0 {
+                    if let Some(rtt) = m.echo_server_send_ns.checked_add(m.hold_ns).and_then(|t| recv_ns.checked_sub(t))
+                    {
+                        ns.rtt.record(rtt);
+                        st.rtt.record(rtt);
+                    }
+                }
                 let input = MasterInput {
                     seq: m.seq,
                     x: Vector2::new(m.position[0], m.position[1]),
@@ -763,6 +880,7 @@ fn join(
             last_k: 0,
             control: Some(events_tx),
             observers: Vec::new(),
+            rtt: crate::metrics::Histogram::new(),
         },
     );
     let mut cmd = Command::Add { slot, session: Box::new(session) };

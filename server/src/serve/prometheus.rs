@@ -1,0 +1,209 @@
+//! The server's metrics in the Prometheus text exposition format (version 0.0.4), for
+//! `serve --metrics ADDR` (`GET /metrics`). Pure: a [`Snapshot`] in, text out; the network
+//! shell takes the snapshot and serves it.
+
+use super::net::SessionCounters;
+use crate::metrics::Histogram;
+use std::fmt::Write;
+
+/// One session's figures.
+pub struct SessionSnapshot {
+    pub id: u64,
+    pub counters: SessionCounters,
+    /// Server → client → server round trips (ns).
+    pub rtt: Histogram,
+    pub observers: usize,
+    /// Waiting, in the safe state, for a resume.
+    pub orphaned: bool,
+}
+
+/// Everything exported, read at one moment.
+pub struct Snapshot {
+    pub rate_hz: f64,
+    pub ticks: u64,
+    pub overruns: u64,
+    pub sessions_failed: u64,
+    /// Wake-up lateness past each deadline (ns).
+    pub wake_late: Histogram,
+    /// Work per tick (ns).
+    pub compute: Histogram,
+    pub received: u64,
+    pub accepted: u64,
+    pub late: u64,
+    pub skipped: u64,
+    pub sent: u64,
+    pub observed: u64,
+    pub outbox_dropped: u64,
+    /// Refused datagrams by reason.
+    pub dropped: Vec<(&'static str, u64)>,
+    pub sessions: Vec<SessionSnapshot>,
+}
+
+const QUANTILES: [f64; 5] = [0.5, 0.9, 0.99, 0.999, 1.0];
+
+fn header(out: &mut String, name: &str, kind: &str, help: &str) {
+    let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} {kind}");
+}
+
+fn sample(out: &mut String, name: &str, labels: &str, v: impl std::fmt::Display) {
+    if labels.is_empty() {
+        let _ = writeln!(out, "{name} {v}");
+    } else {
+        let _ = writeln!(out, "{name}{{{labels}}} {v}");
+    }
+}
+
+fn counter(out: &mut String, name: &str, help: &str, v: u64) {
+    header(out, name, "counter", help);
+    sample(out, name, "", v);
+}
+
+/// A histogram of nanoseconds as a summary in seconds (quantile 1.0 is the maximum).
+fn summary_body(out: &mut String, name: &str, labels: &str, h: &Histogram) {
+    let sep = if labels.is_empty() { "" } else { "," };
+    for q in QUANTILES {
+        let v = if q == 1.0 { h.max() } else { h.quantile(q) };
+        sample(out, name, &format!("{labels}{sep}quantile=\"{q}\""), v as f64 * 1e-9);
+    }
+    sample(out, &format!("{name}_sum"), labels, h.mean() * h.count() as f64 * 1e-9);
+    sample(out, &format!("{name}_count"), labels, h.count());
+}
+
+pub fn render(s: &Snapshot) -> String {
+    let mut o = String::with_capacity(4096 + 1024 * s.sessions.len());
+    header(&mut o, "teleop_servo_rate_hz", "gauge", "Servo loop rate.");
+    sample(&mut o, "teleop_servo_rate_hz", "", s.rate_hz);
+    counter(&mut o, "teleop_servo_ticks_total", "Servo ticks run.", s.ticks);
+    counter(&mut o, "teleop_servo_overruns_total", "Ticks whose work ended after the next deadline.", s.overruns);
+    counter(
+        &mut o,
+        "teleop_sessions_failed_total",
+        "Sessions stopped by their law (diverged or singular).",
+        s.sessions_failed,
+    );
+    header(&mut o, "teleop_servo_wake_late_seconds", "summary", "Servo wake-up lateness past each deadline (jitter).");
+    summary_body(&mut o, "teleop_servo_wake_late_seconds", "", &s.wake_late);
+    header(&mut o, "teleop_servo_tick_work_seconds", "summary", "Work per servo tick, all sessions.");
+    summary_body(&mut o, "teleop_servo_tick_work_seconds", "", &s.compute);
+    counter(&mut o, "teleop_datagrams_received_total", "UDP datagrams received.", s.received);
+    counter(&mut o, "teleop_master_samples_accepted_total", "Master samples accepted.", s.accepted);
+    counter(
+        &mut o,
+        "teleop_master_samples_late_total",
+        "Master samples older than the newest: counted, not used.",
+        s.late,
+    );
+    counter(
+        &mut o,
+        "teleop_master_samples_lost_total",
+        "Master sequence numbers skipped (lost or not yet arrived).",
+        s.skipped,
+    );
+    counter(&mut o, "teleop_server_samples_sent_total", "Server samples sent to masters.", s.sent);
+    counter(&mut o, "teleop_server_samples_observed_total", "Server samples sent to observers.", s.observed);
+    counter(
+        &mut o,
+        "teleop_outbox_dropped_total",
+        "Server samples dropped because the send thread stalled.",
+        s.outbox_dropped,
+    );
+    header(&mut o, "teleop_datagrams_dropped_total", "counter", "Refused datagrams, by reason.");
+    for (reason, n) in &s.dropped {
+        sample(&mut o, "teleop_datagrams_dropped_total", &format!("reason=\"{reason}\""), n);
+    }
+    header(&mut o, "teleop_sessions", "gauge", "Sessions on the server.");
+    sample(&mut o, "teleop_sessions", "", s.sessions.len());
+    type Field = fn(&SessionCounters) -> u64;
+    let per_session: [(&str, &str, Field); 5] = [
+        ("teleop_session_accepted_total", "Master samples accepted, per session.", |c| c.accepted),
+        ("teleop_session_late_total", "Late master samples, per session.", |c| c.late),
+        ("teleop_session_lost_total", "Master samples never received, per session.", |c| c.lost),
+        ("teleop_session_refused_total", "Refused datagrams claiming the session.", |c| c.refused),
+        ("teleop_session_sent_total", "Server samples sent, per session.", |c| c.sent),
+    ];
+    for (name, help, get) in per_session {
+        header(&mut o, name, "counter", help);
+        for ss in &s.sessions {
+            sample(&mut o, name, &format!("session=\"{:016x}\"", ss.id), get(&ss.counters));
+        }
+    }
+    header(&mut o, "teleop_session_observers", "gauge", "Observers subscribed, per session.");
+    for ss in &s.sessions {
+        sample(&mut o, "teleop_session_observers", &format!("session=\"{:016x}\"", ss.id), ss.observers);
+    }
+    header(&mut o, "teleop_session_orphaned", "gauge", "1 while a session waits, in the safe state, to be resumed.");
+    for ss in &s.sessions {
+        sample(&mut o, "teleop_session_orphaned", &format!("session=\"{:016x}\"", ss.id), u8::from(ss.orphaned));
+    }
+    let rtt = "teleop_session_rtt_seconds";
+    header(&mut o, rtt, "summary", "Round trip server -> client -> server, without the client's hold, per session.");
+    for ss in &s.sessions {
+        summary_body(&mut o, rtt, &format!("session=\"{:016x}\"", ss.id), &ss.rtt);
+    }
+    o
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn snapshot() -> Snapshot {
+        let mut h = Histogram::new();
+        for v in [1_000u64, 2_000, 3_000, 40_000] {
+            h.record(v);
+        }
+        Snapshot {
+            rate_hz: 1000.0,
+            ticks: 12,
+            overruns: 1,
+            sessions_failed: 0,
+            wake_late: h.clone(),
+            compute: Histogram::new(),
+            received: 10,
+            accepted: 8,
+            late: 1,
+            skipped: 2,
+            sent: 9,
+            observed: 0,
+            outbox_dropped: 0,
+            dropped: vec![("bad_tag", 3)],
+            sessions: vec![SessionSnapshot {
+                id: 0xab,
+                counters: SessionCounters { accepted: 8, late: 1, lost: 2, refused: 3, sent: 9 },
+                rtt: h,
+                observers: 1,
+                orphaned: false,
+            }],
+        }
+    }
+
+    /// Every sample line is `name{labels} value` with a number for the value, every name has
+    /// its HELP and TYPE first, and the figures are the snapshot's.
+    #[test]
+    fn the_text_is_well_formed_and_carries_the_figures() {
+        let text = render(&snapshot());
+        let mut typed = std::collections::HashSet::new();
+        for line in text.lines() {
+            if let Some(rest) = line.strip_prefix("# TYPE ") {
+                typed.insert(rest.split(' ').next().unwrap().to_string());
+                continue;
+            }
+            if line.starts_with('#') {
+                continue;
+            }
+            let (name_labels, value) = line.rsplit_once(' ').unwrap();
+            assert!(value.parse::<f64>().is_ok(), "{line}");
+            let name = name_labels.split('{').next().unwrap();
+            let base = name.trim_end_matches("_sum").trim_end_matches("_count");
+            assert!(typed.contains(name) || typed.contains(base), "{name} has no TYPE before it");
+        }
+        assert!(text.contains("teleop_datagrams_dropped_total{reason=\"bad_tag\"} 3\n"));
+        assert!(text.contains("teleop_session_lost_total{session=\"00000000000000ab\"} 2\n"));
+        assert!(
+            text.contains("teleop_session_rtt_seconds{session=\"00000000000000ab\",quantile=\"1\"} 0.00004"),
+            "{text}"
+        );
+        assert!(text.contains("teleop_session_rtt_seconds_count{session=\"00000000000000ab\"} 4\n"));
+        assert!(text.contains("teleop_servo_overruns_total 1\n"));
+    }
+}
