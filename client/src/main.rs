@@ -92,7 +92,7 @@ fn parse(args: &[String]) -> Result<Args, String> {
                 if !(t.is_finite() && t >= 0.0) {
                     return Err(format!("--at {v}: the time must be ≥ 0 s"));
                 }
-                let sets: Vec<String> = sets.split(',').map(str::to_string).collect();
+                let sets = split_settings(sets);
                 if let Some(bad) = sets.iter().find(|s| !s.contains('=')) {
                     return Err(format!("--at {v}: {bad:?} is not KEY=VALUE"));
                 }
@@ -129,6 +129,25 @@ fn parse(args: &[String]) -> Result<Args, String> {
         return Err("--clients must be in 1..=1024 and --processes in 1..=64, at most one process per client".into());
     }
     Ok(a)
+}
+
+/// Splits `a=1,b=[2,3]` at the commas outside brackets: `["a=1", "b=[2,3]"]`.
+fn split_settings(text: &str) -> Vec<String> {
+    let (mut out, mut cur, mut depth) = (Vec::new(), String::new(), 0i32);
+    for c in text.chars() {
+        match c {
+            '[' => depth += 1,
+            ']' => depth -= 1,
+            ',' if depth == 0 => {
+                out.push(std::mem::take(&mut cur));
+                continue;
+            }
+            _ => {}
+        }
+        cur.push(c);
+    }
+    out.push(cur);
+    out
 }
 
 fn percentile(sorted: &[u64], q: f64) -> u64 {
@@ -538,4 +557,25 @@ fn percentile_i64(sorted: &[i64], q: f64) -> i64 {
         return 0;
     }
     sorted[((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn settings_split_at_commas_outside_arrays() {
+        assert_eq!(split_settings("law.k_t=[16,16,16,16],law.ks=25"), ["law.k_t=[16,16,16,16]", "law.ks=25"]);
+        assert_eq!(split_settings("law.assist=false"), ["law.assist=false"]);
+        let args: Vec<String> =
+            ["run", "--credential", "a:b", "--at", "2:law.k_t=[1,2,3,4],law.ks=3", "--at", "1:law.assist=false"]
+                .iter()
+                .map(|s| s.to_string())
+                .collect();
+        let a = parse(&args).unwrap();
+        assert_eq!(a.at[0], (1.0, vec!["law.assist=false".to_string()]), "sorted by time");
+        assert_eq!(a.at[1].1, ["law.k_t=[1,2,3,4]", "law.ks=3"]);
+        let bad = |extra: &str| parse(&["run", "--credential", "a:b", "--at", extra].map(String::from)).is_err();
+        assert!(bad("law.ks=3") && bad("x:law.ks=3") && bad("-1:law.ks=3") && bad("1:law.ks"));
+    }
 }
