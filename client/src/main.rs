@@ -158,6 +158,10 @@ fn percentile(sorted: &[u64], q: f64) -> u64 {
 }
 
 fn main() -> ExitCode {
+    // Piped into `head` or `grep -m1`, end quietly like any Unix tool instead of panicking on
+    // the broken pipe at the next line of output.
+    // SAFETY: restoring the default disposition of SIGPIPE, before any thread starts.
+    unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
     let argv: Vec<String> = std::env::args().skip(1).collect();
     let args = match parse(&argv) {
         Ok(a) => a,
