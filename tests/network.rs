@@ -28,6 +28,7 @@ fn server() -> Server {
         record_dir: None,
         servo_thread_hook: None,
         metrics: None,
+        spin_ns: 0,
     })
     .expect("server starts")
 }
@@ -395,6 +396,7 @@ fn served_sessions_are_recorded_without_dropped_ticks() {
         record_dir: Some(dir.clone()),
         servo_thread_hook: None,
         metrics: None,
+        spin_ns: 0,
     })
     .unwrap();
     let (got, mut conn) = run_master(srv.control_addr, "umif-assist", 3.0, 3.0);

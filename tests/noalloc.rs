@@ -115,6 +115,7 @@ fn servo_thread_allocates_nothing_while_sessions_run() {
         record_dir: None,
         servo_thread_hook: Some(mark_servo_thread),
         metrics: None,
+        spin_ns: 0,
     })
     .unwrap();
     let addr = srv.control_addr;

@@ -32,6 +32,7 @@ fn server_with(record_dir: Option<std::path::PathBuf>, metrics: Option<SocketAdd
         record_dir,
         servo_thread_hook: None,
         metrics,
+        spin_ns: 0,
     })
     .expect("server starts")
 }

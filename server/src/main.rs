@@ -131,6 +131,10 @@ enum Command {
         /// Serve metrics in the Prometheus text format at http://ADDR/metrics (e.g. 127.0.0.1:9700).
         #[arg(long, value_name = "ADDR")]
         metrics: Option<std::net::SocketAddr>,
+        /// Spin this many µs before each servo deadline instead of sleeping (a busy core for
+        /// that long every period; absorbs wake-up latency — for a core given to the server).
+        #[arg(long, default_value_t = 0.0)]
+        spin_us: f64,
     },
     /// Measure the servo loop: period jitter and overruns with N sessions at each rate, beside a
     /// naive relative-sleep loop, and the most sessions stepped without overruns.
@@ -147,6 +151,9 @@ enum Command {
         find_max: bool,
         #[arg(long)]
         realtime: bool,
+        /// Spin this many µs before each deadline (as `serve --spin-us`); 0 sleeps.
+        #[arg(long, default_value_t = 0.0)]
+        spin_us: f64,
     },
     /// List the built-in scenarios, or print one as TOML.
     Scenarios {
@@ -316,6 +323,15 @@ struct ServeOptions {
     record: Option<PathBuf>,
     grace: std::time::Duration,
     metrics: Option<std::net::SocketAddr>,
+    spin_ns: u64,
+}
+
+/// `--spin-us` checked against the period it must fit in.
+fn spin_ns(spin_us: f64, rate: f64) -> Result<u64> {
+    if !(spin_us >= 0.0 && spin_us * 1e-6 * rate <= 1.0) {
+        bail!("--spin-us must be in [0, one period = {:.0} µs]", 1e6 / rate);
+    }
+    Ok((spin_us * 1e3).round() as u64)
 }
 
 fn serve(
@@ -327,7 +343,7 @@ fn serve(
     credentials: &[String],
     opts: ServeOptions,
 ) -> Result<()> {
-    let ServeOptions { realtime, duration, record, grace, metrics } = opts;
+    let ServeOptions { realtime, duration, record, grace, metrics, spin_ns } = opts;
     use std::sync::atomic::Ordering::Relaxed;
     use teleop_server::serve::{Server, ServerConfig, WatchdogConfig};
     if !(10.0..=scenario::MAX_RATE_HZ).contains(&rate) {
@@ -363,6 +379,7 @@ fn serve(
         record_dir: record,
         servo_thread_hook: None,
         metrics,
+        spin_ns,
     })
     .context("cannot start the server")?;
     println!("serving: control tcp://{} stream udp://{} at {rate} Hz", srv.control_addr, srv.stream_addr);
@@ -411,7 +428,14 @@ fn serve(
     Ok(())
 }
 
-fn bench_servo(rates: &[f64], sessions: &[usize], seconds: f64, find_max: bool, realtime: bool) -> Result<()> {
+fn bench_servo(
+    rates: &[f64],
+    sessions: &[usize],
+    seconds: f64,
+    find_max: bool,
+    realtime: bool,
+    spin_us: f64,
+) -> Result<()> {
     use teleop_server::serve::bench;
     if !(seconds > 0.0 && seconds <= 600.0)
         || rates.iter().any(|r| !(10.0..=100_000.0).contains(r))
@@ -436,8 +460,9 @@ fn bench_servo(rates: &[f64], sessions: &[usize], seconds: f64, find_max: bool, 
             us(perr.quantile(0.99)),
             us(perr.max())
         );
+        let spin = spin_ns(spin_us, rate)?;
         for &n in sessions {
-            let b = bench::servo(&sc, rate, n, seconds, realtime);
+            let b = bench::servo(&sc, rate, n, seconds, realtime, spin);
             println!(
                 "| servo (absolute deadlines) | {rate} | {n} | {} | {} | {:.1} / {:.1} / {:.1} / {:.1} | {:.1} / {:.1} |",
                 b.ticks,
@@ -451,10 +476,11 @@ fn bench_servo(rates: &[f64], sessions: &[usize], seconds: f64, find_max: bool, 
             );
         }
         if find_max {
-            // Doubling, then bisection, on "no tick's work exceeded 90 % of the period at p99.9".
-            let budget = 0.9e9 / rate;
+            // Doubling, then bisection, on "at most 0.1 % of ticks overran". Not zero: on a
+            // shared machine the host preempts the thread now and then whatever it runs.
             let fits = |n: usize| {
-                bench::servo(&sc, rate, n, seconds.min(2.0), realtime).compute.quantile(0.999) as f64 <= budget
+                let b = bench::servo(&sc, rate, n, seconds.min(2.0), realtime, spin);
+                b.overruns * 1000 <= b.ticks
             };
             let (mut lo, mut hi) = (0usize, 1usize);
             while hi <= 65536 && fits(hi) {
@@ -469,7 +495,7 @@ fn bench_servo(rates: &[f64], sessions: &[usize], seconds: f64, find_max: bool, 
                     hi = mid
                 }
             }
-            println!("| most sessions with p99.9 work ≤ 90 % of the period | {rate} | {lo} | | | | |");
+            println!("| most sessions with ≤ 0.1 % of ticks overrun | {rate} | {lo} | | | | |");
         }
     }
     Ok(())
@@ -513,17 +539,18 @@ fn run() -> Result<ExitCode> {
             record,
             grace_s,
             metrics,
+            spin_us,
         } => {
             if !(0.0..=3600.0).contains(&grace_s) {
                 bail!("--grace-s must be in [0, 3600]");
             }
             let grace = std::time::Duration::from_secs_f64(grace_s);
-            let opts = ServeOptions { realtime, duration, record, grace, metrics };
+            let opts = ServeOptions { realtime, duration, record, grace, metrics, spin_ns: spin_ns(spin_us, rate)? };
             serve(control, stream, rate, max_sessions, watchdog_ms, &credentials, opts)?;
             Ok(ExitCode::SUCCESS)
         }
-        Command::BenchServo { rates, sessions, seconds, find_max, realtime } => {
-            bench_servo(&rates, &sessions, seconds, find_max, realtime)?;
+        Command::BenchServo { rates, sessions, seconds, find_max, realtime, spin_us } => {
+            bench_servo(&rates, &sessions, seconds, find_max, realtime, spin_us)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Scenarios { show } => {

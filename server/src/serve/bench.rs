@@ -25,10 +25,10 @@ pub struct ServoBench {
 
 /// Runs the servo loop at `rate_hz` with `sessions` copies of `sc`, each fed a master sample
 /// per tick moving round the assist's circle, for `seconds`.
-pub fn servo(sc: &Scenario, rate_hz: f64, sessions: usize, seconds: f64, realtime: bool) -> ServoBench {
+pub fn servo(sc: &Scenario, rate_hz: f64, sessions: usize, seconds: f64, realtime: bool, spin_ns: u64) -> ServoBench {
     let mut sc = sc.clone();
     sc.run.rate_hz = rate_hz;
-    let shared = Arc::new(Shared::new(sessions, rate_hz));
+    let shared = Arc::new(Shared { spin_ns, ..Shared::new(sessions, rate_hz) });
     for slot in 0..sessions {
         let session = RemoteSession::new(&sc, WatchdogConfig::default_for(rate_hz)).expect("scenario starts");
         let mut cmd = Command::Add { slot, session: Box::new(session) };

@@ -26,6 +26,23 @@ pub fn sleep_until(deadline_ns: u64) {
     }
 }
 
+/// Sleeps until `spin_ns` before the deadline, then spins on the clock to it: wake-up latency
+/// (tens of µs on a virtual machine, more under load) is absorbed by the spin instead of making
+/// the tick late, at the price of a busy core for `spin_ns` per period. With `spin_ns = 0`,
+/// a plain [`sleep_until`].
+pub fn sleep_then_spin_until(deadline_ns: u64, spin_ns: u64) {
+    if spin_ns == 0 {
+        return sleep_until(deadline_ns);
+    }
+    let wake = deadline_ns.saturating_sub(spin_ns);
+    if now_ns() < wake {
+        sleep_until(wake);
+    }
+    while now_ns() < deadline_ns {
+        std::hint::spin_loop();
+    }
+}
+
 /// Tries to make the calling thread real-time: SCHED_FIFO at `priority`, pinned to `cpu`, and
 /// all memory locked. Returns what was refused, for the caller to log; the thread carries on
 /// either way (an unprivileged run simply has more jitter).

@@ -45,6 +45,9 @@ pub struct ServerConfig {
     /// Called on the servo thread just before its first tick, after its set-up (tests use it
     /// to watch that thread's allocations).
     pub servo_thread_hook: Option<fn()>,
+    /// Spin this long before each servo deadline instead of sleeping through it (0: sleep):
+    /// for a core given to the servo loop, it absorbs the wake-up latency.
+    pub spin_ns: u64,
     /// Serve the metrics in the Prometheus text format at `GET /metrics` on this TCP address.
     pub metrics: Option<SocketAddr>,
 }
@@ -179,7 +182,7 @@ fn random_nonce() -> [u8; control::NONCE_LEN] {
 
 impl Server {
     pub fn start(config: ServerConfig) -> std::io::Result<Self> {
-        let shared = Arc::new(Shared::new(config.max_sessions, config.rate_hz));
+        let shared = Arc::new(Shared { spin_ns: config.spin_ns, ..Shared::new(config.max_sessions, config.rate_hz) });
         let listener = TcpListener::bind(config.control)?;
         let udp = UdpSocket::bind(config.stream)?;
         udp.set_read_timeout(Some(Duration::from_millis(20)))?;

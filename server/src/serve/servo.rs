@@ -4,7 +4,7 @@
 //! the next deadline. Sessions arrive boxed (allocated by the control thread) and leave through
 //! a graveyard queue so that they are freed elsewhere.
 
-use super::clock::{now_ns, sleep_until};
+use super::clock::{now_ns, sleep_then_spin_until};
 use super::remote::{MasterInput, RemoteSession, RemoteTick};
 use crossbeam_queue::ArrayQueue;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -96,6 +96,8 @@ pub struct Shared {
     pub stop: AtomicBool,
     pub stats: ServoStats,
     pub period_ns: u64,
+    /// How long before each deadline the servo thread stops sleeping and spins (0: it sleeps).
+    pub spin_ns: u64,
 }
 
 impl Shared {
@@ -107,6 +109,7 @@ impl Shared {
             stop: AtomicBool::new(false),
             stats: ServoStats::default(),
             period_ns: (1e9 / rate_hz).round() as u64,
+            spin_ns: 0,
         }
     }
 }
@@ -183,7 +186,7 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
             st.overruns.fetch_add(1, Ordering::Relaxed);
         }
         wake();
-        sleep_until(deadline);
+        sleep_then_spin_until(deadline, shared.spin_ns);
         let late = now_ns().saturating_sub(deadline);
         st.wake_late_ns_max.fetch_max(late, Ordering::Relaxed);
         st.wake_late.record(late);
