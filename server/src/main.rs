@@ -476,11 +476,13 @@ fn bench_servo(
             );
         }
         if find_max {
-            // Doubling, then bisection, on "at most 0.1 % of ticks overran". Not zero: on a
-            // shared machine the host preempts the thread now and then whatever it runs.
+            // Doubling, then bisection, on "the work of 99 % of ticks fits in 90 % of the
+            // period": the loop's capacity. Overruns are not the criterion: on a shared machine
+            // the host stalls the thread for milliseconds now and then, whatever it runs, so
+            // even one session overruns a few ticks; they are reported at the count found.
+            let budget = 0.9e9 / rate;
             let fits = |n: usize| {
-                let b = bench::servo(&sc, rate, n, seconds.min(2.0), realtime, spin);
-                b.overruns * 1000 <= b.ticks
+                bench::servo(&sc, rate, n, seconds.min(2.0), realtime, spin).compute.quantile(0.99) as f64 <= budget
             };
             let (mut lo, mut hi) = (0usize, 1usize);
             while hi <= 65536 && fits(hi) {
@@ -495,7 +497,19 @@ fn bench_servo(
                     hi = mid
                 }
             }
-            println!("| most sessions with ≤ 0.1 % of ticks overrun | {rate} | {lo} | | | | |");
+            let at = bench::servo(&sc, rate, lo.max(1), seconds, realtime, spin);
+            println!(
+                "| most sessions with p99 work ≤ 90 % of the period | {rate} | {lo} | {} | {} ({:.2} %) | {:.1} / {:.1} / {:.1} / {:.1} | {:.1} / {:.1} |",
+                at.ticks,
+                at.overruns,
+                100.0 * at.overruns as f64 / at.ticks.max(1) as f64,
+                us(at.wake_late.quantile(0.5)),
+                us(at.wake_late.quantile(0.99)),
+                us(at.wake_late.quantile(0.999)),
+                us(at.wake_late.max()),
+                us(at.compute.quantile(0.5)),
+                us(at.compute.quantile(0.99))
+            );
         }
     }
     Ok(())
