@@ -9,6 +9,8 @@
 //!   link midpoint, Jacobians and their time derivatives, and the task-space model
 //!   M_x = J⁻ᵀ M J⁻¹ with its N_x and exact Ṁ_x.
 //! * [`wam2`] — the two-link planar Barrett WAM of the thesis, (4.69)–(4.71).
+//! * [`wam3`] — the three-link planar WAM of the whole-arm grasping experiment (Chapter 2),
+//!   with contact of its whole body with a circular object.
 //! * [`planar`] — a generic n-link planar revolute chain built from link lengths, masses and
 //!   inertias.
 //! * [`integrate`] — fixed-step integrators (RK4 and semi-implicit Euler) with Coulomb friction
@@ -24,6 +26,7 @@ pub mod linalg;
 pub mod operator;
 pub mod planar;
 pub mod wam2;
+pub mod wam3;
 
 pub use arm::{Arm, ArmState, Friction, TaskModel};
 pub use integrate::{CoulombModel, Integrator, StepConfig, StepInput};

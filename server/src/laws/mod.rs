@@ -94,7 +94,8 @@ impl<const N: usize, const N2: usize> LawOutput<N, N2> {
     }
 }
 
-/// The integral part shared by the RISE-type terms of MIF (4.34) and the UMIF observer (4.61):
+/// The integral part shared by the RISE-type terms of MIF (4.34), the UMIF observer (4.61) and
+/// the joint controller of Chapter 2's grasp (2.33):
 /// e₂(t₀), ∫e₂ and ∫sgn(e₂), integrated by the trapezoidal rule from tick to tick.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct RiseIntegrals<const N2: usize> {

@@ -1,0 +1,146 @@
+//! A grasp run tick by tick: read the arm's joints, step the controller, hold its torques over
+//! the tick while the arm, pushed by the object wherever it touches it, is integrated (RK4, a
+//! few substeps: the contact is stiff). Deterministic; the controller never sees the contact.
+
+use super::controller::{GraspController, GraspError};
+use super::scenario::GraspScenario;
+use nalgebra::Vector3;
+use teleop_plants::integrate::{step, StepInput};
+use teleop_plants::wam3::{self, DiscObject};
+use teleop_plants::{ArmState, PlanarArm, StepConfig};
+
+/// One tick as recorded. Joint quantities in the thesis' convention (q = S θ).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GraspTick {
+    pub k: u64,
+    pub t: f64,
+    pub q: [f64; 3],
+    pub qd: [f64; 3],
+    pub q_d: [f64; 3],
+    pub qd_d: [f64; 3],
+    /// e₁ = q_d − q.
+    pub e1: [f64; 3],
+    pub tau: [f64; 3],
+    pub x_ee: [f64; 2],
+    pub x_d: [f64; 2],
+    /// The six points, proximal to distal, as [x₁, y₁, …, x₆, y₆].
+    pub points: [f64; 12],
+    pub beta: [f64; 6],
+    pub beta_norm: f64,
+    pub y_a: f64,
+    /// Per link: how deep its centre line is inside the contact radius (m, ≤ 0: free), and the
+    /// normal force on it (N).
+    pub depth: [f64; 3],
+    pub contact_force: [f64; 3],
+    pub stopped: bool,
+}
+
+/// Why a run stopped early.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum GraspRunError {
+    #[error(transparent)]
+    Controller(#[from] GraspError),
+    #[error("the arm's simulation diverged at t = {0} s")]
+    Diverged(f64),
+}
+
+#[derive(Clone)]
+pub struct GraspSession {
+    arm: PlanarArm<3>,
+    object: DiscObject,
+    controller: GraspController,
+    state: ArmState<3>,
+    h: f64,
+    substeps: u32,
+    k: u64,
+    stopped_at: Option<u64>,
+    settle_ticks: u64,
+    max_ticks: u64,
+    torque_limit: Vector3<f64>,
+}
+
+impl GraspSession {
+    pub fn new(sc: &GraspScenario) -> Self {
+        let a = &sc.arm;
+        let arm = wam3::arm_with(a.lengths, a.masses, a.viscous);
+        let theta0 = wam3::to_chain(&Vector3::from(a.q0_deg.map(f64::to_radians)));
+        let h = 1.0 / sc.run.rate_hz;
+        Self {
+            arm,
+            object: sc.object,
+            controller: GraspController::new(sc.controller, arm.chain, h, &theta0),
+            state: ArmState::at_rest(theta0),
+            h,
+            substeps: sc.run.plant_substeps,
+            k: 0,
+            stopped_at: None,
+            settle_ticks: (sc.run.settle * sc.run.rate_hz).round() as u64,
+            max_ticks: (sc.run.duration * sc.run.rate_hz).round() as u64,
+            torque_limit: Vector3::from(a.torque_limit),
+        }
+    }
+
+    pub fn time(&self) -> f64 {
+        self.k as f64 * self.h
+    }
+
+    /// The tick at which the stop rule fired, if it has.
+    pub fn stopped_at(&self) -> Option<u64> {
+        self.stopped_at
+    }
+
+    /// The run is over: its duration is up, or it has held the grasp for `settle` seconds.
+    pub fn finished(&self) -> bool {
+        self.k >= self.max_ticks || self.stopped_at.is_some_and(|s| self.k >= s + self.settle_ticks)
+    }
+
+    pub fn tick(&mut self) -> Result<GraspTick, GraspRunError> {
+        let t = self.time();
+        let s = self.state;
+        let out = self.controller.step(&s.q, &s.qd)?;
+        if !out.is_finite() {
+            return Err(GraspRunError::Diverged(t));
+        }
+        if out.stopped && self.stopped_at.is_none() {
+            self.stopped_at = Some(self.k);
+        }
+        let (_, contacts) = wam3::contact_torque(&self.arm, &self.object, &s.q, &s.qd);
+        let lim = self.torque_limit;
+        let applied = Vector3::from_fn(|i, _| out.tau[i].clamp(-lim[i], lim[i]));
+        let dt = self.h / self.substeps as f64;
+        let (arm, object) = (&self.arm, &self.object);
+        for i in 0..self.substeps {
+            let ext = |_: f64, st: &ArmState<3>| wam3::contact_torque(arm, object, &st.q, &st.qd).0;
+            self.state =
+                step(arm, StepConfig::default(), &self.state, t + i as f64 * dt, dt, &StepInput { tau: applied }, ext)
+                    .ok_or(GraspRunError::Diverged(t))?;
+        }
+        let q = |v: &Vector3<f64>| -> [f64; 3] { wam3::to_thesis(v).into() };
+        let mut points = [0.0; 12];
+        for (i, p) in out.body.points.iter().enumerate() {
+            points[2 * i] = p[0];
+            points[2 * i + 1] = p[1];
+        }
+        let tick = GraspTick {
+            k: self.k,
+            t,
+            q: q(&s.q),
+            qd: q(&s.qd),
+            q_d: q(&out.theta_d),
+            qd_d: q(&out.theta_d_dot),
+            e1: q(&out.e1),
+            tau: q(&applied),
+            x_ee: out.x_ee.into(),
+            x_d: out.x_d.into(),
+            points,
+            beta: out.body.beta,
+            beta_norm: out.beta_norm,
+            y_a: out.body.y_a,
+            depth: contacts.map(|c| c.depth),
+            contact_force: contacts.map(|c| c.force),
+            stopped: out.stopped,
+        };
+        self.k += 1;
+        Ok(tick)
+    }
+}
