@@ -456,6 +456,10 @@ fn a_lost_session_resumes_from_a_new_connection() {
         Connection::resume(srv.control_addr, "test", SECRET, session).expect("resume within the grace period");
     assert_eq!(second.session, session);
     let r = teleop_client::drive(&mut second, &mut master, 5.0).unwrap();
+    println!(
+        "after resuming: tail max ‖e12‖ {:.3e} m while running, {} server samples, {} of the tail's in the safe state",
+        r.e12_max_tail, r.received, r.safe_tail
+    );
     assert!(r.safe_state_seen, "the lost session was not in the safe state when resumed");
     assert!(r.e12_max_tail < 5e-3, "coordination not regained after resuming: ‖e12‖ {}", r.e12_max_tail);
     second.finish().unwrap();

@@ -41,8 +41,7 @@ fn umif() -> Scenario {
     Scenario::from_toml(scenario::builtin("umif-assist").unwrap()).unwrap()
 }
 
-/// A simulated master streaming at 1 kHz in real time; `hook(k, conn)` runs after each send,
-/// `send(k)` says whether tick k sends.
+/// A simulated master at 1 kHz in real time, rendering the force it gets back.
 struct Master {
     conn: Connection,
     device: SimMaster,
@@ -134,6 +133,8 @@ fn live_reconfiguration_applies_at_a_tick_boundary() {
     assert!(e12 < 5e-3, "not coordinated after the reconfiguration: ‖e12‖ {e12}");
     let session = m.conn.session;
     m.conn.finish().unwrap();
+    let last = m.conn.events().unwrap();
+    assert_eq!(last.last().map(|e| e.what.as_str()), Some("ended"), "the master was not told: {last:?}");
     srv.stop();
     let rec = teleop_server::record::read(&dir.join(format!("session-{session:016x}.mcap"))).unwrap();
     let t = &rec.ticks;
@@ -165,12 +166,15 @@ fn watchdog_events_reach_the_client_and_the_recording() {
     let t = &rec.ticks;
     let k = safe.tick as usize;
     assert!(!t[k - 1].safe_state && t[k].safe_state && t[k].watchdog, "the recorded flags switch elsewhere");
-    // 30 ticks without a sample trip it: the 30 before it were all held.
+    // 30 ticks without a sample trip it: exactly the 30 up to it were held.
     assert!(t[k - 29..=k].iter().all(|x| x.held), "the watchdog tripped without 30 held ticks");
+    assert!(!t[k - 30].held, "the watchdog tripped later than 30 ticks without a sample");
     assert!(!t[resumed.tick as usize].safe_state && t[resumed.tick as usize - 1].safe_state);
-    let names: Vec<_> = rec.events.iter().map(|e| e.what.as_str()).collect();
+    // (From tick 500 on: a machine slow enough to start streaming 30 ms after the join would
+    // add a safe state at the start.)
+    let names: Vec<_> = rec.events.iter().filter(|e| e.tick > 500).map(|e| e.what.as_str()).collect();
     assert_eq!(names, ["safe_state", "master_back", "resumed", "ended"], "{:?}", rec.events);
-    assert_eq!(rec.events[0].tick, safe.tick);
+    assert_eq!(rec.events.iter().find(|e| e.tick > 500).unwrap().tick, safe.tick);
     // The independent reader sees the same flags and events.
     let path = dir.join(format!("session-{session:016x}.mcap"));
     let out = std::process::Command::new(teleop_tests::python())
@@ -184,6 +188,7 @@ fn watchdog_events_reach_the_client_and_the_recording() {
     assert_eq!(report["safe_state_ticks"], t.iter().filter(|x| x.safe_state).count());
     let py_events: Vec<(String, u64)> = serde_json::from_value(report["events"].clone()).unwrap();
     let ours: Vec<(String, u64)> = rec.events.iter().map(|e| (e.what.clone(), e.tick)).collect();
+    assert!(!ours.is_empty());
     assert_eq!(py_events, ours);
 }
 
@@ -259,7 +264,8 @@ fn metric(page: &str, name_labels: &str) -> f64 {
 /// `serve --metrics`: a Prometheus scrape shows the servo loop, the drop counters by reason
 /// and, per session, its counters and its round trip as the server measures it from the echo
 /// in every master sample (server → client → server, the client's hold taken out). Anything
-/// but `GET /metrics` gets a 404 and changes nothing.
+/// but `GET /metrics` gets a 404, and a client that sends its request a byte at a time is cut
+/// off after a second rather than holding the endpoint.
 #[test]
 fn metrics_are_served_in_the_prometheus_text_format() {
     let srv = server_with(None, Some("127.0.0.1:0".parse().unwrap()));
@@ -272,6 +278,19 @@ fn metrics_are_served_in_the_prometheus_text_format() {
     std::thread::sleep(Duration::from_millis(50));
     assert!(http_get(addr, b"GET /secrets HTTP/1.0\r\n\r\n").starts_with("HTTP/1.0 404"));
     assert!(http_get(addr, b"\x00\xff garbage\r\n\r\n").starts_with("HTTP/1.0 404"));
+    let slow = Instant::now();
+    let mut dribble = std::net::TcpStream::connect(addr).unwrap();
+    for _ in 0..30 {
+        use std::io::Write;
+        if dribble.write_all(b"G").is_err() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    drop(dribble);
+    let page = http_get(addr, b"GET /metrics HTTP/1.0\r\n\r\n");
+    assert!(page.starts_with("HTTP/1.0 200"), "the endpoint did not recover from a slow client");
+    println!("a slow client held the endpoint for at most {:?}", slow.elapsed());
     let page = http_get(addr, b"GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n");
     assert!(page.starts_with("HTTP/1.0 200 OK\r\n"), "{page}");
     assert!(page.contains("Content-Type: text/plain; version=0.0.4"));

@@ -156,9 +156,13 @@ impl Connection {
         self.seq += 1;
         let pad = |v: [f64; 2]| [v[0], v[1], 0.0, 0.0, 0.0, 0.0];
         let now = self.now_ns();
+        // No echo for a server sample held longer than the protocol allows: a clamped hold
+        // would give the server a wrong round trip.
         let (echo_server_send_ns, hold_ns) = match self.down.newest {
-            Some((sent, arrived)) if sent > 0 => {
-                (sent, now.saturating_sub(arrived).min(teleop_protocol::stream::MAX_HOLD_NS))
+            Some((sent, arrived))
+                if sent > 0 && now.saturating_sub(arrived) <= teleop_protocol::stream::MAX_HOLD_NS =>
+            {
+                (sent, now.saturating_sub(arrived))
             }
             _ => (0, 0),
         };

@@ -51,7 +51,14 @@ impl ControlLink {
             return Ok(None);
         }
         self.reader.get_ref().set_read_timeout(Some(timeout.max(Duration::from_micros(1))))?;
-        match self.reader.read_until(b'\n', &mut self.partial) {
+        // Bounded like the server's: a line longer than MAX_LINE is an error, not a heap.
+        let room = (control::MAX_LINE + 2).saturating_sub(self.partial.len()) as u64;
+        let read = std::io::Read::take(&mut self.reader, room).read_until(b'\n', &mut self.partial);
+        if self.partial.len() > control::MAX_LINE && !self.partial.ends_with(b"\n") {
+            self.closed = true;
+            return Err(invalid(format!("a control line over {} bytes from the server", control::MAX_LINE)));
+        }
+        match read {
             Ok(0) => {
                 self.closed = true;
                 Ok(None)

@@ -88,6 +88,17 @@ impl Downlink {
         mut on_sample: impl FnMut(ServerSample, u64),
     ) -> std::io::Result<()> {
         self.udp.set_nonblocking(false)?;
+        let result = self.receive_blocking_until(deadline, &mut on_sample);
+        // Non-blocking again whatever happened: `receive` and `receive_one` rely on it.
+        let restored = self.udp.set_nonblocking(true);
+        result.and(restored)
+    }
+
+    fn receive_blocking_until(
+        &mut self,
+        deadline: std::time::Instant,
+        on_sample: &mut impl FnMut(ServerSample, u64),
+    ) -> std::io::Result<()> {
         while let Some(wait) = deadline.checked_duration_since(std::time::Instant::now()).filter(|w| !w.is_zero()) {
             self.udp.set_read_timeout(Some(wait))?;
             let mut buf = [0u8; SERVER_LEN + 1];
@@ -102,7 +113,7 @@ impl Downlink {
                 Err(e) => return Err(e),
             }
         }
-        self.udp.set_nonblocking(true)
+        Ok(())
     }
 }
 

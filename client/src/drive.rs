@@ -41,9 +41,12 @@ pub struct DriveReport {
     /// master sample in between): received, but no new exchange.
     pub repeated_echo: u64,
     pub exchanges: Vec<Exchange>,
-    /// max ‖e₁₂‖ over the last quarter of the run (m).
+    /// max ‖e₁₂‖ over the last quarter of the run, safe-state samples left out (m).
     pub e12_max_tail: f64,
     pub safe_state_seen: bool,
+    /// Server samples of the last quarter that came in the safe state (a stall of the client
+    /// longer than the watchdog's timeout puts it there).
+    pub safe_tail: u64,
     pub refused: u64,
     pub late: u64,
     /// Ticks whose work finished after the client's own deadline.
@@ -80,8 +83,14 @@ pub fn drive(conn: &mut Connection, master: &mut SimMaster, seconds: f64) -> std
             } else {
                 r.repeated_echo += 1;
             }
+            // Coordination is the law's: ticks in the safe state (law off, slave holding or
+            // re-synchronising) are counted, not measured.
             if k >= ticks * 3 / 4 {
-                r.e12_max_tail = r.e12_max_tail.max((s.e12[0] * s.e12[0] + s.e12[1] * s.e12[1]).sqrt());
+                if s.state.safe_state {
+                    r.safe_tail += 1;
+                } else {
+                    r.e12_max_tail = r.e12_max_tail.max((s.e12[0] * s.e12[0] + s.e12[1] * s.e12[1]).sqrt());
+                }
             }
             r.safe_state_seen |= s.state.safe_state;
         })?;

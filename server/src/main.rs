@@ -585,8 +585,12 @@ fn run() -> Result<ExitCode> {
 fn main() -> ExitCode {
     // Piped into `head` or `grep -m1`, end quietly like any Unix tool instead of panicking on
     // the broken pipe at the next line of output.
-    // SAFETY: restoring the default disposition of SIGPIPE, before any thread starts.
-    unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
+    // Not for `serve`: a daemon keeps SIGPIPE ignored, so that a peer gone away is an error on
+    // that socket, never the death of the server.
+    if std::env::args().nth(1).as_deref() != Some("serve") {
+        // SAFETY: restoring the default disposition of SIGPIPE, before any thread starts.
+        unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
+    }
     match run() {
         Ok(code) => code,
         Err(e) => {

@@ -145,6 +145,11 @@ impl<'a> Reader<'a> {
 
     /// Ends the message. Up to 3 trailing bytes are accepted because some CDR writers pad a
     /// message to a multiple of 4; more means the payload has a layout other than the one read.
+    /// Bytes not read yet.
+    pub fn remaining(&self) -> usize {
+        self.data.len() - self.pos
+    }
+
     pub fn finish(self) -> Result<(), CdrError> {
         match self.data.len() - self.pos {
             extra @ 4.. => Err(CdrError::TrailingBytes { extra }),

@@ -167,10 +167,15 @@ pub fn decode(data: &[u8]) -> Result<(u64, Tick), DecodeError> {
         f_hat: r.f64s()?,
         passivity: r.f64()?,
         assist: r.bool()?,
-        held: r.bool()?,
-        watchdog: r.bool()?,
-        safe_state: r.bool()?,
+        held: false,
+        watchdog: false,
+        safe_state: false,
     };
+    // Recordings made before the three served-session flags existed end at `assist`.
+    let mut tick = tick;
+    if r.remaining() > 0 {
+        (tick.held, tick.watchdog, tick.safe_state) = (r.bool()?, r.bool()?, r.bool()?);
+    }
     r.finish()?;
     Ok((ns, tick))
 }
@@ -250,13 +255,28 @@ mod tests {
         assert_bits_eq(&back, &Tick { t: 12.345, ..tick });
     }
 
+    /// A payload of the schema before `held`, `watchdog` and `safe_state` were added (it ends
+    /// at `assist`) still decodes, with the three flags false.
+    #[test]
+    fn recordings_without_the_served_session_flags_still_decode() {
+        let tick = Tick { held: true, watchdog: true, safe_state: true, ..synthetic_tick(3, 1e-3) };
+        let mut buf = Vec::new();
+        encode(&tick, &mut buf);
+        buf.truncate(buf.len() - 3);
+        let (_, back) = decode(&buf).unwrap();
+        assert!(!back.held && !back.watchdog && !back.safe_state);
+        assert_bits_eq(&back, &Tick { held: false, watchdog: false, safe_state: false, t: back.t, ..tick });
+    }
+
     #[test]
     fn truncated_and_bad_payloads_are_errors_not_panics() {
         let mut buf = Vec::new();
         encode(&synthetic_tick(7, 1e-3), &mut buf);
-        for cut in 0..buf.len() {
+        for cut in (0..buf.len()).filter(|&c| c != buf.len() - 3) {
             assert!(decode(&buf[..cut]).is_err(), "decoded a payload cut to {cut} bytes");
         }
+        // Cut just after `assist` it is a complete payload of the earlier schema.
+        assert!(decode(&buf[..buf.len() - 3]).is_ok());
         let mut long = buf.clone();
         long.extend_from_slice(&[0; 8]);
         assert!(matches!(decode(&long), Err(DecodeError::Cdr(CdrError::TrailingBytes { extra: 8 }))));

@@ -10,7 +10,8 @@
 //! | `assist` | the assist (γ) switched; detail `on` or `off` |
 //!
 //! The network shell adds `reconfigured` (detail: the settings), `connection_lost`,
-//! `reattached`, `observer` (an observer subscribed) and `ended`.
+//! `reattached`, `observer` (an observer subscribed), `failed` (the servo thread stopped the
+//! session: its law diverged or the arm went singular) and `ended`.
 
 use super::remote::RemoteTick;
 
@@ -22,6 +23,7 @@ pub const RECONFIGURED: &str = "reconfigured";
 pub const CONNECTION_LOST: &str = "connection_lost";
 pub const REATTACHED: &str = "reattached";
 pub const OBSERVER: &str = "observer";
+pub const FAILED: &str = "failed";
 pub const ENDED: &str = "ended";
 
 /// The per-tick flags events are derived from.

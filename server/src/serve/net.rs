@@ -1,9 +1,10 @@
 //! The network shells around the servo thread: session control over TCP (JSON lines, see
 //! `teleop_protocol::control`) and streaming over UDP (authenticated fixed-size datagrams).
 //!
-//! Threads: one accepts control connections (and one per connection reads its lines), one
-//! receives datagrams, one sends the servo thread's outputs, and the servo thread itself. Only
-//! the servo thread is real-time; the others may lock and allocate.
+//! Threads: one accepts control connections (and one per connection reads its lines and writes
+//! its replies and events), one receives datagrams, one sends the servo thread's outputs, one
+//! serves the metrics (if asked), and the servo thread itself. Only the servo thread is
+//! real-time; the others may lock and allocate.
 
 use super::clock::now_ns;
 use super::events::{self, Flags};
@@ -15,7 +16,7 @@ use std::collections::HashMap;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream, UdpSocket};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, Sender};
+use std::sync::mpsc::{Receiver, SyncSender};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
@@ -99,7 +100,13 @@ struct NetSession {
     /// hold), from the echo in every master sample.
     rtt: crate::metrics::Histogram,
     /// Messages for the master's control connection (None while orphaned).
-    control: Option<Sender<ServerMsg>>,
+    control: Option<SyncSender<ServerMsg>>,
+    /// `end_session` has begun: no resume, no observer, no second end.
+    ending: bool,
+    /// The servo thread stopped the session (its law diverged or went singular).
+    failed: bool,
+    /// When it started (server clock, ns): older round-trip echoes are not this session's.
+    created_ns: u64,
     observers: Vec<Observer>,
 }
 
@@ -108,8 +115,14 @@ struct Observer {
     id: u64,
     key: SessionKey,
     addr: SocketAddr,
-    control: Sender<ServerMsg>,
+    control: SyncSender<ServerMsg>,
 }
+
+/// Events waiting for a control connection's thread; beyond this, events for a connection that
+/// does not read them are dropped (its thread is stuck in a write and will time out).
+const EVENT_QUEUE: usize = 256;
+/// A control connection whose peer does not take our bytes for this long is closed.
+const CONTROL_WRITE_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// Observers one session accepts.
 pub const MAX_OBSERVERS: usize = 8;
@@ -122,10 +135,10 @@ impl NetSession {
         }
         let msg = ServerMsg::Event { what: what.to_string(), tick, detail };
         if let Some(c) = &self.control {
-            let _ = c.send(msg.clone());
+            let _ = c.try_send(msg.clone());
         }
         for o in &self.observers {
-            let _ = o.control.send(msg.clone());
+            let _ = o.control.try_send(msg.clone());
         }
     }
 }
@@ -182,6 +195,15 @@ fn random_nonce() -> [u8; control::NONCE_LEN] {
 
 impl Server {
     pub fn start(config: ServerConfig) -> std::io::Result<Self> {
+        // Everything that can fail is bound before any thread starts.
+        let metrics_listener = match config.metrics {
+            None => None,
+            Some(addr) => {
+                let l = TcpListener::bind(addr)?;
+                l.set_nonblocking(true)?;
+                Some(l)
+            }
+        };
         let shared = Arc::new(Shared { spin_ns: config.spin_ns, ..Shared::new(config.max_sessions, config.rate_hz) });
         let listener = TcpListener::bind(config.control)?;
         let udp = UdpSocket::bind(config.stream)?;
@@ -242,11 +264,9 @@ impl Server {
                 }
             }
         })?);
-        let metrics_addr = match config.metrics {
+        let metrics_addr = match metrics_listener {
             None => None,
-            Some(addr) => {
-                let listener = TcpListener::bind(addr)?;
-                listener.set_nonblocking(true)?;
+            Some(listener) => {
                 let local = listener.local_addr()?;
                 let m_state = state.clone();
                 threads.push(
@@ -344,7 +364,8 @@ fn snapshot(st: &State) -> super::prometheus::Snapshot {
 }
 
 /// A minimal HTTP/1.0 responder: `GET /metrics` gets the text format, anything else a 404.
-/// Requests are read with a bound on size and time, one connection at a time.
+/// One connection at a time, each with 8 KiB and one second to send its request and one
+/// second per write to take the answer: a slow or stuck client costs the scraper a second.
 fn serve_metrics(st: &State, listener: &TcpListener) {
     while !st.shared.stop.load(Ordering::Relaxed) {
         let mut stream = match listener.accept() {
@@ -355,10 +376,15 @@ fn serve_metrics(st: &State, listener: &TcpListener) {
             }
         };
         let _ = stream.set_nonblocking(false);
-        let _ = stream.set_read_timeout(Some(Duration::from_millis(500)));
+        let _ = stream.set_write_timeout(Some(Duration::from_secs(1)));
+        let give_up = std::time::Instant::now() + Duration::from_secs(1);
         let mut req = Vec::new();
         let mut buf = [0u8; 1024];
         while req.len() < 8192 && !req.windows(4).any(|w| w == b"\r\n\r\n") {
+            let left = give_up.saturating_duration_since(std::time::Instant::now());
+            if left.is_zero() || stream.set_read_timeout(Some(left)).is_err() {
+                break;
+            }
             match stream.read(&mut buf) {
                 Ok(0) | Err(_) => break,
                 Ok(n) => req.extend_from_slice(&buf[..n]),
@@ -420,7 +446,8 @@ fn receive_loop(st: &State) {
                 }
                 st.counters.accepted.fetch_add(1, Ordering::Relaxed);
                 ns.stats.accepted += 1;
-                if m.echo_server_send_ns != 0 {
+                // Only echoes of this session's own server samples (a master could send any).
+                if m.echo_server_send_ns >= ns.created_ns {
                     if let Some(rtt) = m.echo_server_send_ns.checked_add(m.hold_ns).and_then(|t| recv_ns.checked_sub(t))
                     {
                         ns.rtt.record(rtt);
@@ -456,6 +483,11 @@ fn send_loop(st: &State) {
         let mut sessions = st.sessions.lock().expect("sessions lock");
         for (&id, ns) in sessions.iter_mut() {
             let slot = &st.shared.slots[ns.slot];
+            if slot.failed.swap(false, Ordering::Relaxed) {
+                ns.failed = true;
+                let at = ns.last_k + 1;
+                ns.emit(at, events::FAILED, "the law diverged or the arm went singular; the session ends".into());
+            }
             while let Some(out) = slot.outbox.pop() {
                 if let Some((rec, summary)) = ns.recorder.as_mut() {
                     let tick = out.tick.to_tick();
@@ -533,10 +565,14 @@ const CONTROL_POLL: Duration = Duration::from_millis(10);
 /// observer's. Events for it arrive on a channel and are written between lines.
 fn serve_connection(st: &State, stream: TcpStream) -> std::io::Result<()> {
     stream.set_read_timeout(Some(CONTROL_POLL))?;
-    let peer_ip = stream.peer_addr()?.ip();
+    stream.set_write_timeout(Some(CONTROL_WRITE_TIMEOUT))?;
+    // An IPv4 client on a dual-stack control socket appears as ::ffff:a.b.c.d; the UDP socket
+    // may be IPv4-only.
+    let peer_ip = stream.peer_addr()?.ip().to_canonical();
     let mut writer = stream.try_clone()?;
     let mut reader = BufReader::new(stream.take(u64::MAX));
-    let (events_tx, events_rx): (Sender<ServerMsg>, Receiver<ServerMsg>) = std::sync::mpsc::channel();
+    let (events_tx, events_rx): (SyncSender<ServerMsg>, Receiver<ServerMsg>) =
+        std::sync::mpsc::sync_channel(EVENT_QUEUE);
     let mut role: Option<Role> = None;
     let mut left = false;
     // A line may arrive over several reads (and poll timeouts): kept, as bytes (a read may
@@ -572,6 +608,12 @@ fn serve_connection(st: &State, stream: TcpStream) -> std::io::Result<()> {
             Err(_) => Err(control::ControlError::Malformed("the line is not UTF-8".into())),
         };
         let reply = match parsed {
+            Err(e @ control::ControlError::TooLong(_)) => {
+                // The rest of the line would read as more lines: say why and close.
+                let msg = refuse(format!("{e}; closing the connection"), None);
+                let _ = writer.write_all(control::to_line(&msg).as_bytes());
+                break Ok(());
+            }
             Err(e) => refuse(e.to_string(), None),
             Ok(ClientMsg::Join { version, credential_id, nonce, proof, scenario, resume, .. }) => match role {
                 Some(_) => refuse("this connection already has a session", None),
@@ -618,6 +660,12 @@ fn serve_connection(st: &State, stream: TcpStream) -> std::io::Result<()> {
         Some(Role::Master { session, slot }) => {
             if left || st.shared.stop.load(Ordering::Relaxed) {
                 end_session(st, session, slot);
+                // The last events (`ended` among them) go out before the connection closes.
+                for msg in events_rx.try_iter() {
+                    if writer.write_all(control::to_line(&msg).as_bytes()).is_err() {
+                        break;
+                    }
+                }
             } else if let Some(ns) = st.sessions.lock().expect("sessions lock").get_mut(&session) {
                 // Lost, not left: keep the session (the watchdog has it in the safe state) for
                 // the grace period, for a resume.
@@ -637,14 +685,15 @@ fn serve_connection(st: &State, stream: TcpStream) -> std::io::Result<()> {
     result
 }
 
-/// Ends the sessions whose connection was lost longer than the grace period ago.
+/// Ends the sessions whose connection was lost longer than the grace period ago, and those the
+/// servo thread stopped.
 fn reap_orphans(st: &State) {
     let expired: Vec<(u64, usize)> = st
         .sessions
         .lock()
         .expect("sessions lock")
         .iter()
-        .filter(|(_, ns)| ns.orphaned.is_some_and(|t| t.elapsed() > st.config.grace))
+        .filter(|(_, ns)| !ns.ending && (ns.failed || ns.orphaned.is_some_and(|t| t.elapsed() > st.config.grace)))
         .map(|(&id, ns)| (id, ns.slot))
         .collect();
     for (id, slot) in expired {
@@ -653,6 +702,11 @@ fn reap_orphans(st: &State) {
 }
 
 fn end_session(st: &State, session: u64, slot: usize) {
+    // Claim the end once: a resume or a second end (reaper and `leave` racing) then sees it.
+    match st.sessions.lock().expect("sessions lock").get_mut(&session) {
+        Some(ns) if !ns.ending => ns.ending = true,
+        _ => return,
+    }
     let mut cmd = Command::Remove { slot };
     while let Err(back) = st.shared.commands.push(cmd) {
         cmd = back;
@@ -668,13 +722,18 @@ fn end_session(st: &State, session: u64, slot: usize) {
             c.accepted, c.late, c.lost, c.refused, c.sent
         );
         st.ended.lock().expect("ended lock").push((session, c));
-        if let Some((rec, summary)) = ns.recorder.as_mut() {
-            while let Some(out) = st.shared.slots[slot].outbox.pop() {
+        // The session's last outputs: recorded, and their events told, before `ended`.
+        while let Some(out) = st.shared.slots[slot].outbox.pop() {
+            if let Some((rec, summary)) = ns.recorder.as_mut() {
                 let tick = out.tick.to_tick();
                 summary.add(&tick, 0);
                 rec.send(tick);
-                ns.last_k = out.tick.k;
             }
+            let flags = Flags::of(&out.tick);
+            for (what, detail) in events::changes(ns.flags, flags) {
+                ns.emit(out.tick.k, what, detail.to_string());
+            }
+            (ns.flags, ns.last_k) = (flags, out.tick.k);
         }
         let at = ns.last_k + 1;
         ns.emit(at, events::ENDED, String::new());
@@ -716,13 +775,18 @@ fn reconfigure(st: &State, session: u64, slot: usize, set: &[String]) -> ServerM
     if st.shared.commands.push(Command::Retune { slot, law: updated.law, ticket }).is_err() {
         return refuse("the servo loop is busy; try again", None);
     }
+    // Queued: it will apply, so the next reconfiguration must start from it even if the
+    // acknowledgement below comes late.
+    if let Some(ns) = st.sessions.lock().expect("sessions lock").get_mut(&session) {
+        ns.scenario = updated;
+    }
     // The servo thread applies it at its next tick boundary.
     let slot_ref = &st.shared.slots[slot];
     let give_up =
         std::time::Instant::now() + Duration::from_millis(500) + Duration::from_nanos(10 * st.shared.period_ns);
     while slot_ref.retuned.load(Ordering::Acquire) < ticket {
         if std::time::Instant::now() > give_up {
-            return refuse("the servo loop did not apply the change in time; it may still apply", None);
+            return refuse("the change is queued but the servo loop did not confirm it within 0.5 s", None);
         }
         std::thread::sleep(Duration::from_micros(200));
     }
@@ -731,7 +795,6 @@ fn reconfigure(st: &State, session: u64, slot: usize, set: &[String]) -> ServerM
         return refuse("the session is no longer running", None);
     }
     if let Some(ns) = st.sessions.lock().expect("sessions lock").get_mut(&session) {
-        ns.scenario = updated;
         ns.emit(at, events::RECONFIGURED, set.join(" "));
     }
     ServerMsg::Reconfigured { tick: at }
@@ -772,14 +835,17 @@ fn observe(
     auth: Auth,
     session: u64,
     addr: SocketAddr,
-    events_tx: Sender<ServerMsg>,
+    events_tx: SyncSender<ServerMsg>,
 ) -> Result<(ServerMsg, u64), ServerMsg> {
     let (secret, client_nonce) = authenticate(st, &auth)?;
     if addr.port() == 0 {
         return Err(refuse("udp_port must be the port the observer receives on", Some("udp_port")));
     }
     let mut sessions = st.sessions.lock().expect("sessions lock");
-    let ns = sessions.get_mut(&session).ok_or_else(|| refuse("no such session", Some("session")))?;
+    let ns = sessions
+        .get_mut(&session)
+        .filter(|ns| !ns.ending && !ns.failed)
+        .ok_or_else(|| refuse("no such session", Some("session")))?;
     if ns.observers.len() >= MAX_OBSERVERS {
         return Err(refuse(format!("the session already has {MAX_OBSERVERS} observers"), Some("session")));
     }
@@ -804,16 +870,18 @@ fn join(
     auth: Auth,
     request: ScenarioRequest,
     resume: Option<u64>,
-    events_tx: Sender<ServerMsg>,
+    events_tx: SyncSender<ServerMsg>,
 ) -> Result<(ServerMsg, u64, usize), ServerMsg> {
     let (secret, client_nonce) = authenticate(st, &auth)?;
     let credential_id = auth.credential_id;
     if let Some(id) = resume {
         let mut sessions = st.sessions.lock().expect("sessions lock");
-        let ns =
-            sessions.get_mut(&id).filter(|ns| ns.credential_id == credential_id && ns.orphaned.is_some()).ok_or_else(
-                || refuse("no session of this credential is waiting to be resumed under that id", Some("resume")),
-            )?;
+        let ns = sessions
+            .get_mut(&id)
+            .filter(|ns| ns.credential_id == credential_id && ns.orphaned.is_some() && !ns.ending)
+            .ok_or_else(|| {
+                refuse("no session of this credential is waiting to be resumed under that id", Some("resume"))
+            })?;
         let server_nonce = random_nonce();
         ns.key = SessionKey::new(&control::session_key(&secret, id, &client_nonce, &server_nonce));
         ns.window = ReplayWindow::new();
@@ -884,6 +952,9 @@ fn join(
             control: Some(events_tx),
             observers: Vec::new(),
             rtt: crate::metrics::Histogram::new(),
+            ending: false,
+            failed: false,
+            created_ns: now_ns() - st.epoch_ns,
         },
     );
     let mut cmd = Command::Add { slot, session: Box::new(session) };

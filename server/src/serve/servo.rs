@@ -38,6 +38,8 @@ pub struct Slot {
     /// (`u64::MAX` when the session refused it).
     pub retuned: AtomicU64,
     pub retuned_at: AtomicU64,
+    /// Set by the servo thread when it stopped the session (diverged or singular).
+    pub failed: AtomicBool,
 }
 
 impl Slot {
@@ -48,6 +50,7 @@ impl Slot {
             outbox_dropped: AtomicU64::new(0),
             retuned: AtomicU64::new(0),
             retuned_at: AtomicU64::new(0),
+            failed: AtomicBool::new(false),
         }
     }
 }
@@ -169,6 +172,7 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
                 }
                 Err(_) => {
                     shared.stats.sessions_failed.fetch_add(1, Ordering::Relaxed);
+                    slot.failed.store(true, Ordering::Relaxed);
                     if let Some(old) = entry.take() {
                         let _ = shared.graveyard.push(old);
                     }
