@@ -53,6 +53,29 @@ pub enum FilterReading {
     Integrator,
 }
 
+/// The order of the six points of (2.18), which the per-point gains k_h, α follow. The thesis
+/// names them "each joint and the mid-point of each link" with X₆ the end effector but shows
+/// the order only in its (lost) Figure 2.2.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PointOrder {
+    /// Proximal to distal: mid 1, elbow, mid 2, wrist, mid 3, end effector.
+    #[default]
+    Alternating,
+    /// The midpoints first: mid 1, mid 2, mid 3, elbow, wrist, end effector.
+    MidpointsFirst,
+}
+
+impl PointOrder {
+    /// (link, fraction along it) of each point.
+    pub fn points(self) -> [(usize, f64); 6] {
+        match self {
+            PointOrder::Alternating => [(0, 0.5), (0, 1.0), (1, 0.5), (1, 1.0), (2, 0.5), (2, 1.0)],
+            PointOrder::MidpointsFirst => [(0, 0.5), (1, 0.5), (2, 0.5), (0, 1.0), (1, 1.0), (2, 1.0)],
+        }
+    }
+}
+
 /// Every gain and constant of the controller, with the experiment section's values as defaults.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -68,7 +91,9 @@ pub struct GraspGains {
     /// V(X_d) = v_gain ‖X_d‖² (the thesis: 4).
     pub v_gain: f64,
     pub k_m: f64,
-    /// Per point, proximal to distal: mid 1, end 1, mid 2, end 2, mid 3, end effector.
+    /// Which point each entry of `k_h` and `alpha` belongs to.
+    pub points: PointOrder,
+    /// Per point, in the order of `points`.
     pub k_h: [f64; 6],
     pub alpha: [f64; 6],
     pub k_s: [f64; 3],
@@ -104,6 +129,7 @@ impl Default for GraspGains {
             k_n: 1.0,
             v_gain: 4.0,
             k_m: 100.0,
+            points: PointOrder::Alternating,
             k_h: [0.001, 0.01, 0.01, 0.05, 8.5, 8.0],
             alpha: [3.0, 3.0, 3.0, 3.0, 5.0, 5.0],
             k_s: [16.0, 9.0, 6.0],
@@ -118,9 +144,6 @@ impl Default for GraspGains {
         }
     }
 }
-
-/// The six points (link, fraction along it), proximal to distal; the last is the end effector.
-pub const POINTS: [(usize, f64); 6] = [(0, 0.5), (0, 1.0), (1, 0.5), (1, 1.0), (2, 0.5), (2, 1.0)];
 
 /// The lower bound of ‖β‖ for any pose: the elbow is l₁ from the base, so at least
 /// |l₁ − ‖X_c‖| from the centre.
@@ -144,7 +167,7 @@ pub fn body(chain: &PlanarChain<3>, g: &GraspGains, theta: &Vector3<f64>) -> Bod
     let c = Vector2::from(g.centre);
     let r2 = g.r_repulsion * g.r_repulsion;
     let mut out = Body { points: [Vector2::zeros(); 6], beta: [0.0; 6], y_a: 0.0, j_s: SMatrix::zeros() };
-    for (i, &(link, s)) in POINTS.iter().enumerate() {
+    for (i, &(link, s)) in g.points.points().iter().enumerate() {
         let x = chain.point(theta, link, s);
         let d = x - c;
         let beta = d.norm_squared() - r2;
