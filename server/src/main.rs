@@ -163,6 +163,90 @@ enum Command {
     },
 }
 
+/// A grasp scenario: a built-in grasp name, or a file that says `task = "grasp"`.
+fn is_grasp_scenario(arg: &str) -> bool {
+    teleop_server::grasp::scenario::builtin(arg).is_some()
+        || std::fs::read_to_string(arg).is_ok_and(|t| teleop_server::grasp::scenario::is_grasp(&t))
+}
+
+fn load_grasp(arg: &str, sets: &[String]) -> Result<teleop_server::grasp::GraspScenario> {
+    let text = match teleop_server::grasp::scenario::builtin(arg) {
+        Some(t) => t.to_string(),
+        None => std::fs::read_to_string(arg).with_context(|| format!("cannot read scenario file {arg}"))?,
+    };
+    let text = scenario::apply_sets(&text, sets).with_context(|| format!("scenario {arg} with --set overrides"))?;
+    teleop_server::grasp::GraspScenario::from_toml(&text).with_context(|| format!("scenario {arg}"))
+}
+
+struct GraspOptions {
+    rate: Option<f64>,
+    duration: Option<f64>,
+    out: Option<PathBuf>,
+    no_record: bool,
+    plots: Option<PathBuf>,
+    no_plots: bool,
+    format: ImageFormat,
+    json: bool,
+    quiet: bool,
+}
+
+/// `simulate` for a grasp scenario: the run, its recording, figures 2.3–2.6 and the summary.
+fn simulate_grasp(arg: &str, sets: &[String], o: GraspOptions) -> Result<bool> {
+    use teleop_server::grasp;
+    let mut sc = load_grasp(arg, sets)?;
+    if let Some(r) = o.rate {
+        sc.run.rate_hz = r;
+    }
+    if let Some(d) = o.duration {
+        sc.run.duration = d;
+    }
+    sc.validate().context("after the command-line overrides")?;
+    let record = sc.record.enabled && !o.no_record;
+    let path = o.out.unwrap_or_else(|| sc.record_path());
+    let total = (sc.run.duration * sc.run.rate_hz).round() as u64;
+    let pb = progress_bar(total, o.quiet || o.json, &sc.name);
+    let recorder = if record {
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        }
+        let rec = teleop_server::record::Recorder::<grasp::GraspTick>::create_for(&path, &sc.to_toml(), sc.run.rate_hz)
+            .with_context(|| format!("cannot record to {}", path.display()))?;
+        Some(teleop_server::record::RecorderThread::start(rec)?)
+    } else {
+        None
+    };
+    let summary = grasp::run(
+        &sc,
+        |t| {
+            if let Some(r) = &recorder {
+                r.send(*t);
+            }
+        },
+        |k| pb.set_position(k),
+    );
+    pb.finish_and_clear();
+    if let Some(r) = recorder {
+        let n = r.finish(&summary).context("finishing the recording")?;
+        if !o.json {
+            println!("recording     {} ({n} ticks on {})", path.display(), grasp::record::TOPIC);
+        }
+        if !o.no_plots {
+            let dir = o.plots.unwrap_or_else(|| path.with_extension(""));
+            let rec = grasp::record::read(&path)?;
+            let files = teleop_server::plot::grasp::figures(&rec, &dir, o.format.into())?;
+            if !o.json {
+                println!("figures       {} files in {}", files.len(), dir.display());
+            }
+        }
+    }
+    if o.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print!("{summary}");
+    }
+    Ok(summary.completed())
+}
+
 fn load_scenario_with(arg: &str, sets: &[String]) -> Result<Scenario> {
     let sc = load_scenario(arg)?;
     if sets.is_empty() {
@@ -517,9 +601,26 @@ fn bench_servo(
 
 fn run() -> Result<ExitCode> {
     match Cli::parse().command {
+        Command::Simulate { scenario, rate, duration, out, no_record, plots, no_plots, format, json, sets, quiet }
+            if is_grasp_scenario(&scenario) =>
+        {
+            let opts = GraspOptions { rate, duration, out, no_record, plots, no_plots, format, json, quiet };
+            let ok = simulate_grasp(&scenario, &sets, opts)?;
+            Ok(if ok { ExitCode::SUCCESS } else { ExitCode::from(3) })
+        }
         Command::Simulate { scenario, rate, duration, out, no_record, plots, no_plots, format, json, sets, quiet } => {
             let ok = simulate(&scenario, rate, duration, out, no_record, plots, no_plots, format, json, quiet, &sets)?;
             Ok(if ok { ExitCode::SUCCESS } else { ExitCode::from(3) })
+        }
+        Command::Plot { recording, out, format, .. }
+            if teleop_server::grasp::record::is_grasp_recording(&recording) =>
+        {
+            let rec = teleop_server::grasp::record::read(&recording)?;
+            let dir = out.unwrap_or_else(|| recording.with_extension(""));
+            for f in teleop_server::plot::grasp::figures(&rec, &dir, format.into())? {
+                println!("{}", f.display());
+            }
+            Ok(ExitCode::SUCCESS)
         }
         Command::Plot { recording, compare, out, format } => {
             let rec = teleop_server::record::read(&recording)
@@ -569,10 +670,15 @@ fn run() -> Result<ExitCode> {
         }
         Command::Scenarios { show } => {
             match show {
+                Some(name) if is_grasp_scenario(&name) => print!("{}", load_grasp(&name, &[])?.to_toml()),
                 Some(name) => print!("{}", load_scenario(&name)?.to_toml()),
                 None => {
                     for (name, text) in scenario::BUILTIN {
                         let sc = Scenario::from_toml(text)?;
+                        println!("{name:20} {}", sc.description);
+                    }
+                    for (name, text) in teleop_server::grasp::scenario::BUILTIN {
+                        let sc = teleop_server::grasp::GraspScenario::from_toml(text)?;
                         println!("{name:20} {}", sc.description);
                     }
                 }

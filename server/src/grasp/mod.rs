@@ -5,8 +5,9 @@
 pub mod controller;
 
 pub use controller::{GraspController, GraspGains, GraspOutput};
+pub mod record;
 pub mod scenario;
 pub mod session;
 
 pub use scenario::GraspScenario;
-pub use session::{GraspSession, GraspTick};
+pub use session::{run, GraspSession, GraspSummary, GraspTick};

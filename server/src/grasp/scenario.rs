@@ -161,6 +161,13 @@ impl GraspScenario {
     }
 }
 
+/// The grasp scenarios shipped with the binary (also in `scenarios/`).
+pub const BUILTIN: &[(&str, &str)] = &[("grasp", include_str!("../../../scenarios/grasp.toml"))];
+
+pub fn builtin(name: &str) -> Option<&'static str> {
+    BUILTIN.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
+}
+
 /// Whether a scenario file's text is a grasp scenario (`task = "grasp"` at the top level).
 pub fn is_grasp(text: &str) -> bool {
     toml::from_str::<toml::Table>(text).is_ok_and(|t| t.get("task").and_then(|v| v.as_str()) == Some("grasp"))

@@ -144,3 +144,116 @@ impl GraspSession {
         Ok(tick)
     }
 }
+
+/// What a grasp run concluded.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct GraspSummary {
+    pub name: String,
+    pub ticks: u64,
+    pub duration_s: f64,
+    /// The stop rule fired (‖β‖ ≤ η₀), at this time.
+    pub stop_time_s: Option<f64>,
+    pub eta0: f64,
+    pub beta_norm_final: f64,
+    pub beta_norm_min: f64,
+    /// Deepest any link's centre line went inside the contact radius (m; ≤ 0: never touched).
+    pub max_depth_m: [f64; 3],
+    /// When each link first touched the object.
+    pub first_contact_s: [Option<f64>; 3],
+    /// max |e₁| over the run, and before any link touched (rad).
+    pub max_abs_e1: f64,
+    pub max_abs_e1_free: f64,
+    pub max_abs_tau: [f64; 3],
+    /// Why the run stopped early, if it did.
+    pub error: Option<String>,
+}
+
+impl GraspSummary {
+    pub fn completed(&self) -> bool {
+        self.stop_time_s.is_some() && self.error.is_none()
+    }
+}
+
+impl std::fmt::Display for GraspSummary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mm = |d: f64| if d > 0.0 { format!("{:.1} mm", d * 1e3) } else { "none".into() };
+        let at = |t: Option<f64>| t.map_or("never".to_string(), |t| format!("{t:.2} s"));
+        writeln!(f, "scenario      {} ({} ticks, {:.2} s)", self.name, self.ticks, self.duration_s)?;
+        writeln!(f, "stop rule     {} (‖β‖ ≤ η₀ = {} m²)", at(self.stop_time_s), self.eta0)?;
+        writeln!(f, "‖β‖           final {:.4} m², min {:.4} m²", self.beta_norm_final, self.beta_norm_min)?;
+        for i in 0..3 {
+            writeln!(
+                f,
+                "link {}        first contact {}, deepest {}",
+                i + 1,
+                at(self.first_contact_s[i]),
+                mm(self.max_depth_m[i])
+            )?;
+        }
+        writeln!(f, "max |e1|      {:.4} rad (before any contact {:.4} rad)", self.max_abs_e1, self.max_abs_e1_free)?;
+        writeln!(
+            f,
+            "max |τ|       {:.1} / {:.1} / {:.1} N·m",
+            self.max_abs_tau[0], self.max_abs_tau[1], self.max_abs_tau[2]
+        )?;
+        match &self.error {
+            Some(e) => writeln!(f, "verdict       stopped early: {e}"),
+            None if self.stop_time_s.is_some() => writeln!(f, "verdict       grasp completed"),
+            None => writeln!(f, "verdict       the stop rule never fired"),
+        }
+    }
+}
+
+/// Runs a grasp scenario to its end, handing every tick to `sink` and the tick count to
+/// `progress`.
+pub fn run(sc: &GraspScenario, mut sink: impl FnMut(&GraspTick), mut progress: impl FnMut(u64)) -> GraspSummary {
+    let mut s = GraspSession::new(sc);
+    let mut sum = GraspSummary {
+        name: sc.name.clone(),
+        ticks: 0,
+        duration_s: 0.0,
+        stop_time_s: None,
+        eta0: sc.controller.eta0,
+        beta_norm_final: f64::NAN,
+        beta_norm_min: f64::INFINITY,
+        max_depth_m: [f64::NEG_INFINITY; 3],
+        first_contact_s: [None; 3],
+        max_abs_e1: 0.0,
+        max_abs_e1_free: 0.0,
+        max_abs_tau: [0.0; 3],
+        error: None,
+    };
+    while !s.finished() {
+        let t = match s.tick() {
+            Ok(t) => t,
+            Err(e) => {
+                sum.error = Some(e.to_string());
+                break;
+            }
+        };
+        sink(&t);
+        let e1 = t.e1.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+        sum.max_abs_e1 = sum.max_abs_e1.max(e1);
+        if sum.first_contact_s.iter().all(Option::is_none) && t.depth.iter().all(|d| *d <= 0.0) {
+            sum.max_abs_e1_free = sum.max_abs_e1_free.max(e1);
+        }
+        for i in 0..3 {
+            sum.max_depth_m[i] = sum.max_depth_m[i].max(t.depth[i]);
+            sum.max_abs_tau[i] = sum.max_abs_tau[i].max(t.tau[i].abs());
+            if t.depth[i] > 0.0 && sum.first_contact_s[i].is_none() {
+                sum.first_contact_s[i] = Some(t.t);
+            }
+        }
+        if t.stopped && sum.stop_time_s.is_none() {
+            sum.stop_time_s = Some(t.t);
+        }
+        sum.beta_norm_min = sum.beta_norm_min.min(t.beta_norm);
+        sum.beta_norm_final = t.beta_norm;
+        sum.ticks += 1;
+        sum.duration_s = t.t;
+        if sum.ticks % 1000 == 0 {
+            progress(sum.ticks);
+        }
+    }
+    sum
+}

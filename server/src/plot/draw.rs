@@ -53,8 +53,10 @@ pub(super) enum Panel {
     Path {
         title: String,
         series: Vec<Series>,
-        /// The assist contour, drawn dashed in light grey.
+        /// The assist contour (or the grasped object), drawn dashed in light grey, and its
+        /// legend.
         contour: Option<Vec<(f64, f64)>>,
+        contour_label: &'static str,
     },
     Time {
         title: String,
@@ -156,7 +158,9 @@ where
     DB::ErrorType: 'static,
 {
     match panel {
-        Panel::Path { title, series, contour } => draw_path(area, title, series, contour.as_deref(), sz),
+        Panel::Path { title, series, contour, contour_label } => {
+            draw_path(area, title, series, contour.as_deref(), contour_label, sz)
+        }
         Panel::Time { title, y_desc, series, log } => draw_time(area, title, y_desc, series, *log, sz),
     }
 }
@@ -334,6 +338,7 @@ fn draw_path<DB: DrawingBackend>(
     title: &str,
     series: &[Series],
     contour: Option<&[(f64, f64)]>,
+    contour_label: &str,
     sz: Sizes,
 ) -> anyhow::Result<()>
 where
@@ -385,7 +390,7 @@ where
     if let Some(c) = clipped.as_deref().filter(|c| c.len() >= 2) {
         chart
             .draw_series(DashedLineSeries::new(c.iter().copied(), 9, 6, CONTOUR.stroke_width(2)))?
-            .label("assist contour")
+            .label(contour_label)
             .legend(|(x, y)| {
                 EmptyElement::at((x, y))
                     + PathElement::new([(0, 0), (9, 0)], CONTOUR.stroke_width(3))

@@ -12,6 +12,7 @@
 //! to at most [`MAX_POINTS`] (+1) points per series by keeping every k-th tick and the last.
 
 mod draw;
+pub mod grasp;
 
 use crate::record::Recording;
 use crate::sim::{LawConfig, Tick};
@@ -194,7 +195,7 @@ pub fn figures(
         size: PATH_SIZE,
         title: None,
         cols: 1,
-        panels: vec![Panel::Path { title: t, series, contour: contour.clone() }],
+        panels: vec![Panel::Path { title: t, series, contour: contour.clone(), contour_label: "assist contour" }],
     };
     let time_fig = |t: String, y_desc: &str, series: Vec<Series>| Figure {
         size: TIME_SIZE,
@@ -280,6 +281,7 @@ pub fn figures(
                     title: format!("Desired path {xi_sym}"),
                     series: desired_series(rec, compare, xi_sym),
                     contour: contour.clone(),
+                    contour_label: "assist contour",
                 },
                 Panel::Time {
                     title: "Tracking error |e₁₁|, log scale".into(),

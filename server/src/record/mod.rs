@@ -9,7 +9,7 @@
 pub mod cdr;
 pub mod msg;
 
-use crate::sim::{Scenario, Summary, Tick};
+use crate::sim::{Scenario, Tick};
 use anyhow::{anyhow, bail, Context};
 use std::collections::{BTreeMap, HashSet};
 use std::fs::File;
@@ -64,13 +64,41 @@ pub const SUMMARY_KEY: &str = "json";
 /// matter.
 pub const QUEUE_TICKS: usize = 4096;
 
+/// What a recording holds on its main topic, one message per tick: the teleoperation
+/// [`Tick`], or another task's (the grasp's).
+pub trait Recorded: Send + 'static {
+    const TOPIC: &'static str;
+    const SCHEMA_NAME: &'static str;
+    /// The `ros2msg` definition; payloads are CDR in its field order.
+    const SCHEMA_TEXT: &'static str;
+    fn encode(&self, buf: &mut Vec<u8>);
+    /// The tick's time (ns) and index.
+    fn stamp_ns(&self) -> u64;
+    fn index(&self) -> u64;
+}
+
+impl Recorded for Tick {
+    const TOPIC: &'static str = TICK_TOPIC;
+    const SCHEMA_NAME: &'static str = msg::SCHEMA_NAME;
+    const SCHEMA_TEXT: &'static str = msg::SCHEMA_TEXT;
+    fn encode(&self, buf: &mut Vec<u8>) {
+        msg::encode(self, buf)
+    }
+    fn stamp_ns(&self) -> u64 {
+        msg::time_ns(self.t)
+    }
+    fn index(&self) -> u64 {
+        self.k
+    }
+}
+
 /// Where a recording goes: a file, or (in tests) a stream that fails on purpose.
 pub trait Sink: Write + Seek + Send {}
 impl<T: Write + Seek + Send> Sink for T {}
 
 /// Writes one recording synchronously. [`RecorderThread`] runs one on its own thread; tests
 /// and tools that already own a thread use it directly.
-pub struct Recorder {
+pub struct Recorder<M: Recorded = Tick> {
     writer: mcap::Writer<BufWriter<Box<dyn Sink>>>,
     channel: u16,
     event_channel: u16,
@@ -80,40 +108,53 @@ pub struct Recorder {
     buf: Vec<u8>,
     written: u64,
     path: PathBuf,
+    kind: std::marker::PhantomData<M>,
 }
 
-impl Recorder {
+impl Recorder<Tick> {
     /// Creates (truncates) `path` and writes the schema, the channel and the scenario, so that
     /// even a recording cut short by a crash says what it was a recording of.
     pub fn create(path: &Path, scenario: &Scenario) -> anyhow::Result<Self> {
-        let file = File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-        Self::to_sink(Box::new(file), path, scenario)
+        Self::create_for(path, &scenario.to_toml(), scenario.run.rate_hz)
     }
 
     /// [`create`](Self::create) on any seekable stream; `path` only names it in errors.
     pub fn to_sink(sink: Box<dyn Sink>, path: &Path, scenario: &Scenario) -> anyhow::Result<Self> {
+        Self::open(sink, path, &scenario.to_toml(), scenario.run.rate_hz)
+    }
+}
+
+impl<M: Recorded> Recorder<M> {
+    /// A recording of `M` ticks at `rate_hz`, with the scenario's TOML as metadata.
+    pub fn create_for(path: &Path, scenario_toml: &str, rate_hz: f64) -> anyhow::Result<Self> {
+        let file = File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+        Self::open(Box::new(file), path, scenario_toml, rate_hz)
+    }
+
+    fn open(sink: Box<dyn Sink>, path: &Path, scenario_toml: &str, rate_hz: f64) -> anyhow::Result<Self> {
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Lz4))
             .profile("ros2")
             .create(BufWriter::new(sink))
             .with_context(|| format!("cannot start an MCAP file at {}", path.display()))?;
-        let schema = writer.add_schema(msg::SCHEMA_NAME, msg::SCHEMA_ENCODING, msg::SCHEMA_TEXT.as_bytes())?;
-        let channel = writer.add_channel(schema, TICK_TOPIC, msg::MESSAGE_ENCODING, &BTreeMap::new())?;
+        let schema = writer.add_schema(M::SCHEMA_NAME, msg::SCHEMA_ENCODING, M::SCHEMA_TEXT.as_bytes())?;
+        let channel = writer.add_channel(schema, M::TOPIC, msg::MESSAGE_ENCODING, &BTreeMap::new())?;
         let event_schema = writer.add_schema(EVENT_SCHEMA_NAME, "jsonschema", EVENT_SCHEMA.as_bytes())?;
         let event_channel = writer.add_channel(event_schema, EVENT_TOPIC, "json", &BTreeMap::new())?;
         writer.write_metadata(&mcap::records::Metadata {
             name: SCENARIO_METADATA.into(),
-            metadata: BTreeMap::from([(SCENARIO_KEY.into(), scenario.to_toml())]),
+            metadata: BTreeMap::from([(SCENARIO_KEY.into(), scenario_toml.to_string())]),
         })?;
         Ok(Self {
             writer,
             channel,
             event_channel,
             events: 0,
-            rate_hz: scenario.run.rate_hz,
+            rate_hz,
             buf: Vec::with_capacity(512),
             written: 0,
             path: path.to_path_buf(),
+            kind: std::marker::PhantomData,
         })
     }
 
@@ -133,18 +174,18 @@ impl Recorder {
             .with_context(|| format!("writing event {:?} to {}", event.what, self.path.display()))
     }
 
-    pub fn write(&mut self, tick: &Tick) -> anyhow::Result<()> {
-        msg::encode(tick, &mut self.buf);
-        let ns = msg::time_ns(tick.t);
+    pub fn write(&mut self, tick: &M) -> anyhow::Result<()> {
+        tick.encode(&mut self.buf);
+        let ns = tick.stamp_ns();
         let header = mcap::records::MessageHeader {
             channel_id: self.channel,
-            sequence: tick.k.min(u32::MAX as u64) as u32,
+            sequence: tick.index().min(u32::MAX as u64) as u32,
             log_time: ns,
             publish_time: ns,
         };
         self.writer
             .write_to_known_channel(&header, &self.buf)
-            .with_context(|| format!("writing tick {} to {}", tick.k, self.path.display()))?;
+            .with_context(|| format!("writing tick {} to {}", tick.index(), self.path.display()))?;
         self.written += 1;
         Ok(())
     }
@@ -156,7 +197,7 @@ impl Recorder {
 
     /// Writes the summary, closes the MCAP (summary section, footer) and flushes the file, so
     /// that an error on the last bytes is reported rather than lost in a drop.
-    pub fn finish(self, summary: &Summary) -> anyhow::Result<u64> {
+    pub fn finish<S: serde::Serialize>(self, summary: &S) -> anyhow::Result<u64> {
         let Recorder { mut writer, written, path, .. } = self;
         let json = serde_json::to_string(summary).context("serializing the summary")?;
         let fail = || format!("finishing {}", path.display());
@@ -174,30 +215,32 @@ impl Recorder {
 
 /// Writes recordings on its own thread, so that compression and disk latency stay out of the
 /// servo loop.
-pub struct RecorderThread {
+pub struct RecorderThread<M: Recorded = Tick> {
     /// `None` only once `finish` or `drop` has closed the queue.
-    tx: Option<SyncSender<Item>>,
+    tx: Option<SyncSender<Item<M>>>,
     /// Hands the recorder back (to finish it) or the first error that stopped it.
-    handle: Option<JoinHandle<anyhow::Result<Recorder>>>,
+    handle: Option<JoinHandle<anyhow::Result<Recorder<M>>>>,
 }
 
 /// What a [`RecorderThread`] is handed. Ticks are the common case and travel inline (no
 /// allocation per tick); the rare event is the smaller variant.
 #[allow(clippy::large_enum_variant)]
-enum Item {
-    Tick(Tick),
+enum Item<M> {
+    Tick(M),
     Event(Event),
 }
 
-impl RecorderThread {
+impl RecorderThread<Tick> {
     /// Creates the file here, not on the thread, so that a bad path fails the call at once.
     pub fn spawn(path: &Path, scenario: &Scenario) -> anyhow::Result<Self> {
         Self::start(Recorder::create(path, scenario)?)
     }
+}
 
+impl<M: Recorded> RecorderThread<M> {
     /// Moves a recorder onto a new thread.
-    pub fn start(mut recorder: Recorder) -> anyhow::Result<Self> {
-        let (tx, rx) = sync_channel::<Item>(QUEUE_TICKS);
+    pub fn start(mut recorder: Recorder<M>) -> anyhow::Result<Self> {
+        let (tx, rx) = sync_channel::<Item<M>>(QUEUE_TICKS);
         let handle = std::thread::Builder::new()
             .name("teleop-recorder".into())
             .spawn(move || {
@@ -218,7 +261,7 @@ impl RecorderThread {
     /// Queues a tick; blocks when the queue is full (a headless run never drops ticks).
     /// Never fails: if the writer has stopped on an error, the tick is discarded and the error
     /// comes out of [`finish`](Self::finish), where the caller can act on it.
-    pub fn send(&self, tick: Tick) {
+    pub fn send(&self, tick: M) {
         if let Some(tx) = &self.tx {
             let _ = tx.send(Item::Tick(tick));
         }
@@ -232,7 +275,7 @@ impl RecorderThread {
     }
 
     /// Flushes, writes the summary metadata and returns the number of ticks written.
-    pub fn finish(mut self, summary: &Summary) -> anyhow::Result<u64> {
+    pub fn finish<S: serde::Serialize>(mut self, summary: &S) -> anyhow::Result<u64> {
         drop(self.tx.take());
         let handle = self.handle.take().expect("the recorder thread is joined only once");
         let recorder = handle.join().map_err(|_| anyhow!("the recorder thread panicked"))??;
@@ -240,7 +283,7 @@ impl RecorderThread {
     }
 }
 
-impl Drop for RecorderThread {
+impl<M: Recorded> Drop for RecorderThread<M> {
     /// Without `finish` (an early return or a panic in the caller), still let the thread write
     /// what it has queued; the MCAP writer then closes the file without a summary.
     fn drop(&mut self) {
@@ -260,7 +303,55 @@ pub fn read(path: &Path) -> anyhow::Result<Recording> {
 
 /// [`read`] on a recording already in memory.
 pub fn read_bytes(bytes: &[u8]) -> anyhow::Result<Recording> {
-    let mut rec = Recording::default();
+    let raw = read_raw::<Tick>(bytes)?;
+    let scenario = match &raw.scenario_toml {
+        Some(text) => {
+            Some(Scenario::from_toml(text).with_context(|| format!("the scenario in metadata `{SCENARIO_METADATA}`"))?)
+        }
+        None => None,
+    };
+    let rate_hz = scenario.as_ref().map(|s| s.run.rate_hz);
+    let mut ticks = Vec::with_capacity(raw.messages.len());
+    for (i, m) in raw.messages.iter().enumerate() {
+        let (ns, mut tick) =
+            msg::decode(&m.data).map_err(|e| anyhow!("{}: cannot decode the tick: {e}", m.place(TICK_TOPIC, i)))?;
+        tick.t = exact_time(tick.k, ns, rate_hz);
+        ticks.push(tick);
+    }
+    Ok(Recording { scenario, summary_json: raw.summary_json, ticks, events: raw.events })
+}
+
+/// A recording with its main topic's payloads still encoded.
+#[derive(Clone, Debug, Default)]
+pub struct RawRecording {
+    pub scenario_toml: Option<String>,
+    pub summary_json: Option<String>,
+    /// Every payload on `M::TOPIC`, in file order.
+    pub messages: Vec<RawMessage>,
+    pub events: Vec<Event>,
+}
+
+/// One payload, with where it was in the file (for error messages).
+#[derive(Clone, Debug, Default)]
+pub struct RawMessage {
+    pub channel: u16,
+    /// Its position among all the file's messages.
+    pub index: usize,
+    pub data: Vec<u8>,
+}
+
+impl RawMessage {
+    /// "channel C (topic), message I of the file (tick #T on the topic)".
+    pub fn place(&self, topic: &str, nth: usize) -> String {
+        format!("channel {} ({topic}), message {} of the file (tick #{nth} on the topic)", self.channel, self.index)
+    }
+}
+
+/// Reads the metadata, the events and the payloads of `M`'s topic, checking that the topic
+/// has `M`'s schema and every chunk its CRC. Errors say where; nothing panics on a damaged
+/// or foreign file.
+pub fn read_raw<M: Recorded>(bytes: &[u8]) -> anyhow::Result<RawRecording> {
+    let mut rec = RawRecording::default();
     // Metadata records sit between chunks; one cheap pass over the top-level records finds
     // them (and fails early on a file that is not MCAP or is cut short).
     for record in mcap::read::LinearReader::new(bytes).context("not an MCAP file")? {
@@ -271,30 +362,15 @@ pub fn read_bytes(bytes: &[u8]) -> anyhow::Result<Recording> {
             other => other.context("damaged or truncated MCAP file")?,
         };
         if let mcap::records::Record::Metadata(m) = record {
-            match m.name.as_str() {
-                SCENARIO_METADATA => {
-                    let text = m
-                        .metadata
-                        .get(SCENARIO_KEY)
-                        .with_context(|| format!("metadata `{SCENARIO_METADATA}` has no `{SCENARIO_KEY}` key"))?;
-                    rec.scenario = Some(
-                        Scenario::from_toml(text)
-                            .with_context(|| format!("the scenario in metadata `{SCENARIO_METADATA}`"))?,
-                    );
-                }
-                SUMMARY_METADATA => {
-                    let json = m
-                        .metadata
-                        .get(SUMMARY_KEY)
-                        .with_context(|| format!("metadata `{SUMMARY_METADATA}` has no `{SUMMARY_KEY}` key"))?;
-                    rec.summary_json = Some(json.clone());
-                }
-                _ => {}
-            }
+            let (slot, key) = match m.name.as_str() {
+                SCENARIO_METADATA => (&mut rec.scenario_toml, SCENARIO_KEY),
+                SUMMARY_METADATA => (&mut rec.summary_json, SUMMARY_KEY),
+                _ => continue,
+            };
+            let value = m.metadata.get(key).with_context(|| format!("metadata `{}` has no `{key}` key", m.name))?;
+            *slot = Some(value.clone());
         }
     }
-
-    let rate_hz = rec.scenario.as_ref().map(|s| s.run.rate_hz);
     let mut checked = HashSet::new();
     // Chunk CRCs are checked: a flipped bit inside a chunk would otherwise decode into wrong
     // numbers that nothing downstream could tell from real ones.
@@ -307,38 +383,31 @@ pub fn read_bytes(bytes: &[u8]) -> anyhow::Result<Recording> {
             rec.events.push(event);
             continue;
         }
-        if m.channel.topic != TICK_TOPIC {
+        if m.channel.topic != M::TOPIC {
             continue;
         }
-        let where_ = || {
-            format!(
-                "channel {} ({TICK_TOPIC}), message {i} of the file (tick #{} on the topic, sequence {})",
-                m.channel.id,
-                rec.ticks.len(),
-                m.sequence
-            )
-        };
         if checked.insert(m.channel.id) {
-            check_channel(&m.channel).with_context(where_)?;
+            let nth = rec.messages.len();
+            check_channel::<M>(&m.channel).with_context(|| {
+                format!("channel {} ({}), message {i} of the file (tick #{nth} on the topic)", m.channel.id, M::TOPIC)
+            })?;
         }
-        let (ns, mut tick) = msg::decode(&m.data).map_err(|e| anyhow!("{}: cannot decode the tick: {e}", where_()))?;
-        tick.t = exact_time(tick.k, ns, rate_hz);
-        rec.ticks.push(tick);
+        rec.messages.push(RawMessage { channel: m.channel.id, index: i, data: m.data.into_owned() });
     }
     Ok(rec)
 }
 
-fn check_channel(ch: &mcap::Channel) -> anyhow::Result<()> {
+fn check_channel<M: Recorded>(ch: &mcap::Channel) -> anyhow::Result<()> {
     if ch.message_encoding != msg::MESSAGE_ENCODING {
         bail!("message encoding is `{}`, expected `{}`", ch.message_encoding, msg::MESSAGE_ENCODING);
     }
-    let Some(schema) = &ch.schema else { bail!("the channel has no schema, expected `{}`", msg::SCHEMA_NAME) };
-    if schema.name != msg::SCHEMA_NAME || schema.encoding != msg::SCHEMA_ENCODING {
+    let Some(schema) = &ch.schema else { bail!("the channel has no schema, expected `{}`", M::SCHEMA_NAME) };
+    if schema.name != M::SCHEMA_NAME || schema.encoding != msg::SCHEMA_ENCODING {
         bail!(
             "schema is `{}` ({}), expected `{}` ({})",
             schema.name,
             schema.encoding,
-            msg::SCHEMA_NAME,
+            M::SCHEMA_NAME,
             msg::SCHEMA_ENCODING
         );
     }
@@ -365,7 +434,7 @@ mod tests {
     use super::msg::{assert_bits_eq, synthetic_tick};
     use super::*;
     use crate::sim::scenario::{builtin, DEFAULT_SCENARIO};
-    use crate::sim::SummaryBuilder;
+    use crate::sim::{Summary, SummaryBuilder};
 
     /// A fresh file under the workspace's target dir, unique per test and process (the debug
     /// and release test binaries may run at the same time).

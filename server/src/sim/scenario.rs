@@ -322,31 +322,37 @@ impl Scenario {
         if sets.is_empty() {
             return Ok(self.clone());
         }
-        let mut root: toml::Table = toml::from_str(&self.to_toml()).map_err(ScenarioError::from)?;
-        for set in sets {
-            let (key, value) = set.split_once('=').ok_or_else(|| SetError::NotKeyValue { set: set.clone() })?;
-            let parsed: toml::Table = toml::from_str(&format!("v = {value}"))
-                .or_else(|_| toml::from_str(&format!("v = {value:?}")))
-                .map_err(|_| SetError::NotAValue { set: set.clone(), value: value.to_string() })?;
-            let parts: Vec<&str> = key.trim().split('.').collect();
-            let mut table = &mut root;
-            for part in &parts[..parts.len() - 1] {
-                table = table
-                    .entry(part.to_string())
-                    .or_insert_with(|| toml::Value::Table(Default::default()))
-                    .as_table_mut()
-                    .ok_or_else(|| SetError::NotATable { set: set.clone(), part: part.to_string() })?;
-            }
-            table.insert(parts[parts.len() - 1].to_string(), parsed["v"].clone());
-        }
-        let text = toml::to_string(&root).expect("a TOML table always serializes");
-        Ok(Self::from_toml(&text)?)
+        Ok(Self::from_toml(&apply_sets(&self.to_toml(), sets)?)?)
     }
 
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("a scenario always serializes")
     }
+}
 
+/// `key.path=value` overrides (TOML values) applied to any scenario file's text, unvalidated.
+pub fn apply_sets(text: &str, sets: &[String]) -> Result<String, SetError> {
+    let mut root: toml::Table = toml::from_str(text).map_err(ScenarioError::from)?;
+    for set in sets {
+        let (key, value) = set.split_once('=').ok_or_else(|| SetError::NotKeyValue { set: set.clone() })?;
+        let parsed: toml::Table = toml::from_str(&format!("v = {value}"))
+            .or_else(|_| toml::from_str(&format!("v = {value:?}")))
+            .map_err(|_| SetError::NotAValue { set: set.clone(), value: value.to_string() })?;
+        let parts: Vec<&str> = key.trim().split('.').collect();
+        let mut table = &mut root;
+        for part in &parts[..parts.len() - 1] {
+            table = table
+                .entry(part.to_string())
+                .or_insert_with(|| toml::Value::Table(Default::default()))
+                .as_table_mut()
+                .ok_or_else(|| SetError::NotATable { set: set.clone(), part: part.to_string() })?;
+        }
+        table.insert(parts[parts.len() - 1].to_string(), parsed["v"].clone());
+    }
+    Ok(toml::to_string(&root).expect("a TOML table always serializes"))
+}
+
+impl Scenario {
     pub fn validate(&self) -> Result<(), ScenarioError> {
         let r = &self.run;
         if !(r.duration.is_finite() && r.duration > 0.0 && r.duration <= MAX_DURATION_S) {

@@ -1,0 +1,149 @@
+//! The grasp's recording: every tick on `/teleop/grasp` as `teleop_msgs/msg/GraspTick`
+//! (`ros2msg` schema, CDR payloads), beside the scenario and the summary as metadata — the same
+//! container as the teleoperation recordings, so the same readers decode it.
+
+use super::session::GraspTick;
+use crate::record::cdr::{self, CdrError};
+use crate::record::msg::time_ns;
+use crate::record::Recorded;
+use anyhow::{anyhow, Context};
+use std::path::Path;
+
+pub const TOPIC: &str = "/teleop/grasp";
+pub const SCHEMA_NAME: &str = "teleop_msgs/msg/GraspTick";
+/// Field order is the CDR order (see [`encode`]). ASCII only.
+pub const SCHEMA_TEXT: &str = "\
+# One servo tick of the whole-arm grasp (teleop-server, thesis Chapter 2) on the planar
+# three-link WAM. Joint vectors are [q1, q2, q3] in the thesis' convention (rad); planar
+# vectors are [x, y] in the arm's base frame (m).
+
+# Simulated time t_k (s since the run started).
+builtin_interfaces/Time stamp
+# Tick index k, from 0.
+uint64 tick
+# Joint angles q and velocities dq/dt.
+float64[3] q
+float64[3] qd
+# Desired joint trajectory q_d of (2.29) and its rate.
+float64[3] q_d
+float64[3] qd_d
+# Joint tracking error e1 = q_d - q (2.31).
+float64[3] e1
+# Joint torques applied (N m), after the actuators' limits.
+float64[3] tau
+# End effector X_6 and its desired position X_d of (2.12).
+float64[2] x_ee
+float64[2] x_d
+# The six points of (2.18), proximal to distal, as [x1, y1, ..., x6, y6].
+float64[12] points
+# beta_i of (2.34) per point (m^2), their norm (the stop rule's measure), and y_a of (2.18).
+float64[6] beta
+float64 beta_norm
+float64 y_a
+# Per link: depth of its centre line inside the contact radius (m; <= 0 free) and the normal
+# force the object exerts on it (N). Unknown to the controller.
+float64[3] depth
+float64[3] contact_force
+# The stop rule has fired (dX_d/dt = 0 from then on).
+bool stopped
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+";
+
+pub fn encode(t: &GraspTick, buf: &mut Vec<u8>) {
+    buf.clear();
+    let ns = time_ns(t.t);
+    let mut w = cdr::Writer::new(buf);
+    w.i32((ns / 1_000_000_000).min(i32::MAX as u64) as i32);
+    w.u32((ns % 1_000_000_000) as u32);
+    w.u64(t.k);
+    for v in [&t.q, &t.qd, &t.q_d, &t.qd_d, &t.e1, &t.tau] {
+        w.f64s(v);
+    }
+    w.f64s(&t.x_ee);
+    w.f64s(&t.x_d);
+    w.f64s(&t.points);
+    w.f64s(&t.beta);
+    w.f64(t.beta_norm);
+    w.f64(t.y_a);
+    w.f64s(&t.depth);
+    w.f64s(&t.contact_force);
+    w.bool(t.stopped);
+}
+
+pub fn decode(data: &[u8], rate_hz: f64) -> Result<GraspTick, CdrError> {
+    let mut r = cdr::Reader::new(data)?;
+    let (_sec, _nanosec) = (r.i32()?, r.u32()?);
+    let k = r.u64()?;
+    let t = GraspTick {
+        k,
+        t: k as f64 / rate_hz,
+        q: r.f64s()?,
+        qd: r.f64s()?,
+        q_d: r.f64s()?,
+        qd_d: r.f64s()?,
+        e1: r.f64s()?,
+        tau: r.f64s()?,
+        x_ee: r.f64s()?,
+        x_d: r.f64s()?,
+        points: r.f64s()?,
+        beta: r.f64s()?,
+        beta_norm: r.f64()?,
+        y_a: r.f64()?,
+        depth: r.f64s()?,
+        contact_force: r.f64s()?,
+        stopped: r.bool()?,
+    };
+    r.finish()?;
+    Ok(t)
+}
+
+impl Recorded for GraspTick {
+    const TOPIC: &'static str = TOPIC;
+    const SCHEMA_NAME: &'static str = SCHEMA_NAME;
+    const SCHEMA_TEXT: &'static str = SCHEMA_TEXT;
+    fn encode(&self, buf: &mut Vec<u8>) {
+        encode(self, buf)
+    }
+    fn stamp_ns(&self) -> u64 {
+        time_ns(self.t)
+    }
+    fn index(&self) -> u64 {
+        self.k
+    }
+}
+
+/// A grasp recording read back.
+#[derive(Clone, Debug)]
+pub struct GraspRecording {
+    pub scenario: super::GraspScenario,
+    pub summary_json: Option<String>,
+    pub ticks: Vec<GraspTick>,
+}
+
+pub fn read(path: &Path) -> anyhow::Result<GraspRecording> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    read_bytes(&bytes).with_context(|| format!("{} is not a readable grasp recording", path.display()))
+}
+
+pub fn read_bytes(bytes: &[u8]) -> anyhow::Result<GraspRecording> {
+    let raw = crate::record::read_raw::<GraspTick>(bytes)?;
+    let text = raw.scenario_toml.context("the recording has no scenario metadata")?;
+    let scenario = super::GraspScenario::from_toml(&text).context("the scenario in the recording's metadata")?;
+    let ticks = raw
+        .messages
+        .iter()
+        .enumerate()
+        .map(|(i, m)| decode(&m.data, scenario.run.rate_hz).map_err(|e| anyhow!("{}: {e}", m.place(TOPIC, i))))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    Ok(GraspRecording { scenario, summary_json: raw.summary_json, ticks })
+}
+
+/// Whether a recording file holds a grasp (its main topic is [`TOPIC`]).
+pub fn is_grasp_recording(path: &Path) -> bool {
+    std::fs::read(path).ok().is_some_and(|b| {
+        mcap::read::Summary::read(&b).ok().flatten().is_some_and(|s| s.channels.values().any(|c| c.topic == TOPIC))
+    })
+}

@@ -1,0 +1,174 @@
+//! The thesis' figures 2.3–2.6 from a grasp recording: desired and actual joint angles, the
+//! joint tracking error, the joint torques, and the paths of the six points with the object —
+//! plus the arm drawn at the start, at first contact and at the end.
+
+use super::draw::{self, Figure, Panel, Series, BLUE_, GREEN_, ORANGE_, PALETTE, RED_};
+use super::{Format, MAX_POINTS, PATH_SIZE, TIME_SIZE};
+use crate::grasp::record::GraspRecording;
+use crate::grasp::GraspTick;
+use anyhow::{bail, Context};
+use plotters::style::RGBColor;
+use std::path::{Path, PathBuf};
+
+const PURPLE: RGBColor = RGBColor(148, 103, 189);
+const BROWN: RGBColor = RGBColor(140, 86, 75);
+const GREY: RGBColor = RGBColor(120, 120, 120);
+const SIX: [RGBColor; 6] = [BLUE_, ORANGE_, GREEN_, RED_, PURPLE, BROWN];
+
+/// A joint quantity of a tick.
+type JointOf = dyn Fn(&GraspTick, usize) -> f64;
+
+fn decimated(ticks: &[GraspTick]) -> impl Iterator<Item = &GraspTick> + Clone {
+    let step = ticks.len().div_ceil(MAX_POINTS).max(1);
+    ticks.iter().step_by(step).chain(ticks.last())
+}
+
+fn time_of(ticks: &[GraspTick], f: impl Fn(&GraspTick) -> f64) -> Vec<(f64, f64)> {
+    decimated(ticks).map(|t| (t.t, f(t))).filter(|p| p.1.is_finite()).collect()
+}
+
+fn circle(c: [f64; 2], r: f64) -> Vec<(f64, f64)> {
+    (0..=180)
+        .map(|i| i as f64 * std::f64::consts::TAU / 180.0)
+        .map(|a| (c[0] + r * a.cos(), c[1] + r * a.sin()))
+        .collect()
+}
+
+/// The arm's centre line at a tick: base, elbow, wrist, end effector.
+fn arm_at(t: &GraspTick) -> Vec<(f64, f64)> {
+    vec![(0.0, 0.0), (t.points[2], t.points[3]), (t.points[6], t.points[7]), (t.points[10], t.points[11])]
+}
+
+pub fn figures(rec: &GraspRecording, out_dir: &Path, format: Format) -> anyhow::Result<Vec<PathBuf>> {
+    let ticks = &rec.ticks[..];
+    if ticks.is_empty() {
+        bail!("cannot plot: the recording has no ticks");
+    }
+    std::fs::create_dir_all(out_dir)
+        .with_context(|| format!("cannot create the plot directory {}", out_dir.display()))?;
+    draw::ensure_font()?;
+    let name = &rec.scenario.name;
+    let time_panel =
+        |title: String, y: &str, series: Vec<Series>| Panel::Time { title, y_desc: y.to_string(), series, log: false };
+    let per_joint = |caption: &str,
+                     y: &str,
+                     f: &JointOf,
+                     desired: Option<&JointOf>| {
+        Figure {
+            size: (1200, 1100),
+            title: Some(format!("{caption} — {name}")),
+            cols: 1,
+            panels: (0..3)
+                .map(|j| {
+                    let mut series = vec![Series {
+                        label: format!("q{}", j + 1),
+                        color: BLUE_,
+                        points: time_of(ticks, |t| f(t, j)),
+                    }];
+                    if let Some(d) = desired {
+                        series.push(Series {
+                            label: format!("q{}_d", j + 1),
+                            color: ORANGE_,
+                            points: time_of(ticks, |t| d(t, j)),
+                        });
+                    }
+                    time_panel(format!("joint {}", j + 1), y, series)
+                })
+                .collect(),
+        }
+    };
+    let deg = |v: f64| v.to_degrees();
+    let fig3 = per_joint(
+        "Fig. 2.3 — desired and actual joint angles",
+        "angle (deg)",
+        &|t, j| t.q[j].to_degrees(),
+        Some(&|t: &GraspTick, j: usize| t.q_d[j].to_degrees()),
+    );
+    let fig4 = Figure {
+        size: TIME_SIZE,
+        title: None,
+        cols: 1,
+        panels: vec![time_panel(
+            format!("Fig. 2.4 — joint tracking error e₁ = q_d − q — {name}"),
+            "e₁ (deg)",
+            (0..3)
+                .map(|j| Series {
+                    label: format!("e₁,{}", j + 1),
+                    color: PALETTE[j],
+                    points: time_of(ticks, |t| deg(t.e1[j])),
+                })
+                .collect(),
+        )],
+    };
+    let fig5 = Figure {
+        size: TIME_SIZE,
+        title: None,
+        cols: 1,
+        panels: vec![time_panel(
+            format!("Fig. 2.5 — joint torques τ — {name}"),
+            "τ (N·m)",
+            (0..3)
+                .map(|j| Series {
+                    label: format!("τ{}", j + 1),
+                    color: PALETTE[j],
+                    points: time_of(ticks, |t| t.tau[j]),
+                })
+                .collect(),
+        )],
+    };
+    let names = ["mid 1", "elbow", "mid 2", "wrist", "mid 3", "end effector"];
+    let order = rec.scenario.controller.points.points();
+    let mut series: Vec<Series> = order
+        .iter()
+        .enumerate()
+        .map(|(i, &(link, s))| {
+            // Index into the recorded points (always in the scenario's order).
+            let label = names[link * 2 + usize::from(s == 1.0)];
+            Series {
+                label: label.to_string(),
+                color: SIX[i],
+                points: decimated(ticks).map(|t| (t.points[2 * i], t.points[2 * i + 1])).collect(),
+            }
+        })
+        .collect();
+    let o = &rec.scenario.object;
+    series.push(Series {
+        label: "contact radius".into(),
+        color: GREY,
+        points: circle(o.centre, o.radius + o.half_width),
+    });
+    let first_contact = ticks.iter().find(|t| t.depth.iter().any(|d| *d > 0.0));
+    let poses = [
+        ("arm at start", ticks.first(), RGBColor(170, 170, 170)),
+        ("arm at first contact", first_contact, RGBColor(100, 100, 100)),
+        ("arm at the end", ticks.last(), RGBColor(20, 20, 20)),
+    ];
+    for (label, t, color) in poses {
+        if let Some(t) = t {
+            series.push(Series { label: format!("{label} (t = {:.1} s)", t.t), color, points: arm_at(t) });
+        }
+    }
+    let fig6 = Figure {
+        size: PATH_SIZE,
+        title: None,
+        cols: 1,
+        panels: vec![Panel::Path {
+            title: format!("Fig. 2.6 — paths of the six points, the object (dashed) — {name}"),
+            series,
+            contour: Some(circle(o.centre, o.radius)),
+            contour_label: "object",
+        }],
+    };
+    let mut written = Vec::new();
+    for (stem, fig) in [
+        ("fig2_03_joint_angles", fig3),
+        ("fig2_04_tracking_error", fig4),
+        ("fig2_05_torques", fig5),
+        ("fig2_06_points", fig6),
+    ] {
+        let path = out_dir.join(format!("{stem}.{}", format.extension()));
+        draw::render(&fig, &path, format)?;
+        written.push(path);
+    }
+    Ok(written)
+}
