@@ -98,7 +98,8 @@ fn mark_servo_thread() {
 }
 
 /// The running server's servo thread, with four remote masters streaming to it over loopback
-/// UDP (one going silent into the safe state, one reconfigured live): not one allocation on that thread after its
+/// UDP (one going silent into the safe state, one reconfigured live) and a grasp task started
+/// and paused beside them: not one allocation on that thread after its
 /// loop starts. (The network and control threads may allocate; they are not the servo loop.)
 #[test]
 fn servo_thread_allocates_nothing_while_sessions_run() {
@@ -145,9 +146,21 @@ fn servo_thread_allocates_nothing_while_sessions_run() {
             })
         })
         .collect();
+    // A grasp task session on the same servo thread, started, paused and run on.
+    let supervisor = std::thread::spawn(move || {
+        let req = teleop_protocol::control::ScenarioRequest::Builtin { name: "grasp".into() };
+        let mut sup = teleop_client::Supervisor::join(addr, "t", b"secret-secret", req).unwrap();
+        sup.start().unwrap();
+        sup.receive_until(std::time::Instant::now() + std::time::Duration::from_millis(700), |_, _| {}).unwrap();
+        sup.stop().unwrap();
+        sup.start().unwrap();
+        sup.receive_until(std::time::Instant::now() + std::time::Duration::from_millis(700), |_, _| {}).unwrap();
+        sup.finish().unwrap();
+    });
     for c in clients {
         c.join().unwrap();
     }
+    supervisor.join().unwrap();
     let ticks = srv.servo_stats().ticks.load(Ordering::Relaxed);
     srv.stop();
     assert!(ticks > 1500, "the servo loop ran only {ticks} ticks");

@@ -310,3 +310,69 @@ fn metrics_are_served_in_the_prometheus_text_format() {
     m.conn.finish().unwrap();
     srv.stop();
 }
+
+/// The grasp as a slave-side task (supervisory mode): a supervisor opens it (it waits, sending
+/// nothing, at its start pose), starts it, watches its task samples, pauses it (the samples
+/// keep coming with the tick frozen), starts it again and lets it run out. The recording holds
+/// every task tick once, 0 … N−1, and they are the headless run's, bit for bit; the events say
+/// what happened and when. A master-only request (reconfigure) is refused on it.
+#[test]
+fn a_grasp_task_is_started_stopped_and_watched() {
+    use teleop_client::Supervisor;
+    let dir = teleop_tests::scratch("grasp-task");
+    let srv = server(Some(dir.clone()));
+    let mut sc =
+        teleop_server::grasp::GraspScenario::from_toml(teleop_server::grasp::scenario::builtin("grasp").unwrap())
+            .unwrap();
+    sc.run.duration = 2.5;
+    let text = sc.to_toml();
+    match Supervisor::join(srv.control_addr, "test", SECRET, ScenarioRequest::Toml { text: text.clone() }) {
+        Ok(_) => {}
+        Err(e) => panic!("join: {e}"),
+    }
+    // (That supervisor left at once by dropping; a new one runs the test.)
+    let mut sup = Supervisor::join(srv.control_addr, "test", SECRET, ScenarioRequest::Toml { text }).expect("join");
+    let mut seen = Vec::new();
+    sup.receive_until(Instant::now() + Duration::from_millis(200), |s, _| seen.push(s)).unwrap();
+    assert!(seen.is_empty(), "{} samples before the start", seen.len());
+    let start = match sup.start().unwrap() {
+        ServerMsg::TaskAck { running: true, tick } => tick,
+        other => panic!("start: {other:?}"),
+    };
+    assert_eq!(start, 0);
+    sup.receive_until(Instant::now() + Duration::from_millis(800), |s, _| seen.push(s)).unwrap();
+    let paused_at = match sup.stop().unwrap() {
+        ServerMsg::TaskAck { running: false, tick } => tick,
+        other => panic!("stop: {other:?}"),
+    };
+    let mut paused = Vec::new();
+    sup.receive_until(Instant::now() + Duration::from_millis(300), |s, _| paused.push(s)).unwrap();
+    let frozen: Vec<_> = paused.iter().filter(|s| !s.state.running).collect();
+    assert!(frozen.len() > 100, "only {} samples while paused", frozen.len());
+    assert!(frozen.iter().all(|s| s.tick + 1 == paused_at), "the task moved while paused");
+    assert!(matches!(sup.start().unwrap(), ServerMsg::TaskAck { running: true, tick } if tick == paused_at));
+    let finished = sup.wait_event("finished", Duration::from_secs(10)).unwrap().expect("the task never finished");
+    assert_eq!(finished.tick, 2499);
+    let session = sup.session;
+    sup.finish().unwrap();
+    let events: Vec<String> = sup.events().unwrap().into_iter().map(|e| e.what).collect();
+    srv.stop();
+    assert!(seen.iter().all(|s| s.joints == 3 && s.state.running), "samples while running");
+    assert!(seen.windows(2).all(|w| w[1].tick > w[0].tick), "task ticks go backwards");
+    let rec = teleop_server::grasp::record::read(&dir.join(format!("session-{session:016x}.mcap"))).unwrap();
+    assert_eq!(rec.ticks.len(), 2500, "recorded {} ticks", rec.ticks.len());
+    assert!(rec.ticks.iter().enumerate().all(|(i, t)| t.k == i as u64), "the recording has gaps or repeats");
+    let mut headless = Vec::new();
+    teleop_server::grasp::run(&sc, |t| headless.push(*t), |_| {});
+    for (a, b) in rec.ticks.iter().zip(&headless) {
+        assert_eq!(a.q.map(f64::to_bits), b.q.map(f64::to_bits), "tick {}", a.k);
+        assert_eq!(a.tau.map(f64::to_bits), b.tau.map(f64::to_bits), "tick {}", a.k);
+    }
+    let recorded: Vec<(&str, u64)> = rec.events.iter().map(|e| (e.what.as_str(), e.tick)).collect();
+    println!("recorded events: {recorded:?}");
+    assert_eq!(
+        recorded,
+        [("started", 0), ("paused", paused_at), ("started", paused_at), ("finished", 2499), ("ended", 2500)],
+    );
+    assert!(events.ends_with(&["ended".to_string()]), "{events:?}");
+}

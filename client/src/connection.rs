@@ -5,8 +5,9 @@ use crate::control_link::{ControlLink, Event};
 use crate::downlink::{grow_receive_buffer, Downlink};
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
+use teleop_protocol::control::TaskAction;
 use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg};
-use teleop_protocol::{MasterSample, ServerSample, SessionKey, MASTER_LEN};
+use teleop_protocol::{MasterSample, ServerSample, SessionKey, TaskSample, MASTER_LEN};
 
 /// How long a join or a request waits for the server's answer.
 const REPLY_TIMEOUT: Duration = Duration::from_secs(5);
@@ -123,6 +124,7 @@ impl Connection {
             proof: control::hex(&control::join_proof(secret, &nonce)),
             scenario,
             resume,
+            watch_port: None,
         })?;
         match link.reply(REPLY_TIMEOUT)? {
             ServerMsg::Joined { session, nonce: theirs, udp_port, rate_hz, .. } => {
@@ -312,5 +314,91 @@ impl Observer {
     pub fn try_reconfigure(&mut self, set: &[&str]) -> std::io::Result<ServerMsg> {
         self.link.send(&ClientMsg::Reconfigure { set: set.iter().map(|s| s.to_string()).collect() })?;
         self.link.reply(REPLY_TIMEOUT)
+    }
+}
+
+/// A slave-side task session (the grasp) seen from its supervisor: it starts and stops the
+/// task, and watches it through the task samples the server streams to it.
+pub struct Supervisor {
+    link: ControlLink,
+    pub down: Downlink<TaskSample>,
+    pub session: u64,
+    pub rate_hz: f64,
+}
+
+impl Supervisor {
+    /// Opens a task session (`scenario`: a built-in task such as `grasp`, or a task's TOML).
+    /// The task waits at its start pose until [`start`](Self::start).
+    pub fn join(
+        server: SocketAddr,
+        credential_id: &str,
+        secret: &[u8],
+        scenario: ScenarioRequest,
+    ) -> Result<Self, JoinError> {
+        let udp = UdpSocket::bind(SocketAddr::new(
+            if server.is_ipv4() { [0, 0, 0, 0].into() } else { std::net::Ipv6Addr::UNSPECIFIED.into() },
+            0,
+        ))?;
+        let watch_port = udp.local_addr()?.port();
+        let mut link = ControlLink::new(std::net::TcpStream::connect(server)?)?;
+        let nonce = fresh_nonce()?;
+        link.send(&ClientMsg::Join {
+            version: teleop_protocol::PROTOCOL_VERSION,
+            client: "teleop-client supervisor".into(),
+            credential_id: credential_id.into(),
+            nonce: control::hex(&nonce),
+            proof: control::hex(&control::join_proof(secret, &nonce)),
+            scenario,
+            resume: None,
+            watch_port: Some(watch_port),
+        })?;
+        match link.reply(REPLY_TIMEOUT)? {
+            ServerMsg::Joined { session, nonce: theirs, rate_hz, .. } => {
+                let key = SessionKey::new(&control::session_key(secret, session, &nonce, &server_nonce(&theirs)?));
+                udp.set_nonblocking(true)?;
+                grow_receive_buffer(&udp, 1 << 20);
+                Ok(Self { link, down: Downlink::new(udp, key), session, rate_hz })
+            }
+            ServerMsg::Refused { reason, field } => Err(JoinError::Refused { reason, field }),
+            other => Err(JoinError::Protocol(format!("{other:?}"))),
+        }
+    }
+
+    fn act(&mut self, action: TaskAction) -> std::io::Result<ServerMsg> {
+        self.link.send(&ClientMsg::Task { action })?;
+        self.link.reply(REPLY_TIMEOUT)
+    }
+
+    /// Runs the task; the answer is `TaskAck` with the task tick it started from.
+    pub fn start(&mut self) -> std::io::Result<ServerMsg> {
+        self.act(TaskAction::Start)
+    }
+
+    /// Pauses it (its simulated world frozen).
+    pub fn stop(&mut self) -> std::io::Result<ServerMsg> {
+        self.act(TaskAction::Stop)
+    }
+
+    /// See [`Downlink::receive_until`].
+    pub fn receive_until(
+        &mut self,
+        deadline: std::time::Instant,
+        on_sample: impl FnMut(TaskSample, u64),
+    ) -> std::io::Result<()> {
+        self.down.receive_until(deadline, on_sample)
+    }
+
+    pub fn events(&mut self) -> std::io::Result<Vec<Event>> {
+        self.link.events()
+    }
+
+    pub fn wait_event(&mut self, what: &str, timeout: Duration) -> std::io::Result<Option<Event>> {
+        self.link.wait_event(what, timeout)
+    }
+
+    /// Ends the session and waits for the server to close it.
+    pub fn finish(&mut self) -> std::io::Result<()> {
+        self.link.send(&ClientMsg::Leave {})?;
+        self.link.drain_until_closed(REPLY_TIMEOUT)
     }
 }

@@ -1,10 +1,44 @@
-//! The server → client stream of one subscription (a master's session, or an observer's):
-//! the UDP socket, the key, the replay window and the counts of what was refused.
+//! The server → client stream of one subscription (a master's session, an observer's, a task
+//! supervisor's): the UDP socket, the key, the replay window and the counts of what was refused.
 
 use std::net::UdpSocket;
-use teleop_protocol::{ReplayWindow, SeqVerdict, ServerSample, SessionKey, SERVER_LEN};
+use teleop_protocol::{DecodeError, ReplayWindow, SeqVerdict, ServerSample, SessionKey, TaskSample};
 
-pub struct Downlink {
+/// A datagram the server streams: a teleoperation [`ServerSample`] or a [`TaskSample`].
+pub trait Sample: Sized {
+    fn decode(buf: &[u8], key: &SessionKey) -> Result<Self, DecodeError>;
+    fn seq(&self) -> u64;
+    fn send_time_ns(&self) -> u64;
+}
+
+impl Sample for ServerSample {
+    fn decode(buf: &[u8], key: &SessionKey) -> Result<Self, DecodeError> {
+        ServerSample::decode(buf, key)
+    }
+    fn seq(&self) -> u64 {
+        self.seq
+    }
+    fn send_time_ns(&self) -> u64 {
+        self.send_time_ns
+    }
+}
+
+impl Sample for TaskSample {
+    fn decode(buf: &[u8], key: &SessionKey) -> Result<Self, DecodeError> {
+        TaskSample::decode(buf, key)
+    }
+    fn seq(&self) -> u64 {
+        self.seq
+    }
+    fn send_time_ns(&self) -> u64 {
+        self.send_time_ns
+    }
+}
+
+/// Larger than any sample, so that an oversized datagram is seen as such.
+const BUF: usize = 512;
+
+pub struct Downlink<S: Sample = ServerSample> {
     pub(crate) udp: UdpSocket,
     key: SessionKey,
     window: ReplayWindow,
@@ -18,9 +52,10 @@ pub struct Downlink {
     /// The newest server sample's send time (server clock) and its arrival (client clock),
     /// echoed in master samples so that the server measures every client's round trip.
     pub(crate) newest: Option<(u64, u64)>,
+    kind: std::marker::PhantomData<S>,
 }
 
-impl Downlink {
+impl<S: Sample> Downlink<S> {
     pub(crate) fn new(udp: UdpSocket, key: SessionKey) -> Self {
         Self {
             udp,
@@ -31,6 +66,7 @@ impl Downlink {
             late: 0,
             skipped: 0,
             newest: None,
+            kind: std::marker::PhantomData,
         }
     }
 
@@ -40,11 +76,11 @@ impl Downlink {
     }
 
     /// Decodes and sequences one datagram; `Some` for a new valid sample.
-    fn accept(&mut self, data: &[u8], at: u64) -> Option<ServerSample> {
-        match ServerSample::decode(data, &self.key).and_then(|s| self.window.accept(s.seq).map(|v| (s, v))) {
+    fn accept(&mut self, data: &[u8], at: u64) -> Option<S> {
+        match S::decode(data, &self.key).and_then(|s| self.window.accept(s.seq()).map(|v| (s, v))) {
             Ok((s, SeqVerdict::Newest { skipped })) => {
                 self.skipped += skipped;
-                self.newest = Some((s.send_time_ns, at));
+                self.newest = Some((s.send_time_ns(), at));
                 Some(s)
             }
             Ok((_, SeqVerdict::Late { .. })) => {
@@ -60,8 +96,8 @@ impl Downlink {
     }
 
     /// The next valid server sample waiting, with its arrival time, if any.
-    pub fn receive_one(&mut self) -> Option<(ServerSample, u64)> {
-        let mut buf = [0u8; SERVER_LEN + 1];
+    pub fn receive_one(&mut self) -> Option<(S, u64)> {
+        let mut buf = [0u8; BUF];
         while let Ok(n) = self.udp.recv(&mut buf) {
             let at = self.now_ns();
             if let Some(s) = self.accept(&buf[..n], at) {
@@ -72,7 +108,7 @@ impl Downlink {
     }
 
     /// The newest valid server sample that arrived since the last call, if any.
-    pub fn receive(&mut self) -> Option<(ServerSample, u64)> {
+    pub fn receive(&mut self) -> Option<(S, u64)> {
         let mut newest = None;
         while let Some(s) = self.receive_one() {
             newest = Some(s);
@@ -85,7 +121,7 @@ impl Downlink {
     pub fn receive_until(
         &mut self,
         deadline: std::time::Instant,
-        mut on_sample: impl FnMut(ServerSample, u64),
+        mut on_sample: impl FnMut(S, u64),
     ) -> std::io::Result<()> {
         self.udp.set_nonblocking(false)?;
         let result = self.receive_blocking_until(deadline, &mut on_sample);
@@ -97,11 +133,11 @@ impl Downlink {
     fn receive_blocking_until(
         &mut self,
         deadline: std::time::Instant,
-        on_sample: &mut impl FnMut(ServerSample, u64),
+        on_sample: &mut impl FnMut(S, u64),
     ) -> std::io::Result<()> {
         while let Some(wait) = deadline.checked_duration_since(std::time::Instant::now()).filter(|w| !w.is_zero()) {
             self.udp.set_read_timeout(Some(wait))?;
-            let mut buf = [0u8; SERVER_LEN + 1];
+            let mut buf = [0u8; BUF];
             match self.udp.recv(&mut buf) {
                 Ok(n) => {
                     let at = self.now_ns();

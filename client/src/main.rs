@@ -13,6 +13,8 @@ const USAGE: &str =
     "usage: teleop-client run     [--server ADDR] --credential ID:SECRET [--scenario NAME] [--duration S]
                              [--at T:KEY=VALUE[,KEY=VALUE…]]…
        teleop-client observe [--server ADDR] --credential ID:SECRET --session ID [--duration S]
+       teleop-client task    [--server ADDR] --credential ID:SECRET [--scenario grasp] [--duration S]
+                             [--pause T:SECONDS]
        teleop-client latency [--server ADDR] --credential ID:SECRET [--scenario NAME] [--duration S]
                              [--clients N] [--processes P] [--json] [--baseline]
 
@@ -22,6 +24,10 @@ run      joins a session on a teleop server (its control address, default 127.0.
          times once a second, and the session's events as they happen. --at 5:law.assist=false
          reconfigures the session live 5 s in (law settings only: assist, gains ks/beta/alpha…,
          impedance m_t/b_t/k_t); repeat it for several changes.
+task     opens a slave-side task session (the whole-arm grasp, built-in `grasp` or
+         `grasp-seed`), starts it and watches it once a second — the task's tick, ‖β‖, the end
+         effector, the deepest contact — until it finishes (or for --duration seconds), then
+         prints the session's events. --pause 3:1 stops it 3 s in for 1 s, then starts it again.
 observe  watches a running session read-only (its id in hex, as `run` prints it; any valid
          credential may observe): its coordination error, state and events once a second.
 latency  runs N such clients at once (threads; with --processes P, spread over P processes) for
@@ -36,6 +42,7 @@ enum Mode {
     Run,
     Observe,
     Latency,
+    Task,
 }
 
 #[derive(Clone)]
@@ -44,6 +51,8 @@ struct Args {
     /// Reconfigurations: at t seconds, these settings.
     at: Vec<(f64, Vec<String>)>,
     session: Option<u64>,
+    /// task: pause at t for this long (s).
+    pause: Option<(f64, f64)>,
     server: SocketAddr,
     credential: (String, Vec<u8>),
     scenario: String,
@@ -58,6 +67,7 @@ fn parse(args: &[String]) -> Result<Args, String> {
     let mode = match args.first().map(String::as_str) {
         Some("run") => Mode::Run,
         Some("observe") => Mode::Observe,
+        Some("task") => Mode::Task,
         Some("latency") => Mode::Latency,
         _ => return Err(USAGE.into()),
     };
@@ -65,6 +75,7 @@ fn parse(args: &[String]) -> Result<Args, String> {
         mode,
         at: Vec::new(),
         session: None,
+        pause: None,
         server: "127.0.0.1:7700".parse().expect("literal"),
         credential: (String::new(), Vec::new()),
         scenario: "umif-assist".into(),
@@ -97,6 +108,17 @@ fn parse(args: &[String]) -> Result<Args, String> {
                     return Err(format!("--at {v}: {bad:?} is not KEY=VALUE"));
                 }
                 a.at.push((t, sets));
+            }
+            "--pause" => {
+                let v = value()?;
+                let parsed =
+                    v.split_once(':').and_then(|(a, b)| Some((a.parse::<f64>().ok()?, b.parse::<f64>().ok()?)));
+                match parsed {
+                    Some((at, len)) if at >= 0.0 && len > 0.0 && at.is_finite() && len.is_finite() => {
+                        a.pause = Some((at, len))
+                    }
+                    _ => return Err(format!("--pause {v}: expected T:SECONDS, e.g. 3:1")),
+                }
             }
             "--session" => {
                 let v = value()?;
@@ -173,6 +195,7 @@ fn main() -> ExitCode {
     match args.mode {
         Mode::Latency => return latency::main(&args, &argv),
         Mode::Observe => return observe(&args),
+        Mode::Task => return task(&args, argv.iter().any(|a| a == "--duration")),
         Mode::Run => {}
     }
     let mut conn = match Connection::join(
@@ -267,6 +290,81 @@ fn print_events(events: std::io::Result<Vec<teleop_client::Event>>) {
         }
         Err(e) => eprintln!("the control connection failed: {e}"),
     }
+}
+
+/// `task`: opens, starts and watches a slave-side task session.
+fn task(args: &Args, duration_given: bool) -> ExitCode {
+    let name = if args.scenario == "umif-assist" { "grasp".to_string() } else { args.scenario.clone() };
+    let mut sup = match teleop_client::Supervisor::join(
+        args.server,
+        &args.credential.0,
+        &args.credential.1,
+        ScenarioRequest::Builtin { name: name.clone() },
+    ) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    println!("task session {:016x} ({name}) at {} Hz", sup.session, sup.rate_hz);
+    let report = |r: std::io::Result<ServerMsg>, what: &str| match r {
+        Ok(ServerMsg::TaskAck { tick, .. }) => println!("{what} at task tick {tick}"),
+        Ok(other) => eprintln!("{what}: unexpected answer {other:?}"),
+        Err(e) => eprintln!("{what}: {e}"),
+    };
+    report(sup.start(), "started");
+    let begun = Instant::now();
+    let end = duration_given.then(|| begun + Duration::from_secs_f64(args.duration));
+    let mut paused: Option<Instant> = None;
+    loop {
+        let second = Instant::now() + Duration::from_secs(1);
+        let mut last = None;
+        if let Err(e) = sup.receive_until(second, |s, _| last = Some(s)) {
+            eprintln!("error: {e}");
+            return ExitCode::from(1);
+        }
+        let events = sup.events().unwrap_or_default();
+        for e in &events {
+            println!("event at tick {}: {} {}", e.tick, e.what, e.detail);
+        }
+        if let Some(s) = last {
+            let m = s.metrics;
+            println!(
+                "tick {:6}  ‖β‖ {:.4} m²  end effector ({:.3}, {:.3}) m  deepest contact {:+.1} mm  {}",
+                s.tick,
+                m[0],
+                m[2],
+                m[3],
+                m[6] * 1e3,
+                if s.state.finished {
+                    "finished"
+                } else if s.state.completed {
+                    "grasped"
+                } else if s.state.running {
+                    "running"
+                } else {
+                    "paused"
+                }
+            );
+        }
+        let t = begun.elapsed().as_secs_f64();
+        if let Some((at, len)) = args.pause {
+            if paused.is_none() && t >= at {
+                report(sup.stop(), "paused");
+                paused = Some(Instant::now());
+            } else if paused.is_some_and(|p| p.elapsed().as_secs_f64() >= len && p.elapsed().as_secs_f64() < len + 1.0)
+            {
+                report(sup.start(), "started again");
+                paused = Some(Instant::now() - Duration::from_secs(3600));
+            }
+        }
+        if events.iter().any(|e| e.what == "finished") || end.is_some_and(|e| Instant::now() >= e) {
+            break;
+        }
+    }
+    let _ = sup.finish();
+    ExitCode::SUCCESS
 }
 
 /// `observe`: a read-only view of a running session, once a second.

@@ -44,6 +44,15 @@ pub enum ClientMsg {
         /// session gets a fresh key and replay window.
         #[serde(default)]
         resume: Option<u64>,
+        /// For a slave-side task (a scenario with `task = ...`): the UDP port, on the control
+        /// connection's host, that task samples are sent to. Masters stream from their own port
+        /// instead and leave this out.
+        #[serde(default)]
+        watch_port: Option<u16>,
+    },
+    /// Start or stop a slave-side task session (supervisory mode).
+    Task {
+        action: TaskAction,
     },
     /// Change the running session at the next tick boundary: the same KEY=VALUE overrides as
     /// `teleop-server simulate --set` (e.g. `law.assist=false`, `law.k_t=[2.0,2.0]`).
@@ -66,6 +75,16 @@ pub enum ClientMsg {
         udp_port: u16,
     },
     Leave {},
+}
+
+/// What a supervisor tells its task.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TaskAction {
+    /// Run (from where it is).
+    Start,
+    /// Pause: the task's simulated world is frozen until started again.
+    Stop,
 }
 
 /// The scenario a client asks for.
@@ -103,6 +122,8 @@ pub enum ServerMsg {
     },
     /// The settings took effect from session tick `tick` on.
     Reconfigured { tick: u64 },
+    /// A task action took effect at the task's tick `tick`.
+    TaskAck { running: bool, tick: u64 },
     /// Something happened to the session at session tick `tick`: `safe_state`,
     /// `master_back`, `resumed`, `assist`, `reconfigured`, `connection_lost`, `reattached`,
     /// `observer`, `ended` (PROTOCOL.md says when each is sent).
@@ -226,6 +247,7 @@ mod tests {
             proof: hex(&join_proof(b"secret", &nonce)),
             scenario: ScenarioRequest::Builtin { name: "umif-assist".into() },
             resume: None,
+            watch_port: None,
         }
     }
 
@@ -236,12 +258,15 @@ mod tests {
         assert_eq!(parse_client(line.trim_end()), Ok(join()));
         let joined = ServerMsg::Joined { session: 5, nonce: hex(&[9; 16]), udp_port: 4000, rate_hz: 1000.0, dim: 2 };
         assert_eq!(parse_server(to_line(&joined).trim_end()), Ok(joined));
+        let task = ClientMsg::Task { action: TaskAction::Start };
+        assert_eq!(to_line(&task), "{\"type\":\"task\",\"action\":\"start\"}\n");
+        assert_eq!(parse_client(to_line(&task).trim_end()), Ok(task));
     }
 
     #[test]
     fn resume_is_optional_on_the_wire() {
         let line = to_line(&join());
-        let without = line.replace(",\"resume\":null", "");
+        let without = line.replace(",\"resume\":null", "").replace(",\"watch_port\":null", "");
         assert_ne!(line, without, "the field is serialised");
         assert_eq!(parse_client(without.trim_end()), Ok(join()));
     }

@@ -25,7 +25,7 @@ mod wire;
 
 pub use auth::{ReplayWindow, SeqVerdict, SessionKey, TAG_LEN};
 pub use error::DecodeError;
-pub use stream::{Header, Kind, MasterSample, ServerSample, MASTER_LEN, SERVER_LEN};
+pub use stream::{Header, Kind, MasterSample, ServerSample, TaskSample, TaskState, MASTER_LEN, SERVER_LEN, TASK_LEN};
 
 /// Version of the wire format; bumped on any change of layout.
 pub const PROTOCOL_VERSION: u16 = 1;

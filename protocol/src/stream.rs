@@ -12,6 +12,14 @@ pub const HEADER_LEN: usize = 32;
 pub const MASTER_LEN: usize = 216;
 /// Length of a [`ServerSample`] datagram, tag included.
 pub const SERVER_LEN: usize = 424;
+/// Length of a [`TaskSample`].
+pub const TASK_LEN: usize = 416;
+/// Joints a task sample carries (the continuum robot of Chapter 3 has nine actuators).
+pub const MAX_JOINTS: usize = 9;
+/// Task-specific scalars a task sample carries.
+pub const TASK_METRICS: usize = 8;
+/// Bound on joint coordinates and desired coordinates (rad or m).
+pub const MAX_JOINT: f64 = 1.0e4;
 
 /// Largest |position| component accepted (m, or rad for orientation coordinates).
 pub const MAX_POSITION: f64 = 100.0;
@@ -30,6 +38,7 @@ pub const MAX_ENERGY: f64 = 1.0e9;
 pub enum Kind {
     Master = 1,
     Server = 2,
+    Task = 3,
 }
 
 impl Kind {
@@ -37,6 +46,7 @@ impl Kind {
         match v {
             1 => Ok(Kind::Master),
             2 => Ok(Kind::Server),
+            3 => Ok(Kind::Task),
             other => Err(DecodeError::UnknownKind(other)),
         }
     }
@@ -45,6 +55,7 @@ impl Kind {
         match self {
             Kind::Master => MASTER_LEN,
             Kind::Server => SERVER_LEN,
+            Kind::Task => TASK_LEN,
         }
     }
 }
@@ -362,6 +373,108 @@ impl ServerSample {
             e12,
             f_hat,
             passivity,
+        })
+    }
+}
+
+/// The state of a slave-side task (the grasp, the continuum experiments).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TaskState {
+    /// Started and not stopped by the supervisor.
+    pub running: bool,
+    /// The task reached its goal (the grasp's stop rule fired).
+    pub completed: bool,
+    /// The run is over (goal held for its settle time, or the time limit).
+    pub finished: bool,
+}
+
+impl TaskState {
+    const BITS: u8 = 0b111;
+
+    fn to_bits(self) -> u8 {
+        u8::from(self.running) | (u8::from(self.completed) << 1) | (u8::from(self.finished) << 2)
+    }
+
+    fn from_bits(b: u8) -> Self {
+        Self { running: b & 1 != 0, completed: b & 2 != 0, finished: b & 4 != 0 }
+    }
+}
+
+/// Server → supervisor of a slave-side task, once per servo tick: the joints and a task's own
+/// figures (for the grasp: ‖β‖, y_a, the end effector, the deepest contact; see PROTOCOL.md).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TaskSample {
+    pub session: u64,
+    pub seq: u64,
+    pub send_time_ns: u64,
+    /// The task's tick index.
+    pub tick: u64,
+    /// Joints used, 1..=9.
+    pub joints: u8,
+    pub state: TaskState,
+    pub q: [f64; MAX_JOINTS],
+    pub qd: [f64; MAX_JOINTS],
+    pub q_d: [f64; MAX_JOINTS],
+    pub tau: [f64; MAX_JOINTS],
+    pub metrics: [f64; TASK_METRICS],
+}
+
+impl TaskSample {
+    pub fn encode(&self, key: &SessionKey, out: &mut [u8; TASK_LEN]) {
+        let mut w = Writer::new(out);
+        write_header(&mut w, Kind::Task, 0, self.session, self.seq, self.send_time_ns);
+        w.u64(self.tick);
+        w.u8(self.joints);
+        w.u8(self.state.to_bits());
+        w.zeros(6);
+        for v in [&self.q, &self.qd, &self.q_d, &self.tau] {
+            w.f64s(v);
+        }
+        w.f64s(&self.metrics);
+        debug_assert_eq!(w.pos(), TASK_LEN - TAG_LEN);
+        seal(out, key);
+    }
+
+    /// Decodes and validates as [`MasterSample::decode`] does.
+    pub fn decode(buf: &[u8], key: &SessionKey) -> Result<Self, DecodeError> {
+        let (h, mut r) = open(buf, Kind::Task, key)?;
+        if h.flags != 0 {
+            return Err(DecodeError::UnknownFlags(h.flags));
+        }
+        let tick = r.u64();
+        let joints = r.u8();
+        let state = r.u8();
+        if state & !TaskState::BITS != 0 {
+            return Err(DecodeError::ReservedNotZero);
+        }
+        check_reserved(&mut r, 6)?;
+        let n = joints as usize;
+        if !(1..=MAX_JOINTS).contains(&n) {
+            return Err(DecodeError::BadDimension(joints));
+        }
+        let q = r.f64s::<MAX_JOINTS>();
+        let qd = r.f64s::<MAX_JOINTS>();
+        let q_d = r.f64s::<MAX_JOINTS>();
+        let tau = r.f64s::<MAX_JOINTS>();
+        let metrics = r.f64s::<TASK_METRICS>();
+        debug_assert_eq!(r.pos(), TASK_LEN - TAG_LEN);
+        check_vec("q", &q, n, MAX_JOINT)?;
+        check_vec("qd", &qd, n, MAX_VELOCITY)?;
+        check_vec("q_d", &q_d, n, MAX_JOINT)?;
+        check_vec("tau", &tau, n, MAX_FORCE)?;
+        check_vec("metrics", &metrics, TASK_METRICS, MAX_ENERGY)?;
+        Ok(Self {
+            session: h.session,
+            seq: h.seq,
+            send_time_ns: h.send_time_ns,
+            tick,
+            joints,
+            state: TaskState::from_bits(state),
+            q,
+            qd,
+            q_d,
+            tau,
+            metrics,
         })
     }
 }

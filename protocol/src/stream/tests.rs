@@ -283,3 +283,54 @@ proptest! {
         }
     }
 }
+
+fn task() -> TaskSample {
+    let mut q = [0.0; MAX_JOINTS];
+    q[..3].copy_from_slice(&[1.7, 0.8, -0.5]);
+    TaskSample {
+        session: 0x55,
+        seq: 4,
+        send_time_ns: 99,
+        tick: 1234,
+        joints: 3,
+        state: TaskState { running: true, completed: false, finished: false },
+        q,
+        qd: [0.0; MAX_JOINTS],
+        q_d: q,
+        tau: [0.0; MAX_JOINTS],
+        metrics: [0.9, 4.2, 0.36, -0.88, 0.36, -0.88, -0.16, 0.0],
+    }
+}
+
+/// Task samples round-trip and refuse, by name, a bad joint count, unused joints that are not
+/// zero, non-finite metrics and a forged tag.
+#[test]
+fn task_samples_round_trip_and_are_validated() {
+    let k = key();
+    let mut b = [0u8; TASK_LEN];
+    task().encode(&k, &mut b);
+    assert_eq!(TaskSample::decode(&b, &k), Ok(task()));
+    assert_eq!(b[6], 3, "kind 3");
+    assert_eq!(u64::from_le_bytes(b[32..40].try_into().unwrap()), 1234, "tick at 32");
+    assert_eq!((b[40], b[41]), (3, 0b001), "joints at 40, state at 41");
+    assert_eq!(f64::from_le_bytes(b[48..56].try_into().unwrap()), 1.7, "q at 48");
+    assert_eq!(f64::from_le_bytes(b[336..344].try_into().unwrap()), 0.9, "metrics at 336");
+    assert_eq!(&b[400..416], &k.tag(&b[..400]), "tag at 400");
+    let err = |b: &[u8]| TaskSample::decode(b, &k).unwrap_err();
+    let mut x = b;
+    x[40] = 10;
+    resign(&mut x);
+    assert_eq!(err(&x), DecodeError::BadDimension(10));
+    let mut x = b;
+    x[48 + 3 * 8..48 + 4 * 8].copy_from_slice(&1.0f64.to_le_bytes());
+    resign(&mut x);
+    assert_eq!(err(&x), DecodeError::UnusedNotZero { field: "q", index: 3 });
+    let mut x = b;
+    x[336..344].copy_from_slice(&f64::NAN.to_le_bytes());
+    resign(&mut x);
+    assert_eq!(err(&x), DecodeError::NonFinite { field: "metrics", index: 0 });
+    let mut x = b;
+    x[100] ^= 1;
+    assert_eq!(err(&x), DecodeError::BadTag);
+    assert_eq!(MasterSample::decode(&b, &k).unwrap_err(), DecodeError::WrongKind { got: 3, want: 1 });
+}

@@ -8,6 +8,7 @@ pub use controller::{GraspController, GraspGains, GraspOutput};
 pub mod record;
 pub mod scenario;
 pub mod session;
+pub mod task;
 
 pub use scenario::GraspScenario;
 pub use session::{run, GraspSession, GraspSummary, GraspTick};

@@ -121,6 +121,8 @@ pub struct GraspRecording {
     pub scenario: super::GraspScenario,
     pub summary_json: Option<String>,
     pub ticks: Vec<GraspTick>,
+    /// What happened to a served task (empty for headless runs).
+    pub events: Vec<crate::record::Event>,
 }
 
 pub fn read(path: &Path) -> anyhow::Result<GraspRecording> {
@@ -138,7 +140,7 @@ pub fn read_bytes(bytes: &[u8]) -> anyhow::Result<GraspRecording> {
         .enumerate()
         .map(|(i, m)| decode(&m.data, scenario.run.rate_hz).map_err(|e| anyhow!("{}: {e}", m.place(TOPIC, i))))
         .collect::<anyhow::Result<Vec<_>>>()?;
-    Ok(GraspRecording { scenario, summary_json: raw.summary_json, ticks })
+    Ok(GraspRecording { scenario, summary_json: raw.summary_json, ticks, events: raw.events })
 }
 
 /// Whether a recording file holds a grasp (its main topic is [`TOPIC`]).

@@ -162,7 +162,10 @@ impl GraspScenario {
 }
 
 /// The grasp scenarios shipped with the binary (also in `scenarios/`).
-pub const BUILTIN: &[(&str, &str)] = &[("grasp", include_str!("../../../scenarios/grasp.toml"))];
+pub const BUILTIN: &[(&str, &str)] = &[
+    ("grasp", include_str!("../../../scenarios/grasp.toml")),
+    ("grasp-seed", include_str!("../../../scenarios/grasp-seed.toml")),
+];
 
 pub fn builtin(name: &str) -> Option<&'static str> {
     BUILTIN.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)

@@ -84,6 +84,11 @@ impl GraspSession {
         self.k as f64 * self.h
     }
 
+    /// The tick the next `tick` call computes.
+    pub fn tick_index(&self) -> u64 {
+        self.k
+    }
+
     /// The tick at which the stop rule fired, if it has.
     pub fn stopped_at(&self) -> Option<u64> {
         self.stopped_at
@@ -204,34 +209,35 @@ impl std::fmt::Display for GraspSummary {
     }
 }
 
-/// Runs a grasp scenario to its end, handing every tick to `sink` and the tick count to
-/// `progress`.
-pub fn run(sc: &GraspScenario, mut sink: impl FnMut(&GraspTick), mut progress: impl FnMut(u64)) -> GraspSummary {
-    let mut s = GraspSession::new(sc);
-    let mut sum = GraspSummary {
-        name: sc.name.clone(),
-        ticks: 0,
-        duration_s: 0.0,
-        stop_time_s: None,
-        eta0: sc.controller.eta0,
-        beta_norm_final: f64::NAN,
-        beta_norm_min: f64::INFINITY,
-        max_depth_m: [f64::NEG_INFINITY; 3],
-        first_contact_s: [None; 3],
-        max_abs_e1: 0.0,
-        max_abs_e1_free: 0.0,
-        max_abs_tau: [0.0; 3],
-        error: None,
-    };
-    while !s.finished() {
-        let t = match s.tick() {
-            Ok(t) => t,
-            Err(e) => {
-                sum.error = Some(e.to_string());
-                break;
-            }
-        };
-        sink(&t);
+/// Accumulates a [`GraspSummary`] tick by tick (the headless run and a served task share it).
+#[derive(Clone, Debug)]
+pub struct GraspSummaryBuilder {
+    sum: GraspSummary,
+}
+
+impl GraspSummaryBuilder {
+    pub fn new(sc: &GraspScenario) -> Self {
+        Self {
+            sum: GraspSummary {
+                name: sc.name.clone(),
+                ticks: 0,
+                duration_s: 0.0,
+                stop_time_s: None,
+                eta0: sc.controller.eta0,
+                beta_norm_final: f64::NAN,
+                beta_norm_min: f64::INFINITY,
+                max_depth_m: [f64::NEG_INFINITY; 3],
+                first_contact_s: [None; 3],
+                max_abs_e1: 0.0,
+                max_abs_e1_free: 0.0,
+                max_abs_tau: [0.0; 3],
+                error: None,
+            },
+        }
+    }
+
+    pub fn add(&mut self, t: &GraspTick) {
+        let sum = &mut self.sum;
         let e1 = t.e1.iter().fold(0.0f64, |a, b| a.max(b.abs()));
         sum.max_abs_e1 = sum.max_abs_e1.max(e1);
         if sum.first_contact_s.iter().all(Option::is_none) && t.depth.iter().all(|d| *d <= 0.0) {
@@ -251,9 +257,30 @@ pub fn run(sc: &GraspScenario, mut sink: impl FnMut(&GraspTick), mut progress: i
         sum.beta_norm_final = t.beta_norm;
         sum.ticks += 1;
         sum.duration_s = t.t;
-        if sum.ticks % 1000 == 0 {
-            progress(sum.ticks);
+    }
+
+    pub fn finish(mut self, error: Option<String>) -> GraspSummary {
+        self.sum.error = error;
+        self.sum
+    }
+}
+
+/// Runs a grasp scenario to its end, handing every tick to `sink` and the tick count to
+/// `progress`.
+pub fn run(sc: &GraspScenario, mut sink: impl FnMut(&GraspTick), mut progress: impl FnMut(u64)) -> GraspSummary {
+    let mut s = GraspSession::new(sc);
+    let mut b = GraspSummaryBuilder::new(sc);
+    while !s.finished() {
+        match s.tick() {
+            Ok(t) => {
+                sink(&t);
+                b.add(&t);
+                if (t.k + 1) % 1000 == 0 {
+                    progress(t.k + 1);
+                }
+            }
+            Err(e) => return b.finish(Some(e.to_string())),
         }
     }
-    sum
+    b.finish(None)
 }

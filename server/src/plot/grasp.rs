@@ -50,32 +50,24 @@ pub fn figures(rec: &GraspRecording, out_dir: &Path, format: Format) -> anyhow::
     let name = &rec.scenario.name;
     let time_panel =
         |title: String, y: &str, series: Vec<Series>| Panel::Time { title, y_desc: y.to_string(), series, log: false };
-    let per_joint = |caption: &str,
-                     y: &str,
-                     f: &JointOf,
-                     desired: Option<&JointOf>| {
-        Figure {
-            size: (1200, 1100),
-            title: Some(format!("{caption} — {name}")),
-            cols: 1,
-            panels: (0..3)
-                .map(|j| {
-                    let mut series = vec![Series {
-                        label: format!("q{}", j + 1),
-                        color: BLUE_,
-                        points: time_of(ticks, |t| f(t, j)),
-                    }];
-                    if let Some(d) = desired {
-                        series.push(Series {
-                            label: format!("q{}_d", j + 1),
-                            color: ORANGE_,
-                            points: time_of(ticks, |t| d(t, j)),
-                        });
-                    }
-                    time_panel(format!("joint {}", j + 1), y, series)
-                })
-                .collect(),
-        }
+    let per_joint = |caption: &str, y: &str, f: &JointOf, desired: Option<&JointOf>| Figure {
+        size: (1200, 1100),
+        title: Some(format!("{caption} — {name}")),
+        cols: 1,
+        panels: (0..3)
+            .map(|j| {
+                let mut series =
+                    vec![Series { label: format!("q{}", j + 1), color: BLUE_, points: time_of(ticks, |t| f(t, j)) }];
+                if let Some(d) = desired {
+                    series.push(Series {
+                        label: format!("q{}_d", j + 1),
+                        color: ORANGE_,
+                        points: time_of(ticks, |t| d(t, j)),
+                    });
+                }
+                time_panel(format!("joint {}", j + 1), y, series)
+            })
+            .collect(),
     };
     let deg = |v: f64| v.to_degrees();
     let fig3 = per_joint(

@@ -31,7 +31,7 @@ pub fn servo(sc: &Scenario, rate_hz: f64, sessions: usize, seconds: f64, realtim
     let shared = Arc::new(Shared { spin_ns, ..Shared::new(sessions, rate_hz) });
     for slot in 0..sessions {
         let session = RemoteSession::new(&sc, WatchdogConfig::default_for(rate_hz)).expect("scenario starts");
-        let mut cmd = Command::Add { slot, session: Box::new(session) };
+        let mut cmd = Command::Add { slot, session: Box::new(servo::Hosted::Teleop(session)) };
         while let Err(back) = shared.commands.push(cmd) {
             cmd = back;
         }

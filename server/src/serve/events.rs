@@ -24,6 +24,10 @@ pub const CONNECTION_LOST: &str = "connection_lost";
 pub const REATTACHED: &str = "reattached";
 pub const OBSERVER: &str = "observer";
 pub const FAILED: &str = "failed";
+pub const STARTED: &str = "started";
+pub const PAUSED: &str = "paused";
+pub const COMPLETED: &str = "completed";
+pub const FINISHED: &str = "finished";
 pub const ENDED: &str = "ended";
 
 /// The per-tick flags events are derived from.
@@ -48,6 +52,18 @@ pub fn changes(prev: Flags, now: Flags) -> impl Iterator<Item = (&'static str, &
     let resumed = (prev.safe_state && !now.safe_state).then_some((RESUMED, "the law restarted"));
     let assist = (prev.assist != now.assist).then_some((ASSIST, if now.assist { "on" } else { "off" }));
     [safe, back, resumed, assist].into_iter().flatten()
+}
+
+/// A task session's events between two ticks: `completed` (its goal reached — the grasp's stop
+/// rule fired) and `finished` (the run is over). (`started` and `paused` come from the
+/// supervisor's own requests.)
+pub fn task_changes(
+    prev: teleop_protocol::TaskState,
+    now: teleop_protocol::TaskState,
+) -> impl Iterator<Item = (&'static str, &'static str)> {
+    let completed = (!prev.completed && now.completed).then_some((COMPLETED, "the task reached its goal"));
+    let finished = (!prev.finished && now.finished).then_some((FINISHED, "the run is over"));
+    [completed, finished].into_iter().flatten()
 }
 
 #[cfg(test)]

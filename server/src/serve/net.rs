@@ -8,8 +8,10 @@
 
 use super::clock::now_ns;
 use super::events::{self, Flags};
+use super::remote::RemoteTick;
 use super::remote::{MasterInput, RemoteSession, WatchdogConfig};
-use super::servo::{self, Command, Inbound, Shared};
+use super::servo::{self, Command, Hosted, Inbound, OutTick, Outbound, Shared};
+use crate::grasp::{GraspScenario, GraspTick};
 use crate::sim::scenario::{self, Scenario};
 use nalgebra::Vector2;
 use std::collections::HashMap;
@@ -22,7 +24,9 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg};
 use teleop_protocol::stream::SessionState;
-use teleop_protocol::{DecodeError, MasterSample, ReplayWindow, ServerSample, SessionKey, SERVER_LEN};
+use teleop_protocol::{
+    DecodeError, MasterSample, ReplayWindow, ServerSample, SessionKey, TaskSample, TaskState, SERVER_LEN, TASK_LEN,
+};
 
 /// How the server is set up.
 #[derive(Clone, Debug)]
@@ -85,7 +89,9 @@ struct NetSession {
     peer: Option<SocketAddr>,
     seq_out: u64,
     dim: u8,
-    recorder: Option<(crate::record::RecorderThread, crate::sim::SummaryBuilder)>,
+    recorder: Recorders,
+    /// A task session's state at the last tick sent (to tell its events).
+    task_state: TaskState,
     stats: SessionCounters,
     credential_id: String,
     /// When its control connection was lost (None while attached).
@@ -107,6 +113,9 @@ struct NetSession {
     failed: bool,
     /// When it started (server clock, ns): older round-trip echoes are not this session's.
     created_ns: u64,
+    /// It hosts a slave-side task (started and stopped by its supervisor) rather than a
+    /// teleoperation law.
+    is_task: bool,
     observers: Vec<Observer>,
 }
 
@@ -127,12 +136,40 @@ const CONTROL_WRITE_TIMEOUT: Duration = Duration::from_secs(2);
 /// Observers one session accepts.
 pub const MAX_OBSERVERS: usize = 8;
 
+/// A session's recording, by what it hosts.
+enum Recorders {
+    None,
+    Teleop(crate::record::RecorderThread, crate::sim::SummaryBuilder),
+    Grasp(crate::record::RecorderThread<GraspTick>, crate::grasp::session::GraspSummaryBuilder),
+}
+
+impl Recorders {
+    fn send_event(&self, event: crate::record::Event) {
+        match self {
+            Recorders::None => {}
+            Recorders::Teleop(r, _) => r.send_event(event),
+            Recorders::Grasp(r, _) => r.send_event(event),
+        }
+    }
+
+    /// Closes the file with its summary.
+    fn finish(self) {
+        match self {
+            Recorders::None => {}
+            Recorders::Teleop(r, s) => {
+                let _ = r.finish(&s.finish(None));
+            }
+            Recorders::Grasp(r, s) => {
+                let _ = r.finish(&s.finish(None));
+            }
+        }
+    }
+}
+
 impl NetSession {
     /// Reports an event to the master, the observers and the recording.
     fn emit(&mut self, tick: u64, what: &'static str, detail: String) {
-        if let Some((rec, _)) = &self.recorder {
-            rec.send_event(crate::record::Event { tick, what: what.to_string(), detail: detail.clone() });
-        }
+        self.recorder.send_event(crate::record::Event { tick, what: what.to_string(), detail: detail.clone() });
         let msg = ServerMsg::Event { what: what.to_string(), tick, detail };
         if let Some(c) = &self.control {
             let _ = c.try_send(msg.clone());
@@ -476,8 +513,40 @@ fn receive_loop(st: &State) {
     }
 }
 
+/// Records a tick's output and tells the events it implies: the part of sending that also
+/// runs for the outputs still queued when a session ends.
+fn record_and_tell(ns: &mut NetSession, out: &OutTick) {
+    match out {
+        OutTick::Teleop(t) => {
+            if let Recorders::Teleop(rec, summary) = &mut ns.recorder {
+                let tick = t.to_tick();
+                summary.add(&tick, 0);
+                rec.send(tick);
+            }
+            let flags = Flags::of(t);
+            for (what, detail) in events::changes(ns.flags, flags) {
+                ns.emit(t.k, what, detail.to_string());
+            }
+            (ns.flags, ns.last_k) = (flags, t.k);
+        }
+        OutTick::Grasp { tick, advanced, state } => {
+            if *advanced {
+                if let Recorders::Grasp(rec, summary) = &mut ns.recorder {
+                    summary.add(tick);
+                    rec.send(*tick);
+                }
+            }
+            for (what, detail) in events::task_changes(ns.task_state, *state) {
+                ns.emit(tick.k, what, detail.to_string());
+            }
+            (ns.task_state, ns.last_k) = (*state, tick.k);
+        }
+    }
+}
+
 fn send_loop(st: &State) {
     let mut buf = [0u8; SERVER_LEN];
+    let mut task_buf = [0u8; TASK_LEN];
     while !st.shared.stop.load(Ordering::Relaxed) {
         std::thread::park_timeout(Duration::from_millis(5));
         let mut sessions = st.sessions.lock().expect("sessions lock");
@@ -489,61 +558,83 @@ fn send_loop(st: &State) {
                 ns.emit(at, events::FAILED, "the law diverged or the arm went singular; the session ends".into());
             }
             while let Some(out) = slot.outbox.pop() {
-                if let Some((rec, summary)) = ns.recorder.as_mut() {
-                    let tick = out.tick.to_tick();
-                    summary.add(&tick, 0);
-                    rec.send(tick);
-                }
-                let flags = Flags::of(&out.tick);
-                for (what, detail) in events::changes(ns.flags, flags) {
-                    ns.emit(out.tick.k, what, detail.to_string());
-                }
-                (ns.flags, ns.last_k) = (flags, out.tick.k);
+                record_and_tell(ns, &out.tick);
                 if ns.peer.is_none() && ns.observers.is_empty() {
                     continue;
                 }
-                let t = &out.tick;
-                let pad = |v: [f64; 2]| [v[0], v[1], 0.0, 0.0, 0.0, 0.0];
-                let mut f_hat = [0.0; 12];
-                f_hat[..4].copy_from_slice(&t.f_hat);
                 ns.seq_out += 1;
-                let sample = ServerSample {
-                    session: id,
-                    seq: ns.seq_out,
-                    send_time_ns: now_ns() - st.epoch_ns,
-                    echo_seq: t.echo_seq,
-                    echo_send_time_ns: out.echo_send_ns,
-                    recv_time_ns: out.echo_recv_ns,
-                    dim: ns.dim,
-                    state: SessionState {
-                        running: true,
-                        assist: t.assist,
-                        watchdog: t.watchdog,
-                        safe_state: t.safe_state,
-                    },
-                    force: pad(t.force),
-                    slave_position: pad(t.x_s),
-                    slave_velocity: pad(t.xd_s),
-                    e11: pad(t.e11),
-                    e12: pad(t.e12),
-                    f_hat,
-                    passivity: t.passivity,
+                let send_time_ns = now_ns() - st.epoch_ns;
+                // One encoding per receiver (each has its own key); the master's first.
+                let mut send = |key: &SessionKey, to: SocketAddr| -> bool {
+                    let bytes: &[u8] = match &out.tick {
+                        OutTick::Teleop(t) => {
+                            server_sample(id, ns.seq_out, send_time_ns, ns.dim, t, &out).encode(key, &mut buf);
+                            &buf
+                        }
+                        OutTick::Grasp { tick, state, .. } => {
+                            task_sample(id, ns.seq_out, send_time_ns, tick, *state).encode(key, &mut task_buf);
+                            &task_buf
+                        }
+                    };
+                    st.udp.send_to(bytes, to).is_ok()
                 };
                 if let Some(peer) = ns.peer {
-                    sample.encode(&ns.key, &mut buf);
-                    if st.udp.send_to(&buf, peer).is_ok() {
+                    if send(&ns.key, peer) {
                         st.counters.sent.fetch_add(1, Ordering::Relaxed);
                         ns.stats.sent += 1;
                     }
                 }
                 for o in &ns.observers {
-                    sample.encode(&o.key, &mut buf);
-                    if st.udp.send_to(&buf, o.addr).is_ok() {
+                    if send(&o.key, o.addr) {
                         st.counters.observed.fetch_add(1, Ordering::Relaxed);
                     }
                 }
             }
         }
+    }
+}
+
+fn server_sample(session: u64, seq: u64, send_time_ns: u64, dim: u8, t: &RemoteTick, out: &Outbound) -> ServerSample {
+    let pad = |v: [f64; 2]| [v[0], v[1], 0.0, 0.0, 0.0, 0.0];
+    let mut f_hat = [0.0; 12];
+    f_hat[..4].copy_from_slice(&t.f_hat);
+    ServerSample {
+        session,
+        seq,
+        send_time_ns,
+        echo_seq: t.echo_seq,
+        echo_send_time_ns: out.echo_send_ns,
+        recv_time_ns: out.echo_recv_ns,
+        dim,
+        state: SessionState { running: true, assist: t.assist, watchdog: t.watchdog, safe_state: t.safe_state },
+        force: pad(t.force),
+        slave_position: pad(t.x_s),
+        slave_velocity: pad(t.xd_s),
+        e11: pad(t.e11),
+        e12: pad(t.e12),
+        f_hat,
+        passivity: t.passivity,
+    }
+}
+
+fn task_sample(session: u64, seq: u64, send_time_ns: u64, t: &GraspTick, state: TaskState) -> TaskSample {
+    let pad = |v: [f64; 3]| {
+        let mut o = [0.0; teleop_protocol::stream::MAX_JOINTS];
+        o[..3].copy_from_slice(&v);
+        o
+    };
+    TaskSample {
+        session,
+        seq,
+        send_time_ns,
+        tick: t.k,
+        joints: 3,
+        state,
+        q: pad(t.q),
+        qd: pad(t.qd),
+        q_d: pad(t.q_d),
+        tau: pad(t.tau),
+        metrics: crate::grasp::task::metrics(t),
     }
 }
 
@@ -615,19 +706,21 @@ fn serve_connection(st: &State, stream: TcpStream) -> std::io::Result<()> {
                 break Ok(());
             }
             Err(e) => refuse(e.to_string(), None),
-            Ok(ClientMsg::Join { version, credential_id, nonce, proof, scenario, resume, .. }) => match role {
-                Some(_) => refuse("this connection already has a session", None),
-                None => {
-                    let auth = Auth { version, credential_id: &credential_id, nonce: &nonce, proof: &proof };
-                    match join(st, auth, scenario, resume, events_tx.clone()) {
-                        Ok((reply, session, slot)) => {
-                            role = Some(Role::Master { session, slot });
-                            reply
+            Ok(ClientMsg::Join { version, credential_id, nonce, proof, scenario, resume, watch_port, .. }) => {
+                match role {
+                    Some(_) => refuse("this connection already has a session", None),
+                    None => {
+                        let auth = Auth { version, credential_id: &credential_id, nonce: &nonce, proof: &proof };
+                        match join(st, auth, scenario, resume, watch_port, peer_ip, events_tx.clone()) {
+                            Ok((reply, session, slot)) => {
+                                role = Some(Role::Master { session, slot });
+                                reply
+                            }
+                            Err(reply) => reply,
                         }
-                        Err(reply) => reply,
                     }
                 }
-            },
+            }
             Ok(ClientMsg::Observe { version, credential_id, nonce, proof, session, udp_port }) => match role {
                 Some(_) => refuse("this connection already has a session", None),
                 None => {
@@ -641,6 +734,20 @@ fn serve_connection(st: &State, stream: TcpStream) -> std::io::Result<()> {
                         Err(reply) => reply,
                     }
                 }
+            },
+            Ok(ClientMsg::Task { action }) => match role {
+                Some(Role::Master { session, slot }) => {
+                    let run = action == control::TaskAction::Start;
+                    let reply = task_action(st, session, slot, run);
+                    if let ServerMsg::TaskAck { tick, .. } = reply {
+                        if let Some(ns) = st.sessions.lock().expect("sessions lock").get_mut(&session) {
+                            ns.emit(tick, if run { events::STARTED } else { events::PAUSED }, String::new());
+                        }
+                    }
+                    reply
+                }
+                Some(Role::Observer { .. }) => refuse("observers cannot start or stop the task", None),
+                None => refuse("join first", None),
             },
             Ok(ClientMsg::Reconfigure { set }) => match role {
                 Some(Role::Master { session, slot }) => reconfigure(st, session, slot, &set),
@@ -724,22 +831,11 @@ fn end_session(st: &State, session: u64, slot: usize) {
         st.ended.lock().expect("ended lock").push((session, c));
         // The session's last outputs: recorded, and their events told, before `ended`.
         while let Some(out) = st.shared.slots[slot].outbox.pop() {
-            if let Some((rec, summary)) = ns.recorder.as_mut() {
-                let tick = out.tick.to_tick();
-                summary.add(&tick, 0);
-                rec.send(tick);
-            }
-            let flags = Flags::of(&out.tick);
-            for (what, detail) in events::changes(ns.flags, flags) {
-                ns.emit(out.tick.k, what, detail.to_string());
-            }
-            (ns.flags, ns.last_k) = (flags, out.tick.k);
+            record_and_tell(&mut ns, &out.tick);
         }
         let at = ns.last_k + 1;
         ns.emit(at, events::ENDED, String::new());
-        if let Some((rec, summary)) = ns.recorder.take() {
-            let _ = rec.finish(&summary.finish(None));
-        }
+        std::mem::replace(&mut ns.recorder, Recorders::None).finish();
     }
     while st.shared.slots[slot].outbox.pop().is_some() {}
     st.free.lock().expect("free lock").push(slot);
@@ -764,6 +860,9 @@ fn reconfigure(st: &State, session: u64, slot: usize, set: &[String]) -> ServerM
         }
     }
     let current = match st.sessions.lock().expect("sessions lock").get(&session) {
+        Some(ns) if ns.is_task => {
+            return refuse("a task session takes start and stop; reconfiguration is for teleoperation laws", None)
+        }
         Some(ns) => ns.scenario.clone(),
         None => return refuse("the session has ended", None),
     };
@@ -870,6 +969,8 @@ fn join(
     auth: Auth,
     request: ScenarioRequest,
     resume: Option<u64>,
+    watch_port: Option<u16>,
+    peer_ip: std::net::IpAddr,
     events_tx: SyncSender<ServerMsg>,
 ) -> Result<(ServerMsg, u64, usize), ServerMsg> {
     let (secret, client_nonce) = authenticate(st, &auth)?;
@@ -899,6 +1000,10 @@ fn join(
         };
         return Ok((reply, id, ns.slot));
     }
+    if let Some(grasp) = grasp_request(&request) {
+        let watch = watch_port.map(|p| SocketAddr::new(peer_ip, p));
+        return join_task(st, &secret, &client_nonce, credential_id, grasp?, watch, events_tx);
+    }
     let sc = match request {
         ScenarioRequest::Builtin { name } => scenario::builtin(&name)
             .ok_or_else(|| refuse(format!("no built-in scenario {name:?}"), Some("scenario.name")))
@@ -919,14 +1024,14 @@ fn join(
     let session = RemoteSession::new(&sc, st.config.watchdog).map_err(|e| refuse(e.to_string(), Some("scenario")))?;
     let id = random_u64();
     let recorder = match &st.config.record_dir {
-        None => None,
+        None => Recorders::None,
         Some(dir) => {
             let path = dir.join(format!("session-{id:016x}.mcap"));
             let rec = std::fs::create_dir_all(dir)
                 .map_err(anyhow::Error::from)
                 .and_then(|_| crate::record::RecorderThread::spawn(&path, &sc))
                 .map_err(|e| refuse(format!("cannot record the session: {e}"), None))?;
-            Some((rec, crate::sim::SummaryBuilder::new(&sc)))
+            Recorders::Teleop(rec, crate::sim::SummaryBuilder::new(&sc))
         }
     };
     let slot = st.free.lock().expect("free lock").pop().ok_or_else(|| refuse("the server is full", None))?;
@@ -955,9 +1060,11 @@ fn join(
             ending: false,
             failed: false,
             created_ns: now_ns() - st.epoch_ns,
+            task_state: TaskState::default(),
+            is_task: false,
         },
     );
-    let mut cmd = Command::Add { slot, session: Box::new(session) };
+    let mut cmd = Command::Add { slot, session: Box::new(Hosted::Teleop(session)) };
     while let Err(back) = st.shared.commands.push(cmd) {
         cmd = back;
         std::thread::sleep(Duration::from_millis(1));
@@ -970,4 +1077,124 @@ fn join(
         dim: 2,
     };
     Ok((reply, id, slot))
+}
+
+/// The grasp scenario a join asks for, if it asks for one (a built-in grasp, or a TOML with
+/// `task = "grasp"`), parsed and validated.
+fn grasp_request(request: &ScenarioRequest) -> Option<Result<GraspScenario, ServerMsg>> {
+    let text = match request {
+        ScenarioRequest::Builtin { name } => crate::grasp::scenario::builtin(name)?,
+        ScenarioRequest::Toml { text } if crate::grasp::scenario::is_grasp(text) => text.as_str(),
+        ScenarioRequest::Toml { .. } => return None,
+    };
+    Some(GraspScenario::from_toml(text).map_err(|e| refuse(e.to_string(), Some("scenario"))))
+}
+
+/// A session hosting the grasp as a slave-side task: created stopped, at its start pose; its
+/// task samples go to `watch_port` on the supervisor's host.
+fn join_task(
+    st: &State,
+    secret: &[u8],
+    client_nonce: &[u8; control::NONCE_LEN],
+    credential_id: &str,
+    sc: GraspScenario,
+    watch: Option<SocketAddr>,
+    events_tx: SyncSender<ServerMsg>,
+) -> Result<(ServerMsg, u64, usize), ServerMsg> {
+    let watch = watch.filter(|a| a.port() != 0).ok_or_else(|| {
+        refuse("a task session streams to the supervisor: give watch_port, the UDP port to send to", Some("watch_port"))
+    })?;
+    if (sc.run.rate_hz - st.config.rate_hz).abs() > 1e-9 {
+        return Err(refuse(
+            format!(
+                "the task runs at {} Hz; this server's servo loop runs at {} Hz",
+                sc.run.rate_hz, st.config.rate_hz
+            ),
+            Some("run.rate_hz"),
+        ));
+    }
+    let id = random_u64();
+    let recorder = match &st.config.record_dir {
+        None => Recorders::None,
+        Some(dir) => {
+            let path = dir.join(format!("session-{id:016x}.mcap"));
+            let rec = std::fs::create_dir_all(dir)
+                .map_err(anyhow::Error::from)
+                .and_then(|_| crate::record::Recorder::<GraspTick>::create_for(&path, &sc.to_toml(), sc.run.rate_hz))
+                .and_then(crate::record::RecorderThread::start)
+                .map_err(|e| refuse(format!("cannot record the session: {e}"), None))?;
+            Recorders::Grasp(rec, crate::grasp::session::GraspSummaryBuilder::new(&sc))
+        }
+    };
+    let slot = st.free.lock().expect("free lock").pop().ok_or_else(|| refuse("the server is full", None))?;
+    let server_nonce = random_nonce();
+    let key = SessionKey::new(&control::session_key(secret, id, client_nonce, &server_nonce));
+    let task = crate::grasp::task::GraspTask::new(&sc);
+    let scenario = Scenario::from_toml(scenario::builtin("umif-assist").expect("the default scenario is built in"))
+        .expect("the default scenario is valid");
+    st.sessions.lock().expect("sessions lock").insert(
+        id,
+        NetSession {
+            slot,
+            key,
+            window: ReplayWindow::new(),
+            peer: Some(watch),
+            seq_out: 0,
+            dim: 3,
+            recorder,
+            task_state: TaskState::default(),
+            stats: SessionCounters::default(),
+            credential_id: credential_id.to_string(),
+            orphaned: None,
+            // Unused by a task session (reconfiguration is refused for it).
+            scenario,
+            flags: Flags::default(),
+            last_k: 0,
+            control: Some(events_tx),
+            observers: Vec::new(),
+            rtt: crate::metrics::Histogram::new(),
+            ending: false,
+            failed: false,
+            created_ns: now_ns() - st.epoch_ns,
+            is_task: true,
+        },
+    );
+    let mut cmd = Command::Add { slot, session: Box::new(Hosted::Grasp(task)) };
+    while let Err(back) = st.shared.commands.push(cmd) {
+        cmd = back;
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let reply = ServerMsg::Joined {
+        session: id,
+        nonce: control::hex(&server_nonce),
+        udp_port: st.udp_addr.port(),
+        rate_hz: st.config.rate_hz,
+        dim: 3,
+    };
+    Ok((reply, id, slot))
+}
+
+/// Starts or stops a task session at the next tick; answers with the task tick it applies at.
+fn task_action(st: &State, session: u64, slot: usize, run: bool) -> ServerMsg {
+    let is_task = st.sessions.lock().expect("sessions lock").get(&session).is_some_and(|ns| ns.is_task);
+    if !is_task {
+        return refuse("this session is not a task session: start and stop are for slave-side tasks", None);
+    }
+    let ticket = st.tickets.fetch_add(1, Ordering::Relaxed) + 1;
+    if st.shared.commands.push(Command::Task { slot, run, ticket }).is_err() {
+        return refuse("the servo loop is busy; try again", None);
+    }
+    let slot_ref = &st.shared.slots[slot];
+    let give_up =
+        std::time::Instant::now() + Duration::from_millis(500) + Duration::from_nanos(10 * st.shared.period_ns);
+    while slot_ref.retuned.load(Ordering::Acquire) < ticket {
+        if std::time::Instant::now() > give_up {
+            return refuse("the task did not confirm within 0.5 s; it applies when the servo loop catches up", None);
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    match slot_ref.retuned_at.load(Ordering::Relaxed) {
+        u64::MAX => refuse("the task is no longer running", None),
+        tick => ServerMsg::TaskAck { running: run, tick },
+    }
 }

@@ -233,13 +233,14 @@ impl RemoteSession {
     }
 
     /// Live reconfiguration (see [`Law::retune`]); the new settings also hold for a law
-    /// restarted after a safe state. False, changing nothing, for the other law.
-    pub fn retune(&mut self, cfg: &LawConfig) -> bool {
+    /// restarted after a safe state. Returns the first tick computed with them, or None,
+    /// changing nothing, for the other law.
+    pub fn retune(&mut self, cfg: &LawConfig) -> Option<u64> {
         if !self.law.retune(cfg) {
-            return false;
+            return None;
         }
         self.law_config = *cfg;
-        true
+        Some(self.k)
     }
 
     /// The session tick the next `tick` call computes.

@@ -6,6 +6,30 @@
 
 use super::clock::{now_ns, sleep_then_spin_until};
 use super::remote::{MasterInput, RemoteSession, RemoteTick};
+use crate::grasp::task::GraspTask;
+use crate::grasp::GraspTick;
+use teleop_protocol::TaskState;
+
+/// What a slot hosts: a teleoperation session whose master streams in, or a slave-side task
+/// that a supervisor starts, stops and watches.
+#[allow(clippy::large_enum_variant)]
+pub enum Hosted {
+    Teleop(RemoteSession),
+    Grasp(GraspTask),
+}
+
+/// One tick's output of a slot.
+#[derive(Clone, Copy, Debug)]
+#[allow(clippy::large_enum_variant)]
+pub enum OutTick {
+    Teleop(RemoteTick),
+    /// `advanced`: a new task tick (not the paused task's last one again).
+    Grasp {
+        tick: GraspTick,
+        advanced: bool,
+        state: TaskState,
+    },
+}
 use crossbeam_queue::ArrayQueue;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -21,7 +45,7 @@ pub struct Inbound {
 /// What the servo thread hands the network thread per session and tick.
 #[derive(Clone, Copy, Debug)]
 pub struct Outbound {
-    pub tick: RemoteTick,
+    pub tick: OutTick,
     pub echo_send_ns: u64,
     pub echo_recv_ns: u64,
 }
@@ -46,7 +70,8 @@ impl Slot {
     fn new() -> Self {
         Self {
             inbox: ArrayQueue::new(64),
-            outbox: ArrayQueue::new(4096),
+            // Two seconds at 1 kHz: the send thread drains it every tick.
+            outbox: ArrayQueue::new(2048),
             outbox_dropped: AtomicU64::new(0),
             retuned: AtomicU64::new(0),
             retuned_at: AtomicU64::new(0),
@@ -59,7 +84,7 @@ impl Slot {
 pub enum Command {
     Add {
         slot: usize,
-        session: Box<RemoteSession>,
+        session: Box<Hosted>,
     },
     Remove {
         slot: usize,
@@ -69,6 +94,12 @@ pub enum Command {
     Retune {
         slot: usize,
         law: crate::sim::scenario::LawConfig,
+        ticket: u64,
+    },
+    /// Start (`run`) or stop a task; acknowledged like `Retune`, with the task's tick.
+    Task {
+        slot: usize,
+        run: bool,
         ticket: u64,
     },
 }
@@ -95,7 +126,7 @@ pub struct ServoStats {
 pub struct Shared {
     pub slots: Vec<Slot>,
     pub commands: ArrayQueue<Command>,
-    pub graveyard: ArrayQueue<Box<RemoteSession>>,
+    pub graveyard: ArrayQueue<Box<Hosted>>,
     pub stop: AtomicBool,
     pub stats: ServoStats,
     pub period_ns: u64,
@@ -120,7 +151,7 @@ impl Shared {
 /// Runs until `shared.stop`; `wake` is called after each tick (to unpark the sender thread),
 /// `on_loop_start` once, after the thread's own set-up and just before the first tick.
 pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
-    let mut sessions: Vec<Option<Box<RemoteSession>>> = (0..shared.slots.len()).map(|_| None).collect();
+    let mut sessions: Vec<Option<Box<Hosted>>> = (0..shared.slots.len()).map(|_| None).collect();
     // The newest sample's (client send, server receive) times per slot: echoed until a newer one.
     let mut echo: Vec<(u64, u64)> = vec![(0, 0); shared.slots.len()];
     // Timer slack (50 µs by default for normal threads) would delay every wake-up by up to that
@@ -146,8 +177,18 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
                     }
                 }
                 Command::Retune { slot, law, ticket } => {
-                    let retune = |s: &mut Box<RemoteSession>| if s.retune(&law) { s.tick_index() } else { u64::MAX };
-                    let at = sessions[slot].as_mut().map_or(u64::MAX, retune);
+                    let at = match sessions[slot].as_deref_mut() {
+                        Some(Hosted::Teleop(s)) => s.retune(&law).unwrap_or(u64::MAX),
+                        _ => u64::MAX,
+                    };
+                    shared.slots[slot].retuned_at.store(at, Ordering::Relaxed);
+                    shared.slots[slot].retuned.store(ticket, Ordering::Release);
+                }
+                Command::Task { slot, run, ticket } => {
+                    let at = match sessions[slot].as_deref_mut() {
+                        Some(Hosted::Grasp(t)) => t.set_running(run),
+                        _ => u64::MAX,
+                    };
                     shared.slots[slot].retuned_at.store(at, Ordering::Relaxed);
                     shared.slots[slot].retuned.store(ticket, Ordering::Release);
                 }
@@ -163,14 +204,22 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
             if let Some(n) = newest {
                 echo[i] = (n.client_send_ns, n.server_recv_ns);
             }
-            match session.tick(newest.map(|n| n.input)) {
-                Ok(tick) => {
+            let out = match &mut **session {
+                Hosted::Teleop(s) => s.tick(newest.map(|n| n.input)).map(|t| Some(OutTick::Teleop(t))).map_err(|_| ()),
+                Hosted::Grasp(task) => task
+                    .tick()
+                    .map(|t| t.map(|(tick, advanced)| OutTick::Grasp { tick, advanced, state: task.state() }))
+                    .map_err(|_| ()),
+            };
+            match out {
+                Ok(Some(tick)) => {
                     let (echo_send_ns, echo_recv_ns) = echo[i];
                     if slot.outbox.force_push(Outbound { tick, echo_send_ns, echo_recv_ns }).is_some() {
                         slot.outbox_dropped.fetch_add(1, Ordering::Relaxed);
                     }
                 }
-                Err(_) => {
+                Ok(None) => {}
+                Err(()) => {
                     shared.stats.sessions_failed.fetch_add(1, Ordering::Relaxed);
                     slot.failed.store(true, Ordering::Relaxed);
                     if let Some(old) = entry.take() {

@@ -164,7 +164,7 @@ fn a_retune_before_the_first_tick_equals_starting_with_the_settings() {
         let wd = WatchdogConfig::default_for(sc.run.rate_hz);
         let mut fresh = RemoteSession::new(&target, wd).unwrap();
         let mut live = RemoteSession::new(&sc, wd).unwrap();
-        assert!(live.retune(&target.law));
+        assert_eq!(live.retune(&target.law), Some(0));
         for t in &ticks {
             let (a, b) = (fresh.tick(Some(input(t))).unwrap(), live.tick(Some(input(t))).unwrap());
             assert_eq!(a.force.map(f64::to_bits), b.force.map(f64::to_bits), "{name}: tick {}", t.k);
@@ -187,10 +187,10 @@ fn a_retune_mid_run_keeps_the_state_and_changes_the_outputs() {
         a.tick(Some(input(t))).unwrap();
     }
     let mut b = a.clone();
-    assert!(!b.retune(&builtin("mif-assist").law), "a UMIF session took MIF settings");
+    assert_eq!(b.retune(&builtin("mif-assist").law), None, "a UMIF session took MIF settings");
     let (ra, rb) = (a.tick(Some(input(&ticks[1500]))).unwrap(), b.tick(Some(input(&ticks[1500]))).unwrap());
     assert_eq!(format!("{ra:?}"), format!("{rb:?}"), "a refused retune changed the session");
-    assert!(b.retune(&retuned(&sc, &["law.ks=30", "law.k_t=[16,16,16,16]"]).law));
+    assert_eq!(b.retune(&retuned(&sc, &["law.ks=30", "law.k_t=[16,16,16,16]"]).law), Some(1501));
     let (ra, rb) = (a.tick(Some(input(&ticks[1501]))).unwrap(), b.tick(Some(input(&ticks[1501]))).unwrap());
     assert_eq!(ra.xi.map(f64::to_bits), rb.xi.map(f64::to_bits), "ξ jumped at the retune");
     let df = (Vector2::from(ra.force) - Vector2::from(rb.force)).norm();
@@ -208,7 +208,7 @@ fn retuned_settings_survive_a_safe_state_and_resume() {
     let mut out = Vec::new();
     for t in &ticks {
         if t.k == 500 {
-            assert!(s.retune(&retuned(&sc, &["law.assist=false"]).law));
+            assert_eq!(s.retune(&retuned(&sc, &["law.assist=false"]).law), Some(500));
         }
         out.push(s.tick((!(1000..1500).contains(&t.k)).then(|| input(t))).unwrap());
     }
