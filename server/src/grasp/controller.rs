@@ -24,13 +24,14 @@
 //!
 //! * **(2.29)'s first factor** is printed 1/(s/ε + 1) = ε/(s + ε): a leaky integrator of gain
 //!   ε = 0.01 ([`FilterReading::Printed`], the default). Read as an integrator 1/(s + ε)
-//!   ([`FilterReading::Integrator`]), the kinematic loop with the printed K_e = 800 s⁻¹ and
-//!   κ = 500 s⁻¹ is unstable; a test shows it.
+//!   ([`FilterReading::Integrator`]), the continuous-time kinematic loop with the printed
+//!   K_e = 800 s⁻¹ against κ = 500 s⁻¹ has poles in the right half-plane; sampled at 1 kHz with
+//!   the exact discretisation it runs, and fails the grasp the same way (docs/DESIGN.md).
 //! * **γ₁, γ₂** (printed as diag{1,1,1}, diag{2,2,2}) are per-joint vectors; the printed
 //!   "β = diag{5,5,2}" of the experiment is the signum gain Γ of (2.33).
 //! * **0.16 m vs 0.12 m**: the thesis uses 0.16 m "in the implementation of the repulsion";
-//!   we use it for the field's contour too, so the end effector circles where the arm can
-//!   actually be (its centre line 4 cm off the object's surface).
+//!   the field's contour is a separate setting (0.16 m by default; the shipped `grasp`
+//!   scenario circles at 0.20 m, see docs/DESIGN.md).
 //! * **The stop threshold** η₀ = 0.01 m² cannot be reached by this arm: the elbow alone keeps
 //!   ‖β‖ above (l₁ − ‖X_c‖)² − r² ≈ 0.024 m² ([`beta_norm_floor`]). The scenario sets η₀
 //!   from what a grasp reaches.
