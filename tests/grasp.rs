@@ -14,13 +14,27 @@ fn run(sc: &GraspScenario) -> GraspSummary {
     s
 }
 
-/// The shipped `grasp`: the end effector approaches, circles the object counter-clockwise and
-/// the body closes round it; the stop rule fires within 15 s (measured 10.4 s), no link's
-/// centre line comes within the contact radius (measured: 2.5 mm clear), and the joints track
-/// their desired trajectory to 0.01 rad (measured 0.0023 rad).
+/// The shipped `grasp`: the end effector approaches and circles the object counter-clockwise
+/// (at least 90° round its centre; measured 140°); the stop rule fires within 15 s (measured
+/// 10.4 s), no link's centre line comes within the contact radius (measured: 2.5 mm clear),
+/// and the joints track their desired trajectory to 0.01 rad (measured 0.0023 rad).
 #[test]
 fn the_grasp_completes_without_penetrating_and_tracks_its_joints() {
-    let s = run(&builtin("grasp"));
+    let sc = builtin("grasp");
+    let c = sc.object.centre;
+    let mut angles = Vec::new();
+    let s = grasp::run(&sc, |t| angles.push((t.x_ee[1] - c[1]).atan2(t.x_ee[0] - c[0])), |_| {});
+    println!("{s}");
+    // Unwrapped angle of the end effector round the centre, from start to end.
+    let sweep: f64 = angles
+        .windows(2)
+        .map(|w| {
+            let d = w[1] - w[0];
+            (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+        })
+        .sum();
+    println!("the end effector went {:.0}° round the object", sweep.to_degrees());
+    assert!(sweep.to_degrees() > 90.0, "it went only {:.0}° round (counter-clockwise positive)", sweep.to_degrees());
     assert!(s.completed(), "the stop rule never fired: {s:?}");
     let stop = s.stop_time_s.unwrap();
     assert!(stop < 15.0, "the grasp took {stop} s");
@@ -33,7 +47,8 @@ fn the_grasp_completes_without_penetrating_and_tracks_its_joints() {
 /// The thesis' claim that the self-motion keeps the body off the object until the end
 /// effector has wrapped it does not hold here. With the printed configuration (`grasp-seed`)
 /// the self-motion drives the upper arm into the object at t ≈ 7.4 s; the same run with the
-/// self-motion off (k_m = 0) first touches later, with the hand, and no deeper. While the
+/// self-motion off (k_m = 0) first touches later (8.7 s), not with the upper arm, and no
+/// deeper (or not at all). While the
 /// upper arm is held by the object the RISE law winds up to the actuators' limit (60 N·m).
 #[test]
 fn the_printed_self_motion_drives_the_upper_arm_into_the_object() {
@@ -66,6 +81,8 @@ fn the_printed_self_motion_drives_the_upper_arm_into_the_object() {
         Some((t, link)) => {
             assert!(t > t_with, "without self-motion the first contact came earlier ({t} s)");
             assert!(link != 1, "without self-motion the upper arm touched first too");
+            let deepest = without.max_depth_m.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            assert!(deepest <= with.max_depth_m[0], "without self-motion a link went deeper ({deepest} m)");
         }
     }
 }

@@ -150,11 +150,16 @@ fn servo_thread_allocates_nothing_while_sessions_run() {
     let supervisor = std::thread::spawn(move || {
         let req = teleop_protocol::control::ScenarioRequest::Builtin { name: "grasp".into() };
         let mut sup = teleop_client::Supervisor::join(addr, "t", b"secret-secret", req).unwrap();
-        sup.start().unwrap();
-        sup.receive_until(std::time::Instant::now() + std::time::Duration::from_millis(700), |_, _| {}).unwrap();
-        sup.stop().unwrap();
-        sup.start().unwrap();
-        sup.receive_until(std::time::Instant::now() + std::time::Duration::from_millis(700), |_, _| {}).unwrap();
+        use teleop_protocol::control::ServerMsg;
+        let mut ticks = Vec::new();
+        assert!(matches!(sup.start().unwrap(), ServerMsg::TaskAck { running: true, .. }));
+        sup.receive_until(std::time::Instant::now() + std::time::Duration::from_millis(700), |s, _| ticks.push(s.tick))
+            .unwrap();
+        assert!(matches!(sup.stop().unwrap(), ServerMsg::TaskAck { running: false, .. }));
+        assert!(matches!(sup.start().unwrap(), ServerMsg::TaskAck { running: true, .. }));
+        sup.receive_until(std::time::Instant::now() + std::time::Duration::from_millis(700), |s, _| ticks.push(s.tick))
+            .unwrap();
+        assert!(ticks.last().copied().unwrap_or(0) > 1000, "the task hardly ran: {:?}", ticks.last());
         sup.finish().unwrap();
     });
     for c in clients {

@@ -200,15 +200,16 @@ fn observers_watch_a_session_read_only() {
     let srv = server(None);
     let mut m = Master::join(srv.control_addr);
     m.run(300, true);
-    match Observer::connect(srv.control_addr, "trainer", b"wrong", m.conn.session) {
+    match Observer::<ServerSample>::connect(srv.control_addr, "trainer", b"wrong", m.conn.session) {
         Err(JoinError::Refused { field: Some(f), .. }) => assert_eq!(f, "proof"),
         other => panic!("a bad proof observed: {:?}", other.err()),
     }
-    match Observer::connect(srv.control_addr, "trainer", TRAINER, m.conn.session ^ 1) {
+    match Observer::<ServerSample>::connect(srv.control_addr, "trainer", TRAINER, m.conn.session ^ 1) {
         Err(JoinError::Refused { field: Some(f), .. }) => assert_eq!(f, "session"),
         other => panic!("observed a session that does not exist: {:?}", other.err()),
     }
-    let mut obs = Observer::connect(srv.control_addr, "trainer", TRAINER, m.conn.session).expect("observe");
+    let mut obs =
+        Observer::<ServerSample>::connect(srv.control_addr, "trainer", TRAINER, m.conn.session).expect("observe");
     assert_eq!(obs.session, m.conn.session);
     let watcher = std::thread::spawn(move || {
         let mut seen = Vec::new();
@@ -351,8 +352,26 @@ fn a_grasp_task_is_started_stopped_and_watched() {
     assert!(frozen.len() > 100, "only {} samples while paused", frozen.len());
     assert!(frozen.iter().all(|s| s.tick + 1 == paused_at), "the task moved while paused");
     assert!(matches!(sup.start().unwrap(), ServerMsg::TaskAck { running: true, tick } if tick == paused_at));
+    let mut obs = Observer::<teleop_protocol::TaskSample>::connect(srv.control_addr, "trainer", TRAINER, sup.session)
+        .expect("observe the task");
+    let mut watched = Vec::new();
+    obs.receive_until(Instant::now() + Duration::from_millis(300), |s, _| watched.push(s)).unwrap();
+    assert!(
+        watched.len() > 100 && watched.iter().all(|s| s.joints == 3),
+        "the observer got {} task samples",
+        watched.len()
+    );
+    assert_eq!(obs.down.refused, 0);
+    match sup.try_reconfigure(&["law.ks=3"]).unwrap() {
+        ServerMsg::Refused { reason, .. } => assert!(reason.contains("task session"), "{reason}"),
+        other => panic!("a task session took a reconfiguration: {other:?}"),
+    }
     let finished = sup.wait_event("finished", Duration::from_secs(10)).unwrap().expect("the task never finished");
     assert_eq!(finished.tick, 2499);
+    match sup.start().unwrap() {
+        ServerMsg::Refused { reason, .. } => assert!(reason.contains("finished"), "{reason}"),
+        other => panic!("a finished task started again: {other:?}"),
+    }
     let session = sup.session;
     sup.finish().unwrap();
     let events: Vec<String> = sup.events().unwrap().into_iter().map(|e| e.what).collect();
@@ -364,11 +383,14 @@ fn a_grasp_task_is_started_stopped_and_watched() {
     assert!(rec.ticks.iter().enumerate().all(|(i, t)| t.k == i as u64), "the recording has gaps or repeats");
     let mut headless = Vec::new();
     teleop_server::grasp::run(&sc, |t| headless.push(*t), |_| {});
+    assert_eq!(headless.len(), rec.ticks.len());
     for (a, b) in rec.ticks.iter().zip(&headless) {
-        assert_eq!(a.q.map(f64::to_bits), b.q.map(f64::to_bits), "tick {}", a.k);
-        assert_eq!(a.tau.map(f64::to_bits), b.tau.map(f64::to_bits), "tick {}", a.k);
+        // Debug prints every float in full: equal text is equal bits here (no NaN, no −0).
+        assert_eq!(format!("{a:?}"), format!("{b:?}"), "tick {}", a.k);
     }
-    let recorded: Vec<(&str, u64)> = rec.events.iter().map(|e| (e.what.as_str(), e.tick)).collect();
+    assert_eq!(rec.events.iter().filter(|e| e.what == "observer").count(), 1, "{:?}", rec.events);
+    let recorded: Vec<(&str, u64)> =
+        rec.events.iter().filter(|e| e.what != "observer").map(|e| (e.what.as_str(), e.tick)).collect();
     println!("recorded events: {recorded:?}");
     assert_eq!(
         recorded,

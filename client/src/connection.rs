@@ -256,15 +256,17 @@ impl Connection {
 
 /// A read-only subscription to a running session: its server samples (under the observer's
 /// own key) and its events. Dropping it unsubscribes.
-pub struct Observer {
+pub struct Observer<S: crate::downlink::Sample = ServerSample> {
     link: ControlLink,
-    pub down: Downlink,
+    pub down: Downlink<S>,
     pub session: u64,
     pub observer: u64,
     pub rate_hz: f64,
 }
 
-impl Observer {
+impl<S: crate::downlink::Sample> Observer<S> {
+    /// Subscribes to `session`: `Observer<ServerSample>` (the default) for a teleoperation
+    /// session, `Observer<TaskSample>` for a task session.
     pub fn connect(server: SocketAddr, credential_id: &str, secret: &[u8], session: u64) -> Result<Self, JoinError> {
         let udp = UdpSocket::bind(SocketAddr::new(
             if server.is_ipv4() { [0, 0, 0, 0].into() } else { std::net::Ipv6Addr::UNSPECIFIED.into() },
@@ -297,7 +299,7 @@ impl Observer {
     pub fn receive_until(
         &mut self,
         deadline: std::time::Instant,
-        on_sample: impl FnMut(ServerSample, u64),
+        on_sample: impl FnMut(S, u64),
     ) -> std::io::Result<()> {
         self.down.receive_until(deadline, on_sample)
     }
@@ -394,6 +396,12 @@ impl Supervisor {
 
     pub fn wait_event(&mut self, what: &str, timeout: Duration) -> std::io::Result<Option<Event>> {
         self.link.wait_event(what, timeout)
+    }
+
+    /// Asks for a reconfiguration (which a task session refuses: it takes start and stop).
+    pub fn try_reconfigure(&mut self, set: &[&str]) -> std::io::Result<ServerMsg> {
+        self.link.send(&ClientMsg::Reconfigure { set: set.iter().map(|s| s.to_string()).collect() })?;
+        self.link.reply(REPLY_TIMEOUT)
     }
 
     /// Ends the session and waits for the server to close it.

@@ -316,7 +316,13 @@ fn task(args: &Args, duration_given: bool) -> ExitCode {
     report(sup.start(), "started");
     let begun = Instant::now();
     let end = duration_given.then(|| begun + Duration::from_secs_f64(args.duration));
-    let mut paused: Option<Instant> = None;
+    // The --pause plan: not yet paused, paused since, or done.
+    enum Pause {
+        Pending,
+        Since(Instant),
+        Done,
+    }
+    let mut pause = if args.pause.is_some() { Pause::Pending } else { Pause::Done };
     loop {
         let second = Instant::now() + Duration::from_secs(1);
         let mut last = None;
@@ -348,18 +354,21 @@ fn task(args: &Args, duration_given: bool) -> ExitCode {
                 }
             );
         }
-        let t = begun.elapsed().as_secs_f64();
         if let Some((at, len)) = args.pause {
-            if paused.is_none() && t >= at {
-                report(sup.stop(), "paused");
-                paused = Some(Instant::now());
-            } else if paused.is_some_and(|p| p.elapsed().as_secs_f64() >= len && p.elapsed().as_secs_f64() < len + 1.0)
-            {
-                report(sup.start(), "started again");
-                paused = Some(Instant::now() - Duration::from_secs(3600));
+            match pause {
+                Pause::Pending if begun.elapsed().as_secs_f64() >= at => {
+                    report(sup.stop(), "paused");
+                    pause = Pause::Since(Instant::now());
+                }
+                Pause::Since(p) if p.elapsed().as_secs_f64() >= len => {
+                    report(sup.start(), "started again");
+                    pause = Pause::Done;
+                }
+                _ => {}
             }
         }
-        if events.iter().any(|e| e.what == "finished") || end.is_some_and(|e| Instant::now() >= e) {
+        let over = events.iter().any(|e| matches!(e.what.as_str(), "finished" | "failed" | "ended"));
+        if over || end.is_some_and(|e| Instant::now() >= e) {
             break;
         }
     }
@@ -370,7 +379,13 @@ fn task(args: &Args, duration_given: bool) -> ExitCode {
 /// `observe`: a read-only view of a running session, once a second.
 fn observe(args: &Args) -> ExitCode {
     let session = args.session.expect("checked by parse");
-    let mut obs = match teleop_client::Observer::connect(args.server, &args.credential.0, &args.credential.1, session) {
+    let connected = teleop_client::Observer::<teleop_protocol::ServerSample>::connect(
+        args.server,
+        &args.credential.0,
+        &args.credential.1,
+        session,
+    );
+    let mut obs = match connected {
         Ok(o) => o,
         Err(e) => {
             eprintln!("error: {e}");

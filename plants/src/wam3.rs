@@ -132,15 +132,19 @@ pub fn contact_torque<const N: usize>(
     let mut tau = SVector::<f64, N>::zeros();
     let mut links = [LinkContact::default(); N];
     let mut base = Vector2::zeros();
+    let mut prev_at_tip = false;
     for (i, link) in links.iter_mut().enumerate() {
         let tip = arm.chain.point(theta, i, 1.0);
         let (s, p) = nearest_on_segment(base, tip, c);
         base = tip;
+        // A joint nearest to the object belongs to both links that meet there: push it once.
+        let shared_joint = prev_at_tip && s == 0.0;
+        prev_at_tip = s == 1.0;
         let d = p - c;
         let dist = d.norm();
         let depth = r - dist;
         *link = LinkContact { depth, force: 0.0, at: s };
-        if depth <= 0.0 || dist == 0.0 {
+        if depth <= 0.0 || dist == 0.0 || shared_joint {
             continue;
         }
         let n = d / dist;
@@ -191,5 +195,14 @@ mod tests {
         let far = DiscObject { centre: [5.0, 5.0], ..obj };
         assert_eq!(contact_torque(&arm, &far, &theta, &Vector3::zeros()).0, Vector3::zeros());
         assert!(arm.mass_matrix(&theta).cholesky().is_some());
+        // The elbow nearest to the object: pushed once (by link 1), not by both links.
+        let theta = Vector3::new(0.0, 1.2, 0.0);
+        let elbow = arm.chain.point(&theta, 0, 1.0);
+        // Outside the bend: beyond link 1's end and behind link 2's start.
+        let obj = DiscObject { centre: [elbow[0] + 0.15 * 0.301, elbow[1] - 0.15 * 0.954], ..DiscObject::THESIS };
+        let (_, links) = contact_torque(&arm, &obj, &theta, &Vector3::zeros());
+        assert!(links[0].force > 0.0 && links[0].at == 1.0 && links[1].at == 0.0, "{links:?}");
+        assert!((links[0].depth - 0.01).abs() < 1e-4, "{links:?}");
+        assert_eq!(links[1].force, 0.0, "the elbow was pushed twice: {links:?}");
     }
 }

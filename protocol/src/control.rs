@@ -126,7 +126,8 @@ pub enum ServerMsg {
     TaskAck { running: bool, tick: u64 },
     /// Something happened to the session at session tick `tick`: `safe_state`,
     /// `master_back`, `resumed`, `assist`, `reconfigured`, `connection_lost`, `reattached`,
-    /// `observer`, `ended` (PROTOCOL.md says when each is sent).
+    /// `observer`, `started`, `paused`, `completed`, `finished`, `failed`, `ended`
+    /// (PROTOCOL.md says when each is sent).
     Event {
         what: String,
         tick: u64,

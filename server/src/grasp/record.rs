@@ -34,7 +34,8 @@ float64[3] tau
 # End effector X_6 and its desired position X_d of (2.12).
 float64[2] x_ee
 float64[2] x_d
-# The six points of (2.18), proximal to distal, as [x1, y1, ..., x6, y6].
+# The six points of (2.18), in the scenario's point order (by default proximal to distal:
+# mid 1, elbow, mid 2, wrist, mid 3, end effector), as [x1, y1, ..., x6, y6].
 float64[12] points
 # beta_i of (2.34) per point (m^2), their norm (the stop rule's measure), and y_a of (2.18).
 float64[6] beta
@@ -79,7 +80,8 @@ pub fn decode(data: &[u8], rate_hz: f64) -> Result<GraspTick, CdrError> {
     let k = r.u64()?;
     let t = GraspTick {
         k,
-        t: k as f64 / rate_hz,
+        // The session's own clock, t_k = k·(1/rate), so a read-back tick equals the live one.
+        t: k as f64 * (1.0 / rate_hz),
         q: r.f64s()?,
         qd: r.f64s()?,
         q_d: r.f64s()?,

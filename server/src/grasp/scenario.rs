@@ -109,8 +109,8 @@ impl GraspScenario {
         if !(r.duration.is_finite() && r.duration > 0.0 && r.duration <= crate::sim::scenario::MAX_DURATION_S) {
             return Err(invalid("run.duration", "must be in (0, 3600] s"));
         }
-        if !(r.settle.is_finite() && r.settle >= 0.0) {
-            return Err(invalid("run.settle", "must be ≥ 0"));
+        if !(r.settle.is_finite() && (0.0..=crate::sim::scenario::MAX_DURATION_S).contains(&r.settle)) {
+            return Err(invalid("run.settle", "must be in [0, 3600] s"));
         }
         if !(1..=64).contains(&r.plant_substeps) {
             return Err(invalid("run.plant_substeps", "must be in 1..=64"));
@@ -122,6 +122,10 @@ impl GraspScenario {
         positive("arm.lengths", &a.lengths)?;
         positive("arm.masses", &a.masses)?;
         positive("arm.torque_limit", &a.torque_limit)?;
+        // What task samples can carry (and a WAM is nowhere near).
+        if a.torque_limit.iter().any(|t| *t > 1.0e3) || a.lengths.iter().any(|l| *l > 10.0) {
+            return Err(invalid("arm", "torque_limit ≤ 1000 N·m and lengths ≤ 10 m"));
+        }
         if !a.viscous.iter().all(|v| v.is_finite() && *v >= 0.0) {
             return Err(invalid("arm.viscous", "must be ≥ 0"));
         }
@@ -136,6 +140,13 @@ impl GraspScenario {
         positive("controller.k_s", &g.k_s)?;
         positive("controller.gamma1/gamma2", &[g.gamma1, g.gamma2].concat())?;
         positive("controller.filter_eps/kappa/r_repulsion", &[g.filter_eps, g.kappa, g.r_repulsion])?;
+        // The filter is discretised by a matrix exponential of A·h: keep A·h a number it can take.
+        let h = 1.0 / r.rate_hz;
+        if g.kappa * h > 1.0e3 || g.filter_eps * h > 1.0e3 {
+            return Err(invalid("controller.kappa/filter_eps", "kappa and filter_eps times the tick must be ≤ 1000"));
+        }
+        crate::sim::scenario::validate_contour(&g.field.contour)
+            .map_err(|e| invalid("controller.field.contour", e.to_string()))?;
         positive("controller.sat", &g.sat)?;
         positive("controller.field (k0, eps)", &[g.field.k0, g.field.eps])?;
         let nonneg = [g.k_n, g.v_gain, g.k_m, g.eta0, g.field.c0, g.field.mu]

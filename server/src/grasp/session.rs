@@ -23,7 +23,7 @@ pub struct GraspTick {
     pub tau: [f64; 3],
     pub x_ee: [f64; 2],
     pub x_d: [f64; 2],
-    /// The six points, proximal to distal, as [x₁, y₁, …, x₆, y₆].
+    /// The six points in the scenario's point order (`controller.points`), as [x₁, y₁, …].
     pub points: [f64; 12],
     pub beta: [f64; 6],
     pub beta_norm: f64,
@@ -96,7 +96,7 @@ impl GraspSession {
 
     /// The run is over: its duration is up, or it has held the grasp for `settle` seconds.
     pub fn finished(&self) -> bool {
-        self.k >= self.max_ticks || self.stopped_at.is_some_and(|s| self.k >= s + self.settle_ticks)
+        self.k >= self.max_ticks || self.stopped_at.is_some_and(|s| self.k >= s.saturating_add(self.settle_ticks))
     }
 
     pub fn tick(&mut self) -> Result<GraspTick, GraspRunError> {

@@ -34,9 +34,16 @@ fn circle(c: [f64; 2], r: f64) -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// The arm's centre line at a tick: base, elbow, wrist, end effector.
-fn arm_at(t: &GraspTick) -> Vec<(f64, f64)> {
-    vec![(0.0, 0.0), (t.points[2], t.points[3]), (t.points[6], t.points[7]), (t.points[10], t.points[11])]
+/// The arm's centre line at a tick: base, elbow, wrist, end effector (found in the recorded
+/// points through the scenario's point order).
+fn arm_at(t: &GraspTick, order: &[(usize, f64); 6]) -> Vec<(f64, f64)> {
+    let mut line = vec![(0.0, 0.0)];
+    for link in 0..3 {
+        if let Some(i) = order.iter().position(|&(l, s)| l == link && s == 1.0) {
+            line.push((t.points[2 * i], t.points[2 * i + 1]));
+        }
+    }
+    line
 }
 
 pub fn figures(rec: &GraspRecording, out_dir: &Path, format: Format) -> anyhow::Result<Vec<PathBuf>> {
@@ -137,7 +144,7 @@ pub fn figures(rec: &GraspRecording, out_dir: &Path, format: Format) -> anyhow::
     ];
     for (label, t, color) in poses {
         if let Some(t) = t {
-            series.push(Series { label: format!("{label} (t = {:.1} s)", t.t), color, points: arm_at(t) });
+            series.push(Series { label: format!("{label} (t = {:.1} s)", t.t), color, points: arm_at(t, &order) });
         }
     }
     let fig6 = Figure {

@@ -152,15 +152,16 @@ impl Recorders {
         }
     }
 
-    /// Closes the file with its summary.
-    fn finish(self) {
+    /// Closes the file with its summary (and why the session failed, if it did).
+    fn finish(self, failed: bool) {
+        let why = failed.then(|| "the servo thread stopped the session (diverged or singular)".to_string());
         match self {
             Recorders::None => {}
             Recorders::Teleop(r, s) => {
                 let _ = r.finish(&s.finish(None));
             }
             Recorders::Grasp(r, s) => {
-                let _ = r.finish(&s.finish(None));
+                let _ = r.finish(&s.finish(why));
             }
         }
     }
@@ -835,7 +836,7 @@ fn end_session(st: &State, session: u64, slot: usize) {
         }
         let at = ns.last_k + 1;
         ns.emit(at, events::ENDED, String::new());
-        std::mem::replace(&mut ns.recorder, Recorders::None).finish();
+        std::mem::replace(&mut ns.recorder, Recorders::None).finish(ns.failed);
     }
     while st.shared.slots[slot].outbox.pop().is_some() {}
     st.free.lock().expect("free lock").push(slot);
@@ -986,7 +987,13 @@ fn join(
         let server_nonce = random_nonce();
         ns.key = SessionKey::new(&control::session_key(&secret, id, &client_nonce, &server_nonce));
         ns.window = ReplayWindow::new();
-        ns.peer = None;
+        // A master's new address comes with its first datagram; a supervisor sends none, so it
+        // names its port again.
+        ns.peer = match (ns.is_task, watch_port) {
+            (false, _) => None,
+            (true, Some(p)) if p != 0 => Some(SocketAddr::new(peer_ip, p)),
+            (true, _) => return Err(refuse("resuming a task session needs watch_port", Some("watch_port"))),
+        };
         ns.orphaned = None;
         ns.control = Some(events_tx);
         let at = ns.last_k + 1;
@@ -1126,10 +1133,10 @@ fn join_task(
             Recorders::Grasp(rec, crate::grasp::session::GraspSummaryBuilder::new(&sc))
         }
     };
+    let task = crate::grasp::task::GraspTask::new(&sc);
     let slot = st.free.lock().expect("free lock").pop().ok_or_else(|| refuse("the server is full", None))?;
     let server_nonce = random_nonce();
     let key = SessionKey::new(&control::session_key(secret, id, client_nonce, &server_nonce));
-    let task = crate::grasp::task::GraspTask::new(&sc);
     let scenario = Scenario::from_toml(scenario::builtin("umif-assist").expect("the default scenario is built in"))
         .expect("the default scenario is valid");
     st.sessions.lock().expect("sessions lock").insert(
@@ -1176,9 +1183,17 @@ fn join_task(
 
 /// Starts or stops a task session at the next tick; answers with the task tick it applies at.
 fn task_action(st: &State, session: u64, slot: usize, run: bool) -> ServerMsg {
-    let is_task = st.sessions.lock().expect("sessions lock").get(&session).is_some_and(|ns| ns.is_task);
+    let (is_task, finished) = st
+        .sessions
+        .lock()
+        .expect("sessions lock")
+        .get(&session)
+        .map_or((false, false), |ns| (ns.is_task, ns.task_state.finished));
     if !is_task {
         return refuse("this session is not a task session: start and stop are for slave-side tasks", None);
+    }
+    if finished {
+        return refuse("the task has finished its run; leave and open a new one", None);
     }
     let ticket = st.tickets.fetch_add(1, Ordering::Relaxed) + 1;
     if st.shared.commands.push(Command::Task { slot, run, ticket }).is_err() {

@@ -211,7 +211,7 @@ fn non_negative(field: &'static str, v: &[f64]) -> Result<(), ScenarioError> {
     }
 }
 
-fn validate_contour(c: &Contour) -> Result<(), ScenarioError> {
+pub(crate) fn validate_contour(c: &Contour) -> Result<(), ScenarioError> {
     match *c {
         Contour::Circle { centre, radius } => {
             finite("field.contour.centre", &centre)?;
