@@ -198,3 +198,51 @@ fn remote_session_ticks_allocate_nothing() {
     assert!(remote.stats.watchdog_trips == 1 && remote.stats.held > 500, "{:?}", remote.stats);
     assert_eq!(allocs, 0, "{allocs} heap allocations in the remote session");
 }
+
+/// The shared-memory driver path allocates nothing to take measurements or commands, but
+/// iceoryx2 0.10's publisher allocates once per message sent (each loaned sample gets a
+/// reference-counted shared state, `ChunkMutSharedState::new`): a finding the servo loop's
+/// design has to meet (docs/DESIGN.md, "Local zero-copy path"). Asserted exactly, so that a
+/// change in iceoryx2 shows here.
+#[test]
+fn shared_memory_receives_allocate_nothing_and_each_send_once() {
+    use teleop_protocol::shm::{ArmStateMsg, JointCommandMsg};
+    use teleop_server::shm::{DriverEnd, DriverLink, ShmConfig};
+    let cfg =
+        ShmConfig { root: teleop_tests::scratch("iox-noalloc"), prefix: format!("t{}_noalloc_", std::process::id()) };
+    let node = cfg.node("servo").unwrap();
+    let mut link = DriverLink::open(&node, "na").unwrap();
+    let node2 = cfg.node("driver").unwrap();
+    let mut end = DriverEnd::open(&node2, "na").unwrap();
+    let cmd = JointCommandMsg { seq: 1, stamp_ns: 0, echo_seq: 0, joints: 2, safe: 0, tau: [0.0; 7] };
+    // Warm up: the first exchanges connect the ports.
+    for i in 0..10 {
+        end.publish(ArmStateMsg::at(i, 0, &[0.1, 0.2])).unwrap();
+        link.newest();
+        link.send(cmd).unwrap();
+        end.newest_command();
+    }
+    let mut got = 0;
+    let (mut n_recv, mut n_send) = (0, 0);
+    for i in 10..1010 {
+        let mut c = cmd;
+        c.seq = i;
+        n_send += count(|| end.publish(ArmStateMsg::at(i, 0, &[0.1, 0.2])).unwrap()).1;
+        let (m, n) = count(|| link.newest());
+        n_recv += n;
+        n_send += count(|| link.send(c).unwrap()).1;
+        let (r, n) = count(|| end.newest_command());
+        n_recv += n;
+        got += u64::from(m.is_some()) + u64::from(r.is_some());
+    }
+    println!("1000 exchanges: {n_recv} allocations receiving, {n_send} sending");
+    assert_eq!(got, 2000, "messages lost in a same-thread exchange");
+    assert_eq!(n_recv, 0, "receiving allocated");
+    assert_eq!(n_send, 2000, "iceoryx2's send no longer allocates once per message: revisit the design");
+    drop((link, end, node, node2));
+    for f in std::fs::read_dir("/dev/shm").unwrap().flatten() {
+        if f.file_name().to_string_lossy().starts_with(&cfg.prefix) {
+            let _ = std::fs::remove_file(f.path());
+        }
+    }
+}

@@ -20,6 +20,7 @@
 pub mod auth;
 pub mod control;
 pub mod error;
+pub mod shm;
 pub mod stream;
 mod wire;
 

@@ -7,4 +7,5 @@ pub mod metrics;
 pub mod plot;
 pub mod record;
 pub mod serve;
+pub mod shm;
 pub mod sim;
