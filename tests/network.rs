@@ -95,6 +95,7 @@ fn norm2(v: &[f64; 6]) -> f64 {
 /// circle (within 5 mm of 0.2 m from its centre).
 #[test]
 fn remote_master_coordinates_through_the_server() {
+    let _rt = teleop_tests::real_time();
     let srv = server();
     let (got, conn) = run_master(srv.control_addr, "umif-assist", 8.0, 8.0);
     assert!(got.len() > 6000, "only {} server samples in 8 s", got.len());
@@ -119,6 +120,7 @@ fn remote_master_coordinates_through_the_server() {
 /// server's samples say so, and the force they carry ramps to exactly zero.
 #[test]
 fn silent_master_goes_to_the_safe_state() {
+    let _rt = teleop_tests::real_time();
     let srv = server();
     let (got, conn) = run_master(srv.control_addr, "umif-assist", 3.0, 2.0);
     let safe_at = got.iter().position(|s| s.state.safe_state).expect("never reported the safe state");
@@ -137,6 +139,7 @@ fn silent_master_goes_to_the_safe_state() {
 /// is not disturbed.
 #[test]
 fn bad_datagrams_are_dropped_and_counted() {
+    let _rt = teleop_tests::real_time();
     let srv = server();
     let stream = srv.stream_addr;
     let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -203,6 +206,7 @@ fn bad_datagrams_are_dropped_and_counted() {
 /// refused with the reason and the field.
 #[test]
 fn bad_joins_are_refused_with_reasons() {
+    let _rt = teleop_tests::real_time();
     let srv = server();
     let a = srv.control_addr;
     match Connection::join(a, "test", b"wrong", ScenarioRequest::Builtin { name: "umif-assist".into() }) {
@@ -232,6 +236,7 @@ fn bad_joins_are_refused_with_reasons() {
 /// the clients received.
 #[test]
 fn thirty_two_clients_at_1khz_for_10s() {
+    let _rt = teleop_tests::real_time();
     use std::sync::atomic::Ordering::Relaxed;
     let srv = server();
     let addr = srv.control_addr;
@@ -319,6 +324,7 @@ fn udp_receive_buffer_errors() -> u64 {
 /// reordered samples counted late, losses counted as skipped sequence numbers.
 #[test]
 fn impaired_link_degrades_coordination_boundedly() {
+    let _rt = teleop_tests::real_time();
     use std::sync::atomic::Ordering::Relaxed;
     use teleop_client::impair::{Impairment, Proxy};
     let srv = server();
@@ -383,6 +389,7 @@ fn impaired_link_degrades_coordination_boundedly() {
 /// client was sent, and the independent Python reader decodes all N.
 #[test]
 fn served_sessions_are_recorded_without_dropped_ticks() {
+    let _rt = teleop_tests::real_time();
     let dir = teleop_tests::scratch("served-recording");
     let srv = Server::start(ServerConfig {
         control: "127.0.0.1:0".parse().unwrap(),
@@ -437,6 +444,7 @@ fn served_sessions_are_recorded_without_dropped_ticks() {
 /// old key no longer works, and a resume of a session nobody lost is refused.
 #[test]
 fn a_lost_session_resumes_from_a_new_connection() {
+    let _rt = teleop_tests::real_time();
     let srv = server();
     let sc = builtin("umif-assist");
     let q0 = Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());

@@ -89,6 +89,7 @@ impl Master {
 /// with the setting named, and the session carries on untouched.
 #[test]
 fn live_reconfiguration_applies_at_a_tick_boundary() {
+    let _rt = teleop_tests::real_time();
     let dir = teleop_tests::scratch("live-reconfiguration");
     let srv = server(Some(dir.clone()));
     let mut m = Master::join(srv.control_addr);
@@ -149,6 +150,7 @@ fn live_reconfiguration_applies_at_a_tick_boundary() {
 /// recording holds the same events and the per-tick flags.
 #[test]
 fn watchdog_events_reach_the_client_and_the_recording() {
+    let _rt = teleop_tests::real_time();
     let dir = teleop_tests::scratch("watchdog-events");
     let srv = server(Some(dir.clone()));
     let mut m = Master::join(srv.control_addr);
@@ -197,6 +199,7 @@ fn watchdog_events_reach_the_client_and_the_recording() {
 /// reconfigure it, and is told when it ends. Bad observe requests are refused with the field.
 #[test]
 fn observers_watch_a_session_read_only() {
+    let _rt = teleop_tests::real_time();
     let srv = server(None);
     let mut m = Master::join(srv.control_addr);
     m.run(300, true);
@@ -269,6 +272,7 @@ fn metric(page: &str, name_labels: &str) -> f64 {
 /// off after a second rather than holding the endpoint.
 #[test]
 fn metrics_are_served_in_the_prometheus_text_format() {
+    let _rt = teleop_tests::real_time();
     let srv = server_with(None, Some("127.0.0.1:0".parse().unwrap()));
     let addr = srv.metrics_addr.expect("metrics served");
     let mut m = Master::join(srv.control_addr);
@@ -319,6 +323,7 @@ fn metrics_are_served_in_the_prometheus_text_format() {
 /// what happened and when. A master-only request (reconfigure) is refused on it.
 #[test]
 fn a_grasp_task_is_started_stopped_and_watched() {
+    let _rt = teleop_tests::real_time();
     use teleop_client::Supervisor;
     let dir = teleop_tests::scratch("grasp-task");
     let srv = server(Some(dir.clone()));

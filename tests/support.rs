@@ -26,3 +26,12 @@ pub fn scratch(name: &str) -> PathBuf {
     std::fs::create_dir_all(&dir).expect("create scratch dir");
     dir
 }
+
+/// Serialises the real-time tests of one test binary: they stream at 1 kHz on real sockets and
+/// judge coordination, so running several at once on a 2-core machine measures the scheduler,
+/// not the server. Hold the guard for the whole test.
+pub fn real_time() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    // A test that panicked while holding it does not make the others fail.
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}

@@ -254,44 +254,41 @@ impl Connection {
     }
 }
 
-/// A read-only subscription to a running session: its server samples (under the observer's
-/// own key) and its events. Dropping it unsubscribes.
-pub struct Observer<S: crate::downlink::Sample = ServerSample> {
+/// What an observer and a supervisor share: a control connection and a stream the server
+/// sends to a UDP port of theirs (they stream nothing themselves).
+pub struct Watch<S: crate::downlink::Sample> {
     link: ControlLink,
     pub down: Downlink<S>,
-    pub session: u64,
-    pub observer: u64,
-    pub rate_hz: f64,
 }
 
-impl<S: crate::downlink::Sample> Observer<S> {
-    /// Subscribes to `session`: `Observer<ServerSample>` (the default) for a teleoperation
-    /// session, `Observer<TaskSample>` for a task session.
-    pub fn connect(server: SocketAddr, credential_id: &str, secret: &[u8], session: u64) -> Result<Self, JoinError> {
+impl<S: crate::downlink::Sample> Watch<S> {
+    /// Binds the receiving socket, connects, sends `request(port, nonce)` and hands the reply to
+    /// `accept`, which names the id the stream's key is derived with (the session, or the
+    /// observer) — or refuses.
+    fn open<T>(
+        server: SocketAddr,
+        secret: &[u8],
+        request: impl FnOnce(u16, &[u8; control::NONCE_LEN]) -> ClientMsg,
+        accept: impl FnOnce(&ServerMsg) -> Option<(u64, String, T)>,
+    ) -> Result<(Self, T), JoinError> {
         let udp = UdpSocket::bind(SocketAddr::new(
             if server.is_ipv4() { [0, 0, 0, 0].into() } else { std::net::Ipv6Addr::UNSPECIFIED.into() },
             0,
         ))?;
-        let udp_port = udp.local_addr()?.port();
+        let port = udp.local_addr()?.port();
         let mut link = ControlLink::new(std::net::TcpStream::connect(server)?)?;
         let nonce = fresh_nonce()?;
-        link.send(&ClientMsg::Observe {
-            version: teleop_protocol::PROTOCOL_VERSION,
-            credential_id: credential_id.into(),
-            nonce: control::hex(&nonce),
-            proof: control::hex(&control::join_proof(secret, &nonce)),
-            session,
-            udp_port,
-        })?;
-        match link.reply(REPLY_TIMEOUT)? {
-            ServerMsg::Observing { session, observer, nonce: theirs, rate_hz, .. } => {
-                let key = SessionKey::new(&control::session_key(secret, observer, &nonce, &server_nonce(&theirs)?));
+        link.send(&request(port, &nonce))?;
+        let reply = link.reply(REPLY_TIMEOUT)?;
+        match (accept(&reply), reply) {
+            (Some((key_id, theirs, extra)), _) => {
+                let key = SessionKey::new(&control::session_key(secret, key_id, &nonce, &server_nonce(&theirs)?));
                 udp.set_nonblocking(true)?;
                 grow_receive_buffer(&udp, 1 << 20);
-                Ok(Self { link, down: Downlink::new(udp, key), session, observer, rate_hz })
+                Ok((Self { link, down: Downlink::new(udp, key) }, extra))
             }
-            ServerMsg::Refused { reason, field } => Err(JoinError::Refused { reason, field }),
-            other => Err(JoinError::Protocol(format!("{other:?}"))),
+            (None, ServerMsg::Refused { reason, field }) => Err(JoinError::Refused { reason, field }),
+            (None, other) => Err(JoinError::Protocol(format!("{other:?}"))),
         }
     }
 
@@ -312,20 +309,84 @@ impl<S: crate::downlink::Sample> Observer<S> {
         self.link.wait_event(what, timeout)
     }
 
-    /// Asks the server for a reconfiguration (which it refuses: observers only watch).
+    /// Asks for a reconfiguration (which the server refuses to observers and task sessions).
     pub fn try_reconfigure(&mut self, set: &[&str]) -> std::io::Result<ServerMsg> {
-        self.link.send(&ClientMsg::Reconfigure { set: set.iter().map(|s| s.to_string()).collect() })?;
+        self.request(&ClientMsg::Reconfigure { set: set.iter().map(|s| s.to_string()).collect() })
+    }
+
+    fn request(&mut self, msg: &ClientMsg) -> std::io::Result<ServerMsg> {
+        self.link.send(msg)?;
         self.link.reply(REPLY_TIMEOUT)
+    }
+}
+
+/// A read-only subscription to a running session: its server samples (under the observer's
+/// own key) and its events. Dropping it unsubscribes.
+pub struct Observer<S: crate::downlink::Sample = ServerSample> {
+    watch: Watch<S>,
+    pub session: u64,
+    pub observer: u64,
+    pub rate_hz: f64,
+}
+
+impl<S: crate::downlink::Sample> std::ops::Deref for Observer<S> {
+    type Target = Watch<S>;
+    fn deref(&self) -> &Watch<S> {
+        &self.watch
+    }
+}
+
+impl<S: crate::downlink::Sample> std::ops::DerefMut for Observer<S> {
+    fn deref_mut(&mut self) -> &mut Watch<S> {
+        &mut self.watch
+    }
+}
+
+impl<S: crate::downlink::Sample> Observer<S> {
+    /// Subscribes to `session`: `Observer<ServerSample>` (the default) for a teleoperation
+    /// session, `Observer<TaskSample>` for a task session.
+    pub fn connect(server: SocketAddr, credential_id: &str, secret: &[u8], session: u64) -> Result<Self, JoinError> {
+        let (watch, (observer, rate_hz)) = Watch::open(
+            server,
+            secret,
+            |udp_port, nonce| ClientMsg::Observe {
+                version: teleop_protocol::PROTOCOL_VERSION,
+                credential_id: credential_id.into(),
+                nonce: control::hex(nonce),
+                proof: control::hex(&control::join_proof(secret, nonce)),
+                session,
+                udp_port,
+            },
+            |reply| match reply {
+                ServerMsg::Observing { observer, nonce, rate_hz, .. } => {
+                    Some((*observer, nonce.clone(), (*observer, *rate_hz)))
+                }
+                _ => None,
+            },
+        )?;
+        Ok(Self { watch, session, observer, rate_hz })
     }
 }
 
 /// A slave-side task session (the grasp) seen from its supervisor: it starts and stops the
 /// task, and watches it through the task samples the server streams to it.
 pub struct Supervisor {
-    link: ControlLink,
-    pub down: Downlink<TaskSample>,
+    watch: Watch<TaskSample>,
     pub session: u64,
     pub rate_hz: f64,
+}
+
+impl std::ops::Deref for Supervisor {
+    type Target = Watch<TaskSample>;
+    fn deref(&self) -> &Watch<TaskSample> {
+        &self.watch
+    }
+}
+
+impl std::ops::DerefMut for Supervisor {
+    fn deref_mut(&mut self) -> &mut Watch<TaskSample> {
+        &mut self.watch
+    }
 }
 
 impl Supervisor {
@@ -337,76 +398,42 @@ impl Supervisor {
         secret: &[u8],
         scenario: ScenarioRequest,
     ) -> Result<Self, JoinError> {
-        let udp = UdpSocket::bind(SocketAddr::new(
-            if server.is_ipv4() { [0, 0, 0, 0].into() } else { std::net::Ipv6Addr::UNSPECIFIED.into() },
-            0,
-        ))?;
-        let watch_port = udp.local_addr()?.port();
-        let mut link = ControlLink::new(std::net::TcpStream::connect(server)?)?;
-        let nonce = fresh_nonce()?;
-        link.send(&ClientMsg::Join {
-            version: teleop_protocol::PROTOCOL_VERSION,
-            client: "teleop-client supervisor".into(),
-            credential_id: credential_id.into(),
-            nonce: control::hex(&nonce),
-            proof: control::hex(&control::join_proof(secret, &nonce)),
-            scenario,
-            resume: None,
-            watch_port: Some(watch_port),
-        })?;
-        match link.reply(REPLY_TIMEOUT)? {
-            ServerMsg::Joined { session, nonce: theirs, rate_hz, .. } => {
-                let key = SessionKey::new(&control::session_key(secret, session, &nonce, &server_nonce(&theirs)?));
-                udp.set_nonblocking(true)?;
-                grow_receive_buffer(&udp, 1 << 20);
-                Ok(Self { link, down: Downlink::new(udp, key), session, rate_hz })
-            }
-            ServerMsg::Refused { reason, field } => Err(JoinError::Refused { reason, field }),
-            other => Err(JoinError::Protocol(format!("{other:?}"))),
-        }
-    }
-
-    fn act(&mut self, action: TaskAction) -> std::io::Result<ServerMsg> {
-        self.link.send(&ClientMsg::Task { action })?;
-        self.link.reply(REPLY_TIMEOUT)
+        let (watch, (session, rate_hz)) = Watch::open(
+            server,
+            secret,
+            |watch_port, nonce| ClientMsg::Join {
+                version: teleop_protocol::PROTOCOL_VERSION,
+                client: "teleop-client supervisor".into(),
+                credential_id: credential_id.into(),
+                nonce: control::hex(nonce),
+                proof: control::hex(&control::join_proof(secret, nonce)),
+                scenario,
+                resume: None,
+                watch_port: Some(watch_port),
+            },
+            |reply| match reply {
+                ServerMsg::Joined { session, nonce, rate_hz, .. } => {
+                    Some((*session, nonce.clone(), (*session, *rate_hz)))
+                }
+                _ => None,
+            },
+        )?;
+        Ok(Self { watch, session, rate_hz })
     }
 
     /// Runs the task; the answer is `TaskAck` with the task tick it started from.
     pub fn start(&mut self) -> std::io::Result<ServerMsg> {
-        self.act(TaskAction::Start)
+        self.watch.request(&ClientMsg::Task { action: TaskAction::Start })
     }
 
     /// Pauses it (its simulated world frozen).
     pub fn stop(&mut self) -> std::io::Result<ServerMsg> {
-        self.act(TaskAction::Stop)
-    }
-
-    /// See [`Downlink::receive_until`].
-    pub fn receive_until(
-        &mut self,
-        deadline: std::time::Instant,
-        on_sample: impl FnMut(TaskSample, u64),
-    ) -> std::io::Result<()> {
-        self.down.receive_until(deadline, on_sample)
-    }
-
-    pub fn events(&mut self) -> std::io::Result<Vec<Event>> {
-        self.link.events()
-    }
-
-    pub fn wait_event(&mut self, what: &str, timeout: Duration) -> std::io::Result<Option<Event>> {
-        self.link.wait_event(what, timeout)
-    }
-
-    /// Asks for a reconfiguration (which a task session refuses: it takes start and stop).
-    pub fn try_reconfigure(&mut self, set: &[&str]) -> std::io::Result<ServerMsg> {
-        self.link.send(&ClientMsg::Reconfigure { set: set.iter().map(|s| s.to_string()).collect() })?;
-        self.link.reply(REPLY_TIMEOUT)
+        self.watch.request(&ClientMsg::Task { action: TaskAction::Stop })
     }
 
     /// Ends the session and waits for the server to close it.
     pub fn finish(&mut self) -> std::io::Result<()> {
-        self.link.send(&ClientMsg::Leave {})?;
-        self.link.drain_until_closed(REPLY_TIMEOUT)
+        self.watch.link.send(&ClientMsg::Leave {})?;
+        self.watch.link.drain_until_closed(REPLY_TIMEOUT)
     }
 }

@@ -9,7 +9,7 @@ pub mod drive;
 pub mod impair;
 pub mod master;
 
-pub use connection::{Connection, JoinError, Observer, Supervisor};
+pub use connection::{Connection, JoinError, Observer, Supervisor, Watch};
 pub use control_link::Event;
 pub use downlink::Downlink;
 pub use drive::{drive, DriveReport, Exchange};

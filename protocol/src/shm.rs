@@ -4,6 +4,7 @@
 //! the datagrams, every field is validated on arrival ([`ArmStateMsg::validate`]).
 
 use crate::error::DecodeError;
+use crate::stream::check_vec as check;
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
@@ -43,21 +44,6 @@ pub struct JointCommandMsg {
     /// 1 in the safe state (hold), 0 otherwise.
     pub safe: u32,
     pub tau: [f64; SHM_MAX_JOINTS],
-}
-
-fn check(field: &'static str, v: &[f64], used: usize, limit: f64) -> Result<(), DecodeError> {
-    for (index, &x) in v.iter().enumerate() {
-        if !x.is_finite() {
-            return Err(DecodeError::NonFinite { field, index });
-        }
-        if x.abs() > limit {
-            return Err(DecodeError::OutOfRange { field, index, limit });
-        }
-        if index >= used && x != 0.0 {
-            return Err(DecodeError::UnusedNotZero { field, index });
-        }
-    }
-    Ok(())
 }
 
 fn joints(n: u32) -> Result<usize, DecodeError> {

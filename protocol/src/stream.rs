@@ -133,7 +133,7 @@ fn check_dim(dim: u8) -> Result<usize, DecodeError> {
 }
 
 /// Every component finite and within `limit`; components past `used` exactly zero.
-fn check_vec(field: &'static str, v: &[f64], used: usize, limit: f64) -> Result<(), DecodeError> {
+pub(crate) fn check_vec(field: &'static str, v: &[f64], used: usize, limit: f64) -> Result<(), DecodeError> {
     for (index, &x) in v.iter().enumerate() {
         if !x.is_finite() {
             return Err(DecodeError::NonFinite { field, index });

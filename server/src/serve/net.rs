@@ -1041,49 +1041,10 @@ fn join(
             Recorders::Teleop(rec, crate::sim::SummaryBuilder::new(&sc))
         }
     };
-    let slot = st.free.lock().expect("free lock").pop().ok_or_else(|| refuse("the server is full", None))?;
-    let server_nonce = random_nonce();
-    let key = SessionKey::new(&control::session_key(&secret, id, &client_nonce, &server_nonce));
     let flags = Flags { assist: sc.law.assist(), watchdog: false, safe_state: false };
-    st.sessions.lock().expect("sessions lock").insert(
-        id,
-        NetSession {
-            slot,
-            key,
-            window: ReplayWindow::new(),
-            peer: None,
-            seq_out: 0,
-            dim: 2,
-            recorder,
-            stats: SessionCounters::default(),
-            credential_id: credential_id.to_string(),
-            orphaned: None,
-            scenario: sc,
-            flags,
-            last_k: 0,
-            control: Some(events_tx),
-            observers: Vec::new(),
-            rtt: crate::metrics::Histogram::new(),
-            ending: false,
-            failed: false,
-            created_ns: now_ns() - st.epoch_ns,
-            task_state: TaskState::default(),
-            is_task: false,
-        },
-    );
-    let mut cmd = Command::Add { slot, session: Box::new(Hosted::Teleop(session)) };
-    while let Err(back) = st.shared.commands.push(cmd) {
-        cmd = back;
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    let reply = ServerMsg::Joined {
-        session: id,
-        nonce: control::hex(&server_nonce),
-        udp_port: st.udp_addr.port(),
-        rate_hz: st.config.rate_hz,
-        dim: 2,
-    };
-    Ok((reply, id, slot))
+    let admission = Admission { id, secret: &secret, client_nonce: &client_nonce, credential_id, events_tx };
+    let ns = |slot, key| NetSession { flags, recorder, scenario: sc, ..NetSession::new(st, slot, key, &admission) };
+    admit(st, admission.id, 2, ns, Hosted::Teleop(session), &admission)
 }
 
 /// The grasp scenario a join asks for, if it asks for one (a built-in grasp, or a TOML with
@@ -1134,39 +1095,72 @@ fn join_task(
         }
     };
     let task = crate::grasp::task::GraspTask::new(&sc);
-    let slot = st.free.lock().expect("free lock").pop().ok_or_else(|| refuse("the server is full", None))?;
-    let server_nonce = random_nonce();
-    let key = SessionKey::new(&control::session_key(secret, id, client_nonce, &server_nonce));
-    let scenario = Scenario::from_toml(scenario::builtin("umif-assist").expect("the default scenario is built in"))
-        .expect("the default scenario is valid");
-    st.sessions.lock().expect("sessions lock").insert(
-        id,
-        NetSession {
+    let admission = Admission { id, secret, client_nonce, credential_id, events_tx };
+    let ns = |slot, key| NetSession {
+        peer: Some(watch),
+        dim: 3,
+        recorder,
+        is_task: true,
+        ..NetSession::new(st, slot, key, &admission)
+    };
+    admit(st, id, 3, ns, Hosted::Grasp(task), &admission)
+}
+
+/// Who is being admitted, and how their key is derived.
+struct Admission<'a> {
+    id: u64,
+    secret: &'a [u8],
+    client_nonce: &'a [u8; control::NONCE_LEN],
+    credential_id: &'a str,
+    events_tx: SyncSender<ServerMsg>,
+}
+
+impl NetSession {
+    /// A fresh session's network state; callers set what differs (peer, recorder…).
+    fn new(st: &State, slot: usize, key: SessionKey, a: &Admission) -> Self {
+        Self {
             slot,
             key,
             window: ReplayWindow::new(),
-            peer: Some(watch),
+            peer: None,
             seq_out: 0,
-            dim: 3,
-            recorder,
+            dim: 2,
+            recorder: Recorders::None,
             task_state: TaskState::default(),
             stats: SessionCounters::default(),
-            credential_id: credential_id.to_string(),
+            credential_id: a.credential_id.to_string(),
             orphaned: None,
-            // Unused by a task session (reconfiguration is refused for it).
-            scenario,
+            // Only teleoperation sessions use it (live reconfiguration); tasks refuse that.
+            scenario: Scenario::from_toml(scenario::builtin(scenario::DEFAULT_SCENARIO).expect("built in"))
+                .expect("the default scenario is valid"),
             flags: Flags::default(),
             last_k: 0,
-            control: Some(events_tx),
+            control: Some(a.events_tx.clone()),
             observers: Vec::new(),
             rtt: crate::metrics::Histogram::new(),
             ending: false,
             failed: false,
             created_ns: now_ns() - st.epoch_ns,
-            is_task: true,
-        },
-    );
-    let mut cmd = Command::Add { slot, session: Box::new(Hosted::Grasp(task)) };
+            is_task: false,
+        }
+    }
+}
+
+/// Takes a slot, derives the key, registers the session and hands its core to the servo
+/// thread; the `joined` reply.
+fn admit(
+    st: &State,
+    id: u64,
+    dim: u8,
+    ns: impl FnOnce(usize, SessionKey) -> NetSession,
+    hosted: Hosted,
+    a: &Admission,
+) -> Result<(ServerMsg, u64, usize), ServerMsg> {
+    let slot = st.free.lock().expect("free lock").pop().ok_or_else(|| refuse("the server is full", None))?;
+    let server_nonce = random_nonce();
+    let key = SessionKey::new(&control::session_key(a.secret, id, a.client_nonce, &server_nonce));
+    st.sessions.lock().expect("sessions lock").insert(id, ns(slot, key));
+    let mut cmd = Command::Add { slot, session: Box::new(hosted) };
     while let Err(back) = st.shared.commands.push(cmd) {
         cmd = back;
         std::thread::sleep(Duration::from_millis(1));
@@ -1176,7 +1170,7 @@ fn join_task(
         nonce: control::hex(&server_nonce),
         udp_port: st.udp_addr.port(),
         rate_hz: st.config.rate_hz,
-        dim: 3,
+        dim,
     };
     Ok((reply, id, slot))
 }
