@@ -163,6 +163,24 @@ enum Command {
     },
 }
 
+/// The recording of a run on its own thread (its directory created), if there is to be one.
+fn open_recording<M: teleop_server::record::Recorded>(
+    record: bool,
+    path: &Path,
+    scenario_toml: &str,
+    rate_hz: f64,
+) -> Result<Option<teleop_server::record::RecorderThread<M>>> {
+    if !record {
+        return Ok(None);
+    }
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let rec = teleop_server::record::Recorder::<M>::create_for(path, scenario_toml, rate_hz)
+        .with_context(|| format!("cannot record to {}", path.display()))?;
+    Ok(Some(teleop_server::record::RecorderThread::start(rec)?))
+}
+
 /// A grasp scenario: a built-in grasp name, or a file that says `task = "grasp"`.
 fn is_grasp_scenario(arg: &str) -> bool {
     teleop_server::grasp::scenario::builtin(arg).is_some()
@@ -205,16 +223,7 @@ fn simulate_grasp(arg: &str, sets: &[String], o: GraspOptions) -> Result<bool> {
     let path = o.out.unwrap_or_else(|| sc.record_path());
     let total = (sc.run.duration * sc.run.rate_hz).round() as u64;
     let pb = progress_bar(total, o.quiet || o.json, &sc.name);
-    let recorder = if record {
-        if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        }
-        let rec = teleop_server::record::Recorder::<grasp::GraspTick>::create_for(&path, &sc.to_toml(), sc.run.rate_hz)
-            .with_context(|| format!("cannot record to {}", path.display()))?;
-        Some(teleop_server::record::RecorderThread::start(rec)?)
-    } else {
-        None
-    };
+    let recorder = open_recording::<grasp::GraspTick>(record, &path, &sc.to_toml(), sc.run.rate_hz)?;
     let summary = grasp::run(
         &sc,
         |t| {
@@ -315,17 +324,7 @@ fn simulate(
     let total = (sc.run.duration * sc.run.rate_hz).round() as u64;
     let pb = progress_bar(total, quiet || json, &sc.name);
 
-    let recorder = if record {
-        if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        }
-        Some(
-            teleop_server::record::RecorderThread::spawn(&path, &sc)
-                .with_context(|| format!("cannot record to {}", path.display()))?,
-        )
-    } else {
-        None
-    };
+    let recorder = open_recording::<sim::Tick>(record, &path, &sc.to_toml(), sc.run.rate_hz)?;
     let summary = sim::run(
         &sc,
         |t| {
