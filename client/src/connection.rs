@@ -271,10 +271,7 @@ impl<S: crate::downlink::Sample> Watch<S> {
         request: impl FnOnce(u16, &[u8; control::NONCE_LEN]) -> ClientMsg,
         accept: impl FnOnce(&ServerMsg) -> Option<(u64, String, T)>,
     ) -> Result<(Self, T), JoinError> {
-        let udp = UdpSocket::bind(SocketAddr::new(
-            if server.is_ipv4() { [0, 0, 0, 0].into() } else { std::net::Ipv6Addr::UNSPECIFIED.into() },
-            0,
-        ))?;
+        let udp = UdpSocket::bind(unspecified_like(server))?;
         let port = udp.local_addr()?.port();
         let mut link = ControlLink::new(std::net::TcpStream::connect(server)?)?;
         let nonce = fresh_nonce()?;

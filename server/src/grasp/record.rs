@@ -55,10 +55,8 @@ uint32 nanosec
 
 pub fn encode(t: &GraspTick, buf: &mut Vec<u8>) {
     buf.clear();
-    let ns = time_ns(t.t);
     let mut w = cdr::Writer::new(buf);
-    w.i32((ns / 1_000_000_000).min(i32::MAX as u64) as i32);
-    w.u32((ns % 1_000_000_000) as u32);
+    crate::record::msg::write_stamp(&mut w, t.t);
     w.u64(t.k);
     for v in [&t.q, &t.qd, &t.q_d, &t.qd_d, &t.e1, &t.tau] {
         w.f64s(v);

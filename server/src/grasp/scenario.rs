@@ -165,10 +165,7 @@ impl GraspScenario {
     }
 
     pub fn record_path(&self) -> std::path::PathBuf {
-        match &self.record.path {
-            Some(p) => p.into(),
-            None => std::path::Path::new("out").join(format!("{}.mcap", self.name)),
-        }
+        self.record.path_for(&self.name)
     }
 }
 

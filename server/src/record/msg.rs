@@ -95,13 +95,18 @@ pub fn time_ns(t: f64) -> u64 {
     (t * 1e9).round() as u64
 }
 
+/// Writes a `builtin_interfaces/Time` stamp of `t` seconds.
+pub fn write_stamp(w: &mut cdr::Writer, t: f64) {
+    let ns = time_ns(t);
+    w.i32((ns / 1_000_000_000).min(i32::MAX as u64) as i32);
+    w.u32((ns % 1_000_000_000) as u32);
+}
+
 /// Serializes a tick into `buf` (cleared first, so one buffer serves a whole recording).
 pub fn encode(tick: &Tick, buf: &mut Vec<u8>) {
     buf.clear();
-    let ns = time_ns(tick.t);
     let mut w = cdr::Writer::new(buf);
-    w.i32((ns / 1_000_000_000).min(i32::MAX as u64) as i32);
-    w.u32((ns % 1_000_000_000) as u32);
+    write_stamp(&mut w, tick.t);
     w.u64(tick.k);
     for v in [
         &tick.q_m,

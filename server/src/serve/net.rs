@@ -881,23 +881,30 @@ fn reconfigure(st: &State, session: u64, slot: usize, set: &[String]) -> ServerM
         ns.scenario = updated;
     }
     // The servo thread applies it at its next tick boundary.
-    let slot_ref = &st.shared.slots[slot];
-    let give_up =
-        std::time::Instant::now() + Duration::from_millis(500) + Duration::from_nanos(10 * st.shared.period_ns);
-    while slot_ref.retuned.load(Ordering::Acquire) < ticket {
-        if std::time::Instant::now() > give_up {
-            return refuse("the change is queued but the servo loop did not confirm it within 0.5 s", None);
-        }
-        std::thread::sleep(Duration::from_micros(200));
-    }
-    let at = slot_ref.retuned_at.load(Ordering::Relaxed);
-    if at == u64::MAX {
-        return refuse("the session is no longer running", None);
-    }
+    let at = match await_ack(st, slot, ticket) {
+        None => return refuse("the change is queued but the servo loop did not confirm it within 0.5 s", None),
+        Some(u64::MAX) => return refuse("the session is no longer running", None),
+        Some(at) => at,
+    };
     if let Some(ns) = st.sessions.lock().expect("sessions lock").get_mut(&session) {
         ns.emit(at, events::RECONFIGURED, set.join(" "));
     }
     ServerMsg::Reconfigured { tick: at }
+}
+
+/// Waits (0.5 s and ten ticks at most) for the servo thread to acknowledge command `ticket` on
+/// `slot`; the tick it reported (`u64::MAX`: the session was gone), or None on time-out.
+fn await_ack(st: &State, slot: usize, ticket: u64) -> Option<u64> {
+    let slot = &st.shared.slots[slot];
+    let give_up =
+        std::time::Instant::now() + Duration::from_millis(500) + Duration::from_nanos(10 * st.shared.period_ns);
+    while slot.retuned.load(Ordering::Acquire) < ticket {
+        if std::time::Instant::now() > give_up {
+            return None;
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    Some(slot.retuned_at.load(Ordering::Relaxed))
 }
 
 /// The authentication every join and observe carries.
@@ -1193,17 +1200,9 @@ fn task_action(st: &State, session: u64, slot: usize, run: bool) -> ServerMsg {
     if st.shared.commands.push(Command::Task { slot, run, ticket }).is_err() {
         return refuse("the servo loop is busy; try again", None);
     }
-    let slot_ref = &st.shared.slots[slot];
-    let give_up =
-        std::time::Instant::now() + Duration::from_millis(500) + Duration::from_nanos(10 * st.shared.period_ns);
-    while slot_ref.retuned.load(Ordering::Acquire) < ticket {
-        if std::time::Instant::now() > give_up {
-            return refuse("the task did not confirm within 0.5 s; it applies when the servo loop catches up", None);
-        }
-        std::thread::sleep(Duration::from_micros(200));
-    }
-    match slot_ref.retuned_at.load(Ordering::Relaxed) {
-        u64::MAX => refuse("the task is no longer running", None),
-        tick => ServerMsg::TaskAck { running: run, tick },
+    match await_ack(st, slot, ticket) {
+        None => refuse("the task did not confirm within 0.5 s; it applies when the servo loop catches up", None),
+        Some(u64::MAX) => refuse("the task is no longer running", None),
+        Some(tick) => ServerMsg::TaskAck { running: run, tick },
     }
 }

@@ -155,6 +155,14 @@ pub struct RecordConfig {
 }
 
 impl RecordConfig {
+    /// Where the recording of scenario `name` goes: `path`, else `out/<name>.mcap`.
+    pub fn path_for(&self, name: &str) -> std::path::PathBuf {
+        match &self.path {
+            Some(p) => p.into(),
+            None => std::path::Path::new("out").join(format!("{name}.mcap")),
+        }
+    }
+
     fn default_enabled() -> bool {
         true
     }
@@ -405,10 +413,7 @@ impl Scenario {
 
     /// Output path of the recording.
     pub fn record_path(&self) -> std::path::PathBuf {
-        match &self.record.path {
-            Some(p) => p.into(),
-            None => std::path::Path::new("out").join(format!("{}.mcap", self.name)),
-        }
+        self.record.path_for(&self.name)
     }
 }
 
