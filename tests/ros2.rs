@@ -11,16 +11,17 @@ use teleop_server::serve::{Server, ServerConfig};
 
 const SECRET: &[u8] = b"ros2-test-secret";
 
-/// A DDS domain of this test run's own, so that parallel runs on one host don't hear each other.
-fn domain() -> u16 {
-    100 + (std::process::id() % 100) as u16
+/// A DDS domain of this test run's and this test's own (`test` 0, 1 or 2), so that tests and
+/// parallel runs on one host don't hear each other: 10..=229.
+fn domain(test: u16) -> u16 {
+    10 + (std::process::id() % 70) as u16 + 75 * test
 }
 
 #[test]
 fn a_cyclonedds_subscriber_hears_every_crtk_topic_with_the_sessions_values() {
     let _rt = teleop_tests::real_time();
     let dir = teleop_tests::scratch("ros2-session");
-    let ros2 = Ros2Config { domain_id: domain(), rate_hz: 50.0, namespace: "/teleop_test".into() };
+    let ros2 = Ros2Config { domain_id: domain(0), rate_hz: 50.0, namespace: "/teleop_test".into(), arms: vec![] };
     let srv = Server::start(ServerConfig {
         record_dir: Some(dir.clone()),
         ros2: Some(ros2.clone()),
@@ -118,4 +119,197 @@ fn a_cyclonedds_subscriber_hears_every_crtk_topic_with_the_sessions_values() {
             assert_eq!(v["assist"].as_bool(), Some(tick.assist));
         }
     }
+}
+
+/// The subscribing side: Python `cyclonedds` plays a haptic device and a torque-driven WAM that
+/// speak only ROS 2 (`tests/py/ros2_peer.py`), and they are the master and slave of a session
+/// the server starts from `scenarios/ros2-device-arm.toml`. The session must use exactly their
+/// values (every recorded master position is one the device published; every torque the arm
+/// was sent is one the session recorded), coordinate the arm with the device, refuse and count
+/// malformed measurements without being disturbed, and treat the arm's silence as the local
+/// path treats a silent driver: the safe state after the watchdog's 30 ms, then
+/// re-synchronisation and the law again.
+#[test]
+fn a_cyclonedds_device_and_arm_are_a_sessions_master_and_slave() {
+    let _rt = teleop_tests::real_time();
+    let dir = teleop_tests::scratch("ros2-peer");
+    let shm = teleop_server::shm::ShmConfig {
+        root: teleop_tests::shm_scratch("ros2-peer"),
+        prefix: format!("t{}_ros2_", std::process::id()),
+    };
+    let domain = domain(1);
+    let ros2 = Ros2Config { domain_id: domain, rate_hz: 50.0, namespace: "/teleop_test".into(), arms: vec![] };
+    let srv = Server::start(ServerConfig {
+        record_dir: Some(dir.clone()),
+        ros2: Some(ros2),
+        local: Some(teleop_server::serve::LocalConfig { shm: shm.clone(), drivers: vec![] }),
+        ..ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])
+    })
+    .expect("the server starts");
+    let text = std::fs::read_to_string(teleop_tests::workspace_root().join("scenarios/ros2-device-arm.toml")).unwrap();
+    let sc = teleop_server::sim::Scenario::from_toml(&text).unwrap();
+    let (dev_ns, arm_ns) = (sc.master.ros2.clone().unwrap(), sc.slave.ros2.clone().unwrap());
+    let (bad, silent_for) = (6u64, 0.3);
+    let peer = std::process::Command::new(teleop_tests::python())
+        .arg(teleop_tests::workspace_root().join("tests/py/ros2_peer.py"))
+        .args([
+            domain.to_string(),
+            dev_ns.clone(),
+            arm_ns.clone(),
+            "20".into(),
+            bad.to_string(),
+            silent_for.to_string(),
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start the Python device and arm");
+    let id = srv.start_local(sc).expect("the session starts");
+    let out = peer.wait_with_output().expect("the peer ran");
+    let gateways = srv.ros2_gateways();
+    srv.stop();
+    assert!(out.status.success(), "the peer failed: {}", String::from_utf8_lossy(&out.stderr));
+    let peer: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the peer's JSON");
+    let closed = peer["closed"].as_f64().expect("the loop never closed: the arm's torques never changed");
+    println!("the peer's own stalls over 20 ms (start, length in s): {}", peer["gaps"]);
+    println!(
+        "loop closed {closed:.2} s after the peer started; device published {} samples, arm {} measurements, {} torques and {} forces received",
+        peer["cp_sent"], peer["js_sent"], peer["commands"].as_array().unwrap().len(), peer["forces"]
+    );
+    let (arm, device) = {
+        let find = |k| gateways.iter().find(|g| g.kind == k).expect("a gateway").stats.clone();
+        (find(teleop_server::ros2::gateway::Kind::Arm), find(teleop_server::ros2::gateway::Kind::Device))
+    };
+    let n = |c: &std::sync::atomic::AtomicU64| c.load(Relaxed);
+    println!(
+        "arm gateway: {} measured, {} refused, {} commanded, {} failed; device gateway: {} measured, {} refused, {} commanded, {} failed",
+        n(&arm.measured), n(&arm.refused), n(&arm.commanded), n(&arm.failed),
+        n(&device.measured), n(&device.refused), n(&device.commanded), n(&device.failed)
+    );
+    assert_eq!(n(&arm.refused), bad, "each malformed measured_js refused and counted, nothing else");
+    assert_eq!(n(&device.refused), 0);
+    assert!(n(&arm.failed) == 0 && n(&device.failed) == 0);
+
+    let rec = teleop_server::record::read(&dir.join(format!("session-{id:016x}.mcap"))).unwrap();
+    let ticks = &rec.ticks;
+    // Every master position the session saw is one the device published, to the bit.
+    let published: std::collections::HashSet<[u64; 2]> = peer["positions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| [p[0].as_f64().unwrap().to_bits(), p[1].as_f64().unwrap().to_bits()])
+        .collect();
+    let fresh: Vec<_> = ticks.iter().filter(|t| !t.held && t.x_m != [0.0, 0.0]).collect();
+    assert!(fresh.len() > 5000, "only {} ticks on a fresh device sample", fresh.len());
+    let foreign = fresh.iter().filter(|t| !published.contains(&[t.x_m[0].to_bits(), t.x_m[1].to_bits()])).count();
+    assert_eq!(foreign, 0, "{foreign} of {} master positions were never published by the device", fresh.len());
+    // Every torque the arm received is one the session computed, to the bit.
+    let computed: std::collections::HashSet<[u64; 2]> =
+        ticks.iter().map(|t| [t.tau_s[0].to_bits(), t.tau_s[1].to_bits()]).collect();
+    let commands = peer["commands"].as_array().unwrap();
+    let unknown = commands
+        .iter()
+        .filter(|c| {
+            let e = &c[1];
+            !computed.contains(&[e[0].as_f64().unwrap().to_bits(), e[1].as_f64().unwrap().to_bits()])
+        })
+        .count();
+    assert!(commands.len() > 5000, "the arm received only {} torques", commands.len());
+    assert_eq!(unknown, 0, "{unknown} torques the arm received were not the session's");
+    assert_eq!(
+        commands.last().unwrap()[2],
+        serde_json::json!(["shoulder", "elbow"]),
+        "servo_jf names the arm's joints"
+    );
+
+    // The silence: one safe-state episode after the law first ran, at least as long as the
+    // silence less the 30 ms watchdog.
+    let first_run = ticks.iter().position(|t| !t.safe_state).expect("the law never ran");
+    let mut episodes = Vec::new();
+    let mut start = None;
+    for t in &ticks[first_run..] {
+        match (t.safe_state, start) {
+            (true, None) => start = Some(t.t),
+            (false, Some(s)) => {
+                episodes.push((s, t.t));
+                start = None;
+            }
+            _ => {}
+        }
+    }
+    println!("safe-state episodes after the law first ran: {episodes:?}");
+    // The silence is the one long episode. A stall of the DDS path on a loaded host can trip the
+    // 30 ms watchdog too: such an episode is allowed if it is short, and shown above.
+    let (long, short): (Vec<_>, Vec<_>) = episodes.iter().partition(|(a, b)| b - a >= silent_for - 0.03 - 0.01);
+    assert_eq!(long.len(), 1, "expected one safe-state episode as long as the arm's silence: {episodes:?}");
+    assert!(short.iter().all(|(a, b)| b - a < 0.1), "a long safe-state episode besides the silence: {episodes:?}");
+    let (from, to) = long[0];
+    // Coordination: the arm follows the moving device, before the silence and after it (a
+    // second after any short episode's re-synchronisation excepted).
+    let settled = |t: f64| short.iter().all(|(_, b)| !(*b..b + 1.0).contains(&t));
+    let running_e12 = |a: f64, b: f64| {
+        ticks
+            .iter()
+            .filter(|t| (a..b).contains(&t.t) && !t.safe_state && settled(t.t))
+            .map(|t| (t.e12[0].hypot(t.e12[1]), (t.x_m[0] - fresh[0].x_m[0]).hypot(t.x_m[1] - fresh[0].x_m[1])))
+            .fold((0.0f64, 0.0f64), |(e, s), (e2, s2)| (e.max(e2), s.max(s2)))
+    };
+    let law_from = ticks[first_run].t;
+    let (before, moved) = running_e12(law_from + 3.0, from - 0.05);
+    let (after, _) = running_e12(to + 2.0, ticks.last().unwrap().t);
+    println!(
+        "max |e12| with the law running: {:.2} mm before the silence (master moved {:.1} cm), {:.2} mm from 2 s after it",
+        before * 1e3,
+        moved * 1e2,
+        after * 1e3
+    );
+    assert!(moved > 0.02, "the device hardly moved ({moved} m)");
+    assert!(before < 5e-3 && after < 5e-3, "coordination {before} m before the silence, {after} m after");
+    teleop_tests::remove_shm_scratch(&shm.root);
+}
+
+/// A remote master may only have a ROS 2 arm the server offers (`--ros2-arm`), a server needs
+/// its bridge for ROS 2 arms at all, and a ROS 2 device's session is started by the server,
+/// not joined: each refusal names the scenario's field and what to do.
+#[test]
+fn ros2_arms_are_offered_by_name_and_refusals_say_what_to_do() {
+    use teleop_client::JoinError;
+    let text = std::fs::read_to_string(teleop_tests::workspace_root().join("scenarios/ros2-device-arm.toml")).unwrap();
+    let remote_arm = text.replace("ros2 = \"/teleop_device\"\n", "");
+    let join = |srv: &Server, text: &str| {
+        Connection::join(srv.control_addr, "test", SECRET, ScenarioRequest::Toml { text: text.to_string() }).err()
+    };
+    let refused = |e: Option<JoinError>| match e {
+        Some(JoinError::Refused { reason, field }) => (reason, field.unwrap_or_default()),
+        other => panic!("expected a refusal, got {other:?}"),
+    };
+    let shm = teleop_server::shm::ShmConfig {
+        root: teleop_tests::shm_scratch("ros2-offer"),
+        prefix: format!("t{}_offer_", std::process::id()),
+    };
+    let local = Some(teleop_server::serve::LocalConfig { shm: shm.clone(), drivers: vec![] });
+    let creds = vec![("test".into(), SECRET.to_vec())];
+
+    let no_bridge =
+        Server::start(ServerConfig { local: local.clone(), ..ServerConfig::loopback(1000.0, creds.clone()) })
+            .expect("the server starts");
+    let (reason, field) = refused(join(&no_bridge, &remote_arm));
+    assert_eq!(field, "slave.ros2");
+    assert!(reason.contains("--ros2-domain"), "{reason}");
+    no_bridge.stop();
+
+    let ros2 = Ros2Config { domain_id: domain(2), arms: vec!["/other_arm".into()], ..Default::default() };
+    let srv = Server::start(ServerConfig { local, ros2: Some(ros2), ..ServerConfig::loopback(1000.0, creds) })
+        .expect("the server starts");
+    let (reason, field) = refused(join(&srv, &remote_arm));
+    assert_eq!(field, "slave.ros2");
+    assert!(reason.contains("offers no ROS 2 arm \"/teleop_arm\""), "{reason}");
+    let (reason, field) = refused(join(&srv, &text));
+    assert_eq!(field, "master.ros2");
+    assert!(reason.contains("serve --local"), "{reason}");
+    let both = text.replace("ros2 = \"/teleop_arm\"", "ros2 = \"/teleop_arm\"\ndriver = \"arm0\"");
+    let (reason, _) = refused(join(&srv, &both));
+    assert!(reason.contains("keep one"), "{reason}");
+    srv.stop();
+    teleop_tests::remove_shm_scratch(&shm.root);
 }

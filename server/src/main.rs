@@ -161,6 +161,10 @@ enum Command {
         /// The ROS 2 namespace the sessions' topics go under.
         #[arg(long, default_value = "/teleop", value_name = "NS")]
         ros2_namespace: String,
+        /// A ROS 2 arm (its CRTK namespace, e.g. /wam) remote masters may name as their slave
+        /// (`slave.ros2`); repeatable; needs --ros2-domain, implies --shm.
+        #[arg(long = "ros2-arm", value_name = "NS", requires = "ros2_domain")]
+        ros2_arms: Vec<String>,
     },
     /// Measure the servo loop: period jitter and overruns with N sessions at each rate, beside a
     /// naive relative-sleep loop, and the most sessions stepped without overruns.
@@ -829,11 +833,17 @@ fn serve(
         );
     }
     for sc in locals {
-        let what = format!(
-            "master device {}, slave {}",
-            sc.master.device.as_deref().unwrap_or("?"),
-            sc.slave.driver.as_ref().map_or("simulated".to_string(), |d| format!("driver {d}"))
-        );
+        let master = match (&sc.master.device, &sc.master.ros2) {
+            (Some(d), _) => format!("device {d}"),
+            (_, Some(ns)) => format!("ROS 2 device {ns}"),
+            _ => "?".into(),
+        };
+        let slave = match (&sc.slave.driver, &sc.slave.ros2) {
+            (Some(d), _) => format!("driver {d}"),
+            (_, Some(ns)) => format!("ROS 2 arm {ns}"),
+            _ => "simulated".into(),
+        };
+        let what = format!("master {master}, slave {slave}");
         let name = sc.name.clone();
         match srv.start_local(sc) {
             Ok(id) => println!("local session {id:016x} ({name}): {what}"),
@@ -895,6 +905,18 @@ fn serve(
                 r.dropped.load(Relaxed),
                 r.failed.load(Relaxed)
             );
+            for g in srv.ros2_gateways() {
+                let s = &g.stats;
+                println!(
+                    "ros2 {} {}: measurements {}  refused {}  commands {}  failed {}",
+                    if g.kind == teleop_server::ros2::gateway::Kind::Arm { "arm" } else { "device" },
+                    g.namespace,
+                    s.measured.load(Relaxed),
+                    s.refused.load(Relaxed),
+                    s.commanded.load(Relaxed),
+                    s.failed.load(Relaxed)
+                );
+            }
         }
         last_ticks = ticks;
         if duration.is_some_and(|d| start.elapsed().as_secs_f64() >= d) {
@@ -1070,6 +1092,7 @@ fn run() -> Result<ExitCode> {
             ros2_domain,
             ros2_rate,
             ros2_namespace,
+            ros2_arms,
         } => {
             if !(0.0..=3600.0).contains(&grace_s) {
                 bail!("--grace-s must be in [0, 3600]");
@@ -1078,7 +1101,8 @@ fn run() -> Result<ExitCode> {
                 teleop_server::shm::check_name(d).map_err(anyhow::Error::msg).context("--driver")?;
             }
             let locals = locals.iter().map(|l| load_scenario(l)).collect::<Result<Vec<_>>>()?;
-            let local = (shm || !drivers.is_empty() || !locals.is_empty())
+            // ROS 2 arms and devices reach the servo loop through the local path.
+            let local = (shm || !drivers.is_empty() || !ros2_arms.is_empty() || !locals.is_empty())
                 .then(|| teleop_server::serve::LocalConfig { shm: shm_args.config(), drivers });
             let grace = std::time::Duration::from_secs_f64(grace_s);
             let opts = ServeOptions {
@@ -1094,10 +1118,11 @@ fn run() -> Result<ExitCode> {
                     domain_id,
                     rate_hz: ros2_rate,
                     namespace: ros2_namespace,
+                    arms: ros2_arms,
                 }),
             };
             if let Some(r) = &opts.ros2 {
-                r.validate().context("--ros2-domain/--ros2-rate/--ros2-namespace")?;
+                r.validate().context("--ros2-domain/--ros2-rate/--ros2-namespace/--ros2-arm")?;
             }
             serve(control, stream, rate, max_sessions, watchdog_ms, &credentials, opts)?;
             Ok(ExitCode::SUCCESS)

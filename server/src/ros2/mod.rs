@@ -20,14 +20,16 @@
 //!
 //! Positions are the plane's (x, y) with z = 0, in metres; stamps are the session's time.
 
+pub mod gateway;
+mod gateway_io;
 pub mod msgs;
 
 use crate::serve::remote::RemoteTick;
+use crate::shm::ShmConfig;
 use msgs::*;
 use ros2_client::{Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher};
 use std::collections::HashMap;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 
 /// Where and how often the bridge publishes.
@@ -39,11 +41,14 @@ pub struct Ros2Config {
     pub rate_hz: f64,
     /// The namespace every session's topics go under.
     pub namespace: String,
+    /// Namespaces of the ROS 2 arms a remote master's scenario may name as its slave
+    /// (`slave.ros2`): as with arm drivers, hardware is offered to the network only by name.
+    pub arms: Vec<String>,
 }
 
 impl Default for Ros2Config {
     fn default() -> Self {
-        Self { domain_id: 0, rate_hz: 100.0, namespace: "/teleop".into() }
+        Self { domain_id: 0, rate_hz: 100.0, namespace: "/teleop".into(), arms: Vec::new() }
     }
 }
 
@@ -57,6 +62,9 @@ impl Ros2Config {
         );
         Name::new(&self.namespace, "x")
             .map_err(|e| anyhow::anyhow!("ros2 namespace {:?} is not a ROS 2 namespace: {e:?}", self.namespace))?;
+        for arm in &self.arms {
+            gateway::check_namespace(arm).map_err(|e| anyhow::anyhow!("ros2 arm: {e}"))?;
+        }
         Ok(())
     }
 
@@ -71,12 +79,24 @@ const QUEUE: usize = 4096;
 
 /// The sender thread's handle on the bridge.
 pub struct Bridge {
-    tx: Option<SyncSender<Item>>,
+    tx: Option<mio_extras::channel::SyncSender<Item>>,
     period: f64,
     /// Per session, the session time of the last tick offered on.
     last: HashMap<u64, f64>,
     pub stats: Arc<BridgeStats>,
+    /// The gateways asked for, by session: what `serve` reports.
+    gateways: HashMap<u64, Vec<GatewayInfo>>,
+    /// A wake-up for the gateways' commands is on its way (not yet handled).
+    kicked: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
+}
+
+/// A ROS 2 arm or device a session uses, and what its gateway did.
+#[derive(Clone, Debug)]
+pub struct GatewayInfo {
+    pub kind: gateway::Kind,
+    pub namespace: String,
+    pub stats: Arc<gateway::GatewayStats>,
 }
 
 /// What the bridge did.
@@ -92,6 +112,13 @@ pub struct BridgeStats {
 enum Item {
     Tick(u64, Box<RemoteTick>),
     Ended(u64),
+    Gateway {
+        session: u64,
+        info: GatewayInfo,
+        shm: ShmConfig,
+    },
+    /// Commands may have been written: publish them.
+    Kick,
 }
 
 impl Bridge {
@@ -103,15 +130,28 @@ impl Bridge {
         let node = ctx
             .new_node(NodeName::new("/teleop", "teleop_server").expect("a valid node name"), NodeOptions::new())
             .map_err(|e| anyhow::anyhow!("cannot create the ROS 2 node: {e:?}"))?;
-        let (tx, rx) = sync_channel(QUEUE);
+        let (tx, rx) = mio_extras::channel::sync_channel(QUEUE);
         let stats = Arc::new(BridgeStats::default());
-        let st = stats.clone();
+        let kicked = Arc::new(AtomicBool::new(false));
+        let (st, k) = (stats.clone(), kicked.clone());
         let period = 1.0 / cfg.rate_hz;
         let thread = std::thread::Builder::new()
             .name("teleop-ros2".into())
-            .spawn(move || run(ctx, node, cfg, rx, &st))
+            .spawn(move || {
+                if let Err(e) = run(ctx, node, cfg, rx, &st, &k) {
+                    eprintln!("ros2: the bridge stopped: {e:#}");
+                }
+            })
             .map_err(|e| anyhow::anyhow!("cannot start the ROS 2 thread: {e}"))?;
-        Ok(Self { tx: Some(tx), period, last: HashMap::new(), stats, thread: Some(thread) })
+        Ok(Self {
+            tx: Some(tx),
+            period,
+            last: HashMap::new(),
+            stats,
+            gateways: HashMap::new(),
+            kicked,
+            thread: Some(thread),
+        })
     }
 
     /// Offers session `id`'s tick: passed on if a period has gone by since the last one.
@@ -124,15 +164,49 @@ impl Bridge {
         self.send(Item::Tick(id, Box::new(*t)));
     }
 
-    /// Session `id` ended: its publishers go.
+    /// Session `id` ended: its publishers and gateways go.
     pub fn ended(&mut self, id: u64) {
         self.last.remove(&id);
-        self.send(Item::Ended(id));
+        self.gateways.remove(&id);
+        if let Some(tx) = &self.tx {
+            // Not dropped like a tick: a gateway left standing would hold its arm's name.
+            let _ = tx.send(Item::Ended(id));
+        }
+    }
+
+    /// Stands in, for `session`, for the driver (`Kind::Arm`) or device whose ROS 2 topics are
+    /// under `namespace`: its local-path end is created under `shm` by the bridge's thread, and
+    /// the server's supervisor attaches it as it would a driver's.
+    pub fn gateway(&mut self, session: u64, kind: gateway::Kind, namespace: &str, shm: &ShmConfig) -> GatewayInfo {
+        let info = GatewayInfo { kind, namespace: namespace.to_string(), stats: Default::default() };
+        self.gateways.entry(session).or_default().push(info.clone());
+        if let Some(tx) = &self.tx {
+            let _ = tx.send(Item::Gateway { session, info: info.clone(), shm: shm.clone() });
+        }
+        info
+    }
+
+    /// Every gateway of the running sessions.
+    pub fn gateways(&self) -> Vec<GatewayInfo> {
+        self.gateways.values().flatten().cloned().collect()
+    }
+
+    /// Called by the sender thread after every servo tick's outputs: wakes the bridge to
+    /// publish the gateways' new commands (at most one wake-up waiting at a time).
+    pub fn kick(&self) {
+        if self.gateways.is_empty() || self.kicked.swap(true, Ordering::AcqRel) {
+            return;
+        }
+        if let Some(tx) = &self.tx {
+            if tx.try_send(Item::Kick).is_err() {
+                self.kicked.store(false, Ordering::Release);
+            }
+        }
     }
 
     fn send(&self, item: Item) {
         if let Some(tx) = &self.tx {
-            if let Err(TrySendError::Full(_)) = tx.try_send(item) {
+            if let Err(mio_extras::channel::TrySendError::Full(_)) = tx.try_send(item) {
                 self.stats.dropped.fetch_add(1, Ordering::Relaxed);
             }
         }
@@ -235,48 +309,93 @@ fn publish_side(p: &Side, t: f64, s: &SideState, failed: &mut u64) {
     *failed += ok.iter().filter(|o| !**o).count() as u64;
 }
 
-fn run(_ctx: Context, mut node: Node, cfg: Ros2Config, rx: Receiver<Item>, stats: &BridgeStats) {
+const QUEUE_TOKEN: mio::Token = mio::Token(0);
+
+fn run(
+    _ctx: Context,
+    mut node: Node,
+    cfg: Ros2Config,
+    rx: mio_extras::channel::Receiver<Item>,
+    stats: &BridgeStats,
+    kicked: &AtomicBool,
+) -> anyhow::Result<()> {
+    let poll = mio::Poll::new()?;
+    poll.register(&rx, QUEUE_TOKEN, mio::Ready::readable(), mio::PollOpt::edge())?;
+    let mut events = mio::Events::with_capacity(64);
     let mut sessions: HashMap<u64, SessionTopics> = HashMap::new();
-    while let Ok(item) = rx.recv() {
-        let (id, t) = match item {
-            Item::Ended(id) => {
-                sessions.remove(&id);
-                continue;
-            }
-            Item::Tick(id, t) => (id, t),
-        };
-        if let std::collections::hash_map::Entry::Vacant(v) = sessions.entry(id) {
-            match SessionTopics::create(&mut node, &cfg.session_namespace(id)) {
-                Ok(topics) => {
-                    v.insert(topics);
-                }
-                Err(_) => {
-                    stats.failed.fetch_add(1, Ordering::Relaxed);
-                    continue;
-                }
+    let mut gateways = gateway_io::Gateways::default();
+    loop {
+        // Wake at least every 100 ms to retry gateways whose local names were still taken.
+        poll.poll(&mut events, Some(std::time::Duration::from_millis(100)))?;
+        for ev in events.iter() {
+            if ev.token() != QUEUE_TOKEN {
+                gateways.on_readable(ev.token());
             }
         }
-        let topics = &sessions[&id];
-        let mut failed = 0;
-        let master = SideState { x: t.x_m, xd: t.xd_m, f: t.f_h, q: t.q_m, qd: t.qd_m, tau: t.tau_m };
-        let slave = SideState { x: t.x_s, xd: t.xd_s, f: t.f_e, q: t.q_s, qd: t.qd_s, tau: t.tau_s };
-        publish_side(&topics.master, t.t, &master, &mut failed);
-        publish_side(&topics.slave, t.t, &slave, &mut failed);
-        failed += u64::from(topics.servo_cf.publish(wrench(t.t, t.force)).is_err());
-        let c = Coordination {
-            header: header(t.t, ""),
-            e11: Vector3::planar(t.e11),
-            e12: Vector3::planar(t.e12),
-            f_hat: t.f_hat,
-            passivity: t.passivity,
-            assist: t.assist,
-            watchdog: t.watchdog,
-            safe_state: t.safe_state,
-        };
-        failed += u64::from(topics.coordination.publish(c).is_err());
-        stats.failed.fetch_add(failed, Ordering::Relaxed);
-        stats.published.fetch_add(1, Ordering::Relaxed);
+        loop {
+            let item = match rx.try_recv() {
+                Ok(item) => item,
+                Err(std::sync::mpsc::TryRecvError::Empty) => break,
+                Err(std::sync::mpsc::TryRecvError::Disconnected) => return Ok(()),
+            };
+            match item {
+                Item::Ended(id) => {
+                    sessions.remove(&id);
+                    gateways.remove_session(&poll, id);
+                }
+                Item::Gateway { session, info, shm } => {
+                    if let Err(e) = gateways.add(&mut node, &poll, session, info, shm) {
+                        eprintln!("ros2: {e:#}");
+                    }
+                }
+                Item::Kick => kicked.store(false, Ordering::Release),
+                Item::Tick(id, t) => publish_tick(&mut node, &cfg, &mut sessions, id, &t, stats),
+            }
+        }
+        gateways.forward_commands();
+        gateways.retry_ends();
     }
+}
+
+fn publish_tick(
+    node: &mut Node,
+    cfg: &Ros2Config,
+    sessions: &mut HashMap<u64, SessionTopics>,
+    id: u64,
+    t: &RemoteTick,
+    stats: &BridgeStats,
+) {
+    if let std::collections::hash_map::Entry::Vacant(v) = sessions.entry(id) {
+        match SessionTopics::create(node, &cfg.session_namespace(id)) {
+            Ok(topics) => {
+                v.insert(topics);
+            }
+            Err(_) => {
+                stats.failed.fetch_add(1, Ordering::Relaxed);
+                return;
+            }
+        }
+    }
+    let topics = &sessions[&id];
+    let mut failed = 0;
+    let master = SideState { x: t.x_m, xd: t.xd_m, f: t.f_h, q: t.q_m, qd: t.qd_m, tau: t.tau_m };
+    let slave = SideState { x: t.x_s, xd: t.xd_s, f: t.f_e, q: t.q_s, qd: t.qd_s, tau: t.tau_s };
+    publish_side(&topics.master, t.t, &master, &mut failed);
+    publish_side(&topics.slave, t.t, &slave, &mut failed);
+    failed += u64::from(topics.servo_cf.publish(wrench(t.t, t.force)).is_err());
+    let c = Coordination {
+        header: header(t.t, ""),
+        e11: Vector3::planar(t.e11),
+        e12: Vector3::planar(t.e12),
+        f_hat: t.f_hat,
+        passivity: t.passivity,
+        assist: t.assist,
+        watchdog: t.watchdog,
+        safe_state: t.safe_state,
+    };
+    failed += u64::from(topics.coordination.publish(c).is_err());
+    stats.failed.fetch_add(failed, Ordering::Relaxed);
+    stats.published.fetch_add(1, Ordering::Relaxed);
 }
 
 #[cfg(test)]

@@ -413,8 +413,8 @@ impl Server {
             },
             other => format!("{other:?}"),
         };
-        if sc.master.device.is_none() {
-            return Err("master.device: a session the server starts needs a local device as its master (a remote master joins over the network)".into());
+        if !sc.has_local_master() {
+            return Err("master.device: a session the server starts needs a local or ROS 2 device as its master (master.device or master.ros2; a remote master joins over the network)".into());
         }
         if (sc.run.rate_hz - st.config.rate_hz).abs() > 1e-9 {
             return Err(format!(
@@ -456,6 +456,11 @@ impl Server {
     /// with the bridge off.
     pub fn ros2_stats(&self) -> Option<Arc<crate::ros2::BridgeStats>> {
         self.state.ros2.lock().expect("ros2 lock").as_ref().map(|b| b.stats.clone())
+    }
+
+    /// The ROS 2 arms and devices of the running sessions, with their gateways' counters.
+    pub fn ros2_gateways(&self) -> Vec<crate::ros2::GatewayInfo> {
+        self.state.ros2.lock().expect("ros2 lock").as_ref().map(|b| b.gateways()).unwrap_or_default()
     }
 
     /// Server samples the servo thread dropped because a session's outbox was full (the send
@@ -775,6 +780,10 @@ fn send_loop(st: &State) {
         std::thread::park_timeout(Duration::from_millis(5));
         let mut sessions = st.sessions.lock().expect("sessions lock");
         let mut bridge = st.ros2.lock().expect("ros2 lock");
+        // First, for their latency: the servo thread has written the ROS 2 gateways' commands.
+        if let Some(b) = bridge.as_ref() {
+            b.kick();
+        }
         for (&id, ns) in sessions.iter_mut() {
             let slot = &st.shared.slots[ns.slot];
             if slot.failed.swap(false, Ordering::Relaxed) {
@@ -1323,10 +1332,11 @@ fn join(
             Some("run.rate_hz"),
         ));
     }
-    if sc.master.device.is_some() {
+    if sc.has_local_master() {
+        let field = if sc.master.device.is_some() { "master.device" } else { "master.ros2" };
         return Err(refuse(
-            "a session whose master is a local device is started by the server (serve --local FILE), not joined",
-            Some("master.device"),
+            "a session whose master is a local or ROS 2 device is started by the server (serve --local FILE), not joined",
+            Some(field),
         ));
     }
     let id = random_u64();
@@ -1334,12 +1344,16 @@ fn join(
     admit_teleop(st, sc, &admission, true)
 }
 
-/// Claims the local driver and device a scenario names for session `id`; a remote master may
-/// only have the drivers the server offers.
+/// Claims the local driver and device a scenario names for session `id` (a ROS 2 arm or device
+/// is claimed under its gateway's local name); a remote master may only have the drivers and
+/// ROS 2 arms the server offers.
 fn claim(st: &State, sc: &Scenario, id: u64, remote: bool) -> Result<Vec<Claim>, ServerMsg> {
+    let ros2 = |ns: &String| crate::ros2::gateway::local_name(ns);
     let wanted: Vec<(Claim, &'static str)> = [
         sc.slave.driver.as_ref().map(|n| (Claim { role: LocalRole::Driver, name: n.clone() }, "slave.driver")),
         sc.master.device.as_ref().map(|n| (Claim { role: LocalRole::Device, name: n.clone() }, "master.device")),
+        sc.slave.ros2.as_ref().map(|n| (Claim { role: LocalRole::Driver, name: ros2(n) }, "slave.ros2")),
+        sc.master.ros2.as_ref().map(|n| (Claim { role: LocalRole::Device, name: ros2(n) }, "master.ros2")),
     ]
     .into_iter()
     .flatten()
@@ -1350,13 +1364,23 @@ fn claim(st: &State, sc: &Scenario, id: u64, remote: bool) -> Result<Vec<Claim>,
     let Some(local) = &st.config.local else {
         return Err(refuse("this server has no local path: start it with --shm", Some(wanted[0].1)));
     };
+    let uses_ros2 = sc.slave.ros2.is_some() || sc.master.ros2.is_some();
+    if uses_ros2 && st.config.ros2.is_none() {
+        let field = if sc.slave.ros2.is_some() { "slave.ros2" } else { "master.ros2" };
+        return Err(refuse("this server has no ROS 2 bridge: start it with --ros2-domain", Some(field)));
+    }
+    let offered_arms = st.config.ros2.as_ref().map_or(&[][..], |r| &r.arms[..]);
     let mut claims = st.claims.lock().expect("claims lock");
     for (c, field) in &wanted {
-        if remote && c.role == LocalRole::Driver && !local.drivers.contains(&c.name) {
-            return Err(refuse(
-                format!("this server offers no arm driver {:?} to remote masters", c.name),
-                Some(field),
-            ));
+        let offered = match *field {
+            "slave.driver" => local.drivers.contains(&c.name),
+            "slave.ros2" => offered_arms.iter().any(|ns| ros2(ns) == c.name),
+            _ => true,
+        };
+        if remote && c.role == LocalRole::Driver && !offered {
+            let what = if *field == "slave.ros2" { "ROS 2 arm" } else { "arm driver" };
+            let name = if *field == "slave.ros2" { sc.slave.ros2.clone().unwrap_or_default() } else { c.name.clone() };
+            return Err(refuse(format!("this server offers no {what} {name:?} to remote masters"), Some(field)));
         }
         if let Some(other) = claims.get(c) {
             return Err(refuse(format!("{:?} is in use by session {other:016x}", c.name), Some(field)));
@@ -1366,6 +1390,19 @@ fn claim(st: &State, sc: &Scenario, id: u64, remote: bool) -> Result<Vec<Claim>,
         claims.insert(c.clone(), id);
     }
     Ok(wanted.into_iter().map(|(c, _)| c).collect())
+}
+
+/// Starts the ROS 2 bridge's stand-ins for the ROS 2 arm and device session `id` uses.
+fn start_gateways(st: &State, sc: &Scenario, id: u64) {
+    use crate::ros2::gateway::Kind;
+    let Some(local) = &st.config.local else { return };
+    let mut bridge = st.ros2.lock().expect("ros2 lock");
+    let Some(b) = bridge.as_mut() else { return };
+    for (kind, ns) in [(Kind::Arm, &sc.slave.ros2), (Kind::Device, &sc.master.ros2)] {
+        if let Some(ns) = ns {
+            b.gateway(id, kind, ns, &local.shm);
+        }
+    }
 }
 
 fn release(st: &State, claims: &[Claim]) {
@@ -1405,6 +1442,7 @@ fn admit_teleop(
     });
     let flags = Flags { assist: sc.law.assist(), ..Flags::default() };
     let held = claims.clone();
+    let sc_for_gateways = sc.clone();
     let ns = |slot, key| NetSession {
         flags,
         recorder,
@@ -1413,7 +1451,15 @@ fn admit_teleop(
         claims,
         ..NetSession::new(st, slot, key, admission)
     };
-    admit(st, id, 2, ns, Hosted::Teleop(session), admission).inspect_err(|_| release(st, &held))
+    // The gateways first: DDS discovery announces endpoints one after another, and theirs are
+    // what the session waits for (its published topics can come later).
+    start_gateways(st, &sc_for_gateways, id);
+    admit(st, id, 2, ns, Hosted::Teleop(session), admission).inspect_err(|_| {
+        release(st, &held);
+        if let Some(b) = st.ros2.lock().expect("ros2 lock").as_mut() {
+            b.ended(id);
+        }
+    })
 }
 
 /// A slave-side task a join may ask for.

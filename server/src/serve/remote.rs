@@ -290,11 +290,8 @@ impl RemoteSession {
             age: 0,
             scale: 1.0,
             last_force: Vector2::zeros(),
-            slave_side: match sc.slave.driver {
-                None => SlaveSide::Virtual,
-                Some(_) => SlaveSide::Driver { last: None, age: 0 },
-            },
-            local_master: sc.master.device.is_some(),
+            slave_side: if sc.is_driven() { SlaveSide::Driver { last: None, age: 0 } } else { SlaveSide::Virtual },
+            local_master: sc.has_local_master(),
             stats: RemoteStats::default(),
         })
     }

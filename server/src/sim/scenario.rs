@@ -121,6 +121,12 @@ pub struct ArmConfig {
     /// is simulated in the server's virtual environment.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub driver: Option<String>,
+    /// The ROS 2 namespace of an arm (slave) or haptic device (master) that speaks only ROS 2
+    /// (CRTK topics: an arm's `measured_js` in and `servo_jf` out, a device's `measured_cp`,
+    /// `measured_cv`, `measured_cf` in and `servo_cf` out); the server's ROS 2 bridge stands in
+    /// for its driver on the local path, so it is handled exactly as a driver or local device.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ros2: Option<String>,
 }
 
 impl ArmConfig {
@@ -160,6 +166,7 @@ impl Default for ArmConfig {
             coriolis: CoriolisForm::Christoffel,
             device: None,
             driver: None,
+            ros2: None,
         }
     }
 }
@@ -465,12 +472,38 @@ impl Scenario {
                 crate::shm::check_name(n).map_err(|e| invalid(key, e))?;
             }
         }
+        for (key, arm, other) in
+            [("master.ros2", &self.master, "master.device"), ("slave.ros2", &self.slave, "slave.driver")]
+        {
+            if let Some(ns) = &arm.ros2 {
+                crate::ros2::gateway::check_namespace(ns).map_err(|e| invalid(key, e))?;
+                if arm.device.is_some() || arm.driver.is_some() {
+                    return Err(invalid(key, format!("{key} and {other} both name what this side is: keep one")));
+                }
+            }
+        }
         Ok(())
     }
 
-    /// Whether a part of the session lives in another process on this host.
+    /// Whether a part of the session lives in another process on this host (or behind the
+    /// server's ROS 2 bridge).
     pub fn is_local(&self) -> bool {
-        self.master.device.is_some() || self.slave.driver.is_some()
+        self.master.device.is_some()
+            || self.slave.driver.is_some()
+            || self.master.ros2.is_some()
+            || self.slave.ros2.is_some()
+    }
+
+    /// Whether the master is on the server's side (a local device or a ROS 2 device), not a
+    /// network client.
+    pub fn has_local_master(&self) -> bool {
+        self.master.device.is_some() || self.master.ros2.is_some()
+    }
+
+    /// Whether the slave is an arm measured by a driver (local, or ROS 2 through the bridge),
+    /// not simulated here.
+    pub fn is_driven(&self) -> bool {
+        self.slave.driver.is_some() || self.slave.ros2.is_some()
     }
 
     /// Output path of the recording.

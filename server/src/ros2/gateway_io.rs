@@ -1,0 +1,250 @@
+//! The gateways' IO on the bridge's thread: DDS subscriptions in, local-path blackboards
+//! written; local-path commands read, DDS publications out (see [`super::gateway`] for what
+//! goes where and why).
+
+use super::gateway::{self, Kind, Latest, LocalEnd};
+use super::msgs::{JointState, PoseStamped, RosMessage, TwistStamped, WrenchStamped};
+use super::{publisher, GatewayInfo};
+use crate::serve::clock::now_ns;
+use crate::shm::{EndError, ShmConfig};
+use anyhow::anyhow;
+use ros2_client::{MessageTypeName, Name, Node, Publisher, Subscription};
+use std::collections::HashMap;
+use std::sync::atomic::Ordering::Relaxed;
+use std::time::{Duration, Instant};
+
+/// Most messages taken from one subscription per wake-up (the rest wait for the next).
+const TAKE_MAX: usize = 1024;
+/// How often a gateway whose local name is still held retries creating its end.
+const RETRY: Duration = Duration::from_millis(100);
+
+fn subscription<M: RosMessage + serde::de::DeserializeOwned + 'static>(
+    node: &mut Node,
+    ns: &str,
+    name: &str,
+) -> anyhow::Result<Subscription<M>> {
+    let name = Name::new(ns, name).map_err(|e| anyhow!("topic {ns}/{name}: {e:?}"))?;
+    // Best effort matches a reliable publisher and a best-effort one; the newest sample is what
+    // counts, a few are kept so that a burst is not cut to one before it is looked at.
+    let qos = ros2_client::ros2::QosPolicyBuilder::new()
+        .reliability(ros2_client::ros2::policy::Reliability::BestEffort)
+        .history(ros2_client::ros2::policy::History::KeepLast { depth: 8 })
+        .build();
+    let topic = node
+        .create_topic(&name, MessageTypeName::new(M::PACKAGE, M::NAME), &qos)
+        .map_err(|e| anyhow!("topic {name:?}: {e:?}"))?;
+    node.create_subscription::<M>(&topic, Some(qos)).map_err(|e| anyhow!("subscription to {name:?}: {e:?}"))
+}
+
+/// Takes what arrived on `sub`, counting what failed to deserialise; the newest value.
+fn drain<M: serde::de::DeserializeOwned + 'static>(sub: &Subscription<M>, info: &GatewayInfo, mut each: impl FnMut(M)) {
+    for _ in 0..TAKE_MAX {
+        match sub.take() {
+            Ok(Some((m, _))) => each(m),
+            Ok(None) => return,
+            Err(_) => {
+                info.stats.refused.fetch_add(1, Relaxed);
+            }
+        }
+    }
+}
+
+// One per gateway, held for the session: the size difference does not matter.
+#[allow(clippy::large_enum_variant)]
+enum Topics {
+    Arm {
+        js: Subscription<JointState>,
+        cf: Subscription<WrenchStamped>,
+        servo_jf: Publisher<JointState>,
+    },
+    Device {
+        cp: Subscription<PoseStamped>,
+        cv: Subscription<TwistStamped>,
+        cf: Subscription<WrenchStamped>,
+        servo_cf: Publisher<WrenchStamped>,
+    },
+}
+
+struct Gateway {
+    session: u64,
+    info: GatewayInfo,
+    shm: ShmConfig,
+    topics: Topics,
+    /// None until created (its name may still be held by a predecessor not yet reaped).
+    end: Option<LocalEnd>,
+    tried: Instant,
+    latest: Latest,
+}
+
+/// Every gateway of the bridge, keyed by its mio token.
+#[derive(Default)]
+pub(super) struct Gateways {
+    all: HashMap<usize, Gateway>,
+    next_token: usize,
+}
+
+impl Gateways {
+    pub(super) fn add(
+        &mut self,
+        node: &mut Node,
+        poll: &mio::Poll,
+        session: u64,
+        info: GatewayInfo,
+        shm: ShmConfig,
+    ) -> anyhow::Result<()> {
+        let ns = info.namespace.as_str();
+        self.next_token += 1;
+        let token = mio::Token(self.next_token);
+        let reg = |e: &dyn mio::Evented| poll.register(e, token, mio::Ready::readable(), mio::PollOpt::edge());
+        let topics = match info.kind {
+            Kind::Arm => {
+                let (js, cf) = (subscription(node, ns, "measured_js")?, subscription(node, ns, "measured_cf")?);
+                reg(&js)?;
+                reg(&cf)?;
+                Topics::Arm { js, cf, servo_jf: publisher(node, ns, "servo_jf")? }
+            }
+            Kind::Device => {
+                let cp = subscription(node, ns, "measured_cp")?;
+                let cv = subscription(node, ns, "measured_cv")?;
+                let cf = subscription(node, ns, "measured_cf")?;
+                for s in [&cp as &dyn mio::Evented, &cv, &cf] {
+                    reg(s)?;
+                }
+                Topics::Device { cp, cv, cf, servo_cf: publisher(node, ns, "servo_cf")? }
+            }
+        };
+        let mut g =
+            Gateway { session, info, shm, topics, end: None, tried: Instant::now() - RETRY, latest: Latest::default() };
+        g.try_end();
+        self.all.insert(token.0, g);
+        Ok(())
+    }
+
+    pub(super) fn remove_session(&mut self, poll: &mio::Poll, session: u64) {
+        self.all.retain(|_, g| {
+            let keep = g.session != session;
+            if !keep {
+                let _ = match &g.topics {
+                    Topics::Arm { js, cf, .. } => poll.deregister(js).and(poll.deregister(cf)),
+                    Topics::Device { cp, cv, cf, .. } => {
+                        poll.deregister(cp).and(poll.deregister(cv)).and(poll.deregister(cf))
+                    }
+                };
+            }
+            keep
+        });
+    }
+
+    pub(super) fn on_readable(&mut self, token: mio::Token) {
+        if let Some(g) = self.all.get_mut(&token.0) {
+            g.measure();
+        }
+    }
+
+    /// Publishes every command written since the last call.
+    pub(super) fn forward_commands(&mut self) {
+        for g in self.all.values_mut() {
+            g.command();
+        }
+    }
+
+    pub(super) fn retry_ends(&mut self) {
+        for g in self.all.values_mut() {
+            if g.end.is_none() && g.tried.elapsed() >= RETRY {
+                g.try_end();
+            }
+        }
+    }
+}
+
+impl Gateway {
+    fn try_end(&mut self) {
+        self.tried = Instant::now();
+        match LocalEnd::create(&self.shm, self.info.kind, &self.info.namespace) {
+            Ok(end) => self.end = Some(end),
+            Err(EndError::Busy) => {}
+            Err(e) => eprintln!("ros2 {}: {e}", self.info.namespace),
+        }
+    }
+
+    /// Takes the new ROS 2 messages and writes the newest measurement.
+    fn measure(&mut self) {
+        let info = self.info.clone();
+        let latest = &mut self.latest;
+        match &self.topics {
+            Topics::Arm { js, cf, .. } => {
+                drain(cf, &info, |w| match gateway::planar_force(&w) {
+                    Ok(f) => latest.force = Some(f),
+                    Err(_) => {
+                        info.stats.refused.fetch_add(1, Relaxed);
+                    }
+                });
+                // Every message is checked (and a bad one counted); the newest good one is written.
+                let mut newest = None;
+                drain(js, &info, |m| match gateway::arm_state(&m, None, 0, 0) {
+                    Ok(_) => newest = Some(m),
+                    Err(_) => {
+                        info.stats.refused.fetch_add(1, Relaxed);
+                    }
+                });
+                let Some(m) = newest else { return };
+                latest.name_joints(&m.name);
+                latest.seq += 1;
+                if let (Ok(state), Some(LocalEnd::Arm(end))) =
+                    (gateway::arm_state(&m, latest.force, latest.seq, now_ns()), &self.end)
+                {
+                    end.state.write(state);
+                    info.stats.measured.fetch_add(1, Relaxed);
+                }
+            }
+            Topics::Device { cp, cv, cf, .. } => {
+                drain(cv, &info, |t| match gateway::planar_velocity(&t) {
+                    Ok(v) => latest.velocity = v,
+                    Err(_) => {
+                        info.stats.refused.fetch_add(1, Relaxed);
+                    }
+                });
+                drain(cf, &info, |w| match gateway::planar_force(&w) {
+                    Ok(f) => latest.force = Some(f),
+                    Err(_) => {
+                        info.stats.refused.fetch_add(1, Relaxed);
+                    }
+                });
+                let mut newest = None;
+                drain(cp, &info, |m| match gateway::device_state(&m, [0.0; 2], None, 0, 0) {
+                    Ok(_) => newest = Some(m),
+                    Err(_) => {
+                        info.stats.refused.fetch_add(1, Relaxed);
+                    }
+                });
+                let Some(m) = newest else { return };
+                latest.seq += 1;
+                if let (Ok(state), Some(LocalEnd::Device(end))) =
+                    (gateway::device_state(&m, latest.velocity, latest.force, latest.seq, now_ns()), &self.end)
+                {
+                    end.state.write(state);
+                    info.stats.measured.fetch_add(1, Relaxed);
+                }
+            }
+        }
+    }
+
+    /// Publishes the servo loop's newest command, if it is new.
+    fn command(&mut self) {
+        let ok = match (&mut self.end, &self.topics) {
+            (Some(LocalEnd::Arm(end)), Topics::Arm { servo_jf, .. }) => match end.command.read() {
+                Some(cmd) => {
+                    servo_jf.publish(gateway::servo_jf(&cmd, &self.latest.names, gateway::header_now())).is_ok()
+                }
+                None => return,
+            },
+            (Some(LocalEnd::Device(end)), Topics::Device { servo_cf, .. }) => match end.force.read() {
+                Some(cmd) => servo_cf.publish(gateway::servo_cf(&cmd, gateway::header_now())).is_ok(),
+                None => return,
+            },
+            _ => return,
+        };
+        let counter = if ok { &self.info.stats.commanded } else { &self.info.stats.failed };
+        counter.fetch_add(1, Relaxed);
+    }
+}
