@@ -11,17 +11,18 @@ use teleop_server::serve::{Server, ServerConfig};
 
 const SECRET: &[u8] = b"ros2-test-secret";
 
-/// A DDS domain of this test run's and this test's own (`test` 0, 1 or 2), so that tests and
-/// parallel runs on one host don't hear each other: 10..=229.
+/// A DDS domain of this test run's and this test's own (`test` 0..=3), so that tests and
+/// parallel runs on one host don't hear each other: 10..=224.
 fn domain(test: u16) -> u16 {
-    10 + (std::process::id() % 70) as u16 + 75 * test
+    10 + (std::process::id() % 50) as u16 + 55 * test
 }
 
 #[test]
 fn a_cyclonedds_subscriber_hears_every_crtk_topic_with_the_sessions_values() {
     let _rt = teleop_tests::real_time();
     let dir = teleop_tests::scratch("ros2-session");
-    let ros2 = Ros2Config { domain_id: domain(0), rate_hz: 50.0, namespace: "/teleop_test".into(), arms: vec![] };
+    let ros2 =
+        Ros2Config { domain_id: domain(0), rate_hz: 50.0, namespace: "/teleop_test".into(), ..Default::default() };
     let srv = Server::start(ServerConfig {
         record_dir: Some(dir.clone()),
         ros2: Some(ros2.clone()),
@@ -33,17 +34,17 @@ fn a_cyclonedds_subscriber_hears_every_crtk_topic_with_the_sessions_values() {
         Connection::join(srv.control_addr, "test", SECRET, ScenarioRequest::Builtin { name: "umif-assist".into() })
             .expect("join");
     let ns = ros2.session_namespace(conn.session);
-    // The listener first: DDS discovery takes a few seconds; it listens while the master drives.
+    // The listener first: it listens while the master drives (discovery takes about a second).
     let listener = std::process::Command::new(teleop_tests::python())
         .arg(teleop_tests::workspace_root().join("tests/py/ros2_listen.py"))
-        .args([ros2.domain_id.to_string(), ns.clone(), "19".into()])
+        .args([ros2.domain_id.to_string(), ns.clone(), "9".into()])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
         .expect("start the Python listener");
     let q0 = nalgebra::Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
     let mut master = SimMaster::new(sc.master.arm(), q0, sc.operator, sc.run.step_config());
-    teleop_client::drive(&mut conn, &mut master, 20.0).expect("drive");
+    teleop_client::drive(&mut conn, &mut master, 10.0).expect("drive");
     let session = conn.session;
     conn.finish().unwrap();
     std::thread::sleep(Duration::from_millis(200));
@@ -76,9 +77,9 @@ fn a_cyclonedds_subscriber_hears_every_crtk_topic_with_the_sessions_values() {
         let (first, last) = (h["first_stamp"].as_f64().unwrap_or(0.0), h["last_stamp"].as_f64().unwrap_or(0.0));
         let arrival = h["arrival_hz"].as_f64().unwrap();
         println!("{topic}: {count} samples, stamps {first:.3}..{last:.3} s, arriving at {arrival:.1} Hz");
-        // Heard for at least 4 of the 11 s (discovery takes the rest), every sample of it: the
-        // stamps are 1/50 s apart and none is missing.
-        assert!(count >= 100, "{topic}: only {count} samples");
+        // Heard for at least 5 of the 9 s (discovery takes some), every sample of it: the stamps
+        // are 1/50 s apart and none is missing.
+        assert!(count >= 250, "{topic}: only {count} samples");
         let expected = ((last - first) * ros2.rate_hz).round() as u64 + 1;
         assert_eq!(count, expected, "{topic}: {count} samples over stamps {first}..{last} at {} Hz", ros2.rate_hz);
         assert!((arrival - ros2.rate_hz).abs() < 0.3 * ros2.rate_hz, "{topic}: arriving at {arrival} Hz");
@@ -138,7 +139,7 @@ fn a_cyclonedds_device_and_arm_are_a_sessions_master_and_slave() {
         prefix: format!("t{}_ros2_", std::process::id()),
     };
     let domain = domain(1);
-    let ros2 = Ros2Config { domain_id: domain, rate_hz: 50.0, namespace: "/teleop_test".into(), arms: vec![] };
+    let ros2 = Ros2Config { domain_id: domain, rate_hz: 50.0, namespace: "/teleop_test".into(), ..Default::default() };
     let srv = Server::start(ServerConfig {
         record_dir: Some(dir.clone()),
         ros2: Some(ros2),
@@ -312,4 +313,98 @@ fn ros2_arms_are_offered_by_name_and_refusals_say_what_to_do() {
     assert!(reason.contains("keep one"), "{reason}");
     srv.stop();
     teleop_tests::remove_shm_scratch(&shm.root);
+}
+
+/// Session control as ROS 2 services, called by Python `cyclonedds` with rmw_cyclonedds_cpp's
+/// request/reply layout (`tests/py/ros2_call.py`) while a remote master drives the session:
+/// `set_assist` (std_srvs/SetBool) turns the assist off and on again, exactly from the ticks its
+/// replies name (the recording says so tick by tick); `reconfigure` (teleop_msgs/Reconfigure)
+/// changes the target stiffness live and refuses what cannot change live, saying why.
+#[test]
+fn session_services_toggle_the_assist_and_retune_the_law_from_the_tick_they_name() {
+    use teleop_server::ros2::control::ServiceMapping;
+    let _rt = teleop_tests::real_time();
+    let dir = teleop_tests::scratch("ros2-services");
+    let ros2 = Ros2Config {
+        domain_id: domain(3),
+        rate_hz: 10.0,
+        namespace: "/teleop_test".into(),
+        services: ServiceMapping::Cyclone,
+        ..Default::default()
+    };
+    let srv = Server::start(ServerConfig {
+        record_dir: Some(dir.clone()),
+        ros2: Some(ros2.clone()),
+        ..ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])
+    })
+    .expect("the server starts");
+    let sc = teleop_server::sim::scenario::load("umif-assist", &[]).unwrap();
+    let mut conn =
+        Connection::join(srv.control_addr, "test", SECRET, ScenarioRequest::Builtin { name: "umif-assist".into() })
+            .expect("join");
+    let ns = ros2.session_namespace(conn.session);
+    let calls =
+        ["set_assist=false", "reconfigure=law.kind=mif", "reconfigure=law.k_t=[12,12,12,12]", "set_assist=true"];
+    let caller = std::process::Command::new(teleop_tests::python())
+        .arg(teleop_tests::workspace_root().join("tests/py/ros2_call.py"))
+        .arg(ros2.domain_id.to_string())
+        .arg(&ns)
+        .args(calls)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start the Python caller");
+    let q0 = nalgebra::Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
+    let mut master = SimMaster::new(sc.master.arm(), q0, sc.operator, sc.run.step_config());
+    // Until the caller is done (discovery takes some seconds), and one more second.
+    let mut driven = 0.0;
+    let mut caller = Some(caller);
+    let mut out = None;
+    while driven < 40.0 {
+        teleop_client::drive(&mut conn, &mut master, 1.0).expect("drive");
+        driven += 1.0;
+        if let Some(c) = caller.as_mut() {
+            if c.try_wait().unwrap().is_some() {
+                out = Some(caller.take().unwrap().wait_with_output().unwrap());
+            }
+        } else {
+            break;
+        }
+    }
+    let session = conn.session;
+    conn.finish().unwrap();
+    let stats = srv.ros2_stats().unwrap();
+    srv.stop();
+    let out = out.expect("the caller finished within 40 s");
+    println!(
+        "bridge: {} service requests answered, {} failed",
+        stats.requests.load(Relaxed),
+        stats.requests_failed.load(Relaxed)
+    );
+    assert!(out.status.success(), "the caller failed: {}", String::from_utf8_lossy(&out.stderr));
+    let replies: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the caller's JSON");
+    println!("replies: {replies:#}");
+    let r = replies.as_array().unwrap();
+    assert_eq!(r.len(), calls.len());
+    assert_eq!(stats.requests.load(Relaxed), calls.len() as u64);
+    assert_eq!(stats.requests_failed.load(Relaxed), 0);
+    let ok = |i: usize| r[i]["success"].as_bool().unwrap();
+    let msg = |i: usize| r[i]["message"].as_str().unwrap().to_string();
+    let tick_in = |m: &str| m.rsplit("tick ").next().and_then(|n| n.parse::<u64>().ok()).expect("a tick in the reply");
+    let (off_ok, off) = (ok(0), msg(0));
+    assert!(off_ok && off.starts_with("assist off from tick"), "{off}");
+    let (kind_ok, kind) = (ok(1), msg(1));
+    assert!(!kind_ok && kind.contains("law.kind") && kind.contains("new session"), "{kind}");
+    assert_eq!(r[1]["tick"].as_u64(), Some(0));
+    assert!(ok(2), "{}", msg(2));
+    let k_t_at = r[2]["tick"].as_u64().unwrap();
+    let (on_ok, on) = (ok(3), msg(3));
+    assert!(on_ok && on.starts_with("assist on from tick"), "{on}");
+    let (off_at, on_at) = (tick_in(&off), tick_in(&on));
+    assert!(off_at < k_t_at && k_t_at < on_at, "ticks {off_at}, {k_t_at}, {on_at}");
+    let rec = teleop_server::record::read(&dir.join(format!("session-{session:016x}.mcap"))).unwrap();
+    let wrong: Vec<u64> =
+        rec.ticks.iter().filter(|t| t.assist == (off_at..on_at).contains(&t.k)).map(|t| t.k).take(5).collect();
+    assert!(wrong.is_empty(), "ticks whose assist is not as the replies say (off from {off_at} to {on_at}): {wrong:?}");
+    assert!(rec.ticks.last().unwrap().k > on_at, "the recording ends before the assist came back");
 }

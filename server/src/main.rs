@@ -165,6 +165,11 @@ enum Command {
         /// (`slave.ros2`); repeatable; needs --ros2-domain, implies --shm.
         #[arg(long = "ros2-arm", value_name = "NS", requires = "ros2_domain")]
         ros2_arms: Vec<String>,
+        /// How the sessions' services (set_assist, reconfigure) map onto DDS: that of the
+        /// RMW your ROS 2 nodes use (enhanced: rmw_fastrtps_cpp, ROS 2's default; cyclone:
+        /// rmw_cyclonedds_cpp).
+        #[arg(long, value_enum, default_value_t = teleop_server::ros2::control::ServiceMapping::Enhanced, value_name = "MAPPING")]
+        ros2_services: teleop_server::ros2::control::ServiceMapping,
     },
     /// Measure the servo loop: period jitter and overruns with N sessions at each rate, beside a
     /// naive relative-sleep loop, and the most sessions stepped without overruns.
@@ -900,10 +905,12 @@ fn serve(
         );
         if let Some(r) = srv.ros2_stats() {
             println!(
-                "ros2: ticks published {}  dropped (queue full) {}  failed publications {}",
+                "ros2: ticks published {}  dropped (queue full) {}  failed publications {}  service requests {} (failed {})",
                 r.published.load(Relaxed),
                 r.dropped.load(Relaxed),
-                r.failed.load(Relaxed)
+                r.failed.load(Relaxed),
+                r.requests.load(Relaxed),
+                r.requests_failed.load(Relaxed)
             );
             for g in srv.ros2_gateways() {
                 let s = &g.stats;
@@ -1093,6 +1100,7 @@ fn run() -> Result<ExitCode> {
             ros2_rate,
             ros2_namespace,
             ros2_arms,
+            ros2_services,
         } => {
             if !(0.0..=3600.0).contains(&grace_s) {
                 bail!("--grace-s must be in [0, 3600]");
@@ -1119,6 +1127,7 @@ fn run() -> Result<ExitCode> {
                     rate_hz: ros2_rate,
                     namespace: ros2_namespace,
                     arms: ros2_arms,
+                    services: ros2_services,
                 }),
             };
             if let Some(r) = &opts.ros2 {

@@ -26,10 +26,9 @@ fn subscription<M: RosMessage + serde::de::DeserializeOwned + 'static>(
     let name = Name::new(ns, name).map_err(|e| anyhow!("topic {ns}/{name}: {e:?}"))?;
     // Best effort matches a reliable publisher and a best-effort one; the newest sample is what
     // counts, a few are kept so that a burst is not cut to one before it is looked at.
-    let qos = ros2_client::ros2::QosPolicyBuilder::new()
-        .reliability(ros2_client::ros2::policy::Reliability::BestEffort)
-        .history(ros2_client::ros2::policy::History::KeepLast { depth: 8 })
-        .build();
+    let qos = ros2_client::QosProfile::subscription_default()
+        .reliability_best_effort()
+        .history(ros2_client::qos::History::KeepLast { depth: 8 });
     let topic = node
         .create_topic(&name, MessageTypeName::new(M::PACKAGE, M::NAME), &qos)
         .map_err(|e| anyhow!("topic {name:?}: {e:?}"))?;
@@ -137,6 +136,12 @@ impl Gateways {
 
     pub(super) fn on_readable(&mut self, token: mio::Token) {
         if let Some(g) = self.all.get_mut(&token.0) {
+            g.measure();
+        }
+    }
+
+    pub(super) fn measure_all(&mut self) {
+        for g in self.all.values_mut() {
             g.measure();
         }
     }

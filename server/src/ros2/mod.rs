@@ -20,6 +20,7 @@
 //!
 //! Positions are the plane's (x, y) with z = 0, in metres; stamps are the session's time.
 
+pub mod control;
 pub mod gateway;
 mod gateway_io;
 pub mod msgs;
@@ -44,11 +45,19 @@ pub struct Ros2Config {
     /// Namespaces of the ROS 2 arms a remote master's scenario may name as its slave
     /// (`slave.ros2`): as with arm drivers, hardware is offered to the network only by name.
     pub arms: Vec<String>,
+    /// How the sessions' services map onto DDS (the RMW of the clients that call them).
+    pub services: control::ServiceMapping,
 }
 
 impl Default for Ros2Config {
     fn default() -> Self {
-        Self { domain_id: 0, rate_hz: 100.0, namespace: "/teleop".into(), arms: Vec::new() }
+        Self {
+            domain_id: 0,
+            rate_hz: 100.0,
+            namespace: "/teleop".into(),
+            arms: Vec::new(),
+            services: Default::default(),
+        }
     }
 }
 
@@ -80,6 +89,9 @@ const QUEUE: usize = 4096;
 /// The sender thread's handle on the bridge.
 pub struct Bridge {
     tx: Option<mio_extras::channel::SyncSender<Item>>,
+    /// Control items (gateways, ends, the control function): never dropped, never blocking —
+    /// the control thread may send them while holding locks the bridge's thread waits for.
+    ctl: Option<mio_extras::channel::Sender<Item>>,
     period: f64,
     /// Per session, the session time of the last tick offered on.
     last: HashMap<u64, f64>,
@@ -107,6 +119,10 @@ pub struct BridgeStats {
     pub dropped: AtomicU64,
     /// Publications DDS refused.
     pub failed: AtomicU64,
+    /// Service requests answered (set_assist, reconfigure), and those that could not be
+    /// decoded or answered.
+    pub requests: AtomicU64,
+    pub requests_failed: AtomicU64,
 }
 
 enum Item {
@@ -119,6 +135,8 @@ enum Item {
     },
     /// Commands may have been written: publish them.
     Kick,
+    /// How the sessions' services change their laws.
+    Control(control::ControlFn),
 }
 
 impl Bridge {
@@ -131,6 +149,7 @@ impl Bridge {
             .new_node(NodeName::new("/teleop", "teleop_server").expect("a valid node name"), NodeOptions::new())
             .map_err(|e| anyhow::anyhow!("cannot create the ROS 2 node: {e:?}"))?;
         let (tx, rx) = mio_extras::channel::sync_channel(QUEUE);
+        let (ctl, ctl_rx) = mio_extras::channel::channel();
         let stats = Arc::new(BridgeStats::default());
         let kicked = Arc::new(AtomicBool::new(false));
         let (st, k) = (stats.clone(), kicked.clone());
@@ -138,13 +157,14 @@ impl Bridge {
         let thread = std::thread::Builder::new()
             .name("teleop-ros2".into())
             .spawn(move || {
-                if let Err(e) = run(ctx, node, cfg, rx, &st, &k) {
+                if let Err(e) = run(ctx, node, cfg, [rx, ctl_rx], &st, &k) {
                     eprintln!("ros2: the bridge stopped: {e:#}");
                 }
             })
             .map_err(|e| anyhow::anyhow!("cannot start the ROS 2 thread: {e}"))?;
         Ok(Self {
             tx: Some(tx),
+            ctl: Some(ctl),
             period,
             last: HashMap::new(),
             stats,
@@ -168,10 +188,8 @@ impl Bridge {
     pub fn ended(&mut self, id: u64) {
         self.last.remove(&id);
         self.gateways.remove(&id);
-        if let Some(tx) = &self.tx {
-            // Not dropped like a tick: a gateway left standing would hold its arm's name.
-            let _ = tx.send(Item::Ended(id));
-        }
+        // Not dropped like a tick: a gateway left standing would hold its arm's name.
+        self.control(Item::Ended(id));
     }
 
     /// Stands in, for `session`, for the driver (`Kind::Arm`) or device whose ROS 2 topics are
@@ -180,10 +198,14 @@ impl Bridge {
     pub fn gateway(&mut self, session: u64, kind: gateway::Kind, namespace: &str, shm: &ShmConfig) -> GatewayInfo {
         let info = GatewayInfo { kind, namespace: namespace.to_string(), stats: Default::default() };
         self.gateways.entry(session).or_default().push(info.clone());
-        if let Some(tx) = &self.tx {
-            let _ = tx.send(Item::Gateway { session, info: info.clone(), shm: shm.clone() });
-        }
+        self.control(Item::Gateway { session, info: info.clone(), shm: shm.clone() });
         info
+    }
+
+    /// Lets the sessions' services (`set_assist`, `reconfigure`) change their laws through
+    /// `apply` (until then they answer that the server is starting).
+    pub fn set_control(&self, apply: control::ControlFn) {
+        self.control(Item::Control(apply));
     }
 
     /// Every gateway of the running sessions.
@@ -204,6 +226,12 @@ impl Bridge {
         }
     }
 
+    fn control(&self, item: Item) {
+        if let Some(ctl) = &self.ctl {
+            let _ = ctl.send(item);
+        }
+    }
+
     fn send(&self, item: Item) {
         if let Some(tx) = &self.tx {
             if let Err(mio_extras::channel::TrySendError::Full(_)) = tx.try_send(item) {
@@ -215,7 +243,7 @@ impl Bridge {
 
 impl Drop for Bridge {
     fn drop(&mut self) {
-        self.tx = None;
+        (self.tx, self.ctl) = (None, None);
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
@@ -237,10 +265,16 @@ struct SessionTopics {
     coordination: Publisher<Coordination>,
 }
 
+/// Reliable (so that ROS 2's default, reliable subscriptions match), the newest sample kept,
+/// and a publication that finds the send window full fails (and is counted) at once rather
+/// than stall the bridge's thread for a slow subscriber.
+const PUBLISHER_QOS: ros2_client::QosProfile =
+    ros2_client::QosProfile::publisher_default().reliability_reliable(ros2_client::qos::WhenFull::Fail);
+
 fn publisher<M: RosMessage + serde::Serialize>(node: &mut Node, ns: &str, name: &str) -> anyhow::Result<Publisher<M>> {
     let name = Name::new(ns, name).map_err(|e| anyhow::anyhow!("topic {ns}/{name}: {e:?}"))?;
     let topic = node
-        .create_topic(&name, MessageTypeName::new(M::PACKAGE, M::NAME), &ros2_client::DEFAULT_PUBLISHER_QOS)
+        .create_topic(&name, MessageTypeName::new(M::PACKAGE, M::NAME), &PUBLISHER_QOS)
         .map_err(|e| anyhow::anyhow!("topic {name:?}: {e:?}"))?;
     node.create_publisher::<M>(&topic, None).map_err(|e| anyhow::anyhow!("publisher on {name:?}: {e:?}"))
 }
@@ -310,52 +344,114 @@ fn publish_side(p: &Side, t: f64, s: &SideState, failed: &mut u64) {
 }
 
 const QUEUE_TOKEN: mio::Token = mio::Token(0);
+/// Session services' tokens start here (gateways count up from 1).
+const SERVICE_TOKENS: usize = 1 << 32;
 
 fn run(
     _ctx: Context,
     mut node: Node,
     cfg: Ros2Config,
-    rx: mio_extras::channel::Receiver<Item>,
+    queues: [mio_extras::channel::Receiver<Item>; 2],
     stats: &BridgeStats,
     kicked: &AtomicBool,
 ) -> anyhow::Result<()> {
     let poll = mio::Poll::new()?;
-    poll.register(&rx, QUEUE_TOKEN, mio::Ready::readable(), mio::PollOpt::edge())?;
+    for q in &queues {
+        poll.register(q, QUEUE_TOKEN, mio::Ready::readable(), mio::PollOpt::edge())?;
+    }
     let mut events = mio::Events::with_capacity(64);
     let mut sessions: HashMap<u64, SessionTopics> = HashMap::new();
     let mut gateways = gateway_io::Gateways::default();
+    // Session services, by session and by their mio token.
+    let mut services: HashMap<u64, (mio::Token, control::SessionServices)> = HashMap::new();
+    let mut service_of: HashMap<mio::Token, u64> = HashMap::new();
+    let mut next_service_token = SERVICE_TOKENS;
+    let mut control: Option<control::ControlFn> = None;
+    // Sessions that have ended (ids are random and never reused; 8 bytes each).
+    let mut ended: std::collections::HashSet<u64> = std::collections::HashSet::new();
+    let mut last_sweep = std::time::Instant::now();
     loop {
-        // Wake at least every 100 ms to retry gateways whose local names were still taken.
-        poll.poll(&mut events, Some(std::time::Duration::from_millis(100)))?;
+        // Wake at least every SWEEP to look at everything (below), and to retry gateways whose
+        // local names were still taken.
+        poll.poll(&mut events, Some(SWEEP))?;
         for ev in events.iter() {
-            if ev.token() != QUEUE_TOKEN {
-                gateways.on_readable(ev.token());
+            if ev.token() == QUEUE_TOKEN {
+                continue;
+            }
+            match service_of.get(&ev.token()).and_then(|id| services.get(id).map(|s| (id, s))) {
+                Some((&id, (_, s))) => {
+                    let (answered, failed) = s.serve(id, control.as_ref());
+                    stats.requests.fetch_add(answered, Ordering::Relaxed);
+                    stats.requests_failed.fetch_add(failed, Ordering::Relaxed);
+                }
+                None => gateways.on_readable(ev.token()),
             }
         }
         loop {
-            let item = match rx.try_recv() {
+            // Control items first (a session's gateway before its ticks); a tick that was still
+            // queued when its session ended is dropped (`ended`), not published anew.
+            let item = match queues[1].try_recv().or_else(|_| queues[0].try_recv()) {
                 Ok(item) => item,
                 Err(std::sync::mpsc::TryRecvError::Empty) => break,
                 Err(std::sync::mpsc::TryRecvError::Disconnected) => return Ok(()),
             };
             match item {
                 Item::Ended(id) => {
+                    ended.insert(id);
                     sessions.remove(&id);
                     gateways.remove_session(&poll, id);
+                    if let Some((token, s)) = services.remove(&id) {
+                        s.deregister(&poll);
+                        service_of.remove(&token);
+                    }
                 }
+                Item::Control(apply) => control = Some(apply),
                 Item::Gateway { session, info, shm } => {
                     if let Err(e) = gateways.add(&mut node, &poll, session, info, shm) {
                         eprintln!("ros2: {e:#}");
                     }
                 }
                 Item::Kick => kicked.store(false, Ordering::Release),
-                Item::Tick(id, t) => publish_tick(&mut node, &cfg, &mut sessions, id, &t, stats),
+                Item::Tick(id, _) if ended.contains(&id) => {}
+                Item::Tick(id, t) => {
+                    // The services first: discovery announces endpoints one after another.
+                    if let std::collections::hash_map::Entry::Vacant(v) = services.entry(id) {
+                        let token = mio::Token(next_service_token);
+                        next_service_token += 1;
+                        let ns = cfg.session_namespace(id);
+                        match control::SessionServices::create(&mut node, cfg.services, &ns, &poll, token) {
+                            Ok(s) => {
+                                v.insert((token, s));
+                                service_of.insert(token, id);
+                            }
+                            Err(e) => eprintln!("ros2: no services for session {id:016x}: {e:#}"),
+                        }
+                    }
+                    publish_tick(&mut node, &cfg, &mut sessions, id, &t, stats)
+                }
             }
         }
+        // Readiness alone is not to be trusted: with ros2-client 0.12 the gateways' subscriptions
+        // registered with this poll never woke it in our tests (the gateways heard nothing until
+        // this sweep), and an edge-triggered wake-up spent before its sample is takeable would
+        // leave that sample waiting. So every wake-up (after every servo tick, while gateways
+        // run) takes what the gateways have, and every SWEEP what the services have.
+        gateways.measure_all();
         gateways.forward_commands();
         gateways.retry_ends();
+        if last_sweep.elapsed() >= SWEEP {
+            last_sweep = std::time::Instant::now();
+            for (&id, (_, s)) in &services {
+                let (answered, failed) = s.serve(id, control.as_ref());
+                stats.requests.fetch_add(answered, Ordering::Relaxed);
+                stats.requests_failed.fetch_add(failed, Ordering::Relaxed);
+            }
+        }
     }
 }
+
+/// The longest the bridge's thread sleeps without looking at its gateways and services.
+const SWEEP: std::time::Duration = std::time::Duration::from_millis(10);
 
 fn publish_tick(
     node: &mut Node,

@@ -143,6 +143,79 @@ pub struct Coordination {
     pub safe_state: bool,
 }
 
+/// A ROS 2 service type: its package, name and `.srv` definition.
+pub trait RosService {
+    type Request: ros2_client::Message + Clone + 'static;
+    type Response: ros2_client::Message + 'static;
+    const PACKAGE: &'static str;
+    const NAME: &'static str;
+    const DEFINITION: &'static str;
+}
+
+/// std_srvs/SetBool's request.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SetBoolRequest {
+    pub data: bool,
+}
+
+/// std_srvs/SetBool's response.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SetBoolResponse {
+    pub success: bool,
+    pub message: String,
+}
+
+/// std_srvs/SetBool: a session's `set_assist`.
+pub struct SetBool;
+
+impl RosService for SetBool {
+    type Request = SetBoolRequest;
+    type Response = SetBoolResponse;
+    const PACKAGE: &'static str = "std_srvs";
+    const NAME: &'static str = "SetBool";
+    const DEFINITION: &'static str = "bool data\n---\nbool success\nstring message\n";
+}
+
+/// teleop_msgs/Reconfigure's request: `law.*` settings as `serve`'s control channel takes them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReconfigureRequest {
+    pub set: Vec<String>,
+}
+
+/// teleop_msgs/Reconfigure's response.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReconfigureResponse {
+    pub success: bool,
+    /// The session tick the settings took effect at (0 when refused).
+    pub tick: u64,
+    pub message: String,
+}
+
+/// teleop_msgs/Reconfigure: a session's `reconfigure`.
+pub struct Reconfigure;
+
+impl RosService for Reconfigure {
+    type Request = ReconfigureRequest;
+    type Response = ReconfigureResponse;
+    const PACKAGE: &'static str = "teleop_msgs";
+    const NAME: &'static str = "Reconfigure";
+    const DEFINITION: &'static str =
+        "# Live law settings of a teleop session, KEY=VALUE as `teleop-client` takes them,\n\
+# e.g. law.assist=false or law.k_t=[4,4,4,4].\n\
+string[] set\n\
+---\n\
+bool success\n\
+# The session tick the settings took effect at (0 when refused).\n\
+uint64 tick\n\
+# Why it was refused, or what took effect.\n\
+string message\n";
+}
+
+impl ros2_client::Message for SetBoolRequest {}
+impl ros2_client::Message for SetBoolResponse {}
+impl ros2_client::Message for ReconfigureRequest {}
+impl ros2_client::Message for ReconfigureResponse {}
+
 ros_message!(Time, "builtin_interfaces", "Time", TIME);
 ros_message!(Header, "std_msgs", "Header", HEADER);
 ros_message!(Vector3, "geometry_msgs", "Vector3", VECTOR3);

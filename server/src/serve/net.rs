@@ -332,6 +332,23 @@ impl Server {
             shm_node,
             claims: Mutex::new(HashMap::new()),
         });
+        if let Some(b) = state.ros2.lock().expect("ros2 lock").as_ref() {
+            // Weak: the bridge lives in the state it reaches back into.
+            let weak = Arc::downgrade(&state);
+            b.set_control(Box::new(move |session, set| {
+                let st = weak.upgrade().ok_or("the server is stopping")?;
+                let slot = st.sessions.lock().expect("sessions lock").get(&session).map(|ns| ns.slot);
+                let slot = slot.ok_or("the session has ended")?;
+                match reconfigure(&st, session, slot, set) {
+                    ServerMsg::Reconfigured { tick } => Ok(tick),
+                    ServerMsg::Refused { reason, field: Some(f) } if !reason.starts_with(f.as_str()) => {
+                        Err(format!("{f}: {reason}"))
+                    }
+                    ServerMsg::Refused { reason, .. } => Err(reason),
+                    other => Err(format!("{other:?}")),
+                }
+            }));
+        }
         let mut threads = Vec::new();
         if let Some(mut sup) = supervisor {
             let sup_state = state.clone();
