@@ -113,6 +113,7 @@ class Coordination(IdlStruct, typename="teleop_msgs::msg::dds_::Coordination_"):
     assist: bool
     watchdog: bool
     safe_state: bool
+    servo_stamp_ns: types.uint64
 
 
 def values(topic, s):

@@ -126,7 +126,8 @@ pub struct BridgeStats {
 }
 
 enum Item {
-    Tick(u64, Box<RemoteTick>),
+    /// Session id, tick, and when its servo tick started (CLOCK_MONOTONIC, ns).
+    Tick(u64, Box<RemoteTick>, u64),
     Ended(u64),
     Gateway {
         session: u64,
@@ -175,13 +176,13 @@ impl Bridge {
     }
 
     /// Offers session `id`'s tick: passed on if a period has gone by since the last one.
-    pub fn offer(&mut self, id: u64, t: &RemoteTick) {
+    pub fn offer(&mut self, id: u64, t: &RemoteTick, servo_ns: u64) {
         let due = self.last.get(&id).is_none_or(|&last| t.t - last >= self.period - 1e-9);
         if !due {
             return;
         }
         self.last.insert(id, t.t);
-        self.send(Item::Tick(id, Box::new(*t)));
+        self.send(Item::Tick(id, Box::new(*t), servo_ns));
     }
 
     /// Session `id` ended: its publishers and gateways go.
@@ -412,8 +413,8 @@ fn run(
                     }
                 }
                 Item::Kick => kicked.store(false, Ordering::Release),
-                Item::Tick(id, _) if ended.contains(&id) => {}
-                Item::Tick(id, t) => {
+                Item::Tick(id, ..) if ended.contains(&id) => {}
+                Item::Tick(id, t, servo_ns) => {
                     // The services first: discovery announces endpoints one after another.
                     if let std::collections::hash_map::Entry::Vacant(v) = services.entry(id) {
                         let token = mio::Token(next_service_token);
@@ -427,7 +428,7 @@ fn run(
                             Err(e) => eprintln!("ros2: no services for session {id:016x}: {e:#}"),
                         }
                     }
-                    publish_tick(&mut node, &cfg, &mut sessions, id, &t, stats)
+                    publish_tick(&mut node, &cfg, &mut sessions, id, &t, servo_ns, stats)
                 }
             }
         }
@@ -459,6 +460,7 @@ fn publish_tick(
     sessions: &mut HashMap<u64, SessionTopics>,
     id: u64,
     t: &RemoteTick,
+    servo_ns: u64,
     stats: &BridgeStats,
 ) {
     if let std::collections::hash_map::Entry::Vacant(v) = sessions.entry(id) {
@@ -488,6 +490,7 @@ fn publish_tick(
         assist: t.assist,
         watchdog: t.watchdog,
         safe_state: t.safe_state,
+        servo_stamp_ns: servo_ns,
     };
     failed += u64::from(topics.coordination.publish(c).is_err());
     stats.failed.fetch_add(failed, Ordering::Relaxed);

@@ -141,6 +141,9 @@ pub struct Coordination {
     pub assist: bool,
     pub watchdog: bool,
     pub safe_state: bool,
+    /// When the servo tick that computed this started: this host's CLOCK_MONOTONIC (ns), for
+    /// latency measurements on the host.
+    pub servo_stamp_ns: u64,
 }
 
 /// A ROS 2 service type: its package, name and `.srv` definition.
@@ -273,7 +276,9 @@ float64[4] f_hat\n\
 float64 passivity\n\
 bool assist\n\
 bool watchdog\n\
-bool safe_state\n",
+bool safe_state\n\
+# When the servo tick that computed this started: this host's CLOCK_MONOTONIC (ns).\n\
+uint64 servo_stamp_ns\n",
     "std_msgs/Header" => "builtin_interfaces/Time stamp\nstring frame_id\n",
     "builtin_interfaces/Time" => "int32 sec\nuint32 nanosec\n",
     "geometry_msgs/Vector3" => "float64 x\nfloat64 y\nfloat64 z\n"

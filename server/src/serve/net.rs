@@ -811,7 +811,7 @@ fn send_loop(st: &State) {
             while let Some(out) = slot.outbox.pop() {
                 record_and_tell(id, ns, &out.tick);
                 if let (Some(b), OutTick::Teleop(t)) = (bridge.as_mut(), &out.tick) {
-                    b.offer(id, t);
+                    b.offer(id, t, out.servo_ns);
                 }
                 if ns.peer.is_none() && ns.observers.is_empty() {
                     continue;

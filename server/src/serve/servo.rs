@@ -72,6 +72,9 @@ pub struct Outbound {
     pub tick: OutTick,
     pub echo_send_ns: u64,
     pub echo_recv_ns: u64,
+    /// When the tick that computed it started (CLOCK_MONOTONIC, ns): where latencies to the
+    /// network, DDS and local observers start.
+    pub servo_ns: u64,
 }
 
 /// The lock-free exchange of one session slot between the network and servo threads.
@@ -385,7 +388,7 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
             match out {
                 Ok(Some(tick)) => {
                     let (echo_send_ns, echo_recv_ns) = echo[i];
-                    if slot.outbox.force_push(Outbound { tick, echo_send_ns, echo_recv_ns }).is_some() {
+                    if slot.outbox.force_push(Outbound { tick, echo_send_ns, echo_recv_ns, servo_ns: start }).is_some() {
                         slot.outbox_dropped.fetch_add(1, Ordering::Relaxed);
                     }
                 }
