@@ -88,6 +88,15 @@ fn a_recorded_session_reads_back_bit_for_bit_here_and_in_python() {
     // Python's floats are the same doubles: equal, not close.
     assert_eq!(report["first_x_m"], serde_json::json!(ticks[0].x_m));
     assert_eq!(report["last_e12"], serde_json::json!(ticks[TICKS - 1].e12));
+    // The CRTK view, at the scenario's record.crtk_hz (100 Hz by default), each message equal to
+    // its tick (the checker compares them field by field).
+    let every = sc.record.view_every(sc.run.rate_hz) as usize;
+    assert_eq!(every as f64, (sc.run.rate_hz / 100.0).round());
+    let views = report["views"].as_object().expect("the view counts");
+    assert_eq!(views.len(), 10, "{views:?}");
+    for (topic, n) in views {
+        assert_eq!(n.as_u64(), Some(TICKS.div_ceil(every) as u64), "{topic}");
+    }
 
     let _ = std::fs::remove_dir_all(&dir);
 }

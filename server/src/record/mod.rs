@@ -75,6 +75,11 @@ pub trait Recorded: Send + 'static {
     /// The tick's time (ns) and index.
     fn stamp_ns(&self) -> u64;
     fn index(&self) -> u64;
+    /// Further channels the tick is also written on, as standard messages (a teleoperation
+    /// tick as the CRTK messages the ROS 2 bridge publishes), under `/teleop/`.
+    const VIEWS: &'static [crate::ros2::crtk::Topic] = &[];
+    /// Those messages' payloads, each with its index into [`VIEWS`](Self::VIEWS).
+    fn encode_views(&self, _buf: &mut Vec<u8>, _f: &mut dyn FnMut(usize, &[u8])) {}
 }
 
 impl Recorded for Tick {
@@ -90,6 +95,17 @@ impl Recorded for Tick {
     fn index(&self) -> u64 {
         self.k
     }
+    const VIEWS: &'static [crate::ros2::crtk::Topic] = &crate::ros2::crtk::TOPICS;
+    fn encode_views(&self, buf: &mut Vec<u8>, f: &mut dyn FnMut(usize, &[u8])) {
+        crate::ros2::crtk::CrtkMessages::of(self, 0).encode_each(buf, f)
+    }
+}
+
+/// The topic a view channel is written on: `/teleop/` and the topic's name under a live
+/// session's namespace (the bridge's `<ns>/session_<id>/master/measured_cp` is the
+/// recording's `/teleop/master/measured_cp`).
+pub fn view_topic(t: &crate::ros2::crtk::Topic) -> String {
+    format!("/teleop/{}", t.name)
 }
 
 /// Where a recording goes: a file, or (in tests) a stream that fails on purpose.
@@ -108,19 +124,28 @@ pub struct Recorder<M: Recorded = Tick> {
     buf: Vec<u8>,
     written: u64,
     path: PathBuf,
+    /// The view channels (see [`Recorded::VIEWS`]), written every `view_every`-th tick (never
+    /// when 0).
+    views: Vec<u16>,
+    view_every: u64,
+    view_buf: Vec<u8>,
+    view_seq: u32,
     kind: std::marker::PhantomData<M>,
 }
 
 impl Recorder<Tick> {
     /// Creates (truncates) `path` and writes the schema, the channel and the scenario, so that
     /// even a recording cut short by a crash says what it was a recording of.
+    /// With the CRTK view at the scenario's `record.crtk_hz`.
     pub fn create(path: &Path, scenario: &Scenario) -> anyhow::Result<Self> {
-        Self::create_for(path, &scenario.to_toml(), scenario.run.rate_hz)
+        let file = File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+        Self::to_sink(Box::new(file), path, scenario)
     }
 
     /// [`create`](Self::create) on any seekable stream; `path` only names it in errors.
     pub fn to_sink(sink: Box<dyn Sink>, path: &Path, scenario: &Scenario) -> anyhow::Result<Self> {
-        Self::open(sink, path, &scenario.to_toml(), scenario.run.rate_hz)
+        let every = scenario.record.view_every(scenario.run.rate_hz);
+        Self::open(sink, path, &scenario.to_toml(), scenario.run.rate_hz, every)
     }
 }
 
@@ -128,10 +153,16 @@ impl<M: Recorded> Recorder<M> {
     /// A recording of `M` ticks at `rate_hz`, with the scenario's TOML as metadata.
     pub fn create_for(path: &Path, scenario_toml: &str, rate_hz: f64) -> anyhow::Result<Self> {
         let file = File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-        Self::open(Box::new(file), path, scenario_toml, rate_hz)
+        Self::open(Box::new(file), path, scenario_toml, rate_hz, 0)
     }
 
-    fn open(sink: Box<dyn Sink>, path: &Path, scenario_toml: &str, rate_hz: f64) -> anyhow::Result<Self> {
+    fn open(
+        sink: Box<dyn Sink>,
+        path: &Path,
+        scenario_toml: &str,
+        rate_hz: f64,
+        view_every: u64,
+    ) -> anyhow::Result<Self> {
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Lz4))
             .profile("ros2")
@@ -141,6 +172,22 @@ impl<M: Recorded> Recorder<M> {
         let channel = writer.add_channel(schema, M::TOPIC, msg::MESSAGE_ENCODING, &BTreeMap::new())?;
         let event_schema = writer.add_schema(EVENT_SCHEMA_NAME, "jsonschema", EVENT_SCHEMA.as_bytes())?;
         let event_channel = writer.add_channel(event_schema, EVENT_TOPIC, "json", &BTreeMap::new())?;
+        let mut views = Vec::new();
+        if view_every > 0 {
+            let mut schemas = BTreeMap::new();
+            for t in M::VIEWS {
+                let name = format!("{}/msg/{}", t.package, t.type_name);
+                let schema = match schemas.get(&name) {
+                    Some(&id) => id,
+                    None => {
+                        let id = writer.add_schema(&name, msg::SCHEMA_ENCODING, t.definition.as_bytes())?;
+                        schemas.insert(name, id);
+                        id
+                    }
+                };
+                views.push(writer.add_channel(schema, &view_topic(t), msg::MESSAGE_ENCODING, &BTreeMap::new())?);
+            }
+        }
         writer.write_metadata(&mcap::records::Metadata {
             name: SCENARIO_METADATA.into(),
             metadata: BTreeMap::from([(SCENARIO_KEY.into(), scenario_toml.to_string())]),
@@ -154,6 +201,10 @@ impl<M: Recorded> Recorder<M> {
             buf: Vec::with_capacity(512),
             written: 0,
             path: path.to_path_buf(),
+            views,
+            view_every,
+            view_buf: Vec::with_capacity(512),
+            view_seq: 0,
             kind: std::marker::PhantomData,
         })
     }
@@ -187,6 +238,26 @@ impl<M: Recorded> Recorder<M> {
             .write_to_known_channel(&header, &self.buf)
             .with_context(|| format!("writing tick {} to {}", tick.index(), self.path.display()))?;
         self.written += 1;
+        if self.view_every > 0 && tick.index() % self.view_every == 0 {
+            let (writer, views, seq) = (&mut self.writer, &self.views, self.view_seq);
+            let mut failed = None;
+            tick.encode_views(&mut self.view_buf, &mut |i, payload| {
+                let header = mcap::records::MessageHeader {
+                    channel_id: views[i],
+                    sequence: seq,
+                    log_time: ns,
+                    publish_time: ns,
+                };
+                if let Err(e) = writer.write_to_known_channel(&header, payload) {
+                    failed.get_or_insert(e);
+                }
+            });
+            self.view_seq = seq.wrapping_add(1);
+            if let Some(e) = failed {
+                return Err(e)
+                    .with_context(|| format!("writing tick {}'s CRTK view to {}", tick.index(), self.path.display()));
+            }
+        }
         Ok(())
     }
 

@@ -21,6 +21,7 @@
 //! Positions are the plane's (x, y) with z = 0, in metres; stamps are the session's time.
 
 pub mod control;
+pub mod crtk;
 pub mod gateway;
 mod gateway_io;
 pub mod msgs;
@@ -301,47 +302,14 @@ impl SessionTopics {
     }
 }
 
-/// What one side of a tick is: position, velocity, force, joints.
-struct SideState {
-    x: [f64; 2],
-    xd: [f64; 2],
-    f: [f64; 2],
-    q: [f64; 2],
-    qd: [f64; 2],
-    tau: [f64; 2],
-}
-
-fn header(t: f64, frame: &str) -> Header {
-    Header { stamp: Time::from_secs(t), frame_id: frame.to_string() }
-}
-
-fn wrench(t: f64, f: [f64; 2]) -> WrenchStamped {
-    WrenchStamped {
-        header: header(t, "world"),
-        wrench: Wrench { force: Vector3::planar(f), torque: Vector3::default() },
-    }
-}
-
-fn publish_side(p: &Side, t: f64, s: &SideState, failed: &mut u64) {
-    let pose = Pose { position: Vector3::planar(s.x), orientation: Quaternion::IDENTITY };
+fn publish_side(p: &Side, m: crtk::SideMessages) -> u64 {
     let ok = [
-        p.cp.publish(PoseStamped { header: header(t, "world"), pose }).is_ok(),
-        p.cv.publish(TwistStamped {
-            header: header(t, "world"),
-            twist: Twist { linear: Vector3::planar(s.xd), angular: Vector3::default() },
-        })
-        .is_ok(),
-        p.cf.publish(wrench(t, s.f)).is_ok(),
-        p.js.publish(JointState {
-            header: header(t, ""),
-            name: vec!["joint1".into(), "joint2".into()],
-            position: s.q.to_vec(),
-            velocity: s.qd.to_vec(),
-            effort: s.tau.to_vec(),
-        })
-        .is_ok(),
+        p.cp.publish(m.cp).is_ok(),
+        p.cv.publish(m.cv).is_ok(),
+        p.cf.publish(m.cf).is_ok(),
+        p.js.publish(m.js).is_ok(),
     ];
-    *failed += ok.iter().filter(|o| !**o).count() as u64;
+    ok.iter().filter(|o| !**o).count() as u64
 }
 
 const QUEUE_TOKEN: mio::Token = mio::Token(0);
@@ -475,23 +443,10 @@ fn publish_tick(
         }
     }
     let topics = &sessions[&id];
-    let mut failed = 0;
-    let master = SideState { x: t.x_m, xd: t.xd_m, f: t.f_h, q: t.q_m, qd: t.qd_m, tau: t.tau_m };
-    let slave = SideState { x: t.x_s, xd: t.xd_s, f: t.f_e, q: t.q_s, qd: t.qd_s, tau: t.tau_s };
-    publish_side(&topics.master, t.t, &master, &mut failed);
-    publish_side(&topics.slave, t.t, &slave, &mut failed);
-    failed += u64::from(topics.servo_cf.publish(wrench(t.t, t.force)).is_err());
-    let c = Coordination {
-        header: header(t.t, ""),
-        e11: Vector3::planar(t.e11),
-        e12: Vector3::planar(t.e12),
-        f_hat: t.f_hat,
-        passivity: t.passivity,
-        assist: t.assist,
-        watchdog: t.watchdog,
-        safe_state: t.safe_state,
-        servo_stamp_ns: servo_ns,
-    };
+    let m = crtk::CrtkMessages::of(&t.to_tick(), servo_ns);
+    let mut failed = publish_side(&topics.master, m.master) + publish_side(&topics.slave, m.slave);
+    failed += u64::from(topics.servo_cf.publish(m.servo_cf).is_err());
+    let c = m.coordination;
     failed += u64::from(topics.coordination.publish(c).is_err());
     stats.failed.fetch_add(failed, Ordering::Relaxed);
     stats.published.fetch_add(1, Ordering::Relaxed);

@@ -388,7 +388,8 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
             match out {
                 Ok(Some(tick)) => {
                     let (echo_send_ns, echo_recv_ns) = echo[i];
-                    if slot.outbox.force_push(Outbound { tick, echo_send_ns, echo_recv_ns, servo_ns: start }).is_some() {
+                    if slot.outbox.force_push(Outbound { tick, echo_send_ns, echo_recv_ns, servo_ns: start }).is_some()
+                    {
                         slot.outbox_dropped.fetch_add(1, Ordering::Relaxed);
                     }
                 }

@@ -180,6 +180,11 @@ pub struct RecordConfig {
     /// Where (default `out/<name>.mcap`).
     #[serde(default)]
     pub path: Option<String>,
+    /// Also write the session as the CRTK messages the ROS 2 bridge publishes (`/teleop/master/
+    /// measured_cp`, …, `/teleop/coordination`), this many times a second (0: not; at most the
+    /// servo rate). Teleoperation sessions only.
+    #[serde(default = "RecordConfig::default_crtk_hz")]
+    pub crtk_hz: f64,
 }
 
 impl RecordConfig {
@@ -194,11 +199,24 @@ impl RecordConfig {
     fn default_enabled() -> bool {
         true
     }
+
+    fn default_crtk_hz() -> f64 {
+        100.0
+    }
+
+    /// Every how many ticks at `rate_hz` the CRTK view is written (0: never).
+    pub fn view_every(&self, rate_hz: f64) -> u64 {
+        if self.crtk_hz > 0.0 && self.crtk_hz.is_finite() {
+            (rate_hz / self.crtk_hz).round().max(1.0) as u64
+        } else {
+            0
+        }
+    }
 }
 
 impl Default for RecordConfig {
     fn default() -> Self {
-        Self { enabled: true, path: None }
+        Self { enabled: true, path: None, crtk_hz: Self::default_crtk_hz() }
     }
 }
 
@@ -425,6 +443,13 @@ impl Scenario {
         if !(r.tail.is_finite() && r.tail > 0.0) {
             return Err(invalid("run.tail", format!("must be > 0 s, got {}", r.tail)));
         }
+        let crtk = self.record.crtk_hz;
+        if !(crtk.is_finite() && (0.0..=r.rate_hz).contains(&crtk)) {
+            return Err(invalid(
+                "record.crtk_hz",
+                format!("must be in [0, run.rate_hz = {}] Hz, got {crtk}", r.rate_hz),
+            ));
+        }
         if r.plant_substeps == 0 || r.plant_substeps > 1000 {
             return Err(invalid("run.plant_substeps", "must be in 1..=1000"));
         }
@@ -567,5 +592,26 @@ mod tests {
         let text = builtin(DEFAULT_SCENARIO).unwrap().replace("[run]", "[run]\nbogus = 1");
         let err = Scenario::from_toml(&text).unwrap_err().to_string();
         assert!(err.contains("bogus"), "{err}");
+        let sc = Scenario::from_toml(builtin(DEFAULT_SCENARIO).unwrap()).unwrap();
+        for bad in ["record.crtk_hz=-1", "record.crtk_hz=2000", "record.crtk_hz=nan"] {
+            let err = sc.with_sets(&[bad.to_string()]).map(|_| ()).unwrap_err().to_string();
+            assert!(err.contains("record.crtk_hz"), "{bad}: {err}");
+        }
+        assert_eq!(sc.with_sets(&["record.crtk_hz=0".into()]).unwrap().record.view_every(1000.0), 0);
+        assert_eq!(sc.record.view_every(1000.0), 10);
+    }
+
+    #[test]
+    fn a_side_is_named_once_and_ros2_namespaces_are_checked() {
+        let text = builtin(DEFAULT_SCENARIO).unwrap();
+        let with = |side: &str, line: &str| text.replacen(&format!("[{side}]"), &format!("[{side}]\n{line}"), 1);
+        let err = |t: String| Scenario::from_toml(&t).map(|_| ()).unwrap_err().to_string();
+        let ok = Scenario::from_toml(&with("slave", "ros2 = \"/lab/wam\"")).unwrap();
+        assert!(ok.is_driven() && !ok.has_local_master() && ok.is_local());
+        let dev = Scenario::from_toml(&with("master", "ros2 = \"/mtm\"")).unwrap();
+        assert!(dev.has_local_master() && !dev.is_driven());
+        assert!(err(with("slave", "ros2 = \"wam\"")).contains("slave.ros2"));
+        assert!(err(with("master", "ros2 = \"/mtm\"\ndevice = \"d0\"")).contains("keep one"));
+        assert!(err(with("slave", "ros2 = \"/a b\"")).contains("slave.ros2"));
     }
 }

@@ -139,7 +139,7 @@ pub struct Sampled {
 
 /// One tick as recorded: the samples of t_k, what the law made of them, and the torques held
 /// over [t_k, t_{k+1}).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Tick {
     pub k: u64,
     pub t: f64,
