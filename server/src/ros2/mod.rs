@@ -1,10 +1,12 @@
-//! The ROS 2 bridge (publishing side): every teleoperation session's state on ROS 2 topics
-//! through `ros2-client` (RustDDS), with CRTK names and standard message types, under a
-//! namespace per session, at a decimated rate.
+//! The ROS 2 bridge: every teleoperation session's state on ROS 2 topics through `ros2-client`
+//! (RustDDS), with CRTK names and standard message types ([`crtk`]), under a namespace per
+//! session, at a decimated rate; session control as ROS 2 services ([`control`]); and arms and
+//! haptic devices that speak only ROS 2 as a session's slave or master ([`gateway`]).
 //!
 //! The servo thread never sees it: the server's sender thread offers each session tick to
 //! [`Bridge::offer`], which decimates and hands it over a bounded queue (a full queue drops
-//! the tick and counts it); the bridge's own thread owns the DDS participant and publishes.
+//! the tick and counts it), and wakes the bridge after every servo tick ([`Bridge::kick`]) to
+//! publish the gateways' commands; the bridge's own thread owns the DDS participant.
 //!
 //! Topics of session `<id>` (16 hex digits) under the namespace `<ns>` (default `/teleop`):
 //!

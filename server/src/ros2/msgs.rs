@@ -202,16 +202,8 @@ impl RosService for Reconfigure {
     type Response = ReconfigureResponse;
     const PACKAGE: &'static str = "teleop_msgs";
     const NAME: &'static str = "Reconfigure";
-    const DEFINITION: &'static str =
-        "# Live law settings of a teleop session, KEY=VALUE as `teleop-client` takes them,\n\
-# e.g. law.assist=false or law.k_t=[4,4,4,4].\n\
-string[] set\n\
----\n\
-bool success\n\
-# The session tick the settings took effect at (0 when refused).\n\
-uint64 tick\n\
-# Why it was refused, or what took effect.\n\
-string message\n";
+    /// The `.srv` of the ROS 2 package `ros2/teleop_msgs` (what ROS 2 tools are built with).
+    const DEFINITION: &'static str = include_str!("../../../ros2/teleop_msgs/srv/Reconfigure.srv");
 }
 
 impl ros2_client::Message for SetBoolRequest {}
@@ -264,21 +256,9 @@ const JOINT_STATE: &str = with_deps!(
     "std_msgs/Header" => "builtin_interfaces/Time stamp\nstring frame_id\n",
     "builtin_interfaces/Time" => "int32 sec\nuint32 nanosec\n"
 );
+// The `.msg` of the ROS 2 package `ros2/teleop_msgs` (what ROS 2 tools are built with).
 const COORDINATION: &str = with_deps!(
-    "# The coordination signals of a teleop session's law (thesis Chapter 4).\n\
-std_msgs/Header header\n\
-# Master tracking error e11 = xi - x_m and coordination error e12 = x_m - x_s (m; z = 0).\n\
-geometry_msgs/Vector3 e11\n\
-geometry_msgs/Vector3 e12\n\
-# The force estimate F_hat (N; UMIF: its four entries, MIF: the first two).\n\
-float64[4] f_hat\n\
-# The passivity integral (J).\n\
-float64 passivity\n\
-bool assist\n\
-bool watchdog\n\
-bool safe_state\n\
-# When the servo tick that computed this started: this host's CLOCK_MONOTONIC (ns).\n\
-uint64 servo_stamp_ns\n",
+    include_str!("../../../ros2/teleop_msgs/msg/Coordination.msg"),
     "std_msgs/Header" => "builtin_interfaces/Time stamp\nstring frame_id\n",
     "builtin_interfaces/Time" => "int32 sec\nuint32 nanosec\n",
     "geometry_msgs/Vector3" => "float64 x\nfloat64 y\nfloat64 z\n"
