@@ -90,16 +90,33 @@ fn main() -> anyhow::Result<()> {
 
     // The servo stamp of each tick, from every DDS sample heard; the last `seconds` of the run.
     let rd = rust_dds.lock().unwrap();
-    let stamp: HashMap<u64, u64> = rd.iter().chain(py.iter()).map(|&(p, s, _)| (p, s)).collect();
+    // A passivity value seen with two servo stamps cannot match a UDP sample: left out, counted.
+    let mut stamp: HashMap<u64, Option<u64>> = HashMap::new();
+    for &(p, s, _) in rd.iter().chain(py.iter()) {
+        let e = stamp.entry(p).or_insert(Some(s));
+        if *e != Some(s) {
+            *e = None;
+        }
+    }
+    let ambiguous = stamp.values().filter(|s| s.is_none()).count();
+    let stamp: HashMap<u64, u64> = stamp.into_iter().filter_map(|(p, s)| s.map(|s| (p, s))).collect();
     let last = rd.iter().map(|r| r.1).max().unwrap_or(0);
     let window_start = last.saturating_sub((seconds * 1e9) as u64);
-    let lat = |samples: &mut dyn Iterator<Item = (u64, u64)>| {
+    // A reading before its tick would be a clock error: counted, not recorded as 0.
+    let mut before_tick = 0u64;
+    let mut lat = |samples: &mut dyn Iterator<Item = (u64, u64)>| {
         let mut hist = Histogram::new();
         let mut n = 0u64;
         for (servo, recv) in samples {
-            if servo >= window_start {
-                hist.record(recv.saturating_sub(servo));
-                n += 1;
+            if servo < window_start {
+                continue;
+            }
+            match recv.checked_sub(servo) {
+                Some(d) => {
+                    hist.record(d);
+                    n += 1;
+                }
+                None => before_tick += 1,
             }
         }
         (hist, n)
@@ -113,6 +130,9 @@ fn main() -> anyhow::Result<()> {
         stats.published.load(Ordering::Relaxed),
         stats.dropped.load(Ordering::Relaxed),
         stats.failed.load(Ordering::Relaxed)
+    );
+    println!(
+        "ticks with an ambiguous passivity value (left out): {ambiguous}; readings before their tick: {before_tick}"
     );
     println!();
     println!("| servo tick → reader | samples | p50 | p90 | p99 | p99.9 | max (µs) | p50 ÷ UDP p50 |");

@@ -17,33 +17,45 @@ fn domain(test: u16) -> u16 {
     10 + (std::process::id() % 50) as u16 + 55 * test
 }
 
+/// A server on loopback with this bridge, recording to `dir`, and a remote master's session of
+/// `umif-assist` on it, with the simulated WAM that will drive it.
+fn served(ros2: &Ros2Config, dir: &std::path::Path) -> (Server, Connection, SimMaster) {
+    let srv = Server::start(ServerConfig {
+        record_dir: Some(dir.to_path_buf()),
+        ros2: Some(ros2.clone()),
+        ..ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])
+    })
+    .expect("the server starts");
+    let sc = teleop_server::sim::scenario::load("umif-assist", &[]).unwrap();
+    let conn =
+        Connection::join(srv.control_addr, "test", SECRET, ScenarioRequest::Builtin { name: "umif-assist".into() })
+            .expect("join");
+    let q0 = nalgebra::Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
+    let master = SimMaster::new(sc.master.arm(), q0, sc.operator, sc.run.step_config());
+    (srv, conn, master)
+}
+
+/// Starts `tests/py/<script>` with `args`, its output captured.
+fn python(script: &str, args: &[String]) -> std::process::Child {
+    std::process::Command::new(teleop_tests::python())
+        .arg(teleop_tests::workspace_root().join("tests/py").join(script))
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("start {script}: {e}"))
+}
+
 #[test]
 fn a_cyclonedds_subscriber_hears_every_crtk_topic_with_the_sessions_values() {
     let _rt = teleop_tests::real_time();
     let dir = teleop_tests::scratch("ros2-session");
     let ros2 =
         Ros2Config { domain_id: domain(0), rate_hz: 50.0, namespace: "/teleop_test".into(), ..Default::default() };
-    let srv = Server::start(ServerConfig {
-        record_dir: Some(dir.clone()),
-        ros2: Some(ros2.clone()),
-        ..ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])
-    })
-    .expect("the server starts");
-    let sc = teleop_server::sim::scenario::load("umif-assist", &[]).unwrap();
-    let mut conn =
-        Connection::join(srv.control_addr, "test", SECRET, ScenarioRequest::Builtin { name: "umif-assist".into() })
-            .expect("join");
+    let (srv, mut conn, mut master) = served(&ros2, &dir);
     let ns = ros2.session_namespace(conn.session);
     // The listener first: it listens while the master drives (discovery takes about a second).
-    let listener = std::process::Command::new(teleop_tests::python())
-        .arg(teleop_tests::workspace_root().join("tests/py/ros2_listen.py"))
-        .args([ros2.domain_id.to_string(), ns.clone(), "9".into()])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("start the Python listener");
-    let q0 = nalgebra::Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
-    let mut master = SimMaster::new(sc.master.arm(), q0, sc.operator, sc.run.step_config());
+    let listener = python("ros2_listen.py", &[ros2.domain_id.to_string(), ns.clone(), "9".into()]);
     teleop_client::drive(&mut conn, &mut master, 10.0).expect("drive");
     let session = conn.session;
     conn.finish().unwrap();
@@ -151,20 +163,8 @@ fn a_cyclonedds_device_and_arm_are_a_sessions_master_and_slave() {
     let sc = teleop_server::sim::Scenario::from_toml(&text).unwrap();
     let (dev_ns, arm_ns) = (sc.master.ros2.clone().unwrap(), sc.slave.ros2.clone().unwrap());
     let (bad, silent_for) = (6u64, 0.3);
-    let peer = std::process::Command::new(teleop_tests::python())
-        .arg(teleop_tests::workspace_root().join("tests/py/ros2_peer.py"))
-        .args([
-            domain.to_string(),
-            dev_ns.clone(),
-            arm_ns.clone(),
-            "20".into(),
-            bad.to_string(),
-            silent_for.to_string(),
-        ])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("start the Python device and arm");
+    let args = [domain.to_string(), dev_ns, arm_ns, "20".into(), bad.to_string(), silent_for.to_string()];
+    let peer = python("ros2_peer.py", &args);
     let id = srv.start_local(sc).expect("the session starts");
     let out = peer.wait_with_output().expect("the peer ran");
     let gateways = srv.ros2_gateways();
@@ -329,33 +329,16 @@ fn session_services_toggle_the_assist_and_retune_the_law_from_the_tick_they_name
         domain_id: domain(3),
         rate_hz: 10.0,
         namespace: "/teleop_test".into(),
-        services: ServiceMapping::Cyclone,
+        services: Some(ServiceMapping::Cyclone),
         ..Default::default()
     };
-    let srv = Server::start(ServerConfig {
-        record_dir: Some(dir.clone()),
-        ros2: Some(ros2.clone()),
-        ..ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])
-    })
-    .expect("the server starts");
-    let sc = teleop_server::sim::scenario::load("umif-assist", &[]).unwrap();
-    let mut conn =
-        Connection::join(srv.control_addr, "test", SECRET, ScenarioRequest::Builtin { name: "umif-assist".into() })
-            .expect("join");
+    let (srv, mut conn, mut master) = served(&ros2, &dir);
     let ns = ros2.session_namespace(conn.session);
     let calls =
         ["set_assist=false", "reconfigure=law.kind=mif", "reconfigure=law.k_t=[12,12,12,12]", "set_assist=true"];
-    let caller = std::process::Command::new(teleop_tests::python())
-        .arg(teleop_tests::workspace_root().join("tests/py/ros2_call.py"))
-        .arg(ros2.domain_id.to_string())
-        .arg(&ns)
-        .args(calls)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("start the Python caller");
-    let q0 = nalgebra::Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
-    let mut master = SimMaster::new(sc.master.arm(), q0, sc.operator, sc.run.step_config());
+    let args: Vec<String> =
+        [ros2.domain_id.to_string(), ns.clone()].into_iter().chain(calls.map(String::from)).collect();
+    let caller = python("ros2_call.py", &args);
     // Until the caller is done (discovery takes some seconds), and one more second.
     let mut driven = 0.0;
     let mut caller = Some(caller);
@@ -407,4 +390,16 @@ fn session_services_toggle_the_assist_and_retune_the_law_from_the_tick_they_name
         rec.ticks.iter().filter(|t| t.assist == (off_at..on_at).contains(&t.k)).map(|t| t.k).take(5).collect();
     assert!(wrong.is_empty(), "ticks whose assist is not as the replies say (off from {off_at} to {on_at}): {wrong:?}");
     assert!(rec.ticks.last().unwrap().k > on_at, "the recording ends before the assist came back");
+    // Each change recorded as the control channel's are, at the tick its reply named.
+    let reconfigured: Vec<(u64, String)> =
+        rec.events.iter().filter(|e| e.what == "reconfigured").map(|e| (e.tick, e.detail.clone())).collect();
+    assert_eq!(
+        reconfigured,
+        vec![
+            (off_at, "law.assist=false".to_string()),
+            (k_t_at, "law.k_t=[12,12,12,12]".to_string()),
+            (on_at, "law.assist=true".to_string())
+        ],
+        "the recorded reconfigurations"
+    );
 }

@@ -165,11 +165,12 @@ enum Command {
         /// (`slave.ros2`); repeatable; needs --ros2-domain, implies --shm.
         #[arg(long = "ros2-arm", value_name = "NS", requires = "ros2_domain")]
         ros2_arms: Vec<String>,
-        /// How the sessions' services (set_assist, reconfigure) map onto DDS: that of the
-        /// RMW your ROS 2 nodes use (enhanced: rmw_fastrtps_cpp, ROS 2's default; cyclone:
-        /// rmw_cyclonedds_cpp).
-        #[arg(long, value_enum, default_value_t = teleop_server::ros2::control::ServiceMapping::Enhanced, value_name = "MAPPING")]
-        ros2_services: teleop_server::ros2::control::ServiceMapping,
+        /// Offer session control as ROS 2 services (set_assist, reconfigure), mapped onto DDS
+        /// as the RMW of your ROS 2 nodes expects (enhanced: rmw_fastrtps_cpp, ROS 2's
+        /// default; cyclone: rmw_cyclonedds_cpp). Off without it: DDS has no access control of
+        /// its own, so anyone on the domain could change any session's law.
+        #[arg(long, value_enum, value_name = "MAPPING", requires = "ros2_domain")]
+        ros2_services: Option<teleop_server::ros2::control::ServiceMapping>,
     },
     /// Measure the servo loop: period jitter and overruns with N sessions at each rate, beside a
     /// naive relative-sleep loop, and the most sessions stepped without overruns.
@@ -1107,6 +1108,9 @@ fn run() -> Result<ExitCode> {
             }
             for d in &drivers {
                 teleop_server::shm::check_name(d).map_err(anyhow::Error::msg).context("--driver")?;
+                if teleop_server::ros2::gateway::is_gateway(d) {
+                    bail!("--driver {d}: names starting with \"ros2-\" are the ROS 2 bridge's; offer a ROS 2 arm with --ros2-arm NS");
+                }
             }
             let locals = locals.iter().map(|l| load_scenario(l)).collect::<Result<Vec<_>>>()?;
             // ROS 2 arms and devices reach the servo loop through the local path.

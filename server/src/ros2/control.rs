@@ -7,9 +7,14 @@
 //!
 //! Both go through the same path as the control channel's `set`: validated against the running
 //! scenario, applied by the servo thread at a tick boundary, answered with the tick they took
-//! effect at (or the reason they were refused), and recorded as a `reconfigured` event. The
-//! bridge's thread waits for the servo thread's acknowledgement (a tick or two) before it
-//! answers.
+//! effect at (or the reason they were refused), and recorded as a `reconfigured` event. Waiting
+//! for the servo thread's acknowledgement (a tick or two, at most 0.5 s) is a worker thread's
+//! job: the bridge's thread only takes requests and sends replies, so that a burst of requests
+//! never delays the ROS 2 arms and devices it serves.
+//!
+//! They are off unless `--ros2-services` is given: DDS has no access control of its own (unless
+//! DDS Security is set up), so anything on the domain could change any session's law, where the
+//! control channel asks for a credential.
 //!
 //! ROS 2 maps services onto DDS in one of three incompatible ways, chosen by the client's RMW:
 //! `--ros2-services` picks the server's (see [`ServiceMapping`]).
@@ -65,13 +70,52 @@ fn server<S: RosService>(
     .map_err(|e| anyhow::anyhow!("service {name:?}: {e:?}"))
 }
 
+/// Which service a request came to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Which {
+    SetAssist(bool),
+    Reconfigure,
+}
+
+/// A request for the worker: apply `set` to `session`, then answer `id` on `which`.
+pub(super) struct Job {
+    pub session: u64,
+    pub which: Which,
+    pub id: ros2_client::RmwRequestId,
+    pub set: Vec<String>,
+}
+
+/// The worker's answer to a [`Job`].
+pub(super) struct Answer {
+    pub session: u64,
+    pub which: Which,
+    pub id: ros2_client::RmwRequestId,
+    pub result: Result<u64, String>,
+}
+
+/// Starts the worker that applies requests through `apply` and hands each answer to `done`;
+/// it ends when the returned sender is dropped.
+pub(super) fn worker(apply: ControlFn, done: impl Fn(Answer) + Send + 'static) -> std::sync::mpsc::Sender<Job> {
+    let (tx, rx) = std::sync::mpsc::channel::<Job>();
+    let spawned = std::thread::Builder::new().name("teleop-ros2-ctl".into()).spawn(move || {
+        while let Ok(job) = rx.recv() {
+            let result = apply(job.session, &job.set);
+            done(Answer { session: job.session, which: job.which, id: job.id, result });
+        }
+    });
+    if let Err(e) = spawned {
+        eprintln!("ros2: no session services: cannot start their worker: {e}");
+    }
+    tx
+}
+
 /// One session's services.
 pub(super) struct SessionServices {
     set_assist: Server<SetBoolRequest, SetBoolResponse>,
     reconfigure: Server<ReconfigureRequest, ReconfigureResponse>,
 }
 
-/// Most requests answered per wake-up and service.
+/// Most requests taken per call and service (the rest wait for the next).
 const REQUESTS_MAX: usize = 64;
 
 impl SessionServices {
@@ -96,52 +140,49 @@ impl SessionServices {
         let _ = poll.deregister(&self.reconfigure);
     }
 
-    /// Answers every request waiting; returns how many were answered and how many failed
-    /// (undecodable, or the reply could not be sent).
-    pub(super) fn serve(&self, session: u64, control: Option<&ControlFn>) -> (u64, u64) {
-        let apply = |set: &[String]| match control {
-            Some(c) => c(session, set),
-            None => Err("the server is starting; try again".to_string()),
-        };
-        let (mut answered, mut failed) = (0, 0);
+    /// The requests waiting, as jobs (never blocks); and how many could not be decoded.
+    pub(super) fn take(&self, session: u64, jobs: &mut Vec<Job>) -> u64 {
+        let mut failed = 0;
         for _ in 0..REQUESTS_MAX {
             match self.set_assist.receive_request() {
-                Ok(Some((id, req))) => {
-                    let r = apply(&[format!("law.assist={}", req.data)]);
-                    let on = if req.data { "on" } else { "off" };
-                    let resp = match r {
-                        Ok(tick) => SetBoolResponse { success: true, message: format!("assist {on} from tick {tick}") },
-                        Err(why) => SetBoolResponse { success: false, message: why },
-                    };
-                    match self.set_assist.send_response(id, resp) {
-                        Ok(()) => answered += 1,
-                        Err(_) => failed += 1,
-                    }
-                }
+                Ok(Some((id, req))) => jobs.push(Job {
+                    session,
+                    which: Which::SetAssist(req.data),
+                    id,
+                    set: vec![format!("law.assist={}", req.data)],
+                }),
                 Ok(None) => break,
                 Err(_) => failed += 1,
             }
         }
         for _ in 0..REQUESTS_MAX {
             match self.reconfigure.receive_request() {
-                Ok(Some((id, req))) => {
-                    let resp = match apply(&req.set) {
-                        Ok(tick) => ReconfigureResponse {
-                            success: true,
-                            tick,
-                            message: format!("{} from tick {tick}", req.set.join(" ")),
-                        },
-                        Err(why) => ReconfigureResponse { success: false, tick: 0, message: why },
-                    };
-                    match self.reconfigure.send_response(id, resp) {
-                        Ok(()) => answered += 1,
-                        Err(_) => failed += 1,
-                    }
-                }
+                Ok(Some((id, req))) => jobs.push(Job { session, which: Which::Reconfigure, id, set: req.set }),
                 Ok(None) => break,
                 Err(_) => failed += 1,
             }
         }
-        (answered, failed)
+        failed
+    }
+
+    /// Sends the worker's answer; whether it went out.
+    pub(super) fn reply(&self, a: Answer) -> bool {
+        match a.which {
+            Which::SetAssist(on) => {
+                let on = if on { "on" } else { "off" };
+                let resp = match a.result {
+                    Ok(tick) => SetBoolResponse { success: true, message: format!("assist {on} from tick {tick}") },
+                    Err(why) => SetBoolResponse { success: false, message: why },
+                };
+                self.set_assist.send_response(a.id, resp).is_ok()
+            }
+            Which::Reconfigure => {
+                let resp = match a.result {
+                    Ok(tick) => ReconfigureResponse { success: true, tick, message: format!("from tick {tick}") },
+                    Err(why) => ReconfigureResponse { success: false, tick: 0, message: why },
+                };
+                self.reconfigure.send_response(a.id, resp).is_ok()
+            }
+        }
     }
 }

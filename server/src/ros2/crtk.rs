@@ -147,34 +147,71 @@ fn encode<M: serde::Serialize>(buf: &mut Vec<u8>, m: &M) -> bool {
 mod tests {
     use super::*;
 
+    fn back<M: serde::de::DeserializeOwned>(payload: &[u8]) -> M {
+        assert_eq!(payload[..4], crate::record::cdr::HEADER_LE);
+        cdr_encoding::from_bytes::<M, byteorder::LittleEndian>(&payload[4..]).unwrap().0
+    }
+
     #[test]
-    fn the_payloads_decode_back_to_the_messages_and_follow_the_topic_order() {
+    fn every_payload_decodes_back_to_its_message_in_topic_order() {
+        // Every field distinct, so that a message on the wrong topic or a field from the wrong
+        // side shows.
         let t = Tick {
             k: 7,
             t: 0.007,
             x_m: [0.5, -0.2],
-            e12: [1e-3, -2e-3],
-            t1: [3.0, 4.0],
+            xd_m: [0.01, 0.02],
+            f_h: [1.0, 2.0],
+            q_m: [0.1, 0.2],
+            qd_m: [0.3, 0.4],
+            tau_m: [5.0, 6.0],
+            x_s: [0.6, -0.3],
+            xd_s: [0.03, 0.04],
+            f_e: [3.0, 4.0],
+            q_s: [0.5, 0.6],
+            qd_s: [0.7, 0.8],
+            tau_s: [7.0, 8.0],
+            t1: [9.0, 10.0],
+            e11: [1e-3, 2e-3],
+            e12: [3e-3, -4e-3],
+            f_hat: [1.5, 2.5, 3.5, 4.5],
             passivity: 0.25,
+            assist: true,
             ..Default::default()
         };
         let m = CrtkMessages::of(&t, 42);
-        let mut payloads = Vec::new();
-        m.encode_each(&mut Vec::new(), |i, p| payloads.push((i, p.to_vec())));
-        assert_eq!(payloads.iter().map(|p| p.0).collect::<Vec<_>>(), (0..10).collect::<Vec<_>>());
-        let decode = |i: usize| &payloads[i].1[4..];
-        let (cp, _) = cdr_encoding::from_bytes::<PoseStamped, byteorder::LittleEndian>(decode(0)).unwrap();
-        assert_eq!(cp, m.master.cp);
-        assert_eq!((cp.pose.position.x, cp.header.stamp), (0.5, Time { sec: 0, nanosec: 7_000_000 }));
-        let (js, _) = cdr_encoding::from_bytes::<JointState, byteorder::LittleEndian>(decode(7)).unwrap();
-        assert_eq!(js, m.slave.js);
-        let (cf, _) = cdr_encoding::from_bytes::<WrenchStamped, byteorder::LittleEndian>(decode(8)).unwrap();
-        assert_eq!((cf.wrench.force.x, cf.wrench.force.y), (3.0, 4.0));
-        let (c, _) = cdr_encoding::from_bytes::<Coordination, byteorder::LittleEndian>(decode(9)).unwrap();
-        assert_eq!((c.e12.y, c.passivity, c.servo_stamp_ns), (-2e-3, 0.25, 42));
-        assert!(payloads.iter().all(|p| p.1[..4] == crate::record::cdr::HEADER_LE));
-        for (topic, (i, _)) in TOPICS.iter().zip(&payloads) {
-            assert!(topic.definition.starts_with("std_msgs/Header header") || topic.definition.starts_with('#'), "{i}");
+        let mut p = Vec::new();
+        m.encode_each(&mut Vec::new(), |i, payload| p.push((i, payload.to_vec())));
+        assert_eq!(p.iter().map(|p| p.0).collect::<Vec<_>>(), (0..10).collect::<Vec<_>>());
+        for (s, side) in [&m.master, &m.slave].into_iter().enumerate() {
+            assert_eq!(back::<PoseStamped>(&p[4 * s].1), side.cp);
+            assert_eq!(back::<TwistStamped>(&p[4 * s + 1].1), side.cv);
+            assert_eq!(back::<WrenchStamped>(&p[4 * s + 2].1), side.cf);
+            assert_eq!(back::<JointState>(&p[4 * s + 3].1), side.js);
         }
+        assert_eq!(back::<WrenchStamped>(&p[8].1), m.servo_cf);
+        assert_eq!(back::<Coordination>(&p[9].1), m.coordination);
+        // And the messages say what the tick says, on the topics TOPICS names.
+        assert_eq!((m.master.cp.pose.position.x, m.slave.cp.pose.position.y), (0.5, -0.3));
+        assert_eq!((m.master.cv.twist.linear.y, m.slave.cv.twist.linear.x), (0.02, 0.03));
+        assert_eq!((m.master.cf.wrench.force.x, m.slave.cf.wrench.force.y), (1.0, 4.0));
+        assert_eq!((m.master.js.effort.clone(), m.slave.js.position.clone()), (vec![5.0, 6.0], vec![0.5, 0.6]));
+        assert_eq!(m.servo_cf.wrench.force.y, 10.0);
+        let c = &m.coordination;
+        assert_eq!(
+            (c.e11.y, c.e12.y, c.f_hat[3], c.passivity, c.assist, c.servo_stamp_ns),
+            (2e-3, -4e-3, 4.5, 0.25, true, 42)
+        );
+        assert_eq!(m.master.cp.header.stamp, Time { sec: 0, nanosec: 7_000_000 });
+        let names: Vec<&str> = TOPICS.iter().map(|t| t.name).collect();
+        assert_eq!(
+            names[0..4],
+            ["master/measured_cp", "master/measured_cv", "master/measured_cf", "master/measured_js"]
+        );
+        assert_eq!((names[4], names[8], names[9]), ("slave/measured_cp", "master/servo_cf", "coordination"));
+        assert_eq!(
+            (TOPICS[3].type_name, TOPICS[9].type_name, TOPICS[8].type_name),
+            ("JointState", "Coordination", "WrenchStamped")
+        );
     }
 }

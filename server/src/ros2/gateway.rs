@@ -5,8 +5,10 @@
 //! command the servo loop writes back. The servo loop therefore sees a ROS 2 arm exactly as it
 //! sees a local driver — the same allocation-free port, the same validation, and the same
 //! rules for late and missing samples (held and counted, the watchdog's safe state after
-//! 30 ms, re-synchronisation when they return) — and the server's supervisor attaches it and
-//! re-attaches it like any driver.
+//! 30 ms, re-synchronisation when they return) — and the server's supervisor attaches it like
+//! any driver. (It never detaches a gateway as stale, as it does a local driver that published
+//! nothing for a second: a gateway's end lives for its whole session, so it cannot be a dead
+//! predecessor's, and a silent ROS 2 arm is the watchdog's business.)
 //!
 //! CRTK topics, under the namespace the scenario gives (`slave.ros2`, `master.ros2`):
 //!
@@ -16,7 +18,9 @@
 //! | device | `measured_cp` (geometry_msgs/PoseStamped: x_m), `measured_cv` (TwistStamped: ẋ_m, optional), `measured_cf` (WrenchStamped: F_H, optional) | `servo_cf` (WrenchStamped: the force to render) |
 //!
 //! A device's sample is its `measured_cp`; it carries the newest `measured_cv` and
-//! `measured_cf` received before it (zero before the first). Planar sessions use x and y.
+//! `measured_cf` received before it, if they are at most [`SIDE_MAX_AGE_NS`] old (else zero
+//! velocity and no force); so does an arm's `measured_js` its `measured_cf`. Planar sessions
+//! use x and y.
 //! Each message is checked before it is written (lengths, finite values within the local
 //! path's bounds); a refused one is counted and never reaches the servo loop, which checks
 //! again what it reads. Measurements are stamped with this host's CLOCK_MONOTONIC on arrival:
@@ -52,7 +56,15 @@ impl Kind {
 /// the namespace with `/` written `-` (which no ROS 2 name contains, so that two namespaces
 /// never share a name), e.g. `/lab/wam` → `ros2-lab-wam`.
 pub fn local_name(namespace: &str) -> String {
-    format!("ros2{}", namespace.trim_end_matches('/').replace('/', "-"))
+    format!("{LOCAL_PREFIX}{}", namespace.trim_end_matches('/').replace("/", "-").trim_start_matches('-'))
+}
+
+/// What every gateway's local name starts with; local drivers and devices may not.
+pub const LOCAL_PREFIX: &str = "ros2-";
+
+/// Whether a local driver or device name is a gateway's.
+pub fn is_gateway(local_name: &str) -> bool {
+    local_name.starts_with(LOCAL_PREFIX)
 }
 
 /// Checks a scenario's `master.ros2` or `slave.ros2`: an absolute ROS 2 namespace whose
@@ -87,7 +99,8 @@ pub fn arm_state(js: &JointState, f_e: Option<[f64; 2]>, seq: u64, stamp_ns: u64
     if n == 0 || n > SHM_MAX_JOINTS || js.velocity.len() != n {
         return Err(Refusal::Joints);
     }
-    if !within(&js.position, teleop_protocol::stream::MAX_JOINT) || !within(&js.velocity, MAX_VELOCITY) {
+    let force_ok = f_e.is_none_or(|f| within(&f, MAX_FORCE));
+    if !(within(&js.position, teleop_protocol::stream::MAX_JOINT) && within(&js.velocity, MAX_VELOCITY) && force_ok) {
         return Err(Refusal::Value);
     }
     let mut m = ArmStateMsg::at(seq, stamp_ns, &js.position);
@@ -129,7 +142,8 @@ pub fn device_state(
     stamp_ns: u64,
 ) -> Result<DeviceStateMsg, Refusal> {
     let x = [cp.pose.position.x, cp.pose.position.y];
-    if !within(&x, MAX_POSITION) {
+    let force_ok = f_h.is_none_or(|f| within(&f, MAX_FORCE));
+    if !(within(&x, MAX_POSITION) && within(&xd, MAX_VELOCITY) && force_ok) {
         return Err(Refusal::Value);
     }
     let mut m = DeviceStateMsg::planar(seq, stamp_ns, x, xd, f_h.unwrap_or_default());
@@ -199,16 +213,32 @@ impl LocalEnd {
 #[derive(Default)]
 pub struct Latest {
     pub seq: u64,
-    /// Arm: the wrist sensor's newest force. Device: the hand's.
-    pub force: Option<[f64; 2]>,
-    /// Device: the newest velocity.
-    pub velocity: [f64; 2],
+    /// Arm: the wrist sensor's newest force. Device: the hand's. With when it arrived
+    /// (CLOCK_MONOTONIC, ns).
+    pub force: Option<([f64; 2], u64)>,
+    /// Device: the newest velocity, with when it arrived.
+    pub velocity: Option<([f64; 2], u64)>,
     /// Arm: the joint names of its newest measurement (at most [`SHM_MAX_JOINTS`], each
     /// at most 64 bytes, or none).
     pub names: Vec<String>,
 }
 
+/// The oldest force or velocity a sample still carries (ns): a sensor that fell silent must
+/// not have its last reading felt for ever. Past it, a sample has no force (`has_f_e`/`has_f_h`
+/// 0) and zero velocity.
+pub const SIDE_MAX_AGE_NS: u64 = 100_000_000;
+
 impl Latest {
+    /// The force, if it is recent at `now_ns`.
+    pub fn force_at(&self, now_ns: u64) -> Option<[f64; 2]> {
+        self.force.filter(|(_, at)| now_ns.saturating_sub(*at) <= SIDE_MAX_AGE_NS).map(|(f, _)| f)
+    }
+
+    /// The velocity if it is recent at `now_ns`, else zero.
+    pub fn velocity_at(&self, now_ns: u64) -> [f64; 2] {
+        self.velocity.filter(|(_, at)| now_ns.saturating_sub(*at) <= SIDE_MAX_AGE_NS).map_or([0.0; 2], |(v, _)| v)
+    }
+
     /// Keeps the arm's joint names for its commands, if they are sensible.
     pub fn name_joints(&mut self, names: &[String]) {
         if names.len() <= SHM_MAX_JOINTS && names.iter().all(|n| n.len() <= 64) && self.names != names {
@@ -278,6 +308,45 @@ mod tests {
         assert_eq!(device_state(&cp(1e3), [0.0; 2], None, 3, 4), Err(Refusal::Value));
     }
 
+    /// Any float a DDS peer can send, the awkward ones often.
+    fn any_f64() -> impl proptest::strategy::Strategy<Value = f64> {
+        use proptest::prelude::*;
+        prop_oneof![
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(f64::NEG_INFINITY),
+            Just(f64::MAX),
+            Just(-0.0),
+            -1e5..1e5f64,
+            any::<f64>(),
+        ]
+    }
+
+    proptest::proptest! {
+        /// Whatever a ROS 2 arm or device sends, the gateway writes only what the servo loop's
+        /// own validation accepts, or refuses it; it never panics.
+        #[test]
+        fn whatever_arrives_is_refused_or_valid_for_the_servo_loop(
+            position in proptest::collection::vec(any_f64(), 0..10),
+            velocity in proptest::collection::vec(any_f64(), 0..10),
+            f in proptest::array::uniform2(any_f64()),
+            x in proptest::array::uniform3(any_f64()),
+            seq in 1..u64::MAX,
+        ) {
+            let js = JointState { position, velocity, ..Default::default() };
+            if let Ok(m) = arm_state(&js, Some(f), seq, 0) {
+                proptest::prop_assert!(m.validate().is_ok(), "{m:?}");
+            }
+            let cp = PoseStamped {
+                header: Header::default(),
+                pose: Pose { position: Vector3 { x: x[0], y: x[1], z: x[2] }, orientation: Quaternion::IDENTITY },
+            };
+            if let Ok(m) = device_state(&cp, [x[2], x[0]], Some(f), seq, 0) {
+                proptest::prop_assert!(m.validate().is_ok(), "{m:?}");
+            }
+        }
+    }
+
     #[test]
     fn commands_carry_the_torques_under_the_arms_own_joint_names() {
         let mut cmd = JointCommandMsg { seq: 1, stamp_ns: 0, echo_seq: 0, joints: 2, safe: 0, tau: [0.0; 7] };
@@ -293,5 +362,13 @@ mod tests {
         let mut l = Latest::default();
         l.name_joints(&["x".repeat(65)]);
         assert!(l.names.is_empty());
+        // A silent sensor's last reading expires.
+        l.force = Some(([1.0, 2.0], 1_000));
+        l.velocity = Some(([0.5, 0.0], 1_000));
+        assert_eq!(
+            (l.force_at(1_000 + SIDE_MAX_AGE_NS), l.velocity_at(1_000 + SIDE_MAX_AGE_NS)),
+            (Some([1.0, 2.0]), [0.5, 0.0])
+        );
+        assert_eq!((l.force_at(1_001 + SIDE_MAX_AGE_NS), l.velocity_at(1_001 + SIDE_MAX_AGE_NS)), (None, [0.0, 0.0]));
     }
 }

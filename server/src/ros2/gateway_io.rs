@@ -48,6 +48,22 @@ fn drain<M: serde::de::DeserializeOwned + 'static>(sub: &Subscription<M>, info: 
     }
 }
 
+/// What arrived on `sub`, each message checked (a refused one counted): the newest accepted.
+fn newest_valid<M: serde::de::DeserializeOwned + 'static, T>(
+    sub: &Subscription<M>,
+    info: &GatewayInfo,
+    check: impl Fn(M) -> Result<T, gateway::Refusal>,
+) -> Option<T> {
+    let mut newest = None;
+    drain(sub, info, |m| match check(m) {
+        Ok(v) => newest = Some(v),
+        Err(_) => {
+            info.stats.refused.fetch_add(1, Relaxed);
+        }
+    });
+    newest
+}
+
 // One per gateway, held for the session: the size difference does not matter.
 #[allow(clippy::large_enum_variant)]
 enum Topics {
@@ -174,59 +190,39 @@ impl Gateway {
 
     /// Takes the new ROS 2 messages and writes the newest measurement.
     fn measure(&mut self) {
-        let info = self.info.clone();
-        let latest = &mut self.latest;
+        let (info, latest) = (&self.info, &mut self.latest);
+        let stamped = |v| Some((v, now_ns()));
         match &self.topics {
             Topics::Arm { js, cf, .. } => {
-                drain(cf, &info, |w| match gateway::planar_force(&w) {
-                    Ok(f) => latest.force = Some(f),
-                    Err(_) => {
-                        info.stats.refused.fetch_add(1, Relaxed);
-                    }
-                });
-                // Every message is checked (and a bad one counted); the newest good one is written.
-                let mut newest = None;
-                drain(js, &info, |m| match gateway::arm_state(&m, None, 0, 0) {
-                    Ok(_) => newest = Some(m),
-                    Err(_) => {
-                        info.stats.refused.fetch_add(1, Relaxed);
-                    }
-                });
-                let Some(m) = newest else { return };
+                if let Some(f) = newest_valid(cf, info, |w| gateway::planar_force(&w)) {
+                    latest.force = stamped(f);
+                }
+                let Some(m) = newest_valid(js, info, |m| gateway::arm_state(&m, None, 0, 0).map(|_| m)) else { return };
+                let now = now_ns();
                 latest.name_joints(&m.name);
                 latest.seq += 1;
                 if let (Ok(state), Some(LocalEnd::Arm(end))) =
-                    (gateway::arm_state(&m, latest.force, latest.seq, now_ns()), &self.end)
+                    (gateway::arm_state(&m, latest.force_at(now), latest.seq, now), &self.end)
                 {
                     end.state.write(state);
                     info.stats.measured.fetch_add(1, Relaxed);
                 }
             }
             Topics::Device { cp, cv, cf, .. } => {
-                drain(cv, &info, |t| match gateway::planar_velocity(&t) {
-                    Ok(v) => latest.velocity = v,
-                    Err(_) => {
-                        info.stats.refused.fetch_add(1, Relaxed);
-                    }
-                });
-                drain(cf, &info, |w| match gateway::planar_force(&w) {
-                    Ok(f) => latest.force = Some(f),
-                    Err(_) => {
-                        info.stats.refused.fetch_add(1, Relaxed);
-                    }
-                });
-                let mut newest = None;
-                drain(cp, &info, |m| match gateway::device_state(&m, [0.0; 2], None, 0, 0) {
-                    Ok(_) => newest = Some(m),
-                    Err(_) => {
-                        info.stats.refused.fetch_add(1, Relaxed);
-                    }
-                });
-                let Some(m) = newest else { return };
+                if let Some(v) = newest_valid(cv, info, |t| gateway::planar_velocity(&t)) {
+                    latest.velocity = stamped(v);
+                }
+                if let Some(f) = newest_valid(cf, info, |w| gateway::planar_force(&w)) {
+                    latest.force = stamped(f);
+                }
+                let check = |m: PoseStamped| gateway::device_state(&m, [0.0; 2], None, 0, 0).map(|_| m);
+                let Some(m) = newest_valid(cp, info, check) else { return };
+                let now = now_ns();
                 latest.seq += 1;
-                if let (Ok(state), Some(LocalEnd::Device(end))) =
-                    (gateway::device_state(&m, latest.velocity, latest.force, latest.seq, now_ns()), &self.end)
-                {
+                if let (Ok(state), Some(LocalEnd::Device(end))) = (
+                    gateway::device_state(&m, latest.velocity_at(now), latest.force_at(now), latest.seq, now),
+                    &self.end,
+                ) {
                     end.state.write(state);
                     info.stats.measured.fetch_add(1, Relaxed);
                 }

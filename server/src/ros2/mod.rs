@@ -48,8 +48,9 @@ pub struct Ros2Config {
     /// Namespaces of the ROS 2 arms a remote master's scenario may name as its slave
     /// (`slave.ros2`): as with arm drivers, hardware is offered to the network only by name.
     pub arms: Vec<String>,
-    /// How the sessions' services map onto DDS (the RMW of the clients that call them).
-    pub services: control::ServiceMapping,
+    /// Session services (set_assist, reconfigure) and how they map onto DDS (the RMW of the
+    /// clients that call them); None: none (DDS has no access control of its own).
+    pub services: Option<control::ServiceMapping>,
 }
 
 impl Default for Ros2Config {
@@ -139,8 +140,10 @@ enum Item {
     },
     /// Commands may have been written: publish them.
     Kick,
-    /// How the sessions' services change their laws.
-    Control(control::ControlFn),
+    /// The worker that applies service requests.
+    Worker(std::sync::mpsc::Sender<control::Job>),
+    /// The worker's answer to a request.
+    Answer(control::Answer),
 }
 
 impl Bridge {
@@ -209,7 +212,12 @@ impl Bridge {
     /// Lets the sessions' services (`set_assist`, `reconfigure`) change their laws through
     /// `apply` (until then they answer that the server is starting).
     pub fn set_control(&self, apply: control::ControlFn) {
-        self.control(Item::Control(apply));
+        let Some(ctl) = self.ctl.clone() else { return };
+        let done = std::sync::Mutex::new(ctl);
+        let jobs = control::worker(apply, move |a| {
+            let _ = done.lock().map(|c| c.send(Item::Answer(a)));
+        });
+        self.control(Item::Worker(jobs));
     }
 
     /// Every gateway of the running sessions.
@@ -316,7 +324,7 @@ fn publish_side(p: &Side, m: crtk::SideMessages) -> u64 {
 
 const QUEUE_TOKEN: mio::Token = mio::Token(0);
 /// Session services' tokens start here (gateways count up from 1).
-const SERVICE_TOKENS: usize = 1 << 32;
+const SERVICE_TOKENS: usize = usize::MAX / 2;
 
 fn run(
     _ctx: Context,
@@ -334,33 +342,65 @@ fn run(
     let mut sessions: HashMap<u64, SessionTopics> = HashMap::new();
     let mut gateways = gateway_io::Gateways::default();
     // Session services, by session and by their mio token.
-    let mut services: HashMap<u64, (mio::Token, control::SessionServices)> = HashMap::new();
+    let mut services: HashMap<u64, (mio::Token, Option<control::SessionServices>)> = HashMap::new();
     let mut service_of: HashMap<mio::Token, u64> = HashMap::new();
     let mut next_service_token = SERVICE_TOKENS;
-    let mut control: Option<control::ControlFn> = None;
+    let mut worker: Option<std::sync::mpsc::Sender<control::Job>> = None;
+    let mut jobs = Vec::new();
     // Sessions that have ended (ids are random and never reused; 8 bytes each).
     let mut ended: std::collections::HashSet<u64> = std::collections::HashSet::new();
     let mut last_sweep = std::time::Instant::now();
+    // Takes the waiting requests of `s` and hands them to the worker (or refuses them while
+    // there is none yet).
+    let mut take_requests =
+        |id: u64, s: &control::SessionServices, worker: &Option<std::sync::mpsc::Sender<control::Job>>| {
+            let failed = s.take(id, &mut jobs);
+            stats.requests_failed.fetch_add(failed, Ordering::Relaxed);
+            for job in jobs.drain(..) {
+                let refused = |job: control::Job, why: &str| control::Answer {
+                    session: job.session,
+                    which: job.which,
+                    id: job.id,
+                    result: Err(why.to_string()),
+                };
+                let unsent = match worker {
+                    Some(w) => w.send(job).err().map(|e| refused(e.0, "the server is stopping")),
+                    None => Some(refused(job, "the server is starting; try again")),
+                };
+                if let Some(a) = unsent {
+                    let ok = s.reply(a);
+                    let counter = if ok { &stats.requests } else { &stats.requests_failed };
+                    counter.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        };
     loop {
         // Wake at least every SWEEP to look at everything (below), and to retry gateways whose
         // local names were still taken.
         poll.poll(&mut events, Some(SWEEP))?;
+        // The gateways first (their commands were written by the tick that woke us), then
+        // again every GATEWAY_EVERY items of a long queue: a backlog of ticks to publish must not
+        // delay an arm's measurements or commands.
+        gateways.measure_all();
+        gateways.forward_commands();
         for ev in events.iter() {
             if ev.token() == QUEUE_TOKEN {
                 continue;
             }
             match service_of.get(&ev.token()).and_then(|id| services.get(id).map(|s| (id, s))) {
-                Some((&id, (_, s))) => {
-                    let (answered, failed) = s.serve(id, control.as_ref());
-                    stats.requests.fetch_add(answered, Ordering::Relaxed);
-                    stats.requests_failed.fetch_add(failed, Ordering::Relaxed);
-                }
+                Some((&id, (_, Some(s)))) => take_requests(id, s, &worker),
+                Some(_) => {}
                 None => gateways.on_readable(ev.token()),
             }
         }
-        loop {
+        for n in 1.. {
+            if n % GATEWAY_EVERY == 0 {
+                gateways.measure_all();
+                gateways.forward_commands();
+            }
             // Control items first (a session's gateway before its ticks); a tick that was still
-            // queued when its session ended is dropped (`ended`), not published anew.
+            // queued when its session ended is dropped (`ended`), not published anew. The bridge
+            // stops when the sender's queue is closed.
             let item = match queues[1].try_recv().or_else(|_| queues[0].try_recv()) {
                 Ok(item) => item,
                 Err(std::sync::mpsc::TryRecvError::Empty) => break,
@@ -372,31 +412,46 @@ fn run(
                     sessions.remove(&id);
                     gateways.remove_session(&poll, id);
                     if let Some((token, s)) = services.remove(&id) {
-                        s.deregister(&poll);
+                        if let Some(s) = s {
+                            s.deregister(&poll);
+                        }
                         service_of.remove(&token);
                     }
                 }
-                Item::Control(apply) => control = Some(apply),
+                Item::Worker(w) => worker = Some(w),
+                Item::Answer(a) => {
+                    if let Some((_, Some(s))) = services.get(&a.session) {
+                        let counter = if s.reply(a) { &stats.requests } else { &stats.requests_failed };
+                        counter.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
                 Item::Gateway { session, info, shm } => {
-                    if let Err(e) = gateways.add(&mut node, &poll, session, info, shm) {
-                        eprintln!("ros2: {e:#}");
+                    if let Err(e) = gateways.add(&mut node, &poll, session, info.clone(), shm) {
+                        info.stats.failed.fetch_add(1, Ordering::Relaxed);
+                        eprintln!("ros2 {}: cannot stand in for it: {e:#}", info.namespace);
                     }
                 }
                 Item::Kick => kicked.store(false, Ordering::Release),
                 Item::Tick(id, ..) if ended.contains(&id) => {}
                 Item::Tick(id, t, servo_ns) => {
-                    // The services first: discovery announces endpoints one after another.
-                    if let std::collections::hash_map::Entry::Vacant(v) = services.entry(id) {
+                    // The services first: discovery announces endpoints one after another. A
+                    // session whose services could not be created is not retried (None).
+                    if let (std::collections::hash_map::Entry::Vacant(v), Some(mapping)) =
+                        (services.entry(id), cfg.services)
+                    {
                         let token = mio::Token(next_service_token);
                         next_service_token += 1;
-                        let ns = cfg.session_namespace(id);
-                        match control::SessionServices::create(&mut node, cfg.services, &ns, &poll, token) {
-                            Ok(s) => {
-                                v.insert((token, s));
-                                service_of.insert(token, id);
-                            }
-                            Err(e) => eprintln!("ros2: no services for session {id:016x}: {e:#}"),
-                        }
+                        let created = control::SessionServices::create(
+                            &mut node,
+                            mapping,
+                            &cfg.session_namespace(id),
+                            &poll,
+                            token,
+                        )
+                        .inspect_err(|e| eprintln!("ros2: no services for session {id:016x}: {e:#}"))
+                        .ok();
+                        v.insert((token, created));
+                        service_of.insert(token, id);
                     }
                     publish_tick(&mut node, &cfg, &mut sessions, id, &t, servo_ns, stats)
                 }
@@ -404,7 +459,7 @@ fn run(
         }
         // Readiness alone is not to be trusted: with ros2-client 0.12 the gateways' subscriptions
         // registered with this poll never woke it in our tests (the gateways heard nothing until
-        // this sweep), and an edge-triggered wake-up spent before its sample is takeable would
+        // these sweeps), and an edge-triggered wake-up spent before its sample is takeable would
         // leave that sample waiting. So every wake-up (after every servo tick, while gateways
         // run) takes what the gateways have, and every SWEEP what the services have.
         gateways.measure_all();
@@ -413,13 +468,16 @@ fn run(
         if last_sweep.elapsed() >= SWEEP {
             last_sweep = std::time::Instant::now();
             for (&id, (_, s)) in &services {
-                let (answered, failed) = s.serve(id, control.as_ref());
-                stats.requests.fetch_add(answered, Ordering::Relaxed);
-                stats.requests_failed.fetch_add(failed, Ordering::Relaxed);
+                if let Some(s) = s {
+                    take_requests(id, s, &worker);
+                }
             }
         }
     }
 }
+
+/// Queue items between two looks at the gateways.
+const GATEWAY_EVERY: usize = 16;
 
 /// The longest the bridge's thread sleeps without looking at its gateways and services.
 const SWEEP: std::time::Duration = std::time::Duration::from_millis(10);

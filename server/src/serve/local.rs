@@ -91,7 +91,9 @@ impl Supervisor {
             if fresh != w.fresh || w.since.is_none() {
                 (w.fresh, w.since) = (fresh, Some(now));
             }
-            let stale = w.since.is_some_and(|t| now - t > STALE_PORT);
+            // A ROS 2 gateway's end lives in this process for the whole session: never a dead
+            // predecessor's, so a silent ROS 2 arm is left to the servo loop's watchdog.
+            let stale = !crate::ros2::gateway::is_gateway(&claim.name) && w.since.is_some_and(|t| now - t > STALE_PORT);
             if attached && (!up || stale) {
                 push(shared, Command::Detach { slot: *slot, role: claim.role });
                 w.detached_at = Some(now);

@@ -263,6 +263,10 @@ struct State {
     shm_node: Option<iceoryx2::prelude::Node<crate::shm::Ipc>>,
     /// Which session uses which local driver or device.
     claims: Mutex<HashMap<Claim, u64>>,
+    /// One reconfiguration at a time: the control channel and the ROS 2 services may change the
+    /// same session at once, and each reads the running scenario, changes it and waits for the
+    /// servo thread's acknowledgement of its own ticket.
+    reconfiguring: Mutex<()>,
 }
 
 /// A running server.
@@ -331,6 +335,7 @@ impl Server {
             rtt: crate::metrics::AtomicHistogram::new(),
             shm_node,
             claims: Mutex::new(HashMap::new()),
+            reconfiguring: Mutex::new(()),
         });
         if let Some(b) = state.ros2.lock().expect("ros2 lock").as_ref() {
             // Weak: the bridge lives in the state it reaches back into.
@@ -341,11 +346,7 @@ impl Server {
                 let slot = slot.ok_or("the session has ended")?;
                 match reconfigure(&st, session, slot, set) {
                     ServerMsg::Reconfigured { tick } => Ok(tick),
-                    ServerMsg::Refused { reason, field: Some(f) } if !reason.starts_with(f.as_str()) => {
-                        Err(format!("{f}: {reason}"))
-                    }
-                    ServerMsg::Refused { reason, .. } => Err(reason),
-                    other => Err(format!("{other:?}")),
+                    other => Err(refusal_text(other)),
                 }
             }));
         }
@@ -423,13 +424,7 @@ impl Server {
     /// (`slave.driver`). It runs until the server stops; its id names it to observers.
     pub fn start_local(&self, sc: Scenario) -> Result<u64, String> {
         let st = &self.state;
-        let why = |m: ServerMsg| match m {
-            ServerMsg::Refused { reason, field } => match field {
-                Some(f) => format!("{f}: {reason}"),
-                None => reason,
-            },
-            other => format!("{other:?}"),
-        };
+        let why = refusal_text;
         if !sc.has_local_master() {
             return Err("master.device: a session the server starts needs a local or ROS 2 device as its master (master.device or master.ros2; a remote master joins over the network)".into());
         }
@@ -508,6 +503,19 @@ impl Server {
             t.thread().unpark();
             let _ = t.join();
         }
+        // The bridge stops here, on this thread (outside its lock): were the state's last
+        // reference let go by the bridge's service worker, the bridge would be dropped there.
+        let bridge = self.state.ros2.lock().expect("ros2 lock").take();
+        drop(bridge);
+    }
+}
+
+/// A refusal as one line: the field it names (unless the reason starts with it), then why.
+fn refusal_text(m: ServerMsg) -> String {
+    match m {
+        ServerMsg::Refused { reason, field: Some(f) } if !reason.starts_with(f.as_str()) => format!("{f}: {reason}"),
+        ServerMsg::Refused { reason, .. } => reason,
+        other => format!("{other:?}"),
     }
 }
 
@@ -1174,6 +1182,7 @@ fn reconfigure(st: &State, session: u64, slot: usize, set: &[String]) -> ServerM
             );
         }
     }
+    let _one_at_a_time = st.reconfiguring.lock().unwrap_or_else(|e| e.into_inner());
     let current = match st.sessions.lock().expect("sessions lock").get(&session) {
         Some(ns) if ns.is_task => {
             return refuse("a task session takes start and stop; reconfiguration is for teleoperation laws", None)
@@ -1472,10 +1481,12 @@ fn admit_teleop(
     // what the session waits for (its published topics can come later).
     start_gateways(st, &sc_for_gateways, id);
     admit(st, id, 2, ns, Hosted::Teleop(session), admission).inspect_err(|_| {
-        release(st, &held);
+        // The gateways go before the claims: the next session to claim the arm must find its
+        // name free.
         if let Some(b) = st.ros2.lock().expect("ros2 lock").as_mut() {
             b.ended(id);
         }
+        release(st, &held);
     })
 }
 

@@ -495,6 +495,15 @@ impl Scenario {
         for (key, name) in [("master.device", &self.master.device), ("slave.driver", &self.slave.driver)] {
             if let Some(n) = name {
                 crate::shm::check_name(n).map_err(|e| invalid(key, e))?;
+                if crate::ros2::gateway::is_gateway(n) {
+                    return Err(invalid(
+                        key,
+                        format!(
+                            "{n:?}: names starting with \"ros2-\" are the ROS 2 bridge's; name a ROS 2 side with {}",
+                            key.replace("device", "ros2").replace("driver", "ros2")
+                        ),
+                    ));
+                }
             }
         }
         for (key, arm, other) in
@@ -613,5 +622,8 @@ mod tests {
         assert!(err(with("slave", "ros2 = \"wam\"")).contains("slave.ros2"));
         assert!(err(with("master", "ros2 = \"/mtm\"\ndevice = \"d0\"")).contains("keep one"));
         assert!(err(with("slave", "ros2 = \"/a b\"")).contains("slave.ros2"));
+        // A local driver may not take a name the bridge uses for a ROS 2 arm.
+        let e = err(with("slave", "driver = \"ros2-wam\""));
+        assert!(e.contains("slave.driver") && e.contains("slave.ros2"), "{e}");
     }
 }
