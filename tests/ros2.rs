@@ -311,6 +311,28 @@ fn ros2_arms_are_offered_by_name_and_refusals_say_what_to_do() {
     let both = text.replace("ros2 = \"/teleop_arm\"", "ros2 = \"/teleop_arm\"\ndriver = \"arm0\"");
     let (reason, _) = refused(join(&srv, &both));
     assert!(reason.contains("keep one"), "{reason}");
+    // The offered arm: the remote master's session gets it, its gateway stands in for it on the
+    // local path (attached by the supervisor), one session at a time, and it goes with the
+    // session.
+    let offered = remote_arm.replace("/teleop_arm", "/other_arm");
+    let req = || ScenarioRequest::Toml { text: offered.clone() };
+    let mut conn = Connection::join(srv.control_addr, "test", SECRET, req()).expect("the offered arm is granted");
+    let g = srv.ros2_gateways();
+    assert_eq!(g.len(), 1, "{g:?}");
+    assert_eq!((g[0].kind, g[0].namespace.as_str()), (teleop_server::ros2::gateway::Kind::Arm, "/other_arm"));
+    let attached = (0..200).any(|_| {
+        std::thread::sleep(Duration::from_millis(10));
+        srv.snapshot().sessions.iter().any(|s| s.local.as_ref().is_some_and(|l| l.driver_attached))
+    });
+    assert!(attached, "the supervisor never attached the gateway's end");
+    let (reason, field) = refused(join(&srv, &offered));
+    assert_eq!(field, "slave.ros2");
+    assert!(reason.contains("in use by session"), "{reason}");
+    conn.finish().unwrap();
+    std::thread::sleep(Duration::from_millis(100));
+    assert!(srv.ros2_gateways().is_empty(), "the gateway outlived its session");
+    let mut again = Connection::join(srv.control_addr, "test", SECRET, req()).expect("the arm is free again");
+    again.finish().unwrap();
     srv.stop();
     teleop_tests::remove_shm_scratch(&shm.root);
 }

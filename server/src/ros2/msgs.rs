@@ -22,9 +22,25 @@ macro_rules! ros_message {
     };
 }
 
-const TIME: &str = "int32 sec\nuint32 nanosec\n";
-const HEADER: &str = "builtin_interfaces/Time stamp\nstring frame_id\n";
-const VECTOR3: &str = "float64 x\nfloat64 y\nfloat64 z\n";
+// The definitions every message depends on, as literals (for `concat!`), each written once.
+macro_rules! time_def {
+    () => {
+        "int32 sec\nuint32 nanosec\n"
+    };
+}
+macro_rules! header_def {
+    () => {
+        "builtin_interfaces/Time stamp\nstring frame_id\n"
+    };
+}
+macro_rules! vector3_def {
+    () => {
+        "float64 x\nfloat64 y\nfloat64 z\n"
+    };
+}
+const TIME: &str = time_def!();
+const HEADER: &str = header_def!();
+const VECTOR3: &str = vector3_def!();
 
 /// builtin_interfaces/Time.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -231,37 +247,37 @@ macro_rules! with_deps {
 
 const POSE_STAMPED: &str = with_deps!(
     "std_msgs/Header header\ngeometry_msgs/Pose pose\n",
-    "std_msgs/Header" => "builtin_interfaces/Time stamp\nstring frame_id\n",
-    "builtin_interfaces/Time" => "int32 sec\nuint32 nanosec\n",
+    "std_msgs/Header" => header_def!(),
+    "builtin_interfaces/Time" => time_def!(),
     "geometry_msgs/Pose" => "geometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n",
-    "geometry_msgs/Point" => "float64 x\nfloat64 y\nfloat64 z\n",
+    "geometry_msgs/Point" => vector3_def!(),
     "geometry_msgs/Quaternion" => "float64 x\nfloat64 y\nfloat64 z\nfloat64 w\n"
 );
 const TWIST_STAMPED: &str = with_deps!(
     "std_msgs/Header header\ngeometry_msgs/Twist twist\n",
-    "std_msgs/Header" => "builtin_interfaces/Time stamp\nstring frame_id\n",
-    "builtin_interfaces/Time" => "int32 sec\nuint32 nanosec\n",
+    "std_msgs/Header" => header_def!(),
+    "builtin_interfaces/Time" => time_def!(),
     "geometry_msgs/Twist" => "geometry_msgs/Vector3 linear\ngeometry_msgs/Vector3 angular\n",
-    "geometry_msgs/Vector3" => "float64 x\nfloat64 y\nfloat64 z\n"
+    "geometry_msgs/Vector3" => vector3_def!()
 );
 const WRENCH_STAMPED: &str = with_deps!(
     "std_msgs/Header header\ngeometry_msgs/Wrench wrench\n",
-    "std_msgs/Header" => "builtin_interfaces/Time stamp\nstring frame_id\n",
-    "builtin_interfaces/Time" => "int32 sec\nuint32 nanosec\n",
+    "std_msgs/Header" => header_def!(),
+    "builtin_interfaces/Time" => time_def!(),
     "geometry_msgs/Wrench" => "geometry_msgs/Vector3 force\ngeometry_msgs/Vector3 torque\n",
-    "geometry_msgs/Vector3" => "float64 x\nfloat64 y\nfloat64 z\n"
+    "geometry_msgs/Vector3" => vector3_def!()
 );
 const JOINT_STATE: &str = with_deps!(
     "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n",
-    "std_msgs/Header" => "builtin_interfaces/Time stamp\nstring frame_id\n",
-    "builtin_interfaces/Time" => "int32 sec\nuint32 nanosec\n"
+    "std_msgs/Header" => header_def!(),
+    "builtin_interfaces/Time" => time_def!()
 );
 // The `.msg` of the ROS 2 package `ros2/teleop_msgs` (what ROS 2 tools are built with).
 const COORDINATION: &str = with_deps!(
     include_str!("../../../ros2/teleop_msgs/msg/Coordination.msg"),
-    "std_msgs/Header" => "builtin_interfaces/Time stamp\nstring frame_id\n",
-    "builtin_interfaces/Time" => "int32 sec\nuint32 nanosec\n",
-    "geometry_msgs/Vector3" => "float64 x\nfloat64 y\nfloat64 z\n"
+    "std_msgs/Header" => header_def!(),
+    "builtin_interfaces/Time" => time_def!(),
+    "geometry_msgs/Vector3" => vector3_def!()
 );
 
 #[cfg(test)]
