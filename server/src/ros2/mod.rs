@@ -347,7 +347,9 @@ fn run(
     let mut next_service_token = SERVICE_TOKENS;
     let mut worker: Option<std::sync::mpsc::Sender<control::Job>> = None;
     let mut jobs = Vec::new();
-    // Sessions that have ended (ids are random and never reused; 8 bytes each).
+    // Sessions that have ended while ticks of theirs may still be queued. A session's ticks are
+    // all queued before its end is sent (the sender offers none once the session is gone), so
+    // once the tick queue has been seen empty, none of theirs is left.
     let mut ended: std::collections::HashSet<u64> = std::collections::HashSet::new();
     let mut last_sweep = std::time::Instant::now();
     // Takes the waiting requests of `s` and hands them to the worker (or refuses them while
@@ -403,7 +405,10 @@ fn run(
             // stops when the sender's queue is closed.
             let item = match queues[1].try_recv().or_else(|_| queues[0].try_recv()) {
                 Ok(item) => item,
-                Err(std::sync::mpsc::TryRecvError::Empty) => break,
+                Err(std::sync::mpsc::TryRecvError::Empty) => {
+                    ended.clear();
+                    break;
+                }
                 Err(std::sync::mpsc::TryRecvError::Disconnected) => return Ok(()),
             };
             match item {
