@@ -345,6 +345,35 @@ mod tests {
                 proptest::prop_assert!(m.validate().is_ok(), "{m:?}");
             }
         }
+
+        /// The CDR decoder RustDDS runs on what a peer sends (cdr-encoding) never panics on a
+        /// hostile payload, nor allocates what a huge claimed length asks: it errs, or decodes
+        /// a message the conversions then judge.
+        #[test]
+        fn hostile_payloads_are_errors_not_panics(
+            bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..256),
+            huge in proptest::prelude::any::<u32>(),
+        ) {
+            use byteorder::LittleEndian as LE;
+            // A huge length where the frame id's length goes (after the 8-byte stamp), and where
+            // the joint names' count goes (after an empty frame id: length 1, its NUL, padding).
+            let mut at_frame = vec![0u8; 8];
+            at_frame.extend_from_slice(&huge.to_le_bytes());
+            at_frame.extend_from_slice(&bytes);
+            let mut at_names = vec![0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0];
+            at_names.extend_from_slice(&huge.to_le_bytes());
+            at_names.extend_from_slice(&bytes);
+            for b in [&bytes[..], &at_frame[..], &at_names[..]] {
+                if let Ok((js, _)) = cdr_encoding::from_bytes::<JointState, LE>(b) {
+                    let _ = arm_state(&js, None, 1, 0);
+                }
+                if let Ok((cp, _)) = cdr_encoding::from_bytes::<PoseStamped, LE>(b) {
+                    let _ = device_state(&cp, [0.0; 2], None, 1, 0);
+                }
+                let _ = cdr_encoding::from_bytes::<WrenchStamped, LE>(b);
+                let _ = cdr_encoding::from_bytes::<TwistStamped, LE>(b);
+            }
+        }
     }
 
     #[test]
