@@ -11,10 +11,10 @@ use teleop_server::serve::{Server, ServerConfig};
 
 const SECRET: &[u8] = b"ros2-test-secret";
 
-/// A DDS domain of this test run's and this test's own (`test` 0..=3), so that tests and
-/// parallel runs on one host don't hear each other: 10..=224.
+/// A DDS domain of this test run's and this test's own (`test` 0..=4), so that tests and
+/// parallel runs on one host don't hear each other: 10..=225.
 fn domain(test: u16) -> u16 {
-    10 + (std::process::id() % 50) as u16 + 55 * test
+    10 + (std::process::id() % 40) as u16 + 44 * test
 }
 
 /// A server on loopback with this bridge, recording to `dir`, and a remote master's session of
@@ -424,4 +424,105 @@ fn session_services_toggle_the_assist_and_retune_the_law_from_the_tick_they_name
         ],
         "the recorded reconfigurations"
     );
+}
+
+/// The deployment most users want: the operator remote, over UDP, and the slave an arm that
+/// speaks only ROS 2, offered by the server (`--ros2-arm`). Python `cyclonedds` plays the
+/// torque-driven WAM (`tests/py/ros2_peer.py`; its device topics go unheard); the assist moves
+/// the master along the circle and the arm must follow it as closely as a local driver must
+/// (the served core with two ticks of delay at every hop) on 99 % of the ticks, every torque it
+/// receives being the session's, with nothing refused.
+#[test]
+fn a_remote_master_drives_a_ros2_arm() {
+    let _rt = teleop_tests::real_time();
+    let dir = teleop_tests::scratch("ros2-remote-arm");
+    let shm = teleop_server::shm::ShmConfig {
+        root: teleop_tests::shm_scratch("ros2-remote"),
+        prefix: format!("t{}_r2r_", std::process::id()),
+    };
+    let domain = domain(4);
+    let text = std::fs::read_to_string(teleop_tests::workspace_root().join("scenarios/ros2-device-arm.toml")).unwrap();
+    let text = text.replace("ros2 = \"/teleop_device\"\n", "").replace("assist = false", "assist = true");
+    let sc = teleop_server::sim::Scenario::from_toml(&text).unwrap();
+    let arm_ns = sc.slave.ros2.clone().unwrap();
+    let ros2 = Ros2Config {
+        domain_id: domain,
+        namespace: "/teleop_test".into(),
+        arms: vec![arm_ns.clone()],
+        ..Default::default()
+    };
+    let srv = Server::start(ServerConfig {
+        record_dir: Some(dir.clone()),
+        ros2: Some(ros2),
+        local: Some(teleop_server::serve::LocalConfig { shm: shm.clone(), drivers: vec![] }),
+        ..ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])
+    })
+    .expect("the server starts");
+    let peer = python(
+        "ros2_peer.py",
+        &[domain.to_string(), "/unused_device".into(), arm_ns, "14".into(), "0".into(), "0".into()],
+    );
+    let mut conn = Connection::join(srv.control_addr, "test", SECRET, ScenarioRequest::Toml { text }).expect("join");
+    let q0 = nalgebra::Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
+    let mut master = SimMaster::new(sc.master.arm(), q0, sc.operator, sc.run.step_config());
+    teleop_client::drive(&mut conn, &mut master, 13.0).expect("drive");
+    let session = conn.session;
+    let arm = srv.ros2_gateways();
+    conn.finish().unwrap();
+    let out = peer.wait_with_output().expect("the peer ran");
+    srv.stop();
+    assert!(out.status.success(), "the peer failed: {}", String::from_utf8_lossy(&out.stderr));
+    let peer: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the peer's JSON");
+    let closed = peer["closed"].as_f64().expect("the loop never closed: the arm's torques never changed");
+    let rec = teleop_server::record::read(&dir.join(format!("session-{session:016x}.mcap"))).unwrap();
+    let computed: std::collections::HashSet<[u64; 2]> =
+        rec.ticks.iter().map(|t| [t.tau_s[0].to_bits(), t.tau_s[1].to_bits()]).collect();
+    let commands = peer["commands"].as_array().unwrap();
+    let unknown = commands
+        .iter()
+        .filter(|c| !computed.contains(&[c[1][0].as_f64().unwrap().to_bits(), c[1][1].as_f64().unwrap().to_bits()]))
+        .count();
+    let law_from = rec.ticks.iter().find(|t| !t.safe_state).expect("the law never ran").t;
+    let (a, b) = (3.0, 9.5);
+    let running: Vec<_> =
+        rec.ticks.iter().filter(|t| (law_from + a..law_from + b).contains(&t.t) && !t.safe_state).collect();
+    let (e12, at) =
+        running.iter().map(|t| (t.e12[0].hypot(t.e12[1]), t.t)).fold((0.0, 0.0), |m, e| if e.0 > m.0 { e } else { m });
+    let mut sorted: Vec<f64> = running.iter().map(|t| t.e12[0].hypot(t.e12[1])).collect();
+    sorted.sort_by(f64::total_cmp);
+    let p99 = sorted.get(sorted.len() * 99 / 100).copied().unwrap_or(f64::INFINITY);
+    let moved =
+        running.iter().map(|t| (t.x_m[0] - running[0].x_m[0]).hypot(t.x_m[1] - running[0].x_m[1])).fold(0.0, f64::max);
+    let safe_after = rec.ticks.iter().filter(|t| (law_from + a..law_from + b).contains(&t.t) && t.safe_state).count();
+    // Held to what a local driver is held to: the served core with two ticks of delay at every
+    // hop (a tick of phase between unsynchronised clocks and one of wake-up, per hop).
+    let limit = teleop_tests::bound(&sc, a, b);
+    println!(
+        "loop closed {closed:.2} s into the peer; {} torques received, {unknown} not the session's; {} ticks with the law running {a}–{b} s after it started: max |e12| {:.2} mm, master moved {:.1} cm; {safe_after} ticks of the window in the safe state",
+        commands.len(),
+        running.len(),
+        e12 * 1e3,
+        moved * 1e2
+    );
+    let g = arm.first().expect("the arm's gateway");
+    let n = |c: &std::sync::atomic::AtomicU64| c.load(Relaxed);
+    println!(
+        "arm gateway: {} measured, {} refused, {} commanded",
+        n(&g.stats.measured),
+        n(&g.stats.refused),
+        n(&g.stats.commanded)
+    );
+    assert_eq!(unknown, 0, "torques the arm received were not the session's");
+    assert_eq!(n(&g.stats.refused), 0);
+    assert!(running.len() > 5000 && moved > 0.05, "the law ran {} ticks, the master moved {moved} m", running.len());
+    // The bound on 99 % of the window's ticks, the maximum printed: the arm is a Python
+    // process at 1 kHz on this shared host, whose scheduling stalls show as brief spikes (one
+    // run in about fifteen exceeded the bound at its maximum).
+    println!("|e12| p99 {:.2} mm, max {:.2} mm at {at:.3} s, bound {:.2} mm", p99 * 1e3, e12 * 1e3, limit * 1e3);
+    assert!(
+        p99 <= limit,
+        "the ROS 2 arm followed the remote master to {p99} m at p99 (max {e12} m at {at:.3} s), the bound is {limit} m; the peer's own stalls over 20 ms (peer time, length): {}",
+        peer["gaps"]
+    );
+    teleop_tests::remove_shm_scratch(&shm.root);
 }

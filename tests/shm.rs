@@ -10,6 +10,7 @@ use teleop_protocol::shm::{tick_flags as f, ArmStateMsg, SessionTickMsg};
 use teleop_server::serve::{LocalConfig, Server, ServerConfig, WatchdogConfig};
 use teleop_server::shm::{DriverEnd, DriverPort, ShmConfig, TickObserver};
 use teleop_server::sim::{self, Scenario};
+use teleop_tests::{bound, delayed_core, headless_between, Delays};
 
 const SECRET: &[u8] = b"shm-test-secret";
 
@@ -146,98 +147,6 @@ fn seen(ticks: &[SessionTickMsg]) -> Seen {
 fn e12_between(s: &Seen, a: f64, b: f64) -> f64 {
     let t0 = s.running[0].t;
     s.running.iter().filter(|t| (a..b).contains(&(t.t - t0))).map(|t| norm(t.e12)).fold(0.0, f64::max)
-}
-
-/// Whole-tick delays at the four hops of a session whose master is a device and whose slave
-/// is an arm driver: the device's sample to the servo loop, the driver's measurement to it, the
-/// torque command to the driver, the force back to the device; `carried`: the measurement is
-/// carried forward by its age, as the servo loop does with the driver's stamp.
-#[derive(Clone, Copy, Debug)]
-struct Delays {
-    master: usize,
-    slave: usize,
-    command: usize,
-    force: usize,
-    carried: bool,
-}
-
-/// The served core (`RemoteSession`, driven slave) with the scenario's master and slave
-/// plants in one deterministic loop, each hop delayed by whole ticks: max ‖e₁₂‖ over [a, b) s
-/// of session time.
-fn delayed_core(sc: &Scenario, d: Delays, a: f64, b: f64) -> f64 {
-    use std::collections::VecDeque;
-    use teleop_server::serve::{MasterInput, RemoteSession, SlaveMeasurement};
-    let mut sc = sc.clone();
-    sc.slave.driver = Some("core".into());
-    let mut session = RemoteSession::new(&sc, WatchdogConfig::default_for(sc.run.rate_hz)).unwrap();
-    let h = 1.0 / sc.run.rate_hz;
-    let step_cfg = sc.run.step_config();
-    let mut master = teleop_plants::SimMaster::new(sc.master.arm(), sc.master.q0(), sc.operator, step_cfg);
-    let arm = sc.slave.arm();
-    let mut s = teleop_plants::ArmState { q: sc.slave.q0(), qd: sc.slave.qd0.into() };
-    let (mut to_servo, mut measured, mut commands, mut forces) =
-        (VecDeque::new(), VecDeque::new(), VecDeque::new(), VecDeque::new());
-    let (mut tau, mut force, mut max) = (nalgebra::Vector2::zeros(), [0.0; 2], 0.0f64);
-    for k in 0..(b * sc.run.rate_hz) as u64 {
-        let t = k as f64 * h;
-        let (x, xd, f_h) = master.sample();
-        to_servo.push_back(MasterInput { seq: k + 1, x: x.into(), xd: xd.into(), f_h: f_h.into() });
-        let tm = teleop_plants::TaskModel::of(&arm, &s).unwrap();
-        let f_e = sc.environment.force(t, &arm, &s, &tm);
-        measured.push_back(SlaveMeasurement { seq: k + 1, q: s.q, qd: s.qd, f_e: Some(f_e) });
-        let m = (to_servo.len() > d.master).then(|| to_servo.pop_front()).flatten();
-        let sm = (measured.len() > d.slave).then(|| measured.pop_front()).flatten();
-        let sm = sm.map(|m| if d.carried { m.at_age(d.slave as f64 * h) } else { m });
-        let out = session.tick_driven(m, sm).unwrap();
-        if t >= a && !out.safe_state {
-            max = max.max(norm(out.e12));
-        }
-        commands.push_back(nalgebra::Vector2::from(out.tau_s));
-        forces.push_back(out.force);
-        if commands.len() > d.command {
-            tau = commands.pop_front().unwrap();
-        }
-        if forces.len() > d.force {
-            force = forces.pop_front().unwrap();
-        }
-        s = sim::session::step_slave(&arm, &sc.environment, step_cfg, &s, t, h, &tau).unwrap();
-        assert!(master.step(force, h));
-    }
-    max
-}
-
-/// What a served session over the local path is held to over a window: the served core with
-/// two whole ticks of delay at every hop (the measurement carried forward by its age, as the
-/// servo loop does). Between two unsynchronised clocks of the same rate each hop costs up to a
-/// tick of phase, and the simulators' own wake-ups (sleeping processes on a shared machine)
-/// push a sample past a tick boundary now and then: one more. The law is far more sensitive to
-/// the slave loop's delay than to the master's (`the_law_is_sensitive_to_the_slave_loops_delay`).
-fn bound(sc: &Scenario, a: f64, b: f64) -> f64 {
-    let two = Delays { master: 2, slave: 2, command: 2, force: 2, carried: true };
-    let (bound, headless) = (delayed_core(sc, two, a, b), headless_between(sc, a, b));
-    println!(
-        "{a}–{b} s: headless max |e12| {:.3} mm; with two ticks of delay at every hop {:.3} mm",
-        headless * 1e3,
-        bound * 1e3
-    );
-    bound
-}
-
-/// The headless run's max ‖e₁₂‖ over [a, b) s.
-fn headless_between(sc: &Scenario, a: f64, b: f64) -> f64 {
-    let mut sc = sc.clone();
-    (sc.master.device, sc.slave.driver, sc.record.enabled) = (None, None, false);
-    let mut e12 = 0.0f64;
-    sim::run(
-        &sc,
-        |t| {
-            if (a..b).contains(&t.t) {
-                e12 = e12.max(norm(t.e12))
-            }
-        },
-        |_| {},
-    );
-    e12
 }
 
 /// The served core with a driven slave and no delay is the headless run (to round-off); a tick

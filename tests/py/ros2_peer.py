@@ -107,14 +107,15 @@ def main(argv):
         if t >= seconds:
             break
         for s in jf_r.take(N=64):
-            if len(s.effort) == 2:
+            # (An invalid sample, carrying no data, says the server's writer went away.)
+            if hasattr(s, "effort") and len(s.effort) == 2:
                 tau, last_cmd = list(s.effort), t
                 commands.append([t, list(s.effort), list(s.name)])
                 first_tau = first_tau or tau
                 if closed is None and max(abs(tau[i] - first_tau[i]) for i in range(2)) > 1e-9:
                     closed = t
                     bad_at, silent_at = t + 1.0, t + 6.0
-        forces += len(cf_r.take(N=64))
+        forces += sum(1 for s in cf_r.take(N=64) if hasattr(s, "wrench"))
         silent = silent_at is not None and silent_at <= t < silent_at + silent_for
         # Told nothing for 30 ms, or cut off: the arm holds by itself.
         if silent or last_cmd is None or t - last_cmd > 0.03:
