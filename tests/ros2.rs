@@ -46,6 +46,38 @@ fn python(script: &str, args: &[String]) -> std::process::Child {
         .unwrap_or_else(|e| panic!("start {script}: {e}"))
 }
 
+/// A server on loopback with this bridge and a local path of its own (`name` tells its iceoryx2
+/// files apart), recording to `dir`.
+fn with_local_path(ros2: Ros2Config, dir: &std::path::Path, name: &str) -> (Server, teleop_server::shm::ShmConfig) {
+    let shm = teleop_server::shm::ShmConfig {
+        root: teleop_tests::shm_scratch(name),
+        prefix: format!("t{}_{}_", std::process::id(), name.replace('-', "_")),
+    };
+    let srv = Server::start(ServerConfig {
+        record_dir: Some(dir.to_path_buf()),
+        ros2: Some(ros2),
+        local: Some(teleop_server::serve::LocalConfig { shm: shm.clone(), drivers: vec![] }),
+        ..ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])
+    })
+    .expect("the server starts");
+    (srv, shm)
+}
+
+/// The shipped scenario whose master and slave speak only ROS 2.
+fn ros2_scenario_text() -> String {
+    std::fs::read_to_string(teleop_tests::workspace_root().join("scenarios/ros2-device-arm.toml")).unwrap()
+}
+
+/// The torques `ros2_peer.py` received that the session did not compute (bit for bit), and how
+/// many it received.
+fn foreign_torques(peer: &serde_json::Value, ticks: &[teleop_server::sim::Tick]) -> (usize, usize) {
+    let computed: std::collections::HashSet<[u64; 2]> =
+        ticks.iter().map(|t| [t.tau_s[0].to_bits(), t.tau_s[1].to_bits()]).collect();
+    let commands = peer["commands"].as_array().unwrap();
+    let bits = |c: &serde_json::Value| [c[1][0].as_f64().unwrap().to_bits(), c[1][1].as_f64().unwrap().to_bits()];
+    (commands.iter().filter(|c| !computed.contains(&bits(c))).count(), commands.len())
+}
+
 #[test]
 fn a_cyclonedds_subscriber_hears_every_crtk_topic_with_the_sessions_values() {
     let _rt = teleop_tests::real_time();
@@ -146,21 +178,10 @@ fn a_cyclonedds_subscriber_hears_every_crtk_topic_with_the_sessions_values() {
 fn a_cyclonedds_device_and_arm_are_a_sessions_master_and_slave() {
     let _rt = teleop_tests::real_time();
     let dir = teleop_tests::scratch("ros2-peer");
-    let shm = teleop_server::shm::ShmConfig {
-        root: teleop_tests::shm_scratch("ros2-peer"),
-        prefix: format!("t{}_ros2_", std::process::id()),
-    };
     let domain = domain(1);
     let ros2 = Ros2Config { domain_id: domain, rate_hz: 50.0, namespace: "/teleop_test".into(), ..Default::default() };
-    let srv = Server::start(ServerConfig {
-        record_dir: Some(dir.clone()),
-        ros2: Some(ros2),
-        local: Some(teleop_server::serve::LocalConfig { shm: shm.clone(), drivers: vec![] }),
-        ..ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])
-    })
-    .expect("the server starts");
-    let text = std::fs::read_to_string(teleop_tests::workspace_root().join("scenarios/ros2-device-arm.toml")).unwrap();
-    let sc = teleop_server::sim::Scenario::from_toml(&text).unwrap();
+    let (srv, shm) = with_local_path(ros2, &dir, "ros2-peer");
+    let sc = teleop_server::sim::Scenario::from_toml(&ros2_scenario_text()).unwrap();
     let (dev_ns, arm_ns) = (sc.master.ros2.clone().unwrap(), sc.slave.ros2.clone().unwrap());
     let (bad, silent_for) = (6u64, 0.3);
     let args = [domain.to_string(), dev_ns, arm_ns, "20".into(), bad.to_string(), silent_for.to_string()];
@@ -205,17 +226,9 @@ fn a_cyclonedds_device_and_arm_are_a_sessions_master_and_slave() {
     let foreign = fresh.iter().filter(|t| !published.contains(&[t.x_m[0].to_bits(), t.x_m[1].to_bits()])).count();
     assert_eq!(foreign, 0, "{foreign} of {} master positions were never published by the device", fresh.len());
     // Every torque the arm received is one the session computed, to the bit.
-    let computed: std::collections::HashSet<[u64; 2]> =
-        ticks.iter().map(|t| [t.tau_s[0].to_bits(), t.tau_s[1].to_bits()]).collect();
+    let (unknown, received) = foreign_torques(&peer, ticks);
     let commands = peer["commands"].as_array().unwrap();
-    let unknown = commands
-        .iter()
-        .filter(|c| {
-            let e = &c[1];
-            !computed.contains(&[e[0].as_f64().unwrap().to_bits(), e[1].as_f64().unwrap().to_bits()])
-        })
-        .count();
-    assert!(commands.len() > 5000, "the arm received only {} torques", commands.len());
+    assert!(received > 5000, "the arm received only {received} torques");
     assert_eq!(unknown, 0, "{unknown} torques the arm received were not the session's");
     assert_eq!(
         commands.last().unwrap()[2],
@@ -275,7 +288,7 @@ fn a_cyclonedds_device_and_arm_are_a_sessions_master_and_slave() {
 #[test]
 fn ros2_arms_are_offered_by_name_and_refusals_say_what_to_do() {
     use teleop_client::JoinError;
-    let text = std::fs::read_to_string(teleop_tests::workspace_root().join("scenarios/ros2-device-arm.toml")).unwrap();
+    let text = ros2_scenario_text();
     let remote_arm = text.replace("ros2 = \"/teleop_device\"\n", "");
     let join = |srv: &Server, text: &str| {
         Connection::join(srv.control_addr, "test", SECRET, ScenarioRequest::Toml { text: text.to_string() }).err()
@@ -436,13 +449,9 @@ fn session_services_toggle_the_assist_and_retune_the_law_from_the_tick_they_name
 fn a_remote_master_drives_a_ros2_arm() {
     let _rt = teleop_tests::real_time();
     let dir = teleop_tests::scratch("ros2-remote-arm");
-    let shm = teleop_server::shm::ShmConfig {
-        root: teleop_tests::shm_scratch("ros2-remote"),
-        prefix: format!("t{}_r2r_", std::process::id()),
-    };
     let domain = domain(4);
-    let text = std::fs::read_to_string(teleop_tests::workspace_root().join("scenarios/ros2-device-arm.toml")).unwrap();
-    let text = text.replace("ros2 = \"/teleop_device\"\n", "").replace("assist = false", "assist = true");
+    let text =
+        ros2_scenario_text().replace("ros2 = \"/teleop_device\"\n", "").replace("assist = false", "assist = true");
     let sc = teleop_server::sim::Scenario::from_toml(&text).unwrap();
     let arm_ns = sc.slave.ros2.clone().unwrap();
     let ros2 = Ros2Config {
@@ -451,13 +460,7 @@ fn a_remote_master_drives_a_ros2_arm() {
         arms: vec![arm_ns.clone()],
         ..Default::default()
     };
-    let srv = Server::start(ServerConfig {
-        record_dir: Some(dir.clone()),
-        ros2: Some(ros2),
-        local: Some(teleop_server::serve::LocalConfig { shm: shm.clone(), drivers: vec![] }),
-        ..ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])
-    })
-    .expect("the server starts");
+    let (srv, shm) = with_local_path(ros2, &dir, "ros2-remote");
     let peer = python(
         "ros2_peer.py",
         &[domain.to_string(), "/unused_device".into(), arm_ns, "14".into(), "0".into(), "0".into()],
@@ -475,13 +478,7 @@ fn a_remote_master_drives_a_ros2_arm() {
     let peer: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the peer's JSON");
     let closed = peer["closed"].as_f64().expect("the loop never closed: the arm's torques never changed");
     let rec = teleop_server::record::read(&dir.join(format!("session-{session:016x}.mcap"))).unwrap();
-    let computed: std::collections::HashSet<[u64; 2]> =
-        rec.ticks.iter().map(|t| [t.tau_s[0].to_bits(), t.tau_s[1].to_bits()]).collect();
-    let commands = peer["commands"].as_array().unwrap();
-    let unknown = commands
-        .iter()
-        .filter(|c| !computed.contains(&[c[1][0].as_f64().unwrap().to_bits(), c[1][1].as_f64().unwrap().to_bits()]))
-        .count();
+    let (unknown, received) = foreign_torques(&peer, &rec.ticks);
     let law_from = rec.ticks.iter().find(|t| !t.safe_state).expect("the law never ran").t;
     let (a, b) = (3.0, 9.5);
     let running: Vec<_> =
@@ -499,7 +496,7 @@ fn a_remote_master_drives_a_ros2_arm() {
     let limit = teleop_tests::bound(&sc, a, b);
     println!(
         "loop closed {closed:.2} s into the peer; {} torques received, {unknown} not the session's; {} ticks with the law running {a}–{b} s after it started: max |e12| {:.2} mm, master moved {:.1} cm; {safe_after} ticks of the window in the safe state",
-        commands.len(),
+        received,
         running.len(),
         e12 * 1e3,
         moved * 1e2

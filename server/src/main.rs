@@ -347,15 +347,7 @@ fn simulate_continuum_grasp(
     }
     sc.validate().context("with --rate/--duration")?;
     let ticks = (sc.run.duration * sc.run.rate_hz).round() as u64;
-    let bar = (!quiet && !json).then(|| {
-        let b = indicatif::ProgressBar::new(ticks);
-        b.set_style(
-            indicatif::ProgressStyle::with_template("grasp (at most) [{bar:40}] {percent:>3}% {eta}")
-                .expect("a valid template")
-                .progress_chars("=> "),
-        );
-        b
-    });
+    let bar = (!quiet && !json).then(|| styled_bar(ticks, "grasp (at most) [{bar:40}] {percent:>3}% {eta}"));
     let out_dir = o.out.clone().unwrap_or_else(|| PathBuf::from("out"));
     let path = out_dir.join(format!("{}.mcap", sc.name));
     let rec = open_recording::<GraspTick>(!o.no_record, &path, &sc.to_toml(), sc.run.rate_hz)?;
@@ -469,15 +461,7 @@ fn simulate_continuum(
     }
     sc.validate().context("with --rate/--duration")?;
     let ticks = (sc.run.duration * sc.run.rate_hz).round() as u64;
-    let bar = (!quiet && !json).then(|| {
-        let b = indicatif::ProgressBar::new(3 * ticks);
-        b.set_style(
-            indicatif::ProgressStyle::with_template("{msg:24} [{bar:40}] {percent:>3}% {eta}")
-                .expect("a valid template")
-                .progress_chars("=> "),
-        );
-        b
-    });
+    let bar = (!quiet && !json).then(|| styled_bar(3 * ticks, "{msg:24} [{bar:40}] {percent:>3}% {eta}"));
     let out_dir = o.out.clone().unwrap_or_else(|| PathBuf::from("out"));
     let plot_dir = o.plots.clone().unwrap_or_else(|| out_dir.join(&sc.name));
     let mut runs = Vec::new();
@@ -649,13 +633,15 @@ fn progress_bar(total: u64, quiet: bool, label: &str) -> indicatif::ProgressBar 
     if quiet {
         return indicatif::ProgressBar::hidden();
     }
-    let pb = indicatif::ProgressBar::new(total);
-    pb.set_style(
-        indicatif::ProgressStyle::with_template("{msg} [{bar:40.cyan/blue}] {pos}/{len} ticks ({eta})")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
+    let pb = styled_bar(total, "{msg} [{bar:40.cyan/blue}] {pos}/{len} ticks ({eta})");
     pb.set_message(label.to_string());
+    pb
+}
+
+/// A progress bar of `total` steps drawn by `template` (the project's one bar style).
+fn styled_bar(total: u64, template: &str) -> indicatif::ProgressBar {
+    let pb = indicatif::ProgressBar::new(total);
+    pb.set_style(indicatif::ProgressStyle::with_template(template).expect("a valid template").progress_chars("=> "));
     pb
 }
 

@@ -5,8 +5,6 @@
 use super::controller::Q;
 use super::grasp::{GraspScenario, GraspSummary, GraspTick};
 use crate::record::cdr::{self, CdrError};
-use crate::record::msg::time_ns;
-use crate::record::Recorded;
 use std::path::Path;
 
 pub const TOPIC: &str = "/teleop/continuum_grasp";
@@ -124,20 +122,7 @@ pub fn decode(data: &[u8], rate_hz: f64) -> Result<GraspTick, CdrError> {
     Ok(t)
 }
 
-impl Recorded for GraspTick {
-    const TOPIC: &'static str = TOPIC;
-    const SCHEMA_NAME: &'static str = SCHEMA_NAME;
-    const SCHEMA_TEXT: &'static str = SCHEMA_TEXT;
-    fn encode(&self, buf: &mut Vec<u8>) {
-        encode(self, buf)
-    }
-    fn stamp_ns(&self) -> u64 {
-        time_ns(self.t)
-    }
-    fn index(&self) -> u64 {
-        self.k
-    }
-}
+crate::record::recorded_task!(GraspTick);
 
 /// A continuum grasp recording read back.
 pub type GraspRecording = crate::record::TaskRecording<GraspScenario, GraspSummary, GraspTick>;

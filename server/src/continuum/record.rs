@@ -6,8 +6,6 @@
 use super::controller::Q;
 use super::experiment::{ContinuumTick, RunSummary};
 use crate::record::cdr::{self, CdrError};
-use crate::record::msg::time_ns;
-use crate::record::Recorded;
 use std::path::Path;
 
 pub const TOPIC: &str = "/teleop/continuum";
@@ -81,20 +79,7 @@ pub fn decode(data: &[u8], rate_hz: f64) -> Result<ContinuumTick, CdrError> {
     Ok(t)
 }
 
-impl Recorded for ContinuumTick {
-    const TOPIC: &'static str = TOPIC;
-    const SCHEMA_NAME: &'static str = SCHEMA_NAME;
-    const SCHEMA_TEXT: &'static str = SCHEMA_TEXT;
-    fn encode(&self, buf: &mut Vec<u8>) {
-        encode(self, buf)
-    }
-    fn stamp_ns(&self) -> u64 {
-        time_ns(self.t)
-    }
-    fn index(&self) -> u64 {
-        self.k
-    }
-}
+crate::record::recorded_task!(ContinuumTick);
 
 /// A continuum recording read back.
 pub type ContinuumRecording = crate::record::TaskRecording<super::ContinuumScenario, RunSummary, ContinuumTick>;

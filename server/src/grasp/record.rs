@@ -4,8 +4,6 @@
 
 use super::session::GraspTick;
 use crate::record::cdr::{self, CdrError};
-use crate::record::msg::time_ns;
-use crate::record::Recorded;
 use anyhow::Context;
 use std::path::Path;
 
@@ -100,20 +98,7 @@ pub fn decode(data: &[u8], rate_hz: f64) -> Result<GraspTick, CdrError> {
     Ok(t)
 }
 
-impl Recorded for GraspTick {
-    const TOPIC: &'static str = TOPIC;
-    const SCHEMA_NAME: &'static str = SCHEMA_NAME;
-    const SCHEMA_TEXT: &'static str = SCHEMA_TEXT;
-    fn encode(&self, buf: &mut Vec<u8>) {
-        encode(self, buf)
-    }
-    fn stamp_ns(&self) -> u64 {
-        time_ns(self.t)
-    }
-    fn index(&self) -> u64 {
-        self.k
-    }
-}
+crate::record::recorded_task!(GraspTick);
 
 /// A grasp recording read back.
 #[derive(Clone, Debug)]

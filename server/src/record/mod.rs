@@ -101,6 +101,28 @@ impl Recorded for Tick {
     }
 }
 
+/// [`Recorded`] for a task's tick type `$tick` (fields `t`, its time, and `k`, its index), in a
+/// module that defines `TOPIC`, `SCHEMA_NAME`, `SCHEMA_TEXT` and `fn encode(&$tick, &mut Vec<u8>)`.
+macro_rules! recorded_task {
+    ($tick:ty) => {
+        impl $crate::record::Recorded for $tick {
+            const TOPIC: &'static str = TOPIC;
+            const SCHEMA_NAME: &'static str = SCHEMA_NAME;
+            const SCHEMA_TEXT: &'static str = SCHEMA_TEXT;
+            fn encode(&self, buf: &mut Vec<u8>) {
+                encode(self, buf)
+            }
+            fn stamp_ns(&self) -> u64 {
+                $crate::record::msg::time_ns(self.t)
+            }
+            fn index(&self) -> u64 {
+                self.k
+            }
+        }
+    };
+}
+pub(crate) use recorded_task;
+
 /// The topic a view channel is written on: `/teleop/` and the topic's name under a live
 /// session's namespace (the bridge's `<ns>/session_<id>/master/measured_cp` is the
 /// recording's `/teleop/master/measured_cp`).

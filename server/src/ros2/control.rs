@@ -119,25 +119,11 @@ pub(super) struct SessionServices {
 const REQUESTS_MAX: usize = 64;
 
 impl SessionServices {
-    pub(super) fn create(
-        node: &mut Node,
-        mapping: ServiceMapping,
-        ns: &str,
-        poll: &mio::Poll,
-        token: mio::Token,
-    ) -> anyhow::Result<Self> {
-        let s = Self {
+    pub(super) fn create(node: &mut Node, mapping: ServiceMapping, ns: &str) -> anyhow::Result<Self> {
+        Ok(Self {
             set_assist: server::<super::msgs::SetBool>(node, mapping, ns, "set_assist")?,
             reconfigure: server::<super::msgs::Reconfigure>(node, mapping, ns, "reconfigure")?,
-        };
-        poll.register(&s.set_assist, token, mio::Ready::readable(), mio::PollOpt::edge())?;
-        poll.register(&s.reconfigure, token, mio::Ready::readable(), mio::PollOpt::edge())?;
-        Ok(s)
-    }
-
-    pub(super) fn deregister(&self, poll: &mio::Poll) {
-        let _ = poll.deregister(&self.set_assist);
-        let _ = poll.deregister(&self.reconfigure);
+        })
     }
 
     /// The requests waiting, as jobs (never blocks); and how many could not be decoded.

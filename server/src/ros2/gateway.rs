@@ -151,7 +151,8 @@ pub fn device_state(
     Ok(m)
 }
 
-fn wall_stamp() -> Header {
+/// A header stamped with the wall clock, as ROS tools expect of commands.
+pub(super) fn header_now() -> Header {
     let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
     Header {
         stamp: Time { sec: t.as_secs().min(i32::MAX as u64) as i32, nanosec: t.subsec_nanos() },
@@ -245,10 +246,6 @@ impl Latest {
             self.names = names.to_vec();
         }
     }
-}
-
-pub(super) fn header_now() -> Header {
-    wall_stamp()
 }
 
 #[cfg(test)]

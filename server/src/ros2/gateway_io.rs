@@ -9,7 +9,6 @@ use crate::serve::clock::now_ns;
 use crate::shm::{EndError, ShmConfig};
 use anyhow::anyhow;
 use ros2_client::{MessageTypeName, Name, Node, Publisher, Subscription};
-use std::collections::HashMap;
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Duration, Instant};
 
@@ -91,86 +90,61 @@ struct Gateway {
     latest: Latest,
 }
 
-/// Every gateway of the bridge, keyed by its mio token.
+/// Every gateway of the bridge.
 #[derive(Default)]
 pub(super) struct Gateways {
-    all: HashMap<usize, Gateway>,
-    next_token: usize,
+    all: Vec<Gateway>,
 }
 
 impl Gateways {
     pub(super) fn add(
         &mut self,
         node: &mut Node,
-        poll: &mio::Poll,
         session: u64,
         info: GatewayInfo,
         shm: ShmConfig,
     ) -> anyhow::Result<()> {
         let ns = info.namespace.as_str();
-        self.next_token += 1;
-        let token = mio::Token(self.next_token);
-        let reg = |e: &dyn mio::Evented| poll.register(e, token, mio::Ready::readable(), mio::PollOpt::edge());
         let topics = match info.kind {
-            Kind::Arm => {
-                let (js, cf) = (subscription(node, ns, "measured_js")?, subscription(node, ns, "measured_cf")?);
-                reg(&js)?;
-                reg(&cf)?;
-                Topics::Arm { js, cf, servo_jf: publisher(node, ns, "servo_jf")? }
-            }
-            Kind::Device => {
-                let cp = subscription(node, ns, "measured_cp")?;
-                let cv = subscription(node, ns, "measured_cv")?;
-                let cf = subscription(node, ns, "measured_cf")?;
-                for s in [&cp as &dyn mio::Evented, &cv, &cf] {
-                    reg(s)?;
-                }
-                Topics::Device { cp, cv, cf, servo_cf: publisher(node, ns, "servo_cf")? }
-            }
+            Kind::Arm => Topics::Arm {
+                js: subscription(node, ns, "measured_js")?,
+                cf: subscription(node, ns, "measured_cf")?,
+                servo_jf: publisher(node, ns, "servo_jf")?,
+            },
+            Kind::Device => Topics::Device {
+                cp: subscription(node, ns, "measured_cp")?,
+                cv: subscription(node, ns, "measured_cv")?,
+                cf: subscription(node, ns, "measured_cf")?,
+                servo_cf: publisher(node, ns, "servo_cf")?,
+            },
         };
         let mut g =
             Gateway { session, info, shm, topics, end: None, tried: Instant::now() - RETRY, latest: Latest::default() };
         g.try_end();
-        self.all.insert(token.0, g);
+        self.all.push(g);
         Ok(())
     }
 
-    pub(super) fn remove_session(&mut self, poll: &mio::Poll, session: u64) {
-        self.all.retain(|_, g| {
-            let keep = g.session != session;
-            if !keep {
-                let _ = match &g.topics {
-                    Topics::Arm { js, cf, .. } => poll.deregister(js).and(poll.deregister(cf)),
-                    Topics::Device { cp, cv, cf, .. } => {
-                        poll.deregister(cp).and(poll.deregister(cv)).and(poll.deregister(cf))
-                    }
-                };
-            }
-            keep
-        });
+    pub(super) fn remove_session(&mut self, session: u64) {
+        self.all.retain(|g| g.session != session);
     }
 
-    pub(super) fn on_readable(&mut self, token: mio::Token) {
-        if let Some(g) = self.all.get_mut(&token.0) {
-            g.measure();
-        }
-    }
-
+    /// Writes every gateway's newest measurement.
     pub(super) fn measure_all(&mut self) {
-        for g in self.all.values_mut() {
+        for g in &mut self.all {
             g.measure();
         }
     }
 
     /// Publishes every command written since the last call.
     pub(super) fn forward_commands(&mut self) {
-        for g in self.all.values_mut() {
+        for g in &mut self.all {
             g.command();
         }
     }
 
     pub(super) fn retry_ends(&mut self) {
-        for g in self.all.values_mut() {
+        for g in &mut self.all {
             if g.end.is_none() && g.tried.elapsed() >= RETRY {
                 g.try_end();
             }

@@ -323,9 +323,12 @@ fn publish_side(p: &Side, m: crtk::SideMessages) -> u64 {
 }
 
 const QUEUE_TOKEN: mio::Token = mio::Token(0);
-/// Session services' tokens start here (gateways count up from 1).
-const SERVICE_TOKENS: usize = usize::MAX / 2;
 
+/// The bridge's thread. It sleeps on its two queues only: with ros2-client 0.12 neither a
+/// subscription's nor a service's mio-0.6 readiness woke this poll in our tests (the gateways
+/// heard nothing until they were also swept), so the gateways are swept on every wake-up —
+/// after every servo tick while gateways run, which is also when the servo loop has written
+/// their commands and before it next reads their measurements — and the services every SWEEP.
 fn run(
     _ctx: Context,
     mut node: Node,
@@ -338,13 +341,11 @@ fn run(
     for q in &queues {
         poll.register(q, QUEUE_TOKEN, mio::Ready::readable(), mio::PollOpt::edge())?;
     }
-    let mut events = mio::Events::with_capacity(64);
+    let mut events = mio::Events::with_capacity(4);
     let mut sessions: HashMap<u64, SessionTopics> = HashMap::new();
     let mut gateways = gateway_io::Gateways::default();
-    // Session services, by session and by their mio token.
-    let mut services: HashMap<u64, (mio::Token, Option<control::SessionServices>)> = HashMap::new();
-    let mut service_of: HashMap<mio::Token, u64> = HashMap::new();
-    let mut next_service_token = SERVICE_TOKENS;
+    // Session services (None: they could not be created, and are not retried).
+    let mut services: HashMap<u64, Option<control::SessionServices>> = HashMap::new();
     let mut worker: Option<std::sync::mpsc::Sender<control::Job>> = None;
     let mut jobs = Vec::new();
     // Sessions that have ended while ticks of theirs may still be queued. A session's ticks are
@@ -377,25 +378,11 @@ fn run(
             }
         };
     loop {
-        // Wake at least every SWEEP to look at everything (below), and to retry gateways whose
-        // local names were still taken.
+        // Woken by an item (a kick after every servo tick while gateways run), or every SWEEP.
         poll.poll(&mut events, Some(SWEEP))?;
-        // The gateways first (their commands were written by the tick that woke us), then
-        // again every GATEWAY_EVERY items of a long queue: a backlog of ticks to publish must not
-        // delay an arm's measurements or commands.
-        gateways.measure_all();
-        gateways.forward_commands();
-        for ev in events.iter() {
-            if ev.token() == QUEUE_TOKEN {
-                continue;
-            }
-            match service_of.get(&ev.token()).and_then(|id| services.get(id).map(|s| (id, s))) {
-                Some((&id, (_, Some(s)))) => take_requests(id, s, &worker),
-                Some(_) => {}
-                None => gateways.on_readable(ev.token()),
-            }
-        }
-        for n in 1.. {
+        for n in 0.. {
+            // The gateways first, and again every GATEWAY_EVERY items of a long queue: a
+            // backlog of ticks to publish must not delay an arm's measurements or commands.
             if n % GATEWAY_EVERY == 0 {
                 gateways.measure_all();
                 gateways.forward_commands();
@@ -415,23 +402,18 @@ fn run(
                 Item::Ended(id) => {
                     ended.insert(id);
                     sessions.remove(&id);
-                    gateways.remove_session(&poll, id);
-                    if let Some((token, s)) = services.remove(&id) {
-                        if let Some(s) = s {
-                            s.deregister(&poll);
-                        }
-                        service_of.remove(&token);
-                    }
+                    services.remove(&id);
+                    gateways.remove_session(id);
                 }
                 Item::Worker(w) => worker = Some(w),
                 Item::Answer(a) => {
-                    if let Some((_, Some(s))) = services.get(&a.session) {
+                    if let Some(Some(s)) = services.get(&a.session) {
                         let counter = if s.reply(a) { &stats.requests } else { &stats.requests_failed };
                         counter.fetch_add(1, Ordering::Relaxed);
                     }
                 }
                 Item::Gateway { session, info, shm } => {
-                    if let Err(e) = gateways.add(&mut node, &poll, session, info.clone(), shm) {
+                    if let Err(e) = gateways.add(&mut node, session, info.clone(), shm) {
                         info.stats.failed.fetch_add(1, Ordering::Relaxed);
                         eprintln!("ros2 {}: cannot stand in for it: {e:#}", info.namespace);
                     }
@@ -439,40 +421,25 @@ fn run(
                 Item::Kick => kicked.store(false, Ordering::Release),
                 Item::Tick(id, ..) if ended.contains(&id) => {}
                 Item::Tick(id, t, servo_ns) => {
-                    // The services first: discovery announces endpoints one after another. A
-                    // session whose services could not be created is not retried (None).
+                    // The services first: discovery announces endpoints one after another.
                     if let (std::collections::hash_map::Entry::Vacant(v), Some(mapping)) =
                         (services.entry(id), cfg.services)
                     {
-                        let token = mio::Token(next_service_token);
-                        next_service_token += 1;
-                        let created = control::SessionServices::create(
-                            &mut node,
-                            mapping,
-                            &cfg.session_namespace(id),
-                            &poll,
-                            token,
-                        )
-                        .inspect_err(|e| eprintln!("ros2: no services for session {id:016x}: {e:#}"))
-                        .ok();
-                        v.insert((token, created));
-                        service_of.insert(token, id);
+                        let ns = cfg.session_namespace(id);
+                        v.insert(
+                            control::SessionServices::create(&mut node, mapping, &ns)
+                                .inspect_err(|e| eprintln!("ros2: no services for session {id:016x}: {e:#}"))
+                                .ok(),
+                        );
                     }
                     publish_tick(&mut node, &cfg, &mut sessions, id, &t, servo_ns, stats)
                 }
             }
         }
-        // Readiness alone is not to be trusted: with ros2-client 0.12 the gateways' subscriptions
-        // registered with this poll never woke it in our tests (the gateways heard nothing until
-        // these sweeps), and an edge-triggered wake-up spent before its sample is takeable would
-        // leave that sample waiting. So every wake-up (after every servo tick, while gateways
-        // run) takes what the gateways have, and every SWEEP what the services have.
-        gateways.measure_all();
-        gateways.forward_commands();
         gateways.retry_ends();
         if last_sweep.elapsed() >= SWEEP {
             last_sweep = std::time::Instant::now();
-            for (&id, (_, s)) in &services {
+            for (&id, s) in &services {
                 if let Some(s) = s {
                     take_requests(id, s, &worker);
                 }
