@@ -5,7 +5,7 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
 use teleop_benches::session_at;
-use teleop_server::sim::Law;
+use teleop_core::sim::Law;
 
 fn law_only(c: &mut Criterion) {
     let mut g = c.benchmark_group("law_step");

@@ -1,7 +1,7 @@
 //! Shared set-up for the benchmarks: sessions and law inputs at the seed's start pose.
 
-use teleop_server::laws::{Measured, Models};
-use teleop_server::sim::{scenario, Scenario, Session};
+use teleop_core::laws::{Measured, Models};
+use teleop_core::sim::{scenario, Scenario, Session};
 
 /// A built-in scenario by name.
 pub fn scenario(name: &str) -> Scenario {

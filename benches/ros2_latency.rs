@@ -18,8 +18,8 @@ use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use teleop_client::{Connection, SimMaster};
+use teleop_core::metrics::Histogram;
 use teleop_protocol::control::ScenarioRequest;
-use teleop_server::metrics::Histogram;
 use teleop_server::ros2::msgs::{Coordination, RosMessage};
 use teleop_server::ros2::Ros2Config;
 use teleop_server::serve::clock::now_ns;
@@ -37,7 +37,7 @@ fn main() -> anyhow::Result<()> {
         ros2: Some(ros2.clone()),
         ..ServerConfig::loopback(rate, vec![("bench".into(), SECRET.to_vec())])
     })?;
-    let sc = teleop_server::sim::scenario::load("umif-assist", &[])?;
+    let sc = teleop_server::scenarios::load("umif-assist", &[])?;
     let mut conn =
         Connection::join(srv.control_addr, "bench", SECRET, ScenarioRequest::Builtin { name: "umif-assist".into() })
             .map_err(|e| anyhow::anyhow!("join: {e}"))?;

@@ -1,12 +1,12 @@
 //! Chapter 3's joint-tracking experiment on the OCTARM-like plant: the comparison of Table 3.1,
 //! the network's boundedness over a long run, and the band the tracking error settles in.
 
-use teleop_server::continuum::{run, ContinuumScenario, RunSummary, Which};
+use teleop_core::continuum::{run, ContinuumScenario, RunSummary, Which};
 
 fn scenario(sets: &[&str]) -> ContinuumScenario {
-    let text = teleop_server::continuum::scenario::builtin("continuum-table").unwrap();
+    let text = teleop_core::continuum::scenario::builtin("continuum-table").unwrap();
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    ContinuumScenario::from_toml(&teleop_server::sim::scenario::apply_sets(text, &sets).unwrap()).unwrap()
+    ContinuumScenario::from_toml(&teleop_core::sim::scenario::apply_sets(text, &sets).unwrap()).unwrap()
 }
 
 fn table(sc: &ContinuumScenario) -> Vec<RunSummary> {
@@ -61,7 +61,7 @@ fn the_network_stays_bounded_over_a_long_run() {
         }
     });
     let g = sc.nn;
-    let w_bound = g.gamma1 * (teleop_server::continuum::controller::HIDDEN as f64).sqrt() * g.sat * 3.0 / g.alpha_w;
+    let w_bound = g.gamma1 * (teleop_core::continuum::controller::HIDDEN as f64).sqrt() * g.sat * 3.0 / g.alpha_w;
     println!(
         "max ‖Ŵ‖ {:.3} / {:.3}, ‖V̂‖ {:.3} / {:.3}, ‖f̂‖ {:.2} / {:.2} psi (first / second five minutes); leakage bound on ‖Ŵ‖ {w_bound:.3e}; M_e {:.3} cm²·s, of which {:.4} after 64 s",
         first[0], second[0], first[1], second[1], first[2], second[2], s.m_e, m_e_after_64
@@ -92,7 +92,7 @@ fn with_the_network_the_error_settles_within_half_a_centimetre() {
 /// Bad scenario values are refused with the field named, never a panic or a NaN run.
 #[test]
 fn bad_values_are_refused_with_the_field() {
-    let text = teleop_server::continuum::scenario::builtin("continuum-table").unwrap();
+    let text = teleop_core::continuum::scenario::builtin("continuum-table").unwrap();
     for (set, field) in [
         ("run.rate_hz=0.0", "run.rate_hz"),
         ("nn.eps=0.0", "nn.eps/sat"),
@@ -100,7 +100,7 @@ fn bad_values_are_refused_with_the_field() {
         ("rise.lambda1=nan", "rise.lambda1/lambda2"),
         ("arm.linear_share=2.0", "arm.linear_share"),
     ] {
-        let t = teleop_server::sim::scenario::apply_sets(text, &[set.to_string()]).unwrap();
+        let t = teleop_core::sim::scenario::apply_sets(text, &[set.to_string()]).unwrap();
         let e = ContinuumScenario::from_toml(&t).expect_err(set).to_string();
         assert!(e.starts_with(field), "{set}: {e}");
     }
@@ -112,11 +112,11 @@ fn bad_values_are_refused_with_the_field() {
 /// summary's figures; figures 3.6–3.8 are drawn from the file.
 #[test]
 fn a_recorded_run_is_read_back_by_an_independent_reader_and_plotted() {
-    use teleop_server::continuum::record;
+    use teleop_server::record::continuum;
     let sc = scenario(&["run.duration=8.0"]);
     let dir = teleop_tests::scratch("continuum-record");
     let path = dir.join("rise-nn.mcap");
-    let rec = teleop_server::record::Recorder::<teleop_server::continuum::ContinuumTick>::create_for(
+    let rec = teleop_server::record::Recorder::<teleop_core::continuum::ContinuumTick>::create_for(
         &path,
         &sc.to_toml(),
         sc.run.rate_hz,
@@ -129,7 +129,7 @@ fn a_recorded_run_is_read_back_by_an_independent_reader_and_plotted() {
         live.push(*t);
     });
     assert_eq!(thread.finish(&summary).unwrap(), 4000);
-    let back = record::read(&path).unwrap();
+    let back = continuum::read(&path).unwrap();
     assert_eq!(back.ticks, live, "the recording is not the run, tick for tick");
     assert_eq!(back.summary.as_ref(), Some(&summary));
     assert_eq!(back.scenario, sc);
@@ -215,7 +215,7 @@ fn the_experiment_served_as_a_task_is_the_headless_run() {
     assert!(moving.len() > 500, "only {} task samples while running", moving.len());
     for s in &moving {
         let h = &headless[s.tick as usize];
-        let same = |a: &[f64; 9], b: &teleop_server::continuum::controller::Q| {
+        let same = |a: &[f64; 9], b: &teleop_core::continuum::controller::Q| {
             a.iter().zip(b.iter()).all(|(x, y)| x.to_bits() == y.to_bits())
         };
         assert!(
@@ -224,7 +224,7 @@ fn the_experiment_served_as_a_task_is_the_headless_run() {
             s.tick
         );
     }
-    let rec = teleop_server::continuum::record::read(&recording).unwrap();
+    let rec = teleop_server::record::continuum::read(&recording).unwrap();
     assert_eq!(rec.ticks, headless, "the served recording is not the headless run");
     assert_eq!(rec.summary.as_ref(), Some(&summary));
     let events: Vec<(&str, u64)> = rec.events.iter().map(|e| (e.what.as_str(), e.tick)).collect();
@@ -237,20 +237,20 @@ fn the_experiment_served_as_a_task_is_the_headless_run() {
     );
 }
 
-fn grasp_scenario(sets: &[&str]) -> teleop_server::continuum::grasp::GraspScenario {
-    let text = teleop_server::continuum::grasp::BUILTIN;
+fn grasp_scenario(sets: &[&str]) -> teleop_core::continuum::grasp::GraspScenario {
+    let text = teleop_core::continuum::grasp::BUILTIN;
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    teleop_server::continuum::grasp::GraspScenario::from_toml(
-        &teleop_server::sim::scenario::apply_sets(text, &sets).unwrap(),
+    teleop_core::continuum::grasp::GraspScenario::from_toml(
+        &teleop_core::sim::scenario::apply_sets(text, &sets).unwrap(),
     )
     .unwrap()
 }
 
 /// A grasp run: its summary and its last tick.
-fn grasp(sets: &[&str]) -> (teleop_server::continuum::grasp::GraspSummary, teleop_server::continuum::grasp::GraspTick) {
+fn grasp(sets: &[&str]) -> (teleop_core::continuum::grasp::GraspSummary, teleop_core::continuum::grasp::GraspTick) {
     let sc = grasp_scenario(sets);
     let mut last = None;
-    let s = teleop_server::continuum::grasp::run(&sc, |t| last = Some(*t));
+    let s = teleop_core::continuum::grasp::run(&sc, |t| last = Some(*t));
     println!("{sets:?}\n{s}");
     (s, last.expect("the run ticked"))
 }
@@ -344,24 +344,24 @@ fn the_grasp_served_as_a_task_is_the_headless_run() {
     let Served { seen, finished, recording, .. } = serve_task("continuum-grasp-task", &sc.to_toml());
 
     let mut headless = Vec::new();
-    let summary = teleop_server::continuum::grasp::run(&sc, |t| headless.push(*t));
+    let summary = teleop_core::continuum::grasp::run(&sc, |t| headless.push(*t));
     assert_eq!(finished, headless.len() as u64 - 1);
     let moving: Vec<_> = seen.iter().filter(|s| s.state.running).collect();
     assert!(moving.len() > 400, "only {} task samples while running", moving.len());
     for s in &moving {
         let h = &headless[s.tick as usize];
-        let same = |a: &[f64; 9], b: &teleop_server::continuum::controller::Q| {
+        let same = |a: &[f64; 9], b: &teleop_core::continuum::controller::Q| {
             a.iter().zip(b.iter()).all(|(x, y)| x.to_bits() == y.to_bits())
         };
-        let m = teleop_server::continuum::grasp::metrics(h);
+        let m = teleop_core::continuum::grasp::metrics(h);
         assert!(
             s.joints == 9 && same(&s.q, &h.q) && same(&s.q_d, &h.q_d) && same(&s.tau, &h.u) && s.metrics == m,
             "tick {} differs",
             s.tick
         );
     }
-    assert!(teleop_server::continuum::grasp_record::is_continuum_grasp_recording(&recording));
-    let rec = teleop_server::continuum::grasp_record::read(&recording).unwrap();
+    assert!(teleop_server::record::continuum_grasp::is_continuum_grasp_recording(&recording));
+    let rec = teleop_server::record::continuum_grasp::read(&recording).unwrap();
     assert_eq!(rec.ticks, headless, "the served recording is not the headless run");
     assert_eq!(rec.summary.as_ref(), Some(&summary));
     let names: Vec<&str> = rec.events.iter().map(|e| e.what.as_str()).collect();
@@ -374,7 +374,7 @@ fn the_grasp_served_as_a_task_is_the_headless_run() {
 /// and final wrap from the ticks; the figures are drawn from the recording.
 #[test]
 fn a_grasp_recording_is_read_back_by_an_independent_reader_and_plotted() {
-    use teleop_server::continuum::grasp::GraspTick;
+    use teleop_core::continuum::grasp::GraspTick;
     let _rt = teleop_tests::real_time();
     let dir = teleop_tests::scratch("continuum-grasp-record");
     let sc = grasp_scenario(&[]);
@@ -384,12 +384,12 @@ fn a_grasp_recording_is_read_back_by_an_independent_reader_and_plotted() {
     )
     .unwrap();
     let mut n = 0u64;
-    let summary = teleop_server::continuum::grasp::run(&sc, |t| {
+    let summary = teleop_core::continuum::grasp::run(&sc, |t| {
         rec.send(*t);
         n += 1;
     });
     rec.finish(&summary).unwrap();
-    let back = teleop_server::continuum::grasp_record::read(&path).unwrap();
+    let back = teleop_server::record::continuum_grasp::read(&path).unwrap();
     assert_eq!(back.ticks.len() as u64, n);
     assert_eq!(back.summary.as_ref(), Some(&summary));
     let out = std::process::Command::new(teleop_tests::python())

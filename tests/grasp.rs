@@ -2,7 +2,7 @@
 //! scenario completes its grasp within bounds, the printed configuration's failure is what
 //! docs/DESIGN.md reports, and the recording is read by an independent reader.
 
-use teleop_server::grasp::{self, GraspScenario, GraspSummary};
+use teleop_core::grasp::{self, GraspScenario, GraspSummary};
 
 fn builtin(name: &str) -> GraspScenario {
     GraspScenario::from_toml(grasp::scenario::builtin(name).unwrap()).unwrap()
@@ -100,7 +100,7 @@ fn grasp_recordings_are_read_by_the_independent_reader() {
     let thread = teleop_server::record::RecorderThread::start(rec).unwrap();
     let summary = grasp::run(&sc, |t| thread.send(*t), |_| {});
     assert_eq!(thread.finish(&summary).unwrap(), 3000);
-    let ours = grasp::record::read(&path).unwrap();
+    let ours = teleop_server::record::grasp::read(&path).unwrap();
     assert_eq!(ours.ticks.len(), 3000);
     assert!(ours.ticks.iter().enumerate().all(|(i, t)| t.k == i as u64));
     let out = std::process::Command::new(teleop_tests::python())

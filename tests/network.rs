@@ -7,11 +7,11 @@ use nalgebra::Vector2;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 use teleop_client::{Connection, JoinError, SimMaster};
+use teleop_core::sim::{scenario, Scenario};
 use teleop_plants::StepConfig;
 use teleop_protocol::control::ScenarioRequest;
 use teleop_protocol::ServerSample;
 use teleop_server::serve::{Server, ServerConfig};
-use teleop_server::sim::{scenario, Scenario};
 
 const SECRET: &[u8] = b"test-secret";
 

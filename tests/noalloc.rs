@@ -7,8 +7,8 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
-use teleop_server::serve::{MasterInput, RemoteSession, WatchdogConfig};
-use teleop_server::sim::{scenario, Scenario, Session};
+use teleop_core::remote::{MasterInput, RemoteSession, WatchdogConfig};
+use teleop_core::sim::{scenario, Scenario, Session};
 
 struct Counting;
 
@@ -338,9 +338,9 @@ fn blackboards_allocate_nothing_and_publish_subscribe_sends_once() {
 /// network and plant ticks, started, paused and run on, allocate nothing.
 #[test]
 fn continuum_task_ticks_allocate_nothing() {
-    let text = teleop_server::continuum::scenario::builtin("continuum-table").unwrap();
-    let sc = teleop_server::continuum::ContinuumScenario::from_toml(text).unwrap();
-    let mut task = teleop_server::continuum::task::ContinuumTask::new(&sc);
+    let text = teleop_core::continuum::scenario::builtin("continuum-table").unwrap();
+    let sc = teleop_core::continuum::ContinuumScenario::from_toml(text).unwrap();
+    let mut task = teleop_core::continuum::task::ContinuumTask::new(&sc);
     task.set_running(true);
     for _ in 0..10 {
         task.tick().unwrap();
@@ -362,7 +362,7 @@ fn continuum_task_ticks_allocate_nothing() {
 /// the hold — started, paused and run on — allocate nothing.
 #[test]
 fn continuum_grasp_task_ticks_allocate_nothing() {
-    use teleop_server::continuum::grasp::{GraspScenario, GraspTask};
+    use teleop_core::continuum::grasp::{GraspScenario, GraspTask};
     let sc = GraspScenario::builtin();
     let mut task = GraspTask::new(&sc);
     task.set_running(true);

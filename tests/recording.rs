@@ -3,9 +3,9 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use teleop_core::sim::scenario::builtin;
+use teleop_core::sim::{Scenario, Summary, Tick};
 use teleop_server::record::{self, Recorder};
-use teleop_server::sim::scenario::builtin;
-use teleop_server::sim::{Scenario, Summary, Tick};
 use teleop_tests as support;
 
 const TICKS: usize = 4000;
@@ -21,7 +21,7 @@ fn scenario() -> Scenario {
 fn record_run(sc: &Scenario, path: &Path) -> (Vec<Tick>, Summary) {
     let mut rec = Recorder::create(path, sc).unwrap();
     let mut ticks = Vec::new();
-    let summary = teleop_server::sim::run(
+    let summary = teleop_core::sim::run(
         sc,
         |t| {
             rec.write(t).unwrap();

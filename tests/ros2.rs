@@ -26,7 +26,7 @@ fn served(ros2: &Ros2Config, dir: &std::path::Path) -> (Server, Connection, SimM
         ..ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])
     })
     .expect("the server starts");
-    let sc = teleop_server::sim::scenario::load("umif-assist", &[]).unwrap();
+    let sc = teleop_server::scenarios::load("umif-assist", &[]).unwrap();
     let conn =
         Connection::join(srv.control_addr, "test", SECRET, ScenarioRequest::Builtin { name: "umif-assist".into() })
             .expect("join");
@@ -70,7 +70,7 @@ fn ros2_scenario_text() -> String {
 
 /// The torques `ros2_peer.py` received that the session did not compute (bit for bit), and how
 /// many it received.
-fn foreign_torques(peer: &serde_json::Value, ticks: &[teleop_server::sim::Tick]) -> (usize, usize) {
+fn foreign_torques(peer: &serde_json::Value, ticks: &[teleop_core::sim::Tick]) -> (usize, usize) {
     let computed: std::collections::HashSet<[u64; 2]> =
         ticks.iter().map(|t| [t.tau_s[0].to_bits(), t.tau_s[1].to_bits()]).collect();
     let commands = peer["commands"].as_array().unwrap();
@@ -181,7 +181,7 @@ fn a_cyclonedds_device_and_arm_are_a_sessions_master_and_slave() {
     let domain = domain(1);
     let ros2 = Ros2Config { domain_id: domain, rate_hz: 50.0, namespace: "/teleop_test".into(), ..Default::default() };
     let (srv, shm) = with_local_path(ros2, &dir, "ros2-peer");
-    let sc = teleop_server::sim::Scenario::from_toml(&ros2_scenario_text()).unwrap();
+    let sc = teleop_core::sim::Scenario::from_toml(&ros2_scenario_text()).unwrap();
     let (dev_ns, arm_ns) = (sc.master.ros2.clone().unwrap(), sc.slave.ros2.clone().unwrap());
     let (bad, silent_for) = (6u64, 0.3);
     let args = [domain.to_string(), dev_ns, arm_ns, "20".into(), bad.to_string(), silent_for.to_string()];
@@ -452,7 +452,7 @@ fn a_remote_master_drives_a_ros2_arm() {
     let domain = domain(4);
     let text =
         ros2_scenario_text().replace("ros2 = \"/teleop_device\"\n", "").replace("assist = false", "assist = true");
-    let sc = teleop_server::sim::Scenario::from_toml(&text).unwrap();
+    let sc = teleop_core::sim::Scenario::from_toml(&text).unwrap();
     let arm_ns = sc.slave.ros2.clone().unwrap();
     let ros2 = Ros2Config {
         domain_id: domain,

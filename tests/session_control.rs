@@ -6,11 +6,11 @@ use nalgebra::Vector2;
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 use teleop_client::{Connection, JoinError, Observer, SimMaster};
+use teleop_core::sim::{scenario, Scenario};
 use teleop_plants::StepConfig;
 use teleop_protocol::control::{ScenarioRequest, ServerMsg};
 use teleop_protocol::ServerSample;
 use teleop_server::serve::{Server, ServerConfig};
-use teleop_server::sim::{scenario, Scenario};
 
 const SECRET: &[u8] = b"test-secret";
 const TRAINER: &[u8] = b"trainer-secret";
@@ -316,8 +316,7 @@ fn a_grasp_task_is_started_stopped_and_watched() {
     let dir = teleop_tests::scratch("grasp-task");
     let srv = server(Some(dir.clone()));
     let mut sc =
-        teleop_server::grasp::GraspScenario::from_toml(teleop_server::grasp::scenario::builtin("grasp").unwrap())
-            .unwrap();
+        teleop_core::grasp::GraspScenario::from_toml(teleop_core::grasp::scenario::builtin("grasp").unwrap()).unwrap();
     sc.run.duration = 2.5;
     let text = sc.to_toml();
     match Supervisor::join(srv.control_addr, "test", SECRET, ScenarioRequest::Toml { text: text.clone() }) {
@@ -371,11 +370,11 @@ fn a_grasp_task_is_started_stopped_and_watched() {
     srv.stop();
     assert!(seen.iter().all(|s| s.joints == 3 && s.state.running), "samples while running");
     assert!(seen.windows(2).all(|w| w[1].tick > w[0].tick), "task ticks go backwards");
-    let rec = teleop_server::grasp::record::read(&dir.join(format!("session-{session:016x}.mcap"))).unwrap();
+    let rec = teleop_server::record::grasp::read(&dir.join(format!("session-{session:016x}.mcap"))).unwrap();
     assert_eq!(rec.ticks.len(), 2500, "recorded {} ticks", rec.ticks.len());
     assert!(rec.ticks.iter().enumerate().all(|(i, t)| t.k == i as u64), "the recording has gaps or repeats");
     let mut headless = Vec::new();
-    teleop_server::grasp::run(&sc, |t| headless.push(*t), |_| {});
+    teleop_core::grasp::run(&sc, |t| headless.push(*t), |_| {});
     assert_eq!(headless.len(), rec.ticks.len());
     for (a, b) in rec.ticks.iter().zip(&headless) {
         // Debug prints every float in full: equal text is equal bits here (no NaN, no −0).

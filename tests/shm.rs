@@ -6,10 +6,11 @@
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
+use teleop_core::remote::WatchdogConfig;
+use teleop_core::sim::Scenario;
 use teleop_protocol::shm::{tick_flags as f, ArmStateMsg, SessionTickMsg};
-use teleop_server::serve::{LocalConfig, Server, ServerConfig, WatchdogConfig};
+use teleop_server::serve::{LocalConfig, Server, ServerConfig};
 use teleop_server::shm::{DriverEnd, DriverPort, ShmConfig, TickObserver};
-use teleop_server::sim::{self, Scenario};
 use teleop_tests::{bound, delayed_core, headless_between, Delays};
 
 const SECRET: &[u8] = b"shm-test-secret";
@@ -106,7 +107,8 @@ fn server(cfg: &ShmConfig, drivers: &[&str]) -> Server {
 }
 
 fn scenario(file: &str) -> Scenario {
-    sim::scenario::load(teleop_tests::workspace_root().join("scenarios").join(file).to_str().unwrap(), &[]).unwrap()
+    teleop_server::scenarios::load(teleop_tests::workspace_root().join("scenarios").join(file).to_str().unwrap(), &[])
+        .unwrap()
 }
 
 /// Every tick of `session` for `seconds`, as a local observer sees it.

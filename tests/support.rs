@@ -73,13 +73,13 @@ pub struct Delays {
 /// The served core (`RemoteSession`, driven slave) with the scenario's master and slave
 /// plants in one deterministic loop, each hop delayed by whole ticks: max ‖e₁₂‖ over [a, b) s
 /// of session time.
-pub fn delayed_core(sc: &teleop_server::sim::Scenario, d: Delays, a: f64, b: f64) -> f64 {
+pub fn delayed_core(sc: &teleop_core::sim::Scenario, d: Delays, a: f64, b: f64) -> f64 {
     use std::collections::VecDeque;
-    use teleop_server::serve::{MasterInput, RemoteSession, SlaveMeasurement};
+    use teleop_core::remote::{MasterInput, RemoteSession, SlaveMeasurement};
     let mut sc = sc.clone();
     (sc.slave.driver, sc.slave.ros2, sc.master.ros2) = (Some("core".into()), None, None);
     let mut session =
-        RemoteSession::new(&sc, teleop_server::serve::WatchdogConfig::default_for(sc.run.rate_hz)).unwrap();
+        RemoteSession::new(&sc, teleop_core::remote::WatchdogConfig::default_for(sc.run.rate_hz)).unwrap();
     let h = 1.0 / sc.run.rate_hz;
     let step_cfg = sc.run.step_config();
     let mut master = teleop_plants::SimMaster::new(sc.master.arm(), sc.master.q0(), sc.operator, step_cfg);
@@ -110,7 +110,7 @@ pub fn delayed_core(sc: &teleop_server::sim::Scenario, d: Delays, a: f64, b: f64
         if forces.len() > d.force {
             force = forces.pop_front().unwrap();
         }
-        s = teleop_server::sim::session::step_slave(&arm, &sc.environment, step_cfg, &s, t, h, &tau).unwrap();
+        s = teleop_core::sim::session::step_slave(&arm, &sc.environment, step_cfg, &s, t, h, &tau).unwrap();
         assert!(master.step(force, h));
     }
     max
@@ -123,7 +123,7 @@ pub fn delayed_core(sc: &teleop_server::sim::Scenario, d: Delays, a: f64, b: f64
 /// tick of phase, and the simulators' own wake-ups (sleeping processes on a shared machine)
 /// push a sample past a tick boundary now and then: one more. The law is far more sensitive to
 /// the slave loop's delay than to the master's (`the_law_is_sensitive_to_the_slave_loops_delay`).
-pub fn bound(sc: &teleop_server::sim::Scenario, a: f64, b: f64) -> f64 {
+pub fn bound(sc: &teleop_core::sim::Scenario, a: f64, b: f64) -> f64 {
     let two = Delays { master: 2, slave: 2, command: 2, force: 2, carried: true };
     let (bound, headless) = (delayed_core(sc, two, a, b), headless_between(sc, a, b));
     println!(
@@ -135,12 +135,12 @@ pub fn bound(sc: &teleop_server::sim::Scenario, a: f64, b: f64) -> f64 {
 }
 
 /// The headless run's max ‖e₁₂‖ over [a, b) s.
-pub fn headless_between(sc: &teleop_server::sim::Scenario, a: f64, b: f64) -> f64 {
+pub fn headless_between(sc: &teleop_core::sim::Scenario, a: f64, b: f64) -> f64 {
     let mut sc = sc.clone();
     (sc.master.device, sc.slave.driver, sc.record.enabled) = (None, None, false);
     (sc.master.ros2, sc.slave.ros2) = (None, None);
     let mut e12 = 0.0f64;
-    teleop_server::sim::run(
+    teleop_core::sim::run(
         &sc,
         |t| {
             if (a..b).contains(&t.t) {

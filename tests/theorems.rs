@@ -6,9 +6,9 @@
 //! servo time.
 
 use nalgebra::{Matrix2, Vector2};
+use teleop_core::sim::{self, scenario, LawConfig, Scenario, Summary, Tick};
 use teleop_plants::environment::Environment;
 use teleop_plants::operator::{ForceProfile, HandTarget, Operator};
-use teleop_server::sim::{self, scenario, LawConfig, Scenario, Summary, Tick};
 
 fn builtin(name: &str) -> Scenario {
     Scenario::from_toml(scenario::builtin(name).expect("built-in scenario")).expect("valid")
@@ -266,8 +266,7 @@ fn umif_is_stable_from_1_to_20_khz() {
 #[test]
 fn umif_assist_follows_an_ellipse_too() {
     let mut sc = builtin("umif-assist");
-    sc.field.contour =
-        teleop_server::laws::Contour::Ellipse { centre: [0.5, -0.2], semi_axes: [0.22, 0.14], angle: 0.5 };
+    sc.field.contour = teleop_core::laws::Contour::Ellipse { centre: [0.5, -0.2], semi_axes: [0.22, 0.14], angle: 0.5 };
     let (s, ticks) = run(&sc);
     let tail = &ticks[ticks.len() - 5000..];
     let worst = tail.iter().map(|t| sc.field.contour.distance_estimate(&Vector2::from(t.xi))).fold(0.0, f64::max);

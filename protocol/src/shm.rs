@@ -7,7 +7,11 @@
 
 use crate::error::DecodeError;
 use crate::stream::check_vec as check;
+// With the `zero-copy` feature the payloads are iceoryx2's `ZeroCopySend`, for the processes
+// that map them; without it (the pure core, the client's UDP path) nothing of iceoryx2 is built.
+#[cfg(feature = "zero-copy")]
 use iceoryx2_bb_derive_macros::ZeroCopySend;
+#[cfg(feature = "zero-copy")]
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
 /// Joints a shared-memory arm message carries (a seven-axis WAM).
@@ -15,8 +19,8 @@ pub const SHM_MAX_JOINTS: usize = 7;
 
 /// An arm driver's measurement, once per driver tick.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("teleop::ArmStateMsg")]
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "zero-copy", derive(ZeroCopySend), type_name("teleop::ArmStateMsg"))]
 pub struct ArmStateMsg {
     /// +1 per message from this driver.
     pub seq: u64,
@@ -38,8 +42,8 @@ pub struct ArmStateMsg {
 
 /// The servo loop's torque command to an arm driver, once per servo tick.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("teleop::JointCommandMsg")]
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "zero-copy", derive(ZeroCopySend), type_name("teleop::JointCommandMsg"))]
 pub struct JointCommandMsg {
     pub seq: u64,
     /// The server's clock when it was computed (ns).
@@ -105,8 +109,8 @@ pub const SHM_MAX_DIM: usize = 6;
 
 /// A local haptic device's sample, once per device tick: the operator's handle.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("teleop::DeviceStateMsg")]
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "zero-copy", derive(ZeroCopySend), type_name("teleop::DeviceStateMsg"))]
 pub struct DeviceStateMsg {
     pub seq: u64,
     /// When it sampled: the host's CLOCK_MONOTONIC (ns), or 0.
@@ -125,8 +129,8 @@ pub struct DeviceStateMsg {
 
 /// The force the servo loop wants a local device to render, once per servo tick.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("teleop::DeviceForceMsg")]
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "zero-copy", derive(ZeroCopySend), type_name("teleop::DeviceForceMsg"))]
 pub struct DeviceForceMsg {
     pub seq: u64,
     pub stamp_ns: u64,
@@ -193,8 +197,8 @@ pub mod tick_flags {
 /// One servo tick of a teleoperation session, for local observers (a monitor, an extra
 /// recorder); published off the servo thread, so a slow observer cannot disturb the loop.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("teleop::SessionTickMsg")]
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "zero-copy", derive(ZeroCopySend), type_name("teleop::SessionTickMsg"))]
 pub struct SessionTickMsg {
     pub session: u64,
     /// Session tick and time (s).

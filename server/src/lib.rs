@@ -1,14 +1,10 @@
-//! The teleop server: the Chapter 4 coordination laws ([`laws`]), headless sessions
-//! ([`sim`]), MCAP recording ([`record`]) and figures ([`plot`]).
+//! The teleop server's shells around the pure core (`teleop-core`): the servo thread and the
+//! network ([`serve`]), the local zero-copy path ([`shm`]), the ROS 2 bridge ([`ros2`]), MCAP
+//! recording ([`record`]) and figures ([`plot`]).
 
-pub mod continuum;
-pub mod grasp;
-pub mod laws;
-pub mod metrics;
 pub mod plot;
 pub mod record;
 pub mod ros2;
+pub mod scenarios;
 pub mod serve;
 pub mod shm;
-pub mod sim;
-pub mod task;

@@ -4,7 +4,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use teleop_server::sim::{self, scenario, Scenario};
+use teleop_core::sim::{self, scenario, Scenario};
 
 #[derive(Parser)]
 #[command(name = "teleop-server", version, about = "Networked teleoperation server — Chapter 4 MIF/UMIF coordination laws", long_about = None)]
@@ -283,24 +283,24 @@ enum TaskRecording {
 
 impl TaskRecording {
     fn of(path: &Path) -> Option<Self> {
-        use teleop_server::{continuum, grasp};
-        if continuum::record::is_continuum_recording(path) {
+        use teleop_server::record;
+        if record::continuum::is_continuum_recording(path) {
             Some(Self::Continuum)
-        } else if continuum::grasp_record::is_continuum_grasp_recording(path) {
+        } else if record::continuum_grasp::is_continuum_grasp_recording(path) {
             Some(Self::ContinuumGrasp)
         } else {
-            grasp::record::is_grasp_recording(path).then_some(Self::Grasp)
+            record::grasp::is_grasp_recording(path).then_some(Self::Grasp)
         }
     }
 
     /// Reads the recording and draws its figures into `dir`.
     fn figures(self, path: &Path, dir: &Path, format: ImageFormat) -> Result<Vec<PathBuf>> {
-        use teleop_server::{continuum, grasp, plot};
+        use teleop_server::{plot, record};
         let format = format.into();
         match self {
-            Self::Grasp => plot::grasp::figures(&grasp::record::read(path)?, dir, format),
-            Self::Continuum => plot::continuum::figures(&continuum::record::read(path)?, dir, format),
-            Self::ContinuumGrasp => plot::continuum_grasp::figures(&continuum::grasp_record::read(path)?, dir, format),
+            Self::Grasp => plot::grasp::figures(&record::grasp::read(path)?, dir, format),
+            Self::Continuum => plot::continuum::figures(&record::continuum::read(path)?, dir, format),
+            Self::ContinuumGrasp => plot::continuum_grasp::figures(&record::continuum_grasp::read(path)?, dir, format),
         }
     }
 }
@@ -312,15 +312,15 @@ struct TaskKind {
 }
 
 const GRASP: TaskKind =
-    TaskKind { builtin: teleop_server::grasp::scenario::builtin, is_task: teleop_server::grasp::scenario::is_grasp };
+    TaskKind { builtin: teleop_core::grasp::scenario::builtin, is_task: teleop_core::grasp::scenario::is_grasp };
 const CONTINUUM: TaskKind = TaskKind {
-    builtin: teleop_server::continuum::scenario::builtin,
-    is_task: teleop_server::continuum::scenario::is_continuum,
+    builtin: teleop_core::continuum::scenario::builtin,
+    is_task: teleop_core::continuum::scenario::is_continuum,
 };
 
 const CONTINUUM_GRASP: TaskKind = TaskKind {
-    builtin: teleop_server::continuum::grasp::builtin,
-    is_task: teleop_server::continuum::grasp::is_continuum_grasp,
+    builtin: teleop_core::continuum::grasp::builtin,
+    is_task: teleop_core::continuum::grasp::is_continuum_grasp,
 };
 
 /// The continuum whole-arm grasp, headless: recorded to `out/<name>.mcap`, figures drawn from
@@ -335,8 +335,8 @@ fn simulate_continuum_grasp(
     quiet: bool,
     o: ContinuumOutputs,
 ) -> Result<bool> {
-    use teleop_server::continuum::grasp::{run, GraspScenario, GraspTick};
-    use teleop_server::continuum::grasp_record::{self, GraspRecording};
+    use teleop_core::continuum::grasp::{run, GraspScenario, GraspTick};
+    use teleop_server::record::continuum_grasp::{self as grasp_record, GraspRecording};
     let text = CONTINUUM_GRASP.text(arg, sets)?;
     let mut sc = GraspScenario::from_toml(&text).with_context(|| format!("scenario {arg}"))?;
     if let Some(r) = rate {
@@ -424,8 +424,8 @@ fn is_continuum_scenario(arg: &str) -> bool {
     CONTINUUM.names(arg)
 }
 
-fn load_continuum(arg: &str, sets: &[String]) -> Result<teleop_server::continuum::ContinuumScenario> {
-    teleop_server::continuum::ContinuumScenario::from_toml(&CONTINUUM.text(arg, sets)?)
+fn load_continuum(arg: &str, sets: &[String]) -> Result<teleop_core::continuum::ContinuumScenario> {
+    teleop_core::continuum::ContinuumScenario::from_toml(&CONTINUUM.text(arg, sets)?)
         .with_context(|| format!("scenario {arg}"))
 }
 
@@ -450,8 +450,8 @@ fn simulate_continuum(
     quiet: bool,
     o: ContinuumOutputs,
 ) -> Result<()> {
-    use teleop_server::continuum::record::ContinuumRecording;
-    use teleop_server::continuum::{run, table, ContinuumTick, Which};
+    use teleop_core::continuum::{run, table, ContinuumTick, Which};
+    use teleop_server::record::continuum::ContinuumRecording;
     let mut sc = load_continuum(arg, sets)?;
     if let Some(r) = rate {
         sc.run.rate_hz = r;
@@ -490,7 +490,7 @@ fn simulate_continuum(
                 r.finish(&summary)?;
                 written.push(path.clone());
                 // The figures come from the file, as `plot` would draw them.
-                (!o.no_plots).then(|| teleop_server::continuum::record::read(&path)).transpose()?
+                (!o.no_plots).then(|| teleop_server::record::continuum::read(&path)).transpose()?
             }
             None => (!o.no_plots).then(|| ContinuumRecording {
                 scenario: sc.clone(),
@@ -545,8 +545,8 @@ fn simulate_continuum(
     Ok(())
 }
 
-fn load_grasp(arg: &str, sets: &[String]) -> Result<teleop_server::grasp::GraspScenario> {
-    teleop_server::grasp::GraspScenario::from_toml(&GRASP.text(arg, sets)?).with_context(|| format!("scenario {arg}"))
+fn load_grasp(arg: &str, sets: &[String]) -> Result<teleop_core::grasp::GraspScenario> {
+    teleop_core::grasp::GraspScenario::from_toml(&GRASP.text(arg, sets)?).with_context(|| format!("scenario {arg}"))
 }
 
 struct GraspOptions {
@@ -563,7 +563,7 @@ struct GraspOptions {
 
 /// `simulate` for a grasp scenario: the run, its recording, figures 2.3–2.6 and the summary.
 fn simulate_grasp(arg: &str, sets: &[String], o: GraspOptions) -> Result<bool> {
-    use teleop_server::grasp;
+    use teleop_core::grasp;
     let mut sc = load_grasp(arg, sets)?;
     if let Some(r) = o.rate {
         sc.run.rate_hz = r;
@@ -590,11 +590,11 @@ fn simulate_grasp(arg: &str, sets: &[String], o: GraspOptions) -> Result<bool> {
     if let Some(r) = recorder {
         let n = r.finish(&summary).context("finishing the recording")?;
         if !o.json {
-            println!("recording     {} ({n} ticks on {})", path.display(), grasp::record::TOPIC);
+            println!("recording     {} ({n} ticks on {})", path.display(), teleop_server::record::grasp::TOPIC);
         }
         if !o.no_plots {
             let dir = o.plots.unwrap_or_else(|| path.with_extension(""));
-            let rec = grasp::record::read(&path)?;
+            let rec = teleop_server::record::grasp::read(&path)?;
             let files = teleop_server::plot::grasp::figures(&rec, &dir, o.format.into())?;
             if !o.json {
                 println!("figures       {} files in {}", files.len(), dir.display());
@@ -610,11 +610,11 @@ fn simulate_grasp(arg: &str, sets: &[String], o: GraspOptions) -> Result<bool> {
 }
 
 fn load_scenario_with(arg: &str, sets: &[String]) -> Result<Scenario> {
-    scenario::load(arg, sets)
+    Ok(teleop_server::scenarios::load(arg, sets)?)
 }
 
 fn load_scenario(arg: &str) -> Result<Scenario> {
-    scenario::load(arg, &[])
+    Ok(teleop_server::scenarios::load(arg, &[])?)
 }
 
 fn apply_overrides(sc: &mut Scenario, rate: Option<f64>, duration: Option<f64>) -> Result<()> {
@@ -773,7 +773,8 @@ fn serve(
 ) -> Result<()> {
     let ServeOptions { local, locals, realtime, duration, record, grace, metrics, spin_ns, ros2 } = opts;
     use std::sync::atomic::Ordering::Relaxed;
-    use teleop_server::serve::{Server, ServerConfig, WatchdogConfig};
+    use teleop_core::remote::WatchdogConfig;
+    use teleop_server::serve::{Server, ServerConfig};
     if !(10.0..=scenario::MAX_RATE_HZ).contains(&rate) {
         bail!("--rate must be in [10, {}] Hz", scenario::MAX_RATE_HZ);
     }
@@ -1160,12 +1161,12 @@ fn run() -> Result<ExitCode> {
                         let sc = Scenario::from_toml(text)?;
                         println!("{name:20} {}", sc.description);
                     }
-                    for (name, text) in teleop_server::grasp::scenario::BUILTIN {
-                        let sc = teleop_server::grasp::GraspScenario::from_toml(text)?;
+                    for (name, text) in teleop_core::grasp::scenario::BUILTIN {
+                        let sc = teleop_core::grasp::GraspScenario::from_toml(text)?;
                         println!("{name:20} {}", sc.description);
                     }
-                    for (name, text) in teleop_server::continuum::scenario::BUILTIN {
-                        let sc = teleop_server::continuum::ContinuumScenario::from_toml(text)?;
+                    for (name, text) in teleop_core::continuum::scenario::BUILTIN {
+                        let sc = teleop_core::continuum::ContinuumScenario::from_toml(text)?;
                         println!("{name:20} {}", sc.description);
                     }
                 }
@@ -1288,7 +1289,7 @@ fn bench_shm(round_trips: u64, rates: &[f64], seconds: f64, shm_root: PathBuf) -
     println!("|---|---:|---:|---:|---|---|");
     let sc = load_scenario("umif-assist")?;
     let local = {
-        let path = teleop_server::sim::scenario::builtin("umif-assist").unwrap();
+        let path = teleop_core::sim::scenario::builtin("umif-assist").unwrap();
         let mut l = Scenario::from_toml(path)?;
         (l.name, l.master.device, l.slave.driver) =
             ("bench-local".into(), Some("bench-dev".into()), Some("bench-arm".into()));
@@ -1336,7 +1337,7 @@ fn bench_shm(round_trips: u64, rates: &[f64], seconds: f64, shm_root: PathBuf) -
     Ok(())
 }
 
-type JitterRun = (u64, u64, teleop_server::metrics::Histogram, teleop_server::metrics::Histogram);
+type JitterRun = (u64, u64, teleop_core::metrics::Histogram, teleop_core::metrics::Histogram);
 
 /// A server with one local session (device and driver simulators as child processes), measured
 /// from the moment both are attached, for `seconds`.

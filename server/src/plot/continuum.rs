@@ -4,10 +4,10 @@
 
 use super::draw::{self, Figure, Panel, Series, BLUE_, GREEN_, ORANGE_};
 use super::Format;
-use crate::continuum::record::ContinuumRecording;
-use crate::continuum::{ContinuumTick, Which};
+use crate::record::continuum::ContinuumRecording;
 use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};
+use teleop_core::continuum::{ContinuumTick, Which};
 
 /// The three actuators of a section, and the same paler for their desired lengths.
 const ACTUAL: [RGBColor; 3] = [BLUE_, ORANGE_, GREEN_];

@@ -5,10 +5,10 @@
 
 use super::draw::{self, Figure, Panel, Series, BLUE_, GREEN_, ORANGE_, RED_};
 use super::{Format, MAX_POINTS, PATH_SIZE};
-use crate::continuum::grasp::GraspTick;
-use crate::continuum::grasp_record::GraspRecording;
+use crate::record::continuum_grasp::GraspRecording;
 use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};
+use teleop_core::continuum::grasp::GraspTick;
 use teleop_plants::continuum::contact::in_plane;
 use teleop_plants::continuum::kinematics::ContinuumKinematics;
 

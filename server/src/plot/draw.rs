@@ -540,7 +540,7 @@ mod tests {
 
     #[test]
     fn circles_and_ellipses_are_closed_lines_are_not() {
-        use crate::laws::field::Contour;
+        use teleop_core::laws::field::Contour;
         let pts = |c: Contour| -> Vec<(f64, f64)> { c.polyline(360).into_iter().map(|p| (p[0], p[1])).collect() };
         assert!(is_closed(&pts(Contour::Circle { centre: [0.5, -0.2], radius: 0.2 })));
         assert!(is_closed(&pts(Contour::Ellipse { centre: [0.5, -0.2], semi_axes: [0.3, 0.1], angle: 0.5 })));

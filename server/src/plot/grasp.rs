@@ -4,10 +4,10 @@
 
 use super::draw::{self, Figure, Panel, Series, BLUE_, GREEN_, ORANGE_, PALETTE, RED_};
 use super::{Format, MAX_POINTS, PATH_SIZE, TIME_SIZE};
-use crate::grasp::record::GraspRecording;
-use crate::grasp::GraspTick;
+use crate::record::grasp::GraspRecording;
 use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};
+use teleop_core::grasp::GraspTick;
 
 const PURPLE: RGBColor = RGBColor(148, 103, 189);
 const BROWN: RGBColor = RGBColor(140, 86, 75);

@@ -17,10 +17,10 @@ mod draw;
 pub mod grasp;
 
 use crate::record::Recording;
-use crate::sim::{LawConfig, Tick};
 use anyhow::{bail, Context};
 use draw::{Figure, Panel, Series, BLUE_, ORANGE_, PALETTE, RED_};
 use std::path::{Path, PathBuf};
+use teleop_core::sim::{LawConfig, Tick};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Format {
@@ -354,7 +354,7 @@ pub fn figures(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::scenario::{Scenario, BUILTIN};
+    use teleop_core::sim::scenario::{Scenario, BUILTIN};
 
     /// A built-in scenario with the given law and γ (found by content, not by name).
     fn builtin_scenario(umif: bool, assist: bool) -> Scenario {
@@ -517,7 +517,7 @@ mod tests {
     fn an_open_contour_is_drawn_clipped() {
         let mut rec = synthetic(true, 400, true, true);
         if let Some(sc) = rec.scenario.as_mut() {
-            sc.field.contour = crate::laws::Contour::Line { point: [0.5, -0.2], direction: [1.0, 0.5] };
+            sc.field.contour = teleop_core::laws::Contour::Line { point: [0.5, -0.2], direction: [1.0, 0.5] };
         }
         let dir = scratch("line-contour-svg");
         let files = figures(&rec, None, &dir, Format::Svg).unwrap();

@@ -7,9 +7,11 @@
 //! so a recording alone says what produced it and what the run concluded.
 
 pub mod cdr;
+pub mod continuum;
+pub mod continuum_grasp;
+pub mod grasp;
 pub mod msg;
 
-use crate::sim::{Scenario, Tick};
 use anyhow::{anyhow, bail, Context};
 use std::collections::{BTreeMap, HashSet};
 use std::fs::File;
@@ -17,6 +19,7 @@ use std::io::{BufWriter, Seek, Write};
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{sync_channel, SyncSender};
 use std::thread::JoinHandle;
+use teleop_core::sim::{Scenario, Tick};
 
 /// A recording read back: the scenario it was made from (stored as MCAP metadata), the
 /// summary JSON (metadata), and every tick.
@@ -586,8 +589,8 @@ fn exact_time(k: u64, stamp_ns: u64, rate_hz: Option<f64>) -> f64 {
 mod tests {
     use super::msg::{assert_bits_eq, synthetic_tick};
     use super::*;
-    use crate::sim::scenario::{builtin, DEFAULT_SCENARIO};
-    use crate::sim::{Summary, SummaryBuilder};
+    use teleop_core::sim::scenario::{builtin, DEFAULT_SCENARIO};
+    use teleop_core::sim::{Summary, SummaryBuilder};
 
     /// A fresh file under the workspace's target dir, unique per test and process (the debug
     /// and release test binaries may run at the same time).

@@ -5,7 +5,7 @@
 //! Python `mcap-ros2-support` decoder read recordings without anything from this project.
 
 use super::cdr::{self, CdrError};
-use crate::sim::Tick;
+use teleop_core::sim::Tick;
 
 pub const SCHEMA_NAME: &str = "teleop_msgs/msg/CoordinationTick";
 pub const SCHEMA_ENCODING: &str = "ros2msg";

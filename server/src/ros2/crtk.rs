@@ -8,7 +8,7 @@
 //! Positions are the plane's (x, y) with z = 0, in metres; stamps are the session's time.
 
 use super::msgs::*;
-use crate::sim::Tick;
+use teleop_core::sim::Tick;
 
 /// One side's CRTK state.
 pub struct SideMessages {

@@ -52,31 +52,7 @@ impl Kind {
     }
 }
 
-/// The local driver or device name of the ROS 2 arm or device under `namespace`: `ros2` and
-/// the namespace with `/` written `-` (which no ROS 2 name contains, so that two namespaces
-/// never share a name), e.g. `/lab/wam` → `ros2-lab-wam`.
-pub fn local_name(namespace: &str) -> String {
-    format!("{LOCAL_PREFIX}{}", namespace.trim_end_matches('/').replace("/", "-").trim_start_matches('-'))
-}
-
-/// What every gateway's local name starts with; local drivers and devices may not.
-pub const LOCAL_PREFIX: &str = "ros2-";
-
-/// Whether a local driver or device name is a gateway's.
-pub fn is_gateway(local_name: &str) -> bool {
-    local_name.starts_with(LOCAL_PREFIX)
-}
-
-/// Checks a scenario's `master.ros2` or `slave.ros2`: an absolute ROS 2 namespace whose
-/// local name fits the local path.
-pub fn check_namespace(namespace: &str) -> Result<(), String> {
-    if !namespace.starts_with('/') || namespace.len() < 2 {
-        return Err(format!("{namespace:?} is not an absolute ROS 2 namespace (like \"/wam\")"));
-    }
-    ros2_client::Name::new(namespace, "measured_js")
-        .map_err(|e| format!("{namespace:?} is not a ROS 2 namespace: {e:?}"))?;
-    crate::shm::check_name(&local_name(namespace)).map_err(|_| format!("{namespace:?} is too long (60 bytes at most)"))
-}
+pub use teleop_core::names::{check_ros2_namespace as check_namespace, gateway_name as local_name, is_gateway};
 
 /// Why a ROS 2 message was not written to the local path.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -267,6 +243,17 @@ mod tests {
         assert!(check_namespace("/").is_err());
         assert!(check_namespace("/no spaces").unwrap_err().contains("not a ROS 2 namespace"));
         assert!(check_namespace(&format!("/{}", "a".repeat(70))).unwrap_err().contains("too long"));
+    }
+
+    proptest::proptest! {
+        /// The core checks namespaces without ros2-client; what it accepts, ros2-client names
+        /// topics under, and what ros2-client refuses, the core refuses too.
+        #[test]
+        fn the_cores_namespace_rules_are_ros2_clients(ns in "/?[a-zA-Z0-9_/ -]{0,12}") {
+            let ours = check_namespace(&ns).is_ok();
+            let theirs = ns.starts_with('/') && ns.len() > 1 && ros2_client::Name::new(&ns, "measured_js").is_ok();
+            proptest::prop_assert_eq!(ours, theirs, "{:?}", ns);
+        }
     }
 
     #[test]

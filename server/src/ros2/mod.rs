@@ -28,13 +28,13 @@ pub mod gateway;
 mod gateway_io;
 pub mod msgs;
 
-use crate::serve::remote::RemoteTick;
 use crate::shm::ShmConfig;
 use msgs::*;
 use ros2_client::{Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
+use teleop_core::remote::RemoteTick;
 
 /// Where and how often the bridge publishes.
 #[derive(Clone, Debug, PartialEq)]

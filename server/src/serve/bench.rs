@@ -3,13 +3,13 @@
 //! sessions one servo thread steps without overruns.
 
 use super::clock::{now_ns, sleep_until};
-use super::remote::{MasterInput, RemoteSession, WatchdogConfig};
 use super::servo::{self, Command, Inbound, Shared};
-use crate::metrics::Histogram;
-use crate::sim::Scenario;
 use nalgebra::Vector2;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
+use teleop_core::metrics::Histogram;
+use teleop_core::remote::{MasterInput, RemoteSession, WatchdogConfig};
+use teleop_core::sim::Scenario;
 
 /// What one servo-loop run measured.
 pub struct ServoBench {

@@ -31,12 +31,7 @@ pub struct LocalConfig {
     pub drivers: Vec<String>,
 }
 
-/// A driver or device a session uses.
-#[derive(Clone, Debug, PartialEq, Eq, Hash)]
-pub struct Claim {
-    pub role: Role,
-    pub name: String,
-}
+pub use teleop_core::names::Claim;
 
 /// A port a session wants (see `net::wanted_ports`).
 #[derive(Clone, Debug)]

@@ -7,16 +7,9 @@
 //! real-time; the others may lock and allocate.
 
 use super::clock::now_ns;
-use super::events::{self, Flags};
 use super::local::Claim;
-use super::remote::RemoteTick;
-use super::remote::{MasterInput, RemoteSession, WatchdogConfig};
 use super::servo::{self, Command, Hosted, Inbound, OutTick, Outbound, Shared};
-use crate::continuum::grasp::GraspTick as ContinuumGraspTick;
-use crate::continuum::{ContinuumScenario, ContinuumTick};
-use crate::grasp::{GraspScenario, GraspTick};
 use crate::shm::Role as LocalRole;
-use crate::sim::scenario::{self, Scenario};
 use nalgebra::Vector2;
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader, Read, Write};
@@ -26,6 +19,13 @@ use std::sync::mpsc::{Receiver, SyncSender};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
+use teleop_core::continuum::grasp::GraspTick as ContinuumGraspTick;
+use teleop_core::continuum::{ContinuumScenario, ContinuumTick};
+use teleop_core::events::{self, Flags};
+use teleop_core::grasp::{GraspScenario, GraspTick};
+use teleop_core::remote::RemoteTick;
+use teleop_core::remote::{MasterInput, RemoteSession, WatchdogConfig};
+use teleop_core::sim::scenario::{self, Scenario};
 use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg};
 use teleop_protocol::stream::SessionState;
 use teleop_protocol::{
@@ -137,7 +137,7 @@ struct NetSession {
     last_k: u64,
     /// Round trips server → client → server (ns, the server's clock, without the client's
     /// hold), from the echo in every master sample.
-    rtt: crate::metrics::Histogram,
+    rtt: teleop_core::metrics::Histogram,
     /// Messages for the master's control connection (None while orphaned).
     control: Option<SyncSender<ServerMsg>>,
     /// `end_session` has begun: no resume, no observer, no second end.
@@ -176,11 +176,11 @@ pub const MAX_OBSERVERS: usize = 8;
 /// A session's recording, by what it hosts.
 enum Recorders {
     None,
-    Teleop(crate::record::RecorderThread, crate::sim::SummaryBuilder),
-    Grasp(crate::record::RecorderThread<GraspTick>, crate::grasp::session::GraspSummaryBuilder),
+    Teleop(crate::record::RecorderThread, teleop_core::sim::SummaryBuilder),
+    Grasp(crate::record::RecorderThread<GraspTick>, teleop_core::grasp::GraspSummary),
     /// With the tick length, for the summary.
-    Continuum(crate::record::RecorderThread<ContinuumTick>, crate::continuum::RunSummary, f64),
-    ContinuumGrasp(crate::record::RecorderThread<ContinuumGraspTick>, crate::continuum::grasp::GraspSummary),
+    Continuum(crate::record::RecorderThread<ContinuumTick>, teleop_core::continuum::RunSummary, f64),
+    ContinuumGrasp(crate::record::RecorderThread<ContinuumGraspTick>, teleop_core::continuum::grasp::GraspSummary),
 }
 
 impl Recorders {
@@ -202,8 +202,9 @@ impl Recorders {
             Recorders::Teleop(r, s) => {
                 let _ = r.finish(&s.finish(None));
             }
-            Recorders::Grasp(r, s) => {
-                let _ = r.finish(&s.finish(why));
+            Recorders::Grasp(r, mut s) => {
+                s.error = why;
+                let _ = r.finish(&s);
             }
             Recorders::Continuum(r, mut s, _) => {
                 s.failed = why;
@@ -258,7 +259,7 @@ struct State {
     /// Tickets for reconfiguration commands (acknowledged by the servo thread).
     tickets: AtomicU64,
     /// Every session's round trips (see `NetSession::rtt`), for the live line.
-    rtt: crate::metrics::AtomicHistogram,
+    rtt: teleop_core::metrics::AtomicHistogram,
     /// The local path's node (for the tick publishers), if it is on.
     shm_node: Option<iceoryx2::prelude::Node<crate::shm::Ipc>>,
     /// Which session uses which local driver or device.
@@ -332,7 +333,7 @@ impl Server {
             config: config.clone(),
             epoch_ns: now_ns(),
             tickets: AtomicU64::new(0),
-            rtt: crate::metrics::AtomicHistogram::new(),
+            rtt: teleop_core::metrics::AtomicHistogram::new(),
             shm_node,
             claims: Mutex::new(HashMap::new()),
             reconfiguring: Mutex::new(()),
@@ -452,7 +453,7 @@ impl Server {
     }
 
     /// Round trips server → client → server of every session so far (ns).
-    pub fn rtt(&self) -> crate::metrics::Histogram {
+    pub fn rtt(&self) -> teleop_core::metrics::Histogram {
         self.state.rtt.snapshot()
     }
 
@@ -839,14 +840,18 @@ fn send_loop(st: &State) {
                         }
                         OutTick::Continuum { tick, state, .. } => {
                             let t = (&tick.q, &tick.qd, &tick.q_d, &tick.u);
-                            let m = crate::continuum::task::metrics(tick);
+                            let m =
+                                <teleop_core::continuum::task::ContinuumTable as teleop_core::task::TaskKind>::frame(
+                                    tick,
+                                )
+                                .metrics;
                             nine_joint_sample(id, ns.seq_out, send_time_ns, tick.k, t, m, *state)
                                 .encode(key, &mut task_buf);
                             &task_buf
                         }
                         OutTick::ContinuumGrasp { tick, state, .. } => {
                             let t = (&tick.q, &tick.qd, &tick.q_d, &tick.u);
-                            let m = crate::continuum::grasp::metrics(tick);
+                            let m = teleop_core::continuum::grasp::metrics(tick);
                             nine_joint_sample(id, ns.seq_out, send_time_ns, tick.k, t, m, *state)
                                 .encode(key, &mut task_buf);
                             &task_buf
@@ -899,7 +904,7 @@ fn server_sample(session: u64, seq: u64, send_time_ns: u64, dim: u8, t: &RemoteT
 /// The four joint vectors of a nine-actuator task sample: lengths, rates, desired lengths, and
 /// the delivered pressures (psi, in `tau`).
 type NineJoints<'a> = (&'a Q9, &'a Q9, &'a Q9, &'a Q9);
-type Q9 = crate::continuum::controller::Q;
+type Q9 = teleop_core::continuum::controller::Q;
 
 /// A continuum task's sample (the experiment or the grasp): the nine actuator lengths, their
 /// rates, the desired lengths, and the delivered pressures in `tau` (psi).
@@ -949,7 +954,7 @@ fn task_sample(session: u64, seq: u64, send_time_ns: u64, t: &GraspTick, state: 
         qd: pad(t.qd),
         q_d: pad(t.q_d),
         tau: pad(t.tau),
-        metrics: crate::grasp::task::metrics(t),
+        metrics: <teleop_core::grasp::task::Grasp as teleop_core::task::TaskKind>::frame(t).metrics,
     }
 }
 
@@ -1456,7 +1461,7 @@ fn admit_teleop(
             std::fs::create_dir_all(dir)
                 .map_err(anyhow::Error::from)
                 .and_then(|_| crate::record::RecorderThread::spawn(&path, &sc))
-                .map(|rec| Recorders::Teleop(rec, crate::sim::SummaryBuilder::new(&sc)))
+                .map(|rec| Recorders::Teleop(rec, teleop_core::sim::SummaryBuilder::new(&sc)))
                 .map_err(|e| refuse(format!("cannot record the session: {e}"), None))
         }
     };
@@ -1495,7 +1500,7 @@ fn admit_teleop(
 enum TaskScenario {
     Grasp(GraspScenario),
     Continuum(ContinuumScenario),
-    ContinuumGrasp(crate::continuum::grasp::GraspScenario),
+    ContinuumGrasp(teleop_core::continuum::grasp::GraspScenario),
 }
 
 impl TaskScenario {
@@ -1512,17 +1517,17 @@ impl TaskScenario {
 /// continuum grasp scenario, or a TOML with `task = "grasp"`, `"continuum-table"` or
 /// `"continuum-grasp"`), parsed and validated.
 fn task_request(request: &ScenarioRequest) -> Option<Result<TaskScenario, ServerMsg>> {
-    use crate::continuum::grasp as cgrasp;
+    use teleop_core::continuum::grasp as cgrasp;
     let bad = |e: String| refuse(e, Some("scenario"));
     let text = match request {
-        ScenarioRequest::Builtin { name } => crate::grasp::scenario::builtin(name)
-            .or_else(|| crate::continuum::scenario::builtin(name))
+        ScenarioRequest::Builtin { name } => teleop_core::grasp::scenario::builtin(name)
+            .or_else(|| teleop_core::continuum::scenario::builtin(name))
             .or_else(|| cgrasp::builtin(name))?,
         ScenarioRequest::Toml { text } => text.as_str(),
     };
-    if crate::grasp::scenario::is_grasp(text) {
+    if teleop_core::grasp::scenario::is_grasp(text) {
         Some(GraspScenario::from_toml(text).map(TaskScenario::Grasp).map_err(|e| bad(e.to_string())))
-    } else if crate::continuum::scenario::is_continuum(text) {
+    } else if teleop_core::continuum::scenario::is_continuum(text) {
         Some(ContinuumScenario::from_toml(text).map(TaskScenario::Continuum).map_err(|e| bad(e.to_string())))
     } else if cgrasp::is_continuum_grasp(text) {
         Some(cgrasp::GraspScenario::from_toml(text).map(TaskScenario::ContinuumGrasp).map_err(|e| bad(e.to_string())))
@@ -1573,27 +1578,27 @@ fn join_task(
         TaskScenario::Grasp(sc) => {
             let recorder = match task_recorder::<GraspTick>(st, id, &sc.to_toml(), sc.run.rate_hz)? {
                 None => Recorders::None,
-                Some(rec) => Recorders::Grasp(rec, crate::grasp::session::GraspSummaryBuilder::new(&sc)),
+                Some(rec) => Recorders::Grasp(rec, teleop_core::grasp::GraspSummary::new(&sc)),
             };
-            (recorder, Hosted::Grasp(crate::grasp::task::GraspTask::new(&sc)), 3)
+            (recorder, Hosted::Grasp(teleop_core::grasp::task::GraspTask::new(&sc)), 3)
         }
         TaskScenario::Continuum(sc) => {
             let recorder = match task_recorder::<ContinuumTick>(st, id, &sc.to_toml(), sc.run.rate_hz)? {
                 None => Recorders::None,
                 Some(rec) => Recorders::Continuum(
                     rec,
-                    crate::continuum::RunSummary::new(&sc, sc.run.controller),
+                    teleop_core::continuum::RunSummary::new(&sc, sc.run.controller),
                     1.0 / sc.run.rate_hz,
                 ),
             };
-            (recorder, Hosted::Continuum(crate::continuum::task::ContinuumTask::new(&sc)), 9)
+            (recorder, Hosted::Continuum(teleop_core::continuum::task::ContinuumTask::new(&sc)), 9)
         }
         TaskScenario::ContinuumGrasp(sc) => {
             let recorder = match task_recorder::<ContinuumGraspTick>(st, id, &sc.to_toml(), sc.run.rate_hz)? {
                 None => Recorders::None,
                 Some(rec) => Recorders::ContinuumGrasp(rec, Default::default()),
             };
-            (recorder, Hosted::ContinuumGrasp(crate::continuum::grasp::GraspTask::new(&sc)), 9)
+            (recorder, Hosted::ContinuumGrasp(teleop_core::continuum::grasp::GraspTask::new(&sc)), 9)
         }
     };
     let admission = Admission { id, secret, client_nonce, credential_id, events_tx };
@@ -1638,7 +1643,7 @@ impl NetSession {
             last_k: 0,
             control: Some(a.events_tx.clone()),
             observers: Vec::new(),
-            rtt: crate::metrics::Histogram::new(),
+            rtt: teleop_core::metrics::Histogram::new(),
             ending: false,
             failed: false,
             created_ns: now_ns() - st.epoch_ns,

@@ -3,8 +3,8 @@
 //! shell takes the snapshot and serves it.
 
 use super::net::SessionCounters;
-use crate::metrics::Histogram;
 use std::fmt::Write;
+use teleop_core::metrics::Histogram;
 
 /// One session's figures.
 pub struct SessionSnapshot {

@@ -12,13 +12,13 @@
 //! through the command queue and the graveyard.
 
 use super::clock::{now_ns, sleep_then_spin_until};
-use super::remote::{MasterInput, RemoteSession, RemoteTick, SlaveMeasurement};
-use crate::continuum::task::ContinuumTask;
-use crate::continuum::ContinuumTick;
-use crate::grasp::task::GraspTask;
-use crate::grasp::GraspTick;
 use crate::shm::{DevicePort, DriverPort, Role};
 use nalgebra::Vector2;
+use teleop_core::continuum::task::ContinuumTask;
+use teleop_core::continuum::ContinuumTick;
+use teleop_core::grasp::task::GraspTask;
+use teleop_core::grasp::GraspTick;
+use teleop_core::remote::{MasterInput, RemoteSession, RemoteTick, SlaveMeasurement};
 use teleop_protocol::shm::{DeviceForceMsg, JointCommandMsg};
 use teleop_protocol::TaskState;
 
@@ -29,7 +29,7 @@ pub enum Hosted {
     Teleop(RemoteSession),
     Grasp(GraspTask),
     Continuum(ContinuumTask),
-    ContinuumGrasp(crate::continuum::grasp::GraspTask),
+    ContinuumGrasp(teleop_core::continuum::grasp::GraspTask),
 }
 
 /// One tick's output of a slot.
@@ -49,7 +49,7 @@ pub enum OutTick {
         state: TaskState,
     },
     ContinuumGrasp {
-        tick: crate::continuum::grasp::GraspTick,
+        tick: teleop_core::continuum::grasp::GraspTick,
         advanced: bool,
         state: TaskState,
     },
@@ -138,7 +138,7 @@ pub enum Command {
     /// `retuned`/`retuned_at` under `ticket`.
     Retune {
         slot: usize,
-        law: crate::sim::scenario::LawConfig,
+        law: teleop_core::sim::scenario::LawConfig,
         ticket: u64,
     },
     /// Start (`run`) or stop a task; acknowledged like `Retune`, with the task's tick.
@@ -230,9 +230,9 @@ pub struct ServoStats {
     /// Sessions stopped by their law (diverged or singular).
     pub sessions_failed: AtomicU64,
     /// Distribution of wake-up lateness past each deadline (ns): the loop's jitter.
-    pub wake_late: crate::metrics::AtomicHistogram,
+    pub wake_late: teleop_core::metrics::AtomicHistogram,
     /// Distribution of the work per tick (ns).
-    pub compute: crate::metrics::AtomicHistogram,
+    pub compute: teleop_core::metrics::AtomicHistogram,
     /// Sessions or ports leaked instead of freed on the servo thread (the graveyard was full).
     pub leaked: AtomicU64,
 }
@@ -471,7 +471,7 @@ fn read_driver(d: &mut DriverPort, slot: &Slot, now_ns: u64) -> Option<SlaveMeas
     // Faster than any arm moves: a bad sensor or a bad driver, refused rather than fail the
     // session as diverged.
     let sane = |m: &teleop_protocol::shm::ArmStateMsg| {
-        m.joints == 2 && m.qd[..2].iter().all(|v| v.abs() <= crate::sim::session::RUNAWAY_JOINT_SPEED)
+        m.joints == 2 && m.qd[..2].iter().all(|v| v.abs() <= teleop_core::sim::session::RUNAWAY_JOINT_SPEED)
     };
     let m = take(&mut d.state, slot, &slot.driver_fresh, sane)?;
     let f_e = (m.has_f_e == 1).then(|| Vector2::new(m.f_e[0], m.f_e[1]));

@@ -6,10 +6,10 @@
 //! binary (`bench-shm-peer`).
 
 use super::{DriverEnd, DriverPort, Ipc, ShmConfig};
-use crate::metrics::Histogram;
 use anyhow::{anyhow, bail, Context, Result};
 use iceoryx2::prelude::*;
 use std::time::{Duration, Instant};
+use teleop_core::metrics::Histogram;
 use teleop_protocol::shm::{ArmStateMsg, JointCommandMsg};
 
 /// Which exchange.

@@ -131,37 +131,9 @@ impl ShmConfig {
     }
 }
 
-/// What a local process is, for its node and service names.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Role {
-    Driver,
-    Device,
-}
+pub use teleop_core::names::Role;
 
-impl Role {
-    fn word(self) -> &'static str {
-        match self {
-            Role::Driver => "arm",
-            Role::Device => "device",
-        }
-    }
-
-    /// The node name a driver or device process of this `name` uses (how its death is told).
-    pub fn node_name(self, name: &str) -> String {
-        format!("teleop-{}-{name}", self.word())
-    }
-}
-
-/// Local process names: what a scenario's `slave.driver` or `master.device` may say.
-pub fn check_name(name: &str) -> Result<(), String> {
-    let ok =
-        !name.is_empty() && name.len() <= 64 && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
-    if ok {
-        Ok(())
-    } else {
-        Err(format!("{name:?} is not a local device or driver name: use 1–64 letters, digits, '-' or '_'"))
-    }
-}
+pub use teleop_core::names::check_name;
 
 pub(crate) fn service_name(role: Role, name: &str, what: &str) -> anyhow::Result<ServiceName> {
     let s = format!("teleop/{}/{name}/{what}", role.word());

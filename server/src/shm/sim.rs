@@ -17,10 +17,10 @@
 //! of the hardware, and read the newest command.
 
 use super::{DeviceEnd, DriverEnd, EndError, ShmConfig};
-use crate::sim::scenario::{self, Scenario};
 use anyhow::{bail, Context, Result};
 use nalgebra::Vector2;
 use std::time::{Duration, Instant};
+use teleop_core::sim::scenario::{self, Scenario};
 use teleop_plants::{ArmState, SimMaster, TaskModel};
 use teleop_protocol::shm::{ArmStateMsg, DeviceStateMsg};
 
@@ -145,7 +145,7 @@ impl SimArgs {
         if !(self.watchdog_ms > 0.0 && self.watchdog_ms.is_finite()) {
             bail!("--watchdog-ms must be > 0");
         }
-        let sc = scenario::load(&self.scenario, &self.sets)?;
+        let sc = crate::scenarios::load(&self.scenario, &self.sets)?;
         stop_on_signals();
         Ok(Checked {
             sc,
@@ -254,7 +254,7 @@ pub fn run_driver(args: &SimArgs) -> Result<SimReport> {
             end.state.write(m);
             r.published += 1;
         }
-        s = crate::sim::session::step_slave(&arm, &sc.environment, step_cfg, &s, t, clock.h, &tau)
+        s = teleop_core::sim::session::step_slave(&arm, &sc.environment, step_cfg, &s, t, clock.h, &tau)
             .map_err(|e| anyhow::anyhow!("the simulated arm diverged: {e}"))?;
         r.ticks += 1;
         clock.sleep_until_tick(k + 1);

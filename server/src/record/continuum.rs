@@ -3,10 +3,10 @@
 //! beside the scenario and the run's summary (which controller, M_e, M_u) as metadata — the
 //! same container as every other recording, so the same readers decode it.
 
-use super::controller::Q;
-use super::experiment::{ContinuumTick, RunSummary};
 use crate::record::cdr::{self, CdrError};
 use std::path::Path;
+use teleop_core::continuum::controller::Q;
+use teleop_core::continuum::experiment::{ContinuumTick, RunSummary};
 
 pub const TOPIC: &str = "/teleop/continuum";
 pub const SCHEMA_NAME: &str = "teleop_msgs/msg/ContinuumTick";
@@ -82,10 +82,11 @@ pub fn decode(data: &[u8], rate_hz: f64) -> Result<ContinuumTick, CdrError> {
 crate::record::recorded_task!(ContinuumTick);
 
 /// A continuum recording read back.
-pub type ContinuumRecording = crate::record::TaskRecording<super::ContinuumScenario, RunSummary, ContinuumTick>;
+pub type ContinuumRecording =
+    crate::record::TaskRecording<teleop_core::continuum::ContinuumScenario, RunSummary, ContinuumTick>;
 
-fn scenario(text: &str) -> anyhow::Result<super::ContinuumScenario> {
-    Ok(super::ContinuumScenario::from_toml(text)?)
+fn scenario(text: &str) -> anyhow::Result<teleop_core::continuum::ContinuumScenario> {
+    Ok(teleop_core::continuum::ContinuumScenario::from_toml(text)?)
 }
 
 pub fn read(path: &Path) -> anyhow::Result<ContinuumRecording> {

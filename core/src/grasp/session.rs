@@ -209,78 +209,57 @@ impl std::fmt::Display for GraspSummary {
     }
 }
 
-/// Accumulates a [`GraspSummary`] tick by tick (the headless run and a served task share it).
-#[derive(Clone, Debug)]
-pub struct GraspSummaryBuilder {
-    sum: GraspSummary,
-}
-
-impl GraspSummaryBuilder {
+impl GraspSummary {
+    /// Nothing measured yet (the headless run and a served task's recording build it tick by
+    /// tick, the same way).
     pub fn new(sc: &GraspScenario) -> Self {
         Self {
-            sum: GraspSummary {
-                name: sc.name.clone(),
-                ticks: 0,
-                duration_s: 0.0,
-                stop_time_s: None,
-                eta0: sc.controller.eta0,
-                beta_norm_final: f64::NAN,
-                beta_norm_min: f64::INFINITY,
-                max_depth_m: [f64::NEG_INFINITY; 3],
-                first_contact_s: [None; 3],
-                max_abs_e1: 0.0,
-                max_abs_e1_free: 0.0,
-                max_abs_tau: [0.0; 3],
-                error: None,
-            },
+            name: sc.name.clone(),
+            ticks: 0,
+            duration_s: 0.0,
+            stop_time_s: None,
+            eta0: sc.controller.eta0,
+            beta_norm_final: f64::NAN,
+            beta_norm_min: f64::INFINITY,
+            max_depth_m: [f64::NEG_INFINITY; 3],
+            first_contact_s: [None; 3],
+            max_abs_e1: 0.0,
+            max_abs_e1_free: 0.0,
+            max_abs_tau: [0.0; 3],
+            error: None,
         }
     }
 
     pub fn add(&mut self, t: &GraspTick) {
-        let sum = &mut self.sum;
         let e1 = t.e1.iter().fold(0.0f64, |a, b| a.max(b.abs()));
-        sum.max_abs_e1 = sum.max_abs_e1.max(e1);
-        if sum.first_contact_s.iter().all(Option::is_none) && t.depth.iter().all(|d| *d <= 0.0) {
-            sum.max_abs_e1_free = sum.max_abs_e1_free.max(e1);
+        self.max_abs_e1 = self.max_abs_e1.max(e1);
+        if self.first_contact_s.iter().all(Option::is_none) && t.depth.iter().all(|d| *d <= 0.0) {
+            self.max_abs_e1_free = self.max_abs_e1_free.max(e1);
         }
         for i in 0..3 {
-            sum.max_depth_m[i] = sum.max_depth_m[i].max(t.depth[i]);
-            sum.max_abs_tau[i] = sum.max_abs_tau[i].max(t.tau[i].abs());
-            if t.depth[i] > 0.0 && sum.first_contact_s[i].is_none() {
-                sum.first_contact_s[i] = Some(t.t);
+            self.max_depth_m[i] = self.max_depth_m[i].max(t.depth[i]);
+            self.max_abs_tau[i] = self.max_abs_tau[i].max(t.tau[i].abs());
+            if t.depth[i] > 0.0 && self.first_contact_s[i].is_none() {
+                self.first_contact_s[i] = Some(t.t);
             }
         }
-        if t.stopped && sum.stop_time_s.is_none() {
-            sum.stop_time_s = Some(t.t);
+        if t.stopped && self.stop_time_s.is_none() {
+            self.stop_time_s = Some(t.t);
         }
-        sum.beta_norm_min = sum.beta_norm_min.min(t.beta_norm);
-        sum.beta_norm_final = t.beta_norm;
-        sum.ticks += 1;
-        sum.duration_s = t.t;
-    }
-
-    pub fn finish(mut self, error: Option<String>) -> GraspSummary {
-        self.sum.error = error;
-        self.sum
+        self.beta_norm_min = self.beta_norm_min.min(t.beta_norm);
+        self.beta_norm_final = t.beta_norm;
+        self.ticks += 1;
+        self.duration_s = t.t;
     }
 }
 
 /// Runs a grasp scenario to its end, handing every tick to `sink` and the tick count to
-/// `progress`.
+/// `progress` every thousand ticks.
 pub fn run(sc: &GraspScenario, mut sink: impl FnMut(&GraspTick), mut progress: impl FnMut(u64)) -> GraspSummary {
-    let mut s = GraspSession::new(sc);
-    let mut b = GraspSummaryBuilder::new(sc);
-    while !s.finished() {
-        match s.tick() {
-            Ok(t) => {
-                sink(&t);
-                b.add(&t);
-                if (t.k + 1) % 1000 == 0 {
-                    progress(t.k + 1);
-                }
-            }
-            Err(e) => return b.finish(Some(e.to_string())),
+    crate::task::run::<super::task::Grasp>(sc, |t| {
+        sink(t);
+        if (t.k + 1) % 1000 == 0 {
+            progress(t.k + 1);
         }
-    }
-    b.finish(None)
+    })
 }

@@ -2,10 +2,10 @@
 //! `teleop_msgs/msg/ContinuumGraspTick` (`ros2msg` schema, CDR payloads), beside the scenario
 //! and the run's summary as metadata — the same container as every other recording.
 
-use super::controller::Q;
-use super::grasp::{GraspScenario, GraspSummary, GraspTick};
 use crate::record::cdr::{self, CdrError};
 use std::path::Path;
+use teleop_core::continuum::controller::Q;
+use teleop_core::continuum::grasp::{GraspScenario, GraspSummary, GraspTick};
 
 pub const TOPIC: &str = "/teleop/continuum_grasp";
 pub const SCHEMA_NAME: &str = "teleop_msgs/msg/ContinuumGraspTick";

@@ -2,10 +2,10 @@
 //! (`ros2msg` schema, CDR payloads), beside the scenario and the summary as metadata — the same
 //! container as the teleoperation recordings, so the same readers decode it.
 
-use super::session::GraspTick;
 use crate::record::cdr::{self, CdrError};
 use anyhow::Context;
 use std::path::Path;
+use teleop_core::grasp::session::GraspTick;
 
 pub const TOPIC: &str = "/teleop/grasp";
 pub const SCHEMA_NAME: &str = "teleop_msgs/msg/GraspTick";
@@ -103,7 +103,7 @@ crate::record::recorded_task!(GraspTick);
 /// A grasp recording read back.
 #[derive(Clone, Debug)]
 pub struct GraspRecording {
-    pub scenario: super::GraspScenario,
+    pub scenario: teleop_core::grasp::GraspScenario,
     pub summary_json: Option<String>,
     pub ticks: Vec<GraspTick>,
     /// What happened to a served task (empty for headless runs).
@@ -118,7 +118,8 @@ pub fn read(path: &Path) -> anyhow::Result<GraspRecording> {
 pub fn read_bytes(bytes: &[u8]) -> anyhow::Result<GraspRecording> {
     let raw = crate::record::read_raw::<GraspTick>(bytes)?;
     let text = raw.scenario_toml.clone().context("the recording has no scenario metadata")?;
-    let scenario = super::GraspScenario::from_toml(&text).context("the scenario in the recording's metadata")?;
+    let scenario =
+        teleop_core::grasp::GraspScenario::from_toml(&text).context("the scenario in the recording's metadata")?;
     let ticks = crate::record::decode_all(&raw, |data| decode(data, scenario.run.rate_hz))?;
     Ok(GraspRecording { scenario, summary_json: raw.summary_json, ticks, events: raw.events })
 }

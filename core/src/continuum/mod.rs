@@ -1,14 +1,12 @@
 //! Chapter 3: the neural-network joint controller for a continuum robot, on the OCTARM-like
 //! plant of `teleop_plants::continuum`. [`controller`] is pure (the laws); [`experiment`] runs
-//! the joint-tracking experiment and its measures (Table 3.1); [`record`] writes and reads its
-//! MCAP recordings; [`scenario`] reads its files.
+//! the joint-tracking experiment and its measures (Table 3.1); [`scenario`] reads its files.
+//! (Recording and plotting are the server's.)
 
 pub mod controller;
 pub mod experiment;
 pub mod grasp;
-pub mod grasp_record;
 pub mod planner;
-pub mod record;
 pub mod scenario;
 pub mod session;
 pub mod task;

@@ -2,6 +2,7 @@
 //! plant and the three controllers' gains; see `scenarios/continuum-table.toml`.
 
 use super::controller::{NnGains, PidGains, RiseGains};
+use crate::sim::scenario::ScenarioError;
 use serde::{Deserialize, Serialize};
 use teleop_plants::continuum::Octarm;
 
@@ -68,20 +69,11 @@ impl Default for TrajectoryConfig {
     }
 }
 
-/// Why a continuum scenario was refused.
-#[derive(Debug, thiserror::Error)]
-pub enum ContinuumScenarioError {
-    #[error("not TOML or not a continuum scenario: {0}")]
-    Parse(#[from] toml::de::Error),
-    #[error("{field}: {why}")]
-    Invalid { field: &'static str, why: String },
+fn invalid(field: &'static str, why: impl Into<String>) -> ScenarioError {
+    ScenarioError::Invalid { field, why: why.into() }
 }
 
-fn invalid(field: &'static str, why: impl Into<String>) -> ContinuumScenarioError {
-    ContinuumScenarioError::Invalid { field, why: why.into() }
-}
-
-fn positive(field: &'static str, v: &[f64]) -> Result<(), ContinuumScenarioError> {
+fn positive(field: &'static str, v: &[f64]) -> Result<(), ScenarioError> {
     if v.iter().all(|x| x.is_finite() && *x > 0.0) {
         Ok(())
     } else {
@@ -89,7 +81,7 @@ fn positive(field: &'static str, v: &[f64]) -> Result<(), ContinuumScenarioError
     }
 }
 
-fn nonnegative(field: &'static str, v: &[f64]) -> Result<(), ContinuumScenarioError> {
+fn nonnegative(field: &'static str, v: &[f64]) -> Result<(), ScenarioError> {
     if v.iter().all(|x| x.is_finite() && *x >= 0.0) {
         Ok(())
     } else {
@@ -110,7 +102,7 @@ pub fn is_continuum(text: &str) -> bool {
 }
 
 impl ContinuumScenario {
-    pub fn from_toml(text: &str) -> Result<Self, ContinuumScenarioError> {
+    pub fn from_toml(text: &str) -> Result<Self, ScenarioError> {
         let sc: Self = toml::from_str(text)?;
         sc.validate()?;
         Ok(sc)
@@ -120,7 +112,7 @@ impl ContinuumScenario {
         toml::to_string_pretty(self).expect("a scenario always serializes")
     }
 
-    pub fn validate(&self) -> Result<(), ContinuumScenarioError> {
+    pub fn validate(&self) -> Result<(), ScenarioError> {
         if self.task != "continuum-table" {
             return Err(invalid("task", "must be \"continuum-table\""));
         }

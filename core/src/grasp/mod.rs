@@ -5,7 +5,6 @@
 pub mod controller;
 
 pub use controller::{GraspController, GraspGains, GraspOutput};
-pub mod record;
 pub mod scenario;
 pub mod session;
 pub mod task;

@@ -12,6 +12,7 @@
 
 use super::controller::{Controller, Desired, NnGains, RiseGains, Q};
 use super::planner::{Planner, PlannerError, PlannerGains};
+use crate::sim::scenario::ScenarioError;
 use serde::{Deserialize, Serialize};
 use teleop_plants::continuum::contact::{self, RoundObject};
 use teleop_plants::continuum::kinematics::ContinuumKinematics;
@@ -65,20 +66,11 @@ pub struct GraspGoal {
     pub max_depth: f64,
 }
 
-/// Why a continuum grasp scenario was refused.
-#[derive(Debug, thiserror::Error)]
-pub enum GraspScenarioError {
-    #[error("not TOML or not a continuum grasp scenario: {0}")]
-    Parse(#[from] toml::de::Error),
-    #[error("{field}: {why}")]
-    Invalid { field: &'static str, why: String },
+fn invalid(field: &'static str, why: impl Into<String>) -> ScenarioError {
+    ScenarioError::Invalid { field, why: why.into() }
 }
 
-fn invalid(field: &'static str, why: impl Into<String>) -> GraspScenarioError {
-    GraspScenarioError::Invalid { field, why: why.into() }
-}
-
-fn all(field: &'static str, v: &[f64], ok: impl Fn(f64) -> bool, what: &str) -> Result<(), GraspScenarioError> {
+fn all(field: &'static str, v: &[f64], ok: impl Fn(f64) -> bool, what: &str) -> Result<(), ScenarioError> {
     if v.iter().all(|x| x.is_finite() && ok(*x)) {
         Ok(())
     } else {
@@ -104,7 +96,7 @@ impl GraspScenario {
         Self::from_toml(BUILTIN).expect("the shipped continuum grasp scenario is valid")
     }
 
-    pub fn from_toml(text: &str) -> Result<Self, GraspScenarioError> {
+    pub fn from_toml(text: &str) -> Result<Self, ScenarioError> {
         let sc: Self = toml::from_str(text)?;
         sc.validate()?;
         Ok(sc)
@@ -114,7 +106,7 @@ impl GraspScenario {
         toml::to_string_pretty(self).expect("a scenario always serializes")
     }
 
-    pub fn validate(&self) -> Result<(), GraspScenarioError> {
+    pub fn validate(&self) -> Result<(), ScenarioError> {
         if self.task != "continuum-grasp" {
             return Err(invalid("task", "must be \"continuum-grasp\""));
         }
@@ -433,15 +425,63 @@ impl GraspSession {
 }
 
 /// Runs the scenario to its end; `sink` sees every tick.
-pub fn run(sc: &GraspScenario, mut sink: impl FnMut(&GraspTick)) -> GraspSummary {
-    let mut session = GraspSession::new(sc);
-    while !session.finished() {
-        match session.tick() {
-            Ok(t) => sink(&t),
-            Err(_) => break,
-        }
+pub fn run(sc: &GraspScenario, sink: impl FnMut(&GraspTick)) -> GraspSummary {
+    crate::task::run::<ContinuumGrasp>(sc, sink)
+}
+
+/// Chapter 3's whole-arm grasp with the continuum robot, as a kind of slave-side task.
+pub struct ContinuumGrasp;
+
+impl crate::task::TaskKind for ContinuumGrasp {
+    const TASK: &'static str = "continuum-grasp";
+    const WHAT: &'static str = "whole-arm grasp of a disc by the continuum robot (Chapter 3)";
+    const JOINTS: u8 = 9;
+    const BUILTIN: &'static [(&'static str, &'static str)] = &[("continuum-grasp", BUILTIN)];
+    type Scenario = GraspScenario;
+    type Session = GraspSession;
+    type Tick = GraspTick;
+    type Summary = GraspSummary;
+
+    fn validate(sc: &GraspScenario) -> Result<(), ScenarioError> {
+        sc.validate()
     }
-    session.summary().clone()
+    fn name(sc: &GraspScenario) -> &str {
+        &sc.name
+    }
+    fn description(sc: &GraspScenario) -> &str {
+        &sc.description
+    }
+    fn rate_hz(sc: &GraspScenario) -> f64 {
+        sc.run.rate_hz
+    }
+    fn set_timing(sc: &mut GraspScenario, rate_hz: Option<f64>, duration: Option<f64>) {
+        sc.run.rate_hz = rate_hz.unwrap_or(sc.run.rate_hz);
+        sc.run.duration = duration.unwrap_or(sc.run.duration);
+    }
+    fn session(sc: &GraspScenario) -> GraspSession {
+        GraspSession::new(sc)
+    }
+    fn summary(_: &GraspScenario) -> GraspSummary {
+        GraspSummary::default()
+    }
+    fn add(summary: &mut GraspSummary, _: &GraspScenario, t: &GraspTick) {
+        summary.add(t)
+    }
+    fn fail(summary: &mut GraspSummary, why: String) {
+        summary.failed = Some(why);
+    }
+    fn completed(sc: &GraspScenario, summary: &GraspSummary) -> bool {
+        summary.completed(&sc.goal)
+    }
+    fn frame(t: &GraspTick) -> crate::task::TaskFrame {
+        let joints = [t.q.as_slice(), t.qd.as_slice(), t.q_d.as_slice(), t.u.as_slice()];
+        crate::task::TaskFrame::of(t.k, joints, metrics(t))
+    }
+    fn report(sc: &GraspScenario, runs: &[GraspSummary]) -> String {
+        let done = |r: &GraspSummary| if r.completed(&sc.goal) { "yes" } else { "no" };
+        let head = format!("{}: {}\n", sc.name, sc.description);
+        runs.iter().fold(head, |s, r| s + &format!("{r}\ncompleted     {}\n", done(r)))
+    }
 }
 
 impl crate::task::Stepped for GraspSession {
@@ -500,7 +540,7 @@ mod tests {
             let mut bad = sc.clone();
             edit(&mut bad);
             match bad.validate() {
-                Err(GraspScenarioError::Invalid { field, .. }) => field,
+                Err(ScenarioError::Invalid { field, .. }) => field,
                 other => panic!("accepted: {other:?}"),
             }
         };
@@ -512,7 +552,7 @@ mod tests {
         assert_eq!(refused(&|s| s.run.rate_hz = 5.0), "run.rate_hz");
         assert_eq!(refused(&|s| s.task = "grasp".into()), "task");
         let unknown = BUILTIN.replace("[goal]", "[goal]\nsqueeze = 1.0");
-        assert!(matches!(GraspScenario::from_toml(&unknown), Err(GraspScenarioError::Parse(_))));
+        assert!(matches!(GraspScenario::from_toml(&unknown), Err(ScenarioError::Parse(_))));
         assert!(is_continuum_grasp(BUILTIN) && !is_continuum_grasp("task = \"grasp\""));
     }
 }

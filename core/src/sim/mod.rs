@@ -8,9 +8,20 @@ pub use scenario::{LawConfig, Scenario, ScenarioError};
 pub use session::{Law, Session, SimError, Tick};
 pub use summary::{Summary, SummaryBuilder};
 
-/// Runs a scenario to the end (or until it stops), handing every tick to `sink`. The law's
-/// compute time is measured around `Session::update` only.
-pub fn run<F: FnMut(&Tick)>(sc: &Scenario, mut sink: F, mut progress: impl FnMut(u64)) -> Summary {
+/// Runs a scenario to the end (or until it stops), handing every tick to `sink`; no clock, so
+/// the summary's compute times are zero (see [`run_timed`]).
+pub fn run<F: FnMut(&Tick)>(sc: &Scenario, sink: F, progress: impl FnMut(u64)) -> Summary {
+    run_timed(sc, sink, progress, || 0)
+}
+
+/// [`run`] with the law's compute time measured around `Session::update` only, by `now_ns`
+/// (a monotonic clock in ns, given by the shell: the core reads no clock of its own).
+pub fn run_timed<F: FnMut(&Tick)>(
+    sc: &Scenario,
+    mut sink: F,
+    mut progress: impl FnMut(u64),
+    mut now_ns: impl FnMut() -> u64,
+) -> Summary {
     let mut summary = SummaryBuilder::new(sc);
     let ticks = (sc.run.duration * sc.run.rate_hz).round() as u64;
     let mut session = match Session::new(sc) {
@@ -26,9 +37,9 @@ pub fn run<F: FnMut(&Tick)>(sc: &Scenario, mut sink: F, mut progress: impl FnMut
                 break;
             }
         };
-        let t0 = std::time::Instant::now();
+        let t0 = now_ns();
         let out = session.update(&sampled);
-        let ns = t0.elapsed().as_nanos() as u64;
+        let ns = now_ns().saturating_sub(t0);
         let tick = match out.and_then(|o| session.write(&sampled, &o)) {
             Ok(t) => t,
             Err(e) => {

@@ -144,16 +144,26 @@ impl RunSummary {
     }
 }
 
-/// Runs one controller on the plant for the scenario's duration; `sink` sees every tick.
-pub fn run(sc: &ContinuumScenario, which: Which, mut sink: impl FnMut(&ContinuumTick)) -> RunSummary {
-    let mut session = super::session::ContinuumSession::new(sc, which);
-    while !session.finished() {
-        match session.tick() {
-            Ok(t) => sink(&t),
-            Err(_) => break,
-        }
+impl std::fmt::Display for RunSummary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{}: M_e {:.4e} cm²·s, M_u {:.4e} psi²·s, max |e₁| over the last {} s {:.3} cm{}",
+            self.controller.label(),
+            self.m_e,
+            self.m_u,
+            self.tail,
+            self.e1_max_tail,
+            self.failed.as_ref().map(|f| format!("; FAILED: {f}")).unwrap_or_default()
+        )
     }
-    session.summary().clone()
+}
+
+/// Runs one controller on the plant for the scenario's duration; `sink` sees every tick.
+pub fn run(sc: &ContinuumScenario, which: Which, sink: impl FnMut(&ContinuumTick)) -> RunSummary {
+    let mut sc = sc.clone();
+    sc.run.controller = which;
+    crate::task::run::<super::task::ContinuumTable>(&sc, sink)
 }
 
 /// Table 3.1 reproduced: each controller's measures beside the thesis'.

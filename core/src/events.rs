@@ -15,7 +15,7 @@
 //! `reattached`, `observer` (an observer subscribed), `failed` (the servo thread stopped the
 //! session: its law diverged or the arm went singular) and `ended`.
 
-use super::remote::RemoteTick;
+use crate::remote::RemoteTick;
 
 pub const SAFE_STATE: &str = "safe_state";
 pub const MASTER_BACK: &str = "master_back";

@@ -3,7 +3,7 @@
 //! same ticks either way).
 
 use super::controller::{Controller, Q};
-use super::experiment::{desired, ContinuumTick, RunSummary, Which};
+use super::experiment::{desired, ContinuumTick, Which};
 use super::scenario::ContinuumScenario;
 use teleop_plants::continuum::{ContinuumState, Octarm};
 
@@ -29,7 +29,6 @@ pub struct ContinuumSession {
     k: u64,
     ticks: u64,
     h: f64,
-    summary: RunSummary,
 }
 
 impl ContinuumSession {
@@ -42,7 +41,6 @@ impl ContinuumSession {
             k: 0,
             ticks: (sc.run.duration * sc.run.rate_hz).round() as u64,
             h: 1.0 / sc.run.rate_hz,
-            summary: RunSummary::new(sc, which),
         }
     }
 
@@ -54,11 +52,6 @@ impl ContinuumSession {
     /// The run's duration is over.
     pub fn finished(&self) -> bool {
         self.k >= self.ticks
-    }
-
-    /// The measures so far.
-    pub fn summary(&self) -> &RunSummary {
-        &self.summary
     }
 
     /// One control tick: the controller on the measured state against the desired trajectory,
@@ -83,15 +76,12 @@ impl ContinuumSession {
             v_norm,
             limited: u != c.u,
         };
-        self.summary.add(&tick, h);
         let dt = h / sc.run.plant_substeps as f64;
         for i in 0..sc.run.plant_substeps {
             match sc.arm.step(&self.state, &u, dt) {
                 Some(next) => self.state = next,
                 None => {
-                    let at = Diverged { t: t + i as f64 * dt };
-                    self.summary.failed = Some(at.to_string());
-                    return Err(at);
+                    return Err(Diverged { t: t + i as f64 * dt });
                 }
             }
         }

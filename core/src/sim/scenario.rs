@@ -220,13 +220,22 @@ impl Default for RecordConfig {
     }
 }
 
-/// Why a scenario is refused, in words that say what to change.
-#[derive(Debug, thiserror::Error)]
+/// Why a scenario is refused, in words that say what to change. Every kind of scenario (the
+/// teleoperation ones and every task's) is refused this way.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum ScenarioError {
-    #[error("cannot parse the scenario: {0}")]
-    Parse(#[from] toml::de::Error),
+    /// Not TOML, or not a scenario of this kind (an unknown or missing field, a wrong type):
+    /// the TOML reader's message, which quotes the offending line of the text.
+    #[error("{0}")]
+    Parse(String),
     #[error("{field}: {why}")]
     Invalid { field: &'static str, why: String },
+}
+
+impl From<toml::de::Error> for ScenarioError {
+    fn from(e: toml::de::Error) -> Self {
+        Self::Parse(e.to_string().trim_end().to_string())
+    }
 }
 
 fn invalid(field: &'static str, why: impl Into<String>) -> ScenarioError {
@@ -355,6 +364,9 @@ pub enum SetError {
     NotAValue { set: String, value: String },
     #[error("{set:?}: {part} is not a table")]
     NotATable { set: String, part: String },
+    /// The override leaves no scenario of this kind (an unknown key, a value of the wrong type).
+    #[error("{set:?}: {why}")]
+    Rejected { set: String, why: String },
     #[error(transparent)]
     Invalid(#[from] ScenarioError),
 }
@@ -376,7 +388,7 @@ impl Scenario {
         if sets.is_empty() {
             return Ok(self.clone());
         }
-        Ok(Self::from_toml(&apply_sets(&self.to_toml(), sets)?)?)
+        with_sets(&self.to_toml(), sets, Self::validate)
     }
 
     pub fn to_toml(&self) -> String {
@@ -384,29 +396,34 @@ impl Scenario {
     }
 }
 
-/// A scenario from a file path or a built-in name, with `--set` overrides, validated.
-pub fn load(arg: &str, sets: &[String]) -> anyhow::Result<Scenario> {
-    use anyhow::Context;
-    let path = std::path::Path::new(arg);
-    let text = if path.extension().is_some_and(|e| e == "toml") || path.exists() {
-        std::fs::read_to_string(path).with_context(|| format!("cannot read scenario file {arg}"))?
-    } else if let Some(t) = builtin(arg) {
-        t.to_string()
-    } else {
-        let names: Vec<_> = BUILTIN.iter().map(|(n, _)| *n).collect();
-        anyhow::bail!("no scenario file or built-in scenario named {arg:?}; built-ins: {}", names.join(", "));
-    };
-    let sc = Scenario::from_toml(&text).with_context(|| format!("scenario {arg}"))?;
-    if sets.is_empty() {
-        return Ok(sc);
-    }
-    sc.with_sets(sets).with_context(|| format!("scenario {arg} with --set overrides"))
-}
-
 /// Whether a scenario file's text says `task = "<task>"` (how task scenarios are told from
 /// teleoperation ones, and from each other).
 pub fn declares_task(text: &str, task: &str) -> bool {
     toml::from_str::<toml::Table>(text).is_ok_and(|t| t.get("task").and_then(|v| v.as_str()) == Some(task))
+}
+
+/// A scenario of any kind from its TOML `text` with `key.path=value` overrides, validated by
+/// `validate`. An override that leaves no scenario (an unknown key, a wrong type) is named by
+/// itself, never by a line of the document it produced.
+pub fn with_sets<T: serde::de::DeserializeOwned>(
+    text: &str,
+    sets: &[String],
+    validate: impl Fn(&T) -> Result<(), ScenarioError>,
+) -> Result<T, SetError> {
+    let parsed = |n: usize| -> Result<T, SetError> {
+        let doc = apply_sets(text, &sets[..n])?;
+        toml::from_str::<T>(&doc).map_err(|e| match n.checked_sub(1) {
+            Some(i) => SetError::Rejected { set: sets[i].clone(), why: e.message().to_string() },
+            None => SetError::Invalid(e.into()),
+        })
+    };
+    let sc = match parsed(sets.len()) {
+        Ok(sc) => sc,
+        // The first override after which the text is no scenario any more is the one to name.
+        Err(_) => return Err((0..=sets.len()).map(parsed).find_map(Result::err).expect("the full set fails")),
+    };
+    validate(&sc)?;
+    Ok(sc)
 }
 
 /// `key.path=value` overrides (TOML values) applied to any scenario file's text, unvalidated.
@@ -494,8 +511,8 @@ impl Scenario {
         }
         for (key, name) in [("master.device", &self.master.device), ("slave.driver", &self.slave.driver)] {
             if let Some(n) = name {
-                crate::shm::check_name(n).map_err(|e| invalid(key, e))?;
-                if crate::ros2::gateway::is_gateway(n) {
+                crate::names::check_name(n).map_err(|e| invalid(key, e))?;
+                if crate::names::is_gateway(n) {
                     return Err(invalid(
                         key,
                         format!(
@@ -510,7 +527,7 @@ impl Scenario {
             [("master.ros2", &self.master, "master.device"), ("slave.ros2", &self.slave, "slave.driver")]
         {
             if let Some(ns) = &arm.ros2 {
-                crate::ros2::gateway::check_namespace(ns).map_err(|e| invalid(key, e))?;
+                crate::names::check_ros2_namespace(ns).map_err(|e| invalid(key, e))?;
                 if arm.device.is_some() || arm.driver.is_some() {
                     return Err(invalid(key, format!("{key} and {other} both name what this side is: keep one")));
                 }

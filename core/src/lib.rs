@@ -1,0 +1,26 @@
+//! The pure core of teleop: everything the server and the client both need, and nothing that
+//! does IO. No sockets, files, threads or clocks: time and bytes come in as arguments, results
+//! and effects go out as values, so every piece is deterministic and unit-testable alone (the
+//! way `quinn-proto` sits beside `quinn`).
+//!
+//! * [`laws`]: the Chapter 4 coordination laws (MIF, UMIF), their target systems, velocity
+//!   fields and the passivity integral;
+//! * [`catalog`]: every scenario a user can name (built-ins of every kind, files);
+//! * [`sim`]: scenarios and their TOML model, the headless session and its tick loop, the summary;
+//! * [`remote`]: one served session whose master arrives as samples, stepped once per servo tick;
+//! * [`grasp`], [`continuum`]: the Chapter 2 and 3 controllers and their sessions, hosted as
+//!   slave-side [`task`]s;
+//! * [`events`]: what changed between two ticks of a served session, named;
+//! * [`metrics`]: fixed-size histograms;
+//! * [`names`]: the names a scenario may give local drivers, devices and ROS 2 namespaces.
+
+pub mod catalog;
+pub mod continuum;
+pub mod events;
+pub mod grasp;
+pub mod laws;
+pub mod metrics;
+pub mod names;
+pub mod remote;
+pub mod sim;
+pub mod task;
