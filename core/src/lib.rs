@@ -10,12 +10,15 @@
 //! * [`remote`]: one served session whose master arrives as samples, stepped once per servo tick;
 //! * [`grasp`], [`continuum`]: the Chapter 2 and 3 controllers and their sessions, hosted as
 //!   slave-side [`task`]s;
+//! * [`control`]: the control plane (join, resume, observe, reconfigure, tasks) as a sans-IO
+//!   state machine: bytes and time in, replies and effects out;
 //! * [`events`]: what changed between two ticks of a served session, named;
 //! * [`metrics`]: fixed-size histograms;
 //! * [`names`]: the names a scenario may give local drivers, devices and ROS 2 namespaces.
 
 pub mod catalog;
 pub mod continuum;
+pub mod control;
 pub mod events;
 pub mod grasp;
 pub mod laws;

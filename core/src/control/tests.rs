@@ -1,0 +1,549 @@
+//! The control plane's rules, without a socket: lines in, effects out, the shell played by the
+//! test (it admits, acknowledges servo commands and ends sessions as told).
+
+use super::*;
+use crate::catalog;
+use crate::events;
+use crate::names::{Claim, Role};
+use crate::remote::WatchdogConfig;
+use crate::sim::scenario::LawConfig;
+use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg, TaskAction, NONCE_LEN};
+
+const SECRET: &[u8] = b"demo-secret";
+const LOOPBACK: IpAddr = IpAddr::V4(Ipv4Addr::LOCALHOST);
+const SECOND: u64 = 1_000_000_000;
+
+/// A deterministic source of ids and nonces.
+struct Counter(u8);
+
+impl Entropy for Counter {
+    fn fill(&mut self, buf: &mut [u8]) {
+        for b in buf {
+            self.0 = self.0.wrapping_add(1);
+            *b = self.0;
+        }
+    }
+}
+
+fn config() -> ControlConfig {
+    ControlConfig {
+        rate_hz: 1000.0,
+        udp_port: 7701,
+        slots: 2,
+        watchdog: WatchdogConfig::default_for(1000.0),
+        grace_ns: 10 * SECOND,
+        credentials: vec![("demo".into(), SECRET.to_vec()), ("trainer".into(), b"trainer-secret".to_vec())],
+        max_observers: 2,
+        offers: Offers::default(),
+    }
+}
+
+/// What the shell saw: every message per connection, closes, and the other effects.
+#[derive(Default)]
+struct Shell {
+    sent: Vec<(ConnId, ServerMsg)>,
+    closed: Vec<ConnId>,
+    admitted: Vec<Admission>,
+    servo: Vec<(u64, usize, ServoCommand)>,
+    rekeyed: Vec<(SessionId, [u8; 32], Option<SocketAddr>)>,
+    observers: Vec<(SessionId, u64, [u8; 32], SocketAddr)>,
+    removed: Vec<(SessionId, u64)>,
+    ended: Vec<SessionId>,
+    events: Vec<(SessionId, At, &'static str, String, Vec<ConnId>)>,
+    answers: Vec<(u64, Result<u64, String>)>,
+    /// Servo acknowledgements to give, in order (default: `At(42)`).
+    acks: Vec<Ack>,
+    /// Leave servo commands unanswered (the test acknowledges them).
+    hold_servo: bool,
+    /// Refuse admissions with this reason.
+    refuse_admission: Option<String>,
+}
+
+impl Shell {
+    /// Carries out every effect the plane has, answering as a working shell would.
+    fn run(&mut self, p: &mut ControlPlane) {
+        while let Some(e) = p.poll_effect() {
+            match e {
+                Effect::Send { conn, msg } => self.sent.push((conn, msg)),
+                Effect::Close { conn } => self.closed.push(conn),
+                Effect::Admit(a) => {
+                    let (id, why) = (a.session, self.refuse_admission.clone());
+                    self.admitted.push(*a);
+                    p.admitted(id, why.map_or(Ok(()), Err));
+                }
+                Effect::Rekey { session, key, peer } => self.rekeyed.push((session, key, peer)),
+                Effect::AddObserver { session, observer, key, addr } => {
+                    self.observers.push((session, observer, key, addr))
+                }
+                Effect::RemoveObserver { session, observer } => self.removed.push((session, observer)),
+                Effect::Servo { ticket, slot, command, .. } => {
+                    self.servo.push((ticket, slot, command));
+                    if !self.hold_servo {
+                        let ack = if self.acks.is_empty() { Ack::At(42) } else { self.acks.remove(0) };
+                        p.acked(ticket, ack);
+                    }
+                }
+                Effect::End { session, .. } => {
+                    self.ended.push(session);
+                    p.ended(session);
+                }
+                Effect::Event { session, at, what, detail, conns } => {
+                    self.events.push((session, at, what, detail, conns))
+                }
+                Effect::Answer { request, result } => self.answers.push((request, result)),
+            }
+        }
+    }
+
+    fn to(&self, conn: ConnId) -> Vec<&ServerMsg> {
+        self.sent.iter().filter(|(c, _)| *c == conn).map(|(_, m)| m).collect()
+    }
+
+    fn last_to(&self, conn: ConnId) -> &ServerMsg {
+        self.to(conn).last().copied().unwrap_or_else(|| panic!("nothing sent to {conn}"))
+    }
+
+    fn event_names(&self) -> Vec<&'static str> {
+        self.events.iter().map(|e| e.2).collect()
+    }
+}
+
+fn line(msg: &ClientMsg) -> Vec<u8> {
+    control::to_line(msg).into_bytes()
+}
+
+fn nonce(n: u8) -> [u8; NONCE_LEN] {
+    [n; NONCE_LEN]
+}
+
+fn join_msg(
+    credential: &str,
+    secret: &[u8],
+    scenario: ScenarioRequest,
+    resume: Option<u64>,
+    watch: Option<u16>,
+) -> ClientMsg {
+    let n = nonce(7);
+    ClientMsg::Join {
+        version: teleop_protocol::PROTOCOL_VERSION,
+        client: "test".into(),
+        credential_id: credential.into(),
+        nonce: control::hex(&n),
+        proof: control::hex(&control::join_proof(secret, &n)),
+        scenario,
+        resume,
+        watch_port: watch,
+    }
+}
+
+fn builtin(name: &str) -> ScenarioRequest {
+    ScenarioRequest::Builtin { name: name.into() }
+}
+
+fn observe_msg(session: u64, udp_port: u16) -> ClientMsg {
+    let n = nonce(9);
+    ClientMsg::Observe {
+        version: teleop_protocol::PROTOCOL_VERSION,
+        credential_id: "trainer".into(),
+        nonce: control::hex(&n),
+        proof: control::hex(&control::join_proof(b"trainer-secret", &n)),
+        session,
+        udp_port,
+    }
+}
+
+fn send(p: &mut ControlPlane, shell: &mut Shell, conn: ConnId, msg: &ClientMsg, now: u64) {
+    p.receive(conn, &line(msg), now);
+    shell.run(p);
+}
+
+/// A plane and a shell with a master joined on connection 1; the session's id.
+fn joined(scenario: &str) -> (ControlPlane, Shell, SessionId) {
+    let mut p = ControlPlane::new(config(), Box::new(Counter(0)));
+    let mut shell = Shell::default();
+    p.open(1, LOOPBACK);
+    send(&mut p, &mut shell, 1, &join_msg("demo", SECRET, builtin(scenario), None, Some(9000)), 0);
+    let ServerMsg::Joined { session, .. } = shell.last_to(1) else { panic!("not joined: {:?}", shell.sent) };
+    let id = *session;
+    (p, shell, id)
+}
+
+fn refusal(m: &ServerMsg) -> (&str, Option<&str>) {
+    match m {
+        ServerMsg::Refused { reason, field } => (reason.as_str(), field.as_deref()),
+        other => panic!("not a refusal: {other:?}"),
+    }
+}
+
+#[test]
+fn a_join_with_a_good_proof_is_admitted_under_the_key_the_client_derives() {
+    let (p, shell, id) = joined("umif-assist");
+    let [a] = &shell.admitted[..] else { panic!("one admission") };
+    let ServerMsg::Joined { session, nonce: server_nonce, udp_port, rate_hz, dim } = shell.last_to(1) else {
+        unreachable!()
+    };
+    assert_eq!((*session, *udp_port, *rate_hz, *dim), (a.session, 7701, 1000.0, 2));
+    let server_nonce = control::parse_nonce("nonce", server_nonce).unwrap();
+    assert_eq!(a.key, control::session_key(SECRET, id, &nonce(7), &server_nonce), "the client's key");
+    assert!(matches!(a.hosted, Hosted::Teleop(_)) && a.conn == Some(1) && a.peer.is_none());
+    assert_eq!(a.credential_id, "demo");
+    assert_eq!(p.sessions().len(), 1);
+}
+
+#[test]
+fn bad_credentials_are_refused_with_the_field_named_and_nothing_is_admitted() {
+    let mut p = ControlPlane::new(config(), Box::new(Counter(0)));
+    let mut shell = Shell::default();
+    p.open(1, LOOPBACK);
+    let good = join_msg("demo", SECRET, builtin("umif-assist"), None, None);
+    let mut cases = Vec::new();
+    let ClientMsg::Join { version, client, credential_id, nonce, proof, scenario, resume, watch_port } = good.clone()
+    else {
+        unreachable!()
+    };
+    let with = |f: &dyn Fn(&mut (u16, String, String, String))| {
+        let mut v = (version, credential_id.clone(), nonce.clone(), proof.clone());
+        f(&mut v);
+        ClientMsg::Join {
+            version: v.0,
+            client: client.clone(),
+            credential_id: v.1,
+            nonce: v.2,
+            proof: v.3,
+            scenario: scenario.clone(),
+            resume,
+            watch_port,
+        }
+    };
+    cases.push((with(&|v| v.0 += 1), "version"));
+    cases.push((with(&|v| v.1 = "mallory".into()), "credential_id"));
+    cases.push((with(&|v| v.2 = "zz".into()), "nonce"));
+    cases.push((with(&|v| v.3 = "00".repeat(32)), "proof"));
+    cases.push((join_msg("demo", b"wrong-secret", builtin("umif-assist"), None, None), "proof"));
+    for (msg, field) in cases {
+        send(&mut p, &mut shell, 1, &msg, 0);
+        assert_eq!(refusal(shell.last_to(1)).1, Some(field));
+    }
+    assert!(shell.admitted.is_empty() && p.sessions().is_empty());
+    // The connection is still usable: the good join goes through.
+    send(&mut p, &mut shell, 1, &good, 0);
+    assert!(matches!(shell.last_to(1), ServerMsg::Joined { .. }));
+}
+
+#[test]
+fn a_connection_holds_one_session_and_requests_need_one() {
+    let mut p = ControlPlane::new(config(), Box::new(Counter(0)));
+    let mut shell = Shell::default();
+    p.open(1, LOOPBACK);
+    send(&mut p, &mut shell, 1, &ClientMsg::Reconfigure { set: vec!["law.ks=3".into()] }, 0);
+    assert_eq!(refusal(shell.last_to(1)).0, "join first");
+    send(&mut p, &mut shell, 1, &ClientMsg::Task { action: TaskAction::Start }, 0);
+    assert_eq!(refusal(shell.last_to(1)).0, "join first");
+    send(&mut p, &mut shell, 1, &join_msg("demo", SECRET, builtin("umif-assist"), None, None), 0);
+    send(&mut p, &mut shell, 1, &join_msg("demo", SECRET, builtin("umif-assist"), None, None), 0);
+    assert_eq!(refusal(shell.last_to(1)).0, "this connection already has a session");
+    send(&mut p, &mut shell, 1, &observe_msg(1, 9000), 0);
+    assert_eq!(refusal(shell.last_to(1)).0, "this connection already has a session");
+    assert_eq!(shell.admitted.len(), 1);
+}
+
+#[test]
+fn a_full_server_refuses_and_a_failed_admission_frees_its_slot() {
+    let (mut p, mut shell, _) = joined("umif-assist");
+    p.open(2, LOOPBACK);
+    shell.refuse_admission = Some("cannot record the session: disk full".into());
+    send(&mut p, &mut shell, 2, &join_msg("demo", SECRET, builtin("mif-assist"), None, None), 0);
+    assert_eq!(refusal(shell.last_to(2)).0, "cannot record the session: disk full");
+    assert_eq!(p.sessions().len(), 1, "the refused session is gone");
+    shell.refuse_admission = None;
+    send(&mut p, &mut shell, 2, &join_msg("demo", SECRET, builtin("mif-assist"), None, None), 0);
+    assert!(matches!(shell.last_to(2), ServerMsg::Joined { .. }), "its slot was free again");
+    p.open(3, LOOPBACK);
+    send(&mut p, &mut shell, 3, &join_msg("demo", SECRET, builtin("umif-assist"), None, None), 0);
+    assert_eq!(refusal(shell.last_to(3)).0, "the server is full");
+}
+
+#[test]
+fn what_a_scenario_asks_for_is_checked_before_admission() {
+    let mut p = ControlPlane::new(config(), Box::new(Counter(0)));
+    let mut shell = Shell::default();
+    p.open(1, LOOPBACK);
+    let text = |from: &str, to: &str| ScenarioRequest::Toml {
+        text: catalog::builtin("umif-assist").unwrap().text.replacen(from, to, 1),
+    };
+    let cases = [
+        (builtin("nope"), "scenario.name", "no built-in scenario \"nope\""),
+        (text("rate_hz = 1000", "rate_hz = 2000"), "run.rate_hz", "servo loop runs at 1000 Hz"),
+        (text("[master]", "[master]\ndevice = \"d0\""), "master.device", "started by the server"),
+        (text("[slave]", "[slave]\ndriver = \"wam\""), "slave.driver", "no local path"),
+        (text("[run]", "[run]\nbogus = 1"), "scenario", "bogus"),
+        (builtin("grasp"), "watch_port", "give watch_port"),
+    ];
+    for (scenario, field, why) in cases {
+        send(&mut p, &mut shell, 1, &join_msg("demo", SECRET, scenario, None, None), 0);
+        let (reason, f) = refusal(shell.last_to(1));
+        assert_eq!(f, Some(field), "{reason}");
+        assert!(reason.contains(why), "{field}: {reason}");
+    }
+    assert!(shell.admitted.is_empty());
+}
+
+#[test]
+fn hardware_is_offered_to_remote_masters_by_name_and_used_by_one_session_at_a_time() {
+    let offers = Offers { local_path: true, drivers: vec!["wam".into()], ros2: false, ros2_arms: vec![] };
+    let mut p = ControlPlane::new(ControlConfig { offers, slots: 4, ..config() }, Box::new(Counter(0)));
+    let mut shell = Shell::default();
+    let with_slave = |line: &str| ScenarioRequest::Toml {
+        text: catalog::builtin("umif-assist").unwrap().text.replacen("[slave]", &format!("[slave]\n{line}"), 1),
+    };
+    for c in 1..=4 {
+        p.open(c, LOOPBACK);
+    }
+    send(&mut p, &mut shell, 1, &join_msg("demo", SECRET, with_slave("driver = \"other\""), None, None), 0);
+    assert_eq!(
+        refusal(shell.last_to(1)),
+        ("this server offers no arm driver \"other\" to remote masters", Some("slave.driver"))
+    );
+    send(&mut p, &mut shell, 1, &join_msg("demo", SECRET, with_slave("ros2 = \"/wam\""), None, None), 0);
+    assert_eq!(refusal(shell.last_to(1)).1, Some("slave.ros2"));
+    send(&mut p, &mut shell, 1, &join_msg("demo", SECRET, with_slave("driver = \"wam\""), None, None), 0);
+    let &ServerMsg::Joined { session, .. } = shell.last_to(1) else { panic!("{:?}", shell.sent) };
+    assert_eq!(shell.admitted[0].claims, vec![Claim { role: Role::Driver, name: "wam".into() }]);
+    send(&mut p, &mut shell, 2, &join_msg("demo", SECRET, with_slave("driver = \"wam\""), None, None), 0);
+    let (reason, field) = refusal(shell.last_to(2));
+    assert!(reason.contains(&format!("in use by session {session:016x}")) && field == Some("slave.driver"));
+    // The server's own session may use a driver it does not offer, and names a device.
+    let mut own = catalog::load_teleop("umif-assist", &[], &|_| Err(std::io::ErrorKind::NotFound.into())).unwrap();
+    (own.master.device, own.slave.driver) = (Some("d0".into()), Some("bench-arm".into()));
+    let id = p.start_local(own.clone()).unwrap();
+    shell.run(&mut p);
+    assert_eq!(p.session(id).unwrap().claims.len(), 2);
+    assert!(p.start_local(own).unwrap_err().contains("in use"), "its device and driver are taken");
+    // Leaving frees the arm for the next master.
+    send(&mut p, &mut shell, 1, &ClientMsg::Leave {}, 0);
+    send(&mut p, &mut shell, 3, &join_msg("demo", SECRET, with_slave("driver = \"wam\""), None, None), 0);
+    assert!(matches!(shell.last_to(3), ServerMsg::Joined { .. }));
+}
+
+#[test]
+fn a_lost_master_waits_to_be_resumed_by_its_credential_within_the_grace_period() {
+    let (mut p, mut shell, id) = joined("umif-assist");
+    p.open(2, LOOPBACK);
+    send(&mut p, &mut shell, 2, &observe_msg(id, 9100), 0);
+    p.closed(1, SECOND);
+    shell.run(&mut p);
+    let lost = shell.events.last().unwrap();
+    assert_eq!((lost.2, &lost.4), (events::CONNECTION_LOST, &vec![2]), "told to the observer");
+    assert!(p.session(id).unwrap().orphaned);
+    // Another credential cannot take it over.
+    p.open(3, LOOPBACK);
+    let other = join_msg("trainer", b"trainer-secret", builtin("umif-assist"), Some(id), None);
+    send(&mut p, &mut shell, 3, &other, 2 * SECOND);
+    assert_eq!(refusal(shell.last_to(3)).1, Some("resume"));
+    // Its own credential can, under a fresh key.
+    p.open(4, LOOPBACK);
+    send(&mut p, &mut shell, 4, &join_msg("demo", SECRET, builtin("ignored"), Some(id), None), 3 * SECOND);
+    let ServerMsg::Joined { session, nonce: n, .. } = shell.last_to(4) else { panic!("{:?}", shell.sent) };
+    assert_eq!(*session, id);
+    let key = control::session_key(SECRET, id, &nonce(7), &control::parse_nonce("n", n).unwrap());
+    assert_eq!(shell.rekeyed, vec![(id, key, None)]);
+    assert_ne!(key, shell.admitted[0].key, "a fresh key");
+    let back = shell.events.last().unwrap();
+    assert_eq!((back.2, back.4.clone()), (events::REATTACHED, vec![4, 2]));
+    // Lost again, and not resumed within the grace: ended.
+    p.closed(4, 4 * SECOND);
+    p.poll(13 * SECOND);
+    shell.run(&mut p);
+    assert!(shell.ended.is_empty(), "still within the grace period");
+    p.poll(15 * SECOND);
+    shell.run(&mut p);
+    assert_eq!(shell.ended, vec![id]);
+    assert_eq!(shell.events.last().unwrap().2, events::ENDED);
+    assert!(shell.closed.contains(&2), "the observer's connection closes after `ended`");
+    p.open(5, LOOPBACK);
+    send(&mut p, &mut shell, 5, &join_msg("demo", SECRET, builtin("umif-assist"), Some(id), None), 16 * SECOND);
+    assert_eq!(refusal(shell.last_to(5)).1, Some("resume"));
+}
+
+#[test]
+fn leaving_ends_the_session_and_closes_after_ended() {
+    let (mut p, mut shell, id) = joined("umif-assist");
+    send(&mut p, &mut shell, 1, &ClientMsg::Leave {}, 0);
+    assert_eq!(shell.ended, vec![id]);
+    assert_eq!(shell.events.last().map(|e| (e.2, e.4.clone())), Some((events::ENDED, vec![1])));
+    assert_eq!(shell.closed, vec![1]);
+    p.closed(1, SECOND);
+    p.poll(100 * SECOND);
+    shell.run(&mut p);
+    assert_eq!(shell.ended, vec![id], "ended once");
+    assert!(p.sessions().is_empty());
+}
+
+#[test]
+fn observers_subscribe_with_their_own_key_up_to_the_cap_and_cannot_steer() {
+    let (mut p, mut shell, id) = joined("umif-assist");
+    for c in 2..=5 {
+        p.open(c, LOOPBACK);
+    }
+    send(&mut p, &mut shell, 2, &observe_msg(id + 1, 9100), 0);
+    assert_eq!(refusal(shell.last_to(2)), ("no such session", Some("session")));
+    send(&mut p, &mut shell, 2, &observe_msg(id, 0), 0);
+    assert_eq!(refusal(shell.last_to(2)).1, Some("udp_port"));
+    send(&mut p, &mut shell, 2, &observe_msg(id, 9100), 0);
+    let ServerMsg::Observing { session, observer, nonce: n, dim, .. } = shell.last_to(2) else { panic!() };
+    assert_eq!((*session, *dim), (id, 2));
+    let key = control::session_key(b"trainer-secret", *observer, &nonce(9), &control::parse_nonce("n", n).unwrap());
+    assert_eq!(shell.observers, vec![(id, *observer, key, SocketAddr::new(LOOPBACK, 9100))]);
+    let ev = shell.events.last().unwrap();
+    assert_eq!(
+        (ev.2, ev.3.as_str(), ev.4.clone()),
+        (events::OBSERVER, "trainer observes from 127.0.0.1:9100", vec![1, 2])
+    );
+    send(&mut p, &mut shell, 3, &observe_msg(id, 9101), 0);
+    send(&mut p, &mut shell, 4, &observe_msg(id, 9102), 0);
+    assert_eq!(refusal(shell.last_to(4)).0, "the session already has 2 observers");
+    send(&mut p, &mut shell, 2, &ClientMsg::Reconfigure { set: vec!["law.ks=3".into()] }, 0);
+    assert_eq!(refusal(shell.last_to(2)).0, "observers cannot reconfigure the session");
+    send(&mut p, &mut shell, 2, &ClientMsg::Task { action: TaskAction::Start }, 0);
+    assert_eq!(refusal(shell.last_to(2)).0, "observers cannot start or stop the task");
+    assert!(shell.servo.is_empty());
+    // One leaves, one is lost: both stop receiving, and a place is free again.
+    send(&mut p, &mut shell, 2, &ClientMsg::Leave {}, 0);
+    p.closed(3, 0);
+    shell.run(&mut p);
+    assert_eq!(shell.removed.len(), 2);
+    assert!(shell.closed.contains(&2));
+    send(&mut p, &mut shell, 4, &observe_msg(id, 9102), 0);
+    assert!(matches!(shell.last_to(4), ServerMsg::Observing { .. }));
+    assert_eq!(p.session(id).unwrap().observers, 1);
+}
+
+#[test]
+fn reconfiguration_changes_only_the_law_at_the_tick_the_servo_thread_names() {
+    let (mut p, mut shell, id) = joined("umif-assist");
+    let reconf = |set: &[&str]| ClientMsg::Reconfigure { set: set.iter().map(|s| s.to_string()).collect() };
+    for (set, field) in [
+        (&[][..], "set"),
+        (&["run.rate_hz=2000"][..], "run.rate_hz"),
+        (&["law.kind=\"mif\""][..], "law.kind"),
+        (&["law.ks=-1"][..], "set"),
+    ] {
+        send(&mut p, &mut shell, 1, &reconf(set), 0);
+        assert_eq!(refusal(shell.last_to(1)).1, Some(field), "{set:?}");
+    }
+    shell.acks = vec![Ack::At(17), Ack::At(18)];
+    send(&mut p, &mut shell, 1, &reconf(&["law.assist=false", "law.ks=25"]), 0);
+    assert_eq!(shell.last_to(1), &ServerMsg::Reconfigured { tick: 17 });
+    let ev = shell.events.last().unwrap();
+    assert_eq!((ev.1, ev.2, ev.3.as_str()), (At::Tick(17), events::RECONFIGURED, "law.assist=false law.ks=25"));
+    // The next change starts from the last one.
+    send(&mut p, &mut shell, 1, &reconf(&["law.beta=9"]), 0);
+    let ServoCommand::Retune(LawConfig::Umif { assist, ks, beta, .. }) = shell.servo[1].2 else { panic!() };
+    assert_eq!((assist, ks, beta), (false, 25.0, 9.0));
+    // A change the servo thread could not take is undone.
+    shell.acks = vec![Ack::Busy, Ack::At(30)];
+    send(&mut p, &mut shell, 1, &reconf(&["law.ks=99"]), 0);
+    assert_eq!(refusal(shell.last_to(1)).0, "the servo loop is busy; try again");
+    send(&mut p, &mut shell, 1, &reconf(&["law.alpha=5"]), 0);
+    let ServoCommand::Retune(LawConfig::Umif { ks, alpha, .. }) = shell.servo[3].2 else { panic!() };
+    assert_eq!((ks, alpha), (25.0, 5.0), "built on the last change that applied");
+    // A change waiting for its acknowledgement when the session ends.
+    shell.hold_servo = true;
+    send(&mut p, &mut shell, 1, &reconf(&["law.ks=30"]), 0);
+    let ticket = shell.servo[4].0;
+    p.acked(ticket, Ack::Gone);
+    shell.run(&mut p);
+    assert_eq!(refusal(shell.last_to(1)).0, "the session is no longer running");
+    // The ROS 2 services take the same path, answered by request.
+    shell.hold_servo = false;
+    shell.acks = vec![Ack::At(50)];
+    p.reconfigure_request(77, id, &["law.assist=true".into()]);
+    p.reconfigure_request(78, id, &["master.p=[1,1,1]".into()]);
+    shell.run(&mut p);
+    let answer = |r: u64| shell.answers.iter().find(|(q, _)| *q == r).map(|(_, a)| a.clone());
+    assert_eq!(answer(77), Some(Ok(50)));
+    let Some(Err(why)) = answer(78) else { panic!("{:?}", shell.answers) };
+    assert!(why.starts_with("master.p:"), "{why}");
+}
+
+#[test]
+fn a_task_session_streams_to_its_supervisor_and_is_started_and_stopped() {
+    let (mut p, mut shell, id) = joined("grasp");
+    let a = &shell.admitted[0];
+    assert!(matches!(a.hosted, Hosted::Task(_)) && a.dim == 3);
+    assert_eq!(a.peer, Some(SocketAddr::new(LOOPBACK, 9000)));
+    shell.acks = vec![Ack::At(0), Ack::At(120)];
+    send(&mut p, &mut shell, 1, &ClientMsg::Task { action: TaskAction::Start }, 0);
+    assert_eq!(shell.last_to(1), &ServerMsg::TaskAck { running: true, tick: 0 });
+    assert_eq!(shell.servo[0].2, ServoCommand::Task(true));
+    send(&mut p, &mut shell, 1, &ClientMsg::Task { action: TaskAction::Stop }, 0);
+    assert_eq!(shell.last_to(1), &ServerMsg::TaskAck { running: false, tick: 120 });
+    let names: Vec<_> = shell.events.iter().map(|e| (e.1, e.2)).collect();
+    assert_eq!(names, vec![(At::Tick(0), events::STARTED), (At::Tick(120), events::PAUSED)]);
+    send(&mut p, &mut shell, 1, &ClientMsg::Reconfigure { set: vec!["law.ks=3".into()] }, 0);
+    assert!(refusal(shell.last_to(1)).0.contains("a task session takes start and stop"));
+    // Once finished it cannot be started again.
+    p.event(id, At::Tick(5000), events::FINISHED, String::new());
+    send(&mut p, &mut shell, 1, &ClientMsg::Task { action: TaskAction::Start }, 0);
+    assert!(refusal(shell.last_to(1)).0.contains("finished its run"));
+    // A teleoperation session has no task to start; a resumed task names its port again.
+    p.closed(1, 0);
+    p.open(2, LOOPBACK);
+    send(&mut p, &mut shell, 2, &join_msg("demo", SECRET, builtin("grasp"), Some(id), None), 0);
+    assert_eq!(refusal(shell.last_to(2)).1, Some("watch_port"));
+    send(&mut p, &mut shell, 2, &join_msg("demo", SECRET, builtin("grasp"), Some(id), Some(9300)), 0);
+    assert_eq!(shell.rekeyed.last().unwrap().2, Some(SocketAddr::new(LOOPBACK, 9300)));
+    let (mut p, mut shell, _) = joined("umif-assist");
+    send(&mut p, &mut shell, 1, &ClientMsg::Task { action: TaskAction::Start }, 0);
+    assert!(refusal(shell.last_to(1)).0.contains("not a task session"));
+}
+
+#[test]
+fn a_session_the_servo_thread_stopped_is_told_and_ended() {
+    let (mut p, mut shell, id) = joined("umif-assist");
+    p.failed(id);
+    p.failed(id);
+    shell.run(&mut p);
+    assert_eq!(shell.event_names(), vec![events::FAILED], "told once");
+    p.open(2, LOOPBACK);
+    send(&mut p, &mut shell, 2, &observe_msg(id, 9100), 0);
+    assert_eq!(refusal(shell.last_to(2)).0, "no such session");
+    p.poll(0);
+    shell.run(&mut p);
+    assert_eq!(shell.ended, vec![id]);
+    assert_eq!(shell.event_names(), vec![events::FAILED, events::ENDED]);
+    assert!(shell.closed.is_empty(), "the master's connection stays, to read why");
+}
+
+#[test]
+fn bad_lines_are_refused_and_a_line_too_long_closes_the_connection() {
+    let (mut p, mut shell, _) = joined("umif-assist");
+    p.receive(1, b"{\"type\":\"dance\"}\n\xff\xfe\n", 0);
+    shell.run(&mut p);
+    let got: Vec<_> = shell.to(1)[1..].iter().map(|m| refusal(m).0.to_string()).collect();
+    assert!(got[0].starts_with("control line is not a valid message"), "{got:?}");
+    assert!(got[1].contains("not UTF-8"), "{got:?}");
+    assert!(shell.closed.is_empty());
+    let long = vec![b'x'; control::MAX_LINE + 10];
+    p.receive(1, &long, 0);
+    p.receive(1, b"\n{\"type\":\"leave\"}\n", 0);
+    shell.run(&mut p);
+    assert!(refusal(shell.last_to(1)).0.contains("exceeds"));
+    assert_eq!(shell.closed, vec![1]);
+    assert!(shell.ended.is_empty(), "nothing after the long line was read: no leave");
+    // Closed by the server, not left: the session waits to be resumed.
+    p.closed(1, 0);
+    assert!(p.sessions()[0].orphaned);
+}
+
+#[test]
+fn stopping_the_server_ends_every_session() {
+    let (mut p, mut shell, _) = joined("umif-assist");
+    p.open(2, LOOPBACK);
+    send(&mut p, &mut shell, 2, &join_msg("demo", SECRET, builtin("grasp"), None, Some(9200)), 0);
+    p.end_all();
+    shell.run(&mut p);
+    assert_eq!(shell.ended.len(), 2);
+    assert!(p.sessions().is_empty());
+}
