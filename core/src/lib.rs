@@ -12,6 +12,7 @@
 //!   slave-side [`task`]s;
 //! * [`control`]: the control plane (join, resume, observe, reconfigure, tasks) as a sans-IO
 //!   state machine: bytes and time in, replies and effects out;
+//! * [`credential`]: `ID:SECRET` as both command lines take it;
 //! * [`events`]: what changed between two ticks of a served session, named;
 //! * [`metrics`]: fixed-size histograms;
 //! * [`names`]: the names a scenario may give local drivers, devices and ROS 2 namespaces.
@@ -19,6 +20,7 @@
 pub mod catalog;
 pub mod continuum;
 pub mod control;
+pub mod credential;
 pub mod events;
 pub mod grasp;
 pub mod laws;

@@ -3,7 +3,6 @@
 //! container as the teleoperation recordings, so the same readers decode it.
 
 use crate::record::cdr::{self, CdrError};
-use anyhow::Context;
 use std::path::Path;
 use teleop_core::grasp::session::GraspTick;
 
@@ -101,27 +100,19 @@ pub fn decode(data: &[u8], rate_hz: f64) -> Result<GraspTick, CdrError> {
 crate::record::recorded_task!(GraspTick);
 
 /// A grasp recording read back.
-#[derive(Clone, Debug)]
-pub struct GraspRecording {
-    pub scenario: teleop_core::grasp::GraspScenario,
-    pub summary_json: Option<String>,
-    pub ticks: Vec<GraspTick>,
-    /// What happened to a served task (empty for headless runs).
-    pub events: Vec<crate::record::Event>,
+pub type GraspRecording =
+    crate::record::TaskRecording<teleop_core::grasp::GraspScenario, teleop_core::grasp::GraspSummary, GraspTick>;
+
+fn scenario(text: &str) -> anyhow::Result<teleop_core::grasp::GraspScenario> {
+    Ok(teleop_core::grasp::GraspScenario::from_toml(text)?)
 }
 
 pub fn read(path: &Path) -> anyhow::Result<GraspRecording> {
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    read_bytes(&bytes).with_context(|| format!("{} is not a readable grasp recording", path.display()))
+    crate::record::read_task_file(path, "grasp", scenario, |d, sc| decode(d, sc.run.rate_hz))
 }
 
 pub fn read_bytes(bytes: &[u8]) -> anyhow::Result<GraspRecording> {
-    let raw = crate::record::read_raw::<GraspTick>(bytes)?;
-    let text = raw.scenario_toml.clone().context("the recording has no scenario metadata")?;
-    let scenario =
-        teleop_core::grasp::GraspScenario::from_toml(&text).context("the scenario in the recording's metadata")?;
-    let ticks = crate::record::decode_all(&raw, |data| decode(data, scenario.run.rate_hz))?;
-    Ok(GraspRecording { scenario, summary_json: raw.summary_json, ticks, events: raw.events })
+    crate::record::read_task(bytes, scenario, |d, sc| decode(d, sc.run.rate_hz))
 }
 
 /// Whether a recording file holds a grasp (its main topic is [`TOPIC`]).

@@ -11,6 +11,7 @@ pub mod continuum;
 pub mod continuum_grasp;
 pub mod grasp;
 pub mod msg;
+pub mod task;
 
 use anyhow::{anyhow, bail, Context};
 use std::collections::{BTreeMap, HashSet};
