@@ -67,9 +67,8 @@ fn is_ros2_token(token: &str) -> bool {
         && !token.contains("__")
 }
 
-/// Checks a scenario's `master.ros2` or `slave.ros2`: an absolute ROS 2 namespace (`/wam`,
-/// `/lab/mtm_left`) whose topics ROS 2 accepts and whose gateway name fits the local path.
-pub fn check_ros2_namespace(namespace: &str) -> Result<(), String> {
+/// Checks an absolute ROS 2 namespace (`/teleop`, `/lab/mtm_left`) that topics go under.
+pub fn check_ros2_topic_namespace(namespace: &str) -> Result<(), String> {
     let Some(rel) = namespace.strip_prefix('/').filter(|r| !r.is_empty()) else {
         return Err(format!("{namespace:?} is not an absolute ROS 2 namespace (like \"/wam\")"));
     };
@@ -79,6 +78,13 @@ pub fn check_ros2_namespace(namespace: &str) -> Result<(), String> {
              each starting with a letter or '_', without '__'"
         ));
     }
+    Ok(())
+}
+
+/// Checks a scenario's `master.ros2` or `slave.ros2`: an absolute ROS 2 namespace (`/wam`,
+/// `/lab/mtm_left`) whose topics ROS 2 accepts and whose gateway name fits the local path.
+pub fn check_ros2_namespace(namespace: &str) -> Result<(), String> {
+    check_ros2_topic_namespace(namespace)?;
     check_name(&gateway_name(namespace)).map_err(|_| format!("{namespace:?} is too long (60 bytes at most)"))
 }
 

@@ -187,6 +187,11 @@ impl<S: Stepped> Task<S> {
     }
 }
 
+/// A task's run failed (its plant diverged, its planner found no way).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("the task's run failed (its plant diverged or its planner failed)")]
+pub struct TaskFailed;
+
 /// The task a scenario's text declares (`task = "…"` at its top level), if any.
 pub fn declared_task(text: &str) -> Option<String> {
     let table: toml::Table = toml::from_str(text).ok()?;
@@ -211,19 +216,22 @@ macro_rules! task_enums {
     ($($v:ident => $k:ty),* $(,)?) => {
         /// A task scenario of any kind.
         #[derive(Clone, Debug, PartialEq)]
+        #[allow(clippy::large_enum_variant)]
         pub enum TaskScenario {
             $($v(<$k as TaskKind>::Scenario)),*
         }
 
         /// A task of any kind as a served session hosts it (static dispatch on the servo
-        /// thread).
+        /// thread; handed to it boxed).
         #[derive(Clone)]
+        #[allow(clippy::large_enum_variant)]
         pub enum HostedTask {
             $($v(Task<<$k as TaskKind>::Session>)),*
         }
 
         /// One tick of a task of any kind.
         #[derive(Clone, Copy, Debug, PartialEq)]
+        #[allow(clippy::large_enum_variant)]
         pub enum TaskTick {
             $($v(<$k as TaskKind>::Tick)),*
         }
@@ -280,10 +288,11 @@ macro_rules! task_enums {
         }
 
         impl HostedTask {
-            /// One servo tick ([`Task::tick`]); `Err` when the task's run failed.
-            pub fn tick(&mut self) -> Result<Option<(TaskTick, bool)>, ()> {
+            /// One servo tick ([`Task::tick`]); `Err` when the task's run failed (why is not
+            /// kept: the servo thread does not allocate).
+            pub fn tick(&mut self) -> Result<Option<(TaskTick, bool)>, TaskFailed> {
                 match self {
-                    $(Self::$v(t) => t.tick().map(|o| o.map(|(tick, new)| (TaskTick::$v(tick), new))).map_err(|_| ())),*
+                    $(Self::$v(t) => t.tick().map(|o| o.map(|(tick, new)| (TaskTick::$v(tick), new))).map_err(|_| TaskFailed)),*
                 }
             }
 

@@ -1122,7 +1122,7 @@ fn run() -> Result<ExitCode> {
                 }),
             };
             if let Some(r) = &opts.ros2 {
-                r.validate().context("--ros2-domain/--ros2-rate/--ros2-namespace/--ros2-arm")?;
+                r.validate().map_err(anyhow::Error::msg)?;
             }
             serve(control, stream, rate, max_sessions, watchdog_ms, &credentials, opts)?;
             Ok(ExitCode::SUCCESS)

@@ -202,7 +202,9 @@ fn bad_credentials_are_refused_with_the_field_named_and_nothing_is_admitted() {
     else {
         unreachable!()
     };
-    let with = |f: &dyn Fn(&mut (u16, String, String, String))| {
+    // (version, credential id, nonce, proof) of the good join, changed by `f`.
+    type Fields = (u16, String, String, String);
+    let with = |f: &dyn Fn(&mut Fields)| {
         let mut v = (version, credential_id.clone(), nonce.clone(), proof.clone());
         f(&mut v);
         ClientMsg::Join {

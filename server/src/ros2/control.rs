@@ -22,18 +22,7 @@
 use super::msgs::{ReconfigureRequest, ReconfigureResponse, RosService, SetBoolRequest, SetBoolResponse};
 use ros2_client::{Name, Node, Server, ServiceTypeName};
 
-/// How requests and replies travel (ros2-client's mappings).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
-pub enum ServiceMapping {
-    /// The RTPS related-sample identity carries the request id (rmw_fastrtps_cpp, ROS 2's
-    /// default RMW).
-    #[default]
-    Enhanced,
-    /// The request id is a header in the payload (rmw_cyclonedds_cpp).
-    Cyclone,
-    /// The DDS-RPC basic mapping (rmw_connextdds with `RMW_CONNEXT_REQUEST_REPLY_MAPPING=basic`).
-    Basic,
-}
+pub use crate::serve::config::ServiceMapping;
 
 impl ServiceMapping {
     fn ros2(self) -> ros2_client::ServiceMapping {

@@ -36,56 +36,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use teleop_core::remote::RemoteTick;
 
-/// Where and how often the bridge publishes.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Ros2Config {
-    /// The DDS domain (ROS_DOMAIN_ID), 0..=232.
-    pub domain_id: u16,
-    /// Samples per second per topic (the servo rate is decimated to it).
-    pub rate_hz: f64,
-    /// The namespace every session's topics go under.
-    pub namespace: String,
-    /// Namespaces of the ROS 2 arms a remote master's scenario may name as its slave
-    /// (`slave.ros2`): as with arm drivers, hardware is offered to the network only by name.
-    pub arms: Vec<String>,
-    /// Session services (set_assist, reconfigure) and how they map onto DDS (the RMW of the
-    /// clients that call them); None: none (DDS has no access control of its own).
-    pub services: Option<control::ServiceMapping>,
-}
-
-impl Default for Ros2Config {
-    fn default() -> Self {
-        Self {
-            domain_id: 0,
-            rate_hz: 100.0,
-            namespace: "/teleop".into(),
-            arms: Vec::new(),
-            services: Default::default(),
-        }
-    }
-}
-
-impl Ros2Config {
-    pub fn validate(&self) -> anyhow::Result<()> {
-        anyhow::ensure!(self.domain_id <= 232, "ros2 domain id {} is not in 0..=232", self.domain_id);
-        anyhow::ensure!(
-            self.rate_hz.is_finite() && (0.1..=10_000.0).contains(&self.rate_hz),
-            "ros2 rate {} Hz is not in [0.1, 10000]",
-            self.rate_hz
-        );
-        Name::new(&self.namespace, "x")
-            .map_err(|e| anyhow::anyhow!("ros2 namespace {:?} is not a ROS 2 namespace: {e:?}", self.namespace))?;
-        for arm in &self.arms {
-            gateway::check_namespace(arm).map_err(|e| anyhow::anyhow!("ros2 arm: {e}"))?;
-        }
-        Ok(())
-    }
-
-    /// The namespace of session `id`'s topics.
-    pub fn session_namespace(&self, id: u64) -> String {
-        format!("{}/session_{id:016x}", self.namespace.trim_end_matches('/'))
-    }
-}
+pub use crate::serve::config::{Ros2Config, ServiceMapping};
 
 /// Ticks waiting for the bridge's thread; beyond, ticks are dropped and counted.
 const QUEUE: usize = 4096;
@@ -149,7 +100,7 @@ enum Item {
 impl Bridge {
     /// Creates the DDS participant and starts the bridge's thread.
     pub fn start(cfg: Ros2Config) -> anyhow::Result<Self> {
-        cfg.validate()?;
+        cfg.validate().map_err(anyhow::Error::msg)?;
         let ctx = Context::with_options(ContextOptions::new().domain_id(cfg.domain_id))
             .map_err(|e| anyhow::anyhow!("cannot join DDS domain {}: {e:?}", cfg.domain_id))?;
         let node = ctx

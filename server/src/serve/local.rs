@@ -21,15 +21,7 @@ const STALE_PORT: Duration = Duration::from_secs(1);
 /// After a detach, the old port is freed by the control thread before the name is re-opened.
 const REOPEN_AFTER: Duration = Duration::from_millis(50);
 
-/// The local side of a server.
-#[derive(Clone, Debug)]
-pub struct LocalConfig {
-    pub shm: ShmConfig,
-    /// Arm drivers a remote master's scenario may name as its slave (`slave.driver`): hardware
-    /// is offered to the network only by name. Sessions the server starts itself (`--local`)
-    /// may name any.
-    pub drivers: Vec<String>,
-}
+pub use super::config::LocalConfig;
 
 pub use teleop_core::names::Claim;
 

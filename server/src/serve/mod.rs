@@ -3,10 +3,11 @@
 
 pub mod bench;
 pub mod clock;
+pub mod config;
 pub mod local;
 pub mod net;
 pub mod prometheus;
 pub mod servo;
 
-pub use local::LocalConfig;
-pub use net::{Server, ServerConfig};
+pub use config::{ConfigError, LocalConfig, Ros2Config, ServerConfig, ShmConfig};
+pub use net::Server;

@@ -24,7 +24,7 @@ use teleop_core::continuum::{ContinuumScenario, ContinuumTick};
 use teleop_core::events::{self, Flags};
 use teleop_core::grasp::{GraspScenario, GraspTick};
 use teleop_core::remote::RemoteTick;
-use teleop_core::remote::{MasterInput, RemoteSession, WatchdogConfig};
+use teleop_core::remote::{MasterInput, RemoteSession};
 use teleop_core::sim::scenario::{self, Scenario};
 use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg};
 use teleop_protocol::stream::SessionState;
@@ -32,63 +32,7 @@ use teleop_protocol::{
     DecodeError, MasterSample, ReplayWindow, ServerSample, SessionKey, TaskSample, TaskState, SERVER_LEN, TASK_LEN,
 };
 
-/// How the server is set up.
-#[derive(Clone, Debug)]
-pub struct ServerConfig {
-    /// Control (TCP) address; port 0 picks one.
-    pub control: SocketAddr,
-    /// Streaming (UDP) address; port 0 picks one.
-    pub stream: SocketAddr,
-    pub rate_hz: f64,
-    pub max_sessions: usize,
-    pub watchdog: WatchdogConfig,
-    /// Credentials clients may join with: id → shared secret.
-    pub credentials: Vec<(String, Vec<u8>)>,
-    /// Try SCHED_FIFO, affinity and mlockall on the servo thread.
-    pub realtime: bool,
-    /// How long a session whose control connection was lost (without `leave`) stays, in the
-    /// safe state, for a `join` with `resume` to re-attach it.
-    pub grace: Duration,
-    /// Record every tick of every session to `<dir>/session-<id>.mcap` (off the servo thread).
-    pub record_dir: Option<std::path::PathBuf>,
-    /// Called on the servo thread just before its first tick, after its set-up (tests use it
-    /// to watch that thread's allocations).
-    pub servo_thread_hook: Option<fn()>,
-    /// Spin this long before each servo deadline instead of sleeping through it (0: sleep):
-    /// for a core given to the servo loop, it absorbs the wake-up latency.
-    pub spin_ns: u64,
-    /// Serve the metrics in the Prometheus text format at `GET /metrics` on this TCP address.
-    pub metrics: Option<SocketAddr>,
-    /// The local zero-copy path (arm drivers, local devices, local observers); None: off.
-    pub local: Option<super::local::LocalConfig>,
-    /// Publish every teleoperation session's state on ROS 2; None: off.
-    pub ros2: Option<crate::ros2::Ros2Config>,
-}
-
-impl ServerConfig {
-    /// A server on loopback with ports picked by the system, `rate_hz`, 64 sessions, the default
-    /// 30 ms watchdog, a 10 s grace, no recording, no metrics, no local path: what tests and
-    /// benches start from (`ServerConfig { record_dir: …, ..ServerConfig::loopback(…) }`).
-    pub fn loopback(rate_hz: f64, credentials: Vec<(String, Vec<u8>)>) -> Self {
-        let any: SocketAddr = "127.0.0.1:0".parse().expect("a loopback address");
-        Self {
-            control: any,
-            stream: any,
-            rate_hz,
-            max_sessions: 64,
-            watchdog: WatchdogConfig::default_for(rate_hz),
-            credentials,
-            realtime: false,
-            grace: Duration::from_secs(10),
-            record_dir: None,
-            servo_thread_hook: None,
-            spin_ns: 0,
-            metrics: None,
-            local: None,
-            ros2: None,
-        }
-    }
-}
+pub use super::config::ServerConfig;
 
 /// Drops and arrivals counted by the network threads.
 #[derive(Default)]
@@ -294,6 +238,7 @@ fn random_nonce() -> [u8; control::NONCE_LEN] {
 
 impl Server {
     pub fn start(config: ServerConfig) -> std::io::Result<Self> {
+        config.validate().map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
         // Everything that can fail is bound before any thread starts.
         let metrics_listener = match config.metrics {
             None => None,
