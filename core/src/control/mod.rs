@@ -14,9 +14,12 @@
 //! Replies go out before the events they cause (a master reads `joined` first, then
 //! `reattached`), in the order the requests came; a connection's lines are handled in order.
 
+mod effect;
 pub mod framing;
 mod plane;
+mod requests;
 #[cfg(test)]
 mod tests;
 
-pub use plane::*;
+pub use effect::*;
+pub use plane::{refusal_text, ControlPlane};

@@ -52,6 +52,7 @@ struct Shell {
     ended: Vec<SessionId>,
     events: Vec<(SessionId, At, &'static str, String, Vec<ConnId>)>,
     answers: Vec<(u64, Result<u64, String>)>,
+    refusals: Vec<(ConnId, &'static str, String, String)>,
     /// Servo acknowledgements to give, in order (default: `At(42)`).
     acks: Vec<Ack>,
     /// Leave servo commands unanswered (the test acknowledges them).
@@ -88,10 +89,14 @@ impl Shell {
                     self.ended.push(session);
                     p.ended(session);
                 }
-                Effect::Event { session, at, what, detail, conns } => {
+                Effect::Event { session, at, what, detail, conns, record } => {
+                    assert!(record, "the plane\'s own events are recorded");
                     self.events.push((session, at, what, detail, conns))
                 }
                 Effect::Answer { request, result } => self.answers.push((request, result)),
+                Effect::Refused { conn, request, credential_id, reason } => {
+                    self.refusals.push((conn, request, credential_id, reason))
+                }
             }
         }
     }
@@ -228,6 +233,10 @@ fn bad_credentials_are_refused_with_the_field_named_and_nothing_is_admitted() {
         assert_eq!(refusal(shell.last_to(1)).1, Some(field));
     }
     assert!(shell.admitted.is_empty() && p.sessions().is_empty());
+    // Each refusal is also reported for the log, with the credential id it named.
+    assert_eq!(shell.refusals.len(), 5);
+    assert_eq!((shell.refusals[1].1, shell.refusals[1].2.as_str()), ("join", "mallory"));
+    assert!(shell.refusals[3].3.starts_with("proof: "), "{:?}", shell.refusals[3]);
     // The connection is still usable: the good join goes through.
     send(&mut p, &mut shell, 1, &good, 0);
     assert!(matches!(shell.last_to(1), ServerMsg::Joined { .. }));
@@ -486,7 +495,9 @@ fn a_task_session_streams_to_its_supervisor_and_is_started_and_stopped() {
     send(&mut p, &mut shell, 1, &ClientMsg::Reconfigure { set: vec!["law.ks=3".into()] }, 0);
     assert!(refusal(shell.last_to(1)).0.contains("a task session takes start and stop"));
     // Once finished it cannot be started again.
-    p.event(id, At::Tick(5000), events::FINISHED, String::new());
+    p.stream_event(id, 5000, events::FINISHED, String::new());
+    let Some(Effect::Event { at, conns, record, .. }) = p.poll_effect() else { panic!("not told") };
+    assert_eq!((at, conns, record), (At::Tick(5000), vec![1], false), "told, not recorded twice");
     send(&mut p, &mut shell, 1, &ClientMsg::Task { action: TaskAction::Start }, 0);
     assert!(refusal(shell.last_to(1)).0.contains("finished its run"));
     // A teleoperation session has no task to start; a resumed task names its port again.

@@ -81,7 +81,7 @@ pub trait Recorded: Send + 'static {
     fn index(&self) -> u64;
     /// Further channels the tick is also written on, as standard messages (a teleoperation
     /// tick as the CRTK messages the ROS 2 bridge publishes), under `/teleop/`.
-    const VIEWS: &'static [crate::ros2::crtk::Topic] = &[];
+    const VIEWS: &'static [crate::crtk::Topic] = &[];
     /// Those messages' payloads, each with its index into [`VIEWS`](Self::VIEWS).
     fn encode_views(&self, _buf: &mut Vec<u8>, _f: &mut dyn FnMut(usize, &[u8])) {}
 }
@@ -99,9 +99,9 @@ impl Recorded for Tick {
     fn index(&self) -> u64 {
         self.k
     }
-    const VIEWS: &'static [crate::ros2::crtk::Topic] = &crate::ros2::crtk::TOPICS;
+    const VIEWS: &'static [crate::crtk::Topic] = &crate::crtk::TOPICS;
     fn encode_views(&self, buf: &mut Vec<u8>, f: &mut dyn FnMut(usize, &[u8])) {
-        crate::ros2::crtk::CrtkMessages::of(self, 0).encode_each(buf, f)
+        crate::crtk::CrtkMessages::of(self, 0).encode_each(buf, f)
     }
 }
 
@@ -130,7 +130,7 @@ pub(crate) use recorded_task;
 /// The topic a view channel is written on: `/teleop/` and the topic's name under a live
 /// session's namespace (the bridge's `<ns>/session_<id>/master/measured_cp` is the
 /// recording's `/teleop/master/measured_cp`).
-pub fn view_topic(t: &crate::ros2::crtk::Topic) -> String {
+pub fn view_topic(t: &crate::crtk::Topic) -> String {
     format!("/teleop/{}", t.name)
 }
 

@@ -5,7 +5,9 @@
 //! `teleop_core::for_each_task_kind!`.
 
 use super::{cdr::CdrError, Event, Recorded, RecorderThread, TaskRecording};
-use std::path::{Path, PathBuf};
+use std::path::Path;
+#[cfg(feature = "plot")]
+use std::path::PathBuf;
 use teleop_core::task::{self, TaskKind, TaskScenario, TaskTick};
 
 /// A task kind whose ticks the server records.

@@ -35,7 +35,7 @@ impl ServiceMapping {
 }
 
 /// Applies `law.*` settings to a session: the tick they took effect at, or why not.
-pub type ControlFn = Box<dyn Fn(u64, &[String]) -> Result<u64, String> + Send>;
+pub use crate::serve::ControlFn;
 
 fn server<S: RosService>(
     node: &mut Node,
@@ -93,7 +93,7 @@ pub(super) fn worker(apply: ControlFn, done: impl Fn(Answer) + Send + 'static) -
         }
     });
     if let Err(e) = spawned {
-        eprintln!("ros2: no session services: cannot start their worker: {e}");
+        tracing::error!(target: "teleop::ros2", "no session services: cannot start their worker: {e}");
     }
     tx
 }

@@ -158,7 +158,7 @@ impl Gateway {
         match LocalEnd::create(&self.shm, self.info.kind, &self.info.namespace) {
             Ok(end) => self.end = Some(end),
             Err(EndError::Busy) => {}
-            Err(e) => eprintln!("ros2 {}: {e}", self.info.namespace),
+            Err(e) => tracing::warn!(target: "teleop::ros2", namespace = %self.info.namespace, "{e}"),
         }
     }
 

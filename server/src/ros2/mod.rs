@@ -1,5 +1,5 @@
 //! The ROS 2 bridge: every teleoperation session's state on ROS 2 topics through `ros2-client`
-//! (RustDDS), with CRTK names and standard message types ([`crtk`]), under a namespace per
+//! (RustDDS), with CRTK names and standard message types ([`crate::crtk`]), under a namespace per
 //! session, at a decimated rate; session control as ROS 2 services ([`control`]); and arms and
 //! haptic devices that speak only ROS 2 as a session's slave or master ([`gateway`]).
 //!
@@ -23,7 +23,7 @@
 //! Positions are the plane's (x, y) with z = 0, in metres; stamps are the session's time.
 
 pub mod control;
-pub mod crtk;
+pub use crate::crtk;
 pub mod gateway;
 mod gateway_io;
 pub mod msgs;
@@ -116,7 +116,7 @@ impl Bridge {
             .name("teleop-ros2".into())
             .spawn(move || {
                 if let Err(e) = run(ctx, node, cfg, [rx, ctl_rx], &st, &k) {
-                    eprintln!("ros2: the bridge stopped: {e:#}");
+                    tracing::error!(target: "teleop::ros2", "the bridge stopped: {e:#}");
                 }
             })
             .map_err(|e| anyhow::anyhow!("cannot start the ROS 2 thread: {e}"))?;
@@ -366,7 +366,7 @@ fn run(
                 Item::Gateway { session, info, shm } => {
                     if let Err(e) = gateways.add(&mut node, session, info.clone(), shm) {
                         info.stats.failed.fetch_add(1, Ordering::Relaxed);
-                        eprintln!("ros2 {}: cannot stand in for it: {e:#}", info.namespace);
+                        tracing::warn!(target: "teleop::ros2", namespace = %info.namespace, "cannot stand in for it: {e:#}");
                     }
                 }
                 Item::Kick => kicked.store(false, Ordering::Release),
@@ -379,7 +379,7 @@ fn run(
                         let ns = cfg.session_namespace(id);
                         v.insert(
                             control::SessionServices::create(&mut node, mapping, &ns)
-                                .inspect_err(|e| eprintln!("ros2: no services for session {id:016x}: {e:#}"))
+                                .inspect_err(|e| tracing::warn!(target: "teleop::ros2", session = %format_args!("{id:016x}"), "no services for the session: {e:#}"))
                                 .ok(),
                         );
                     }

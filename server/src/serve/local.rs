@@ -6,7 +6,8 @@
 //! from the sequence numbers that stop advancing; this supervisor only manages the ports, at
 //! [`PERIOD`], so its timing never decides the safe state.
 
-use super::servo::{Command, Port, Shared};
+use super::servo::{Command, Shared};
+use super::servo_io::Port;
 use crate::shm::{DevicePort, DriverPort, Ipc, Role, ShmConfig};
 use iceoryx2::prelude::Node;
 use std::collections::HashMap;
@@ -25,14 +26,7 @@ pub use super::config::LocalConfig;
 
 pub use teleop_core::names::Claim;
 
-/// A port a session wants (see `net::wanted_ports`).
-#[derive(Clone, Debug)]
-pub struct Wanted {
-    pub slot: usize,
-    /// The slot's generation while the session was in it.
-    pub generation: u64,
-    pub claim: Claim,
-}
+pub use super::local_path::Wanted;
 
 #[derive(Default)]
 struct Watch {
@@ -80,7 +74,7 @@ impl Supervisor {
             }
             // A ROS 2 gateway's end lives in this process for the whole session: never a dead
             // predecessor's, so a silent ROS 2 arm is left to the servo loop's watchdog.
-            let stale = !crate::ros2::gateway::is_gateway(&claim.name) && w.since.is_some_and(|t| now - t > STALE_PORT);
+            let stale = !teleop_core::names::is_gateway(&claim.name) && w.since.is_some_and(|t| now - t > STALE_PORT);
             if attached && (!up || stale) {
                 push(shared, Command::Detach { slot: *slot, role: claim.role });
                 w.detached_at = Some(now);

@@ -1,13 +1,44 @@
-//! Serving sessions: the IO shells (sockets, the servo thread, the local path's supervisor)
-//! around `teleop_core::remote`, the pure core of one served session.
+//! Serving sessions: the IO shells around the pure core — `teleop_core::control` decides who
+//! may do what, `teleop_core::remote` and `teleop_core::task` compute each session's tick —
+//! with one room per concern:
+//!
+//! | room | what it does |
+//! |---|---|
+//! | [`config`] | the server's settings, checked before anything starts |
+//! | `server` | the threads, what they share, start and stop |
+//! | `control` | control connections: bytes to the control plane, its lines back |
+//! | `effects` | carrying out the control plane's decisions |
+//! | `admission` | a session's start (recording, stream, servo) and end |
+//! | `registry` | the data plane: every session's keys, peers, counters, recording |
+//! | `rx` / `tx` | the datagrams in; the ticks out, recorded, and their events |
+//! | `samples` | what a tick becomes on the wire |
+//! | [`servo`] / [`servo_io`] | the servo thread, and its shared-memory ports |
+//! | `metrics_http` / [`prometheus`] | `GET /metrics` |
+//! | `local_path` / [`local`] | the local zero-copy path's tick publishers and port supervisor |
+//! | `bridge` | the ROS 2 bridge as the shell uses it |
+//! | [`clock`], [`bench`] | CLOCK_MONOTONIC and absolute sleeps; the servo loop's benchmark |
 
+mod admission;
 pub mod bench;
+mod bridge;
 pub mod clock;
 pub mod config;
+mod control;
+mod effects;
+#[cfg(feature = "shm")]
 pub mod local;
-pub mod net;
+mod local_path;
+mod metrics_http;
 pub mod prometheus;
+mod registry;
+mod rx;
+mod samples;
+mod server;
 pub mod servo;
+pub mod servo_io;
+mod tx;
 
+pub use bridge::ControlFn;
 pub use config::{ConfigError, LocalConfig, Ros2Config, ServerConfig, ShmConfig};
-pub use net::Server;
+pub use registry::{NetCounters, SessionCounters};
+pub use server::Server;

@@ -2,7 +2,7 @@
 //! `serve --metrics ADDR` (`GET /metrics`). Pure: a [`Snapshot`] in, text out; the network
 //! shell takes the snapshot and serves it.
 
-use super::net::SessionCounters;
+use super::registry::SessionCounters;
 use std::fmt::Write;
 use teleop_core::metrics::Histogram;
 

@@ -5,21 +5,17 @@
 //! a graveyard queue so that they are freed elsewhere.
 //!
 //! A session's master may be a local device and its slave an arm driver, both on shared-memory
-//! blackboards ([`crate::shm`]) that this thread reads and writes itself — a few atomic
+//! blackboards (`crate::shm`, through `servo_io`) that this thread reads and writes itself — a few atomic
 //! operations, no system call. Per tick, read → update → write: every input first (network
 //! inbox or device, driver), then the law, then every output (device force, driver command,
 //! the outbox for the network and the recorder). Ports arrive and leave like sessions, boxed,
 //! through the command queue and the graveyard.
 
 use super::clock::{now_ns, sleep_then_spin_until};
-use crate::shm::{DevicePort, DriverPort, Role};
-use nalgebra::Vector2;
-use teleop_core::continuum::task::ContinuumTask;
-use teleop_core::continuum::ContinuumTick;
-use teleop_core::grasp::task::GraspTask;
-use teleop_core::grasp::GraspTick;
-use teleop_core::remote::{MasterInput, RemoteSession, RemoteTick, SlaveMeasurement};
-use teleop_protocol::shm::{DeviceForceMsg, JointCommandMsg};
+use super::servo_io::{LocalIo, Port};
+use teleop_core::names::Role;
+use teleop_core::remote::{MasterInput, RemoteSession, RemoteTick};
+use teleop_core::task::{HostedTask, TaskTick};
 use teleop_protocol::TaskState;
 
 /// What a slot hosts: a teleoperation session whose master streams in, or a slave-side task
@@ -27,9 +23,7 @@ use teleop_protocol::TaskState;
 #[allow(clippy::large_enum_variant)]
 pub enum Hosted {
     Teleop(RemoteSession),
-    Grasp(GraspTask),
-    Continuum(ContinuumTask),
-    ContinuumGrasp(teleop_core::continuum::grasp::GraspTask),
+    Task(HostedTask),
 }
 
 /// One tick's output of a slot.
@@ -38,18 +32,8 @@ pub enum Hosted {
 pub enum OutTick {
     Teleop(RemoteTick),
     /// `advanced`: a new task tick (not the paused task's last one again).
-    Grasp {
-        tick: GraspTick,
-        advanced: bool,
-        state: TaskState,
-    },
-    Continuum {
-        tick: ContinuumTick,
-        advanced: bool,
-        state: TaskState,
-    },
-    ContinuumGrasp {
-        tick: teleop_core::continuum::grasp::GraspTick,
+    Task {
+        tick: TaskTick,
         advanced: bool,
         state: TaskState,
     },
@@ -162,24 +146,10 @@ pub enum Command {
     },
 }
 
-/// A shared-memory port of a slot.
-pub enum Port {
-    Driver(DriverPort),
-    Device(DevicePort),
-}
-
 /// What the servo thread hands back to be freed elsewhere.
 pub enum Garbage {
     Session(Box<Hosted>),
     Port(Box<Port>),
-}
-
-/// The shared-memory ports of one slot, and what it sent them.
-#[derive(Default)]
-struct LocalIo {
-    driver: Option<Box<Port>>,
-    device: Option<Box<Port>>,
-    seq_out: u64,
 }
 
 /// Hands `g` to the graveyard to be freed off the servo thread; should the graveyard be full
@@ -191,30 +161,14 @@ fn bury(graveyard: &ArrayQueue<Garbage>, leaked: &AtomicU64, g: Garbage) {
     }
 }
 
-impl LocalIo {
-    /// Buries both ports and starts the slot's next generation.
-    fn clear(&mut self, shared: &Shared, slot: &Slot) {
-        for p in [self.driver.take(), self.device.take()].into_iter().flatten() {
-            bury(&shared.graveyard, &shared.stats.leaked, Garbage::Port(p));
-        }
-        slot.driver_attached.store(false, Ordering::Release);
-        slot.device_attached.store(false, Ordering::Release);
-        slot.generation.fetch_add(1, Ordering::Release);
+/// Buries both of a slot's ports and starts the slot's next generation.
+fn clear_ports(io: &mut LocalIo, shared: &Shared, slot: &Slot) {
+    for p in [io.driver.take(), io.device.take()].into_iter().flatten() {
+        bury(&shared.graveyard, &shared.stats.leaked, Garbage::Port(p));
     }
-
-    fn driver(&mut self) -> Option<&mut DriverPort> {
-        match self.driver.as_deref_mut() {
-            Some(Port::Driver(d)) => Some(d),
-            _ => None,
-        }
-    }
-
-    fn device(&mut self) -> Option<&mut DevicePort> {
-        match self.device.as_deref_mut() {
-            Some(Port::Device(d)) => Some(d),
-            _ => None,
-        }
-    }
+    slot.driver_attached.store(false, Ordering::Release);
+    slot.device_attached.store(false, Ordering::Release);
+    slot.generation.fetch_add(1, Ordering::Release);
 }
 
 /// Servo-loop counters, readable from any thread.
@@ -292,28 +246,29 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
                     if let Some(old) = sessions[slot].replace(session) {
                         bury_session(old);
                     }
-                    io[slot].clear(&shared, sl);
+                    clear_ports(&mut io[slot], &shared, sl);
                 }
                 Command::Remove { slot } => {
                     if let Some(old) = sessions[slot].take() {
                         bury_session(old);
                     }
-                    io[slot].clear(&shared, &shared.slots[slot]);
+                    clear_ports(&mut io[slot], &shared, &shared.slots[slot]);
                 }
                 Command::Attach { slot, generation, port } => {
                     let sl = &shared.slots[slot];
-                    let wanted = match (sessions[slot].as_deref(), &*port) {
-                        (Some(Hosted::Teleop(s)), Port::Driver(_)) => s.is_driven(),
-                        (Some(Hosted::Teleop(s)), Port::Device(_)) => s.has_local_master(),
+                    let wanted = match sessions[slot].as_deref() {
+                        Some(Hosted::Teleop(s)) if port.is_driver() => s.is_driven(),
+                        Some(Hosted::Teleop(s)) => s.has_local_master(),
                         _ => false,
                     };
                     if !wanted || generation != sl.generation.load(Ordering::Relaxed) {
                         bury_port(port);
                         continue;
                     }
-                    let (place, flag) = match *port {
-                        Port::Driver(_) => (&mut io[slot].driver, &sl.driver_attached),
-                        Port::Device(_) => (&mut io[slot].device, &sl.device_attached),
+                    let (place, flag) = if port.is_driver() {
+                        (&mut io[slot].driver, &sl.driver_attached)
+                    } else {
+                        (&mut io[slot].device, &sl.device_attached)
                     };
                     if let Some(old) = place.replace(port) {
                         bury_port(old);
@@ -340,9 +295,7 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
                 }
                 Command::Task { slot, run, ticket } => {
                     let at = match sessions[slot].as_deref_mut() {
-                        Some(Hosted::Grasp(t)) => t.set_running(run),
-                        Some(Hosted::Continuum(t)) => t.set_running(run),
-                        Some(Hosted::ContinuumGrasp(t)) => t.set_running(run),
+                        Some(Hosted::Task(t)) => t.set_running(run),
                         _ => u64::MAX,
                     };
                     shared.slots[slot].retuned_at.store(at, Ordering::Relaxed);
@@ -361,29 +314,19 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
                 echo[i] = (n.client_send_ns, n.server_recv_ns);
             }
             let local = &mut io[i];
-            let mut master = newest.map(|n| n.input);
-            if let Some(dev) = local.device() {
-                master = read_device(dev, slot);
-            }
-            let measured = local.driver().and_then(|d| read_driver(d, slot, start));
+            // A local device, when attached, is the master; else the network's newest sample.
+            let master = local.read_master(slot).unwrap_or(newest.map(|n| n.input));
+            let measured = local.read_slave(slot, start);
             // (Ports are attached only to sessions that use them: see `Command::Attach`.)
             let out = match &mut **session {
                 Hosted::Teleop(s) => s.tick_driven(master, measured).map(|t| Some(OutTick::Teleop(t))).map_err(|_| ()),
-                Hosted::Grasp(task) => task
+                Hosted::Task(task) => task
                     .tick()
-                    .map(|t| t.map(|(tick, advanced)| OutTick::Grasp { tick, advanced, state: task.state() }))
-                    .map_err(|_| ()),
-                Hosted::Continuum(task) => task
-                    .tick()
-                    .map(|t| t.map(|(tick, advanced)| OutTick::Continuum { tick, advanced, state: task.state() }))
-                    .map_err(|_| ()),
-                Hosted::ContinuumGrasp(task) => task
-                    .tick()
-                    .map(|t| t.map(|(tick, advanced)| OutTick::ContinuumGrasp { tick, advanced, state: task.state() }))
+                    .map(|t| t.map(|(tick, advanced)| OutTick::Task { tick, advanced, state: task.state() }))
                     .map_err(|_| ()),
             };
             if let Ok(Some(OutTick::Teleop(t))) = &out {
-                write_local(local, t);
+                local.write(t, now_ns());
             }
             match out {
                 Ok(Some(tick)) => {
@@ -400,7 +343,7 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
                     if let Some(old) = entry.take() {
                         bury_session(old);
                     }
-                    io[i].clear(&shared, slot);
+                    clear_ports(&mut io[i], &shared, slot);
                 }
             }
         }
@@ -430,71 +373,6 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
         bury_session(s);
     }
     for (i, l) in io.iter_mut().enumerate() {
-        l.clear(&shared, &shared.slots[i]);
-    }
-}
-
-/// The newest new value of an inlet whose message `fits` this session; refusals (invalid,
-/// stale, or not fitting) are counted on the slot, fresh values too.
-fn take<T: crate::shm::ShmMsg>(
-    inlet: &mut crate::shm::Inlet<T>,
-    slot: &Slot,
-    fresh: &AtomicU64,
-    fits: impl Fn(&T) -> bool,
-) -> Option<T> {
-    let before = inlet.invalid + inlet.stale;
-    let m = inlet.read();
-    let refused = inlet.invalid + inlet.stale != before || m.as_ref().is_some_and(|m| !fits(m));
-    if refused {
-        slot.shm_invalid.fetch_add(1, Ordering::Relaxed);
-        return None;
-    }
-    fresh.fetch_add(u64::from(m.is_some()), Ordering::Relaxed);
-    m
-}
-
-/// The device's newest sample as a master input (a device of another dimension cannot be this
-/// planar session's master).
-fn read_device(dev: &mut DevicePort, slot: &Slot) -> Option<MasterInput> {
-    let m = take(&mut dev.state, slot, &slot.device_fresh, |m| m.dim == 2)?;
-    let v = |a: [f64; 6]| Vector2::new(a[0], a[1]);
-    Some(MasterInput { seq: m.seq, x: v(m.x), xd: v(m.xd), f_h: v(m.f_h) })
-}
-
-/// Oldest measurement age that is carried forward to the tick (older ones are used as they are:
-/// the driver's clock is not this host's, or the value is stale anyway).
-const MAX_CARRIED_AGE_NS: u64 = 50_000_000;
-
-/// The driver's newest measurement, of a two-joint arm, carried forward from its stamp (the
-/// host's CLOCK_MONOTONIC) to this tick's start `now_ns`.
-fn read_driver(d: &mut DriverPort, slot: &Slot, now_ns: u64) -> Option<SlaveMeasurement> {
-    // Faster than any arm moves: a bad sensor or a bad driver, refused rather than fail the
-    // session as diverged.
-    let sane = |m: &teleop_protocol::shm::ArmStateMsg| {
-        m.joints == 2 && m.qd[..2].iter().all(|v| v.abs() <= teleop_core::sim::session::RUNAWAY_JOINT_SPEED)
-    };
-    let m = take(&mut d.state, slot, &slot.driver_fresh, sane)?;
-    let f_e = (m.has_f_e == 1).then(|| Vector2::new(m.f_e[0], m.f_e[1]));
-    let measured =
-        SlaveMeasurement { seq: m.seq, q: Vector2::new(m.q[0], m.q[1]), qd: Vector2::new(m.qd[0], m.qd[1]), f_e };
-    let age = now_ns.checked_sub(m.stamp_ns).filter(|&a| m.stamp_ns != 0 && a <= MAX_CARRIED_AGE_NS).unwrap_or(0);
-    Some(measured.at_age(age as f64 * 1e-9))
-}
-
-/// This tick's outputs to the slot's device and driver.
-fn write_local(local: &mut LocalIo, t: &RemoteTick) {
-    local.seq_out += 1;
-    let (seq, stamp_ns) = (local.seq_out, now_ns());
-    if let Some(dev) = local.device() {
-        let echo_seq = dev.state.last_seq();
-        let mut force = [0.0; 6];
-        force[..2].copy_from_slice(&t.force);
-        dev.force.write(DeviceForceMsg { seq, stamp_ns, echo_seq, dim: 2, safe: t.safe_state as u32, force });
-    }
-    if let Some(d) = local.driver() {
-        let mut tau = [0.0; 7];
-        tau[..2].copy_from_slice(&t.tau_s);
-        let echo_seq = d.state.last_seq();
-        d.command.write(JointCommandMsg { seq, stamp_ns, echo_seq, joints: 2, safe: t.holding as u32, tau });
+        clear_ports(l, &shared, &shared.slots[i]);
     }
 }

@@ -7,7 +7,9 @@
 //!
 //! Positions are the plane's (x, y) with z = 0, in metres; stamps are the session's time.
 
-use super::msgs::*;
+pub mod msgs;
+
+use msgs::*;
 use teleop_core::sim::Tick;
 
 /// One side's CRTK state.

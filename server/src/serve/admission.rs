@@ -1,0 +1,147 @@
+//! A session's start and end as the shell carries them out, once the control plane has decided
+//! them: its recording opened, its stream registered, its core handed to the servo thread; and
+//! at the end, taken off the servo thread, its last ticks recorded and told, its recording
+//! closed.
+
+use super::effects::{hex, step, Outcome};
+use super::local_path::Wanted;
+use super::registry::{SessionCounters, SessionRecorder, Stream};
+use super::server::State;
+use super::servo::{Command, Hosted};
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+use teleop_core::catalog::Named;
+use teleop_core::control::{Admission, Effect, Hosted as Core};
+use teleop_core::events::Flags;
+use teleop_core::metrics::Histogram;
+use teleop_protocol::{ReplayWindow, SessionKey, TaskState};
+
+/// Starts an admitted session: its recording (if the server records), its local observers'
+/// publisher, its ROS 2 gateways, its stream, and its core on the servo thread. Only the
+/// recording can fail, and does so before anything else started.
+pub fn admit(st: &State, a: Admission) -> Result<(), String> {
+    let id = a.session;
+    let recorder = open_recorder(st, id, &a.scenario).map_err(|e| format!("cannot record the session: {e:#}"))?;
+    let (hosted, ticks, assist) = match (a.hosted, &a.scenario) {
+        (Core::Teleop(core), Named::Teleop(sc)) => {
+            // The gateways first: DDS discovery announces endpoints one after another, and
+            // theirs are what the session waits for (its published topics can come later).
+            st.ros2.lock().expect("ros2 lock").gateways(id, sc, st.config.local.as_ref());
+            (Hosted::Teleop(*core), st.local_path.ticks(id), sc.law.assist())
+        }
+        (Core::Task(task), _) => (Hosted::Task(*task), None, false),
+        (Core::Teleop(_), Named::Task(_)) => unreachable!("a teleoperation core comes with its scenario"),
+    };
+    let stream = Stream {
+        slot: a.slot,
+        key: SessionKey::new(&a.key),
+        window: ReplayWindow::new(),
+        peer: a.peer,
+        seq_out: 0,
+        dim: a.dim,
+        recorder,
+        stats: SessionCounters::default(),
+        flags: Flags { assist, ..Flags::default() },
+        task_state: TaskState::default(),
+        last_k: 0,
+        rtt: Histogram::new(),
+        created_ns: st.clock_ns(),
+        observers: Vec::new(),
+        ticks,
+        claims: a.claims,
+        failed: false,
+    };
+    st.registry.lock().expect("registry lock").insert(id, stream);
+    push(st, Command::Add { slot: a.slot, session: Box::new(hosted) });
+    tracing::info!(
+        session = %hex(id), credential = %a.credential_id, scenario = a.scenario.name(), slot = a.slot,
+        "session {} started", hex(id)
+    );
+    Ok(())
+}
+
+fn open_recorder(st: &State, id: u64, sc: &Named) -> anyhow::Result<SessionRecorder> {
+    let Some(dir) = &st.config.record_dir else { return Ok(SessionRecorder::None) };
+    std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
+    let path = dir.join(format!("session-{id:016x}.mcap"));
+    Ok(match sc {
+        Named::Teleop(sc) => SessionRecorder::Teleop(
+            crate::record::RecorderThread::spawn(&path, sc)?,
+            teleop_core::sim::SummaryBuilder::new(sc),
+        ),
+        Named::Task(t) => SessionRecorder::Task(crate::record::task::TaskRecorder::create(&path, t)?),
+    })
+}
+
+/// Ends a session ([`Effect::End`]): off the servo thread, its last outputs recorded and their
+/// events told, then `ended` (recorded too), then its recording closed; what the control
+/// plane decided meanwhile is carried out here, before the recording closes.
+pub fn end(st: &State, id: u64, slot: usize, out: &mut Outcome) -> Vec<Effect> {
+    push(st, Command::Remove { slot });
+    // Let the servo thread apply the removal, so that its last outputs are in the outbox.
+    std::thread::sleep(Duration::from_nanos(3 * st.shared.period_ns) + Duration::from_millis(5));
+    let stream = st.registry.lock().expect("registry lock").remove(&id);
+    st.ros2.lock().expect("ros2 lock").ended(id);
+    let mut seen = Vec::new();
+    let effects;
+    if let Some(mut s) = stream {
+        while let Some(o) = st.shared.slots[slot].outbox.pop() {
+            super::tx::record_and_tell(id, &mut s, &o.tick, &mut seen);
+        }
+        let decided = {
+            let mut p = st.plane.lock().expect("control plane lock");
+            for (k, what, detail) in seen {
+                p.stream_event(id, k, what, detail);
+            }
+            p.ended(id);
+            p.drain()
+        };
+        // Carried out with the stream in hand, so that `ended` is in the recording.
+        let mut rest = Vec::new();
+        for e in decided {
+            rest.extend(step(st, e, out, Some((id, &mut s))));
+        }
+        effects = rest;
+        let c = s.stats;
+        tracing::info!(
+            session = %hex(id), accepted = c.accepted, late = c.late, lost = c.lost, refused = c.refused, sent = c.sent,
+            "session {} ended: master samples accepted {}, late {}, lost {}, refused {}; server samples sent {}",
+            hex(id), c.accepted, c.late, c.lost, c.refused, c.sent
+        );
+        st.ended.lock().expect("ended lock").push((id, c));
+        let failed = s.failed;
+        if let Err(e) = std::mem::replace(&mut s.recorder, SessionRecorder::None).finish(failed) {
+            tracing::error!(session = %hex(id), "the recording could not be closed: {e:#}");
+        }
+    } else {
+        let mut p = st.plane.lock().expect("control plane lock");
+        p.ended(id);
+        effects = p.drain();
+    }
+    while st.shared.slots[slot].outbox.pop().is_some() {}
+    effects
+}
+
+/// Hands the servo thread a command that must not be lost (waits for room).
+pub(super) fn push(st: &State, mut cmd: Command) {
+    while let Err(back) = st.shared.commands.push(cmd) {
+        cmd = back;
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+/// The local ports each running session wants: slot, the slot's generation, what. The
+/// generation is read under the control plane's lock, while the session is in its slot and
+/// not ending: a port opened for it is refused by the servo thread if the slot has moved on by
+/// the time it arrives.
+pub fn wanted_ports(st: &State) -> Vec<Wanted> {
+    let p = st.plane.lock().expect("control plane lock");
+    p.sessions()
+        .into_iter()
+        .filter(|s| !s.ending)
+        .flat_map(|s| {
+            let generation = st.shared.slots[s.slot].generation.load(Ordering::Acquire);
+            s.claims.into_iter().map(move |claim| Wanted { slot: s.slot, generation, claim })
+        })
+        .collect()
+}

@@ -1,0 +1,152 @@
+//! Carrying out what the control plane decided ([`Effect`]s), and telling it what came of
+//! each: the one place the sans-IO control plane meets the sockets, the registry, the servo
+//! thread and the recordings.
+
+use super::control::ToConn;
+use super::registry::{ObserverOut, Stream};
+use super::server::State;
+use super::servo::Command;
+use std::collections::VecDeque;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+use teleop_core::control::{Ack, At, Effect, ServoCommand};
+use teleop_protocol::control::ServerMsg;
+use teleop_protocol::{ReplayWindow, SessionKey};
+
+/// What came of the effects carried out, for callers that asked for something.
+#[derive(Debug, Default)]
+pub struct Outcome {
+    /// Admissions, by session: started, or why not.
+    admissions: Vec<(u64, Result<(), String>)>,
+    /// Answers to requests ([`teleop_core::control::ControlPlane::reconfigure_request`]).
+    answers: Vec<(u64, Result<u64, String>)>,
+}
+
+impl Outcome {
+    pub fn admission(&self, id: u64) -> Option<Result<(), String>> {
+        self.admissions.iter().find(|(s, _)| *s == id).map(|(_, r)| r.clone())
+    }
+
+    pub fn answer(&self, request: u64) -> Option<Result<u64, String>> {
+        self.answers.iter().find(|(r, _)| *r == request).map(|(_, a)| a.clone())
+    }
+}
+
+/// Carries out `effects` in order, and everything the control plane decides on hearing how
+/// they went.
+pub fn execute(st: &State, effects: Vec<Effect>) -> Outcome {
+    let mut work: VecDeque<Effect> = effects.into();
+    let mut out = Outcome::default();
+    while let Some(e) = work.pop_front() {
+        let more = step(st, e, &mut out, None);
+        work.extend(more);
+    }
+    out
+}
+
+/// Carries out one effect; what the control plane decided next. `ending` is the stream of a
+/// session being ended, already out of the registry: its events are recorded there.
+pub(super) fn step(st: &State, e: Effect, out: &mut Outcome, ending: Option<(u64, &mut Stream)>) -> Vec<Effect> {
+    let plane = |f: &mut dyn FnMut(&mut teleop_core::control::ControlPlane)| {
+        let mut p = st.plane.lock().expect("control plane lock");
+        f(&mut p);
+        p.drain()
+    };
+    match e {
+        Effect::Send { conn, msg } => st.outboxes.send(conn, ToConn::Line(msg)),
+        Effect::Close { conn } => st.outboxes.send(conn, ToConn::Close),
+        Effect::Admit(a) => {
+            let id = a.session;
+            let result = super::admission::admit(st, *a);
+            out.admissions.push((id, result.clone()));
+            return plane(&mut |p| p.admitted(id, result.clone()));
+        }
+        Effect::Rekey { session, key, peer } => {
+            if let Some(s) = st.registry.lock().expect("registry lock").get_mut(&session) {
+                (s.key, s.window, s.peer) = (SessionKey::new(&key), ReplayWindow::new(), peer);
+            }
+            tracing::info!(session = %hex(session), "resumed under a fresh key");
+        }
+        Effect::AddObserver { session, observer, key, addr } => {
+            if let Some(s) = st.registry.lock().expect("registry lock").get_mut(&session) {
+                s.observers.push(ObserverOut { id: observer, key: SessionKey::new(&key), addr });
+            }
+        }
+        Effect::RemoveObserver { session, observer } => {
+            if let Some(s) = st.registry.lock().expect("registry lock").get_mut(&session) {
+                s.observers.retain(|o| o.id != observer);
+            }
+        }
+        Effect::Servo { ticket, session, slot, command } => {
+            let ack = servo_command(st, slot, ticket, command);
+            if let (ServoCommand::Retune(_), Ack::At(tick)) = (command, ack) {
+                tracing::info!(session = %hex(session), tick, "reconfigured");
+            }
+            return plane(&mut |p| p.acked(ticket, ack));
+        }
+        Effect::End { session, slot } => return super::admission::end(st, session, slot, out),
+        Effect::Event { session, at, what, detail, conns, record } => {
+            let record_in = |s: &mut Stream| {
+                let tick = match at {
+                    At::Tick(k) => k,
+                    At::Next => s.last_k + 1,
+                };
+                if record {
+                    let event = crate::record::Event { tick, what: what.to_string(), detail: detail.clone() };
+                    s.recorder.send_event(event);
+                }
+                tick
+            };
+            let tick = match ending {
+                Some((id, s)) if id == session => record_in(s),
+                _ => st.registry.lock().expect("registry lock").get_mut(&session).map_or(0, record_in),
+            };
+            if detail.is_empty() {
+                tracing::info!(session = %hex(session), tick, event = what, "{what}");
+            } else {
+                tracing::info!(session = %hex(session), tick, event = what, "{what}: {detail}");
+            }
+            let msg = ServerMsg::Event { what: what.to_string(), tick, detail };
+            for conn in conns {
+                st.outboxes.send(conn, ToConn::Line(msg.clone()));
+            }
+        }
+        Effect::Answer { request, result } => out.answers.push((request, result)),
+        Effect::Refused { conn, request, credential_id, reason } => {
+            let peer = st.outboxes.peer(conn).map(|p| p.to_string()).unwrap_or_default();
+            tracing::warn!(conn, %peer, credential = %credential_id, request, "{request} refused: {reason}");
+        }
+    }
+    Vec::new()
+}
+
+/// Hands the servo thread a command for `slot` and waits (0.5 s and ten ticks at most) for
+/// its acknowledgement.
+fn servo_command(st: &State, slot: usize, ticket: u64, command: ServoCommand) -> Ack {
+    // The servo thread acknowledges through one register per slot: one command at a time.
+    let _one = st.servo_commands.lock().unwrap_or_else(|e| e.into_inner());
+    let cmd = match command {
+        ServoCommand::Retune(law) => Command::Retune { slot, law, ticket },
+        ServoCommand::Task(run) => Command::Task { slot, run, ticket },
+    };
+    if st.shared.commands.push(cmd).is_err() {
+        return Ack::Busy;
+    }
+    let s = &st.shared.slots[slot];
+    let give_up = Instant::now() + Duration::from_millis(500) + Duration::from_nanos(10 * st.shared.period_ns);
+    while s.retuned.load(Ordering::Acquire) < ticket {
+        if Instant::now() > give_up {
+            return Ack::TimedOut;
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    match s.retuned_at.load(Ordering::Relaxed) {
+        u64::MAX => Ack::Gone,
+        at => Ack::At(at),
+    }
+}
+
+/// A session id as people see it.
+pub(super) fn hex(id: u64) -> String {
+    format!("{id:016x}")
+}

@@ -1,0 +1,272 @@
+//! A running server: what its threads share ([`State`]), how they start, and how it stops.
+//!
+//! Threads: one accepts control connections and reaps sessions past their grace (and one per
+//! connection reads its bytes into the control plane and writes its replies and events), one
+//! receives datagrams ([`super::rx`]), one sends the servo thread's outputs and records them
+//! ([`super::tx`]), one serves the metrics (if asked, [`super::metrics_http`]), one supervises the
+//! local path (if on), and the servo thread itself. Only the servo thread is real-time; the
+//! others may lock and allocate. Locks are never nested but in this order: the control plane,
+//! then the registry, then the ROS 2 bridge.
+
+use super::bridge::Ros2;
+use super::clock::now_ns;
+use super::config::ServerConfig;
+use super::control::Outboxes;
+use super::effects::{execute, Outcome};
+use super::local_path::LocalPath;
+use super::registry::{NetCounters, Registry, SessionCounters};
+use super::servo::{self, Shared};
+use std::net::{SocketAddr, TcpListener, UdpSocket};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Duration;
+use teleop_core::control::{ControlConfig, ControlPlane, Entropy};
+use teleop_core::metrics::AtomicHistogram;
+use teleop_core::sim::Scenario;
+
+/// The OS's random source, for session ids, observer ids and nonces.
+struct OsEntropy;
+
+impl Entropy for OsEntropy {
+    fn fill(&mut self, buf: &mut [u8]) {
+        getrandom::fill(buf).expect("the OS random source is available");
+    }
+}
+
+/// Everything the server's threads share.
+pub(super) struct State {
+    pub config: ServerConfig,
+    pub shared: Arc<Shared>,
+    /// Who may do what (sans-IO): fed by the control connections, the send thread and the
+    /// reaper; its effects are carried out by [`execute`].
+    pub plane: Mutex<ControlPlane>,
+    /// Every running session's streaming state.
+    pub registry: Mutex<Registry>,
+    /// Each control connection's queue of lines to write.
+    pub outboxes: Outboxes,
+    pub counters: NetCounters,
+    /// Sessions that ended, with their counters (for the shutdown report and tests).
+    pub ended: Mutex<Vec<(u64, SessionCounters)>>,
+    pub udp: UdpSocket,
+    /// The server clock's origin (CLOCK_MONOTONIC, ns): stamps on the wire count from it.
+    pub epoch_ns: u64,
+    /// Every session's net round trips, server-measured (for the live line).
+    pub rtt: AtomicHistogram,
+    /// One servo command with an acknowledgement at a time: the servo thread acknowledges
+    /// through one register per slot.
+    pub servo_commands: Mutex<()>,
+    pub local_path: LocalPath,
+    pub ros2: Mutex<Ros2>,
+    next_request: AtomicU64,
+}
+
+impl State {
+    /// The server clock (ns since the server started).
+    pub fn clock_ns(&self) -> u64 {
+        now_ns() - self.epoch_ns
+    }
+
+    /// Runs `f` on the control plane and carries out what it decided.
+    pub fn with_plane(&self, f: impl FnOnce(&mut ControlPlane)) -> Outcome {
+        let effects = {
+            let mut p = self.plane.lock().expect("control plane lock");
+            f(&mut p);
+            p.drain()
+        };
+        execute(self, effects)
+    }
+}
+
+/// A running server.
+pub struct Server {
+    state: Arc<State>,
+    pub control_addr: SocketAddr,
+    pub stream_addr: SocketAddr,
+    /// Where the metrics are served, if they are.
+    pub metrics_addr: Option<SocketAddr>,
+    threads: Vec<JoinHandle<()>>,
+    /// What the servo thread could not get (real-time scheduling etc.).
+    pub realtime_refused: Vec<String>,
+}
+
+impl Server {
+    /// Checks the configuration, binds every address and starts every thread.
+    pub fn start(config: ServerConfig) -> std::io::Result<Self> {
+        config.validate().map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
+        // Everything that can fail is bound before any thread starts.
+        let metrics_listener = config.metrics.map(TcpListener::bind).transpose()?;
+        let listener = TcpListener::bind(config.control)?;
+        let udp = UdpSocket::bind(config.stream)?;
+        udp.set_read_timeout(Some(Duration::from_millis(20)))?;
+        super::clock::grow_receive_buffer(std::os::fd::AsRawFd::as_raw_fd(&udp), 8 << 20);
+        let (control_addr, stream_addr) = (listener.local_addr()?, udp.local_addr()?);
+        let shared = Arc::new(Shared { spin_ns: config.spin_ns, ..Shared::new(config.max_sessions, config.rate_hz) });
+        let plane = ControlPlane::new(
+            ControlConfig {
+                rate_hz: config.rate_hz,
+                udp_port: stream_addr.port(),
+                slots: config.max_sessions,
+                watchdog: config.watchdog,
+                grace_ns: config.grace.as_nanos() as u64,
+                credentials: config.credentials.clone(),
+                max_observers: teleop_core::control::MAX_OBSERVERS,
+                offers: config.offers(),
+            },
+            Box::new(OsEntropy),
+        );
+        let state = Arc::new(State {
+            local_path: LocalPath::open(&config)?,
+            ros2: Mutex::new(Ros2::start(&config)?),
+            config,
+            shared: shared.clone(),
+            plane: Mutex::new(plane),
+            registry: Mutex::new(Registry::new()),
+            outboxes: Outboxes::default(),
+            counters: NetCounters::default(),
+            ended: Mutex::new(Vec::new()),
+            udp: udp.try_clone()?,
+            epoch_ns: now_ns(),
+            rtt: AtomicHistogram::new(),
+            servo_commands: Mutex::new(()),
+            next_request: AtomicU64::new(0),
+        });
+        {
+            // Weak: the bridge lives in the state it reaches back into.
+            let weak = Arc::downgrade(&state);
+            state.ros2.lock().expect("ros2 lock").set_control(Box::new(move |session, set| {
+                let st = weak.upgrade().ok_or("the server is stopping")?;
+                let request = st.next_request.fetch_add(1, Ordering::Relaxed);
+                let out = st.with_plane(|p| p.reconfigure_request(request, session, set));
+                out.answer(request).unwrap_or_else(|| Err("the request was not answered".into()))
+            }));
+        }
+        let mut threads = Vec::new();
+        let sup_state = state.clone();
+        threads.extend(super::local_path::supervise(&state.config, shared.clone(), move || {
+            super::admission::wanted_ports(&sup_state)
+        })?);
+
+        let tx_state = state.clone();
+        let sender = std::thread::Builder::new().name("teleop-tx".into()).spawn(move || super::tx::run(&tx_state))?;
+        let sender_thread = sender.thread().clone();
+        threads.push(sender);
+
+        let (rt_tx, rt_rx) = std::sync::mpsc::channel();
+        let servo_shared = shared.clone();
+        let realtime = state.config.realtime;
+        let hook = state.config.servo_thread_hook;
+        threads.push(std::thread::Builder::new().name("teleop-servo".into()).spawn(move || {
+            let refused = if realtime { super::clock::try_realtime(80, None) } else { vec!["not requested".into()] };
+            let _ = rt_tx.send(refused);
+            servo::run(servo_shared, || sender_thread.unpark(), || hook.into_iter().for_each(|h| h()));
+        })?);
+        let realtime_refused = rt_rx.recv().unwrap_or_default();
+
+        let rx_state = state.clone();
+        threads.push(std::thread::Builder::new().name("teleop-rx".into()).spawn(move || super::rx::run(&rx_state))?);
+
+        let ctl_state = state.clone();
+        listener.set_nonblocking(true)?;
+        threads.push(
+            std::thread::Builder::new()
+                .name("teleop-control".into())
+                .spawn(move || super::control::accept(&ctl_state, &listener))?,
+        );
+        let metrics_addr = match metrics_listener {
+            None => None,
+            Some(listener) => {
+                listener.set_nonblocking(true)?;
+                let local = listener.local_addr()?;
+                let m_state = state.clone();
+                threads.push(
+                    std::thread::Builder::new()
+                        .name("teleop-metrics".into())
+                        .spawn(move || super::metrics_http::serve(&m_state, &listener))?,
+                );
+                Some(local)
+            }
+        };
+        tracing::info!(
+            control = %control_addr, stream = %stream_addr, rate_hz = state.config.rate_hz,
+            "serving: control tcp://{control_addr}, stream udp://{stream_addr}"
+        );
+        Ok(Self { state, control_addr, stream_addr, metrics_addr, threads, realtime_refused })
+    }
+
+    /// Starts a session of this server's own (`serve --local`): its master is the local device
+    /// the scenario names (`master.device`, or a ROS 2 device), its slave simulated or an arm
+    /// driver (`slave.driver`, or a ROS 2 arm). It runs until the server stops; its id names
+    /// it to observers.
+    pub fn start_local(&self, sc: Scenario) -> Result<u64, String> {
+        let mut started = Err(String::new());
+        let out = self.state.with_plane(|p| started = p.start_local(sc));
+        let id = started?;
+        match out.admission(id) {
+            Some(Err(why)) => Err(why),
+            _ => Ok(id),
+        }
+    }
+
+    /// Every metric at this moment (what `GET /metrics` renders).
+    pub fn snapshot(&self) -> super::prometheus::Snapshot {
+        super::metrics_http::snapshot(&self.state)
+    }
+
+    /// Net round trips (server → client → server, the client's hold left out) of every
+    /// session so far, server-measured (ns).
+    pub fn rtt(&self) -> teleop_core::metrics::Histogram {
+        self.state.rtt.snapshot()
+    }
+
+    pub fn counters(&self) -> &NetCounters {
+        &self.state.counters
+    }
+
+    pub fn servo_stats(&self) -> &servo::ServoStats {
+        &self.state.shared.stats
+    }
+
+    /// What the ROS 2 bridge published, dropped (its queue full) and failed to publish; None
+    /// with the bridge off.
+    #[cfg(feature = "ros2")]
+    pub fn ros2_stats(&self) -> Option<Arc<crate::ros2::BridgeStats>> {
+        self.state.ros2.lock().expect("ros2 lock").bridge.as_ref().map(|b| b.stats.clone())
+    }
+
+    /// The ROS 2 arms and devices of the running sessions, with their gateways' counters.
+    #[cfg(feature = "ros2")]
+    pub fn ros2_gateways(&self) -> Vec<crate::ros2::GatewayInfo> {
+        self.state.ros2.lock().expect("ros2 lock").bridge.as_ref().map(|b| b.gateways()).unwrap_or_default()
+    }
+
+    /// Server samples the servo thread dropped because a session's outbox was full (the send
+    /// thread stalled), summed over all slots.
+    pub fn outbox_dropped(&self) -> u64 {
+        self.state.shared.slots.iter().map(|s| s.outbox_dropped.load(Ordering::Relaxed)).sum()
+    }
+
+    /// The sessions that have ended, with their streaming counters.
+    pub fn ended_sessions(&self) -> Vec<(u64, SessionCounters)> {
+        self.state.ended.lock().expect("ended lock").clone()
+    }
+
+    pub fn active_sessions(&self) -> usize {
+        self.state.plane.lock().expect("control plane lock").sessions().len()
+    }
+
+    /// Ends every session (their recordings closed, `ended` told), then stops every thread and
+    /// waits for them.
+    pub fn stop(mut self) {
+        self.state.with_plane(|p| p.end_all());
+        self.state.shared.stop.store(true, Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            t.thread().unpark();
+            let _ = t.join();
+        }
+        // The bridge stops here, on this thread (outside its lock): were the state's last
+        // reference let go by the bridge's service worker, the bridge would be dropped there.
+        let _bridge = std::mem::take(&mut *self.state.ros2.lock().expect("ros2 lock"));
+        tracing::info!("stopped");
+    }
+}

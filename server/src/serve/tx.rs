@@ -1,0 +1,129 @@
+//! The send thread: woken after every servo tick, it takes each session's outputs from its
+//! outbox, records them, tells the events they imply, offers teleoperation ticks to the ROS 2
+//! bridge and sends each receiver (the master or supervisor, every observer) its sample under
+//! its own key.
+
+use super::registry::{SessionRecorder, Stream};
+use super::samples::{server_sample, task_sample};
+use super::server::State;
+use super::servo::OutTick;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+use teleop_core::events::{self, Flags};
+use teleop_protocol::{SERVER_LEN, TASK_LEN};
+
+/// An event seen in the ticks: the tick, its name, its detail.
+pub type Seen = (u64, &'static str, String);
+
+pub fn run(st: &State) {
+    let mut buf = [0u8; SERVER_LEN];
+    let mut task_buf = [0u8; TASK_LEN];
+    let mut seen: Vec<(u64, Seen)> = Vec::new();
+    let mut failed: Vec<u64> = Vec::new();
+    while !st.shared.stop.load(Ordering::Relaxed) {
+        std::thread::park_timeout(Duration::from_millis(5));
+        {
+            let mut registry = st.registry.lock().expect("registry lock");
+            let mut ros2 = st.ros2.lock().expect("ros2 lock");
+            ros2.kick();
+            for (&id, s) in registry.iter_mut() {
+                let slot = &st.shared.slots[s.slot];
+                if slot.failed.swap(false, Ordering::Relaxed) {
+                    s.failed = true;
+                    failed.push(id);
+                }
+                while let Some(out) = slot.outbox.pop() {
+                    let mut events = Vec::new();
+                    record_and_tell(id, s, &out.tick, &mut events);
+                    seen.extend(events.into_iter().map(|e| (id, e)));
+                    if let OutTick::Teleop(t) = &out.tick {
+                        ros2.offer(id, t, out.servo_ns);
+                    }
+                    if s.peer.is_none() && s.observers.is_empty() {
+                        continue;
+                    }
+                    s.seq_out += 1;
+                    let send_time_ns = st.clock_ns();
+                    // One encoding per receiver (each has its own key); the master's first.
+                    let mut send = |key: &teleop_protocol::SessionKey, to| -> bool {
+                        let bytes: &[u8] = match &out.tick {
+                            OutTick::Teleop(t) => {
+                                server_sample(id, s.seq_out, send_time_ns, s.dim, t, &out).encode(key, &mut buf);
+                                &buf
+                            }
+                            OutTick::Task { tick, state, .. } => {
+                                task_sample(id, s.seq_out, send_time_ns, &tick.frame(), *state)
+                                    .encode(key, &mut task_buf);
+                                &task_buf
+                            }
+                        };
+                        st.udp.send_to(bytes, to).is_ok()
+                    };
+                    if let Some(peer) = s.peer {
+                        if send(&s.key, peer) {
+                            st.counters.sent.fetch_add(1, Ordering::Relaxed);
+                            s.stats.sent += 1;
+                        }
+                    }
+                    for o in &s.observers {
+                        if send(&o.key, o.addr) {
+                            st.counters.observed.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                }
+                if let Some(t) = &mut s.ticks {
+                    t.notify();
+                }
+            }
+        }
+        if !seen.is_empty() || !failed.is_empty() {
+            st.with_plane(|p| {
+                for (id, (k, what, detail)) in seen.drain(..) {
+                    p.stream_event(id, k, what, detail);
+                }
+                for id in failed.drain(..) {
+                    p.failed(id);
+                }
+            });
+        }
+    }
+}
+
+/// Records a tick's output and collects the events it implies (recorded here, in tick order):
+/// the part of sending that also runs for the outputs still queued when a session ends.
+pub fn record_and_tell(id: u64, s: &mut Stream, out: &OutTick, seen: &mut Vec<Seen>) {
+    let mut tell = |s: &mut Stream, k: u64, what: &'static str, detail: &str| {
+        let event = crate::record::Event { tick: k, what: what.to_string(), detail: detail.to_string() };
+        s.recorder.send_event(event);
+        seen.push((k, what, detail.to_string()));
+    };
+    match out {
+        OutTick::Teleop(t) => {
+            if let SessionRecorder::Teleop(rec, summary) = &mut s.recorder {
+                let tick = t.to_tick();
+                summary.add(&tick, 0);
+                rec.send(tick);
+            }
+            if let Some(p) = &mut s.ticks {
+                p.send(id, t, &s.claims);
+            }
+            let flags = Flags::of(t);
+            for (what, detail) in events::changes(s.flags, flags) {
+                tell(s, t.k, what, detail);
+            }
+            (s.flags, s.last_k) = (flags, t.k);
+        }
+        OutTick::Task { tick, advanced, state } => {
+            if *advanced {
+                if let SessionRecorder::Task(rec) = &mut s.recorder {
+                    rec.send(tick);
+                }
+            }
+            let k = tick.frame().k;
+            for (what, detail) in events::task_changes(s.task_state, *state) {
+                tell(s, k, what, detail);
+            }
+            (s.task_state, s.last_k) = (*state, k);
+        }
+    }
+}
