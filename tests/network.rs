@@ -209,7 +209,7 @@ fn bad_joins_are_refused_with_reasons() {
     }
     let text = scenario::builtin("umif-assist").unwrap().replace("rate_hz = 1000", "rate_hz = 2000");
     match Connection::join(a, "test", SECRET, ScenarioRequest::Toml { text }) {
-        Err(JoinError::Refused { field: Some(f), reason }) => assert_eq!(f, "run.rate_hz", "{reason}"),
+        Err(JoinError::Refused { field: Some(f), reason, .. }) => assert_eq!(f, "run.rate_hz", "{reason}"),
         other => panic!("other rate: {:?}", other.err()),
     }
     srv.stop();

@@ -294,7 +294,7 @@ fn ros2_arms_are_offered_by_name_and_refusals_say_what_to_do() {
         Connection::join(srv.control_addr, "test", SECRET, ScenarioRequest::Toml { text: text.to_string() }).err()
     };
     let refused = |e: Option<JoinError>| match e {
-        Some(JoinError::Refused { reason, field }) => (reason, field.unwrap_or_default()),
+        Some(JoinError::Refused { reason, field, .. }) => (reason, field.unwrap_or_default()),
         other => panic!("expected a refusal, got {other:?}"),
     };
     let shm = teleop_server::shm::ShmConfig {

@@ -290,7 +290,7 @@ fn mixed_combinations_coordinate_and_drivers_are_offered_by_name() {
     let other = text.replace("driver = \"arm0\"", "driver = \"arm9\"");
     let req = teleop_protocol::control::ScenarioRequest::Toml { text: other };
     match teleop_client::Connection::join(srv.control_addr, "test", SECRET, req) {
-        Err(teleop_client::JoinError::Refused { field, reason }) => {
+        Err(teleop_client::JoinError::Refused { field, reason, .. }) => {
             assert_eq!(field.as_deref(), Some("slave.driver"), "{reason}");
             assert!(reason.contains("arm9"), "{reason}");
         }

@@ -3,44 +3,65 @@
 
 use crate::control_link::{ControlLink, Event};
 use crate::downlink::{grow_receive_buffer, Downlink};
+use crate::lost::LOST_AFTER;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
 use teleop_protocol::control::TaskAction;
 use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg};
 use teleop_protocol::{MasterSample, ServerSample, SessionKey, TaskSample, MASTER_LEN};
 
-/// How long a join or a request waits for the server's answer.
+/// How long a join or a request waits for the server's answer, and a TCP connection for its
+/// handshake (an address that drops packets would otherwise hold a join for minutes).
 const REPLY_TIMEOUT: Duration = Duration::from_secs(5);
 
-/// Why a join failed.
-#[derive(Debug)]
+/// Why a join (or an observer's or a supervisor's subscription) failed. Every variant names the
+/// server; the underlying I/O error, where there is one, is the [`source`](std::error::Error::source).
+#[derive(Debug, thiserror::Error)]
 pub enum JoinError {
-    Io(std::io::Error),
-    /// The server refused, with its reason and the offending field.
-    Refused {
-        reason: String,
-        field: Option<String>,
+    /// The address names no host (see [`ServerAddr::resolve`](crate::ServerAddr::resolve)).
+    #[error("cannot resolve the server address {addr}")]
+    Resolve {
+        addr: String,
+        #[source]
+        source: std::io::Error,
     },
-    Protocol(String),
+    /// No control connection: refused, timed out, no route.
+    #[error("cannot connect to {server}")]
+    Unreachable {
+        server: SocketAddr,
+        #[source]
+        source: std::io::Error,
+    },
+    /// Connected, but the connection broke or went silent before the server answered.
+    #[error("no answer to the join from {server}")]
+    Io {
+        server: SocketAddr,
+        #[source]
+        source: std::io::Error,
+    },
+    /// The server refused, with its reason and the offending field.
+    #[error("{server} refused: {reason}{}", field.as_ref().map(|f| format!(" (field {f})")).unwrap_or_default())]
+    Refused { server: SocketAddr, reason: String, field: Option<String> },
+    #[error("unexpected answer from {server}: {what}")]
+    Protocol { server: SocketAddr, what: String },
 }
 
-impl std::fmt::Display for JoinError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            JoinError::Io(e) => write!(f, "cannot reach the server: {e}"),
-            JoinError::Refused { reason, field: Some(field) } => write!(f, "refused ({field}): {reason}"),
-            JoinError::Refused { reason, field: None } => write!(f, "refused: {reason}"),
-            JoinError::Protocol(e) => write!(f, "unexpected answer from the server: {e}"),
-        }
+impl JoinError {
+    /// The server did not answer at this address (so another address of the same host may).
+    pub fn is_unreachable(&self) -> bool {
+        matches!(self, JoinError::Unreachable { .. })
     }
 }
 
-impl std::error::Error for JoinError {}
+/// Maps the I/O errors of one join to [`JoinError::Io`] for `server`.
+fn io_at(server: SocketAddr) -> impl Fn(std::io::Error) -> JoinError {
+    move |source| JoinError::Io { server, source }
+}
 
-impl From<std::io::Error> for JoinError {
-    fn from(e: std::io::Error) -> Self {
-        JoinError::Io(e)
-    }
+fn connect_control(server: SocketAddr) -> Result<ControlLink, JoinError> {
+    let stream = std::net::TcpStream::connect_timeout(&server, REPLY_TIMEOUT)
+        .map_err(|source| JoinError::Unreachable { server, source })?;
+    ControlLink::new(stream).map_err(io_at(server))
 }
 
 /// A joined session: the control connection (closing it ends the session), the UDP socket, the
@@ -51,14 +72,19 @@ pub struct Connection {
     pub down: Downlink,
     pub session: u64,
     pub rate_hz: f64,
+    /// The server's control address.
+    pub server: SocketAddr,
+    /// How long without a valid server sample before the session counts as lost
+    /// ([`drive`](crate::drive) gives up then; [`LOST_AFTER`] unless set).
+    pub lost_after: Duration,
     key: SessionKey,
     seq: u64,
     last_sent: [u8; MASTER_LEN],
 }
 
-fn fresh_nonce() -> Result<[u8; control::NONCE_LEN], JoinError> {
+fn fresh_nonce(server: SocketAddr) -> Result<[u8; control::NONCE_LEN], JoinError> {
     let mut nonce = [0u8; control::NONCE_LEN];
-    getrandom::fill(&mut nonce).map_err(|e| JoinError::Protocol(e.to_string()))?;
+    getrandom::fill(&mut nonce).map_err(|e| JoinError::Io { server, source: std::io::Error::other(e.to_string()) })?;
     Ok(nonce)
 }
 
@@ -66,8 +92,8 @@ fn unspecified_like(server: SocketAddr) -> SocketAddr {
     if server.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }.parse().expect("literal")
 }
 
-fn server_nonce(hex: &str) -> Result<[u8; control::NONCE_LEN], JoinError> {
-    control::parse_nonce("server nonce", hex).map_err(|e| JoinError::Protocol(e.to_string()))
+fn server_nonce(server: SocketAddr, hex: &str) -> Result<[u8; control::NONCE_LEN], JoinError> {
+    control::parse_nonce("server nonce", hex).map_err(|e| JoinError::Protocol { server, what: e.to_string() })
 }
 
 impl Connection {
@@ -114,8 +140,9 @@ impl Connection {
         via: Option<SocketAddr>,
         resume: Option<u64>,
     ) -> Result<Self, JoinError> {
-        let mut link = ControlLink::new(std::net::TcpStream::connect(server)?)?;
-        let nonce = fresh_nonce()?;
+        let io = io_at(server);
+        let mut link = connect_control(server)?;
+        let nonce = fresh_nonce(server)?;
         link.send(&ClientMsg::Join {
             version: teleop_protocol::PROTOCOL_VERSION,
             client: "teleop-client".into(),
@@ -125,26 +152,30 @@ impl Connection {
             scenario,
             resume,
             watch_port: None,
-        })?;
-        match link.reply(REPLY_TIMEOUT)? {
+        })
+        .map_err(&io)?;
+        match link.reply(REPLY_TIMEOUT).map_err(&io)? {
             ServerMsg::Joined { session, nonce: theirs, udp_port, rate_hz, .. } => {
-                let key = SessionKey::new(&control::session_key(secret, session, &nonce, &server_nonce(&theirs)?));
-                let udp = UdpSocket::bind(unspecified_like(server))?;
-                udp.connect(via.unwrap_or(SocketAddr::new(server.ip(), udp_port)))?;
-                udp.set_nonblocking(true)?;
+                let theirs = server_nonce(server, &theirs)?;
+                let key = SessionKey::new(&control::session_key(secret, session, &nonce, &theirs));
+                let udp = UdpSocket::bind(unspecified_like(server)).map_err(&io)?;
+                udp.connect(via.unwrap_or(SocketAddr::new(server.ip(), udp_port))).map_err(&io)?;
+                udp.set_nonblocking(true).map_err(&io)?;
                 grow_receive_buffer(&udp, 1 << 20);
                 Ok(Self {
                     link,
                     down: Downlink::new(udp, key.clone()),
                     session,
                     rate_hz,
+                    server,
+                    lost_after: LOST_AFTER,
                     key,
                     seq: 0,
                     last_sent: [0; MASTER_LEN],
                 })
             }
-            ServerMsg::Refused { reason, field } => Err(JoinError::Refused { reason, field }),
-            other => Err(JoinError::Protocol(format!("{other:?}"))),
+            ServerMsg::Refused { reason, field } => Err(JoinError::Refused { server, reason, field }),
+            other => Err(JoinError::Protocol { server, what: format!("{other:?}") }),
         }
     }
 
@@ -229,6 +260,12 @@ impl Connection {
         self.link.wait_event(what, timeout)
     }
 
+    /// Whether the server has closed the control connection (seen by the last read of it:
+    /// [`events`](Self::events), a request).
+    pub fn control_closed(&self) -> bool {
+        self.link.is_closed()
+    }
+
     /// Drops the control connection without leaving (as a crash or a cut cable would): the
     /// server keeps the session for its grace period.
     pub fn lose_control_connection(&self) -> std::io::Result<()> {
@@ -259,6 +296,10 @@ impl Connection {
 pub struct Watch<S: crate::downlink::Sample> {
     link: ControlLink,
     pub down: Downlink<S>,
+    /// The server's control address.
+    pub server: SocketAddr,
+    /// As [`Connection::lost_after`].
+    pub lost_after: Duration,
 }
 
 impl<S: crate::downlink::Sample> Watch<S> {
@@ -271,21 +312,23 @@ impl<S: crate::downlink::Sample> Watch<S> {
         request: impl FnOnce(u16, &[u8; control::NONCE_LEN]) -> ClientMsg,
         accept: impl FnOnce(&ServerMsg) -> Option<(u64, String, T)>,
     ) -> Result<(Self, T), JoinError> {
-        let udp = UdpSocket::bind(unspecified_like(server))?;
-        let port = udp.local_addr()?.port();
-        let mut link = ControlLink::new(std::net::TcpStream::connect(server)?)?;
-        let nonce = fresh_nonce()?;
-        link.send(&request(port, &nonce))?;
-        let reply = link.reply(REPLY_TIMEOUT)?;
+        let io = io_at(server);
+        let udp = UdpSocket::bind(unspecified_like(server)).map_err(&io)?;
+        let port = udp.local_addr().map_err(&io)?.port();
+        let mut link = connect_control(server)?;
+        let nonce = fresh_nonce(server)?;
+        link.send(&request(port, &nonce)).map_err(&io)?;
+        let reply = link.reply(REPLY_TIMEOUT).map_err(&io)?;
         match (accept(&reply), reply) {
             (Some((key_id, theirs, extra)), _) => {
-                let key = SessionKey::new(&control::session_key(secret, key_id, &nonce, &server_nonce(&theirs)?));
-                udp.set_nonblocking(true)?;
+                let theirs = server_nonce(server, &theirs)?;
+                let key = SessionKey::new(&control::session_key(secret, key_id, &nonce, &theirs));
+                udp.set_nonblocking(true).map_err(&io)?;
                 grow_receive_buffer(&udp, 1 << 20);
-                Ok((Self { link, down: Downlink::new(udp, key) }, extra))
+                Ok((Self { link, down: Downlink::new(udp, key), server, lost_after: LOST_AFTER }, extra))
             }
-            (None, ServerMsg::Refused { reason, field }) => Err(JoinError::Refused { reason, field }),
-            (None, other) => Err(JoinError::Protocol(format!("{other:?}"))),
+            (None, ServerMsg::Refused { reason, field }) => Err(JoinError::Refused { server, reason, field }),
+            (None, other) => Err(JoinError::Protocol { server, what: format!("{other:?}") }),
         }
     }
 
@@ -304,6 +347,11 @@ impl<S: crate::downlink::Sample> Watch<S> {
 
     pub fn wait_event(&mut self, what: &str, timeout: Duration) -> std::io::Result<Option<Event>> {
         self.link.wait_event(what, timeout)
+    }
+
+    /// As [`Connection::control_closed`].
+    pub fn control_closed(&self) -> bool {
+        self.link.is_closed()
     }
 
     /// Asks for a reconfiguration (which the server refuses to observers and task sessions).

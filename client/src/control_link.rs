@@ -73,7 +73,11 @@ impl ControlLink {
                 control::parse_server(text.trim_end()).map(Some).map_err(invalid)
             }
             Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => Ok(None),
-            Err(e) => Err(e),
+            Err(e) => {
+                // A reset or broken connection is as closed as an orderly end.
+                self.closed = true;
+                Err(e)
+            }
         }
     }
 
@@ -138,6 +142,11 @@ impl ControlLink {
             }
         }
         Ok(())
+    }
+
+    /// Whether the server has closed the connection (as far as the reads so far have seen).
+    pub fn is_closed(&self) -> bool {
+        self.closed
     }
 
     /// Cuts the connection without a word (a crash or a cut cable).

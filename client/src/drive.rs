@@ -1,7 +1,16 @@
 //! Driving a session from a simulated master at the server's rate, with per-sample timing.
 
-use crate::{Connection, SimMaster};
+use crate::{Connection, SessionLost, SimMaster};
 use std::time::{Duration, Instant};
+
+/// Why [`drive`] stopped before its time.
+#[derive(Debug, thiserror::Error)]
+pub enum DriveError {
+    #[error(transparent)]
+    Lost(#[from] SessionLost),
+    #[error("the simulated master diverged")]
+    Diverged,
+}
 
 /// The four timestamps of one exchange (NTP-style): client send t₁, server receive t₂, server
 /// send t₃ (server clock), client receive t₄ (client clock), all ns.
@@ -53,20 +62,25 @@ pub struct DriveReport {
     pub client_overruns: u64,
 }
 
-/// Streams `master` for `seconds` at the connection's rate against absolute deadlines.
-pub fn drive(conn: &mut Connection, master: &mut SimMaster, seconds: f64) -> std::io::Result<DriveReport> {
+/// Streams `master` for `seconds` at the connection's rate against absolute deadlines. A server
+/// silent for the connection's [`lost_after`](Connection::lost_after) loses the session.
+pub fn drive(conn: &mut Connection, master: &mut SimMaster, seconds: f64) -> Result<DriveReport, DriveError> {
     let h = 1.0 / conn.rate_hz;
     let ticks = (seconds * conn.rate_hz) as u64;
+    // Counted in ticks, which the deadlines pace: no clock read for it.
+    let silent_ticks = (conn.lost_after.as_secs_f64() * conn.rate_hz).ceil() as u64;
+    let server = conn.server;
+    let stream_failed = |source| SessionLost::Stream { server, source };
     let mut r = DriveReport { exchanges: Vec::with_capacity(ticks as usize), ..Default::default() };
     let mut force = [0.0; 2];
-    let mut last_echo = 0;
+    let (mut last_echo, mut heard_at) = (0, 0u64);
     let start = Instant::now();
     for k in 0..ticks {
         let (x, xd, f) = master.sample();
-        conn.send(x, xd, f)?;
+        conn.send(x, xd, f).map_err(stream_failed)?;
         r.sent += 1;
         if !master.step(force, h) {
-            return Err(std::io::Error::other("the simulated master diverged"));
+            return Err(DriveError::Diverged);
         }
         let deadline = start + Duration::from_secs_f64((k + 1) as f64 * h);
         if Instant::now() > deadline {
@@ -74,6 +88,7 @@ pub fn drive(conn: &mut Connection, master: &mut SimMaster, seconds: f64) -> std
         }
         // Wait for the next tick while receiving: every server sample is timestamped on arrival
         // and its force is held from the next tick on.
+        let received = r.received;
         conn.receive_until(deadline, |s, t4| {
             r.received += 1;
             force = [s.force[0], s.force[1]];
@@ -93,7 +108,15 @@ pub fn drive(conn: &mut Connection, master: &mut SimMaster, seconds: f64) -> std
                 }
             }
             r.safe_state_seen |= s.state.safe_state;
-        })?;
+        })
+        .map_err(stream_failed)?;
+        if r.received > received {
+            heard_at = k;
+        } else if k - heard_at >= silent_ticks {
+            return Err(
+                SessionLost::Silent { server, silent: Duration::from_secs_f64((k - heard_at) as f64 * h) }.into()
+            );
+        }
     }
     // Collect what is still in flight.
     std::thread::sleep(Duration::from_millis(20));

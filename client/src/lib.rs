@@ -2,15 +2,19 @@
 //! UDP and receives the force to render. [`SimMaster`] is the simulated master device
 //! (the WAM model pushed by the simulated operator), so everything runs without hardware.
 
+pub mod address;
 pub mod connection;
 pub mod control_link;
 pub mod downlink;
 pub mod drive;
 pub mod impair;
+pub mod lost;
 
+pub use address::ServerAddr;
 pub use connection::{Connection, JoinError, Observer, Supervisor, Watch};
 pub use control_link::Event;
 pub use downlink::Downlink;
-pub use drive::{drive, DriveReport, Exchange};
+pub use drive::{drive, DriveError, DriveReport, Exchange};
+pub use lost::{SessionLost, LOST_AFTER};
 pub use teleop_plants::SimMaster;
 pub use teleop_protocol::PROTOCOL_VERSION;
