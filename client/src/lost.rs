@@ -24,7 +24,7 @@ pub enum SessionLost {
     Failed { server: SocketAddr, tick: u64, detail: String },
     /// Sending or receiving stream datagrams failed (on loopback, a server gone shows as a
     /// refused datagram).
-    #[error("the stream to {server} failed")]
+    #[error("the stream with the server at {server} failed")]
     Stream {
         server: SocketAddr,
         #[source]

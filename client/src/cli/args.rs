@@ -1,0 +1,376 @@
+//! The command line: subcommands, the connection arguments they share, and the parsers of the
+//! values that are more than a number.
+
+use clap::builder::TypedValueParser;
+use clap::{Args, Parser, Subcommand};
+use std::time::Duration;
+use teleop_client::ServerAddr;
+use teleop_core::credential::Credential;
+
+pub const EXIT_CODES: &str = "\
+Exit codes:
+  0  success
+  1  any other failure (a scenario that cannot be loaded, the simulated master diverged, …)
+  2  usage error (a bad flag or value)
+  3  the server refused: authentication failed, or the scenario, session or setting was refused
+     (its reason and the field at fault are printed)
+  4  the server cannot be reached: host not found, connection refused or timed out, no answer
+     to the join (the address is named)
+  5  the session was lost while running: the server died or went silent, closed the control
+     connection, or the session failed or ended on the server's side
+
+Round trips (µs):
+  total RTT  a master sample sent → the server sample computed from it received (includes the
+             sample's wait in the server for its servo tick)
+  net RTT    total RTT minus the time the sample waited in the server: the network's share";
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "teleop-client",
+    version,
+    about = "Remote master client for a teleop server: joins sessions with a simulated master, observes them, supervises tasks, measures latency",
+    after_long_help = EXIT_CODES
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Join a session and drive it from a simulated master
+    #[command(
+        long_about = "Joins a session with a scenario and streams its simulated master (the scenario's master arm, \
+                      at its start pose, pushed by the scenario's operator) at the server's rate, renders the \
+                      returned force, and prints the coordination error, the round trips and the master's hand \
+                      once a second, and the session's events as they happen.",
+        after_long_help = EXIT_CODES
+    )]
+    Run(RunArgs),
+    /// Watch a running session read-only (any valid credential may observe)
+    #[command(after_long_help = EXIT_CODES)]
+    Observe(ObserveArgs),
+    /// Open, start and watch a slave-side task session (the grasp, the continuum robot)
+    #[command(
+        long_about = "Opens a task session (the whole-arm grasp, `grasp` or `grasp-seed`; the continuum experiment, \
+                      `continuum-table`, or the continuum grasp, `continuum-grasp`, on a server run with --rate 500), \
+                      starts it and watches it once a second until it finishes, or for --duration seconds.",
+        after_long_help = EXIT_CODES
+    )]
+    Task(TaskArgs),
+    /// Run many clients at once and report their round trips, one-way estimates, jitter and loss
+    #[command(
+        long_about = "Runs --clients clients at once (threads; with --processes P, spread over P processes) and \
+                      reports per client and overall: total RTT and net RTT percentiles, the uplink's one-way \
+                      estimate (half the net RTT), jitter, lost and late samples and the tail's coordination \
+                      error, as a table or, with --json, as JSON lines at full precision.",
+        after_long_help = EXIT_CODES
+    )]
+    Latency(LatencyArgs),
+    /// One process's share of `latency --processes`: raw figures as JSON lines for the parent
+    #[command(hide = true)]
+    LatencyWorker(ClientsArgs),
+}
+
+/// How to reach the server, shared by every subcommand.
+#[derive(Args, Clone, Debug, PartialEq)]
+pub struct ConnectArgs {
+    /// The server's control address: a host name, an IPv4 address or an [IPv6] address, and the port
+    #[arg(long, value_name = "HOST:PORT", default_value = "127.0.0.1:7700")]
+    pub server: ServerAddr,
+    /// The credential, as the server was given it (the secret has at least 8 characters)
+    #[arg(long, value_name = "ID:SECRET", value_parser = CredentialParser)]
+    pub credential: Credential,
+    /// Seconds without a server sample before the session counts as lost (exit 5)
+    #[arg(long, value_name = "SECONDS", default_value = "2", value_parser = lost_after)]
+    pub lost_after: Duration,
+}
+
+/// A teleoperation scenario and its overrides.
+#[derive(Args, Clone, Debug, PartialEq)]
+pub struct TeleopScenarioArgs {
+    /// A built-in teleoperation scenario (`teleop-server scenarios` lists them) or a TOML file
+    #[arg(long, value_name = "NAME|FILE", default_value = "umif-assist")]
+    pub scenario: String,
+    /// Override a scenario setting before joining, as `teleop-server simulate --set` does (repeatable)
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+}
+
+/// A task scenario and its overrides.
+#[derive(Args, Clone, Debug, PartialEq)]
+pub struct TaskScenarioArgs {
+    /// A built-in task scenario (grasp, grasp-seed, continuum-table, continuum-grasp) or a TOML file
+    #[arg(long, value_name = "NAME|FILE", default_value = "grasp")]
+    pub scenario: String,
+    /// Override a scenario setting before opening the task (repeatable)
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+}
+
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub connect: ConnectArgs,
+    #[command(flatten)]
+    pub scenario: TeleopScenarioArgs,
+    /// Seconds to stream
+    #[arg(long, value_name = "SECONDS", default_value = "10", value_parser = seconds)]
+    pub duration: f64,
+    /// Reconfigure the session live T seconds in (law settings only: law.assist, law.ks, law.beta,
+    /// law.alpha…, law.m_t, law.b_t, law.k_t), e.g. 5:law.assist=false; repeatable
+    #[arg(long = "at", value_name = "T:KEY=VALUE[,KEY=VALUE…]", value_parser = reconfiguration)]
+    pub at: Vec<Reconfiguration>,
+}
+
+#[derive(Args, Debug)]
+pub struct ObserveArgs {
+    #[command(flatten)]
+    pub connect: ConnectArgs,
+    /// The session to watch: its id in hex, as `run` prints it
+    #[arg(long, value_name = "ID", value_parser = session_id)]
+    pub session: u64,
+    /// Seconds to watch
+    #[arg(long, value_name = "SECONDS", default_value = "10", value_parser = seconds)]
+    pub duration: f64,
+}
+
+#[derive(Args, Debug)]
+pub struct TaskArgs {
+    #[command(flatten)]
+    pub connect: ConnectArgs,
+    #[command(flatten)]
+    pub scenario: TaskScenarioArgs,
+    /// Seconds to watch [default: until the task finishes]
+    #[arg(long, value_name = "SECONDS", value_parser = seconds)]
+    pub duration: Option<f64>,
+    /// Pause the task T seconds in for SECONDS, then start it again, e.g. 3:1
+    #[arg(long, value_name = "T:SECONDS", value_parser = pause)]
+    pub pause: Option<Pause>,
+}
+
+/// What one process of clients needs: `latency` runs it in threads, or hands it to workers.
+#[derive(Args, Clone, Debug, PartialEq)]
+pub struct ClientsArgs {
+    #[command(flatten)]
+    pub connect: ConnectArgs,
+    #[command(flatten)]
+    pub scenario: TeleopScenarioArgs,
+    /// Seconds every client streams
+    #[arg(long, value_name = "SECONDS", default_value = "10", value_parser = seconds)]
+    pub duration: f64,
+    /// Clients at once (1 to 1024)
+    #[arg(long, value_name = "N", default_value = "1", value_parser = clap::value_parser!(u16).range(1..=1024))]
+    pub clients: u16,
+}
+
+impl ClientsArgs {
+    /// The arguments of a worker process that runs `clients` of these clients: built from the
+    /// parsed values, so the worker sees exactly what this process parsed.
+    pub fn worker_args(&self, clients: u16) -> Vec<String> {
+        let ConnectArgs { server, credential, lost_after } = &self.connect;
+        let mut args = vec![
+            "latency-worker".to_string(),
+            "--server".into(),
+            server.to_string(),
+            // The secret came in as text on this process's command line: it is valid UTF-8.
+            "--credential".into(),
+            format!("{}:{}", credential.id, String::from_utf8_lossy(&credential.secret)),
+            "--lost-after".into(),
+            lost_after.as_secs_f64().to_string(),
+            "--scenario".into(),
+            self.scenario.scenario.clone(),
+        ];
+        for set in &self.scenario.sets {
+            args.extend(["--set".to_string(), set.clone()]);
+        }
+        args.extend(["--duration".into(), self.duration.to_string(), "--clients".into(), clients.to_string()]);
+        args
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct LatencyArgs {
+    #[command(flatten)]
+    pub clients: ClientsArgs,
+    /// Processes to spread the clients over (1 to 64, at most one per client)
+    #[arg(long, value_name = "P", default_value = "1", value_parser = clap::value_parser!(u16).range(1..=64))]
+    pub processes: u16,
+    /// JSON lines at full precision instead of the table
+    #[arg(long)]
+    pub json: bool,
+    /// First measure a bare UDP echo on loopback at the same rate, in the same run
+    #[arg(long)]
+    pub baseline: bool,
+}
+
+/// A live reconfiguration: at `at` seconds, these settings.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Reconfiguration {
+    pub at: f64,
+    pub sets: Vec<String>,
+}
+
+/// `task --pause`: at `at` seconds, for `seconds`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pause {
+    pub at: f64,
+    pub seconds: f64,
+}
+
+/// Parses a credential without ever repeating its text: clap's own message for a bad value
+/// quotes the value, and this one holds a secret.
+#[derive(Clone)]
+struct CredentialParser;
+
+impl TypedValueParser for CredentialParser {
+    type Value = Credential;
+
+    fn parse_ref(
+        &self,
+        cmd: &clap::Command,
+        arg: Option<&clap::Arg>,
+        value: &std::ffi::OsStr,
+    ) -> Result<Credential, clap::Error> {
+        let name = arg.map_or_else(|| "--credential".to_string(), |a| a.to_string());
+        let refuse = |why: String| {
+            let mut cmd = cmd.clone();
+            cmd.error(clap::error::ErrorKind::ValueValidation, format!("invalid value for '{name}': {why}"))
+        };
+        let text = value.to_str().ok_or_else(|| refuse("not valid UTF-8".into()))?;
+        text.parse().map_err(|e: teleop_core::credential::CredentialError| refuse(e.to_string()))
+    }
+}
+
+fn seconds(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(s) if s > 0.0 && s <= 3600.0 => Ok(s),
+        Ok(_) => Err("must be in (0, 3600] seconds".into()),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+fn lost_after(text: &str) -> Result<Duration, String> {
+    match text.parse::<f64>() {
+        Ok(s) if (0.01..=600.0).contains(&s) => Ok(Duration::from_secs_f64(s)),
+        Ok(_) => Err("must be in [0.01, 600] seconds".into()),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+fn session_id(text: &str) -> Result<u64, String> {
+    u64::from_str_radix(text.trim_start_matches("0x"), 16).map_err(|e| format!("expected the session id in hex: {e}"))
+}
+
+fn reconfiguration(text: &str) -> Result<Reconfiguration, String> {
+    let (t, sets) = text.split_once(':').ok_or("expected T:KEY=VALUE, e.g. 5:law.assist=false")?;
+    let at: f64 = t.parse().map_err(|e| format!("the time {t:?}: {e}"))?;
+    if !(at.is_finite() && at >= 0.0) {
+        return Err("the time must be ≥ 0 s".into());
+    }
+    let sets = split_settings(sets);
+    if let Some(bad) = sets.iter().find(|s| !s.contains('=')) {
+        return Err(format!("{bad:?} is not KEY=VALUE"));
+    }
+    Ok(Reconfiguration { at, sets })
+}
+
+fn pause(text: &str) -> Result<Pause, String> {
+    let parsed = text.split_once(':').and_then(|(a, b)| Some((a.parse::<f64>().ok()?, b.parse::<f64>().ok()?)));
+    match parsed {
+        Some((at, seconds)) if at >= 0.0 && seconds > 0.0 && at.is_finite() && seconds.is_finite() => {
+            Ok(Pause { at, seconds })
+        }
+        _ => Err("expected T:SECONDS, e.g. 3:1".into()),
+    }
+}
+
+/// Splits `a=1,b=[2,3]` at the commas outside brackets: `["a=1", "b=[2,3]"]`.
+fn split_settings(text: &str) -> Vec<String> {
+    let (mut out, mut cur, mut depth) = (Vec::new(), String::new(), 0i32);
+    for c in text.chars() {
+        match c {
+            '[' => depth += 1,
+            ']' => depth -= 1,
+            ',' if depth == 0 => {
+                out.push(std::mem::take(&mut cur));
+                continue;
+            }
+            _ => {}
+        }
+        cur.push(c);
+    }
+    out.push(cur);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(args: &[&str]) -> Result<Cli, clap::Error> {
+        Cli::try_parse_from(std::iter::once("teleop-client").chain(args.iter().copied()))
+    }
+
+    #[test]
+    fn settings_split_at_commas_outside_arrays_and_bad_times_are_refused() {
+        assert_eq!(split_settings("law.k_t=[16,16,16,16],law.ks=25"), ["law.k_t=[16,16,16,16]", "law.ks=25"]);
+        assert_eq!(split_settings("law.assist=false"), ["law.assist=false"]);
+        let cli = parse(&["run", "--credential", "a:bbbbbbbb", "--at", "2:law.k_t=[1,2,3,4],law.ks=3"]).unwrap();
+        let Command::Run(run) = cli.command else { panic!("not run") };
+        assert_eq!(run.at, [Reconfiguration { at: 2.0, sets: vec!["law.k_t=[1,2,3,4]".into(), "law.ks=3".into()] }]);
+        for bad in ["law.ks=3", "x:law.ks=3", "-1:law.ks=3", "1:law.ks", "NaN:law.ks=1"] {
+            assert!(parse(&["run", "--credential", "a:bbbbbbbb", "--at", bad]).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn a_bad_credential_is_refused_without_repeating_it() {
+        let e = parse(&["run", "--credential", "demo:hunter2"]).unwrap_err();
+        assert_eq!(e.kind(), clap::error::ErrorKind::ValueValidation);
+        let text = e.to_string();
+        assert!(text.contains("--credential") && text.contains("7 characters"), "{text}");
+        assert!(!text.contains("hunter2"), "the secret is repeated: {text}");
+    }
+
+    #[test]
+    fn a_worker_parses_back_exactly_what_the_parent_parsed() {
+        let cli = parse(&[
+            "latency",
+            "--server",
+            "localhost:7711",
+            "--credential",
+            "demo:demo:secret with spaces",
+            "--lost-after",
+            "0.75",
+            "--scenario",
+            "my scenarios/x.toml",
+            "--set",
+            "law.ks=25",
+            "--set",
+            "law.k_t=[1,2,3,4]",
+            "--duration",
+            "2.5",
+            "--clients",
+            "7",
+            "--processes",
+            "2",
+        ])
+        .unwrap();
+        let Command::Latency(latency) = cli.command else { panic!("not latency") };
+        let worker = parse(&latency.clients.worker_args(4).iter().map(String::as_str).collect::<Vec<_>>()).unwrap();
+        let Command::LatencyWorker(share) = worker.command else { panic!("not a worker") };
+        assert_eq!(share, ClientsArgs { clients: 4, ..latency.clients });
+    }
+
+    #[test]
+    fn server_addresses_are_checked_for_their_form_when_parsed() {
+        for ok in ["localhost:7700", "[::1]:7700", "127.0.0.1:7700"] {
+            assert!(parse(&["run", "--credential", "a:bbbbbbbb", "--server", ok]).is_ok(), "{ok}");
+        }
+        for bad in ["localhost", "::1:7700", "host:99999"] {
+            let e = parse(&["run", "--credential", "a:bbbbbbbb", "--server", bad]).unwrap_err();
+            assert_eq!(e.kind(), clap::error::ErrorKind::ValueValidation, "{bad}");
+        }
+    }
+}

@@ -1,0 +1,48 @@
+//! Exit codes (the table is in `--help`): what failed decides, found anywhere in the chain of
+//! an error.
+
+use std::process::ExitCode;
+use teleop_client::{DriveError, JoinError, SessionLost};
+
+pub const FAILURE: u8 = 1;
+pub const REFUSED: u8 = 3;
+pub const UNREACHABLE: u8 = 4;
+pub const LOST: u8 = 5;
+
+/// A worker process of `latency` failed: the parent fails as it did (the worker has said why).
+#[derive(Debug)]
+pub struct WorkerFailed {
+    pub code: u8,
+    pub status: std::process::ExitStatus,
+}
+
+impl std::fmt::Display for WorkerFailed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "a client process failed ({})", self.status)
+    }
+}
+
+impl std::error::Error for WorkerFailed {}
+
+pub fn code(e: &anyhow::Error) -> u8 {
+    for cause in e.chain() {
+        if let Some(j) = cause.downcast_ref::<JoinError>() {
+            return match j {
+                JoinError::Refused { .. } => REFUSED,
+                JoinError::Resolve { .. } | JoinError::Unreachable { .. } | JoinError::Io { .. } => UNREACHABLE,
+                JoinError::Protocol { .. } => FAILURE,
+            };
+        }
+        if cause.is::<SessionLost>() || matches!(cause.downcast_ref::<DriveError>(), Some(DriveError::Lost(_))) {
+            return LOST;
+        }
+        if let Some(w) = cause.downcast_ref::<WorkerFailed>() {
+            return w.code;
+        }
+    }
+    FAILURE
+}
+
+pub fn exit_code(e: &anyhow::Error) -> ExitCode {
+    ExitCode::from(code(e))
+}

@@ -1,0 +1,342 @@
+//! `latency`: many clients at once, in threads or spread over worker processes of this binary,
+//! and their figures per client and overall.
+
+use super::args::{ClientsArgs, LatencyArgs};
+use super::exit::{WorkerFailed, FAILURE};
+use super::figures::{mm, percentile, us};
+use super::scenario::Teleop;
+use anyhow::Context;
+use serde::{Deserialize, Serialize};
+use std::process::{Command, Stdio};
+use teleop_client::{drive, SessionLost};
+
+/// One client's raw figures: what a worker hands its parent, so that the parent's overall row
+/// pools every client's round trips (percentiles of percentiles would not be percentiles).
+#[derive(Debug, Serialize, Deserialize)]
+struct ClientRun {
+    session: u64,
+    sent: u64,
+    received: u64,
+    lost: u64,
+    late: u64,
+    /// Per exchange, in arrival order (ns).
+    total_rtt_ns: Vec<i64>,
+    net_rtt_ns: Vec<i64>,
+    e12_tail_m: f64,
+}
+
+pub fn main(a: &LatencyArgs) -> anyhow::Result<()> {
+    let chosen = Teleop::load(&a.clients.scenario)?;
+    if a.baseline {
+        baseline(chosen.scenario.run.rate_hz, a.clients.duration.min(5.0), a.json)?;
+    }
+    let runs = if a.processes > 1 { in_workers(a)? } else { in_threads(&a.clients, &chosen)? };
+    let rows: Vec<Row> = runs
+        .iter()
+        .map(|r| Row::of(format!("{:016x}", r.session), std::slice::from_ref(r)))
+        .chain(std::iter::once(Row::of(format!("overall ({} clients)", runs.len()), &runs)))
+        .collect();
+    if a.json {
+        for row in &rows {
+            println!("{}", row.json());
+        }
+    } else {
+        println!(
+            "| session | sent | received | lost | late | total RTT p50 | p90 | p99 | p99.9 | max (µs) | net RTT p50 | p99 (µs) | uplink p50 (µs) | jitter (µs) | tail ‖e12‖ max (mm) |"
+        );
+        println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+        for row in &rows {
+            println!("{}", row.table());
+        }
+    }
+    Ok(())
+}
+
+/// A worker: runs its share of the clients and prints their raw figures, one JSON line each.
+pub fn worker(a: &ClientsArgs) -> anyhow::Result<()> {
+    let chosen = Teleop::load(&a.scenario)?;
+    for run in in_threads(a, &chosen)? {
+        println!("{}", serde_json::to_string(&run)?);
+    }
+    Ok(())
+}
+
+fn in_threads(a: &ClientsArgs, chosen: &Teleop) -> anyhow::Result<Vec<ClientRun>> {
+    std::thread::scope(|s| {
+        let clients: Vec<_> = (0..a.clients).map(|_| s.spawn(|| one_client(a, chosen))).collect();
+        clients
+            .into_iter()
+            .map(|c| c.join().unwrap_or_else(|_| Err(anyhow::anyhow!("a client thread panicked"))))
+            .collect()
+    })
+}
+
+fn in_workers(a: &LatencyArgs) -> anyhow::Result<Vec<ClientRun>> {
+    let exe = std::env::current_exe().context("cannot find this executable to start client processes")?;
+    let (clients, processes) = (a.clients.clients, a.processes);
+    let mut workers = Vec::new();
+    for p in 0..processes {
+        let share = clients / processes + u16::from(p < clients % processes);
+        let worker = Command::new(&exe)
+            .args(a.clients.worker_args(share))
+            .stdout(Stdio::piped())
+            .spawn()
+            .with_context(|| format!("cannot start a client process ({})", exe.display()))?;
+        workers.push(worker);
+    }
+    let mut runs = Vec::new();
+    let mut failed = None;
+    // Wait for every worker, even after one failed: none is left running.
+    for w in workers {
+        let out = w.wait_with_output().context("a client process")?;
+        if !out.status.success() {
+            let code = out.status.code().and_then(|c| u8::try_from(c).ok()).unwrap_or(FAILURE);
+            failed.get_or_insert(WorkerFailed { code, status: out.status });
+            continue;
+        }
+        for line in String::from_utf8_lossy(&out.stdout).lines() {
+            let run = serde_json::from_str(line).with_context(|| format!("a client process wrote {line:?}"))?;
+            runs.push(run);
+        }
+    }
+    match failed {
+        Some(f) => Err(f.into()),
+        None => Ok(runs),
+    }
+}
+
+fn one_client(a: &ClientsArgs, chosen: &Teleop) -> anyhow::Result<ClientRun> {
+    let mut conn = a.connect.join(&chosen.request)?;
+    let mut master = chosen.master();
+    let mut r = drive(&mut conn, &mut master, a.duration)?;
+    let server = conn.server;
+    let control_failed = |source| SessionLost::Control { server, source };
+    // Samples may have kept coming while the server ended or failed the session.
+    let events = conn.events().map_err(control_failed)?;
+    if let Some(lost) = SessionLost::in_events(server, &events) {
+        return Err(lost.into());
+    }
+    if conn.control_closed() {
+        return Err(SessionLost::Closed { server }.into());
+    }
+    r.received += conn.finish().map_err(control_failed)?;
+    Ok(ClientRun {
+        session: conn.session,
+        sent: r.sent,
+        received: r.received,
+        lost: conn.down.skipped,
+        late: conn.down.late,
+        total_rtt_ns: r.exchanges.iter().map(|e| e.total_rtt()).collect(),
+        net_rtt_ns: r.exchanges.iter().map(|e| e.network_rtt()).collect(),
+        e12_tail_m: r.e12_max_tail,
+    })
+}
+
+const QUANTILES: [f64; 5] = [0.5, 0.9, 0.99, 0.999, 1.0];
+
+/// One row of the report: a client's, or every client's pooled (ns unless named otherwise).
+struct Row {
+    session: String,
+    clients: usize,
+    sent: u64,
+    received: u64,
+    lost: u64,
+    late: u64,
+    total: [i64; 5],
+    net: [i64; 5],
+    /// The mean change of the total RTT from one exchange to the next.
+    jitter: f64,
+    e12_tail_m: f64,
+}
+
+impl Row {
+    fn of(session: String, runs: &[ClientRun]) -> Self {
+        let pooled = |f: fn(&ClientRun) -> &Vec<i64>| {
+            let mut all: Vec<i64> = runs.iter().flat_map(|r| f(r).iter().copied()).collect();
+            all.sort_unstable();
+            QUANTILES.map(|q| percentile(&all, q))
+        };
+        let (steps, pairs) = runs.iter().fold((0.0, 0usize), |(sum, n), r| {
+            let d = r.total_rtt_ns.windows(2).map(|w| (w[1] - w[0]).abs() as f64).sum::<f64>();
+            (sum + d, n + r.total_rtt_ns.len().saturating_sub(1))
+        });
+        Self {
+            session,
+            clients: runs.len(),
+            sent: runs.iter().map(|r| r.sent).sum(),
+            received: runs.iter().map(|r| r.received).sum(),
+            lost: runs.iter().map(|r| r.lost).sum(),
+            late: runs.iter().map(|r| r.late).sum(),
+            total: pooled(|r| &r.total_rtt_ns),
+            net: pooled(|r| &r.net_rtt_ns),
+            jitter: if pairs > 0 { steps / pairs as f64 } else { 0.0 },
+            e12_tail_m: runs.iter().map(|r| r.e12_tail_m).fold(0.0, f64::max),
+        }
+    }
+
+    /// The uplink's one-way estimate: half the net RTT (a symmetric path).
+    fn uplink_p50(&self) -> f64 {
+        self.net[0] as f64 / 2.0
+    }
+
+    fn json(&self) -> serde_json::Value {
+        let q = |v: [i64; 5]| {
+            let us = v.map(|ns| ns as f64 / 1e3);
+            serde_json::json!({ "p50": us[0], "p90": us[1], "p99": us[2], "p999": us[3], "max": us[4] })
+        };
+        serde_json::json!({
+            "session": self.session,
+            "clients": self.clients,
+            "sent": self.sent,
+            "received": self.received,
+            "lost": self.lost,
+            "late": self.late,
+            "total_rtt_us": q(self.total),
+            "net_rtt_us": q(self.net),
+            "uplink_p50_us": self.uplink_p50() / 1e3,
+            "jitter_us": self.jitter / 1e3,
+            "e12_tail_m": self.e12_tail_m,
+        })
+    }
+
+    fn table(&self) -> String {
+        let t = self.total.map(us);
+        format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            self.session,
+            self.sent,
+            self.received,
+            self.lost,
+            self.late,
+            t[0],
+            t[1],
+            t[2],
+            t[3],
+            t[4],
+            us(self.net[0]),
+            us(self.net[2]),
+            us(self.uplink_p50().round() as i64),
+            us(self.jitter.round() as i64),
+            mm(self.e12_tail_m)
+        )
+    }
+}
+
+/// Round trips of a bare UDP echo on loopback at the clients' rate: the floor any server path
+/// is compared with.
+fn baseline(rate_hz: f64, seconds: f64, json: bool) -> anyhow::Result<()> {
+    let rtts = bare_echo(rate_hz, seconds).context("the bare UDP echo baseline")?;
+    let p = QUANTILES.map(|q| percentile(&rtts, q));
+    if json {
+        let us = p.map(|ns| ns as f64 / 1e3);
+        let line = serde_json::json!({
+            "baseline": "bare UDP echo on loopback",
+            "round_trips": rtts.len(),
+            "rtt_us": { "p50": us[0], "p90": us[1], "p99": us[2], "p999": us[3], "max": us[4] },
+        });
+        println!("{line}");
+    } else {
+        println!(
+            "baseline: bare UDP echo on loopback, {} round trips: p50 {} µs, p90 {}, p99 {}, p99.9 {}, max {}",
+            rtts.len(),
+            us(p[0]),
+            us(p[1]),
+            us(p[2]),
+            us(p[3]),
+            us(p[4])
+        );
+    }
+    Ok(())
+}
+
+fn bare_echo(rate_hz: f64, seconds: f64) -> std::io::Result<Vec<i64>> {
+    use std::net::UdpSocket;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::time::{Duration, Instant};
+    let echo = UdpSocket::bind("127.0.0.1:0")?;
+    let echo_addr = echo.local_addr()?;
+    echo.set_read_timeout(Some(Duration::from_millis(200)))?;
+    let stop = AtomicBool::new(false);
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            let mut buf = [0u8; 512];
+            while !stop.load(Ordering::Relaxed) {
+                if let Ok((n, from)) = echo.recv_from(&mut buf) {
+                    let _ = echo.send_to(&buf[..n], from);
+                }
+            }
+        });
+        let measured = (|| {
+            let sock = UdpSocket::bind("127.0.0.1:0")?;
+            sock.connect(echo_addr)?;
+            let payload = [0u8; teleop_protocol::MASTER_LEN];
+            let mut rtts = Vec::with_capacity((seconds * rate_hz) as usize);
+            let start = Instant::now();
+            for k in 0..(seconds * rate_hz) as u64 {
+                let sent = Instant::now();
+                sock.send(&payload)?;
+                let deadline = start + Duration::from_secs_f64((k + 1) as f64 / rate_hz);
+                let wait = deadline.saturating_duration_since(Instant::now()).max(Duration::from_micros(10));
+                sock.set_read_timeout(Some(wait))?;
+                let mut buf = [0u8; 512];
+                if sock.recv(&mut buf).is_ok() {
+                    rtts.push(sent.elapsed().as_nanos() as i64);
+                }
+                if let Some(w) = deadline.checked_duration_since(Instant::now()) {
+                    std::thread::sleep(w);
+                }
+            }
+            rtts.sort_unstable();
+            Ok(rtts)
+        })();
+        stop.store(true, Ordering::Relaxed);
+        measured
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(session: u64, total: Vec<i64>, net: Vec<i64>, e12: f64) -> ClientRun {
+        let n = total.len() as u64;
+        ClientRun {
+            session,
+            sent: n,
+            received: n,
+            lost: 1,
+            late: 0,
+            total_rtt_ns: total,
+            net_rtt_ns: net,
+            e12_tail_m: e12,
+        }
+    }
+
+    #[test]
+    fn the_overall_row_pools_every_clients_round_trips() {
+        let a = run(1, vec![1000, 3000, 1000], vec![100, 300, 100], 2e-4);
+        let b = run(2, vec![2000, 2000, 2000, 9000], vec![200, 200, 200, 900], 5e-4);
+        let all = [a, b];
+        let overall = Row::of("overall".into(), &all);
+        assert_eq!((overall.clients, overall.sent, overall.lost), (2, 7, 2));
+        // Pooled and sorted: 1000 1000 2000 2000 2000 3000 9000.
+        assert_eq!(overall.total, [2000, 9000, 9000, 9000, 9000]);
+        assert_eq!(overall.net[0], 200);
+        // Steps |Δ|: a 2000, 2000; b 0, 0, 7000 → 11000 over 5 pairs.
+        assert_eq!(overall.jitter, 2200.0);
+        assert_eq!(overall.e12_tail_m, 5e-4);
+        let table = overall.table();
+        assert!(table.contains("| 2.0 | 9.0 |") && table.ends_with("| 2.2 | 0.50 |"), "{table}");
+        let json = overall.json();
+        assert_eq!(json["total_rtt_us"]["p50"], 2.0);
+        assert_eq!(json["e12_tail_m"], 5e-4, "full precision in JSON");
+    }
+
+    #[test]
+    fn raw_figures_survive_the_trip_from_a_worker() {
+        let r = run(0xdead_beef, vec![996_613, 1_000_001], vec![58_001, 61_999], 4.677_831_157_682_466_5e-4);
+        let back: ClientRun = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+        assert_eq!((back.session, back.total_rtt_ns, back.net_rtt_ns), (r.session, r.total_rtt_ns, r.net_rtt_ns));
+        assert_eq!(back.e12_tail_m, r.e12_tail_m);
+    }
+}

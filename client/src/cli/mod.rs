@@ -1,0 +1,45 @@
+//! The `teleop-client` command: one module per subcommand, the arguments they share, exit codes.
+
+pub mod args;
+pub mod exit;
+mod figures;
+mod latency;
+mod observe;
+mod run;
+mod scenario;
+mod task;
+
+use args::{Command, ConnectArgs};
+use teleop_client::{Connection, Event, JoinError};
+use teleop_protocol::control::ScenarioRequest;
+
+/// Runs the parsed command.
+pub fn main(command: Command) -> anyhow::Result<()> {
+    match command {
+        Command::Run(a) => run::main(&a),
+        Command::Observe(a) => observe::main(&a),
+        Command::Task(a) => task::main(&a),
+        Command::Latency(a) => latency::main(&a),
+        Command::LatencyWorker(a) => latency::worker(&a),
+    }
+}
+
+impl ConnectArgs {
+    /// Joins a session at the first of the server's addresses that answers.
+    fn join(&self, request: &ScenarioRequest) -> Result<Connection, JoinError> {
+        let (id, secret) = (&self.credential.id, &self.credential.secret);
+        let mut conn = self.server.join_with(|addr| Connection::join(addr, id, secret, request.clone()))?;
+        conn.lost_after = self.lost_after;
+        Ok(conn)
+    }
+}
+
+fn print_events(events: &[Event]) {
+    for e in events {
+        if e.detail.is_empty() {
+            println!("event at tick {}: {}", e.tick, e.what);
+        } else {
+            println!("event at tick {}: {} {}", e.tick, e.what, e.detail);
+        }
+    }
+}

@@ -1,0 +1,52 @@
+//! `observe`: a read-only view of a running session, once a second.
+
+use super::args::ObserveArgs;
+use super::figures::{mm, norm};
+use super::print_events;
+use super::run::state_text;
+use std::time::{Duration, Instant};
+use teleop_client::{Observer, SessionLost};
+use teleop_protocol::ServerSample;
+
+pub fn main(args: &ObserveArgs) -> anyhow::Result<()> {
+    let (id, secret) = (&args.connect.credential.id, &args.connect.credential.secret);
+    let mut obs =
+        args.connect.server.join_with(|addr| Observer::<ServerSample>::connect(addr, id, secret, args.session))?;
+    obs.lost_after = args.connect.lost_after;
+    let server = obs.server;
+    println!("observing session {:016x} at {} Hz on {server}", args.session, obs.rate_hz);
+    let end = Instant::now() + Duration::from_secs_f64(args.duration);
+    let mut heard = Instant::now();
+    while Instant::now() < end {
+        let (mut n, mut e12_max, mut state) = (0u64, 0.0f64, None);
+        let second = (Instant::now() + Duration::from_secs(1)).min(end);
+        obs.receive_until(second, |s, _| {
+            n += 1;
+            e12_max = e12_max.max(norm([s.e12[0], s.e12[1]]));
+            state = Some(s.state);
+        })
+        .map_err(|source| SessionLost::Stream { server, source })?;
+        let events = obs.events().map_err(|source| SessionLost::Control { server, source })?;
+        print_events(&events);
+        if n > 0 {
+            heard = Instant::now();
+            println!("{n:5} samples  ‖e12‖ max {} mm  {}", mm(e12_max), state_text(state));
+        } else {
+            println!("    0 samples");
+        }
+        match SessionLost::in_events(server, &events) {
+            // The session an observer watches ends when its master leaves: the watch is over.
+            Some(SessionLost::Ended { tick, .. }) => {
+                println!("the session ended at tick {tick}");
+                return Ok(());
+            }
+            Some(lost) => return Err(lost.into()),
+            None if obs.control_closed() => return Err(SessionLost::Closed { server }.into()),
+            None if heard.elapsed() >= obs.lost_after => {
+                return Err(SessionLost::Silent { server, silent: heard.elapsed() }.into())
+            }
+            None => {}
+        }
+    }
+    Ok(())
+}

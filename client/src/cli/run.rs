@@ -1,0 +1,215 @@
+//! `run`: joins a session with a scenario and drives it from the scenario's simulated master.
+
+use super::args::{Reconfiguration, RunArgs};
+use super::figures::{mm, norm, percentile, us};
+use super::print_events;
+use super::scenario::Teleop;
+use anyhow::bail;
+use std::time::{Duration, Instant};
+use teleop_client::{Connection, Exchange, SessionLost};
+use teleop_plants::operator::{Hand, Operator};
+use teleop_protocol::control::ServerMsg;
+use teleop_protocol::stream::SessionState;
+
+pub fn main(args: &RunArgs) -> anyhow::Result<()> {
+    let chosen = Teleop::load(&args.scenario)?;
+    let mut conn = args.connect.join(&chosen.request)?;
+    println!(
+        "joined session {:016x} at {} Hz on {} ({})",
+        conn.session, conn.rate_hz, conn.server, chosen.scenario.name
+    );
+    let mut master = chosen.master();
+    let mut hand = HandTrack::new(chosen.scenario.operator, master.sample().0);
+    let h = 1.0 / conn.rate_hz;
+    let ticks = (args.duration * conn.rate_hz) as u64;
+    let silent_ticks = (conn.lost_after.as_secs_f64() * conn.rate_hz).ceil() as u64;
+    let server = conn.server;
+    let stream_failed = |source| SessionLost::Stream { server, source };
+    // Every figure's storage is allocated here, before streaming: the loop only fills it.
+    let mut total: Vec<i64> = Vec::with_capacity(ticks as usize);
+    let mut net: Vec<i64> = Vec::with_capacity(ticks as usize);
+    let mut sorted: Vec<i64> = Vec::with_capacity(2 * conn.rate_hz.ceil() as usize + 16);
+    let mut plan: Vec<&Reconfiguration> = args.at.iter().collect();
+    plan.sort_by(|a, b| a.at.total_cmp(&b.at));
+    let mut plan = plan.into_iter().peekable();
+    let (mut force, mut last_echo, mut received, mut heard_at) = ([0.0; 2], 0, 0u64, 0u64);
+    let mut second = Second::default();
+    let (mut last_print, mut shown) = (0.0, 0usize);
+    let start = Instant::now();
+    for k in 0..ticks {
+        if let Some(r) = plan.next_if(|r| r.at <= k as f64 * h) {
+            reconfigure(&mut conn, &r.sets)?;
+        }
+        let (x, xd, f_h) = master.sample();
+        hand.sample(k as f64 * h, x, f_h);
+        conn.send(x, xd, f_h).map_err(stream_failed)?;
+        if !master.step(force, h) {
+            bail!("the simulated master diverged");
+        }
+        // Wait for the next tick while receiving, so that every arrival time is exact.
+        let deadline = start + Duration::from_secs_f64((k + 1) as f64 * h);
+        let before = received;
+        conn.receive_until(deadline, |s, t4| {
+            received += 1;
+            force = [s.force[0], s.force[1]];
+            // A tick without a new master sample repeats the last echo: no new round trip.
+            if s.echo_seq != last_echo {
+                last_echo = s.echo_seq;
+                let e = Exchange { t1: s.echo_send_time_ns, t2: s.recv_time_ns, t3: s.send_time_ns, t4 };
+                total.push(e.total_rtt());
+                net.push(e.network_rtt());
+            }
+            second.e12_max = second.e12_max.max(norm([s.e12[0], s.e12[1]]));
+            second.state = Some(s.state);
+        })
+        .map_err(stream_failed)?;
+        if received > before {
+            heard_at = k;
+        } else if k - heard_at >= silent_ticks {
+            let silent = Duration::from_secs_f64((k - heard_at) as f64 * h);
+            return Err(SessionLost::Silent { server, silent }.into());
+        }
+        let t = (k + 1) as f64 * h;
+        if t - last_print >= 1.0 {
+            check_alive(&mut conn)?;
+            let window = |all: &[i64], sorted: &mut Vec<i64>, q: f64| {
+                sorted.clear();
+                sorted.extend_from_slice(&all[shown.min(all.len())..]);
+                sorted.sort_unstable();
+                percentile(sorted, q)
+            };
+            let push = hand.take_second_max();
+            if second.state.is_none() {
+                println!("t {t:5.1} s  {}", state_text(None));
+            } else {
+                let (total_p50, total_p99) = (window(&total, &mut sorted, 0.5), percentile(&sorted, 0.99));
+                let net_p50 = window(&net, &mut sorted, 0.5);
+                println!(
+                    "t {t:5.1} s  ‖e12‖ max {} mm  total RTT p50 {} µs p99 {} µs  net RTT p50 {} µs  ‖F_H‖ max {:.2} N  {}",
+                    mm(second.e12_max),
+                    us(total_p50),
+                    us(total_p99),
+                    us(net_p50),
+                    push,
+                    state_text(second.state)
+                );
+            }
+            (second, last_print, shown) = (Second::default(), t, total.len());
+        }
+    }
+    check_alive(&mut conn)?;
+    total.sort_unstable();
+    net.sort_unstable();
+    println!(
+        "done: {} master samples sent, {received} server samples received (lost {}, late {}, refused {}); \
+         total RTT p50 {} µs p99 {} µs max {} µs; net RTT p50 {} µs p99 {} µs",
+        ticks,
+        conn.down.skipped,
+        conn.down.late,
+        conn.down.refused,
+        us(percentile(&total, 0.5)),
+        us(percentile(&total, 0.99)),
+        us(percentile(&total, 1.0)),
+        us(percentile(&net, 0.5)),
+        us(percentile(&net, 0.99)),
+    );
+    println!("{}", hand.summary());
+    // Leaving is best effort: the session is over for this client either way.
+    let _ = conn.leave();
+    Ok(())
+}
+
+/// What the server samples of the current second showed.
+#[derive(Default)]
+struct Second {
+    e12_max: f64,
+    state: Option<SessionState>,
+}
+
+/// The session's state as the server's flags say it.
+pub fn state_text(state: Option<SessionState>) -> String {
+    match state {
+        None => "no server sample this second".into(),
+        Some(st) => format!(
+            "{}, assist {}",
+            if st.safe_state { "SAFE STATE" } else { "running" },
+            if st.assist { "on" } else { "off" }
+        ),
+    }
+}
+
+/// Prints the events so far; a session that ended or failed on the server's side, or whose
+/// control connection is gone, is lost.
+fn check_alive(conn: &mut Connection) -> Result<(), SessionLost> {
+    let server = conn.server;
+    let events = conn.events().map_err(|source| SessionLost::Control { server, source })?;
+    print_events(&events);
+    if let Some(lost) = SessionLost::in_events(server, &events) {
+        return Err(lost);
+    }
+    if conn.control_closed() {
+        return Err(SessionLost::Closed { server });
+    }
+    Ok(())
+}
+
+fn reconfigure(conn: &mut Connection, sets: &[String]) -> Result<(), SessionLost> {
+    let sets: Vec<&str> = sets.iter().map(String::as_str).collect();
+    match conn.reconfigure(&sets) {
+        Ok(ServerMsg::Reconfigured { tick }) => println!("reconfigured from tick {tick}: {}", sets.join(" ")),
+        Ok(ServerMsg::Refused { reason, field }) => match field {
+            Some(field) => eprintln!("reconfiguration refused: {reason} (field {field})"),
+            None => eprintln!("reconfiguration refused: {reason}"),
+        },
+        Ok(other) => eprintln!("unexpected answer to a reconfiguration: {other:?}"),
+        Err(_) if conn.control_closed() => return Err(SessionLost::Closed { server: conn.server }),
+        Err(e) => eprintln!("reconfiguration {} unanswered: {e}", sets.join(" ")),
+    }
+    Ok(())
+}
+
+/// The simulated operator's hand: how far it travelled and how hard it pushed the handle, and
+/// how far the handle travelled.
+struct HandTrack {
+    hand: Option<Hand>,
+    at: Option<nalgebra::Vector2<f64>>,
+    handle_at: [f64; 2],
+    travelled: f64,
+    handle_travelled: f64,
+    push_max: f64,
+    second_max: f64,
+}
+
+impl HandTrack {
+    fn new(operator: Operator, handle: [f64; 2]) -> Self {
+        let hand = (operator != Operator::HandsOff).then(|| Hand::new(operator, handle.into()));
+        let at = hand.and_then(|h| h.target(0.0));
+        Self { hand, at, handle_at: handle, travelled: 0.0, handle_travelled: 0.0, push_max: 0.0, second_max: 0.0 }
+    }
+
+    fn sample(&mut self, t: f64, handle: [f64; 2], f_h: [f64; 2]) {
+        self.handle_travelled += norm([handle[0] - self.handle_at[0], handle[1] - self.handle_at[1]]);
+        self.handle_at = handle;
+        if let (Some(now), Some(before)) = (self.hand.and_then(|h| h.target(t)), self.at) {
+            self.travelled += (now - before).norm();
+            self.at = Some(now);
+        }
+        let push = norm(f_h);
+        self.push_max = self.push_max.max(push);
+        self.second_max = self.second_max.max(push);
+    }
+
+    fn take_second_max(&mut self) -> f64 {
+        std::mem::take(&mut self.second_max)
+    }
+
+    fn summary(&self) -> String {
+        let handle = format!("master: the handle travelled {} mm", mm(self.handle_travelled));
+        match self.hand {
+            None => format!("{handle}; no hand on it (hands off)"),
+            Some(_) => {
+                format!("{handle}; the hand travelled {} mm, ‖F_H‖ max {:.2} N", mm(self.travelled), self.push_max)
+            }
+        }
+    }
+}

@@ -1,0 +1,368 @@
+//! The `teleop-client` binary as its users run it: its help, its exit codes and messages, and
+//! what it shows of sessions on an in-process server on loopback. Every wait is bounded.
+
+use std::io::{BufRead, BufReader, Read};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+use teleop_client::{Connection, SimMaster};
+use teleop_protocol::control::{ScenarioRequest, ServerMsg};
+use teleop_server::serve::{Server, ServerConfig};
+
+const CREDENTIAL: &str = "demo:demo-secret";
+
+fn server() -> Server {
+    Server::start(ServerConfig::loopback(1000.0, vec![("demo".into(), b"demo-secret".to_vec())])).expect("a server")
+}
+
+fn client(args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_teleop-client"));
+    c.args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped());
+    c
+}
+
+/// A finished run: its status, stdout, stderr, and how long it took.
+struct Ran {
+    status: ExitStatus,
+    out: String,
+    err: String,
+    took: Duration,
+}
+
+impl Ran {
+    fn code(&self) -> Option<i32> {
+        self.status.code()
+    }
+}
+
+/// Reads a child's pipe to its end on a thread of its own, so that neither pipe fills.
+fn drain(pipe: impl Read + Send + 'static) -> std::thread::JoinHandle<String> {
+    std::thread::spawn(move || {
+        let mut text = String::new();
+        let _ = BufReader::new(pipe).read_to_string(&mut text);
+        text
+    })
+}
+
+/// Waits at most `limit` for `child`; one that overstays is killed and fails the test.
+fn wait(mut child: Child, limit: Duration) -> ExitStatus {
+    let give_up = Instant::now() + limit;
+    loop {
+        if let Some(status) = child.try_wait().expect("the child's status") {
+            return status;
+        }
+        if Instant::now() >= give_up {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("teleop-client still running after {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn run(args: &[&str], limit: Duration) -> Ran {
+    let begun = Instant::now();
+    let mut child = client(args).spawn().expect("teleop-client starts");
+    let (out, err) = (drain(child.stdout.take().unwrap()), drain(child.stderr.take().unwrap()));
+    let status = wait(child, limit);
+    let took = begun.elapsed();
+    Ran { status, out: out.join().unwrap(), err: err.join().unwrap(), took }
+}
+
+/// A child whose stdout is read line by line as it comes.
+struct Live {
+    child: Option<Child>,
+    lines: mpsc::Receiver<String>,
+    err: Option<std::thread::JoinHandle<String>>,
+    seen: Vec<String>,
+}
+
+impl Live {
+    fn start(args: &[&str]) -> Self {
+        let mut child = client(args).spawn().expect("teleop-client starts");
+        let out = child.stdout.take().unwrap();
+        let err = drain(child.stderr.take().unwrap());
+        let (tx, lines) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(out).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Self { child: Some(child), lines, err: Some(err), seen: Vec::new() }
+    }
+
+    /// The first line (from now on) that satisfies `want`, waiting at most `limit`.
+    fn line_where(&mut self, limit: Duration, want: impl Fn(&str) -> bool) -> String {
+        let give_up = Instant::now() + limit;
+        loop {
+            let left = give_up.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(line) => {
+                    self.seen.push(line.clone());
+                    if want(&line) {
+                        return line;
+                    }
+                }
+                Err(_) => panic!("no such line within {limit:?}; seen:\n{}", self.seen.join("\n")),
+            }
+        }
+    }
+
+    fn finish(mut self, limit: Duration) -> Ran {
+        let begun = Instant::now();
+        let status = wait(self.child.take().unwrap(), limit);
+        let took = begun.elapsed();
+        let mut out = self.seen.join("\n");
+        for line in self.lines.try_iter() {
+            out.push('\n');
+            out.push_str(&line);
+        }
+        Ran { status, out, err: self.err.take().unwrap().join().unwrap(), took }
+    }
+}
+
+impl Drop for Live {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// The number after `label` in `text` (e.g. "travelled" in "… the hand travelled 314.05 mm").
+fn number_after(text: &str, label: &str) -> f64 {
+    let at = text.find(label).unwrap_or_else(|| panic!("no {label:?} in:\n{text}")) + label.len();
+    let rest = text[at..].trim_start();
+    let end = rest.find(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-')).unwrap_or(rest.len());
+    rest[..end].parse().unwrap_or_else(|e| panic!("{label:?} followed by {rest:?}: {e}"))
+}
+
+const QUICK: Duration = Duration::from_secs(20);
+
+#[test]
+fn help_lists_the_commands_the_exit_codes_and_the_round_trips() {
+    let r = run(&["--help"], QUICK);
+    assert_eq!(r.code(), Some(0), "{}", r.err);
+    for command in ["run", "observe", "task", "latency"] {
+        assert!(r.out.lines().any(|l| l.trim_start().starts_with(command)), "{command} is not listed:\n{}", r.out);
+    }
+    assert!(!r.out.contains("latency-worker"), "the worker role is for the binary itself:\n{}", r.out);
+    for code in [
+        "0  success",
+        "2  usage error",
+        "3  the server refused",
+        "4  the server cannot be reached",
+        "5  the session was lost",
+    ] {
+        assert!(r.out.contains(code), "exit code {code:?} is not explained:\n{}", r.out);
+    }
+    assert!(
+        r.out.contains("total RTT  a master sample sent") && r.out.contains("net RTT    total RTT minus"),
+        "{}",
+        r.out
+    );
+    let r = run(&["run", "--help"], QUICK);
+    assert_eq!(r.code(), Some(0));
+    assert!(r.out.contains("[default: 127.0.0.1:7700]") && r.out.contains("[default: umif-assist]"), "{}", r.out);
+}
+
+#[test]
+fn version_is_the_crates() {
+    let r = run(&["--version"], QUICK);
+    assert_eq!(r.code(), Some(0));
+    assert_eq!(r.out, format!("teleop-client {}\n", env!("CARGO_PKG_VERSION")));
+}
+
+#[test]
+fn usage_errors_exit_2_with_what_is_wrong() {
+    let r = run(&["run", "--credential", CREDENTIAL, "--bogus"], QUICK);
+    assert_eq!(r.code(), Some(2));
+    assert!(r.err.contains("unexpected argument '--bogus'"), "{}", r.err);
+    let r = run(&["run"], QUICK);
+    assert_eq!(r.code(), Some(2));
+    assert!(r.err.contains("--credential <ID:SECRET>"), "{}", r.err);
+    let r = run(&["run", "--credential", CREDENTIAL, "--server", "localhost"], QUICK);
+    assert_eq!(r.code(), Some(2));
+    assert!(r.err.contains("expected HOST:PORT"), "{}", r.err);
+    let r = run(&["latency", "--credential", CREDENTIAL, "--clients", "2", "--processes", "3"], QUICK);
+    assert_eq!(r.code(), Some(2));
+    assert!(r.err.contains("at most one process per client"), "{}", r.err);
+}
+
+#[test]
+fn a_wrong_credential_is_refused_with_the_servers_reason_and_field() {
+    let srv = server();
+    let addr = srv.control_addr.to_string();
+    let r = run(&["run", "--server", &addr, "--credential", "demo:not-the-secret", "--duration", "1"], QUICK);
+    assert_eq!(r.code(), Some(3), "{}", r.err);
+    assert_eq!(r.err, format!("error: {addr} refused: the proof does not match the credential (field proof)\n"));
+    let r = run(&["observe", "--server", &addr, "--credential", "nobody:demo-secret", "--session", "1"], QUICK);
+    assert_eq!(r.code(), Some(3), "{}", r.err);
+    assert!(r.err.contains("unknown credential (field credential_id)"), "{}", r.err);
+    srv.stop();
+}
+
+#[test]
+fn nobody_listening_and_no_such_host_are_unreachable_and_named() {
+    // A port that was just free: nobody listens there.
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let addr = format!("127.0.0.1:{port}");
+    let r = run(&["run", "--server", &addr, "--credential", CREDENTIAL], QUICK);
+    assert_eq!(r.code(), Some(4), "{}", r.err);
+    assert!(r.err.starts_with(&format!("error: cannot connect to {addr}: ")), "{}", r.err);
+    assert_eq!(r.err.matches("cannot").count(), 1, "said twice: {}", r.err);
+    assert!(r.took < Duration::from_secs(10), "took {:?}", r.took);
+    // `.invalid` never resolves (RFC 6761).
+    let r = run(&["run", "--server", "nosuch.invalid:7700", "--credential", CREDENTIAL], QUICK);
+    assert_eq!(r.code(), Some(4), "{}", r.err);
+    assert!(r.err.starts_with("error: cannot resolve the server address nosuch.invalid:7700"), "{}", r.err);
+}
+
+#[test]
+fn a_missing_scenario_file_is_reported_as_a_missing_file() {
+    let r = run(&["run", "--credential", CREDENTIAL, "--scenario", "no/such/scenario.toml"], QUICK);
+    assert_eq!(r.code(), Some(1), "{}", r.err);
+    assert_eq!(r.err, "error: no/such/scenario.toml: no such scenario file\n");
+    let r = run(&["run", "--credential", CREDENTIAL, "--scenario", "umif-asist"], QUICK);
+    assert_eq!(r.code(), Some(1));
+    assert!(r.err.contains("no scenario file or built-in scenario named \"umif-asist\""), "{}", r.err);
+}
+
+/// Joins by host name, streams for a second at the server's rate and reports the round trips
+/// by their names.
+#[test]
+fn a_host_name_reaches_the_server_and_the_figures_name_their_round_trip() {
+    let srv = server();
+    let addr = format!("localhost:{}", srv.control_addr.port());
+    let r = run(&["run", "--server", &addr, "--credential", CREDENTIAL, "--duration", "1.5"], QUICK);
+    srv.stop();
+    assert_eq!(r.code(), Some(0), "{}\n{}", r.out, r.err);
+    assert!(r.out.starts_with("joined session "), "{}", r.out);
+    let done = r.out.lines().find(|l| l.starts_with("done: ")).unwrap_or_else(|| panic!("no summary:\n{}", r.out));
+    assert_eq!(number_after(done, "done:"), 1500.0, "{done}");
+    let received = number_after(done, "sent,");
+    assert!(received >= 1000.0, "{received} server samples for 1500 master samples: {done}");
+    // Rounded for people: µs to a tenth.
+    let total = number_after(done, "total RTT p50");
+    let net = number_after(done, "net RTT p50");
+    assert!(0.0 < net && net < total, "net RTT {net} µs, total RTT {total} µs: {done}");
+    let p50 = done.split("total RTT p50 ").nth(1).unwrap().split(' ').next().unwrap();
+    assert_eq!(p50.split('.').nth(1).map(str::len), Some(1), "{p50}");
+}
+
+/// A trainee's hand, built from the scenario, pushes the served session's master round its
+/// circle; nobody is at umif-assist's handle.
+#[test]
+fn a_trainees_hand_travels_and_umif_assists_stays_off_the_handle() {
+    let srv = server();
+    let addr = srv.control_addr.to_string();
+    let trainee = ["run", "--server", &addr, "--credential", CREDENTIAL, "--duration", "3"];
+    let r = run(&[&trainee[..], &["--scenario", "umif-trainee-assist"]].concat(), QUICK);
+    assert_eq!(r.code(), Some(0), "{}\n{}", r.out, r.err);
+    let master = r.out.lines().find(|l| l.starts_with("master: ")).unwrap_or_else(|| panic!("{}", r.out));
+    // The hand goes round a 0.1 m circle in 6 s: 2π · 100 mm · 3 s / 6 s = 314.16 mm.
+    let hand = number_after(master, "the hand travelled");
+    assert!((hand - 314.16).abs() < 5.0, "the hand travelled {hand} mm: {master}");
+    let push = number_after(master, "‖F_H‖ max");
+    assert!(push > 0.1, "the hand pushed {push} N at most: {master}");
+    let r = run(&[&trainee[..], &["--scenario", "umif-assist"]].concat(), QUICK);
+    srv.stop();
+    assert_eq!(r.code(), Some(0), "{}\n{}", r.out, r.err);
+    let master = r.out.lines().find(|l| l.starts_with("master: ")).unwrap_or_else(|| panic!("{}", r.out));
+    assert!(master.ends_with("no hand on it (hands off)"), "{master}");
+    let pushes: Vec<f64> =
+        r.out.lines().filter(|l| l.starts_with("t ")).map(|l| number_after(l, "‖F_H‖ max")).collect();
+    assert!(pushes.len() >= 2 && pushes.iter().all(|&f| f == 0.0), "umif-assist's F_H: {pushes:?}");
+    // The assist alone moves the handle (the rendered force pulls it toward the circle).
+    assert!(number_after(master, "the handle travelled") > 1.0, "{master}");
+}
+
+/// The server going away while the client streams: exit 5, soon, naming the server.
+#[test]
+fn a_dead_server_loses_the_session_with_exit_5() {
+    let srv = server();
+    let addr = srv.control_addr.to_string();
+    let mut live = Live::start(&["run", "--server", &addr, "--credential", CREDENTIAL, "--duration", "30"]);
+    live.line_where(QUICK, |l| l.starts_with("t ") && l.contains("running"));
+    srv.stop();
+    let r = live.finish(Duration::from_secs(10));
+    assert_eq!(r.code(), Some(5), "{}\n{}", r.out, r.err);
+    assert!(r.took < Duration::from_secs(4), "noticed after {:?}", r.took);
+    assert!(r.err.starts_with("error: ") && r.err.contains(&addr), "{}", r.err);
+    assert!(!r.out.contains("done:"), "a lost session is no finished run:\n{}", r.out);
+}
+
+/// The observer's line follows the session's flags: "assist on", then "assist off" once the
+/// master turned it off live.
+#[test]
+fn the_observer_shows_assist_off_when_the_assist_is_off() {
+    let srv = server();
+    let addr = srv.control_addr;
+    let request = ScenarioRequest::Builtin { name: "umif-assist".into() };
+    let mut conn = Connection::join(addr, "demo", b"demo-secret", request).unwrap();
+    let session = format!("{:x}", conn.session);
+    let (stop, assist_off) = (AtomicBool::new(false), AtomicBool::new(false));
+    std::thread::scope(|s| {
+        let master = s.spawn(|| {
+            let sc = teleop_core::catalog::load_teleop("umif-assist", &[], &|p| std::fs::read_to_string(p)).unwrap();
+            let mut master = SimMaster::new(sc.master.arm(), sc.master.q0(), sc.operator, sc.run.step_config());
+            let give_up = Instant::now() + Duration::from_secs(30);
+            while !stop.load(Ordering::Relaxed) && Instant::now() < give_up {
+                teleop_client::drive(&mut conn, &mut master, 0.25).unwrap();
+                if assist_off.swap(false, Ordering::Relaxed) {
+                    let reply = conn.reconfigure(&["law.assist=false"]).unwrap();
+                    assert!(matches!(reply, ServerMsg::Reconfigured { .. }), "{reply:?}");
+                }
+            }
+            conn.finish().unwrap();
+        });
+        let watch = ["observe", "--server", &addr.to_string(), "--credential", CREDENTIAL, "--session", &session];
+        let mut live = Live::start(&[&watch[..], &["--duration", "6"]].concat());
+        let on = live.line_where(QUICK, |l| l.contains("samples") && l.contains("assist"));
+        assert!(on.ends_with("running, assist on"), "{on}");
+        assist_off.store(true, Ordering::Relaxed);
+        let off = live.line_where(QUICK, |l| l.contains("samples") && l.contains("assist off"));
+        assert!(number_after(&off, "") >= 500.0, "a second of a 1 kHz session: {off}");
+        stop.store(true, Ordering::Relaxed);
+        let r = live.finish(QUICK);
+        assert_eq!(r.code(), Some(0), "{}\n{}", r.out, r.err);
+        assert!(r.out.contains("event at tick") && r.out.contains("assist off"), "{}", r.out);
+        let after: Vec<&str> =
+            r.out.lines().skip_while(|l| !(l.contains("samples") && l.contains("assist off"))).collect();
+        assert!(!after.iter().any(|l| l.contains("assist on")), "assist on after it was off:\n{}", r.out);
+        master.join().unwrap();
+    });
+    srv.stop();
+}
+
+/// `latency` over two worker processes: one row per client and the overall row, which pools
+/// them (its counts are their sums).
+#[test]
+fn latency_reports_every_client_and_the_overall_row_from_its_workers() {
+    let srv = server();
+    let addr = srv.control_addr.to_string();
+    let args = ["latency", "--server", &addr, "--credential", CREDENTIAL, "--duration", "1"];
+    let r = run(&[&args[..], &["--clients", "2", "--processes", "2", "--json"]].concat(), QUICK);
+    srv.stop();
+    assert_eq!(r.code(), Some(0), "{}\n{}", r.out, r.err);
+    let rows: Vec<serde_json::Value> = r.out.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(rows.len(), 3, "{}", r.out);
+    let (clients, overall) = (&rows[..2], &rows[2]);
+    assert_eq!(overall["session"], "overall (2 clients)");
+    assert_eq!(overall["clients"], 2);
+    for key in ["sent", "received", "lost", "late"] {
+        let sum: u64 = clients.iter().map(|c| c[key].as_u64().unwrap()).sum();
+        assert_eq!(overall[key].as_u64(), Some(sum), "{key}: {}", r.out);
+    }
+    assert_eq!(overall["sent"], 2000);
+    let p50 = |row: &serde_json::Value, rtt: &str| row[rtt]["p50"].as_f64().unwrap();
+    let (lo, hi) =
+        clients.iter().map(|c| p50(c, "total_rtt_us")).fold((f64::MAX, 0.0f64), |(a, b), v| (a.min(v), b.max(v)));
+    let pooled = p50(overall, "total_rtt_us");
+    assert!(lo <= pooled && pooled <= hi, "the pooled median {pooled} lies outside the clients' {lo}..{hi}");
+    assert!(p50(overall, "net_rtt_us") < pooled);
+}
