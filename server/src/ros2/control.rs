@@ -20,6 +20,7 @@
 //! `--ros2-services` picks the server's (see [`ServiceMapping`]).
 
 use super::msgs::{ReconfigureRequest, ReconfigureResponse, RosService, SetBoolRequest, SetBoolResponse};
+use super::{Result, Ros2Error};
 use ros2_client::{Name, Node, Server, ServiceTypeName};
 
 pub use crate::serve::config::ServiceMapping;
@@ -42,8 +43,8 @@ fn server<S: RosService>(
     mapping: ServiceMapping,
     ns: &str,
     name: &str,
-) -> anyhow::Result<Server<S::Request, S::Response>> {
-    let name = Name::new(ns, name).map_err(|e| anyhow::anyhow!("service {ns}/{name}: {e:?}"))?;
+) -> Result<Server<S::Request, S::Response>> {
+    let name = Name::new(ns, name).map_err(|e| Ros2Error::new(format!("service {ns}/{name}"), e))?;
     // ROS 2's service default (reliable, keep last 10); a reply never waits for a slow
     // client's acknowledgements: the bridge's thread must not stall.
     let qos = ros2_client::QosProfile::publisher_default()
@@ -56,7 +57,7 @@ fn server<S: RosService>(
         qos.clone(),
         qos,
     )
-    .map_err(|e| anyhow::anyhow!("service {name:?}: {e:?}"))
+    .map_err(|e| Ros2Error::new(format!("service {name:?}"), e))
 }
 
 /// Which service a request came to.
@@ -108,7 +109,7 @@ pub(super) struct SessionServices {
 const REQUESTS_MAX: usize = 64;
 
 impl SessionServices {
-    pub(super) fn create(node: &mut Node, mapping: ServiceMapping, ns: &str) -> anyhow::Result<Self> {
+    pub(super) fn create(node: &mut Node, mapping: ServiceMapping, ns: &str) -> Result<Self> {
         Ok(Self {
             set_assist: server::<super::msgs::SetBool>(node, mapping, ns, "set_assist")?,
             reconfigure: server::<super::msgs::Reconfigure>(node, mapping, ns, "reconfigure")?,

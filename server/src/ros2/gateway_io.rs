@@ -5,9 +5,9 @@
 use super::gateway::{self, Kind, Latest, LocalEnd};
 use super::msgs::{JointState, PoseStamped, RosMessage, TwistStamped, WrenchStamped};
 use super::{publisher, GatewayInfo};
+use super::{Result, Ros2Error};
 use crate::serve::clock::now_ns;
 use crate::shm::{EndError, ShmConfig};
-use anyhow::anyhow;
 use ros2_client::{MessageTypeName, Name, Node, Publisher, Subscription};
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Duration, Instant};
@@ -21,8 +21,8 @@ fn subscription<M: RosMessage + serde::de::DeserializeOwned + 'static>(
     node: &mut Node,
     ns: &str,
     name: &str,
-) -> anyhow::Result<Subscription<M>> {
-    let name = Name::new(ns, name).map_err(|e| anyhow!("topic {ns}/{name}: {e:?}"))?;
+) -> Result<Subscription<M>> {
+    let name = Name::new(ns, name).map_err(|e| Ros2Error::new(format!("topic {ns}/{name}"), e))?;
     // Best effort matches a reliable publisher and a best-effort one; the newest sample is what
     // counts, a few are kept so that a burst is not cut to one before it is looked at.
     let qos = ros2_client::QosProfile::subscription_default()
@@ -30,8 +30,8 @@ fn subscription<M: RosMessage + serde::de::DeserializeOwned + 'static>(
         .history(ros2_client::qos::History::KeepLast { depth: 8 });
     let topic = node
         .create_topic(&name, MessageTypeName::new(M::PACKAGE, M::NAME), &qos)
-        .map_err(|e| anyhow!("topic {name:?}: {e:?}"))?;
-    node.create_subscription::<M>(&topic, Some(qos)).map_err(|e| anyhow!("subscription to {name:?}: {e:?}"))
+        .map_err(|e| Ros2Error::new(format!("topic {name:?}"), e))?;
+    node.create_subscription::<M>(&topic, Some(qos)).map_err(|e| Ros2Error::new(format!("subscription to {name:?}"), e))
 }
 
 /// Takes what arrived on `sub`, counting what failed to deserialise; the newest value.
@@ -97,13 +97,7 @@ pub(super) struct Gateways {
 }
 
 impl Gateways {
-    pub(super) fn add(
-        &mut self,
-        node: &mut Node,
-        session: u64,
-        info: GatewayInfo,
-        shm: ShmConfig,
-    ) -> anyhow::Result<()> {
+    pub(super) fn add(&mut self, node: &mut Node, session: u64, info: GatewayInfo, shm: ShmConfig) -> Result<()> {
         let ns = info.namespace.as_str();
         let topics = match info.kind {
             Kind::Arm => Topics::Arm {

@@ -97,15 +97,40 @@ enum Item {
     Answer(control::Answer),
 }
 
+/// Why something of the ROS 2 bridge could not be done: what, and what ros2-client, RustDDS or
+/// the system said.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{what}: {why}")]
+pub struct Ros2Error {
+    pub what: String,
+    pub why: String,
+}
+
+impl Ros2Error {
+    /// `what` failed for the reason `e` (ros2-client's errors say why only in their `Debug`).
+    pub fn new(what: impl Into<String>, e: impl std::fmt::Debug) -> Self {
+        Self { what: what.into(), why: format!("{e:?}") }
+    }
+}
+
+impl From<std::io::Error> for Ros2Error {
+    fn from(e: std::io::Error) -> Self {
+        Self { what: "the bridge's event loop".into(), why: e.to_string() }
+    }
+}
+
+/// The bridge's results.
+pub type Result<T, E = Ros2Error> = std::result::Result<T, E>;
+
 impl Bridge {
     /// Creates the DDS participant and starts the bridge's thread.
-    pub fn start(cfg: Ros2Config) -> anyhow::Result<Self> {
-        cfg.validate().map_err(anyhow::Error::msg)?;
+    pub fn start(cfg: Ros2Config) -> Result<Self> {
+        cfg.validate().map_err(|why| Ros2Error { what: "the ROS 2 configuration".into(), why })?;
         let ctx = Context::with_options(ContextOptions::new().domain_id(cfg.domain_id))
-            .map_err(|e| anyhow::anyhow!("cannot join DDS domain {}: {e:?}", cfg.domain_id))?;
+            .map_err(|e| Ros2Error::new(format!("cannot join DDS domain {}", cfg.domain_id), e))?;
         let node = ctx
             .new_node(NodeName::new("/teleop", "teleop_server").expect("a valid node name"), NodeOptions::new())
-            .map_err(|e| anyhow::anyhow!("cannot create the ROS 2 node: {e:?}"))?;
+            .map_err(|e| Ros2Error::new("cannot create the ROS 2 node", e))?;
         let (tx, rx) = mio_extras::channel::sync_channel(QUEUE);
         let (ctl, ctl_rx) = mio_extras::channel::channel();
         let stats = Arc::new(BridgeStats::default());
@@ -116,10 +141,10 @@ impl Bridge {
             .name("teleop-ros2".into())
             .spawn(move || {
                 if let Err(e) = run(ctx, node, cfg, [rx, ctl_rx], &st, &k) {
-                    tracing::error!(target: "teleop::ros2", "the bridge stopped: {e:#}");
+                    tracing::error!(target: "teleop::ros2", "the bridge stopped: {e}");
                 }
             })
-            .map_err(|e| anyhow::anyhow!("cannot start the ROS 2 thread: {e}"))?;
+            .map_err(|e| Ros2Error { what: "cannot start the ROS 2 thread".into(), why: e.to_string() })?;
         Ok(Self {
             tx: Some(tx),
             ctl: Some(ctl),
@@ -234,17 +259,17 @@ struct SessionTopics {
 const PUBLISHER_QOS: ros2_client::QosProfile =
     ros2_client::QosProfile::publisher_default().reliability_reliable(ros2_client::qos::WhenFull::Fail);
 
-fn publisher<M: RosMessage + serde::Serialize>(node: &mut Node, ns: &str, name: &str) -> anyhow::Result<Publisher<M>> {
-    let name = Name::new(ns, name).map_err(|e| anyhow::anyhow!("topic {ns}/{name}: {e:?}"))?;
+fn publisher<M: RosMessage + serde::Serialize>(node: &mut Node, ns: &str, name: &str) -> Result<Publisher<M>> {
+    let name = Name::new(ns, name).map_err(|e| Ros2Error::new(format!("topic {ns}/{name}"), e))?;
     let topic = node
         .create_topic(&name, MessageTypeName::new(M::PACKAGE, M::NAME), &PUBLISHER_QOS)
-        .map_err(|e| anyhow::anyhow!("topic {name:?}: {e:?}"))?;
-    node.create_publisher::<M>(&topic, None).map_err(|e| anyhow::anyhow!("publisher on {name:?}: {e:?}"))
+        .map_err(|e| Ros2Error::new(format!("topic {name:?}"), e))?;
+    node.create_publisher::<M>(&topic, None).map_err(|e| Ros2Error::new(format!("publisher on {name:?}"), e))
 }
 
 impl SessionTopics {
-    fn create(node: &mut Node, ns: &str) -> anyhow::Result<Self> {
-        let mut side = |s: &str| -> anyhow::Result<Side> {
+    fn create(node: &mut Node, ns: &str) -> Result<Self> {
+        let mut side = |s: &str| -> Result<Side> {
             let ns = format!("{ns}/{s}");
             Ok(Side {
                 cp: publisher(node, &ns, "measured_cp")?,
@@ -287,7 +312,7 @@ fn run(
     queues: [mio_extras::channel::Receiver<Item>; 2],
     stats: &BridgeStats,
     kicked: &AtomicBool,
-) -> anyhow::Result<()> {
+) -> Result<()> {
     let poll = mio::Poll::new()?;
     for q in &queues {
         poll.register(q, QUEUE_TOKEN, mio::Ready::readable(), mio::PollOpt::edge())?;
@@ -366,7 +391,7 @@ fn run(
                 Item::Gateway { session, info, shm } => {
                     if let Err(e) = gateways.add(&mut node, session, info.clone(), shm) {
                         info.stats.failed.fetch_add(1, Ordering::Relaxed);
-                        tracing::warn!(target: "teleop::ros2", namespace = %info.namespace, "cannot stand in for it: {e:#}");
+                        tracing::warn!(target: "teleop::ros2", namespace = %info.namespace, "cannot stand in for it: {e}");
                     }
                 }
                 Item::Kick => kicked.store(false, Ordering::Release),
@@ -379,7 +404,7 @@ fn run(
                         let ns = cfg.session_namespace(id);
                         v.insert(
                             control::SessionServices::create(&mut node, mapping, &ns)
-                                .inspect_err(|e| tracing::warn!(target: "teleop::ros2", session = %format_args!("{id:016x}"), "no services for the session: {e:#}"))
+                                .inspect_err(|e| tracing::warn!(target: "teleop::ros2", session = %format_args!("{id:016x}"), "no services for the session: {e}"))
                                 .ok(),
                         );
                     }

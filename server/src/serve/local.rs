@@ -8,7 +8,7 @@
 
 use super::servo::{Command, Shared};
 use super::servo_io::Port;
-use crate::shm::{DevicePort, DriverPort, Ipc, Role, ShmConfig};
+use crate::shm::{DevicePort, DriverPort, Ipc, Result, Role, ShmConfig};
 use iceoryx2::prelude::Node;
 use std::collections::HashMap;
 use std::sync::atomic::Ordering;
@@ -44,7 +44,7 @@ pub struct Supervisor {
 }
 
 impl Supervisor {
-    pub fn new(cfg: ShmConfig) -> anyhow::Result<Self> {
+    pub fn new(cfg: ShmConfig) -> Result<Self> {
         let node = cfg.node("teleop-server")?;
         Ok(Self { cfg, node, watch: HashMap::new() })
     }
@@ -101,7 +101,7 @@ impl Supervisor {
     }
 }
 
-fn open(node: &Node<Ipc>, claim: &Claim) -> anyhow::Result<Option<Port>> {
+fn open(node: &Node<Ipc>, claim: &Claim) -> Result<Option<Port>> {
     Ok(match claim.role {
         Role::Driver => DriverPort::open(node, &claim.name)?.map(Port::Driver),
         Role::Device => DevicePort::open(node, &claim.name)?.map(Port::Device),

@@ -34,7 +34,6 @@ pub mod sim;
 pub use observe::{TickObserver, TickPublisher};
 pub use port::{DeviceEnd, DevicePort, DriverEnd, DriverPort, EndError, Inlet, Outlet, ShmMsg};
 
-use anyhow::{anyhow, bail, Context};
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 
@@ -44,37 +43,63 @@ pub type Ipc = ipc_threadsafe::Service;
 
 pub use crate::serve::config::{ShmConfig, MAX_ROOT_AND_PREFIX};
 
+/// Why something on the local path could not be done: what, and what iceoryx2 (or the system)
+/// said.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{what}: {why}")]
+pub struct ShmError {
+    pub what: String,
+    pub why: String,
+}
+
+impl ShmError {
+    /// `what` failed for the reason `e` (iceoryx2's errors say why only in their `Debug`).
+    pub fn new(what: impl Into<String>, e: impl std::fmt::Debug) -> Self {
+        Self { what: what.into(), why: format!("{e:?}") }
+    }
+
+    fn config(why: String) -> Self {
+        Self { what: "the iceoryx2 configuration".into(), why }
+    }
+}
+
+/// The local path's results.
+pub type Result<T, E = ShmError> = std::result::Result<T, E>;
+
 impl ShmConfig {
-    pub fn iceoryx(&self) -> anyhow::Result<Config> {
+    pub fn iceoryx(&self) -> Result<Config> {
         let mut c = Config::default();
-        let root = self.root.to_str().context("the iceoryx2 root path must be UTF-8")?;
+        let root = self.root.to_str().ok_or_else(|| ShmError::config("the iceoryx2 root path must be UTF-8".into()))?;
         let root = if root.ends_with('/') { root.to_string() } else { format!("{root}/") };
         let len = root.len() + self.prefix.len();
         if len > MAX_ROOT_AND_PREFIX {
-            bail!(
+            return Err(ShmError::config(format!(
                 "the iceoryx2 root path {root:?} and prefix {:?} are {len} bytes together, more than the \
                  {MAX_ROOT_AND_PREFIX} that leave room for iceoryx2's socket names (Unix socket paths hold 107 \
                  bytes); choose a shorter --shm-root or --shm-prefix",
                 self.prefix
-            );
+            )));
         }
-        c.global.set_root_path(&Path::new(root.as_bytes()).map_err(|e| anyhow!("iceoryx2 root path {root}: {e:?}"))?);
-        c.global.prefix =
-            FileName::new(self.prefix.as_bytes()).map_err(|e| anyhow!("iceoryx2 prefix {:?}: {e:?}", self.prefix))?;
+        c.global.set_root_path(
+            &Path::new(root.as_bytes()).map_err(|e| ShmError::new(format!("iceoryx2 root path {root}"), e))?,
+        );
+        c.global.prefix = FileName::new(self.prefix.as_bytes())
+            .map_err(|e| ShmError::new(format!("iceoryx2 prefix {:?}", self.prefix), e))?;
         Ok(c)
     }
 
     /// A node of this configuration, named for logs and liveness checks.
-    pub fn node(&self, name: &str) -> anyhow::Result<Node<Ipc>> {
-        std::fs::create_dir_all(&self.root).with_context(|| format!("cannot create {}", self.root.display()))?;
-        let name = NodeName::new(name).map_err(|e| anyhow!("node name {name:?}: {e:?}"))?;
+    pub fn node(&self, name: &str) -> Result<Node<Ipc>> {
+        std::fs::create_dir_all(&self.root)
+            .map_err(|e| ShmError { what: format!("cannot create {}", self.root.display()), why: e.to_string() })?;
+        let name = NodeName::new(name).map_err(|e| ShmError::new(format!("node name {name:?}"), e))?;
         NodeBuilder::new()
             .config(&self.iceoryx()?)
             .name(&name)
             // `serve` and the simulators handle SIGINT/SIGTERM themselves (they stop cleanly).
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
-            .map_err(|e| anyhow!("cannot create the iceoryx2 node: {e:?}"))
+            .map_err(|e| ShmError::new(format!("cannot create the iceoryx2 node"), e))
     }
 
     /// Removes what every dead node of this configuration left behind (a driver killed in the
@@ -114,9 +139,9 @@ pub use teleop_core::names::Role;
 
 pub use teleop_core::names::check_name;
 
-pub(crate) fn service_name(role: Role, name: &str, what: &str) -> anyhow::Result<ServiceName> {
+pub(crate) fn service_name(role: Role, name: &str, what: &str) -> Result<ServiceName> {
     let s = format!("teleop/{}/{name}/{what}", role.word());
-    ServiceName::new(&s).map_err(|e| anyhow!("service name {s:?}: {e:?}"))
+    ServiceName::new(&s).map_err(|e| ShmError::new(format!("service name {s:?}"), e))
 }
 
 #[cfg(test)]

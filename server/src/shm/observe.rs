@@ -4,7 +4,7 @@
 //! blocks the publisher.
 
 use super::Ipc;
-use anyhow::anyhow;
+use super::{Result, ShmError};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -16,12 +16,12 @@ use teleop_protocol::shm::SessionTickMsg;
 /// Ticks an observer may fall behind before it loses the oldest (one second at 1 kHz).
 const OBSERVER_QUEUE: usize = 1024;
 
-fn names(session: u64) -> anyhow::Result<(ServiceName, ServiceName)> {
+fn names(session: u64) -> Result<(ServiceName, ServiceName)> {
     let ticks = format!("teleop/session/{session:016x}/ticks");
     let event = format!("teleop/session/{session:016x}/tick-event");
     Ok((
-        ServiceName::new(&ticks).map_err(|e| anyhow!("service name {ticks:?}: {e:?}"))?,
-        ServiceName::new(&event).map_err(|e| anyhow!("service name {event:?}: {e:?}"))?,
+        ServiceName::new(&ticks).map_err(|e| ShmError::new(format!("service name {ticks:?}"), e))?,
+        ServiceName::new(&event).map_err(|e| ShmError::new(format!("service name {event:?}"), e))?,
     ))
 }
 
@@ -30,7 +30,7 @@ type Ticks = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc
 fn services(
     node: &Node<Ipc>,
     session: u64,
-) -> anyhow::Result<(Ticks, iceoryx2::service::port_factory::event::PortFactory<Ipc>)> {
+) -> Result<(Ticks, iceoryx2::service::port_factory::event::PortFactory<Ipc>)> {
     let (ticks, event) = names(session)?;
     let t = node
         .service_builder(&ticks)
@@ -40,12 +40,12 @@ fn services(
         .max_subscribers(8)
         .history_size(0)
         .open_or_create()
-        .map_err(|e| anyhow!("cannot open the tick service of session {session:016x}: {e:?}"))?;
+        .map_err(|e| ShmError::new(format!("cannot open the tick service of session {session:016x}"), e))?;
     let e = node
         .service_builder(&event)
         .event()
         .open_or_create()
-        .map_err(|e| anyhow!("cannot open the tick event of session {session:016x}: {e:?}"))?;
+        .map_err(|e| ShmError::new(format!("cannot open the tick event of session {session:016x}"), e))?;
     Ok((t, e))
 }
 
@@ -59,10 +59,12 @@ pub struct TickPublisher {
 }
 
 impl TickPublisher {
-    pub fn new(node: &Node<Ipc>, session: u64) -> anyhow::Result<Self> {
+    pub fn new(node: &Node<Ipc>, session: u64) -> Result<Self> {
         let (t, e) = services(node, session)?;
-        let publisher = t.publisher_builder().create().map_err(|e| anyhow!("cannot publish ticks: {e:?}"))?;
-        let notifier = e.notifier_builder().create().map_err(|e| anyhow!("cannot notify observers: {e:?}"))?;
+        let publisher =
+            t.publisher_builder().create().map_err(|e| ShmError::new(format!("cannot publish ticks"), e))?;
+        let notifier =
+            e.notifier_builder().create().map_err(|e| ShmError::new(format!("cannot notify observers"), e))?;
         Ok(Self { publisher, notifier, failed: 0, pending: false })
     }
 
@@ -91,23 +93,24 @@ pub struct TickObserver {
 }
 
 impl TickObserver {
-    pub fn open(node: &Node<Ipc>, session: u64) -> anyhow::Result<Self> {
+    pub fn open(node: &Node<Ipc>, session: u64) -> Result<Self> {
         let (t, e) = services(node, session)?;
         let subscriber = t
             .subscriber_builder()
             .buffer_size(OBSERVER_QUEUE)
             .create()
-            .map_err(|e| anyhow!("cannot subscribe to the ticks: {e:?}"))?;
-        let listener = e.listener_builder().create().map_err(|e| anyhow!("cannot listen for ticks: {e:?}"))?;
+            .map_err(|e| ShmError::new(format!("cannot subscribe to the ticks"), e))?;
+        let listener =
+            e.listener_builder().create().map_err(|e| ShmError::new(format!("cannot listen for ticks"), e))?;
         Ok(Self { subscriber, listener, invalid: 0 })
     }
 
     /// Waits up to `timeout` for ticks, then hands every valid one waiting to `f`; returns how
     /// many it handed.
-    pub fn wait(&mut self, timeout: Duration, mut f: impl FnMut(&SessionTickMsg)) -> anyhow::Result<usize> {
-        self.listener.timed_wait(|_| {}, timeout).map_err(|e| anyhow!("waiting for ticks: {e:?}"))?;
+    pub fn wait(&mut self, timeout: Duration, mut f: impl FnMut(&SessionTickMsg)) -> Result<usize> {
+        self.listener.timed_wait(|_| {}, timeout).map_err(|e| ShmError::new(format!("waiting for ticks"), e))?;
         let mut n = 0;
-        while let Some(s) = self.subscriber.receive().map_err(|e| anyhow!("receiving ticks: {e:?}"))? {
+        while let Some(s) = self.subscriber.receive().map_err(|e| ShmError::new(format!("receiving ticks"), e))? {
             if s.payload().validate().is_ok() {
                 f(s.payload());
                 n += 1;

@@ -5,7 +5,7 @@
 //! side ([`DriverPort`], [`DevicePort`]) opens them.
 
 use super::{service_name, Ipc, Role};
-use anyhow::anyhow;
+use super::{Result, ShmError};
 use iceoryx2::port::reader::EntryHandle;
 use iceoryx2::port::writer::EntryHandleMut;
 use iceoryx2::prelude::*;
@@ -112,14 +112,14 @@ pub enum EndError {
     /// They exist already: a previous instance's are still held (by a server that has not yet
     /// noticed its death, or by a second instance of this process). Retry.
     Busy,
-    Other(anyhow::Error),
+    Other(ShmError),
 }
 
 impl std::fmt::Display for EndError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             EndError::Busy => write!(f, "the services exist already (another instance, or a dead one not yet reaped)"),
-            EndError::Other(e) => write!(f, "{e:#}"),
+            EndError::Other(e) => write!(f, "{e}"),
         }
     }
 }
@@ -132,37 +132,37 @@ fn create<T: ShmMsg>(
 ) -> Result<iceoryx2::service::port_factory::blackboard::PortFactory<Ipc, u64>, EndError> {
     node.service_builder(name).blackboard_creator::<u64>().add::<T>(KEY, T::empty()).create().map_err(|e| match e {
         BlackboardCreateError::AlreadyExists | BlackboardCreateError::IsBeingCreatedByAnotherInstance => EndError::Busy,
-        e => EndError::Other(anyhow!("cannot create the blackboard {name:?}: {e:?}")),
+        e => EndError::Other(ShmError::new(format!("cannot create the blackboard {name:?}"), e)),
     })
 }
 
 fn open(
     node: &Node<Ipc>,
     name: &ServiceName,
-) -> anyhow::Result<Option<iceoryx2::service::port_factory::blackboard::PortFactory<Ipc, u64>>> {
+) -> Result<Option<iceoryx2::service::port_factory::blackboard::PortFactory<Ipc, u64>>> {
     match node.service_builder(name).blackboard_opener::<u64>().open() {
         Ok(f) => Ok(Some(f)),
         Err(BlackboardOpenError::DoesNotExist) => Ok(None),
-        Err(e) => Err(anyhow!("cannot open the blackboard {name:?}: {e:?}")),
+        Err(e) => Err(ShmError::new(format!("cannot open the blackboard {name:?}"), e)),
     }
 }
 
-fn inlet<T: ShmMsg>(
-    f: &iceoryx2::service::port_factory::blackboard::PortFactory<Ipc, u64>,
-) -> anyhow::Result<Inlet<T>> {
-    let reader = f.reader_builder().create().map_err(|e| anyhow!("cannot create a blackboard reader: {e:?}"))?;
-    let entry = reader.entry::<T>(&KEY).map_err(|e| anyhow!("the blackboard has no entry of this type: {e:?}"))?;
+fn inlet<T: ShmMsg>(f: &iceoryx2::service::port_factory::blackboard::PortFactory<Ipc, u64>) -> Result<Inlet<T>> {
+    let reader =
+        f.reader_builder().create().map_err(|e| ShmError::new(format!("cannot create a blackboard reader"), e))?;
+    let entry =
+        reader.entry::<T>(&KEY).map_err(|e| ShmError::new(format!("the blackboard has no entry of this type"), e))?;
     // What is there already was written before we looked: not new (a stalled writer's last
     // value must not pass for a fresh one on a re-attach).
     let last_seq = entry.get().seq();
     Ok(Inlet { entry, last_seq, invalid: 0, stale: 0, fresh: 0 })
 }
 
-fn outlet<T: ShmMsg>(
-    f: &iceoryx2::service::port_factory::blackboard::PortFactory<Ipc, u64>,
-) -> anyhow::Result<Outlet<T>> {
-    let writer = f.writer_builder().create().map_err(|e| anyhow!("cannot create a blackboard writer: {e:?}"))?;
-    let entry = writer.entry::<T>(&KEY).map_err(|e| anyhow!("cannot write the blackboard's entry: {e:?}"))?;
+fn outlet<T: ShmMsg>(f: &iceoryx2::service::port_factory::blackboard::PortFactory<Ipc, u64>) -> Result<Outlet<T>> {
+    let writer =
+        f.writer_builder().create().map_err(|e| ShmError::new(format!("cannot create a blackboard writer"), e))?;
+    let entry =
+        writer.entry::<T>(&KEY).map_err(|e| ShmError::new(format!("cannot write the blackboard's entry"), e))?;
     Ok(Outlet { entry })
 }
 
@@ -187,7 +187,7 @@ fn port<Up: ShmMsg, Down: ShmMsg>(
     name: &str,
     up: &str,
     down: &str,
-) -> anyhow::Result<Option<(Inlet<Up>, Outlet<Down>)>> {
+) -> Result<Option<(Inlet<Up>, Outlet<Down>)>> {
     let Some(up_f) = open(node, &service_name(role, name, up)?)? else { return Ok(None) };
     let Some(down_f) = open(node, &service_name(role, name, down)?)? else { return Ok(None) };
     Ok(Some((inlet(&up_f)?, outlet(&down_f)?)))
@@ -219,7 +219,7 @@ pub struct DriverPort {
 
 impl DriverPort {
     /// Opens the driver `name`'s services; None while the driver has not created them.
-    pub fn open(node: &Node<Ipc>, name: &str) -> anyhow::Result<Option<Self>> {
+    pub fn open(node: &Node<Ipc>, name: &str) -> Result<Option<Self>> {
         Ok(port(node, Role::Driver, name, "state", "command")?.map(|(state, command)| Self { state, command }))
     }
 }
@@ -248,7 +248,7 @@ pub struct DevicePort {
 }
 
 impl DevicePort {
-    pub fn open(node: &Node<Ipc>, name: &str) -> anyhow::Result<Option<Self>> {
+    pub fn open(node: &Node<Ipc>, name: &str) -> Result<Option<Self>> {
         Ok(port(node, Role::Device, name, "state", "force")?.map(|(state, force)| Self { state, force }))
     }
 }
