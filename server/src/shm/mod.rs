@@ -99,7 +99,7 @@ impl ShmConfig {
             // `serve` and the simulators handle SIGINT/SIGTERM themselves (they stop cleanly).
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
-            .map_err(|e| ShmError::new(format!("cannot create the iceoryx2 node"), e))
+            .map_err(|e| ShmError::new("cannot create the iceoryx2 node", e))
     }
 
     /// Removes what every dead node of this configuration left behind (a driver killed in the

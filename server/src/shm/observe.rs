@@ -62,9 +62,9 @@ impl TickPublisher {
     pub fn new(node: &Node<Ipc>, session: u64) -> Result<Self> {
         let (t, e) = services(node, session)?;
         let publisher =
-            t.publisher_builder().create().map_err(|e| ShmError::new(format!("cannot publish ticks"), e))?;
+            t.publisher_builder().create().map_err(|e| ShmError::new("cannot publish ticks", e))?;
         let notifier =
-            e.notifier_builder().create().map_err(|e| ShmError::new(format!("cannot notify observers"), e))?;
+            e.notifier_builder().create().map_err(|e| ShmError::new("cannot notify observers", e))?;
         Ok(Self { publisher, notifier, failed: 0, pending: false })
     }
 
@@ -99,18 +99,18 @@ impl TickObserver {
             .subscriber_builder()
             .buffer_size(OBSERVER_QUEUE)
             .create()
-            .map_err(|e| ShmError::new(format!("cannot subscribe to the ticks"), e))?;
+            .map_err(|e| ShmError::new("cannot subscribe to the ticks", e))?;
         let listener =
-            e.listener_builder().create().map_err(|e| ShmError::new(format!("cannot listen for ticks"), e))?;
+            e.listener_builder().create().map_err(|e| ShmError::new("cannot listen for ticks", e))?;
         Ok(Self { subscriber, listener, invalid: 0 })
     }
 
     /// Waits up to `timeout` for ticks, then hands every valid one waiting to `f`; returns how
     /// many it handed.
     pub fn wait(&mut self, timeout: Duration, mut f: impl FnMut(&SessionTickMsg)) -> Result<usize> {
-        self.listener.timed_wait(|_| {}, timeout).map_err(|e| ShmError::new(format!("waiting for ticks"), e))?;
+        self.listener.timed_wait(|_| {}, timeout).map_err(|e| ShmError::new("waiting for ticks", e))?;
         let mut n = 0;
-        while let Some(s) = self.subscriber.receive().map_err(|e| ShmError::new(format!("receiving ticks"), e))? {
+        while let Some(s) = self.subscriber.receive().map_err(|e| ShmError::new("receiving ticks", e))? {
             if s.payload().validate().is_ok() {
                 f(s.payload());
                 n += 1;

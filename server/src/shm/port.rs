@@ -149,9 +149,9 @@ fn open(
 
 fn inlet<T: ShmMsg>(f: &iceoryx2::service::port_factory::blackboard::PortFactory<Ipc, u64>) -> Result<Inlet<T>> {
     let reader =
-        f.reader_builder().create().map_err(|e| ShmError::new(format!("cannot create a blackboard reader"), e))?;
+        f.reader_builder().create().map_err(|e| ShmError::new("cannot create a blackboard reader", e))?;
     let entry =
-        reader.entry::<T>(&KEY).map_err(|e| ShmError::new(format!("the blackboard has no entry of this type"), e))?;
+        reader.entry::<T>(&KEY).map_err(|e| ShmError::new("the blackboard has no entry of this type", e))?;
     // What is there already was written before we looked: not new (a stalled writer's last
     // value must not pass for a fresh one on a re-attach).
     let last_seq = entry.get().seq();
@@ -160,9 +160,9 @@ fn inlet<T: ShmMsg>(f: &iceoryx2::service::port_factory::blackboard::PortFactory
 
 fn outlet<T: ShmMsg>(f: &iceoryx2::service::port_factory::blackboard::PortFactory<Ipc, u64>) -> Result<Outlet<T>> {
     let writer =
-        f.writer_builder().create().map_err(|e| ShmError::new(format!("cannot create a blackboard writer"), e))?;
+        f.writer_builder().create().map_err(|e| ShmError::new("cannot create a blackboard writer", e))?;
     let entry =
-        writer.entry::<T>(&KEY).map_err(|e| ShmError::new(format!("cannot write the blackboard's entry"), e))?;
+        writer.entry::<T>(&KEY).map_err(|e| ShmError::new("cannot write the blackboard's entry", e))?;
     Ok(Outlet { entry })
 }
 
