@@ -1,11 +1,17 @@
 //! The `teleop-server` command line as a user meets it: the default job writes a recording and
-//! figures and prints a summary; bad input is refused with a message that says what to fix.
+//! figures and prints a summary; every built-in of every kind is listed and runs through the
+//! same pipeline; bad input is refused once, with a message that names what to fix and the
+//! exit code of its kind; `serve` logs on stderr and prints its output on stdout.
 
-use std::path::PathBuf;
-use std::process::Command;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
 
 fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_teleop-server"))
+    let mut c = Command::new(env!("CARGO_BIN_EXE_teleop-server"));
+    // Each test says what it logs; the caller's RUST_LOG is not part of it.
+    c.env_remove("RUST_LOG");
+    c
 }
 
 fn scratch(name: &str) -> PathBuf {
@@ -13,6 +19,26 @@ fn scratch(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
+}
+
+fn run(args: &[&str]) -> Output {
+    bin().args(args).output().unwrap()
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+/// Messages per topic of an MCAP file.
+fn topic_counts(path: &Path) -> BTreeMap<String, u64> {
+    let bytes = std::fs::read(path).unwrap();
+    let summary = mcap::read::Summary::read(&bytes).unwrap().expect("a summary section");
+    let stats = summary.stats.expect("statistics");
+    summary
+        .channels
+        .values()
+        .map(|c| (c.topic.clone(), stats.channel_message_counts.get(&c.id).copied().unwrap_or(0)))
+        .collect()
 }
 
 #[test]
@@ -25,8 +51,8 @@ fn simulate_writes_a_recording_figures_and_a_summary() {
         .arg(dir.join("figs"))
         .output()
         .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = text(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", text(&out.stderr));
     assert!(stdout.contains("completed 3000 ticks"), "{stdout}");
     assert!(stdout.contains("‖e12‖"), "{stdout}");
     assert!(dir.join("run.mcap").metadata().unwrap().len() > 100_000);
@@ -41,50 +67,387 @@ fn simulate_writes_a_recording_figures_and_a_summary() {
         .arg(dir.join("svg"))
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{}", text(&out.stderr));
     assert!(dir.join("svg/fig4_13_e12.svg").exists());
 }
 
 #[test]
-fn json_summary_is_machine_readable() {
-    let out = bin().args(["simulate", "mif-assist", "--duration", "1", "--no-record", "--json"]).output().unwrap();
-    assert!(out.status.success());
+fn json_summary_is_machine_readable_and_measures_the_laws_compute_time() {
+    let out = run(&["simulate", "mif-assist", "--duration", "1", "--no-record", "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
     assert_eq!(v["ticks"], 1000);
     assert_eq!(v["law"], "MIF");
+    // Timed by the shell's clock: a law step takes some nanoseconds, never none.
+    assert!(v["law_ns_p50"].as_u64().unwrap() > 0, "{v}");
+    assert!(v["law_ns_mean"].as_f64().unwrap() > 0.0, "{v}");
+}
+
+/// The README promises the CRTK view in every teleoperation recording, at `record.crtk_hz`.
+#[test]
+fn simulate_recordings_carry_the_crtk_topics_at_the_requested_rate() {
+    let dir = scratch("cli-crtk");
+    let topics = [
+        "/teleop/master/measured_cp",
+        "/teleop/master/measured_cv",
+        "/teleop/master/measured_cf",
+        "/teleop/master/measured_js",
+        "/teleop/slave/measured_cp",
+        "/teleop/slave/measured_cv",
+        "/teleop/slave/measured_cf",
+        "/teleop/slave/measured_js",
+        "/teleop/master/servo_cf",
+        "/teleop/coordination",
+    ];
+    // 2 s at 1 kHz: 2000 ticks; 50 Hz is every 20th tick (100 messages), the default 100 Hz
+    // every 10th (200).
+    for (sets, per_topic) in [(&["--set", "record.crtk_hz=50"][..], 100), (&[], 200)] {
+        let path = dir.join("run.mcap");
+        let out = bin()
+            .args(["simulate", "umif-assist", "--duration", "2", "-q", "--no-plots", "--out"])
+            .arg(&path)
+            .args(sets)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let counts = topic_counts(&path);
+        assert_eq!(counts.get("/teleop/tick"), Some(&2000), "{counts:?}");
+        for t in topics {
+            assert_eq!(counts.get(t), Some(&per_topic), "{t} with {sets:?}: {counts:?}");
+        }
+    }
+    let path = dir.join("none.mcap");
+    let out = bin()
+        .args(["simulate", "umif-assist", "--duration", "1", "-q", "--no-plots", "--set", "record.crtk_hz=0", "--out"])
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let counts = topic_counts(&path);
+    assert_eq!(counts.keys().filter(|t| topics.contains(&t.as_str())).count(), 0, "{counts:?}");
+    assert_eq!(counts.get("/teleop/tick"), Some(&1000));
+}
+
+/// Every task kind goes through one pipeline: each run recorded to the `--out` path (a run of
+/// several with its name before `.mcap`), figures drawn from it, JSON one summary per run.
+#[test]
+fn a_task_records_each_run_beside_the_out_path_and_plots_from_it() {
+    let dir = scratch("cli-task");
+    let out = bin()
+        .args(["simulate", "continuum-table", "--duration", "0.2", "--json", "--format", "svg", "--out"])
+        .arg(dir.join("table.mcap"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let runs: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
+    let controllers: Vec<&str> = runs.as_array().unwrap().iter().map(|r| r["controller"].as_str().unwrap()).collect();
+    assert_eq!(controllers, ["pid", "rise", "rise_nn"]);
+    for c in ["pid", "rise", "rise-nn"] {
+        // 0.2 s at 500 Hz, every tick on the task's topic.
+        let counts = topic_counts(&dir.join(format!("table-{c}.mcap")));
+        assert_eq!(counts.get("/teleop/continuum"), Some(&100), "{c}: {counts:?}");
+    }
+    assert!(!dir.join("table.mcap").exists(), "the base name is no recording of its own");
+    // Figures of every run in one directory, named after the --out path.
+    for f in ["pid_lengths.svg", "fig3_03_lengths.svg", "fig3_08_pressure.svg"] {
+        assert!(dir.join("table").join(f).exists(), "missing {f}");
+    }
+    // `plot` dispatches on the recording's kind.
+    let out = bin().arg("plot").arg(dir.join("table-rise-nn.mcap")).output().unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(text(&out.stdout).lines().count(), 3, "{}", text(&out.stdout));
+    assert!(dir.join("table-rise-nn/fig3_06_lengths.png").exists());
+    let out =
+        bin().arg("plot").arg(dir.join("table-pid.mcap")).arg("--compare").arg(dir.join("table-rise.mcap")).output();
+    let out = out.unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("is a continuum-table recording"), "{}", text(&out.stderr));
+}
+
+/// A task that stops short of its goal exits 3, its one summary (an object) still printed.
+#[test]
+fn a_task_short_of_its_goal_exits_3_with_its_summary() {
+    let dir = scratch("cli-grasp");
+    let out = bin()
+        .args(["simulate", "grasp", "--duration", "1", "-q", "--no-plots", "--json", "--out"])
+        .arg(dir.join("g.mcap"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(3), "{}", text(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("a JSON summary on stdout");
+    assert!(v.is_object(), "{v}");
+    assert!(text(&out.stderr).contains("grasp: the run did not complete"), "{}", text(&out.stderr));
+    assert_eq!(topic_counts(&dir.join("g.mcap")).get("/teleop/grasp"), Some(&1000));
 }
 
 #[test]
-fn bad_input_is_refused_with_a_reason() {
+fn scenarios_lists_every_built_in_of_every_kind_and_shows_each_so_it_loads_back() {
+    let out = run(&["scenarios"]);
+    assert!(out.status.success());
+    let list = text(&out.stdout);
+    let names: Vec<&str> = teleop_core::catalog::builtins().iter().map(|b| b.name).collect();
+    for name in ["umif-assist", "mif-wall", "grasp", "grasp-seed", "continuum-table", "continuum-grasp"] {
+        assert!(names.contains(&name), "{name} is no built-in");
+    }
+    let dir = scratch("cli-scenarios");
+    for b in teleop_core::catalog::builtins() {
+        // Listed with what it is: under its kind's heading, with its description.
+        let line = list.lines().find(|l| l.split_whitespace().next() == Some(b.name)).unwrap_or_else(|| {
+            panic!("{} is not listed:\n{list}", b.name);
+        });
+        let description = teleop_core::catalog::parse(b.text, &[]).unwrap().description().to_string();
+        assert!(!description.is_empty() && line.contains(&description), "{line}");
+        let heading = list.find(&format!("{}:", b.what)).unwrap_or_else(|| panic!("no heading {:?}", b.what));
+        assert!(heading < list.find(line).unwrap(), "{} is listed before its kind's heading", b.name);
+        // What --show prints loads back (as a file) and prints the same.
+        let shown = run(&["scenarios", "--show", b.name]);
+        assert!(shown.status.success(), "{}: {}", b.name, text(&shown.stderr));
+        let file = dir.join(format!("{}.toml", b.name));
+        std::fs::write(&file, &shown.stdout).unwrap();
+        let again = bin().args(["scenarios", "--show"]).arg(&file).output().unwrap();
+        assert!(again.status.success(), "{}: {}", b.name, text(&again.stderr));
+        assert_eq!(text(&again.stdout), text(&shown.stdout), "{} does not load back as itself", b.name);
+    }
+}
+
+#[test]
+fn bad_input_is_refused_with_a_reason_and_exit_2() {
     let cases: &[(&[&str], &str)] = &[
         (&["simulate", "no-such-scenario"], "built-ins:"),
         (&["simulate", "umif-assist", "--rate", "5", "--no-record"], "run.rate_hz"),
         (&["simulate", "umif-assist", "--set", "law.ks=-1", "--no-record"], "law.ks"),
         (&["simulate", "umif-assist", "--set", "nonsense", "--no-record"], "KEY=VALUE"),
-        (&["plot", "/nonexistent/rec.mcap"], "cannot read"),
+        (&["simulate", "umif-assist", "--no-record", "--plots", "x"], "--plots"),
+        (&["simulate", "umif-assist", "--set", "record.enabled=false", "--out", "x.mcap"], "record.enabled"),
+        (&["sweep", "grasp"], "grasp scenario"),
+        (&["plot", "/nonexistent/rec.mcap"], "/nonexistent/rec.mcap: no such recording"),
+        (&["--log-filter", "info,[", "scenarios"], "--log-filter"),
     ];
     for (args, needle) in cases {
-        let out = bin().args(*args).output().unwrap();
-        let stderr = String::from_utf8_lossy(&out.stderr);
+        let out = run(args);
+        let stderr = text(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
         assert!(stderr.contains(needle), "{args:?}: expected {needle:?} in {stderr}");
         assert!(!stderr.contains("panicked"), "{args:?} panicked: {stderr}");
     }
-    // A scenario file with an unknown key names it.
-    let dir = scratch("cli-bad");
-    let path = dir.join("bad.toml");
-    std::fs::write(&path, "name = \"x\"\n[run]\nduration = 1.0\nrate_hz = 1000\nwobble = 3\n").unwrap();
-    let out = bin().arg("simulate").arg(&path).arg("--no-record").output().unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
+    // --out names a file; the old meaning (a directory) is told apart.
+    let dir = scratch("cli-out-dir");
+    let out = bin().args(["simulate", "continuum-table", "--out"]).arg(&dir).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
-    assert!(stderr.contains("wobble"), "{stderr}");
+    assert!(text(&out.stderr).contains("is a directory; --out names the recording file"), "{}", text(&out.stderr));
 }
 
 #[test]
-fn sweep_prints_a_markdown_table() {
-    let out = bin().args(["sweep", "umif-assist", "--rates", "1000,2000", "--duration", "8"]).output().unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
+fn a_missing_toml_file_is_a_missing_file_not_an_unknown_name() {
+    for args in [&["simulate", "mine.toml", "--no-record"][..], &["scenarios", "--show", "scenarios/mine"]] {
+        let out = run(args);
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{stderr}");
+        let file = args.iter().find(|a| a.contains("mine")).unwrap();
+        assert_eq!(stderr.trim_end(), format!("error: {file}: no such scenario file"), "{args:?}");
+    }
+}
+
+/// The binary prints the whole chain of an error: the user's file or `--set` key is named,
+/// no line of a document the overrides generated is quoted, and nothing is said twice.
+#[test]
+fn a_toml_error_names_the_file_or_the_override_once() {
+    let dir = scratch("cli-toml-error");
+    let path = dir.join("bad.toml");
+    std::fs::write(&path, "name = \"x\"\n[run]\nduration = 1.0\nrate_hz = 1000\nwobble = 3\n").unwrap();
+    let out = bin().arg("simulate").arg(&path).args(["--no-record", "--set", "law.ks=30"]).output().unwrap();
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.starts_with(&format!("error: scenario file {}: ", path.display())), "{stderr}");
+    assert_eq!(stderr.matches(&*path.display().to_string()).count(), 1, "{stderr}");
+    assert_eq!(stderr.matches("unknown field").count(), 1, "{stderr}");
+    for (scenario, set, field) in [("umif-assist", "law.kss=3", "kss"), ("grasp", "run.bogus=1", "bogus")] {
+        let out = run(&["simulate", scenario, "--no-record", "--set", "run.duration=2", "--set", set]);
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{stderr}");
+        let expected = format!("error: built-in scenario {scenario}: {set:?}: unknown field `{field}`");
+        assert!(stderr.starts_with(&expected), "{stderr}");
+        assert_eq!(stderr.matches(set).count(), 1, "{stderr}");
+        assert_eq!(stderr.matches("unknown field").count(), 1, "{stderr}");
+        assert!(!stderr.contains("line") && !stderr.contains(" | "), "a generated document is quoted: {stderr}");
+        assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    }
+    // A value out of range names its key once.
+    let out = run(&["simulate", "umif-assist", "--no-record", "--set", "law.ks=-3"]);
+    let stderr = text(&out.stderr);
+    assert_eq!(stderr.matches("law.ks").count(), 1, "{stderr}");
+}
+
+/// List-valued flags show their defaults as they are typed.
+#[test]
+fn list_flags_show_their_defaults_the_way_the_flag_takes_them() {
+    let cases: &[(&[&str], &[&str])] = &[
+        (&["sweep", "--help"], &["[default: 1000,2000,5000,10000,20000]"]),
+        (&["bench-servo", "--help"], &["[default: 1000,10000]", "[default: 1,16,64,256]"]),
+        (&["bench-shm", "--help"], &["[default: 1000,10000]"]),
+    ];
+    for (args, defaults) in cases {
+        let out = run(args);
+        let help = text(&out.stdout);
+        assert!(out.status.success(), "{args:?}");
+        for d in *defaults {
+            assert!(help.contains(d), "{args:?}: no {d} in\n{help}");
+        }
+        assert!(!help.contains("[default: 1000 "), "{args:?}: a list default with spaces:\n{help}");
+    }
+    // The same defaults are what the flag accepts.
+    let out = run(&["sweep", "umif-assist", "--rates", "1000,2000", "--duration", "8"]);
+    let stdout = text(&out.stdout);
     assert!(out.status.success());
     assert_eq!(stdout.lines().filter(|l| l.starts_with("| umif-assist")).count(), 2, "{stdout}");
     assert!(stdout.contains("converged"), "{stdout}");
+}
+
+#[test]
+fn help_documents_the_exit_codes_and_the_logs() {
+    let help = text(&run(&["--help"]).stdout);
+    for line in ["0  success", "1  any other failure", "2  usage", "3  a simulated run diverged", "4  network"] {
+        assert!(help.contains(line), "no {line:?} in\n{help}");
+    }
+    assert!(help.contains("--log-format") && help.contains("RUST_LOG"), "{help}");
+}
+
+fn serve(args: &[&str]) -> Output {
+    let mut all = vec!["serve", "--credential", "demo:demo-secret", "--duration", "1.2"];
+    all.extend_from_slice(args);
+    run(&all)
+}
+
+#[test]
+fn serve_takes_host_names_and_names_the_address_it_cannot_resolve_or_bind() {
+    let out = serve(&["--control", "localhost:0", "--stream", "localhost:0", "--metrics", "localhost:0"]);
+    let stdout = text(&out.stdout);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        stdout.contains("serving: control tcp://127.0.0.1:") && stdout.contains("stream udp://127.0.0.1:"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("metrics: http://127.0.0.1:"), "{stdout}");
+
+    let out = serve(&["--control", "no-such-host.invalid:7700"]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(4), "{stderr}");
+    assert!(stderr.starts_with("error: --control no-such-host.invalid:7700: cannot resolve the host"), "{stderr}");
+
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = taken.local_addr().unwrap().to_string();
+    let out = serve(&["--control", "127.0.0.1:0", "--stream", "127.0.0.1:0", "--metrics", &addr]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(4), "{stderr}");
+    assert!(stderr.starts_with(&format!("error: --metrics {addr}: cannot bind: ")), "{stderr}");
+    assert!(stderr.contains("in use"), "{stderr}");
+
+    let out = serve(&["--stream", "localhost"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("--stream \"localhost\": expected HOST:PORT"), "{}", text(&out.stderr));
+}
+
+/// `serve` refuses through `ServerConfig::validate`, which names the flag.
+#[test]
+fn serve_refuses_bad_settings_by_their_flag_with_exit_2() {
+    let cases: &[(&[&str], &str)] = &[
+        (&["--rate", "5"], "(--rate) must be in [10, 100000] Hz, got 5"),
+        (&["--max-sessions", "0"], "(--max-sessions) must be in 1..=4096, got 0"),
+        (&["--watchdog-ms", "0.1"], "(--watchdog-ms) must time out after at least one tick"),
+        (&["--grace-s", "4000"], "(--grace-s) must be at most 3600 s"),
+        (&["--grace-s=-1"], "--grace-s must be a number of seconds"),
+        (&["--spin-us", "2000"], "(--spin-us) must fit in one period of 1000 µs"),
+        (&["--driver", "ros2-wam"], "(--driver)"),
+        (&["--ros2-domain", "300"], "(--ros2-domain) is not in 0..=232"),
+        (&["--credential", "x:short"], "--credential (#2): the secret of \"x\" has 5 characters"),
+        (&["--credential", "demo:other-secret"], "credential \"demo\" (--credential): given twice"),
+    ];
+    for (args, needle) in cases {
+        let out = serve(args);
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(needle), "{args:?}: expected {needle:?} in {stderr}");
+        assert_eq!(stderr.lines().count(), 1, "{args:?}: {stderr}");
+        assert!(!stderr.contains("short"), "{args:?}: a secret is repeated: {stderr}");
+    }
+    let out = run(&["serve", "--duration", "1"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("--credential <ID:SECRET>"), "{}", text(&out.stderr));
+}
+
+/// The once-a-second status is a log event on stderr (text or JSON, with a timestamp and
+/// fields); what `serve` prints for people stays on stdout; the filter picks the events.
+#[test]
+fn serve_logs_its_status_as_events_on_stderr_and_prints_its_output_on_stdout() {
+    let local = ["--control", "127.0.0.1:0", "--stream", "127.0.0.1:0"];
+    let out = serve(&[&local[..], &["--log-format", "json"]].concat());
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    assert!(stdout.starts_with("serving: control tcp://127.0.0.1:"), "{stdout}");
+    assert!(!stdout.contains('{') && !stdout.contains("ticks_per_s"), "a log line on stdout: {stdout}");
+    let events: Vec<serde_json::Value> =
+        text(&out.stderr).lines().map(|l| serde_json::from_str(l).expect("one JSON object per line")).collect();
+    let status: Vec<_> = events
+        .iter()
+        .filter(|e| e["fields"]["message"].as_str().unwrap().contains("net RTT (server-measured"))
+        .collect();
+    assert!(!status.is_empty(), "{events:?}");
+    for e in status {
+        assert_eq!(e["level"], "INFO");
+        assert!(e["timestamp"].as_str().unwrap().starts_with("20"), "{e}");
+        let f = &e["fields"];
+        assert_eq!(f["sessions"], 0, "{e}");
+        // A 1 kHz servo loop ticks about a thousand times a second, even with nobody joined.
+        let ticks = f["ticks_per_s"].as_u64().unwrap();
+        assert!((500..=1500).contains(&ticks), "{e}");
+        for field in ["overruns", "work_mean_ns", "late_p99_ns", "rx", "accepted", "late", "lost", "tx", "outbox_drops"]
+        {
+            assert!(f[field].is_u64(), "{field}: {e}");
+        }
+        assert!(f["net_rtt_p50_us"].is_f64() && f["net_rtt_p99_us"].is_f64(), "{e}");
+    }
+
+    let out = serve(&local);
+    let stderr = text(&out.stderr);
+    let line = stderr.lines().find(|l| l.contains("servo status")).unwrap_or_else(|| panic!("{stderr}"));
+    assert!(line.starts_with("20") && line.contains(" INFO ") && line.contains("net_rtt_p99_us="), "{line}");
+    assert!(!line.contains('\x1b'), "colours on a pipe: {line}");
+
+    let mut quiet = bin();
+    quiet.env("RUST_LOG", "warn").args(["serve", "--credential", "demo:demo-secret", "--duration", "1.2"]).args(local);
+    let out = quiet.output().unwrap();
+    assert!(out.status.success());
+    assert_eq!(text(&out.stderr), "", "RUST_LOG=warn lets no info event through");
+}
+
+/// RustDDS logs through the `log` crate, iceoryx2 through its own logger: both arrive as
+/// events of the CLI's subscriber, under their own targets.
+#[test]
+fn the_libraries_underneath_log_through_the_same_subscriber() {
+    let local = ["--control", "127.0.0.1:0", "--stream", "127.0.0.1:0", "--log-format", "json"];
+    let targets = |out: &Output| -> Vec<String> {
+        text(&out.stderr)
+            .lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).expect("JSON").get("target").unwrap().to_string())
+            .collect()
+    };
+    let prefix = format!("clitest{}_", std::process::id());
+    let out = bin()
+        .env("RUST_LOG", "iceoryx2=debug")
+        .args(["serve", "--credential", "demo:demo-secret", "--duration", "1", "--shm", "--shm-prefix", &prefix])
+        .args(local)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(targets(&out).iter().any(|t| t == "\"iceoryx2\""), "{}", text(&out.stderr));
+
+    let domain = (200 + std::process::id() % 30).to_string();
+    let out = bin()
+        .env("RUST_LOG", "rustdds=info")
+        .args(["serve", "--credential", "demo:demo-secret", "--duration", "1", "--ros2-domain", &domain])
+        .args(local)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(targets(&out).iter().any(|t| t.starts_with("\"rustdds::")), "{}", text(&out.stderr));
 }

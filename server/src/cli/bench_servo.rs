@@ -1,0 +1,123 @@
+//! `bench-servo`: the servo loop's period jitter and overruns with N sessions at each rate,
+//! beside a naive relative-sleep loop, and the most sessions it steps within budget.
+
+use super::{ensure_usage, Error};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Servo rates (Hz), comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1000,10000", value_name = "HZ,…")]
+    pub rates: Vec<f64>,
+    /// Sessions stepped per measurement, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,16,64,256", value_name = "N,…")]
+    pub sessions: Vec<usize>,
+    /// Seconds per measurement.
+    #[arg(long, default_value_t = 3.0)]
+    pub seconds: f64,
+    /// Also search for the most sessions without overruns at each rate.
+    #[arg(long)]
+    pub find_max: bool,
+    #[arg(long)]
+    pub realtime: bool,
+    /// Spin this many µs before each deadline (as `serve --spin-us`); 0 sleeps.
+    #[arg(long, default_value_t = 0.0)]
+    pub spin_us: f64,
+}
+
+/// The scenario every benchmarked session runs: the built-in `umif-assist` (never a file of
+/// that name in the working directory).
+pub fn bench_scenario() -> anyhow::Result<teleop_core::sim::Scenario> {
+    let text = teleop_core::sim::scenario::builtin("umif-assist")
+        .ok_or_else(|| anyhow::anyhow!("no built-in scenario umif-assist to benchmark"))?;
+    Ok(teleop_core::sim::Scenario::from_toml(text)?)
+}
+
+/// `--spin-us` checked against the period it must fit in.
+pub fn spin_ns(spin_us: f64, rate: f64) -> Result<u64, Error> {
+    ensure_usage(spin_us >= 0.0 && spin_us * 1e-6 * rate <= 1.0, || {
+        format!("--spin-us must be in [0, one period = {:.0} µs]", 1e6 / rate)
+    })?;
+    Ok((spin_us * 1e3).round() as u64)
+}
+
+pub fn run(a: Args) -> Result<(), Error> {
+    use teleop_server::serve::bench;
+    let Args { rates, sessions, seconds, find_max, realtime, spin_us } = a;
+    ensure_usage(
+        seconds > 0.0
+            && seconds <= 600.0
+            && rates.iter().all(|r| (10.0..=100_000.0).contains(r))
+            && sessions.iter().all(|&n| n > 0 && n <= 4096),
+        || "--seconds in (0, 600], --rates in [10, 100000] Hz, --sessions in 1..=4096".into(),
+    )?;
+    let sc = bench_scenario()?;
+    let us = |ns: u64| ns as f64 / 1e3;
+    println!("| loop | rate (Hz) | sessions | ticks | overruns | wake-up late p50 / p99 / p99.9 / max (µs) | work per tick p50 / p99 (µs) |");
+    println!("|---|---:|---:|---:|---:|---|---|");
+    for &rate in &rates {
+        let (late, perr) = bench::naive_sleep_loop(rate, seconds);
+        println!(
+            "| naive sleep (baseline) | {rate} | 0 | {} | — | drift: {:.1} / {:.1} / {:.1} / {:.1}; period error p50 {:.1}, p99 {:.1}, max {:.1} | — |",
+            late.count(),
+            us(late.quantile(0.5)),
+            us(late.quantile(0.99)),
+            us(late.quantile(0.999)),
+            us(late.max()),
+            us(perr.quantile(0.5)),
+            us(perr.quantile(0.99)),
+            us(perr.max())
+        );
+        let spin = spin_ns(spin_us, rate)?;
+        for &n in &sessions {
+            let b = bench::servo(&sc, rate, n, seconds, realtime, spin);
+            println!(
+                "| servo (absolute deadlines) | {rate} | {n} | {} | {} | {:.1} / {:.1} / {:.1} / {:.1} | {:.1} / {:.1} |",
+                b.ticks,
+                b.overruns,
+                us(b.wake_late.quantile(0.5)),
+                us(b.wake_late.quantile(0.99)),
+                us(b.wake_late.quantile(0.999)),
+                us(b.wake_late.max()),
+                us(b.compute.quantile(0.5)),
+                us(b.compute.quantile(0.99))
+            );
+        }
+        if find_max {
+            // Doubling, then bisection, on "the work of 99 % of ticks fits in 90 % of the
+            // period": the loop's capacity. Overruns are not the criterion: on a shared machine
+            // the host stalls the thread for milliseconds now and then, whatever it runs, so
+            // even one session overruns a few ticks; they are reported at the count found.
+            let budget = 0.9e9 / rate;
+            let fits = |n: usize| {
+                bench::servo(&sc, rate, n, seconds.min(2.0), realtime, spin).compute.quantile(0.99) as f64 <= budget
+            };
+            let (mut lo, mut hi) = (0usize, 1usize);
+            while hi <= 65536 && fits(hi) {
+                lo = hi;
+                hi *= 2;
+            }
+            while hi - lo > 1 && hi - lo > lo / 20 {
+                let mid = (lo + hi) / 2;
+                if fits(mid) {
+                    lo = mid
+                } else {
+                    hi = mid
+                }
+            }
+            let at = bench::servo(&sc, rate, lo.max(1), seconds, realtime, spin);
+            println!(
+                "| most sessions with p99 work ≤ 90 % of the period | {rate} | {lo} | {} | {} ({:.2} %) | {:.1} / {:.1} / {:.1} / {:.1} | {:.1} / {:.1} |",
+                at.ticks,
+                at.overruns,
+                100.0 * at.overruns as f64 / at.ticks.max(1) as f64,
+                us(at.wake_late.quantile(0.5)),
+                us(at.wake_late.quantile(0.99)),
+                us(at.wake_late.quantile(0.999)),
+                us(at.wake_late.max()),
+                us(at.compute.quantile(0.5)),
+                us(at.compute.quantile(0.99))
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,361 @@
+//! `serve`: the flags become a [`ServerConfig`], which `ServerConfig::validate` checks (the
+//! CLI checks only what it parses itself: addresses, times, credentials); then the server runs
+//! until its duration is up or a signal stops it, with a status event every second.
+
+use super::{ensure_usage, Error, Exit, OrExit};
+use anyhow::Context;
+use std::net::{SocketAddr, ToSocketAddrs};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
+use std::time::Duration;
+use teleop_core::credential::Credential;
+use teleop_core::remote::WatchdogConfig;
+use teleop_core::sim::Scenario;
+use teleop_server::serve::config::ServiceMapping;
+use teleop_server::serve::{LocalConfig, Ros2Config, Server, ServerConfig, ShmConfig};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Control (TCP) address, HOST:PORT; HOST an IP address or a name (localhost:7700), bound
+    /// at the first IPv4 address it resolves to, else its first.
+    #[arg(long, default_value = "127.0.0.1:7700", value_name = "HOST:PORT")]
+    pub control: String,
+    /// Streaming (UDP) address, HOST:PORT, as --control.
+    #[arg(long, default_value = "127.0.0.1:7701", value_name = "HOST:PORT")]
+    pub stream: String,
+    /// Servo rate (Hz); sessions' scenarios must run at it.
+    #[arg(long, default_value_t = 1000.0)]
+    pub rate: f64,
+    #[arg(long, default_value_t = 64)]
+    pub max_sessions: usize,
+    /// Watchdog timeout (ms) without master input before the safe state.
+    #[arg(long, default_value_t = 30.0)]
+    pub watchdog_ms: f64,
+    /// A credential clients may join with, ID:SECRET (repeatable; needed unless only
+    /// `--local` sessions are served).
+    #[arg(long = "credential", value_name = "ID:SECRET", required_unless_present = "locals")]
+    pub credentials: Vec<String>,
+    /// Turn on the local zero-copy path (iceoryx2 shared memory): arm drivers, local
+    /// haptic devices and local observers on this host.
+    #[arg(long)]
+    pub shm: bool,
+    /// Directory of iceoryx2's management files (with the prefix, at most 62 bytes: iceoryx2
+    /// puts Unix sockets there).
+    #[arg(long = "shm-root", default_value = "/tmp/iceoryx2")]
+    pub shm_root: PathBuf,
+    /// Prefix of every iceoryx2 object of this server.
+    #[arg(long = "shm-prefix", default_value = "teleop_")]
+    pub shm_prefix: String,
+    /// An arm driver remote masters may name as their slave (`slave.driver`); repeatable;
+    /// implies --shm.
+    #[arg(long = "driver", value_name = "NAME")]
+    pub drivers: Vec<String>,
+    /// Start a session from this scenario (file or built-in name) whose master is a local
+    /// device (`master.device`), its slave simulated or an arm driver; repeatable; implies
+    /// --shm.
+    #[arg(long = "local", value_name = "SCENARIO")]
+    pub locals: Vec<String>,
+    /// Try real-time scheduling, CPU affinity and locked memory for the servo thread.
+    #[arg(long)]
+    pub realtime: bool,
+    /// Stop after this many seconds (default: run until killed).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Record every session to DIR/session-<id>.mcap.
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
+    /// Seconds a session whose connection was lost waits (in the safe state) to be resumed.
+    #[arg(long, default_value_t = 10.0)]
+    pub grace_s: f64,
+    /// Serve metrics in the Prometheus text format at http://HOST:PORT/metrics (e.g.
+    /// 127.0.0.1:9700; HOST as for --control).
+    #[arg(long, value_name = "HOST:PORT")]
+    pub metrics: Option<String>,
+    /// Spin this many µs before each servo deadline instead of sleeping (a busy core for
+    /// that long every period; absorbs wake-up latency — for a core given to the server).
+    #[arg(long, default_value_t = 0.0)]
+    pub spin_us: f64,
+    /// Publish every session's state on ROS 2 (CRTK topics) in this DDS domain
+    /// (ROS_DOMAIN_ID, 0..=232); off without it.
+    #[arg(long, value_name = "ID")]
+    pub ros2_domain: Option<u16>,
+    /// Samples per second per ROS 2 topic.
+    #[arg(long, default_value_t = 100.0, value_name = "HZ")]
+    pub ros2_rate: f64,
+    /// The ROS 2 namespace the sessions' topics go under.
+    #[arg(long, default_value = "/teleop", value_name = "NS")]
+    pub ros2_namespace: String,
+    /// A ROS 2 arm (its CRTK namespace, e.g. /wam) remote masters may name as their slave
+    /// (`slave.ros2`); repeatable; needs --ros2-domain, implies --shm.
+    #[arg(long = "ros2-arm", value_name = "NS", requires = "ros2_domain")]
+    pub ros2_arms: Vec<String>,
+    /// Offer session control as ROS 2 services (set_assist, reconfigure), mapped onto DDS
+    /// as the RMW of your ROS 2 nodes expects (enhanced: rmw_fastrtps_cpp, ROS 2's
+    /// default; cyclone: rmw_cyclonedds_cpp). Off without it: DDS has no access control of
+    /// its own, so anyone on the domain could change any session's law.
+    #[arg(long, value_enum, value_name = "MAPPING", requires = "ros2_domain")]
+    pub ros2_services: Option<ServiceMapping>,
+}
+
+/// The address a `HOST:PORT` flag names. Text that is no `HOST:PORT` is a usage error; a
+/// host that does not resolve, a network one (exit 4).
+pub fn resolve(flag: &str, text: &str) -> Result<SocketAddr, Error> {
+    let port_ok = text.rsplit_once(':').is_some_and(|(host, port)| !host.is_empty() && port.parse::<u16>().is_ok());
+    ensure_usage(port_ok, || format!("{flag} {text:?}: expected HOST:PORT, e.g. 127.0.0.1:7700 or localhost:7700"))?;
+    let addrs: Vec<SocketAddr> = text
+        .to_socket_addrs()
+        .with_context(|| format!("{flag} {text}: cannot resolve the host"))
+        .or_exit(Exit::Network)?
+        .collect();
+    let first = addrs.iter().find(|a| a.is_ipv4()).or(addrs.first()).copied();
+    first.ok_or_else(|| Error::new(Exit::Network, anyhow::anyhow!("{flag} {text}: the host has no address")))
+}
+
+/// The server's configuration from the flags, validated.
+fn config(a: &Args, locals: &[Scenario]) -> Result<ServerConfig, Error> {
+    let control = resolve("--control", &a.control)?;
+    let stream = resolve("--stream", &a.stream)?;
+    let metrics = a.metrics.as_deref().map(|m| resolve("--metrics", m)).transpose()?;
+    let credentials = a
+        .credentials
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            // Named by position: the text holds the secret, which is not repeated.
+            c.parse::<Credential>().map_err(|e| Error::usage(format_args!("--credential (#{}): {e}", i + 1)))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    ensure_usage(a.watchdog_ms.is_finite(), || format!("--watchdog-ms must be a number of ms, got {}", a.watchdog_ms))?;
+    let grace = Duration::try_from_secs_f64(a.grace_s)
+        .map_err(|_| Error::usage(format_args!("--grace-s must be a number of seconds ≥ 0, got {}", a.grace_s)))?;
+    ensure_usage(a.spin_us.is_finite() && a.spin_us >= 0.0, || format!("--spin-us must be ≥ 0, got {}", a.spin_us))?;
+    ensure_usage(a.duration.is_none_or(|d| d.is_finite() && d > 0.0), || {
+        format!("--duration must be a number of seconds > 0, got {}", a.duration.unwrap_or_default())
+    })?;
+    // A watchdog shorter than half a tick rounds to none, which `validate` refuses.
+    let ticks = (a.watchdog_ms * 1e-3 * a.rate).round() as u32;
+    // ROS 2 arms and devices reach the servo loop through the local path.
+    let local =
+        (a.shm || !a.drivers.is_empty() || !a.ros2_arms.is_empty() || !locals.is_empty()).then(|| LocalConfig {
+            shm: ShmConfig { root: a.shm_root.clone(), prefix: a.shm_prefix.clone() },
+            drivers: a.drivers.clone(),
+        });
+    let ros2 = a.ros2_domain.map(|domain_id| Ros2Config {
+        domain_id,
+        rate_hz: a.ros2_rate,
+        namespace: a.ros2_namespace.clone(),
+        arms: a.ros2_arms.clone(),
+        services: a.ros2_services,
+    });
+    let cfg = ServerConfig {
+        control,
+        stream,
+        rate_hz: a.rate,
+        max_sessions: a.max_sessions,
+        watchdog: WatchdogConfig { timeout: ticks, ramp: ticks },
+        credentials: Vec::new(),
+        realtime: a.realtime,
+        grace,
+        record_dir: a.record.clone(),
+        servo_thread_hook: None,
+        spin_ns: (a.spin_us * 1e3).round() as u64,
+        metrics,
+        local,
+        ros2,
+    }
+    .with_credentials(&credentials);
+    cfg.validate().usage()?;
+    Ok(cfg)
+}
+
+/// Why `Server::start` failed: an address that cannot be bound is named (exit 4). The server
+/// says only the OS error, so on failure each address is tried alone to find the one at fault.
+fn start_error(cfg: &ServerConfig, e: std::io::Error) -> Error {
+    let tcp = |a: SocketAddr| std::net::TcpListener::bind(a).err();
+    let binds = [
+        ("--control", Some(cfg.control), tcp(cfg.control)),
+        ("--stream", Some(cfg.stream), std::net::UdpSocket::bind(cfg.stream).err()),
+        ("--metrics", cfg.metrics, cfg.metrics.and_then(tcp)),
+    ];
+    for (flag, addr, err) in binds {
+        if let (Some(addr), Some(err)) = (addr, err) {
+            return Error::new(Exit::Network, anyhow::anyhow!("{flag} {addr}: cannot bind: {err}"));
+        }
+    }
+    let network = matches!(e.kind(), std::io::ErrorKind::AddrInUse | std::io::ErrorKind::AddrNotAvailable);
+    Error::new(if network { Exit::Network } else { Exit::Failure }, anyhow::anyhow!("cannot start the server: {e}"))
+}
+
+pub fn run(a: Args) -> Result<(), Error> {
+    let locals =
+        a.locals.iter().map(|l| teleop_server::scenarios::load(l, &[])).collect::<Result<Vec<_>, _>>().usage()?;
+    let cfg = config(&a, &locals)?;
+    let srv = Server::start(cfg.clone()).map_err(|e| start_error(&cfg, e))?;
+    if let Some(r) = &cfg.ros2 {
+        println!("ROS 2: DDS domain {}, topics under {}/session_<id>/ at {} Hz", r.domain_id, r.namespace, r.rate_hz);
+    }
+    println!("serving: control tcp://{} stream udp://{} at {} Hz", srv.control_addr, srv.stream_addr, cfg.rate_hz);
+    if let Some(l) = &cfg.local {
+        println!(
+            "local path: iceoryx2 root {} prefix {}; drivers offered to remote masters: {}",
+            l.shm.root.display(),
+            l.shm.prefix,
+            if l.drivers.is_empty() { "none".to_string() } else { l.drivers.join(", ") }
+        );
+    }
+    for sc in locals {
+        let what = describe_local(&sc);
+        let name = sc.name.clone();
+        match srv.start_local(sc) {
+            Ok(id) => println!("local session {id:016x} ({name}): {what}"),
+            Err(e) => {
+                srv.stop();
+                return Err(anyhow::anyhow!("cannot start the local session {name}: {e}").into());
+            }
+        }
+    }
+    if let Some(m) = srv.metrics_addr {
+        println!("metrics: http://{m}/metrics");
+    }
+    if cfg.realtime && !srv.realtime_refused.is_empty() {
+        tracing::warn!(refused = %srv.realtime_refused.join(", "), "the servo thread runs without real-time settings (carrying on)");
+    }
+    watch(&srv, a.duration);
+    let dropped: Vec<String> =
+        srv.counters().dropped.lock().expect("lock").iter().map(|(k, v)| format!("{k} {v}")).collect();
+    println!("dropped: {}", if dropped.is_empty() { "none".to_string() } else { dropped.join(", ") });
+    srv.stop();
+    Ok(())
+}
+
+fn describe_local(sc: &Scenario) -> String {
+    let master = match (&sc.master.device, &sc.master.ros2) {
+        (Some(d), _) => format!("device {d}"),
+        (_, Some(ns)) => format!("ROS 2 device {ns}"),
+        _ => "?".into(),
+    };
+    let slave = match (&sc.slave.driver, &sc.slave.ros2) {
+        (Some(d), _) => format!("driver {d}"),
+        (_, Some(ns)) => format!("ROS 2 arm {ns}"),
+        _ => "simulated".into(),
+    };
+    format!("master {master}, slave {slave}")
+}
+
+/// Set by SIGINT or SIGTERM while `serve` runs.
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_stop_signal(_: libc::c_int) {
+    STOP.store(true, Relaxed);
+}
+
+fn stop_on_signals() {
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    unsafe {
+        libc::signal(libc::SIGINT, on_stop_signal as *const () as libc::sighandler_t);
+        libc::signal(libc::SIGTERM, on_stop_signal as *const () as libc::sighandler_t);
+    }
+}
+
+/// Runs until `duration` is up or a signal comes, with a status event every second.
+fn watch(srv: &Server, duration: Option<f64>) {
+    let start = std::time::Instant::now();
+    let mut last_ticks = 0;
+    stop_on_signals();
+    loop {
+        // A second between status events, cut short by SIGINT or SIGTERM: the server then
+        // stops properly — every session ended, every recording closed, every port let go.
+        for _ in 0..10 {
+            if STOP.load(Relaxed) {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        if STOP.load(Relaxed) {
+            tracing::info!("stopping (signal)");
+            break;
+        }
+        last_ticks = status(srv, last_ticks);
+        if duration.is_some_and(|d| start.elapsed().as_secs_f64() >= d) {
+            break;
+        }
+    }
+}
+
+/// One status event (and the ROS 2 bridge's); the servo ticks so far.
+fn status(srv: &Server, last_ticks: u64) -> u64 {
+    let st = srv.servo_stats();
+    let ticks = st.ticks.load(Relaxed);
+    let c = srv.counters();
+    let rtt = srv.rtt();
+    let us = |ns: u64| (ns as f64 / 100.0).round() / 10.0;
+    tracing::info!(
+        sessions = srv.active_sessions(),
+        sessions_failed = st.sessions_failed.load(Relaxed),
+        ticks_per_s = ticks - last_ticks,
+        overruns = st.overruns.load(Relaxed),
+        work_mean_ns = (st.compute_ns_sum.load(Relaxed) as f64 / ticks.max(1) as f64).round() as u64,
+        work_max_ns = st.compute_ns_max.load(Relaxed),
+        late_p99_ns = st.wake_late.snapshot().quantile(0.99),
+        late_max_ns = st.wake_late_ns_max.load(Relaxed),
+        rx = c.received.load(Relaxed),
+        accepted = c.accepted.load(Relaxed),
+        late = c.late.load(Relaxed),
+        lost = c.skipped.load(Relaxed),
+        tx = c.sent.load(Relaxed),
+        outbox_drops = srv.outbox_dropped(),
+        net_rtt_p50_us = us(rtt.quantile(0.5)),
+        net_rtt_p99_us = us(rtt.quantile(0.99)),
+        "servo status; net RTT (server-measured, since start)"
+    );
+    #[cfg(feature = "ros2")]
+    ros2_status(srv);
+    ticks
+}
+
+#[cfg(feature = "ros2")]
+fn ros2_status(srv: &Server) {
+    let Some(r) = srv.ros2_stats() else { return };
+    tracing::info!(
+        published = r.published.load(Relaxed),
+        dropped = r.dropped.load(Relaxed),
+        failed = r.failed.load(Relaxed),
+        requests = r.requests.load(Relaxed),
+        requests_failed = r.requests_failed.load(Relaxed),
+        "ROS 2 bridge status"
+    );
+    for g in srv.ros2_gateways() {
+        let s = &g.stats;
+        let kind = if g.kind == teleop_server::ros2::gateway::Kind::Arm { "arm" } else { "device" };
+        tracing::info!(
+            kind,
+            namespace = %g.namespace,
+            measured = s.measured.load(Relaxed),
+            refused = s.refused.load(Relaxed),
+            commanded = s.commanded.load(Relaxed),
+            failed = s.failed.load(Relaxed),
+            "ROS 2 gateway status"
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn host_names_resolve_and_bad_addresses_say_why() {
+        assert_eq!(resolve("--control", "127.0.0.1:7700").unwrap(), "127.0.0.1:7700".parse().unwrap());
+        assert_eq!(resolve("--control", "[::1]:7700").unwrap(), "[::1]:7700".parse().unwrap());
+        let local = resolve("--control", "localhost:7700").unwrap();
+        assert!(local.ip().is_loopback() && local.port() == 7700, "{local}");
+        for bad in ["localhost", "localhost:", ":7700", "localhost:99999", "7700"] {
+            let e = resolve("--stream", bad).unwrap_err();
+            assert_eq!(e.exit, Exit::Usage, "{bad}");
+            assert!(e.error.to_string().contains("HOST:PORT"), "{bad}: {}", e.error);
+        }
+        let e = resolve("--metrics", "no-such-host.invalid:9700").unwrap_err();
+        assert_eq!(e.exit, Exit::Network);
+        assert!(format!("{:#}", e.error).starts_with("--metrics no-such-host.invalid:9700: cannot resolve"));
+    }
+}
