@@ -23,9 +23,11 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             let code = e.exit as u8;
-            match (cli.log_format, e.exit) {
-                // Log collectors get the reason as an event like any other.
-                (cli::logs::LogFormat::Json, _) => tracing::error!(exit_code = code, "{:#}", e.error),
+            let as_event = cli.log_format == cli::logs::LogFormat::Json && tracing::enabled!(tracing::Level::ERROR);
+            match (as_event, e.exit) {
+                // Log collectors get the reason as an event like any other (unless the filter
+                // would swallow it: the reason is always said).
+                (true, _) => tracing::error!(exit_code = code, "{:#}", e.error),
                 // A run that did not complete is a result, not an error: its summary is on stdout.
                 (_, cli::Exit::Incomplete) => eprintln!("{:#} (exit 3)", e.error),
                 _ => eprintln!("error: {:#}", e.error),

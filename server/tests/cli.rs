@@ -230,6 +230,19 @@ fn bad_input_is_refused_with_a_reason_and_exit_2() {
         assert!(stderr.contains(needle), "{args:?}: expected {needle:?} in {stderr}");
         assert!(!stderr.contains("panicked"), "{args:?} panicked: {stderr}");
     }
+    // A sweep checks every rate before it runs any: no half table.
+    let out = run(&["sweep", "umif-assist", "--rates", "1000,5", "--duration", "1"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("with --rates/--duration: run.rate_hz"), "{}", text(&out.stderr));
+    assert_eq!(text(&out.stdout), "");
+    // With JSON logs the reason is an ERROR event with its exit code, or plain text if the
+    // filter lets no error through: it is always said.
+    let out = run(&["--log-format", "json", "simulate", "mine.toml"]);
+    let event: serde_json::Value = serde_json::from_slice(&out.stderr).expect("one JSON event");
+    assert_eq!((event["level"].as_str(), event["fields"]["exit_code"].as_u64()), (Some("ERROR"), Some(2)), "{event}");
+    assert_eq!(event["fields"]["message"], "mine.toml: no such scenario file");
+    let out = bin().env("RUST_LOG", "off").args(["--log-format", "json", "simulate", "mine.toml"]).output().unwrap();
+    assert_eq!(text(&out.stderr), "error: mine.toml: no such scenario file\n");
     // --out names a file; the old meaning (a directory) is told apart.
     let dir = scratch("cli-out-dir");
     let out = bin().args(["simulate", "continuum-table", "--out"]).arg(&dir).output().unwrap();

@@ -1,7 +1,7 @@
 //! Log lines: `tracing` events on stderr, as text or JSON, picked by a RUST_LOG-style filter.
 //! What the libraries underneath log joins them: RustDDS (and everything else on the `log`
 //! crate) through `tracing-log`'s `LogTracer`, iceoryx2 through a logger of its own interface
-//! handed to it at start (see [`iceoryx2_logs`]).
+//! handed to it at start (see `iceoryx2_logs`).
 
 use std::io::IsTerminal;
 use tracing_subscriber::EnvFilter;

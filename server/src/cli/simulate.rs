@@ -110,8 +110,8 @@ pub fn create_parent(path: &Path) -> anyhow::Result<()> {
 }
 
 /// `--rate` and `--duration` on a teleoperation scenario, validated (the summary's tail window
-/// shrinks to half a shorter run).
-pub fn apply_overrides(sc: &mut Scenario, rate: Option<f64>, duration: Option<f64>) -> Result<(), Error> {
+/// shrinks to half a shorter run); `flags` names them in the error.
+pub fn apply_overrides(sc: &mut Scenario, rate: Option<f64>, duration: Option<f64>, flags: &str) -> Result<(), Error> {
     if let Some(r) = rate {
         sc.run.rate_hz = r;
     }
@@ -119,7 +119,7 @@ pub fn apply_overrides(sc: &mut Scenario, rate: Option<f64>, duration: Option<f6
         sc.run.duration = d;
         sc.run.tail = sc.run.tail.min(d / 2.0);
     }
-    sc.validate().context("with --rate/--duration").usage()
+    sc.validate().with_context(|| format!("with {flags}")).usage()
 }
 
 /// A monotonic clock in ns since its first reading: the shell's clock for the core's compute
@@ -131,7 +131,7 @@ pub fn monotonic_ns() -> impl FnMut() -> u64 {
 
 fn teleop(mut sc: Scenario, a: &Args) -> Result<(), Error> {
     use teleop_server::record::{self, RecorderThread};
-    apply_overrides(&mut sc, a.rate, a.duration)?;
+    apply_overrides(&mut sc, a.rate, a.duration, "--rate/--duration")?;
     let out = Outputs::of(a, sc.record.enabled, sc.record_path())?;
     let total = (sc.run.duration * sc.run.rate_hz).round() as u64;
     let pb = progress_bar(total, a.quiet || a.json, &sc.name);

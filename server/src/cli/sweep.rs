@@ -28,44 +28,48 @@ pub fn run(a: Args) -> Result<(), Error> {
     } else {
         a.scenarios.clone()
     };
-    // Every scenario loads before the first run: a typo in the last one is no reason to wait.
-    let loaded =
-        names.iter().map(|n| teleop_server::scenarios::load(n, &a.sets)).collect::<Result<Vec<_>, _>>().usage()?;
+    // Every scenario at every rate is checked before the first run: a typo in the last one is
+    // no reason to wait.
+    let mut runs = Vec::new();
+    for name in &names {
+        let base = teleop_server::scenarios::load(name, &a.sets).usage()?;
+        for &rate in &a.rates {
+            let mut sc = base.clone();
+            apply_overrides(&mut sc, Some(rate), a.duration, "--rates/--duration")?;
+            runs.push((sc, rate));
+        }
+    }
     if !a.json {
         println!("| scenario | rate (Hz) | result | max ‖e11‖ tail (m) | max ‖e12‖ tail (m) | min ∫passivity (J) | ξ₁ radius mean ± std (m) | master travel (m) |");
         println!("|---|---:|---|---:|---:|---:|---:|---:|");
     }
-    for base in &loaded {
-        for &rate in &a.rates {
-            let mut sc = base.clone();
-            apply_overrides(&mut sc, Some(rate), a.duration)?;
-            let s = sim::run_timed(&sc, |_| {}, |_| {}, monotonic_ns());
-            if a.json {
-                println!("{}", serde_json::to_string(&s).map_err(anyhow::Error::from)?);
-                continue;
-            }
-            let result = match &s.stopped_early {
-                None => s.verdict().to_string(),
-                Some(why) => format!("**diverged**: {why}"),
-            };
-            let radius = if s.xi_radius_mean_tail.is_finite() {
-                format!("{:.4} ± {:.4}", s.xi_radius_mean_tail, s.xi_radius_std_tail)
-            } else {
-                "—".to_string()
-            };
-            let err = |v: f64| if v.is_finite() { format!("{v:.2e}") } else { "—".to_string() };
-            println!(
-                "| {} | {} | {} | {} | {} | {:.3e} | {} | {:.2} |",
-                s.scenario,
-                rate,
-                result,
-                err(s.e11_max_tail),
-                err(s.e12_max_tail),
-                s.passivity_min,
-                radius,
-                s.master_travel
-            );
+    for (sc, rate) in runs {
+        let s = sim::run_timed(&sc, |_| {}, |_| {}, monotonic_ns());
+        if a.json {
+            println!("{}", serde_json::to_string(&s).map_err(anyhow::Error::from)?);
+            continue;
         }
+        let result = match &s.stopped_early {
+            None => s.verdict().to_string(),
+            Some(why) => format!("**diverged**: {why}"),
+        };
+        let radius = if s.xi_radius_mean_tail.is_finite() {
+            format!("{:.4} ± {:.4}", s.xi_radius_mean_tail, s.xi_radius_std_tail)
+        } else {
+            "—".to_string()
+        };
+        let err = |v: f64| if v.is_finite() { format!("{v:.2e}") } else { "—".to_string() };
+        println!(
+            "| {} | {} | {} | {} | {} | {:.3e} | {} | {:.2} |",
+            s.scenario,
+            rate,
+            result,
+            err(s.e11_max_tail),
+            err(s.e12_max_tail),
+            s.passivity_min,
+            radius,
+            s.master_travel
+        );
     }
     Ok(())
 }
