@@ -233,3 +233,29 @@ pub fn styled_bar(total: u64, template: &str) -> indicatif::ProgressBar {
     pb.set_style(indicatif::ProgressStyle::with_template(template).expect("a valid template").progress_chars("=> "));
     pb
 }
+
+/// Where a recording's figures go unless told: beside it, named after it (out/run.mcap →
+/// out/run/; a recording without an extension, out/run → out/run-figures/).
+pub fn figures_dir(recording: &std::path::Path) -> std::path::PathBuf {
+    match recording.extension() {
+        Some(_) => recording.with_extension(""),
+        None => {
+            let mut name = recording.file_name().unwrap_or_default().to_os_string();
+            name.push("-figures");
+            recording.with_file_name(name)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::figures_dir;
+    use std::path::Path;
+
+    #[test]
+    fn figures_go_beside_the_recording_never_onto_it() {
+        assert_eq!(figures_dir(Path::new("out/umif-assist.mcap")), Path::new("out/umif-assist"));
+        assert_eq!(figures_dir(Path::new("out/run")), Path::new("out/run-figures"));
+        assert_eq!(figures_dir(Path::new("run")), Path::new("run-figures"));
+    }
+}

@@ -12,7 +12,8 @@ pub struct Args {
     /// vs on).
     #[arg(long, value_name = "FILE")]
     pub compare: Option<PathBuf>,
-    /// Output directory (default: the recording's path without its extension).
+    /// Output directory (default: the recording's path without its extension, or with
+    /// `-figures` if it has none).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     #[arg(long, value_enum, default_value_t = ImageFormat::Png)]
@@ -26,7 +27,7 @@ pub fn run(a: Args) -> Result<(), Error> {
     ensure_usage(cfg!(feature = "plot"), || {
         "plot needs a teleop-server built with the `plot` feature (cargo build --features plot)".into()
     })?;
-    let dir = a.out.clone().unwrap_or_else(|| a.recording.with_extension(""));
+    let dir = a.out.clone().unwrap_or_else(|| super::figures_dir(&a.recording));
     for f in figures(&a, &dir)? {
         println!("{}", f.display());
     }

@@ -30,7 +30,7 @@ pub struct Args {
     #[arg(long)]
     pub no_record: bool,
     /// The figures' directory (default: the recording's path without its extension, e.g.
-    /// out/umif-assist/; every run of the scenario draws into it).
+    /// out/umif-assist/, or with `-figures` if it has none; every run draws into it).
     #[arg(long, value_name = "DIR", conflicts_with_all = ["no_plots", "no_record"])]
     pub plots: Option<PathBuf>,
     /// Do not draw figures.
@@ -70,11 +70,14 @@ impl Outputs {
     /// `record`: the scenario's `record.enabled`; `default`: its recording path.
     pub fn of(a: &Args, record: bool, default: PathBuf) -> Result<Self, Error> {
         if !record && !a.no_record {
-            let flag = if a.out.is_some() { Some("--out") } else { a.plots.as_ref().map(|_| "--plots") };
-            if let Some(flag) = flag {
+            let why = match (&a.out, &a.plots) {
+                (Some(_), _) => Some("--out:"),
+                (None, Some(_)) => Some("--plots: figures are drawn from the recording, and"),
+                (None, None) => None,
+            };
+            if let Some(why) = why {
                 return Err(Error::usage(format_args!(
-                    "{flag}: the scenario says record.enabled = false and figures are drawn from the recording \
-                     (--set record.enabled=true)"
+                    "{why} the scenario does not record (record.enabled = false); --set record.enabled=true records it"
                 )));
             }
         }
@@ -84,7 +87,7 @@ impl Outputs {
         })?;
         let recording = (record && !a.no_record).then_some(path);
         let plots = match &recording {
-            Some(path) if !a.no_plots => Some(a.plots.clone().unwrap_or_else(|| path.with_extension(""))),
+            Some(path) if !a.no_plots => Some(a.plots.clone().unwrap_or_else(|| super::figures_dir(path))),
             _ => None,
         };
         if plots.is_some() && !cfg!(feature = "plot") {
