@@ -451,6 +451,12 @@ fn the_libraries_underneath_log_through_the_same_subscriber() {
         .args(local)
         .output()
         .unwrap();
+    // iceoryx2 keeps its global management object after the last node: this test's own.
+    for f in std::fs::read_dir("/dev/shm").into_iter().flatten().flatten() {
+        if f.file_name().to_string_lossy().starts_with(&prefix) {
+            let _ = std::fs::remove_file(f.path());
+        }
+    }
     assert!(out.status.success(), "{}", text(&out.stderr));
     assert!(targets(&out).iter().any(|t| t == "\"iceoryx2\""), "{}", text(&out.stderr));
 
