@@ -61,10 +61,8 @@ pub struct TickPublisher {
 impl TickPublisher {
     pub fn new(node: &Node<Ipc>, session: u64) -> Result<Self> {
         let (t, e) = services(node, session)?;
-        let publisher =
-            t.publisher_builder().create().map_err(|e| ShmError::new("cannot publish ticks", e))?;
-        let notifier =
-            e.notifier_builder().create().map_err(|e| ShmError::new("cannot notify observers", e))?;
+        let publisher = t.publisher_builder().create().map_err(|e| ShmError::new("cannot publish ticks", e))?;
+        let notifier = e.notifier_builder().create().map_err(|e| ShmError::new("cannot notify observers", e))?;
         Ok(Self { publisher, notifier, failed: 0, pending: false })
     }
 
@@ -100,8 +98,7 @@ impl TickObserver {
             .buffer_size(OBSERVER_QUEUE)
             .create()
             .map_err(|e| ShmError::new("cannot subscribe to the ticks", e))?;
-        let listener =
-            e.listener_builder().create().map_err(|e| ShmError::new("cannot listen for ticks", e))?;
+        let listener = e.listener_builder().create().map_err(|e| ShmError::new("cannot listen for ticks", e))?;
         Ok(Self { subscriber, listener, invalid: 0 })
     }
 
