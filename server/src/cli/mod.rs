@@ -181,6 +181,19 @@ impl From<teleop_server::shm::ShmError> for Error {
     }
 }
 
+/// A simulator's bad flag or scenario is a usage error (2); anything else a failure (1).
+#[cfg(feature = "shm")]
+impl From<teleop_server::shm::sim::SimError> for Error {
+    fn from(error: teleop_server::shm::sim::SimError) -> Self {
+        use teleop_server::shm::sim::SimError;
+        let exit = match error {
+            SimError::Usage(_) | SimError::Scenario(_) => Exit::Usage,
+            _ => Exit::Failure,
+        };
+        Self::new(exit, error)
+    }
+}
+
 /// Gives a result's error an exit code.
 pub trait OrExit<T> {
     fn or_exit(self, exit: Exit) -> Result<T, Error>;

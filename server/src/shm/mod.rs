@@ -26,7 +26,6 @@
 //! Everything read from shared memory is validated like a datagram: an invalid message is
 //! counted and dropped, never used.
 
-pub mod bench;
 mod observe;
 mod port;
 pub mod sim;

@@ -17,7 +17,28 @@
 //! of the hardware, and read the newest command.
 
 use super::{DeviceEnd, DriverEnd, EndError, ShmConfig};
-use anyhow::{bail, Context, Result};
+
+/// Why a simulator could not run, or stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// A flag out of range, or malformed.
+    #[error("{0}")]
+    Usage(String),
+    #[error(transparent)]
+    Scenario(#[from] teleop_core::catalog::LoadError),
+    #[error(transparent)]
+    Shm(#[from] super::ShmError),
+    #[error("cannot create the services of {what}: {why} (is another one running?)")]
+    Busy { what: String, why: String },
+    #[error("the simulated {what} diverged: {why}")]
+    Diverged { what: &'static str, why: String },
+}
+
+type Result<T, E = SimError> = std::result::Result<T, E>;
+
+fn usage(msg: impl Into<String>) -> SimError {
+    SimError::Usage(msg.into())
+}
 use nalgebra::Vector2;
 use std::time::{Duration, Instant};
 use teleop_core::sim::scenario::{self, Scenario};
@@ -98,10 +119,11 @@ fn stalls(specs: &[String]) -> Result<Vec<(f64, f64)>> {
     specs
         .iter()
         .map(|s| {
-            let (t, ms) = s.split_once(':').context("--stall: expected T:MS, e.g. 2.0:15")?;
-            let (t, ms): (f64, f64) = (t.parse()?, ms.parse()?);
+            let bad = || usage(format!("--stall {s:?}: expected T:MS with T ≥ 0 s and MS > 0 ms, e.g. 2.0:15"));
+            let (t, ms) = s.split_once(':').ok_or_else(bad)?;
+            let (t, ms): (f64, f64) = (t.parse().map_err(|_| bad())?, ms.parse().map_err(|_| bad())?);
             if !(t >= 0.0 && ms > 0.0 && t.is_finite() && ms.is_finite()) {
-                bail!("--stall {s}: T ≥ 0 s and MS > 0 ms");
+                return Err(bad());
             }
             Ok((t, t + ms * 1e-3))
         })
@@ -135,15 +157,15 @@ impl Checked {
 
 impl SimArgs {
     fn check(&self) -> Result<Checked> {
-        super::check_name(&self.name).map_err(anyhow::Error::msg)?;
+        super::check_name(&self.name).map_err(|e| usage(format!("--name: {e}")))?;
         if !(self.rate.is_finite() && (10.0..=100_000.0).contains(&self.rate)) {
-            bail!("--rate must be in [10, 100000] Hz");
+            return Err(usage("--rate must be in [10, 100000] Hz"));
         }
         if self.seconds.is_some_and(|s| !(s > 0.0 && s.is_finite())) {
-            bail!("--seconds must be > 0");
+            return Err(usage("--seconds must be > 0"));
         }
         if !(self.watchdog_ms > 0.0 && self.watchdog_ms.is_finite()) {
-            bail!("--watchdog-ms must be > 0");
+            return Err(usage("--watchdog-ms must be > 0"));
         }
         let sc = crate::scenarios::load(&self.scenario, &self.sets)?;
         stop_on_signals();
@@ -168,7 +190,7 @@ fn create_retrying<T>(cfg: &ShmConfig, what: &str, create: impl Fn() -> Result<T
             Err(EndError::Busy) if start.elapsed() < Duration::from_secs(10) && !stopped() => {
                 std::thread::sleep(Duration::from_millis(20))
             }
-            Err(e) => bail!("cannot create the services of {what}: {e} (is another one running?)"),
+            Err(e) => return Err(SimError::Busy { what: what.to_string(), why: e.to_string() }),
         }
     }
 }
@@ -255,7 +277,7 @@ pub fn run_driver(args: &SimArgs) -> Result<SimReport> {
             r.published += 1;
         }
         s = teleop_core::sim::session::step_slave(&arm, &sc.environment, step_cfg, &s, t, clock.h, &tau)
-            .map_err(|e| anyhow::anyhow!("the simulated arm diverged: {e}"))?;
+            .map_err(|e| SimError::Diverged { what: "arm", why: e.to_string() })?;
         r.ticks += 1;
         clock.sleep_until_tick(k + 1);
     }
@@ -305,7 +327,7 @@ pub fn run_device(args: &SimArgs) -> Result<SimReport> {
             r.published += 1;
         }
         if !master.step(force, clock.h) {
-            bail!("the simulated master diverged at {t:.3} s");
+            return Err(SimError::Diverged { what: "master", why: format!("at {t:.3} s") });
         }
         r.ticks += 1;
         clock.sleep_until_tick(k + 1);

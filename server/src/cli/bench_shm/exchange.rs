@@ -5,12 +5,12 @@
 //! not the schedulers' wake-ups. `teleop-server bench-shm` runs them; the peer is the same
 //! binary (`bench-shm-peer`).
 
-use super::{DriverEnd, DriverPort, Ipc, ShmConfig};
 use anyhow::{anyhow, bail, Context, Result};
 use iceoryx2::prelude::*;
 use std::time::{Duration, Instant};
 use teleop_core::metrics::Histogram;
 use teleop_protocol::shm::{ArmStateMsg, JointCommandMsg};
+use teleop_server::shm::{DriverEnd, DriverPort, Ipc, ShmConfig};
 
 /// Which exchange.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]

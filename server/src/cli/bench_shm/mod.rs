@@ -1,6 +1,8 @@
 //! `bench-shm` (and its hidden peer): round trips over the local path beside bare iceoryx2 and
 //! loopback UDP, then servo period jitter with an arm driver and a device attached.
 
+mod exchange;
+
 use super::bench_servo::bench_scenario;
 use super::{ensure_usage, Error};
 use anyhow::{bail, Context, Result};
@@ -26,7 +28,7 @@ pub struct Args {
 #[derive(clap::Args)]
 pub struct PeerArgs {
     #[arg(long, value_enum)]
-    pub kind: teleop_server::shm::bench::Exchange,
+    pub kind: exchange::Exchange,
     #[arg(long)]
     pub udp_port: Option<u16>,
     #[command(flatten)]
@@ -34,7 +36,7 @@ pub struct PeerArgs {
 }
 
 pub fn peer(a: PeerArgs) -> Result<(), Error> {
-    Ok(teleop_server::shm::bench::peer(a.kind, &a.shm_args.config(), a.udp_port)?)
+    Ok(exchange::peer(a.kind, &a.shm_args.config(), a.udp_port)?)
 }
 
 pub fn run(a: Args) -> Result<(), Error> {
@@ -82,7 +84,7 @@ impl Drop for ChildProc {
 }
 
 fn bench(round_trips: u64, rates: &[f64], seconds: f64, shm_root: PathBuf) -> Result<()> {
-    use teleop_server::shm::bench::{ping, Exchange};
+    use exchange::{ping, Exchange};
     let cfg =
         teleop_server::serve::ShmConfig { root: shm_root, prefix: format!("teleop_bench{}_", std::process::id()) };
     let shm_flags = |extra: &[&str]| -> Vec<String> {
