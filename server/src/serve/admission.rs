@@ -53,9 +53,10 @@ pub fn admit(st: &State, a: Admission) -> Result<(), String> {
     };
     st.registry.lock().expect("registry lock").insert(id, stream);
     push(st, Command::Add { slot: a.slot, session: Box::new(hosted) });
+    let peer = a.conn.and_then(|c| st.outboxes.peer(c)).map_or_else(|| "local".to_string(), |p| p.to_string());
     tracing::info!(
-        session = %hex(id), credential = %a.credential_id, scenario = a.scenario.name(), slot = a.slot,
-        "session {} started", hex(id)
+        session = %hex(id), credential = %a.credential_id, %peer, scenario = a.scenario.name(), slot = a.slot,
+        "session {} joined by {} from {peer}", hex(id), a.credential_id
     );
     Ok(())
 }

@@ -77,11 +77,9 @@ pub(super) fn step(st: &State, e: Effect, out: &mut Outcome, ending: Option<(u64
                 s.observers.retain(|o| o.id != observer);
             }
         }
-        Effect::Servo { ticket, session, slot, command } => {
+        Effect::Servo { ticket, slot, command, .. } => {
+            // (A reconfiguration that applied is logged as its `reconfigured` event.)
             let ack = servo_command(st, slot, ticket, command);
-            if let (ServoCommand::Retune(_), Ack::At(tick)) = (command, ack) {
-                tracing::info!(session = %hex(session), tick, "reconfigured");
-            }
             return plane(&mut |p| p.acked(ticket, ack));
         }
         Effect::End { session, slot } => return super::admission::end(st, session, slot, out),

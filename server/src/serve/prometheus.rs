@@ -177,7 +177,7 @@ pub fn render(s: &Snapshot) -> String {
         }
     }
     let rtt = "teleop_session_rtt_seconds";
-    header(&mut o, rtt, "summary", "Round trip server -> client -> server, without the client's hold, per session.");
+    header(&mut o, rtt, "summary", "Net RTT, server-measured: server sample sent -> the master sample echoing it received, without the client's hold, per session.");
     for ss in &s.sessions {
         summary_body(&mut o, rtt, &format!("session=\"{:016x}\"", ss.id), &ss.rtt);
     }
