@@ -120,6 +120,10 @@ pub fn parse<K: TaskKind>(text: &str) -> Result<K::Scenario, ScenarioError> {
 
 /// A scenario of kind `K` from its TOML with `key.path=value` overrides, validated.
 pub fn parse_with_sets<K: TaskKind>(text: &str, sets: &[String]) -> Result<K::Scenario, SetError> {
+    if sets.is_empty() {
+        // The text as given: its errors quote its own lines.
+        return Ok(parse::<K>(text)?);
+    }
     with_sets(text, sets, K::validate)
 }
 

@@ -58,9 +58,10 @@ pub struct ControlConfig {
 pub const MAX_OBSERVERS: usize = 8;
 
 /// What a session hosts, as admission hands it to the servo thread.
+#[allow(clippy::large_enum_variant)]
 pub enum Hosted {
-    Teleop(Box<RemoteSession>),
-    Task(Box<HostedTask>),
+    Teleop(RemoteSession),
+    Task(HostedTask),
 }
 
 /// A session to admit: what the shell registers, records and hands to the servo thread.
@@ -71,7 +72,8 @@ pub struct Admission {
     pub key: [u8; KEY_LEN],
     pub credential_id: String,
     pub scenario: Named,
-    pub hosted: Hosted,
+    /// Boxed, as the servo thread takes it.
+    pub hosted: Box<Hosted>,
     /// Task-space dimension (teleoperation) or joints (a task) its samples carry.
     pub dim: u8,
     /// Where its stream goes before any datagram names it: a task's supervisor.

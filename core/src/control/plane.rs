@@ -26,7 +26,17 @@ pub(super) struct Conn {
     pub(super) closing: bool,
     /// It asked to leave: its session ends with it (a lost connection's waits to be resumed).
     pub(super) left: bool,
+    /// Lines received but not yet handled: a connection's requests are handled one after
+    /// another, each once the one before it has its answer (a join its admission, a task
+    /// action or a reconfiguration its acknowledgement), so replies come in request order and
+    /// a request always sees what the one before it did.
+    pub(super) backlog: VecDeque<Framed>,
+    /// A request of this connection waits for the shell's answer.
+    pub(super) waiting: bool,
 }
+
+/// Lines a connection may have waiting behind an unanswered request; beyond, it is closed.
+pub(super) const MAX_BACKLOG: usize = 64;
 
 pub(super) enum Kind {
     /// The scenario as currently configured (reconfiguration edits it).
@@ -114,6 +124,8 @@ pub struct ControlPlane {
     pub(super) effects: VecDeque<Effect>,
     /// The latest time given (ns).
     pub(super) now_ns: u64,
+    /// The server is stopping: a session admitted now ends at once.
+    pub(super) stopping: bool,
 }
 
 impl ControlPlane {
@@ -130,6 +142,7 @@ impl ControlPlane {
             tickets: 0,
             effects: VecDeque::new(),
             now_ns: 0,
+            stopping: false,
         }
     }
 
@@ -159,6 +172,8 @@ impl ControlPlane {
             role: None,
             closing: false,
             left: false,
+            backlog: VecDeque::new(),
+            waiting: false,
         };
         self.conns.insert(conn, c);
     }
@@ -166,15 +181,24 @@ impl ControlPlane {
     /// Bytes from a control connection, at `now_ns`.
     pub fn receive(&mut self, conn: ConnId, bytes: &[u8], now_ns: u64) {
         self.now_ns = self.now_ns.max(now_ns);
-        let mut framed = Vec::new();
-        match self.conns.get_mut(&conn) {
-            Some(c) if !c.closing => c.lines.push(bytes, |f| framed.push(f)),
-            _ => return,
+        let Some(c) = self.conns.get_mut(&conn).filter(|c| !c.closing) else { return };
+        let backlog = &mut c.backlog;
+        c.lines.push(bytes, |f| backlog.push_back(f));
+        if c.backlog.len() > MAX_BACKLOG {
+            c.backlog.clear();
+            let why = format!("more than {MAX_BACKLOG} requests wait for an answer; closing the connection");
+            self.reply(conn, refuse(why, None));
+            self.close(conn);
+            return;
         }
-        for f in framed {
-            if self.conns.get(&conn).is_none_or(|c| c.closing) {
-                break;
-            }
+        self.pump(conn);
+    }
+
+    /// Handles a connection's waiting lines, in order, until one waits for the shell.
+    pub(super) fn pump(&mut self, conn: ConnId) {
+        loop {
+            let Some(c) = self.conns.get_mut(&conn).filter(|c| !c.closing && !c.waiting) else { return };
+            let Some(f) = c.backlog.pop_front() else { return };
             match f {
                 Framed::Line(line) => self.line(conn, &line),
                 Framed::NotUtf8 => {
@@ -187,6 +211,14 @@ impl ControlPlane {
                 }
             }
         }
+    }
+
+    /// The connection's request has its answer: on to its next line.
+    fn answered(&mut self, conn: ConnId) {
+        if let Some(c) = self.conns.get_mut(&conn) {
+            c.waiting = false;
+        }
+        self.pump(conn);
     }
 
     /// A control connection is gone (its peer closed it, or it failed, or the shell closed it
@@ -214,6 +246,7 @@ impl ControlPlane {
     /// (its recording could not be opened…), for this reason.
     pub fn admitted(&mut self, id: SessionId, result: Result<(), String>) {
         let Some(s) = self.sessions.get_mut(&id).filter(|s| s.admitting) else { return };
+        let master = s.master;
         match result {
             Ok(()) => {
                 s.admitting = false;
@@ -224,23 +257,30 @@ impl ControlPlane {
                     rate_hz: self.cfg.rate_hz,
                     dim: s.dim,
                 };
-                let Some(conn) = s.master else { return };
-                match self.conns.get_mut(&conn) {
-                    Some(c) => {
-                        c.role = Some(ConnRole::Master(id));
-                        self.reply(conn, reply);
+                if let Some(conn) = master {
+                    match self.conns.get_mut(&conn) {
+                        Some(c) => {
+                            c.role = Some(ConnRole::Master(id));
+                            self.reply(conn, reply);
+                        }
+                        // The master went while it was admitted: the session waits to be resumed.
+                        None => (s.master, s.orphaned_since) = (None, Some(self.now_ns)),
                     }
-                    // The master left while it was admitted: the session waits to be resumed.
-                    None => (s.master, s.orphaned_since) = (None, Some(self.now_ns)),
+                }
+                if self.stopping {
+                    self.end(id);
                 }
             }
             Err(why) => {
                 let s = self.sessions.remove(&id).expect("looked up above");
                 self.release(&s);
-                if let Some(conn) = s.master {
-                    self.reply(conn, refuse(why, None));
+                if let Some(conn) = master {
+                    self.refused(conn, "join", s.credential_id.clone(), refuse(why, None));
                 }
             }
+        }
+        if let Some(conn) = master {
+            self.answered(conn);
         }
     }
 
@@ -254,7 +294,14 @@ impl ControlPlane {
                 (Ok((ServerMsg::Reconfigured { tick }, tick)), Some((tick, events::RECONFIGURED, set)))
             }
             (Waiting::Reconfigure { before, .. }, Ack::Busy) => {
-                if let Some(Session { kind: Kind::Teleop(sc), .. }) = self.sessions.get_mut(&p.session) {
+                // Not queued: undone, unless a later change of the session (which started from
+                // this one, and carries it) is queued.
+                let later = self.pending.iter().any(|(&t, q)| {
+                    t > ticket && q.session == p.session && matches!(q.what, Waiting::Reconfigure { .. })
+                });
+                if let (false, Some(Session { kind: Kind::Teleop(sc), .. })) =
+                    (later, self.sessions.get_mut(&p.session))
+                {
                     *sc = before;
                 }
                 (Err(busy()), None)
@@ -283,6 +330,9 @@ impl ControlPlane {
         }
         if let Some((tick, what, detail)) = event {
             self.event(p.session, At::Tick(tick), what, detail);
+        }
+        if let Origin::Conn(conn) = p.origin {
+            self.answered(conn);
         }
     }
 
@@ -335,8 +385,9 @@ impl ControlPlane {
         }
     }
 
-    /// Ends every session (the server is stopping).
+    /// Ends every session (the server is stopping), and any admitted from now on.
     pub fn end_all(&mut self) {
+        self.stopping = true;
         let ids: Vec<SessionId> = self.sessions.iter().filter(|(_, s)| !s.admitting).map(|(&id, _)| id).collect();
         for id in ids {
             self.end(id);

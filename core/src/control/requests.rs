@@ -139,7 +139,7 @@ impl ControlPlane {
                         Some("run.rate_hz"),
                     ));
                 }
-                let hosted = Hosted::Task(Box::new(task.hosted()));
+                let hosted = Box::new(Hosted::Task(task.hosted()));
                 let dim = task.joints();
                 let a = self.admission(Some(conn), id, credential_id, &secret, &client_nonce, Named::Task(task));
                 self.admit(a, hosted, dim, Some(watch), Vec::new())
@@ -295,6 +295,11 @@ impl ControlPlane {
     }
 
     fn servo(&mut self, origin: Origin, session: SessionId, slot: usize, command: ServoCommand, what: Waiting) {
+        if let Origin::Conn(conn) = origin {
+            if let Some(c) = self.conns.get_mut(&conn) {
+                c.waiting = true;
+            }
+        }
         self.tickets += 1;
         let ticket = self.tickets;
         self.pending.insert(ticket, Pending { origin, session, what });
@@ -360,14 +365,14 @@ impl ControlPlane {
         let core = RemoteSession::new(&sc, self.cfg.watchdog).map_err(|e| refuse(e.to_string(), Some("scenario")))?;
         let claims = self.claims_for(&sc, remote)?;
         let a = self.admission(conn, id, credential_id, secret, client_nonce, Named::Teleop(sc));
-        self.admit(a, Hosted::Teleop(Box::new(core)), 2, None, claims)
+        self.admit(a, Box::new(Hosted::Teleop(core)), 2, None, claims)
     }
 
     /// Takes a slot and the claims and hands the session to the shell to start.
     fn admit(
         &mut self,
         d: Draft,
-        hosted: Hosted,
+        hosted: Box<Hosted>,
         dim: u8,
         peer: Option<SocketAddr>,
         claims: Vec<Claim>,
@@ -397,6 +402,9 @@ impl ControlPlane {
                 claims: claims.clone(),
             },
         );
+        if let Some(c) = d.conn.and_then(|c| self.conns.get_mut(&c)) {
+            c.waiting = true;
+        }
         self.effects.push_back(Effect::Admit(Box::new(Admission {
             session: d.id,
             slot,

@@ -191,7 +191,7 @@ fn a_join_with_a_good_proof_is_admitted_under_the_key_the_client_derives() {
     assert_eq!((*session, *udp_port, *rate_hz, *dim), (a.session, 7701, 1000.0, 2));
     let server_nonce = control::parse_nonce("nonce", server_nonce).unwrap();
     assert_eq!(a.key, control::session_key(SECRET, id, &nonce(7), &server_nonce), "the client's key");
-    assert!(matches!(a.hosted, Hosted::Teleop(_)) && a.conn == Some(1) && a.peer.is_none());
+    assert!(matches!(*a.hosted, Hosted::Teleop(_)) && a.conn == Some(1) && a.peer.is_none());
     assert_eq!(a.credential_id, "demo");
     assert_eq!(p.sessions().len(), 1);
 }
@@ -482,7 +482,7 @@ fn reconfiguration_changes_only_the_law_at_the_tick_the_servo_thread_names() {
 fn a_task_session_streams_to_its_supervisor_and_is_started_and_stopped() {
     let (mut p, mut shell, id) = joined("grasp");
     let a = &shell.admitted[0];
-    assert!(matches!(a.hosted, Hosted::Task(_)) && a.dim == 3);
+    assert!(matches!(*a.hosted, Hosted::Task(_)) && a.dim == 3);
     assert_eq!(a.peer, Some(SocketAddr::new(LOOPBACK, 9000)));
     shell.acks = vec![Ack::At(0), Ack::At(120)];
     send(&mut p, &mut shell, 1, &ClientMsg::Task { action: TaskAction::Start }, 0);
@@ -559,4 +559,80 @@ fn stopping_the_server_ends_every_session() {
     shell.run(&mut p);
     assert_eq!(shell.ended.len(), 2);
     assert!(p.sessions().is_empty());
+}
+
+#[test]
+fn requests_in_one_read_are_handled_in_order_each_after_the_answer_to_the_one_before() {
+    let mut p = ControlPlane::new(config(), Box::new(Counter(0)));
+    let mut shell = Shell::default();
+    p.open(1, LOOPBACK);
+    // A join, a second join and a leave in one read: the second is refused, as the connection
+    // already has the first's session, and the leave ends that session.
+    let mut bytes = line(&join_msg("demo", SECRET, builtin("umif-assist"), None, None));
+    bytes.extend(line(&join_msg("demo", SECRET, builtin("umif-assist"), None, None)));
+    bytes.extend(line(&ClientMsg::Leave {}));
+    p.receive(1, &bytes, 0);
+    shell.run(&mut p);
+    let to1 = shell.to(1);
+    assert!(matches!(to1[0], ServerMsg::Joined { .. }), "{to1:?}");
+    assert_eq!(refusal(to1[1]).0, "this connection already has a session");
+    assert_eq!(shell.admitted.len(), 1);
+    assert_eq!(shell.ended.len(), 1, "the leave ended the session");
+    assert!(p.sessions().is_empty() && shell.closed == vec![1]);
+    // A task start and a bad line: the acknowledgement, then the refusal.
+    let (mut p, mut shell, _) = joined("grasp");
+    shell.hold_servo = true;
+    let mut bytes = line(&ClientMsg::Task { action: TaskAction::Start });
+    bytes.extend(b"nonsense\n");
+    p.receive(1, &bytes, 0);
+    shell.run(&mut p);
+    assert_eq!(shell.to(1).len(), 1, "the bad line waits behind the unanswered start");
+    p.acked(shell.servo[0].0, Ack::At(0));
+    shell.run(&mut p);
+    let to1 = shell.to(1);
+    assert_eq!(to1[1], &ServerMsg::TaskAck { running: true, tick: 0 });
+    assert!(refusal(to1[2]).0.starts_with("control line is not a valid message"));
+}
+
+#[test]
+fn a_connection_piling_up_requests_behind_an_unanswered_one_is_closed() {
+    let (mut p, mut shell, _) = joined("grasp");
+    shell.hold_servo = true;
+    let mut bytes = line(&ClientMsg::Task { action: TaskAction::Start });
+    bytes.extend(b"x\n".repeat(super::plane::MAX_BACKLOG + 1));
+    p.receive(1, &bytes, 0);
+    shell.run(&mut p);
+    assert!(refusal(shell.last_to(1)).0.contains("wait for an answer"), "{:?}", shell.sent);
+    assert_eq!(shell.closed, vec![1]);
+}
+
+#[test]
+fn a_refused_change_is_undone_unless_a_later_one_carries_it() {
+    let (mut p, mut shell, id) = joined("umif-assist");
+    shell.hold_servo = true;
+    // Two changes in flight (from the connection and the ROS 2 services); the first finds the
+    // servo queue full, the second is taken: the second carried the first, so it stays.
+    send(&mut p, &mut shell, 1, &ClientMsg::Reconfigure { set: vec!["law.ks=30".into()] }, 0);
+    p.reconfigure_request(5, id, &["law.beta=9".into()]);
+    shell.run(&mut p);
+    let (first, second) = (shell.servo[0].0, shell.servo[1].0);
+    p.acked(first, Ack::Busy);
+    p.acked(second, Ack::At(10));
+    shell.hold_servo = false;
+    send(&mut p, &mut shell, 1, &ClientMsg::Reconfigure { set: vec!["law.alpha=5".into()] }, 0);
+    let ServoCommand::Retune(LawConfig::Umif { ks, beta, alpha, .. }) = shell.servo[2].2 else { panic!() };
+    assert_eq!((ks, beta, alpha), (30.0, 9.0, 5.0), "the plane's scenario is the servo thread's");
+}
+
+#[test]
+fn a_session_admitted_while_the_server_stops_is_ended_too() {
+    let mut p = ControlPlane::new(config(), Box::new(Counter(0)));
+    let mut shell = Shell::default();
+    p.open(1, LOOPBACK);
+    p.receive(1, &line(&join_msg("demo", SECRET, builtin("umif-assist"), None, None)), 0);
+    let Some(Effect::Admit(a)) = p.poll_effect() else { panic!("no admission") };
+    p.end_all();
+    p.admitted(a.session, Ok(()));
+    shell.run(&mut p);
+    assert_eq!(shell.ended, vec![a.session]);
 }

@@ -445,7 +445,8 @@ pub fn apply_sets(text: &str, sets: &[String]) -> Result<String, SetError> {
         }
         table.insert(parts[parts.len() - 1].to_string(), parsed["v"].clone());
     }
-    Ok(toml::to_string(&root).expect("a TOML table always serializes"))
+    // A table read from TOML writes back; should it not, that is this input's fault, not a panic.
+    toml::to_string(&root).map_err(|e| SetError::Rejected { set: sets.join(" "), why: e.to_string() })
 }
 
 impl Scenario {
