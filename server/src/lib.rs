@@ -7,6 +7,7 @@
 //! headless simulation and recording alone.
 
 pub mod crtk;
+pub mod error;
 #[cfg(feature = "plot")]
 pub mod plot;
 pub mod record;

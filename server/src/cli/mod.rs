@@ -173,6 +173,23 @@ impl From<anyhow::Error> for Error {
     }
 }
 
+/// A recording that cannot be written or read is a failure (1): a full disk, a damaged or
+/// foreign file, metadata that does not parse.
+impl From<teleop_server::record::RecordError> for Error {
+    fn from(error: teleop_server::record::RecordError) -> Self {
+        Self::new(Exit::Failure, error)
+    }
+}
+
+/// Figures that cannot be drawn are a failure (1), as is the recording they are drawn from
+/// when it cannot be read.
+#[cfg(feature = "plot")]
+impl From<teleop_server::plot::PlotError> for Error {
+    fn from(error: teleop_server::plot::PlotError) -> Self {
+        Self::new(Exit::Failure, error)
+    }
+}
+
 /// The local path failing is a failure (1).
 #[cfg(feature = "shm")]
 impl From<teleop_server::shm::ShmError> for Error {

@@ -123,7 +123,7 @@ where
     create_parent(path)?;
     let rec = Recorder::<K::Tick>::create_for(path, &task::to_toml::<K>(sc), K::rate_hz(sc))
         .with_context(|| format!("cannot record to {}", path.display()))?;
-    RecorderThread::start(rec)
+    Ok(RecorderThread::start(rec)?)
 }
 
 /// The figures drawn so far, so that no run's figures silently replace another's in the one

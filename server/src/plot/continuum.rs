@@ -17,7 +17,7 @@ fn series(ticks: &[ContinuumTick], label: String, color: RGBColor, f: impl Fn(&C
     Series { label, color, points: super::over_time(ticks, |t| t.t, f) }
 }
 
-pub fn figures(rec: &ContinuumRecording, out_dir: &Path, format: Format) -> anyhow::Result<Vec<PathBuf>> {
+pub fn figures(rec: &ContinuumRecording, out_dir: &Path, format: Format) -> super::Result<Vec<PathBuf>> {
     let ticks = &rec.ticks[..];
     super::prepare(ticks, out_dir)?;
     let which = rec.summary.as_ref().map(|s| s.controller);

@@ -27,7 +27,7 @@ fn body_at(kin: &ContinuumKinematics, t: &GraspTick) -> Vec<(f64, f64)> {
         .collect()
 }
 
-pub fn figures(rec: &GraspRecording, out_dir: &Path, format: Format) -> anyhow::Result<Vec<PathBuf>> {
+pub fn figures(rec: &GraspRecording, out_dir: &Path, format: Format) -> super::Result<Vec<PathBuf>> {
     let ticks = &rec.ticks[..];
     super::prepare(ticks, out_dir)?;
     let (name, o, eta0) = (&rec.scenario.name, &rec.scenario.object, rec.scenario.planner.eta0);

@@ -1,8 +1,7 @@
 //! Drawing: figures described as data ([`Figure`], [`Panel`]) and rendered by one generic
 //! routine on either plotters backend (PNG bitmap or SVG).
 
-use super::Format;
-use anyhow::{bail, Context};
+use super::{Format, PlotError};
 use plotters::coord::{CoordTranslate, Shift};
 use plotters::prelude::*;
 use std::path::Path;
@@ -18,7 +17,7 @@ static FONT_INIT: Once = Once::new();
 static FONT_OK: AtomicBool = AtomicBool::new(false);
 
 /// Registers the embedded font once per process.
-pub(super) fn ensure_font() -> anyhow::Result<()> {
+pub(super) fn ensure_font() -> super::Result<()> {
     FONT_INIT.call_once(|| {
         let ok = plotters::style::register_font(FONT, FontStyle::Normal, epaint_default_fonts::UBUNTU_LIGHT).is_ok();
         FONT_OK.store(ok, Ordering::Release);
@@ -26,7 +25,7 @@ pub(super) fn ensure_font() -> anyhow::Result<()> {
     if FONT_OK.load(Ordering::Acquire) {
         Ok(())
     } else {
-        bail!("cannot load the embedded plot font (Ubuntu Light from epaint_default_fonts)")
+        Err(PlotError::Font)
     }
 }
 
@@ -114,29 +113,33 @@ const SMALL: Sizes = Sizes {
     raster: false,
 };
 
+/// Why plotters could not draw: its message. Its errors are generic over the backend (and
+/// their causes only in their text), so the text is what is kept.
+pub(super) struct Failed(String);
+
+impl<E: std::error::Error + Send + Sync> From<DrawingAreaErrorKind<E>> for Failed {
+    fn from(e: DrawingAreaErrorKind<E>) -> Self {
+        Failed(e.to_string())
+    }
+}
+
 /// Renders `fig` to `path` in `format`.
-pub(super) fn render(fig: &Figure, path: &Path, format: Format) -> anyhow::Result<()> {
+pub(super) fn render(fig: &Figure, path: &Path, format: Format) -> super::Result<()> {
     ensure_font()?;
-    let what = || format!("cannot draw or write {}", path.display());
-    match format {
+    let drawn = match format {
         Format::Png => {
             let root = BitMapBackend::new(path, fig.size).into_drawing_area();
-            draw_figure(&root, fig, true).with_context(what)?;
-            root.present().with_context(what)?;
+            draw_figure(&root, fig, true).and_then(|()| Ok(root.present()?))
         }
         Format::Svg => {
             let root = SVGBackend::new(path, fig.size).into_drawing_area();
-            draw_figure(&root, fig, false).with_context(what)?;
-            root.present().with_context(what)?;
+            draw_figure(&root, fig, false).and_then(|()| Ok(root.present()?))
         }
-    }
-    Ok(())
+    };
+    drawn.map_err(|Failed(why)| PlotError::Draw { path: path.to_path_buf(), why })
 }
 
-fn draw_figure<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure, raster: bool) -> anyhow::Result<()>
-where
-    DB::ErrorType: 'static,
-{
+fn draw_figure<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure, raster: bool) -> Result<(), Failed> {
     root.fill(&WHITE)?;
     // A little room above the first title (glyphs may rise above plotters' text box).
     let top = root.margin(8, 0, 0, 0);
@@ -158,10 +161,7 @@ where
     Ok(())
 }
 
-fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel, sz: Sizes) -> anyhow::Result<()>
-where
-    DB::ErrorType: 'static,
-{
+fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel, sz: Sizes) -> Result<(), Failed> {
     match panel {
         Panel::Path { title, series, contour, contour_label, axes } => {
             draw_path(area, title, series, (contour.as_deref(), contour_label), *axes, sz)
@@ -345,10 +345,7 @@ fn draw_path<DB: DrawingBackend>(
     (contour, contour_label): (Option<&[(f64, f64)]>, &str),
     axes: [&str; 2],
     sz: Sizes,
-) -> anyhow::Result<()>
-where
-    DB::ErrorType: 'static,
-{
+) -> Result<(), Failed> {
     let area = area.titled(title, (FONT, sz.title))?;
     let mut builder = ChartBuilder::on(&area);
     builder
@@ -437,10 +434,7 @@ fn draw_time<DB: DrawingBackend>(
     series: &[Series],
     log: bool,
     sz: Sizes,
-) -> anyhow::Result<()>
-where
-    DB::ErrorType: 'static,
-{
+) -> Result<(), Failed> {
     let area = area.titled(title, (FONT, sz.title))?;
     let mut builder = ChartBuilder::on(&area);
     builder

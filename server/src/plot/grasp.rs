@@ -33,7 +33,7 @@ fn arm_at(t: &GraspTick, order: &[(usize, f64); 6]) -> Vec<(f64, f64)> {
     line
 }
 
-pub fn figures(rec: &GraspRecording, out_dir: &Path, format: Format) -> anyhow::Result<Vec<PathBuf>> {
+pub fn figures(rec: &GraspRecording, out_dir: &Path, format: Format) -> super::Result<Vec<PathBuf>> {
     let ticks = &rec.ticks[..];
     super::prepare(ticks, out_dir)?;
     let name = &rec.scenario.name;

@@ -16,11 +16,38 @@ pub mod continuum_grasp;
 mod draw;
 pub mod grasp;
 
-use crate::record::Recording;
-use anyhow::{bail, Context};
+use crate::record::{RecordError, Recording};
 use draw::{Figure, Panel, Series, BLUE_, ORANGE_, PALETTE, RED_};
 use std::path::{Path, PathBuf};
 use teleop_core::sim::{LawConfig, Tick};
+
+/// Why figures could not be drawn.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// A recording without ticks: `which` ("the recording", "the recording to compare with").
+    #[error("cannot plot: {which} has no ticks")]
+    NoTicks { which: &'static str },
+    /// The directory the figures go into could not be created.
+    #[error("cannot create the plot directory {}", path.display())]
+    Dir {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// The font embedded in the binary could not be registered with plotters.
+    #[error("cannot load the embedded plot font (Ubuntu Light from epaint_default_fonts)")]
+    Font,
+    /// A figure could not be drawn or its file written. `why` is plotters' message: its errors
+    /// are generic over the backend, so only their text is kept.
+    #[error("cannot draw or write {}: {why}", path.display())]
+    Draw { path: PathBuf, why: String },
+    /// The recording the figures are drawn from could not be read.
+    #[error(transparent)]
+    Recording(#[from] RecordError),
+}
+
+/// What the figures' functions return.
+pub type Result<T, E = PlotError> = std::result::Result<T, E>;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Format {
@@ -83,13 +110,17 @@ fn decimated<T>(ticks: &[T], max: usize) -> impl Iterator<Item = &T> + Clone {
 
 /// What every task's figures start with: refuse an empty recording, make the directory, and
 /// have the font.
-fn prepare<T>(ticks: &[T], out_dir: &Path) -> anyhow::Result<()> {
+fn prepare<T>(ticks: &[T], out_dir: &Path) -> Result<()> {
     if ticks.is_empty() {
-        bail!("cannot plot: the recording has no ticks");
+        return Err(PlotError::NoTicks { which: "the recording" });
     }
-    std::fs::create_dir_all(out_dir)
-        .with_context(|| format!("cannot create the plot directory {}", out_dir.display()))?;
+    create_dir(out_dir)?;
     draw::ensure_font()
+}
+
+/// The directory the figures go into.
+fn create_dir(out_dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(out_dir).map_err(|source| PlotError::Dir { path: out_dir.to_path_buf(), source })
 }
 
 /// (t, f(tick)) over the decimated ticks, finite values only.
@@ -191,20 +222,14 @@ fn norm_series(ticks: &[Tick], label: &str, color: plotters::style::RGBColor, f:
 /// `compare`, when given, is overlaid on the desired-path figure (4.2 or 4.9), each
 /// recording labelled by its γ. Errors (an empty recording, an unwritable directory) are
 /// reported, never panicked on.
-pub fn figures(
-    rec: &Recording,
-    compare: Option<&Recording>,
-    out_dir: &Path,
-    format: Format,
-) -> anyhow::Result<Vec<PathBuf>> {
+pub fn figures(rec: &Recording, compare: Option<&Recording>, out_dir: &Path, format: Format) -> Result<Vec<PathBuf>> {
     if rec.ticks.is_empty() {
-        bail!("cannot plot: the recording has no ticks");
+        return Err(PlotError::NoTicks { which: "the recording" });
     }
     if compare.is_some_and(|c| c.ticks.is_empty()) {
-        bail!("cannot plot: the recording to compare with has no ticks");
+        return Err(PlotError::NoTicks { which: "the recording to compare with" });
     }
-    std::fs::create_dir_all(out_dir)
-        .with_context(|| format!("cannot create the plot directory {}", out_dir.display()))?;
+    create_dir(out_dir)?;
     draw::ensure_font()?;
 
     let kind = Kind::of(rec);

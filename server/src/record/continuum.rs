@@ -85,16 +85,16 @@ crate::record::recorded_task!(ContinuumTick);
 pub type ContinuumRecording =
     crate::record::TaskRecording<teleop_core::continuum::ContinuumScenario, RunSummary, ContinuumTick>;
 
-fn scenario(text: &str) -> anyhow::Result<teleop_core::continuum::ContinuumScenario> {
-    Ok(teleop_core::continuum::ContinuumScenario::from_toml(text)?)
+pub fn read(path: &Path) -> crate::record::Result<ContinuumRecording> {
+    crate::record::read_task_file(path, "continuum", teleop_core::continuum::ContinuumScenario::from_toml, |d, sc| {
+        decode(d, sc.run.rate_hz)
+    })
 }
 
-pub fn read(path: &Path) -> anyhow::Result<ContinuumRecording> {
-    crate::record::read_task_file(path, "continuum", scenario, |d, sc| decode(d, sc.run.rate_hz))
-}
-
-pub fn read_bytes(bytes: &[u8]) -> anyhow::Result<ContinuumRecording> {
-    crate::record::read_task(bytes, scenario, |d, sc| decode(d, sc.run.rate_hz))
+pub fn read_bytes(bytes: &[u8]) -> crate::record::Result<ContinuumRecording> {
+    crate::record::read_task(bytes, teleop_core::continuum::ContinuumScenario::from_toml, |d, sc| {
+        decode(d, sc.run.rate_hz)
+    })
 }
 
 /// Whether a recording file holds a continuum run (its main topic is [`TOPIC`]).

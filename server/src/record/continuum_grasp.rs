@@ -127,16 +127,12 @@ crate::record::recorded_task!(GraspTick);
 /// A continuum grasp recording read back.
 pub type GraspRecording = crate::record::TaskRecording<GraspScenario, GraspSummary, GraspTick>;
 
-fn scenario(text: &str) -> anyhow::Result<GraspScenario> {
-    Ok(GraspScenario::from_toml(text)?)
+pub fn read(path: &Path) -> crate::record::Result<GraspRecording> {
+    crate::record::read_task_file(path, "continuum grasp", GraspScenario::from_toml, |d, sc| decode(d, sc.run.rate_hz))
 }
 
-pub fn read(path: &Path) -> anyhow::Result<GraspRecording> {
-    crate::record::read_task_file(path, "continuum grasp", scenario, |d, sc| decode(d, sc.run.rate_hz))
-}
-
-pub fn read_bytes(bytes: &[u8]) -> anyhow::Result<GraspRecording> {
-    crate::record::read_task(bytes, scenario, |d, sc| decode(d, sc.run.rate_hz))
+pub fn read_bytes(bytes: &[u8]) -> crate::record::Result<GraspRecording> {
+    crate::record::read_task(bytes, GraspScenario::from_toml, |d, sc| decode(d, sc.run.rate_hz))
 }
 
 /// Whether a recording file holds a continuum grasp (its main topic is [`TOPIC`]).

@@ -103,16 +103,14 @@ crate::record::recorded_task!(GraspTick);
 pub type GraspRecording =
     crate::record::TaskRecording<teleop_core::grasp::GraspScenario, teleop_core::grasp::GraspSummary, GraspTick>;
 
-fn scenario(text: &str) -> anyhow::Result<teleop_core::grasp::GraspScenario> {
-    Ok(teleop_core::grasp::GraspScenario::from_toml(text)?)
+pub fn read(path: &Path) -> crate::record::Result<GraspRecording> {
+    crate::record::read_task_file(path, "grasp", teleop_core::grasp::GraspScenario::from_toml, |d, sc| {
+        decode(d, sc.run.rate_hz)
+    })
 }
 
-pub fn read(path: &Path) -> anyhow::Result<GraspRecording> {
-    crate::record::read_task_file(path, "grasp", scenario, |d, sc| decode(d, sc.run.rate_hz))
-}
-
-pub fn read_bytes(bytes: &[u8]) -> anyhow::Result<GraspRecording> {
-    crate::record::read_task(bytes, scenario, |d, sc| decode(d, sc.run.rate_hz))
+pub fn read_bytes(bytes: &[u8]) -> crate::record::Result<GraspRecording> {
+    crate::record::read_task(bytes, teleop_core::grasp::GraspScenario::from_toml, |d, sc| decode(d, sc.run.rate_hz))
 }
 
 /// Whether a recording file holds a grasp (its main topic is [`TOPIC`]).

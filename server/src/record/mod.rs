@@ -5,15 +5,21 @@
 //!
 //! The scenario (TOML) and the end-of-run summary (JSON) ride along as MCAP metadata records,
 //! so a recording alone says what produced it and what the run concluded.
+//!
+//! Writing and reading fail with a [`RecordError`]: the file or disk, or bytes that are not a
+//! recording of the kind asked for, named by file and by place in it.
 
 pub mod cdr;
 pub mod continuum;
 pub mod continuum_grasp;
+mod error;
 pub mod grasp;
 pub mod msg;
 pub mod task;
 
-use anyhow::{anyhow, bail, Context};
+pub use error::{RecordError, RecordingFile, Result};
+
+use crate::error::Chain;
 use std::collections::{BTreeMap, HashSet};
 use std::fs::File;
 use std::io::{BufWriter, Seek, Write};
@@ -163,13 +169,12 @@ impl Recorder<Tick> {
     /// Creates (truncates) `path` and writes the schema, the channel and the scenario, so that
     /// even a recording cut short by a crash says what it was a recording of.
     /// With the CRTK view at the scenario's `record.crtk_hz`.
-    pub fn create(path: &Path, scenario: &Scenario) -> anyhow::Result<Self> {
-        let file = File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-        Self::to_sink(Box::new(file), path, scenario)
+    pub fn create(path: &Path, scenario: &Scenario) -> Result<Self> {
+        Self::to_sink(Box::new(create_file(path)?), path, scenario)
     }
 
     /// [`create`](Self::create) on any seekable stream; `path` only names it in errors.
-    pub fn to_sink(sink: Box<dyn Sink>, path: &Path, scenario: &Scenario) -> anyhow::Result<Self> {
+    pub fn to_sink(sink: Box<dyn Sink>, path: &Path, scenario: &Scenario) -> Result<Self> {
         let every = scenario.record.view_every(scenario.run.rate_hz);
         Self::open(sink, path, &scenario.to_toml(), scenario.run.rate_hz, every)
     }
@@ -177,27 +182,24 @@ impl Recorder<Tick> {
 
 impl<M: Recorded> Recorder<M> {
     /// A recording of `M` ticks at `rate_hz`, with the scenario's TOML as metadata.
-    pub fn create_for(path: &Path, scenario_toml: &str, rate_hz: f64) -> anyhow::Result<Self> {
-        let file = File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-        Self::open(Box::new(file), path, scenario_toml, rate_hz, 0)
+    pub fn create_for(path: &Path, scenario_toml: &str, rate_hz: f64) -> Result<Self> {
+        Self::open(Box::new(create_file(path)?), path, scenario_toml, rate_hz, 0)
     }
 
-    fn open(
-        sink: Box<dyn Sink>,
-        path: &Path,
-        scenario_toml: &str,
-        rate_hz: f64,
-        view_every: u64,
-    ) -> anyhow::Result<Self> {
+    fn open(sink: Box<dyn Sink>, path: &Path, scenario_toml: &str, rate_hz: f64, view_every: u64) -> Result<Self> {
+        let start =
+            |source| RecordError::Mcap { what: "cannot start an MCAP file at".into(), path: path.into(), source };
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Lz4))
             .profile("ros2")
             .create(BufWriter::new(sink))
-            .with_context(|| format!("cannot start an MCAP file at {}", path.display()))?;
-        let schema = writer.add_schema(M::SCHEMA_NAME, msg::SCHEMA_ENCODING, M::SCHEMA_TEXT.as_bytes())?;
-        let channel = writer.add_channel(schema, M::TOPIC, msg::MESSAGE_ENCODING, &BTreeMap::new())?;
-        let event_schema = writer.add_schema(EVENT_SCHEMA_NAME, "jsonschema", EVENT_SCHEMA.as_bytes())?;
-        let event_channel = writer.add_channel(event_schema, EVENT_TOPIC, "json", &BTreeMap::new())?;
+            .map_err(start)?;
+        let schema =
+            writer.add_schema(M::SCHEMA_NAME, msg::SCHEMA_ENCODING, M::SCHEMA_TEXT.as_bytes()).map_err(start)?;
+        let channel = writer.add_channel(schema, M::TOPIC, msg::MESSAGE_ENCODING, &BTreeMap::new()).map_err(start)?;
+        let event_schema =
+            writer.add_schema(EVENT_SCHEMA_NAME, "jsonschema", EVENT_SCHEMA.as_bytes()).map_err(start)?;
+        let event_channel = writer.add_channel(event_schema, EVENT_TOPIC, "json", &BTreeMap::new()).map_err(start)?;
         let mut views = Vec::new();
         if view_every > 0 {
             let mut schemas = BTreeMap::new();
@@ -206,18 +208,22 @@ impl<M: Recorded> Recorder<M> {
                 let schema = match schemas.get(&name) {
                     Some(&id) => id,
                     None => {
-                        let id = writer.add_schema(&name, msg::SCHEMA_ENCODING, t.definition.as_bytes())?;
+                        let id =
+                            writer.add_schema(&name, msg::SCHEMA_ENCODING, t.definition.as_bytes()).map_err(start)?;
                         schemas.insert(name, id);
                         id
                     }
                 };
-                views.push(writer.add_channel(schema, &view_topic(t), msg::MESSAGE_ENCODING, &BTreeMap::new())?);
+                let topic = view_topic(t);
+                views.push(writer.add_channel(schema, &topic, msg::MESSAGE_ENCODING, &BTreeMap::new()).map_err(start)?);
             }
         }
-        writer.write_metadata(&mcap::records::Metadata {
-            name: SCENARIO_METADATA.into(),
-            metadata: BTreeMap::from([(SCENARIO_KEY.into(), scenario_toml.to_string())]),
-        })?;
+        writer
+            .write_metadata(&mcap::records::Metadata {
+                name: SCENARIO_METADATA.into(),
+                metadata: BTreeMap::from([(SCENARIO_KEY.into(), scenario_toml.to_string())]),
+            })
+            .map_err(start)?;
         Ok(Self {
             writer,
             channel,
@@ -236,8 +242,9 @@ impl<M: Recorded> Recorder<M> {
     }
 
     /// Writes an event, stamped with its tick's time.
-    pub fn write_event(&mut self, event: &Event) -> anyhow::Result<()> {
-        let json = serde_json::to_vec(event).context("serializing an event")?;
+    pub fn write_event(&mut self, event: &Event) -> Result<()> {
+        let json =
+            serde_json::to_vec(event).map_err(|source| RecordError::Json { what: "serializing an event", source })?;
         let ns = msg::time_ns(event.tick as f64 / self.rate_hz);
         let header = mcap::records::MessageHeader {
             channel_id: self.event_channel,
@@ -246,12 +253,14 @@ impl<M: Recorded> Recorder<M> {
             publish_time: ns,
         };
         self.events += 1;
-        self.writer
-            .write_to_known_channel(&header, &json)
-            .with_context(|| format!("writing event {:?} to {}", event.what, self.path.display()))
+        self.writer.write_to_known_channel(&header, &json).map_err(|source| RecordError::Mcap {
+            what: format!("writing event {:?} to", event.what),
+            path: self.path.clone(),
+            source,
+        })
     }
 
-    pub fn write(&mut self, tick: &M) -> anyhow::Result<()> {
+    pub fn write(&mut self, tick: &M) -> Result<()> {
         tick.encode(&mut self.buf);
         let ns = tick.stamp_ns();
         let header = mcap::records::MessageHeader {
@@ -260,9 +269,11 @@ impl<M: Recorded> Recorder<M> {
             log_time: ns,
             publish_time: ns,
         };
-        self.writer
-            .write_to_known_channel(&header, &self.buf)
-            .with_context(|| format!("writing tick {} to {}", tick.index(), self.path.display()))?;
+        self.writer.write_to_known_channel(&header, &self.buf).map_err(|source| RecordError::Mcap {
+            what: format!("writing tick {} to", tick.index()),
+            path: self.path.clone(),
+            source,
+        })?;
         self.written += 1;
         if self.view_every > 0 && tick.index() % self.view_every == 0 {
             let (writer, views, seq) = (&mut self.writer, &self.views, self.view_seq);
@@ -279,9 +290,12 @@ impl<M: Recorded> Recorder<M> {
                 }
             });
             self.view_seq = seq.wrapping_add(1);
-            if let Some(e) = failed {
-                return Err(e)
-                    .with_context(|| format!("writing tick {}'s CRTK view to {}", tick.index(), self.path.display()));
+            if let Some(source) = failed {
+                return Err(RecordError::Mcap {
+                    what: format!("writing tick {}'s CRTK view to", tick.index()),
+                    path: self.path.clone(),
+                    source,
+                });
             }
         }
         Ok(())
@@ -294,18 +308,23 @@ impl<M: Recorded> Recorder<M> {
 
     /// Writes the summary, closes the MCAP (summary section, footer) and flushes the file, so
     /// that an error on the last bytes is reported rather than lost in a drop.
-    pub fn finish<S: serde::Serialize>(self, summary: &S) -> anyhow::Result<u64> {
+    pub fn finish<S: serde::Serialize>(self, summary: &S) -> Result<u64> {
         let Recorder { mut writer, written, path, .. } = self;
-        let json = serde_json::to_string(summary).context("serializing the summary")?;
-        let fail = || format!("finishing {}", path.display());
+        let json = serde_json::to_string(summary)
+            .map_err(|source| RecordError::Json { what: "serializing the summary", source })?;
+        let fail = |source| RecordError::Mcap { what: "finishing".into(), path: path.clone(), source };
         writer
             .write_metadata(&mcap::records::Metadata {
                 name: SUMMARY_METADATA.into(),
                 metadata: BTreeMap::from([(SUMMARY_KEY.into(), json)]),
             })
-            .with_context(fail)?;
-        writer.finish().with_context(fail)?;
-        writer.into_inner().into_inner().map_err(|e| e.into_error()).with_context(fail)?;
+            .map_err(fail)?;
+        writer.finish().map_err(fail)?;
+        writer.into_inner().into_inner().map_err(|e| RecordError::Io {
+            what: "finishing",
+            path: path.clone(),
+            source: e.into_error(),
+        })?;
         Ok(written)
     }
 }
@@ -316,7 +335,7 @@ pub struct RecorderThread<M: Recorded = Tick> {
     /// `None` only once `finish` or `drop` has closed the queue.
     tx: Option<SyncSender<Item<M>>>,
     /// Hands the recorder back (to finish it) or the first error that stopped it.
-    handle: Option<JoinHandle<anyhow::Result<Recorder<M>>>>,
+    handle: Option<JoinHandle<Result<Recorder<M>>>>,
 }
 
 /// What a [`RecorderThread`] is handed. Ticks are the common case and travel inline (no
@@ -329,14 +348,14 @@ enum Item<M> {
 
 impl RecorderThread<Tick> {
     /// Creates the file here, not on the thread, so that a bad path fails the call at once.
-    pub fn spawn(path: &Path, scenario: &Scenario) -> anyhow::Result<Self> {
+    pub fn spawn(path: &Path, scenario: &Scenario) -> Result<Self> {
         Self::start(Recorder::create(path, scenario)?)
     }
 }
 
 impl<M: Recorded> RecorderThread<M> {
     /// Moves a recorder onto a new thread.
-    pub fn start(mut recorder: Recorder<M>) -> anyhow::Result<Self> {
+    pub fn start(mut recorder: Recorder<M>) -> Result<Self> {
         let (tx, rx) = sync_channel::<Item<M>>(QUEUE_TICKS);
         let handle = std::thread::Builder::new()
             .name("teleop-recorder".into())
@@ -351,7 +370,7 @@ impl<M: Recorded> RecorderThread<M> {
                 }
                 Ok(recorder)
             })
-            .context("cannot start the recorder thread")?;
+            .map_err(RecordError::Thread)?;
         Ok(Self { tx: Some(tx), handle: Some(handle) })
     }
 
@@ -372,10 +391,10 @@ impl<M: Recorded> RecorderThread<M> {
     }
 
     /// Flushes, writes the summary metadata and returns the number of ticks written.
-    pub fn finish<S: serde::Serialize>(mut self, summary: &S) -> anyhow::Result<u64> {
+    pub fn finish<S: serde::Serialize>(mut self, summary: &S) -> Result<u64> {
         drop(self.tx.take());
         let handle = self.handle.take().expect("the recorder thread is joined only once");
-        let recorder = handle.join().map_err(|_| anyhow!("the recorder thread panicked"))??;
+        let recorder = handle.join().map_err(|_| RecordError::Panicked)??;
         recorder.finish(summary)
     }
 }
@@ -393,25 +412,25 @@ impl<M: Recorded> Drop for RecorderThread<M> {
 
 /// Reads a recording whole. Anything that is not a well-formed tick recording is an error
 /// that says where, never a panic: recordings come from disk and may be truncated or foreign.
-pub fn read(path: &Path) -> anyhow::Result<Recording> {
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    read_bytes(&bytes).with_context(|| format!("{} is not a readable teleop recording", path.display()))
+pub fn read(path: &Path) -> Result<Recording> {
+    read_bytes(&read_file(path)?).map_err(|e| e.in_file(path, "teleop"))
 }
 
 /// [`read`] on a recording already in memory.
-pub fn read_bytes(bytes: &[u8]) -> anyhow::Result<Recording> {
+pub fn read_bytes(bytes: &[u8]) -> Result<Recording> {
     let raw = read_raw::<Tick>(bytes)?;
     let scenario = match &raw.scenario_toml {
-        Some(text) => {
-            Some(Scenario::from_toml(text).with_context(|| format!("the scenario in metadata `{SCENARIO_METADATA}`"))?)
-        }
+        Some(text) => Some(Scenario::from_toml(text).map_err(|e| {
+            RecordError::metadata(format!("the scenario in metadata `{SCENARIO_METADATA}`"), Chain(&e).to_string())
+        })?),
         None => None,
     };
     let rate_hz = scenario.as_ref().map(|s| s.run.rate_hz);
     let mut ticks = Vec::with_capacity(raw.messages.len());
     for (i, m) in raw.messages.iter().enumerate() {
-        let (ns, mut tick) =
-            msg::decode(&m.data).map_err(|e| anyhow!("{}: cannot decode the tick: {e}", m.place(TICK_TOPIC, i)))?;
+        let (ns, mut tick) = msg::decode(&m.data).map_err(|e| {
+            RecordError::not_a_recording(format!("{}: cannot decode the tick: {e}", m.place(TICK_TOPIC, i)))
+        })?;
         tick.t = exact_time(tick.k, ns, rate_hz);
         ticks.push(tick);
     }
@@ -449,11 +468,13 @@ impl RawMessage {
 pub fn decode_all<M: Recorded>(
     raw: &RawRecording,
     decode: impl Fn(&[u8]) -> Result<M, cdr::CdrError>,
-) -> anyhow::Result<Vec<M>> {
+) -> Result<Vec<M>> {
     raw.messages
         .iter()
         .enumerate()
-        .map(|(i, m)| decode(&m.data).map_err(|e| anyhow!("{}: {e}", m.place(M::TOPIC, i))))
+        .map(|(i, m)| {
+            decode(&m.data).map_err(|e| RecordError::not_a_recording(format!("{}: {e}", m.place(M::TOPIC, i))))
+        })
         .collect()
 }
 
@@ -469,36 +490,52 @@ pub struct TaskRecording<S, Sum, M> {
 
 /// Reads a task's recording of `M` ticks: its scenario parsed by `scenario`, its summary from
 /// JSON, every tick decoded by `decode` (which knows the scenario's tick length).
-pub fn read_task<M: Recorded, S, Sum: serde::de::DeserializeOwned>(
+pub fn read_task<M: Recorded, S, Sum: serde::de::DeserializeOwned, E: std::error::Error>(
     bytes: &[u8],
-    scenario: impl FnOnce(&str) -> anyhow::Result<S>,
+    scenario: impl FnOnce(&str) -> Result<S, E>,
     decode: impl Fn(&[u8], &S) -> Result<M, cdr::CdrError>,
-) -> anyhow::Result<TaskRecording<S, Sum, M>> {
+) -> Result<TaskRecording<S, Sum, M>> {
     let raw = read_raw::<M>(bytes)?;
-    let text = raw.scenario_toml.as_deref().context("the recording has no scenario metadata")?;
-    let scenario = scenario(text).context("the scenario in the recording's metadata")?;
+    let text = raw
+        .scenario_toml
+        .as_deref()
+        .ok_or_else(|| RecordError::metadata(format!("metadata `{SCENARIO_METADATA}`"), "the recording has none"))?;
+    let scenario = scenario(text)
+        .map_err(|e| RecordError::metadata("the scenario in the recording's metadata", Chain(&e).to_string()))?;
     let summary = match &raw.summary_json {
-        Some(j) => Some(serde_json::from_str(j).context("the summary in the recording's metadata")?),
+        Some(j) => Some(
+            serde_json::from_str(j)
+                .map_err(|e| RecordError::metadata("the summary in the recording's metadata", e.to_string()))?,
+        ),
         None => None,
     };
     let ticks = decode_all(&raw, |data| decode(data, &scenario))?;
     Ok(TaskRecording { scenario, summary, ticks, events: raw.events })
 }
 
-/// [`read_task`] of a file, its errors naming the file and what it should have been.
-pub fn read_task_file<M: Recorded, S, Sum: serde::de::DeserializeOwned>(
-    path: &std::path::Path,
-    what: &str,
-    scenario: impl FnOnce(&str) -> anyhow::Result<S>,
+/// [`read_task`] of a file, its errors naming the file and the `kind` of recording it should
+/// have been.
+pub fn read_task_file<M: Recorded, S, Sum: serde::de::DeserializeOwned, E: std::error::Error>(
+    path: &Path,
+    kind: &'static str,
+    scenario: impl FnOnce(&str) -> Result<S, E>,
     decode: impl Fn(&[u8], &S) -> Result<M, cdr::CdrError>,
-) -> anyhow::Result<TaskRecording<S, Sum, M>> {
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    read_task(&bytes, scenario, decode)
-        .with_context(|| format!("{} is not a readable {what} recording", path.display()))
+) -> Result<TaskRecording<S, Sum, M>> {
+    read_task(&read_file(path)?, scenario, decode).map_err(|e| e.in_file(path, kind))
+}
+
+/// A file created for writing a recording.
+fn create_file(path: &Path) -> Result<File> {
+    File::create(path).map_err(|source| RecordError::Io { what: "cannot create", path: path.into(), source })
+}
+
+/// A recording file's bytes.
+fn read_file(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path).map_err(|source| RecordError::Io { what: "cannot read", path: path.into(), source })
 }
 
 /// Whether a file is an MCAP recording with a channel on `topic` (what `plot` dispatches on).
-pub fn has_topic(path: &std::path::Path, topic: &str) -> bool {
+pub fn has_topic(path: &Path, topic: &str) -> bool {
     std::fs::read(path).ok().is_some_and(|b| {
         mcap::read::Summary::read(&b).ok().flatten().is_some_and(|s| s.channels.values().any(|c| c.topic == topic))
     })
@@ -507,16 +544,18 @@ pub fn has_topic(path: &std::path::Path, topic: &str) -> bool {
 /// Reads the metadata, the events and the payloads of `M`'s topic, checking that the topic
 /// has `M`'s schema and every chunk its CRC. Errors say where; nothing panics on a damaged
 /// or foreign file.
-pub fn read_raw<M: Recorded>(bytes: &[u8]) -> anyhow::Result<RawRecording> {
+pub fn read_raw<M: Recorded>(bytes: &[u8]) -> Result<RawRecording> {
+    let not_mcap = |e: mcap::McapError| RecordError::not_a_recording(format!("not an MCAP file: {}", Chain(&e)));
     let mut rec = RawRecording::default();
     // Metadata records sit between chunks; one cheap pass over the top-level records finds
     // them (and fails early on a file that is not MCAP or is cut short).
-    for record in mcap::read::LinearReader::new(bytes).context("not an MCAP file")? {
+    for record in mcap::read::LinearReader::new(bytes).map_err(not_mcap)? {
         let record = match record {
             Err(mcap::McapError::BadMagic) => {
-                bail!("not an MCAP file (no MCAP magic bytes at both ends)")
+                return Err(RecordError::not_a_recording("not an MCAP file (no MCAP magic bytes at both ends)"))
             }
-            other => other.context("damaged or truncated MCAP file")?,
+            other => other
+                .map_err(|e| RecordError::not_a_recording(format!("damaged or truncated MCAP file: {}", Chain(&e))))?,
         };
         if let mcap::records::Record::Metadata(m) = record {
             let (slot, key) = match m.name.as_str() {
@@ -524,7 +563,9 @@ pub fn read_raw<M: Recorded>(bytes: &[u8]) -> anyhow::Result<RawRecording> {
                 SUMMARY_METADATA => (&mut rec.summary_json, SUMMARY_KEY),
                 _ => continue,
             };
-            let value = m.metadata.get(key).with_context(|| format!("metadata `{}` has no `{key}` key", m.name))?;
+            let value = m.metadata.get(key).ok_or_else(|| {
+                RecordError::metadata(format!("metadata `{}`", m.name), format!("it has no `{key}` key"))
+            })?;
             *slot = Some(value.clone());
         }
     }
@@ -532,11 +573,12 @@ pub fn read_raw<M: Recorded>(bytes: &[u8]) -> anyhow::Result<RawRecording> {
     // Chunk CRCs are checked: a flipped bit inside a chunk would otherwise decode into wrong
     // numbers that nothing downstream could tell from real ones.
     let options = mcap::read::Options::ValidateChunkCrcs.into();
-    for (i, message) in mcap::MessageStream::new_with_options(bytes, options).context("not an MCAP file")?.enumerate() {
-        let m = message.with_context(|| format!("reading message {i}"))?;
+    for (i, message) in mcap::MessageStream::new_with_options(bytes, options).map_err(not_mcap)?.enumerate() {
+        let m = message.map_err(|e| RecordError::not_a_recording(format!("reading message {i}: {}", Chain(&e))))?;
         if m.channel.topic == EVENT_TOPIC {
-            let event: Event = serde_json::from_slice(&m.data)
-                .with_context(|| format!("message {i} on {EVENT_TOPIC} is not an event"))?;
+            let event: Event = serde_json::from_slice(&m.data).map_err(|e| {
+                RecordError::not_a_recording(format!("message {i} on {EVENT_TOPIC} is not an event: {e}"))
+            })?;
             rec.events.push(event);
             continue;
         }
@@ -545,8 +587,12 @@ pub fn read_raw<M: Recorded>(bytes: &[u8]) -> anyhow::Result<RawRecording> {
         }
         if checked.insert(m.channel.id) {
             let nth = rec.messages.len();
-            check_channel::<M>(&m.channel).with_context(|| {
-                format!("channel {} ({}), message {i} of the file (tick #{nth} on the topic)", m.channel.id, M::TOPIC)
+            check_channel::<M>(&m.channel).map_err(|why| {
+                RecordError::not_a_recording(format!(
+                    "channel {} ({}), message {i} of the file (tick #{nth} on the topic): {why}",
+                    m.channel.id,
+                    M::TOPIC
+                ))
             })?;
         }
         rec.messages.push(RawMessage { channel: m.channel.id, index: i, data: m.data.into_owned() });
@@ -554,19 +600,22 @@ pub fn read_raw<M: Recorded>(bytes: &[u8]) -> anyhow::Result<RawRecording> {
     Ok(rec)
 }
 
-fn check_channel<M: Recorded>(ch: &mcap::Channel) -> anyhow::Result<()> {
+/// Whether a channel carries `M`'s messages; if not, why.
+fn check_channel<M: Recorded>(ch: &mcap::Channel) -> Result<(), String> {
     if ch.message_encoding != msg::MESSAGE_ENCODING {
-        bail!("message encoding is `{}`, expected `{}`", ch.message_encoding, msg::MESSAGE_ENCODING);
+        return Err(format!("message encoding is `{}`, expected `{}`", ch.message_encoding, msg::MESSAGE_ENCODING));
     }
-    let Some(schema) = &ch.schema else { bail!("the channel has no schema, expected `{}`", M::SCHEMA_NAME) };
+    let Some(schema) = &ch.schema else {
+        return Err(format!("the channel has no schema, expected `{}`", M::SCHEMA_NAME));
+    };
     if schema.name != M::SCHEMA_NAME || schema.encoding != msg::SCHEMA_ENCODING {
-        bail!(
+        return Err(format!(
             "schema is `{}` ({}), expected `{}` ({})",
             schema.name,
             schema.encoding,
             M::SCHEMA_NAME,
             msg::SCHEMA_ENCODING
-        );
+        ));
     }
     Ok(())
 }
@@ -688,7 +737,9 @@ mod tests {
         for k in 0..20_000 {
             rt.send(synthetic_tick(k, 1e-3));
         }
-        let err = format!("{:#}", rt.finish(&summary_of(&sc, &[])).unwrap_err());
+        let err = rt.finish(&summary_of(&sc, &[])).unwrap_err();
+        assert!(matches!(&err, RecordError::Mcap { path, .. } if path == Path::new("the full disk")), "{err:?}");
+        let err = Chain(&err).to_string();
         assert!(err.contains("the full disk") && err.contains("disk full"), "{err}");
     }
 
@@ -737,6 +788,85 @@ mod tests {
 
         let err = format!("{:#}", read_bytes(&foreign(msg::SCHEMA_NAME, &good[..100])).unwrap_err());
         assert!(err.contains("channel 1") && err.contains("message 0") && err.contains("cannot decode"), "{err}");
+    }
+
+    /// The error of reading `path` as a teleoperation recording, checked to be `NotARecording`
+    /// of that file, its message saying so first.
+    fn not_a_recording(path: &Path) -> String {
+        let err = read(path).unwrap_err();
+        let file = RecordingFile { path: path.to_path_buf(), kind: "teleop" };
+        assert!(matches!(&err, RecordError::NotARecording { file: Some(f), .. } if *f == file), "{err:?}");
+        assert_eq!(err.path(), Some(path));
+        let msg = err.to_string();
+        assert!(msg.starts_with(&format!("{} is not a readable teleop recording: ", path.display())), "{msg}");
+        // Said once: the reason is in the message, not again under it.
+        assert!(std::error::Error::source(&err).is_none(), "{err:?}");
+        assert_eq!(Chain(&err).to_string(), msg);
+        msg
+    }
+
+    #[test]
+    fn a_truncated_or_foreign_file_is_not_a_recording_of_that_file() {
+        let sc = scenario();
+        let path = scratch_file("whole");
+        let mut rec = Recorder::create(&path, &sc).unwrap();
+        let ticks: Vec<Tick> = (0..200).map(|k| synthetic_tick(k, 1.0 / sc.run.rate_hz)).collect();
+        for t in &ticks {
+            rec.write(t).unwrap();
+        }
+        rec.finish(&summary_of(&sc, &ticks)).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+
+        let cut = scratch_file("cut");
+        std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+        let msg = not_a_recording(&cut);
+        assert!(msg.contains("truncated"), "{msg}");
+
+        let other = scratch_file("foreign");
+        std::fs::write(&other, b"%PDF-1.7 not a recording at all\n".repeat(20)).unwrap();
+        let msg = not_a_recording(&other);
+        assert!(msg.contains("not an MCAP file"), "{msg}");
+
+        // Another program's MCAP: its channel on the tick topic is named with its schema.
+        let mut good = Vec::new();
+        msg::encode(&synthetic_tick(0, 1e-3), &mut good);
+        std::fs::write(&other, foreign("geometry_msgs/msg/Point", &good)).unwrap();
+        let msg = not_a_recording(&other);
+        assert!(
+            msg.contains("channel 1 (/teleop/tick), message 0") && msg.contains("geometry_msgs/msg/Point"),
+            "{msg}"
+        );
+
+        // Read as a task's recording, the file is named with that kind.
+        let err = grasp::read(&cut).unwrap_err();
+        assert!(matches!(&err, RecordError::NotARecording { file: Some(f), .. } if f.kind == "grasp"), "{err:?}");
+        assert!(err.to_string().starts_with(&format!("{} is not a readable grasp recording: ", cut.display())));
+
+        // A file that is not there is an I/O error on it, the system's reason under it.
+        std::fs::remove_file(&cut).unwrap();
+        let err = read(&cut).unwrap_err();
+        assert!(matches!(&err, RecordError::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound));
+        assert_eq!(err.to_string(), format!("cannot read {}", cut.display()));
+        std::fs::remove_file(&other).unwrap();
+    }
+
+    #[test]
+    fn metadata_that_does_not_parse_is_a_metadata_error_of_the_file() {
+        let path = scratch_file("bad-metadata");
+        let mut rec = Recorder::<Tick>::create_for(&path, "name = \"x\"\nwobble = 3\n", 1000.0).unwrap();
+        rec.write(&synthetic_tick(0, 1e-3)).unwrap();
+        rec.finish(&serde_json::json!({})).unwrap();
+        let err = read(&path).unwrap_err();
+        assert!(
+            matches!(&err, RecordError::Metadata { file: Some(f), what, .. }
+                if f.path == path && what == "the scenario in metadata `scenario`"),
+            "{err:?}"
+        );
+        let msg = err.to_string();
+        assert!(msg.starts_with(&format!("{} is not a readable teleop recording: the scenario", path.display())));
+        assert_eq!(msg.matches(&*path.display().to_string()).count(), 1, "{msg}");
+        std::fs::remove_file(&path).unwrap();
     }
 
     #[test]

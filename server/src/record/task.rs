@@ -4,7 +4,7 @@
 //! scenario with code generic over the kind) is generated from the core's one list,
 //! `teleop_core::for_each_task_kind!`.
 
-use super::{cdr::CdrError, Event, Recorded, RecorderThread, TaskRecording};
+use super::{cdr::CdrError, Event, Recorded, RecorderThread, Result, TaskRecording};
 use std::path::Path;
 #[cfg(feature = "plot")]
 use std::path::PathBuf;
@@ -17,20 +17,20 @@ pub trait RecordedKind: TaskKind<Tick: Recorded> {
 
     /// Its figures, drawn from a recording into `dir`.
     #[cfg(feature = "plot")]
-    fn figures(rec: &RecordingOf<Self>, dir: &Path, format: crate::plot::Format) -> anyhow::Result<Vec<PathBuf>>;
+    fn figures(rec: &RecordingOf<Self>, dir: &Path, format: crate::plot::Format) -> crate::plot::Result<Vec<PathBuf>>;
 }
 
 /// A recording of kind `K`, read back.
 pub type RecordingOf<K> = TaskRecording<<K as TaskKind>::Scenario, <K as TaskKind>::Summary, <K as TaskKind>::Tick>;
 
 /// Reads a recording of kind `K`; errors name the file and what it should have been.
-pub fn read<K: RecordedKind>(path: &Path) -> anyhow::Result<RecordingOf<K>> {
-    super::read_task_file(path, K::TASK, |t| Ok(task::parse::<K>(t)?), K::decode)
+pub fn read<K: RecordedKind>(path: &Path) -> Result<RecordingOf<K>> {
+    super::read_task_file(path, K::TASK, task::parse::<K>, K::decode)
 }
 
 /// [`read`] on a recording in memory.
-pub fn read_bytes<K: RecordedKind>(bytes: &[u8]) -> anyhow::Result<RecordingOf<K>> {
-    super::read_task(bytes, |t| Ok(task::parse::<K>(t)?), K::decode)
+pub fn read_bytes<K: RecordedKind>(bytes: &[u8]) -> Result<RecordingOf<K>> {
+    super::read_task(bytes, task::parse::<K>, K::decode)
 }
 
 /// Whether a recording file holds kind `K` (its main topic is `K`'s).
@@ -49,7 +49,7 @@ impl RecordedKind for teleop_core::grasp::task::Grasp {
         super::grasp::decode(data, sc.run.rate_hz)
     }
     #[cfg(feature = "plot")]
-    fn figures(rec: &RecordingOf<Self>, dir: &Path, format: crate::plot::Format) -> anyhow::Result<Vec<PathBuf>> {
+    fn figures(rec: &RecordingOf<Self>, dir: &Path, format: crate::plot::Format) -> crate::plot::Result<Vec<PathBuf>> {
         crate::plot::grasp::figures(rec, dir, format)
     }
 }
@@ -59,7 +59,7 @@ impl RecordedKind for teleop_core::continuum::task::ContinuumTable {
         super::continuum::decode(data, sc.run.rate_hz)
     }
     #[cfg(feature = "plot")]
-    fn figures(rec: &RecordingOf<Self>, dir: &Path, format: crate::plot::Format) -> anyhow::Result<Vec<PathBuf>> {
+    fn figures(rec: &RecordingOf<Self>, dir: &Path, format: crate::plot::Format) -> crate::plot::Result<Vec<PathBuf>> {
         crate::plot::continuum::figures(rec, dir, format)
     }
 }
@@ -69,7 +69,7 @@ impl RecordedKind for teleop_core::continuum::grasp::ContinuumGrasp {
         super::continuum_grasp::decode(data, sc.run.rate_hz)
     }
     #[cfg(feature = "plot")]
-    fn figures(rec: &RecordingOf<Self>, dir: &Path, format: crate::plot::Format) -> anyhow::Result<Vec<PathBuf>> {
+    fn figures(rec: &RecordingOf<Self>, dir: &Path, format: crate::plot::Format) -> crate::plot::Result<Vec<PathBuf>> {
         crate::plot::continuum_grasp::figures(rec, dir, format)
     }
 }
@@ -85,7 +85,7 @@ macro_rules! server_task_kinds {
         impl TaskRecorder {
             /// Creates `path` for a task of scenario `sc` (the file is created here, so a bad
             /// path fails the call).
-            pub fn create(path: &Path, sc: &TaskScenario) -> anyhow::Result<Self> {
+            pub fn create(path: &Path, sc: &TaskScenario) -> Result<Self> {
                 Ok(match sc {
                     $(TaskScenario::$v(sc) => {
                         let rate = <$k as TaskKind>::rate_hz(sc);
@@ -115,7 +115,7 @@ macro_rules! server_task_kinds {
 
             /// Closes the file with its summary (failed, for this reason, if it did); the ticks
             /// written.
-            pub fn finish(self, failure: Option<String>) -> anyhow::Result<u64> {
+            pub fn finish(self, failure: Option<String>) -> Result<u64> {
                 match self {
                     $(Self::$v(rec, mut summary, _) => {
                         if let Some(why) = failure {
@@ -145,9 +145,17 @@ macro_rules! server_task_kinds {
         /// Draws a task recording's figures into `dir`; `None` if the file is no task
         /// recording.
         #[cfg(feature = "plot")]
-        pub fn figures(path: &Path, dir: &Path, format: crate::plot::Format) -> Option<anyhow::Result<Vec<PathBuf>>> {
+        pub fn figures(
+            path: &Path,
+            dir: &Path,
+            format: crate::plot::Format,
+        ) -> Option<crate::plot::Result<Vec<PathBuf>>> {
             $(if holds::<$k>(path) {
-                return Some(read::<$k>(path).and_then(|rec| <$k as RecordedKind>::figures(&rec, dir, format)));
+                return Some(
+                    read::<$k>(path)
+                        .map_err(crate::plot::PlotError::from)
+                        .and_then(|rec| <$k as RecordedKind>::figures(&rec, dir, format)),
+                );
             })*
             None
         }

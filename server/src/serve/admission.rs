@@ -8,6 +8,8 @@ use super::local_path::Wanted;
 use super::registry::{SessionCounters, SessionRecorder, Stream};
 use super::server::State;
 use super::servo::{Command, Hosted};
+use crate::error::Chain;
+use crate::record::RecordError;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 use teleop_core::catalog::Named;
@@ -21,7 +23,8 @@ use teleop_protocol::{ReplayWindow, SessionKey, TaskState};
 /// recording can fail, and does so before anything else started.
 pub fn admit(st: &State, a: Admission) -> Result<(), String> {
     let id = a.session;
-    let recorder = open_recorder(st, id, &a.scenario).map_err(|e| format!("cannot record the session: {e:#}"))?;
+    let recorder =
+        open_recorder(st, id, &a.scenario).map_err(|e| format!("cannot record the session: {}", Chain(&e)))?;
     let (hosted, ticks, assist) = match (a.hosted, &a.scenario) {
         (Core::Teleop(core), Named::Teleop(sc)) => {
             // The gateways first: DDS discovery announces endpoints one after another, and
@@ -60,9 +63,13 @@ pub fn admit(st: &State, a: Admission) -> Result<(), String> {
     Ok(())
 }
 
-fn open_recorder(st: &State, id: u64, sc: &Named) -> anyhow::Result<SessionRecorder> {
+fn open_recorder(st: &State, id: u64, sc: &Named) -> Result<SessionRecorder, RecordError> {
     let Some(dir) = &st.config.record_dir else { return Ok(SessionRecorder::None) };
-    std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
+    std::fs::create_dir_all(dir).map_err(|source| RecordError::Io {
+        what: "cannot create",
+        path: dir.clone(),
+        source,
+    })?;
     let path = dir.join(format!("session-{id:016x}.mcap"));
     Ok(match sc {
         Named::Teleop(sc) => SessionRecorder::Teleop(
@@ -111,7 +118,7 @@ pub fn end(st: &State, id: u64, slot: usize, out: &mut Outcome) -> Vec<Effect> {
         st.ended.lock().expect("ended lock").push((id, c));
         let failed = s.failed;
         if let Err(e) = std::mem::replace(&mut s.recorder, SessionRecorder::None).finish(failed) {
-            tracing::error!(session = %hex(id), "the recording could not be closed: {e:#}");
+            tracing::error!(session = %hex(id), "the recording could not be closed: {}", Chain(&e));
         }
     } else {
         let mut p = st.plane.lock().expect("control plane lock");

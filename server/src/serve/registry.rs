@@ -69,7 +69,7 @@ impl SessionRecorder {
 
     /// Closes the file with its summary (a task's says why it failed, if it did; a
     /// teleoperation session's failure is its recorded `failed` event).
-    pub fn finish(self, failed: bool) -> anyhow::Result<u64> {
+    pub fn finish(self, failed: bool) -> crate::record::Result<u64> {
         match self {
             SessionRecorder::None => Ok(0),
             SessionRecorder::Teleop(r, s) => r.finish(&s.finish(None)),
