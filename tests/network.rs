@@ -459,3 +459,65 @@ fn a_lost_session_resumes_from_a_new_connection() {
     assert!(srv.active_sessions() == 0, "a left session lingers");
     srv.stop();
 }
+
+/// Reads a control connection's lines until the server closes it (at most `secs` seconds).
+fn lines_until_closed(stream: &mut std::net::TcpStream, secs: u64) -> Vec<String> {
+    use std::io::Read;
+    stream.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
+    let (mut got, mut buf) = (Vec::new(), [0u8; 4096]);
+    let give_up = Instant::now() + Duration::from_secs(secs);
+    while Instant::now() < give_up {
+        match stream.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => got.extend_from_slice(&buf[..n]),
+            Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {}
+            Err(_) => break,
+        }
+    }
+    assert!(Instant::now() < give_up, "the server did not close the connection within {secs} s");
+    String::from_utf8_lossy(&got).lines().map(str::to_string).collect()
+}
+
+/// Hundreds of requests in one write — nonsense, then `leave` — are each answered, in order,
+/// and the connection closes; two joins and a leave in one write give one session, refuse the
+/// second join and end the first: nothing a client pipelines can hang its connection's thread
+/// or leave a session behind.
+#[test]
+fn pipelined_requests_are_answered_in_order_and_leave_nothing_behind() {
+    use std::io::Write;
+    use teleop_protocol::control::{self, ClientMsg, ServerMsg};
+    let _rt = teleop_tests::real_time();
+    let srv = server();
+    let mut c = std::net::TcpStream::connect(srv.control_addr).unwrap();
+    let mut bytes = b"x\n".repeat(300);
+    bytes.extend(control::to_line(&ClientMsg::Leave {}).as_bytes());
+    c.write_all(&bytes).unwrap();
+    let lines = lines_until_closed(&mut c, 10);
+    assert_eq!(lines.len(), 300, "one refusal per nonsense line, none lost");
+    assert!(lines.iter().all(|l| l.contains("not a valid message")), "{:?}", &lines[..3]);
+
+    let join = || {
+        let n = [3u8; control::NONCE_LEN];
+        control::to_line(&ClientMsg::Join {
+            version: teleop_protocol::PROTOCOL_VERSION,
+            client: "test".into(),
+            credential_id: "test".into(),
+            nonce: control::hex(&n),
+            proof: control::hex(&control::join_proof(SECRET, &n)),
+            scenario: ScenarioRequest::Builtin { name: "umif-assist".into() },
+            resume: None,
+            watch_port: None,
+        })
+    };
+    let mut c = std::net::TcpStream::connect(srv.control_addr).unwrap();
+    let pipelined = join() + &join() + &control::to_line(&ClientMsg::Leave {});
+    c.write_all(pipelined.as_bytes()).unwrap();
+    let lines = lines_until_closed(&mut c, 10);
+    let msgs: Vec<ServerMsg> = lines.iter().map(|l| control::parse_server(l).unwrap()).collect();
+    let ServerMsg::Joined { session, .. } = msgs[0] else { panic!("{msgs:?}") };
+    assert!(matches!(&msgs[1], ServerMsg::Refused { reason, .. } if reason == "this connection already has a session"));
+    assert!(matches!(&msgs[2], ServerMsg::Event { what, .. } if what == "ended"), "{msgs:?}");
+    assert_eq!(srv.active_sessions(), 0, "the session left with its connection");
+    assert_eq!(srv.ended_sessions().iter().map(|(id, _)| *id).collect::<Vec<_>>(), vec![session]);
+    srv.stop();
+}

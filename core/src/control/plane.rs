@@ -184,14 +184,13 @@ impl ControlPlane {
         let Some(c) = self.conns.get_mut(&conn).filter(|c| !c.closing) else { return };
         let backlog = &mut c.backlog;
         c.lines.push(bytes, |f| backlog.push_back(f));
-        if c.backlog.len() > MAX_BACKLOG {
-            c.backlog.clear();
-            let why = format!("more than {MAX_BACKLOG} requests wait for an answer; closing the connection");
-            self.reply(conn, refuse(why, None));
-            self.close(conn);
-            return;
-        }
         self.pump(conn);
+        // What could not be handled waits behind an unanswered request: a bounded few.
+        let Some(c) = self.conns.get_mut(&conn).filter(|c| c.backlog.len() > MAX_BACKLOG) else { return };
+        c.backlog.clear();
+        let why = format!("more than {MAX_BACKLOG} requests wait for an answer; closing the connection");
+        self.reply(conn, refuse(why, None));
+        self.close(conn);
     }
 
     /// Handles a connection's waiting lines, in order, until one waits for the shell.

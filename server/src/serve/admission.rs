@@ -13,27 +13,33 @@ use crate::record::RecordError;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 use teleop_core::catalog::Named;
-use teleop_core::control::{Admission, Effect, Hosted as Core};
+use teleop_core::control::{Admission, Effect};
 use teleop_core::events::Flags;
 use teleop_core::metrics::Histogram;
 use teleop_protocol::{ReplayWindow, SessionKey, TaskState};
 
-/// Starts an admitted session: its recording (if the server records), its local observers'
-/// publisher, its ROS 2 gateways, its stream, and its core on the servo thread. Only the
-/// recording can fail, and does so before anything else started.
-pub fn admit(st: &State, a: Admission) -> Result<(), String> {
+/// A session ready for the servo thread: what [`admit`] prepared, for [`start`].
+pub struct Ready {
+    slot: usize,
+    hosted: Box<Hosted>,
+}
+
+/// Prepares an admitted session: its recording (if the server records), its local observers'
+/// publisher, its ROS 2 gateways and its stream. Only the recording can fail, and does so
+/// before anything else started. The servo thread gets it with [`start`], once its `joined` is
+/// queued, so that no event of its first ticks reaches the master before it.
+pub fn admit(st: &State, a: Admission) -> Result<Ready, String> {
     let id = a.session;
     let recorder =
         open_recorder(st, id, &a.scenario).map_err(|e| format!("cannot record the session: {}", Chain(&e)))?;
-    let (hosted, ticks, assist) = match (a.hosted, &a.scenario) {
-        (Core::Teleop(core), Named::Teleop(sc)) => {
+    let (ticks, assist) = match &a.scenario {
+        Named::Teleop(sc) => {
             // The gateways first: DDS discovery announces endpoints one after another, and
             // theirs are what the session waits for (its published topics can come later).
             st.ros2.lock().expect("ros2 lock").gateways(id, sc, st.config.local.as_ref());
-            (Hosted::Teleop(*core), st.local_path.ticks(id), sc.law.assist())
+            (st.local_path.ticks(id), sc.law.assist())
         }
-        (Core::Task(task), _) => (Hosted::Task(*task), None, false),
-        (Core::Teleop(_), Named::Task(_)) => unreachable!("a teleoperation core comes with its scenario"),
+        Named::Task(_) => (None, false),
     };
     let stream = Stream {
         slot: a.slot,
@@ -55,13 +61,17 @@ pub fn admit(st: &State, a: Admission) -> Result<(), String> {
         failed: false,
     };
     st.registry.lock().expect("registry lock").insert(id, stream);
-    push(st, Command::Add { slot: a.slot, session: Box::new(hosted) });
     let peer = a.conn.and_then(|c| st.outboxes.peer(c)).map_or_else(|| "local".to_string(), |p| p.to_string());
     tracing::info!(
         session = %hex(id), credential = %a.credential_id, %peer, scenario = a.scenario.name(), slot = a.slot,
         "session {} joined by {} from {peer}", hex(id), a.credential_id
     );
-    Ok(())
+    Ok(Ready { slot: a.slot, hosted: a.hosted })
+}
+
+/// Hands a prepared session to the servo thread.
+pub fn start(st: &State, r: Ready) {
+    push(st, Command::Add { slot: r.slot, session: r.hosted });
 }
 
 fn open_recorder(st: &State, id: u64, sc: &Named) -> Result<SessionRecorder, RecordError> {
@@ -97,7 +107,7 @@ pub fn end(st: &State, id: u64, slot: usize, out: &mut Outcome) -> Vec<Effect> {
             super::tx::record_and_tell(id, &mut s, &o.tick, &mut seen);
         }
         let decided = {
-            let mut p = st.plane.lock().expect("control plane lock");
+            let mut p = st.plane();
             for (k, what, detail) in seen {
                 p.stream_event(id, k, what, detail);
             }
@@ -122,11 +132,12 @@ pub fn end(st: &State, id: u64, slot: usize, out: &mut Outcome) -> Vec<Effect> {
             tracing::error!(session = %hex(id), "the recording could not be closed: {}", Chain(&e));
         }
     } else {
-        let mut p = st.plane.lock().expect("control plane lock");
+        while st.shared.slots[slot].outbox.pop().is_some() {}
+        let mut p = st.plane();
         p.ended(id);
         effects = p.drain();
     }
-    while st.shared.slots[slot].outbox.pop().is_some() {}
+    // The slot is free from `ended` on: what its outbox holds now is the next session's.
     effects
 }
 
@@ -143,7 +154,7 @@ pub(super) fn push(st: &State, mut cmd: Command) {
 /// not ending: a port opened for it is refused by the servo thread if the slot has moved on by
 /// the time it arrives.
 pub fn wanted_ports(st: &State) -> Vec<Wanted> {
-    let p = st.plane.lock().expect("control plane lock");
+    let p = st.plane();
     p.sessions()
         .into_iter()
         .filter(|s| !s.ending)

@@ -2,7 +2,6 @@
 //! each: the one place the sans-IO control plane meets the sockets, the registry, the servo
 //! thread and the recordings.
 
-use super::control::ToConn;
 use super::registry::{ObserverOut, Stream};
 use super::server::State;
 use super::servo::Command;
@@ -33,13 +32,15 @@ impl Outcome {
 }
 
 /// Carries out `effects` in order, and everything the control plane decides on hearing how
-/// they went.
+/// they went — each reaction before the effects after the one it answers, so that what a
+/// request causes comes out before what the next request causes.
 pub fn execute(st: &State, effects: Vec<Effect>) -> Outcome {
     let mut work: VecDeque<Effect> = effects.into();
     let mut out = Outcome::default();
     while let Some(e) = work.pop_front() {
-        let more = step(st, e, &mut out, None);
-        work.extend(more);
+        for m in step(st, e, &mut out, None).into_iter().rev() {
+            work.push_front(m);
+        }
     }
     out
 }
@@ -48,18 +49,34 @@ pub fn execute(st: &State, effects: Vec<Effect>) -> Outcome {
 /// session being ended, already out of the registry: its events are recorded there.
 pub(super) fn step(st: &State, e: Effect, out: &mut Outcome, ending: Option<(u64, &mut Stream)>) -> Vec<Effect> {
     let plane = |f: &mut dyn FnMut(&mut teleop_core::control::ControlPlane)| {
-        let mut p = st.plane.lock().expect("control plane lock");
+        let mut p = st.plane();
         f(&mut p);
         p.drain()
     };
     match e {
-        Effect::Send { conn, msg } => st.outboxes.send(conn, ToConn::Line(msg)),
-        Effect::Close { conn } => st.outboxes.send(conn, ToConn::Close),
+        Effect::Send { conn, msg } => st.outboxes.reply(conn, msg),
+        Effect::Close { conn } => st.outboxes.close(conn),
         Effect::Admit(a) => {
             let id = a.session;
-            let result = super::admission::admit(st, *a);
-            out.admissions.push((id, result.clone()));
-            return plane(&mut |p| p.admitted(id, result.clone()));
+            return match super::admission::admit(st, *a) {
+                Ok(ready) => {
+                    out.admissions.push((id, Ok(())));
+                    // `joined` is queued before the servo thread steps the session: no event of
+                    // its first ticks can reach the master ahead of it.
+                    let (sends, rest): (Vec<_>, Vec<_>) = plane(&mut |p| p.admitted(id, Ok(())))
+                        .into_iter()
+                        .partition(|e| matches!(e, Effect::Send { .. }));
+                    for e in sends {
+                        step(st, e, out, None);
+                    }
+                    super::admission::start(st, ready);
+                    rest
+                }
+                Err(why) => {
+                    out.admissions.push((id, Err(why.clone())));
+                    plane(&mut |p| p.admitted(id, Err(why.clone())))
+                }
+            };
         }
         Effect::Rekey { session, key, peer } => {
             if let Some(s) = st.registry.lock().expect("registry lock").get_mut(&session) {
@@ -97,7 +114,15 @@ pub(super) fn step(st: &State, e: Effect, out: &mut Outcome, ending: Option<(u64
             };
             let tick = match ending {
                 Some((id, s)) if id == session => record_in(s),
-                _ => st.registry.lock().expect("registry lock").get_mut(&session).map_or(0, record_in),
+                // A stream already gone (the session ended meanwhile) records nothing; a tick
+                // named stays the tick.
+                _ => st.registry.lock().expect("registry lock").get_mut(&session).map_or(
+                    match at {
+                        At::Tick(k) => k,
+                        At::Next => 0,
+                    },
+                    record_in,
+                ),
             };
             if detail.is_empty() {
                 tracing::info!(session = %hex(session), tick, event = what, "{what}");
@@ -106,7 +131,7 @@ pub(super) fn step(st: &State, e: Effect, out: &mut Outcome, ending: Option<(u64
             }
             let msg = ServerMsg::Event { what: what.to_string(), tick, detail };
             for conn in conns {
-                st.outboxes.send(conn, ToConn::Line(msg.clone()));
+                st.outboxes.event(conn, msg.clone());
             }
         }
         Effect::Answer { request, result } => out.answers.push((request, result)),
@@ -121,8 +146,9 @@ pub(super) fn step(st: &State, e: Effect, out: &mut Outcome, ending: Option<(u64
 /// Hands the servo thread a command for `slot` and waits (0.5 s and ten ticks at most) for
 /// its acknowledgement.
 fn servo_command(st: &State, slot: usize, ticket: u64, command: ServoCommand) -> Ack {
-    // The servo thread acknowledges through one register per slot: one command at a time.
-    let _one = st.servo_commands.lock().unwrap_or_else(|e| e.into_inner());
+    // The servo thread acknowledges through one register per slot: one command at a time per
+    // slot (other sessions' commands go on meanwhile).
+    let _one = st.servo_commands[slot].lock().unwrap_or_else(|e| e.into_inner());
     let cmd = match command {
         ServoCommand::Retune(law) => Command::Retune { slot, law, ticket },
         ServoCommand::Task(run) => Command::Task { slot, run, ticket },

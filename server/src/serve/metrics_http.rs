@@ -16,7 +16,7 @@ pub fn snapshot(st: &State) -> Snapshot {
     let mut dropped: Vec<(&'static str, u64)> =
         c.dropped.lock().expect("counter lock").iter().map(|(k, v)| (*k, *v)).collect();
     dropped.sort();
-    let views = st.plane.lock().expect("control plane lock").sessions();
+    let views = st.plane().sessions();
     let registry = st.registry.lock().expect("registry lock");
     let mut sessions: Vec<SessionSnapshot> = views
         .into_iter()

@@ -53,15 +53,21 @@ pub(super) struct State {
     pub epoch_ns: u64,
     /// Every session's net round trips, server-measured (for the live line).
     pub rtt: AtomicHistogram,
-    /// One servo command with an acknowledgement at a time: the servo thread acknowledges
-    /// through one register per slot.
-    pub servo_commands: Mutex<()>,
+    /// One servo command with an acknowledgement at a time per slot: the servo thread
+    /// acknowledges through one register per slot.
+    pub servo_commands: Vec<Mutex<()>>,
     pub local_path: LocalPath,
     pub ros2: Mutex<Ros2>,
     next_request: AtomicU64,
 }
 
 impl State {
+    /// The control plane. A panic while it was held (a bug, never input: the plane refuses bad
+    /// input) must not stop every other thread with it: the plane is used as it was left.
+    pub fn plane(&self) -> std::sync::MutexGuard<'_, ControlPlane> {
+        self.plane.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
     /// The server clock (ns since the server started).
     pub fn clock_ns(&self) -> u64 {
         now_ns() - self.epoch_ns
@@ -70,7 +76,7 @@ impl State {
     /// Runs `f` on the control plane and carries out what it decided.
     pub fn with_plane(&self, f: impl FnOnce(&mut ControlPlane)) -> Outcome {
         let effects = {
-            let mut p = self.plane.lock().expect("control plane lock");
+            let mut p = self.plane();
             f(&mut p);
             p.drain()
         };
@@ -128,7 +134,7 @@ impl Server {
             udp: udp.try_clone()?,
             epoch_ns: now_ns(),
             rtt: AtomicHistogram::new(),
-            servo_commands: Mutex::new(()),
+            servo_commands: (0..shared.slots.len()).map(|_| Mutex::new(())).collect(),
             next_request: AtomicU64::new(0),
         });
         {
@@ -252,7 +258,7 @@ impl Server {
     }
 
     pub fn active_sessions(&self) -> usize {
-        self.state.plane.lock().expect("control plane lock").sessions().len()
+        self.state.plane().sessions().len()
     }
 
     /// Ends every session (their recordings closed, `ended` told), then stops every thread and

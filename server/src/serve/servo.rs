@@ -14,17 +14,13 @@
 use super::clock::{now_ns, sleep_then_spin_until};
 use super::servo_io::{LocalIo, Port};
 use teleop_core::names::Role;
-use teleop_core::remote::{MasterInput, RemoteSession, RemoteTick};
-use teleop_core::task::{HostedTask, TaskTick};
+use teleop_core::remote::{MasterInput, RemoteTick};
+use teleop_core::task::TaskTick;
 use teleop_protocol::TaskState;
 
 /// What a slot hosts: a teleoperation session whose master streams in, or a slave-side task
-/// that a supervisor starts, stops and watches.
-#[allow(clippy::large_enum_variant)]
-pub enum Hosted {
-    Teleop(RemoteSession),
-    Task(HostedTask),
-}
+/// that a supervisor starts, stops and watches (as admission hands it over).
+pub use teleop_core::control::Hosted;
 
 /// One tick's output of a slot.
 #[derive(Clone, Copy, Debug)]
