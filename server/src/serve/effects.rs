@@ -124,7 +124,9 @@ pub(super) fn step(st: &State, e: Effect, out: &mut Outcome, ending: Option<(u64
                     record_in,
                 ),
             };
-            if detail.is_empty() {
+            if what == teleop_core::events::ENDED {
+                // (The end is logged with the session's counters.)
+            } else if detail.is_empty() {
                 tracing::info!(session = %hex(session), tick, event = what, "{what}");
             } else {
                 tracing::info!(session = %hex(session), tick, event = what, "{what}: {detail}");
