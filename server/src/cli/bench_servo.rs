@@ -71,15 +71,10 @@ pub fn run(a: Args) -> Result<(), Error> {
         for &n in &sessions {
             let b = bench::servo(&sc, rate, n, seconds, realtime, spin);
             println!(
-                "| servo (absolute deadlines) | {rate} | {n} | {} | {} | {:.1} / {:.1} / {:.1} / {:.1} | {:.1} / {:.1} |",
+                "| servo (absolute deadlines) | {rate} | {n} | {} | {} | {} |",
                 b.ticks,
                 b.overruns,
-                us(b.wake_late.quantile(0.5)),
-                us(b.wake_late.quantile(0.99)),
-                us(b.wake_late.quantile(0.999)),
-                us(b.wake_late.max()),
-                us(b.compute.quantile(0.5)),
-                us(b.compute.quantile(0.99))
+                timing_cells(&b.wake_late, &b.compute)
             );
         }
         if find_max {
@@ -106,18 +101,28 @@ pub fn run(a: Args) -> Result<(), Error> {
             }
             let at = bench::servo(&sc, rate, lo.max(1), seconds, realtime, spin);
             println!(
-                "| most sessions with p99 work ≤ 90 % of the period | {rate} | {lo} | {} | {} ({:.2} %) | {:.1} / {:.1} / {:.1} / {:.1} | {:.1} / {:.1} |",
+                "| most sessions with p99 work ≤ 90 % of the period | {rate} | {lo} | {} | {} ({:.2} %) | {} |",
                 at.ticks,
                 at.overruns,
                 100.0 * at.overruns as f64 / at.ticks.max(1) as f64,
-                us(at.wake_late.quantile(0.5)),
-                us(at.wake_late.quantile(0.99)),
-                us(at.wake_late.quantile(0.999)),
-                us(at.wake_late.max()),
-                us(at.compute.quantile(0.5)),
-                us(at.compute.quantile(0.99))
+                timing_cells(&at.wake_late, &at.compute)
             );
         }
     }
     Ok(())
+}
+
+/// A jitter table's last two cells: wake-up lateness p50 / p99 / p99.9 / max and work per tick
+/// p50 / p99, in µs.
+pub fn timing_cells(late: &teleop_core::metrics::Histogram, work: &teleop_core::metrics::Histogram) -> String {
+    let us = |ns: u64| ns as f64 / 1e3;
+    format!(
+        "{:.1} / {:.1} / {:.1} / {:.1} | {:.1} / {:.1}",
+        us(late.quantile(0.5)),
+        us(late.quantile(0.99)),
+        us(late.quantile(0.999)),
+        us(late.max()),
+        us(work.quantile(0.5)),
+        us(work.quantile(0.99))
+    )
 }

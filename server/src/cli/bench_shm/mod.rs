@@ -3,7 +3,7 @@
 
 mod exchange;
 
-use super::bench_servo::bench_scenario;
+use super::bench_servo::{bench_scenario, timing_cells};
 use super::{ensure_usage, Error};
 use anyhow::{bail, Context, Result};
 use std::path::PathBuf;
@@ -160,25 +160,15 @@ fn bench(round_trips: u64, rates: &[f64], seconds: f64, shm_root: PathBuf) -> Re
         );
         let b = teleop_server::serve::bench::servo(&sc, rate, 1, seconds, false, 0);
         println!(
-            "| servo, one session, no local process | {rate} | {} | {} | {:.1} / {:.1} / {:.1} / {:.1} | {:.1} / {:.1} |",
+            "| servo, one session, no local process | {rate} | {} | {} | {} |",
             b.ticks,
             b.overruns,
-            us(b.wake_late.quantile(0.5)),
-            us(b.wake_late.quantile(0.99)),
-            us(b.wake_late.quantile(0.999)),
-            us(b.wake_late.max()),
-            us(b.compute.quantile(0.5)),
-            us(b.compute.quantile(0.99))
+            timing_cells(&b.wake_late, &b.compute)
         );
         let (ticks, overruns, late, work) = servo_with_driver(&cfg, &local, rate, seconds, &shm_flags)?;
         println!(
-            "| servo, local device → arm driver attached | {rate} | {ticks} | {overruns} | {:.1} / {:.1} / {:.1} / {:.1} | {:.1} / {:.1} |",
-            us(late.quantile(0.5)),
-            us(late.quantile(0.99)),
-            us(late.quantile(0.999)),
-            us(late.max()),
-            us(work.quantile(0.5)),
-            us(work.quantile(0.99))
+            "| servo, local device → arm driver attached | {rate} | {ticks} | {overruns} | {} |",
+            timing_cells(&late, &work)
         );
     }
     cfg.reap_dead_nodes();
