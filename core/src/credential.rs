@@ -8,7 +8,7 @@ pub struct Credential {
     pub secret: Vec<u8>,
 }
 
-/// Shortest secret accepted.
+/// Shortest secret accepted (bytes).
 pub const MIN_SECRET: usize = 8;
 
 /// Why a credential's text was refused (the secret itself is never repeated).
@@ -20,7 +20,7 @@ pub enum CredentialError {
     EmptyId,
     #[error("the id {0:?} may hold letters, digits, '-', '_' and '.' only")]
     BadId(String),
-    #[error("the secret of {id:?} has {len} characters; at least {MIN_SECRET} are needed")]
+    #[error("the secret of {id:?} has {len} bytes; at least {MIN_SECRET} are needed")]
     ShortSecret { id: String, len: usize },
 }
 
@@ -34,7 +34,8 @@ impl std::str::FromStr for Credential {
         if !id.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.')) {
             return Err(CredentialError::BadId(id.to_string()));
         }
-        let len = secret.chars().count();
+        // Bytes, as the server's configuration counts them (a secret is bytes on both ends).
+        let len = secret.len();
         if len < MIN_SECRET {
             return Err(CredentialError::ShortSecret { id: id.to_string(), len });
         }
@@ -62,6 +63,6 @@ mod tests {
         assert_eq!(":abcdefgh".parse::<Credential>(), Err(CredentialError::EmptyId));
         assert!(matches!("a b:abcdefgh".parse::<Credential>(), Err(CredentialError::BadId(_))));
         let e = "demo:short".parse::<Credential>().unwrap_err().to_string();
-        assert!(e.contains("5 characters") && !e.contains("short"), "{e}");
+        assert!(e.contains("5 bytes") && !e.contains("short"), "{e}");
     }
 }
