@@ -372,7 +372,7 @@ fn serve_refuses_bad_settings_by_their_flag_with_exit_2() {
         (&["--spin-us", "2000"], "(--spin-us) must fit in one period of 1000 µs"),
         (&["--driver", "ros2-wam"], "(--driver)"),
         (&["--ros2-domain", "300"], "(--ros2-domain) is not in 0..=232"),
-        (&["--credential", "x:short"], "--credential (#2): the secret of \"x\" has 5 characters"),
+        (&["--credential", "x:short"], "--credential (#2): the secret of \"x\" has 5 bytes"),
         (&["--credential", "demo:other-secret"], "credential \"demo\" (--credential): given twice"),
     ];
     for (args, needle) in cases {

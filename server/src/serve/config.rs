@@ -190,7 +190,7 @@ impl ServerConfig {
             let why = if id.is_empty() {
                 Some("the id is empty".to_string())
             } else if secret.len() < MIN_SECRET {
-                Some(format!("the secret must have at least {MIN_SECRET} characters"))
+                Some(format!("the secret must have at least {MIN_SECRET} bytes"))
             } else if self.credentials[..i].iter().any(|(other, _)| other == id) {
                 Some("given twice".to_string())
             } else {
