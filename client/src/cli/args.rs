@@ -78,7 +78,7 @@ pub struct ConnectArgs {
     /// The server's control address: a host name, an IPv4 address or an [IPv6] address, and the port
     #[arg(long, value_name = "HOST:PORT", default_value = "127.0.0.1:7700")]
     pub server: ServerAddr,
-    /// The credential, as the server was given it (the secret has at least 8 characters)
+    /// The credential, as the server was given it (the secret has at least 8 bytes)
     #[arg(long, value_name = "ID:SECRET", value_parser = CredentialParser)]
     pub credential: Credential,
     /// Seconds without a server sample before the session counts as lost (exit 5)
@@ -329,7 +329,7 @@ mod tests {
         let e = parse(&["run", "--credential", "demo:hunter2"]).unwrap_err();
         assert_eq!(e.kind(), clap::error::ErrorKind::ValueValidation);
         let text = e.to_string();
-        assert!(text.contains("--credential") && text.contains("7 characters"), "{text}");
+        assert!(text.contains("--credential") && text.contains("7 bytes"), "{text}");
         assert!(!text.contains("hunter2"), "the secret is repeated: {text}");
     }
 
