@@ -142,6 +142,7 @@ fn bad_datagrams_are_dropped_and_counted() {
         deadman: true,
         echo_server_send_ns: 0,
         hold_ns: 0,
+        link: Default::default(),
     };
     let mut rounds = 0u64;
     let (got, conn) = run_master_with(srv.control_addr, "umif-assist", 4.0, 4.0, |k, conn| {

@@ -261,6 +261,7 @@ fn remote_session_ticks_allocate_nothing() {
         x: x0 + nalgebra::Vector2::new(0.0, 1e-5 * k as f64),
         xd: nalgebra::Vector2::new(0.0, 0.01),
         f_h: nalgebra::Vector2::zeros(),
+        report: Default::default(),
     };
     for k in 0..10 {
         remote.tick(Some(sample(k))).unwrap();

@@ -91,7 +91,13 @@ pub fn delayed_core(sc: &teleop_core::sim::Scenario, d: Delays, a: f64, b: f64) 
     for k in 0..(b * sc.run.rate_hz) as u64 {
         let t = k as f64 * h;
         let (x, xd, f_h) = master.sample();
-        to_servo.push_back(MasterInput { seq: k + 1, x: x.into(), xd: xd.into(), f_h: f_h.into() });
+        to_servo.push_back(MasterInput {
+            seq: k + 1,
+            x: x.into(),
+            xd: xd.into(),
+            f_h: f_h.into(),
+            report: Default::default(),
+        });
         let tm = teleop_plants::TaskModel::of(&arm, &s).unwrap();
         let f_e = sc.environment.force(t, &arm, &s, &tm);
         measured.push_back(SlaveMeasurement { seq: k + 1, q: s.q, qd: s.qd, f_e: Some(f_e) });

@@ -8,6 +8,7 @@ use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
 use teleop_protocol::control::TaskAction;
 use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg};
+use teleop_protocol::stream::MAX_WAVE;
 use teleop_protocol::{MasterSample, ServerSample, SessionKey, TaskSample, MASTER_LEN};
 
 /// How long a join or a request waits for the server's answer, and a TCP connection for its
@@ -77,6 +78,8 @@ pub struct Connection {
     /// How long without a valid server sample before the session counts as lost
     /// ([`drive`](crate::drive) gives up then; [`LOST_AFTER`] unless set).
     pub lost_after: Duration,
+    /// The session's delay compensation, whose master half this client runs (None: none).
+    pub compensation: Option<control::LinkSetting>,
     key: SessionKey,
     seq: u64,
     last_sent: [u8; MASTER_LEN],
@@ -155,8 +158,14 @@ impl Connection {
         })
         .map_err(&io)?;
         match link.reply(REPLY_TIMEOUT).map_err(&io)? {
-            ServerMsg::Joined { session, nonce: theirs, udp_port, rate_hz, .. } => {
+            ServerMsg::Joined { session, nonce: theirs, udp_port, rate_hz, link: setting, .. } => {
                 let theirs = server_nonce(server, &theirs)?;
+                if let Some(l) = setting.filter(|l| !l.is_valid()) {
+                    return Err(JoinError::Protocol {
+                        server,
+                        what: format!("a delay compensation out of range: {l:?}"),
+                    });
+                }
                 let key = SessionKey::new(&control::session_key(secret, session, &nonce, &theirs));
                 let udp = UdpSocket::bind(unspecified_like(server)).map_err(&io)?;
                 udp.connect(via.unwrap_or(SocketAddr::new(server.ip(), udp_port))).map_err(&io)?;
@@ -169,6 +178,7 @@ impl Connection {
                     rate_hz,
                     server,
                     lost_after: LOST_AFTER,
+                    compensation: setting,
                     key,
                     seq: 0,
                     last_sent: [0; MASTER_LEN],
@@ -179,13 +189,40 @@ impl Connection {
         }
     }
 
+    /// The master half of the session's compensation, fresh (`none` without one).
+    pub fn master_port(&self) -> teleop_core::link::MasterPort {
+        use teleop_core::link::{Compensation, LinkConfig, MasterPort};
+        let Some(l) = self.compensation else { return MasterPort::of(None) };
+        let compensation = match l.method {
+            control::LinkMethod::Tdpa => Compensation::Tdpa,
+            control::LinkMethod::Wave => Compensation::Wave,
+        };
+        MasterPort::new(&LinkConfig {
+            compensation,
+            wave_impedance: l.wave_impedance,
+            drift_rate: l.drift_rate,
+            ..LinkConfig::default()
+        })
+    }
+
     /// The client's clock (ns since the join).
     pub fn now_ns(&self) -> u64 {
         self.down.now_ns()
     }
 
-    /// Sends one master sample (planar: the first two components).
+    /// Sends one master sample (planar: the first two components), without a compensation report.
     pub fn send(&mut self, x: [f64; 2], xd: [f64; 2], f_h: [f64; 2]) -> std::io::Result<u64> {
+        self.send_reported(x, xd, f_h, &teleop_core::link::PortReport::default())
+    }
+
+    /// Sends one master sample with the master half's report of the session's compensation.
+    pub fn send_reported(
+        &mut self,
+        x: [f64; 2],
+        xd: [f64; 2],
+        f_h: [f64; 2],
+        report: &teleop_core::link::PortReport,
+    ) -> std::io::Result<u64> {
         self.seq += 1;
         let pad = |v: [f64; 2]| [v[0], v[1], 0.0, 0.0, 0.0, 0.0];
         let now = self.now_ns();
@@ -212,6 +249,10 @@ impl Connection {
             deadman: true,
             echo_server_send_ns,
             hold_ns,
+            link: teleop_protocol::LinkReport {
+                energy: report.energy.clamp(0.0, teleop_protocol::stream::MAX_ENERGY),
+                wave: pad(report.wave.map(|w| w.clamp(-MAX_WAVE, MAX_WAVE)).into()),
+            },
         };
         m.encode(&self.key, &mut self.last_sent);
         self.down.udp.send(&self.last_sent)?;

@@ -2,6 +2,7 @@
 
 use crate::{Connection, SessionLost, SimMaster};
 use std::time::{Duration, Instant};
+use teleop_core::link::PortReport;
 
 /// Why [`drive`] stopped before its time.
 #[derive(Debug, thiserror::Error)]
@@ -73,13 +74,18 @@ pub fn drive(conn: &mut Connection, master: &mut SimMaster, seconds: f64) -> Res
     let stream_failed = |source| SessionLost::Stream { server, source };
     let mut r = DriveReport { exchanges: Vec::with_capacity(ticks as usize), ..Default::default() };
     let mut force = [0.0; 2];
+    // The master half of the session's delay compensation (passes the force through without
+    // one): it renders from the newest server sample and reports with every master sample.
+    let mut port = conn.master_port();
+    let mut report = PortReport::default();
     let (mut last_echo, mut heard_at) = (0, 0u64);
     let start = Instant::now();
     for k in 0..ticks {
         let (x, xd, f) = master.sample();
-        conn.send(x, xd, f).map_err(stream_failed)?;
+        let rendered = port.render(force.into(), &report, xd.into(), h);
+        conn.send_reported(x, xd, f, &port.report()).map_err(stream_failed)?;
         r.sent += 1;
-        if !master.step(force, h) {
+        if !master.step(rendered.into(), h) {
             return Err(DriveError::Diverged);
         }
         let deadline = start + Duration::from_secs_f64((k + 1) as f64 * h);
@@ -92,6 +98,7 @@ pub fn drive(conn: &mut Connection, master: &mut SimMaster, seconds: f64) -> Res
         conn.receive_until(deadline, |s, t4| {
             r.received += 1;
             force = [s.force[0], s.force[1]];
+            report = PortReport { energy: s.link.energy, wave: [s.link.wave[0], s.link.wave[1]].into() };
             if s.echo_seq != last_echo {
                 last_echo = s.echo_seq;
                 r.exchanges.push(Exchange { t1: s.echo_send_time_ns, t2: s.recv_time_ns, t3: s.send_time_ns, t4 });

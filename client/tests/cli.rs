@@ -318,7 +318,8 @@ fn a_silent_server_loses_the_session_after_lost_after() {
         let mut join = String::new();
         BufReader::new(conn.try_clone().unwrap()).read_line(&mut join).unwrap();
         assert!(join.contains("\"join\""), "{join}");
-        let joined = ServerMsg::Joined { session: 7, nonce: "00".repeat(16), udp_port, rate_hz: 1000.0, dim: 2 };
+        let joined =
+            ServerMsg::Joined { session: 7, nonce: "00".repeat(16), udp_port, rate_hz: 1000.0, dim: 2, link: None };
         (&conn).write_all(teleop_protocol::control::to_line(&joined).as_bytes()).unwrap();
         // Hold the connection open, silent, until the client has gone.
         let _ = BufReader::new(conn).read_to_end(&mut Vec::new());

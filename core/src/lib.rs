@@ -7,6 +7,8 @@
 //!   fields and the passivity integral;
 //! * [`catalog`]: every scenario a user can name (built-ins of every kind, files);
 //! * [`sim`]: scenarios and their TOML model, the headless session and its tick loop, the summary;
+//! * [`link`]: the network between a remote master and the server (a seeded model for headless
+//!   runs) and the delay compensation that keeps the channel passive, both halves;
 //! * [`remote`]: one served session whose master arrives as samples, stepped once per servo tick;
 //! * [`grasp`], [`continuum`]: the Chapter 2 and 3 controllers and their sessions, hosted as
 //!   slave-side [`task`]s;
@@ -24,6 +26,7 @@ pub mod credential;
 pub mod events;
 pub mod grasp;
 pub mod laws;
+pub mod link;
 pub mod metrics;
 pub mod names;
 pub mod remote;

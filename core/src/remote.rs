@@ -43,6 +43,7 @@
 
 use crate::laws::VelocityField;
 use crate::laws::{Measured, PassivityIntegral};
+use crate::link::{PortEnergy, PortReport, ServerPort};
 use crate::sim::scenario::{LawConfig, Scenario};
 use crate::sim::session::{models_of, step_slave, Law, SimError, RUNAWAY_JOINT_SPEED};
 use nalgebra::Vector2;
@@ -56,6 +57,8 @@ pub struct MasterInput {
     pub x: Vector2<f64>,
     pub xd: Vector2<f64>,
     pub f_h: Vector2<f64>,
+    /// What the master's half of the delay compensation reported with it (zero without one).
+    pub report: PortReport,
 }
 
 /// One arm-driver measurement as the servo loop uses it (already validated).
@@ -174,6 +177,13 @@ pub struct RemoteTick {
     /// In the safe state proper (not re-synchronising): an arm driver is told to hold by its
     /// own means.
     pub holding: bool,
+    /// The master as the law saw it (`x_m` is the master as it sent itself, held and
+    /// extrapolated when late; the two differ only under a delay compensation).
+    pub x_law: [f64; 2],
+    /// What this tick's server sample carries down for the master's half of the compensation.
+    pub link: PortReport,
+    /// The energy through the server's port of the channel so far.
+    pub port_energy: PortEnergy,
 }
 
 impl RemoteTick {
@@ -257,6 +267,7 @@ pub struct RemoteSession {
     last_force: Vector2<f64>,
     slave_side: SlaveSide,
     local_master: bool,
+    port: ServerPort,
     pub stats: RemoteStats,
 }
 
@@ -292,6 +303,8 @@ impl RemoteSession {
             last_force: Vector2::zeros(),
             slave_side: if sc.is_driven() { SlaveSide::Driver { last: None, age: 0 } } else { SlaveSide::Virtual },
             local_master: sc.has_local_master(),
+            // A local device has no network between it and the servo loop: nothing to compensate.
+            port: if sc.has_local_master() { ServerPort::of(None) } else { ServerPort::of(sc.link.as_ref()) },
             stats: RemoteStats::default(),
         })
     }
@@ -326,6 +339,11 @@ impl RemoteSession {
         }
         self.law_config = *cfg;
         Some(self.k)
+    }
+
+    /// The energy through the server's port of the channel so far.
+    pub fn port_energy(&self) -> PortEnergy {
+        self.port.energy()
     }
 
     /// The session tick the next `tick` call computes.
@@ -430,11 +448,16 @@ impl RemoteSession {
                 self.mode = Mode::Resync { setpoint: hold };
             }
         }
-        // What the law sees of the master: the newest sample, extrapolated while held.
-        let seen = self.last.map(|l| MasterInput { x: l.x + l.xd * (self.age as f64 * self.h), ..l });
+        // The master as it sent itself: the newest sample, extrapolated while held.
+        let sent = self.last.map(|l| MasterInput { x: l.x + l.xd * (self.age as f64 * self.h), ..l });
+        // What the law sees of it: the same, unless a delay compensation stands between.
+        let seen = sent.map(|m| {
+            let (x, xd) = self.port.seen(m.x, m.xd, &m.report, self.h);
+            MasterInput { x, xd, ..m }
+        });
         let seen_state = match fresh_state {
-            Some((_, st)) => Some(st),
-            None => seen.and_then(|m| self.master_state_at(&m)),
+            Some((_, st)) if !self.port.compensates() => Some(st),
+            _ => seen.and_then(|m| self.master_state_at(&m)),
         };
         if let (Mode::Resync { setpoint }, Some(m)) = (self.mode, seen) {
             if (slave_tm.x - m.x).norm() < RESYNC_TOL && (setpoint - m.x).norm() < RESYNC_TOL {
@@ -485,6 +508,9 @@ impl RemoteSession {
                 (Vector2::zeros(), hold_at(slave_tm.x), Vector2::zeros(), Vector2::zeros(), [0.0; 4], None)
             }
         };
+        let force = self.port.sent(if master.is_some() { force } else { Vector2::zeros() }, self.h);
+        let x_law = master.map_or(slave_tm.x, |m| m.x);
+        let master = if self.port.compensates() { sent } else { master };
         let (x_m, xd_m, f_h) = master.map_or((slave_tm.x, Vector2::zeros(), Vector2::zeros()), |m| (m.x, m.xd, m.f_h));
         let passivity = self.passivity.update(&xd_m, &f_h, &slave_tm.xd, &f_e, self.h);
 
@@ -538,6 +564,9 @@ impl RemoteSession {
             slave_held,
             slave_lost,
             holding: matches!(self.mode, Mode::Safe { .. }),
+            x_law: x_law.into(),
+            link: self.port.report(),
+            port_energy: self.port.energy(),
         };
         self.k += 1;
         Ok(tick)

@@ -95,6 +95,39 @@ pub enum ScenarioRequest {
     Toml { text: String },
 }
 
+/// A delay compensation method whose master half runs on the client (PROTOCOL.md, "Delay
+/// compensation").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LinkMethod {
+    /// The time-domain passivity approach: each sample carries its port's input energy.
+    Tdpa,
+    /// Wave variables: each sample carries its port's wave.
+    Wave,
+}
+
+/// The compensation a session runs, as a join tells its master.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkSetting {
+    pub method: LinkMethod,
+    /// Wave impedance b (N·s/m), in (0, 10⁴].
+    pub wave_impedance: f64,
+    /// The server port's drift correction rate (1/s), in [0, 10³] (informative for the client).
+    pub drift_rate: f64,
+}
+
+impl LinkSetting {
+    /// Whether the values are ones a session can run with (a join carrying others is refused).
+    pub fn is_valid(&self) -> bool {
+        self.wave_impedance.is_finite()
+            && self.wave_impedance > 0.0
+            && self.wave_impedance <= 1e4
+            && self.drift_rate.is_finite()
+            && (0.0..=1e3).contains(&self.drift_rate)
+    }
+}
+
 /// Server → client.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
@@ -107,6 +140,9 @@ pub enum ServerMsg {
         udp_port: u16,
         rate_hz: f64,
         dim: u8,
+        /// The session's delay compensation, whose master half the client runs (absent: none).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        link: Option<LinkSetting>,
     },
     /// The request was refused; `field` names the offending setting when there is one.
     Refused { reason: String, field: Option<String> },
@@ -257,8 +293,15 @@ mod tests {
         let line = to_line(&join());
         assert!(line.ends_with('\n') && line.matches('\n').count() == 1);
         assert_eq!(parse_client(line.trim_end()), Ok(join()));
-        let joined = ServerMsg::Joined { session: 5, nonce: hex(&[9; 16]), udp_port: 4000, rate_hz: 1000.0, dim: 2 };
+        let joined =
+            ServerMsg::Joined { session: 5, nonce: hex(&[9; 16]), udp_port: 4000, rate_hz: 1000.0, dim: 2, link: None };
         assert_eq!(parse_server(to_line(&joined).trim_end()), Ok(joined));
+        let link = Some(LinkSetting { method: LinkMethod::Tdpa, wave_impedance: 20.0, drift_rate: 2.0 });
+        let joined =
+            ServerMsg::Joined { session: 5, nonce: hex(&[9; 16]), udp_port: 4000, rate_hz: 1000.0, dim: 2, link };
+        let line = to_line(&joined);
+        assert!(line.contains("\"method\":\"tdpa\""), "{line}");
+        assert_eq!(parse_server(line.trim_end()), Ok(joined));
         let task = ClientMsg::Task { action: TaskAction::Start };
         assert_eq!(to_line(&task), "{\"type\":\"task\",\"action\":\"start\"}\n");
         assert_eq!(parse_client(to_line(&task).trim_end()), Ok(task));

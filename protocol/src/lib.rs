@@ -26,10 +26,12 @@ mod wire;
 
 pub use auth::{ReplayWindow, SeqVerdict, SessionKey, TAG_LEN};
 pub use error::DecodeError;
-pub use stream::{Header, Kind, MasterSample, ServerSample, TaskSample, TaskState, MASTER_LEN, SERVER_LEN, TASK_LEN};
+pub use stream::{
+    Header, Kind, LinkReport, MasterSample, ServerSample, TaskSample, TaskState, MASTER_LEN, SERVER_LEN, TASK_LEN,
+};
 
 /// Version of the wire format; bumped on any change of layout.
-pub const PROTOCOL_VERSION: u16 = 1;
+pub const PROTOCOL_VERSION: u16 = 2;
 
 /// The first four bytes of every teleop datagram.
 pub const MAGIC: [u8; 4] = *b"TLOP";

@@ -9,9 +9,9 @@ use crate::{MAGIC, MAX_TASK_DIM, PROTOCOL_VERSION};
 /// Length of the common header.
 pub const HEADER_LEN: usize = 32;
 /// Length of a [`MasterSample`] datagram, tag included.
-pub const MASTER_LEN: usize = 216;
+pub const MASTER_LEN: usize = 272;
 /// Length of a [`ServerSample`] datagram, tag included.
-pub const SERVER_LEN: usize = 424;
+pub const SERVER_LEN: usize = 480;
 /// Length of a [`TaskSample`].
 pub const TASK_LEN: usize = 416;
 /// Joints a task sample carries (the continuum robot of Chapter 3 has nine actuators).
@@ -31,6 +31,8 @@ pub const MAX_FORCE: f64 = 1.0e4;
 pub const MAX_OBSERVER: f64 = 1.0e6;
 /// Largest |passivity integral| accepted (J).
 pub const MAX_ENERGY: f64 = 1.0e9;
+/// Largest |wave variable| component accepted (√W: (N + N·s/m · m/s)/√(N·s/m)).
+pub const MAX_WAVE: f64 = 1.0e5;
 
 /// Message kinds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -182,6 +184,39 @@ pub struct MasterSample {
     /// How long the master held that server sample before sending this one (its own clock,
     /// ns, at most [`MAX_HOLD_NS`]; 0 when there is no echo).
     pub hold_ns: u64,
+    /// The master's half of the delay compensation: the energy that has entered the channel
+    /// at the master's port (J, cumulative, ≥ 0; the time-domain passivity approach), and the
+    /// wave u_m (wave variables). Zero when the session has no compensation.
+    pub link: LinkReport,
+}
+
+/// What one half of a session's delay compensation tells the other with every sample.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LinkReport {
+    /// Energy that entered the channel at the sender's port (J, cumulative, in [0, 10⁹]).
+    pub energy: f64,
+    /// The sender's wave variable (n used, the rest zero).
+    pub wave: [f64; MAX_TASK_DIM],
+}
+
+impl LinkReport {
+    fn write(&self, w: &mut Writer) {
+        w.f64(self.energy);
+        w.f64s(&self.wave);
+    }
+
+    fn read(r: &mut Reader) -> Self {
+        let energy = r.f64();
+        Self { energy, wave: r.f64s::<MAX_TASK_DIM>() }
+    }
+
+    fn check(&self, dim: usize) -> Result<(), DecodeError> {
+        check_vec("link_energy", &[self.energy], 1, MAX_ENERGY)?;
+        if self.energy < 0.0 {
+            return Err(DecodeError::OutOfRange { field: "link_energy", index: 0, limit: 0.0 });
+        }
+        check_vec("link_wave", &self.wave, dim, MAX_WAVE)
+    }
 }
 
 /// Longest hold a master sample may report (10 s).
@@ -204,6 +239,7 @@ impl MasterSample {
         w.f64s(&self.wrench);
         w.u64(self.echo_server_send_ns);
         w.u64(self.hold_ns);
+        self.link.write(&mut w);
         debug_assert_eq!(w.pos(), MASTER_LEN - TAG_LEN);
         seal(out, key);
     }
@@ -228,6 +264,7 @@ impl MasterSample {
         let wrench = r.f64s::<MAX_TASK_DIM>();
         let echo_server_send_ns = r.u64();
         let hold_ns = r.u64();
+        let link = LinkReport::read(&mut r);
         debug_assert_eq!(r.pos(), MASTER_LEN - TAG_LEN);
         if hold_ns > MAX_HOLD_NS || (echo_server_send_ns == 0 && hold_ns != 0) {
             return Err(DecodeError::OutOfRange { field: "hold_ns", index: 0, limit: MAX_HOLD_NS as f64 });
@@ -235,6 +272,7 @@ impl MasterSample {
         check_vec("position", &position, dim, MAX_POSITION)?;
         check_vec("velocity", &velocity, dim, MAX_VELOCITY)?;
         check_vec("wrench", &wrench, dim, MAX_FORCE)?;
+        link.check(dim)?;
         Ok(Self {
             session: h.session,
             seq: h.seq,
@@ -248,6 +286,7 @@ impl MasterSample {
             deadman: buttons & BUTTON_DEADMAN != 0,
             echo_server_send_ns,
             hold_ns,
+            link,
         })
     }
 }
@@ -303,6 +342,9 @@ pub struct ServerSample {
     pub f_hat: [f64; 2 * MAX_TASK_DIM],
     /// The passivity integral (4.6), J.
     pub passivity: f64,
+    /// The server's half of the delay compensation: the energy that has entered the channel at
+    /// the server's port (J, cumulative) and the wave v_l. Zero without compensation.
+    pub link: LinkReport,
 }
 
 impl ServerSample {
@@ -322,6 +364,7 @@ impl ServerSample {
         w.f64s(&self.e12);
         w.f64s(&self.f_hat);
         w.f64(self.passivity);
+        self.link.write(&mut w);
         debug_assert_eq!(w.pos(), SERVER_LEN - TAG_LEN);
         seal(out, key);
     }
@@ -349,6 +392,7 @@ impl ServerSample {
         let e12 = r.f64s::<MAX_TASK_DIM>();
         let f_hat = r.f64s::<{ 2 * MAX_TASK_DIM }>();
         let passivity = r.f64();
+        let link = LinkReport::read(&mut r);
         debug_assert_eq!(r.pos(), SERVER_LEN - TAG_LEN);
         check_vec("force", &force, dim, MAX_FORCE)?;
         check_vec("slave_position", &slave_position, dim, MAX_POSITION)?;
@@ -357,6 +401,7 @@ impl ServerSample {
         check_vec("e12", &e12, dim, MAX_POSITION)?;
         check_vec("f_hat", &f_hat, 2 * dim, MAX_OBSERVER)?;
         check_vec("passivity", &[passivity], 1, MAX_ENERGY)?;
+        link.check(dim)?;
         Ok(Self {
             session: h.session,
             seq: h.seq,
@@ -373,6 +418,7 @@ impl ServerSample {
             e12,
             f_hat,
             passivity,
+            link,
         })
     }
 }

@@ -68,6 +68,20 @@ pub(super) struct Session {
 }
 
 impl Session {
+    /// The delay compensation whose master half the session's remote master runs, if any (a
+    /// local device's session has none: see [`crate::remote::RemoteSession::new`]).
+    pub(super) fn link_setting(&self) -> Option<control::LinkSetting> {
+        use crate::link::Compensation;
+        let Kind::Teleop(sc) = &self.kind else { return None };
+        let link = sc.link.as_ref().filter(|_| !sc.has_local_master())?;
+        let method = match link.compensation {
+            Compensation::None => return None,
+            Compensation::Tdpa => control::LinkMethod::Tdpa,
+            Compensation::Wave => control::LinkMethod::Wave,
+        };
+        Some(control::LinkSetting { method, wave_impedance: link.wave_impedance, drift_rate: link.drift_rate })
+    }
+
     /// The connections its events go to.
     pub(super) fn audience(&self) -> Vec<ConnId> {
         self.master.into_iter().chain(self.observers.iter().map(|(_, c)| *c)).collect()
@@ -255,6 +269,7 @@ impl ControlPlane {
                     udp_port: self.cfg.udp_port,
                     rate_hz: self.cfg.rate_hz,
                     dim: s.dim,
+                    link: s.link_setting(),
                 };
                 if let Some(conn) = master {
                     match self.conns.get_mut(&conn) {

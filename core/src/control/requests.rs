@@ -200,6 +200,7 @@ impl ControlPlane {
             udp_port: self.cfg.udp_port,
             rate_hz: self.cfg.rate_hz,
             dim: s.dim,
+            link: s.link_setting(),
         };
         let key = control::session_key(secret, id, client_nonce, &server_nonce);
         self.conns.get_mut(&conn).expect("the requesting connection").role = Some(ConnRole::Master(id));

@@ -185,7 +185,7 @@ fn refusal(m: &ServerMsg) -> (&str, Option<&str>) {
 fn a_join_with_a_good_proof_is_admitted_under_the_key_the_client_derives() {
     let (p, shell, id) = joined("umif-assist");
     let [a] = &shell.admitted[..] else { panic!("one admission") };
-    let ServerMsg::Joined { session, nonce: server_nonce, udp_port, rate_hz, dim } = shell.last_to(1) else {
+    let ServerMsg::Joined { session, nonce: server_nonce, udp_port, rate_hz, dim, .. } = shell.last_to(1) else {
         unreachable!()
     };
     assert_eq!((*session, *udp_port, *rate_hz, *dim), (a.session, 7701, 1000.0, 2));

@@ -13,7 +13,7 @@ fn headless(sc: &Scenario) -> Vec<Tick> {
 }
 
 fn input(t: &Tick) -> MasterInput {
-    MasterInput { seq: t.k, x: t.x_m.into(), xd: t.xd_m.into(), f_h: t.f_h.into() }
+    MasterInput { seq: t.k, x: t.x_m.into(), xd: t.xd_m.into(), f_h: t.f_h.into(), report: Default::default() }
 }
 
 /// Fed the master samples of a headless run, tick for tick, the remote session computes the
@@ -115,7 +115,13 @@ fn watchdog_enters_the_safe_state_and_resumes() {
 fn unreachable_master_positions_are_refused() {
     let sc = builtin("umif-assist");
     let mut remote = RemoteSession::new(&sc, WatchdogConfig::default_for(1000.0)).unwrap();
-    let bad = MasterInput { seq: 1, x: Vector2::new(5.0, 0.0), xd: Vector2::zeros(), f_h: Vector2::zeros() };
+    let bad = MasterInput {
+        seq: 1,
+        x: Vector2::new(5.0, 0.0),
+        xd: Vector2::zeros(),
+        f_h: Vector2::zeros(),
+        report: Default::default(),
+    };
     let r = remote.tick(Some(bad)).unwrap();
     assert!(r.held);
     assert_eq!(remote.stats.unreachable, 1);

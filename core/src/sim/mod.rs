@@ -22,6 +22,9 @@ pub fn run_timed<F: FnMut(&Tick)>(
     mut progress: impl FnMut(u64),
     mut now_ns: impl FnMut() -> u64,
 ) -> Summary {
+    if let Some(link) = &sc.link {
+        return crate::link::run::run(sc, link, sink, progress, now_ns);
+    }
     let mut summary = SummaryBuilder::new(sc);
     let ticks = (sc.run.duration * sc.run.rate_hz).round() as u64;
     let mut session = match Session::new(sc) {

@@ -30,6 +30,11 @@ pub struct Scenario {
     pub environment: Environment,
     #[serde(default)]
     pub record: RecordConfig,
+    /// The network between a remote master and the server, and its delay compensation (see
+    /// [`crate::link`]). Absent: a headless run is the plain tick loop, as always; present, it
+    /// runs through the served core across this link.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub link: Option<crate::link::LinkConfig>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -491,6 +496,9 @@ impl Scenario {
             return Err(invalid("field.mu", "must be ≥ 0"));
         }
         validate_contour(&self.field.contour)?;
+        if let Some(link) = &self.link {
+            link.validate().map_err(|(field, why)| invalid(field, why))?;
+        }
         validate_operator(&self.operator)?;
         validate_environment(&self.environment)?;
         for arm in [&self.master, &self.slave] {

@@ -35,6 +35,10 @@ pub struct Summary {
     pub law_ns_p50: u64,
     pub law_ns_p99: u64,
     pub law_ns_max: u64,
+    /// A run across a link (the scenario's `[link]`): the channel's energy, the coordination
+    /// under delay and what the operator feels.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub link: Option<crate::link::LinkSummary>,
 }
 
 /// Tail error (m) below which a run counts as converged in [`Summary::verdict`].
@@ -100,6 +104,7 @@ impl SummaryBuilder {
                 law_ns_p50: 0,
                 law_ns_p99: 0,
                 law_ns_max: 0,
+                link: None,
             },
             centre: sc.field.contour.centre(),
             r_n: 0,
@@ -188,6 +193,34 @@ impl std::fmt::Display for Summary {
                 Some(r) => writeln!(f, " (circle radius {r} m)")?,
                 None => writeln!(f)?,
             }
+        }
+        if let Some(l) = &s.link {
+            writeln!(
+                f,
+                "link          {} compensation; up {:.1} ± {:.1} ms, {:.1} % lost; down {:.1} ± {:.1} ms, {:.1} % lost",
+                l.compensation,
+                l.up_delay_ms,
+                l.up_jitter_ms,
+                l.up_loss * 100.0,
+                l.down_delay_ms,
+                l.down_jitter_ms,
+                l.down_loss * 100.0
+            )?;
+            writeln!(
+                f,
+                "across it     {}: coordination (slave vs master as last known) max over tail {:.3e} m, same time {:.3e} m",
+                l.verdict, l.coordination_max_tail, l.same_time_max_tail
+            )?;
+            writeln!(
+                f,
+                "channel       energy min {:.4e} J, final {:.4e} J; dissipated {:.4e} J (master port {:.4e}, server port {:.4e})",
+                l.channel_energy_min, l.channel_energy_final, l.dissipated, l.master_port.dissipated, l.server_port.dissipated
+            )?;
+            writeln!(
+                f,
+                "operator      peak force {:.3} N, ripple {:.3e} N RMS over tail; {} watchdog trips, {} safe ticks in the tail",
+                l.peak_force, l.force_ripple_tail, l.watchdog_trips, l.safe_ticks_tail
+            )?;
         }
         writeln!(
             f,

@@ -20,6 +20,7 @@ fn master() -> MasterSample {
         deadman: true,
         echo_server_send_ns: 555_000,
         hold_ns: 321,
+        link: LinkReport { energy: 0.25, wave: [0.5, -1.5, 0.0, 0.0, 0.0, 0.0] },
     }
 }
 
@@ -40,6 +41,7 @@ fn server() -> ServerSample {
         e12: [3e-4, 0.0, 0.0, 0.0, 0.0, 0.0],
         f_hat: [0.1, 0.2, 0.3, 0.4, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
         passivity: -0.016,
+        link: LinkReport { energy: 1.75, wave: [-2.0, 0.125, 0.0, 0.0, 0.0, 0.0] },
     }
 }
 
@@ -71,7 +73,9 @@ fn layout_matches_protocol_md() {
     assert_eq!(f64::from_le_bytes(b[136..144].try_into().unwrap()), 1.5, "wrench at 136");
     assert_eq!(u64::from_le_bytes(b[184..192].try_into().unwrap()), 555_000, "echo of the server's time at 184");
     assert_eq!(u64::from_le_bytes(b[192..200].try_into().unwrap()), 321, "hold at 192");
-    assert_eq!(&b[200..216], &key().tag(&b[..200]), "tag at 200");
+    assert_eq!(f64::from_le_bytes(b[200..208].try_into().unwrap()), 0.25, "link energy at 200");
+    assert_eq!(f64::from_le_bytes(b[216..224].try_into().unwrap()), -1.5, "link wave at 208");
+    assert_eq!(&b[256..272], &key().tag(&b[..256]), "tag at 256");
 
     let mut s = [0u8; SERVER_LEN];
     server().encode(&key(), &mut s);
@@ -88,7 +92,9 @@ fn layout_matches_protocol_md() {
     assert_eq!(f64::from_le_bytes(s[256..264].try_into().unwrap()), 3e-4, "e12 at 256");
     assert_eq!(f64::from_le_bytes(s[304..312].try_into().unwrap()), 0.1, "f_hat at 304");
     assert_eq!(f64::from_le_bytes(s[400..408].try_into().unwrap()), -0.016, "passivity at 400");
-    assert_eq!(&s[408..424], &key().tag(&s[..408]), "tag at 408");
+    assert_eq!(f64::from_le_bytes(s[408..416].try_into().unwrap()), 1.75, "link energy at 408");
+    assert_eq!(f64::from_le_bytes(s[416..424].try_into().unwrap()), -2.0, "link wave at 416");
+    assert_eq!(&s[464..480], &key().tag(&s[..464]), "tag at 464");
 }
 
 #[test]
@@ -98,24 +104,24 @@ fn every_refusal_is_named() {
     assert_eq!(MasterSample::decode(&good, &k), Ok(master()));
 
     let err = |b: &[u8]| MasterSample::decode(b, &k).unwrap_err();
-    assert_eq!(err(&good[..MASTER_LEN - 1]), DecodeError::BadLength { got: 215, want: 216 }, "truncated");
+    assert_eq!(err(&good[..MASTER_LEN - 1]), DecodeError::BadLength { got: 271, want: 272 }, "truncated");
     assert_eq!(err(&good[..10]), DecodeError::BadLength { got: 10, want: 32 }, "shorter than a header");
     let mut long = [0u8; MASTER_LEN + 1];
     long[..MASTER_LEN].copy_from_slice(&good);
-    assert_eq!(err(&long), DecodeError::BadLength { got: 217, want: 216 }, "oversized");
+    assert_eq!(err(&long), DecodeError::BadLength { got: 273, want: 272 }, "oversized");
 
     let mut b = good;
     b[0] = b'X';
     assert_eq!(err(&b), DecodeError::BadMagic);
     let mut b = good;
-    b[4] = 2;
-    assert_eq!(err(&b), DecodeError::UnsupportedVersion(2));
+    b[4] = 1;
+    assert_eq!(err(&b), DecodeError::UnsupportedVersion(1), "a version-1 client");
     let mut b = good;
     b[6] = 9;
     assert_eq!(err(&b), DecodeError::UnknownKind(9));
 
     let mut b = good;
-    b[200..].fill(0);
+    b[256..].fill(0);
     assert_eq!(err(&b), DecodeError::BadTag, "unauthenticated");
     let mut b = good;
     b[50] ^= 0x01;
@@ -163,6 +169,25 @@ fn every_refusal_is_named() {
     b[184..192].fill(0);
     resign(&mut b);
     assert!(matches!(err(&b), DecodeError::OutOfRange { field: "hold_ns", .. }), "a hold without an echo");
+    let mut b = good;
+    b[200..208].copy_from_slice(&(-1.0f64).to_le_bytes());
+    resign(&mut b);
+    assert!(
+        matches!(err(&b), DecodeError::OutOfRange { field: "link_energy", .. }),
+        "energy that left, reported as in"
+    );
+    let mut b = good;
+    b[200..208].copy_from_slice(&f64::NAN.to_le_bytes());
+    resign(&mut b);
+    assert_eq!(err(&b), DecodeError::NonFinite { field: "link_energy", index: 0 });
+    let mut b = good;
+    b[208..216].copy_from_slice(&2e5f64.to_le_bytes());
+    resign(&mut b);
+    assert!(matches!(err(&b), DecodeError::OutOfRange { field: "link_wave", index: 0, .. }));
+    let mut b = good;
+    b[224..232].copy_from_slice(&1.0f64.to_le_bytes());
+    resign(&mut b);
+    assert_eq!(err(&b), DecodeError::UnusedNotZero { field: "link_wave", index: 2 });
 
     let mut s = [0u8; SERVER_LEN];
     server().encode(&k, &mut s);
@@ -225,20 +250,24 @@ fn arb_master() -> impl Strategy<Value = MasterSample> {
             vec6(dim, 1e4),
             any::<[bool; 3]>(),
             (1u64.., 0..=MAX_HOLD_NS),
+            (0.0..=1e9f64, vec6(dim, MAX_WAVE)),
         )
-            .prop_map(move |(session, seq, t, position, velocity, wrench, b, (echo, hold))| MasterSample {
-                session,
-                seq,
-                send_time_ns: t,
-                dim: dim as u8,
-                position,
-                velocity,
-                wrench,
-                wrench_measured: b[0],
-                clutch: b[1],
-                deadman: b[2],
-                echo_server_send_ns: echo,
-                hold_ns: hold,
+            .prop_map(move |(session, seq, t, position, velocity, wrench, b, (echo, hold), (energy, wave))| {
+                MasterSample {
+                    session,
+                    seq,
+                    send_time_ns: t,
+                    dim: dim as u8,
+                    position,
+                    velocity,
+                    wrench,
+                    wrench_measured: b[0],
+                    clutch: b[1],
+                    deadman: b[2],
+                    echo_server_send_ns: echo,
+                    hold_ns: hold,
+                    link: LinkReport { energy, wave },
+                }
             })
     })
 }
@@ -250,7 +279,7 @@ proptest! {
     }
 
     #[test]
-    fn server_round_trips(dim in 2usize..=6, f in vec6(6, 1e4), p in -1e9..1e9f64, state in 0u8..16, seq in any::<u64>()) {
+    fn server_round_trips(dim in 2usize..=6, f in vec6(6, 1e4), p in -1e9..1e9f64, state in 0u8..16, seq in any::<u64>(), e in 0.0..=1e9f64, wave in vec6(6, MAX_WAVE)) {
         let mut s = server();
         s.dim = dim as u8;
         s.seq = seq;
@@ -258,6 +287,8 @@ proptest! {
         s.force.iter_mut().skip(dim).for_each(|x| *x = 0.0);
         s.passivity = p;
         s.state = SessionState::from_bits(state);
+        s.link = LinkReport { energy: e, wave };
+        s.link.wave.iter_mut().skip(dim).for_each(|x| *x = 0.0);
         let mut buf = [0u8; SERVER_LEN];
         s.encode(&key(), &mut buf);
         prop_assert_eq!(ServerSample::decode(&buf, &key()), Ok(s));

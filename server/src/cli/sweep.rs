@@ -1,4 +1,5 @@
-//! `sweep`: teleoperation scenarios at several servo rates, as the stability table.
+//! `sweep`: teleoperation scenarios at several servo rates, as the stability table; or, with
+//! `--delays`, across a link at several one-way delays and compensations, as the delay table.
 
 use super::simulate::{apply_overrides, monotonic_ns};
 use super::{Error, OrExit};
@@ -20,9 +21,26 @@ pub struct Args {
     /// Override any scenario value (repeatable; see `simulate --help`).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
+    /// One-way delays (ms, both directions), comma-separated: run every scenario across a
+    /// link at each (the delay table) instead of at several rates. The scenario's own `[link]`
+    /// settings (seed, per-direction values) stay unless these override them.
+    #[arg(long, value_delimiter = ',', value_name = "MS,…")]
+    pub delays: Vec<f64>,
+    /// With --delays: the compensations to compare, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "none,tdpa,wave", value_name = "METHOD,…", requires = "delays")]
+    pub compensations: Vec<String>,
+    /// With --delays: uniform jitter as a fraction of each delay (0.2: ±20 %).
+    #[arg(long, default_value_t = 0.0, value_name = "FRACTION", requires = "delays")]
+    pub jitter: f64,
+    /// With --delays: probability a datagram is lost, both directions.
+    #[arg(long, default_value_t = 0.0, value_name = "P", requires = "delays")]
+    pub loss: f64,
 }
 
 pub fn run(a: Args) -> Result<(), Error> {
+    if !a.delays.is_empty() {
+        return delays(a);
+    }
     let names: Vec<String> = if a.scenarios.is_empty() {
         scenario::BUILTIN.iter().map(|(n, _)| n.to_string()).collect()
     } else {
@@ -69,6 +87,62 @@ pub fn run(a: Args) -> Result<(), Error> {
             s.passivity_min,
             radius,
             s.master_travel
+        );
+    }
+    Ok(())
+}
+
+/// The delay table: every scenario × compensation × one-way delay, at the scenario's rate.
+fn delays(a: Args) -> Result<(), Error> {
+    let names: Vec<String> =
+        if a.scenarios.is_empty() { vec!["umif-assist".into(), "mif-assist".into()] } else { a.scenarios.clone() };
+    let mut runs = Vec::new();
+    for name in &names {
+        for method in &a.compensations {
+            for &d in &a.delays {
+                let mut sets = a.sets.clone();
+                sets.extend([
+                    format!("link.delay_ms={d}"),
+                    format!("link.jitter_ms={}", d * a.jitter),
+                    format!("link.loss={}", a.loss),
+                    format!("link.compensation={method}"),
+                ]);
+                let mut sc = teleop_server::scenarios::load(name, &sets).usage()?;
+                apply_overrides(&mut sc, None, a.duration, "--duration")?;
+                runs.push(sc);
+            }
+        }
+    }
+    if !a.json {
+        println!("| scenario | compensation | one-way delay (ms) | result | tail coordination (mm) | tail same-time (mm) | tail ‖e11‖ (mm) | channel energy min / final (J) | dissipated (J) | peak force (N) | force ripple (N RMS) |");
+        println!("|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|");
+    }
+    for sc in runs {
+        let s = sim::run_timed(&sc, |_| {}, |_| {}, monotonic_ns());
+        if a.json {
+            println!("{}", serde_json::to_string(&s).map_err(anyhow::Error::from)?);
+            continue;
+        }
+        let Some(l) = &s.link else { continue };
+        let mm = |v: f64| if v.is_finite() { format!("{:.2}", v * 1e3) } else { "—".to_string() };
+        let result = match &s.stopped_early {
+            None => l.verdict.clone(),
+            Some(why) => format!("**diverged** ({why})"),
+        };
+        println!(
+            "| {} | {} | {} | {} | {} | {} | {} | {:.3} / {:.3} | {:.3} | {:.2} | {:.3} |",
+            s.scenario,
+            l.compensation,
+            l.up_delay_ms,
+            result,
+            mm(l.coordination_max_tail),
+            mm(l.same_time_max_tail),
+            mm(l.e11_max_tail),
+            l.channel_energy_min,
+            l.channel_energy_final,
+            l.dissipated,
+            l.peak_force,
+            l.force_ripple_tail
         );
     }
     Ok(())

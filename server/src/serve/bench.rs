@@ -55,6 +55,7 @@ pub fn servo(sc: &Scenario, rate_hz: f64, sessions: usize, seconds: f64, realtim
             x: x0 + Vector2::new(0.0, 0.01 * a.sin()),
             xd: Vector2::new(0.0, 0.01 * a.cos()),
             f_h: Vector2::zeros(),
+            report: Default::default(),
         };
         for slot in &shared.slots {
             let _ = slot.inbox.force_push(Inbound { input, client_send_ns: 0, server_recv_ns: 0 });

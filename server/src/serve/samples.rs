@@ -5,8 +5,8 @@
 use super::servo::Outbound;
 use teleop_core::remote::RemoteTick;
 use teleop_core::task::TaskFrame;
-use teleop_protocol::stream::SessionState;
-use teleop_protocol::{ServerSample, TaskSample, TaskState};
+use teleop_protocol::stream::{SessionState, MAX_ENERGY, MAX_WAVE};
+use teleop_protocol::{LinkReport, ServerSample, TaskSample, TaskState};
 
 /// A teleoperation tick as a server sample of session `session`, `seq`-th sent, at
 /// `send_time_ns`, echoing the master sample `out` was computed from.
@@ -37,7 +37,15 @@ pub fn server_sample(
         e12: pad(t.e12),
         f_hat,
         passivity: t.passivity,
+        link: link_report(&t.link),
     }
+}
+
+/// A half of the delay compensation's report as the wire carries it: clamped to what a
+/// receiver accepts (a session so far out of range has long diverged).
+pub fn link_report(r: &teleop_core::link::PortReport) -> LinkReport {
+    let w = |v: f64| v.clamp(-MAX_WAVE, MAX_WAVE);
+    LinkReport { energy: r.energy.clamp(0.0, MAX_ENERGY), wave: [w(r.wave[0]), w(r.wave[1]), 0.0, 0.0, 0.0, 0.0] }
 }
 
 /// A task tick (as its kind frames it) as a task sample.
