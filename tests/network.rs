@@ -314,16 +314,8 @@ fn impaired_link_degrades_coordination_boundedly() {
     use std::sync::atomic::Ordering::Relaxed;
     use teleop_client::impair::{Impairment, Proxy};
     let srv = server();
-    let imp = Impairment {
-        delay_ms: 2.0,
-        jitter_ms: 1.0,
-        loss: 0.05,
-        duplicate: 0.02,
-        reorder: 0.05,
-        reorder_ms: 3.0,
-        seed: 7,
-    };
-    let proxy = Proxy::start(srv.stream_addr, imp).unwrap();
+    let imp = Impairment { delay_ms: 2.0, jitter_ms: 1.0, loss: 0.05, duplicate: 0.02, reorder: 0.05, reorder_ms: 3.0 };
+    let proxy = Proxy::symmetric(srv.stream_addr, imp, 7).unwrap();
     let sc = builtin("umif-assist");
     let mut conn = Connection::join_via(
         srv.control_addr,
@@ -338,6 +330,7 @@ fn impaired_link_degrades_coordination_boundedly() {
     let r = teleop_client::drive(&mut conn, &mut master, 8.0).expect("drive");
     conn.finish().unwrap();
     let c = srv.counters();
+    let proxied = proxy.stats.total();
     let mut rtt: Vec<i64> = r.exchanges.iter().map(|e| e.total_rtt()).collect();
     let p = teleop_client::drive::percentiles(&mut rtt, &[0.5, 0.99]);
     println!(
@@ -346,9 +339,9 @@ fn impaired_link_degrades_coordination_boundedly() {
         c.dropped("replayed"),
         c.late.load(Relaxed),
         c.skipped.load(Relaxed),
-        proxy.stats.dropped.load(Relaxed),
-        proxy.stats.duplicated.load(Relaxed),
-        proxy.stats.reordered.load(Relaxed),
+        proxied.dropped,
+        proxied.duplicated,
+        proxied.reordered,
         p[0] / 1000,
         p[1] / 1000,
         r.late,
