@@ -158,8 +158,11 @@ impl Connection {
             ServerMsg::Joined { session, nonce: theirs, udp_port, rate_hz, .. } => {
                 let theirs = server_nonce(server, &theirs)?;
                 let key = SessionKey::new(&control::session_key(secret, session, &nonce, &theirs));
-                let udp = UdpSocket::bind(unspecified_like(server)).map_err(&io)?;
-                udp.connect(via.unwrap_or(SocketAddr::new(server.ip(), udp_port))).map_err(&io)?;
+                let stream_to = via.unwrap_or(SocketAddr::new(server.ip(), udp_port));
+                // Of the family of where the stream goes, which a proxy's address may not share
+                // with the control address.
+                let udp = UdpSocket::bind(unspecified_like(stream_to)).map_err(&io)?;
+                udp.connect(stream_to).map_err(&io)?;
                 udp.set_nonblocking(true).map_err(&io)?;
                 grow_receive_buffer(&udp, 1 << 20);
                 Ok(Self {

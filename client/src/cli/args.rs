@@ -3,6 +3,7 @@
 
 use clap::builder::TypedValueParser;
 use clap::{Args, Parser, Subcommand};
+use std::net::SocketAddr;
 use std::time::Duration;
 use teleop_client::ServerAddr;
 use teleop_core::credential::Credential;
@@ -121,6 +122,10 @@ pub struct RunArgs {
     /// law.alpha…, law.m_t, law.b_t, law.k_t), e.g. 5:law.assist=false; repeatable
     #[arg(long = "at", value_name = "T:KEY=VALUE[,KEY=VALUE…]", value_parser = reconfiguration)]
     pub at: Vec<Reconfiguration>,
+    /// Stream to this address instead of the server's stream port: an impairment proxy
+    /// (`teleop-client proxy`) in front of it. The control connection still goes to --server
+    #[arg(long, value_name = "IP:PORT")]
+    pub stream_via: Option<SocketAddr>,
 }
 
 #[derive(Args, Debug)]
@@ -361,6 +366,20 @@ mod tests {
         let worker = parse(&latency.clients.worker_args(4).iter().map(String::as_str).collect::<Vec<_>>()).unwrap();
         let Command::LatencyWorker(share) = worker.command else { panic!("not a worker") };
         assert_eq!(share, ClientsArgs { clients: 4, ..latency.clients });
+    }
+
+    #[test]
+    fn the_stream_goes_via_an_ip_address_and_port_only() {
+        let cli = parse(&["run", "--credential", "a:bbbbbbbb", "--stream-via", "[::1]:7702"]).unwrap();
+        let Command::Run(run) = cli.command else { panic!("not run") };
+        assert_eq!(run.stream_via, Some("[::1]:7702".parse().unwrap()));
+        let Command::Run(run) = parse(&["run", "--credential", "a:bbbbbbbb"]).unwrap().command else { panic!() };
+        assert_eq!(run.stream_via, None, "straight to the server unless told");
+        for bad in ["localhost:7702", "127.0.0.1", "127.0.0.1:70000"] {
+            let e = parse(&["run", "--credential", "a:bbbbbbbb", "--stream-via", bad]).unwrap_err();
+            assert_eq!(e.kind(), clap::error::ErrorKind::ValueValidation, "{bad}");
+            assert!(e.to_string().contains("--stream-via"), "{e}");
+        }
     }
 
     #[test]

@@ -10,6 +10,7 @@ mod scenario;
 mod task;
 
 use args::{Command, ConnectArgs};
+use std::net::SocketAddr;
 use teleop_client::{Connection, Event, JoinError};
 use teleop_protocol::control::ScenarioRequest;
 
@@ -27,8 +28,13 @@ pub fn main(command: Command) -> anyhow::Result<()> {
 impl ConnectArgs {
     /// Joins a session at the first of the server's addresses that answers.
     fn join(&self, request: &ScenarioRequest) -> Result<Connection, JoinError> {
+        self.join_via(request, None)
+    }
+
+    /// As [`join`](Self::join), streaming to `via` (a proxy) when given.
+    fn join_via(&self, request: &ScenarioRequest, via: Option<SocketAddr>) -> Result<Connection, JoinError> {
         let (id, secret) = (&self.credential.id, &self.credential.secret);
-        let mut conn = self.server.join_with(|addr| Connection::join(addr, id, secret, request.clone()))?;
+        let mut conn = self.server.join_with(|addr| Connection::join_via(addr, id, secret, request.clone(), via))?;
         conn.lost_after = self.lost_after;
         Ok(conn)
     }

@@ -13,11 +13,14 @@ use teleop_protocol::stream::SessionState;
 
 pub fn main(args: &RunArgs) -> anyhow::Result<()> {
     let chosen = Teleop::load(&args.scenario)?;
-    let mut conn = args.connect.join(&chosen.request)?;
+    let mut conn = args.connect.join_via(&chosen.request, args.stream_via)?;
     println!(
         "joined session {:016x} at {} Hz on {} ({})",
         conn.session, conn.rate_hz, conn.server, chosen.scenario.name
     );
+    if let Some(via) = args.stream_via {
+        println!("streaming via {via}");
+    }
     let mut master = chosen.master();
     let mut hand = HandTrack::new(chosen.scenario.operator, master.sample().0);
     let h = 1.0 / conn.rate_hz;
