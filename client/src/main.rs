@@ -1,6 +1,6 @@
 //! `teleop-client`: joins sessions on a teleop server and drives them from a simulated master
 //! device (the scenario's master arm and operator), observes sessions, supervises slave-side
-//! tasks and measures latency. Exit codes: `--help`.
+//! tasks, measures latency and relays the stream through an impaired link. Exit codes: `--help`.
 
 mod cli;
 
@@ -20,6 +20,13 @@ fn main() -> ExitCode {
                 l.processes, l.clients.clients
             );
             usage_error("latency", why);
+        }
+    }
+    if let cli::args::Command::Proxy(p) = &cli.command {
+        // A name is resolved when the proxy starts; two addresses can be checked now.
+        let to = p.to.to_string().parse::<std::net::SocketAddr>();
+        if to.is_ok_and(|to| to.is_ipv4() != p.listen.is_ipv4()) {
+            usage_error("proxy", format!("--to {} and --listen {} are not of one address family", p.to, p.listen));
         }
     }
     match cli::main(cli.command) {

@@ -111,6 +111,13 @@ impl Live {
         }
     }
 
+    /// Sends `signal` to the child (as Ctrl-C sends SIGINT).
+    fn signal(&self, signal: libc::c_int) {
+        let pid = self.child.as_ref().expect("running").id() as libc::pid_t;
+        // SAFETY: kill(2) on the pid of a child this test started and has not reaped.
+        assert_eq!(unsafe { libc::kill(pid, signal) }, 0, "kill {pid}");
+    }
+
     fn finish(mut self, limit: Duration) -> Ran {
         let begun = Instant::now();
         let status = wait(self.child.take().unwrap(), limit);
@@ -151,7 +158,7 @@ const PATIENT: [&str; 2] = ["--lost-after", "10"];
 fn help_lists_the_commands_the_exit_codes_and_the_round_trips() {
     let r = run(&["--help"], QUICK);
     assert_eq!(r.code(), Some(0), "{}", r.err);
-    for command in ["run", "observe", "task", "latency"] {
+    for command in ["run", "observe", "task", "latency", "proxy"] {
         assert!(r.out.lines().any(|l| l.trim_start().starts_with(command)), "{command} is not listed:\n{}", r.out);
     }
     assert!(!r.out.contains("latency-worker"), "the worker role is for the binary itself:\n{}", r.out);
@@ -403,4 +410,100 @@ fn latency_reports_every_client_and_the_overall_row_from_its_workers() {
     let pooled = p50(overall, "total_rtt_us");
     assert!(lo <= pooled && pooled <= hi, "the pooled median {pooled} lies outside the clients' {lo}..{hi}");
     assert!(p50(overall, "net_rtt_us") < pooled);
+}
+
+#[test]
+fn the_proxys_bad_values_exit_2_naming_their_flag() {
+    let to = ["proxy", "--to", "127.0.0.1:7701"];
+    for (args, flag, why) in [
+        (&["--loss", "2"][..], "--loss", "must be a probability in [0, 1]"),
+        (&["--up-delay-ms", "10001"], "--up-delay-ms", "must be in [0, 10000] ms"),
+        (&["--jitter-ms", "-1"], "--jitter-ms", "must be in [0, 10000] ms"),
+        (&["--down-loss", "NaN"], "--down-loss", "must be a probability in [0, 1]"),
+        (&["--reorder", "0.1"], "--reorder-ms", "required"),
+        (&["--listen", "[::1]:0"], "--listen", "not of one address family"),
+    ] {
+        let r = run(&[&to[..], args].concat(), QUICK);
+        assert_eq!(r.code(), Some(2), "{args:?}: {}", r.err);
+        assert!(r.err.contains(flag) && r.err.contains(why), "{args:?}: {}", r.err);
+        assert!(r.out.is_empty(), "{args:?} started: {}", r.out);
+    }
+    let r = run(&["proxy", "--to", "nosuch.invalid:7701"], QUICK);
+    assert_eq!(r.code(), Some(4), "{}", r.err);
+    assert!(r.err.starts_with("error: cannot resolve the server address nosuch.invalid:7701"), "{}", r.err);
+}
+
+#[test]
+fn the_proxys_help_documents_its_flags() {
+    let r = run(&["proxy", "--help"], QUICK);
+    assert_eq!(r.code(), Some(0), "{}", r.err);
+    for flag in [
+        "--to <HOST:PORT>",
+        "--listen <IP:PORT>",
+        "--delay-ms <MS>",
+        "--jitter-ms <MS>",
+        "--loss <P>",
+        "--duplicate <P>",
+        "--reorder <P>",
+        "--reorder-ms <MS>",
+        "--up-delay-ms <MS>",
+        "--down-delay-ms <MS>",
+        "--up-jitter-ms <MS>",
+        "--down-jitter-ms <MS>",
+        "--up-loss <P>",
+        "--down-loss <P>",
+        "--seed <N>",
+        "--duration <SECONDS>",
+        "--max-in-flight <N>",
+    ] {
+        assert!(r.out.contains(flag), "{flag} is not documented:\n{}", r.out);
+    }
+    for says in ["a draw below zero is taken as zero", "--stream-via", "(0 to 1)", "[default: 127.0.0.1:7702]"] {
+        assert!(r.out.contains(says), "the help does not say {says:?}:\n{}", r.out);
+    }
+    let r = run(&["run", "--help"], QUICK);
+    assert!(r.out.contains("--stream-via <IP:PORT>"), "{}", r.out);
+}
+
+/// A session whose stream goes through `proxy` (the control connection straight to the
+/// server): the client sees no more losses than the proxy dropped on the way down, every one
+/// of its master samples reached the proxy, and Ctrl-C ends the proxy with exit 0 and its
+/// summary.
+#[test]
+fn a_session_streams_through_the_proxy_and_loses_what_it_drops() {
+    let srv = server();
+    let stream = srv.stream_addr.to_string();
+    let proxy_args =
+        ["proxy", "--to", &stream, "--listen", "127.0.0.1:0", "--delay-ms", "2", "--down-loss", "0.05", "--seed", "3"];
+    let mut proxy = Live::start(&[&proxy_args[..], &["--duration", "60"]].concat());
+    let listening = proxy.line_where(QUICK, |l| l.starts_with("listening on "));
+    let via = listening.rsplit(' ').next().unwrap().to_string();
+    assert!(via.parse::<std::net::SocketAddr>().is_ok(), "{listening}");
+    let down = proxy.line_where(QUICK, |l| l.starts_with("down "));
+    assert_eq!(down, "down (server → client): delay 2 ± 0 ms, loss 5 %, duplicate 0 %, reorder 0 %");
+    let addr = srv.control_addr.to_string();
+    let args = ["run", "--server", &addr, "--credential", CREDENTIAL, "--stream-via", &via, "--duration", "1.5"];
+    let r = run(&[&args[..], &PATIENT[..]].concat(), QUICK);
+    assert_eq!(r.code(), Some(0), "{}\n{}", r.out, r.err);
+    assert!(r.out.contains(&format!("streaming via {via}")), "{}", r.out);
+    let done = r.out.lines().find(|l| l.starts_with("done: ")).unwrap_or_else(|| panic!("no summary:\n{}", r.out));
+    assert_eq!(number_after(done, "done:"), 1500.0, "{done}");
+    let lost = number_after(done, "(lost");
+    // A status line once a second, then Ctrl-C.
+    proxy.line_where(QUICK, |l| l.starts_with("t ") && l.contains(" up "));
+    proxy.signal(libc::SIGINT);
+    let p = proxy.finish(QUICK);
+    srv.stop();
+    assert_eq!(p.code(), Some(0), "{}\n{}", p.out, p.err);
+    let summary: Vec<&str> = p.out.lines().skip_while(|l| !l.starts_with("done after ")).collect();
+    assert!(summary.len() == 3 && summary[0].contains("(stopped)"), "{}", p.out);
+    let (up, down) = (summary[1].trim_start(), summary[2].trim_start());
+    assert!(up.starts_with("up ") && down.starts_with("down "), "{}", p.out);
+    // Nothing is lost going up: every master sample was forwarded or is still held.
+    assert_eq!(number_after(up, "forwarded") + number_after(up, "in flight"), 1500.0, "{up}");
+    assert_eq!(number_after(up, "dropped"), 0.0, "{up}");
+    // A loss the client sees is a gap before a later sample: one the proxy dropped.
+    let dropped = number_after(down, "dropped");
+    assert!(0.0 < lost && lost <= dropped, "the client lost {lost}, the proxy dropped {dropped}: {down}");
+    assert_eq!(number_after(down, "discarded"), 0.0, "{down}");
 }

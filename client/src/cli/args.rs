@@ -5,6 +5,7 @@ use clap::builder::TypedValueParser;
 use clap::{Args, Parser, Subcommand};
 use std::net::SocketAddr;
 use std::time::Duration;
+use teleop_client::impair::{Impairment, MAX_MS};
 use teleop_client::ServerAddr;
 use teleop_core::credential::Credential;
 
@@ -29,7 +30,7 @@ Round trips (µs):
 #[command(
     name = "teleop-client",
     version,
-    about = "Remote master client for a teleop server: joins sessions with a simulated master, observes them, supervises tasks, measures latency",
+    about = "Remote master client for a teleop server: joins sessions with a simulated master, observes them, supervises tasks, measures latency, impairs the stream",
     after_long_help = EXIT_CODES
 )]
 pub struct Cli {
@@ -68,6 +69,23 @@ pub enum Command {
         after_long_help = EXIT_CODES
     )]
     Latency(LatencyArgs),
+    /// Relay the stream through an impaired link: delay, jitter, loss, duplicates, reordering
+    #[command(
+        long_about = "Relays the UDP stream between one client and a server's stream port, delaying, jittering, \
+                      losing, duplicating and reordering datagrams as told, each direction with its own seeded \
+                      draws (the same --seed, the same fates for the same traffic). Only the stream goes through \
+                      it, one client's at a time (whoever sent last): point the client's --stream-via at the address it prints, and its --server at the \
+                      server as usual. The flags without up- or down- set both directions; --up-… (client → \
+                      server) and --down-… (server → client) override them. Each datagram's delay is drawn on \
+                      its own, uniformly in delay ± jitter: jitter may exceed the delay (a draw below zero is \
+                      taken as zero), and jitter wider than the datagrams' spacing reorders them, as netem's \
+                      does (the reordered count is --reorder's only). Every \
+                      second it prints per direction, since the start, the datagrams forwarded, dropped (lost \
+                      by the link), duplicated and reordered, those in flight, and those discarded (too many in \
+                      flight, too large, or failed to send); on Ctrl-C or after --duration a summary, and exit 0.",
+        after_long_help = EXIT_CODES
+    )]
+    Proxy(ProxyArgs),
     /// One process's share of `latency --processes`: raw figures as JSON lines for the parent
     #[command(hide = true)]
     LatencyWorker(ClientsArgs),
@@ -209,6 +227,87 @@ pub struct LatencyArgs {
     pub baseline: bool,
 }
 
+#[derive(Args, Debug)]
+pub struct ProxyArgs {
+    /// The server's stream address, as `teleop-server serve` prints it (stream udp://HOST:PORT)
+    #[arg(long, value_name = "HOST:PORT")]
+    pub to: ServerAddr,
+    /// Where the client's stream comes in (give it to `run --stream-via`); port 0 picks a free one
+    #[arg(long, value_name = "IP:PORT", default_value = "127.0.0.1:7702")]
+    pub listen: SocketAddr,
+    /// One-way delay, both directions (0 to 10000 ms)
+    #[arg(long, value_name = "MS", default_value = "0", allow_negative_numbers = true, value_parser = millis)]
+    pub delay_ms: f64,
+    /// Jitter: each datagram's delay drawn uniformly in delay ± MS, both directions (0 to 10000 ms;
+    /// may exceed the delay, a draw below zero is taken as zero)
+    #[arg(long, value_name = "MS", default_value = "0", allow_negative_numbers = true, value_parser = millis)]
+    pub jitter_ms: f64,
+    /// Probability that a datagram is lost, both directions (0 to 1)
+    #[arg(long, value_name = "P", default_value = "0", allow_negative_numbers = true, value_parser = probability)]
+    pub loss: f64,
+    /// Probability that a datagram is sent on twice, both directions (0 to 1)
+    #[arg(long, value_name = "P", default_value = "0", allow_negative_numbers = true, value_parser = probability)]
+    pub duplicate: f64,
+    /// Probability that a datagram is held back --reorder-ms longer, so that later ones overtake
+    /// it, both directions (0 to 1)
+    #[arg(long, value_name = "P", default_value = "0", allow_negative_numbers = true, value_parser = probability, requires = "reorder_ms")]
+    pub reorder: f64,
+    /// How much longer a reordered datagram is held (above 0, up to 10000 ms)
+    #[arg(long, value_name = "MS", allow_negative_numbers = true, value_parser = reorder_millis)]
+    pub reorder_ms: Option<f64>,
+    /// One-way delay client → server, instead of --delay-ms
+    #[arg(long, value_name = "MS", allow_negative_numbers = true, value_parser = millis)]
+    pub up_delay_ms: Option<f64>,
+    /// One-way delay server → client, instead of --delay-ms
+    #[arg(long, value_name = "MS", allow_negative_numbers = true, value_parser = millis)]
+    pub down_delay_ms: Option<f64>,
+    /// Jitter client → server, instead of --jitter-ms
+    #[arg(long, value_name = "MS", allow_negative_numbers = true, value_parser = millis)]
+    pub up_jitter_ms: Option<f64>,
+    /// Jitter server → client, instead of --jitter-ms
+    #[arg(long, value_name = "MS", allow_negative_numbers = true, value_parser = millis)]
+    pub down_jitter_ms: Option<f64>,
+    /// Loss client → server, instead of --loss
+    #[arg(long, value_name = "P", allow_negative_numbers = true, value_parser = probability)]
+    pub up_loss: Option<f64>,
+    /// Loss server → client, instead of --loss
+    #[arg(long, value_name = "P", allow_negative_numbers = true, value_parser = probability)]
+    pub down_loss: Option<f64>,
+    /// Seed of both directions' draws
+    #[arg(long, value_name = "N", default_value = "1", allow_negative_numbers = true)]
+    pub seed: u64,
+    /// Seconds to relay [default: until Ctrl-C]
+    #[arg(long, value_name = "SECONDS", value_parser = seconds)]
+    pub duration: Option<f64>,
+    /// Datagrams held at once, both directions together (1 to 65536); more are discarded, counted
+    #[arg(long, value_name = "N", default_value = "65536", value_parser = clap::value_parser!(u32).range(1..=65536))]
+    pub max_in_flight: u32,
+}
+
+impl ProxyArgs {
+    /// Client → server and server → client: the flags for both, overridden per direction.
+    pub fn impairments(&self) -> (Impairment, Impairment) {
+        let both = Impairment {
+            delay_ms: self.delay_ms,
+            jitter_ms: self.jitter_ms,
+            loss: self.loss,
+            duplicate: self.duplicate,
+            reorder: self.reorder,
+            reorder_ms: self.reorder_ms.unwrap_or(0.0),
+        };
+        let one = |delay_ms: Option<f64>, jitter_ms: Option<f64>, loss: Option<f64>| Impairment {
+            delay_ms: delay_ms.unwrap_or(both.delay_ms),
+            jitter_ms: jitter_ms.unwrap_or(both.jitter_ms),
+            loss: loss.unwrap_or(both.loss),
+            ..both
+        };
+        (
+            one(self.up_delay_ms, self.up_jitter_ms, self.up_loss),
+            one(self.down_delay_ms, self.down_jitter_ms, self.down_loss),
+        )
+    }
+}
+
 /// A live reconfiguration: at `at` seconds, these settings.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Reconfiguration {
@@ -259,6 +358,31 @@ fn lost_after(text: &str) -> Result<Duration, String> {
     match text.parse::<f64>() {
         Ok(s) if (0.01..=600.0).contains(&s) => Ok(Duration::from_secs_f64(s)),
         Ok(_) => Err("must be in [0.01, 600] seconds".into()),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+fn millis(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(ms) if (0.0..=MAX_MS).contains(&ms) => Ok(ms),
+        Ok(_) => Err(format!("must be in [0, {MAX_MS}] ms")),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+fn reorder_millis(text: &str) -> Result<f64, String> {
+    match millis(text) {
+        Ok(ms) if ms <= 0.0 => {
+            Err(format!("must be above 0 (a datagram held back no longer is not reordered), at most {MAX_MS} ms"))
+        }
+        other => other,
+    }
+}
+
+fn probability(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(p) if (0.0..=1.0).contains(&p) => Ok(p),
+        Ok(_) => Err("must be a probability in [0, 1]".into()),
         Err(e) => Err(e.to_string()),
     }
 }
@@ -380,6 +504,73 @@ mod tests {
             assert_eq!(e.kind(), clap::error::ErrorKind::ValueValidation, "{bad}");
             assert!(e.to_string().contains("--stream-via"), "{e}");
         }
+    }
+
+    fn proxy(args: &[&str]) -> Result<ProxyArgs, clap::Error> {
+        let cli = parse(&[&["proxy", "--to", "127.0.0.1:7701"], args].concat())?;
+        let Command::Proxy(p) = cli.command else { panic!("not proxy") };
+        Ok(p)
+    }
+
+    #[test]
+    fn the_proxys_flags_set_both_directions_and_the_up_and_down_ones_override_them() {
+        let p = proxy(&["--delay-ms", "50", "--jitter-ms", "10", "--loss", "0.01", "--duplicate", "0.02"]).unwrap();
+        let both = Impairment { delay_ms: 50.0, jitter_ms: 10.0, loss: 0.01, duplicate: 0.02, ..Impairment::default() };
+        assert_eq!(p.impairments(), (both, both));
+        assert_eq!(
+            (p.listen, p.seed, p.max_in_flight, p.duration),
+            ("127.0.0.1:7702".parse().unwrap(), 1, 65536, None)
+        );
+        let p = proxy(&[
+            "--delay-ms",
+            "50",
+            "--loss",
+            "0.01",
+            "--reorder",
+            "0.1",
+            "--reorder-ms",
+            "5",
+            "--up-delay-ms",
+            "5",
+            "--down-jitter-ms",
+            "2.5",
+            "--down-loss",
+            "0",
+        ])
+        .unwrap();
+        let both = Impairment { delay_ms: 50.0, loss: 0.01, reorder: 0.1, reorder_ms: 5.0, ..Impairment::default() };
+        let (up, down) = p.impairments();
+        assert_eq!(up, Impairment { delay_ms: 5.0, ..both });
+        assert_eq!(down, Impairment { jitter_ms: 2.5, loss: 0.0, ..both });
+    }
+
+    #[test]
+    fn the_proxys_bad_values_are_refused_naming_their_flag() {
+        let cases: &[(&[&str], &str)] = &[
+            (&["--loss", "2"], "--loss"),
+            (&["--up-loss", "-0.1"], "--up-loss"),
+            (&["--duplicate", "NaN"], "--duplicate"),
+            (&["--delay-ms", "10000.1"], "--delay-ms"),
+            (&["--down-delay-ms", "inf"], "--down-delay-ms"),
+            (&["--jitter-ms", "-1"], "--jitter-ms"),
+            (&["--up-jitter-ms", "x"], "--up-jitter-ms"),
+            (&["--reorder", "0.1", "--reorder-ms", "0"], "--reorder-ms"),
+            (&["--reorder", "0.1"], "--reorder-ms"),
+            (&["--listen", "localhost:7702"], "--listen"),
+            (&["--max-in-flight", "0"], "--max-in-flight"),
+            (&["--max-in-flight", "65537"], "--max-in-flight"),
+            (&["--duration", "0"], "--duration"),
+            (&["--seed", "-1"], "--seed"),
+        ];
+        for (args, flag) in cases {
+            let e = proxy(args).unwrap_err();
+            assert!(e.to_string().contains(flag), "{args:?}: {e}");
+        }
+        assert!(proxy(&["--reorder-ms", "3"]).is_ok(), "a hold without a probability is harmless");
+        let e = parse(&["proxy", "--to", "localhost"]).unwrap_err();
+        assert!(e.to_string().contains("expected HOST:PORT"), "{e}");
+        let e = parse(&["proxy", "--loss", "0.1"]).unwrap_err();
+        assert!(e.to_string().contains("--to <HOST:PORT>"), "{e}");
     }
 
     #[test]

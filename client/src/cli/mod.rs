@@ -5,6 +5,7 @@ pub mod exit;
 mod figures;
 mod latency;
 mod observe;
+mod proxy;
 mod run;
 mod scenario;
 mod task;
@@ -21,6 +22,7 @@ pub fn main(command: Command) -> anyhow::Result<()> {
         Command::Observe(a) => observe::main(&a),
         Command::Task(a) => task::main(&a),
         Command::Latency(a) => latency::main(&a),
+        Command::Proxy(a) => proxy::main(&a),
         Command::LatencyWorker(a) => latency::worker(&a),
     }
 }
