@@ -5,11 +5,13 @@ pub mod exit;
 mod figures;
 mod latency;
 mod observe;
+mod proxy;
 mod run;
 mod scenario;
 mod task;
 
 use args::{Command, ConnectArgs};
+use std::net::SocketAddr;
 use teleop_client::{Connection, Event, JoinError};
 use teleop_protocol::control::ScenarioRequest;
 
@@ -20,6 +22,7 @@ pub fn main(command: Command) -> anyhow::Result<()> {
         Command::Observe(a) => observe::main(&a),
         Command::Task(a) => task::main(&a),
         Command::Latency(a) => latency::main(&a),
+        Command::Proxy(a) => proxy::main(&a),
         Command::LatencyWorker(a) => latency::worker(&a),
     }
 }
@@ -27,8 +30,13 @@ pub fn main(command: Command) -> anyhow::Result<()> {
 impl ConnectArgs {
     /// Joins a session at the first of the server's addresses that answers.
     fn join(&self, request: &ScenarioRequest) -> Result<Connection, JoinError> {
+        self.join_via(request, None)
+    }
+
+    /// As [`join`](Self::join), streaming to `via` (a proxy) when given.
+    fn join_via(&self, request: &ScenarioRequest, via: Option<SocketAddr>) -> Result<Connection, JoinError> {
         let (id, secret) = (&self.credential.id, &self.credential.secret);
-        let mut conn = self.server.join_with(|addr| Connection::join(addr, id, secret, request.clone()))?;
+        let mut conn = self.server.join_with(|addr| Connection::join_via(addr, id, secret, request.clone(), via))?;
         conn.lost_after = self.lost_after;
         Ok(conn)
     }
