@@ -6,6 +6,8 @@
 //! * [`laws`]: the Chapter 4 coordination laws (MIF, UMIF), their target systems, velocity
 //!   fields and the passivity integral;
 //! * [`catalog`]: every scenario a user can name (built-ins of every kind, files);
+//! * [`clock`]: the clock offset, drift and one-way delays between a client and the server,
+//!   from the timestamps on the wire;
 //! * [`sim`]: scenarios and their TOML model, the headless session and its tick loop, the summary;
 //! * [`remote`]: one served session whose master arrives as samples, stepped once per servo tick;
 //! * [`grasp`], [`continuum`]: the Chapter 2 and 3 controllers and their sessions, hosted as
@@ -18,6 +20,7 @@
 //! * [`names`]: the names a scenario may give local drivers, devices and ROS 2 namespaces.
 
 pub mod catalog;
+pub mod clock;
 pub mod continuum;
 pub mod control;
 pub mod credential;
