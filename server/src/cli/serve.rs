@@ -308,6 +308,15 @@ fn status(srv: &Server, last_ticks: u64) -> u64 {
         net_rtt_p99_us = us(rtt.quantile(0.99)),
         "servo status; net RTT (server-measured, since start)"
     );
+    for s in srv.snapshot().sessions {
+        let Some(e) = s.clock else { continue };
+        tracing::info!(
+            session = %format!("{:016x}", s.id), offset_ms = e.offset_ns / 1e6, offset_bound_ms = e.offset_bound_ns / 1e6,
+            drift_ppm = e.drift_ppm, up_ms = e.up_ns / 1e6, down_ms = e.down_ns / 1e6,
+            up_jitter_ms = e.up_jitter_ns / 1e6, down_jitter_ms = e.down_jitter_ns / 1e6,
+            "session {:016x} clock (client - server): {e}", s.id
+        );
+    }
     #[cfg(feature = "ros2")]
     ros2_status(srv);
     ticks

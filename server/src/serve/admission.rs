@@ -13,6 +13,7 @@ use crate::record::RecordError;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 use teleop_core::catalog::Named;
+use teleop_core::clock::{ClockEstimator, Side};
 use teleop_core::control::{Admission, Effect};
 use teleop_core::events::Flags;
 use teleop_core::metrics::Histogram;
@@ -55,6 +56,7 @@ pub fn admit(st: &State, a: Admission) -> Result<Ready, String> {
         last_k: 0,
         rtt: Histogram::new(),
         created_ns: st.clock_ns(),
+        clock: ClockEstimator::new(Side::Server),
         observers: Vec::new(),
         ticks,
         claims: a.claims,
@@ -126,6 +128,14 @@ pub fn end(st: &State, id: u64, slot: usize, out: &mut Outcome) -> Vec<Effect> {
             "session {} ended: master samples accepted {}, late {}, lost {}, refused {}; server samples sent {}",
             hex(id), c.accepted, c.late, c.lost, c.refused, c.sent
         );
+        match s.clock.estimate() {
+            Some(e) => tracing::info!(
+                session = %hex(id), offset_ms = e.offset_ns / 1e6, offset_bound_ms = e.offset_bound_ns / 1e6,
+                drift_ppm = e.drift_ppm, up_ms = e.up_ns / 1e6, down_ms = e.down_ns / 1e6,
+                rejected = s.clock.rejected(), "session {} clock (client - server): {e}", hex(id)
+            ),
+            None => tracing::info!(session = %hex(id), "session {}: no exchange to estimate its clock from", hex(id)),
+        }
         st.ended.lock().expect("ended lock").push((id, c));
         let failed = s.failed;
         if let Err(e) = std::mem::replace(&mut s.recorder, SessionRecorder::None).finish(failed) {

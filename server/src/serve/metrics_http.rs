@@ -7,6 +7,7 @@ use std::io::{Read, Write};
 use std::net::TcpListener;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
+use teleop_core::clock::{ClockEstimator, Rejected};
 
 /// Every metric at this moment.
 pub fn snapshot(st: &State) -> Snapshot {
@@ -18,15 +19,17 @@ pub fn snapshot(st: &State) -> Snapshot {
     dropped.sort();
     let views = st.plane().sessions();
     let registry = st.registry.lock().expect("registry lock");
-    let mut sessions: Vec<SessionSnapshot> = views
+    let taken: Vec<(SessionSnapshot, ClockEstimator)> = views
         .into_iter()
         .filter_map(|v| {
             let s = registry.get(&v.id)?;
             let slot = &shared.slots[v.slot];
-            Some(SessionSnapshot {
+            let snapshot = SessionSnapshot {
                 id: v.id,
                 counters: s.stats,
                 rtt: s.rtt.clone(),
+                clock: None,
+                clock_rejected: Rejected::ALL.map(|r| (r, s.clock.rejected_for(r))),
                 observers: v.observers,
                 orphaned: v.orphaned,
                 local: (!v.claims.is_empty()).then(|| LocalSnapshot {
@@ -36,10 +39,15 @@ pub fn snapshot(st: &State) -> Snapshot {
                     device_fresh: load(&slot.device_fresh),
                     refused: load(&slot.shm_invalid),
                 }),
-            })
+            };
+            Some((snapshot, s.clock.clone()))
         })
         .collect();
     drop(registry);
+    // Estimated with the registry let go: the receive thread waits for it, and an estimate
+    // sorts every session's window.
+    let mut sessions: Vec<SessionSnapshot> =
+        taken.into_iter().map(|(s, clock)| SessionSnapshot { clock: clock.estimate(), ..s }).collect();
     sessions.sort_by_key(|s| s.id);
     Snapshot {
         rate_hz: st.config.rate_hz,

@@ -4,6 +4,7 @@
 
 use super::registry::SessionCounters;
 use std::fmt::Write;
+use teleop_core::clock::{Estimate, Rejected};
 use teleop_core::metrics::Histogram;
 
 /// One session's figures.
@@ -12,6 +13,10 @@ pub struct SessionSnapshot {
     pub counters: SessionCounters,
     /// Server → client → server round trips (ns).
     pub rtt: Histogram,
+    /// The client's clock and the delays each way; `None` before the first exchange.
+    pub clock: Option<Estimate>,
+    /// Exchanges the clock estimator refused, by reason.
+    pub clock_rejected: [(Rejected, u64); Rejected::ALL.len()],
     pub observers: usize,
     /// Waiting, in the safe state, for a resume.
     pub orphaned: bool,
@@ -181,12 +186,78 @@ pub fn render(s: &Snapshot) -> String {
     for ss in &s.sessions {
         summary_body(&mut o, rtt, &format!("session=\"{:016x}\"", ss.id), &ss.rtt);
     }
+    clocks(&mut o, &s.sessions);
     o
+}
+
+/// The clock estimator's figures, per session that has had an exchange (seconds unless named).
+fn clocks(o: &mut String, sessions: &[SessionSnapshot]) {
+    type Get = fn(&Estimate) -> Option<f64>;
+    // A division, not a product with 1e-9: whole milliseconds stay exact in the text.
+    fn s(ns: f64) -> Option<f64> {
+        Some(ns / 1e9)
+    }
+    let gauges: [(&str, &str, Get); 7] = [
+        ("teleop_session_clock_offset_seconds", "Client clock minus server clock: NTP's minimum-delay filter over the last 1024 exchanges, biased by (down - up)/2 on an asymmetric path.", |e| s(e.offset_ns)),
+        ("teleop_session_clock_offset_bound_seconds", "Half the round trip of the exchange the offset comes from: the true offset is within this of it, whatever the paths.", |e| s(e.offset_bound_ns)),
+        ("teleop_session_clock_drift_ppm", "Client clock rate relative to the server's (ppm, positive: the client's is fast): the offset's slope over up to a minute.", |e| e.drift_ppm),
+        ("teleop_session_one_way_up_seconds", "Client -> server delay, a symmetric estimate: half the median net RTT of the last 1024 exchanges (without synchronised clocks only the sum of the two ways is observable).", |e| s(e.up_ns)),
+        ("teleop_session_one_way_down_seconds", "Server -> client delay, a symmetric estimate: half the median net RTT of the last 1024 exchanges (without synchronised clocks only the sum of the two ways is observable).", |e| s(e.down_ns)),
+        ("teleop_session_up_jitter_seconds", "Client -> server interarrival jitter (RFC 3550), measured: it needs no synchronised clocks.", |e| s(e.up_jitter_ns)),
+        ("teleop_session_down_jitter_seconds", "Server -> client interarrival jitter (RFC 3550), measured: it needs no synchronised clocks.", |e| s(e.down_jitter_ns)),
+    ];
+    let with: Vec<(u64, Estimate)> = sessions.iter().filter_map(|ss| ss.clock.map(|e| (ss.id, e))).collect();
+    for (name, help, get) in gauges {
+        header(o, name, "gauge", help);
+        for (id, e) in &with {
+            if let Some(v) = get(e) {
+                sample(o, name, &format!("session=\"{id:016x}\""), v);
+            }
+        }
+    }
+    type Var = fn(&Estimate) -> teleop_core::clock::Variation;
+    let variations: [(&str, &str, Var); 2] = [
+        ("teleop_session_up_delay_variation_seconds", "Client -> server delay above its minimum over the last 1024 exchanges (queueing), measured: it needs no synchronised clocks.", |e| e.up_variation),
+        ("teleop_session_down_delay_variation_seconds", "Server -> client delay above its minimum over the last 1024 exchanges (queueing), measured: it needs no synchronised clocks.", |e| e.down_variation),
+    ];
+    for (name, help, get) in variations {
+        header(o, name, "gauge", help);
+        for (id, e) in &with {
+            let v = get(e);
+            for (q, ns) in [("0.5", v.p50_ns), ("0.99", v.p99_ns)] {
+                sample(o, name, &format!("session=\"{id:016x}\",quantile=\"{q}\""), ns / 1e9);
+            }
+        }
+    }
+    let rejected = "teleop_session_clock_rejected_total";
+    header(
+        o,
+        rejected,
+        "counter",
+        "Exchanges the clock estimator refused as impossible (or without an echo), by reason.",
+    );
+    for ss in sessions {
+        for (why, n) in ss.clock_rejected {
+            sample(o, rejected, &format!("session=\"{:016x}\",reason=\"{}\"", ss.id, why.reason()), n);
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A client 3.7 s ahead over a path of 30–32 ms up and 10 ms down, as the estimator sees it.
+    fn estimate() -> Estimate {
+        let mut e = teleop_core::clock::ClockEstimator::new(teleop_core::clock::Side::Server);
+        for k in 1..=5_000u64 {
+            let t1 = k * 1_000_000;
+            let t2 = t1 + 3_700_000_000 + 10_000_000;
+            let up = 30_000_000 + k % 3 * 1_000_000;
+            e.feed_held(t1, t2 + 500_000, 500_000, t1 + 10_500_000 + up).unwrap();
+        }
+        e.estimate().unwrap()
+    }
 
     fn snapshot() -> Snapshot {
         let mut h = Histogram::new();
@@ -212,6 +283,8 @@ mod tests {
                 id: 0xab,
                 counters: SessionCounters { accepted: 8, late: 1, lost: 2, refused: 3, sent: 9 },
                 rtt: h,
+                clock: Some(estimate()),
+                clock_rejected: Rejected::ALL.map(|r| (r, u64::from(r == Rejected::NoEcho) * 2)),
                 observers: 1,
                 orphaned: false,
                 local: Some(LocalSnapshot { driver_attached: true, driver_fresh: 7, refused: 1, ..Default::default() }),
@@ -249,5 +322,14 @@ mod tests {
         assert!(text.contains("teleop_servo_overruns_total 1\n"));
         assert!(text.contains("teleop_local_driver_attached{session=\"00000000000000ab\"} 1\n"));
         assert!(text.contains("teleop_local_refused_total{session=\"00000000000000ab\"} 1\n"));
+        // The minimum-delay exchanges (10 ms down, 30 ms up): θ̂ = 3.7 s − (30 − 10)/2 ms.
+        assert!(text.contains("teleop_session_clock_offset_seconds{session=\"00000000000000ab\"} 3.69\n"), "{text}");
+        assert!(text.contains("teleop_session_clock_drift_ppm{session=\"00000000000000ab\"} 0\n"), "{text}");
+        assert!(text.contains(
+            "teleop_session_up_delay_variation_seconds{session=\"00000000000000ab\",quantile=\"0.99\"} 0.002\n"
+        ));
+        assert!(
+            text.contains("teleop_session_clock_rejected_total{session=\"00000000000000ab\",reason=\"no_echo\"} 2\n")
+        );
     }
 }

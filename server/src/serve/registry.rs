@@ -9,6 +9,7 @@ use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::sync::atomic::AtomicU64;
 use std::sync::Mutex;
+use teleop_core::clock::ClockEstimator;
 use teleop_core::events::Flags;
 use teleop_core::metrics::Histogram;
 use teleop_core::names::Claim;
@@ -110,6 +111,8 @@ pub struct Stream {
     pub rtt: Histogram,
     /// When it started (server clock, ns): older round-trip echoes are not this session's.
     pub created_ns: u64,
+    /// The client's clock against the server's, and the delays each way, from the same echoes.
+    pub clock: ClockEstimator,
     pub observers: Vec<ObserverOut>,
     /// Its ticks for local observers (teleoperation sessions of a server with the local path).
     pub ticks: Option<Ticks>,

@@ -73,6 +73,11 @@ pub fn run(st: &State) {
                 st.rtt.record(rtt);
             }
         }
+        // An echo from before the session is another's exchange, not an impossible one; a
+        // missing echo (0) is counted by the estimator as such.
+        if m.echo_server_send_ns >= s.created_ns || m.echo_server_send_ns == 0 {
+            let _ = s.clock.feed_held(m.echo_server_send_ns, m.send_time_ns, m.hold_ns, recv_ns);
+        }
         let input = MasterInput {
             seq: m.seq,
             x: Vector2::new(m.position[0], m.position[1]),

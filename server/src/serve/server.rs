@@ -219,6 +219,11 @@ impl Server {
         super::metrics_http::snapshot(&self.state)
     }
 
+    /// The server's clock (ns since it started): what its samples are stamped with.
+    pub fn clock_ns(&self) -> u64 {
+        self.state.clock_ns()
+    }
+
     /// Net round trips (server → client → server, the client's hold left out) of every
     /// session so far, server-measured (ns).
     pub fn rtt(&self) -> teleop_core::metrics::Histogram {
