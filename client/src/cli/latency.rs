@@ -8,7 +8,8 @@ use super::scenario::Teleop;
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
 use std::process::{Command, Stdio};
-use teleop_client::{drive, SessionLost};
+use teleop_client::{drive, Exchange, SessionLost};
+use teleop_core::clock::{ClockEstimator, Quad, Side};
 
 /// One client's raw figures: what a worker hands its parent, so that the parent's overall row
 /// pools every client's round trips (percentiles of percentiles would not be percentiles).
@@ -23,6 +24,38 @@ struct ClientRun {
     total_rtt_ns: Vec<i64>,
     net_rtt_ns: Vec<i64>,
     e12_tail_m: f64,
+    /// The client's clock against the server's at the end; `None` without an exchange.
+    clock: Option<Clock>,
+}
+
+/// A client's clock estimate at the end of its run (ns unless named otherwise).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+struct Clock {
+    /// Client − server; each client's clock starts at its join, so only its own row has one.
+    offset_ns: f64,
+    offset_bound_ns: f64,
+    drift_ppm: Option<f64>,
+    /// Either way, under the symmetric-path assumption.
+    one_way_ns: f64,
+    up_jitter_ns: f64,
+    down_jitter_ns: f64,
+}
+
+impl Clock {
+    fn of(exchanges: &[Exchange]) -> Option<Self> {
+        let mut c = ClockEstimator::new(Side::Client);
+        for e in exchanges {
+            let _ = c.feed(Quad { t1: e.t1, t2: e.t2, t3: e.t3, t4: e.t4 });
+        }
+        c.estimate().map(|e| Self {
+            offset_ns: e.offset_ns,
+            offset_bound_ns: e.offset_bound_ns,
+            drift_ppm: e.drift_ppm,
+            one_way_ns: e.up_ns,
+            up_jitter_ns: e.up_jitter_ns,
+            down_jitter_ns: e.down_jitter_ns,
+        })
+    }
 }
 
 pub fn main(a: &LatencyArgs) -> anyhow::Result<()> {
@@ -42,9 +75,11 @@ pub fn main(a: &LatencyArgs) -> anyhow::Result<()> {
         }
     } else {
         println!(
-            "| session | sent | received | lost | late | total RTT p50 | p90 | p99 | p99.9 | max (µs) | net RTT p50 | p99 (µs) | uplink p50 (µs) | jitter (µs) | tail ‖e12‖ max (mm) |"
+            "| session | sent | received | lost | late | total RTT p50 | p90 | p99 | p99.9 | max (µs) | net RTT p50 | p99 (µs) | uplink p50 (µs) | jitter (µs) | tail ‖e12‖ max (mm) | clock offset (ms) | drift (ppm) | one way, symmetric (µs) | jitter up | down (µs) |"
         );
-        println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+        println!(
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+        );
         for row in &rows {
             println!("{}", row.table());
         }
@@ -129,6 +164,7 @@ fn one_client(a: &ClientsArgs, chosen: &Teleop) -> anyhow::Result<ClientRun> {
         total_rtt_ns: r.exchanges.iter().map(|e| e.total_rtt()).collect(),
         net_rtt_ns: r.exchanges.iter().map(|e| e.network_rtt()).collect(),
         e12_tail_m: r.e12_max_tail,
+        clock: Clock::of(&r.exchanges),
     })
 }
 
@@ -147,6 +183,8 @@ struct Row {
     /// The mean change of the total RTT from one exchange to the next.
     jitter: f64,
     e12_tail_m: f64,
+    /// A single client's; the clients' clocks start at their joins, so none is pooled.
+    clock: Option<Clock>,
 }
 
 impl Row {
@@ -171,6 +209,10 @@ impl Row {
             net: pooled(|r| &r.net_rtt_ns),
             jitter: if pairs > 0 { steps / pairs as f64 } else { 0.0 },
             e12_tail_m: runs.iter().map(|r| r.e12_tail_m).fold(0.0, f64::max),
+            clock: match runs {
+                [one] => one.clock,
+                _ => None,
+            },
         }
     }
 
@@ -196,13 +238,32 @@ impl Row {
             "uplink_p50_us": self.uplink_p50() / 1e3,
             "jitter_us": self.jitter / 1e3,
             "e12_tail_m": self.e12_tail_m,
+            "clock": self.clock.map(|c| serde_json::json!({
+                "offset_ms": c.offset_ns / 1e6,
+                "offset_bound_us": c.offset_bound_ns / 1e3,
+                "drift_ppm": c.drift_ppm,
+                "one_way_symmetric_us": c.one_way_ns / 1e3,
+                "up_jitter_us": c.up_jitter_ns / 1e3,
+                "down_jitter_us": c.down_jitter_ns / 1e3,
+            })),
         })
     }
 
     fn table(&self) -> String {
         let t = self.total.map(us);
+        let clock = match self.clock {
+            None => "| — | — | — | — | — |".to_string(),
+            Some(c) => format!(
+                "| {:.3} | {} | {} | {} | {} |",
+                c.offset_ns / 1e6,
+                c.drift_ppm.map_or("—".to_string(), |d| format!("{d:.1}")),
+                us(c.one_way_ns.round() as i64),
+                us(c.up_jitter_ns.round() as i64),
+                us(c.down_jitter_ns.round() as i64)
+            ),
+        };
         format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} {clock}",
             self.session,
             self.sent,
             self.received,
@@ -309,6 +370,7 @@ mod tests {
             total_rtt_ns: total,
             net_rtt_ns: net,
             e12_tail_m: e12,
+            clock: None,
         }
     }
 
@@ -326,10 +388,38 @@ mod tests {
         assert_eq!(overall.jitter, 2200.0);
         assert_eq!(overall.e12_tail_m, 5e-4);
         let table = overall.table();
-        assert!(table.contains("| 2.0 | 9.0 |") && table.ends_with("| 2.2 | 0.50 |"), "{table}");
+        assert!(table.contains("| 2.0 | 9.0 |") && table.ends_with("| 2.2 | 0.50 | — | — | — | — | — |"), "{table}");
         let json = overall.json();
         assert_eq!(json["total_rtt_us"]["p50"], 2.0);
         assert_eq!(json["e12_tail_m"], 5e-4, "full precision in JSON");
+        assert!(json["clock"].is_null(), "each client's clock has its own epoch: none pooled");
+    }
+
+    /// A client's row carries its clock: from its exchanges, fed to the estimator as the client
+    /// measured them (t₁, t₄ its clock; t₂, t₃ the server's, here 2.5 s ahead of it), over a
+    /// path of 100 µs up and 300 µs down: the offset is off by (down − up)/2 = 100 µs.
+    #[test]
+    fn a_clients_row_carries_its_clock() {
+        let exchanges: Vec<Exchange> = (1..=3_000u64)
+            .map(|k| {
+                let t1 = k * 1_000_000;
+                let t2 = t1 + 2_500_000_000 + 100_000;
+                Exchange { t1, t2, t3: t2 + 400_000, t4: t1 + 800_000 }
+            })
+            .collect();
+        let clock = Clock::of(&exchanges).unwrap();
+        assert_eq!(
+            (clock.offset_ns, clock.one_way_ns, clock.offset_bound_ns),
+            (-2_499_900_000.0, 200_000.0, 200_000.0)
+        );
+        assert_eq!(clock.drift_ppm, None, "three seconds are too few blocks");
+        let mut r = run(3, vec![1000], vec![400_000], 1e-4);
+        r.clock = Some(clock);
+        let row = Row::of("3".into(), std::slice::from_ref(&r));
+        assert!(row.table().ends_with("| 0.10 | -2499.900 | — | 200.0 | 0.0 | 0.0 |"), "{}", row.table());
+        assert_eq!(row.json()["clock"]["offset_ms"], -2499.9);
+        let back: ClientRun = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+        assert_eq!(back.clock, r.clock);
     }
 
     #[test]

@@ -7,6 +7,7 @@ use super::scenario::Teleop;
 use anyhow::bail;
 use std::time::{Duration, Instant};
 use teleop_client::{Connection, Exchange, SessionLost};
+use teleop_core::clock::{ClockEstimator, Quad, Side};
 use teleop_plants::operator::{Hand, Operator};
 use teleop_protocol::control::ServerMsg;
 use teleop_protocol::stream::SessionState;
@@ -29,6 +30,7 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
     let mut total: Vec<i64> = Vec::with_capacity(ticks as usize);
     let mut net: Vec<i64> = Vec::with_capacity(ticks as usize);
     let mut sorted: Vec<i64> = Vec::with_capacity(2 * conn.rate_hz.ceil() as usize + 16);
+    let mut clock = ClockEstimator::new(Side::Client);
     let mut plan: Vec<&Reconfiguration> = args.at.iter().collect();
     plan.sort_by(|a, b| a.at.total_cmp(&b.at));
     let mut plan = plan.into_iter().peekable();
@@ -58,6 +60,7 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
                 let e = Exchange { t1: s.echo_send_time_ns, t2: s.recv_time_ns, t3: s.send_time_ns, t4 };
                 total.push(e.total_rtt());
                 net.push(e.network_rtt());
+                let _ = clock.feed(Quad { t1: e.t1, t2: e.t2, t3: e.t3, t4: e.t4 });
             }
             second.e12_max = second.e12_max.max(norm([s.e12[0], s.e12[1]]));
             second.state = Some(s.state);
@@ -113,6 +116,10 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
         us(percentile(&net, 0.5)),
         us(percentile(&net, 0.99)),
     );
+    match clock.estimate() {
+        Some(e) => println!("clock (client - server): {e}; {} exchanges refused", clock.rejected()),
+        None => println!("clock: no exchange to estimate it from"),
+    }
     println!("{}", hand.summary());
     // Leaving is best effort: the session is over for this client either way.
     let _ = conn.leave();
