@@ -120,6 +120,102 @@ fn silent_master_goes_to_the_safe_state() {
     srv.stop();
 }
 
+/// The clock estimates of a served session over loopback, from both ends, against the truth
+/// this process can read. The two clocks are the same CLOCK_MONOTONIC counted from different
+/// moments (the server's start, the client's join), so the true offset is whatever lies between
+/// those and exactly constant; read here from both clocks back to back, it is known to a few µs.
+/// Each end's estimate is within a millisecond of it, and within the bound it states: half the
+/// round trip it came from (tens of µs on loopback), which holds whatever the paths since every
+/// send is stamped before it happens and every arrival after. The server's round trips are what
+/// the client measured: the floor each end's offset comes from within half of the other's, the
+/// median its one-way estimates halve within the client's range. A drift is that of a clock
+/// against itself: none, give or take the noise of a few seconds' offsets. No real exchange is
+/// impossible.
+#[test]
+fn both_ends_estimate_the_clock_offset_and_the_delays() {
+    let _rt = teleop_tests::real_time();
+    use teleop_core::clock::{ClockEstimator, Quad, Side};
+    use teleop_tests::{http_get, metric};
+    let config = ServerConfig {
+        metrics: Some("127.0.0.1:0".parse().unwrap()),
+        ..ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])
+    };
+    let srv = Server::start(config).expect("server starts");
+    let sc = builtin("umif-assist");
+    let mut conn =
+        Connection::join(srv.control_addr, "test", SECRET, ScenarioRequest::Builtin { name: "umif-assist".into() })
+            .expect("join");
+    let q0 = Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
+    let mut master = SimMaster::new(sc.master.arm(), q0, sc.operator, StepConfig::default());
+    // Six seconds: five drift blocks closed, one more than a drift needs.
+    let report = teleop_client::drive(&mut conn, &mut master, 6.0).expect("drive");
+    let (a, client_now, b) = (srv.clock_ns(), conn.now_ns(), srv.clock_ns());
+    let truth_ns = client_now as f64 - (a as f64 + b as f64) / 2.0;
+    let page = http_get(srv.metrics_addr.expect("metrics served"), b"GET /metrics HTTP/1.0\r\n\r\n");
+    let id = format!("session=\"{:016x}\"", conn.session);
+    let get = |name: &str| metric(&page, &format!("{name}{{{id}}}"));
+    let server_offset_ns = get("teleop_session_clock_offset_seconds") * 1e9;
+    let server_bound_ns = get("teleop_session_clock_offset_bound_seconds") * 1e9;
+    let (up_ns, down_ns) =
+        (get("teleop_session_one_way_up_seconds") * 1e9, get("teleop_session_one_way_down_seconds") * 1e9);
+    let mut client = ClockEstimator::new(Side::Client);
+    for e in &report.exchanges {
+        client.feed(Quad { t1: e.t1, t2: e.t2, t3: e.t3, t4: e.t4 }).expect("a real exchange is possible");
+    }
+    let c = client.estimate().expect("the client had exchanges");
+    println!(
+        "true offset {:.3} ms (read to ±{:.1} µs); server: {:+.1} µs off, ±{:.1} µs, one way {:.1} µs each; client: {:+.1} µs off, {c}",
+        truth_ns / 1e6,
+        (b - a) as f64 / 2e3,
+        (server_offset_ns - truth_ns) / 1e3,
+        server_bound_ns / 1e3,
+        up_ns / 1e3,
+        (c.offset_ns - truth_ns) / 1e3,
+    );
+    assert!((server_offset_ns - truth_ns).abs() < 1e6, "server's offset {server_offset_ns} ns, truth {truth_ns} ns");
+    assert!((c.offset_ns - truth_ns).abs() < 1e6, "client's offset {} ns, truth {truth_ns} ns", c.offset_ns);
+    let read_to = (b - a) as f64 / 2.0;
+    assert!((server_offset_ns - truth_ns).abs() <= server_bound_ns + read_to, "outside the server's bound");
+    assert!((c.offset_ns - truth_ns).abs() <= c.offset_bound_ns + read_to, "outside the client's bound");
+    assert_eq!(up_ns, down_ns, "the one-way figures are the symmetric estimate");
+    let mut net: Vec<i64> = report.exchanges.iter().map(|e| e.network_rtt()).collect();
+    let p = teleop_client::drive::percentiles(&mut net, &[0.0, 0.5, 1.0]);
+    let [client_min, client_p50, client_max] = [p[0], p[1], p[2]].map(|ns| ns as f64);
+    let server_p50 = metric(&page, &format!("teleop_session_rtt_seconds{{{id},quantile=\"0.5\"}}")) * 1e9;
+    let (server_floor, client_floor) = (2.0 * server_bound_ns, 2.0 * c.offset_bound_ns);
+    let last_second = up_ns + down_ns;
+    println!(
+        "net RTT, client-measured: p50 {:.1} µs, min {:.1}, max {:.1}, its estimator's floor {:.1}; \
+         server-measured: p50 {:.1} µs, its estimator's floor {:.1}, median {:.1}",
+        client_p50 / 1e3,
+        client_min / 1e3,
+        client_max / 1e3,
+        client_floor / 1e3,
+        server_p50 / 1e3,
+        server_floor / 1e3,
+        last_second / 1e3
+    );
+    // Each estimator's floor: the round trip its offset comes from, the least-queued of its
+    // last second's, which the load of that second barely moves.
+    let ratio = server_floor / client_floor;
+    assert!((0.5..=1.5).contains(&ratio), "floors: the server's {server_floor} ns, the client's {client_floor} ns");
+    // A second's median on a shared machine is that second's load: only the range is the path's.
+    assert!((client_min..=client_max).contains(&last_second), "the server's last second: {last_second} ns");
+    for drift in [metric(&page, &format!("teleop_session_clock_drift_ppm{{{id}}}")), c.drift_ppm.expect("five blocks")]
+    {
+        assert!(drift.abs() < 100.0, "a clock against itself drifts {drift} ppm");
+    }
+    for reason in ["backwards", "hold_exceeds_round_trip", "out_of_range"] {
+        assert_eq!(
+            metric(&page, &format!("teleop_session_clock_rejected_total{{{id},reason=\"{reason}\"}}")),
+            0.0,
+            "{reason}"
+        );
+    }
+    conn.finish().expect("leave");
+    srv.stop();
+}
+
 /// Malformed, truncated, oversized, wrong-version, unknown-session, unauthenticated, forged
 /// and replayed datagrams are dropped and counted by reason; the session streaming beside them
 /// is not disturbed.

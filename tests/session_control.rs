@@ -11,6 +11,7 @@ use teleop_plants::StepConfig;
 use teleop_protocol::control::{ScenarioRequest, ServerMsg};
 use teleop_protocol::ServerSample;
 use teleop_server::serve::{Server, ServerConfig};
+use teleop_tests::{http_get, metric};
 
 const SECRET: &[u8] = b"test-secret";
 const TRAINER: &[u8] = b"trainer-secret";
@@ -233,24 +234,6 @@ fn observers_watch_a_session_read_only() {
     assert!(obs.wait_event("ended", Duration::from_secs(2)).unwrap().is_some(), "observer not told the session ended");
     assert!(srv.counters().observed.load(std::sync::atomic::Ordering::Relaxed) >= seen.len() as u64);
     srv.stop();
-}
-
-fn http_get(addr: SocketAddr, request: &[u8]) -> String {
-    use std::io::{Read, Write};
-    let mut s = std::net::TcpStream::connect(addr).unwrap();
-    s.write_all(request).unwrap();
-    let mut out = String::new();
-    s.read_to_string(&mut out).unwrap();
-    out
-}
-
-/// The value of the sample line `name{labels}` in a Prometheus text page.
-fn metric(page: &str, name_labels: &str) -> f64 {
-    page.lines()
-        .find_map(|l| l.strip_prefix(name_labels).and_then(|rest| rest.strip_prefix(' ')))
-        .unwrap_or_else(|| panic!("no {name_labels} in\n{page}"))
-        .parse()
-        .unwrap()
 }
 
 /// `serve --metrics`: a Prometheus scrape shows the servo loop, the drop counters by reason

@@ -151,3 +151,25 @@ pub fn headless_between(sc: &teleop_core::sim::Scenario, a: f64, b: f64) -> f64 
     );
     e12
 }
+
+// ---- The metrics endpoint, as a scraper reads it.
+
+/// Sends `request` to `addr` and returns the whole answer (the endpoint closes the connection
+/// after every answer).
+pub fn http_get(addr: std::net::SocketAddr, request: &[u8]) -> String {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(addr).unwrap();
+    s.write_all(request).unwrap();
+    let mut out = String::new();
+    s.read_to_string(&mut out).unwrap();
+    out
+}
+
+/// The value of the sample line `name{labels}` in a Prometheus text page.
+pub fn metric(page: &str, name_labels: &str) -> f64 {
+    page.lines()
+        .find_map(|l| l.strip_prefix(name_labels).and_then(|rest| rest.strip_prefix(' ')))
+        .unwrap_or_else(|| panic!("no {name_labels} in\n{page}"))
+        .parse()
+        .unwrap()
+}
