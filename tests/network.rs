@@ -517,8 +517,9 @@ fn served_sessions_are_recorded_without_dropped_ticks() {
 
 /// A master whose connection is lost (the process killed: no `leave`) can resume its session
 /// within the grace period from a new connection: the server had it in the safe state, takes
-/// the new key, walks the slave back and restarts the law, and coordination is regained. The
-/// old key no longer works, and a resume of a session nobody lost is refused.
+/// the new key, walks the slave back and restarts the law, and coordination is regained; its
+/// clock estimate is of the new connection's clock alone. The old key no longer works, and a
+/// resume of a session nobody lost is refused.
 #[test]
 fn a_lost_session_resumes_from_a_new_connection() {
     let _rt = teleop_tests::real_time();
@@ -550,6 +551,18 @@ fn a_lost_session_resumes_from_a_new_connection() {
     );
     assert!(r.safe_state_seen, "the lost session was not in the safe state when resumed");
     assert!(r.e12_max_tail < 5e-3, "coordination not regained after resuming: ‖e12‖ {}", r.e12_max_tail);
+    // The new connection's clock starts at the resume: the server's estimate is of it alone.
+    let (a, now, b) = (srv.clock_ns(), second.now_ns(), srv.clock_ns());
+    let truth_ns = now as f64 - (a as f64 + b as f64) / 2.0;
+    let snapshot = srv.snapshot();
+    let clock = snapshot.sessions.iter().find(|s| s.id == session).and_then(|s| s.clock).expect("a clock estimate");
+    let drift = clock.drift_ppm.expect("8 s of blocks");
+    println!(
+        "after resuming: clock offset {:+.1} µs off the truth, drift {drift:+.1} ppm",
+        (clock.offset_ns - truth_ns) / 1e3
+    );
+    assert!((clock.offset_ns - truth_ns).abs() < 1e6, "offset {} ns, truth {truth_ns} ns", clock.offset_ns);
+    assert!(drift.abs() < 100.0, "the old connection's clock is in the drift: {drift} ppm");
     second.finish().unwrap();
     std::thread::sleep(Duration::from_millis(50));
     assert!(srv.active_sessions() == 0, "a left session lingers");

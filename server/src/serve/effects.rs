@@ -8,6 +8,7 @@ use super::servo::Command;
 use std::collections::VecDeque;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
+use teleop_core::clock::{ClockEstimator, Side};
 use teleop_core::control::{Ack, At, Effect, ServoCommand};
 use teleop_protocol::control::ServerMsg;
 use teleop_protocol::{ReplayWindow, SessionKey};
@@ -81,6 +82,9 @@ pub(super) fn step(st: &State, e: Effect, out: &mut Outcome, ending: Option<(u64
         Effect::Rekey { session, key, peer } => {
             if let Some(s) = st.registry.lock().expect("registry lock").get_mut(&session) {
                 (s.key, s.window, s.peer) = (SessionKey::new(&key), ReplayWindow::new(), peer);
+                // The new connection's clock starts at its resume: what the estimator holds was
+                // another clock's, and its drift blocks would read the jump as a rate.
+                s.clock = ClockEstimator::new(Side::Server);
             }
             tracing::info!(session = %hex(session), "resumed under a fresh key");
         }
