@@ -6,6 +6,8 @@
 //! * [`laws`]: the Chapter 4 coordination laws (MIF, UMIF), their target systems, velocity
 //!   fields and the passivity integral;
 //! * [`catalog`]: every scenario a user can name (built-ins of every kind, files);
+//! * [`clock`]: the clock offset, drift and one-way delays between a client and the server,
+//!   from the timestamps on the wire;
 //! * [`sim`]: scenarios and their TOML model, the headless session and its tick loop, the summary;
 //! * [`link`]: the network between a remote master and the server (a seeded model for headless
 //!   runs) and the delay compensation that keeps the channel passive, both halves;
@@ -20,6 +22,7 @@
 //! * [`names`]: the names a scenario may give local drivers, devices and ROS 2 namespaces.
 
 pub mod catalog;
+pub mod clock;
 pub mod continuum;
 pub mod control;
 pub mod credential;
