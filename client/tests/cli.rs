@@ -340,6 +340,32 @@ fn a_silent_server_loses_the_session_after_lost_after() {
     stand_in.join().unwrap();
 }
 
+/// A join whose delay compensation a client cannot run (a wave impedance below zero) is
+/// refused by the client, naming it, before any sample is sent.
+#[test]
+fn a_join_with_a_compensation_out_of_range_is_refused() {
+    use std::io::Write;
+    use teleop_protocol::control::{LinkMethod, LinkSetting};
+    let control = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = control.local_addr().unwrap();
+    let stand_in = std::thread::spawn(move || {
+        let (conn, _) = control.accept().unwrap();
+        let mut join = String::new();
+        BufReader::new(conn.try_clone().unwrap()).read_line(&mut join).unwrap();
+        let link = Some(LinkSetting { method: LinkMethod::Wave, wave_impedance: -1.0, drift_rate: 2.0 });
+        let joined =
+            ServerMsg::Joined { session: 7, nonce: "00".repeat(16), udp_port: 9, rate_hz: 1000.0, dim: 2, link };
+        (&conn).write_all(teleop_protocol::control::to_line(&joined).as_bytes()).unwrap();
+        let _ = BufReader::new(conn).read_to_end(&mut Vec::new());
+    });
+    let request = ScenarioRequest::Builtin { name: "umif-assist".into() };
+    match Connection::join(addr, "demo", b"demo-secret", request) {
+        Err(teleop_client::JoinError::Protocol { what, .. }) => assert!(what.contains("delay compensation"), "{what}"),
+        other => panic!("joined with a wave impedance of -1: {:?}", other.map(|c| c.session)),
+    }
+    stand_in.join().unwrap();
+}
+
 /// The observer's line follows the session's flags: "assist on", then "assist off" once the
 /// master turned it off live.
 #[test]

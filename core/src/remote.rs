@@ -100,19 +100,40 @@ enum SlaveSide {
 }
 
 /// Watchdog timing, in ticks.
+///
+/// **With delay.** A long but steady delay is not silence: the watchdog starts with the first
+/// master sample (before it the slave holds and the master is sent no force, as in the safe
+/// state, but nothing has been lost), and a link whose samples come in bunches (jitter) earns a
+/// longer timeout: twice the longest gap between new samples of the last seconds (the memory
+/// halves every [`GAP_MEMORY_S`]), between `timeout` and `max_timeout`. Past the base timeout a
+/// held sample is no longer extrapolated but held where its extrapolation left it. Every gap of
+/// at least the base timeout is told apart when samples come back (counted in [`RemoteStats`]):
+/// a **delay spike** when the first new sample is not much newer than the last one (the
+/// samples were late, not lost: it advances by at most half the gap), a **loss burst** when it
+/// is as new as the gap (the samples in between never came); a master that never comes back is
+/// the watchdog's trip and the safe state.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct WatchdogConfig {
     /// Ticks without a new master sample before the safe state.
     pub timeout: u32,
     /// Ticks over which the master force ramps to zero (and back after resuming).
     pub ramp: u32,
+    /// The longest the timeout grows to cover the gaps a jittery link shows (≥ `timeout`).
+    pub max_timeout: u32,
 }
 
+/// Half-life (s) of the watchdog's memory of the gaps between new master samples.
+pub const GAP_MEMORY_S: f64 = 5.0;
+
 impl WatchdogConfig {
-    /// 30 ms timeout and a 30 ms ramp at `rate_hz`.
+    /// 30 ms timeout and a 30 ms ramp at `rate_hz`, growing to at most 250 ms on a jittery link.
     pub fn default_for(rate_hz: f64) -> Self {
-        let ticks = ((0.030 * rate_hz).round() as u32).max(1);
-        Self { timeout: ticks, ramp: ticks }
+        Self::with_timeout(((0.030 * rate_hz).round() as u32).max(1), rate_hz)
+    }
+
+    /// A timeout and ramp of `ticks`, growing to at most 250 ms (and never below `ticks`).
+    pub fn with_timeout(ticks: u32, rate_hz: f64) -> Self {
+        Self { timeout: ticks, ramp: ticks, max_timeout: ((0.250 * rate_hz).round() as u32).max(ticks) }
     }
 }
 
@@ -132,6 +153,12 @@ pub struct RemoteStats {
     pub slave_lost: u64,
     /// Measurements of the arm at its singularity (no task model; held instead).
     pub slave_singular: u64,
+    /// Gaps of at least the base watchdog timeout between new master samples, told apart when
+    /// samples came back (see [`WatchdogConfig`]).
+    pub delay_spikes: u64,
+    pub loss_bursts: u64,
+    /// The longest gap between two new master samples (ticks).
+    pub longest_gap: u64,
 }
 
 /// What a tick produced.
@@ -262,6 +289,8 @@ pub struct RemoteSession {
     mode: Mode,
     last: Option<MasterInput>,
     age: u32,
+    /// The longest recent gap between new master samples (ticks, decaying).
+    gap_memory: f64,
     /// 0..=1: the share of T₁ sent to the master (ramps in the safe state and after resuming).
     scale: f64,
     last_force: Vector2<f64>,
@@ -299,6 +328,7 @@ impl RemoteSession {
             mode: Mode::Running,
             last: None,
             age: 0,
+            gap_memory: 0.0,
             scale: 1.0,
             last_force: Vector2::zeros(),
             slave_side: if sc.is_driven() { SlaveSide::Driver { last: None, age: 0 } } else { SlaveSide::Virtual },
@@ -307,6 +337,29 @@ impl RemoteSession {
             port: if sc.has_local_master() { ServerPort::of(None) } else { ServerPort::of(sc.link.as_ref()) },
             stats: RemoteStats::default(),
         })
+    }
+
+    /// The watchdog's timeout now (ticks): the base one, or longer on a link whose samples come
+    /// in bunches (see [`WatchdogConfig`]).
+    pub fn timeout(&self) -> u32 {
+        let allowance = (2.0 * self.gap_memory).ceil() as u32;
+        allowance.clamp(self.watchdog.timeout, self.watchdog.max_timeout.max(self.watchdog.timeout))
+    }
+
+    /// A new master sample after `gap` ticks without one, `advance` sequence numbers past the
+    /// last: remembered for the timeout, and told apart when it is one the base timeout covers
+    /// no more.
+    fn note_gap(&mut self, gap: u32, advance: u64) {
+        let gap_ticks = u64::from(gap) + 1;
+        self.stats.longest_gap = self.stats.longest_gap.max(gap_ticks);
+        self.gap_memory = self.gap_memory.max(gap_ticks as f64);
+        if gap >= self.watchdog.timeout {
+            if advance * 2 <= gap_ticks {
+                self.stats.delay_spikes += 1;
+            } else {
+                self.stats.loss_bursts += 1;
+            }
+        }
     }
 
     /// Whether the master is a local device (its samples come from shared memory, not the
@@ -418,8 +471,12 @@ impl RemoteSession {
         }
         let fresh = fresh_state.map(|(s, _)| s);
         let ramp_step = 1.0 / self.watchdog.ramp.max(1) as f64;
+        self.gap_memory *= 0.5f64.powf(self.h / GAP_MEMORY_S);
         match fresh {
             Some(s) => {
+                if let Some(prev) = self.last {
+                    self.note_gap(self.age, s.seq.saturating_sub(prev.seq));
+                }
                 self.last = Some(s);
                 self.age = 0;
             }
@@ -429,7 +486,7 @@ impl RemoteSession {
             }
         }
         let slave_tm = TaskModel::of(&self.slave, &self.ss).ok_or(SimError::Singular("slave", t))?;
-        let master_lost = self.age >= self.watchdog.timeout;
+        let master_lost = self.last.is_some() && self.age >= self.timeout();
         // The arm is back after a loss (or measured for the first time): it holds where it is
         // now, not where it was (or where the scenario said it would start).
         if slave.was_lost && slave.fresh.is_some() && matches!(self.mode, Mode::Safe { .. }) {
@@ -449,7 +506,8 @@ impl RemoteSession {
             }
         }
         // The master as it sent itself: the newest sample, extrapolated while held.
-        let sent = self.last.map(|l| MasterInput { x: l.x + l.xd * (self.age as f64 * self.h), ..l });
+        let extrapolated = self.age.min(self.watchdog.timeout) as f64 * self.h;
+        let sent = self.last.map(|l| MasterInput { x: l.x + l.xd * extrapolated, ..l });
         // What the law sees of it: the same, unless a delay compensation stands between.
         let seen = sent.map(|m| {
             let (x, xd) = self.port.seen(m.x, m.xd, &m.report, self.h);
@@ -547,7 +605,7 @@ impl RemoteSession {
             passivity,
             assist: self.law.assist(),
             held: fresh.is_none(),
-            watchdog: self.age >= self.watchdog.timeout,
+            watchdog: master_lost,
             safe_state: self.in_safe_state(),
             q_m: q_m.into(),
             qd_m: qd_m.into(),

@@ -22,6 +22,12 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
     if let Some(via) = args.stream_via {
         println!("streaming via {via}");
     }
+    if let Some(l) = conn.compensation {
+        println!("delay compensation {:?} (its master half runs here)", l.method);
+    }
+    // The master half of the session's delay compensation (passes the force through without one).
+    let mut port = conn.master_port();
+    let mut report = teleop_core::link::PortReport::default();
     let mut master = chosen.master();
     let mut hand = HandTrack::new(chosen.scenario.operator, master.sample().0);
     let h = 1.0 / conn.rate_hz;
@@ -47,8 +53,9 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
         }
         let (x, xd, f_h) = master.sample();
         hand.sample(k as f64 * h, x, f_h);
-        conn.send(x, xd, f_h).map_err(stream_failed)?;
-        if !master.step(force, h) {
+        let rendered = port.render(force.into(), &report, xd.into(), h);
+        conn.send_reported(x, xd, f_h, &port.report()).map_err(stream_failed)?;
+        if !master.step(rendered.into(), h) {
             bail!("the simulated master diverged");
         }
         // Wait for the next tick while receiving, so that every arrival time is exact.
@@ -57,6 +64,8 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
         conn.receive_until(deadline, |s, t4| {
             received += 1;
             force = [s.force[0], s.force[1]];
+            report =
+                teleop_core::link::PortReport { energy: s.link.energy, wave: [s.link.wave[0], s.link.wave[1]].into() };
             // A tick without a new master sample repeats the last echo: no new round trip.
             if s.echo_seq != last_echo {
                 last_echo = s.echo_seq;

@@ -112,8 +112,10 @@ impl Default for LinkConfig {
 }
 
 impl LinkConfig {
+    /// The value at which MIF runs bounded across the whole delay table (docs/DELAY.md); UMIF
+    /// has none (docs/DESIGN.md, "Delay compensation").
     fn default_wave_impedance() -> f64 {
-        20.0
+        100.0
     }
     fn default_drift_rate() -> f64 {
         2.0

@@ -57,6 +57,11 @@ pub struct LinkSummary {
     /// Ticks of the tail spent in the safe state, and watchdog trips over the run.
     pub safe_ticks_tail: u64,
     pub watchdog_trips: u64,
+    /// Gaps between new master samples the base watchdog timeout would not cover, told apart
+    /// (see [`crate::remote::WatchdogConfig`]), and the longest gap (ticks).
+    pub delay_spikes: u64,
+    pub loss_bursts: u64,
+    pub longest_gap: u64,
     pub up: LineStats,
     pub down: LineStats,
 }
@@ -182,7 +187,9 @@ pub fn run(
     ls.master_port = port.energy();
     ls.server_port = session.port_energy();
     ls.dissipated = ls.master_port.dissipated + ls.server_port.dissipated;
-    ls.watchdog_trips = session.stats.watchdog_trips;
+    let st = session.stats;
+    (ls.watchdog_trips, ls.delay_spikes, ls.loss_bursts, ls.longest_gap) =
+        (st.watchdog_trips, st.delay_spikes, st.loss_bursts, st.longest_gap);
     ls.force_ripple_tail = if tail_ticks > 0 { (ripple_sum / tail_ticks as f64).sqrt() } else { 0.0 };
     (ls.up, ls.down) = (up.stats, down.stats);
     finish(summary, ls, stopped, tail_ticks)

@@ -222,3 +222,91 @@ fn retuned_settings_survive_a_safe_state_and_resume() {
     assert!(out[499].assist && !out[500].assist);
     assert!(out[1500..].iter().all(|r| !r.assist), "the assist came back on after the resume");
 }
+
+/// A master 100 ms away: its first sample arrives at tick 100, then one every tick. That is a
+/// late start, not silence: no watchdog trip, no safe state, and the law runs from the first
+/// sample on.
+#[test]
+fn a_long_steady_delay_is_not_silence() {
+    let mut sc = builtin("umif-assist");
+    sc.run.duration = 3.0;
+    let ticks = headless(&sc);
+    let mut remote = RemoteSession::new(&sc, WatchdogConfig::default_for(sc.run.rate_hz)).unwrap();
+    for k in 0..ticks.len() {
+        let r = remote.tick(k.checked_sub(100).map(|j| input(&ticks[j]))).unwrap();
+        assert!(!r.safe_state && !r.watchdog, "tick {k}: {r:?}");
+    }
+    assert_eq!((remote.stats.watchdog_trips, remote.stats.delay_spikes, remote.stats.loss_bursts), (0, 0, 0));
+}
+
+/// Samples in bunches, a new one every 45 ticks (a jittery long link, newest first): after the
+/// first gap, which trips the 30 ms watchdog, the timeout grows to cover them (twice the
+/// longest recent gap) and no later bunch trips it; a silence of 300 ms still does (the
+/// growth stops at 250 ms).
+#[test]
+fn a_jittery_link_earns_a_longer_timeout_but_silence_still_trips() {
+    let mut sc = builtin("umif-assist");
+    sc.run.duration = 6.0;
+    let ticks = headless(&sc);
+    let mut remote = RemoteSession::new(&sc, WatchdogConfig::default_for(sc.run.rate_hz)).unwrap();
+    let mut trips_at = Vec::new();
+    for (k, t) in ticks.iter().enumerate() {
+        let bunch = k < 4000 && k % 45 == 0;
+        let silent = (4000..4300).contains(&k);
+        let input = if bunch || (!silent && k >= 4000) { Some(input(t)) } else { None };
+        let before = remote.stats.watchdog_trips;
+        remote.tick(input).unwrap();
+        if remote.stats.watchdog_trips > before {
+            trips_at.push(k);
+        }
+    }
+    assert_eq!(trips_at.len(), 2, "trips at {trips_at:?}");
+    assert!(trips_at[0] < 45, "the first gap trips the base timeout: {trips_at:?}");
+    assert!((4000..4300).contains(&trips_at[1]), "the silence trips: {trips_at:?}");
+    // From the last bunch before the silence (tick 3960) to the first sample after it.
+    assert_eq!(remote.stats.longest_gap, 4300 - 3960, "{:?}", remote.stats);
+}
+
+/// Two gaps of 60 ticks: after the first the next sample is the one sent just after the last
+/// (the path was slow: a delay spike); after the second it is 60 newer (the ones between were
+/// lost: a loss burst).
+#[test]
+fn delay_spikes_and_loss_bursts_are_told_apart() {
+    let mut sc = builtin("umif-assist");
+    sc.run.duration = 3.0;
+    let ticks = headless(&sc);
+    let mut remote = RemoteSession::new(&sc, WatchdogConfig::default_for(sc.run.rate_hz)).unwrap();
+    // Sequence numbers a path that stalls 1000..1060 (then delivers what it held, one a tick,
+    // 60 behind) and loses 2000..2060 would show.
+    for (k, t) in ticks.iter().enumerate() {
+        let input = match k {
+            1000..1060 | 2000..2060 => None,
+            1060..2000 => Some(input(&ticks[k - 60])),
+            _ => Some(input(t)),
+        };
+        remote.tick(input).unwrap();
+    }
+    assert_eq!((remote.stats.delay_spikes, remote.stats.loss_bursts), (1, 1), "{:?}", remote.stats);
+}
+
+/// A scenario whose `[link]` says `compensation = "none"` is served exactly as one without a
+/// link section: the same forces, slave motion and errors, bit for bit (the link's delays are a
+/// headless run's business; the served session only reads its compensation).
+#[test]
+fn no_compensation_is_todays_session_to_the_bit() {
+    for name in ["umif-assist", "mif-assist"] {
+        let mut sc = builtin(name);
+        sc.run.duration = 3.0;
+        let ticks = headless(&sc);
+        let mut linked = sc.clone();
+        linked.link = Some(crate::link::LinkConfig { delay_ms: 50.0, jitter_ms: 5.0, ..Default::default() });
+        let wd = WatchdogConfig::default_for(sc.run.rate_hz);
+        let (mut plain, mut with_link) =
+            (RemoteSession::new(&sc, wd).unwrap(), RemoteSession::new(&linked, wd).unwrap());
+        for t in &ticks {
+            let input = (t.k % 7 != 3).then(|| input(t));
+            let (a, b) = (plain.tick(input).unwrap(), with_link.tick(input).unwrap());
+            assert_eq!(a, b, "{name}: tick {} differs", t.k);
+        }
+    }
+}

@@ -218,8 +218,13 @@ impl std::fmt::Display for Summary {
             )?;
             writeln!(
                 f,
-                "operator      peak force {:.3} N, ripple {:.3e} N RMS over tail; {} watchdog trips, {} safe ticks in the tail",
-                l.peak_force, l.force_ripple_tail, l.watchdog_trips, l.safe_ticks_tail
+                "operator      peak force {:.3} N, ripple {:.3e} N RMS over tail",
+                l.peak_force, l.force_ripple_tail
+            )?;
+            writeln!(
+                f,
+                "watchdog      {} trips, {} safe ticks in the tail; {} delay spikes, {} loss bursts, longest gap {} ticks",
+                l.watchdog_trips, l.safe_ticks_tail, l.delay_spikes, l.loss_bursts, l.longest_gap
             )?;
         }
         writeln!(

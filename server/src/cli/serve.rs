@@ -152,7 +152,7 @@ fn config(a: &Args, locals: &[Scenario]) -> Result<ServerConfig, Error> {
         stream,
         rate_hz: a.rate,
         max_sessions: a.max_sessions,
-        watchdog: WatchdogConfig { timeout: ticks, ramp: ticks },
+        watchdog: WatchdogConfig::with_timeout(ticks, a.rate),
         credentials: Vec::new(),
         realtime: a.realtime,
         grace,

@@ -1,0 +1,147 @@
+//! Remote operation across distance: the link model, the delay compensation and served sessions
+//! through a real impairment proxy. docs/DELAY.md is the whole table; these tests hold the
+//! claims it makes.
+
+use nalgebra::Vector2;
+use std::time::Duration;
+use teleop_client::impair::{Impairment, Proxy};
+use teleop_client::Connection;
+use teleop_core::link::{Compensation, LinkConfig, LinkSummary};
+use teleop_core::sim::{self, scenario, Scenario, Summary};
+use teleop_plants::{SimMaster, StepConfig};
+use teleop_protocol::control::ScenarioRequest;
+use teleop_server::serve::{Server, ServerConfig};
+
+const SECRET: &[u8] = b"delay-test-secret";
+
+fn builtin(name: &str) -> Scenario {
+    Scenario::from_toml(scenario::builtin(name).unwrap()).unwrap()
+}
+
+fn across(name: &str, link: LinkConfig) -> Summary {
+    let mut sc = builtin(name);
+    sc.link = Some(link);
+    sim::run(&sc, |_| {}, |_| {})
+}
+
+fn link(delay_ms: f64, compensation: Compensation) -> LinkConfig {
+    LinkConfig { delay_ms, compensation, ..LinkConfig::default() }
+}
+
+fn jittery(delay_ms: f64, compensation: Compensation) -> LinkConfig {
+    LinkConfig { jitter_ms: 0.2 * delay_ms, loss: 0.05, seed: 1, ..link(delay_ms, compensation) }
+}
+
+fn of(s: &Summary) -> &LinkSummary {
+    s.link.as_ref().expect("a run across a link reports it")
+}
+
+/// At 100 ms one way, the uncompensated channel makes energy (hundreds of joules) and UMIF
+/// diverges; with the time-domain passivity approach the channel never holds less than it
+/// started with, and the session coordinates within 10 mm.
+#[test]
+fn tdpa_keeps_the_channel_passive_where_the_bare_channel_makes_energy() {
+    let none = across("umif-assist", link(100.0, Compensation::None));
+    assert!(!none.completed(), "UMIF across 100 ms without compensation: {none:?}");
+    assert!(of(&none).channel_energy_min < -10.0, "{:?}", of(&none));
+    let tdpa = across("umif-assist", link(100.0, Compensation::Tdpa));
+    let l = of(&tdpa);
+    println!("UMIF, 100 ms, tdpa: {l:?}");
+    assert!(tdpa.completed() && l.verdict == "converged", "{l:?}");
+    assert!(l.channel_energy_min > -1e-9, "the channel made {} J", -l.channel_energy_min);
+    assert!(l.coordination_max_tail < 10e-3, "coordination {} m", l.coordination_max_tail);
+    assert!(l.dissipated > 0.5, "the controllers had nothing to do: {l:?}");
+}
+
+/// UMIF with the time-domain passivity approach against the targets, with ±20 %
+/// jitter and 5 % loss each way: ≤ 10 mm at 100 ms holds (measured 5.9 mm); at 20 ms the
+/// 2 mm target holds without jitter (1.5 mm) and is missed by a fifth of a millimetre with it
+/// (2.2 mm; docs/DELAY.md). Every run keeps the channel passive.
+#[test]
+fn umif_with_tdpa_coordinates_across_20_and_100_ms() {
+    let steady = across("umif-assist", link(20.0, Compensation::Tdpa));
+    assert!(of(&steady).coordination_max_tail < 2e-3, "{:?}", of(&steady));
+    for (ms, bound) in [(20.0, 3e-3), (100.0, 10e-3)] {
+        let s = across("umif-assist", jittery(ms, Compensation::Tdpa));
+        let l = of(&s);
+        println!(
+            "UMIF, {ms} ms ± 20 %, 5 % loss, tdpa: coordination {:.2} mm, channel min {:.2e} J",
+            l.coordination_max_tail * 1e3,
+            l.channel_energy_min
+        );
+        assert!(s.completed(), "{ms} ms: {s:?}");
+        assert!(l.coordination_max_tail < bound, "{ms} ms: coordination {} m", l.coordination_max_tail);
+        assert!(l.channel_energy_min > -1e-9, "{ms} ms: the channel made {} J", -l.channel_energy_min);
+        assert!(l.up.lost > 0 && l.down.lost > 0 && l.up.stale > 0, "the link did nothing: {l:?}");
+    }
+}
+
+/// Wave variables keep the channel passive by construction, and MIF runs bounded across
+/// 100 ms with them (b = 100 N·s/m); UMIF, whose master loop is stiffer than any wave
+/// impedance the sampled master can take, diverges (docs/DESIGN.md, "Delay compensation").
+#[test]
+fn wave_variables_keep_the_channel_passive_and_carry_mif_across_100_ms() {
+    let wave = |name| across(name, LinkConfig { wave_impedance: 100.0, ..link(100.0, Compensation::Wave) });
+    let mif = wave("mif-assist");
+    let l = of(&mif);
+    println!("MIF, 100 ms, wave: {l:?}");
+    assert!(mif.completed(), "{mif:?}");
+    assert!(l.channel_energy_min > -1e-9, "the channel made {} J", -l.channel_energy_min);
+    let umif = wave("umif-assist");
+    assert!(!umif.completed(), "UMIF with waves was expected to diverge (the documented finding): {:?}", of(&umif));
+    assert!(of(&umif).channel_energy_min > -1e-9, "even so the channel stays passive");
+}
+
+/// The link is seeded: the same seed gives the same run to the bit, another seed another run.
+#[test]
+fn a_link_is_reproducible_from_its_seed() {
+    let a = of(&across("umif-assist", jittery(50.0, Compensation::Tdpa))).clone();
+    let b = of(&across("umif-assist", jittery(50.0, Compensation::Tdpa))).clone();
+    assert_eq!(a, b);
+    let c = of(&across("umif-assist", LinkConfig { seed: 2, ..jittery(50.0, Compensation::Tdpa) })).clone();
+    assert_ne!(a.coordination_max_tail, c.coordination_max_tail);
+}
+
+/// A served session across a proxy of `delay_ms` each way with the time-domain passivity
+/// approach: the client runs the master's half; tail ‖e₁₂‖ is within twice the headless
+/// figure of the same link, and the session never enters the safe state (the link is long,
+/// not silent).
+fn served_across(delay_ms: f64) {
+    let _rt = teleop_tests::real_time();
+    let headless = across("umif-assist", link(delay_ms, Compensation::Tdpa));
+    assert!(headless.completed());
+    let srv = Server::start(ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])).unwrap();
+    let imp = Impairment { delay_ms, jitter_ms: 0.0, loss: 0.0, duplicate: 0.0, reorder: 0.0, reorder_ms: 0.0 };
+    let proxy = Proxy::symmetric(srv.stream_addr, imp, 3).unwrap();
+    let sc = builtin("umif-assist").with_sets(&["link.compensation=\"tdpa\"".to_string()]).unwrap();
+    let request = ScenarioRequest::Toml { text: sc.to_toml() };
+    let mut conn = Connection::join_via(srv.control_addr, "test", SECRET, request, Some(proxy.addr)).expect("join");
+    assert!(conn.compensation.is_some(), "the join did not tell the client its half");
+    let mut master = SimMaster::new(sc.master.arm(), sc.master.q0(), sc.operator, StepConfig::default());
+    let r = teleop_client::drive(&mut conn, &mut master, sc.run.duration).expect("drive");
+    conn.finish().unwrap();
+    std::thread::sleep(Duration::from_millis(20));
+    let bound = 2.0 * headless.e12_max_tail;
+    println!(
+        "{delay_ms} ms each way: served tail ‖e12‖ {:.2} mm, headless {:.2} mm; safe-state samples in the tail {}",
+        r.e12_max_tail * 1e3,
+        headless.e12_max_tail * 1e3,
+        r.safe_tail
+    );
+    assert!(!r.safe_state_seen, "a steady {delay_ms} ms link tripped the watchdog");
+    assert!(r.e12_max_tail > 0.0 && r.e12_max_tail <= bound, "served {} m against {bound} m", r.e12_max_tail);
+    let x0 = Vector2::from(master.sample().0);
+    assert!(x0.iter().all(|v| v.is_finite()));
+    drop(proxy);
+    srv.stop();
+}
+
+#[test]
+fn a_served_session_across_50_ms_each_way_stays_within_twice_the_headless_figure() {
+    served_across(50.0);
+}
+
+#[test]
+fn a_served_session_across_150_ms_each_way_stays_within_twice_the_headless_figure() {
+    served_across(150.0);
+}
