@@ -250,31 +250,41 @@ fn remove_prefix(prefix: &str) {
 }
 
 /// The remote-master session (what the networked servo loop steps): normal ticks, held
-/// samples, the safe state and re-synchronisation allocate nothing either.
+/// samples, the safe state and re-synchronisation allocate nothing either — without delay
+/// compensation and with each method's server half.
 #[test]
 fn remote_session_ticks_allocate_nothing() {
-    let sc = Scenario::from_toml(scenario::builtin("umif-assist").unwrap()).unwrap();
-    let mut remote = RemoteSession::new(&sc, WatchdogConfig::default_for(sc.run.rate_hz)).unwrap();
-    let x0 = nalgebra::Vector2::new(0.5781, -0.1324);
-    let sample = |k: u64| MasterInput {
-        seq: k,
-        x: x0 + nalgebra::Vector2::new(0.0, 1e-5 * k as f64),
-        xd: nalgebra::Vector2::new(0.0, 0.01),
-        f_h: nalgebra::Vector2::zeros(),
-        report: Default::default(),
-    };
-    for k in 0..10 {
-        remote.tick(Some(sample(k))).unwrap();
+    for method in ["none", "tdpa", "wave"] {
+        let sc = Scenario::from_toml(scenario::builtin("umif-assist").unwrap())
+            .unwrap()
+            .with_sets(&[format!("link.compensation={method:?}")])
+            .unwrap();
+        let mut remote = RemoteSession::new(&sc, WatchdogConfig::default_for(sc.run.rate_hz)).unwrap();
+        let x0 = nalgebra::Vector2::new(0.5781, -0.1324);
+        let sample = |k: u64| MasterInput {
+            seq: k,
+            x: x0 + nalgebra::Vector2::new(0.0, 1e-5 * k as f64),
+            xd: nalgebra::Vector2::new(0.0, 0.01),
+            f_h: nalgebra::Vector2::zeros(),
+            // The wave a master moving at ẋ would send with nothing coming back: √(2b) ẋ.
+            report: teleop_core::link::PortReport {
+                energy: 1e-3 * k as f64,
+                wave: nalgebra::Vector2::new(0.0, 0.01 * (2.0 * 100.0f64).sqrt()),
+            },
+        };
+        for k in 1..10 {
+            remote.tick(Some(sample(k))).unwrap();
+        }
+        let (ok, allocs) = count(|| {
+            (10..3000u64).all(|k| {
+                let input = (!(1000..1500).contains(&k) && k % 7 != 0).then(|| sample(k));
+                remote.tick(input).is_ok()
+            })
+        });
+        assert!(ok, "{method}: the remote session stopped while counting");
+        assert!(remote.stats.watchdog_trips == 1 && remote.stats.held > 500, "{method}: {:?}", remote.stats);
+        assert_eq!(allocs, 0, "{method}: {allocs} heap allocations in the remote session");
     }
-    let (ok, allocs) = count(|| {
-        (10..3000u64).all(|k| {
-            let input = (!(1000..1500).contains(&k) && k % 7 != 0).then(|| sample(k));
-            remote.tick(input).is_ok()
-        })
-    });
-    assert!(ok, "the remote session stopped while counting");
-    assert!(remote.stats.watchdog_trips == 1 && remote.stats.held > 500, "{:?}", remote.stats);
-    assert_eq!(allocs, 0, "{allocs} heap allocations in the remote session");
 }
 
 /// What the servo thread calls on the local path allocates nothing: reading a blackboard
