@@ -54,25 +54,37 @@ fn tdpa_keeps_the_channel_passive_where_the_bare_channel_makes_energy() {
 }
 
 /// UMIF with the time-domain passivity approach against the targets, with ±20 %
-/// jitter and 5 % loss each way: ≤ 10 mm at 100 ms holds (measured 5.9 mm); at 20 ms the
-/// 2 mm target holds without jitter (1.5 mm) and is missed by a fifth of a millimetre with it
-/// (2.2 mm; docs/DELAY.md). Every run keeps the channel passive.
+/// jitter and 5 % loss each way, over six link seeds: ≤ 10 mm at 100 ms holds for every seed
+/// (measured 5.9–7.4 mm); at 20 ms the 2 mm target holds on a steady link (1.5 mm) and for four
+/// of the six seeds with jitter and loss (1.3–2.2 mm; docs/DELAY.md). Every run keeps the
+/// channel passive.
 #[test]
 fn umif_with_tdpa_coordinates_across_20_and_100_ms() {
     let steady = across("umif-assist", link(20.0, Compensation::Tdpa));
     assert!(of(&steady).coordination_max_tail < 2e-3, "{:?}", of(&steady));
     for (ms, bound) in [(20.0, 3e-3), (100.0, 10e-3)] {
-        let s = across("umif-assist", jittery(ms, Compensation::Tdpa));
-        let l = of(&s);
-        println!(
-            "UMIF, {ms} ms ± 20 %, 5 % loss, tdpa: coordination {:.2} mm, channel min {:.2e} J",
-            l.coordination_max_tail * 1e3,
-            l.channel_energy_min
-        );
-        assert!(s.completed(), "{ms} ms: {s:?}");
-        assert!(l.coordination_max_tail < bound, "{ms} ms: coordination {} m", l.coordination_max_tail);
-        assert!(l.channel_energy_min > -1e-9, "{ms} ms: the channel made {} J", -l.channel_energy_min);
-        assert!(l.up.lost > 0 && l.down.lost > 0 && l.up.stale > 0, "the link did nothing: {l:?}");
+        let mut within_2mm = 0;
+        for seed in 0..6 {
+            let s = across("umif-assist", LinkConfig { seed, ..jittery(ms, Compensation::Tdpa) });
+            let l = of(&s);
+            println!(
+                "UMIF, {ms} ms ± 20 %, 5 % loss, seed {seed}, tdpa: coordination {:.2} mm, channel min {:.2e} J",
+                l.coordination_max_tail * 1e3,
+                l.channel_energy_min
+            );
+            assert!(s.completed(), "{ms} ms, seed {seed}: {s:?}");
+            assert!(
+                l.coordination_max_tail < bound,
+                "{ms} ms, seed {seed}: coordination {} m",
+                l.coordination_max_tail
+            );
+            assert!(l.channel_energy_min > -1e-9, "{ms} ms, seed {seed}: the channel made {} J", -l.channel_energy_min);
+            assert!(l.up.lost > 0 && l.down.lost > 0 && l.up.stale > 0, "the link did nothing: {l:?}");
+            within_2mm += usize::from(l.coordination_max_tail < 2e-3);
+        }
+        if ms == 20.0 {
+            assert!(within_2mm >= 4, "only {within_2mm} of 6 seeds within 2 mm at 20 ms");
+        }
     }
 }
 
