@@ -104,6 +104,37 @@ fn wave_variables_keep_the_channel_passive_and_carry_mif_across_100_ms() {
     assert!(of(&umif).channel_energy_min > -1e-9, "even so the channel stays passive");
 }
 
+/// The model-mediated mode (both ends run the target): both laws converge at every delay of
+/// the table up to 250 ms, with ±20 % jitter and 5 % loss, over three link seeds — UMIF within
+/// the 2 mm at 20 ms, 10 mm at 100 ms and 30 mm at 250 ms (measured 1.2–1.4, 3.4–4.2
+/// and 4.4–5.9 mm), MIF within 1 cm everywhere (its target: 5 cm at 100 ms) — while the
+/// same-time error is the master's motion over the delay (the slave follows the master as
+/// last known).
+#[test]
+fn the_model_mediated_mode_coordinates_both_laws_up_to_250_ms() {
+    for (name, bounds) in [("umif-assist", [2e-3, 10e-3, 30e-3]), ("mif-assist", [10e-3; 3])] {
+        for seed in 0..3 {
+            for (ms, bound) in [20.0, 100.0, 250.0].into_iter().zip(bounds) {
+                let s = across(name, LinkConfig { seed, ..jittery(ms, Compensation::Model) });
+                let l = of(&s);
+                println!(
+                    "{name}, {ms} ms ± 20 %, 5 % loss, seed {seed}, model: coordination {:.2} mm, same time {:.1} mm, ‖e11‖ {:.2} mm",
+                    l.coordination_max_tail * 1e3,
+                    l.same_time_max_tail * 1e3,
+                    l.e11_max_tail * 1e3
+                );
+                assert_eq!(l.verdict, "converged", "{name}, {ms} ms, seed {seed}: {l:?}");
+                assert!(l.coordination_max_tail < bound, "{name}, {ms} ms, seed {seed}: {} m", l.coordination_max_tail);
+                assert!(
+                    l.same_time_max_tail > 0.1 * ms * 1e-3,
+                    "{name}, {ms} ms: the slave cannot be where the master is now"
+                );
+                assert_eq!(l.watchdog_trips, 0, "{name}, {ms} ms, seed {seed}");
+            }
+        }
+    }
+}
+
 /// The link is seeded: the same seed gives the same run to the bit, another seed another run.
 #[test]
 fn a_link_is_reproducible_from_its_seed() {
@@ -114,18 +145,17 @@ fn a_link_is_reproducible_from_its_seed() {
     assert_ne!(a.coordination_max_tail, c.coordination_max_tail);
 }
 
-/// A served session across a proxy of `delay_ms` each way with the time-domain passivity
-/// approach: the client runs the master's half; tail ‖e₁₂‖ is within twice the headless
-/// figure of the same link, and the session never enters the safe state (the link is long,
-/// not silent).
-fn served_across(delay_ms: f64) {
+/// A served session across a proxy of `delay_ms` each way with `method`: the client runs the
+/// master's half; tail ‖e₁₂‖ is within twice the headless figure of the same link, and the
+/// session never enters the safe state (the link is long, not silent).
+fn served_across(delay_ms: f64, method: Compensation) {
     let _rt = teleop_tests::real_time();
-    let headless = across("umif-assist", link(delay_ms, Compensation::Tdpa));
+    let headless = across("umif-assist", link(delay_ms, method));
     assert!(headless.completed());
     let srv = Server::start(ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])).unwrap();
     let imp = Impairment { delay_ms, jitter_ms: 0.0, loss: 0.0, duplicate: 0.0, reorder: 0.0, reorder_ms: 0.0 };
     let proxy = Proxy::symmetric(srv.stream_addr, imp, 3).unwrap();
-    let sc = builtin("umif-assist").with_sets(&["link.compensation=\"tdpa\"".to_string()]).unwrap();
+    let sc = builtin("umif-assist").with_sets(&[format!("link.compensation={:?}", method.name())]).unwrap();
     let request = ScenarioRequest::Toml { text: sc.to_toml() };
     let mut conn = Connection::join_via(srv.control_addr, "test", SECRET, request, Some(proxy.addr)).expect("join");
     assert!(conn.compensation.is_some(), "the join did not tell the client its half");
@@ -135,7 +165,8 @@ fn served_across(delay_ms: f64) {
     std::thread::sleep(Duration::from_millis(20));
     let bound = 2.0 * headless.e12_max_tail;
     println!(
-        "{delay_ms} ms each way: served tail ‖e12‖ {:.2} mm, headless {:.2} mm; safe-state samples in the tail {}",
+        "{} across {delay_ms} ms each way: served tail ‖e12‖ {:.2} mm, headless {:.2} mm; safe-state samples in the tail {}",
+        method.name(),
         r.e12_max_tail * 1e3,
         headless.e12_max_tail * 1e3,
         r.safe_tail
@@ -149,11 +180,16 @@ fn served_across(delay_ms: f64) {
 }
 
 #[test]
-fn a_served_session_across_50_ms_each_way_stays_within_twice_the_headless_figure() {
-    served_across(50.0);
+fn a_served_session_across_50_ms_each_way_with_tdpa_stays_within_twice_the_headless_figure() {
+    served_across(50.0, Compensation::Tdpa);
 }
 
 #[test]
-fn a_served_session_across_150_ms_each_way_stays_within_twice_the_headless_figure() {
-    served_across(150.0);
+fn a_served_session_across_150_ms_each_way_with_tdpa_stays_within_twice_the_headless_figure() {
+    served_across(150.0, Compensation::Tdpa);
+}
+
+#[test]
+fn a_served_session_across_150_ms_each_way_model_mediated_stays_within_twice_the_headless_figure() {
+    served_across(150.0, Compensation::Model);
 }

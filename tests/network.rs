@@ -252,15 +252,22 @@ fn bad_datagrams_are_dropped_and_counted() {
         unsigned[teleop_protocol::MASTER_LEN - 16..].fill(0);
         let mut junk = [0x55u8; teleop_protocol::MASTER_LEN];
         junk[..4].copy_from_slice(b"XXXX");
-        let mut v2 = forged;
-        v2[4] = 2;
+        let mut other_version = forged;
+        other_version[4] = 1; // a version-1 client
         let mut stranger = [0u8; teleop_protocol::MASTER_LEN];
         sample(42).encode(&teleop_protocol::SessionKey::new(&[9; 32]), &mut stranger);
         let mut oversized = [0u8; teleop_protocol::MASTER_LEN + 100];
         oversized[..teleop_protocol::MASTER_LEN].copy_from_slice(&forged);
-        for d in
-            [&junk[..], b"garbage", &forged[..100], &oversized[..], &v2[..], &stranger[..], &forged[..], &unsigned[..]]
-        {
+        for d in [
+            &junk[..],
+            b"garbage",
+            &forged[..100],
+            &oversized[..],
+            &other_version[..],
+            &stranger[..],
+            &forged[..],
+            &unsigned[..],
+        ] {
             sock.send_to(d, stream).unwrap();
         }
         conn.resend_last().unwrap(); // a replay of the session's own last datagram

@@ -254,7 +254,7 @@ fn remove_prefix(prefix: &str) {
 /// compensation and with each method's server half.
 #[test]
 fn remote_session_ticks_allocate_nothing() {
-    for method in ["none", "tdpa", "wave"] {
+    for method in ["none", "tdpa", "wave", "model"] {
         let sc = Scenario::from_toml(scenario::builtin("umif-assist").unwrap())
             .unwrap()
             .with_sets(&[format!("link.compensation={method:?}")])

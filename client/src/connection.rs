@@ -80,6 +80,9 @@ pub struct Connection {
     pub lost_after: Duration,
     /// The session's delay compensation, whose master half this client runs (None: none).
     pub compensation: Option<control::LinkSetting>,
+    /// The teleoperation scenario this client asked for, as it reads it (the model-mediated
+    /// mode runs its law here); None for a task's or one it cannot read.
+    scenario: Option<Box<teleop_core::sim::Scenario>>,
     key: SessionKey,
     seq: u64,
     last_sent: [u8; MASTER_LEN],
@@ -144,6 +147,12 @@ impl Connection {
         resume: Option<u64>,
     ) -> Result<Self, JoinError> {
         let io = io_at(server);
+        let asked = match &scenario {
+            ScenarioRequest::Builtin { name } => teleop_core::sim::scenario::builtin(name),
+            ScenarioRequest::Toml { text } => Some(text.as_str()),
+        }
+        .and_then(|text| teleop_core::sim::Scenario::from_toml(text).ok())
+        .map(Box::new);
         let mut link = connect_control(server)?;
         let nonce = fresh_nonce(server)?;
         link.send(&ClientMsg::Join {
@@ -182,6 +191,7 @@ impl Connection {
                     server,
                     lost_after: LOST_AFTER,
                     compensation: setting,
+                    scenario: asked,
                     key,
                     seq: 0,
                     last_sent: [0; MASTER_LEN],
@@ -195,17 +205,19 @@ impl Connection {
     /// The master half of the session's compensation, fresh (`none` without one).
     pub fn master_port(&self) -> teleop_core::link::MasterPort {
         use teleop_core::link::{Compensation, LinkConfig, MasterPort};
-        let Some(l) = self.compensation else { return MasterPort::of(None) };
+        let Some(l) = self.compensation else { return MasterPort::none() };
         let compensation = match l.method {
             control::LinkMethod::Tdpa => Compensation::Tdpa,
             control::LinkMethod::Wave => Compensation::Wave,
+            control::LinkMethod::Model => Compensation::Model,
         };
-        MasterPort::new(&LinkConfig {
+        let cfg = LinkConfig {
             compensation,
             wave_impedance: l.wave_impedance,
             drift_rate: l.drift_rate,
             ..LinkConfig::default()
-        })
+        };
+        MasterPort::new(&cfg, self.scenario.as_deref())
     }
 
     /// The client's clock (ns since the join).

@@ -82,7 +82,12 @@ pub fn drive(conn: &mut Connection, master: &mut SimMaster, seconds: f64) -> Res
     let start = Instant::now();
     for k in 0..ticks {
         let (x, xd, f) = master.sample();
-        let rendered = port.render(force.into(), &report, xd.into(), h);
+        let rendered = port.render(
+            force.into(),
+            &report,
+            &teleop_core::link::MasterNow { x: x.into(), xd: xd.into(), f_h: f.into() },
+            h,
+        );
         conn.send_reported(x, xd, f, &port.report()).map_err(stream_failed)?;
         r.sent += 1;
         if !master.step(rendered.into(), h) {

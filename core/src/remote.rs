@@ -525,6 +525,7 @@ impl RemoteSession {
             }
         }
         let f_e = slave_f_e.unwrap_or_else(|| self.env.force(t, &self.slave, &self.ss, &slave_tm));
+        self.port.environment(f_e);
 
         let w = HOLD_BANDWIDTH;
         let track = |target: Vector2<f64>, target_v: Vector2<f64>| {
@@ -535,6 +536,7 @@ impl RemoteSession {
         let (force, t2, e11, e12, f_hat, master) = match (self.mode, seen) {
             (Mode::Running, Some(m)) => match seen_state.and_then(|st| TaskModel::of(&self.master_model, &st)) {
                 Some(master) => {
+                    let f_e = self.port.law_environment(f_e, &m.report);
                     let measured =
                         Measured { x_m: m.x, xd_m: m.xd, x_s: slave_tm.x, xd_s: slave_tm.xd, f_h: m.f_h, f_e };
                     let out = self.law.step(&measured, &models_of(&master, &slave_tm), self.h, t)?;

@@ -104,6 +104,9 @@ pub enum LinkMethod {
     Tdpa,
     /// Wave variables: each sample carries its port's wave.
     Wave,
+    /// Model-mediated: the client runs the session's law on its own master; each server sample
+    /// carries the environment's force the server's law used (in `link_wave`).
+    Model,
 }
 
 /// The compensation a session runs, as a join tells its master.

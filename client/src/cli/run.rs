@@ -53,7 +53,12 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
         }
         let (x, xd, f_h) = master.sample();
         hand.sample(k as f64 * h, x, f_h);
-        let rendered = port.render(force.into(), &report, xd.into(), h);
+        let rendered = port.render(
+            force.into(),
+            &report,
+            &teleop_core::link::MasterNow { x: x.into(), xd: xd.into(), f_h: f_h.into() },
+            h,
+        );
         conn.send_reported(x, xd, f_h, &port.report()).map_err(stream_failed)?;
         if !master.step(rendered.into(), h) {
             bail!("the simulated master diverged");

@@ -78,6 +78,7 @@ impl Session {
             Compensation::None => return None,
             Compensation::Tdpa => control::LinkMethod::Tdpa,
             Compensation::Wave => control::LinkMethod::Wave,
+            Compensation::Model => control::LinkMethod::Model,
         };
         Some(control::LinkSetting { method, wave_impedance: link.wave_impedance, drift_rate: link.drift_rate })
     }

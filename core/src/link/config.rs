@@ -23,6 +23,10 @@ pub enum Compensation {
     /// Wave variables (Niemeyer and Slotine): the channel carries u = (f + bẋ)/√2b up and
     /// v = (f − bẋ)/√2b down, passive for any constant delay; see [`super::wave`].
     Wave,
+    /// Model-mediated: both ends run the session's target ξ; the client renders its own law's
+    /// force on its own master, the server's slave follows the master as it arrives; see
+    /// [`super::model`].
+    Model,
 }
 
 impl Compensation {
@@ -31,6 +35,7 @@ impl Compensation {
             Compensation::None => "none",
             Compensation::Tdpa => "tdpa",
             Compensation::Wave => "wave",
+            Compensation::Model => "model",
         }
     }
 }

@@ -4,14 +4,16 @@
 //! * [`config`]: a scenario's `[link]` table (delay, jitter, loss per direction; the method);
 //! * [`line`]: one direction of a simulated network, seeded;
 //! * [`energy`]: the energy through a port of the channel, as the passivity observers see it;
-//! * [`tdpa`], [`wave`]: the time-domain passivity approach and wave variables, each as a
-//!   master half (run by the client) and a server half (run in the served core);
+//! * [`tdpa`], [`wave`], [`model`]: the time-domain passivity approach, wave variables and a
+//!   model-mediated mode, each as a master half (run by the client) and a server half (run in
+//!   the served core);
 //! * [`port`]: the halves behind one shape each, `none` included;
 //! * [`run`]: a headless run across a link, through the served core.
 
 pub mod config;
 pub mod energy;
 pub mod line;
+pub mod model;
 pub mod port;
 pub mod run;
 pub mod tdpa;
@@ -19,5 +21,5 @@ pub mod wave;
 
 pub use config::{Compensation, Direction, LinkConfig};
 pub use energy::PortEnergy;
-pub use port::{MasterPort, PortReport, ServerPort};
+pub use port::{MasterNow, MasterPort, PortReport, ServerPort};
 pub use run::LinkSummary;

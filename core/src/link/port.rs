@@ -5,8 +5,10 @@
 
 use super::config::{Compensation, LinkConfig};
 use super::energy::PortEnergy;
+use super::model::ModelMaster;
 use super::tdpa::{TdpaMaster, TdpaServer};
 use super::wave::{WaveMaster, WaveServer};
+use crate::sim::Scenario;
 use nalgebra::Vector2;
 
 /// What one side of the channel tells the other with every datagram: the energy that entered
@@ -18,38 +20,52 @@ pub struct PortReport {
     pub wave: Vector2<f64>,
 }
 
+/// The master as its half sees it each tick: the device's position, velocity and the
+/// operator's force on it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct MasterNow {
+    pub x: Vector2<f64>,
+    pub xd: Vector2<f64>,
+    pub f_h: Vector2<f64>,
+}
+
 /// The master's half.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub enum MasterPort {
     None(PortEnergy),
     Tdpa(TdpaMaster),
     Wave(WaveMaster),
+    Model(Box<ModelMaster>),
 }
 
 impl MasterPort {
-    pub fn new(cfg: &LinkConfig) -> Self {
-        match cfg.compensation {
-            Compensation::None => Self::None(PortEnergy::default()),
-            Compensation::Tdpa => Self::Tdpa(TdpaMaster::default()),
-            Compensation::Wave => Self::Wave(WaveMaster::new(cfg.wave_impedance)),
+    /// The half of `cfg`'s compensation for a session of scenario `sc`; the model-mediated mode
+    /// runs `sc`'s law, and without it falls back to none.
+    pub fn new(cfg: &LinkConfig, sc: Option<&Scenario>) -> Self {
+        match (cfg.compensation, sc) {
+            (Compensation::None, _) | (Compensation::Model, None) => Self::None(PortEnergy::default()),
+            (Compensation::Tdpa, _) => Self::Tdpa(TdpaMaster::default()),
+            (Compensation::Wave, _) => Self::Wave(WaveMaster::new(cfg.wave_impedance)),
+            (Compensation::Model, Some(sc)) => Self::Model(Box::new(ModelMaster::new(sc))),
         }
     }
 
-    /// No link section: no compensation.
-    pub fn of(link: Option<&LinkConfig>) -> Self {
-        Self::new(&link.copied().unwrap_or_default())
+    /// No compensation.
+    pub fn none() -> Self {
+        Self::None(PortEnergy::default())
     }
 
     /// The force to render over the next `h` seconds from the newest server sample (its force
-    /// and report, held when nothing new came) and the device's velocity now.
-    pub fn render(&mut self, force: Vector2<f64>, server: &PortReport, xd: Vector2<f64>, h: f64) -> Vector2<f64> {
+    /// and report, held when nothing new came) and the master now.
+    pub fn render(&mut self, force: Vector2<f64>, server: &PortReport, m: &MasterNow, h: f64) -> Vector2<f64> {
         match self {
             Self::None(e) => {
-                e.account(-force.dot(&xd), h);
+                e.account(-force.dot(&m.xd), h);
                 force
             }
-            Self::Tdpa(p) => p.render(force, server.energy, xd, h),
-            Self::Wave(p) => p.render(server.wave, xd, h),
+            Self::Tdpa(p) => p.render(force, server.energy, m.xd, h),
+            Self::Wave(p) => p.render(server.wave, m.xd, h),
+            Self::Model(p) => p.render(m.x, m.xd, m.f_h, server.wave, h),
         }
     }
 
@@ -59,6 +75,7 @@ impl MasterPort {
             Self::None(_) => PortReport::default(),
             Self::Tdpa(p) => PortReport { energy: p.reported(), wave: Vector2::zeros() },
             Self::Wave(p) => PortReport { energy: p.energy.input, wave: p.reported() },
+            Self::Model(p) => PortReport { energy: 0.0, wave: p.f_e_used() },
         }
     }
 
@@ -67,6 +84,7 @@ impl MasterPort {
             Self::None(e) => *e,
             Self::Tdpa(p) => p.energy,
             Self::Wave(p) => p.energy,
+            Self::Model(p) => p.energy,
         }
     }
 }
@@ -74,9 +92,17 @@ impl MasterPort {
 /// The server's half, in the served core on the servo thread.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum ServerPort {
-    None { energy: PortEnergy, xd: Vector2<f64> },
+    None {
+        energy: PortEnergy,
+        xd: Vector2<f64>,
+    },
     Tdpa(TdpaServer),
     Wave(WaveServer),
+    /// The model-mediated mode's server half: the law sees the master as it arrives; the report
+    /// carries the F_E the law used (see [`super::model`]).
+    Model {
+        f_e: Vector2<f64>,
+    },
 }
 
 impl ServerPort {
@@ -85,6 +111,7 @@ impl ServerPort {
             Compensation::None => Self::None { energy: PortEnergy::default(), xd: Vector2::zeros() },
             Compensation::Tdpa => Self::Tdpa(TdpaServer::new(cfg.drift_rate)),
             Compensation::Wave => Self::Wave(WaveServer::new(cfg.wave_impedance)),
+            Compensation::Model => Self::Model { f_e: Vector2::zeros() },
         }
     }
 
@@ -92,8 +119,26 @@ impl ServerPort {
         Self::new(&link.copied().unwrap_or_default())
     }
 
+    /// Whether the law sees the master other than as it sent itself.
     pub fn compensates(&self) -> bool {
-        !matches!(self, Self::None { .. })
+        matches!(self, Self::Tdpa(_) | Self::Wave(_))
+    }
+
+    /// The environment's force measured this tick (the model-mediated mode reports it down).
+    pub fn environment(&mut self, f: Vector2<f64>) {
+        if let Self::Model { f_e } = self {
+            *f_e = f;
+        }
+    }
+
+    /// The environment's force the law is given: the one measured, except in the model-mediated
+    /// mode, where it is the one the master's copy of the law used with this sample (its
+    /// report), so that both ends' targets are driven by the same inputs.
+    pub fn law_environment(&self, measured: Vector2<f64>, master: &PortReport) -> Vector2<f64> {
+        match self {
+            Self::Model { .. } => master.wave,
+            _ => measured,
+        }
     }
 
     /// The master as the law sees it this tick, from the newest sample (held and extrapolated
@@ -112,6 +157,7 @@ impl ServerPort {
             }
             Self::Tdpa(p) => p.seen(x, xd, master.energy, h),
             Self::Wave(p) => p.seen(x, master.wave, h),
+            Self::Model { .. } => (x, xd),
         }
     }
 
@@ -127,6 +173,7 @@ impl ServerPort {
             }
             Self::Tdpa(p) => p.sent(force),
             Self::Wave(p) => p.sent(force),
+            Self::Model { .. } => force,
         }
     }
 
@@ -136,6 +183,7 @@ impl ServerPort {
             Self::None { .. } => PortReport::default(),
             Self::Tdpa(p) => PortReport { energy: p.reported(), wave: Vector2::zeros() },
             Self::Wave(p) => PortReport { energy: p.energy.input, wave: p.reported() },
+            Self::Model { f_e } => PortReport { energy: 0.0, wave: *f_e },
         }
     }
 
@@ -144,6 +192,7 @@ impl ServerPort {
             Self::None { energy, .. } => *energy,
             Self::Tdpa(p) => p.energy,
             Self::Wave(p) => p.energy,
+            Self::Model { .. } => PortEnergy::default(),
         }
     }
 }

@@ -15,7 +15,7 @@
 use super::config::LinkConfig;
 use super::energy::PortEnergy;
 use super::line::{Line, LineStats, SplitMix};
-use super::port::{MasterPort, PortReport};
+use super::port::{MasterNow, MasterPort, PortReport};
 use crate::remote::{MasterInput, RemoteSession, WatchdogConfig};
 use crate::sim::session::{SimError, Tick, RUNAWAY_JOINT_SPEED};
 use crate::sim::{Scenario, Summary, SummaryBuilder};
@@ -123,7 +123,7 @@ pub fn run(
         Err(e) => return finish(summary, ls, Some(e), 0),
     };
     let mut master = teleop_plants::SimMaster::new(sc.master.arm(), sc.master.q0(), sc.operator, sc.run.step_config());
-    let mut port = MasterPort::new(link);
+    let mut port = MasterPort::new(link, Some(&sc));
     let (up_seed, down_seed) = seeds(link.seed);
     let mut up: Line<MasterInput> = Line::new(up_dir, h, up_seed);
     let mut down: Line<(Vector2<f64>, PortReport)> = Line::new(down_dir, h, down_seed);
@@ -139,7 +139,7 @@ pub fn run(
         }
         let (x, xd, f_h) = master.sample();
         let (x, xd) = (Vector2::from(x), Vector2::from(xd));
-        let f_r = port.render(force, &report, xd, h);
+        let f_r = port.render(force, &report, &MasterNow { x, xd, f_h: f_h.into() }, h);
         up.send(k, k + 1, MasterInput { seq: k + 1, x, xd, f_h: f_h.into(), report: port.report() });
         let input = up.receive(k);
         let t0 = now_ns();

@@ -27,7 +27,13 @@ pub struct Args {
     #[arg(long, value_delimiter = ',', value_name = "MS,…")]
     pub delays: Vec<f64>,
     /// With --delays: the compensations to compare, comma-separated.
-    #[arg(long, value_delimiter = ',', default_value = "none,tdpa,wave", value_name = "METHOD,…", requires = "delays")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "none,tdpa,wave,model",
+        value_name = "METHOD,…",
+        requires = "delays"
+    )]
     pub compensations: Vec<String>,
     /// With --delays: uniform jitter as a fraction of each delay (0.2: ±20 %).
     #[arg(long, default_value_t = 0.0, value_name = "FRACTION", requires = "delays")]
