@@ -23,7 +23,7 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
         println!("streaming via {via}");
     }
     if let Some(l) = conn.compensation {
-        println!("delay compensation {:?} (its master half runs here)", l.method);
+        println!("delay compensation {} (its master half runs here)", format!("{:?}", l.method).to_lowercase());
     }
     // The master half of the session's delay compensation (passes the force through without one).
     let mut port = conn.master_port();
