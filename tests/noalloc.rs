@@ -270,6 +270,8 @@ fn remote_session_ticks_allocate_nothing() {
             report: teleop_core::link::PortReport {
                 energy: 1e-3 * k as f64,
                 wave: nalgebra::Vector2::new(0.0, 0.01 * (2.0 * 100.0f64).sqrt()),
+                safe: false,
+                echo_seq: 0,
             },
         };
         for k in 1..10 {

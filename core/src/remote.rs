@@ -625,7 +625,11 @@ impl RemoteSession {
             slave_lost,
             holding: matches!(self.mode, Mode::Safe { .. }),
             x_law: x_law.into(),
-            link: self.port.report(),
+            link: PortReport {
+                safe: self.in_safe_state(),
+                echo_seq: self.last.map_or(0, |l| l.seq),
+                ..self.port.report()
+            },
             port_energy: self.port.energy(),
         };
         self.k += 1;

@@ -81,6 +81,10 @@ pub struct LinkConfig {
     /// Seed of the link's jitter and loss (the run is deterministic for a seed).
     #[serde(default)]
     pub seed: u64,
+    /// An outage: every datagram sent in [start, end) seconds of session time, either way, is
+    /// lost (the watchdog's test: a master that falls silent and comes back).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub outage_s: Option<[f64; 2]>,
     #[serde(default)]
     pub compensation: Compensation,
     /// Wave impedance b (N·s/m) of the `wave` compensation: the damping the operator feels of
@@ -109,6 +113,7 @@ impl Default for LinkConfig {
             down_jitter_ms: None,
             down_loss: None,
             seed: 0,
+            outage_s: None,
             compensation: Compensation::None,
             wave_impedance: Self::default_wave_impedance(),
             drift_rate: Self::default_drift_rate(),
@@ -168,6 +173,14 @@ impl LinkConfig {
                 if !(v.is_finite() && (0.0..1.0).contains(&v)) {
                     return Err((field, format!("is a probability in [0, 1), got {v}")));
                 }
+            }
+        }
+        if let Some([a, b]) = self.outage_s {
+            if !(a.is_finite() && b.is_finite() && 0.0 <= a && a < b) {
+                return Err((
+                    "link.outage_s",
+                    format!("must be [start, end] seconds with 0 ≤ start < end, got [{a}, {b}]"),
+                ));
             }
         }
         if !(self.wave_impedance.is_finite() && self.wave_impedance > 0.0 && self.wave_impedance <= 1e4) {

@@ -68,6 +68,8 @@ impl<T> Ord for InFlight<T> {
 pub struct Line<T> {
     dir: Direction,
     h: f64,
+    /// Ticks [a, b) whose datagrams are all lost.
+    outage: Option<(u64, u64)>,
     rng: SplitMix,
     queue: BinaryHeap<Reverse<InFlight<T>>>,
     newest_taken: u64,
@@ -80,11 +82,18 @@ impl<T> Line<T> {
         Self {
             dir,
             h,
+            outage: None,
             rng: SplitMix::new(seed),
             queue: BinaryHeap::new(),
             newest_taken: 0,
             stats: LineStats::default(),
         }
+    }
+
+    /// Loses every datagram sent in [start, end) seconds.
+    pub fn with_outage(mut self, outage_s: Option<[f64; 2]>) -> Self {
+        self.outage = outage_s.map(|[a, b]| ((a / self.h).round() as u64, (b / self.h).round() as u64));
+        self
     }
 
     /// Sends `payload` (sequence number `seq`, increasing from 1) at tick `k`. Sent at t_k, it
@@ -94,7 +103,7 @@ impl<T> Line<T> {
         // Both draws are made for every datagram, so a direction's delays do not depend on
         // its loss setting.
         let (lost, u) = (self.rng.unit() < self.dir.loss, self.rng.unit());
-        if lost {
+        if lost || self.outage.is_some_and(|(a, b)| (a..b).contains(&k)) {
             self.stats.lost += 1;
             return;
         }

@@ -18,6 +18,11 @@ use nalgebra::Vector2;
 pub struct PortReport {
     pub energy: f64,
     pub wave: Vector2<f64>,
+    /// Server → master: the session is in the safe state (the law not running; the server
+    /// sample's state flag). The model-mediated mode's master half ramps its own force down then.
+    pub safe: bool,
+    /// Server → master: the newest master sample the server used (its `echo_seq`).
+    pub echo_seq: u64,
 }
 
 /// The master as its half sees it each tick: the device's position, velocity and the
@@ -65,7 +70,7 @@ impl MasterPort {
             }
             Self::Tdpa(p) => p.render(force, server.energy, m.xd, h),
             Self::Wave(p) => p.render(server.wave, m.xd, h),
-            Self::Model(p) => p.render(m.x, m.xd, m.f_h, server.wave, h),
+            Self::Model(p) => p.render(m.x, m.xd, m.f_h, server.wave, server.safe, server.echo_seq, h),
         }
     }
 
@@ -73,9 +78,9 @@ impl MasterPort {
     pub fn report(&self) -> PortReport {
         match self {
             Self::None(_) => PortReport::default(),
-            Self::Tdpa(p) => PortReport { energy: p.reported(), wave: Vector2::zeros() },
-            Self::Wave(p) => PortReport { energy: p.energy.input, wave: p.reported() },
-            Self::Model(p) => PortReport { energy: 0.0, wave: p.f_e_used() },
+            Self::Tdpa(p) => PortReport { energy: p.reported(), ..PortReport::default() },
+            Self::Wave(p) => PortReport { energy: p.energy.input, wave: p.reported(), ..PortReport::default() },
+            Self::Model(p) => PortReport { wave: p.f_e_used(), ..PortReport::default() },
         }
     }
 
@@ -181,9 +186,9 @@ impl ServerPort {
     pub fn report(&self) -> PortReport {
         match self {
             Self::None { .. } => PortReport::default(),
-            Self::Tdpa(p) => PortReport { energy: p.reported(), wave: Vector2::zeros() },
-            Self::Wave(p) => PortReport { energy: p.energy.input, wave: p.reported() },
-            Self::Model { f_e } => PortReport { energy: 0.0, wave: *f_e },
+            Self::Tdpa(p) => PortReport { energy: p.reported(), ..PortReport::default() },
+            Self::Wave(p) => PortReport { energy: p.energy.input, wave: p.reported(), ..PortReport::default() },
+            Self::Model { f_e } => PortReport { wave: *f_e, ..PortReport::default() },
         }
     }
 

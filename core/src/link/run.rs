@@ -125,8 +125,8 @@ pub fn run(
     let mut master = teleop_plants::SimMaster::new(sc.master.arm(), sc.master.q0(), sc.operator, sc.run.step_config());
     let mut port = MasterPort::new(link, Some(&sc));
     let (up_seed, down_seed) = seeds(link.seed);
-    let mut up: Line<MasterInput> = Line::new(up_dir, h, up_seed);
-    let mut down: Line<(Vector2<f64>, PortReport)> = Line::new(down_dir, h, down_seed);
+    let mut up: Line<MasterInput> = Line::new(up_dir, h, up_seed).with_outage(link.outage_s);
+    let mut down: Line<(Vector2<f64>, PortReport)> = Line::new(down_dir, h, down_seed).with_outage(link.outage_s);
     let (mut force, mut report) = (Vector2::zeros(), PortReport::default());
     let mut low_pass: Option<Vector2<f64>> = None;
     let blend = h / (0.020 + h);

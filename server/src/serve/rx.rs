@@ -84,7 +84,11 @@ pub fn run(st: &State) {
             x: Vector2::new(m.position[0], m.position[1]),
             xd: Vector2::new(m.velocity[0], m.velocity[1]),
             f_h: Vector2::new(m.wrench[0], m.wrench[1]),
-            report: PortReport { energy: m.link.energy, wave: Vector2::new(m.link.wave[0], m.link.wave[1]) },
+            report: PortReport {
+                energy: m.link.energy,
+                wave: Vector2::new(m.link.wave[0], m.link.wave[1]),
+                ..PortReport::default()
+            },
         };
         let inbound = Inbound { input, client_send_ns: m.send_time_ns, server_recv_ns: recv_ns };
         let _ = st.shared.slots[s.slot].inbox.force_push(inbound);
