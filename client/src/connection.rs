@@ -8,7 +8,6 @@ use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
 use teleop_protocol::control::TaskAction;
 use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg};
-use teleop_protocol::stream::MAX_WAVE;
 use teleop_protocol::{MasterSample, ServerSample, SessionKey, TaskSample, MASTER_LEN};
 
 /// How long a join or a request waits for the server's answer, and a TCP connection for its
@@ -202,6 +201,16 @@ impl Connection {
         }
     }
 
+    /// What a server sample tells the master half of the session's compensation.
+    pub fn server_report(s: &ServerSample) -> teleop_core::link::PortReport {
+        teleop_core::link::PortReport {
+            energy: s.link.energy,
+            wave: [s.link.wave[0], s.link.wave[1]].into(),
+            safe: s.state.safe_state,
+            echo_seq: s.echo_seq,
+        }
+    }
+
     /// The master half of the session's compensation, fresh (`none` without one).
     pub fn master_port(&self) -> teleop_core::link::MasterPort {
         use teleop_core::link::{Compensation, LinkConfig, MasterPort};
@@ -264,10 +273,7 @@ impl Connection {
             deadman: true,
             echo_server_send_ns,
             hold_ns,
-            link: teleop_protocol::LinkReport {
-                energy: report.energy.clamp(0.0, teleop_protocol::stream::MAX_ENERGY),
-                wave: pad(report.wave.map(|w| w.clamp(-MAX_WAVE, MAX_WAVE)).into()),
-            },
+            link: teleop_protocol::LinkReport::planar(report.energy, report.wave.into()),
         };
         m.encode(&self.key, &mut self.last_sent);
         self.down.udp.send(&self.last_sent)?;

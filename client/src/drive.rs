@@ -103,12 +103,7 @@ pub fn drive(conn: &mut Connection, master: &mut SimMaster, seconds: f64) -> Res
         conn.receive_until(deadline, |s, t4| {
             r.received += 1;
             force = [s.force[0], s.force[1]];
-            report = PortReport {
-                energy: s.link.energy,
-                wave: [s.link.wave[0], s.link.wave[1]].into(),
-                safe: s.state.safe_state,
-                echo_seq: s.echo_seq,
-            };
+            report = crate::Connection::server_report(&s);
             if s.echo_seq != last_echo {
                 last_echo = s.echo_seq;
                 r.exchanges.push(Exchange { t1: s.echo_send_time_ns, t2: s.recv_time_ns, t3: s.send_time_ns, t4 });

@@ -204,9 +204,6 @@ pub struct RemoteTick {
     /// In the safe state proper (not re-synchronising): an arm driver is told to hold by its
     /// own means.
     pub holding: bool,
-    /// The master as the law saw it (`x_m` is the master as it sent itself, held and
-    /// extrapolated when late; the two differ only under a delay compensation).
-    pub x_law: [f64; 2],
     /// What this tick's server sample carries down for the master's half of the compensation.
     pub link: PortReport,
     /// The energy through the server's port of the channel so far.
@@ -289,8 +286,9 @@ pub struct RemoteSession {
     mode: Mode,
     last: Option<MasterInput>,
     age: u32,
-    /// The longest recent gap between new master samples (ticks, decaying).
+    /// The longest recent gap between new master samples (ticks, decaying by `gap_decay` a tick).
     gap_memory: f64,
+    gap_decay: f64,
     /// 0..=1: the share of T₁ sent to the master (ramps in the safe state and after resuming).
     scale: f64,
     last_force: Vector2<f64>,
@@ -329,6 +327,7 @@ impl RemoteSession {
             last: None,
             age: 0,
             gap_memory: 0.0,
+            gap_decay: 0.5f64.powf(1.0 / (GAP_MEMORY_S * sc.run.rate_hz)),
             scale: 1.0,
             last_force: Vector2::zeros(),
             slave_side: if sc.is_driven() { SlaveSide::Driver { last: None, age: 0 } } else { SlaveSide::Virtual },
@@ -471,7 +470,7 @@ impl RemoteSession {
         }
         let fresh = fresh_state.map(|(s, _)| s);
         let ramp_step = 1.0 / self.watchdog.ramp.max(1) as f64;
-        self.gap_memory *= 0.5f64.powf(self.h / GAP_MEMORY_S);
+        self.gap_memory *= self.gap_decay;
         match fresh {
             Some(s) => {
                 if let Some(prev) = self.last {
@@ -569,7 +568,6 @@ impl RemoteSession {
             }
         };
         let force = self.port.sent(if master.is_some() { force } else { Vector2::zeros() }, self.h);
-        let x_law = master.map_or(slave_tm.x, |m| m.x);
         let master = if self.port.compensates() { sent } else { master };
         let (x_m, xd_m, f_h) = master.map_or((slave_tm.x, Vector2::zeros(), Vector2::zeros()), |m| (m.x, m.xd, m.f_h));
         let passivity = self.passivity.update(&xd_m, &f_h, &slave_tm.xd, &f_e, self.h);
@@ -624,7 +622,6 @@ impl RemoteSession {
             slave_held,
             slave_lost,
             holding: matches!(self.mode, Mode::Safe { .. }),
-            x_law: x_law.into(),
             link: PortReport {
                 safe: self.in_safe_state(),
                 echo_seq: self.last.map_or(0, |l| l.seq),

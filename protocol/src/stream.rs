@@ -200,6 +200,13 @@ pub struct LinkReport {
 }
 
 impl LinkReport {
+    /// A planar report as a sender puts it on the wire: clamped to what a receiver accepts
+    /// (a session that far out of range has long diverged).
+    pub fn planar(energy: f64, wave: [f64; 2]) -> Self {
+        let w = |v: f64| v.clamp(-MAX_WAVE, MAX_WAVE);
+        Self { energy: energy.clamp(0.0, MAX_ENERGY), wave: [w(wave[0]), w(wave[1]), 0.0, 0.0, 0.0, 0.0] }
+    }
+
     fn write(&self, w: &mut Writer) {
         w.f64(self.energy);
         w.f64s(&self.wave);

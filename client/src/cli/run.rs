@@ -69,12 +69,7 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
         conn.receive_until(deadline, |s, t4| {
             received += 1;
             force = [s.force[0], s.force[1]];
-            report = teleop_core::link::PortReport {
-                energy: s.link.energy,
-                wave: [s.link.wave[0], s.link.wave[1]].into(),
-                safe: s.state.safe_state,
-                echo_seq: s.echo_seq,
-            };
+            report = teleop_client::Connection::server_report(&s);
             // A tick without a new master sample repeats the last echo: no new round trip.
             if s.echo_seq != last_echo {
                 last_echo = s.echo_seq;

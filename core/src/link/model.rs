@@ -18,7 +18,6 @@
 //! only as far as the two ends' inputs do (UMIF's observer estimates F_H on each end from what
 //! that end sees). No energy crosses the channel as power: its columns in the table are zero.
 
-use super::energy::PortEnergy;
 use crate::laws::{Measured, VelocityField};
 use crate::sim::scenario::{LawConfig, Scenario};
 use crate::sim::session::{models_of, Law};
@@ -68,7 +67,6 @@ pub struct ModelMaster {
     /// (restarted from where the master is instead).
     pub replays: u64,
     pub unreplayable: u64,
-    pub energy: PortEnergy,
 }
 
 impl ModelMaster {
@@ -93,7 +91,6 @@ impl ModelMaster {
             refused: 0,
             replays: 0,
             unreplayable: 0,
-            energy: PortEnergy::default(),
         }
     }
 

@@ -89,7 +89,7 @@ impl MasterPort {
             Self::None(e) => *e,
             Self::Tdpa(p) => p.energy,
             Self::Wave(p) => p.energy,
-            Self::Model(p) => p.energy,
+            Self::Model(_) => PortEnergy::default(),
         }
     }
 }

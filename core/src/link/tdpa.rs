@@ -147,7 +147,7 @@ mod tests {
         let mut dissipated = 0.0;
         for _ in 0..20_000 {
             let xd_m = Vector2::new(r(), r()) * 0.5;
-            let f_r = m.render(f_recv, e_s_recv, xd_m, h);
+            m.render(f_recv, e_s_recv, xd_m, h);
             up.push_back((xd_m, m.reported()));
             if up.len() > 80 {
                 (xd_recv, e_m_recv) = up.pop_front().unwrap();
@@ -159,7 +159,6 @@ mod tests {
             if down.len() > 120 {
                 (f_recv, e_s_recv) = down.pop_front().unwrap();
             }
-            let _ = f_r;
             let w = m.energy.input + s.energy.input - m.energy.output - s.energy.output;
             min_w = min_w.min(w);
             dissipated = m.energy.dissipated + s.energy.dissipated;

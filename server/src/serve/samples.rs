@@ -5,7 +5,7 @@
 use super::servo::Outbound;
 use teleop_core::remote::RemoteTick;
 use teleop_core::task::TaskFrame;
-use teleop_protocol::stream::{SessionState, MAX_ENERGY, MAX_WAVE};
+use teleop_protocol::stream::SessionState;
 use teleop_protocol::{LinkReport, ServerSample, TaskSample, TaskState};
 
 /// A teleoperation tick as a server sample of session `session`, `seq`-th sent, at
@@ -41,11 +41,9 @@ pub fn server_sample(
     }
 }
 
-/// A half of the delay compensation's report as the wire carries it: clamped to what a
-/// receiver accepts (a session so far out of range has long diverged).
-pub fn link_report(r: &teleop_core::link::PortReport) -> LinkReport {
-    let w = |v: f64| v.clamp(-MAX_WAVE, MAX_WAVE);
-    LinkReport { energy: r.energy.clamp(0.0, MAX_ENERGY), wave: [w(r.wave[0]), w(r.wave[1]), 0.0, 0.0, 0.0, 0.0] }
+/// The server half's report as the wire carries it.
+fn link_report(r: &teleop_core::link::PortReport) -> LinkReport {
+    LinkReport::planar(r.energy, r.wave.into())
 }
 
 /// A task tick (as its kind frames it) as a task sample.
