@@ -19,6 +19,7 @@ fn table(sc: &ContinuumScenario) -> Vec<RunSummary> {
 /// the network adds.
 #[test]
 fn table_3_1_ordering_holds() {
+    let _cpu = teleop_tests::cpu_bound();
     for entry in ["integrated", "direct"] {
         let sc = scenario(&[&format!("nn.entry=\"{entry}\"")]);
         let r = table(&sc);
@@ -45,6 +46,7 @@ fn table_3_1_ordering_holds() {
 /// than the first half's (within 1 %). No error accumulates after the first period either.
 #[test]
 fn the_network_stays_bounded_over_a_long_run() {
+    let _cpu = teleop_tests::cpu_bound();
     let sc = scenario(&["run.duration=600.0"]);
     let half = 300.0;
     let (mut first, mut second) = ([0.0f64; 3], [0.0f64; 3]);
@@ -80,6 +82,7 @@ fn the_network_stays_bounded_over_a_long_run() {
 /// while without the network it does not.
 #[test]
 fn with_the_network_the_error_settles_within_half_a_centimetre() {
+    let _cpu = teleop_tests::cpu_bound();
     let r = table(&scenario(&[]));
     println!(
         "max |e₁| over the last {} s: PID {:.3} cm, without f̂ {:.3} cm, with f̂ {:.4} cm",
@@ -92,6 +95,7 @@ fn with_the_network_the_error_settles_within_half_a_centimetre() {
 /// Bad scenario values are refused with the field named, never a panic or a NaN run.
 #[test]
 fn bad_values_are_refused_with_the_field() {
+    let _cpu = teleop_tests::cpu_bound();
     let text = teleop_core::continuum::scenario::builtin("continuum-table").unwrap();
     for (set, field) in [
         ("run.rate_hz=0.0", "run.rate_hz"),
@@ -112,6 +116,7 @@ fn bad_values_are_refused_with_the_field() {
 /// summary's figures; figures 3.6–3.8 are drawn from the file.
 #[test]
 fn a_recorded_run_is_read_back_by_an_independent_reader_and_plotted() {
+    let _cpu = teleop_tests::cpu_bound();
     use teleop_server::record::continuum;
     let sc = scenario(&["run.duration=8.0"]);
     let dir = teleop_tests::scratch("continuum-record");

@@ -41,6 +41,7 @@ fn of(s: &Summary) -> &LinkSummary {
 /// started with, and the session coordinates within 10 mm.
 #[test]
 fn tdpa_keeps_the_channel_passive_where_the_bare_channel_makes_energy() {
+    let _cpu = teleop_tests::cpu_bound();
     let none = across("umif-assist", link(100.0, Compensation::None));
     assert!(!none.completed(), "UMIF across 100 ms without compensation: {none:?}");
     assert!(of(&none).channel_energy_min < -10.0, "{:?}", of(&none));
@@ -60,6 +61,7 @@ fn tdpa_keeps_the_channel_passive_where_the_bare_channel_makes_energy() {
 /// channel passive.
 #[test]
 fn umif_with_tdpa_coordinates_across_20_and_100_ms() {
+    let _cpu = teleop_tests::cpu_bound();
     let steady = across("umif-assist", link(20.0, Compensation::Tdpa));
     assert!(of(&steady).coordination_max_tail < 2e-3, "{:?}", of(&steady));
     for (ms, bound) in [(20.0, 3e-3), (100.0, 10e-3)] {
@@ -93,6 +95,7 @@ fn umif_with_tdpa_coordinates_across_20_and_100_ms() {
 /// impedance the sampled master can take, diverges (docs/DESIGN.md, "Delay compensation").
 #[test]
 fn wave_variables_keep_the_channel_passive_and_carry_mif_across_100_ms() {
+    let _cpu = teleop_tests::cpu_bound();
     let wave = |name| across(name, LinkConfig { wave_impedance: 100.0, ..link(100.0, Compensation::Wave) });
     let mif = wave("mif-assist");
     let l = of(&mif);
@@ -112,6 +115,7 @@ fn wave_variables_keep_the_channel_passive_and_carry_mif_across_100_ms() {
 /// last known).
 #[test]
 fn the_model_mediated_mode_coordinates_both_laws_up_to_250_ms() {
+    let _cpu = teleop_tests::cpu_bound();
     for (name, bounds) in [("umif-assist", [2e-3, 10e-3, 30e-3]), ("mif-assist", [10e-3; 3])] {
         for seed in 0..3 {
             for (ms, bound) in [20.0, 100.0, 250.0].into_iter().zip(bounds) {
@@ -143,6 +147,7 @@ fn the_model_mediated_mode_coordinates_both_laws_up_to_250_ms() {
 /// targets keep the difference), TDPA within 2 cm (11 mm, against 4.0 mm).
 #[test]
 fn an_outage_trips_the_watchdog_once_and_the_session_comes_back() {
+    let _cpu = teleop_tests::cpu_bound();
     for (method, bound) in [(Compensation::Tdpa, 20e-3), (Compensation::Model, 10e-3)] {
         let s = across("umif-assist", LinkConfig { outage_s: Some([8.0, 8.3]), ..link(100.0, method) });
         let l = of(&s);
@@ -157,6 +162,7 @@ fn an_outage_trips_the_watchdog_once_and_the_session_comes_back() {
 /// The link is seeded: the same seed gives the same run to the bit, another seed another run.
 #[test]
 fn a_link_is_reproducible_from_its_seed() {
+    let _cpu = teleop_tests::cpu_bound();
     let a = of(&across("umif-assist", jittery(50.0, Compensation::Tdpa))).clone();
     let b = of(&across("umif-assist", jittery(50.0, Compensation::Tdpa))).clone();
     assert_eq!(a, b);

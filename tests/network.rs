@@ -501,7 +501,9 @@ fn served_sessions_are_recorded_without_dropped_ticks() {
         assert!(recorded.contains(&x), "server sample {} is not in the recording", s.seq);
         checked += 1;
     }
-    assert!(checked > 2500, "only {checked} samples matched to recorded ticks");
+    // The client keeps the newest sample of each of its ticks, so a client loop woken late
+    // skips some (one CI run kept 2,146 of 3,000); this only guards against a vacuous check.
+    assert!(checked > 1000, "only {checked} samples matched to recorded ticks");
     let out = std::process::Command::new(teleop_tests::python())
         .arg(teleop_tests::workspace_root().join("tests/py/check_recording.py"))
         .arg(&path)

@@ -121,11 +121,17 @@ fn a_cyclonedds_subscriber_hears_every_crtk_topic_with_the_sessions_values() {
         let (first, last) = (h["first_stamp"].as_f64().unwrap_or(0.0), h["last_stamp"].as_f64().unwrap_or(0.0));
         let arrival = h["arrival_hz"].as_f64().unwrap();
         println!("{topic}: {count} samples, stamps {first:.3}..{last:.3} s, arriving at {arrival:.1} Hz");
-        // Heard for at least 5 of the 9 s (discovery takes some), every sample of it: the stamps
-        // are 1/50 s apart and none is missing.
+        // Heard for at least 5 of the 9 s (discovery takes some), the stamps 1/50 s apart: the
+        // listener subscribes best effort (as a plotting tool would), so a datagram its
+        // starved reader's socket overflowed is lost by that contract (one CI run: one of
+        // 445), but no more than 1 %.
         assert!(count >= 250, "{topic}: only {count} samples");
         let expected = ((last - first) * ros2.rate_hz).round() as u64 + 1;
-        assert_eq!(count, expected, "{topic}: {count} samples over stamps {first}..{last} at {} Hz", ros2.rate_hz);
+        assert!(
+            count <= expected && count + expected / 100 >= expected,
+            "{topic}: {count} samples over stamps {first}..{last} at {} Hz",
+            ros2.rate_hz
+        );
         assert!((arrival - ros2.rate_hz).abs() < 0.3 * ros2.rate_hz, "{topic}: arriving at {arrival} Hz");
         let tick = at(last);
         let v = &h["last"];
@@ -291,6 +297,7 @@ fn a_cyclonedds_device_and_arm_are_a_sessions_master_and_slave() {
 /// not joined: each refusal names the scenario's field and what to do.
 #[test]
 fn ros2_arms_are_offered_by_name_and_refusals_say_what_to_do() {
+    let _cpu = teleop_tests::cpu_bound();
     use teleop_client::JoinError;
     let text = ros2_scenario_text();
     let remote_arm = text.replace("ros2 = \"/teleop_device\"\n", "");

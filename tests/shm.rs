@@ -448,6 +448,7 @@ fn late_driver_samples_are_held_and_counted() {
 /// yet, and a second instance of a driver is refused as busy.
 #[test]
 fn corrupt_and_stale_values_are_counted_and_dropped() {
+    let _cpu = teleop_tests::cpu_bound();
     let cfg = isolated("corrupt");
     let servo = cfg.node("servo").unwrap();
     assert!(DriverPort::open(&servo, "nobody").unwrap().is_none(), "a driver that never started");

@@ -46,13 +46,21 @@ pub fn remove_shm_scratch(dir: &Path) {
     }
 }
 
+static REAL_TIME: std::sync::RwLock<()> = std::sync::RwLock::new(());
+
 /// Serialises the real-time tests of one test binary: they stream at 1 kHz on real sockets and
-/// judge coordination, so running several at once on a 2-core machine measures the scheduler,
-/// not the server. Hold the guard for the whole test.
-pub fn real_time() -> std::sync::MutexGuard<'static, ()> {
-    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+/// judge coordination, so running one beside another — or beside a headless simulation that
+/// takes a whole core — on a 2-core machine measures the scheduler, not the server. Hold the
+/// guard for the whole test.
+pub fn real_time() -> std::sync::RwLockWriteGuard<'static, ()> {
     // A test that panicked while holding it does not make the others fail.
-    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+    REAL_TIME.write().unwrap_or_else(|e| e.into_inner())
+}
+
+/// For a test that only computes (a headless run) in a binary with real-time tests: such tests
+/// run beside each other, never beside a real-time one.
+pub fn cpu_bound() -> std::sync::RwLockReadGuard<'static, ()> {
+    REAL_TIME.read().unwrap_or_else(|e| e.into_inner())
 }
 
 // ---- The served core with whole-tick delays: what a session across processes is held to.
