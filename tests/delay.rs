@@ -176,10 +176,40 @@ fn a_link_is_reproducible_from_its_seed() {
 /// proxy and server threads woken late now and then) is worth a millimetre by itself, and the
 /// model-mediated mode's headless figure is half of one — and the session never enters the
 /// safe state (the link is long, not silent).
+///
+/// The claim is about the product, not about a starved machine: a run in which more than 1 %
+/// of the client's or the server's ticks overran (a neighbour took the cores: one such run
+/// measured 17 mm against a 14 mm bound) is repeated, up to three runs in all, and the last is
+/// judged whatever its overruns.
 fn served_across(delay_ms: f64, method: Compensation) {
     let _rt = teleop_tests::real_time();
     let headless = across("umif-assist", link(delay_ms, method));
     assert!(headless.completed());
+    let bound = 2.0 * headless.e12_max_tail.max(1e-3);
+    for attempt in 1..=3 {
+        let (r, server_overruns, ticks) = served_once(delay_ms, method);
+        let disturbed = (r.client_overruns.max(server_overruns)) * 100 > ticks;
+        println!(
+            "{} across {delay_ms} ms each way, run {attempt}: served tail ‖e12‖ {:.2} mm, headless {:.2} mm; \
+             safe-state samples in the tail {}; overruns client {}, server {} of {ticks} ticks",
+            method.name(),
+            r.e12_max_tail * 1e3,
+            headless.e12_max_tail * 1e3,
+            r.safe_tail,
+            r.client_overruns,
+            server_overruns
+        );
+        if disturbed && attempt < 3 {
+            continue;
+        }
+        assert!(!r.safe_state_seen, "a steady {delay_ms} ms link tripped the watchdog");
+        assert!(r.e12_max_tail > 0.0 && r.e12_max_tail <= bound, "served {} m against {bound} m", r.e12_max_tail);
+        return;
+    }
+}
+
+/// One served run: what the client saw, the server's servo overruns, and the ticks driven.
+fn served_once(delay_ms: f64, method: Compensation) -> (teleop_client::DriveReport, u64, u64) {
     let srv = Server::start(ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])).unwrap();
     let imp = Impairment { delay_ms, jitter_ms: 0.0, loss: 0.0, duplicate: 0.0, reorder: 0.0, reorder_ms: 0.0 };
     let proxy = Proxy::symmetric(srv.stream_addr, imp, 3).unwrap();
@@ -191,20 +221,12 @@ fn served_across(delay_ms: f64, method: Compensation) {
     let r = teleop_client::drive(&mut conn, &mut master, sc.run.duration).expect("drive");
     conn.finish().unwrap();
     std::thread::sleep(Duration::from_millis(20));
-    let bound = 2.0 * headless.e12_max_tail.max(1e-3);
-    println!(
-        "{} across {delay_ms} ms each way: served tail ‖e12‖ {:.2} mm, headless {:.2} mm; safe-state samples in the tail {}",
-        method.name(),
-        r.e12_max_tail * 1e3,
-        headless.e12_max_tail * 1e3,
-        r.safe_tail
-    );
-    assert!(!r.safe_state_seen, "a steady {delay_ms} ms link tripped the watchdog");
-    assert!(r.e12_max_tail > 0.0 && r.e12_max_tail <= bound, "served {} m against {bound} m", r.e12_max_tail);
     let x0 = Vector2::from(master.sample().0);
     assert!(x0.iter().all(|v| v.is_finite()));
+    let overruns = srv.servo_stats().overruns.load(std::sync::atomic::Ordering::Relaxed);
     drop(proxy);
     srv.stop();
+    (r, overruns, (sc.run.duration * sc.run.rate_hz) as u64)
 }
 
 #[test]

@@ -234,6 +234,7 @@ fn bad_datagrams_are_dropped_and_counted() {
         velocity: [0.0; 6],
         wrench: [0.0; 6],
         wrench_measured: false,
+        force_not_rendered: false,
         clutch: false,
         deadman: true,
         echo_server_send_ns: 0,
@@ -253,7 +254,7 @@ fn bad_datagrams_are_dropped_and_counted() {
         let mut junk = [0x55u8; teleop_protocol::MASTER_LEN];
         junk[..4].copy_from_slice(b"XXXX");
         let mut other_version = forged;
-        other_version[4] = 1; // a version-1 client
+        other_version[4] = 2; // a version-2 client
         let mut stranger = [0u8; teleop_protocol::MASTER_LEN];
         sample(42).encode(&teleop_protocol::SessionKey::new(&[9; 32]), &mut stranger);
         let mut oversized = [0u8; teleop_protocol::MASTER_LEN + 100];

@@ -273,6 +273,7 @@ fn remote_session_ticks_allocate_nothing() {
                 safe: false,
                 echo_seq: 0,
             },
+            buttons: Default::default(),
         };
         for k in 1..10 {
             remote.tick(Some(sample(k))).unwrap();

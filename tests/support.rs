@@ -105,6 +105,7 @@ pub fn delayed_core(sc: &teleop_core::sim::Scenario, d: Delays, a: f64, b: f64) 
             xd: xd.into(),
             f_h: f_h.into(),
             report: Default::default(),
+            buttons: Default::default(),
         });
         let tm = teleop_plants::TaskModel::of(&arm, &s).unwrap();
         let f_e = sc.environment.force(t, &arm, &s, &tm);

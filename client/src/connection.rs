@@ -269,6 +269,7 @@ impl Connection {
             velocity: pad(xd),
             wrench: pad(f_h),
             wrench_measured: true,
+            force_not_rendered: false,
             clutch: false,
             deadman: true,
             echo_server_send_ns,

@@ -10,6 +10,10 @@
 //! | `assist` | the assist (γ) switched; detail `on` or `off` |
 //! | `driver_lost` | an arm driver (the slave) sent no measurement for the watchdog timeout (or none yet); the safe state |
 //! | `driver_back` | its measurements again; the slave re-synchronises to the master |
+//! | `deadman_released` | the operator released the dead-man switch; the safe state |
+//! | `deadman_pressed` | the operator is back; the slave re-synchronises to the master |
+//! | `clutch_pressed` | the master moves without the slave; the slave holds |
+//! | `clutch_released` | re-indexed: the master's position is the new origin; the law restarted |
 //!
 //! The network shell adds `reconfigured` (detail: the settings), `connection_lost`,
 //! `reattached`, `observer` (an observer subscribed), `failed` (the servo thread stopped the
@@ -23,6 +27,10 @@ pub const RESUMED: &str = "resumed";
 pub const ASSIST: &str = "assist";
 pub const DRIVER_LOST: &str = "driver_lost";
 pub const DRIVER_BACK: &str = "driver_back";
+pub const DEADMAN_RELEASED: &str = "deadman_released";
+pub const DEADMAN_PRESSED: &str = "deadman_pressed";
+pub const CLUTCH_PRESSED: &str = "clutch_pressed";
+pub const CLUTCH_RELEASED: &str = "clutch_released";
 pub const RECONFIGURED: &str = "reconfigured";
 pub const CONNECTION_LOST: &str = "connection_lost";
 pub const REATTACHED: &str = "reattached";
@@ -42,11 +50,20 @@ pub struct Flags {
     pub safe_state: bool,
     /// A driven slave's driver is silent past the watchdog timeout.
     pub slave_lost: bool,
+    pub deadman_released: bool,
+    pub clutched: bool,
 }
 
 impl Flags {
     pub fn of(t: &RemoteTick) -> Self {
-        Self { assist: t.assist, watchdog: t.watchdog, safe_state: t.safe_state, slave_lost: t.slave_lost }
+        Self {
+            assist: t.assist,
+            watchdog: t.watchdog,
+            safe_state: t.safe_state,
+            slave_lost: t.slave_lost,
+            deadman_released: t.deadman_released,
+            clutched: t.clutched,
+        }
     }
 }
 
@@ -55,13 +72,26 @@ impl Flags {
 pub fn changes(prev: Flags, now: Flags) -> impl Iterator<Item = (&'static str, &'static str)> {
     let lost = (!prev.slave_lost && now.slave_lost)
         .then_some((DRIVER_LOST, "no arm-driver measurement for the watchdog timeout"));
-    let why = if now.watchdog { "no master input for the watchdog timeout" } else { "the arm driver is silent" };
+    let why = if now.watchdog {
+        "no master input for the watchdog timeout"
+    } else if now.deadman_released {
+        "the dead-man switch is released"
+    } else {
+        "the arm driver is silent"
+    };
+    let released = (!prev.deadman_released && now.deadman_released)
+        .then_some((DEADMAN_RELEASED, "the operator released the dead-man switch"));
     let safe = (!prev.safe_state && now.safe_state).then_some((SAFE_STATE, why));
+    let pressed = (prev.deadman_released && !now.deadman_released)
+        .then_some((DEADMAN_PRESSED, "operator present again; re-synchronising the slave to the master"));
+    let clutch = (!prev.clutched && now.clutched).then_some((CLUTCH_PRESSED, "the master moves without the slave"));
+    let unclutch = (prev.clutched && !now.clutched)
+        .then_some((CLUTCH_RELEASED, "re-indexed: the master's position is the new origin"));
     let back = (prev.watchdog && !now.watchdog).then_some((MASTER_BACK, "re-synchronising the slave to the master"));
     let driver_back = (prev.slave_lost && !now.slave_lost).then_some((DRIVER_BACK, "arm-driver measurements again"));
     let resumed = (prev.safe_state && !now.safe_state).then_some((RESUMED, "the law restarted"));
     let assist = (prev.assist != now.assist).then_some((ASSIST, if now.assist { "on" } else { "off" }));
-    [lost, safe, back, driver_back, resumed, assist].into_iter().flatten()
+    [released, lost, safe, back, pressed, driver_back, unclutch, resumed, clutch, assist].into_iter().flatten()
 }
 
 /// A task session's events between two ticks: `completed` (its goal reached — the grasp's stop
@@ -81,7 +111,7 @@ mod tests {
     use super::*;
 
     fn f(assist: bool, watchdog: bool, safe_state: bool) -> Flags {
-        Flags { assist, watchdog, safe_state, slave_lost: false }
+        Flags { assist, watchdog, safe_state, ..Default::default() }
     }
 
     #[test]
@@ -120,5 +150,27 @@ mod tests {
     fn assist_switches_carry_their_direction() {
         assert_eq!(changes(f(true, false, false), f(false, false, false)).collect::<Vec<_>>(), [(ASSIST, "off")]);
         assert_eq!(changes(f(false, false, false), f(true, false, false)).collect::<Vec<_>>(), [(ASSIST, "on")]);
+    }
+
+    #[test]
+    fn a_dead_man_and_a_clutch_episode_read_each_way() {
+        let run = f(true, false, false);
+        let released = Flags { safe_state: true, deadman_released: true, ..run };
+        let resync = Flags { safe_state: true, ..run };
+        let all = |a, b| changes(a, b).collect::<Vec<_>>();
+        assert_eq!(
+            all(run, released),
+            [
+                (DEADMAN_RELEASED, "the operator released the dead-man switch"),
+                (SAFE_STATE, "the dead-man switch is released")
+            ]
+        );
+        let names = |a, b| changes(a, b).map(|(n, _)| n).collect::<Vec<_>>();
+        assert_eq!(names(released, resync), [DEADMAN_PRESSED]);
+        assert_eq!(names(resync, run), [RESUMED]);
+        let clutched = Flags { clutched: true, ..run };
+        assert_eq!(names(run, clutched), [CLUTCH_PRESSED]);
+        assert_eq!(names(clutched, clutched), Vec::<&str>::new());
+        assert_eq!(names(clutched, run), [CLUTCH_RELEASED]);
     }
 }

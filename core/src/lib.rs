@@ -5,6 +5,7 @@
 //!
 //! * [`laws`]: the Chapter 4 coordination laws (MIF, UMIF), their target systems, velocity
 //!   fields and the passivity integral;
+//! * [`buttons`]: the operator's clutch and dead-man, and the scenario's script of them;
 //! * [`catalog`]: every scenario a user can name (built-ins of every kind, files);
 //! * [`clock`]: the clock offset, drift and one-way delays between a client and the server,
 //!   from the timestamps on the wire;
@@ -17,15 +18,18 @@
 //! * [`control`]: the control plane (join, resume, observe, reconfigure, tasks) as a sans-IO
 //!   state machine: bytes and time in, replies and effects out;
 //! * [`credential`]: `ID:SECRET` as both command lines take it;
+//! * [`device`]: a haptic device as a master: its frame mapped onto the task's, its health;
 //! * [`events`]: what changed between two ticks of a served session, named;
 //! * [`metrics`]: fixed-size histograms;
 //! * [`names`]: the names a scenario may give local drivers, devices and ROS 2 namespaces.
 
+pub mod buttons;
 pub mod catalog;
 pub mod clock;
 pub mod continuum;
 pub mod control;
 pub mod credential;
+pub mod device;
 pub mod events;
 pub mod grasp;
 pub mod laws;

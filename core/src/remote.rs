@@ -41,6 +41,7 @@
 //! F_E is the driver's force-sensor reading when it has one (its wrench's x and y), else zero:
 //! MIF needs a sensor at the slave, UMIF estimates F_E itself.
 
+use crate::buttons::Buttons;
 use crate::laws::VelocityField;
 use crate::laws::{Measured, PassivityIntegral};
 use crate::link::{PortEnergy, PortReport, ServerPort};
@@ -59,6 +60,8 @@ pub struct MasterInput {
     pub f_h: Vector2<f64>,
     /// What the master's half of the delay compensation reported with it (zero without one).
     pub report: PortReport,
+    /// The operator's clutch and dead-man with it.
+    pub buttons: Buttons,
 }
 
 /// One arm-driver measurement as the servo loop uses it (already validated).
@@ -159,6 +162,12 @@ pub struct RemoteStats {
     pub loss_bursts: u64,
     /// The longest gap between two new master samples (ticks).
     pub longest_gap: u64,
+    /// Times the operator released the dead-man switch, and pressed the clutch.
+    pub deadman_releases: u64,
+    pub clutches: u64,
+    /// Clutch presses not honoured: the model-mediated mode's client runs its own copy of the
+    /// law on the master as it sends it, which a server-side re-index would leave behind.
+    pub clutch_ignored: u64,
 }
 
 /// What a tick produced.
@@ -208,6 +217,10 @@ pub struct RemoteTick {
     pub link: PortReport,
     /// The energy through the server's port of the channel so far.
     pub port_energy: PortEnergy,
+    /// The dead-man switch is released (the session is in the safe state for it).
+    pub deadman_released: bool,
+    /// The clutch is engaged: the law frozen, the slave holding, the master free.
+    pub clutched: bool,
 }
 
 impl RemoteTick {
@@ -255,6 +268,10 @@ enum Mode {
     Resync {
         setpoint: Vector2<f64>,
     },
+    /// The clutch is pressed: the slave holds at `hold`, the master moves freely.
+    Clutched {
+        hold: Vector2<f64>,
+    },
 }
 
 /// Speed (m/s) at which the slave's re-synchronisation setpoint closes on the master, on top of
@@ -295,6 +312,14 @@ pub struct RemoteSession {
     slave_side: SlaveSide,
     local_master: bool,
     port: ServerPort,
+    /// Added to every master position: the clutch's re-indexing (zero until the first).
+    offset: Vector2<f64>,
+    /// The newest sample's clutch (to count presses the session does not honour once each).
+    clutch_seen: bool,
+    /// A bumpless switch of the slave's torque between the law and the hold: the torque it
+    /// switched from, and the ticks of the blend left.
+    t2_blend: (Vector2<f64>, u32),
+    last_t2: Vector2<f64>,
     pub stats: RemoteStats,
 }
 
@@ -334,6 +359,10 @@ impl RemoteSession {
             local_master: sc.has_local_master(),
             // A local device has no network between it and the servo loop: nothing to compensate.
             port: if sc.has_local_master() { ServerPort::of(None) } else { ServerPort::of(sc.link.as_ref()) },
+            offset: Vector2::zeros(),
+            clutch_seen: false,
+            t2_blend: (Vector2::zeros(), 0),
+            last_t2: Vector2::zeros(),
             stats: RemoteStats::default(),
         })
     }
@@ -377,9 +406,20 @@ impl RemoteSession {
         self.k as f64 * self.h
     }
 
-    /// In the safe state or re-synchronising out of it: the law is not running.
+    /// In the safe state or re-synchronising out of it: the law is not running (nor is it
+    /// while the clutch is engaged, which is not a safe state: see [`clutched`](Self::clutched)).
     pub fn in_safe_state(&self) -> bool {
-        !matches!(self.mode, Mode::Running)
+        matches!(self.mode, Mode::Safe { .. } | Mode::Resync { .. })
+    }
+
+    /// The clutch is engaged.
+    pub fn clutched(&self) -> bool {
+        matches!(self.mode, Mode::Clutched { .. })
+    }
+
+    /// What the clutch's re-indexing adds to every master position now (m).
+    pub fn clutch_offset(&self) -> Vector2<f64> {
+        self.offset
     }
 
     /// Live reconfiguration (see [`Law::retune`]); the new settings also hold for a law
@@ -491,30 +531,66 @@ impl RemoteSession {
         if slave.was_lost && slave.fresh.is_some() && matches!(self.mode, Mode::Safe { .. }) {
             self.mode = Mode::Safe { hold: slave_tm.x };
         }
-        if (master_lost || slave_lost) && !matches!(self.mode, Mode::Safe { .. }) {
-            self.mode = Mode::Safe { hold: slave_tm.x };
+        // The buttons of the newest sample hold until the next one says otherwise.
+        let buttons = self.last.map_or(Buttons::PRESENT, |l| l.buttons);
+        let deadman_released = self.last.is_some() && !buttons.deadman;
+        let clutch = buttons.clutch && !self.port.is_model();
+        if buttons.clutch && !clutch && fresh.is_some() && !self.clutch_seen {
+            self.stats.clutch_ignored += 1;
+        }
+        self.clutch_seen = buttons.clutch;
+        if (master_lost || slave_lost || deadman_released) && !matches!(self.mode, Mode::Safe { .. }) {
+            // A slave already held by the clutch stays where it is held.
+            let hold = if let Mode::Clutched { hold } = self.mode { hold } else { slave_tm.x };
+            self.mode = Mode::Safe { hold };
             if master_lost {
                 self.stats.watchdog_trips += 1;
             }
             if slave_lost {
                 self.stats.slave_lost += 1;
             }
-        } else if self.age == 0 && !slave_lost {
+            if deadman_released {
+                self.stats.deadman_releases += 1;
+            }
+        } else if self.age == 0 && !slave_lost && !deadman_released {
             if let Mode::Safe { hold } = self.mode {
-                self.mode = Mode::Resync { setpoint: hold };
+                // Back with the clutch still pressed: the master is free, the slave keeps holding.
+                self.mode = if clutch { Mode::Clutched { hold } } else { Mode::Resync { setpoint: hold } };
             }
         }
-        // The master as it sent itself: the newest sample, extrapolated while held.
+        match self.mode {
+            Mode::Running if clutch => {
+                // Held where a critically damped stop from its velocity ends (x + 2ẋ/ω): the
+                // hold's torque then starts at zero, so the press does not kick the slave.
+                self.mode = Mode::Clutched { hold: slave_tm.x + slave_tm.xd * (2.0 / HOLD_BANDWIDTH) };
+                self.stats.clutches += 1;
+                self.t2_blend = (self.last_t2, self.watchdog.ramp);
+            }
+            Mode::Clutched { .. } if !clutch && self.age == 0 => {
+                // Re-indexing: the master's position now maps onto the slave, so the law
+                // restarts (through the re-synchronisation, at once) with nothing to correct.
+                let last = self.last.expect("a clutch comes with a sample");
+                self.offset = slave_tm.x - last.x;
+                self.mode = Mode::Resync { setpoint: slave_tm.x };
+                self.scale = 0.0;
+                self.t2_blend = (self.last_t2, self.watchdog.ramp);
+            }
+            _ => {}
+        }
+        // The master as it sent itself (re-indexed by the clutch): the newest sample,
+        // extrapolated while held.
         let extrapolated = self.age.min(self.watchdog.timeout) as f64 * self.h;
-        let sent = self.last.map(|l| MasterInput { x: l.x + l.xd * extrapolated, ..l });
+        let offset = self.offset;
+        let sent = self.last.map(|l| MasterInput { x: l.x + offset + l.xd * extrapolated, ..l });
         // What the law sees of it: the same, unless a delay compensation stands between.
         let seen = sent.map(|m| {
             let (x, xd) = self.port.seen(m.x, m.xd, &m.report, self.h);
             MasterInput { x, xd, ..m }
         });
+        // The master arm's own joints: where it physically is, before the re-indexing.
         let seen_state = match fresh_state {
             Some((_, st)) if !self.port.compensates() => Some(st),
-            _ => seen.and_then(|m| self.master_state_at(&m)),
+            _ => seen.and_then(|m| self.master_state_at(&MasterInput { x: m.x - offset, ..m })),
         };
         if let (Mode::Resync { setpoint }, Some(m)) = (self.mode, seen) {
             if (slave_tm.x - m.x).norm() < RESYNC_TOL && (setpoint - m.x).norm() < RESYNC_TOL {
@@ -547,7 +623,7 @@ impl RemoteSession {
                 // Extrapolated out of reach: hold the slave and send nothing this tick.
                 None => (Vector2::zeros(), hold_at(slave_tm.x), Vector2::zeros(), slave_tm.x - m.x, [0.0; 4], Some(m)),
             },
-            (Mode::Safe { hold }, m) => {
+            (Mode::Safe { hold } | Mode::Clutched { hold }, m) => {
                 self.scale = (self.scale - ramp_step).max(0.0);
                 let x_m = m.map_or(slave_tm.x, |l| l.x);
                 (self.last_force * self.scale, hold_at(hold), Vector2::zeros(), slave_tm.x - x_m, [0.0; 4], m)
@@ -567,6 +643,17 @@ impl RemoteSession {
                 (Vector2::zeros(), hold_at(slave_tm.x), Vector2::zeros(), Vector2::zeros(), [0.0; 4], None)
             }
         };
+        // A switch between the law and the hold (the clutch) blends the slave's torque over the
+        // ramp, so that neither the press nor the re-indexed restart kicks the slave.
+        let t2 = match &mut self.t2_blend {
+            (from, left) if *left > 0 => {
+                let w = *left as f64 / (self.watchdog.ramp as f64 + 1.0);
+                *left -= 1;
+                *from * w + t2 * (1.0 - w)
+            }
+            _ => t2,
+        };
+        self.last_t2 = t2;
         let force = self.port.sent(if master.is_some() { force } else { Vector2::zeros() }, self.h);
         let master = if self.port.compensates() { sent } else { master };
         let (x_m, xd_m, f_h) = master.map_or((slave_tm.x, Vector2::zeros(), Vector2::zeros()), |m| (m.x, m.xd, m.f_h));
@@ -628,6 +715,8 @@ impl RemoteSession {
                 ..self.port.report()
             },
             port_energy: self.port.energy(),
+            deadman_released,
+            clutched: self.clutched(),
         };
         self.k += 1;
         Ok(tick)

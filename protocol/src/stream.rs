@@ -175,6 +175,9 @@ pub struct MasterSample {
     pub wrench: [f64; MAX_TASK_DIM],
     /// F_H comes from a force sensor (MIF can use it); otherwise it is an estimate or absent.
     pub wrench_measured: bool,
+    /// The master renders no force (a position-only device: a gamepad, a pointer): the
+    /// session is marked so in its state and recording.
+    pub force_not_rendered: bool,
     pub clutch: bool,
     pub deadman: bool,
     /// The `send_time_ns` of the newest server sample the master had when sending (the
@@ -230,12 +233,14 @@ impl LinkReport {
 pub const MAX_HOLD_NS: u64 = 10_000_000_000;
 
 const MASTER_FLAG_MEASURED: u8 = 1;
+const MASTER_FLAG_NO_FORCE: u8 = 2;
 const BUTTON_CLUTCH: u8 = 1;
 const BUTTON_DEADMAN: u8 = 2;
 
 impl MasterSample {
     pub fn encode(&self, key: &SessionKey, out: &mut [u8; MASTER_LEN]) {
-        let flags = if self.wrench_measured { MASTER_FLAG_MEASURED } else { 0 };
+        let flags = (u8::from(self.wrench_measured) * MASTER_FLAG_MEASURED)
+            | (u8::from(self.force_not_rendered) * MASTER_FLAG_NO_FORCE);
         let mut w = Writer::new(out);
         write_header(&mut w, Kind::Master, flags, self.session, self.seq, self.send_time_ns);
         w.u8(self.dim);
@@ -256,7 +261,7 @@ impl MasterSample {
     /// Replay is the session's to check, with [`crate::ReplayWindow`], after this succeeds.
     pub fn decode(buf: &[u8], key: &SessionKey) -> Result<Self, DecodeError> {
         let (h, mut r) = open(buf, Kind::Master, key)?;
-        if h.flags & !MASTER_FLAG_MEASURED != 0 {
+        if h.flags & !(MASTER_FLAG_MEASURED | MASTER_FLAG_NO_FORCE) != 0 {
             return Err(DecodeError::UnknownFlags(h.flags));
         }
         let dim_byte = r.u8();
@@ -289,6 +294,7 @@ impl MasterSample {
             velocity,
             wrench,
             wrench_measured: h.flags & MASTER_FLAG_MEASURED != 0,
+            force_not_rendered: h.flags & MASTER_FLAG_NO_FORCE != 0,
             clutch: buttons & BUTTON_CLUTCH != 0,
             deadman: buttons & BUTTON_DEADMAN != 0,
             echo_server_send_ns,
@@ -307,20 +313,37 @@ pub struct SessionState {
     pub watchdog: bool,
     /// Master force ramped to zero, slave holding.
     pub safe_state: bool,
+    /// The clutch is engaged: the master moves without the slave.
+    pub clutched: bool,
+    /// The operator's dead-man switch is released (the safe state is for it).
+    pub deadman_released: bool,
+    /// The session's master renders no force (a position-only device).
+    pub force_not_rendered: bool,
 }
 
 impl SessionState {
-    const BITS: u8 = 0b1111;
+    const BITS: u8 = 0b111_1111;
 
     fn to_bits(self) -> u8 {
         u8::from(self.running)
             | (u8::from(self.assist) << 1)
             | (u8::from(self.watchdog) << 2)
             | (u8::from(self.safe_state) << 3)
+            | (u8::from(self.clutched) << 4)
+            | (u8::from(self.deadman_released) << 5)
+            | (u8::from(self.force_not_rendered) << 6)
     }
 
     fn from_bits(b: u8) -> Self {
-        Self { running: b & 1 != 0, assist: b & 2 != 0, watchdog: b & 4 != 0, safe_state: b & 8 != 0 }
+        Self {
+            running: b & 1 != 0,
+            assist: b & 2 != 0,
+            watchdog: b & 4 != 0,
+            safe_state: b & 8 != 0,
+            clutched: b & 16 != 0,
+            deadman_released: b & 32 != 0,
+            force_not_rendered: b & 64 != 0,
+        }
     }
 }
 

@@ -125,6 +125,11 @@ impl ServerPort {
     }
 
     /// Whether the law sees the master other than as it sent itself.
+    /// The model-mediated mode: the client runs its own copy of the law.
+    pub fn is_model(&self) -> bool {
+        matches!(self, Self::Model { .. })
+    }
+
     pub fn compensates(&self) -> bool {
         matches!(self, Self::Tdpa(_) | Self::Wave(_))
     }

@@ -13,7 +13,14 @@ fn headless(sc: &Scenario) -> Vec<Tick> {
 }
 
 fn input(t: &Tick) -> MasterInput {
-    MasterInput { seq: t.k, x: t.x_m.into(), xd: t.xd_m.into(), f_h: t.f_h.into(), report: Default::default() }
+    MasterInput {
+        seq: t.k,
+        x: t.x_m.into(),
+        xd: t.xd_m.into(),
+        f_h: t.f_h.into(),
+        report: Default::default(),
+        buttons: Default::default(),
+    }
 }
 
 /// Fed the master samples of a headless run, tick for tick, the remote session computes the
@@ -121,6 +128,7 @@ fn unreachable_master_positions_are_refused() {
         xd: Vector2::zeros(),
         f_h: Vector2::zeros(),
         report: Default::default(),
+        buttons: Default::default(),
     };
     let r = remote.tick(Some(bad)).unwrap();
     assert!(r.held);
@@ -309,4 +317,127 @@ fn no_compensation_is_todays_session_to_the_bit() {
             assert_eq!(a, b, "{name}: tick {} differs", t.k);
         }
     }
+}
+
+// ---- The operator's buttons (see crate::buttons), headless through the served core.
+
+fn with_buttons(name: &str, script: &str) -> Result<Scenario, crate::sim::ScenarioError> {
+    let text = format!("{}\n[buttons]\n{script}\n", scenario::builtin(name).unwrap());
+    let sc = Scenario::from_toml(&text)?;
+    sc.validate().map(|_| sc)
+}
+
+/// The largest change of T₁ and of T₂ from one tick to the next over ticks [a, b) s.
+fn steps(ticks: &[Tick], a: f64, b: f64) -> (f64, f64) {
+    ticks.windows(2).filter(|w| w[1].t >= a && w[1].t < b).fold((0.0f64, 0.0f64), |(s1, s2), w| {
+        let d = |x: [f64; 2], y: [f64; 2]| (Vector2::from(x) - Vector2::from(y)).norm();
+        (s1.max(d(w[1].t1, w[0].t1)), s2.max(d(w[1].t2, w[0].t2)))
+    })
+}
+
+fn e12_max(ticks: &[Tick], a: f64, b: f64) -> f64 {
+    ticks.iter().filter(|t| t.t >= a && t.t < b).map(|t| Vector2::from(t.e12).norm()).fold(0.0, f64::max)
+}
+
+fn at(ticks: &[Tick], t: f64) -> Tick {
+    *ticks.iter().find(|x| x.t >= t - 1e-9).unwrap()
+}
+
+/// The dead-man released at 4.0 s: the tick that takes that sample is in the safe state (the
+/// one before is not), the master's force is ramped to zero over the watchdog's 30 ms ramp and
+/// stays there; pressed again at 4.5 s, the session re-synchronises and the law restarts
+/// within 0.2 s. The tail coordinates again: UMIF 0.26 mm (0.22 without the episode); MIF
+/// 1.6 mm (0.24): its target restarts anchored at the master's new position, and its tail is
+/// another orbit of the assist, not the law's failure.
+#[test]
+fn a_released_dead_man_is_the_safe_state_at_the_tick_that_takes_it_and_pressing_it_resumes() {
+    for (name, tail_bound) in [("umif-trainee-assist", 0.5e-3), ("mif-trainee-assist", 2e-3)] {
+        let ticks = headless(&with_buttons(name, "deadman_released = [[4.0, 4.5]]").unwrap());
+        assert!(!at(&ticks, 3.999).safe_state, "{name}");
+        assert!(ticks.iter().filter(|t| t.t >= 4.0 && t.t < 4.5).all(|t| t.safe_state), "{name}: out of it early");
+        assert!(
+            ticks.iter().filter(|t| t.t >= 4.031 && t.t < 4.5).all(|t| t.t1 == [0.0; 2]),
+            "{name}: a force on the hand of an absent operator"
+        );
+        let resumed = ticks.iter().find(|t| t.t >= 4.5 && !t.safe_state).expect("never resumed").t;
+        assert!(resumed < 4.7, "{name}: resumed at {resumed} s");
+        let tail = e12_max(&ticks, 15.0, 20.0);
+        println!("{name}: resumed at {resumed:.3} s, tail ‖e12‖ {:.3} mm", tail * 1e3);
+        assert!(tail < tail_bound, "{name}: tail ‖e12‖ {tail} m");
+    }
+}
+
+/// The clutch pressed over [6, 7) s while the trainee's hand keeps moving: the master is free
+/// (no force from 30 ms on) and moves; the slave stops where a critically damped stop from its
+/// speed ends and holds there (within 1 mm); on release the master's position is mapped onto
+/// the slave (‖e₁₂‖ restarts from zero) and both coordinate again. Neither switch kicks: over
+/// the 10 ms after the press and after the release, no tick-to-tick change of T₁ or T₂ is
+/// larger than the largest of the same run without the clutch. Over the 50 ms after the
+/// release UMIF stays below it too (0.29 against 0.42 N); MIF's restarted law then raises T₂
+/// by up to 0.35 N a tick against the 0.32 of its steady chatter, smoothly, from 0.02 N on the
+/// first tick: the slave, at rest, must catch a master the trainee's hand keeps moving at
+/// 0.1 m/s. The session is never in the safe state for it.
+#[test]
+fn the_clutch_frees_the_master_holds_the_slave_and_re_indexes_without_a_kick() {
+    for name in ["umif-trainee-assist", "mif-trainee-assist"] {
+        let base = headless(&builtin(name));
+        let ticks = headless(&with_buttons(name, "clutch = [[6.0, 7.0]]").unwrap());
+        let (press, before_release) = (at(&ticks, 6.0), at(&ticks, 6.999));
+        let hold = Vector2::from(press.x_s) + Vector2::from(press.xd_s) * (2.0 / HOLD_BANDWIDTH);
+        let master_moved = (Vector2::from(before_release.x_m) - Vector2::from(press.x_m)).norm();
+        let slave_off = (Vector2::from(before_release.x_s) - hold).norm();
+        assert!(master_moved > 5e-3, "{name}: the master moved only {master_moved} m");
+        assert!(slave_off < 1e-3, "{name}: the slave is {slave_off} m from its hold");
+        assert!(ticks.iter().filter(|t| t.t >= 6.031 && t.t < 7.0).all(|t| t.t1 == [0.0; 2]), "{name}: not free");
+        assert!(ticks.iter().all(|t| !t.safe_state), "{name}: the clutch is not a safe state");
+        let reindexed = Vector2::from(at(&ticks, 7.0).e12).norm();
+        assert!(reindexed < 1e-4, "{name}: ‖e12‖ {reindexed} m at the release");
+        let (b1, b2) = steps(&base, 0.0, f64::INFINITY);
+        for (what, a) in [("press", 6.0), ("release", 7.0)] {
+            let (s1, s2) = steps(&ticks, a, a + 0.01);
+            let (w1, w2) = steps(&ticks, a, a + 0.05);
+            println!(
+                "{name} {what}: largest steps over 10 ms T1 {s1:.3} N, T2 {s2:.3} N (50 ms: {w1:.3}, {w2:.3}); \
+                 without the clutch {b1:.3}, {b2:.3}"
+            );
+            assert!(s1 <= b1 && s2 <= b2, "{name}: the {what} kicks: {s1} N, {s2} N");
+        }
+        let after = e12_max(&ticks, 9.0, 12.0);
+        println!(
+            "{name}: master moved {:.1} mm, slave {:.2} mm off its hold, ‖e12‖ over 9–12 s {:.3} mm",
+            master_moved * 1e3,
+            slave_off * 1e3,
+            after * 1e3
+        );
+        assert!(after < 2e-3, "{name}: ‖e12‖ {after} m after the release");
+    }
+    let bad = with_buttons("umif-trainee-assist", "clutch = [[2.0, 1.0]]").unwrap_err();
+    assert!(matches!(bad, crate::sim::ScenarioError::Invalid { field: "buttons.clutch", .. }), "{bad}");
+}
+
+/// The model-mediated mode's client runs its own copy of the law on the master as it sends
+/// it; a re-index on the server would leave that copy behind, so the server does not honour
+/// the clutch there: it counts the press once and runs on. The dead-man is honoured.
+#[test]
+fn the_model_mediated_mode_counts_a_clutch_it_does_not_honour() {
+    let sc = builtin("umif-assist").with_sets(&["link.compensation=\"model\"".into()]).unwrap();
+    let mut remote = RemoteSession::new(&sc, WatchdogConfig::default_for(sc.run.rate_hz)).unwrap();
+    let x = sc.master.arm().chain.end_effector(&sc.master.q0());
+    let sample = |k: u64, buttons| MasterInput {
+        seq: k,
+        x,
+        xd: Vector2::zeros(),
+        f_h: Vector2::zeros(),
+        report: Default::default(),
+        buttons,
+    };
+    let clutch = Buttons { clutch: true, deadman: true };
+    for k in 1..20 {
+        let r = remote.tick(Some(sample(k, clutch))).unwrap();
+        assert!(!r.clutched && !r.safe_state);
+    }
+    assert_eq!((remote.stats.clutch_ignored, remote.stats.clutches), (1, 0));
+    let r = remote.tick(Some(sample(20, Buttons { clutch: false, deadman: false }))).unwrap();
+    assert!(r.safe_state && r.deadman_released);
+    assert_eq!(remote.stats.deadman_releases, 1);
 }

@@ -25,6 +25,10 @@ pub fn run_timed<F: FnMut(&Tick)>(
     if let Some(link) = &sc.link {
         return crate::link::run::run(sc, link, sink, progress, now_ns);
     }
+    // Buttons are the served core's: a scripted run is a served session on a perfect network.
+    if !sc.buttons.is_empty() {
+        return crate::link::run::run(sc, &crate::link::LinkConfig::default(), sink, progress, now_ns);
+    }
     let mut summary = SummaryBuilder::new(sc);
     let ticks = (sc.run.duration * sc.run.rate_hz).round() as u64;
     let mut session = match Session::new(sc) {

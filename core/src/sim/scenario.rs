@@ -35,6 +35,20 @@ pub struct Scenario {
     /// runs through the served core across this link.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub link: Option<crate::link::LinkConfig>,
+    /// The operator's clutch and dead-man over time, for headless runs (see [`crate::buttons`]);
+    /// a scenario with a script runs through the served core. A served session takes the
+    /// buttons from its master's samples instead.
+    #[serde(default, skip_serializing_if = "crate::buttons::ButtonScript::is_empty")]
+    pub buttons: crate::buttons::ButtonScript,
+    /// How a haptic device's frame maps onto the task frame (scaling, rotation, offset,
+    /// workspace; see [`crate::device`]): applied by the client to a device master; the
+    /// simulated master is already in the task frame.
+    #[serde(default, skip_serializing_if = "is_identity")]
+    pub mapping: crate::device::Mapping,
+}
+
+fn is_identity(m: &crate::device::Mapping) -> bool {
+    *m == crate::device::Mapping::default()
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -499,6 +513,8 @@ impl Scenario {
         if let Some(link) = &self.link {
             link.validate().map_err(|(field, why)| invalid(field, why))?;
         }
+        self.buttons.validate().map_err(|(field, why)| invalid(field, why))?;
+        self.mapping.validate().map_err(|(field, why)| invalid(field, why))?;
         validate_operator(&self.operator)?;
         validate_environment(&self.environment)?;
         for arm in [&self.master, &self.slave] {
@@ -634,6 +650,18 @@ mod tests {
         }
         assert_eq!(sc.with_sets(&["record.crtk_hz=0".into()]).unwrap().record.view_every(1000.0), 0);
         assert_eq!(sc.record.view_every(1000.0), 10);
+        for (bad, field) in [
+            ("mapping.position_scale=0", "mapping.position_scale"),
+            ("mapping.force_scale=-2", "mapping.force_scale"),
+            ("mapping.rotation=[[1,0,0],[0,1,0],[0,0,-1]]", "mapping.rotation"),
+            ("mapping.offset=[0,nan,0]", "mapping.offset"),
+            ("buttons.clutch=[[3,1]]", "buttons.clutch"),
+        ] {
+            let err = sc.with_sets(&[bad.to_string()]).map(|_| ()).unwrap_err().to_string();
+            assert!(err.contains(field), "{bad}: {err}");
+        }
+        let scaled = sc.with_sets(&["mapping.position_scale=0.5".into()]).unwrap();
+        assert_eq!(Scenario::from_toml(&scaled.to_toml()).unwrap().mapping.position_scale, 0.5, "round-trips");
     }
 
     #[test]

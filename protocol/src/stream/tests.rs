@@ -16,6 +16,7 @@ fn master() -> MasterSample {
         velocity: [0.1, -0.2, 0.0, 0.0, 0.0, 0.0],
         wrench: [1.5, -2.5, 0.0, 0.0, 0.0, 0.0],
         wrench_measured: true,
+        force_not_rendered: false,
         clutch: false,
         deadman: true,
         echo_server_send_ns: 555_000,
@@ -33,7 +34,7 @@ fn server() -> ServerSample {
         echo_send_time_ns: 123_456_789,
         recv_time_ns: 44,
         dim: 2,
-        state: SessionState { running: true, assist: true, watchdog: false, safe_state: false },
+        state: SessionState { running: true, assist: true, clutched: true, ..Default::default() },
         force: [3.0, -1.0, 0.0, 0.0, 0.0, 0.0],
         slave_position: [0.5, -0.2, 0.0, 0.0, 0.0, 0.0],
         slave_velocity: [0.0, 0.1, 0.0, 0.0, 0.0, 0.0],
@@ -84,7 +85,7 @@ fn layout_matches_protocol_md() {
     assert_eq!(u64::from_le_bytes(s[40..48].try_into().unwrap()), 123_456_789, "echo time at 40");
     assert_eq!(u64::from_le_bytes(s[48..56].try_into().unwrap()), 44, "recv time at 48");
     assert_eq!(s[56], 2, "dim at 56");
-    assert_eq!(s[57], 0b0011, "state at 57");
+    assert_eq!(s[57], 0b1_0011, "state at 57: running, assist, clutched");
     assert_eq!(f64::from_le_bytes(s[64..72].try_into().unwrap()), 3.0, "force at 64");
     assert_eq!(f64::from_le_bytes(s[112..120].try_into().unwrap()), 0.5, "slave position at 112");
     assert_eq!(f64::from_le_bytes(s[160..168].try_into().unwrap()), 0.0, "slave velocity at 160");
@@ -158,6 +159,10 @@ fn every_refusal_is_named() {
     resign(&mut b);
     assert_eq!(err(&b), DecodeError::UnknownFlags(0x81));
     let mut b = good;
+    b[7] = 0x04;
+    resign(&mut b);
+    assert_eq!(err(&b), DecodeError::UnknownFlags(0x04), "flags: bit 0 measured, bit 1 no force, no other");
+    let mut b = good;
     b[35] = 1;
     resign(&mut b);
     assert_eq!(err(&b), DecodeError::ReservedNotZero);
@@ -193,6 +198,10 @@ fn every_refusal_is_named() {
     server().encode(&k, &mut s);
     assert_eq!(MasterSample::decode(&s, &k).unwrap_err(), DecodeError::WrongKind { got: 2, want: 1 });
     assert_eq!(ServerSample::decode(&s, &k), Ok(server()));
+    let mut bad_state = s;
+    bad_state[57] |= 0x80;
+    resign(&mut bad_state);
+    assert_eq!(ServerSample::decode(&bad_state, &k).unwrap_err(), DecodeError::ReservedNotZero, "state bit 7");
 }
 
 #[test]
@@ -248,7 +257,7 @@ fn arb_master() -> impl Strategy<Value = MasterSample> {
             vec6(dim, 100.0),
             vec6(dim, 1000.0),
             vec6(dim, 1e4),
-            any::<[bool; 3]>(),
+            any::<[bool; 4]>(),
             (1u64.., 0..=MAX_HOLD_NS),
             (0.0..=1e9f64, vec6(dim, MAX_WAVE)),
         )
@@ -262,6 +271,7 @@ fn arb_master() -> impl Strategy<Value = MasterSample> {
                     velocity,
                     wrench,
                     wrench_measured: b[0],
+                    force_not_rendered: b[3],
                     clutch: b[1],
                     deadman: b[2],
                     echo_server_send_ns: echo,

@@ -56,6 +56,7 @@ pub fn servo(sc: &Scenario, rate_hz: f64, sessions: usize, seconds: f64, realtim
             xd: Vector2::new(0.0, 0.01 * a.cos()),
             f_h: Vector2::zeros(),
             report: Default::default(),
+            buttons: Default::default(),
         };
         for slot in &shared.slots {
             let _ = slot.inbox.force_push(Inbound { input, client_send_ns: 0, server_recv_ns: 0 });

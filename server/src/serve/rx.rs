@@ -7,6 +7,7 @@ use super::server::State;
 use super::servo::Inbound;
 use nalgebra::Vector2;
 use std::sync::atomic::Ordering;
+use teleop_core::buttons::Buttons;
 use teleop_core::link::PortReport;
 use teleop_core::remote::MasterInput;
 use teleop_protocol::{DecodeError, MasterSample, SeqVerdict};
@@ -89,6 +90,7 @@ pub fn run(st: &State) {
                 wave: Vector2::new(m.link.wave[0], m.link.wave[1]),
                 ..PortReport::default()
             },
+            buttons: Buttons { clutch: m.clutch, deadman: m.deadman },
         };
         let inbound = Inbound { input, client_send_ns: m.send_time_ns, server_recv_ns: recv_ns };
         let _ = st.shared.slots[s.slot].inbox.force_push(inbound);

@@ -111,7 +111,14 @@ mod with_shm {
     fn read_device(dev: &mut DevicePort, slot: &Slot) -> Option<MasterInput> {
         let m = take(&mut dev.state, slot, &slot.device_fresh, |m| m.dim == 2)?;
         let v = |a: [f64; 6]| Vector2::new(a[0], a[1]);
-        Some(MasterInput { seq: m.seq, x: v(m.x), xd: v(m.xd), f_h: v(m.f_h), report: Default::default() })
+        Some(MasterInput {
+            seq: m.seq,
+            x: v(m.x),
+            xd: v(m.xd),
+            f_h: v(m.f_h),
+            report: Default::default(),
+            buttons: Default::default(),
+        })
     }
 
     /// Oldest measurement age that is carried forward to the tick (older ones are used as they
