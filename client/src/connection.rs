@@ -239,7 +239,8 @@ impl Connection {
         self.send_reported(x, xd, f_h, &teleop_core::link::PortReport::default())
     }
 
-    /// Sends one master sample with the master half's report of the session's compensation.
+    /// Sends one master sample with the master half's report of the session's compensation
+    /// (the operator present, the master not clutched, a measured F_H).
     pub fn send_reported(
         &mut self,
         x: [f64; 2],
@@ -247,6 +248,19 @@ impl Connection {
         f_h: [f64; 2],
         report: &teleop_core::link::PortReport,
     ) -> std::io::Result<u64> {
+        let s = crate::device::HandleSample { x, xd, f_h, wrench_measured: true, buttons: Default::default() };
+        self.send_sample(&s, true, report)
+    }
+
+    /// Sends one device sample (with its buttons) and the compensation's report; `renders_force`
+    /// false marks the master as one whose operator feels no force.
+    pub fn send_sample(
+        &mut self,
+        s: &crate::device::HandleSample,
+        renders_force: bool,
+        report: &teleop_core::link::PortReport,
+    ) -> std::io::Result<u64> {
+        let (x, xd, f_h) = (s.x, s.xd, s.f_h);
         self.seq += 1;
         let pad = |v: [f64; 2]| [v[0], v[1], 0.0, 0.0, 0.0, 0.0];
         let now = self.now_ns();
@@ -268,10 +282,10 @@ impl Connection {
             position: pad(x),
             velocity: pad(xd),
             wrench: pad(f_h),
-            wrench_measured: true,
-            force_not_rendered: false,
-            clutch: false,
-            deadman: true,
+            wrench_measured: s.wrench_measured,
+            force_not_rendered: !renders_force,
+            clutch: s.buttons.clutch,
+            deadman: s.buttons.deadman,
             echo_server_send_ns,
             hold_ns,
             link: teleop_protocol::LinkReport::planar(report.energy, report.wave.into()),

@@ -1,6 +1,7 @@
 //! Driving a session from a simulated master at the server's rate, with per-sample timing.
 
-use crate::{Connection, SessionLost, SimMaster};
+use crate::device::{Device, DeviceError, DeviceStats, Read};
+use crate::{Connection, SessionLost};
 use std::time::{Duration, Instant};
 use teleop_core::link::PortReport;
 
@@ -9,8 +10,8 @@ use teleop_core::link::PortReport;
 pub enum DriveError {
     #[error(transparent)]
     Lost(#[from] SessionLost),
-    #[error("the simulated master diverged")]
-    Diverged,
+    #[error(transparent)]
+    Device(#[from] DeviceError),
 }
 
 /// The four timestamps of one exchange (NTP-style): client send t₁, server receive t₂, server
@@ -61,11 +62,19 @@ pub struct DriveReport {
     pub late: u64,
     /// Ticks whose work finished after the client's own deadline.
     pub client_overruns: u64,
+    /// What the device sent and what of it was not used (ticks without a master sample).
+    pub device: DeviceStats,
 }
 
-/// Streams `master` for `seconds` at the connection's rate against absolute deadlines. A server
-/// silent for the connection's [`lost_after`](Connection::lost_after) loses the session.
-pub fn drive(conn: &mut Connection, master: &mut SimMaster, seconds: f64) -> Result<DriveReport, DriveError> {
+/// Streams `device` for `seconds` at the connection's rate against absolute deadlines: each tick
+/// reads it, sends its sample if it gave a new, plausible one (else nothing: the server holds,
+/// then goes to its safe state), and has it render the force. A server silent for the
+/// connection's [`lost_after`](Connection::lost_after) loses the session.
+pub fn drive<D: Device + ?Sized>(
+    conn: &mut Connection,
+    device: &mut D,
+    seconds: f64,
+) -> Result<DriveReport, DriveError> {
     let h = 1.0 / conn.rate_hz;
     let ticks = (seconds * conn.rate_hz) as u64;
     // Counted in ticks, which the deadlines pace: no clock read for it.
@@ -79,20 +88,21 @@ pub fn drive(conn: &mut Connection, master: &mut SimMaster, seconds: f64) -> Res
     let mut port = conn.master_port();
     let mut report = PortReport::default();
     let (mut last_echo, mut heard_at) = (0, 0u64);
+    let mut last = None;
+    let mut safe = false;
     let start = Instant::now();
     for k in 0..ticks {
-        let (x, xd, f) = master.sample();
-        let rendered = port.render(
-            force.into(),
-            &report,
-            &teleop_core::link::MasterNow { x: x.into(), xd: xd.into(), f_h: f.into() },
-            h,
-        );
-        conn.send_reported(x, xd, f, &port.report()).map_err(stream_failed)?;
-        r.sent += 1;
-        if !master.step(rendered.into(), h) {
-            return Err(DriveError::Diverged);
+        if let Read::Fresh(s) = device.read(k as f64 * h) {
+            last = Some(s);
+            conn.send_sample(&s, device.renders_force(), &port.report()).map_err(stream_failed)?;
+            r.sent += 1;
         }
+        // The compensation's half renders from the newest sample the device gave.
+        let rendered = last.map_or([0.0; 2], |s| {
+            let now = teleop_core::link::MasterNow { x: s.x.into(), xd: s.xd.into(), f_h: s.f_h.into() };
+            port.render(force.into(), &report, &now, h).into()
+        });
+        device.render(rendered, safe, h)?;
         let deadline = start + Duration::from_secs_f64((k + 1) as f64 * h);
         if Instant::now() > deadline {
             r.client_overruns += 1;
@@ -120,6 +130,7 @@ pub fn drive(conn: &mut Connection, master: &mut SimMaster, seconds: f64) -> Res
                 }
             }
             r.safe_state_seen |= s.state.safe_state;
+            safe = s.state.safe_state;
         })
         .map_err(stream_failed)?;
         if r.received > received {
@@ -137,6 +148,7 @@ pub fn drive(conn: &mut Connection, master: &mut SimMaster, seconds: f64) -> Res
     }
     r.refused = conn.down.refused;
     r.late = conn.down.late;
+    r.device = device.stats();
     Ok(r)
 }
 

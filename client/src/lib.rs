@@ -5,6 +5,7 @@
 pub mod address;
 pub mod connection;
 pub mod control_link;
+pub mod device;
 pub mod downlink;
 pub mod drive;
 pub mod impair;
@@ -13,6 +14,7 @@ pub mod lost;
 pub use address::ServerAddr;
 pub use connection::{Connection, JoinError, Observer, Supervisor, Watch};
 pub use control_link::Event;
+pub use device::{Device, DeviceError, HandleSample, SimDevice};
 pub use downlink::Downlink;
 pub use drive::{drive, DriveError, DriveReport, Exchange};
 pub use lost::{SessionLost, LOST_AFTER};

@@ -144,6 +144,11 @@ pub struct RunArgs {
     /// (`teleop-client proxy`) in front of it. The control connection still goes to --server
     #[arg(long, value_name = "IP:PORT")]
     pub stream_via: Option<SocketAddr>,
+    /// The operator's device: `sim` (the scenario's simulated master, its operator and its
+    /// [buttons]), `shm:NAME` (a device process on this host over shared memory, e.g.
+    /// `teleop-client device-sim --name NAME`), `ros2:/NAMESPACE` (a CRTK device on ROS 2)
+    #[arg(long, value_name = "sim|shm:NAME|ros2:/NAMESPACE", default_value = "sim")]
+    pub device: teleop_client::device::DeviceSpec,
 }
 
 #[derive(Args, Debug)]

@@ -1,6 +1,7 @@
 //! The `teleop-client` command: one module per subcommand, the arguments they share, exit codes.
 
 pub mod args;
+mod device;
 pub mod exit;
 mod figures;
 mod latency;

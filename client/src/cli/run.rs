@@ -1,4 +1,5 @@
-//! `run`: joins a session with a scenario and drives it from the scenario's simulated master.
+//! `run`: joins a session with a scenario and drives it from a device: the scenario's simulated
+//! master (its arm, operator and button script) by default, or the operator's own (`--device`).
 
 use super::args::{Reconfiguration, RunArgs};
 use super::figures::{mm, norm, percentile, us};
@@ -6,6 +7,7 @@ use super::print_events;
 use super::scenario::Teleop;
 use anyhow::bail;
 use std::time::{Duration, Instant};
+use teleop_client::device::Read;
 use teleop_client::{Connection, Exchange, SessionLost};
 use teleop_core::clock::{ClockEstimator, Quad, Side};
 use teleop_plants::operator::{Hand, Operator};
@@ -28,8 +30,11 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
     // The master half of the session's delay compensation (passes the force through without one).
     let mut port = conn.master_port();
     let mut report = teleop_core::link::PortReport::default();
-    let mut master = chosen.master();
-    let mut hand = HandTrack::new(chosen.scenario.operator, master.sample().0);
+    let mut device = super::device::open(&args.device, &chosen.scenario, &conn)?;
+    println!("device: {}", device.name());
+    let simulated = device.name() == "sim";
+    let operator = if simulated { chosen.scenario.operator } else { Operator::HandsOff };
+    let mut hand: Option<HandTrack> = None;
     let h = 1.0 / conn.rate_hz;
     let ticks = (args.duration * conn.rate_hz) as u64;
     let silent_ticks = (conn.lost_after.as_secs_f64() * conn.rate_hz).ceil() as u64;
@@ -44,6 +49,7 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
     plan.sort_by(|a, b| a.at.total_cmp(&b.at));
     let mut plan = plan.into_iter().peekable();
     let (mut force, mut last_echo, mut received, mut heard_at) = ([0.0; 2], 0, 0u64, 0u64);
+    let (mut last, mut safe) = (None, false);
     let mut second = Second::default();
     let (mut last_print, mut shown) = (0.0, 0usize);
     let start = Instant::now();
@@ -51,17 +57,19 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
         if let Some(r) = plan.next_if(|r| r.at <= k as f64 * h) {
             reconfigure(&mut conn, &r.sets)?;
         }
-        let (x, xd, f_h) = master.sample();
-        hand.sample(k as f64 * h, x, f_h);
-        let rendered = port.render(
-            force.into(),
-            &report,
-            &teleop_core::link::MasterNow { x: x.into(), xd: xd.into(), f_h: f_h.into() },
-            h,
-        );
-        conn.send_reported(x, xd, f_h, &port.report()).map_err(stream_failed)?;
-        if !master.step(rendered.into(), h) {
-            bail!("the simulated master diverged");
+        // A tick without a new, plausible sample sends nothing: the server holds, then goes to
+        // its safe state, as for a lost master.
+        if let Read::Fresh(s) = device.read(k as f64 * h) {
+            last = Some(s);
+            hand.get_or_insert_with(|| HandTrack::new(operator, simulated, s.x)).sample(k as f64 * h, s.x, s.f_h);
+            conn.send_sample(&s, device.renders_force(), &port.report()).map_err(stream_failed)?;
+        }
+        let rendered = last.map_or([0.0; 2], |s| {
+            let now = teleop_core::link::MasterNow { x: s.x.into(), xd: s.xd.into(), f_h: s.f_h.into() };
+            port.render(force.into(), &report, &now, h).into()
+        });
+        if let Err(e) = device.render(rendered, safe, h) {
+            bail!("{e}");
         }
         // Wait for the next tick while receiving, so that every arrival time is exact.
         let deadline = start + Duration::from_secs_f64((k + 1) as f64 * h);
@@ -80,6 +88,7 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
             }
             second.e12_max = second.e12_max.max(norm([s.e12[0], s.e12[1]]));
             second.state = Some(s.state);
+            safe = s.state.safe_state;
         })
         .map_err(stream_failed)?;
         if received > before {
@@ -97,7 +106,7 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
                 sorted.sort_unstable();
                 percentile(sorted, q)
             };
-            let push = hand.take_second_max();
+            let push = hand.as_mut().map_or(0.0, HandTrack::take_second_max);
             if second.state.is_none() {
                 println!("t {t:5.1} s  {}", state_text(None));
             } else {
@@ -136,7 +145,22 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
         Some(e) => println!("clock (client - server): {e}; {} exchanges refused", clock.rejected()),
         None => println!("clock: no exchange to estimate it from"),
     }
-    println!("{}", hand.summary());
+    match &hand {
+        Some(hand) => println!("{}", hand.summary()),
+        None => println!("master: the device gave no sample"),
+    }
+    let d = device.stats();
+    if !simulated {
+        println!(
+            "device stats: {} samples used, {} ticks without one (nothing new {}, invalid {}, implausible {}), {} outages",
+            d.fresh.saturating_sub(d.implausible),
+            d.withheld,
+            d.held,
+            d.invalid,
+            d.implausible,
+            d.outages
+        );
+    }
     // Leaving is best effort: the session is over for this client either way.
     let _ = conn.leave();
     Ok(())
@@ -154,9 +178,18 @@ pub fn state_text(state: Option<SessionState>) -> String {
     match state {
         None => "no server sample this second".into(),
         Some(st) => format!(
-            "{}, assist {}",
-            if st.safe_state { "SAFE STATE" } else { "running" },
-            if st.assist { "on" } else { "off" }
+            "{}, assist {}{}",
+            if st.deadman_released {
+                "SAFE STATE (dead-man released)"
+            } else if st.safe_state {
+                "SAFE STATE"
+            } else if st.clutched {
+                "CLUTCHED"
+            } else {
+                "running"
+            },
+            if st.assist { "on" } else { "off" },
+            if st.force_not_rendered { ", no force rendered" } else { "" }
         ),
     }
 }
@@ -195,6 +228,7 @@ fn reconfigure(conn: &mut Connection, sets: &[String]) -> Result<(), SessionLost
 /// how far the handle travelled.
 struct HandTrack {
     hand: Option<Hand>,
+    simulated: bool,
     at: Option<nalgebra::Vector2<f64>>,
     handle_at: [f64; 2],
     travelled: f64,
@@ -204,10 +238,19 @@ struct HandTrack {
 }
 
 impl HandTrack {
-    fn new(operator: Operator, handle: [f64; 2]) -> Self {
+    fn new(operator: Operator, simulated: bool, handle: [f64; 2]) -> Self {
         let hand = (operator != Operator::HandsOff).then(|| Hand::new(operator, handle.into()));
         let at = hand.and_then(|h| h.target(0.0));
-        Self { hand, at, handle_at: handle, travelled: 0.0, handle_travelled: 0.0, push_max: 0.0, second_max: 0.0 }
+        Self {
+            hand,
+            simulated,
+            at,
+            handle_at: handle,
+            travelled: 0.0,
+            handle_travelled: 0.0,
+            push_max: 0.0,
+            second_max: 0.0,
+        }
     }
 
     fn sample(&mut self, t: f64, handle: [f64; 2], f_h: [f64; 2]) {
@@ -229,6 +272,7 @@ impl HandTrack {
     fn summary(&self) -> String {
         let handle = format!("master: the handle travelled {} mm", mm(self.handle_travelled));
         match self.hand {
+            None if !self.simulated => format!("{handle}; ‖F_H‖ max {:.2} N", self.push_max),
             None => format!("{handle}; no hand on it (hands off)"),
             Some(_) => {
                 format!("{handle}; the hand travelled {} mm, ‖F_H‖ max {:.2} N", mm(self.travelled), self.push_max)

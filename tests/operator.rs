@@ -1,0 +1,186 @@
+//! The operator's side of a served session, end to end on real sockets: the dead-man and the
+//! clutch as the server honours them, and devices on the client's host.
+//!
+//! Real time (seconds each, one at a time); they assert states, events and counts, never times.
+
+use nalgebra::Vector2;
+use std::time::{Duration, Instant};
+use teleop_client::device::{Device, Read};
+use teleop_client::{Connection, SimDevice};
+use teleop_core::sim::{scenario, Scenario};
+use teleop_protocol::control::ScenarioRequest;
+use teleop_protocol::ServerSample;
+use teleop_server::serve::{Server, ServerConfig};
+
+const SECRET: &[u8] = b"test-secret";
+
+fn with_buttons(name: &str, script: &str) -> Scenario {
+    let text = format!("{}\n[buttons]\n{script}\n", scenario::builtin(name).unwrap());
+    let sc = Scenario::from_toml(&text).unwrap();
+    sc.validate().unwrap();
+    sc
+}
+
+fn recording_server(dir: &std::path::Path) -> Server {
+    Server::start(ServerConfig {
+        record_dir: Some(dir.to_path_buf()),
+        ..ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])
+    })
+    .expect("server starts")
+}
+
+/// What a served run of a device saw: every server sample, and the sequence number and
+/// buttons of every master sample sent.
+struct Served {
+    samples: Vec<ServerSample>,
+    sent: Vec<(u64, teleop_core::buttons::Buttons)>,
+    conn: Connection,
+}
+
+/// Streams `device` for `seconds` into a session of `sc`, as `teleop-client run` does, keeping
+/// every server sample.
+fn serve(srv: &Server, sc: &Scenario, device: &mut dyn Device, seconds: f64) -> Served {
+    let request = ScenarioRequest::Toml { text: sc.to_toml() };
+    let mut conn = Connection::join(srv.control_addr, "test", SECRET, request).expect("join");
+    let h = 1.0 / conn.rate_hz;
+    let (mut samples, mut sent) = (Vec::new(), Vec::new());
+    let (mut force, mut safe) = ([0.0; 2], false);
+    let start = Instant::now();
+    for k in 0..(seconds * conn.rate_hz) as u64 {
+        if let Read::Fresh(s) = device.read(k as f64 * h) {
+            let seq = conn.send_sample(&s, device.renders_force(), &Default::default()).expect("send");
+            sent.push((seq, s.buttons));
+        }
+        device.render(force, safe, h).expect("the device renders");
+        let deadline = start + Duration::from_secs_f64((k + 1) as f64 * h);
+        conn.receive_until(deadline, |s, _| {
+            force = [s.force[0], s.force[1]];
+            safe = s.state.safe_state;
+            samples.push(s);
+        })
+        .expect("receive");
+    }
+    Served { samples, sent, conn }
+}
+
+/// The first master sequence number whose buttons satisfy `pred`.
+fn first_sent(s: &Served, pred: impl Fn(&teleop_core::buttons::Buttons) -> bool) -> u64 {
+    s.sent.iter().find(|(_, b)| pred(b)).expect("no such sample sent").0
+}
+
+fn finish(s: Served, srv: Server, dir: &std::path::Path) -> (Vec<String>, teleop_server::record::Recording) {
+    let Served { mut conn, .. } = s;
+    let events: Vec<String> = conn.events().unwrap().into_iter().map(|e| e.what).collect();
+    let session = conn.session;
+    conn.finish().unwrap();
+    srv.stop();
+    let rec = teleop_server::record::read(&dir.join(format!("session-{session:016x}.mcap"))).expect("recording");
+    (events, rec)
+}
+
+/// A trainee releases the dead-man switch at 2 s and presses it at 2.5 s, served: the server
+/// sample of the first tick that took a sample sent after the release is in the safe state and
+/// says why (no earlier one does), the samples of the released time carry no force once the
+/// ramp is down, and the session resumes after it. Both edges are events on the client's
+/// connection and in the recording.
+#[test]
+fn a_served_dead_man_is_the_safe_state_from_the_tick_that_takes_it_and_is_recorded() {
+    let _rt = teleop_tests::real_time();
+    let dir = teleop_tests::scratch("served-deadman");
+    let srv = recording_server(&dir);
+    let sc = with_buttons("umif-trainee-assist", "deadman_released = [[2.0, 2.5]]");
+    let mut device = SimDevice::of(&sc);
+    let s = serve(&srv, &sc, &mut device, 4.0);
+    let released = first_sent(&s, |b| !b.deadman);
+    let pressed = s.sent.iter().find(|(q, b)| *q > released && b.deadman).unwrap().0;
+    let first = s.samples.iter().find(|x| x.echo_seq >= released).expect("a sample after the release");
+    // The server takes the newest sample each tick: the first tick to take one sent after the
+    // release (two may arrive in one tick) is in the safe state.
+    assert!(
+        first.state.deadman_released && first.state.safe_state,
+        "the tick that took seq {released} (echo {}): {:?}",
+        first.echo_seq,
+        first.state
+    );
+    assert!(s
+        .samples
+        .iter()
+        .filter(|x| x.echo_seq < released)
+        .all(|x| !x.state.deadman_released && !x.state.safe_state));
+    let during: Vec<_> = s.samples.iter().filter(|x| x.echo_seq >= released + 35 && x.echo_seq < pressed).collect();
+    assert!(during.len() > 400, "{} samples while released", during.len());
+    assert!(during.iter().all(|x| x.state.safe_state && x.force[..2] == [0.0, 0.0]), "a force on an absent hand");
+    let tail = &s.samples[s.samples.len() - 500..];
+    assert!(tail.iter().all(|x| !x.state.safe_state), "never resumed");
+    let (events, rec) = finish(s, srv, &dir);
+    let order = ["deadman_released", "safe_state", "deadman_pressed", "resumed"];
+    let seen: Vec<&str> = events.iter().map(String::as_str).filter(|e| order.contains(e)).collect();
+    assert_eq!(seen, order, "the client's events: {events:?}");
+    let recorded: Vec<&str> = rec.events.iter().map(|e| e.what.as_str()).filter(|e| order.contains(e)).collect();
+    assert_eq!(recorded, order, "the recording's events");
+}
+
+/// The largest tick-to-tick change of T₁ and of T₂ in recorded ticks [from, to) (session ticks).
+fn steps(ticks: &[teleop_core::sim::Tick], from: u64, to: u64) -> (f64, f64) {
+    ticks.windows(2).filter(|w| w[1].k >= from && w[1].k < to).fold((0.0f64, 0.0f64), |(a, b), w| {
+        let d = |x: [f64; 2], y: [f64; 2]| (Vector2::from(x) - Vector2::from(y)).norm();
+        (a.max(d(w[1].t1, w[0].t1)), b.max(d(w[1].t2, w[0].t2)))
+    })
+}
+
+/// The clutch pressed over [2, 3) s of a served trainee session: the master moves, the slave
+/// holds within 1 mm of where its stop ends, the session is never in the safe state, the
+/// master is re-indexed onto the slave at the release (‖e₁₂‖ < 0.5 mm there), and over the 10
+/// ticks after each switch no change of T₁ or T₂ (from the recording) is larger than the
+/// largest of the same served session without the clutch while its law runs.
+#[test]
+fn a_served_clutch_holds_the_slave_and_re_indexes_without_a_step() {
+    let _rt = teleop_tests::real_time();
+    let dir = teleop_tests::scratch("served-clutch");
+    let base = {
+        let srv = recording_server(&dir);
+        let sc = scenario::builtin("umif-trainee-assist").map(|t| Scenario::from_toml(t).unwrap()).unwrap();
+        let s = serve(&srv, &sc, &mut SimDevice::of(&sc), 5.0);
+        finish(s, srv, &dir).1
+    };
+    // Its steady operation: after the first half second (where the law takes over from the
+    // slave's hold when the first master sample arrives), and with the law running — a client
+    // woken late on a busy machine can trip the watchdog, and the re-synchronisation after it
+    // is another switch, not this one.
+    let running: Vec<_> = base.ticks.iter().filter(|t| t.k >= 500 && !t.safe_state).copied().collect();
+    let (b1, b2) = running.windows(2).filter(|w| w[1].k == w[0].k + 1).fold((0.0f64, 0.0f64), |(a, b), w| {
+        let d = |x: [f64; 2], y: [f64; 2]| (Vector2::from(x) - Vector2::from(y)).norm();
+        (a.max(d(w[1].t1, w[0].t1)), b.max(d(w[1].t2, w[0].t2)))
+    });
+    let srv = recording_server(&dir);
+    let sc = with_buttons("umif-trainee-assist", "clutch = [[2.0, 3.0]]");
+    let s = serve(&srv, &sc, &mut SimDevice::of(&sc), 5.0);
+    // A safe state here can only be the watchdog's (a client woken late on a busy machine).
+    let unexplained = s.samples.iter().filter(|x| x.state.safe_state && !x.state.watchdog).count();
+    assert_eq!(unexplained, 0, "the clutch is not a safe state");
+    assert!(s.samples.iter().any(|x| x.state.clutched), "no sample says clutched");
+    let (events, rec) = finish(s, srv, &dir);
+    let tick_of = |what: &str| rec.events.iter().find(|e| e.what == what).unwrap_or_else(|| panic!("no {what}")).tick;
+    let (press, release) = (tick_of("clutch_pressed"), tick_of("clutch_released"));
+    assert!(events.contains(&"clutch_pressed".to_string()) && events.contains(&"clutch_released".to_string()));
+    let at = |k: u64| *rec.ticks.iter().find(|t| t.k == k).unwrap();
+    let (p, r) = (at(press), at(release - 1));
+    let hold = Vector2::from(p.x_s) + Vector2::from(p.xd_s) * 0.1;
+    let master_moved = (Vector2::from(r.x_m) - Vector2::from(p.x_m)).norm();
+    let slave_off = (Vector2::from(r.x_s) - hold).norm();
+    let reindexed = Vector2::from(at(release).e12).norm();
+    println!(
+        "clutch ticks {press}..{release}: master moved {:.1} mm, slave {:.2} mm off its hold, ‖e12‖ {:.3} mm at the release",
+        master_moved * 1e3,
+        slave_off * 1e3,
+        reindexed * 1e3
+    );
+    assert!(master_moved > 5e-3, "the master moved {master_moved} m");
+    assert!(slave_off < 1e-3, "the slave is {slave_off} m off its hold");
+    assert!(reindexed < 0.5e-3, "‖e12‖ {reindexed} m at the release");
+    for (what, k) in [("press", press), ("release", release)] {
+        let (s1, s2) = steps(&rec.ticks, k, k + 10);
+        println!("{what}: largest steps T1 {s1:.3} N, T2 {s2:.3} N; without the clutch {b1:.3}, {b2:.3}");
+        assert!(s1 <= b1 && s2 <= b2, "the {what} kicks: {s1} N, {s2} N against {b1} N, {b2} N");
+    }
+}
