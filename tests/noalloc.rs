@@ -274,6 +274,7 @@ fn remote_session_ticks_allocate_nothing() {
                 echo_seq: 0,
             },
             buttons: Default::default(),
+            renders_force: true,
         };
         for k in 1..10 {
             remote.tick(Some(sample(k))).unwrap();

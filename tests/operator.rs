@@ -184,3 +184,43 @@ fn a_served_clutch_holds_the_slave_and_re_indexes_without_a_step() {
         assert!(s1 <= b1 && s2 <= b2, "the {what} kicks: {s1} N, {s2} N against {b1} N, {b2} N");
     }
 }
+
+/// A device that gives a position and renders nothing (a gamepad, a pointer).
+struct PositionOnly(SimDevice);
+
+impl Device for PositionOnly {
+    fn name(&self) -> String {
+        "position-only".into()
+    }
+    fn renders_force(&self) -> bool {
+        false
+    }
+    fn read(&mut self, t: f64) -> Read {
+        self.0.read(t)
+    }
+    fn render(&mut self, force: [f64; 2], safe: bool, h: f64) -> Result<(), teleop_client::DeviceError> {
+        self.0.render(force, safe, h)
+    }
+    fn stats(&self) -> teleop_core::device::DeviceStats {
+        self.0.stats()
+    }
+}
+
+/// A session whose master renders no force is marked so: in every server sample's state from
+/// the first tick that took one of its samples, and as a `no_force` event on the connection
+/// and in the recording — a trainer reading either knows the trainee felt nothing.
+#[test]
+fn a_position_only_master_marks_its_session_and_recording() {
+    let _rt = teleop_tests::real_time();
+    let dir = teleop_tests::scratch("position-only");
+    let srv = recording_server(&dir);
+    let sc = Scenario::from_toml(scenario::builtin("umif-trainee-assist").unwrap()).unwrap();
+    let s = serve(&srv, &sc, &mut PositionOnly(SimDevice::of(&sc)), 1.5);
+    let marked = s.samples.iter().filter(|x| x.echo_seq > 0 && x.state.force_not_rendered).count();
+    let with_echo = s.samples.iter().filter(|x| x.echo_seq > 0).count();
+    assert!(with_echo > 1000 && marked == with_echo, "{marked} of {with_echo} samples marked");
+    let (events, rec) = finish(s, srv, &dir);
+    assert!(events.iter().any(|e| e == "no_force"), "{events:?}");
+    let e = rec.events.iter().find(|e| e.what == "no_force").expect("recorded");
+    assert_eq!(e.detail, "on");
+}

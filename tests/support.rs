@@ -106,6 +106,7 @@ pub fn delayed_core(sc: &teleop_core::sim::Scenario, d: Delays, a: f64, b: f64) 
             f_h: f_h.into(),
             report: Default::default(),
             buttons: Default::default(),
+            renders_force: true,
         });
         let tm = teleop_plants::TaskModel::of(&arm, &s).unwrap();
         let f_e = sc.environment.force(t, &arm, &s, &tm);

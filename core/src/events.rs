@@ -14,6 +14,7 @@
 //! | `deadman_pressed` | the operator is back; the slave re-synchronises to the master |
 //! | `clutch_pressed` | the master moves without the slave; the slave holds |
 //! | `clutch_released` | re-indexed: the master's position is the new origin; the law restarted |
+//! | `no_force` | the master renders no force (a position-only device); detail `on` or `off` |
 //!
 //! The network shell adds `reconfigured` (detail: the settings), `connection_lost`,
 //! `reattached`, `observer` (an observer subscribed), `failed` (the servo thread stopped the
@@ -31,6 +32,7 @@ pub const DEADMAN_RELEASED: &str = "deadman_released";
 pub const DEADMAN_PRESSED: &str = "deadman_pressed";
 pub const CLUTCH_PRESSED: &str = "clutch_pressed";
 pub const CLUTCH_RELEASED: &str = "clutch_released";
+pub const NO_FORCE: &str = "no_force";
 pub const RECONFIGURED: &str = "reconfigured";
 pub const CONNECTION_LOST: &str = "connection_lost";
 pub const REATTACHED: &str = "reattached";
@@ -52,6 +54,7 @@ pub struct Flags {
     pub slave_lost: bool,
     pub deadman_released: bool,
     pub clutched: bool,
+    pub force_not_rendered: bool,
 }
 
 impl Flags {
@@ -63,6 +66,7 @@ impl Flags {
             slave_lost: t.slave_lost,
             deadman_released: t.deadman_released,
             clutched: t.clutched,
+            force_not_rendered: t.force_not_rendered,
         }
     }
 }
@@ -91,7 +95,11 @@ pub fn changes(prev: Flags, now: Flags) -> impl Iterator<Item = (&'static str, &
     let driver_back = (prev.slave_lost && !now.slave_lost).then_some((DRIVER_BACK, "arm-driver measurements again"));
     let resumed = (prev.safe_state && !now.safe_state).then_some((RESUMED, "the law restarted"));
     let assist = (prev.assist != now.assist).then_some((ASSIST, if now.assist { "on" } else { "off" }));
-    [released, lost, safe, back, pressed, driver_back, unclutch, resumed, clutch, assist].into_iter().flatten()
+    let no_force = (prev.force_not_rendered != now.force_not_rendered)
+        .then_some((NO_FORCE, if now.force_not_rendered { "on" } else { "off" }));
+    [no_force, released, lost, safe, back, pressed, driver_back, unclutch, resumed, clutch, assist]
+        .into_iter()
+        .flatten()
 }
 
 /// A task session's events between two ticks: `completed` (its goal reached — the grasp's stop
@@ -172,5 +180,8 @@ mod tests {
         assert_eq!(names(run, clutched), [CLUTCH_PRESSED]);
         assert_eq!(names(clutched, clutched), Vec::<&str>::new());
         assert_eq!(names(clutched, run), [CLUTCH_RELEASED]);
+        let position_only = Flags { force_not_rendered: true, ..run };
+        assert_eq!(all(run, position_only), [(NO_FORCE, "on")]);
+        assert_eq!(all(position_only, run), [(NO_FORCE, "off")]);
     }
 }

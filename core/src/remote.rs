@@ -62,6 +62,9 @@ pub struct MasterInput {
     pub report: PortReport,
     /// The operator's clutch and dead-man with it.
     pub buttons: Buttons,
+    /// The master renders the force it is sent (false: a position-only device, whose
+    /// operator feels nothing; the session is marked so).
+    pub renders_force: bool,
 }
 
 /// One arm-driver measurement as the servo loop uses it (already validated).
@@ -221,6 +224,8 @@ pub struct RemoteTick {
     pub deadman_released: bool,
     /// The clutch is engaged: the law frozen, the slave holding, the master free.
     pub clutched: bool,
+    /// The newest master sample came from a device that renders no force.
+    pub force_not_rendered: bool,
 }
 
 impl RemoteTick {
@@ -717,6 +722,7 @@ impl RemoteSession {
             port_energy: self.port.energy(),
             deadman_released,
             clutched: self.clutched(),
+            force_not_rendered: self.last.is_some_and(|l| !l.renders_force),
         };
         self.k += 1;
         Ok(tick)

@@ -141,7 +141,11 @@ pub fn run(
         let (x, xd) = (Vector2::from(x), Vector2::from(xd));
         let f_r = port.render(force, &report, &MasterNow { x, xd, f_h: f_h.into() }, h);
         let buttons = sc.buttons.at(t);
-        up.send(k, k + 1, MasterInput { seq: k + 1, x, xd, f_h: f_h.into(), report: port.report(), buttons });
+        up.send(
+            k,
+            k + 1,
+            MasterInput { seq: k + 1, x, xd, f_h: f_h.into(), report: port.report(), buttons, renders_force: true },
+        );
         let input = up.receive(k);
         let t0 = now_ns();
         let out = session.tick(input);

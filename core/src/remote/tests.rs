@@ -20,6 +20,7 @@ fn input(t: &Tick) -> MasterInput {
         f_h: t.f_h.into(),
         report: Default::default(),
         buttons: Default::default(),
+        renders_force: true,
     }
 }
 
@@ -129,6 +130,7 @@ fn unreachable_master_positions_are_refused() {
         f_h: Vector2::zeros(),
         report: Default::default(),
         buttons: Default::default(),
+        renders_force: true,
     };
     let r = remote.tick(Some(bad)).unwrap();
     assert!(r.held);
@@ -430,6 +432,7 @@ fn the_model_mediated_mode_counts_a_clutch_it_does_not_honour() {
         f_h: Vector2::zeros(),
         report: Default::default(),
         buttons,
+        renders_force: true,
     };
     let clutch = Buttons { clutch: true, deadman: true };
     for k in 1..20 {

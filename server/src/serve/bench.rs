@@ -57,6 +57,7 @@ pub fn servo(sc: &Scenario, rate_hz: f64, sessions: usize, seconds: f64, realtim
             f_h: Vector2::zeros(),
             report: Default::default(),
             buttons: Default::default(),
+            renders_force: true,
         };
         for slot in &shared.slots {
             let _ = slot.inbox.force_push(Inbound { input, client_send_ns: 0, server_recv_ns: 0 });

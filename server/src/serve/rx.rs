@@ -91,6 +91,7 @@ pub fn run(st: &State) {
                 ..PortReport::default()
             },
             buttons: Buttons { clutch: m.clutch, deadman: m.deadman },
+            renders_force: !m.force_not_rendered,
         };
         let inbound = Inbound { input, client_send_ns: m.send_time_ns, server_recv_ns: recv_ns };
         let _ = st.shared.slots[s.slot].inbox.force_push(inbound);

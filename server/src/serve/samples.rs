@@ -36,7 +36,7 @@ pub fn server_sample(
             safe_state: t.safe_state,
             clutched: t.clutched,
             deadman_released: t.deadman_released,
-            force_not_rendered: false,
+            force_not_rendered: t.force_not_rendered,
         },
         force: pad(t.force),
         slave_position: pad(t.x_s),

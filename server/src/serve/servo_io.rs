@@ -118,6 +118,7 @@ mod with_shm {
             f_h: v(m.f_h),
             report: Default::default(),
             buttons: Default::default(),
+            renders_force: true,
         })
     }
 
