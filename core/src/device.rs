@@ -214,6 +214,9 @@ pub enum Fault {
     Invalid,
     /// A velocity no hand can produce, or a jump in position that implies one.
     Implausible,
+    /// The device keeps publishing but no longer takes the force it is sent (its echo of the
+    /// force's sequence number lags by more than the watchdog time).
+    ForceNotTaken,
 }
 
 /// Counts of what the device sent and what was not used, for the client's report.
@@ -224,6 +227,8 @@ pub struct DeviceStats {
     pub held: u64,
     pub invalid: u64,
     pub implausible: u64,
+    /// Samples of a device that no longer took its force.
+    pub force_not_taken: u64,
     /// Ticks the client sent no master sample for (the device was silent, faulty or did not
     /// take its force): the server holds, then goes to its safe state.
     pub withheld: u64,
@@ -289,6 +294,10 @@ impl Health {
             }
             Err(Fault::Implausible) => {
                 self.stats.implausible += 1;
+                false
+            }
+            Err(Fault::ForceNotTaken) => {
+                self.stats.force_not_taken += 1;
                 false
             }
         };
@@ -414,10 +423,18 @@ mod tests {
         assert!(!h.judge(at(3, 0.5, 0.1)), "a 0.5 m jump in 2 ms");
         assert!(h.judge(at(4, 0.0003, 0.1)));
         assert!(!h.judge(Err(Fault::Invalid)));
+        assert!(!h.judge(Err(Fault::ForceNotTaken)));
         assert!(!h.judge(Ok(None)));
         assert_eq!(
-            (h.stats.fresh, h.stats.implausible, h.stats.invalid, h.stats.held, h.stats.withheld),
-            (4, 2, 1, 1, 4)
+            (
+                h.stats.fresh,
+                h.stats.implausible,
+                h.stats.invalid,
+                h.stats.force_not_taken,
+                h.stats.held,
+                h.stats.withheld
+            ),
+            (4, 2, 1, 1, 1, 5)
         );
         for _ in 0..30 {
             h.judge(Ok(None));
