@@ -1,6 +1,7 @@
 //! The teleop server's shells around the pure core (`teleop-core`): the servo thread and the
-//! network ([`serve`]), the local zero-copy path (`shm`), the ROS 2 bridge (`ros2`), MCAP
-//! recording ([`record`], with the CRTK view of a tick, [`crtk`]) and figures (`plot`).
+//! network ([`serve`]), the local zero-copy path (`shm`, re-exported from `teleop-shm`), the
+//! ROS 2 bridge (`ros2`), MCAP recording ([`record`], with the CRTK view of a tick, [`crtk`])
+//! and figures (`plot`).
 //!
 //! Features (all on by default): `shm` (the local path), `ros2` (the bridge; implies `shm`),
 //! `plot` (figures). `cargo build -p teleop-server --no-default-features` builds the UDP server,

@@ -1,5 +1,6 @@
 //! Scenario arguments as the command line gives them (a file or a built-in name), read from the
-//! file system: the one place the core's pure [`catalog`] is handed `std::fs`.
+//! file system: the server's one place where the core's pure [`catalog`] is handed `std::fs`
+//! (the local path's simulators, in `teleop-shm`, hand it the same).
 
 use std::path::Path;
 use teleop_core::catalog::{self, LoadError, Named};

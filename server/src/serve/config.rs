@@ -8,6 +8,8 @@ use std::time::Duration;
 use teleop_core::credential::{Credential, MIN_SECRET};
 use teleop_core::remote::WatchdogConfig;
 use teleop_core::sim::scenario::MAX_RATE_HZ;
+// The local path's own crate, whose configuration part is built with or without the path.
+pub use teleop_shm::{ShmConfig, MAX_ROOT_AND_PREFIX};
 
 /// How the server is set up.
 #[derive(Clone, Debug)]
@@ -41,29 +43,6 @@ pub struct ServerConfig {
     /// Publish every teleoperation session's state on ROS 2; None: off.
     pub ros2: Option<Ros2Config>,
 }
-
-/// Where the iceoryx2 files of one server live.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct ShmConfig {
-    /// Directory of iceoryx2's management files.
-    pub root: PathBuf,
-    /// Prefix of every shared-memory object and file (one per server instance).
-    pub prefix: String,
-}
-
-impl Default for ShmConfig {
-    /// iceoryx2's own root path with the prefix `teleop_`.
-    fn default() -> Self {
-        Self { root: "/tmp/iceoryx2".into(), prefix: "teleop_".into() }
-    }
-}
-
-/// The longest root path (with its trailing `/`) plus prefix iceoryx2 can use: it puts each
-/// event listener's Unix socket at `<root><prefix><id><suffix>`, where the id is a `u128` in
-/// decimal (up to 39 digits) and the suffix `.event`, and a socket path holds 107 bytes. A longer
-/// root works for blackboards and publish–subscribe but fails the first listener, so it is
-/// refused up front rather than when an observer subscribes.
-pub const MAX_ROOT_AND_PREFIX: usize = 107 - 39 - ".event".len();
 
 /// The local side of a server.
 #[derive(Clone, Debug)]

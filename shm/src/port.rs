@@ -244,6 +244,19 @@ pub struct DevicePort {
 }
 
 impl DevicePort {
+    /// Opens the device `name`'s services; None while the device has not created them. Any
+    /// process may: the server's supervisor for a local device, or a client for a device on
+    /// its own host.
+    ///
+    /// ```no_run
+    /// # fn main() -> Result<(), teleop_shm::ShmError> {
+    /// let node = teleop_shm::ShmConfig::default().node("client")?;
+    /// if let Some(mut device) = teleop_shm::DevicePort::open(&node, "omega0")? {
+    ///     let _newest = device.state.read();
+    /// }
+    /// # Ok(())
+    /// # }
+    /// ```
     pub fn open(node: &Node<Ipc>, name: &str) -> Result<Option<Self>> {
         Ok(port(node, Role::Device, name, "state", "force")?.map(|(state, force)| Self { state, force }))
     }

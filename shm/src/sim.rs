@@ -76,14 +76,15 @@ pub struct SimArgs {
     pub watchdog_ms: f64,
 }
 
-/// The server's iceoryx2 configuration (every process of one server uses the same).
+/// The iceoryx2 configuration of the host's local path (every process on it uses the same: a
+/// server and its drivers and devices, or a client and its device).
 #[derive(clap::Args, Clone, Debug)]
 pub struct ShmArgs {
     /// Directory of iceoryx2's management files (with the prefix, at most 62 bytes: iceoryx2
     /// puts Unix sockets there).
     #[arg(long = "shm-root", default_value = "/tmp/iceoryx2")]
     pub root: std::path::PathBuf,
-    /// Prefix of every iceoryx2 object of this server.
+    /// Prefix of every iceoryx2 object of this path (one per server or client).
     #[arg(long = "shm-prefix", default_value = "teleop_")]
     pub prefix: String,
 }
@@ -167,7 +168,7 @@ impl SimArgs {
         if !(self.watchdog_ms > 0.0 && self.watchdog_ms.is_finite()) {
             return Err(usage("--watchdog-ms must be > 0"));
         }
-        let sc = crate::scenarios::load(&self.scenario, &self.sets)?;
+        let sc = teleop_core::catalog::load_teleop(&self.scenario, &self.sets, &|p| std::fs::read_to_string(p))?;
         stop_on_signals();
         Ok(Checked {
             sc,
@@ -205,7 +206,10 @@ impl Clock {
     /// Stamps are the host's CLOCK_MONOTONIC, as the server's: it carries each measurement
     /// forward from its stamp to the tick that uses it.
     fn now_ns(&self) -> u64 {
-        crate::serve::clock::now_ns()
+        let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+        // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists.
+        unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+        ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
     }
 
     fn sleep_until_tick(&self, k: u64) {

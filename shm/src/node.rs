@@ -1,46 +1,14 @@
-//! The local zero-copy path: iceoryx2 shared memory between the servo loop and processes on its
-//! host — arm drivers ([`DriverEnd`] in the driver, [`DriverPort`] on the servo side), local
-//! haptic devices ([`DeviceEnd`], [`DevicePort`]) and local observers ([`TickObserver`]).
-//!
-//! **Why blackboards for the servo path.** The servo thread reads and writes these ports itself,
-//! so they must cost it no allocation, no lock and no system call. iceoryx2 0.10's
-//! publish–subscribe allocates once per message sent (a reference-counted state per loaned
-//! sample), and a subscriber maps a new publisher's data segment inside `receive()`. A
-//! blackboard entry is one lock-free single-producer cell in a segment mapped when the port is
-//! opened: `update_with_copy` and `get` are a few atomic operations and a copy
-//! (`tests/noalloc.rs` counts them). Its semantics are also the servo loop's: the newest value
-//! counts, a slow reader never blocks a writer, and a value that was not renewed is visible as
-//! such (its `seq` did not advance), which is how a late or dead driver is noticed.
-//!
-//! **Who creates what.** A driver or device process owns its hardware, so it creates both of its
-//! blackboards (its measurements and the commands it takes) and the server opens them when a
-//! session wants them. A writer that dies leaves its entry's producer claimed, so a dead
-//! driver's blackboards are not reused: the server detaches from them, removes the dead node's
-//! resources (iceoryx2 node liveness), and the restarted driver creates them afresh
-//! ([`crate::serve::local`] re-attaches it).
-//!
-//! **Observers.** Every tick of a session is published (off the servo thread, by the sender)
-//! on a publish–subscribe service with an event, so a monitor or an extra recorder can block
-//! in a WaitSet until ticks arrive; a slow one loses old ticks and never disturbs the loop.
-//!
-//! Everything read from shared memory is validated like a datagram: an invalid message is
-//! counted and dropped, never used.
+//! Nodes of one configuration: the iceoryx2 configuration a [`ShmConfig`] stands for, a node
+//! under it, and which of its nodes are alive or dead.
 
-mod observe;
-mod port;
-pub mod sim;
-
-pub use observe::{TickObserver, TickPublisher};
-pub use port::{DeviceEnd, DevicePort, DriverEnd, DriverPort, EndError, Inlet, Outlet, ShmMsg};
-
+use crate::config::{ShmConfig, MAX_ROOT_AND_PREFIX};
+use crate::Role;
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 
 /// The iceoryx2 service flavour of every port here: thread-safe handles, so that a port opened
 /// by a control thread can be handed to the servo thread.
 pub type Ipc = ipc_threadsafe::Service;
-
-pub use crate::serve::config::{ShmConfig, MAX_ROOT_AND_PREFIX};
 
 /// Why something on the local path could not be done: what, and what iceoryx2 (or the system)
 /// said.
@@ -133,10 +101,6 @@ impl ShmConfig {
         alive
     }
 }
-
-pub use teleop_core::names::Role;
-
-pub use teleop_core::names::check_name;
 
 pub(crate) fn service_name(role: Role, name: &str, what: &str) -> Result<ServiceName> {
     let s = format!("teleop/{}/{name}/{what}", role.word());
