@@ -1,6 +1,7 @@
 //! `teleop-client`: joins sessions on a teleop server and drives them from a simulated master
 //! device (the scenario's master arm and operator), observes sessions, supervises slave-side
-//! tasks, measures latency and relays the stream through an impaired link. Exit codes: `--help`.
+//! tasks, measures latency, relays the stream through an impaired link and simulates a haptic
+//! device on the client's host (`device-sim`, for the local path). Exit codes: `--help`.
 
 mod cli;
 

@@ -8,6 +8,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 use teleop_client::{Connection, SimMaster};
 use teleop_protocol::control::{ScenarioRequest, ServerMsg};
+use teleop_protocol::shm::{DeviceForceMsg, DeviceStateMsg};
 use teleop_server::serve::{Server, ServerConfig};
 
 const CREDENTIAL: &str = "demo:demo-secret";
@@ -158,7 +159,7 @@ const PATIENT: [&str; 2] = ["--lost-after", "10"];
 fn help_lists_the_commands_the_exit_codes_and_the_round_trips() {
     let r = run(&["--help"], QUICK);
     assert_eq!(r.code(), Some(0), "{}", r.err);
-    for command in ["run", "observe", "task", "latency", "proxy"] {
+    for command in ["run", "observe", "task", "latency", "proxy", "device-sim"] {
         assert!(r.out.lines().any(|l| l.trim_start().starts_with(command)), "{command} is not listed:\n{}", r.out);
     }
     assert!(!r.out.contains("latency-worker"), "the worker role is for the binary itself:\n{}", r.out);
@@ -533,4 +534,60 @@ fn a_session_streams_through_the_proxy_and_loses_what_it_drops() {
     let dropped = number_after(down, "dropped");
     assert!(0.0 < lost && lost <= dropped, "the client lost {lost}, the proxy dropped {dropped}: {down}");
     assert_eq!(number_after(down, "discarded"), 0.0, "{down}");
+}
+
+/// `device-sim` on a client host, and the servo side of a device in a process that is no
+/// server: a node of its own and `DevicePort::open`, with nothing but teleop-shm. The handle's
+/// samples come, a force sent is taken (the device echoes it), and SIGINT stops the simulator
+/// cleanly: exit 0, its summary, its services removed.
+#[test]
+fn device_sim_is_a_device_a_client_process_opens_on_its_own_host() {
+    // Short and outside the target directory: iceoryx2 puts Unix sockets under its root.
+    let root = std::env::temp_dir().join(format!("tioc-{}", std::process::id()));
+    let cfg = teleop_shm::ShmConfig { root: root.clone(), prefix: format!("t{}_client_", std::process::id()) };
+    let root_arg = root.to_str().expect("a UTF-8 temporary directory");
+    let mut sim = Live::start(&[
+        "device-sim",
+        "--name",
+        "dev0",
+        "--seconds",
+        "60",
+        "--shm-root",
+        root_arg,
+        "--shm-prefix",
+        &cfg.prefix,
+    ]);
+    sim.line_where(QUICK, |l| l.starts_with("device dev0 up"));
+    let node = cfg.node("client").expect("a node of the client's own");
+    let mut port = teleop_shm::DevicePort::open(&node, "dev0").expect("the local path").expect("the device's services");
+    let mut next = |what: &str, want: &dyn Fn(&DeviceStateMsg) -> bool| {
+        let give_up = Instant::now() + QUICK;
+        loop {
+            match port.state.read() {
+                Some(s) if want(&s) => return s,
+                _ if Instant::now() > give_up => panic!("no device sample {what} within {QUICK:?}"),
+                _ => std::thread::sleep(Duration::from_millis(1)),
+            }
+        }
+    };
+    let first = next("at all", &|_| true);
+    assert_eq!((first.dim, first.has_f_h, first.echo_seq), (2, 1, 0), "{first:?}");
+    let force = [0.5, 0.0, 0.0, 0.0, 0.0, 0.0];
+    port.force.write(DeviceForceMsg { seq: 1, stamp_ns: 0, echo_seq: first.seq, dim: 2, safe: 0, force });
+    next("echoing the force", &|s| s.echo_seq == 1);
+    sim.signal(libc::SIGINT);
+    let r = sim.finish(QUICK);
+    assert_eq!(r.code(), Some(0), "{}\n{}", r.out, r.err);
+    assert!(r.out.contains("1 forces taken (0 refused)"), "{}", r.out);
+    drop(port);
+    drop(node);
+    // What is left is the prefix's global management segment (iceoryx2 keeps it on purpose).
+    let shm: Vec<_> =
+        std::fs::read_dir("/dev/shm").map(|d| d.flatten().map(|e| e.file_name()).collect()).unwrap_or_default();
+    let ours: Vec<_> = shm.iter().filter_map(|n| n.to_str()).filter(|n| n.starts_with(&cfg.prefix)).collect();
+    for f in &ours {
+        let _ = std::fs::remove_file(std::path::Path::new("/dev/shm").join(f));
+    }
+    let _ = std::fs::remove_dir_all(&root);
+    assert!(ours.iter().all(|n| n.ends_with(".global_mgmt")), "left behind: {ours:?}");
 }

@@ -8,7 +8,8 @@
 use crate::error::DecodeError;
 use crate::stream::check_vec as check;
 // With the `zero-copy` feature the payloads are iceoryx2's `ZeroCopySend`, for the processes
-// that map them; without it (the pure core, the client's UDP path) nothing of iceoryx2 is built.
+// that map them; without it (the pure core, a server without its local path) nothing of
+// iceoryx2 is built.
 #[cfg(feature = "zero-copy")]
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 #[cfg(feature = "zero-copy")]

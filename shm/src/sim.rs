@@ -55,7 +55,7 @@ pub struct SimArgs {
     /// (device-sim) is what is simulated.
     #[arg(long, default_value = scenario::DEFAULT_SCENARIO)]
     pub scenario: String,
-    /// Scenario overrides KEY=VALUE, as for `simulate`.
+    /// Scenario overrides KEY=VALUE, as for `teleop-server simulate`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
     /// The simulator's own tick rate (Hz).
@@ -68,7 +68,7 @@ pub struct SimArgs {
     #[command(flatten)]
     pub shm: ShmArgs,
     /// Publish nothing for MS milliseconds from T seconds on (repeatable), while the model runs
-    /// on: a burst of late samples for the server to hold and count.
+    /// on: a burst of late samples for the servo side to hold and count.
     #[arg(long = "stall", value_name = "T:MS")]
     pub stalls: Vec<String>,
     /// Hold the hardware when no command came for this long (ms).

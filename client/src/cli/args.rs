@@ -12,7 +12,8 @@ use teleop_core::credential::Credential;
 pub const EXIT_CODES: &str = "\
 Exit codes:
   0  success
-  1  any other failure (a scenario that cannot be loaded, the simulated master diverged, …)
+  1  any other failure (a scenario that cannot be loaded, the simulated master diverged, the
+     local path failing, …)
   2  usage error (a bad flag or value)
   3  the server refused: authentication failed, or the scenario, session or setting was refused
      (its reason and the field at fault are printed)
@@ -30,7 +31,7 @@ Round trips (µs):
 #[command(
     name = "teleop-client",
     version,
-    about = "Remote master client for a teleop server: joins sessions with a simulated master, observes them, supervises tasks, measures latency, impairs the stream",
+    about = "Remote master client for a teleop server: joins sessions with a simulated master, observes them, supervises tasks, measures latency, impairs the stream, simulates a local haptic device",
     after_long_help = EXIT_CODES
 )]
 pub struct Cli {
@@ -86,6 +87,18 @@ pub enum Command {
         after_long_help = EXIT_CODES
     )]
     Proxy(ProxyArgs),
+    /// Simulate a haptic device and its operator on this host's local path (shared memory)
+    #[command(
+        long_about = "Simulates a haptic device and its operator on this host's local path (iceoryx2 shared \
+                      memory): the scenario's master arm pushed by its simulated hand, rendering the newest force \
+                      it is sent, in a process and on a clock of its own. It is the simulated haptic device for \
+                      `teleop-client run --device shm:NAME` on the same host (NAME is its --name, under the \
+                      same iceoryx2 root and prefix), and the same simulator as `teleop-server device-sim`. \
+                      Without a new force for --watchdog-ms it renders none; SIGINT or SIGTERM stop it \
+                      cleanly, removing its services.",
+        after_long_help = EXIT_CODES
+    )]
+    DeviceSim(teleop_shm::sim::SimArgs),
     /// One process's share of `latency --processes`: raw figures as JSON lines for the parent
     #[command(hide = true)]
     LatencyWorker(ClientsArgs),

@@ -3,8 +3,10 @@
 
 use std::process::ExitCode;
 use teleop_client::{DriveError, JoinError, SessionLost};
+use teleop_shm::sim::SimError;
 
 pub const FAILURE: u8 = 1;
+pub const USAGE: u8 = 2;
 pub const REFUSED: u8 = 3;
 pub const UNREACHABLE: u8 = 4;
 pub const LOST: u8 = 5;
@@ -38,6 +40,11 @@ pub fn code(e: &anyhow::Error) -> u8 {
         }
         if let Some(w) = cause.downcast_ref::<WorkerFailed>() {
             return w.code;
+        }
+        // The simulator checks its flags' ranges itself, after clap: still a bad value (a
+        // scenario that does not load stays a failure, as for every other subcommand).
+        if matches!(cause.downcast_ref::<SimError>(), Some(SimError::Usage(_))) {
+            return USAGE;
         }
     }
     FAILURE

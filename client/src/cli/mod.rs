@@ -1,6 +1,7 @@
 //! The `teleop-client` command: one module per subcommand, the arguments they share, exit codes.
 
 pub mod args;
+mod device_sim;
 pub mod exit;
 mod figures;
 mod latency;
@@ -23,6 +24,7 @@ pub fn main(command: Command) -> anyhow::Result<()> {
         Command::Task(a) => task::main(&a),
         Command::Latency(a) => latency::main(&a),
         Command::Proxy(a) => proxy::main(&a),
+        Command::DeviceSim(a) => device_sim::main(&a),
         Command::LatencyWorker(a) => latency::worker(&a),
     }
 }
