@@ -8,7 +8,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 use teleop_client::{Connection, SimMaster};
 use teleop_protocol::control::{ScenarioRequest, ServerMsg};
-use teleop_protocol::shm::{DeviceForceMsg, DeviceStateMsg};
+use teleop_protocol::shm::{device_buttons, DeviceForceMsg, DeviceStateMsg};
 use teleop_server::serve::{Server, ServerConfig};
 
 const CREDENTIAL: &str = "demo:demo-secret";
@@ -572,6 +572,7 @@ fn device_sim_is_a_device_a_client_process_opens_on_its_own_host() {
     };
     let first = next("at all", &|_| true);
     assert_eq!((first.dim, first.has_f_h, first.echo_seq), (2, 1, 0), "{first:?}");
+    assert_eq!(first.buttons, device_buttons::DEADMAN, "an operator present, the clutch released");
     let force = [0.5, 0.0, 0.0, 0.0, 0.0, 0.0];
     port.force.write(DeviceForceMsg { seq: 1, stamp_ns: 0, echo_seq: first.seq, dim: 2, safe: 0, force });
     next("echoing the force", &|s| s.echo_seq == 1);

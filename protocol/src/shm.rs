@@ -122,10 +122,24 @@ pub struct DeviceStateMsg {
     pub dim: u32,
     /// 1 when `f_h` is a force-sensor reading of the operator's hand, 0 otherwise.
     pub has_f_h: u32,
+    /// The handle's buttons ([`device_buttons`]), the bits a master sample carries on the wire.
+    pub buttons: u32,
+    /// Must be 0. With `buttons` it keeps the numbers 8-byte aligned: the struct has no
+    /// padding, so every byte another process writes is a field that is validated.
+    pub reserved: u32,
     /// Handle position x_m (m), velocity ẋ_m (m/s) and the hand's force F_H (N).
     pub x: [f64; SHM_MAX_DIM],
     pub xd: [f64; SHM_MAX_DIM],
     pub f_h: [f64; SHM_MAX_DIM],
+}
+
+/// Bits of [`DeviceStateMsg::buttons`]; the rest must be 0.
+pub mod device_buttons {
+    /// The clutch is pressed.
+    pub const CLUTCH: u32 = crate::stream::BUTTON_CLUTCH as u32;
+    /// The dead-man switch is pressed: an operator holds the handle.
+    pub const DEADMAN: u32 = crate::stream::BUTTON_DEADMAN as u32;
+    pub const ALL: u32 = CLUTCH | DEADMAN;
 }
 
 /// The force the servo loop wants a local device to render, once per servo tick.
@@ -152,15 +166,27 @@ fn dims(n: u32) -> Result<usize, DecodeError> {
 }
 
 impl DeviceStateMsg {
-    /// A sample of the first `x.len()` coordinates.
+    /// A sample of the first `x.len()` coordinates, held by an operator: the dead-man switch
+    /// pressed, the clutch released (what a remote master sends by default).
     pub fn planar(seq: u64, stamp_ns: u64, x: [f64; 2], xd: [f64; 2], f_h: [f64; 2]) -> Self {
         let pad = |v: [f64; 2]| [v[0], v[1], 0.0, 0.0, 0.0, 0.0];
-        Self { seq, stamp_ns, echo_seq: 0, dim: 2, has_f_h: 1, x: pad(x), xd: pad(xd), f_h: pad(f_h) }
+        Self {
+            seq,
+            stamp_ns,
+            echo_seq: 0,
+            dim: 2,
+            has_f_h: 1,
+            buttons: device_buttons::DEADMAN,
+            reserved: 0,
+            x: pad(x),
+            xd: pad(xd),
+            f_h: pad(f_h),
+        }
     }
 
     pub fn validate(&self) -> Result<(), DecodeError> {
         let n = dims(self.dim)?;
-        if self.has_f_h > 1 {
+        if self.has_f_h > 1 || self.buttons & !device_buttons::ALL != 0 || self.reserved != 0 {
             return Err(DecodeError::ReservedNotZero);
         }
         check("x", &self.x, n, crate::stream::MAX_POSITION)?;
@@ -298,6 +324,10 @@ mod tests {
             Err(DecodeError::UnusedNotZero { field: "f_h", index: 0 }),
             "a hand force without has_f_h"
         );
+        assert_eq!(ok.buttons, device_buttons::DEADMAN, "planar: an operator present, the clutch released");
+        assert_eq!(DeviceStateMsg { buttons: device_buttons::ALL, ..ok }.validate(), Ok(()));
+        assert_eq!(DeviceStateMsg { buttons: 4, ..ok }.validate(), Err(DecodeError::ReservedNotZero), "unknown");
+        assert_eq!(DeviceStateMsg { reserved: 1, ..ok }.validate(), Err(DecodeError::ReservedNotZero));
         let f =
             DeviceForceMsg { seq: 1, stamp_ns: 0, echo_seq: 1, dim: 2, safe: 0, force: [1.0, 2.0, 0.0, 0.0, 0.0, 0.0] };
         assert_eq!(f.validate(), Ok(()));
@@ -357,6 +387,7 @@ mod tests {
             let dev: DeviceStateMsg = from_bytes(&bytes);
             if dev.validate().is_ok() {
                 proptest::prop_assert!(dev.x.iter().chain(&dev.xd).chain(&dev.f_h).all(|v| v.is_finite()));
+                proptest::prop_assert!(dev.buttons & !device_buttons::ALL == 0 && dev.reserved == 0);
             }
             let _ = from_bytes::<DeviceForceMsg>(&bytes).validate();
             let _ = from_bytes::<SessionTickMsg>(&bytes).validate();
@@ -366,7 +397,10 @@ mod tests {
     #[test]
     fn the_layout_is_fixed() {
         assert_eq!(std::mem::size_of::<ArmStateMsg>(), 8 * 3 + 4 + 4 + 7 * 8 * 2 + 6 * 8);
-        assert_eq!(std::mem::size_of::<DeviceStateMsg>(), 8 * 3 + 4 + 4 + 6 * 8 * 3);
+        assert_eq!(std::mem::size_of::<DeviceStateMsg>(), 8 * 3 + 4 * 4 + 6 * 8 * 3);
+        assert_eq!(std::mem::offset_of!(DeviceStateMsg, buttons), 32);
+        assert_eq!(std::mem::offset_of!(DeviceStateMsg, reserved), 36);
+        assert_eq!(std::mem::offset_of!(DeviceStateMsg, x), 40);
         assert_eq!(std::mem::size_of::<DeviceForceMsg>(), 8 * 3 + 4 + 4 + 6 * 8);
         assert_eq!(std::mem::size_of::<SessionTickMsg>(), 8 * 5 + 4 + 4 + 10 * 16 + 8);
         assert_eq!(std::mem::size_of::<JointCommandMsg>(), 8 * 3 + 4 + 4 + 7 * 8);

@@ -230,8 +230,9 @@ impl LinkReport {
 pub const MAX_HOLD_NS: u64 = 10_000_000_000;
 
 const MASTER_FLAG_MEASURED: u8 = 1;
-const BUTTON_CLUTCH: u8 = 1;
-const BUTTON_DEADMAN: u8 = 2;
+// The local path's device payload carries the same bits (`shm::device_buttons`).
+pub(crate) const BUTTON_CLUTCH: u8 = 1;
+pub(crate) const BUTTON_DEADMAN: u8 = 2;
 
 impl MasterSample {
     pub fn encode(&self, key: &SessionKey, out: &mut [u8; MASTER_LEN]) {

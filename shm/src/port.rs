@@ -42,7 +42,7 @@ shm_msg!(ArmStateMsg, ArmStateMsg { joints: 0, ..ArmStateMsg::at(0, 0, &[]) });
 shm_msg!(JointCommandMsg, JointCommandMsg { seq: 0, stamp_ns: 0, echo_seq: 0, joints: 0, safe: 0, tau: [0.0; 7] });
 shm_msg!(
     DeviceStateMsg,
-    DeviceStateMsg { dim: 0, has_f_h: 0, ..DeviceStateMsg::planar(0, 0, [0.0; 2], [0.0; 2], [0.0; 2]) }
+    DeviceStateMsg { dim: 0, has_f_h: 0, buttons: 0, ..DeviceStateMsg::planar(0, 0, [0.0; 2], [0.0; 2], [0.0; 2]) }
 );
 shm_msg!(DeviceForceMsg, DeviceForceMsg { seq: 0, stamp_ns: 0, echo_seq: 0, dim: 0, safe: 0, force: [0.0; 6] });
 

@@ -6,7 +6,8 @@
 //!   in the scenario's environment under the newest torque command, and publishes the joints
 //!   and, like a wrist force sensor, the environment's force on the end effector.
 //! * `device-sim` stands in for a haptic device and its operator: the scenario's master arm
-//!   pushed by its simulated hand, rendering the newest force the server sends.
+//!   pushed by its simulated hand, rendering the newest force the servo side sends, with the
+//!   dead-man switch pressed and the clutch released.
 //!
 //! Both tick against absolute deadlines of their own clock, and protect their hardware the way
 //! a real driver must: told to hold (`safe`), or without a new command for the watchdog time,
@@ -325,6 +326,7 @@ pub fn run_device(args: &SimArgs) -> Result<SimReport> {
         }
         let (x, xd, f_h) = master.sample();
         if !run.stalled(t) {
+            // The simulated hand holds the handle throughout: dead-man pressed, clutch released.
             let mut m = DeviceStateMsg::planar(r.published + 1, clock.now_ns(), x, xd, f_h);
             m.echo_seq = echo;
             end.state.write(m);

@@ -94,7 +94,8 @@ pub enum Command {
                       it is sent, in a process and on a clock of its own. It is the simulated haptic device for \
                       `teleop-client run --device shm:NAME` on the same host (NAME is its --name, under the \
                       same iceoryx2 root and prefix), and the same simulator as `teleop-server device-sim`. \
-                      Without a new force for --watchdog-ms it renders none; SIGINT or SIGTERM stop it \
+                      Its operator holds the handle throughout: the dead-man switch pressed, the clutch \
+                      released. Without a new force for --watchdog-ms it renders none; SIGINT or SIGTERM stop it \
                       cleanly, removing its services.",
         after_long_help = EXIT_CODES
     )]
