@@ -2,6 +2,7 @@
 
 pub mod args;
 mod device;
+mod device_sim;
 pub mod exit;
 mod figures;
 mod latency;
@@ -24,6 +25,7 @@ pub fn main(command: Command) -> anyhow::Result<()> {
         Command::Task(a) => task::main(&a),
         Command::Latency(a) => latency::main(&a),
         Command::Proxy(a) => proxy::main(&a),
+        Command::DeviceSim(a) => device_sim::main(&a),
         Command::LatencyWorker(a) => latency::worker(&a),
     }
 }

@@ -6,7 +6,8 @@
 //!   in the scenario's environment under the newest torque command, and publishes the joints
 //!   and, like a wrist force sensor, the environment's force on the end effector.
 //! * `device-sim` stands in for a haptic device and its operator: the scenario's master arm
-//!   pushed by its simulated hand, rendering the newest force the server sends.
+//!   pushed by its simulated hand, rendering the newest force the servo side sends, with the
+//!   dead-man switch pressed and the clutch released.
 //!
 //! Both tick against absolute deadlines of their own clock, and protect their hardware the way
 //! a real driver must: told to hold (`safe`), or without a new command for the watchdog time,
@@ -55,7 +56,7 @@ pub struct SimArgs {
     /// (device-sim) is what is simulated.
     #[arg(long, default_value = scenario::DEFAULT_SCENARIO)]
     pub scenario: String,
-    /// Scenario overrides KEY=VALUE, as for `simulate`.
+    /// Scenario overrides KEY=VALUE, as for `teleop-server simulate`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
     /// The simulator's own tick rate (Hz).
@@ -68,7 +69,7 @@ pub struct SimArgs {
     #[command(flatten)]
     pub shm: ShmArgs,
     /// Publish nothing for MS milliseconds from T seconds on (repeatable), while the model runs
-    /// on: a burst of late samples for the server to hold and count.
+    /// on: a burst of late samples for the servo side to hold and count.
     #[arg(long = "stall", value_name = "T:MS")]
     pub stalls: Vec<String>,
     /// Hold the hardware when no command came for this long (ms).
@@ -76,14 +77,15 @@ pub struct SimArgs {
     pub watchdog_ms: f64,
 }
 
-/// The server's iceoryx2 configuration (every process of one server uses the same).
+/// The iceoryx2 configuration of the host's local path (every process on it uses the same: a
+/// server and its drivers and devices, or a client and its device).
 #[derive(clap::Args, Clone, Debug)]
 pub struct ShmArgs {
     /// Directory of iceoryx2's management files (with the prefix, at most 62 bytes: iceoryx2
     /// puts Unix sockets there).
     #[arg(long = "shm-root", default_value = "/tmp/iceoryx2")]
     pub root: std::path::PathBuf,
-    /// Prefix of every iceoryx2 object of this server.
+    /// Prefix of every iceoryx2 object of this path (one per server or client).
     #[arg(long = "shm-prefix", default_value = "teleop_")]
     pub prefix: String,
 }
@@ -167,7 +169,7 @@ impl SimArgs {
         if !(self.watchdog_ms > 0.0 && self.watchdog_ms.is_finite()) {
             return Err(usage("--watchdog-ms must be > 0"));
         }
-        let sc = crate::scenarios::load(&self.scenario, &self.sets)?;
+        let sc = teleop_core::catalog::load_teleop(&self.scenario, &self.sets, &|p| std::fs::read_to_string(p))?;
         stop_on_signals();
         Ok(Checked {
             sc,
@@ -205,7 +207,10 @@ impl Clock {
     /// Stamps are the host's CLOCK_MONOTONIC, as the server's: it carries each measurement
     /// forward from its stamp to the tick that uses it.
     fn now_ns(&self) -> u64 {
-        crate::serve::clock::now_ns()
+        let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+        // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists.
+        unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+        ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
     }
 
     fn sleep_until_tick(&self, k: u64) {
@@ -321,6 +326,7 @@ pub fn run_device(args: &SimArgs) -> Result<SimReport> {
         }
         let (x, xd, f_h) = master.sample();
         if !run.stalled(t) {
+            // The simulated hand holds the handle throughout: dead-man pressed, clutch released.
             let mut m = DeviceStateMsg::planar(r.published + 1, clock.now_ns(), x, xd, f_h);
             m.echo_seq = echo;
             end.state.write(m);

@@ -42,7 +42,7 @@ shm_msg!(ArmStateMsg, ArmStateMsg { joints: 0, ..ArmStateMsg::at(0, 0, &[]) });
 shm_msg!(JointCommandMsg, JointCommandMsg { seq: 0, stamp_ns: 0, echo_seq: 0, joints: 0, safe: 0, tau: [0.0; 7] });
 shm_msg!(
     DeviceStateMsg,
-    DeviceStateMsg { dim: 0, has_f_h: 0, ..DeviceStateMsg::planar(0, 0, [0.0; 2], [0.0; 2], [0.0; 2]) }
+    DeviceStateMsg { dim: 0, has_f_h: 0, buttons: 0, ..DeviceStateMsg::planar(0, 0, [0.0; 2], [0.0; 2], [0.0; 2]) }
 );
 shm_msg!(DeviceForceMsg, DeviceForceMsg { seq: 0, stamp_ns: 0, echo_seq: 0, dim: 0, safe: 0, force: [0.0; 6] });
 
@@ -244,6 +244,19 @@ pub struct DevicePort {
 }
 
 impl DevicePort {
+    /// Opens the device `name`'s services; None while the device has not created them. Any
+    /// process may: the server's supervisor for a local device, or a client for a device on
+    /// its own host.
+    ///
+    /// ```no_run
+    /// # fn main() -> Result<(), teleop_shm::ShmError> {
+    /// let node = teleop_shm::ShmConfig::default().node("client")?;
+    /// if let Some(mut device) = teleop_shm::DevicePort::open(&node, "omega0")? {
+    ///     let _newest = device.state.read();
+    /// }
+    /// # Ok(())
+    /// # }
+    /// ```
     pub fn open(node: &Node<Ipc>, name: &str) -> Result<Option<Self>> {
         Ok(port(node, Role::Device, name, "state", "force")?.map(|(state, force)| Self { state, force }))
     }
