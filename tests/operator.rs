@@ -40,6 +40,11 @@ struct Served {
 /// Streams `device` for `seconds` into a session of `sc`, as `teleop-client run` does, keeping
 /// every server sample.
 fn serve(srv: &Server, sc: &Scenario, device: &mut dyn Device, seconds: f64) -> Served {
+    serve_with(srv, sc, device, seconds, &mut |_| {})
+}
+
+/// As [`serve`], calling `hook(t)` at every client tick.
+fn serve_with(srv: &Server, sc: &Scenario, device: &mut dyn Device, seconds: f64, hook: &mut dyn FnMut(f64)) -> Served {
     let request = ScenarioRequest::Toml { text: sc.to_toml() };
     let mut conn = Connection::join(srv.control_addr, "test", SECRET, request).expect("join");
     let h = 1.0 / conn.rate_hz;
@@ -47,6 +52,7 @@ fn serve(srv: &Server, sc: &Scenario, device: &mut dyn Device, seconds: f64) -> 
     let (mut force, mut safe) = ([0.0; 2], false);
     let start = Instant::now();
     for k in 0..(seconds * conn.rate_hz) as u64 {
+        hook(k as f64 * h);
         if let Read::Fresh(s) = device.read(k as f64 * h) {
             let seq = conn.send_sample(&s, device.renders_force(), &Default::default()).expect("send");
             sent.push((seq, s.buttons));
@@ -223,4 +229,126 @@ fn a_position_only_master_marks_its_session_and_recording() {
     assert!(events.iter().any(|e| e == "no_force"), "{events:?}");
     let e = rec.events.iter().find(|e| e.what == "no_force").expect("recorded");
     assert_eq!(e.detail, "on");
+}
+
+// ---- Devices on the client's host, over shared memory (the device simulator in its own process).
+
+const SIM: &str = env!("CARGO_BIN_EXE_teleop-shm-sim");
+
+fn shm_device(cfg: &teleop_server::shm::ShmConfig, name: &str) -> teleop_client::device::ShmDevice {
+    teleop_client::device::ShmDevice::open(cfg, name, Default::default(), 1000.0, 30).expect("the client's node")
+}
+
+/// Max ‖e₁₂‖ of the server samples of session ticks [a, b) s (the server's sample seq counts
+/// its ticks from 1).
+fn e12_over(samples: &[ServerSample], a: f64, b: f64) -> f64 {
+    samples
+        .iter()
+        .filter(|s| (a..b).contains(&(s.seq as f64 * 1e-3)) && !s.state.safe_state)
+        .map(|s| Vector2::new(s.e12[0], s.e12[1]).norm())
+        .fold(0.0, f64::max)
+}
+
+/// A `device-sim` process on the client's host — its own process and clock, over shared memory
+/// to `teleop-client`'s device, then over UDP to the server — is a session's master: it
+/// coordinates over 3–7.5 s within the bound `tests/shm.rs` holds a local device on the
+/// server's host to (the served core with two ticks of delay at every hop), and never falls
+/// into the safe state once started.
+#[test]
+fn a_device_process_on_the_client_host_coordinates_within_the_local_bound() {
+    let _rt = teleop_tests::real_time();
+    let cfg = teleop_tests::local::isolated("client-device");
+    let sim = teleop_tests::local::Sim::start(SIM, "device-sim", &cfg, "hand0", "umif-assist", &["--seconds", "12"]);
+    let srv = Server::start(ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])).unwrap();
+    let sc = Scenario::from_toml(scenario::builtin("umif-assist").unwrap()).unwrap();
+    let mut device = shm_device(&cfg, "hand0");
+    let mut s = serve(&srv, &sc, &mut device, 8.0);
+    let (served, bound) = (e12_over(&s.samples, 3.0, 7.5), teleop_tests::bound(&sc, 3.0, 7.5));
+    let stats = device.stats();
+    let started = s.samples.iter().position(|x| x.echo_seq > 0).expect("the device never sent");
+    let safe_after = s.samples[started..].iter().filter(|x| x.state.safe_state).count();
+    println!("client-side device: max ‖e12‖ 3–7.5 s {:.3} mm (bound {:.3} mm); {stats:?}", served * 1e3, bound * 1e3);
+    s.conn.finish().unwrap();
+    srv.stop();
+    drop((sim, device));
+    // The two clocks beat: a tick now and then finds no new sample (the next comes just after
+    // the read), and the server holds the last one over it.
+    assert!(stats.fresh > 6000, "{stats:?}");
+    assert_eq!(safe_after, 0, "the session fell into the safe state");
+    assert!(served > 0.0 && served <= bound, "served {served} m against the local bound {bound} m");
+    teleop_tests::local::assert_clean(&cfg);
+}
+
+/// Safe-state episodes among the server samples after the device first sent: (first, last)
+/// sample seq of each.
+fn episodes(samples: &[ServerSample]) -> Vec<(u64, u64)> {
+    let mut out: Vec<(u64, u64)> = Vec::new();
+    let mut prev = false;
+    for s in samples.iter().skip_while(|x| x.echo_seq == 0) {
+        match (prev, s.state.safe_state) {
+            (false, true) => out.push((s.seq, s.seq)),
+            (true, true) => out.last_mut().unwrap().1 = s.seq,
+            _ => {}
+        }
+        prev = s.state.safe_state;
+    }
+    out
+}
+
+/// A client-side device that sends NaN for 400 ms, falls silent for 400 ms, stops taking its
+/// force for 400 ms, and is frozen (SIGSTOP) for 400 ms: each fault is one safe-state episode on
+/// the server (past the watchdog's longest allowance, 250 ms), each followed by the session
+/// running again once the device is back; the client counts each kind. Killed (SIGKILL) and
+/// restarted, the device is found again and the session resumes.
+#[test]
+fn a_faulty_device_is_a_lost_master_and_the_session_resumes_when_it_is_back() {
+    let _rt = teleop_tests::real_time();
+    let cfg = teleop_tests::local::isolated("faulty-device");
+    let faults = ["--nan", "2:400", "--stall", "4:400", "--deaf", "6:400", "--seconds", "30"];
+    let mut sim = Some(teleop_tests::local::Sim::start(SIM, "device-sim", &cfg, "hand0", "umif-assist", &faults));
+    let srv = Server::start(ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])).unwrap();
+    let sc = Scenario::from_toml(scenario::builtin("umif-assist").unwrap()).unwrap();
+    let mut device = shm_device(&cfg, "hand0");
+    // The device's own clock runs from its start: the session sees its faults at about the
+    // same seconds. The freeze and the kill come from here, by the session's clock.
+    let signal = |sim: &teleop_tests::local::Sim, sig| unsafe { libc::kill(sim.0.id() as i32, sig) };
+    let mut plan = vec![(8.0, "stop"), (8.4, "cont"), (10.0, "kill"), (10.5, "restart")].into_iter().peekable();
+    let mut hook = |t: f64| {
+        while let Some((_, what)) = plan.next_if(|(at, _)| *at <= t) {
+            match what {
+                // SAFETY: signalling our own child.
+                "stop" => signal(sim.as_ref().unwrap(), libc::SIGSTOP),
+                "cont" => signal(sim.as_ref().unwrap(), libc::SIGCONT),
+                "kill" => {
+                    sim.take().unwrap().kill();
+                    0
+                }
+                _ => {
+                    sim = Some(teleop_tests::local::Sim::start(
+                        SIM,
+                        "device-sim",
+                        &cfg,
+                        "hand0",
+                        "umif-assist",
+                        &["--seconds", "30"],
+                    ));
+                    0
+                }
+            };
+        }
+    };
+    let mut s = serve_with(&srv, &sc, &mut device, 16.0, &mut hook);
+    let stats = device.stats();
+    let e = episodes(&s.samples);
+    println!("safe-state episodes (server ticks): {e:?}; {stats:?}");
+    let back = s.samples[s.samples.len() - 1000..].iter().all(|x| !x.state.safe_state);
+    s.conn.finish().unwrap();
+    srv.stop();
+    drop((sim, device));
+    assert_eq!(e.len(), 5, "one episode per fault (NaN, silence, deaf, frozen, killed): {e:?}");
+    assert!(back, "not back after the restart");
+    assert!(stats.invalid >= 300, "NaN samples counted: {stats:?}");
+    assert!(stats.force_not_taken >= 300, "samples of a deaf device counted: {stats:?}");
+    assert!(stats.outages >= 4, "{stats:?}");
+    teleop_tests::local::assert_clean(&cfg);
 }

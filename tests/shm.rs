@@ -3,8 +3,6 @@
 //! killed driver, a burst of late driver samples, corrupt values. Each test has its own
 //! iceoryx2 root path and prefix, so that tests run in parallel and leave nothing behind.
 
-use std::path::Path;
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use teleop_core::remote::WatchdogConfig;
 use teleop_core::sim::Scenario;
@@ -16,83 +14,19 @@ use teleop_tests::{bound, delayed_core, headless_between, Delays};
 const SECRET: &[u8] = b"shm-test-secret";
 
 fn isolated(name: &str) -> ShmConfig {
-    ShmConfig {
-        root: teleop_tests::shm_scratch(name),
-        prefix: format!("t{}_{}_", std::process::id(), name.replace('-', "_")),
-    }
+    teleop_tests::local::isolated(name)
 }
 
-/// Files in /dev/shm under this configuration's prefix.
-fn shm_files(cfg: &ShmConfig) -> Vec<String> {
-    std::fs::read_dir("/dev/shm")
-        .map(|d| {
-            d.flatten()
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .filter(|n| n.starts_with(&cfg.prefix))
-                .collect()
-        })
-        .unwrap_or_default()
-}
-
-/// Asserts that only the prefix's global management segment is left (iceoryx2 keeps it on
-/// purpose, so that the next node finds the others), and removes it.
 fn assert_clean(cfg: &ShmConfig) {
-    let left: Vec<_> = shm_files(cfg).into_iter().filter(|n| !n.ends_with(".global_mgmt")).collect();
-    let files: Vec<_> = std::fs::read_dir(&cfg.root)
-        .map(|d| d.flatten().map(|e| e.path()).filter(|p| p.is_file()).collect())
-        .unwrap_or_else(|_| Vec::new());
-    for f in shm_files(cfg) {
-        let _ = std::fs::remove_file(Path::new("/dev/shm").join(f));
-    }
-    teleop_tests::remove_shm_scratch(&cfg.root);
-    assert!(left.is_empty() && files.is_empty(), "left behind: {left:?} {files:?}");
+    teleop_tests::local::assert_clean(cfg)
 }
 
-/// A simulator process, stopped when dropped (SIGTERM: it removes its services; SIGKILL if it
-/// does not stop within 5 s).
-struct Sim(std::process::Child);
-
-impl Drop for Sim {
-    fn drop(&mut self) {
-        // SAFETY: signalling our own child process.
-        unsafe { libc::kill(self.0.id() as i32, libc::SIGTERM) };
-        let start = Instant::now();
-        while start.elapsed() < Duration::from_secs(5) {
-            if let Ok(Some(_)) = self.0.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
+/// A simulator process of the tests' own binary (the code of `driver-sim` and `device-sim`).
+struct Sim;
 
 impl Sim {
-    fn start(kind: &str, cfg: &ShmConfig, name: &str, scenario: &str, extra: &[&str]) -> Sim {
-        let root = teleop_tests::workspace_root();
-        let child = Command::new(env!("CARGO_BIN_EXE_teleop-shm-sim"))
-            .arg(kind)
-            .args(["--name", name, "--scenario"])
-            .arg(root.join("scenarios").join(scenario))
-            .arg("--shm-root")
-            .arg(&cfg.root)
-            .args(["--shm-prefix", &cfg.prefix])
-            .args(extra)
-            .stdout(Stdio::null())
-            .spawn()
-            .expect("the simulator starts");
-        Sim(child)
-    }
-
-    /// Kills it the hard way: no chance to clean up (like a crash or a pulled cable).
-    fn kill(mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-
-    fn wait(&mut self) -> bool {
-        self.0.wait().map(|s| s.success()).unwrap_or(false)
+    fn start(kind: &str, cfg: &ShmConfig, name: &str, scenario: &str, extra: &[&str]) -> teleop_tests::local::Sim {
+        teleop_tests::local::Sim::start(env!("CARGO_BIN_EXE_teleop-shm-sim"), kind, cfg, name, scenario, extra)
     }
 }
 
@@ -471,5 +405,29 @@ fn corrupt_and_stale_values_are_counted_and_dropped() {
     assert_eq!(port.state.read().map(|m| m.q[0]), Some(0.4), "followed from its next value");
     assert_eq!((port.state.invalid, port.state.stale, port.state.fresh), (2, 1, 2));
     drop((port, end, servo));
+    assert_clean(&cfg);
+}
+
+/// A local device's operator releases the dead-man for 0.5 s (the device's `[buttons]`
+/// script, published with every sample): the servo loop takes it from the device's payload —
+/// the session goes to the safe state, one episode of about that length, and runs again after.
+#[test]
+fn a_local_devices_dead_man_is_honoured_by_the_servo_loop() {
+    let _rt = teleop_tests::real_time();
+    let cfg = isolated("local-deadman");
+    let srv = server(&cfg, &[]);
+    let script = ["--set", "buttons.deadman_released=[[3.0, 3.5]]", "--seconds", "8"];
+    let device = Sim::start("device-sim", &cfg, "device0", "local-device.toml", &script);
+    let id = srv.start_local(scenario("local-device.toml")).unwrap();
+    let ticks = observe(&cfg, id, 6.0);
+    srv.stop();
+    drop(device);
+    let s = seen(&ticks);
+    let safe: Vec<&SessionTickMsg> = s.running.iter().filter(|t| t.flags & f::SAFE_STATE != 0).collect();
+    let span = safe.last().map_or(0.0, |l| l.t - safe[0].t);
+    println!("{} safe-state ticks over {span:.3} s", safe.len());
+    // Released for 500 ms, then the re-synchronisation (the slave held near the master).
+    assert!((450..700).contains(&safe.len()) && span < 0.7, "{} safe ticks over {span} s", safe.len());
+    assert!(s.running.last().is_some_and(|t| t.flags & f::SAFE_STATE == 0), "not running again");
     assert_clean(&cfg);
 }

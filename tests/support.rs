@@ -189,3 +189,100 @@ pub fn metric(page: &str, name_labels: &str) -> f64 {
         .parse()
         .unwrap()
 }
+
+/// The local path in tests: an isolated iceoryx2 configuration per test, a check that a test
+/// left nothing behind, and the simulators as processes of their own.
+pub mod local {
+    use std::path::Path;
+    use std::process::{Command, Stdio};
+    use std::time::{Duration, Instant};
+    use teleop_server::shm::ShmConfig;
+
+    pub fn isolated(name: &str) -> ShmConfig {
+        ShmConfig {
+            root: crate::shm_scratch(name),
+            prefix: format!("t{}_{}_", std::process::id(), name.replace('-', "_")),
+        }
+    }
+
+    /// Files in /dev/shm under this configuration's prefix.
+    fn shm_files(cfg: &ShmConfig) -> Vec<String> {
+        std::fs::read_dir("/dev/shm")
+            .map(|d| {
+                d.flatten()
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .filter(|n| n.starts_with(&cfg.prefix))
+                    .collect()
+            })
+            .unwrap_or_default()
+    }
+
+    /// Asserts that only the prefix's global management segment is left (iceoryx2 keeps it on
+    /// purpose, so that the next node finds the others), and removes it.
+    pub fn assert_clean(cfg: &ShmConfig) {
+        let left: Vec<_> = shm_files(cfg).into_iter().filter(|n| !n.ends_with(".global_mgmt")).collect();
+        let files: Vec<_> = std::fs::read_dir(&cfg.root)
+            .map(|d| d.flatten().map(|e| e.path()).filter(|p| p.is_file()).collect())
+            .unwrap_or_else(|_| Vec::new());
+        for f in shm_files(cfg) {
+            let _ = std::fs::remove_file(Path::new("/dev/shm").join(f));
+        }
+        crate::remove_shm_scratch(&cfg.root);
+        assert!(left.is_empty() && files.is_empty(), "left behind: {left:?} {files:?}");
+    }
+
+    /// A simulator process, stopped when dropped (SIGTERM: it removes its services; SIGKILL if it
+    /// does not stop within 5 s).
+    pub struct Sim(pub std::process::Child);
+
+    impl Drop for Sim {
+        fn drop(&mut self) {
+            // SAFETY: signalling our own child process.
+            unsafe { libc::kill(self.0.id() as i32, libc::SIGTERM) };
+            let start = Instant::now();
+            while start.elapsed() < Duration::from_secs(5) {
+                if let Ok(Some(_)) = self.0.try_wait() {
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+
+    impl Sim {
+        /// Starts `exe`'s simulator `kind` (`driver-sim`, `device-sim`) named `name`, with
+        /// `scenario` (a file of `scenarios/` when it ends in `.toml`, else a built-in's name).
+        pub fn start(exe: &str, kind: &str, cfg: &ShmConfig, name: &str, scenario: &str, extra: &[&str]) -> Sim {
+            let root = crate::workspace_root();
+            let scenario = if scenario.ends_with(".toml") {
+                root.join("scenarios").join(scenario).into_os_string()
+            } else {
+                scenario.into()
+            };
+            let child = Command::new(exe)
+                .arg(kind)
+                .args(["--name", name, "--scenario"])
+                .arg(scenario)
+                .arg("--shm-root")
+                .arg(&cfg.root)
+                .args(["--shm-prefix", &cfg.prefix])
+                .args(extra)
+                .stdout(Stdio::null())
+                .spawn()
+                .expect("the simulator starts");
+            Sim(child)
+        }
+
+        /// Kills it the hard way: no chance to clean up (like a crash or a pulled cable).
+        pub fn kill(mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+
+        pub fn wait(&mut self) -> bool {
+            self.0.wait().map(|s| s.success()).unwrap_or(false)
+        }
+    }
+}

@@ -52,6 +52,9 @@ pub mod sim;
 pub use config::{ShmConfig, MAX_ROOT_AND_PREFIX};
 #[cfg(feature = "ipc")]
 pub use node::{Ipc, Result, ShmError};
+/// A process's iceoryx2 node under a [`ShmConfig`] (what [`ShmConfig::node`] makes).
+#[cfg(feature = "ipc")]
+pub type ShmNode = iceoryx2::node::Node<Ipc>;
 #[cfg(feature = "ipc")]
 pub use observe::{TickObserver, TickPublisher};
 #[cfg(feature = "ipc")]

@@ -44,7 +44,7 @@ use nalgebra::Vector2;
 use std::time::{Duration, Instant};
 use teleop_core::sim::scenario::{self, Scenario};
 use teleop_plants::{ArmState, SimMaster, TaskModel};
-use teleop_protocol::shm::{ArmStateMsg, DeviceStateMsg};
+use teleop_protocol::shm::{device_buttons, ArmStateMsg, DeviceStateMsg};
 
 /// What both simulators are told.
 #[derive(clap::Args, Clone, Debug)]
@@ -75,6 +75,14 @@ pub struct SimArgs {
     /// Hold the hardware when no command came for this long (ms).
     #[arg(long, default_value_t = 30.0)]
     pub watchdog_ms: f64,
+    /// device-sim: publish NaN for the handle's position for MS milliseconds from T seconds
+    /// on (repeatable): a faulty device, for the reader to refuse and count.
+    #[arg(long = "nan", value_name = "T:MS")]
+    pub nans: Vec<String>,
+    /// device-sim: take no force for MS milliseconds from T seconds on (repeatable), while
+    /// publishing on: a device whose force command is not getting through.
+    #[arg(long = "deaf", value_name = "T:MS")]
+    pub deaf: Vec<String>,
 }
 
 /// The iceoryx2 configuration of the host's local path (every process on it uses the same: a
@@ -116,12 +124,12 @@ fn stopped() -> bool {
     STOP.load(std::sync::atomic::Ordering::Relaxed)
 }
 
-/// Stall windows [from, to) in seconds.
-fn stalls(specs: &[String]) -> Result<Vec<(f64, f64)>> {
+/// `--FLAG T:MS` windows [from, to) in seconds.
+fn windows(flag: &str, specs: &[String]) -> Result<Vec<(f64, f64)>> {
     specs
         .iter()
         .map(|s| {
-            let bad = || usage(format!("--stall {s:?}: expected T:MS with T ≥ 0 s and MS > 0 ms, e.g. 2.0:15"));
+            let bad = || usage(format!("--{flag} {s:?}: expected T:MS with T ≥ 0 s and MS > 0 ms, e.g. 2.0:15"));
             let (t, ms) = s.split_once(':').ok_or_else(bad)?;
             let (t, ms): (f64, f64) = (t.parse().map_err(|_| bad())?, ms.parse().map_err(|_| bad())?);
             if !(t >= 0.0 && ms > 0.0 && t.is_finite() && ms.is_finite()) {
@@ -135,8 +143,10 @@ fn stalls(specs: &[String]) -> Result<Vec<(f64, f64)>> {
 /// A simulator's checked settings.
 struct Checked {
     sc: Scenario,
-    /// Stall windows [from, to) (s).
+    /// Stall, NaN and deaf windows [from, to) (s).
     stalls: Vec<(f64, f64)>,
+    nans: Vec<(f64, f64)>,
+    deaf: Vec<(f64, f64)>,
     cfg: ShmConfig,
     /// The tick (s).
     h: f64,
@@ -148,6 +158,10 @@ impl Checked {
     /// Whether samples are withheld at `t`.
     fn stalled(&self, t: f64) -> bool {
         self.stalls.iter().any(|&(a, b)| (a..b).contains(&t))
+    }
+
+    fn within(windows: &[(f64, f64)], t: f64) -> bool {
+        windows.iter().any(|&(a, b)| (a..b).contains(&t))
     }
 
     /// The simulator's clock, from now: started once its services exist, which may take a
@@ -173,7 +187,9 @@ impl SimArgs {
         stop_on_signals();
         Ok(Checked {
             sc,
-            stalls: stalls(&self.stalls)?,
+            stalls: windows("stall", &self.stalls)?,
+            nans: windows("nan", &self.nans)?,
+            deaf: windows("deaf", &self.deaf)?,
             cfg: self.shm.config(),
             h: 1.0 / self.rate,
             watchdog: (self.watchdog_ms * 1e-3 * self.rate).ceil() as u64,
@@ -314,7 +330,9 @@ pub fn run_device(args: &SimArgs) -> Result<SimReport> {
             break;
         }
         let t = k as f64 * clock.h;
-        if let Some(f) = end.force.read() {
+        if Checked::within(&run.deaf, t) {
+            // Deaf: the force in the blackboard is not taken (nor echoed).
+        } else if let Some(f) = end.force.read() {
             force = [f.force[0], f.force[1]];
             (last_force_tick, echo) = (Some(k), f.seq);
             r.commands += 1;
@@ -326,9 +344,16 @@ pub fn run_device(args: &SimArgs) -> Result<SimReport> {
         }
         let (x, xd, f_h) = master.sample();
         if !run.stalled(t) {
-            // The simulated hand holds the handle throughout: dead-man pressed, clutch released.
+            // The simulated hand holds the handle and presses what the scenario's [buttons]
+            // script says (dead-man pressed, clutch released outside its windows).
             let mut m = DeviceStateMsg::planar(r.published + 1, clock.now_ns(), x, xd, f_h);
             m.echo_seq = echo;
+            let b = sc.buttons.at(t);
+            m.buttons =
+                (u32::from(b.clutch) * device_buttons::CLUTCH) | (u32::from(b.deadman) * device_buttons::DEADMAN);
+            if Checked::within(&run.nans, t) {
+                m.x[0] = f64::NAN;
+            }
             end.state.write(m);
             r.published += 1;
         }

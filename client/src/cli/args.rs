@@ -163,6 +163,9 @@ pub struct RunArgs {
     /// `teleop-client device-sim --name NAME`), `ros2:/NAMESPACE` (a CRTK device on ROS 2)
     #[arg(long, value_name = "sim|shm:NAME|ros2:/NAMESPACE", default_value = "sim")]
     pub device: teleop_client::device::DeviceSpec,
+    /// Where a `shm:` device's blackboards are (its process's --shm-root and --shm-prefix)
+    #[command(flatten)]
+    pub shm: teleop_shm::sim::ShmArgs,
 }
 
 #[derive(Args, Debug)]

@@ -30,7 +30,7 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
     // The master half of the session's delay compensation (passes the force through without one).
     let mut port = conn.master_port();
     let mut report = teleop_core::link::PortReport::default();
-    let mut device = super::device::open(&args.device, &chosen.scenario, &conn)?;
+    let mut device = super::device::open(args, &chosen.scenario, &conn)?;
     println!("device: {}", device.name());
     let simulated = device.name() == "sim";
     let operator = if simulated { chosen.scenario.operator } else { Operator::HandsOff };

@@ -9,8 +9,10 @@
 //! taking its force is, to the session, a lost master, and it resumes when the device comes
 //! back (the server re-synchronises). [`teleop_core::device::Health`] judges the samples.
 
+mod shm;
 mod sim;
 
+pub use shm::{ShmDevice, RETRY_TICKS};
 pub use sim::SimDevice;
 
 use teleop_core::buttons::Buttons;

@@ -8,6 +8,7 @@
 
 use super::servo::Slot;
 use teleop_core::remote::{MasterInput, RemoteTick, SlaveMeasurement};
+use teleop_protocol::shm::device_buttons;
 
 #[cfg(feature = "shm")]
 pub use with_shm::*;
@@ -117,7 +118,10 @@ mod with_shm {
             xd: v(m.xd),
             f_h: v(m.f_h),
             report: Default::default(),
-            buttons: Default::default(),
+            buttons: teleop_core::buttons::Buttons {
+                clutch: m.buttons & device_buttons::CLUTCH != 0,
+                deadman: m.buttons & device_buttons::DEADMAN != 0,
+            },
             renders_force: true,
         })
     }
