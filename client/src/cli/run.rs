@@ -49,7 +49,7 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
     plan.sort_by(|a, b| a.at.total_cmp(&b.at));
     let mut plan = plan.into_iter().peekable();
     let (mut force, mut last_echo, mut received, mut heard_at) = ([0.0; 2], 0, 0u64, 0u64);
-    let (mut last, mut safe) = (None, false);
+    let (mut last, mut safe, mut sent) = (None, false, 0u64);
     let mut second = Second::default();
     let (mut last_print, mut shown) = (0.0, 0usize);
     let start = Instant::now();
@@ -63,6 +63,7 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
             last = Some(s);
             hand.get_or_insert_with(|| HandTrack::new(operator, simulated, s.x)).sample(k as f64 * h, s.x, s.f_h);
             conn.send_sample(&s, device.renders_force(), &port.report()).map_err(stream_failed)?;
+            sent += 1;
         }
         let rendered = last.map_or([0.0; 2], |s| {
             let now = teleop_core::link::MasterNow { x: s.x.into(), xd: s.xd.into(), f_h: s.f_h.into() };
@@ -131,7 +132,7 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
     println!(
         "done: {} master samples sent, {received} server samples received (lost {}, late {}, refused {}); \
          total RTT p50 {} µs p99 {} µs max {} µs; net RTT p50 {} µs p99 {} µs",
-        ticks,
+        sent,
         conn.down.skipped,
         conn.down.late,
         conn.down.refused,
