@@ -3,7 +3,7 @@
 //! the local device simulator alike.
 
 use crate::integrate::{step, StepInput};
-use crate::operator::{Hand, Operator};
+use crate::operator::{Hand, HandTarget, Operator};
 use crate::{ArmState, StepConfig, Wam2};
 use nalgebra::{SVector, Vector2};
 
@@ -19,6 +19,20 @@ impl SimMaster {
     pub fn new(arm: Wam2, q0: Vector2<f64>, operator: Operator, cfg: StepConfig) -> Self {
         let x0 = arm.chain.end_effector(&q0);
         Self { arm, state: ArmState::at_rest(q0), hand: Hand::new(operator, x0), cfg, t: 0.0 }
+    }
+
+    /// Moves where the hand wants the handle to `point` (m) from now on: a hand steered from
+    /// outside (a gamepad's stick). A hand without a spring (hands off, a scripted force) gets
+    /// a firm grip, 50 N/m and 10 N·s/m.
+    pub fn steer(&mut self, point: Vector2<f64>) {
+        let target = HandTarget::Fixed { point: point.into() };
+        let model = match self.hand.model() {
+            Operator::SpringDamper { stiffness, damping, push, .. } => {
+                Operator::SpringDamper { stiffness, damping, target, push }
+            }
+            _ => Operator::SpringDamper { stiffness: 50.0, damping: 10.0, target, push: None },
+        };
+        self.hand = Hand::new(model, self.hand.start());
     }
 
     /// Handle position, velocity and the hand's force on it now.

@@ -111,6 +111,16 @@ impl Hand {
         Self { model, start: handle_start }
     }
 
+    /// The operator model it was made from.
+    pub fn model(&self) -> Operator {
+        self.model
+    }
+
+    /// The handle's position at the start (what `Hold` holds).
+    pub fn start(&self) -> Vector2<f64> {
+        self.start
+    }
+
     /// Where the hand wants the handle at time t (None when no hand holds it).
     pub fn target(&self, t: f64) -> Option<Vector2<f64>> {
         match self.model {

@@ -22,6 +22,22 @@ pub fn open(args: &RunArgs, sc: &Scenario, conn: &Connection) -> anyhow::Result<
             }
             Ok(Box::new(d))
         }
+        DeviceSpec::Gamepad => gamepad(sc),
         DeviceSpec::Ros2 { namespace } => anyhow::bail!("--device ros2:{namespace}: not available in this build yet"),
     }
+}
+
+#[cfg(feature = "gamepad")]
+fn gamepad(sc: &Scenario) -> anyhow::Result<Box<dyn Device>> {
+    use teleop_client::device::gamepad::{GilrsSource, DEFAULT_REACH};
+    let source = GilrsSource::open()?;
+    Ok(Box::new(teleop_client::device::GamepadDevice::new(source, sc, DEFAULT_REACH)))
+}
+
+#[cfg(not(feature = "gamepad"))]
+fn gamepad(_: &Scenario) -> anyhow::Result<Box<dyn Device>> {
+    anyhow::bail!(
+        "--device gamepad: this teleop-client was built without gamepads; build it with \
+         `cargo build --release -p teleop-client --features gamepad` (needs libudev: apt-get install libudev-dev pkg-config)"
+    )
 }

@@ -72,6 +72,9 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
         if let Err(e) = device.render(rendered, safe, h) {
             bail!("{e}");
         }
+        if let Some(f) = device.indicator() {
+            second.unfelt_max = Some(second.unfelt_max.unwrap_or(0.0).max(f));
+        }
         // Wait for the next tick while receiving, so that every arrival time is exact.
         let deadline = start + Duration::from_secs_f64((k + 1) as f64 * h);
         let before = received;
@@ -108,13 +111,15 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
                 percentile(sorted, q)
             };
             let push = hand.as_mut().map_or(0.0, HandTrack::take_second_max);
+            let unfelt =
+                second.unfelt_max.map_or(String::new(), |f| format!("  T1 (not felt) max {f:.2} N {}", force_bar(f)));
             if second.state.is_none() {
                 println!("t {t:5.1} s  {}", state_text(None));
             } else {
                 let (total_p50, total_p99) = (window(&total, &mut sorted, 0.5), percentile(&sorted, 0.99));
                 let net_p50 = window(&net, &mut sorted, 0.5);
                 println!(
-                    "t {t:5.1} s  ‖e12‖ max {} mm  total RTT p50 {} µs p99 {} µs  net RTT p50 {} µs  ‖F_H‖ max {:.2} N  {}",
+                    "t {t:5.1} s  ‖e12‖ max {} mm  total RTT p50 {} µs p99 {} µs  net RTT p50 {} µs  ‖F_H‖ max {:.2} N  {}{unfelt}",
                     mm(second.e12_max),
                     us(total_p50),
                     us(total_p99),
@@ -172,6 +177,14 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
 struct Second {
     e12_max: f64,
     state: Option<SessionState>,
+    /// The largest force a device that renders none was sent (N).
+    unfelt_max: Option<f64>,
+}
+
+/// ‖T₁‖ as a bar of up to 20 cells (one per 0.5 N), for an operator who cannot feel it.
+fn force_bar(f: f64) -> String {
+    let cells = ((f / 0.5).round() as usize).min(20);
+    format!("▕{}{}▏", "█".repeat(cells), " ".repeat(20 - cells))
 }
 
 /// The session's state as the server's flags say it.

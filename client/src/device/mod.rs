@@ -9,9 +9,11 @@
 //! taking its force is, to the session, a lost master, and it resumes when the device comes
 //! back (the server re-synchronises). [`teleop_core::device::Health`] judges the samples.
 
+pub mod gamepad;
 mod shm;
 mod sim;
 
+pub use gamepad::{GamepadDevice, StickSource, StickState};
 pub use shm::{ShmDevice, RETRY_TICKS};
 pub use sim::SimDevice;
 
@@ -28,6 +30,8 @@ pub enum DeviceSpec {
     Shm { name: String },
     /// A CRTK device on ROS 2 under this namespace.
     Ros2 { namespace: String },
+    /// A gamepad steering the scenario's simulated master (no force rendered).
+    Gamepad,
 }
 
 impl std::str::FromStr for DeviceSpec {
@@ -37,6 +41,9 @@ impl std::str::FromStr for DeviceSpec {
         if s == "sim" {
             return Ok(Self::Sim);
         }
+        if s == "gamepad" {
+            return Ok(Self::Gamepad);
+        }
         if let Some(name) = s.strip_prefix("shm:") {
             teleop_core::names::check_name(name).map_err(|e| format!("shm:{name}: {e}"))?;
             return Ok(Self::Shm { name: name.into() });
@@ -45,7 +52,9 @@ impl std::str::FromStr for DeviceSpec {
             teleop_core::names::check_ros2_namespace(ns).map_err(|e| format!("ros2:{ns}: {e}"))?;
             return Ok(Self::Ros2 { namespace: ns.into() });
         }
-        Err(format!("{s:?} is not a device: use sim, shm:NAME (a device process on this host) or ros2:/NAMESPACE"))
+        Err(format!(
+            "{s:?} is not a device: use sim, shm:NAME (a device process on this host), ros2:/NAMESPACE or gamepad"
+        ))
     }
 }
 
@@ -55,6 +64,7 @@ impl std::fmt::Display for DeviceSpec {
             Self::Sim => write!(f, "sim"),
             Self::Shm { name } => write!(f, "shm:{name}"),
             Self::Ros2 { namespace } => write!(f, "ros2:{namespace}"),
+            Self::Gamepad => write!(f, "gamepad"),
         }
     }
 }
@@ -111,6 +121,12 @@ pub trait Device {
 
     /// What it sent and what was not used.
     fn stats(&self) -> DeviceStats;
+
+    /// For a device that renders no force: ‖T₁‖ of the last force the session sent (N), to show
+    /// the operator what they do not feel.
+    fn indicator(&self) -> Option<f64> {
+        None
+    }
 }
 
 #[cfg(test)]
@@ -122,6 +138,7 @@ mod tests {
         assert_eq!("sim".parse(), Ok(DeviceSpec::Sim));
         assert_eq!("shm:omega-1".parse(), Ok(DeviceSpec::Shm { name: "omega-1".into() }));
         assert_eq!("ros2:/touch".parse(), Ok(DeviceSpec::Ros2 { namespace: "/touch".into() }));
+        assert_eq!("gamepad".parse(), Ok(DeviceSpec::Gamepad));
         for bad in ["gamepad0", "shm:", "shm:a b", "ros2:touch", ""] {
             let e = bad.parse::<DeviceSpec>().unwrap_err();
             assert!(e.contains("shm:") || e.contains("ros2:"), "{bad:?}: {e}");
