@@ -7,7 +7,8 @@
 //!
 //! Positions are the plane's (x, y) with z = 0, in metres; stamps are the session's time.
 
-pub mod msgs;
+/// The messages (crate `teleop-ros2-gateway`, shared with the gateways).
+pub use teleop_ros2_gateway::msgs;
 
 use msgs::*;
 use teleop_core::sim::Tick;

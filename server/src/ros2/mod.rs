@@ -24,19 +24,22 @@
 
 pub mod control;
 pub use crate::crtk;
-pub mod gateway;
-mod gateway_io;
+/// The conversions and checks of the gateways (crate `teleop-ros2-gateway`, shared with the
+/// client's ROS 2 device).
+pub use teleop_ros2_gateway::gateway;
 pub mod msgs;
 
 use crate::shm::ShmConfig;
 use msgs::*;
-use ros2_client::{Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher};
+use ros2_client::{Context, ContextOptions, Node, NodeName, NodeOptions, Publisher};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use teleop_core::remote::RemoteTick;
 
 pub use crate::serve::config::{Ros2Config, ServiceMapping};
+use teleop_ros2_gateway::io::publisher;
+pub use teleop_ros2_gateway::io::{GatewayInfo, Result, Ros2Error};
 
 /// Ticks waiting for the bridge's thread; beyond, ticks are dropped and counted.
 const QUEUE: usize = 4096;
@@ -56,14 +59,6 @@ pub struct Bridge {
     /// A wake-up for the gateways' commands is on its way (not yet handled).
     kicked: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
-}
-
-/// A ROS 2 arm or device a session uses, and what its gateway did.
-#[derive(Clone, Debug)]
-pub struct GatewayInfo {
-    pub kind: gateway::Kind,
-    pub namespace: String,
-    pub stats: Arc<gateway::GatewayStats>,
 }
 
 /// What the bridge did.
@@ -96,31 +91,6 @@ enum Item {
     /// The worker's answer to a request.
     Answer(control::Answer),
 }
-
-/// Why something of the ROS 2 bridge could not be done: what, and what ros2-client, RustDDS or
-/// the system said.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{what}: {why}")]
-pub struct Ros2Error {
-    pub what: String,
-    pub why: String,
-}
-
-impl Ros2Error {
-    /// `what` failed for the reason `e` (ros2-client's errors say why only in their `Debug`).
-    pub fn new(what: impl Into<String>, e: impl std::fmt::Debug) -> Self {
-        Self { what: what.into(), why: format!("{e:?}") }
-    }
-}
-
-impl From<std::io::Error> for Ros2Error {
-    fn from(e: std::io::Error) -> Self {
-        Self { what: "the bridge's event loop".into(), why: e.to_string() }
-    }
-}
-
-/// The bridge's results.
-pub type Result<T, E = Ros2Error> = std::result::Result<T, E>;
 
 impl Bridge {
     /// Creates the DDS participant and starts the bridge's thread.
@@ -179,7 +149,7 @@ impl Bridge {
     /// under `namespace`: its local-path end is created under `shm` by the bridge's thread, and
     /// the server's supervisor attaches it as it would a driver's.
     pub fn gateway(&mut self, session: u64, kind: gateway::Kind, namespace: &str, shm: &ShmConfig) -> GatewayInfo {
-        let info = GatewayInfo { kind, namespace: namespace.to_string(), stats: Default::default() };
+        let info = GatewayInfo::new(kind, namespace);
         self.gateways.entry(session).or_default().push(info.clone());
         self.control(Item::Gateway { session, info: info.clone(), shm: shm.clone() });
         info
@@ -253,20 +223,6 @@ struct SessionTopics {
     coordination: Publisher<Coordination>,
 }
 
-/// Reliable (so that ROS 2's default, reliable subscriptions match), the newest sample kept,
-/// and a publication that finds the send window full fails (and is counted) at once rather
-/// than stall the bridge's thread for a slow subscriber.
-const PUBLISHER_QOS: ros2_client::QosProfile =
-    ros2_client::QosProfile::publisher_default().reliability_reliable(ros2_client::qos::WhenFull::Fail);
-
-fn publisher<M: RosMessage + serde::Serialize>(node: &mut Node, ns: &str, name: &str) -> Result<Publisher<M>> {
-    let name = Name::new(ns, name).map_err(|e| Ros2Error::new(format!("topic {ns}/{name}"), e))?;
-    let topic = node
-        .create_topic(&name, MessageTypeName::new(M::PACKAGE, M::NAME), &PUBLISHER_QOS)
-        .map_err(|e| Ros2Error::new(format!("topic {name:?}"), e))?;
-    node.create_publisher::<M>(&topic, None).map_err(|e| Ros2Error::new(format!("publisher on {name:?}"), e))
-}
-
 impl SessionTopics {
     fn create(node: &mut Node, ns: &str) -> Result<Self> {
         let mut side = |s: &str| -> Result<Side> {
@@ -319,7 +275,7 @@ fn run(
     }
     let mut events = mio::Events::with_capacity(4);
     let mut sessions: HashMap<u64, SessionTopics> = HashMap::new();
-    let mut gateways = gateway_io::Gateways::default();
+    let mut gateways = teleop_ros2_gateway::io::Gateways::default();
     // Session services (None: they could not be created, and are not retried).
     let mut services: HashMap<u64, Option<control::SessionServices>> = HashMap::new();
     let mut worker: Option<std::sync::mpsc::Sender<control::Job>> = None;

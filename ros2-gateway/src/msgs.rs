@@ -209,7 +209,7 @@ const JOINT_STATE: &str = with_deps!(
 );
 // The `.msg` of the ROS 2 package `ros2/teleop_msgs` (what ROS 2 tools are built with).
 const COORDINATION: &str = with_deps!(
-    include_str!("../../../ros2/teleop_msgs/msg/Coordination.msg"),
+    include_str!("../../ros2/teleop_msgs/msg/Coordination.msg"),
     "std_msgs/Header" => header_def!(),
     "builtin_interfaces/Time" => time_def!(),
     "geometry_msgs/Vector3" => vector3_def!()

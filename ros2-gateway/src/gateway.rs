@@ -1,16 +1,19 @@
-//! Arms and haptic devices that speak only ROS 2: the bridge's thread stands in for their
-//! driver process on the local path. For each one a session uses, it creates the driver's or
-//! device's shared-memory blackboards ([`DriverEnd`], [`DeviceEnd`]) under the server's own
-//! iceoryx2 configuration, writes every ROS 2 measurement into them, and publishes every
-//! command the servo loop writes back. The servo loop therefore sees a ROS 2 arm exactly as it
-//! sees a local driver — the same allocation-free port, the same validation, and the same
-//! rules for late and missing samples (held and counted, the watchdog's safe state after
-//! 30 ms, re-synchronisation when they return) — and the server's supervisor attaches it like
-//! any driver. (It never detaches a gateway as stale, as it does a local driver that published
+//! Arms and haptic devices that speak only ROS 2: a gateway stands in for their driver process
+//! on the local path. For each one a session uses, it creates the driver's or device's
+//! shared-memory blackboards (`DriverEnd`, `DeviceEnd` of `teleop-shm`) under an iceoryx2
+//! configuration — the server's own, or a client's private one for a device on the client's
+//! host — writes every ROS 2 measurement into them, and publishes every command written back
+//! (by the server's servo loop, or by the client for its master). The servo loop therefore sees
+//! a ROS 2 arm exactly as it sees a local driver — the same allocation-free port, the same
+//! validation, and the same rules for late and missing samples (held and counted, the
+//! watchdog's safe state after 30 ms, re-synchronisation when they return) — and the server's
+//! supervisor attaches it like any driver; a client reads a ROS 2 device as it reads a device
+//! process on its host. (It never detaches a gateway as stale, as it does a local driver that published
 //! nothing for a second: a gateway's end lives for its whole session, so it cannot be a dead
 //! predecessor's, and a silent ROS 2 arm is the watchdog's business.)
 //!
-//! CRTK topics, under the namespace the scenario gives (`slave.ros2`, `master.ros2`):
+//! CRTK topics, under the namespace the scenario gives (`slave.ros2`, `master.ros2`) or the
+//! client's `--device ros2:/NAMESPACE`:
 //!
 //! | who | subscribed | published |
 //! |---|---|---|
@@ -27,12 +30,13 @@
 //! the servo loop carries them forward from then to its tick.
 //!
 //! Commands are published as they are written (the server's sender thread wakes the bridge
-//! after every servo tick), stamped with the wall clock as ROS tools expect. In the safe state
-//! `servo_jf` carries the server's holding torque (a computed-torque PD about the held pose)
-//! and `servo_cf` the force ramping to zero; `<session>/coordination` says `safe_state`.
+//! after every servo tick; the client wakes its gateway's thread after every render), stamped
+//! with the wall clock as ROS tools expect. In the safe state `servo_jf` carries the server's
+//! holding torque (a computed-torque PD about the held pose) and `servo_cf` the force ramping to
+//! zero; `<session>/coordination` says `safe_state`.
 
-use super::msgs::{Header, JointState, PoseStamped, Time, TwistStamped, Vector3, Wrench, WrenchStamped};
-use crate::shm::{DeviceEnd, DriverEnd, EndError, Role, ShmConfig};
+use crate::msgs::{Header, JointState, PoseStamped, Time, TwistStamped, Vector3, Wrench, WrenchStamped};
+use teleop_core::names::Role;
 use teleop_protocol::shm::{ArmStateMsg, DeviceForceMsg, DeviceStateMsg, JointCommandMsg, SHM_MAX_JOINTS};
 use teleop_protocol::stream::{MAX_FORCE, MAX_POSITION, MAX_VELOCITY};
 
@@ -128,7 +132,7 @@ pub fn device_state(
 }
 
 /// A header stamped with the wall clock, as ROS tools expect of commands.
-pub(super) fn header_now() -> Header {
+pub fn header_now() -> Header {
     let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
     Header {
         stamp: Time { sec: t.as_secs().min(i32::MAX as u64) as i32, nanosec: t.subsec_nanos() },
@@ -170,21 +174,8 @@ pub struct GatewayStats {
     pub failed: std::sync::atomic::AtomicU64,
 }
 
-/// The local end a gateway writes to.
-pub enum LocalEnd {
-    Arm(DriverEnd),
-    Device(DeviceEnd),
-}
-
-impl LocalEnd {
-    pub fn create(cfg: &ShmConfig, kind: Kind, namespace: &str) -> Result<Self, EndError> {
-        let name = local_name(namespace);
-        Ok(match kind {
-            Kind::Arm => LocalEnd::Arm(DriverEnd::create(cfg, &name)?),
-            Kind::Device => LocalEnd::Device(DeviceEnd::create(cfg, &name)?),
-        })
-    }
-}
+#[cfg(feature = "io")]
+pub use crate::io::LocalEnd;
 
 /// The newest inputs of a gateway between messages.
 #[derive(Default)]
@@ -227,7 +218,7 @@ impl Latest {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ros2::msgs::{Pose, Quaternion};
+    use crate::msgs::{Pose, Quaternion};
 
     fn js(position: Vec<f64>, velocity: Vec<f64>) -> JointState {
         JointState { position, velocity, ..Default::default() }
@@ -248,6 +239,7 @@ mod tests {
     proptest::proptest! {
         /// The core checks namespaces without ros2-client; what it accepts, ros2-client names
         /// topics under, and what ros2-client refuses, the core refuses too.
+        #[cfg(feature = "io")]
         #[test]
         fn the_cores_namespace_rules_are_ros2_clients(ns in "/?[a-zA-Z0-9_/ -]{0,12}") {
             let ours = check_namespace(&ns).is_ok();
