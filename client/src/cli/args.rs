@@ -166,6 +166,9 @@ pub struct RunArgs {
     /// Where a `shm:` device's blackboards are (its process's --shm-root and --shm-prefix)
     #[command(flatten)]
     pub shm: teleop_shm::sim::ShmArgs,
+    /// The DDS domain (ROS_DOMAIN_ID, 0..=232) of a `ros2:` device, as the server's --ros2-domain
+    #[arg(long, value_name = "ID", default_value = "0", value_parser = clap::value_parser!(u16).range(0..=232))]
+    pub ros2_domain: u16,
 }
 
 #[derive(Args, Debug)]

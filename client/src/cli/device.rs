@@ -22,6 +22,34 @@ pub fn open(args: &RunArgs, sc: &Scenario, conn: &Connection) -> anyhow::Result<
             }
             Ok(Box::new(d))
         }
-        DeviceSpec::Ros2 { namespace } => anyhow::bail!("--device ros2:{namespace}: not available in this build yet"),
+        DeviceSpec::Ros2 { namespace } => ros2(args, sc, conn, namespace, timeout),
     }
+}
+
+/// A CRTK device on ROS 2: the gateway runs in this process; its operator is present and
+/// unclutched (CRTK carries no buttons).
+#[cfg(feature = "ros2")]
+fn ros2(args: &RunArgs, sc: &Scenario, conn: &Connection, ns: &str, timeout: u32) -> anyhow::Result<Box<dyn Device>> {
+    let d = teleop_client::device::Ros2Device::open(args.ros2_domain, ns, sc.mapping, conn.rate_hz, timeout)?;
+    // DDS discovery takes a moment: a device that is there is usually heard within it.
+    let until = std::time::Instant::now() + std::time::Duration::from_millis(500);
+    while !d.heard() && std::time::Instant::now() < until {
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    if !d.heard() {
+        eprintln!(
+            "device ros2:{ns}: no {ns}/measured_cp (geometry_msgs/PoseStamped) on DDS domain {} yet; waiting for it \
+             (it takes {ns}/servo_cf; the domain is --ros2-domain)",
+            args.ros2_domain
+        );
+    }
+    Ok(Box::new(d))
+}
+
+#[cfg(not(feature = "ros2"))]
+fn ros2(_: &RunArgs, _: &Scenario, _: &Connection, ns: &str, _: u32) -> anyhow::Result<Box<dyn Device>> {
+    anyhow::bail!(
+        "--device ros2:{ns}: this teleop-client was built without ROS 2; build it with its `ros2` feature (on by \
+         default: `cargo build --release -p teleop-client`)"
+    )
 }

@@ -9,9 +9,13 @@
 //! taking its force is, to the session, a lost master, and it resumes when the device comes
 //! back (the server re-synchronises). [`teleop_core::device::Health`] judges the samples.
 
+#[cfg(feature = "ros2")]
+mod ros2;
 mod shm;
 mod sim;
 
+#[cfg(feature = "ros2")]
+pub use ros2::Ros2Device;
 pub use shm::{ShmDevice, RETRY_TICKS};
 pub use sim::SimDevice;
 
