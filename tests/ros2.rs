@@ -11,10 +11,10 @@ use teleop_server::serve::{Server, ServerConfig};
 
 const SECRET: &[u8] = b"ros2-test-secret";
 
-/// A DDS domain of this test run's and this test's own (`test` 0..=4), so that tests and
-/// parallel runs on one host don't hear each other: 10..=225.
+/// A DDS domain of this test run's and this test's own (`test` 0..=5), so that tests and
+/// parallel runs on one host don't hear each other: 10..=231 (232 is the last valid one).
 fn domain(test: u16) -> u16 {
-    10 + (std::process::id() % 40) as u16 + 44 * test
+    10 + (std::process::id() % 37) as u16 + 37 * test
 }
 
 /// A server on loopback with this bridge, recording to `dir`, and a remote master's session of
@@ -533,4 +533,122 @@ fn a_remote_master_drives_a_ros2_arm() {
         peer["gaps"]
     );
     teleop_tests::remove_shm_scratch(&shm.root);
+}
+
+/// A CRTK device on ROS 2 at the client (`teleop-client run --device ros2:/NAMESPACE`): the
+/// gateway runs in the client's process under a private local-path configuration, and the
+/// server has no ROS 2 at all. The device is `tests/py/ros2_peer.py`'s cyclonedds handle (a
+/// hand moving it along a 4 cm circle; its arm's topics go unheard); the session's slave is
+/// the server's simulated WAM. The session coordinates within the bound the same device is held
+/// to when the server's own bridge stands in for it (5 mm; there the slave, too, crossed DDS,
+/// and the law is far more sensitive to the slave loop's delay than to the master's, so the
+/// bound is generous here), never falls into the safe state once the device is heard, and the
+/// device hears `servo_cf` at the client's rate. Dropped, the device leaves nothing behind.
+#[test]
+fn a_ros2_device_at_the_client_is_a_served_sessions_master() {
+    use teleop_client::device::{Device, Read, Ros2Device};
+    let _rt = teleop_tests::real_time();
+    let domain = domain(5);
+    let ns = "/teleop_client_device";
+    let text = ros2_scenario_text().replace("ros2 = \"/teleop_device\"\n", "").replace("ros2 = \"/teleop_arm\"\n", "");
+    let sc = teleop_core::sim::Scenario::from_toml(&text).unwrap();
+    let seconds = 10.0;
+    let peer = python(
+        "ros2_peer.py",
+        &[domain.to_string(), ns.into(), "/unused_arm".into(), "16".into(), "0".into(), "0".into()],
+    );
+    let srv = Server::start(ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])).unwrap();
+    let mut device = Ros2Device::open(domain, ns, sc.mapping, 1000.0, 30).expect("the client's gateway");
+    assert_eq!(device.name(), format!("ros2:{ns}"));
+    let heard_by = std::time::Instant::now() + Duration::from_secs(10);
+    while !device.heard() && std::time::Instant::now() < heard_by {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(device.heard(), "no measured_cp from the peer within 10 s");
+
+    // As `teleop-client run` drives it: read, send, render, receive until the next tick.
+    let mut conn = Connection::join(srv.control_addr, "test", SECRET, ScenarioRequest::Toml { text }).expect("join");
+    let (rate, h) = (conn.rate_hz, 1.0 / conn.rate_hz);
+    let (mut samples, mut force, mut safe, mut rendered) = (Vec::new(), [0.0; 2], false, 0u64);
+    let start = std::time::Instant::now();
+    for k in 0..(seconds * rate) as u64 {
+        if let Read::Fresh(s) = device.read(k as f64 * h) {
+            conn.send_sample(&s, device.renders_force(), &Default::default()).expect("send");
+        }
+        device.render(force, safe, h).expect("the device renders");
+        rendered += 1;
+        let deadline = start + Duration::from_secs_f64((k + 1) as f64 * h);
+        conn.receive_until(deadline, |s, _| {
+            force = [s.force[0], s.force[1]];
+            safe = s.state.safe_state;
+            samples.push(s);
+        })
+        .expect("receive");
+    }
+    let stats = device.stats();
+    let n = |c: &std::sync::atomic::AtomicU64| c.load(Relaxed);
+    let g = device.gateway_stats();
+    let (measured, refused, commanded, failed) = (n(&g.measured), n(&g.refused), n(&g.commanded), n(&g.failed));
+    conn.finish().unwrap();
+    srv.stop();
+    let cfg = device.shm_config().clone();
+    drop(device);
+    let out = peer.wait_with_output().expect("the peer ran");
+    assert!(out.status.success(), "the peer failed: {}", String::from_utf8_lossy(&out.stderr));
+    let peer: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the peer's JSON");
+
+    let started = samples.iter().position(|x| x.echo_seq > 0).expect("the device's samples never reached the server");
+    let safe_after = samples[started..].iter().filter(|x| x.state.safe_state).count();
+    let (a, b) = (3.0, seconds - 0.5);
+    let window: Vec<_> = samples.iter().filter(|s| (a..b).contains(&(s.seq as f64 * h))).collect();
+    let e12 = window.iter().map(|s| s.e12[0].hypot(s.e12[1])).fold(0.0, f64::max);
+    let p0 = window[0].slave_position;
+    let moved =
+        window.iter().map(|s| (s.slave_position[0] - p0[0]).hypot(s.slave_position[1] - p0[1])).fold(0.0, f64::max);
+    let (forces, first, last) = (
+        peer["forces"].as_u64().unwrap(),
+        peer["force_first"].as_f64().expect("the peer heard no servo_cf"),
+        peer["force_last"].as_f64().unwrap(),
+    );
+    let heard_hz = forces as f64 / (last - first);
+    println!(
+        "ROS 2 device at the client: {} server samples, {} in the window {a}–{b} s: max |e12| {:.3} mm, slave moved {:.1} cm; {safe_after} safe-state samples after the first master sample",
+        samples.len(),
+        window.len(),
+        e12 * 1e3,
+        moved * 1e2
+    );
+    println!(
+        "gateway: {measured} measured, {refused} refused, {commanded} servo_cf published, {failed} failed; client rendered {rendered}; peer heard {forces} servo_cf over {:.2} s ({heard_hz:.0} Hz, longest gap {:.1} ms), published {} measured_cp; the peer's stalls over 20 ms: {}; {stats:?}",
+        last - first,
+        peer["force_gap"].as_f64().unwrap() * 1e3,
+        peer["cp_sent"],
+        peer["gaps"]
+    );
+    assert_eq!((refused, failed), (0, 0));
+    assert_eq!(safe_after, 0, "the session fell into the safe state once running");
+    assert!(window.len() > 6000 && moved > 0.05, "{} samples in the window, the slave moved {moved} m", window.len());
+    assert!(e12 > 0.0 && e12 < 5e-3, "coordination {e12} m with the device at the client");
+    // Every render is published at once: the client kicks the gateway's thread after it. What
+    // the peer misses are renders that came while that thread waited for a core (a blackboard
+    // keeps the newest: two renders before it runs are one publication) and best-effort DDS's
+    // losses: on a loaded two-core host 955, 767 and 763 Hz were seen,
+    // and 534 Hz with another test run beside it. So: more than every other render, and never
+    // a gap in the force stream the device's own watchdog would notice (30 ms; unless the peer
+    // itself stalled 20 ms or more, as printed above).
+    assert!(commanded as f64 >= 0.5 * rendered as f64, "{commanded} servo_cf published for {rendered} renders");
+    assert!(heard_hz >= 0.5 * rate, "the peer heard servo_cf at {heard_hz} Hz");
+    let gap = peer["force_gap"].as_f64().unwrap();
+    let stalled = peer["gaps"].as_array().unwrap().iter().any(|g| g[1].as_f64().unwrap() >= 0.02);
+    assert!(gap < 0.03 || stalled, "the peer went {gap} s without a servo_cf");
+    assert!(!cfg.root.exists(), "the private configuration's root is left: {cfg:?}");
+    let left: Vec<_> = std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|f| f.starts_with(&cfg.prefix))
+                .collect()
+        })
+        .unwrap_or_default();
+    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
 }

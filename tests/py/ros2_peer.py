@@ -7,7 +7,8 @@ slave is `slave.ros2`.
 
 * The device is a handle held by a hand that moves it along a circle of 4 cm radius (0.25 Hz)
   after resting for two seconds: it publishes `measured_cp` and `measured_cv` at 1 kHz and
-  counts the `servo_cf` forces it is sent.
+  counts the `servo_cf` forces it is sent, noting when the first and the last came and the
+  longest time between two.
 * The arm is the two-link WAM of (4.71) with the Christoffel Coriolis terms and viscous friction
   8 N·m·s, started at q = (−45°, 100°) and integrated (RK4, 1 ms) under the newest `servo_jf`
   torques; it publishes `measured_js` after every step. Told nothing for 30 ms it holds where
@@ -18,8 +19,9 @@ slave is `slave.ros2`.
   SILENT_FOR seconds (holding by itself), then carries on until SECONDS after start.
 
 Prints one JSON object: when the loop closed and when the silence began (seconds after start),
-counts, the peer's own stalls (steps more than 20 ms apart), every device position published, and every torque command received with its arrival
-time.
+counts, when the first and the last `servo_cf` came and the longest gap between two, the peer's
+own stalls (steps more than 20 ms apart), every device position published, and every torque
+command received with its arrival time.
 """
 
 import json
@@ -96,6 +98,7 @@ def main(argv):
     tau, last_cmd, hold = [0.0, 0.0], None, None
     first_tau, closed, bad_at, silent_at = None, None, None, None
     bad_sent, js_sent, cp_sent, forces = 0, 0, 0, 0
+    force_first, force_last, force_gap = None, None, 0.0
     positions, commands = [], []
     start = time.monotonic()
     k, prev, gaps = 0, 0.0, []
@@ -115,7 +118,12 @@ def main(argv):
                 if closed is None and max(abs(tau[i] - first_tau[i]) for i in range(2)) > 1e-9:
                     closed = t
                     bad_at, silent_at = t + 1.0, t + 6.0
-        forces += sum(1 for s in cf_r.take(N=64) if hasattr(s, "wrench"))
+        heard = sum(1 for s in cf_r.take(N=64) if hasattr(s, "wrench"))
+        if heard:
+            forces += heard
+            if force_last is not None:
+                force_gap = max(force_gap, t - force_last)
+            force_first, force_last = force_first if force_first is not None else t, t
         silent = silent_at is not None and silent_at <= t < silent_at + silent_for
         # Told nothing for 30 ms, or cut off: the arm holds by itself.
         if silent or last_cmd is None or t - last_cmd > 0.03:
@@ -153,7 +161,8 @@ def main(argv):
         if delay > 0:
             time.sleep(delay)
     json.dump({"closed": closed, "silent_at": silent_at, "silent_for": silent_for, "bad_sent": bad_sent,
-               "js_sent": js_sent, "cp_sent": cp_sent, "forces": forces, "steps": k, "gaps": gaps,
+               "js_sent": js_sent, "cp_sent": cp_sent, "forces": forces, "force_first": force_first,
+               "force_last": force_last, "force_gap": force_gap, "steps": k, "gaps": gaps,
                "positions": positions, "commands": commands}, sys.stdout)
     return 0
 
