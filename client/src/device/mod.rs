@@ -10,10 +10,14 @@
 //! back (the server re-synchronises). [`teleop_core::device::Health`] judges the samples.
 
 pub mod gamepad;
+#[cfg(feature = "ros2")]
+mod ros2;
 mod shm;
 mod sim;
 
 pub use gamepad::{GamepadDevice, StickSource, StickState};
+#[cfg(feature = "ros2")]
+pub use ros2::Ros2Device;
 pub use shm::{ShmDevice, RETRY_TICKS};
 pub use sim::SimDevice;
 

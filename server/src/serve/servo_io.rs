@@ -8,6 +8,7 @@
 
 use super::servo::Slot;
 use teleop_core::remote::{MasterInput, RemoteTick, SlaveMeasurement};
+#[cfg(feature = "shm")]
 use teleop_protocol::shm::device_buttons;
 
 #[cfg(feature = "shm")]
