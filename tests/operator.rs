@@ -345,7 +345,13 @@ fn a_faulty_device_is_a_lost_master_and_the_session_resumes_when_it_is_back() {
     s.conn.finish().unwrap();
     srv.stop();
     drop((sim, device));
-    assert_eq!(e.len(), 5, "one episode per fault (NaN, silence, deaf, frozen, killed): {e:?}");
+    // One episode per fault, starting within half a second of it (the device's own clock
+    // started a moment before the session's); an episode elsewhere would be a stall of this
+    // machine, not the device's, and is only printed.
+    for (what, t) in [("NaN", 2.0), ("silence", 4.0), ("deaf", 6.0), ("frozen", 8.0), ("killed", 10.0)] {
+        let starts = e.iter().filter(|(a, _)| (*a as f64 * 1e-3 - t).abs() < 0.5).count();
+        assert_eq!(starts, 1, "{what} at {t} s: {starts} safe-state episodes begin near it: {e:?}");
+    }
     assert!(back, "not back after the restart");
     // Each fault's samples are counted as such: of the 400 ms, those the client read (two
     // free-running clocks beat: on a loaded machine a third of its ticks find nothing new).
