@@ -286,3 +286,47 @@ pub mod local {
         }
     }
 }
+
+/// A device driven against a served session as `teleop-client run` drives it: each tick, read
+/// the device and send its sample if it gave a new one, render the newest force, receive until
+/// the next tick.
+pub mod served {
+    use std::time::{Duration, Instant};
+    use teleop_client::device::{Device, Read};
+    use teleop_client::Connection;
+    use teleop_protocol::ServerSample;
+
+    /// What a served run of a device saw: every server sample, the sequence number and buttons
+    /// of every master sample sent, and the ticks driven.
+    pub struct Served {
+        pub samples: Vec<ServerSample>,
+        pub sent: Vec<(u64, teleop_core::buttons::Buttons)>,
+        pub ticks: u64,
+        pub conn: Connection,
+    }
+
+    /// Drives `device` through `conn` for `seconds`, calling `hook(t)` at every tick first.
+    pub fn drive(mut conn: Connection, device: &mut dyn Device, seconds: f64, hook: &mut dyn FnMut(f64)) -> Served {
+        let h = 1.0 / conn.rate_hz;
+        let ticks = (seconds * conn.rate_hz) as u64;
+        let (mut samples, mut sent) = (Vec::new(), Vec::new());
+        let (mut force, mut safe) = ([0.0; 2], false);
+        let start = Instant::now();
+        for k in 0..ticks {
+            hook(k as f64 * h);
+            if let Read::Fresh(s) = device.read(k as f64 * h) {
+                let seq = conn.send_sample(&s, device.renders_force(), &Default::default()).expect("send");
+                sent.push((seq, s.buttons));
+            }
+            device.render(force, safe, h).expect("the device renders");
+            let deadline = start + Duration::from_secs_f64((k + 1) as f64 * h);
+            conn.receive_until(deadline, |s, _| {
+                force = [s.force[0], s.force[1]];
+                safe = s.state.safe_state;
+                samples.push(s);
+            })
+            .expect("receive");
+        }
+        Served { samples, sent, ticks, conn }
+    }
+}

@@ -102,11 +102,7 @@ impl<S: StickSource> Device for GamepadDevice<S> {
 
     fn render(&mut self, force: [f64; 2], _safe: bool, h: f64) -> Result<(), DeviceError> {
         self.last_force = Vector2::from(force).norm();
-        if self.master.step(force, h) {
-            Ok(())
-        } else {
-            Err(DeviceError::Diverged)
-        }
+        super::sim::step(&mut self.master, force, h)
     }
 
     fn stats(&self) -> DeviceStats {

@@ -24,6 +24,15 @@ impl SimDevice {
     }
 }
 
+/// Steps a simulated master under the rendered force, or says it diverged.
+pub(super) fn step(master: &mut SimMaster, force: [f64; 2], h: f64) -> Result<(), DeviceError> {
+    if master.step(force, h) {
+        Ok(())
+    } else {
+        Err(DeviceError::Diverged)
+    }
+}
+
 /// The bare simulated master is a device too: its operator present, never clutched.
 impl Device for SimMaster {
     fn name(&self) -> String {
@@ -36,11 +45,7 @@ impl Device for SimMaster {
     }
 
     fn render(&mut self, force: [f64; 2], _safe: bool, h: f64) -> Result<(), DeviceError> {
-        if self.step(force, h) {
-            Ok(())
-        } else {
-            Err(DeviceError::Diverged)
-        }
+        step(self, force, h)
     }
 
     fn stats(&self) -> DeviceStats {
@@ -60,11 +65,7 @@ impl Device for SimDevice {
     }
 
     fn render(&mut self, force: [f64; 2], _safe: bool, h: f64) -> Result<(), DeviceError> {
-        if self.master.step(force, h) {
-            Ok(())
-        } else {
-            Err(DeviceError::Diverged)
-        }
+        step(&mut self.master, force, h)
     }
 
     fn stats(&self) -> DeviceStats {
