@@ -177,10 +177,10 @@ fn a_link_is_reproducible_from_its_seed() {
 /// model-mediated mode's headless figure is half of one — and the session never enters the
 /// safe state (the link is long, not silent).
 ///
-/// The claim is about the product, not about a starved machine: a run in which more than 1 %
-/// of the client's or the server's ticks overran (a neighbour took the cores: one such run
-/// measured 17 mm against a 14 mm bound) is repeated, up to three runs in all, and the last is
-/// judged whatever its overruns.
+/// The claim is about the product, not about a starved machine: a run that misses the bound
+/// while more than 1 % of the client's or the server's ticks overran (a neighbour took the
+/// cores: one such run measured 17 mm against a 14 mm bound) is repeated, up to three runs in
+/// all, and the last is judged whatever its overruns.
 fn served_across(delay_ms: f64, method: Compensation) {
     let _rt = teleop_tests::real_time();
     let headless = across("umif-assist", link(delay_ms, method));
@@ -199,7 +199,8 @@ fn served_across(delay_ms: f64, method: Compensation) {
             r.client_overruns,
             server_overruns
         );
-        if disturbed && attempt < 3 {
+        let held = !r.safe_state_seen && r.e12_max_tail > 0.0 && r.e12_max_tail <= bound;
+        if !held && disturbed && attempt < 3 {
             continue;
         }
         assert!(!r.safe_state_seen, "a steady {delay_ms} ms link tripped the watchdog");

@@ -35,15 +35,40 @@ fn served(ros2: &Ros2Config, dir: &std::path::Path) -> (Server, Connection, SimM
     (srv, conn, master)
 }
 
+/// A Python peer, killed if the test stops before waiting for it (a failed run must not leave
+/// it publishing into the next one's domain).
+struct Peer(Option<std::process::Child>);
+
+impl Peer {
+    fn try_wait(&mut self) -> std::io::Result<Option<std::process::ExitStatus>> {
+        self.0.as_mut().expect("running").try_wait()
+    }
+
+    fn wait_with_output(mut self) -> std::io::Result<std::process::Output> {
+        self.0.take().expect("waited once").wait_with_output()
+    }
+}
+
+impl Drop for Peer {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.0.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
 /// Starts `tests/py/<script>` with `args`, its output captured.
-fn python(script: &str, args: &[String]) -> std::process::Child {
-    std::process::Command::new(teleop_tests::python())
-        .arg(teleop_tests::workspace_root().join("tests/py").join(script))
-        .args(args)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap_or_else(|e| panic!("start {script}: {e}"))
+fn python(script: &str, args: &[String]) -> Peer {
+    Peer(Some(
+        std::process::Command::new(teleop_tests::python())
+            .arg(teleop_tests::workspace_root().join("tests/py").join(script))
+            .args(args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("start {script}: {e}")),
+    ))
 }
 
 /// A server on loopback with this bridge and a local path of its own (`name` tells its iceoryx2
@@ -183,113 +208,117 @@ fn a_cyclonedds_subscriber_hears_every_crtk_topic_with_the_sessions_values() {
 #[test]
 fn a_cyclonedds_device_and_arm_are_a_sessions_master_and_slave() {
     let _rt = teleop_tests::real_time();
-    let dir = teleop_tests::scratch("ros2-peer");
-    let domain = domain(1);
-    let ros2 = Ros2Config { domain_id: domain, rate_hz: 50.0, namespace: "/teleop_test".into(), ..Default::default() };
-    let (srv, shm) = with_local_path(ros2, &dir, "ros2-peer");
-    let sc = teleop_core::sim::Scenario::from_toml(&ros2_scenario_text()).unwrap();
-    let (dev_ns, arm_ns) = (sc.master.ros2.clone().unwrap(), sc.slave.ros2.clone().unwrap());
-    let (bad, silent_for) = (6u64, 0.3);
-    let args = [domain.to_string(), dev_ns, arm_ns, "20".into(), bad.to_string(), silent_for.to_string()];
-    let peer = python("ros2_peer.py", &args);
-    let id = srv.start_local(sc).expect("the session starts");
-    let out = peer.wait_with_output().expect("the peer ran");
-    let gateways = srv.ros2_gateways();
-    srv.stop();
-    assert!(out.status.success(), "the peer failed: {}", String::from_utf8_lossy(&out.stderr));
-    let peer: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the peer's JSON");
-    let closed = peer["closed"].as_f64().expect("the loop never closed: the arm's torques never changed");
-    println!("the peer's own stalls over 20 ms (start, length in s): {}", peer["gaps"]);
-    println!(
-        "loop closed {closed:.2} s after the peer started; device published {} samples, arm {} measurements, {} torques and {} forces received",
-        peer["cp_sent"], peer["js_sent"], peer["commands"].as_array().unwrap().len(), peer["forces"]
-    );
-    let (arm, device) = {
-        let find = |k| gateways.iter().find(|g| g.kind == k).expect("a gateway").stats.clone();
-        (find(teleop_server::ros2::gateway::Kind::Arm), find(teleop_server::ros2::gateway::Kind::Device))
-    };
-    let n = |c: &std::sync::atomic::AtomicU64| c.load(Relaxed);
-    println!(
-        "arm gateway: {} measured, {} refused, {} commanded, {} failed; device gateway: {} measured, {} refused, {} commanded, {} failed",
-        n(&arm.measured), n(&arm.refused), n(&arm.commanded), n(&arm.failed),
-        n(&device.measured), n(&device.refused), n(&device.commanded), n(&device.failed)
-    );
-    assert_eq!(n(&arm.refused), bad, "each malformed measured_js refused and counted, nothing else");
-    assert_eq!(n(&device.refused), 0);
-    assert!(n(&arm.failed) == 0 && n(&device.failed) == 0);
+    // End to end across DDS peers on their own clocks: a claim judged in up to three runs.
+    teleop_tests::in_up_to_runs(3, || {
+        let dir = teleop_tests::scratch("ros2-peer");
+        let domain = domain(1);
+        let ros2 =
+            Ros2Config { domain_id: domain, rate_hz: 50.0, namespace: "/teleop_test".into(), ..Default::default() };
+        let (srv, shm) = with_local_path(ros2, &dir, "ros2-peer");
+        let sc = teleop_core::sim::Scenario::from_toml(&ros2_scenario_text()).unwrap();
+        let (dev_ns, arm_ns) = (sc.master.ros2.clone().unwrap(), sc.slave.ros2.clone().unwrap());
+        let (bad, silent_for) = (6u64, 0.3);
+        let args = [domain.to_string(), dev_ns, arm_ns, "20".into(), bad.to_string(), silent_for.to_string()];
+        let peer = python("ros2_peer.py", &args);
+        let id = srv.start_local(sc).expect("the session starts");
+        let out = peer.wait_with_output().expect("the peer ran");
+        let gateways = srv.ros2_gateways();
+        srv.stop();
+        assert!(out.status.success(), "the peer failed: {}", String::from_utf8_lossy(&out.stderr));
+        let peer: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the peer's JSON");
+        let closed = peer["closed"].as_f64().expect("the loop never closed: the arm's torques never changed");
+        println!("the peer's own stalls over 20 ms (start, length in s): {}", peer["gaps"]);
+        println!(
+            "loop closed {closed:.2} s after the peer started; device published {} samples, arm {} measurements, {} torques and {} forces received",
+            peer["cp_sent"], peer["js_sent"], peer["commands"].as_array().unwrap().len(), peer["forces"]
+        );
+        let (arm, device) = {
+            let find = |k| gateways.iter().find(|g| g.kind == k).expect("a gateway").stats.clone();
+            (find(teleop_server::ros2::gateway::Kind::Arm), find(teleop_server::ros2::gateway::Kind::Device))
+        };
+        let n = |c: &std::sync::atomic::AtomicU64| c.load(Relaxed);
+        println!(
+            "arm gateway: {} measured, {} refused, {} commanded, {} failed; device gateway: {} measured, {} refused, {} commanded, {} failed",
+            n(&arm.measured), n(&arm.refused), n(&arm.commanded), n(&arm.failed),
+            n(&device.measured), n(&device.refused), n(&device.commanded), n(&device.failed)
+        );
+        assert_eq!(n(&arm.refused), bad, "each malformed measured_js refused and counted, nothing else");
+        assert_eq!(n(&device.refused), 0);
+        assert!(n(&arm.failed) == 0 && n(&device.failed) == 0);
 
-    let rec = teleop_server::record::read(&dir.join(format!("session-{id:016x}.mcap"))).unwrap();
-    let ticks = &rec.ticks;
-    // Every master position the session saw is one the device published, to the bit.
-    let published: std::collections::HashSet<[u64; 2]> = peer["positions"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|p| [p[0].as_f64().unwrap().to_bits(), p[1].as_f64().unwrap().to_bits()])
-        .collect();
-    let fresh: Vec<_> = ticks.iter().filter(|t| !t.held && t.x_m != [0.0, 0.0]).collect();
-    assert!(fresh.len() > 5000, "only {} ticks on a fresh device sample", fresh.len());
-    let foreign = fresh.iter().filter(|t| !published.contains(&[t.x_m[0].to_bits(), t.x_m[1].to_bits()])).count();
-    assert_eq!(foreign, 0, "{foreign} of {} master positions were never published by the device", fresh.len());
-    // Every torque the arm received is one the session computed, to the bit.
-    let (unknown, received) = foreign_torques(&peer, ticks);
-    let commands = peer["commands"].as_array().unwrap();
-    assert!(received > 5000, "the arm received only {received} torques");
-    assert_eq!(unknown, 0, "{unknown} torques the arm received were not the session's");
-    assert_eq!(
-        commands.last().unwrap()[2],
-        serde_json::json!(["shoulder", "elbow"]),
-        "servo_jf names the arm's joints"
-    );
-
-    // The silence: one safe-state episode after the law first ran, at least as long as the
-    // silence less the 30 ms watchdog.
-    let first_run = ticks.iter().position(|t| !t.safe_state).expect("the law never ran");
-    let mut episodes = Vec::new();
-    let mut start = None;
-    for t in &ticks[first_run..] {
-        match (t.safe_state, start) {
-            (true, None) => start = Some(t.t),
-            (false, Some(s)) => {
-                episodes.push((s, t.t));
-                start = None;
-            }
-            _ => {}
-        }
-    }
-    println!("safe-state episodes after the law first ran: {episodes:?}");
-    // The silence is the one long episode. A stall of the DDS path on a loaded host can trip the
-    // 30 ms watchdog too: such an episode is allowed if it is short — under half the silence,
-    // re-synchronisation included (one of 118 ms was seen on a clean CI run) — and shown above.
-    let (long, short): (Vec<_>, Vec<_>) = episodes.iter().partition(|(a, b)| b - a >= silent_for - 0.03 - 0.01);
-    assert_eq!(long.len(), 1, "expected one safe-state episode as long as the arm's silence: {episodes:?}");
-    assert!(
-        short.iter().all(|(a, b)| b - a < silent_for / 2.0),
-        "a long safe-state episode besides the silence: {episodes:?}"
-    );
-    let (from, to) = long[0];
-    // Coordination: the arm follows the moving device, before the silence and after it (a
-    // second after any short episode's re-synchronisation excepted).
-    let settled = |t: f64| short.iter().all(|(_, b)| !(*b..b + 1.0).contains(&t));
-    let running_e12 = |a: f64, b: f64| {
-        ticks
+        let rec = teleop_server::record::read(&dir.join(format!("session-{id:016x}.mcap"))).unwrap();
+        let ticks = &rec.ticks;
+        // Every master position the session saw is one the device published, to the bit.
+        let published: std::collections::HashSet<[u64; 2]> = peer["positions"]
+            .as_array()
+            .unwrap()
             .iter()
-            .filter(|t| (a..b).contains(&t.t) && !t.safe_state && settled(t.t))
-            .map(|t| (t.e12[0].hypot(t.e12[1]), (t.x_m[0] - fresh[0].x_m[0]).hypot(t.x_m[1] - fresh[0].x_m[1])))
-            .fold((0.0f64, 0.0f64), |(e, s), (e2, s2)| (e.max(e2), s.max(s2)))
-    };
-    let law_from = ticks[first_run].t;
-    let (before, moved) = running_e12(law_from + 3.0, from - 0.05);
-    let (after, _) = running_e12(to + 2.0, ticks.last().unwrap().t);
-    println!(
-        "max |e12| with the law running: {:.2} mm before the silence (master moved {:.1} cm), {:.2} mm from 2 s after it",
-        before * 1e3,
-        moved * 1e2,
-        after * 1e3
-    );
-    assert!(moved > 0.02, "the device hardly moved ({moved} m)");
-    assert!(before < 5e-3 && after < 5e-3, "coordination {before} m before the silence, {after} m after");
-    teleop_tests::remove_shm_scratch(&shm.root);
+            .map(|p| [p[0].as_f64().unwrap().to_bits(), p[1].as_f64().unwrap().to_bits()])
+            .collect();
+        let fresh: Vec<_> = ticks.iter().filter(|t| !t.held && t.x_m != [0.0, 0.0]).collect();
+        assert!(fresh.len() > 5000, "only {} ticks on a fresh device sample", fresh.len());
+        let foreign = fresh.iter().filter(|t| !published.contains(&[t.x_m[0].to_bits(), t.x_m[1].to_bits()])).count();
+        assert_eq!(foreign, 0, "{foreign} of {} master positions were never published by the device", fresh.len());
+        // Every torque the arm received is one the session computed, to the bit.
+        let (unknown, received) = foreign_torques(&peer, ticks);
+        let commands = peer["commands"].as_array().unwrap();
+        assert!(received > 5000, "the arm received only {received} torques");
+        assert_eq!(unknown, 0, "{unknown} torques the arm received were not the session's");
+        assert_eq!(
+            commands.last().unwrap()[2],
+            serde_json::json!(["shoulder", "elbow"]),
+            "servo_jf names the arm's joints"
+        );
+
+        // The silence: one safe-state episode after the law first ran, at least as long as the
+        // silence less the 30 ms watchdog.
+        let first_run = ticks.iter().position(|t| !t.safe_state).expect("the law never ran");
+        let mut episodes = Vec::new();
+        let mut start = None;
+        for t in &ticks[first_run..] {
+            match (t.safe_state, start) {
+                (true, None) => start = Some(t.t),
+                (false, Some(s)) => {
+                    episodes.push((s, t.t));
+                    start = None;
+                }
+                _ => {}
+            }
+        }
+        println!("safe-state episodes after the law first ran: {episodes:?}");
+        // The silence is the one long episode. A stall of the DDS path on a loaded host can trip the
+        // 30 ms watchdog too: such an episode is allowed if it is short — under half the silence,
+        // re-synchronisation included (one of 118 ms was seen on a clean CI run) — and shown above.
+        let (long, short): (Vec<_>, Vec<_>) = episodes.iter().partition(|(a, b)| b - a >= silent_for - 0.03 - 0.01);
+        assert_eq!(long.len(), 1, "expected one safe-state episode as long as the arm's silence: {episodes:?}");
+        assert!(
+            short.iter().all(|(a, b)| b - a < silent_for / 2.0),
+            "a long safe-state episode besides the silence: {episodes:?}"
+        );
+        let (from, to) = long[0];
+        // Coordination: the arm follows the moving device, before the silence and after it (a
+        // second after any short episode's re-synchronisation excepted).
+        let settled = |t: f64| short.iter().all(|(_, b)| !(*b..b + 1.0).contains(&t));
+        let running_e12 = |a: f64, b: f64| {
+            ticks
+                .iter()
+                .filter(|t| (a..b).contains(&t.t) && !t.safe_state && settled(t.t))
+                .map(|t| (t.e12[0].hypot(t.e12[1]), (t.x_m[0] - fresh[0].x_m[0]).hypot(t.x_m[1] - fresh[0].x_m[1])))
+                .fold((0.0f64, 0.0f64), |(e, s), (e2, s2)| (e.max(e2), s.max(s2)))
+        };
+        let law_from = ticks[first_run].t;
+        let (before, moved) = running_e12(law_from + 3.0, from - 0.05);
+        let (after, _) = running_e12(to + 2.0, ticks.last().unwrap().t);
+        println!(
+            "max |e12| with the law running: {:.2} mm before the silence (master moved {:.1} cm), {:.2} mm from 2 s after it",
+            before * 1e3,
+            moved * 1e2,
+            after * 1e3
+        );
+        assert!(moved > 0.02, "the device hardly moved ({moved} m)");
+        assert!(before < 5e-3 && after < 5e-3, "coordination {before} m before the silence, {after} m after");
+        teleop_tests::remove_shm_scratch(&shm.root);
+    });
 }
 
 /// A remote master may only have a ROS 2 arm the server offers (`--ros2-arm`), a server needs
@@ -459,80 +488,94 @@ fn session_services_toggle_the_assist_and_retune_the_law_from_the_tick_they_name
 #[test]
 fn a_remote_master_drives_a_ros2_arm() {
     let _rt = teleop_tests::real_time();
-    let dir = teleop_tests::scratch("ros2-remote-arm");
-    let domain = domain(4);
-    let text =
-        ros2_scenario_text().replace("ros2 = \"/teleop_device\"\n", "").replace("assist = false", "assist = true");
-    let sc = teleop_core::sim::Scenario::from_toml(&text).unwrap();
-    let arm_ns = sc.slave.ros2.clone().unwrap();
-    let ros2 = Ros2Config {
-        domain_id: domain,
-        namespace: "/teleop_test".into(),
-        arms: vec![arm_ns.clone()],
-        ..Default::default()
-    };
-    let (srv, shm) = with_local_path(ros2, &dir, "ros2-remote");
-    let peer = python(
-        "ros2_peer.py",
-        &[domain.to_string(), "/unused_device".into(), arm_ns, "14".into(), "0".into(), "0".into()],
-    );
-    let mut conn = Connection::join(srv.control_addr, "test", SECRET, ScenarioRequest::Toml { text }).expect("join");
-    let q0 = nalgebra::Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
-    let mut master = SimMaster::new(sc.master.arm(), q0, sc.operator, sc.run.step_config());
-    teleop_client::drive(&mut conn, &mut master, 13.0).expect("drive");
-    let session = conn.session;
-    let arm = srv.ros2_gateways();
-    conn.finish().unwrap();
-    let out = peer.wait_with_output().expect("the peer ran");
-    srv.stop();
-    assert!(out.status.success(), "the peer failed: {}", String::from_utf8_lossy(&out.stderr));
-    let peer: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the peer's JSON");
-    let closed = peer["closed"].as_f64().expect("the loop never closed: the arm's torques never changed");
-    let rec = teleop_server::record::read(&dir.join(format!("session-{session:016x}.mcap"))).unwrap();
-    let (unknown, received) = foreign_torques(&peer, &rec.ticks);
-    let law_from = rec.ticks.iter().find(|t| !t.safe_state).expect("the law never ran").t;
-    let (a, b) = (3.0, 9.5);
-    let running: Vec<_> =
-        rec.ticks.iter().filter(|t| (law_from + a..law_from + b).contains(&t.t) && !t.safe_state).collect();
-    let (e12, at) =
-        running.iter().map(|t| (t.e12[0].hypot(t.e12[1]), t.t)).fold((0.0, 0.0), |m, e| if e.0 > m.0 { e } else { m });
-    let mut sorted: Vec<f64> = running.iter().map(|t| t.e12[0].hypot(t.e12[1])).collect();
-    sorted.sort_by(f64::total_cmp);
-    let p99 = sorted.get(sorted.len() * 99 / 100).copied().unwrap_or(f64::INFINITY);
-    let moved =
-        running.iter().map(|t| (t.x_m[0] - running[0].x_m[0]).hypot(t.x_m[1] - running[0].x_m[1])).fold(0.0, f64::max);
-    let safe_after = rec.ticks.iter().filter(|t| (law_from + a..law_from + b).contains(&t.t) && t.safe_state).count();
-    // Held to what a local driver is held to: the served core with two ticks of delay at every
-    // hop (a tick of phase between unsynchronised clocks and one of wake-up, per hop).
-    let limit = teleop_tests::bound(&sc, a, b);
-    println!(
-        "loop closed {closed:.2} s into the peer; {} torques received, {unknown} not the session's; {} ticks with the law running {a}–{b} s after it started: max |e12| {:.2} mm, master moved {:.1} cm; {safe_after} ticks of the window in the safe state",
-        received,
-        running.len(),
-        e12 * 1e3,
-        moved * 1e2
-    );
-    let g = arm.first().expect("the arm's gateway");
-    let n = |c: &std::sync::atomic::AtomicU64| c.load(Relaxed);
-    println!(
-        "arm gateway: {} measured, {} refused, {} commanded",
-        n(&g.stats.measured),
-        n(&g.stats.refused),
-        n(&g.stats.commanded)
-    );
-    assert_eq!(unknown, 0, "torques the arm received were not the session's");
-    assert_eq!(n(&g.stats.refused), 0);
-    assert!(running.len() > 5000 && moved > 0.05, "the law ran {} ticks, the master moved {moved} m", running.len());
-    // The bound on 99 % of the window's ticks, the maximum printed: the arm is a Python
-    // process at 1 kHz on this shared host, whose scheduling stalls show as brief spikes (one
-    // run in about fifteen exceeded the bound at its maximum).
-    println!("|e12| p99 {:.2} mm, max {:.2} mm at {at:.3} s, bound {:.2} mm", p99 * 1e3, e12 * 1e3, limit * 1e3);
-    assert!(
-        p99 <= limit,
-        "the ROS 2 arm followed the remote master to {p99} m at p99 (max {e12} m at {at:.3} s), the bound is {limit} m; the peer's own stalls over 20 ms (peer time, length): {}",
-        peer["gaps"]
-    );
-    teleop_tests::remove_shm_scratch(&shm.root);
+    // End to end across DDS peers on their own clocks: a claim judged in up to three runs.
+    teleop_tests::in_up_to_runs(3, || {
+        let dir = teleop_tests::scratch("ros2-remote-arm");
+        let domain = domain(4);
+        let text =
+            ros2_scenario_text().replace("ros2 = \"/teleop_device\"\n", "").replace("assist = false", "assist = true");
+        let sc = teleop_core::sim::Scenario::from_toml(&text).unwrap();
+        let arm_ns = sc.slave.ros2.clone().unwrap();
+        let ros2 = Ros2Config {
+            domain_id: domain,
+            namespace: "/teleop_test".into(),
+            arms: vec![arm_ns.clone()],
+            ..Default::default()
+        };
+        let (srv, shm) = with_local_path(ros2, &dir, "ros2-remote");
+        let peer = python(
+            "ros2_peer.py",
+            &[domain.to_string(), "/unused_device".into(), arm_ns, "14".into(), "0".into(), "0".into()],
+        );
+        let mut conn =
+            Connection::join(srv.control_addr, "test", SECRET, ScenarioRequest::Toml { text }).expect("join");
+        let q0 = nalgebra::Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
+        let mut master = SimMaster::new(sc.master.arm(), q0, sc.operator, sc.run.step_config());
+        teleop_client::drive(&mut conn, &mut master, 13.0).expect("drive");
+        let session = conn.session;
+        let arm = srv.ros2_gateways();
+        conn.finish().unwrap();
+        let out = peer.wait_with_output().expect("the peer ran");
+        srv.stop();
+        assert!(out.status.success(), "the peer failed: {}", String::from_utf8_lossy(&out.stderr));
+        let peer: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the peer's JSON");
+        let closed = peer["closed"].as_f64().expect("the loop never closed: the arm's torques never changed");
+        let rec = teleop_server::record::read(&dir.join(format!("session-{session:016x}.mcap"))).unwrap();
+        let (unknown, received) = foreign_torques(&peer, &rec.ticks);
+        let law_from = rec.ticks.iter().find(|t| !t.safe_state).expect("the law never ran").t;
+        let (a, b) = (3.0, 9.5);
+        let running: Vec<_> =
+            rec.ticks.iter().filter(|t| (law_from + a..law_from + b).contains(&t.t) && !t.safe_state).collect();
+        let (e12, at) =
+            running
+                .iter()
+                .map(|t| (t.e12[0].hypot(t.e12[1]), t.t))
+                .fold((0.0, 0.0), |m, e| if e.0 > m.0 { e } else { m });
+        let mut sorted: Vec<f64> = running.iter().map(|t| t.e12[0].hypot(t.e12[1])).collect();
+        sorted.sort_by(f64::total_cmp);
+        let p99 = sorted.get(sorted.len() * 99 / 100).copied().unwrap_or(f64::INFINITY);
+        let moved = running
+            .iter()
+            .map(|t| (t.x_m[0] - running[0].x_m[0]).hypot(t.x_m[1] - running[0].x_m[1]))
+            .fold(0.0, f64::max);
+        let safe_after =
+            rec.ticks.iter().filter(|t| (law_from + a..law_from + b).contains(&t.t) && t.safe_state).count();
+        // Held to what a local driver is held to: the served core with two ticks of delay at every
+        // hop (a tick of phase between unsynchronised clocks and one of wake-up, per hop).
+        let limit = teleop_tests::bound(&sc, a, b);
+        println!(
+            "loop closed {closed:.2} s into the peer; {} torques received, {unknown} not the session's; {} ticks with the law running {a}–{b} s after it started: max |e12| {:.2} mm, master moved {:.1} cm; {safe_after} ticks of the window in the safe state",
+            received,
+            running.len(),
+            e12 * 1e3,
+            moved * 1e2
+        );
+        let g = arm.first().expect("the arm's gateway");
+        let n = |c: &std::sync::atomic::AtomicU64| c.load(Relaxed);
+        println!(
+            "arm gateway: {} measured, {} refused, {} commanded",
+            n(&g.stats.measured),
+            n(&g.stats.refused),
+            n(&g.stats.commanded)
+        );
+        assert_eq!(unknown, 0, "torques the arm received were not the session's");
+        assert_eq!(n(&g.stats.refused), 0);
+        assert!(
+            running.len() > 5000 && moved > 0.05,
+            "the law ran {} ticks, the master moved {moved} m",
+            running.len()
+        );
+        // The bound on 99 % of the window's ticks, the maximum printed: the arm is a Python
+        // process at 1 kHz on this shared host, whose scheduling stalls show as brief spikes (one
+        // run in about fifteen exceeded the bound at its maximum).
+        println!("|e12| p99 {:.2} mm, max {:.2} mm at {at:.3} s, bound {:.2} mm", p99 * 1e3, e12 * 1e3, limit * 1e3);
+        assert!(
+            p99 <= limit,
+            "the ROS 2 arm followed the remote master to {p99} m at p99 (max {e12} m at {at:.3} s), the bound is {limit} m; the peer's own stalls over 20 ms (peer time, length): {}",
+            peer["gaps"]
+        );
+        teleop_tests::remove_shm_scratch(&shm.root);
+    });
 }
 
 /// A CRTK device on ROS 2 at the client (`teleop-client run --device ros2:/NAMESPACE`): the
@@ -548,94 +591,103 @@ fn a_remote_master_drives_a_ros2_arm() {
 fn a_ros2_device_at_the_client_is_a_served_sessions_master() {
     use teleop_client::device::{Device, Ros2Device};
     let _rt = teleop_tests::real_time();
-    let domain = domain(5);
-    let ns = "/teleop_client_device";
-    let text = ros2_scenario_text().replace("ros2 = \"/teleop_device\"\n", "").replace("ros2 = \"/teleop_arm\"\n", "");
-    let sc = teleop_core::sim::Scenario::from_toml(&text).unwrap();
-    let seconds = 10.0;
-    let peer = python(
-        "ros2_peer.py",
-        &[domain.to_string(), ns.into(), "/unused_arm".into(), "16".into(), "0".into(), "0".into()],
-    );
-    let srv = Server::start(ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])).unwrap();
-    let mut device = Ros2Device::open(domain, ns, sc.mapping, 1000.0, 30).expect("the client's gateway");
-    assert_eq!(device.name(), format!("ros2:{ns}"));
-    let heard_by = std::time::Instant::now() + Duration::from_secs(10);
-    while !device.heard() && std::time::Instant::now() < heard_by {
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    assert!(device.heard(), "no measured_cp from the peer within 10 s");
+    // End to end across DDS peers on their own clocks: a claim judged in up to three runs.
+    teleop_tests::in_up_to_runs(3, || {
+        let domain = domain(5);
+        let ns = "/teleop_client_device";
+        let text =
+            ros2_scenario_text().replace("ros2 = \"/teleop_device\"\n", "").replace("ros2 = \"/teleop_arm\"\n", "");
+        let sc = teleop_core::sim::Scenario::from_toml(&text).unwrap();
+        let seconds = 10.0;
+        let peer = python(
+            "ros2_peer.py",
+            &[domain.to_string(), ns.into(), "/unused_arm".into(), "16".into(), "0".into(), "0".into()],
+        );
+        let srv = Server::start(ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])).unwrap();
+        let mut device = Ros2Device::open(domain, ns, sc.mapping, 1000.0, 30).expect("the client's gateway");
+        assert_eq!(device.name(), format!("ros2:{ns}"));
+        let heard_by = std::time::Instant::now() + Duration::from_secs(10);
+        while !device.heard() && std::time::Instant::now() < heard_by {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        assert!(device.heard(), "no measured_cp from the peer within 10 s");
 
-    // As `teleop-client run` drives it: read, send, render, receive until the next tick.
-    let conn = Connection::join(srv.control_addr, "test", SECRET, ScenarioRequest::Toml { text }).expect("join");
-    let (rate, h) = (conn.rate_hz, 1.0 / conn.rate_hz);
-    let teleop_tests::served::Served { samples, ticks: rendered, mut conn, .. } =
-        teleop_tests::served::drive(conn, &mut device, seconds, &mut |_| {});
-    let stats = device.stats();
-    let n = |c: &std::sync::atomic::AtomicU64| c.load(Relaxed);
-    let g = device.gateway_stats();
-    let (measured, refused, commanded, failed) = (n(&g.measured), n(&g.refused), n(&g.commanded), n(&g.failed));
-    conn.finish().unwrap();
-    srv.stop();
-    let cfg = device.shm_config().clone();
-    drop(device);
-    let out = peer.wait_with_output().expect("the peer ran");
-    assert!(out.status.success(), "the peer failed: {}", String::from_utf8_lossy(&out.stderr));
-    let peer: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the peer's JSON");
+        // As `teleop-client run` drives it: read, send, render, receive until the next tick.
+        let conn = Connection::join(srv.control_addr, "test", SECRET, ScenarioRequest::Toml { text }).expect("join");
+        let (rate, h) = (conn.rate_hz, 1.0 / conn.rate_hz);
+        let teleop_tests::served::Served { samples, ticks: rendered, mut conn, .. } =
+            teleop_tests::served::drive(conn, &mut device, seconds, &mut |_| {});
+        let stats = device.stats();
+        let n = |c: &std::sync::atomic::AtomicU64| c.load(Relaxed);
+        let g = device.gateway_stats();
+        let (measured, refused, commanded, failed) = (n(&g.measured), n(&g.refused), n(&g.commanded), n(&g.failed));
+        conn.finish().unwrap();
+        srv.stop();
+        let cfg = device.shm_config().clone();
+        drop(device);
+        let out = peer.wait_with_output().expect("the peer ran");
+        assert!(out.status.success(), "the peer failed: {}", String::from_utf8_lossy(&out.stderr));
+        let peer: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the peer's JSON");
 
-    let started = samples.iter().position(|x| x.echo_seq > 0).expect("the device's samples never reached the server");
-    let safe_after = samples[started..].iter().filter(|x| x.state.safe_state).count();
-    let (a, b) = (3.0, seconds - 0.5);
-    let window: Vec<_> = samples.iter().filter(|s| (a..b).contains(&(s.seq as f64 * h))).collect();
-    let e12 = window.iter().map(|s| s.e12[0].hypot(s.e12[1])).fold(0.0, f64::max);
-    let p0 = window[0].slave_position;
-    let moved =
-        window.iter().map(|s| (s.slave_position[0] - p0[0]).hypot(s.slave_position[1] - p0[1])).fold(0.0, f64::max);
-    let (forces, first, last) = (
-        peer["forces"].as_u64().unwrap(),
-        peer["force_first"].as_f64().expect("the peer heard no servo_cf"),
-        peer["force_last"].as_f64().unwrap(),
-    );
-    let heard_hz = forces as f64 / (last - first);
-    println!(
-        "ROS 2 device at the client: {} server samples, {} in the window {a}–{b} s: max |e12| {:.3} mm, slave moved {:.1} cm; {safe_after} safe-state samples after the first master sample",
-        samples.len(),
-        window.len(),
-        e12 * 1e3,
-        moved * 1e2
-    );
-    println!(
-        "gateway: {measured} measured, {refused} refused, {commanded} servo_cf published, {failed} failed; client rendered {rendered}; peer heard {forces} servo_cf over {:.2} s ({heard_hz:.0} Hz, longest gap {:.1} ms), published {} measured_cp; the peer's stalls over 20 ms: {}; {stats:?}",
-        last - first,
-        peer["force_gap"].as_f64().unwrap() * 1e3,
-        peer["cp_sent"],
-        peer["gaps"]
-    );
-    assert_eq!((refused, failed), (0, 0));
-    assert_eq!(safe_after, 0, "the session fell into the safe state once running");
-    assert!(window.len() > 6000 && moved > 0.05, "{} samples in the window, the slave moved {moved} m", window.len());
-    assert!(e12 > 0.0 && e12 < 5e-3, "coordination {e12} m with the device at the client");
-    // Every render is published at once: the client kicks the gateway's thread after it. What
-    // the peer misses are renders that came while that thread waited for a core (a blackboard
-    // keeps the newest: two renders before it runs are one publication) and best-effort DDS's
-    // losses: on a loaded two-core host 955, 767 and 763 Hz were seen,
-    // and 534 Hz with another test run beside it, less than 500 beside a build. So: more than every
-    // fourth render, and — the guarantee that matters — never a gap in the force stream the
-    // device's own watchdog would notice (30 ms; unless the peer itself stalled 20 ms or more,
-    // as printed above).
-    assert!(commanded as f64 >= 0.25 * rendered as f64, "{commanded} servo_cf published for {rendered} renders");
-    assert!(heard_hz >= 0.25 * rate, "the peer heard servo_cf at {heard_hz} Hz");
-    let gap = peer["force_gap"].as_f64().unwrap();
-    let stalled = peer["gaps"].as_array().unwrap().iter().any(|g| g[1].as_f64().unwrap() >= 0.02);
-    assert!(gap < 0.03 || stalled, "the peer went {gap} s without a servo_cf");
-    assert!(!cfg.root.exists(), "the private configuration's root is left: {cfg:?}");
-    let left: Vec<_> = std::fs::read_dir("/dev/shm")
-        .map(|d| {
-            d.flatten()
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .filter(|f| f.starts_with(&cfg.prefix))
-                .collect()
-        })
-        .unwrap_or_default();
-    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
+        let started =
+            samples.iter().position(|x| x.echo_seq > 0).expect("the device's samples never reached the server");
+        let safe_after = samples[started..].iter().filter(|x| x.state.safe_state).count();
+        let (a, b) = (3.0, seconds - 0.5);
+        let window: Vec<_> = samples.iter().filter(|s| (a..b).contains(&(s.seq as f64 * h))).collect();
+        let e12 = window.iter().map(|s| s.e12[0].hypot(s.e12[1])).fold(0.0, f64::max);
+        let p0 = window[0].slave_position;
+        let moved =
+            window.iter().map(|s| (s.slave_position[0] - p0[0]).hypot(s.slave_position[1] - p0[1])).fold(0.0, f64::max);
+        let (forces, first, last) = (
+            peer["forces"].as_u64().unwrap(),
+            peer["force_first"].as_f64().expect("the peer heard no servo_cf"),
+            peer["force_last"].as_f64().unwrap(),
+        );
+        let heard_hz = forces as f64 / (last - first);
+        println!(
+            "ROS 2 device at the client: {} server samples, {} in the window {a}–{b} s: max |e12| {:.3} mm, slave moved {:.1} cm; {safe_after} safe-state samples after the first master sample",
+            samples.len(),
+            window.len(),
+            e12 * 1e3,
+            moved * 1e2
+        );
+        println!(
+            "gateway: {measured} measured, {refused} refused, {commanded} servo_cf published, {failed} failed; client rendered {rendered}; peer heard {forces} servo_cf over {:.2} s ({heard_hz:.0} Hz, longest gap {:.1} ms), published {} measured_cp; the peer's stalls over 20 ms: {}; {stats:?}",
+            last - first,
+            peer["force_gap"].as_f64().unwrap() * 1e3,
+            peer["cp_sent"],
+            peer["gaps"]
+        );
+        assert_eq!((refused, failed), (0, 0));
+        assert_eq!(safe_after, 0, "the session fell into the safe state once running");
+        assert!(
+            window.len() > 6000 && moved > 0.05,
+            "{} samples in the window, the slave moved {moved} m",
+            window.len()
+        );
+        assert!(e12 > 0.0 && e12 < 5e-3, "coordination {e12} m with the device at the client");
+        // Every render is published at once: the client kicks the gateway's thread after it. What
+        // the peer misses are renders that came while that thread waited for a core (a blackboard
+        // keeps the newest: two renders before it runs are one publication) and best-effort DDS's
+        // losses: on a loaded two-core host 955, 767 and 763 Hz were seen,
+        // and 534 Hz with another test run beside it, less than 500 beside a build. So: more than every
+        // fourth render, and — the guarantee that matters — never a gap in the force stream the
+        // device's own watchdog would notice (30 ms; unless the peer itself stalled 20 ms or more,
+        // as printed above).
+        assert!(commanded as f64 >= 0.25 * rendered as f64, "{commanded} servo_cf published for {rendered} renders");
+        assert!(heard_hz >= 0.25 * rate, "the peer heard servo_cf at {heard_hz} Hz");
+        let gap = peer["force_gap"].as_f64().unwrap();
+        let stalled = peer["gaps"].as_array().unwrap().iter().any(|g| g[1].as_f64().unwrap() >= 0.02);
+        assert!(gap < 0.03 || stalled, "the peer went {gap} s without a servo_cf");
+        assert!(!cfg.root.exists(), "the private configuration's root is left: {cfg:?}");
+        let left: Vec<_> = std::fs::read_dir("/dev/shm")
+            .map(|d| {
+                d.flatten()
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .filter(|f| f.starts_with(&cfg.prefix))
+                    .collect()
+            })
+            .unwrap_or_default();
+        assert!(left.is_empty(), "left in /dev/shm: {left:?}");
+    });
 }

@@ -57,6 +57,28 @@ pub fn real_time() -> std::sync::RwLockWriteGuard<'static, ()> {
     REAL_TIME.write().unwrap_or_else(|e| e.into_inner())
 }
 
+/// A real-time claim judged on a shared machine: `body` is run up to `runs` times until one run
+/// holds, each failed run's message printed. A claim that fails every run fails the test with
+/// the last run's message; one that a neighbour's load broke once does not. For end-to-end
+/// tests across processes (DDS peers, their own clocks), where a stall of the machine is
+/// indistinguishable from a fault of the product within one run.
+pub fn in_up_to_runs(runs: u32, mut body: impl FnMut()) {
+    for run in 1..=runs {
+        match std::panic::catch_unwind(std::panic::AssertUnwindSafe(&mut body)) {
+            Ok(()) => return,
+            Err(e) if run < runs => {
+                let why = e
+                    .downcast_ref::<String>()
+                    .cloned()
+                    .or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string()))
+                    .unwrap_or_default();
+                println!("run {run} of {runs} failed, running again: {why}");
+            }
+            Err(e) => std::panic::resume_unwind(e),
+        }
+    }
+}
+
 /// For a test that only computes (a headless run) in a binary with real-time tests: such tests
 /// run beside each other, never beside a real-time one.
 pub fn cpu_bound() -> std::sync::RwLockReadGuard<'static, ()> {

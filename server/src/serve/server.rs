@@ -270,14 +270,27 @@ impl Server {
     /// waits for them.
     pub fn stop(mut self) {
         self.state.with_plane(|p| p.end_all());
+        self.join_threads();
+        // The bridge stops here, on this thread (outside its lock): were the state's last
+        // reference let go by the bridge's service worker, the bridge would be dropped there.
+        let _bridge = std::mem::take(&mut *self.state.ros2.lock().expect("ros2 lock"));
+        tracing::info!("stopped");
+    }
+
+    fn join_threads(&mut self) {
         self.state.shared.stop.store(true, Ordering::Relaxed);
         for t in self.threads.drain(..) {
             t.thread().unpark();
             let _ = t.join();
         }
-        // The bridge stops here, on this thread (outside its lock): were the state's last
-        // reference let go by the bridge's service worker, the bridge would be dropped there.
-        let _bridge = std::mem::take(&mut *self.state.ros2.lock().expect("ros2 lock"));
-        tracing::info!("stopped");
+    }
+}
+
+/// A server dropped without [`Server::stop`] (its owner panicked: a failed test) still stops
+/// its threads, so that they do not run on beside whatever comes next; its sessions are not
+/// ended one by one (the control plane's lock may be the panic's).
+impl Drop for Server {
+    fn drop(&mut self) {
+        self.join_threads();
     }
 }
