@@ -269,13 +269,12 @@ impl Health {
             Ok(Some(Motion { p, pd, stamp_ns: stamp })) => {
                 let (p, pd) = (Vector3::from(p), Vector3::from(pd));
                 self.stats.fresh += 1;
-                let jump = self.last.and_then(|(lp, ls)| {
-                    let dt = stamp.checked_sub(ls)? as f64 * 1e-9;
-                    (dt > 0.0).then(|| (p - lp).norm() / dt)
-                });
                 // A jump is judged over at least a millisecond, so that stamp jitter does not
                 // turn a small step into a large speed.
-                let implied = jump.filter(|_| self.last.is_some_and(|(_, ls)| stamp >= ls + 1_000_000));
+                let implied = self.last.and_then(|(lp, ls)| {
+                    let dt = stamp.checked_sub(ls).filter(|&dt| dt >= 1_000_000)?;
+                    Some((p - lp).norm() / (dt as f64 * 1e-9))
+                });
                 if pd.norm() > self.limits.max_speed || implied.is_some_and(|v| v > 2.0 * self.limits.max_speed) {
                     self.stats.implausible += 1;
                     false
@@ -308,13 +307,9 @@ impl Health {
             }
             self.since_usable = 0;
         } else {
-            self.since_usable = self.since_usable.saturating_add(1);
-            if self.since_usable >= self.timeout {
-                self.out = true;
-            }
-        }
-        if !usable {
             self.stats.withheld += 1;
+            self.since_usable = self.since_usable.saturating_add(1);
+            self.out |= self.since_usable >= self.timeout;
         }
         usable
     }

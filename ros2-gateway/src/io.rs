@@ -72,12 +72,7 @@ impl LocalEnd {
 }
 
 /// Nanoseconds on CLOCK_MONOTONIC: the clock the local path's stamps share.
-pub fn now_ns() -> u64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
+pub use teleop_shm::monotonic_ns as now_ns;
 
 /// Reliable (so that ROS 2's default, reliable subscriptions match), the newest sample kept,
 /// and a publication that finds the send window full fails (and is counted) at once rather

@@ -51,7 +51,7 @@ pub mod sim;
 
 pub use config::{ShmConfig, MAX_ROOT_AND_PREFIX};
 #[cfg(feature = "ipc")]
-pub use node::{Ipc, Result, ShmError};
+pub use node::{monotonic_ns, Ipc, Result, ShmError};
 /// A process's iceoryx2 node under a [`ShmConfig`] (what [`ShmConfig::node`] makes).
 #[cfg(feature = "ipc")]
 pub type ShmNode = iceoryx2::node::Node<Ipc>;

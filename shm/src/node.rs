@@ -107,6 +107,15 @@ pub(crate) fn service_name(role: Role, name: &str, what: &str) -> Result<Service
     ServiceName::new(&s).map_err(|e| ShmError::new(format!("service name {s:?}"), e))
 }
 
+/// This host's CLOCK_MONOTONIC (ns): the clock every stamp on the local path is on (the
+/// server carries a measurement forward from its stamp to the tick that uses it).
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

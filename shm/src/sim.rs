@@ -223,10 +223,7 @@ impl Clock {
     /// Stamps are the host's CLOCK_MONOTONIC, as the server's: it carries each measurement
     /// forward from its stamp to the tick that uses it.
     fn now_ns(&self) -> u64 {
-        let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-        // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists.
-        unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-        ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+        super::monotonic_ns()
     }
 
     fn sleep_until_tick(&self, k: u64) {

@@ -11,7 +11,7 @@ use clap::Parser;
 use std::time::{Duration, Instant};
 use teleop_protocol::shm::{device_buttons, DeviceStateMsg};
 use teleop_shm::sim::ShmArgs;
-use teleop_shm::DeviceEnd;
+use teleop_shm::{monotonic_ns, DeviceEnd};
 use vendor::{Demo, Vendor};
 
 #[derive(Parser, Debug)]
@@ -43,14 +43,6 @@ static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(
 
 extern "C" fn on_signal(_: libc::c_int) {
     STOP.store(true, std::sync::atomic::Ordering::Relaxed);
-}
-
-/// This host's CLOCK_MONOTONIC (ns): the local path's stamps share it.
-fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: clock_gettime writes the timespec it is given.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
 fn main() -> anyhow::Result<()> {

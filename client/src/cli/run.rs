@@ -32,7 +32,7 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
     let mut report = teleop_core::link::PortReport::default();
     let mut device = super::device::open(args, &chosen.scenario, &conn)?;
     println!("device: {}", device.name());
-    let simulated = device.name() == "sim";
+    let simulated = args.device == teleop_client::device::DeviceSpec::Sim;
     let operator = if simulated { chosen.scenario.operator } else { Operator::HandsOff };
     let mut hand: Option<HandTrack> = None;
     let h = 1.0 / conn.rate_hz;

@@ -14,7 +14,7 @@ use teleop_core::buttons::Buttons;
 use teleop_core::device::{DeviceStats, Fault, Health, HealthLimits, Mapping, Motion, TaskSample};
 use teleop_protocol::shm::{device_buttons, DeviceForceMsg, DeviceStateMsg};
 use teleop_protocol::stream::MAX_FORCE;
-use teleop_shm::{DevicePort, ShmConfig, ShmNode};
+use teleop_shm::{monotonic_ns, DevicePort, ShmConfig, ShmNode};
 
 /// Ticks between two looks for a device that is not (or no longer) there.
 pub const RETRY_TICKS: u32 = 100;
@@ -22,14 +22,6 @@ pub const RETRY_TICKS: u32 = 100;
 /// Ticks without a usable sample after which the device is dropped and looked for again (a
 /// dead process is not coming back on the same blackboards).
 const REATTACH_AFTER_TICKS: u32 = 1000;
-
-/// This host's CLOCK_MONOTONIC (ns), the clock the local path's stamps share.
-fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: clock_gettime writes the timespec it is given.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
 
 pub struct ShmDevice {
     name: String,
