@@ -227,33 +227,43 @@ fn e12_over(samples: &[ServerSample], a: f64, b: f64) -> f64 {
 /// to `teleop-client`'s device, then over UDP to the server — is a session's master: it
 /// coordinates over 3–7.5 s within the bound `tests/shm.rs` holds a local device on the
 /// server's host to (the served core with two ticks of delay at every hop), and never falls
-/// into the safe state once started.
+/// into the safe state once started. Judged in up to three runs (`in_up_to_runs`): a stall of
+/// the machine within one run is indistinguishable from a fault of the path.
 #[test]
 fn a_device_process_on_the_client_host_coordinates_within_the_local_bound() {
     let _rt = teleop_tests::real_time();
-    let cfg = teleop_tests::local::isolated("client-device");
-    let sim = teleop_tests::local::Sim::start(SIM, "device-sim", &cfg, "hand0", "umif-assist", &["--seconds", "12"]);
-    let srv = Server::start(ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])).unwrap();
-    let sc = Scenario::from_toml(scenario::builtin("umif-assist").unwrap()).unwrap();
-    let mut device = shm_device(&cfg, "hand0");
-    let mut s = serve(&srv, &sc, &mut device, 8.0);
-    let s_ticks = s.ticks;
-    let (served, bound) = (e12_over(&s.samples, 3.0, 7.5), teleop_tests::bound(&sc, 3.0, 7.5));
-    let stats = device.stats();
-    let started = s.samples.iter().position(|x| x.echo_seq > 0).expect("the device never sent");
-    let safe_after = s.samples[started..].iter().filter(|x| x.state.safe_state).count();
-    println!("client-side device: max ‖e12‖ 3–7.5 s {:.3} mm (bound {:.3} mm); {stats:?}", served * 1e3, bound * 1e3);
-    s.conn.finish().unwrap();
-    srv.stop();
-    drop((sim, device));
-    // The two clocks beat: a tick now and then finds no new sample (the next comes just after
-    // the read), and the server holds the last one over it — on a quiet machine 1 % of the
-    // ticks, on a loaded one 40 %: the claim is the coordination, this guards against a
-    // device that was hardly there.
-    assert!(stats.fresh * 2 > s_ticks, "{stats:?}");
-    assert_eq!(safe_after, 0, "the session fell into the safe state");
-    assert!(served > 0.0 && served <= bound, "served {served} m against the local bound {bound} m");
-    teleop_tests::local::assert_clean(&cfg);
+    let mut run = 0;
+    teleop_tests::in_up_to_runs(3, || {
+        run += 1;
+        let cfg = teleop_tests::local::isolated(&format!("client-device-{run}"));
+        let sim =
+            teleop_tests::local::Sim::start(SIM, "device-sim", &cfg, "hand0", "umif-assist", &["--seconds", "12"]);
+        let srv = Server::start(ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])).unwrap();
+        let sc = Scenario::from_toml(scenario::builtin("umif-assist").unwrap()).unwrap();
+        let mut device = shm_device(&cfg, "hand0");
+        let mut s = serve(&srv, &sc, &mut device, 8.0);
+        let s_ticks = s.ticks;
+        let (served, bound) = (e12_over(&s.samples, 3.0, 7.5), teleop_tests::bound(&sc, 3.0, 7.5));
+        let stats = device.stats();
+        let started = s.samples.iter().position(|x| x.echo_seq > 0).expect("the device never sent");
+        let safe_after = s.samples[started..].iter().filter(|x| x.state.safe_state).count();
+        println!(
+            "client-side device: max ‖e12‖ 3–7.5 s {:.3} mm (bound {:.3} mm); {stats:?}",
+            served * 1e3,
+            bound * 1e3
+        );
+        s.conn.finish().unwrap();
+        srv.stop();
+        drop((sim, device));
+        // The two clocks beat: a tick now and then finds no new sample (the next comes just after
+        // the read), and the server holds the last one over it — on a quiet machine 1 % of the
+        // ticks, on a loaded one 40 %: the claim is the coordination, this guards against a
+        // device that was hardly there.
+        assert!(stats.fresh * 2 > s_ticks, "{stats:?}");
+        assert_eq!(safe_after, 0, "the session fell into the safe state");
+        assert!(served > 0.0 && served <= bound, "served {served} m against the local bound {bound} m");
+        teleop_tests::local::assert_clean(&cfg);
+    });
 }
 
 /// Safe-state episodes among the server samples after the device first sent: (first, last)

@@ -60,7 +60,7 @@ pub fn real_time() -> std::sync::RwLockWriteGuard<'static, ()> {
 /// A real-time claim judged on a shared machine: `body` is run up to `runs` times until one run
 /// holds, each failed run's message printed. A claim that fails every run fails the test with
 /// the last run's message; one that a neighbour's load broke once does not. For end-to-end
-/// tests across processes (DDS peers, their own clocks), where a stall of the machine is
+/// tests across processes (DDS peers, shared-memory simulators: their own clocks), where a stall of the machine is
 /// indistinguishable from a fault of the product within one run.
 pub fn in_up_to_runs(runs: u32, mut body: impl FnMut()) {
     for run in 1..=runs {
