@@ -293,21 +293,32 @@ fn bad_datagrams_are_dropped_and_counted() {
     srv.stop();
 }
 
-/// Joining with a wrong credential, an unknown scenario or a scenario at another servo rate is
-/// refused with the reason and the field.
+/// Joining with a wrong secret or an unknown credential is refused alike (the refusal does not
+/// tell which ids exist), an unknown scenario or a scenario at another servo rate with the
+/// reason and the field; /metrics counts the failed proofs.
 #[test]
 fn bad_joins_are_refused_with_reasons() {
     let _rt = teleop_tests::real_time();
-    let srv = server();
+    let srv = Server::start(ServerConfig {
+        metrics: Some("127.0.0.1:0".parse().unwrap()),
+        ..ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])
+    })
+    .unwrap();
     let a = srv.control_addr;
-    match Connection::join(a, "test", b"wrong", ScenarioRequest::Builtin { name: "umif-assist".into() }) {
-        Err(JoinError::Refused { field: Some(f), .. }) => assert_eq!(f, "proof"),
-        other => panic!("wrong secret: {:?}", other.err()),
-    }
-    match Connection::join(a, "nobody", SECRET, ScenarioRequest::Builtin { name: "umif-assist".into() }) {
-        Err(JoinError::Refused { field: Some(f), .. }) => assert_eq!(f, "credential_id"),
-        other => panic!("unknown credential: {:?}", other.err()),
-    }
+    let refusal = |id: &str, secret: &[u8]| match Connection::join(
+        a,
+        id,
+        secret,
+        ScenarioRequest::Builtin { name: "umif-assist".into() },
+    ) {
+        Err(JoinError::Refused { field, reason, .. }) => (field, reason),
+        other => panic!("{id}: not refused: {:?}", other.err()),
+    };
+    let wrong = refusal("test", b"wrong-secret");
+    assert_eq!(wrong, (Some("proof".to_string()), "the credential or its proof is not valid".to_string()));
+    assert_eq!(refusal("nobody", SECRET), wrong, "an unknown id is refused as a wrong secret is");
+    let page = teleop_tests::http_get(srv.metrics_addr.unwrap(), b"GET /metrics HTTP/1.0\r\n\r\n");
+    assert_eq!(teleop_tests::metric(&page, "teleop_auth_total{outcome=\"failed\"}"), 2.0);
     match Connection::join(a, "test", SECRET, ScenarioRequest::Builtin { name: "nope".into() }) {
         Err(JoinError::Refused { field: Some(f), .. }) => assert_eq!(f, "scenario.name"),
         other => panic!("unknown scenario: {:?}", other.err()),
@@ -468,6 +479,10 @@ fn impaired_link_degrades_coordination_boundedly() {
     // follows the last. Three trailing losses in a row are a 1-in-160 000 event.
     let counted = per.accepted + per.late + per.lost;
     assert!(counted <= r.sent && r.sent - counted <= 3, "per-session accounting: {per:?} for {} sent", r.sent);
+    // The server's totals are the sum of its sessions' (here one): a late sample that was
+    // counted lost is taken off both.
+    let totals = (c.accepted.load(Relaxed), c.late.load(Relaxed), c.skipped.load(Relaxed));
+    assert_eq!(totals, (per.accepted, per.late, per.lost), "global (accepted, late, lost) vs the session's");
     drop(proxy);
     srv.stop();
 }
@@ -599,6 +614,7 @@ fn lines_until_closed(stream: &mut std::net::TcpStream, secs: u64) -> Vec<String
 fn pipelined_requests_are_answered_in_order_and_leave_nothing_behind() {
     use std::io::Write;
     use teleop_protocol::control::{self, ClientMsg, ServerMsg};
+    use teleop_protocol::handshake;
     let _rt = teleop_tests::real_time();
     let srv = server();
     let mut c = std::net::TcpStream::connect(srv.control_addr).unwrap();
@@ -609,20 +625,32 @@ fn pipelined_requests_are_answered_in_order_and_leave_nothing_behind() {
     assert_eq!(lines.len(), 300, "one refusal per nonsense line, none lost");
     assert!(lines.iter().all(|l| l.contains("not a valid message")), "{:?}", &lines[..3]);
 
+    // The handshake takes a round trip (the proof answers the server's challenge); what
+    // follows it is pipelined.
+    let mut c = std::net::TcpStream::connect(srv.control_addr).unwrap();
+    let cn = [3u8; control::NONCE_LEN];
+    let hello = ClientMsg::Hello {
+        version: teleop_protocol::PROTOCOL_VERSION,
+        credential_id: "test".into(),
+        nonce: control::hex(&cn),
+    };
+    c.write_all(control::to_line(&hello).as_bytes()).unwrap();
+    let mut challenge = String::new();
+    std::io::BufRead::read_line(&mut std::io::BufReader::new(c.try_clone().unwrap()), &mut challenge).unwrap();
+    let Ok(ServerMsg::Challenge { nonce, salt, kdf }) = control::parse_server(challenge.trim_end()) else {
+        panic!("no challenge: {challenge}")
+    };
+    let (sn, salt) = (handshake::parse_hex(&nonce).unwrap(), handshake::parse_hex(&salt).unwrap());
+    let proof = handshake::ClientProof::new(SECRET, "test", &salt, kdf, &cn, &sn).unwrap();
     let join = || {
-        let n = [3u8; control::NONCE_LEN];
         control::to_line(&ClientMsg::Join {
-            version: teleop_protocol::PROTOCOL_VERSION,
             client: "test".into(),
-            credential_id: "test".into(),
-            nonce: control::hex(&n),
-            proof: control::hex(&control::join_proof(SECRET, &n)),
+            proof: control::hex(&proof.proof),
             scenario: ScenarioRequest::Builtin { name: "umif-assist".into() },
             resume: None,
             watch_port: None,
         })
     };
-    let mut c = std::net::TcpStream::connect(srv.control_addr).unwrap();
     let pipelined = join() + &join() + &control::to_line(&ClientMsg::Leave {});
     c.write_all(pipelined.as_bytes()).unwrap();
     let lines = lines_until_closed(&mut c, 10);

@@ -8,6 +8,7 @@ use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
 use teleop_protocol::control::TaskAction;
 use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg};
+use teleop_protocol::handshake::{self, ClientProof};
 use teleop_protocol::{MasterSample, ServerSample, SessionKey, TaskSample, MASTER_LEN};
 
 /// How long a join or a request waits for the server's answer, and a TCP connection for its
@@ -97,8 +98,62 @@ fn unspecified_like(server: SocketAddr) -> SocketAddr {
     if server.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }.parse().expect("literal")
 }
 
-fn server_nonce(server: SocketAddr, hex: &str) -> Result<[u8; control::NONCE_LEN], JoinError> {
-    control::parse_nonce("server nonce", hex).map_err(|e| JoinError::Protocol { server, what: e.to_string() })
+/// The client's side of a connection's credential handshake, once the server's challenge is
+/// answered.
+struct Proof {
+    proof: ClientProof,
+    client_nonce: [u8; control::NONCE_LEN],
+    server_nonce: [u8; control::NONCE_LEN],
+}
+
+impl Proof {
+    /// `hello`, the server's challenge, and the proof that answers it
+    /// ([`teleop_protocol::handshake`]): Argon2id at the cost the server names, within the
+    /// bounds a client accepts.
+    fn answer(
+        link: &mut ControlLink,
+        server: SocketAddr,
+        credential_id: &str,
+        secret: &[u8],
+    ) -> Result<Self, JoinError> {
+        let client_nonce = fresh_nonce(server)?;
+        link.send(&ClientMsg::Hello {
+            version: teleop_protocol::PROTOCOL_VERSION,
+            credential_id: credential_id.into(),
+            nonce: control::hex(&client_nonce),
+        })
+        .map_err(io_at(server))?;
+        let bad = |what: String| JoinError::Protocol { server, what };
+        let (sn, salt, kdf) = match link.reply(REPLY_TIMEOUT).map_err(io_at(server))? {
+            ServerMsg::Challenge { nonce, salt, kdf } => (nonce, salt, kdf),
+            ServerMsg::Refused { reason, field } => return Err(JoinError::Refused { server, reason, field }),
+            other => return Err(bad(format!("{other:?} instead of a challenge"))),
+        };
+        let server_nonce =
+            handshake::parse_hex(&sn).ok_or_else(|| bad("a challenge nonce that is not 16 bytes of hex".into()))?;
+        let salt = handshake::parse_hex(&salt).ok_or_else(|| bad("a salt that is not 16 bytes of hex".into()))?;
+        kdf.acceptable_to_client().map_err(bad)?;
+        let proof = ClientProof::new(secret, credential_id, &salt, kdf, &client_nonce, &server_nonce)
+            .map_err(|e| bad(e.to_string()))?;
+        Ok(Self { proof, client_nonce, server_nonce })
+    }
+
+    fn hex(&self) -> String {
+        control::hex(&self.proof.proof)
+    }
+
+    /// The stream's key for `key_id`, once the server's `signature` showed it holds the
+    /// credential's verifier (not whoever relayed the challenge).
+    fn key(&self, server: SocketAddr, key_id: u64, signature: &str) -> Result<SessionKey, JoinError> {
+        let proved = handshake::parse_hex32(signature).is_some_and(|s| self.proof.server_proved(&s));
+        if !proved {
+            return Err(JoinError::Protocol {
+                server,
+                what: "the server did not prove it holds the credential".into(),
+            });
+        }
+        Ok(SessionKey::new(&self.proof.session_key(key_id, &self.client_nonce, &self.server_nonce)))
+    }
 }
 
 impl Connection {
@@ -153,28 +208,24 @@ impl Connection {
         .and_then(|text| teleop_core::sim::Scenario::from_toml(text).ok())
         .map(Box::new);
         let mut link = connect_control(server)?;
-        let nonce = fresh_nonce(server)?;
+        let proof = Proof::answer(&mut link, server, credential_id, secret)?;
         link.send(&ClientMsg::Join {
-            version: teleop_protocol::PROTOCOL_VERSION,
             client: "teleop-client".into(),
-            credential_id: credential_id.into(),
-            nonce: control::hex(&nonce),
-            proof: control::hex(&control::join_proof(secret, &nonce)),
+            proof: proof.hex(),
             scenario,
             resume,
             watch_port: None,
         })
         .map_err(&io)?;
         match link.reply(REPLY_TIMEOUT).map_err(&io)? {
-            ServerMsg::Joined { session, nonce: theirs, udp_port, rate_hz, link: setting, .. } => {
-                let theirs = server_nonce(server, &theirs)?;
+            ServerMsg::Joined { session, signature, udp_port, rate_hz, link: setting, .. } => {
+                let key = proof.key(server, session, &signature)?;
                 if let Some(l) = setting.filter(|l| !l.is_valid()) {
                     return Err(JoinError::Protocol {
                         server,
                         what: format!("a delay compensation out of range: {l:?}"),
                     });
                 }
-                let key = SessionKey::new(&control::session_key(secret, session, &nonce, &theirs));
                 let stream_to = via.unwrap_or(SocketAddr::new(server.ip(), udp_port));
                 // Of the family of where the stream goes, which a proxy's address may not share
                 // with the control address.
@@ -380,26 +431,27 @@ pub struct Watch<S: crate::downlink::Sample> {
 }
 
 impl<S: crate::downlink::Sample> Watch<S> {
-    /// Binds the receiving socket, connects, sends `request(port, nonce)` and hands the reply to
-    /// `accept`, which names the id the stream's key is derived with (the session, or the
-    /// observer) — or refuses.
+    /// Binds the receiving socket, connects, answers the server's challenge for
+    /// `credential_id`, sends `request(port, proof)` and hands the reply to `accept`, which
+    /// names the id the stream's key is derived with (the session, or the observer) and the
+    /// server's signature — or refuses.
     fn open<T>(
         server: SocketAddr,
+        credential_id: &str,
         secret: &[u8],
-        request: impl FnOnce(u16, &[u8; control::NONCE_LEN]) -> ClientMsg,
+        request: impl FnOnce(u16, String) -> ClientMsg,
         accept: impl FnOnce(&ServerMsg) -> Option<(u64, String, T)>,
     ) -> Result<(Self, T), JoinError> {
         let io = io_at(server);
         let udp = UdpSocket::bind(unspecified_like(server)).map_err(&io)?;
         let port = udp.local_addr().map_err(&io)?.port();
         let mut link = connect_control(server)?;
-        let nonce = fresh_nonce(server)?;
-        link.send(&request(port, &nonce)).map_err(&io)?;
+        let proof = Proof::answer(&mut link, server, credential_id, secret)?;
+        link.send(&request(port, proof.hex())).map_err(&io)?;
         let reply = link.reply(REPLY_TIMEOUT).map_err(&io)?;
         match (accept(&reply), reply) {
-            (Some((key_id, theirs, extra)), _) => {
-                let theirs = server_nonce(server, &theirs)?;
-                let key = SessionKey::new(&control::session_key(secret, key_id, &nonce, &theirs));
+            (Some((key_id, signature, extra)), _) => {
+                let key = proof.key(server, key_id, &signature)?;
                 udp.set_nonblocking(true).map_err(&io)?;
                 grow_receive_buffer(&udp, 1 << 20);
                 Ok((Self { link, down: Downlink::new(udp, key), server, lost_after: LOST_AFTER }, extra))
@@ -470,18 +522,12 @@ impl<S: crate::downlink::Sample> Observer<S> {
     pub fn connect(server: SocketAddr, credential_id: &str, secret: &[u8], session: u64) -> Result<Self, JoinError> {
         let (watch, (observer, rate_hz)) = Watch::open(
             server,
+            credential_id,
             secret,
-            |udp_port, nonce| ClientMsg::Observe {
-                version: teleop_protocol::PROTOCOL_VERSION,
-                credential_id: credential_id.into(),
-                nonce: control::hex(nonce),
-                proof: control::hex(&control::join_proof(secret, nonce)),
-                session,
-                udp_port,
-            },
+            |udp_port, proof| ClientMsg::Observe { proof, session, udp_port },
             |reply| match reply {
-                ServerMsg::Observing { observer, nonce, rate_hz, .. } => {
-                    Some((*observer, nonce.clone(), (*observer, *rate_hz)))
+                ServerMsg::Observing { observer, signature, rate_hz, .. } => {
+                    Some((*observer, signature.clone(), (*observer, *rate_hz)))
                 }
                 _ => None,
             },
@@ -522,20 +568,18 @@ impl Supervisor {
     ) -> Result<Self, JoinError> {
         let (watch, (session, rate_hz)) = Watch::open(
             server,
+            credential_id,
             secret,
-            |watch_port, nonce| ClientMsg::Join {
-                version: teleop_protocol::PROTOCOL_VERSION,
+            |watch_port, proof| ClientMsg::Join {
                 client: "teleop-client supervisor".into(),
-                credential_id: credential_id.into(),
-                nonce: control::hex(nonce),
-                proof: control::hex(&control::join_proof(secret, nonce)),
+                proof,
                 scenario,
                 resume: None,
                 watch_port: Some(watch_port),
             },
             |reply| match reply {
-                ServerMsg::Joined { session, nonce, rate_hz, .. } => {
-                    Some((*session, nonce.clone(), (*session, *rate_hz)))
+                ServerMsg::Joined { session, signature, rate_hz, .. } => {
+                    Some((*session, signature.clone(), (*session, *rate_hz)))
                 }
                 _ => None,
             },

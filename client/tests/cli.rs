@@ -13,6 +13,27 @@ use teleop_server::serve::{Server, ServerConfig};
 
 const CREDENTIAL: &str = "demo:demo-secret";
 
+/// Plays a server's side of the credential handshake for `demo:demo-secret` on a stand-in
+/// server's connection: the request line that follows, and the signature its reply carries.
+fn stand_in_handshake(conn: &std::net::TcpStream) -> (String, String) {
+    use std::io::Write;
+    use teleop_protocol::control::{self, ClientMsg};
+    use teleop_protocol::handshake::{parse_hex, Kdf, Verifier};
+    let mut r = BufReader::new(conn.try_clone().unwrap());
+    let mut hello = String::new();
+    r.read_line(&mut hello).unwrap();
+    let Ok(ClientMsg::Hello { credential_id, nonce, .. }) = control::parse_client(hello.trim_end()) else {
+        panic!("not a hello: {hello}")
+    };
+    let (cn, sn) = (parse_hex(&nonce).unwrap(), [5u8; 16]);
+    let v = Verifier::derive(b"demo-secret", [6; 16], Kdf::DEFAULT).unwrap();
+    let challenge = ServerMsg::Challenge { nonce: control::hex(&sn), salt: control::hex(&v.salt), kdf: v.kdf };
+    (&*conn).write_all(control::to_line(&challenge).as_bytes()).unwrap();
+    let mut request = String::new();
+    r.read_line(&mut request).unwrap();
+    (request, control::hex(&v.signature(&credential_id, &cn, &sn)))
+}
+
 fn server() -> Server {
     Server::start(ServerConfig::loopback(1000.0, vec![("demo".into(), b"demo-secret".to_vec())])).expect("a server")
 }
@@ -206,15 +227,16 @@ fn usage_errors_exit_2_with_what_is_wrong() {
 }
 
 #[test]
-fn a_wrong_credential_is_refused_with_the_servers_reason_and_field() {
+fn a_wrong_secret_and_an_unknown_id_are_refused_alike_with_the_servers_reason_and_field() {
     let srv = server();
     let addr = srv.control_addr.to_string();
     let r = run(&["run", "--server", &addr, "--credential", "demo:not-the-secret", "--duration", "1"], QUICK);
     assert_eq!(r.code(), Some(3), "{}", r.err);
-    assert_eq!(r.err, format!("error: {addr} refused: the proof does not match the credential (field proof)\n"));
+    assert_eq!(r.err, format!("error: {addr} refused: the credential or its proof is not valid (field proof)\n"));
+    // An unknown id: the same words, so that the refusal does not tell which ids exist.
     let r = run(&["observe", "--server", &addr, "--credential", "nobody:demo-secret", "--session", "1"], QUICK);
     assert_eq!(r.code(), Some(3), "{}", r.err);
-    assert!(r.err.contains("unknown credential (field credential_id)"), "{}", r.err);
+    assert_eq!(r.err, format!("error: {addr} refused: the credential or its proof is not valid (field proof)\n"));
     srv.stop();
 }
 
@@ -323,11 +345,9 @@ fn a_silent_server_loses_the_session_after_lost_after() {
     let udp_port = stream.local_addr().unwrap().port();
     let stand_in = std::thread::spawn(move || {
         let (conn, _) = control.accept().unwrap();
-        let mut join = String::new();
-        BufReader::new(conn.try_clone().unwrap()).read_line(&mut join).unwrap();
+        let (join, signature) = stand_in_handshake(&conn);
         assert!(join.contains("\"join\""), "{join}");
-        let joined =
-            ServerMsg::Joined { session: 7, nonce: "00".repeat(16), udp_port, rate_hz: 1000.0, dim: 2, link: None };
+        let joined = ServerMsg::Joined { session: 7, signature, udp_port, rate_hz: 1000.0, dim: 2, link: None };
         (&conn).write_all(teleop_protocol::control::to_line(&joined).as_bytes()).unwrap();
         // Hold the connection open, silent, until the client has gone.
         let _ = BufReader::new(conn).read_to_end(&mut Vec::new());
@@ -351,11 +371,9 @@ fn a_join_with_a_compensation_out_of_range_is_refused() {
     let addr = control.local_addr().unwrap();
     let stand_in = std::thread::spawn(move || {
         let (conn, _) = control.accept().unwrap();
-        let mut join = String::new();
-        BufReader::new(conn.try_clone().unwrap()).read_line(&mut join).unwrap();
+        let (_, signature) = stand_in_handshake(&conn);
         let link = Some(LinkSetting { method: LinkMethod::Wave, wave_impedance: -1.0, drift_rate: 2.0 });
-        let joined =
-            ServerMsg::Joined { session: 7, nonce: "00".repeat(16), udp_port: 9, rate_hz: 1000.0, dim: 2, link };
+        let joined = ServerMsg::Joined { session: 7, signature, udp_port: 9, rate_hz: 1000.0, dim: 2, link };
         (&conn).write_all(teleop_protocol::control::to_line(&joined).as_bytes()).unwrap();
         let _ = BufReader::new(conn).read_to_end(&mut Vec::new());
     });

@@ -1,21 +1,19 @@
 //! Session control: one JSON object per line over a reliable stream (TCP).
 //!
-//! A client joins with the protocol version, its credential's id, a fresh 16-byte nonce, a
-//! proof that it holds the credential, and the scenario it asks for (a built-in's name or a
-//! whole TOML scenario, validated by the server with reasons on refusal). The server answers
-//! with the session id, its own nonce and where to stream. Both then derive the session's
-//! streaming key
-//!
-//! key = HMAC-SHA-256(credential, "teleop v1 session key" ‖ session id (LE) ‖ client nonce ‖ server nonce)
-//!
-//! so the key never crosses the wire, differs per session, and cannot be computed by whoever
-//! only watched the join. Lines longer than [`MAX_LINE`] bytes, unknown fields and unknown
-//! message types are refused with a named reason.
+//! A connection begins with the credential handshake ([`crate::handshake`]): the client's
+//! `hello` (protocol version, credential id, a fresh 16-byte nonce), the server's `challenge`
+//! (its own nonce, the credential's salt and Argon2id cost), then one `join` or `observe`
+//! carrying the proof that answers that challenge, and the scenario it asks for (a built-in's
+//! name or a whole TOML scenario, validated by the server with reasons on refusal). The server
+//! answers with the session id, its signature (it holds the credential's verifier) and where
+//! to stream; both derive the session's streaming key from the proof's ClientKey and the two
+//! nonces ([`crate::handshake::session_key`]), so the key never crosses the wire, differs per
+//! session, and cannot be computed by whoever only watched the join. Lines longer than
+//! [`MAX_LINE`] bytes, unknown fields and unknown message types are refused with a named
+//! reason.
 
-use crate::auth::KEY_LEN;
-use hmac::{Hmac, KeyInit, Mac};
+use crate::handshake::Kdf;
 use serde::{Deserialize, Serialize};
-use sha2::Sha256;
 
 /// Longest control line accepted (a scenario file fits with room to spare).
 pub const MAX_LINE: usize = 64 * 1024;
@@ -27,15 +25,20 @@ pub const NONCE_LEN: usize = 16;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ClientMsg {
-    Join {
+    /// The first line of a connection: which credential will prove itself, and the client's
+    /// nonce. The server answers `challenge` (or `refused`, e.g. while failed proofs from the
+    /// address or for the id are being throttled).
+    Hello {
         version: u16,
-        /// Free text naming the client (logs, metrics).
-        client: String,
-        /// Which credential the server should check the proof against.
         credential_id: String,
         /// 16 bytes, hex.
         nonce: String,
-        /// HMAC-SHA-256(credential, "teleop v1 join" ‖ nonce), hex: proves the credential.
+    },
+    Join {
+        /// Free text naming the client (logs, metrics).
+        client: String,
+        /// The answer to this connection's `challenge` ([`crate::handshake::ClientProof`]),
+        /// 32 bytes of hex.
         proof: String,
         /// The scenario (ignored when resuming).
         scenario: ScenarioRequest,
@@ -64,10 +67,6 @@ pub enum ClientMsg {
     /// connection's host), authenticated under the observer's own key, and the session's
     /// events. Observing needs a credential but not the session's: trainers watch trainees.
     Observe {
-        version: u16,
-        credential_id: String,
-        /// 16 bytes, hex.
-        nonce: String,
         /// As for `join`.
         proof: String,
         session: u64,
@@ -135,10 +134,19 @@ impl LinkSetting {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ServerMsg {
+    /// The answer to `hello`: what the client derives its proof with.
+    Challenge {
+        /// The server's nonce, 16 bytes, hex: the proof answers it, once.
+        nonce: String,
+        /// The credential's salt, 16 bytes, hex.
+        salt: String,
+        kdf: Kdf,
+    },
     Joined {
         session: u64,
-        /// 16 bytes, hex.
-        nonce: String,
+        /// The server's signature of the exchange, 32 bytes of hex: it holds the credential's
+        /// verifier (not whoever relayed the challenge).
+        signature: String,
         /// UDP port to stream master samples to (same host as the control connection).
         udp_port: u16,
         rate_hz: f64,
@@ -154,8 +162,8 @@ pub enum ServerMsg {
     Observing {
         session: u64,
         observer: u64,
-        /// 16 bytes, hex.
-        nonce: String,
+        /// As for `joined`.
+        signature: String,
         rate_hz: f64,
         dim: u8,
     },
@@ -224,67 +232,14 @@ pub fn parse_nonce(what: &'static str, s: &str) -> Result<[u8; NONCE_LEN], Contr
     Ok(out)
 }
 
-fn mac(credential: &[u8]) -> Hmac<Sha256> {
-    <Hmac<Sha256> as KeyInit>::new_from_slice(credential).expect("HMAC takes any key length")
-}
-
-/// The join proof for `nonce` under `credential`.
-pub fn join_proof(credential: &[u8], nonce: &[u8; NONCE_LEN]) -> [u8; 32] {
-    let mut m = mac(credential);
-    m.update(b"teleop v1 join");
-    m.update(nonce);
-    m.finalize().into_bytes().into()
-}
-
-/// Checks a join proof (hex) in constant time.
-pub fn verify_join_proof(credential: &[u8], nonce: &[u8; NONCE_LEN], proof_hex: &str) -> bool {
-    let Ok(a) = parse_hex32(proof_hex) else { return false };
-    let mut m = mac(credential);
-    m.update(b"teleop v1 join");
-    m.update(nonce);
-    m.verify_slice(&a).is_ok()
-}
-
-fn parse_hex32(s: &str) -> Result<[u8; 32], ()> {
-    let b = s.as_bytes();
-    if b.len() != 64 {
-        return Err(());
-    }
-    let mut out = [0u8; 32];
-    for (i, o) in out.iter_mut().enumerate() {
-        let pair = std::str::from_utf8(&b[2 * i..2 * i + 2]).map_err(|_| ())?;
-        *o = u8::from_str_radix(pair, 16).map_err(|_| ())?;
-    }
-    Ok(out)
-}
-
-/// The session's streaming key, computed identically by both sides after a join.
-pub fn session_key(
-    credential: &[u8],
-    session: u64,
-    client_nonce: &[u8; NONCE_LEN],
-    server_nonce: &[u8; NONCE_LEN],
-) -> [u8; KEY_LEN] {
-    let mut m = mac(credential);
-    m.update(b"teleop v1 session key");
-    m.update(&session.to_le_bytes());
-    m.update(client_nonce);
-    m.update(server_nonce);
-    m.finalize().into_bytes().into()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn join() -> ClientMsg {
-        let nonce = [3u8; NONCE_LEN];
         ClientMsg::Join {
-            version: crate::PROTOCOL_VERSION,
             client: "test".into(),
-            credential_id: "trainee-1".into(),
-            nonce: hex(&nonce),
-            proof: hex(&join_proof(b"secret", &nonce)),
+            proof: hex(&[3; 32]),
             scenario: ScenarioRequest::Builtin { name: "umif-assist".into() },
             resume: None,
             watch_port: None,
@@ -296,12 +251,18 @@ mod tests {
         let line = to_line(&join());
         assert!(line.ends_with('\n') && line.matches('\n').count() == 1);
         assert_eq!(parse_client(line.trim_end()), Ok(join()));
-        let joined =
-            ServerMsg::Joined { session: 5, nonce: hex(&[9; 16]), udp_port: 4000, rate_hz: 1000.0, dim: 2, link: None };
+        let joined = ServerMsg::Joined {
+            session: 5,
+            signature: hex(&[9; 32]),
+            udp_port: 4000,
+            rate_hz: 1000.0,
+            dim: 2,
+            link: None,
+        };
         assert_eq!(parse_server(to_line(&joined).trim_end()), Ok(joined));
         let link = Some(LinkSetting { method: LinkMethod::Tdpa, wave_impedance: 20.0, drift_rate: 2.0 });
         let joined =
-            ServerMsg::Joined { session: 5, nonce: hex(&[9; 16]), udp_port: 4000, rate_hz: 1000.0, dim: 2, link };
+            ServerMsg::Joined { session: 5, signature: hex(&[9; 32]), udp_port: 4000, rate_hz: 1000.0, dim: 2, link };
         let line = to_line(&joined);
         assert!(line.contains("\"method\":\"tdpa\""), "{line}");
         assert_eq!(parse_server(line.trim_end()), Ok(joined));
@@ -334,17 +295,12 @@ mod tests {
     }
 
     #[test]
-    fn proof_and_key_need_the_credential() {
-        let n = [3u8; NONCE_LEN];
-        let proof = hex(&join_proof(b"secret", &n));
-        assert!(verify_join_proof(b"secret", &n, &proof));
-        assert!(!verify_join_proof(b"guess", &n, &proof));
-        assert!(!verify_join_proof(b"secret", &[4; NONCE_LEN], &proof), "proof bound to its nonce");
-        assert!(!verify_join_proof(b"secret", &n, "nothex"));
-        let k = session_key(b"secret", 7, &n, &[8; NONCE_LEN]);
-        assert_eq!(k, session_key(b"secret", 7, &n, &[8; NONCE_LEN]), "both sides agree");
-        assert_ne!(k, session_key(b"guess", 7, &n, &[8; NONCE_LEN]));
-        assert_ne!(k, session_key(b"secret", 8, &n, &[8; NONCE_LEN]), "per session");
-        assert_ne!(k, session_key(b"secret", 7, &n, &[9; NONCE_LEN]), "per server nonce");
+    fn the_handshake_lines_round_trip() {
+        let hello = ClientMsg::Hello { version: 4, credential_id: "trainee-1".into(), nonce: hex(&[1; NONCE_LEN]) };
+        assert_eq!(parse_client(to_line(&hello).trim_end()), Ok(hello));
+        let challenge = ServerMsg::Challenge { nonce: hex(&[2; NONCE_LEN]), salt: hex(&[3; 16]), kdf: Kdf::DEFAULT };
+        let line = to_line(&challenge);
+        assert!(line.contains("\"kdf\":{\"m_kib\":19456,\"t\":2,\"p\":1}"), "{line}");
+        assert_eq!(parse_server(line.trim_end()), Ok(challenge));
     }
 }

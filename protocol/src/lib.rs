@@ -7,9 +7,11 @@
 //! * [`stream::ServerSample`] — server → master: the echoed sequence and send time, server
 //!   receive and send times, the force to render (T₁), slave pose and velocity, e₁₁, e₁₂, F̂,
 //!   the passivity integral and the session state.
-//! * [`control`] — session control over a reliable stream (TCP): join, reconfigure, observe,
-//!   leave, as JSON lines; the session key is derived at join from a shared credential and
-//!   both sides' nonces, and never sent.
+//! * [`control`] — session control over a reliable stream (TCP): hello and challenge, join,
+//!   reconfigure, observe, leave, as JSON lines.
+//! * [`handshake`] — the credential's proof (SCRAM with Argon2id): it answers the server's
+//!   challenge, so nothing captured can be replayed; the server stores no secret; the session
+//!   key is derived from the proof's key and both nonces, and never sent.
 //! * [`auth`] — every datagram carries a 128-bit HMAC-SHA-256 tag under the session key agreed
 //!   at join; [`auth::ReplayWindow`] rejects replayed and stale sequence numbers.
 //!
@@ -20,6 +22,7 @@
 pub mod auth;
 pub mod control;
 pub mod error;
+pub mod handshake;
 pub mod shm;
 pub mod stream;
 mod wire;
@@ -31,7 +34,7 @@ pub use stream::{
 };
 
 /// Version of the wire format; bumped on any change of layout.
-pub const PROTOCOL_VERSION: u16 = 3;
+pub const PROTOCOL_VERSION: u16 = 4;
 
 /// The first four bytes of every teleop datagram.
 pub const MAGIC: [u8; 4] = *b"TLOP";

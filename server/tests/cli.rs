@@ -385,7 +385,97 @@ fn serve_refuses_bad_settings_by_their_flag_with_exit_2() {
     }
     let out = run(&["serve", "--duration", "1"]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(text(&out.stderr).contains("--credential <ID:SECRET>"), "{}", text(&out.stderr));
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains("no credentials: give --credentials FILE") && stderr.contains("TELEOP_CREDENTIALS"),
+        "{stderr}"
+    );
+}
+
+/// `credential add` writes a verifier (never the secret) from TELEOP_SECRET or stdin, `list`
+/// names the ids, `remove` takes one out; `serve --credentials FILE` admits a client that
+/// proves the secret (and proves itself back), and `TELEOP_CREDENTIALS` serves as well.
+#[test]
+fn a_credentials_file_holds_verifiers_and_serves_joins() {
+    use std::io::{BufRead, BufReader, Write};
+    use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg};
+    use teleop_protocol::handshake::{parse_hex, ClientProof};
+    let dir = scratch("credentials");
+    let file = dir.join("creds.toml");
+    let f = file.to_str().unwrap();
+    let out = bin().env("TELEOP_SECRET", "alice-long-secret").args(["credential", "add", f, "alice"]).output().unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let mut add_bob = bin().args(["credential", "add", f, "bob"]).stdin(std::process::Stdio::piped()).spawn().unwrap();
+    add_bob.stdin.take().unwrap().write_all(b"bob-secret-on-stdin\n").unwrap();
+    assert!(add_bob.wait().unwrap().success());
+    let body = std::fs::read_to_string(&file).unwrap();
+    assert!(!body.contains("alice-long-secret") && !body.contains("bob-secret"), "a secret in the file:\n{body}");
+    let list = text(&run(&["credential", "list", f]).stdout);
+    assert!(list.starts_with("alice\targon2id m=19456 KiB t=2") && list.contains("\nbob\t"), "{list}");
+    let short = bin().env("TELEOP_SECRET", "short").args(["credential", "add", f, "carol"]).output().unwrap();
+    assert_eq!(short.status.code(), Some(2), "{}", text(&short.stderr));
+    assert!(run(&["credential", "remove", f, "bob"]).status.success());
+    assert!(!text(&run(&["credential", "list", f]).stdout).contains("bob"));
+
+    // Served from the file: alice joins with her secret; a wrong one is refused.
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let control_addr = format!("127.0.0.1:{port}");
+    let mut srv = bin()
+        .args(["serve", "--credentials", f, "--control", &control_addr, "--stream", "127.0.0.1:0", "--duration", "10"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    BufReader::new(srv.stdout.take().unwrap()).read_line(&mut first).unwrap();
+    assert!(first.starts_with("serving: control tcp://127.0.0.1:"), "{first}");
+    let join = |secret: &[u8]| -> ServerMsg {
+        let s = std::net::TcpStream::connect(&control_addr).unwrap();
+        let mut lines = BufReader::new(s.try_clone().unwrap());
+        let mut read = || {
+            let mut l = String::new();
+            lines.read_line(&mut l).unwrap();
+            control::parse_server(l.trim_end()).unwrap()
+        };
+        let cn = [7u8; 16];
+        let hello = ClientMsg::Hello {
+            version: teleop_protocol::PROTOCOL_VERSION,
+            credential_id: "alice".into(),
+            nonce: control::hex(&cn),
+        };
+        (&s).write_all(control::to_line(&hello).as_bytes()).unwrap();
+        let ServerMsg::Challenge { nonce, salt, kdf } = read() else { panic!("no challenge") };
+        let sn = parse_hex(&nonce).unwrap();
+        let proof = ClientProof::new(secret, "alice", &parse_hex(&salt).unwrap(), kdf, &cn, &sn).unwrap();
+        let msg = ClientMsg::Join {
+            client: "cli-test".into(),
+            proof: control::hex(&proof.proof),
+            scenario: ScenarioRequest::Builtin { name: "umif-assist".into() },
+            resume: None,
+            watch_port: None,
+        };
+        (&s).write_all(control::to_line(&msg).as_bytes()).unwrap();
+        let reply = read();
+        if let ServerMsg::Joined { signature, .. } = &reply {
+            assert!(proof.server_proved(&parse_hex(signature).unwrap()), "the server's signature");
+        }
+        reply
+    };
+    assert!(matches!(join(b"alice-long-secret"), ServerMsg::Joined { .. }));
+    assert!(matches!(join(b"not-alices-secret"), ServerMsg::Refused { field: Some(f), .. } if f == "proof"));
+    let _ = srv.kill();
+    let _ = srv.wait();
+
+    // From the environment: no secret on the command line at all.
+    let out = bin()
+        .env("TELEOP_CREDENTIALS", "demo:demo-secret\nother:other-secret")
+        .args(["serve", "--control", "127.0.0.1:0", "--stream", "127.0.0.1:0", "--duration", "0.5"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let bad = bin().env("TELEOP_CREDENTIALS", "demo").args(["serve", "--duration", "0.5"]).output().unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(text(&bad.stderr).contains("TELEOP_CREDENTIALS: expected ID:SECRET"), "{}", text(&bad.stderr));
 }
 
 /// The once-a-second status is a log event on stderr (text or JSON, with a timestamp and

@@ -111,8 +111,9 @@ pub struct ConnectArgs {
     /// The server's control address: a host name, an IPv4 address or an [IPv6] address, and the port
     #[arg(long, value_name = "HOST:PORT", default_value = "127.0.0.1:7700")]
     pub server: ServerAddr,
-    /// The credential, as the server was given it (the secret has at least 8 bytes)
-    #[arg(long, value_name = "ID:SECRET", value_parser = CredentialParser)]
+    /// The credential, as the server was given it (the secret has at least 8 bytes); better
+    /// in TELEOP_CREDENTIAL than on the command line, where `ps` shows it
+    #[arg(long, value_name = "ID:SECRET", value_parser = CredentialParser, env = "TELEOP_CREDENTIAL", hide_env_values = true)]
     pub credential: Credential,
     /// Seconds without a server sample before the session counts as lost (exit 5)
     #[arg(long, value_name = "SECONDS", default_value = "2", value_parser = lost_after)]

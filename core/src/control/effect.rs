@@ -1,6 +1,7 @@
 //! The control plane's vocabulary: how it is set up, what it asks of the shell ([`Effect`])
 //! and what the shell tells it back.
 
+use super::throttle::ThrottleConfig;
 use crate::catalog::Named;
 use crate::names::Claim;
 use crate::remote::{RemoteSession, WatchdogConfig};
@@ -9,6 +10,7 @@ use crate::task::HostedTask;
 use std::net::SocketAddr;
 use teleop_protocol::auth::KEY_LEN;
 use teleop_protocol::control::ServerMsg;
+use teleop_protocol::handshake::Verifier;
 
 /// A control connection, as the shell numbers them.
 pub type ConnId = u64;
@@ -48,10 +50,33 @@ pub struct ControlConfig {
     /// How long a session whose control connection was lost (without `leave`) waits, in the
     /// safe state, to be resumed (ns).
     pub grace_ns: u64,
-    /// Credentials clients may join with: id → shared secret.
-    pub credentials: Vec<(String, Vec<u8>)>,
+    /// Credentials clients may join with: id → its verifier (never the secret).
+    pub credentials: Vec<(String, Verifier)>,
+    /// Back-off of failed proofs per address and per credential id.
+    pub throttle: (ThrottleConfig, ThrottleConfig),
+    pub limits: ConnLimits,
     pub max_observers: usize,
     pub offers: Offers,
+}
+
+/// How many control connections the plane keeps, and for how long one may stay without a
+/// session.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConnLimits {
+    /// Connections at most, all addresses together.
+    pub total: usize,
+    /// Connections at most from one address (an IPv6 address's /64).
+    pub per_address: usize,
+    /// A connection that has not joined or observed this long after it opened is closed (ns).
+    pub handshake_ns: u64,
+}
+
+impl Default for ConnLimits {
+    /// 512 in all, 64 per address (32 clients of a latency test on one host fit twice), 10 s
+    /// to join.
+    fn default() -> Self {
+        Self { total: 512, per_address: 64, handshake_ns: 10_000_000_000 }
+    }
 }
 
 /// Observers one session accepts by default.
@@ -68,7 +93,7 @@ pub enum Hosted {
 pub struct Admission {
     pub session: SessionId,
     pub slot: usize,
-    /// The streaming key both ends derived ([`control::session_key`]).
+    /// The streaming key both ends derived ([`teleop_protocol::handshake::session_key`]).
     pub key: [u8; KEY_LEN],
     pub credential_id: String,
     pub scenario: Named,

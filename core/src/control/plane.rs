@@ -4,12 +4,14 @@
 
 use super::effect::*;
 use super::framing::{Framed, LineBuffer};
+use super::throttle::Throttle;
 use crate::events;
 use crate::names::Claim;
 use crate::sim::scenario::Scenario;
 use std::collections::{HashMap, VecDeque};
 use std::net::IpAddr;
 use teleop_protocol::control::{self, ControlError, ServerMsg, NONCE_LEN};
+use teleop_protocol::handshake::{Verifier, PROOF_LEN};
 
 /// What a control connection is for, once its first message was accepted.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -18,8 +20,41 @@ pub(super) enum ConnRole {
     Observer { session: SessionId, observer: u64 },
 }
 
+/// Where a connection's credential handshake stands: a connection proves one credential once.
+pub(super) enum Handshake {
+    /// No `hello` yet.
+    Fresh,
+    /// `challenge` sent: the next `join` or `observe` answers it.
+    Challenged { id: String, client_nonce: [u8; NONCE_LEN], server_nonce: [u8; NONCE_LEN], verifier: Box<Verifier> },
+    /// A proof was checked (accepted or not): there is no second one on this connection.
+    Spent,
+}
+
+/// What came of the handshakes so far (the metrics' `teleop_auth_total`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct AuthCounters {
+    /// Challenges sent.
+    pub challenged: u64,
+    /// Proofs accepted.
+    pub accepted: u64,
+    /// Proofs refused: a wrong secret or an unknown id (the client is told the same for both).
+    pub failed: u64,
+    /// Hellos refused while their address or id was locked out after failed proofs.
+    pub throttled: u64,
+    /// Joins and observes without a challenge to answer (a replayed line, or a client that
+    /// skipped `hello`).
+    pub unchallenged: u64,
+    /// Connections refused at once: the server's or the address's cap was reached.
+    pub over_cap: u64,
+    /// Connections closed for not joining within the handshake timeout.
+    pub timed_out: u64,
+}
+
 pub(super) struct Conn {
     pub(super) peer_ip: IpAddr,
+    /// When it opened (ns: the latest time the plane had been given).
+    pub(super) opened_ns: u64,
+    pub(super) handshake: Handshake,
     pub(super) lines: LineBuffer,
     pub(super) role: Option<ConnRole>,
     /// Closed by us, or asked to leave: nothing it sends is read any more.
@@ -51,8 +86,8 @@ pub(super) struct Session {
     pub(super) credential_id: String,
     pub(super) kind: Kind,
     pub(super) dim: u8,
-    /// The server's nonce of the join (for the `joined` reply once admitted).
-    pub(super) server_nonce: [u8; NONCE_LEN],
+    /// The server's signature of the join's handshake (for the `joined` reply once admitted).
+    pub(super) signature: [u8; PROOF_LEN],
     /// The master's connection (None while orphaned, or for a session of the server's own).
     pub(super) master: Option<ConnId>,
     /// When its master's connection was lost (ns), while it waits to be resumed.
@@ -141,12 +176,23 @@ pub struct ControlPlane {
     pub(super) now_ns: u64,
     /// The server is stopping: a session admitted now ends at once.
     pub(super) stopping: bool,
+    pub(super) throttle_addr: Throttle<IpAddr>,
+    pub(super) throttle_id: Throttle<String>,
+    /// The server's own secret the decoy verifiers of unknown ids are derived from.
+    pub(super) decoy_secret: [u8; 32],
+    pub(super) auth: AuthCounters,
 }
 
 impl ControlPlane {
-    pub fn new(cfg: ControlConfig, entropy: Box<dyn Entropy>) -> Self {
+    pub fn new(cfg: ControlConfig, mut entropy: Box<dyn Entropy>) -> Self {
         let free = (0..cfg.slots).rev().collect();
+        let mut decoy_secret = [0u8; 32];
+        entropy.fill(&mut decoy_secret);
         Self {
+            throttle_addr: Throttle::new(cfg.throttle.0),
+            throttle_id: Throttle::new(cfg.throttle.1),
+            decoy_secret,
+            auth: AuthCounters::default(),
             cfg,
             entropy,
             conns: HashMap::new(),
@@ -165,6 +211,11 @@ impl ControlPlane {
         &self.cfg
     }
 
+    /// What came of the credential handshakes so far.
+    pub fn auth_counters(&self) -> AuthCounters {
+        self.auth
+    }
+
     /// The next thing for the shell to do.
     pub fn poll_effect(&mut self) -> Option<Effect> {
         self.effects.pop_front()
@@ -177,12 +228,32 @@ impl ControlPlane {
 
     // ---- inputs -------------------------------------------------------------------------
 
-    /// A control connection from `peer_ip` was accepted.
+    /// A control connection from `peer_ip` was accepted. Beyond the server's or the
+    /// address's cap ([`ConnLimits`]) it is told so and closed at once.
     pub fn open(&mut self, conn: ConnId, peer_ip: IpAddr) {
         // An IPv4 client on a dual-stack socket appears as ::ffff:a.b.c.d; the streaming socket
         // may be IPv4-only.
+        let peer_ip = peer_ip.to_canonical();
+        let limits = self.cfg.limits;
+        let key = super::throttle::addr_key(peer_ip);
+        let from_here = self.conns.values().filter(|c| super::throttle::addr_key(c.peer_ip) == key).count();
+        let why = if self.conns.len() >= limits.total {
+            Some(format!("the server has {} control connections, its most; try again later", limits.total))
+        } else if from_here >= limits.per_address {
+            Some(format!("{} control connections from this address already, the most it may have", limits.per_address))
+        } else {
+            None
+        };
+        if let Some(why) = why {
+            self.auth.over_cap += 1;
+            self.reply(conn, refuse(why, None));
+            self.effects.push_back(Effect::Close { conn });
+            return;
+        }
         let c = Conn {
-            peer_ip: peer_ip.to_canonical(),
+            peer_ip,
+            opened_ns: self.now_ns,
+            handshake: Handshake::Fresh,
             lines: LineBuffer::default(),
             role: None,
             closing: false,
@@ -266,7 +337,7 @@ impl ControlPlane {
                 s.admitting = false;
                 let reply = ServerMsg::Joined {
                     session: id,
-                    nonce: control::hex(&s.server_nonce),
+                    signature: control::hex(&s.signature),
                     udp_port: self.cfg.udp_port,
                     rate_hz: self.cfg.rate_hz,
                     dim: s.dim,
@@ -291,6 +362,7 @@ impl ControlPlane {
                 self.release(&s);
                 if let Some(conn) = master {
                     self.refused(conn, "join", s.credential_id.clone(), refuse(why, None));
+                    self.rechallenge(conn);
                 }
             }
         }
@@ -384,6 +456,20 @@ impl ControlPlane {
     /// `now_ns`, and those the servo thread stopped.
     pub fn poll(&mut self, now_ns: u64) {
         self.now_ns = self.now_ns.max(now_ns);
+        // Connections that never joined: a slow or idle client holds no place for long.
+        let limit = self.cfg.limits.handshake_ns;
+        let idle: Vec<ConnId> = self
+            .conns
+            .iter()
+            .filter(|(_, c)| c.role.is_none() && !c.closing && !c.waiting && now_ns.saturating_sub(c.opened_ns) > limit)
+            .map(|(&id, _)| id)
+            .collect();
+        for conn in idle {
+            self.auth.timed_out += 1;
+            let why = format!("no join or observe within {} s of connecting; closing", limit / 1_000_000_000);
+            self.reply(conn, refuse(why, None));
+            self.close(conn);
+        }
         let grace = self.cfg.grace_ns;
         let expired: Vec<SessionId> = self
             .sessions
@@ -437,9 +523,18 @@ impl ControlPlane {
                 sc.run.rate_hz, self.cfg.rate_hz
             ));
         }
-        let (secret, client_nonce) = (self.nonce().to_vec(), self.nonce());
+        // No client derives its key: a random one (the session's stream has no remote end).
+        let mut client_key = [0u8; PROOF_LEN];
+        self.entropy.fill(&mut client_key);
+        let proven = super::requests::Proven {
+            id: "local".into(),
+            client_key,
+            client_nonce: self.nonce(),
+            server_nonce: self.nonce(),
+            signature: [0; PROOF_LEN],
+        };
         let id = self.random_id();
-        self.admit_teleop(None, id, "local", &secret, &client_nonce, sc, false).map_err(|r| refusal_text(&r))?;
+        self.admit_teleop(None, id, &proven, sc, false).map_err(|r| refusal_text(&r))?;
         Ok(id)
     }
 

@@ -4,7 +4,9 @@
 
 use super::effect::*;
 use super::plane::*;
+use super::throttle::addr_key;
 use crate::catalog::{self, Named};
+use crate::credential::MAX_ID;
 use crate::events;
 use crate::names::{self, Claim, Role};
 use crate::remote::RemoteSession;
@@ -12,13 +14,27 @@ use crate::sim::scenario::Scenario;
 use std::net::SocketAddr;
 use teleop_protocol::auth::KEY_LEN;
 use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg, TaskAction, NONCE_LEN};
+use teleop_protocol::handshake::{self, Verifier, PROOF_LEN};
 
-/// The authentication every join and observe carries.
-struct Auth<'a> {
-    version: u16,
-    credential_id: &'a str,
-    nonce: &'a str,
-    proof: &'a str,
+/// The one refusal of a proof, whether the id is unknown or the secret wrong: it does not
+/// tell which ids exist.
+pub const NOT_VALID: &str = "the credential or its proof is not valid";
+
+/// A credential that proved itself on a connection: what its session's key and the server's
+/// signature are derived from.
+pub(super) struct Proven {
+    pub(super) id: String,
+    pub(super) client_key: [u8; PROOF_LEN],
+    pub(super) client_nonce: [u8; NONCE_LEN],
+    pub(super) server_nonce: [u8; NONCE_LEN],
+    pub(super) signature: [u8; PROOF_LEN],
+}
+
+impl Proven {
+    /// The streaming key of `key_id` (a session, or an observer).
+    pub(super) fn key(&self, key_id: u64) -> [u8; KEY_LEN] {
+        handshake::session_key(&self.client_key, key_id, &self.client_nonce, &self.server_nonce)
+    }
 }
 
 impl ControlPlane {
@@ -29,23 +45,51 @@ impl ControlPlane {
             Err(e) => return self.reply(conn, refuse(e.to_string(), None)),
         };
         let taken = || refuse("this connection already has a session", None);
+        // A refused hello, or a proof that failed (or answered no challenge), closes the
+        // connection: a guess costs a connection. A request refused for what it asked (a
+        // scenario, a full server) leaves it open for another hello and a new challenge.
         match msg {
-            ClientMsg::Join { version, credential_id, nonce, proof, scenario, resume, watch_port, .. } => {
+            ClientMsg::Hello { version, credential_id, nonce } => {
                 if role.is_some() {
                     return self.reply(conn, taken());
                 }
-                let auth = Auth { version, credential_id: &credential_id, nonce: &nonce, proof: &proof };
-                if let Err(r) = self.join(conn, auth, scenario, resume, watch_port) {
-                    self.refused(conn, "join", credential_id, r);
+                if let Err(r) = self.hello(conn, version, &credential_id, &nonce) {
+                    self.refused(conn, "hello", credential_id, r);
+                    self.close(conn);
                 }
             }
-            ClientMsg::Observe { version, credential_id, nonce, proof, session, udp_port } => {
+            ClientMsg::Join { proof, scenario, resume, watch_port, .. } => {
                 if role.is_some() {
                     return self.reply(conn, taken());
                 }
-                let auth = Auth { version, credential_id: &credential_id, nonce: &nonce, proof: &proof };
-                if let Err(r) = self.observe(conn, auth, session, udp_port) {
-                    self.refused(conn, "observe", credential_id, r);
+                match self.prove(conn, &proof) {
+                    Err((id, r)) => {
+                        self.refused(conn, "join", id, r);
+                        self.close(conn);
+                    }
+                    Ok(p) => {
+                        if let Err(r) = self.join(conn, &p, scenario, resume, watch_port) {
+                            self.refused(conn, "join", p.id, r);
+                            self.rechallenge(conn);
+                        }
+                    }
+                }
+            }
+            ClientMsg::Observe { proof, session, udp_port } => {
+                if role.is_some() {
+                    return self.reply(conn, taken());
+                }
+                match self.prove(conn, &proof) {
+                    Err((id, r)) => {
+                        self.refused(conn, "observe", id, r);
+                        self.close(conn);
+                    }
+                    Ok(p) => {
+                        if let Err(r) = self.observe(conn, &p, session, udp_port) {
+                            self.refused(conn, "observe", p.id, r);
+                            self.rechallenge(conn);
+                        }
+                    }
                 }
             }
             ClientMsg::Task { action } => match role {
@@ -74,42 +118,103 @@ impl ControlPlane {
         }
     }
 
-    /// Checks the version and the proof; the credential's secret and the client's nonce.
-    fn authenticate(&self, auth: &Auth) -> Result<(Vec<u8>, [u8; NONCE_LEN]), ServerMsg> {
-        if auth.version != teleop_protocol::PROTOCOL_VERSION {
+    /// A connection's `hello`: the challenge for its credential — a decoy's for an id the
+    /// server does not know, alike in every way — unless failed proofs from its address or
+    /// for its id have locked them out.
+    fn hello(&mut self, conn: ConnId, version: u16, id: &str, nonce: &str) -> Result<(), ServerMsg> {
+        let c = &self.conns[&conn];
+        if !matches!(c.handshake, Handshake::Fresh) {
+            return Err(refuse("hello comes once, first on a connection", None));
+        }
+        if version != teleop_protocol::PROTOCOL_VERSION {
             return Err(refuse(
-                format!("protocol version {}; this server speaks {}", auth.version, teleop_protocol::PROTOCOL_VERSION),
+                format!("protocol version {version}; this server speaks {}", teleop_protocol::PROTOCOL_VERSION),
                 Some("version"),
             ));
         }
-        let client_nonce =
-            control::parse_nonce("nonce", auth.nonce).map_err(|e| refuse(e.to_string(), Some("nonce")))?;
-        let secret = self
-            .cfg
-            .credentials
-            .iter()
-            .find(|(id, _)| id == auth.credential_id)
-            .map(|(_, s)| s.clone())
-            .ok_or_else(|| refuse("unknown credential", Some("credential_id")))?;
-        if !control::verify_join_proof(&secret, &client_nonce, auth.proof) {
-            return Err(refuse("the proof does not match the credential", Some("proof")));
+        let client_nonce = control::parse_nonce("nonce", nonce).map_err(|e| refuse(e.to_string(), Some("nonce")))?;
+        if id.is_empty() || id.len() > MAX_ID {
+            return Err(refuse(format!("credential_id must have 1 to {MAX_ID} bytes"), Some("credential_id")));
         }
-        Ok((secret, client_nonce))
+        let (addr, now) = (addr_key(c.peer_ip), self.now_ns);
+        let wait = [self.throttle_addr.check(&addr, now), self.throttle_id.check(&id.to_string(), now)]
+            .into_iter()
+            .filter_map(Result::err)
+            .max();
+        if let Some(ns) = wait {
+            self.auth.throttled += 1;
+            return Err(refuse(
+                format!(
+                    "too many failed proofs from this address or for this credential; try again in {} s",
+                    ns.div_ceil(1_000_000_000)
+                ),
+                None,
+            ));
+        }
+        let verifier = match self.cfg.credentials.iter().find(|(known, _)| known == id) {
+            Some((_, v)) => v.clone(),
+            None => Verifier::decoy(&self.decoy_secret, id),
+        };
+        let server_nonce = self.nonce();
+        let reply = ServerMsg::Challenge {
+            nonce: control::hex(&server_nonce),
+            salt: control::hex(&verifier.salt),
+            kdf: verifier.kdf,
+        };
+        self.conns.get_mut(&conn).expect("looked up above").handshake =
+            Handshake::Challenged { id: id.to_string(), client_nonce, server_nonce, verifier: Box::new(verifier) };
+        self.auth.challenged += 1;
+        self.reply(conn, reply);
+        Ok(())
+    }
+
+    /// A proven request was refused for what it asked: the connection may say `hello` again.
+    pub(super) fn rechallenge(&mut self, conn: ConnId) {
+        if let Some(c) = self.conns.get_mut(&conn).filter(|c| c.role.is_none()) {
+            c.handshake = Handshake::Fresh;
+        }
+    }
+
+    /// Checks the proof a `join` or `observe` carries against the connection's challenge,
+    /// which it spends: accepted or not, there is no second proof on the connection. A failed
+    /// one counts against its address and its id. `Err`: the id it named, and the refusal.
+    fn prove(&mut self, conn: ConnId, proof: &str) -> Result<Proven, (String, ServerMsg)> {
+        let c = self.conns.get_mut(&conn).expect("a line's connection");
+        let peer = addr_key(c.peer_ip);
+        let Handshake::Challenged { id, client_nonce, server_nonce, verifier } =
+            std::mem::replace(&mut c.handshake, Handshake::Spent)
+        else {
+            self.auth.unchallenged += 1;
+            let why = "a join or observe answers this connection's challenge: send hello first, and one join or observe per connection";
+            return Err((String::new(), refuse(why, Some("proof"))));
+        };
+        let client_key =
+            handshake::parse_hex32(proof).and_then(|p| verifier.check(&id, &client_nonce, &server_nonce, &p));
+        let Some(client_key) = client_key else {
+            let now = self.now_ns;
+            self.throttle_addr.failed(&peer, now);
+            self.throttle_id.failed(&id, now);
+            self.auth.failed += 1;
+            return Err((id, refuse(NOT_VALID, Some("proof"))));
+        };
+        self.throttle_addr.succeeded(&peer);
+        self.throttle_id.succeeded(&id);
+        self.auth.accepted += 1;
+        let signature = verifier.signature(&id, &client_nonce, &server_nonce);
+        Ok(Proven { id, client_key, client_nonce, server_nonce, signature })
     }
 
     fn join(
         &mut self,
         conn: ConnId,
-        auth: Auth,
+        proven: &Proven,
         request: ScenarioRequest,
         resume: Option<SessionId>,
         watch_port: Option<u16>,
     ) -> Result<(), ServerMsg> {
-        let (secret, client_nonce) = self.authenticate(&auth)?;
-        let credential_id = auth.credential_id;
         let peer_ip = self.conns[&conn].peer_ip;
         if let Some(id) = resume {
-            return self.resume(conn, id, credential_id, &secret, &client_nonce, watch_port);
+            return self.resume(conn, id, proven, watch_port);
         }
         let scenario = match &request {
             ScenarioRequest::Builtin { name } => {
@@ -141,7 +246,7 @@ impl ControlPlane {
                 }
                 let hosted = Box::new(Hosted::Task(task.hosted()));
                 let dim = task.joints();
-                let a = self.admission(Some(conn), id, credential_id, &secret, &client_nonce, Named::Task(task));
+                let a = self.admission(Some(conn), id, proven, Named::Task(task));
                 self.admit(a, hosted, dim, Some(watch), Vec::new())
             }
             Named::Teleop(sc) => {
@@ -161,7 +266,7 @@ impl ControlPlane {
                         Some(field),
                     ));
                 }
-                self.admit_teleop(Some(conn), id, credential_id, &secret, &client_nonce, sc, true)
+                self.admit_teleop(Some(conn), id, proven, sc, true)
             }
         }
     }
@@ -170,17 +275,14 @@ impl ControlPlane {
         &mut self,
         conn: ConnId,
         id: SessionId,
-        credential_id: &str,
-        secret: &[u8],
-        client_nonce: &[u8; NONCE_LEN],
+        proven: &Proven,
         watch_port: Option<u16>,
     ) -> Result<(), ServerMsg> {
         let peer_ip = self.conns[&conn].peer_ip;
-        let server_nonce = self.nonce();
         let s = self
             .sessions
             .get_mut(&id)
-            .filter(|s| s.credential_id == credential_id && s.orphaned_since.is_some() && !s.ending && !s.admitting)
+            .filter(|s| s.credential_id == proven.id && s.orphaned_since.is_some() && !s.ending && !s.admitting)
             .ok_or_else(|| {
                 refuse("no session of this credential is waiting to be resumed under that id", Some("resume"))
             })?;
@@ -196,13 +298,13 @@ impl ControlPlane {
         (s.orphaned_since, s.master) = (None, Some(conn));
         let reply = ServerMsg::Joined {
             session: id,
-            nonce: control::hex(&server_nonce),
+            signature: control::hex(&proven.signature),
             udp_port: self.cfg.udp_port,
             rate_hz: self.cfg.rate_hz,
             dim: s.dim,
             link: s.link_setting(),
         };
-        let key = control::session_key(secret, id, client_nonce, &server_nonce);
+        let key = proven.key(id);
         self.conns.get_mut(&conn).expect("the requesting connection").role = Some(ConnRole::Master(id));
         self.effects.push_back(Effect::Rekey { session: id, key, peer });
         self.reply(conn, reply);
@@ -210,13 +312,12 @@ impl ControlPlane {
         Ok(())
     }
 
-    fn observe(&mut self, conn: ConnId, auth: Auth, session: SessionId, udp_port: u16) -> Result<(), ServerMsg> {
-        let (secret, client_nonce) = self.authenticate(&auth)?;
+    fn observe(&mut self, conn: ConnId, proven: &Proven, session: SessionId, udp_port: u16) -> Result<(), ServerMsg> {
         let addr = SocketAddr::new(self.conns[&conn].peer_ip, udp_port);
         if udp_port == 0 {
             return Err(refuse("udp_port must be the port the observer receives on", Some("udp_port")));
         }
-        let (observer, server_nonce) = (self.random_id(), self.nonce());
+        let observer = self.random_id();
         let max = self.cfg.max_observers;
         let s = self
             .sessions
@@ -230,16 +331,16 @@ impl ControlPlane {
         let reply = ServerMsg::Observing {
             session,
             observer,
-            nonce: control::hex(&server_nonce),
+            signature: control::hex(&proven.signature),
             rate_hz: self.cfg.rate_hz,
             dim: s.dim,
         };
-        let key = control::session_key(&secret, observer, &client_nonce, &server_nonce);
+        let key = proven.key(observer);
         self.conns.get_mut(&conn).expect("the requesting connection").role =
             Some(ConnRole::Observer { session, observer });
         self.effects.push_back(Effect::AddObserver { session, observer, key, addr });
         self.reply(conn, reply);
-        self.event(session, At::Next, events::OBSERVER, format!("{} observes from {addr}", auth.credential_id));
+        self.event(session, At::Next, events::OBSERVER, format!("{} observes from {addr}", proven.id));
         Ok(())
     }
 
@@ -330,42 +431,23 @@ impl ControlPlane {
     // ---- admission ----------------------------------------------------------------------
 
     /// What an admission of session `id` starts from, before its slot, hosted core and claims.
-    fn admission(
-        &mut self,
-        conn: Option<ConnId>,
-        id: SessionId,
-        credential_id: &str,
-        secret: &[u8],
-        client_nonce: &[u8; NONCE_LEN],
-        scenario: Named,
-    ) -> Draft {
-        let server_nonce = self.nonce();
-        Draft {
-            conn,
-            id,
-            credential_id: credential_id.to_string(),
-            key: control::session_key(secret, id, client_nonce, &server_nonce),
-            server_nonce,
-            scenario,
-        }
+    fn admission(&mut self, conn: Option<ConnId>, id: SessionId, proven: &Proven, scenario: Named) -> Draft {
+        Draft { conn, id, credential_id: proven.id.clone(), key: proven.key(id), signature: proven.signature, scenario }
     }
 
     /// A teleoperation session for `sc`: its local driver and device claimed (`remote`: only
     /// those the server offers), its core built.
-    #[allow(clippy::too_many_arguments)]
     pub(super) fn admit_teleop(
         &mut self,
         conn: Option<ConnId>,
         id: SessionId,
-        credential_id: &str,
-        secret: &[u8],
-        client_nonce: &[u8; NONCE_LEN],
+        proven: &Proven,
         sc: Scenario,
         remote: bool,
     ) -> Result<(), ServerMsg> {
         let core = RemoteSession::new(&sc, self.cfg.watchdog).map_err(|e| refuse(e.to_string(), Some("scenario")))?;
         let claims = self.claims_for(&sc, remote)?;
-        let a = self.admission(conn, id, credential_id, secret, client_nonce, Named::Teleop(sc));
+        let a = self.admission(conn, id, proven, Named::Teleop(sc));
         self.admit(a, Box::new(Hosted::Teleop(core)), 2, None, claims)
     }
 
@@ -393,7 +475,7 @@ impl ControlPlane {
                 credential_id: d.credential_id.clone(),
                 kind,
                 dim,
-                server_nonce: d.server_nonce,
+                signature: d.signature,
                 master: d.conn,
                 orphaned_since: None,
                 admitting: true,
@@ -473,6 +555,6 @@ struct Draft {
     id: SessionId,
     credential_id: String,
     key: [u8; KEY_LEN],
-    server_nonce: [u8; NONCE_LEN],
+    signature: [u8; PROOF_LEN],
     scenario: Named,
 }

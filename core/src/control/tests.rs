@@ -1,14 +1,17 @@
 //! The control plane's rules, without a socket: lines in, effects out, the shell played by the
 //! test (it admits, acknowledges servo commands and ends sessions as told).
 
+use super::requests::NOT_VALID;
 use super::*;
 use crate::catalog;
 use crate::events;
 use crate::names::{Claim, Role};
 use crate::remote::WatchdogConfig;
 use crate::sim::scenario::LawConfig;
+use std::collections::HashMap;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg, TaskAction, NONCE_LEN};
+use teleop_protocol::handshake::{parse_hex, ClientProof, Kdf, Verifier};
 
 const SECRET: &[u8] = b"demo-secret";
 const LOOPBACK: IpAddr = IpAddr::V4(Ipv4Addr::LOCALHOST);
@@ -26,6 +29,13 @@ impl Entropy for Counter {
     }
 }
 
+/// Cheap enough for debug builds: the exchange is the same at any cost.
+const CHEAP: Kdf = Kdf { m_kib: 64, t: 1, p: 1 };
+
+fn verifier(secret: &[u8], salt: u8) -> Verifier {
+    Verifier::derive(secret, [salt; 16], CHEAP).unwrap()
+}
+
 fn config() -> ControlConfig {
     ControlConfig {
         rate_hz: 1000.0,
@@ -33,7 +43,9 @@ fn config() -> ControlConfig {
         slots: 2,
         watchdog: WatchdogConfig::default_for(1000.0),
         grace_ns: 10 * SECOND,
-        credentials: vec![("demo".into(), SECRET.to_vec()), ("trainer".into(), b"trainer-secret".to_vec())],
+        credentials: vec![("demo".into(), verifier(SECRET, 1)), ("trainer".into(), verifier(b"trainer-secret", 2))],
+        throttle: (throttle::ThrottleConfig::ADDRESS, throttle::ThrottleConfig::CREDENTIAL),
+        limits: ConnLimits::default(),
         max_observers: 2,
         offers: Offers::default(),
     }
@@ -59,6 +71,8 @@ struct Shell {
     hold_servo: bool,
     /// Refuse admissions with this reason.
     refuse_admission: Option<String>,
+    /// The client's side of each connection's last handshake: its proof and the two nonces.
+    clients: HashMap<ConnId, (ClientProof, [u8; NONCE_LEN], [u8; NONCE_LEN])>,
 }
 
 impl Shell {
@@ -112,6 +126,12 @@ impl Shell {
     fn event_names(&self) -> Vec<&'static str> {
         self.events.iter().map(|e| e.2).collect()
     }
+
+    /// The streaming key the client of `conn` derives for `key_id`.
+    fn client_key(&self, conn: ConnId, key_id: u64) -> [u8; 32] {
+        let (proof, cn, sn) = &self.clients[&conn];
+        proof.session_key(key_id, cn, sn)
+    }
 }
 
 fn line(msg: &ClientMsg) -> Vec<u8> {
@@ -122,45 +142,93 @@ fn nonce(n: u8) -> [u8; NONCE_LEN] {
     [n; NONCE_LEN]
 }
 
+/// A join or an observe as a client makes it: `hello`, then the request with the proof that
+/// answers the server's challenge.
+#[derive(Clone)]
+enum Req {
+    Join {
+        credential: &'static str,
+        secret: &'static [u8],
+        scenario: ScenarioRequest,
+        resume: Option<u64>,
+        watch: Option<u16>,
+    },
+    Observe {
+        session: u64,
+        udp_port: u16,
+    },
+}
+
 fn join_msg(
-    credential: &str,
-    secret: &[u8],
+    credential: &'static str,
+    secret: &'static [u8],
     scenario: ScenarioRequest,
     resume: Option<u64>,
     watch: Option<u16>,
-) -> ClientMsg {
-    let n = nonce(7);
-    ClientMsg::Join {
-        version: teleop_protocol::PROTOCOL_VERSION,
-        client: "test".into(),
-        credential_id: credential.into(),
-        nonce: control::hex(&n),
-        proof: control::hex(&control::join_proof(secret, &n)),
-        scenario,
-        resume,
-        watch_port: watch,
-    }
+) -> Req {
+    Req::Join { credential, secret, scenario, resume, watch }
 }
 
 fn builtin(name: &str) -> ScenarioRequest {
     ScenarioRequest::Builtin { name: name.into() }
 }
 
-fn observe_msg(session: u64, udp_port: u16) -> ClientMsg {
-    let n = nonce(9);
-    ClientMsg::Observe {
+fn observe_msg(session: u64, udp_port: u16) -> Req {
+    Req::Observe { session, udp_port }
+}
+
+fn hello(credential: &str, client_nonce: u8) -> ClientMsg {
+    ClientMsg::Hello {
         version: teleop_protocol::PROTOCOL_VERSION,
-        credential_id: "trainer".into(),
-        nonce: control::hex(&n),
-        proof: control::hex(&control::join_proof(b"trainer-secret", &n)),
-        session,
-        udp_port,
+        credential_id: credential.into(),
+        nonce: control::hex(&nonce(client_nonce)),
     }
 }
 
-fn send(p: &mut ControlPlane, shell: &mut Shell, conn: ConnId, msg: &ClientMsg, now: u64) {
-    p.receive(conn, &line(msg), now);
-    shell.run(p);
+/// Says `hello` on `conn` and answers the challenge: the request's line, or None when the
+/// hello was refused.
+fn handshake(p: &mut ControlPlane, shell: &mut Shell, conn: ConnId, req: &Req, now: u64) -> Option<ClientMsg> {
+    let (credential, secret, cn): (&str, &[u8], u8) = match req {
+        Req::Join { credential, secret, .. } => (credential, secret, 7),
+        Req::Observe { .. } => ("trainer", b"trainer-secret", 9),
+    };
+    send(p, shell, conn, &hello(credential, cn), now);
+    let ServerMsg::Challenge { nonce: sn, salt, kdf } = shell.last_to(conn).clone() else { return None };
+    let sn: [u8; NONCE_LEN] = parse_hex(&sn).unwrap();
+    let salt = parse_hex(&salt).unwrap();
+    let proof = ClientProof::new(secret, credential, &salt, kdf, &nonce(cn), &sn).unwrap();
+    let hex_proof = control::hex(&proof.proof);
+    shell.clients.insert(conn, (proof, nonce(cn), sn));
+    Some(match req.clone() {
+        Req::Join { scenario, resume, watch, .. } => {
+            ClientMsg::Join { client: "test".into(), proof: hex_proof, scenario, resume, watch_port: watch }
+        }
+        Req::Observe { session, udp_port } => ClientMsg::Observe { proof: hex_proof, session, udp_port },
+    })
+}
+
+/// What a test sends on a connection: a line, or a request with its handshake.
+trait Sendable {
+    fn send_on(&self, p: &mut ControlPlane, shell: &mut Shell, conn: ConnId, now: u64);
+}
+
+impl Sendable for ClientMsg {
+    fn send_on(&self, p: &mut ControlPlane, shell: &mut Shell, conn: ConnId, now: u64) {
+        p.receive(conn, &line(self), now);
+        shell.run(p);
+    }
+}
+
+impl Sendable for Req {
+    fn send_on(&self, p: &mut ControlPlane, shell: &mut Shell, conn: ConnId, now: u64) {
+        if let Some(m) = handshake(p, shell, conn, self, now) {
+            m.send_on(p, shell, conn, now);
+        }
+    }
+}
+
+fn send(p: &mut ControlPlane, shell: &mut Shell, conn: ConnId, msg: &dyn Sendable, now: u64) {
+    msg.send_on(p, shell, conn, now);
 }
 
 /// A plane and a shell with a master joined on connection 1; the session's id.
@@ -185,61 +253,205 @@ fn refusal(m: &ServerMsg) -> (&str, Option<&str>) {
 fn a_join_with_a_good_proof_is_admitted_under_the_key_the_client_derives() {
     let (p, shell, id) = joined("umif-assist");
     let [a] = &shell.admitted[..] else { panic!("one admission") };
-    let ServerMsg::Joined { session, nonce: server_nonce, udp_port, rate_hz, dim, .. } = shell.last_to(1) else {
-        unreachable!()
-    };
+    let ServerMsg::Joined { session, signature, udp_port, rate_hz, dim, .. } = shell.last_to(1) else { unreachable!() };
     assert_eq!((*session, *udp_port, *rate_hz, *dim), (a.session, 7701, 1000.0, 2));
-    let server_nonce = control::parse_nonce("nonce", server_nonce).unwrap();
-    assert_eq!(a.key, control::session_key(SECRET, id, &nonce(7), &server_nonce), "the client's key");
+    assert_eq!(a.key, shell.client_key(1, id), "the client's key");
+    assert!(shell.clients[&1].0.server_proved(&parse_hex(signature).unwrap()), "the server proved itself");
+    assert_eq!(p.auth_counters(), AuthCounters { challenged: 1, accepted: 1, ..Default::default() });
     assert!(matches!(*a.hosted, Hosted::Teleop(_)) && a.conn == Some(1) && a.peer.is_none());
     assert_eq!(a.credential_id, "demo");
     assert_eq!(p.sessions().len(), 1);
 }
 
 #[test]
-fn bad_credentials_are_refused_with_the_field_named_and_nothing_is_admitted() {
+fn bad_hellos_and_proofs_are_refused_alike_for_unknown_ids_and_wrong_secrets_and_close_the_connection() {
     let mut p = ControlPlane::new(config(), Box::new(Counter(0)));
     let mut shell = Shell::default();
-    p.open(1, LOOPBACK);
-    let good = join_msg("demo", SECRET, builtin("umif-assist"), None, None);
-    let mut cases = Vec::new();
-    let ClientMsg::Join { version, client, credential_id, nonce, proof, scenario, resume, watch_port } = good.clone()
-    else {
-        unreachable!()
+    let mut conn = 0;
+    let mut next = |p: &mut ControlPlane| {
+        conn += 1;
+        p.open(conn, LOOPBACK);
+        conn
     };
-    // (version, credential id, nonce, proof) of the good join, changed by `f`.
-    type Fields = (u16, String, String, String);
-    let with = |f: &dyn Fn(&mut Fields)| {
-        let mut v = (version, credential_id.clone(), nonce.clone(), proof.clone());
-        f(&mut v);
-        ClientMsg::Join {
-            version: v.0,
-            client: client.clone(),
-            credential_id: v.1,
-            nonce: v.2,
-            proof: v.3,
-            scenario: scenario.clone(),
-            resume,
-            watch_port,
+    // Hellos the server cannot take: the field named, the connection closed.
+    let bad_hellos = [
+        (ClientMsg::Hello { version: 3, credential_id: "demo".into(), nonce: control::hex(&nonce(1)) }, "version"),
+        (ClientMsg::Hello { version: 4, credential_id: "demo".into(), nonce: "zz".into() }, "nonce"),
+        (
+            ClientMsg::Hello { version: 4, credential_id: "x".repeat(65), nonce: control::hex(&nonce(1)) },
+            "credential_id",
+        ),
+    ];
+    for (msg, field) in bad_hellos {
+        let c = next(&mut p);
+        send(&mut p, &mut shell, c, &msg, 0);
+        assert_eq!(refusal(shell.last_to(c)).1, Some(field));
+        assert!(shell.closed.contains(&c), "{field}: the connection is closed");
+    }
+    // An unknown id gets a challenge like a known one's: the same salt every time (as a
+    // stored one), the default cost; a proof for it is refused as a wrong secret is.
+    let challenge = |p: &mut ControlPlane, shell: &mut Shell, c, id: &str| {
+        send(p, shell, c, &hello(id, 7), 0);
+        match shell.last_to(c).clone() {
+            ServerMsg::Challenge { salt, kdf, .. } => (salt, kdf),
+            other => panic!("no challenge: {other:?}"),
         }
     };
-    cases.push((with(&|v| v.0 += 1), "version"));
-    cases.push((with(&|v| v.1 = "mallory".into()), "credential_id"));
-    cases.push((with(&|v| v.2 = "zz".into()), "nonce"));
-    cases.push((with(&|v| v.3 = "00".repeat(32)), "proof"));
-    cases.push((join_msg("demo", b"wrong-secret", builtin("umif-assist"), None, None), "proof"));
-    for (msg, field) in cases {
-        send(&mut p, &mut shell, 1, &msg, 0);
-        assert_eq!(refusal(shell.last_to(1)).1, Some(field));
-    }
+    let (c1, c2) = (next(&mut p), next(&mut p));
+    let (salt1, kdf1) = challenge(&mut p, &mut shell, c1, "mallory");
+    let (salt2, _) = challenge(&mut p, &mut shell, c2, "mallory");
+    assert_eq!((salt1.len(), &salt1, kdf1), (32, &salt2, Kdf::DEFAULT));
+    let guess = ClientMsg::Join {
+        client: "x".into(),
+        proof: "00".repeat(32),
+        scenario: builtin("umif-assist"),
+        resume: None,
+        watch_port: None,
+    };
+    send(&mut p, &mut shell, c1, &guess, 0);
+    let unknown = refusal(shell.last_to(c1)).clone_owned();
+    let c3 = next(&mut p);
+    send(&mut p, &mut shell, c3, &join_msg("demo", b"wrong-secret", builtin("umif-assist"), None, None), 0);
+    let wrong = refusal(shell.last_to(c3)).clone_owned();
+    assert_eq!(unknown, wrong, "one refusal for an unknown id and a wrong secret");
+    assert_eq!(wrong, (NOT_VALID.to_string(), Some("proof".to_string())));
+    assert!(shell.closed.contains(&c1) && shell.closed.contains(&c3));
+    // Each refusal is reported for the log with the id it named, never the proof.
+    let r = shell.refusals.iter().find(|r| r.0 == c3).unwrap();
+    assert_eq!((r.1, r.2.as_str()), ("join", "demo"));
+    assert!(!r.3.contains(&"00".repeat(8)));
     assert!(shell.admitted.is_empty() && p.sessions().is_empty());
-    // Each refusal is also reported for the log, with the credential id it named.
-    assert_eq!(shell.refusals.len(), 5);
-    assert_eq!((shell.refusals[1].1, shell.refusals[1].2.as_str()), ("join", "mallory"));
-    assert!(shell.refusals[3].3.starts_with("proof: "), "{:?}", shell.refusals[3]);
-    // The connection is still usable: the good join goes through.
-    send(&mut p, &mut shell, 1, &good, 0);
-    assert!(matches!(shell.last_to(1), ServerMsg::Joined { .. }));
+    assert_eq!(p.auth_counters(), AuthCounters { challenged: 3, failed: 2, ..Default::default() });
+    // A closed connection reads nothing more; a fresh one with the right secret joins.
+    let told = shell.to(c3).len();
+    send(&mut p, &mut shell, c3, &join_msg("demo", SECRET, builtin("umif-assist"), None, None), 0);
+    assert_eq!(shell.to(c3).len(), told, "nothing after the refusal");
+    let c4 = next(&mut p);
+    send(&mut p, &mut shell, c4, &join_msg("demo", SECRET, builtin("umif-assist"), None, None), 0);
+    assert!(matches!(shell.last_to(c4), ServerMsg::Joined { .. }));
+}
+
+trait Owned {
+    fn clone_owned(&self) -> (String, Option<String>);
+}
+
+impl Owned for (&str, Option<&str>) {
+    fn clone_owned(&self) -> (String, Option<String>) {
+        (self.0.to_string(), self.1.map(str::to_string))
+    }
+}
+
+/// An eavesdropper on the plaintext control channel captures every line of a master's and an
+/// observer's connection, and replays them on connections of its own: none of it gains a
+/// session, an observer, a resume, a reconfiguration or a task action.
+#[test]
+fn replaying_captured_control_lines_gains_nothing() {
+    let (mut p, mut shell, id) = joined("umif-assist");
+    let (join_line, hello_line) = {
+        let captured = |c: ConnId, shell: &Shell| -> ClientMsg {
+            let (proof, cn, _) = &shell.clients[&c];
+            let _ = cn;
+            ClientMsg::Join {
+                client: "test".into(),
+                proof: control::hex(&proof.proof),
+                scenario: builtin("umif-assist"),
+                resume: None,
+                watch_port: Some(9000),
+            }
+        };
+        (captured(1, &shell), hello("demo", 7))
+    };
+    p.open(2, LOOPBACK);
+    let observe = handshake(&mut p, &mut shell, 2, &observe_msg(id, 9100), 0).unwrap();
+    send(&mut p, &mut shell, 2, &observe, 0);
+    assert!(matches!(shell.last_to(2), ServerMsg::Observing { .. }));
+    let before = (shell.admitted.len(), shell.observers.len(), shell.rekeyed.len(), shell.servo.len());
+    let resume = match &join_line {
+        ClientMsg::Join { client, proof, scenario, .. } => ClientMsg::Join {
+            client: client.clone(),
+            proof: proof.clone(),
+            scenario: scenario.clone(),
+            resume: Some(id),
+            watch_port: None,
+        },
+        _ => unreachable!(),
+    };
+    p.closed(1, SECOND); // the master's connection is lost: its session could be resumed
+    shell.run(&mut p);
+    let replays: Vec<(&str, Vec<ClientMsg>)> = vec![
+        ("join, as captured", vec![join_line.clone()]),
+        ("hello and join, as captured", vec![hello_line.clone(), join_line.clone()]),
+        ("hello and observe, as captured", vec![hello("trainer", 9), observe.clone()]),
+        ("hello and a resume made of the captured proof", vec![hello_line.clone(), resume]),
+        ("reconfigure", vec![ClientMsg::Reconfigure { set: vec!["law.ks=1".into()] }]),
+        ("task", vec![ClientMsg::Task { action: TaskAction::Start }]),
+    ];
+    for (i, (what, lines)) in replays.into_iter().enumerate() {
+        let c = 10 + i as ConnId;
+        p.open(c, LOOPBACK);
+        for l in &lines {
+            send(&mut p, &mut shell, c, l, 2 * SECOND);
+        }
+        let last = shell.last_to(c).clone();
+        assert!(matches!(last, ServerMsg::Refused { .. }), "{what}: {last:?}");
+        println!("{what}: {}", refusal(&last).0);
+    }
+    assert_eq!(
+        (shell.admitted.len(), shell.observers.len(), shell.rekeyed.len(), shell.servo.len()),
+        before,
+        "no session, observer, key or servo command came of a replay"
+    );
+    // A captured leave on a connection of its own closes that connection, nothing else.
+    p.open(20, LOOPBACK);
+    send(&mut p, &mut shell, 20, &ClientMsg::Leave {}, 2 * SECOND);
+    assert!(shell.to(20).is_empty() && shell.closed.contains(&20) && shell.ended.is_empty());
+    assert!(p.session(id).unwrap().orphaned, "the session still waits for its owner");
+    // The owner resumes it.
+    p.open(30, LOOPBACK);
+    send(&mut p, &mut shell, 30, &join_msg("demo", SECRET, builtin("umif-assist"), Some(id), None), 3 * SECOND);
+    assert!(matches!(shell.last_to(30), ServerMsg::Joined { .. }), "{:?}", shell.last_to(30));
+}
+
+/// Failed proofs are throttled per address (5 free, then 1 s, 2 s, …) and per id (20 free):
+/// a locked-out address is refused before any challenge, others are not affected, and the
+/// lock-out passes.
+#[test]
+fn failed_proofs_lock_out_their_address_and_then_their_id_for_growing_times() {
+    let mut p = ControlPlane::new(config(), Box::new(Counter(0)));
+    let mut shell = Shell::default();
+    let attacker = IpAddr::V4(Ipv4Addr::new(127, 0, 0, 2));
+    let wrong = join_msg("demo", b"wrong-secret", builtin("umif-assist"), None, None);
+    for c in 1..=6 {
+        p.open(c, attacker);
+        send(&mut p, &mut shell, c, &wrong, 0);
+        assert_eq!(refusal(shell.last_to(c)).0, NOT_VALID, "attempt {c}");
+    }
+    p.open(7, attacker);
+    send(&mut p, &mut shell, 7, &join_msg("demo", SECRET, builtin("umif-assist"), None, None), 0);
+    let (why, _) = refusal(shell.last_to(7));
+    assert!(why.starts_with("too many failed proofs") && why.ends_with("1 s"), "{why}");
+    assert!(shell.closed.contains(&7));
+    // Another address is not affected; after the lock-out the right secret goes through.
+    p.open(8, LOOPBACK);
+    send(&mut p, &mut shell, 8, &join_msg("demo", SECRET, builtin("umif-assist"), None, None), 0);
+    assert!(matches!(shell.last_to(8), ServerMsg::Joined { .. }));
+    p.open(9, attacker);
+    send(&mut p, &mut shell, 9, &join_msg("demo", SECRET, builtin("mif-assist"), None, None), SECOND);
+    assert!(matches!(shell.last_to(9), ServerMsg::Joined { .. }), "{:?}", shell.last_to(9));
+    // A guesser spread over addresses locks the id it guesses at out (from the 21st failure).
+    let mut p = ControlPlane::new(config(), Box::new(Counter(0)));
+    for c in 1..=21u8 {
+        p.open(100 + c as u64, IpAddr::V4(Ipv4Addr::new(10, 0, 0, c)));
+        send(&mut p, &mut shell, 100 + c as u64, &wrong, 0);
+    }
+    p.open(200, LOOPBACK);
+    send(&mut p, &mut shell, 200, &join_msg("demo", SECRET, builtin("umif-assist"), None, None), 0);
+    assert!(refusal(shell.last_to(200)).0.starts_with("too many failed proofs"));
+    p.open(201, LOOPBACK);
+    send(&mut p, &mut shell, 201, &observe_msg(1, 9000), 0);
+    assert_eq!(refusal(shell.last_to(201)).0, "no such session", "another id is not locked out");
+    let a = p.auth_counters();
+    assert_eq!((a.failed, a.throttled, a.challenged), (21, 1, 22));
 }
 
 #[test]
@@ -355,9 +567,9 @@ fn a_lost_master_waits_to_be_resumed_by_its_credential_within_the_grace_period()
     // Its own credential can, under a fresh key.
     p.open(4, LOOPBACK);
     send(&mut p, &mut shell, 4, &join_msg("demo", SECRET, builtin("ignored"), Some(id), None), 3 * SECOND);
-    let ServerMsg::Joined { session, nonce: n, .. } = shell.last_to(4) else { panic!("{:?}", shell.sent) };
+    let ServerMsg::Joined { session, .. } = shell.last_to(4) else { panic!("{:?}", shell.sent) };
     assert_eq!(*session, id);
-    let key = control::session_key(SECRET, id, &nonce(7), &control::parse_nonce("n", n).unwrap());
+    let key = shell.client_key(4, id);
     assert_eq!(shell.rekeyed, vec![(id, key, None)]);
     assert_ne!(key, shell.admitted[0].key, "a fresh key");
     let back = shell.events.last().unwrap();
@@ -402,9 +614,9 @@ fn observers_subscribe_with_their_own_key_up_to_the_cap_and_cannot_steer() {
     send(&mut p, &mut shell, 2, &observe_msg(id, 0), 0);
     assert_eq!(refusal(shell.last_to(2)).1, Some("udp_port"));
     send(&mut p, &mut shell, 2, &observe_msg(id, 9100), 0);
-    let ServerMsg::Observing { session, observer, nonce: n, dim, .. } = shell.last_to(2) else { panic!() };
+    let ServerMsg::Observing { session, observer, dim, .. } = shell.last_to(2) else { panic!() };
     assert_eq!((*session, *dim), (id, 2));
-    let key = control::session_key(b"trainer-secret", *observer, &nonce(9), &control::parse_nonce("n", n).unwrap());
+    let key = shell.client_key(2, *observer);
     assert_eq!(shell.observers, vec![(id, *observer, key, SocketAddr::new(LOOPBACK, 9100))]);
     let ev = shell.events.last().unwrap();
     assert_eq!(
@@ -534,7 +746,7 @@ fn bad_lines_are_refused_and_a_line_too_long_closes_the_connection() {
     let (mut p, mut shell, _) = joined("umif-assist");
     p.receive(1, b"{\"type\":\"dance\"}\n\xff\xfe\n", 0);
     shell.run(&mut p);
-    let got: Vec<_> = shell.to(1)[1..].iter().map(|m| refusal(m).0.to_string()).collect();
+    let got: Vec<_> = shell.to(1)[2..].iter().map(|m| refusal(m).0.to_string()).collect();
     assert!(got[0].starts_with("control line is not a valid message"), "{got:?}");
     assert!(got[1].contains("not UTF-8"), "{got:?}");
     assert!(shell.closed.is_empty());
@@ -568,12 +780,13 @@ fn requests_in_one_read_are_handled_in_order_each_after_the_answer_to_the_one_be
     p.open(1, LOOPBACK);
     // A join, a second join and a leave in one read: the second is refused, as the connection
     // already has the first's session, and the leave ends that session.
-    let mut bytes = line(&join_msg("demo", SECRET, builtin("umif-assist"), None, None));
-    bytes.extend(line(&join_msg("demo", SECRET, builtin("umif-assist"), None, None)));
+    let join = handshake(&mut p, &mut shell, 1, &join_msg("demo", SECRET, builtin("umif-assist"), None, None), 0);
+    let mut bytes = line(join.as_ref().unwrap());
+    bytes.extend(line(join.as_ref().unwrap()));
     bytes.extend(line(&ClientMsg::Leave {}));
     p.receive(1, &bytes, 0);
     shell.run(&mut p);
-    let to1 = shell.to(1);
+    let to1 = &shell.to(1)[1..];
     assert!(matches!(to1[0], ServerMsg::Joined { .. }), "{to1:?}");
     assert_eq!(refusal(to1[1]).0, "this connection already has a session");
     assert_eq!(shell.admitted.len(), 1);
@@ -586,12 +799,12 @@ fn requests_in_one_read_are_handled_in_order_each_after_the_answer_to_the_one_be
     bytes.extend(b"nonsense\n");
     p.receive(1, &bytes, 0);
     shell.run(&mut p);
-    assert_eq!(shell.to(1).len(), 1, "the bad line waits behind the unanswered start");
+    assert_eq!(shell.to(1).len(), 2, "the bad line waits behind the unanswered start");
     p.acked(shell.servo[0].0, Ack::At(0));
     shell.run(&mut p);
     let to1 = shell.to(1);
-    assert_eq!(to1[1], &ServerMsg::TaskAck { running: true, tick: 0 });
-    assert!(refusal(to1[2]).0.starts_with("control line is not a valid message"));
+    assert_eq!(to1[2], &ServerMsg::TaskAck { running: true, tick: 0 });
+    assert!(refusal(to1[3]).0.starts_with("control line is not a valid message"));
 }
 
 #[test]
@@ -629,10 +842,59 @@ fn a_session_admitted_while_the_server_stops_is_ended_too() {
     let mut p = ControlPlane::new(config(), Box::new(Counter(0)));
     let mut shell = Shell::default();
     p.open(1, LOOPBACK);
-    p.receive(1, &line(&join_msg("demo", SECRET, builtin("umif-assist"), None, None)), 0);
+    let join = handshake(&mut p, &mut shell, 1, &join_msg("demo", SECRET, builtin("umif-assist"), None, None), 0);
+    p.receive(1, &line(&join.unwrap()), 0);
     let Some(Effect::Admit(a)) = p.poll_effect() else { panic!("no admission") };
     p.end_all();
     p.admitted(a.session, Ok(()));
     shell.run(&mut p);
     assert_eq!(shell.ended, vec![a.session]);
+}
+
+/// Connections beyond the caps are told so and closed at once, the others unaffected; a
+/// connection that has not joined within the handshake timeout is closed, a joined one stays.
+#[test]
+fn connections_are_capped_per_address_and_in_all_and_must_join_in_time() {
+    let limits = ConnLimits { total: 8, per_address: 4, handshake_ns: 10 * SECOND };
+    let mut p = ControlPlane::new(ControlConfig { limits, ..config() }, Box::new(Counter(0)));
+    let mut shell = Shell::default();
+    p.open(1, LOOPBACK);
+    send(&mut p, &mut shell, 1, &join_msg("demo", SECRET, builtin("umif-assist"), None, Some(9000)), 0);
+    let &ServerMsg::Joined { session: id, .. } = shell.last_to(1) else { panic!("not joined: {:?}", shell.sent) };
+    let other = |n: u8| IpAddr::V4(Ipv4Addr::new(10, 0, 0, n));
+    // Connection 1 (joined) and three more from loopback: the fifth from loopback is one too many.
+    for c in 2..=5 {
+        p.open(c, LOOPBACK);
+    }
+    shell.run(&mut p);
+    assert!(refusal(shell.last_to(5)).0.contains("from this address already"));
+    assert_eq!(shell.closed, vec![5]);
+    // Other addresses, up to 8 in all.
+    for c in 6..=10 {
+        p.open(c, other(c as u8));
+    }
+    shell.run(&mut p);
+    assert!(refusal(shell.last_to(10)).0.contains("its most"), "{:?}", shell.to(10));
+    assert_eq!(shell.closed, vec![5, 10]);
+    assert!(shell.to(9).is_empty(), "the eighth connection is served");
+    // The idle ones are closed after 10 s; the master's connection and its session stay.
+    p.poll(9 * SECOND);
+    shell.run(&mut p);
+    assert_eq!(shell.closed.len(), 2, "not yet");
+    p.poll(11 * SECOND);
+    shell.run(&mut p);
+    let mut closed = shell.closed.clone();
+    closed.sort();
+    assert_eq!(closed, vec![2, 3, 4, 5, 6, 7, 8, 9, 10]);
+    assert!(refusal(shell.last_to(2)).0.starts_with("no join or observe within 10 s"));
+    assert!(p.session(id).is_some_and(|s| !s.orphaned));
+    let a = p.auth_counters();
+    assert_eq!((a.over_cap, a.timed_out), (2, 7));
+    // Closed, they free their places.
+    for c in 2..=9 {
+        p.closed(c, 11 * SECOND);
+    }
+    p.open(11, LOOPBACK);
+    send(&mut p, &mut shell, 11, &observe_msg(id, 9100), 11 * SECOND);
+    assert!(matches!(shell.last_to(11), ServerMsg::Observing { .. }));
 }

@@ -5,6 +5,7 @@
 pub mod bench_servo;
 #[cfg(feature = "shm")]
 pub mod bench_shm;
+pub mod credential;
 pub mod logs;
 pub mod plot;
 pub mod scenarios;
@@ -100,6 +101,8 @@ pub enum Command {
     BenchShmPeer(bench_shm::PeerArgs),
     /// List the built-in scenarios of every kind, or print one as TOML.
     Scenarios(scenarios::Args),
+    /// Manage a credentials file for `serve --credentials`: verifiers, never secrets.
+    Credential(credential::Args),
 }
 
 impl Command {
@@ -128,6 +131,7 @@ pub fn run(command: Command) -> Result<(), Error> {
         #[cfg(feature = "shm")]
         Command::BenchShmPeer(a) => bench_shm::peer(a),
         Command::Scenarios(a) => scenarios::run(a),
+        Command::Credential(a) => credential::run(a),
     }
 }
 

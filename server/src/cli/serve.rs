@@ -28,12 +28,30 @@ pub struct Args {
     pub rate: f64,
     #[arg(long, default_value_t = 64)]
     pub max_sessions: usize,
+    /// Control connections at most, all clients together (one beyond is told so and closed).
+    #[arg(long, default_value_t = 512)]
+    pub max_connections: usize,
+    /// Control connections at most from one address (an IPv6 address's /64).
+    #[arg(long, default_value_t = 64)]
+    pub max_connections_per_address: usize,
+    /// Seconds a control connection has to join or observe before it is closed.
+    #[arg(long, default_value_t = 10.0)]
+    pub handshake_timeout_s: f64,
     /// Watchdog timeout (ms) without master input before the safe state.
     #[arg(long, default_value_t = 30.0)]
     pub watchdog_ms: f64,
-    /// A credential clients may join with, ID:SECRET (repeatable; needed unless only
-    /// `--local` sessions are served).
-    #[arg(long = "credential", value_name = "ID:SECRET", required_unless_present = "locals")]
+    /// The credentials clients may join with: a file of verifiers written by `teleop-server
+    /// credential add` (the server never sees their secrets). Credentials are needed unless
+    /// only `--local` sessions are served: this file, TELEOP_CREDENTIALS, or --credential.
+    #[arg(long = "credentials", value_name = "FILE")]
+    pub credentials_file: Option<PathBuf>,
+    /// Credentials as ID:SECRET lines, one per line (kept out of the command line, where `ps`
+    /// shows it).
+    #[arg(long = "credentials-env", env = "TELEOP_CREDENTIALS", hide = true, hide_env_values = true)]
+    pub credentials_env: Option<String>,
+    /// A credential clients may join with, ID:SECRET (repeatable): for trying things on one
+    /// machine; anyone who can list processes can read it. Prefer --credentials FILE.
+    #[arg(long = "credential", value_name = "ID:SECRET")]
     pub credentials: Vec<String>,
     /// Turn on the local zero-copy path (iceoryx2 shared memory): arm drivers, local
     /// haptic devices and local observers on this host.
@@ -125,6 +143,25 @@ fn config(a: &Args, locals: &[Scenario]) -> Result<ServerConfig, Error> {
             c.parse::<Credential>().map_err(|e| Error::usage(format_args!("--credential (#{}): {e}", i + 1)))
         })
         .collect::<Result<Vec<_>, _>>()?;
+    let mut credentials = credentials;
+    if let Some(text) = &a.credentials_env {
+        let list = teleop_core::credential::parse_list(text)
+            .map_err(|e| Error::usage(format_args!("TELEOP_CREDENTIALS: {e} (one ID:SECRET per line)")))?;
+        credentials.extend(list);
+    }
+    let verifiers =
+        a.credentials_file.as_deref().map(|f| super::credential::read(f, false)).transpose()?.unwrap_or_default();
+    ensure_usage(!credentials.is_empty() || !verifiers.is_empty() || !locals.is_empty(), || {
+        "no credentials: give --credentials FILE (write it with `teleop-server credential add FILE ID`), \
+         TELEOP_CREDENTIALS (ID:SECRET lines), or --credential ID:SECRET; only a server of --local sessions needs none"
+            .to_string()
+    })?;
+    ensure_usage(a.handshake_timeout_s.is_finite() && a.handshake_timeout_s >= 0.1, || {
+        format!("--handshake-timeout-s must be a number of seconds ≥ 0.1, got {}", a.handshake_timeout_s)
+    })?;
+    ensure_usage(a.max_connections >= 1 && a.max_connections_per_address >= 1, || {
+        "--max-connections and --max-connections-per-address must be at least 1".to_string()
+    })?;
     ensure_usage(a.watchdog_ms.is_finite(), || format!("--watchdog-ms must be a number of ms, got {}", a.watchdog_ms))?;
     let grace = Duration::try_from_secs_f64(a.grace_s)
         .map_err(|_| Error::usage(format_args!("--grace-s must be a number of seconds ≥ 0, got {}", a.grace_s)))?;
@@ -154,6 +191,12 @@ fn config(a: &Args, locals: &[Scenario]) -> Result<ServerConfig, Error> {
         max_sessions: a.max_sessions,
         watchdog: WatchdogConfig::with_timeout(ticks, a.rate),
         credentials: Vec::new(),
+        verifiers,
+        limits: teleop_core::control::ConnLimits {
+            total: a.max_connections,
+            per_address: a.max_connections_per_address,
+            handshake_ns: (a.handshake_timeout_s * 1e9) as u64,
+        },
         realtime: a.realtime,
         grace,
         record_dir: a.record.clone(),

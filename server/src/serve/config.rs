@@ -21,8 +21,13 @@ pub struct ServerConfig {
     pub rate_hz: f64,
     pub max_sessions: usize,
     pub watchdog: WatchdogConfig,
-    /// Credentials clients may join with: id → shared secret.
+    /// Credentials clients may join with, as secrets (`--credential`, `TELEOP_CREDENTIALS`):
+    /// id → secret. The server keeps only their verifiers, derived at start.
     pub credentials: Vec<(String, Vec<u8>)>,
+    /// Credentials as verifiers (`--credentials FILE`): the server never sees their secrets.
+    pub verifiers: Vec<(String, teleop_protocol::handshake::Verifier)>,
+    /// Control connections at most (in all, per address) and the time one has to join.
+    pub limits: teleop_core::control::ConnLimits,
     /// Try SCHED_FIFO, affinity and mlockall on the servo thread.
     pub realtime: bool,
     /// How long a session whose control connection was lost (without `leave`) stays, in the
@@ -128,6 +133,8 @@ impl ServerConfig {
             max_sessions: 64,
             watchdog: WatchdogConfig::default_for(rate_hz),
             credentials,
+            verifiers: Vec::new(),
+            limits: Default::default(),
             realtime: false,
             grace: Duration::from_secs(10),
             record_dir: None,
@@ -170,7 +177,9 @@ impl ServerConfig {
                 Some("the id is empty".to_string())
             } else if secret.len() < MIN_SECRET {
                 Some(format!("the secret must have at least {MIN_SECRET} bytes"))
-            } else if self.credentials[..i].iter().any(|(other, _)| other == id) {
+            } else if self.credentials[..i].iter().any(|(other, _)| other == id)
+                || self.verifiers.iter().any(|(other, _)| other == id)
+            {
                 Some("given twice".to_string())
             } else {
                 None

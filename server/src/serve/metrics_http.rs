@@ -64,6 +64,7 @@ pub fn snapshot(st: &State) -> Snapshot {
         observed: load(&c.observed),
         outbox_dropped: shared.slots.iter().map(|s| load(&s.outbox_dropped)).sum(),
         dropped,
+        auth: st.plane().auth_counters(),
         sessions,
     }
 }

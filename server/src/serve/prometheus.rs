@@ -55,6 +55,8 @@ pub struct Snapshot {
     pub outbox_dropped: u64,
     /// Refused datagrams by reason.
     pub dropped: Vec<(&'static str, u64)>,
+    /// What came of the credential handshakes.
+    pub auth: teleop_core::control::AuthCounters,
     pub sessions: Vec<SessionSnapshot>,
 }
 
@@ -129,6 +131,26 @@ pub fn render(s: &Snapshot) -> String {
     header(&mut o, "teleop_datagrams_dropped_total", "counter", "Refused datagrams, by reason.");
     for (reason, n) in &s.dropped {
         sample(&mut o, "teleop_datagrams_dropped_total", &format!("reason=\"{reason}\""), n);
+    }
+    header(&mut o, "teleop_auth_total", "counter", "Credential handshakes, by outcome.");
+    let a = &s.auth;
+    for (outcome, n) in [
+        ("challenged", a.challenged),
+        ("accepted", a.accepted),
+        ("failed", a.failed),
+        ("throttled", a.throttled),
+        ("unchallenged", a.unchallenged),
+    ] {
+        sample(&mut o, "teleop_auth_total", &format!("outcome=\"{outcome}\""), n);
+    }
+    header(
+        &mut o,
+        "teleop_control_connections_closed_total",
+        "counter",
+        "Control connections the server closed, by reason.",
+    );
+    for (reason, n) in [("over_cap", a.over_cap), ("no_join_in_time", a.timed_out)] {
+        sample(&mut o, "teleop_control_connections_closed_total", &format!("reason=\"{reason}\""), n);
     }
     header(&mut o, "teleop_sessions", "gauge", "Sessions on the server.");
     sample(&mut o, "teleop_sessions", "", s.sessions.len());
@@ -279,6 +301,7 @@ mod tests {
             observed: 0,
             outbox_dropped: 0,
             dropped: vec![("bad_tag", 3)],
+            auth: teleop_core::control::AuthCounters { failed: 4, ..Default::default() },
             sessions: vec![SessionSnapshot {
                 id: 0xab,
                 counters: SessionCounters { accepted: 8, late: 1, lost: 2, refused: 3, sent: 9 },
@@ -313,6 +336,7 @@ mod tests {
             assert!(typed.contains(name) || typed.contains(base), "{name} has no TYPE before it");
         }
         assert!(text.contains("teleop_datagrams_dropped_total{reason=\"bad_tag\"} 3\n"));
+        assert!(text.contains("teleop_auth_total{outcome=\"failed\"} 4\n"));
         assert!(text.contains("teleop_session_lost_total{session=\"00000000000000ab\"} 2\n"));
         assert!(
             text.contains("teleop_session_rtt_seconds{session=\"00000000000000ab\",quantile=\"1\"} 0.00004"),

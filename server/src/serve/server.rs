@@ -21,9 +21,11 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
+use teleop_core::control::throttle::ThrottleConfig;
 use teleop_core::control::{ControlConfig, ControlPlane, Entropy};
 use teleop_core::metrics::AtomicHistogram;
 use teleop_core::sim::Scenario;
+use teleop_protocol::handshake::{Kdf, Verifier, SALT_LEN};
 
 /// The OS's random source, for session ids, observer ids and nonces.
 struct OsEntropy;
@@ -32,6 +34,21 @@ impl Entropy for OsEntropy {
     fn fill(&mut self, buf: &mut [u8]) {
         getrandom::fill(buf).expect("the OS random source is available");
     }
+}
+
+/// Every credential as the control plane checks it: the file's verifiers, and one derived
+/// now (a fresh salt, the default Argon2id cost) for each secret given; the secrets are not
+/// kept.
+fn verifiers(config: &ServerConfig) -> std::io::Result<Vec<(String, Verifier)>> {
+    let mut out = config.verifiers.clone();
+    for (id, secret) in &config.credentials {
+        let mut salt = [0u8; SALT_LEN];
+        OsEntropy.fill(&mut salt);
+        let v = Verifier::derive(secret, salt, Kdf::DEFAULT)
+            .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
+        out.push((id.clone(), v));
+    }
+    Ok(out)
 }
 
 /// Everything the server's threads share.
@@ -115,7 +132,9 @@ impl Server {
                 slots: config.max_sessions,
                 watchdog: config.watchdog,
                 grace_ns: config.grace.as_nanos() as u64,
-                credentials: config.credentials.clone(),
+                credentials: verifiers(&config)?,
+                throttle: (ThrottleConfig::ADDRESS, ThrottleConfig::CREDENTIAL),
+                limits: config.limits,
                 max_observers: teleop_core::control::MAX_OBSERVERS,
                 offers: config.offers(),
             },

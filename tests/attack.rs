@@ -1,0 +1,277 @@
+//! The server under attack on loopback, with real sockets: while a legitimate master streams
+//! at 1 kHz, an attacker tries 10,000 wrong credentials and opens 3,000 idle control
+//! connections. Judged against two clean runs of the same session on the same server: the
+//! session's coordination and the servo loop's overruns, every refusal counted by reason, the
+//! server's threads bounded by the connection caps, its memory flat.
+
+use nalgebra::Vector2;
+use std::io::{BufRead, BufReader, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use teleop_client::{Connection, SimMaster};
+use teleop_core::sim::{scenario, Scenario};
+use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg};
+use teleop_server::serve::{Server, ServerConfig};
+use teleop_tests::{http_get, metric};
+
+const SECRET: &[u8] = b"attack-test-secret";
+
+/// One legitimate run of `seconds`, `joined` called once the operator is in: (tail ‖e₁₂‖ in m,
+/// servo overruns, servo ticks, safe state seen).
+fn legitimate(srv: &Server, seconds: f64, joined: impl FnOnce()) -> (f64, f64, f64, bool) {
+    let page = |srv: &Server| http_get(srv.metrics_addr.unwrap(), b"GET /metrics HTTP/1.0\r\n\r\n");
+    let before = page(srv);
+    let sc = Scenario::from_toml(scenario::builtin("umif-assist").unwrap()).unwrap();
+    let request = ScenarioRequest::Builtin { name: "umif-assist".into() };
+    let mut conn = Connection::join(srv.control_addr, "operator", SECRET, request).expect("the operator joins");
+    joined();
+    let q0 = Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
+    let mut master = SimMaster::new(sc.master.arm(), q0, sc.operator, sc.run.step_config());
+    let r = teleop_client::drive(&mut conn, &mut master, seconds).expect("the session runs");
+    conn.finish().unwrap();
+    let after = page(srv);
+    let delta = |name: &str| metric(&after, name) - metric(&before, name);
+    (r.e12_max_tail, delta("teleop_servo_overruns_total"), delta("teleop_servo_ticks_total"), r.safe_state_seen)
+}
+
+/// What the attacker got back.
+#[derive(Debug, Default)]
+struct Seen {
+    attempts: u64,
+    not_valid: u64,
+    throttled: u64,
+    over_cap: u64,
+    other: u64,
+    idle_opened: u64,
+    idle_held: u64,
+}
+
+fn first_line(s: &TcpStream) -> Option<ServerMsg> {
+    let mut line = String::new();
+    BufReader::new(s).read_line(&mut line).ok()?;
+    control::parse_server(line.trim_end()).ok()
+}
+
+/// One wrong guess on a connection of its own: hello, then a random proof.
+fn guess(addr: SocketAddr, k: u64, seen: &mut Seen) {
+    seen.attempts += 1;
+    let Ok(s) = TcpStream::connect(addr) else { return seen.other += 1 };
+    s.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+    let hello = ClientMsg::Hello {
+        version: teleop_protocol::PROTOCOL_VERSION,
+        credential_id: "operator".into(),
+        nonce: format!("{k:032x}"),
+    };
+    if (&s).write_all(control::to_line(&hello).as_bytes()).is_err() {
+        return seen.other += 1;
+    }
+    let reply = match first_line(&s) {
+        Some(ServerMsg::Challenge { .. }) => {
+            let join = ClientMsg::Join {
+                client: "attacker".into(),
+                proof: format!("{k:064x}"),
+                scenario: ScenarioRequest::Builtin { name: "umif-assist".into() },
+                resume: None,
+                watch_port: None,
+            };
+            let _ = (&s).write_all(control::to_line(&join).as_bytes());
+            first_line(&s)
+        }
+        other => other,
+    };
+    match reply {
+        Some(ServerMsg::Refused { reason, .. }) if reason.contains("not valid") => seen.not_valid += 1,
+        Some(ServerMsg::Refused { reason, .. }) if reason.starts_with("too many failed proofs") => seen.throttled += 1,
+        Some(ServerMsg::Refused { reason, .. }) if reason.contains("control connections") => seen.over_cap += 1,
+        _ => seen.other += 1,
+    }
+}
+
+/// A TCP connection to `dst` from the loopback address `src` (127.0.0.0/8 is all this host's):
+/// a second attacker address.
+fn connect_from(src: std::net::Ipv4Addr, dst: SocketAddr) -> std::io::Result<TcpStream> {
+    use std::os::fd::FromRawFd;
+    let SocketAddr::V4(dst) = dst else { unreachable!("the server listens on 127.0.0.1") };
+    let sockaddr = |ip: std::net::Ipv4Addr, port: u16| libc::sockaddr_in {
+        sin_family: libc::AF_INET as libc::sa_family_t,
+        sin_port: port.to_be(),
+        sin_addr: libc::in_addr { s_addr: u32::from(ip).to_be() },
+        sin_zero: [0; 8],
+    };
+    let len = std::mem::size_of::<libc::sockaddr_in>() as libc::socklen_t;
+    // SAFETY: a fresh socket, owned by the TcpStream from here on; addresses outlive the calls.
+    unsafe {
+        let fd = libc::socket(libc::AF_INET, libc::SOCK_STREAM | libc::SOCK_CLOEXEC, 0);
+        if fd < 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        let stream = TcpStream::from_raw_fd(fd);
+        let (a, b) = (sockaddr(src, 0), sockaddr(*dst.ip(), dst.port()));
+        if libc::bind(fd, &a as *const _ as *const libc::sockaddr, len) != 0
+            || libc::connect(fd, &b as *const _ as *const libc::sockaddr, len) != 0
+        {
+            return Err(std::io::Error::last_os_error());
+        }
+        Ok(stream)
+    }
+}
+
+fn threads() -> u64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap();
+    status.lines().find_map(|l| l.strip_prefix("Threads:")).unwrap().trim().parse().unwrap()
+}
+
+fn rss_kib() -> u64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .unwrap()
+        .trim()
+        .trim_end_matches(" kB")
+        .trim()
+        .parse()
+        .unwrap()
+}
+
+#[test]
+fn wrong_credentials_and_idle_connections_leave_a_legitimate_session_undisturbed() {
+    const GUESSES: u64 = 10_000;
+    const IDLE: u64 = 3_000;
+    const SECONDS: f64 = 12.0;
+    let srv = Server::start(ServerConfig {
+        metrics: Some("127.0.0.1:0".parse().unwrap()),
+        ..ServerConfig::loopback(1000.0, vec![("operator".into(), SECRET.to_vec())])
+    })
+    .unwrap();
+    let clean: Vec<_> = (0..2).map(|_| legitimate(&srv, SECONDS, || {})).collect();
+    let (threads_before, rss_before) = (threads(), rss_kib());
+    let (go, done) = (AtomicBool::new(false), AtomicBool::new(false));
+    let addr = srv.control_addr;
+    let wait_for = |flag: &AtomicBool| {
+        while !flag.load(Ordering::Relaxed) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    };
+    // Both attackers pace themselves at one connection a millisecond (a remote attacker's
+    // own CPU is not this machine's), the guesser from 127.0.0.1, the idler from 127.0.0.2.
+    let (attacked, seen, peak_threads, rss_peak) = std::thread::scope(|scope| {
+        let guesser = scope.spawn(|| {
+            wait_for(&go);
+            let mut seen = Seen::default();
+            let start = Instant::now();
+            for k in 0..GUESSES {
+                if done.load(Ordering::Relaxed) {
+                    break;
+                }
+                guess(addr, k, &mut seen);
+                let next = start + Duration::from_millis(k + 1);
+                if let Some(d) = next.checked_duration_since(Instant::now()) {
+                    std::thread::sleep(d);
+                }
+            }
+            seen
+        });
+        let idler = scope.spawn(|| {
+            wait_for(&go);
+            let (mut held, mut opened) = (Vec::new(), 0u64);
+            let start = Instant::now();
+            for k in 0..IDLE {
+                if let Ok(s) = connect_from(std::net::Ipv4Addr::new(127, 0, 0, 2), addr) {
+                    opened += 1;
+                    held.push(s);
+                }
+                let next = start + Duration::from_millis(k + 1);
+                if let Some(d) = next.checked_duration_since(Instant::now()) {
+                    std::thread::sleep(d);
+                }
+            }
+            std::thread::sleep(Duration::from_millis(300));
+            let (peak, rss) = (threads(), rss_kib());
+            // Over the cap: told so and closed (data, then the end). Held: nothing to read.
+            let still = held
+                .iter()
+                .filter(|s| {
+                    s.set_nonblocking(true).unwrap();
+                    let mut b = [0u8; 512];
+                    matches!(std::io::Read::read(&mut &**s, &mut b), Err(ref e) if e.kind() == std::io::ErrorKind::WouldBlock)
+                })
+                .count() as u64;
+            wait_for(&done);
+            (opened, still, peak, rss)
+        });
+        let r = legitimate(&srv, SECONDS, || go.store(true, Ordering::Relaxed));
+        done.store(true, Ordering::Relaxed);
+        let mut seen = guesser.join().unwrap();
+        let (opened, held, peak, rss) = idler.join().unwrap();
+        (seen.idle_opened, seen.idle_held) = (opened, held);
+        (r, seen, peak, rss)
+    });
+    let page = http_get(srv.metrics_addr.unwrap(), b"GET /metrics HTTP/1.0\r\n\r\n");
+    let auth = |o: &str| metric(&page, &format!("teleop_auth_total{{outcome=\"{o}\"}}"));
+    let closed = |r: &str| metric(&page, &format!("teleop_control_connections_closed_total{{reason=\"{r}\"}}"));
+    let mm = |e: f64| e * 1e3;
+    let noise = (clean[0].0 - clean[1].0).abs();
+    println!(
+        "clean runs: tail ‖e12‖ {:.3} and {:.3} mm (noise {:.3} mm), overruns {} and {} of {} and {} ticks",
+        mm(clean[0].0),
+        mm(clean[1].0),
+        mm(noise),
+        clean[0].1,
+        clean[1].1,
+        clean[0].2,
+        clean[1].2
+    );
+    println!(
+        "attacked: tail ‖e12‖ {:.3} mm, overruns {} of {} ticks; attacker {seen:?}; threads {threads_before} before, {peak_threads} at the peak; RSS {} → {} MiB",
+        mm(attacked.0),
+        attacked.1,
+        attacked.2,
+        rss_before / 1024,
+        rss_peak / 1024
+    );
+    println!(
+        "server: auth failed {} throttled {} accepted {}; connections over the cap {}, not joined in time {}",
+        auth("failed"),
+        auth("throttled"),
+        auth("accepted"),
+        closed("over_cap"),
+        closed("no_join_in_time")
+    );
+    // Nothing got in, and every refusal is the server's counted one.
+    assert_eq!(auth("accepted"), 3.0, "only the operator's three joins were accepted");
+    assert_eq!(seen.other, 0, "every attempt was answered with a named refusal: {seen:?}");
+    assert!(seen.attempts > 1000, "the attack hardly ran: {seen:?}");
+    assert_eq!(auth("failed") as u64, seen.not_valid);
+    assert_eq!(auth("throttled") as u64, seen.throttled);
+    assert!(seen.throttled > seen.not_valid && seen.not_valid >= 5, "the guesser was throttled: {seen:?}");
+    assert_eq!(seen.idle_opened, IDLE);
+    assert!(seen.idle_held <= 64, "held beyond the per-address cap: {seen:?}");
+    assert_eq!(
+        closed("over_cap") as u64,
+        IDLE - seen.idle_held + seen.over_cap,
+        "every connection over the cap counted"
+    );
+    // The server's threads are bounded by its caps (one per held connection), not by the
+    // attacker's connections; memory stays flat.
+    assert!(peak_threads <= threads_before + 64 + 16, "{peak_threads} threads (from {threads_before})");
+    assert!(rss_peak < rss_before + 64 * 1024, "RSS grew from {rss_before} to {rss_peak} KiB");
+    // The session: no safe state, the servo loop's overruns as in the clean runs (within 0.2 %
+    // of the ticks), and coordination within the served bound of `tests/network.rs` (5 mm).
+    // Its ratio to the clean runs is printed: the attacker shares this machine's two cores
+    // with the session's own client, so it is not held to the clean runs' spread.
+    assert!(!attacked.3, "the legitimate session fell into the safe state");
+    let worst_clean = clean[0].0.max(clean[1].0);
+    println!("tail ‖e12‖ under attack / worst clean run: {:.2}", attacked.0 / worst_clean);
+    assert!(attacked.0 < 5e-3, "tail ‖e12‖ {:.3} mm under attack (clean {:.3} mm)", mm(attacked.0), mm(worst_clean));
+    let clean_overruns = clean[0].1.max(clean[1].1);
+    assert!(
+        attacked.1 <= clean_overruns + 0.002 * attacked.2,
+        "{} overruns under attack vs {clean_overruns} clean, of {} ticks",
+        attacked.1,
+        attacked.2
+    );
+    assert!(attacked.1 <= 0.01 * attacked.2, "{} overruns of {} ticks under attack", attacked.1, attacked.2);
+    srv.stop();
+}
