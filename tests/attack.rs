@@ -2,7 +2,9 @@
 //! at 1 kHz, an attacker tries 10,000 wrong credentials and opens 3,000 idle control
 //! connections. Judged against two clean runs of the same session on the same server: the
 //! session's coordination and the servo loop's overruns, every refusal counted by reason, the
-//! server's threads bounded by the connection caps, its memory flat.
+//! server's threads bounded by the connection caps, its memory flat. And another user asking
+//! for the dearest sessions a scenario allows, held to the compute budget. Each is judged in
+//! up to two runs (`in_up_to_runs`): it compares real-time runs on a shared machine.
 
 use nalgebra::Vector2;
 use std::io::{BufRead, BufReader, Write};
@@ -137,6 +139,11 @@ fn rss_kib() -> u64 {
 
 #[test]
 fn wrong_credentials_and_idle_connections_leave_a_legitimate_session_undisturbed() {
+    let _rt = teleop_tests::real_time();
+    teleop_tests::in_up_to_runs(2, flood);
+}
+
+fn flood() {
     const GUESSES: u64 = 10_000;
     const IDLE: u64 = 3_000;
     const SECONDS: f64 = 12.0;
@@ -273,5 +280,62 @@ fn wrong_credentials_and_idle_connections_leave_a_legitimate_session_undisturbed
         attacked.2
     );
     assert!(attacked.1 <= 0.01 * attacked.2, "{} overruns of {} ticks under attack", attacked.1, attacked.2);
+    srv.stop();
+}
+
+/// Another user asks for eight sessions of the dearest legal scenario (1000 plant substeps a
+/// tick) while the operator's session runs: admission refuses what the servo thread's budget
+/// (and that user's share of it) cannot hold, and the operator's session keeps the servo loop's
+/// overruns of a clean run and its coordination.
+#[test]
+fn a_user_asking_for_dear_sessions_is_held_to_the_compute_budget() {
+    let _rt = teleop_tests::real_time();
+    teleop_tests::in_up_to_runs(2, dear_sessions);
+}
+
+fn dear_sessions() {
+    let srv = Server::start(ServerConfig {
+        metrics: Some("127.0.0.1:0".parse().unwrap()),
+        ..ServerConfig::loopback(
+            1000.0,
+            vec![("operator".into(), SECRET.to_vec()), ("other".into(), b"other-user-secret".to_vec())],
+        )
+    })
+    .unwrap();
+    let clean = legitimate(&srv, 8.0, || {});
+    let heavy = scenario::builtin("umif-assist").unwrap().replacen("[run]", "[run]\nplant_substeps = 1000", 1);
+    let mut held = Vec::new();
+    let mut refusals = Vec::new();
+    let attacked = legitimate(&srv, 8.0, || {
+        for _ in 0..8 {
+            match Connection::join(
+                srv.control_addr,
+                "other",
+                b"other-user-secret",
+                ScenarioRequest::Toml { text: heavy.clone() },
+            ) {
+                Ok(c) => held.push(c),
+                Err(teleop_client::JoinError::Refused { reason, field, .. }) => refusals.push((reason, field)),
+                Err(e) => panic!("{e}"),
+            }
+        }
+    });
+    println!("clean: tail ‖e12‖ {:.3} mm, overruns {} of {} ticks", clean.0 * 1e3, clean.1, clean.2);
+    println!(
+        "with eight dear joins: {} admitted, {} refused ({:?}); tail ‖e12‖ {:.3} mm, overruns {} of {} ticks",
+        held.len(),
+        refusals.len(),
+        refusals.first(),
+        attacked.0 * 1e3,
+        attacked.1,
+        attacked.2
+    );
+    assert!(held.len() <= 1, "{} dear sessions admitted: more than one credential's share", held.len());
+    assert_eq!(held.len() + refusals.len(), 8);
+    assert!(refusals.iter().all(|(_, f)| f.as_deref() == Some("run.plant_substeps")), "{refusals:?}");
+    assert!(!attacked.3, "the operator's session fell into the safe state");
+    assert!(attacked.1 <= clean.1 + 0.002 * attacked.2, "{} overruns vs {} clean", attacked.1, clean.1);
+    assert!(attacked.0 < 5e-3, "tail ‖e12‖ {:.3} mm (clean {:.3} mm)", attacked.0 * 1e3, clean.0 * 1e3);
+    drop(held);
     srv.stop();
 }

@@ -55,6 +55,9 @@ pub struct ControlConfig {
     /// Back-off of failed proofs per address and per credential id.
     pub throttle: (ThrottleConfig, ThrottleConfig),
     pub limits: ConnLimits,
+    /// The servo thread's compute budget at admission; None: none (every session admitted
+    /// while a slot is free).
+    pub budget: Option<super::budget::Budget>,
     pub max_observers: usize,
     pub offers: Offers,
 }

@@ -15,6 +15,7 @@
 //! Replies go out before the events they cause (a master reads `joined` first, then
 //! `reattached`), in the order the requests came; a connection's lines are handled in order.
 
+pub mod budget;
 mod effect;
 pub mod framing;
 mod plane;

@@ -100,6 +100,8 @@ pub(super) struct Session {
     pub(super) failed: bool,
     pub(super) observers: Vec<(u64, ConnId)>,
     pub(super) claims: Vec<Claim>,
+    /// Its estimated work per servo tick (ns; [`super::budget`]).
+    pub(super) cost_ns: f64,
 }
 
 impl Session {

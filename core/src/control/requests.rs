@@ -460,6 +460,7 @@ impl ControlPlane {
         peer: Option<SocketAddr>,
         claims: Vec<Claim>,
     ) -> Result<(), ServerMsg> {
+        let cost_ns = self.afford(&d)?;
         let slot = self.free.pop().ok_or_else(|| refuse("the server is full", None))?;
         for c in &claims {
             self.claims.insert(c.clone(), d.id);
@@ -483,6 +484,7 @@ impl ControlPlane {
                 failed: false,
                 observers: Vec::new(),
                 claims: claims.clone(),
+                cost_ns,
             },
         );
         if let Some(c) = d.conn.and_then(|c| self.conns.get_mut(&c)) {
@@ -501,6 +503,24 @@ impl ControlPlane {
             conn: d.conn,
         })));
         Ok(())
+    }
+
+    /// The session's estimated work per tick, if the budget has room for it beside the
+    /// sessions admitted (or being admitted) and its credential's own.
+    fn afford(&self, d: &Draft) -> Result<f64, ServerMsg> {
+        let Some(budget) = self.cfg.budget else { return Ok(0.0) };
+        let (cost, field) = match &d.scenario {
+            Named::Teleop(sc) => (budget.model.teleop(sc), Some("run.plant_substeps")),
+            Named::Task(_) => (budget.model.task_ns, None),
+        };
+        let live = self.sessions.values().filter(|s| !s.ending);
+        let (used, mine) = live.fold((0.0, 0.0), |(u, m), s| {
+            (u + s.cost_ns, if s.credential_id == d.credential_id { m + s.cost_ns } else { m })
+        });
+        match budget.refusal(cost, used, mine) {
+            Some(why) => Err(refuse(why, field)),
+            None => Ok(cost),
+        }
     }
 
     /// The local drivers and devices `sc` names, claimed for nobody yet but checked: offered

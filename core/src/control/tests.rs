@@ -46,6 +46,7 @@ fn config() -> ControlConfig {
         credentials: vec![("demo".into(), verifier(SECRET, 1)), ("trainer".into(), verifier(b"trainer-secret", 2))],
         throttle: (throttle::ThrottleConfig::ADDRESS, throttle::ThrottleConfig::CREDENTIAL),
         limits: ConnLimits::default(),
+        budget: None,
         max_observers: 2,
         offers: Offers::default(),
     }
@@ -897,4 +898,42 @@ fn connections_are_capped_per_address_and_in_all_and_must_join_in_time() {
     p.open(11, LOOPBACK);
     send(&mut p, &mut shell, 11, &observe_msg(id, 9100), 11 * SECOND);
     assert!(matches!(shell.last_to(11), ServerMsg::Observing { .. }));
+}
+
+/// Sessions are admitted while their estimated work fits the servo thread's budget: one
+/// credential's heavy sessions take at most its share, and the others' sessions still fit.
+#[test]
+fn admission_keeps_the_servo_threads_budget_and_each_credentials_share() {
+    use super::budget::{Budget, CostModel};
+    let model = CostModel { base_ns: 5_000.0, per_substep_ns: 500.0, task_ns: 20_000.0 };
+    let budget = Some(Budget::for_period(1e6, model));
+    let mut p = ControlPlane::new(ControlConfig { budget, slots: 16, ..config() }, Box::new(Counter(0)));
+    let mut shell = Shell::default();
+    let heavy = |substeps: u32| ScenarioRequest::Toml {
+        text: catalog::builtin("umif-assist").unwrap().text.replacen(
+            "[run]",
+            &format!("[run]\nplant_substeps = {substeps}"),
+            1,
+        ),
+    };
+    // 1000 substeps: 505 µs a tick, more than one credential's 300 µs share.
+    p.open(1, LOOPBACK);
+    send(&mut p, &mut shell, 1, &join_msg("demo", SECRET, heavy(1000), None, None), 0);
+    let (why, field) = refusal(shell.last_to(1));
+    assert!(why.contains("more than one credential's share") && field == Some("run.plant_substeps"), "{why}");
+    // 500 substeps (255 µs) fits once; a second is past the share.
+    for c in 2..=3 {
+        p.open(c, LOOPBACK);
+        send(&mut p, &mut shell, c, &join_msg("demo", SECRET, heavy(500), None, None), 0);
+    }
+    assert!(matches!(shell.last_to(2), ServerMsg::Joined { .. }));
+    assert!(refusal(shell.last_to(3)).0.contains("end one first"));
+    // Another credential still has its share: its light session is admitted.
+    p.open(4, LOOPBACK);
+    send(&mut p, &mut shell, 4, &join_msg("trainer", b"trainer-secret", builtin("umif-assist"), None, None), 0);
+    assert!(matches!(shell.last_to(4), ServerMsg::Joined { .. }), "{:?}", shell.last_to(4));
+    assert_eq!(shell.admitted.len(), 2);
+    // A refused join leaves the connection open for another try with fewer substeps.
+    send(&mut p, &mut shell, 3, &join_msg("demo", SECRET, heavy(50), None, None), 0);
+    assert!(matches!(shell.last_to(3), ServerMsg::Joined { .. }), "{:?}", shell.last_to(3));
 }

@@ -34,6 +34,11 @@ pub struct Args {
     /// Control connections at most from one address (an IPv6 address's /64).
     #[arg(long, default_value_t = 64)]
     pub max_connections_per_address: usize,
+    /// Admit sessions whatever their work per tick (by default a session that would take the
+    /// servo thread past 60 % of its period, or one credential's sessions past half of that,
+    /// is refused).
+    #[arg(long)]
+    pub no_compute_budget: bool,
     /// Seconds a control connection has to join or observe before it is closed.
     #[arg(long, default_value_t = 10.0)]
     pub handshake_timeout_s: f64,
@@ -197,6 +202,7 @@ fn config(a: &Args, locals: &[Scenario]) -> Result<ServerConfig, Error> {
             per_address: a.max_connections_per_address,
             handshake_ns: (a.handshake_timeout_s * 1e9) as u64,
         },
+        compute_budget: !a.no_compute_budget,
         realtime: a.realtime,
         grace,
         record_dir: a.record.clone(),

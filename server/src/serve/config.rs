@@ -28,6 +28,9 @@ pub struct ServerConfig {
     pub verifiers: Vec<(String, teleop_protocol::handshake::Verifier)>,
     /// Control connections at most (in all, per address) and the time one has to join.
     pub limits: teleop_core::control::ConnLimits,
+    /// Admit a session only while its estimated work per tick fits the servo thread's budget
+    /// (60 % of the period; half of that per credential), measured on this machine at start.
+    pub compute_budget: bool,
     /// Try SCHED_FIFO, affinity and mlockall on the servo thread.
     pub realtime: bool,
     /// How long a session whose control connection was lost (without `leave`) stays, in the
@@ -135,6 +138,7 @@ impl ServerConfig {
             credentials,
             verifiers: Vec::new(),
             limits: Default::default(),
+            compute_budget: true,
             realtime: false,
             grace: Duration::from_secs(10),
             record_dir: None,

@@ -21,6 +21,7 @@
 mod admission;
 pub mod bench;
 mod bridge;
+mod budget;
 pub mod clock;
 pub mod config;
 mod control;

@@ -135,6 +135,16 @@ impl Server {
                 credentials: verifiers(&config)?,
                 throttle: (ThrottleConfig::ADDRESS, ThrottleConfig::CREDENTIAL),
                 limits: config.limits,
+                budget: config.compute_budget.then(|| {
+                    let model = super::budget::measure(config.rate_hz);
+                    tracing::info!(
+                        base_us = model.base_ns / 1e3,
+                        per_substep_us = model.per_substep_ns / 1e3,
+                        task_us = model.task_ns / 1e3,
+                        "compute budget: sessions may take 60 % of each servo period, one credential's half of that"
+                    );
+                    teleop_core::control::budget::Budget::for_period(1e9 / config.rate_hz, model)
+                }),
                 max_observers: teleop_core::control::MAX_OBSERVERS,
                 offers: config.offers(),
             },
