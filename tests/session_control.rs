@@ -287,6 +287,41 @@ fn metrics_are_served_in_the_prometheus_text_format() {
     srv.stop();
 }
 
+/// Thirty idle connections to the metrics endpoint do not delay a scrape (each scraper has a
+/// thread of its own), and with a token a scrape without it is refused 401, with it served.
+#[test]
+fn scrapes_are_served_beside_idle_connections_and_need_the_token_when_there_is_one() {
+    let _cpu = teleop_tests::cpu_bound();
+    let srv = Server::start(ServerConfig {
+        metrics: Some("127.0.0.1:0".parse().unwrap()),
+        metrics_token: Some("a-long-metrics-token".into()),
+        ..ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])
+    })
+    .unwrap();
+    let addr = srv.metrics_addr.unwrap();
+    let idle: Vec<_> = (0..30).map(|_| std::net::TcpStream::connect(addr).unwrap()).collect();
+    // Served while the thirty still hold their connections (each is cut after its second).
+    let page = http_get(addr, b"GET /metrics HTTP/1.0\r\nAuthorization: Bearer a-long-metrics-token\r\n\r\n");
+    assert!(page.starts_with("HTTP/1.0 200 OK"), "{page}");
+    assert!(metric(&page, "teleop_servo_ticks_total") > 0.0);
+    let idle_still_open = idle
+        .iter()
+        .filter(|s| {
+            s.set_nonblocking(true).unwrap();
+            let mut b = [0u8; 16];
+            matches!(std::io::Read::read(&mut &**s, &mut b), Err(ref e) if e.kind() == std::io::ErrorKind::WouldBlock)
+        })
+        .count();
+    println!("served with {idle_still_open} of 30 idle connections still open");
+    assert!(idle_still_open > 0, "the idle connections were gone before the scrape: nothing was shown");
+    let denied = http_get(addr, b"GET /metrics HTTP/1.0\r\n\r\n");
+    assert!(denied.starts_with("HTTP/1.0 401") && !denied.contains("teleop_"), "{denied}");
+    let wrong = http_get(addr, b"GET /metrics HTTP/1.0\r\nAuthorization: Bearer a-long-metrics-tokex\r\n\r\n");
+    assert!(wrong.starts_with("HTTP/1.0 401"), "{wrong}");
+    drop(idle);
+    srv.stop();
+}
+
 /// The grasp as a slave-side task (supervisory mode): a supervisor opens it (it waits, sending
 /// nothing, at its start pose), starts it, watches its task samples, pauses it (the samples
 /// keep coming with the tick frozen), starts it again and lets it run out. The recording holds

@@ -39,6 +39,10 @@ pub struct Args {
     /// is refused).
     #[arg(long)]
     pub no_compute_budget: bool,
+    /// A token scrapers of --metrics must send (`Authorization: Bearer TOKEN`); from the
+    /// environment, not the command line.
+    #[arg(long = "metrics-token-env", env = "TELEOP_METRICS_TOKEN", hide = true, hide_env_values = true)]
+    pub metrics_token: Option<String>,
     /// Seconds a control connection has to join or observe before it is closed.
     #[arg(long, default_value_t = 10.0)]
     pub handshake_timeout_s: f64,
@@ -161,6 +165,15 @@ fn config(a: &Args, locals: &[Scenario]) -> Result<ServerConfig, Error> {
          TELEOP_CREDENTIALS (ID:SECRET lines), or --credential ID:SECRET; only a server of --local sessions needs none"
             .to_string()
     })?;
+    ensure_usage(
+        a.metrics_token.as_ref().is_none_or(|t| t.len() >= 16 && t.is_ascii() && !t.contains(char::is_whitespace)),
+        || "TELEOP_METRICS_TOKEN must be at least 16 printable ASCII characters without spaces".to_string(),
+    )?;
+    if let (Some(m), None) = (&metrics, &a.metrics_token) {
+        if !m.ip().is_loopback() {
+            tracing::warn!(metrics = %m, "the metrics are served beyond this host without a token: set TELEOP_METRICS_TOKEN");
+        }
+    }
     ensure_usage(a.handshake_timeout_s.is_finite() && a.handshake_timeout_s >= 0.1, || {
         format!("--handshake-timeout-s must be a number of seconds ≥ 0.1, got {}", a.handshake_timeout_s)
     })?;
@@ -209,6 +222,7 @@ fn config(a: &Args, locals: &[Scenario]) -> Result<ServerConfig, Error> {
         servo_thread_hook: None,
         spin_ns: (a.spin_us * 1e3).round() as u64,
         metrics,
+        metrics_token: a.metrics_token.clone(),
         local,
         ros2,
     }

@@ -46,6 +46,9 @@ pub struct ServerConfig {
     pub spin_ns: u64,
     /// Serve the metrics in the Prometheus text format at `GET /metrics` on this TCP address.
     pub metrics: Option<SocketAddr>,
+    /// When set, a scrape must send `Authorization: Bearer <token>` (session ids, addresses
+    /// and counters are for the operator of the server, not whoever reaches the port).
+    pub metrics_token: Option<String>,
     /// The local zero-copy path (arm drivers, local devices, local observers); None: off.
     pub local: Option<LocalConfig>,
     /// Publish every teleoperation session's state on ROS 2; None: off.
@@ -145,6 +148,7 @@ impl ServerConfig {
             servo_thread_hook: None,
             spin_ns: 0,
             metrics: None,
+            metrics_token: None,
             local: None,
             ros2: None,
         }

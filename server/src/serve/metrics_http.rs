@@ -72,7 +72,45 @@ pub fn snapshot(st: &State) -> Snapshot {
 /// Serves `GET /metrics` (anything else: a 404) until the server stops. One connection at a
 /// time, each with 8 KiB and one second to send its request and one second per write to take
 /// the answer: a slow or stuck client costs the scraper a second.
-pub fn serve(st: &State, listener: &TcpListener) {
+/// Scrapes answered at once; a scraper beyond them is told 503 and closed.
+const MAX_SCRAPERS: usize = 64;
+
+/// What a request is answered with.
+#[derive(Debug, PartialEq, Eq)]
+enum Route {
+    Metrics,
+    Unauthorized,
+    NotFound,
+}
+
+/// The route of a request's head: `GET /metrics`, with `Authorization: Bearer TOKEN` when the
+/// server has a token (compared in constant time).
+fn route(req: &[u8], token: Option<&str>) -> Route {
+    let text = String::from_utf8_lossy(req);
+    let mut lines = text.split("\r\n").flat_map(|l| l.split('\n'));
+    let first = lines.next().unwrap_or_default();
+    if !(first.starts_with("GET /metrics ") || first.starts_with("GET /metrics?")) {
+        return Route::NotFound;
+    }
+    let Some(token) = token else { return Route::Metrics };
+    let given = lines
+        .filter_map(|l| l.split_once(':'))
+        .find(|(k, _)| k.trim().eq_ignore_ascii_case("authorization"))
+        .and_then(|(_, v)| v.trim().strip_prefix("Bearer ").map(str::trim));
+    let same = given.is_some_and(|g| {
+        g.len() == token.len() && g.bytes().zip(token.bytes()).fold(0u8, |d, (a, b)| d | (a ^ b)) == 0
+    });
+    if same {
+        Route::Metrics
+    } else {
+        Route::Unauthorized
+    }
+}
+
+/// Answers scrapers until the server stops, each on a thread of its own (at most
+/// [`MAX_SCRAPERS`] at once), so that an idle or slow one does not delay the others.
+pub fn serve(st: &std::sync::Arc<State>, listener: &TcpListener) {
+    let busy = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
     while !st.shared.stop.load(Ordering::Relaxed) {
         let mut stream = match listener.accept() {
             Ok((s, _)) => s,
@@ -83,29 +121,67 @@ pub fn serve(st: &State, listener: &TcpListener) {
         };
         let _ = stream.set_nonblocking(false);
         let _ = stream.set_write_timeout(Some(Duration::from_secs(1)));
-        let give_up = Instant::now() + Duration::from_secs(1);
-        let mut req = Vec::new();
-        let mut buf = [0u8; 1024];
-        while req.len() < 8192 && !req.windows(4).any(|w| w == b"\r\n\r\n") {
-            let left = give_up.saturating_duration_since(Instant::now());
-            if left.is_zero() || stream.set_read_timeout(Some(left)).is_err() {
-                break;
-            }
-            match stream.read(&mut buf) {
-                Ok(0) | Err(_) => break,
-                Ok(n) => req.extend_from_slice(&buf[..n]),
-            }
+        if busy.fetch_add(1, Ordering::AcqRel) >= MAX_SCRAPERS {
+            busy.fetch_sub(1, Ordering::AcqRel);
+            let _ =
+                stream.write_all(b"HTTP/1.0 503 Service Unavailable\r\nContent-Length: 0\r\nConnection: close\r\n\r\n");
+            continue;
         }
-        let first = req.split(|&b| b == b'\n').next().unwrap_or_default();
-        let (status, body) = if first.starts_with(b"GET /metrics ") || first.starts_with(b"GET /metrics?") {
-            ("200 OK", super::prometheus::render(&snapshot(st)))
-        } else {
-            ("404 Not Found", "only GET /metrics is served here\n".to_string())
-        };
-        let head = format!(
-            "HTTP/1.0 {status}\r\nContent-Type: text/plain; version=0.0.4; charset=utf-8\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
-            body.len()
-        );
-        let _ = stream.write_all(head.as_bytes()).and_then(|_| stream.write_all(body.as_bytes()));
+        let (st, busy) = (st.clone(), busy.clone());
+        let spawned = std::thread::Builder::new().name("teleop-scrape".into()).spawn(move || {
+            answer(&st, stream);
+            busy.fetch_sub(1, Ordering::AcqRel);
+        });
+        if spawned.is_err() {
+            tracing::warn!("cannot start a thread for a metrics scrape");
+        }
+    }
+}
+
+fn answer(st: &State, mut stream: std::net::TcpStream) {
+    let give_up = Instant::now() + Duration::from_secs(1);
+    let mut req = Vec::new();
+    let mut buf = [0u8; 1024];
+    while req.len() < 8192 && !req.windows(4).any(|w| w == b"\r\n\r\n") {
+        let left = give_up.saturating_duration_since(Instant::now());
+        if left.is_zero() || stream.set_read_timeout(Some(left)).is_err() {
+            break;
+        }
+        match stream.read(&mut buf) {
+            Ok(0) | Err(_) => break,
+            Ok(n) => req.extend_from_slice(&buf[..n]),
+        }
+    }
+    let (status, body) = match route(&req, st.config.metrics_token.as_deref()) {
+        Route::Metrics => ("200 OK", super::prometheus::render(&snapshot(st))),
+        Route::Unauthorized => {
+            ("401 Unauthorized", "send Authorization: Bearer <the server's metrics token>\n".to_string())
+        }
+        Route::NotFound => ("404 Not Found", "only GET /metrics is served here\n".to_string()),
+    };
+    let head = format!(
+        "HTTP/1.0 {status}\r\nContent-Type: text/plain; version=0.0.4; charset=utf-8\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
+        body.len()
+    );
+    let _ = stream.write_all(head.as_bytes()).and_then(|_| stream.write_all(body.as_bytes()));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_scrape_needs_the_token_when_there_is_one() {
+        let get = b"GET /metrics HTTP/1.0\r\nHost: x\r\n\r\n";
+        assert_eq!(route(get, None), Route::Metrics);
+        assert_eq!(route(get, Some("s3cret-token")), Route::Unauthorized);
+        let with = |h: &str| format!("GET /metrics HTTP/1.1\r\n{h}\r\n\r\n").into_bytes();
+        assert_eq!(route(&with("Authorization: Bearer s3cret-token"), Some("s3cret-token")), Route::Metrics);
+        assert_eq!(route(&with("authorization:Bearer s3cret-token "), Some("s3cret-token")), Route::Metrics);
+        assert_eq!(route(&with("Authorization: Bearer s3cret-tokex"), Some("s3cret-token")), Route::Unauthorized);
+        assert_eq!(route(&with("Authorization: Bearer s3cret"), Some("s3cret-token")), Route::Unauthorized);
+        assert_eq!(route(&with("Authorization: Basic czNjcmV0"), Some("s3cret-token")), Route::Unauthorized);
+        assert_eq!(route(b"GET /secrets HTTP/1.0\r\n\r\n", Some("t")), Route::NotFound);
+        assert_eq!(route(&[0xff; 300], Some("t")), Route::NotFound);
     }
 }
