@@ -1,18 +1,24 @@
-//! Per-session authentication and replay protection.
+//! Per-session encryption, authentication and replay protection.
 //!
-//! Every datagram ends in a 128-bit tag, HMAC-SHA-256 (RFC 2104) over all the bytes before it,
-//! truncated to its leftmost 16 bytes (RFC 4868 allows 128-bit truncation), under the 32-byte
-//! key agreed when the session was joined. The key is expanded once per session
-//! ([`SessionKey::new`]); tagging a datagram then clones the keyed state on the stack — no
-//! allocation. Verification compares in constant time.
+//! Every datagram is sealed with AES-256-GCM (NIST SP 800-38D) under the 32-byte key agreed
+//! when the session was joined: its header (32 bytes) is authenticated in the clear — the
+//! receiver needs the session id to find the key — and its payload is encrypted; it ends in
+//! the 128-bit GCM tag, so a datagram keeps its length. (AES-GCM, not ChaCha20-Poly1305: with
+//! AES-NI and carry-less multiplication, which x86-64 and ARMv8 servers have, a master
+//! sample's encode took 0.4 µs where ChaCha20-Poly1305 took 2.6 µs on the same machine;
+//! BENCHMARKS.md.) The 96-bit nonce is the kind
+//! byte, three zero bytes and the sequence number (u64 LE): a key is used by one sender per
+//! kind (the master for master samples, the server for server and task samples; observers have
+//! keys of their own) with sequence numbers that never repeat, so no nonce is used twice with
+//! different bytes. Sealing and opening work in place, on the stack — no allocation.
 //!
 //! Sequence numbers are checked *after* the tag, so that forged datagrams cannot move the
 //! window: [`ReplayWindow`] keeps the newest sequence number and a 64-bit bitmap of the ones
 //! just before it (as IPsec and WireGuard do), accepting each number at most once.
 
 use crate::error::DecodeError;
-use hmac::{Hmac, KeyInit, Mac};
-use sha2::Sha256;
+use aes_gcm::aead::AeadInPlace;
+use aes_gcm::{Aes256Gcm, KeyInit};
 
 /// Length of the authentication tag at the end of every datagram.
 pub const TAG_LEN: usize = 16;
@@ -20,10 +26,10 @@ pub const TAG_LEN: usize = 16;
 /// Length of a session key.
 pub const KEY_LEN: usize = 32;
 
-/// A session's key, expanded for HMAC.
+/// A session's key, expanded for the AEAD.
 #[derive(Clone)]
 pub struct SessionKey {
-    mac: Hmac<Sha256>,
+    aead: Aes256Gcm,
 }
 
 impl std::fmt::Debug for SessionKey {
@@ -34,24 +40,30 @@ impl std::fmt::Debug for SessionKey {
 
 impl SessionKey {
     pub fn new(key: &[u8; KEY_LEN]) -> Self {
-        Self { mac: <Hmac<Sha256> as KeyInit>::new_from_slice(key).expect("HMAC takes any key length") }
+        Self { aead: Aes256Gcm::new(key.into()) }
     }
 
-    /// The tag of `data`.
-    pub fn tag(&self, data: &[u8]) -> [u8; TAG_LEN] {
-        let mut m = self.mac.clone();
-        m.update(data);
-        let full = m.finalize().into_bytes();
-        let mut out = [0u8; TAG_LEN];
-        out.copy_from_slice(&full[..TAG_LEN]);
-        out
+    fn nonce(kind: u8, seq: u64) -> aes_gcm::Nonce<aes_gcm::aead::consts::U12> {
+        let mut n = [0u8; 12];
+        n[0] = kind;
+        n[4..].copy_from_slice(&seq.to_le_bytes());
+        n.into()
     }
 
-    /// Whether `tag` is the tag of `data`, compared in constant time.
-    pub fn verify(&self, data: &[u8], tag: &[u8]) -> bool {
-        let mut m = self.mac.clone();
-        m.update(data);
-        tag.len() == TAG_LEN && m.verify_truncated_left(tag).is_ok()
+    /// Encrypts `body` in place, authenticating `header` with it; the tag.
+    pub fn seal(&self, kind: u8, seq: u64, header: &[u8], body: &mut [u8]) -> [u8; TAG_LEN] {
+        let tag = self
+            .aead
+            .encrypt_in_place_detached(&Self::nonce(kind, seq), header, body)
+            .expect("a datagram is far below the AEAD's length limit");
+        tag.into()
+    }
+
+    /// Decrypts `body` in place if `tag` authenticates it and `header` (compared in constant
+    /// time); false, and `body` unusable, if not.
+    pub fn open(&self, kind: u8, seq: u64, header: &[u8], body: &mut [u8], tag: &[u8]) -> bool {
+        tag.len() == TAG_LEN
+            && self.aead.decrypt_in_place_detached(&Self::nonce(kind, seq), header, body, tag.into()).is_ok()
     }
 }
 
@@ -118,30 +130,46 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    /// The GCM specification's test case 14 (McGrew and Viega; in NIST's GCM test vectors):
+    /// AES-256, the zero key, the zero IV — kind 0 and sequence number 0 in our nonce — one
+    /// zero block, no additional data.
     #[test]
-    fn tag_matches_rfc4231_case_2_truncated() {
-        // RFC 4231 test case 2: key "Jefe", data "what do ya want for nothing?".
-        let mac = <Hmac<Sha256> as KeyInit>::new_from_slice(b"Jefe").unwrap();
-        let mut m = mac.clone();
-        m.update(b"what do ya want for nothing?");
-        let full = m.finalize().into_bytes();
-        let want = [0x5b, 0xdc, 0xc1, 0x46, 0xbf, 0x60, 0x75, 0x4e, 0x6a, 0x04, 0x24, 0x26, 0x08, 0x95, 0x75, 0xc7];
-        assert_eq!(&full[..16], &want);
+    fn seal_matches_the_gcm_specifications_test_case_14() {
+        let k = SessionKey::new(&[0; KEY_LEN]);
+        let mut body = [0u8; 16];
+        let tag = k.seal(0, 0, &[], &mut body);
+        let hex = |b: &[u8]| b.iter().map(|x| format!("{x:02x}")).collect::<String>();
+        assert_eq!(hex(&body), "cea7403d4d606b6e074ec5d3baf39d18");
+        assert_eq!(hex(&tag), "d0d1c8a799996bf0265b98b5d48ab919");
+        assert!(k.open(0, 0, &[], &mut body, &tag));
+        assert_eq!(body, [0; 16]);
     }
 
     #[test]
-    fn verify_refuses_any_flipped_bit() {
+    fn open_refuses_any_flipped_bit_another_key_nonce_or_header() {
         let key = SessionKey::new(&[7u8; KEY_LEN]);
-        let data = b"teleop sample";
-        let tag = key.tag(data);
-        assert!(key.verify(data, &tag));
+        let (header, plain) = (*b"header", *b"teleop sample");
+        let mut sealed = plain;
+        let tag = key.seal(1, 5, &header, &mut sealed);
+        assert_ne!(sealed, plain, "the payload is encrypted");
+        let opens = |k: &SessionKey, kind, seq, h: &[u8], body: &[u8], t: &[u8]| {
+            let mut b = body.to_vec();
+            k.open(kind, seq, h, &mut b, t) && b == plain
+        };
+        assert!(opens(&key, 1, 5, &header, &sealed, &tag));
         for i in 0..TAG_LEN * 8 {
             let mut t = tag;
             t[i / 8] ^= 1 << (i % 8);
-            assert!(!key.verify(data, &t));
+            assert!(!opens(&key, 1, 5, &header, &sealed, &t));
         }
-        assert!(!SessionKey::new(&[8u8; KEY_LEN]).verify(data, &tag), "another session's key");
-        assert!(!key.verify(data, &tag[..15]), "short tag");
+        let mut flipped = sealed;
+        flipped[3] ^= 0x10;
+        assert!(!opens(&key, 1, 5, &header, &flipped, &tag), "a payload bit");
+        assert!(!opens(&key, 1, 5, b"heaDer", &sealed, &tag), "a header bit");
+        assert!(!opens(&key, 2, 5, &header, &sealed, &tag), "another kind");
+        assert!(!opens(&key, 1, 6, &header, &sealed, &tag), "another sequence number");
+        assert!(!opens(&SessionKey::new(&[8u8; KEY_LEN]), 1, 5, &header, &sealed, &tag), "another session's key");
+        assert!(!opens(&key, 1, 5, &header, &sealed, &tag[..15]), "short tag");
     }
 
     #[test]

@@ -12,8 +12,9 @@
 //! * [`handshake`] — the credential's proof (SCRAM with Argon2id): it answers the server's
 //!   challenge, so nothing captured can be replayed; the server stores no secret; the session
 //!   key is derived from the proof's key and both nonces, and never sent.
-//! * [`auth`] — every datagram carries a 128-bit HMAC-SHA-256 tag under the session key agreed
-//!   at join; [`auth::ReplayWindow`] rejects replayed and stale sequence numbers.
+//! * [`auth`] — every datagram is sealed with AES-256-GCM under the session key agreed
+//!   at join (header authenticated, payload encrypted, a 128-bit tag);
+//!   [`auth::ReplayWindow`] rejects replayed and stale sequence numbers.
 //!
 //! ITP, the historical anchor, had sequence numbers but no timestamps and a disabled checksum;
 //! every message here is versioned, timestamped by its sender, length-exact, validated field by

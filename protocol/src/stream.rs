@@ -105,25 +105,42 @@ fn write_header(w: &mut Writer, kind: Kind, flags: u8, session: u64, seq: u64, s
     w.u64(send_time_ns);
 }
 
-/// Peeks, checks the kind and the tag: the common front half of every decode.
-fn open<'a>(buf: &'a [u8], want: Kind, key: &SessionKey) -> Result<(Header, Reader<'a>), DecodeError> {
+/// The longest datagram: room to decrypt any of them on the stack.
+const MAX_LEN: usize = SERVER_LEN;
+
+/// Peeks, checks the kind, authenticates and decrypts into `plain`: the common front half of
+/// every decode.
+fn open<'a>(
+    buf: &[u8],
+    want: Kind,
+    key: &SessionKey,
+    plain: &'a mut [u8; MAX_LEN],
+) -> Result<(Header, Reader<'a>), DecodeError> {
     let h = peek(buf)?;
     if h.kind != want {
         return Err(DecodeError::WrongKind { got: h.kind as u8, want: want as u8 });
     }
-    let (body, tag) = buf.split_at(buf.len() - TAG_LEN);
-    if !key.verify(body, tag) {
+    let n = buf.len() - TAG_LEN;
+    let plain = &mut plain[..n];
+    plain.copy_from_slice(&buf[..n]);
+    let (header, body) = plain.split_at_mut(HEADER_LEN);
+    if !key.open(h.kind as u8, h.seq, header, body, &buf[n..]) {
         return Err(DecodeError::BadTag);
     }
-    let mut r = Reader::new(body);
+    let mut r = Reader::new(plain);
     r.bytes::<HEADER_LEN>();
     Ok((h, r))
 }
 
-fn seal(buf: &mut [u8], key: &SessionKey) {
+/// Encrypts a datagram written in the clear (header, payload, room for the tag) in place: what
+/// every `encode` ends with, public for fuzzers that must reach the checks behind the tag.
+/// `buf` holds at least a header and a tag.
+pub fn seal(buf: &mut [u8], key: &SessionKey) {
     let n = buf.len() - TAG_LEN;
-    let tag = key.tag(&buf[..n]);
-    buf[n..].copy_from_slice(&tag);
+    let (kind, seq) = (buf[6], u64::from_le_bytes(buf[16..24].try_into().expect("8 bytes")));
+    let (header, rest) = buf.split_at_mut(HEADER_LEN);
+    let (body, tag) = rest.split_at_mut(n - HEADER_LEN);
+    tag.copy_from_slice(&key.seal(kind, seq, header, body));
 }
 
 fn check_dim(dim: u8) -> Result<usize, DecodeError> {
@@ -261,7 +278,8 @@ impl MasterSample {
     /// bytes, dimension, and every number (finite, in range, zero beyond the dimension).
     /// Replay is the session's to check, with [`crate::ReplayWindow`], after this succeeds.
     pub fn decode(buf: &[u8], key: &SessionKey) -> Result<Self, DecodeError> {
-        let (h, mut r) = open(buf, Kind::Master, key)?;
+        let mut plain = [0u8; MAX_LEN];
+        let (h, mut r) = open(buf, Kind::Master, key, &mut plain)?;
         if h.flags & !(MASTER_FLAG_MEASURED | MASTER_FLAG_NO_FORCE) != 0 {
             return Err(DecodeError::UnknownFlags(h.flags));
         }
@@ -402,7 +420,8 @@ impl ServerSample {
 
     /// Decodes and validates as [`MasterSample::decode`] does.
     pub fn decode(buf: &[u8], key: &SessionKey) -> Result<Self, DecodeError> {
-        let (h, mut r) = open(buf, Kind::Server, key)?;
+        let mut plain = [0u8; MAX_LEN];
+        let (h, mut r) = open(buf, Kind::Server, key, &mut plain)?;
         if h.flags != 0 {
             return Err(DecodeError::UnknownFlags(h.flags));
         }
@@ -514,7 +533,8 @@ impl TaskSample {
 
     /// Decodes and validates as [`MasterSample::decode`] does.
     pub fn decode(buf: &[u8], key: &SessionKey) -> Result<Self, DecodeError> {
-        let (h, mut r) = open(buf, Kind::Task, key)?;
+        let mut plain = [0u8; MAX_LEN];
+        let (h, mut r) = open(buf, Kind::Task, key, &mut plain)?;
         if h.flags != 0 {
             return Err(DecodeError::UnknownFlags(h.flags));
         }

@@ -2,7 +2,7 @@
 //! whatever decodes after re-signing.
 #![no_main]
 use libfuzzer_sys::fuzz_target;
-use teleop_protocol::{stream::peek, ServerSample, SessionKey, SERVER_LEN, TAG_LEN};
+use teleop_protocol::{stream::peek, ServerSample, SessionKey, SERVER_LEN};
 
 fuzz_target!(|data: &[u8]| {
     let key = SessionKey::new(&[0xa5; 32]);
@@ -11,8 +11,7 @@ fuzz_target!(|data: &[u8]| {
     if data.len() == SERVER_LEN {
         let mut buf = [0u8; SERVER_LEN];
         buf.copy_from_slice(data);
-        let tag = key.tag(&buf[..SERVER_LEN - TAG_LEN]);
-        buf[SERVER_LEN - TAG_LEN..].copy_from_slice(&tag);
+        teleop_protocol::stream::seal(&mut buf, &key);
         if let Ok(s) = ServerSample::decode(&buf, &key) {
             let mut again = [0u8; SERVER_LEN];
             s.encode(&key, &mut again);

@@ -2,7 +2,7 @@
 //! re-encodes to the same bytes. Re-signed half the time to reach the field checks.
 #![no_main]
 use libfuzzer_sys::fuzz_target;
-use teleop_protocol::{SessionKey, TaskSample, TAG_LEN, TASK_LEN};
+use teleop_protocol::{SessionKey, TaskSample, TASK_LEN};
 
 fuzz_target!(|data: &[u8]| {
     let key = SessionKey::new(&[0x5a; 32]);
@@ -10,8 +10,7 @@ fuzz_target!(|data: &[u8]| {
     if data.len() == TASK_LEN {
         let mut buf = [0u8; TASK_LEN];
         buf.copy_from_slice(data);
-        let tag = key.tag(&buf[..TASK_LEN - TAG_LEN]);
-        buf[TASK_LEN - TAG_LEN..].copy_from_slice(&tag);
+        teleop_protocol::stream::seal(&mut buf, &key);
         if let Ok(m) = TaskSample::decode(&buf, &key) {
             let mut again = [0u8; TASK_LEN];
             m.encode(&key, &mut again);

@@ -52,14 +52,37 @@ fn encoded_master(m: &MasterSample) -> [u8; MASTER_LEN] {
     buf
 }
 
-/// Re-signs a datagram after tampering with its body, to reach the checks behind the tag.
+/// Seals a datagram given in the clear (after tampering with its payload), to reach the checks
+/// behind the tag.
 fn resign(buf: &mut [u8]) {
     seal(buf, &key());
 }
 
+/// A datagram sealed under [`key`] with its payload decrypted: the bytes as laid out in
+/// PROTOCOL.md (its tag left as it was).
+fn clear<const N: usize>(sealed: &[u8; N]) -> [u8; N] {
+    let mut b = *sealed;
+    let (kind, seq) = (b[6], u64::from_le_bytes(b[16..24].try_into().unwrap()));
+    let (header, rest) = b.split_at_mut(HEADER_LEN);
+    let (body, tag) = rest.split_at_mut(N - HEADER_LEN - TAG_LEN);
+    let tag = tag.to_vec();
+    assert!(key().open(kind, seq, header, body, &tag), "sealed under another key");
+    b
+}
+
+/// `clear` sealed again: the datagram as sent.
+fn resealed<const N: usize>(clear: &[u8; N]) -> [u8; N] {
+    let mut b = *clear;
+    resign(&mut b);
+    b
+}
+
 #[test]
 fn layout_matches_protocol_md() {
-    let b = encoded_master(&master());
+    let sent = encoded_master(&master());
+    let b = clear(&sent);
+    assert_ne!(&sent[32..256], &b[32..256], "the payload travels encrypted");
+    assert_eq!(&sent[..32], &b[..32], "the header in the clear");
     assert_eq!(&b[0..4], b"TLOP");
     assert_eq!(u16::from_le_bytes([b[4], b[5]]), PROTOCOL_VERSION);
     assert_eq!(b[6], 1, "kind at 6");
@@ -76,10 +99,11 @@ fn layout_matches_protocol_md() {
     assert_eq!(u64::from_le_bytes(b[192..200].try_into().unwrap()), 321, "hold at 192");
     assert_eq!(f64::from_le_bytes(b[200..208].try_into().unwrap()), 0.25, "link energy at 200");
     assert_eq!(f64::from_le_bytes(b[216..224].try_into().unwrap()), -1.5, "link wave at 208");
-    assert_eq!(&b[256..272], &key().tag(&b[..256]), "tag at 256");
+    assert_eq!(resealed(&b), sent, "tag at 256: sealing the clear bytes gives the datagram sent");
 
-    let mut s = [0u8; SERVER_LEN];
-    server().encode(&key(), &mut s);
+    let mut sent = [0u8; SERVER_LEN];
+    server().encode(&key(), &mut sent);
+    let s = clear(&sent);
     assert_eq!(s[6], 2);
     assert_eq!(u64::from_le_bytes(s[32..40].try_into().unwrap()), 9, "echo_seq at 32");
     assert_eq!(u64::from_le_bytes(s[40..48].try_into().unwrap()), 123_456_789, "echo time at 40");
@@ -95,7 +119,7 @@ fn layout_matches_protocol_md() {
     assert_eq!(f64::from_le_bytes(s[400..408].try_into().unwrap()), -0.016, "passivity at 400");
     assert_eq!(f64::from_le_bytes(s[408..416].try_into().unwrap()), 1.75, "link energy at 408");
     assert_eq!(f64::from_le_bytes(s[416..424].try_into().unwrap()), -2.0, "link wave at 416");
-    assert_eq!(&s[464..480], &key().tag(&s[..464]), "tag at 464");
+    assert_eq!(resealed(&s), sent, "tag at 464");
 }
 
 #[test]
@@ -134,62 +158,62 @@ fn every_refusal_is_named() {
     );
 
     // Behind a valid tag: the field checks.
-    let mut b = good;
+    let mut b = clear(&good);
     b[40..48].copy_from_slice(&f64::NAN.to_le_bytes());
     resign(&mut b);
     assert_eq!(err(&b), DecodeError::NonFinite { field: "position", index: 0 });
-    let mut b = good;
+    let mut b = clear(&good);
     b[144..152].copy_from_slice(&f64::INFINITY.to_le_bytes());
     resign(&mut b);
     assert_eq!(err(&b), DecodeError::NonFinite { field: "wrench", index: 1 });
-    let mut b = good;
+    let mut b = clear(&good);
     b[88..96].copy_from_slice(&1e5f64.to_le_bytes());
     resign(&mut b);
     assert!(matches!(err(&b), DecodeError::OutOfRange { field: "velocity", index: 0, .. }));
-    let mut b = good;
+    let mut b = clear(&good);
     b[56..64].copy_from_slice(&1.0f64.to_le_bytes());
     resign(&mut b);
     assert_eq!(err(&b), DecodeError::UnusedNotZero { field: "position", index: 2 });
-    let mut b = good;
+    let mut b = clear(&good);
     b[32] = 7;
     resign(&mut b);
     assert_eq!(err(&b), DecodeError::BadDimension(7));
-    let mut b = good;
+    let mut b = clear(&good);
     b[7] = 0x81;
     resign(&mut b);
     assert_eq!(err(&b), DecodeError::UnknownFlags(0x81));
-    let mut b = good;
+    let mut b = clear(&good);
     b[7] = 0x04;
     resign(&mut b);
     assert_eq!(err(&b), DecodeError::UnknownFlags(0x04), "flags: bit 0 measured, bit 1 no force, no other");
-    let mut b = good;
+    let mut b = clear(&good);
     b[35] = 1;
     resign(&mut b);
     assert_eq!(err(&b), DecodeError::ReservedNotZero);
-    let mut b = good;
+    let mut b = clear(&good);
     b[192..200].copy_from_slice(&(MAX_HOLD_NS + 1).to_le_bytes());
     resign(&mut b);
     assert!(matches!(err(&b), DecodeError::OutOfRange { field: "hold_ns", .. }), "a hold over 10 s");
-    let mut b = good;
+    let mut b = clear(&good);
     b[184..192].fill(0);
     resign(&mut b);
     assert!(matches!(err(&b), DecodeError::OutOfRange { field: "hold_ns", .. }), "a hold without an echo");
-    let mut b = good;
+    let mut b = clear(&good);
     b[200..208].copy_from_slice(&(-1.0f64).to_le_bytes());
     resign(&mut b);
     assert!(
         matches!(err(&b), DecodeError::OutOfRange { field: "link_energy", .. }),
         "energy that left, reported as in"
     );
-    let mut b = good;
+    let mut b = clear(&good);
     b[200..208].copy_from_slice(&f64::NAN.to_le_bytes());
     resign(&mut b);
     assert_eq!(err(&b), DecodeError::NonFinite { field: "link_energy", index: 0 });
-    let mut b = good;
+    let mut b = clear(&good);
     b[208..216].copy_from_slice(&2e5f64.to_le_bytes());
     resign(&mut b);
     assert!(matches!(err(&b), DecodeError::OutOfRange { field: "link_wave", index: 0, .. }));
-    let mut b = good;
+    let mut b = clear(&good);
     b[224..232].copy_from_slice(&1.0f64.to_le_bytes());
     resign(&mut b);
     assert_eq!(err(&b), DecodeError::UnusedNotZero { field: "link_wave", index: 2 });
@@ -198,7 +222,7 @@ fn every_refusal_is_named() {
     server().encode(&k, &mut s);
     assert_eq!(MasterSample::decode(&s, &k).unwrap_err(), DecodeError::WrongKind { got: 2, want: 1 });
     assert_eq!(ServerSample::decode(&s, &k), Ok(server()));
-    let mut bad_state = s;
+    let mut bad_state = clear(&s);
     bad_state[57] |= 0x80;
     resign(&mut bad_state);
     assert_eq!(ServerSample::decode(&bad_state, &k).unwrap_err(), DecodeError::ReservedNotZero, "state bit 7");
@@ -351,12 +375,14 @@ fn task_samples_round_trip_and_are_validated() {
     let mut b = [0u8; TASK_LEN];
     task().encode(&k, &mut b);
     assert_eq!(TaskSample::decode(&b, &k), Ok(task()));
+    let sent = b;
+    let b = clear(&sent);
     assert_eq!(b[6], 3, "kind 3");
     assert_eq!(u64::from_le_bytes(b[32..40].try_into().unwrap()), 1234, "tick at 32");
     assert_eq!((b[40], b[41]), (3, 0b001), "joints at 40, state at 41");
     assert_eq!(f64::from_le_bytes(b[48..56].try_into().unwrap()), 1.7, "q at 48");
     assert_eq!(f64::from_le_bytes(b[336..344].try_into().unwrap()), 0.9, "metrics at 336");
-    assert_eq!(&b[400..416], &k.tag(&b[..400]), "tag at 400");
+    assert_eq!(resealed(&b), sent, "tag at 400");
     let err = |b: &[u8]| TaskSample::decode(b, &k).unwrap_err();
     let mut x = b;
     x[40] = 10;
