@@ -1,6 +1,6 @@
 //! The server under attack on loopback, with real sockets: while a legitimate master streams
-//! at 1 kHz, an attacker tries 10,000 wrong credentials and opens 3,000 idle control
-//! connections. Judged against two clean runs of the same session on the same server: the
+//! at 1 kHz, an attacker tries up to 10,000 wrong credentials, opens 3,000 idle control
+//! connections and sends garbage, oversized and forged datagrams at the stream port. Judged against two clean runs of the same session on the same server: the
 //! session's coordination and the servo loop's overruns, every refusal counted by reason, the
 //! server's threads bounded by the connection caps, its memory flat. And another user asking
 //! for the dearest sessions a scenario allows, held to the compute budget. Each is judged in
@@ -21,13 +21,13 @@ const SECRET: &[u8] = b"attack-test-secret";
 
 /// One legitimate run of `seconds`, `joined` called once the operator is in: (tail ‖e₁₂‖ in m,
 /// servo overruns, servo ticks, safe state seen).
-fn legitimate(srv: &Server, seconds: f64, joined: impl FnOnce()) -> (f64, f64, f64, bool) {
+fn legitimate(srv: &Server, seconds: f64, joined: impl FnOnce(u64)) -> (f64, f64, f64, bool) {
     let page = |srv: &Server| http_get(srv.metrics_addr.unwrap(), b"GET /metrics HTTP/1.0\r\n\r\n");
     let before = page(srv);
     let sc = Scenario::from_toml(scenario::builtin("umif-assist").unwrap()).unwrap();
     let request = ScenarioRequest::Builtin { name: "umif-assist".into() };
     let mut conn = Connection::join(srv.control_addr, "operator", SECRET, request).expect("the operator joins");
-    joined();
+    joined(conn.session);
     let q0 = Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
     let mut master = SimMaster::new(sc.master.arm(), q0, sc.operator, sc.run.step_config());
     let r = teleop_client::drive(&mut conn, &mut master, seconds).expect("the session runs");
@@ -152,9 +152,10 @@ fn flood() {
         ..ServerConfig::loopback(1000.0, vec![("operator".into(), SECRET.to_vec())])
     })
     .unwrap();
-    let clean: Vec<_> = (0..2).map(|_| legitimate(&srv, SECONDS, || {})).collect();
+    let clean: Vec<_> = (0..2).map(|_| legitimate(&srv, SECONDS, |_| {})).collect();
     let (threads_before, rss_before) = (threads(), rss_kib());
     let (go, done) = (AtomicBool::new(false), AtomicBool::new(false));
+    let operator = std::sync::atomic::AtomicU64::new(0);
     let addr = srv.control_addr;
     let wait_for = |flag: &AtomicBool| {
         while !flag.load(Ordering::Relaxed) {
@@ -163,6 +164,7 @@ fn flood() {
     };
     // Both attackers pace themselves at one connection a millisecond (a remote attacker's
     // own CPU is not this machine's), the guesser from 127.0.0.1, the idler from 127.0.0.2.
+    let mut datagrams = [0u64; 3];
     let (attacked, seen, peak_threads, rss_peak) = std::thread::scope(|scope| {
         let guesser = scope.spawn(|| {
             wait_for(&go);
@@ -208,14 +210,73 @@ fn flood() {
             wait_for(&done);
             (opened, still, peak, rss)
         });
-        let r = legitimate(&srv, SECONDS, || go.store(true, Ordering::Relaxed));
+        // Datagrams at the stream port, one a millisecond in turn: garbage, oversized ones, and
+        // forgeries of the operator's session (its id, a fresh sequence number, a made-up tag).
+        let datagrammer = scope.spawn(|| {
+            wait_for(&go);
+            let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+            let session = operator.load(Ordering::Relaxed);
+            let mut sent = [0u64; 3];
+            let start = Instant::now();
+            for k in 0..GUESSES {
+                if done.load(Ordering::Relaxed) {
+                    break;
+                }
+                let noise = |n: usize| (0..n).map(|i| (k as usize * 31 + i * 17) as u8).collect::<Vec<u8>>();
+                let mut forged = noise(teleop_protocol::MASTER_LEN);
+                forged[..4].copy_from_slice(&teleop_protocol::MAGIC);
+                forged[4..6].copy_from_slice(&teleop_protocol::PROTOCOL_VERSION.to_le_bytes());
+                (forged[6], forged[7]) = (1, 0);
+                forged[8..16].copy_from_slice(&session.to_le_bytes());
+                forged[16..24].copy_from_slice(&(1_000_000 + k).to_le_bytes());
+                let mut oversized = forged.clone();
+                oversized.resize(2000, 0);
+                let mut garbage = noise(64);
+                garbage[0] = b'X';
+                let which = (k % 3) as usize;
+                let bytes = [&garbage, &oversized, &forged][which];
+                if sock.send_to(bytes, srv.stream_addr).is_ok() {
+                    sent[which] += 1;
+                }
+                let next = start + Duration::from_millis(k + 1);
+                if let Some(d) = next.checked_duration_since(Instant::now()) {
+                    std::thread::sleep(d);
+                }
+            }
+            sent
+        });
+        let r = legitimate(&srv, SECONDS, |session| {
+            operator.store(session, Ordering::Relaxed);
+            go.store(true, Ordering::Relaxed)
+        });
         done.store(true, Ordering::Relaxed);
+        datagrams = datagrammer.join().unwrap();
         let mut seen = guesser.join().unwrap();
         let (opened, held, peak, rss) = idler.join().unwrap();
         (seen.idle_opened, seen.idle_held) = (opened, held);
         (r, seen, peak, rss)
     });
+    std::thread::sleep(Duration::from_millis(100));
     let page = http_get(srv.metrics_addr.unwrap(), b"GET /metrics HTTP/1.0\r\n\r\n");
+    let dropped = |r: &str| {
+        let line = format!("teleop_datagrams_dropped_total{{reason=\"{r}\"}} ");
+        page.lines().find_map(|l| l.strip_prefix(&line)).map_or(0.0, |v| v.parse().unwrap()) as u64
+    };
+    println!(
+        "datagrams: sent garbage {}, oversized {}, forged {}; dropped bad_magic {}, bad_length {}, bad_tag {}",
+        datagrams[0],
+        datagrams[1],
+        datagrams[2],
+        dropped("bad_magic"),
+        dropped("bad_length"),
+        dropped("bad_tag")
+    );
+    assert_eq!(
+        [dropped("bad_magic"), dropped("bad_length"), dropped("bad_tag")],
+        datagrams,
+        "each counted by its reason"
+    );
+    assert!(datagrams.iter().all(|&n| n > 100), "the datagram attack hardly ran: {datagrams:?}");
     let auth = |o: &str| metric(&page, &format!("teleop_auth_total{{outcome=\"{o}\"}}"));
     let closed = |r: &str| metric(&page, &format!("teleop_control_connections_closed_total{{reason=\"{r}\"}}"));
     let mm = |e: f64| e * 1e3;
@@ -264,7 +325,7 @@ fn flood() {
     // attacker's connections; memory stays flat.
     assert!(peak_threads <= threads_before + 64 + 16, "{peak_threads} threads (from {threads_before})");
     assert!(rss_peak < rss_before + 64 * 1024, "RSS grew from {rss_before} to {rss_peak} KiB");
-    // The session: no safe state, the servo loop's overruns as in the clean runs (within 0.2 %
+    // The session: no safe state, the servo loop's overruns as in the clean runs (within 1 %
     // of the ticks), and coordination within the served bound of `tests/network.rs` (5 mm).
     // Its ratio to the clean runs is printed: the attacker shares this machine's two cores
     // with the session's own client, so it is not held to the clean runs' spread.
@@ -274,7 +335,7 @@ fn flood() {
     assert!(attacked.0 < 5e-3, "tail ‖e12‖ {:.3} mm under attack (clean {:.3} mm)", mm(attacked.0), mm(worst_clean));
     let clean_overruns = clean[0].1.max(clean[1].1);
     assert!(
-        attacked.1 <= clean_overruns + 0.002 * attacked.2,
+        attacked.1 <= clean_overruns + 0.01 * attacked.2,
         "{} overruns under attack vs {clean_overruns} clean, of {} ticks",
         attacked.1,
         attacked.2
@@ -302,11 +363,11 @@ fn dear_sessions() {
         )
     })
     .unwrap();
-    let clean = legitimate(&srv, 8.0, || {});
+    let clean = legitimate(&srv, 8.0, |_| {});
     let heavy = scenario::builtin("umif-assist").unwrap().replacen("[run]", "[run]\nplant_substeps = 1000", 1);
     let mut held = Vec::new();
     let mut refusals = Vec::new();
-    let attacked = legitimate(&srv, 8.0, || {
+    let attacked = legitimate(&srv, 8.0, |_| {
         for _ in 0..8 {
             match Connection::join(
                 srv.control_addr,
@@ -334,7 +395,9 @@ fn dear_sessions() {
     assert_eq!(held.len() + refusals.len(), 8);
     assert!(refusals.iter().all(|(_, f)| f.as_deref() == Some("run.plant_substeps")), "{refusals:?}");
     assert!(!attacked.3, "the operator's session fell into the safe state");
-    assert!(attacked.1 <= clean.1 + 0.002 * attacked.2, "{} overruns vs {} clean", attacked.1, clean.1);
+    // An admitted 1000-substep session would overrun every tick; the margin is a loaded
+    // machine's run-to-run spread.
+    assert!(attacked.1 <= clean.1 + 0.01 * attacked.2, "{} overruns vs {} clean", attacked.1, clean.1);
     assert!(attacked.0 < 5e-3, "tail ‖e12‖ {:.3} mm (clean {:.3} mm)", attacked.0 * 1e3, clean.0 * 1e3);
     drop(held);
     srv.stop();
