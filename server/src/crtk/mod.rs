@@ -90,6 +90,21 @@ fn side(t: f64, (x, xd, f, q, qd, tau): Side) -> SideMessages {
     }
 }
 
+/// [`side`] written over `s` (its frame ids and joint names kept).
+fn set_side(s: &mut SideMessages, stamp: Time, (x, xd, f, q, qd, tau): Side) {
+    s.cp.header.stamp = stamp;
+    s.cp.pose = Pose { position: Vector3::planar(x), orientation: Quaternion::IDENTITY };
+    s.cv.header.stamp = stamp;
+    s.cv.twist = Twist { linear: Vector3::planar(xd), angular: Vector3::default() };
+    s.cf.header.stamp = stamp;
+    s.cf.wrench = Wrench { force: Vector3::planar(f), torque: Vector3::default() };
+    s.js.header.stamp = stamp;
+    for (v, a) in [(&mut s.js.position, q), (&mut s.js.velocity, qd), (&mut s.js.effort, tau)] {
+        v.clear();
+        v.extend_from_slice(&a);
+    }
+}
+
 impl CrtkMessages {
     /// Tick `t`, computed by the servo tick that started at `servo_ns` (CLOCK_MONOTONIC; 0
     /// where there was none, as in a headless simulation).
@@ -110,6 +125,20 @@ impl CrtkMessages {
                 servo_stamp_ns: servo_ns,
             },
         }
+    }
+
+    /// What [`of`](Self::of) gives, written over `self` in place: its strings and vectors are
+    /// kept, so that a recorder builds every view tick after the first without allocating.
+    pub fn set(&mut self, t: &Tick, servo_ns: u64) {
+        let stamp = Time::from_secs(t.t);
+        set_side(&mut self.master, stamp, (t.x_m, t.xd_m, t.f_h, t.q_m, t.qd_m, t.tau_m));
+        set_side(&mut self.slave, stamp, (t.x_s, t.xd_s, t.f_e, t.q_s, t.qd_s, t.tau_s));
+        self.servo_cf.header.stamp = stamp;
+        self.servo_cf.wrench = Wrench { force: Vector3::planar(t.t1), torque: Vector3::default() };
+        let c = &mut self.coordination;
+        c.header.stamp = stamp;
+        (c.e11, c.e12, c.f_hat, c.passivity) = (Vector3::planar(t.e11), Vector3::planar(t.e12), t.f_hat, t.passivity);
+        (c.assist, c.watchdog, c.safe_state, c.servo_stamp_ns) = (t.assist, t.watchdog, t.safe_state, servo_ns);
     }
 
     /// Each message's CDR payload (encapsulation header included), in [`TOPICS`] order, written
@@ -183,6 +212,14 @@ mod tests {
             ..Default::default()
         };
         let m = CrtkMessages::of(&t, 42);
+        // Written over another tick's messages, the same bytes.
+        let mut over =
+            CrtkMessages::of(&Tick { k: 3, t: 1.5, x_m: [9.0, 9.0], q_s: [7.0, 7.0], ..Default::default() }, 1);
+        over.set(&t, 42);
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        m.encode_each(&mut Vec::new(), |i, payload| a.push((i, payload.to_vec())));
+        over.encode_each(&mut Vec::new(), |i, payload| b.push((i, payload.to_vec())));
+        assert_eq!(a, b);
         let mut p = Vec::new();
         m.encode_each(&mut Vec::new(), |i, payload| p.push((i, payload.to_vec())));
         assert_eq!(p.iter().map(|p| p.0).collect::<Vec<_>>(), (0..10).collect::<Vec<_>>());

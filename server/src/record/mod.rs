@@ -88,8 +88,15 @@ pub trait Recorded: Send + 'static {
     /// Further channels the tick is also written on, as standard messages (a teleoperation
     /// tick as the CRTK messages the ROS 2 bridge publishes), under `/teleop/`.
     const VIEWS: &'static [crate::crtk::Topic] = &[];
-    /// Those messages' payloads, each with its index into [`VIEWS`](Self::VIEWS).
-    fn encode_views(&self, _buf: &mut Vec<u8>, _f: &mut dyn FnMut(usize, &[u8])) {}
+    /// Those messages' payloads, each with its index into [`VIEWS`](Self::VIEWS), built in
+    /// `scratch` (kept by the caller from tick to tick, so that they need no allocation).
+    fn encode_views(
+        &self,
+        _scratch: &mut Option<crate::crtk::CrtkMessages>,
+        _buf: &mut Vec<u8>,
+        _f: &mut dyn FnMut(usize, &[u8]),
+    ) {
+    }
 }
 
 impl Recorded for Tick {
@@ -106,8 +113,17 @@ impl Recorded for Tick {
         self.k
     }
     const VIEWS: &'static [crate::crtk::Topic] = &crate::crtk::TOPICS;
-    fn encode_views(&self, buf: &mut Vec<u8>, f: &mut dyn FnMut(usize, &[u8])) {
-        crate::crtk::CrtkMessages::of(self, 0).encode_each(buf, f)
+    fn encode_views(
+        &self,
+        scratch: &mut Option<crate::crtk::CrtkMessages>,
+        buf: &mut Vec<u8>,
+        f: &mut dyn FnMut(usize, &[u8]),
+    ) {
+        match scratch {
+            Some(m) => m.set(self, 0),
+            None => *scratch = Some(crate::crtk::CrtkMessages::of(self, 0)),
+        }
+        scratch.as_ref().expect("set above").encode_each(buf, f)
     }
 }
 
@@ -161,6 +177,8 @@ pub struct Recorder<M: Recorded = Tick> {
     views: Vec<u16>,
     view_every: u64,
     view_buf: Vec<u8>,
+    /// The view's messages, rewritten each view tick (see [`Recorded::encode_views`]).
+    view_msgs: Option<crate::crtk::CrtkMessages>,
     view_seq: u32,
     kind: std::marker::PhantomData<M>,
 }
@@ -236,6 +254,7 @@ impl<M: Recorded> Recorder<M> {
             views,
             view_every,
             view_buf: Vec::with_capacity(512),
+            view_msgs: None,
             view_seq: 0,
             kind: std::marker::PhantomData,
         })
@@ -278,7 +297,7 @@ impl<M: Recorded> Recorder<M> {
         if self.view_every > 0 && tick.index() % self.view_every == 0 {
             let (writer, views, seq) = (&mut self.writer, &self.views, self.view_seq);
             let mut failed = None;
-            tick.encode_views(&mut self.view_buf, &mut |i, payload| {
+            tick.encode_views(&mut self.view_msgs, &mut self.view_buf, &mut |i, payload| {
                 let header = mcap::records::MessageHeader {
                     channel_id: views[i],
                     sequence: seq,
