@@ -10,6 +10,7 @@
 //! recording of the kind asked for, named by file and by place in it.
 
 pub mod cdr;
+pub mod checkpoint;
 pub mod continuum;
 pub mod continuum_grasp;
 mod error;
@@ -20,12 +21,14 @@ pub mod task;
 pub use error::{RecordError, RecordingFile, Result};
 
 use crate::error::Chain;
+use checkpoint::CheckpointSink;
 use std::collections::{BTreeMap, HashSet};
 use std::fs::File;
-use std::io::{BufWriter, Seek, Write};
+use std::io::{Seek, Write};
 use std::path::{Path, PathBuf};
-use std::sync::mpsc::{sync_channel, SyncSender};
+use std::sync::mpsc::{sync_channel, RecvTimeoutError, SyncSender};
 use std::thread::JoinHandle;
+use std::time::Instant;
 use teleop_core::sim::{Scenario, Tick};
 
 /// A recording read back: the scenario it was made from (stored as MCAP metadata), the
@@ -162,8 +165,16 @@ impl<T: Write + Seek + Send> Sink for T {}
 
 /// Writes one recording synchronously. [`RecorderThread`] runs one on its own thread; tests
 /// and tools that already own a thread use it directly.
+///
+/// What is written reaches the file at checkpoints ([`checkpoint`](Self::checkpoint), which
+/// the thread makes every [`CHECKPOINT_EVERY`](checkpoint::CHECKPOINT_EVERY), and this makes
+/// itself every [`CHECKPOINT_BYTES`](checkpoint::CHECKPOINT_BYTES)); at each the file is a
+/// complete MCAP file (see [`checkpoint`]).
 pub struct Recorder<M: Recorded = Tick> {
-    writer: mcap::Writer<BufWriter<Box<dyn Sink>>>,
+    writer: mcap::Writer<CheckpointSink>,
+    /// Uncompressed bytes written since the last checkpoint (messages and their headers).
+    unsaved: u64,
+    checkpoints: u64,
     channel: u16,
     event_channel: u16,
     events: u32,
@@ -207,10 +218,15 @@ impl<M: Recorded> Recorder<M> {
     fn open(sink: Box<dyn Sink>, path: &Path, scenario_toml: &str, rate_hz: f64, view_every: u64) -> Result<Self> {
         let start =
             |source| RecordError::Mcap { what: "cannot start an MCAP file at".into(), path: path.into(), source };
+        // Chunks are closed by checkpoints, not by size (`chunk_size(None)`), and buffered by the
+        // writer until closed (`disable_seeking`): only whole chunks, their lengths known,
+        // reach the sink.
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Lz4))
             .profile("ros2")
-            .create(BufWriter::new(sink))
+            .chunk_size(None)
+            .disable_seeking(true)
+            .create(CheckpointSink::new(sink))
             .map_err(start)?;
         let schema =
             writer.add_schema(M::SCHEMA_NAME, msg::SCHEMA_ENCODING, M::SCHEMA_TEXT.as_bytes()).map_err(start)?;
@@ -242,8 +258,12 @@ impl<M: Recorded> Recorder<M> {
                 metadata: BTreeMap::from([(SCENARIO_KEY.into(), scenario_toml.to_string())]),
             })
             .map_err(start)?;
+        // On disk at once: a recording killed before its first tick still says what it was.
+        writer.flush().map_err(start)?;
         Ok(Self {
             writer,
+            unsaved: 0,
+            checkpoints: 1,
             channel,
             event_channel,
             events: 0,
@@ -276,7 +296,39 @@ impl<M: Recorded> Recorder<M> {
             what: format!("writing event {:?} to", event.what),
             path: self.path.clone(),
             source,
+        })?;
+        self.wrote(json.len())
+    }
+
+    /// Counts a message of `len` payload bytes against the checkpoint by size.
+    fn wrote(&mut self, len: usize) -> Result<()> {
+        // The record's opcode and length, and the message header.
+        self.unsaved += len as u64 + 9 + 22;
+        if self.unsaved >= checkpoint::CHECKPOINT_BYTES {
+            self.checkpoint()?;
+        }
+        Ok(())
+    }
+
+    /// Closes the open chunk and writes everything so far to the file, which is then a complete
+    /// MCAP file without summary (see [`checkpoint`]). Does nothing to the file when nothing
+    /// was written since the last.
+    pub fn checkpoint(&mut self) -> Result<()> {
+        if self.unsaved == 0 {
+            return Ok(());
+        }
+        self.unsaved = 0;
+        self.checkpoints += 1;
+        self.writer.flush().map_err(|source| RecordError::Mcap {
+            what: "writing a checkpoint of".into(),
+            path: self.path.clone(),
+            source,
         })
+    }
+
+    /// Checkpoints made so far (the first, at creation, included).
+    pub fn checkpoints(&self) -> u64 {
+        self.checkpoints
     }
 
     pub fn write(&mut self, tick: &M) -> Result<()> {
@@ -294,6 +346,7 @@ impl<M: Recorded> Recorder<M> {
             source,
         })?;
         self.written += 1;
+        let mut bytes = self.buf.len();
         if self.view_every > 0 && tick.index() % self.view_every == 0 {
             let (writer, views, seq) = (&mut self.writer, &self.views, self.view_seq);
             let mut failed = None;
@@ -304,6 +357,7 @@ impl<M: Recorded> Recorder<M> {
                     log_time: ns,
                     publish_time: ns,
                 };
+                bytes += payload.len() + 9 + 22;
                 if let Err(e) = writer.write_to_known_channel(&header, payload) {
                     failed.get_or_insert(e);
                 }
@@ -317,7 +371,7 @@ impl<M: Recorded> Recorder<M> {
                 });
             }
         }
-        Ok(())
+        self.wrote(bytes)
     }
 
     /// Ticks written so far.
@@ -325,7 +379,7 @@ impl<M: Recorded> Recorder<M> {
         self.written
     }
 
-    /// Writes the summary, closes the MCAP (summary section, footer) and flushes the file, so
+    /// Writes the summary, closes the MCAP (summary section, footer) and writes the file, so
     /// that an error on the last bytes is reported rather than lost in a drop.
     pub fn finish<S: serde::Serialize>(self, summary: &S) -> Result<u64> {
         let Recorder { mut writer, written, path, .. } = self;
@@ -339,17 +393,21 @@ impl<M: Recorded> Recorder<M> {
             })
             .map_err(fail)?;
         writer.finish().map_err(fail)?;
-        writer.into_inner().into_inner().map_err(|e| RecordError::Io {
+        // The summary section and footer overwrite the provisional end; flushed here, so that
+        // an error on the last bytes is returned, not lost in a drop.
+        writer.into_inner().flush().map_err(|source| RecordError::Io {
             what: "finishing",
             path: path.clone(),
-            source: e.into_error(),
+            source,
         })?;
         Ok(written)
     }
 }
 
 /// Writes recordings on its own thread, so that compression and disk latency stay out of the
-/// servo loop.
+/// servo loop, with a checkpoint at most [`CHECKPOINT_EVERY`](checkpoint::CHECKPOINT_EVERY)
+/// after anything it is handed: a process killed loses at most that much of its recording
+/// beyond what was still queued.
 pub struct RecorderThread<M: Recorded = Tick> {
     /// `None` only once `finish` or `drop` has closed the queue.
     tx: Option<SyncSender<Item<M>>>,
@@ -381,10 +439,26 @@ impl<M: Recorded> RecorderThread<M> {
             .spawn(move || {
                 // On an error the thread returns, dropping `rx`: later sends fail at once
                 // instead of blocking on a queue nobody drains.
-                for item in rx {
+                let every = checkpoint::CHECKPOINT_EVERY;
+                // When the oldest item not yet in the file was written: it waits at most
+                // `every` for its checkpoint, however the items come.
+                let mut unsaved_since: Option<Instant> = None;
+                loop {
+                    let item = match unsaved_since {
+                        None => rx.recv().map_err(|_| RecvTimeoutError::Disconnected),
+                        Some(t) => rx.recv_timeout((t + every).saturating_duration_since(Instant::now())),
+                    };
                     match item {
-                        Item::Tick(tick) => recorder.write(&tick)?,
-                        Item::Event(event) => recorder.write_event(&event)?,
+                        Ok(Item::Tick(tick)) => recorder.write(&tick)?,
+                        Ok(Item::Event(event)) => recorder.write_event(&event)?,
+                        Err(RecvTimeoutError::Timeout) => {}
+                        Err(RecvTimeoutError::Disconnected) => break,
+                    }
+                    let now = Instant::now();
+                    let since = *unsaved_since.get_or_insert(now);
+                    if now.duration_since(since) >= every {
+                        recorder.checkpoint()?;
+                        unsaved_since = None;
                     }
                 }
                 Ok(recorder)
@@ -555,8 +629,16 @@ fn read_file(path: &Path) -> Result<Vec<u8>> {
 
 /// Whether a file is an MCAP recording with a channel on `topic` (what `plot` dispatches on).
 pub fn has_topic(path: &Path, topic: &str) -> bool {
-    std::fs::read(path).ok().is_some_and(|b| {
-        mcap::read::Summary::read(&b).ok().flatten().is_some_and(|s| s.channels.values().any(|c| c.topic == topic))
+    std::fs::read(path).ok().is_some_and(|b| match mcap::read::Summary::read(&b) {
+        Ok(Some(s)) => s.channels.values().any(|c| c.topic == topic),
+        // No summary (a recording as a kill left it): its channel records are in its data.
+        _ => mcap::read::ChunkFlattener::new_with_options(&b, mcap::read::Options::IgnoreEndMagic.into()).is_ok_and(
+            |records| {
+                records
+                    .map_while(|r| r.ok())
+                    .any(|r| matches!(r, mcap::records::Record::Channel(c) if c.topic == topic))
+            },
+        ),
     })
 }
 
