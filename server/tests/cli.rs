@@ -470,3 +470,90 @@ fn the_libraries_underneath_log_through_the_same_subscriber() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     assert!(targets(&out).iter().any(|t| t.starts_with("\"rustdds::")), "{}", text(&out.stderr));
 }
+
+#[test]
+fn recover_writes_a_cut_recording_whole_and_says_what_it_recovered() {
+    let dir = scratch("cli-recover");
+    let whole = dir.join("run.mcap");
+    // Long enough for several chunks (a checkpoint every 1 MiB: a headless run is faster than
+    // the recorder's clock).
+    let out = bin()
+        .args(["simulate", "umif-assist", "--duration", "10", "--quiet", "--no-plots", "--out"])
+        .arg(&whole)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let bytes = std::fs::read(&whole).unwrap();
+    // Cut as a crash would, two thirds in.
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+
+    let out = bin().arg("recover").arg(&cut).output().unwrap();
+    let stdout = text(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", text(&out.stderr));
+    let recovered = dir.join("cut.recovered.mcap");
+    let counts = topic_counts(&recovered);
+    let ticks = counts["/teleop/tick"];
+    println!("{stdout}");
+    assert!(stdout.starts_with(&format!("recovered {} into {}: ", cut.display(), recovered.display())), "{stdout}");
+    assert!(stdout.contains(&format!("/teleop/tick {ticks}, ")), "{stdout}");
+    assert!(
+        stdout.contains(&format!(" of {} bytes dropped at the tail: reading stopped at byte ", bytes.len() * 2 / 3))
+    );
+    assert!((1..10_000).contains(&ticks), "{ticks} of 10000 ticks recovered from two thirds of the file");
+    let all = topic_counts(&whole);
+    assert_eq!(counts.keys().collect::<Vec<_>>(), all.keys().collect::<Vec<_>>());
+
+    // Never onto an existing file unless told; never onto the input.
+    let again = bin().arg("recover").arg(&cut).output().unwrap();
+    assert_eq!(again.status.code(), Some(2));
+    assert!(
+        text(&again.stderr).contains("exists: pass --force to replace it, or -o to write elsewhere"),
+        "{}",
+        text(&again.stderr)
+    );
+    assert!(bin().arg("recover").arg(&cut).arg("--force").output().unwrap().status.success());
+    let onto = bin().arg("recover").arg(&cut).arg("-o").arg(&cut).arg("--force").output().unwrap();
+    assert_eq!(onto.status.code(), Some(2));
+    assert!(text(&onto.stderr).contains("that is FILE itself"), "{}", text(&onto.stderr));
+    assert_eq!(std::fs::read(&cut).unwrap().len(), bytes.len() * 2 / 3);
+
+    // A complete recording comes out with the same messages.
+    let copy = dir.join("copy.mcap");
+    let out = bin().arg("recover").arg(&whole).arg("-o").arg(&copy).output().unwrap();
+    assert!(text(&out.stdout).contains("0 of"), "{}", text(&out.stdout));
+    assert!(text(&out.stdout).ends_with("the file was complete (it had its summary)\n"), "{}", text(&out.stdout));
+    assert_eq!(topic_counts(&copy), all);
+}
+
+#[test]
+fn recover_says_what_to_do_with_what_it_cannot_recover() {
+    let dir = scratch("cli-recover-errors");
+    let missing = dir.join("none.mcap");
+    let out = bin().arg("recover").arg(&missing).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("none.mcap: no such file (give the path of a recording"),
+        "{}",
+        text(&out.stderr)
+    );
+
+    let pdf = dir.join("paper.pdf");
+    std::fs::write(&pdf, b"%PDF-1.7 not a recording\n").unwrap();
+    let out = bin().arg("recover").arg(&pdf).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(text(&out.stderr).contains("paper.pdf is not an MCAP file"), "{}", text(&out.stderr));
+
+    let empty = dir.join("empty.mcap");
+    std::fs::write(&empty, [0x89, b'M', b'C', b'A', b'P', 0x30, b'\r', b'\n']).unwrap();
+    let out = bin().arg("recover").arg(&empty).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = text(&out.stderr);
+    assert!(err.contains("nothing to recover from") && err.contains("without a footer"), "{err}");
+    assert!(!dir.join("empty.recovered.mcap").exists() && !dir.join("empty.recovered.mcap.partial").exists());
+
+    let help = text(&bin().args(["recover", "--help"]).output().unwrap().stdout);
+    for said in ["stops", "cleanly at the first", "the summary rebuilt", "Example:", "--force", "-o, --out <OUT>"] {
+        assert!(help.contains(said), "--help does not say {said:?}:\n{help}");
+    }
+}

@@ -7,6 +7,7 @@ pub mod bench_servo;
 pub mod bench_shm;
 pub mod logs;
 pub mod plot;
+pub mod recover;
 pub mod scenarios;
 pub mod serve;
 #[cfg(feature = "shm")]
@@ -62,6 +63,9 @@ pub enum Command {
     /// Draw a recording's figures: the thesis' 4.2–4.16 for teleoperation, the task's own for
     /// task recordings.
     Plot(plot::Args),
+    /// Recover a recording cut short (a killed server, a crash, a full disk) or damaged: write
+    /// what reads of it as a complete MCAP file with its summary section rebuilt.
+    Recover(recover::Args),
     /// Run teleoperation scenarios at several servo rates and print the stability table.
     Sweep(sweep::Args),
     /// Serve sessions to remote masters: control over TCP, streaming over UDP, one servo thread.
@@ -114,6 +118,7 @@ pub fn run(command: Command) -> Result<(), Error> {
     match command {
         Command::Simulate(a) => simulate::run(a),
         Command::Plot(a) => plot::run(a),
+        Command::Recover(a) => recover::run(a),
         Command::Sweep(a) => sweep::run(a),
         Command::Serve(a) => serve::run(*a),
         Command::BenchServo(a) => bench_servo::run(a),

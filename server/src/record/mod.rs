@@ -16,6 +16,7 @@ pub mod continuum_grasp;
 mod error;
 pub mod grasp;
 pub mod msg;
+pub mod recover;
 pub mod task;
 
 pub use error::{RecordError, RecordingFile, Result};
@@ -655,8 +656,12 @@ pub fn read_raw<M: Recorded>(bytes: &[u8]) -> Result<RawRecording> {
             Err(mcap::McapError::BadMagic) => {
                 return Err(RecordError::not_a_recording("not an MCAP file (no MCAP magic bytes at both ends)"))
             }
-            other => other
-                .map_err(|e| RecordError::not_a_recording(format!("damaged or truncated MCAP file: {}", Chain(&e))))?,
+            other => other.map_err(|e| {
+                RecordError::not_a_recording(format!(
+                    "damaged or truncated MCAP file: {} (`teleop-server recover` writes what reads of it to a new file)",
+                    Chain(&e)
+                ))
+            })?,
         };
         if let mcap::records::Record::Metadata(m) = record {
             let (slot, key) = match m.name.as_str() {
