@@ -345,6 +345,10 @@ fn a_recording_left_as_a_kill_leaves_it_reads_to_its_last_checkpoint_at_little_c
     assert_eq!(report["topics"]["/teleop/coordination"], kept.div_ceil(sc.record.view_every(RATE_HZ) as usize));
     assert!(report["summary"].is_null());
     assert_eq!(report["metadata"], serde_json::json!(["scenario"]));
+    // And this project's readers (plot's), as they read any recording.
+    let ours = record::read(&killed).unwrap();
+    assert_eq!((ours.ticks.len(), ours.ticks[kept - 1].k), (kept, kept as u64 - 1));
+    assert!(record::has_topic(&killed, record::TICK_TOPIC) && !record::has_topic(&killed, record::grasp::TOPIC));
 
     // The same, the old way: what the reader makes of it.
     let old_killed = dir.join("old-killed.mcap");
