@@ -1,6 +1,7 @@
 //! Recordings that survive `kill -9`: at every checkpoint the file on disk is a complete MCAP
-//! file, so that any reader — the official Python `mcap` reader as a user calls it, Foxglove,
-//! this project's own — reads everything up to the last checkpoint of a process that died.
+//! file without summary, so that a reader of such files — the official Python `mcap` reader as
+//! a user calls it, this project's own — reads everything up to the last checkpoint of a process
+//! that died.
 //!
 //! A file without a footer is what defeats the ordinary readers. The Python `make_reader` (the
 //! seeking reader, for a file) reads the file's last 37 bytes as its footer before it yields
