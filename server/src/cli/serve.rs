@@ -61,7 +61,8 @@ pub struct Args {
     /// Stop after this many seconds (default: run until killed).
     #[arg(long)]
     pub duration: Option<f64>,
-    /// Record every session to DIR/session-<id>.mcap.
+    /// Record every session to DIR/session-<id>.mcap. A server killed mid-session leaves each
+    /// readable up to its last 100 ms (without its summary section: `recover` rebuilds it).
     #[arg(long, value_name = "DIR")]
     pub record: Option<PathBuf>,
     /// Seconds a session whose connection was lost waits (in the safe state) to be resumed.
