@@ -153,14 +153,15 @@ impl Drop for CheckpointSink {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use std::io::Cursor;
     use std::sync::{Arc, Mutex};
 
-    /// A sink whose bytes the test can look at while the writer holds it.
+    /// A sink whose bytes the test can look at while the writer holds it (the recover tests'
+    /// file too).
     #[derive(Clone, Default)]
-    struct Shared(Arc<Mutex<Cursor<Vec<u8>>>>);
+    pub(crate) struct Shared(Arc<Mutex<Cursor<Vec<u8>>>>);
 
     impl Write for Shared {
         fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
@@ -178,7 +179,7 @@ mod tests {
     }
 
     impl Shared {
-        fn bytes(&self) -> Vec<u8> {
+        pub(crate) fn bytes(&self) -> Vec<u8> {
             self.0.lock().unwrap().get_ref().clone()
         }
     }

@@ -1,36 +1,12 @@
 use super::*;
+use crate::record::checkpoint::tests::Shared;
 use crate::record::msg::synthetic_tick;
 use crate::record::Recorder;
 use proptest::prelude::*;
-use std::io::{Cursor, SeekFrom};
-use std::sync::{Arc, Mutex, OnceLock};
+use std::io::Cursor;
+use std::sync::OnceLock;
 use teleop_core::sim::scenario::{builtin, DEFAULT_SCENARIO};
 use teleop_core::sim::Scenario;
-
-/// A file the test can look at while a recorder writes it.
-#[derive(Clone, Default)]
-struct Shared(Arc<Mutex<Cursor<Vec<u8>>>>);
-
-impl Write for Shared {
-    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        self.0.lock().unwrap().write(buf)
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        Ok(())
-    }
-}
-
-impl Seek for Shared {
-    fn seek(&mut self, pos: SeekFrom) -> std::io::Result<u64> {
-        self.0.lock().unwrap().seek(pos)
-    }
-}
-
-impl Shared {
-    fn bytes(&self) -> Vec<u8> {
-        self.0.lock().unwrap().get_ref().clone()
-    }
-}
 
 /// Every message of an MCAP file, as (channel, sequence, log time, payload), read by the mcap
 /// crate's own reader.
