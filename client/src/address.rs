@@ -52,6 +52,13 @@ impl From<SocketAddr> for ServerAddr {
 }
 
 impl ServerAddr {
+    /// The host as written (an IPv6 address without its brackets): the name a TLS
+    /// certificate must carry unless told otherwise.
+    pub fn host(&self) -> &str {
+        let host = self.0.rsplit_once(':').map_or(self.0.as_str(), |(h, _)| h);
+        host.strip_prefix('[').and_then(|h| h.strip_suffix(']')).unwrap_or(host)
+    }
+
     /// Every address the host has, in the resolver's order.
     pub fn resolve(&self) -> Result<Vec<SocketAddr>, JoinError> {
         let addrs: Vec<SocketAddr> =

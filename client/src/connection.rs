@@ -3,6 +3,7 @@
 
 use crate::control_link::{ControlLink, Event};
 use crate::downlink::{grow_receive_buffer, Downlink};
+use crate::endpoint::{ConnectError, ControlStream, Endpoint};
 use crate::lost::LOST_AFTER;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
@@ -43,6 +44,21 @@ pub enum JoinError {
     /// The server refused, with its reason and the offending field.
     #[error("{server} refused: {reason}{}", field.as_ref().map(|f| format!(" (field {f})")).unwrap_or_default())]
     Refused { server: SocketAddr, reason: String, field: Option<String> },
+    /// Connected, but no TLS session: the server's certificate is not the one trusted
+    /// (`--server-ca`), or is for another name (`--server-name`), or the server serves
+    /// plaintext.
+    #[error("no TLS session with {server}")]
+    Tls {
+        server: SocketAddr,
+        #[source]
+        source: std::io::Error,
+    },
+    /// Not attempted: the channel would be plaintext to an address other than loopback.
+    #[error(
+        "{server} is not loopback, and the control channel would be plaintext: give the server's certificate \
+         (--server-ca FILE, or TELEOP_SERVER_CA), or say --insecure-plaintext for a network you trust"
+    )]
+    Plaintext { server: SocketAddr },
     #[error("unexpected answer from {server}: {what}")]
     Protocol { server: SocketAddr, what: String },
 }
@@ -59,9 +75,13 @@ fn io_at(server: SocketAddr) -> impl Fn(std::io::Error) -> JoinError {
     move |source| JoinError::Io { server, source }
 }
 
-fn connect_control(server: SocketAddr) -> Result<ControlLink, JoinError> {
-    let stream = std::net::TcpStream::connect_timeout(&server, REPLY_TIMEOUT)
-        .map_err(|source| JoinError::Unreachable { server, source })?;
+fn connect_control(to: &Endpoint) -> Result<ControlLink, JoinError> {
+    let server = to.addr;
+    let stream = ControlStream::connect(to, REPLY_TIMEOUT).map_err(|e| match e {
+        ConnectError::Tcp(source) => JoinError::Unreachable { server, source },
+        ConnectError::Tls(source) => JoinError::Tls { server, source },
+        ConnectError::Plaintext => JoinError::Plaintext { server },
+    })?;
     ControlLink::new(stream).map_err(io_at(server))
 }
 
@@ -159,7 +179,7 @@ impl Proof {
 impl Connection {
     /// Joins `server` (its control address) with a credential and a scenario.
     pub fn join(
-        server: SocketAddr,
+        server: impl Into<Endpoint>,
         credential_id: &str,
         secret: &[u8],
         scenario: ScenarioRequest,
@@ -169,9 +189,14 @@ impl Connection {
 
     /// Re-attaches to `session` after its connection was lost (within the server's grace
     /// period); the session continues with a fresh key.
-    pub fn resume(server: SocketAddr, credential_id: &str, secret: &[u8], session: u64) -> Result<Self, JoinError> {
+    pub fn resume(
+        server: impl Into<Endpoint>,
+        credential_id: &str,
+        secret: &[u8],
+        session: u64,
+    ) -> Result<Self, JoinError> {
         Self::connect(
-            server,
+            server.into(),
             credential_id,
             secret,
             ScenarioRequest::Builtin { name: String::new() },
@@ -183,23 +208,24 @@ impl Connection {
     /// As [`Connection::join`], streaming through `via` (e.g. an impairment proxy) instead of
     /// straight to the server's UDP port.
     pub fn join_via(
-        server: SocketAddr,
+        server: impl Into<Endpoint>,
         credential_id: &str,
         secret: &[u8],
         scenario: ScenarioRequest,
         via: Option<SocketAddr>,
     ) -> Result<Self, JoinError> {
-        Self::connect(server, credential_id, secret, scenario, via, None)
+        Self::connect(server.into(), credential_id, secret, scenario, via, None)
     }
 
     fn connect(
-        server: SocketAddr,
+        to: Endpoint,
         credential_id: &str,
         secret: &[u8],
         scenario: ScenarioRequest,
         via: Option<SocketAddr>,
         resume: Option<u64>,
     ) -> Result<Self, JoinError> {
+        let server = to.addr;
         let io = io_at(server);
         let asked = match &scenario {
             ScenarioRequest::Builtin { name } => teleop_core::sim::scenario::builtin(name),
@@ -207,7 +233,7 @@ impl Connection {
         }
         .and_then(|text| teleop_core::sim::Scenario::from_toml(text).ok())
         .map(Box::new);
-        let mut link = connect_control(server)?;
+        let mut link = connect_control(&to)?;
         let proof = Proof::answer(&mut link, server, credential_id, secret)?;
         link.send(&ClientMsg::Join {
             client: "teleop-client".into(),
@@ -436,16 +462,17 @@ impl<S: crate::downlink::Sample> Watch<S> {
     /// names the id the stream's key is derived with (the session, or the observer) and the
     /// server's signature — or refuses.
     fn open<T>(
-        server: SocketAddr,
+        to: Endpoint,
         credential_id: &str,
         secret: &[u8],
         request: impl FnOnce(u16, String) -> ClientMsg,
         accept: impl FnOnce(&ServerMsg) -> Option<(u64, String, T)>,
     ) -> Result<(Self, T), JoinError> {
+        let server = to.addr;
         let io = io_at(server);
         let udp = UdpSocket::bind(unspecified_like(server)).map_err(&io)?;
         let port = udp.local_addr().map_err(&io)?.port();
-        let mut link = connect_control(server)?;
+        let mut link = connect_control(&to)?;
         let proof = Proof::answer(&mut link, server, credential_id, secret)?;
         link.send(&request(port, proof.hex())).map_err(&io)?;
         let reply = link.reply(REPLY_TIMEOUT).map_err(&io)?;
@@ -519,9 +546,14 @@ impl<S: crate::downlink::Sample> std::ops::DerefMut for Observer<S> {
 impl<S: crate::downlink::Sample> Observer<S> {
     /// Subscribes to `session`: `Observer<ServerSample>` (the default) for a teleoperation
     /// session, `Observer<TaskSample>` for a task session.
-    pub fn connect(server: SocketAddr, credential_id: &str, secret: &[u8], session: u64) -> Result<Self, JoinError> {
+    pub fn connect(
+        server: impl Into<Endpoint>,
+        credential_id: &str,
+        secret: &[u8],
+        session: u64,
+    ) -> Result<Self, JoinError> {
         let (watch, (observer, rate_hz)) = Watch::open(
-            server,
+            server.into(),
             credential_id,
             secret,
             |udp_port, proof| ClientMsg::Observe { proof, session, udp_port },
@@ -561,13 +593,13 @@ impl Supervisor {
     /// Opens a task session (`scenario`: a built-in task such as `grasp`, or a task's TOML).
     /// The task waits at its start pose until [`start`](Self::start).
     pub fn join(
-        server: SocketAddr,
+        server: impl Into<Endpoint>,
         credential_id: &str,
         secret: &[u8],
         scenario: ScenarioRequest,
     ) -> Result<Self, JoinError> {
         let (watch, (session, rate_hz)) = Watch::open(
-            server,
+            server.into(),
             credential_id,
             secret,
             |watch_port, proof| ClientMsg::Join {

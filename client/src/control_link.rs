@@ -1,10 +1,10 @@
-//! The client's end of the control channel: JSON lines over TCP. Replies to requests and the
+//! The client's end of the control channel: JSON lines over TCP, or TLS over TCP. Replies to requests and the
 //! session's events share the stream; events are set aside for [`ControlLink::events`] while a
 //! request waits for its reply.
 
+use crate::endpoint::ControlStream;
 use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, Write};
-use std::net::TcpStream;
 use std::time::{Duration, Instant};
 use teleop_protocol::control::{self, ClientMsg, ServerMsg};
 
@@ -17,8 +17,8 @@ pub struct Event {
 }
 
 pub struct ControlLink {
-    writer: TcpStream,
-    reader: BufReader<TcpStream>,
+    /// Reads through the buffer; writes go past it to the stream.
+    reader: BufReader<ControlStream>,
     /// A line read in part before a timeout.
     partial: Vec<u8>,
     events: VecDeque<Event>,
@@ -30,19 +30,14 @@ fn invalid(e: impl ToString) -> std::io::Error {
 }
 
 impl ControlLink {
-    pub fn new(stream: TcpStream) -> std::io::Result<Self> {
-        stream.set_nodelay(true)?;
-        Ok(Self {
-            writer: stream.try_clone()?,
-            reader: BufReader::new(stream),
-            partial: Vec::new(),
-            events: VecDeque::new(),
-            closed: false,
-        })
+    pub fn new(stream: ControlStream) -> std::io::Result<Self> {
+        Ok(Self { reader: BufReader::new(stream), partial: Vec::new(), events: VecDeque::new(), closed: false })
     }
 
     pub fn send(&mut self, msg: &ClientMsg) -> std::io::Result<()> {
-        self.writer.write_all(control::to_line(msg).as_bytes())
+        let w = self.reader.get_mut();
+        w.write_all(control::to_line(msg).as_bytes())?;
+        w.flush()
     }
 
     /// One message, waiting at most `timeout`; `None` on timeout or once the server closed.
@@ -50,7 +45,7 @@ impl ControlLink {
         if self.closed {
             return Ok(None);
         }
-        self.reader.get_ref().set_read_timeout(Some(timeout.max(Duration::from_micros(1))))?;
+        self.reader.get_ref().tcp().set_read_timeout(Some(timeout.max(Duration::from_micros(1))))?;
         // Bounded like the server's: a line longer than MAX_LINE is an error, not a heap.
         let room = (control::MAX_LINE + 2).saturating_sub(self.partial.len()) as u64;
         let read = std::io::Read::take(&mut self.reader, room).read_until(b'\n', &mut self.partial);
@@ -151,6 +146,6 @@ impl ControlLink {
 
     /// Cuts the connection without a word (a crash or a cut cable).
     pub fn shutdown(&self) -> std::io::Result<()> {
-        self.writer.shutdown(std::net::Shutdown::Both)
+        self.reader.get_ref().tcp().shutdown(std::net::Shutdown::Both)
     }
 }

@@ -8,6 +8,7 @@ pub mod control_link;
 pub mod device;
 pub mod downlink;
 pub mod drive;
+pub mod endpoint;
 pub mod impair;
 pub mod lost;
 
@@ -17,6 +18,7 @@ pub use control_link::Event;
 pub use device::{Device, DeviceError, HandleSample, SimDevice};
 pub use downlink::Downlink;
 pub use drive::{drive, DriveError, DriveReport, Exchange};
+pub use endpoint::{ClientTls, Endpoint};
 pub use lost::{SessionLost, LOST_AFTER};
 pub use teleop_plants::SimMaster;
 pub use teleop_protocol::PROTOCOL_VERSION;

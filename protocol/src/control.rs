@@ -21,6 +21,10 @@ pub const MAX_LINE: usize = 64 * 1024;
 /// Nonce length (bytes) on both sides of a join.
 pub const NONCE_LEN: usize = 16;
 
+/// The control channel's ALPN protocol name under TLS: the protocol's major version, so that
+/// a client and a server of different versions fail at the TLS handshake, saying why.
+pub const TLS_ALPN: &[u8] = b"teleop/4";
+
 /// Client → server.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]

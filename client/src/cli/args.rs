@@ -4,6 +4,7 @@
 use clap::builder::TypedValueParser;
 use clap::{Args, Parser, Subcommand};
 use std::net::SocketAddr;
+use std::path::PathBuf;
 use std::time::Duration;
 use teleop_client::impair::{Impairment, MAX_MS};
 use teleop_client::ServerAddr;
@@ -118,6 +119,18 @@ pub struct ConnectArgs {
     /// Seconds without a server sample before the session counts as lost (exit 5)
     #[arg(long, value_name = "SECONDS", default_value = "2", value_parser = lost_after)]
     pub lost_after: Duration,
+    /// The server's TLS certificate (PEM; `teleop-server tls-cert` makes one), or the
+    /// authority that signed it: the control channel goes over TLS 1.3 to a server proving it.
+    /// Needed for a server that is not on loopback
+    #[arg(long, value_name = "FILE", env = "TELEOP_SERVER_CA")]
+    pub server_ca: Option<PathBuf>,
+    /// The name the server's certificate must carry (default: the host of --server)
+    #[arg(long, value_name = "NAME", requires = "server_ca")]
+    pub server_name: Option<String>,
+    /// Talk plaintext to a server that is not on loopback: anyone on the path reads the
+    /// control channel (scenarios, events) and can hijack it. For a network you trust only
+    #[arg(long, conflicts_with = "server_ca")]
+    pub insecure_plaintext: bool,
 }
 
 /// A teleoperation scenario and its overrides.
@@ -217,7 +230,7 @@ impl ClientsArgs {
     /// The arguments of a worker process that runs `clients` of these clients: built from the
     /// parsed values, so the worker sees exactly what this process parsed.
     pub fn worker_args(&self, clients: u16) -> Vec<String> {
-        let ConnectArgs { server, credential, lost_after } = &self.connect;
+        let ConnectArgs { server, credential, lost_after, server_ca, server_name, insecure_plaintext } = &self.connect;
         let mut args = vec![
             "latency-worker".to_string(),
             "--server".into(),
@@ -230,6 +243,15 @@ impl ClientsArgs {
             "--scenario".into(),
             self.scenario.scenario.clone(),
         ];
+        if let Some(ca) = server_ca {
+            args.extend(["--server-ca".to_string(), ca.display().to_string()]);
+        }
+        if let Some(name) = server_name {
+            args.extend(["--server-name".to_string(), name.clone()]);
+        }
+        if *insecure_plaintext {
+            args.push("--insecure-plaintext".into());
+        }
         for set in &self.scenario.sets {
             args.extend(["--set".to_string(), set.clone()]);
         }

@@ -32,7 +32,8 @@ pub fn code(e: &anyhow::Error) -> u8 {
             return match j {
                 JoinError::Refused { .. } => REFUSED,
                 JoinError::Resolve { .. } | JoinError::Unreachable { .. } | JoinError::Io { .. } => UNREACHABLE,
-                JoinError::Protocol { .. } => FAILURE,
+                JoinError::Protocol { .. } | JoinError::Tls { .. } => FAILURE,
+                JoinError::Plaintext { .. } => USAGE,
             };
         }
         if cause.is::<SessionLost>() || matches!(cause.downcast_ref::<DriveError>(), Some(DriveError::Lost(_))) {

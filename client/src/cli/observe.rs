@@ -10,8 +10,7 @@ use teleop_protocol::ServerSample;
 
 pub fn main(args: &ObserveArgs) -> anyhow::Result<()> {
     let (id, secret) = (&args.connect.credential.id, &args.connect.credential.secret);
-    let mut obs =
-        args.connect.server.join_with(|addr| Observer::<ServerSample>::connect(addr, id, secret, args.session))?;
+    let mut obs = args.connect.connect_with(|to| Observer::<ServerSample>::connect(to, id, secret, args.session))?;
     obs.lost_after = args.connect.lost_after;
     let server = obs.server;
     println!("observing session {:016x} at {} Hz on {server}", args.session, obs.rate_hz);

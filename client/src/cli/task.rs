@@ -12,7 +12,7 @@ use teleop_protocol::TaskSample;
 pub fn main(args: &TaskArgs) -> anyhow::Result<()> {
     let task = Task::load(&args.scenario)?;
     let (id, secret) = (&args.connect.credential.id, &args.connect.credential.secret);
-    let mut sup = args.connect.server.join_with(|addr| Supervisor::join(addr, id, secret, task.request.clone()))?;
+    let mut sup = args.connect.connect_with(|to| Supervisor::join(to, id, secret, task.request.clone()))?;
     sup.lost_after = args.connect.lost_after;
     let server = sup.server;
     let name = task.scenario.name();

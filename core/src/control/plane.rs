@@ -230,6 +230,12 @@ impl ControlPlane {
 
     // ---- inputs -------------------------------------------------------------------------
 
+    /// A connection the shell closed at accept, before the plane heard of it: the shell holds
+    /// only so many sockets beyond the plane's cap (counted as refused over the cap).
+    pub fn refused_at_accept(&mut self) {
+        self.auth.over_cap += 1;
+    }
+
     /// A control connection from `peer_ip` was accepted. Beyond the server's or the
     /// address's cap ([`ConnLimits`]) it is told so and closed at once.
     pub fn open(&mut self, conn: ConnId, peer_ip: IpAddr) {

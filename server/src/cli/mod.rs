@@ -16,6 +16,7 @@ pub mod shm_observe;
 pub mod simulate;
 pub mod sweep;
 pub mod task;
+pub mod tls_cert;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
@@ -107,6 +108,9 @@ pub enum Command {
     Scenarios(scenarios::Args),
     /// Manage a credentials file for `serve --credentials`: verifiers, never secrets.
     Credential(credential::Args),
+    /// Make a self-signed TLS certificate and key for `serve --tls-cert/--tls-key`, which
+    /// clients pin with --server-ca.
+    TlsCert(tls_cert::Args),
 }
 
 impl Command {
@@ -137,6 +141,7 @@ pub fn run(command: Command) -> Result<(), Error> {
         Command::BenchShmPeer(a) => bench_shm::peer(a),
         Command::Scenarios(a) => scenarios::run(a),
         Command::Credential(a) => credential::run(a),
+        Command::TlsCert(a) => tls_cert::run(a),
     }
 }
 

@@ -12,7 +12,7 @@ use teleop_core::credential::Credential;
 use teleop_core::remote::WatchdogConfig;
 use teleop_core::sim::Scenario;
 use teleop_server::serve::config::ServiceMapping;
-use teleop_server::serve::{LocalConfig, Ros2Config, Server, ServerConfig, ShmConfig};
+use teleop_server::serve::{LocalConfig, Ros2Config, Server, ServerConfig, ShmConfig, TlsIdentity};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -43,6 +43,20 @@ pub struct Args {
     /// environment, not the command line.
     #[arg(long = "metrics-token-env", env = "TELEOP_METRICS_TOKEN", hide = true, hide_env_values = true)]
     pub metrics_token: Option<String>,
+    /// The control channel's TLS 1.3 certificate chain (PEM), with --tls-key: needed to serve
+    /// on an address other than loopback (`teleop-server tls-cert` makes a self-signed one;
+    /// clients pin it with --server-ca).
+    #[arg(long, value_name = "FILE", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// The private key of --tls-cert (PEM), readable by the server's user only.
+    #[arg(long, value_name = "FILE", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+    /// Serve the control channel in plaintext on an address other than loopback. Anyone on
+    /// the path then reads scenarios, session ids and events, and can hijack a joined
+    /// connection by injecting lines into it (samples stay encrypted). For a trusted network
+    /// (a VPN) only.
+    #[arg(long, conflicts_with = "tls_cert")]
+    pub insecure_plaintext: bool,
     /// Seconds a control connection has to join or observe before it is closed.
     #[arg(long, default_value_t = 10.0)]
     pub handshake_timeout_s: f64,
@@ -203,6 +217,18 @@ fn config(a: &Args, locals: &[Scenario]) -> Result<ServerConfig, Error> {
         arms: a.ros2_arms.clone(),
         services: a.ros2_services,
     });
+    let tls = match (&a.tls_cert, &a.tls_key) {
+        (Some(cert), Some(key)) => {
+            let read = |p: &PathBuf, what: &str| {
+                std::fs::read(p).with_context(|| format!("cannot read the TLS {what} {}", p.display())).usage()
+            };
+            Some(TlsIdentity {
+                cert_pem: read(cert, "certificate (--tls-cert)")?,
+                key_pem: read(key, "key (--tls-key)")?,
+            })
+        }
+        _ => None,
+    };
     let cfg = ServerConfig {
         control,
         stream,
@@ -224,6 +250,8 @@ fn config(a: &Args, locals: &[Scenario]) -> Result<ServerConfig, Error> {
         spin_ns: (a.spin_us * 1e3).round() as u64,
         metrics,
         metrics_token: a.metrics_token.clone(),
+        tls,
+        insecure_plaintext: a.insecure_plaintext,
         local,
         ros2,
     }

@@ -49,10 +49,30 @@ pub struct ServerConfig {
     /// When set, a scrape must send `Authorization: Bearer <token>` (session ids, addresses
     /// and counters are for the operator of the server, not whoever reaches the port).
     pub metrics_token: Option<String>,
+    /// The control channel's TLS 1.3 identity; None: plaintext, which only a loopback control
+    /// address gets unless `insecure_plaintext` says otherwise.
+    pub tls: Option<TlsIdentity>,
+    /// Serve the control channel in plaintext on a non-loopback address (`--insecure-plaintext`):
+    /// anyone on the path reads scenarios and events and can hijack a joined connection.
+    pub insecure_plaintext: bool,
     /// The local zero-copy path (arm drivers, local devices, local observers); None: off.
     pub local: Option<LocalConfig>,
     /// Publish every teleoperation session's state on ROS 2; None: off.
     pub ros2: Option<Ros2Config>,
+}
+
+/// The server's certificate chain and private key, PEM (`--tls-cert`, `--tls-key`).
+#[derive(Clone)]
+pub struct TlsIdentity {
+    pub cert_pem: Vec<u8>,
+    pub key_pem: Vec<u8>,
+}
+
+/// Never shows the key.
+impl std::fmt::Debug for TlsIdentity {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "TlsIdentity({} bytes of certificates, key: …)", self.cert_pem.len())
+    }
 }
 
 /// The local side of a server.
@@ -122,6 +142,14 @@ pub enum ConfigError {
     Local(String),
     #[error("{0}")]
     Ros2(String),
+    #[error(
+        "the control address {0} is not loopback, and its channel would be plaintext: give the server a certificate \
+         (--tls-cert FILE --tls-key FILE; `teleop-server tls-cert` makes one), or say --insecure-plaintext to serve \
+         it readable and hijackable by anyone on the path"
+    )]
+    Plaintext(SocketAddr),
+    #[error("the TLS identity (--tls-cert, --tls-key): {0}")]
+    Tls(String),
     #[error("{what} needs a teleop-server built with the `{feature}` feature (cargo build --features {feature})")]
     Feature { what: &'static str, feature: &'static str },
 }
@@ -149,6 +177,8 @@ impl ServerConfig {
             spin_ns: 0,
             metrics: None,
             metrics_token: None,
+            tls: None,
+            insecure_plaintext: false,
             local: None,
             ros2: None,
         }
@@ -195,6 +225,15 @@ impl ServerConfig {
             if let Some(why) = why {
                 return Err(ConfigError::Credential { id: id.clone(), why });
             }
+        }
+        match &self.tls {
+            None if !self.control.ip().is_loopback() && !self.insecure_plaintext => {
+                return Err(ConfigError::Plaintext(self.control));
+            }
+            Some(id) => {
+                super::tls::server_config(id).map_err(ConfigError::Tls)?;
+            }
+            None => {}
         }
         if let Some(l) = &self.local {
             if !cfg!(feature = "shm") {
@@ -286,6 +325,18 @@ mod tests {
         assert!(bad(&|c| c.watchdog.timeout = 0).contains("--watchdog-ms"));
         assert!(bad(&|c| c.grace = Duration::from_secs(4000)).contains("--grace-s"));
         assert!(bad(&|c| c.spin_ns = 2_000_000).contains("--spin-us"));
+        assert!(bad(&|c| c.control = "0.0.0.0:0".parse().unwrap()).contains("--insecure-plaintext"));
+        let tls = |cert: &[u8], key: &[u8]| Some(TlsIdentity { cert_pem: cert.to_vec(), key_pem: key.to_vec() });
+        assert!(bad(&|c| c.tls = tls(b"", b"")).contains("--tls-cert"));
+        let (cert, key) = super::super::tls::self_signed(&["localhost".into()]).unwrap();
+        assert!(bad(&|c| c.tls = tls(cert.as_bytes(), b"")).contains("no private key"));
+        let mut open = ok.clone();
+        open.control = "0.0.0.0:0".parse().unwrap();
+        open.insecure_plaintext = true;
+        assert_eq!(open.validate(), Ok(()));
+        open.insecure_plaintext = false;
+        open.tls = tls(cert.as_bytes(), key.as_bytes());
+        assert_eq!(open.validate(), Ok(()));
         assert!(bad(&|c| c.credentials.push(creds[0].clone())).contains("given twice"));
         assert!(bad(&|c| c.credentials[0].1 = b"short".to_vec()).contains("at least 8"));
         let local = |drivers: Vec<String>| Some(LocalConfig { shm: ShmConfig::default(), drivers });

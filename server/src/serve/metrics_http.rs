@@ -65,6 +65,8 @@ pub fn snapshot(st: &State) -> Snapshot {
         outbox_dropped: shared.slots.iter().map(|s| load(&s.outbox_dropped)).sum(),
         dropped,
         auth: st.plane().auth_counters(),
+        tls_failed: load(&c.tls_failed),
+        not_reading: load(&c.not_reading),
         sessions,
     }
 }

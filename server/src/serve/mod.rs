@@ -37,9 +37,10 @@ mod samples;
 mod server;
 pub mod servo;
 pub mod servo_io;
+pub mod tls;
 mod tx;
 
 pub use bridge::ControlFn;
-pub use config::{ConfigError, LocalConfig, Ros2Config, ServerConfig, ShmConfig};
+pub use config::{ConfigError, LocalConfig, Ros2Config, ServerConfig, ShmConfig, TlsIdentity};
 pub use registry::{NetCounters, SessionCounters};
 pub use server::Server;

@@ -57,6 +57,9 @@ pub struct Snapshot {
     pub dropped: Vec<(&'static str, u64)>,
     /// What came of the credential handshakes.
     pub auth: teleop_core::control::AuthCounters,
+    /// Control connections closed by the shell: their TLS failed, their peers did not read.
+    pub tls_failed: u64,
+    pub not_reading: u64,
     pub sessions: Vec<SessionSnapshot>,
 }
 
@@ -149,7 +152,12 @@ pub fn render(s: &Snapshot) -> String {
         "counter",
         "Control connections the server closed, by reason.",
     );
-    for (reason, n) in [("over_cap", a.over_cap), ("no_join_in_time", a.timed_out)] {
+    for (reason, n) in [
+        ("over_cap", a.over_cap),
+        ("no_join_in_time", a.timed_out),
+        ("tls_failed", s.tls_failed),
+        ("not_reading", s.not_reading),
+    ] {
         sample(&mut o, "teleop_control_connections_closed_total", &format!("reason=\"{reason}\""), n);
     }
     header(&mut o, "teleop_sessions", "gauge", "Sessions on the server.");
@@ -302,6 +310,8 @@ mod tests {
             outbox_dropped: 0,
             dropped: vec![("bad_tag", 3)],
             auth: teleop_core::control::AuthCounters { failed: 4, ..Default::default() },
+            tls_failed: 2,
+            not_reading: 0,
             sessions: vec![SessionSnapshot {
                 id: 0xab,
                 counters: SessionCounters { accepted: 8, late: 1, lost: 2, refused: 3, sent: 9 },
@@ -337,6 +347,7 @@ mod tests {
         }
         assert!(text.contains("teleop_datagrams_dropped_total{reason=\"bad_tag\"} 3\n"));
         assert!(text.contains("teleop_auth_total{outcome=\"failed\"} 4\n"));
+        assert!(text.contains("teleop_control_connections_closed_total{reason=\"tls_failed\"} 2\n"));
         assert!(text.contains("teleop_session_lost_total{session=\"00000000000000ab\"} 2\n"));
         assert!(
             text.contains("teleop_session_rtt_seconds{session=\"00000000000000ab\",quantile=\"1\"} 0.00004"),

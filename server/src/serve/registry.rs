@@ -28,6 +28,10 @@ pub struct NetCounters {
     pub observed: AtomicU64,
     /// Refused datagrams by reason (`DecodeError::reason`), and `unknown_session`.
     pub dropped: Mutex<HashMap<&'static str, u64>>,
+    /// Control connections closed because their TLS failed (no handshake, a bad record).
+    pub tls_failed: AtomicU64,
+    /// Control connections closed because their peers did not take what they were sent.
+    pub not_reading: AtomicU64,
 }
 
 impl NetCounters {

@@ -1,7 +1,7 @@
 //! A running server: what its threads share ([`State`]), how they start, and how it stops.
 //!
-//! Threads: one accepts control connections and reaps sessions past their grace (and one per
-//! connection reads its bytes into the control plane and writes its replies and events), one
+//! Threads: the control channel's event loop (every control socket) and its few workers (which
+//! hand each connection's bytes to the control plane and reap sessions past their grace), one
 //! receives datagrams ([`super::rx`]), one sends the servo thread's outputs and records them
 //! ([`super::tx`]), one serves the metrics (if asked, [`super::metrics_http`]), one supervises the
 //! local path (if on), and the servo thread itself. Only the servo thread is real-time; the
@@ -11,7 +11,7 @@
 use super::bridge::Ros2;
 use super::clock::now_ns;
 use super::config::ServerConfig;
-use super::control::Outboxes;
+use super::control::{EventLoop, Outboxes};
 use super::effects::{execute, Outcome};
 use super::local_path::LocalPath;
 use super::registry::{NetCounters, Registry, SessionCounters};
@@ -62,6 +62,8 @@ pub(super) struct State {
     pub registry: Mutex<Registry>,
     /// Each control connection's queue of lines to write.
     pub outboxes: Outboxes,
+    /// The control channel's TLS configuration; None: plaintext.
+    pub tls: Option<Arc<rustls::ServerConfig>>,
     pub counters: NetCounters,
     /// Sessions that ended, with their counters (for the shutdown report and tests).
     pub ended: Mutex<Vec<(u64, SessionCounters)>>,
@@ -124,6 +126,8 @@ impl Server {
         udp.set_read_timeout(Some(Duration::from_millis(20)))?;
         super::clock::grow_receive_buffer(std::os::fd::AsRawFd::as_raw_fd(&udp), 8 << 20);
         let (control_addr, stream_addr) = (listener.local_addr()?, udp.local_addr()?);
+        let tls = super::tls::from_config(&config)?;
+        let event_loop = EventLoop::new(listener)?;
         let shared = Arc::new(Shared { spin_ns: config.spin_ns, ..Shared::new(config.max_sessions, config.rate_hz) });
         let plane = ControlPlane::new(
             ControlConfig {
@@ -157,7 +161,8 @@ impl Server {
             shared: shared.clone(),
             plane: Mutex::new(plane),
             registry: Mutex::new(Registry::new()),
-            outboxes: Outboxes::default(),
+            outboxes: event_loop.outboxes(),
+            tls,
             counters: NetCounters::default(),
             ended: Mutex::new(Vec::new()),
             udp: udp.try_clone()?,
@@ -202,11 +207,10 @@ impl Server {
         threads.push(std::thread::Builder::new().name("teleop-rx".into()).spawn(move || super::rx::run(&rx_state))?);
 
         let ctl_state = state.clone();
-        listener.set_nonblocking(true)?;
         threads.push(
             std::thread::Builder::new()
                 .name("teleop-control".into())
-                .spawn(move || super::control::accept(&ctl_state, &listener))?,
+                .spawn(move || super::control::run(&ctl_state, event_loop))?,
         );
         let metrics_addr = match metrics_listener {
             None => None,
