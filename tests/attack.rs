@@ -2,7 +2,8 @@
 //! at 1 kHz, an attacker tries up to 10,000 wrong credentials, opens 3,000 idle control
 //! connections and sends garbage, oversized and forged datagrams at the stream port. Judged against two clean runs of the same session on the same server: the
 //! session's coordination (its servo overruns printed), every refusal counted by reason, the
-//! server's threads bounded by the connection caps, its memory flat. And another user asking
+//! server's threads as many as before the attack (one event loop serves every connection),
+//! its memory flat. And another user asking
 //! for the dearest sessions a scenario allows, held to the compute budget. Each is judged in
 //! up to two runs (`in_up_to_runs`): it compares real-time runs on a shared machine.
 
@@ -331,9 +332,10 @@ fn flood() {
         IDLE - seen.idle_held + seen.over_cap,
         "every connection over the cap counted"
     );
-    // The server's threads are bounded by its caps (one per held connection), not by the
-    // attacker's connections; memory stays flat.
-    assert!(peak_threads <= threads_before + 64 + 16, "{peak_threads} threads (from {threads_before})");
+    // The server's threads do not grow with the attacker's connections (one event loop and
+    // its workers serve them all; the attacker's own threads are the few beside); memory
+    // stays flat.
+    assert!(peak_threads <= threads_before + 4, "{peak_threads} threads (from {threads_before})");
     assert!(rss_peak < rss_before + 64 * 1024, "RSS grew from {rss_before} to {rss_peak} KiB");
     // The session: coordination within the clean runs' worst plus their spread (at least
     // 1 mm).
@@ -349,9 +351,9 @@ fn flood() {
         mm(worst_clean),
         mm(noise)
     );
-    // The servo loop's overruns are printed, not judged: the flood adds some (on a quiet CI
-    // machine 230 against 31 and 84 clean, of 12,000 ticks), the cost of a thread per control
-    // connection that an event loop is to take away.
+    // The servo loop's overruns are printed, not judged: on a shared machine they move with
+    // the host's steal more than with the flood (with a thread per control connection, the
+    // flood took a quiet CI run from 31 and 84 clean to 230 of 12,000 ticks).
     let clean_overruns = clean[0].1.max(clean[1].1);
     println!(
         "overruns: {} under attack against {clean_overruns} in the worse clean run, of {} ticks",

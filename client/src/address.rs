@@ -99,6 +99,10 @@ mod tests {
         assert_eq!("localhost:0".parse::<ServerAddr>(), Err(AddrError::BadPort("0".into())));
         assert_eq!("localhost:http".parse::<ServerAddr>(), Err(AddrError::BadPort("http".into())));
         assert_eq!("::1:7700".parse::<ServerAddr>(), Err(AddrError::BareIpv6("::1".into())));
+        // The name a TLS certificate is checked for.
+        for (addr, host) in [("localhost:7700", "localhost"), ("[::1]:7700", "::1"), ("10.1.2.3:1", "10.1.2.3")] {
+            assert_eq!(addr.parse::<ServerAddr>().unwrap().host(), host);
+        }
     }
 
     #[test]

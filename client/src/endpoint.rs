@@ -150,3 +150,31 @@ impl Write for ControlStream {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plaintext_goes_to_loopback_only_unless_insisted_on() {
+        let at = |a: &str| Endpoint::from(a.parse::<SocketAddr>().unwrap());
+        assert!(at("127.0.0.1:7700").allowed() && at("[::1]:7700").allowed() && at("127.3.2.1:1").allowed());
+        assert!(at("[::ffff:127.0.0.1]:7700").allowed(), "an IPv4 loopback address written as IPv6");
+        for far in ["0.0.0.0:7700", "10.0.0.1:7700", "[2001:db8::1]:7700"] {
+            assert!(!at(far).allowed(), "{far}");
+            assert!(Endpoint { insecure_plaintext: true, ..at(far) }.allowed());
+        }
+        assert!(matches!(
+            ControlStream::connect(&at("10.0.0.1:7700"), Duration::from_secs(1)),
+            Err(ConnectError::Plaintext)
+        ));
+    }
+
+    #[test]
+    fn a_pin_needs_a_certificate_and_a_name() {
+        assert!(ClientTls::pinned(b"", "localhost").unwrap_err().contains("no certificate"));
+        assert!(
+            ClientTls::pinned(b"-----BEGIN CERTIFICATE-----\nnot base64\n-----END CERTIFICATE-----\n", "x").is_err()
+        );
+    }
+}

@@ -610,3 +610,57 @@ fn device_sim_is_a_device_a_client_process_opens_on_its_own_host() {
     let _ = std::fs::remove_dir_all(&root);
     assert!(ours.iter().all(|n| n.ends_with(".global_mgmt")), "left behind: {ours:?}");
 }
+
+/// Over TLS from the command line: `--server-ca` with the server's certificate runs a session;
+/// another certificate is no TLS session (exit 1, said so); plaintext to an address that is
+/// not loopback is refused before connecting (exit 2, naming both ways out), and goes with
+/// `--insecure-plaintext` (0.0.0.0 reaches this host's server).
+#[test]
+fn tls_from_the_command_line_and_no_plaintext_beyond_loopback_unasked() {
+    let dir = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/test-scratch/client-tls");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let (cert, key) = teleop_server::serve::tls::self_signed(&["localhost".into()]).unwrap();
+    let (other, _) = teleop_server::serve::tls::self_signed(&["localhost".into()]).unwrap();
+    let (ca, wrong) = (dir.join("cert.pem"), dir.join("other.pem"));
+    std::fs::write(&ca, &cert).unwrap();
+    std::fs::write(&wrong, &other).unwrap();
+    let tls = teleop_server::serve::TlsIdentity { cert_pem: cert.into_bytes(), key_pem: key.into_bytes() };
+    let credentials = vec![("demo".into(), b"demo-secret".to_vec())];
+    let srv = Server::start(ServerConfig { tls: Some(tls), ..ServerConfig::loopback(1000.0, credentials) }).unwrap();
+    let at = format!("localhost:{}", srv.control_addr.port());
+    let r = run(
+        &["run", "--server", &at, "--server-ca", ca.to_str().unwrap(), "--credential", CREDENTIAL, "--duration", "1"],
+        QUICK,
+    );
+    assert_eq!(r.code(), Some(0), "{}", r.err);
+    let r = run(
+        &[
+            "run",
+            "--server",
+            &at,
+            "--server-ca",
+            wrong.to_str().unwrap(),
+            "--credential",
+            CREDENTIAL,
+            "--duration",
+            "1",
+        ],
+        QUICK,
+    );
+    assert_eq!(r.code(), Some(1), "{}", r.err);
+    assert!(r.err.contains("no TLS session with") && r.err.contains("invalid peer certificate"), "{}", r.err);
+    srv.stop();
+
+    let srv = server();
+    let wildcard = format!("0.0.0.0:{}", srv.control_addr.port());
+    let r = run(&["run", "--server", &wildcard, "--credential", CREDENTIAL, "--duration", "1"], QUICK);
+    assert_eq!(r.code(), Some(2), "{}", r.err);
+    assert!(r.err.contains("--server-ca FILE") && r.err.contains("--insecure-plaintext"), "{}", r.err);
+    let r = run(
+        &["run", "--server", &wildcard, "--insecure-plaintext", "--credential", CREDENTIAL, "--duration", "1"],
+        QUICK,
+    );
+    assert_eq!(r.code(), Some(0), "{}", r.err);
+    srv.stop();
+}

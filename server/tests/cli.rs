@@ -647,3 +647,84 @@ fn recover_says_what_to_do_with_what_it_cannot_recover() {
         assert!(help.contains(said), "--help does not say {said:?}:\n{help}");
     }
 }
+
+/// `tls-cert` writes a certificate and a private key (0600), and will not overwrite them
+/// unasked; `serve` refuses a plaintext control channel beyond loopback, naming both ways out;
+/// with the certificate it serves TLS 1.3 (ALPN `teleop/4`) that a client pinning the
+/// certificate completes, and answers a `hello` inside it.
+#[test]
+fn tls_cert_makes_an_identity_that_serve_speaks_tls_with() {
+    use std::io::{BufRead, BufReader, Write};
+    use std::os::unix::fs::PermissionsExt;
+    use teleop_protocol::control::{self, ClientMsg, ServerMsg};
+    let dir = scratch("tls-cert");
+    let (cert, key) = (dir.join("cert.pem"), dir.join("key.pem"));
+    let (c, k) = (cert.to_str().unwrap(), key.to_str().unwrap());
+    let out = run(&["tls-cert", "localhost", "127.0.0.1", "--cert", c, "--key", k]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(text(&out.stdout).contains("for localhost, 127.0.0.1"), "{}", text(&out.stdout));
+    assert_eq!(std::fs::metadata(&key).unwrap().permissions().mode() & 0o777, 0o600);
+    assert!(std::fs::read_to_string(&cert).unwrap().starts_with("-----BEGIN CERTIFICATE-----"));
+    let again = run(&["tls-cert", "localhost", "--cert", c, "--key", k]);
+    assert_eq!(again.status.code(), Some(2));
+    assert!(text(&again.stderr).contains("exists; say --force"), "{}", text(&again.stderr));
+
+    let serve = |args: &[&str]| {
+        bin().env("TELEOP_CREDENTIALS", "alice:alice-long-secret").arg("serve").args(args).output().unwrap()
+    };
+    let open = serve(&["--control", "0.0.0.0:0", "--stream", "127.0.0.1:0", "--duration", "1"]);
+    assert_eq!(open.status.code(), Some(2), "{}", text(&open.stderr));
+    let err = text(&open.stderr);
+    assert!(err.contains("--tls-cert FILE --tls-key FILE") && err.contains("--insecure-plaintext"), "{err}");
+    let half = serve(&["--tls-cert", c, "--duration", "1"]);
+    assert_eq!(half.status.code(), Some(2), "{}", text(&half.stderr));
+
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let control_addr = format!("127.0.0.1:{port}");
+    let mut srv = bin()
+        .env("TELEOP_CREDENTIALS", "alice:alice-long-secret")
+        .args(["serve", "--control", &control_addr, "--stream", "127.0.0.1:0", "--duration", "10"])
+        .args(["--tls-cert", c, "--tls-key", k])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    BufReader::new(srv.stdout.take().unwrap()).read_line(&mut first).unwrap();
+    assert!(first.starts_with("serving: control tcp://127.0.0.1:"), "{first}");
+    let pinned = teleop_client_tls(&std::fs::read(&cert).unwrap());
+    let name = rustls::pki_types::ServerName::try_from("localhost").unwrap();
+    let conn = rustls::ClientConnection::new(pinned, name).unwrap();
+    let sock = std::net::TcpStream::connect(&control_addr).unwrap();
+    sock.set_read_timeout(Some(std::time::Duration::from_secs(5))).unwrap();
+    let mut tls = rustls::StreamOwned::new(conn, sock);
+    let hello = ClientMsg::Hello {
+        version: teleop_protocol::PROTOCOL_VERSION,
+        credential_id: "alice".into(),
+        nonce: control::hex(&[7u8; 16]),
+    };
+    tls.write_all(control::to_line(&hello).as_bytes()).unwrap();
+    assert_eq!(tls.conn.alpn_protocol(), Some(&b"teleop/4"[..]));
+    assert_eq!(tls.conn.protocol_version(), Some(rustls::ProtocolVersion::TLSv1_3));
+    let mut line = String::new();
+    BufReader::new(&mut tls).read_line(&mut line).unwrap();
+    assert!(matches!(control::parse_server(line.trim_end()).unwrap(), ServerMsg::Challenge { .. }), "{line}");
+    let _ = srv.kill();
+    let _ = srv.wait();
+}
+
+/// A client configuration that trusts `cert_pem` alone, TLS 1.3, ALPN `teleop/4`.
+#[allow(deprecated)]
+fn teleop_client_tls(cert_pem: &[u8]) -> std::sync::Arc<rustls::ClientConfig> {
+    use rustls::pki_types::{pem::PemObject, CertificateDer};
+    let mut roots = rustls::RootCertStore::empty();
+    roots.add(CertificateDer::from_pem_slice(cert_pem).unwrap()).unwrap();
+    let mut config =
+        rustls::ClientConfig::builder_with_provider(std::sync::Arc::new(rustls::crypto::ring::default_provider()))
+            .with_protocol_versions(&[&rustls::version::TLS13])
+            .unwrap()
+            .with_root_certificates(roots)
+            .with_no_client_auth();
+    config.alpn_protocols = vec![b"teleop/4".to_vec()];
+    std::sync::Arc::new(config)
+}

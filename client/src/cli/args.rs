@@ -14,8 +14,8 @@ pub const EXIT_CODES: &str = "\
 Exit codes:
   0  success
   1  any other failure (a scenario that cannot be loaded, the simulated master diverged, the
-     local path failing, …)
-  2  usage error (a bad flag or value)
+     local path failing, no TLS session: the server's certificate is not --server-ca's, …)
+  2  usage error (a bad flag or value; plaintext to a server that is not on loopback)
   3  the server refused: authentication failed, or the scenario, session or setting was refused
      (its reason and the field at fault are printed)
   4  the server cannot be reached: host not found, connection refused or timed out, no answer
