@@ -425,3 +425,61 @@ fn dear_sessions() {
     drop(held);
     srv.stop();
 }
+
+/// A session that costs more than admission estimated — here because the server's cost model
+/// is told that a plant substep costs 1 ns, so a 1000-substep session is admitted as a cheap
+/// one — is ended by the servo thread once every tick of two 128-tick stretches took more
+/// than its limit, with an event that says so on its own connection and a metric; the
+/// operator's session beside it runs on and keeps a clean run's coordination.
+#[test]
+fn a_session_dearer_than_admitted_is_ended_and_the_other_runs_on() {
+    let _rt = teleop_tests::real_time();
+    teleop_tests::in_up_to_runs(2, dearer_than_admitted);
+}
+
+fn dearer_than_admitted() {
+    use teleop_core::control::budget::CostModel;
+    let srv = Server::start(ServerConfig {
+        metrics: Some("127.0.0.1:0".parse().unwrap()),
+        cost_model: Some(CostModel { base_ns: 1_000.0, per_substep_ns: 1.0, task_ns: 1_000.0 }),
+        ..ServerConfig::loopback(
+            1000.0,
+            vec![("operator".into(), SECRET.to_vec()), ("other".into(), b"other-user-secret".to_vec())],
+        )
+    })
+    .unwrap();
+    let clean = legitimate(&srv, 6.0, |_| {});
+    let heavy = scenario::builtin("umif-assist").unwrap().replacen("[run]", "[run]\nplant_substeps = 1000", 1);
+    let mut dear = None;
+    let beside = legitimate(&srv, 6.0, |_| {
+        let c = Connection::join(
+            srv.control_addr,
+            "other",
+            b"other-user-secret",
+            ScenarioRequest::Toml { text: heavy.clone() },
+        )
+        .expect("admitted on the cost model's word");
+        dear = Some(c);
+    });
+    let mut dear = dear.unwrap();
+    let ended = dear.wait_event("failed", Duration::from_secs(5)).unwrap().expect("no failed event");
+    println!("the dear session: {} at tick {}", ended.detail, ended.tick);
+    assert!(ended.detail.contains("over its compute budget"), "{}", ended.detail);
+    // Two stretches of 128 ticks at the least, and not much more.
+    assert!((256..2_000).contains(&ended.tick), "ended at tick {}", ended.tick);
+    let page = http_get(srv.metrics_addr.unwrap(), b"GET /metrics HTTP/1.0\r\n\r\n");
+    assert_eq!(metric(&page, "teleop_sessions_over_budget_total"), 1.0);
+    assert_eq!(metric(&page, "teleop_sessions_failed_total"), 0.0, "a law failed");
+    println!(
+        "clean: tail ‖e12‖ {:.3} mm, overruns {} of {}; beside the dear one: {:.3} mm, overruns {} of {}",
+        clean.0 * 1e3,
+        clean.1,
+        clean.2,
+        beside.0 * 1e3,
+        beside.1,
+        beside.2
+    );
+    assert!(beside.0 <= 2.0 * clean.0 + 1e-3, "tail ‖e12‖ {:.3} mm (clean {:.3} mm)", beside.0 * 1e3, clean.0 * 1e3);
+    drop(dear);
+    srv.stop();
+}

@@ -46,6 +46,15 @@ impl Budget {
         Self { capacity_ns: 0.6 * period_ns, per_credential: 0.5, model }
     }
 
+    /// The most a running session estimated at `cost` (ns) may take a tick before the servo
+    /// thread ends it: four times its estimate or 50 µs more, whichever is more (the estimate
+    /// is a model's, and a tick's cost moves with the law's state and the caches), but never
+    /// more than one credential's share. A session near that limit already takes time the
+    /// others were promised.
+    pub fn running_limit(&self, cost: f64) -> f64 {
+        (4.0 * cost).max(cost + 50_000.0).min(self.per_credential * self.capacity_ns)
+    }
+
     /// Why a session costing `cost` cannot be admitted beside sessions costing `used` in all,
     /// `mine` of them its credential's; None: it can.
     pub fn refusal(&self, cost: f64, used: f64, mine: f64) -> Option<String> {
@@ -105,5 +114,13 @@ mod tests {
         assert!(b.refusal(100_000.0, 250_000.0, 250_000.0).unwrap().contains("end one first"));
         assert!(b.refusal(100_000.0, 550_000.0, 0.0).unwrap().contains("the servo thread is busy"));
         assert_eq!(b.refusal(50_000.0, 550_000.0, 0.0), None, "it fits exactly");
+    }
+
+    #[test]
+    fn a_running_session_may_take_a_few_times_its_estimate_never_more_than_a_credentials_share() {
+        let b = Budget::for_period(1e6, MODEL);
+        assert_eq!(b.running_limit(5_500.0), 55_500.0, "a cheap session: 50 µs of slack");
+        assert_eq!(b.running_limit(40_000.0), 160_000.0, "four times its estimate");
+        assert_eq!(b.running_limit(250_000.0), 300_000.0, "capped at one credential's share");
     }
 }

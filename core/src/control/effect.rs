@@ -110,6 +110,9 @@ pub struct Admission {
     pub claims: Vec<Claim>,
     /// Its master's control connection; `None` for a session the server started itself.
     pub conn: Option<ConnId>,
+    /// The work per tick (ns) past which the servo thread ends it
+    /// ([`super::budget::Budget::running_limit`]); 0: no limit (the budget is off).
+    pub tick_limit_ns: u64,
 }
 
 /// A command for the servo thread, acknowledged with the tick it took effect at.

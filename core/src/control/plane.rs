@@ -460,6 +460,24 @@ impl ControlPlane {
         self.event(id, At::Next, events::FAILED, "the law diverged or the arm went singular; the session ends".into());
     }
 
+    /// The servo thread stopped session `id` for taking more than its limit a tick: at least
+    /// `took_ns` each tick for a stretch of ticks (the least of them, so that a preemption is
+    /// not counted).
+    pub fn over_budget(&mut self, id: SessionId, took_ns: u64) {
+        let budget = self.cfg.budget;
+        let Some(s) = self.sessions.get_mut(&id).filter(|s| !s.failed) else { return };
+        s.failed = true;
+        let us = |ns: f64| ns / 1e3;
+        let limit = budget.map_or(0.0, |b| b.running_limit(s.cost_ns));
+        let detail = format!(
+            "over its compute budget: its ticks took at least {:.0} µs of the servo thread each, past its limit of {:.0} µs (about {:.0} µs were estimated at admission); the session ends",
+            us(took_ns as f64),
+            us(limit),
+            us(s.cost_ns)
+        );
+        self.event(id, At::Next, events::FAILED, detail);
+    }
+
     /// Ends the sessions whose connection was lost longer than the grace period before
     /// `now_ns`, and those the servo thread stopped.
     pub fn poll(&mut self, now_ns: u64) {

@@ -501,6 +501,7 @@ impl ControlPlane {
             peer,
             claims,
             conn: d.conn,
+            tick_limit_ns: self.cfg.budget.map_or(0, |b| b.running_limit(cost_ns) as u64),
         })));
         Ok(())
     }

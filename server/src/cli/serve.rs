@@ -243,6 +243,7 @@ fn config(a: &Args, locals: &[Scenario]) -> Result<ServerConfig, Error> {
             handshake_ns: (a.handshake_timeout_s * 1e9) as u64,
         },
         compute_budget: !a.no_compute_budget,
+        cost_model: None,
         realtime: a.realtime,
         grace,
         record_dir: a.record.clone(),

@@ -23,6 +23,7 @@ use teleop_protocol::{ReplayWindow, SessionKey, TaskState};
 pub struct Ready {
     slot: usize,
     hosted: Box<Hosted>,
+    tick_limit_ns: u64,
 }
 
 /// Prepares an admitted session: its recording (if the server records), its local observers'
@@ -68,11 +69,12 @@ pub fn admit(st: &State, a: Admission) -> Result<Ready, String> {
         session = %hex(id), credential = %a.credential_id, %peer, scenario = a.scenario.name(), slot = a.slot,
         "session {} joined by {} from {peer}", hex(id), a.credential_id
     );
-    Ok(Ready { slot: a.slot, hosted: a.hosted })
+    Ok(Ready { slot: a.slot, hosted: a.hosted, tick_limit_ns: a.tick_limit_ns })
 }
 
 /// Hands a prepared session to the servo thread.
 pub fn start(st: &State, r: Ready) {
+    st.shared.slots[r.slot].tick_limit_ns.store(r.tick_limit_ns, Ordering::Release);
     push(st, Command::Add { slot: r.slot, session: r.hosted });
 }
 

@@ -31,6 +31,9 @@ pub struct ServerConfig {
     /// Admit a session only while its estimated work per tick fits the servo thread's budget
     /// (60 % of the period; half of that per credential), measured on this machine at start.
     pub compute_budget: bool,
+    /// The cost model the budget uses; None: measured on this machine at start (what a
+    /// server does; tests give one to admit sessions dearer than they are).
+    pub cost_model: Option<teleop_core::control::budget::CostModel>,
     /// Try SCHED_FIFO, affinity and mlockall on the servo thread.
     pub realtime: bool,
     /// How long a session whose control connection was lost (without `leave`) stays, in the
@@ -170,6 +173,7 @@ impl ServerConfig {
             verifiers: Vec::new(),
             limits: Default::default(),
             compute_budget: true,
+            cost_model: None,
             realtime: false,
             grace: Duration::from_secs(10),
             record_dir: None,

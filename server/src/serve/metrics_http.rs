@@ -54,6 +54,7 @@ pub fn snapshot(st: &State) -> Snapshot {
         ticks: load(&shared.stats.ticks),
         overruns: load(&shared.stats.overruns),
         sessions_failed: load(&shared.stats.sessions_failed),
+        sessions_over_budget: load(&shared.stats.sessions_over_budget),
         wake_late: shared.stats.wake_late.snapshot(),
         compute: shared.stats.compute.snapshot(),
         received: load(&c.received),

@@ -42,6 +42,7 @@ pub struct Snapshot {
     pub ticks: u64,
     pub overruns: u64,
     pub sessions_failed: u64,
+    pub sessions_over_budget: u64,
     /// Wake-up lateness past each deadline (ns).
     pub wake_late: Histogram,
     /// Work per tick (ns).
@@ -104,6 +105,12 @@ pub fn render(s: &Snapshot) -> String {
         "teleop_sessions_failed_total",
         "Sessions stopped by their law (diverged or singular).",
         s.sessions_failed,
+    );
+    counter(
+        &mut o,
+        "teleop_sessions_over_budget_total",
+        "Sessions ended for taking more of each servo tick than their limit.",
+        s.sessions_over_budget,
     );
     header(&mut o, "teleop_servo_wake_late_seconds", "summary", "Servo wake-up lateness past each deadline (jitter).");
     summary_body(&mut o, "teleop_servo_wake_late_seconds", "", &s.wake_late);
@@ -299,6 +306,7 @@ mod tests {
             ticks: 12,
             overruns: 1,
             sessions_failed: 0,
+            sessions_over_budget: 0,
             wake_late: h.clone(),
             compute: Histogram::new(),
             received: 10,

@@ -140,7 +140,7 @@ impl Server {
                 throttle: (ThrottleConfig::ADDRESS, ThrottleConfig::CREDENTIAL),
                 limits: config.limits,
                 budget: config.compute_budget.then(|| {
-                    let model = super::budget::measure(config.rate_hz);
+                    let model = config.cost_model.unwrap_or_else(|| super::budget::measure(config.rate_hz));
                     tracing::info!(
                         base_us = model.base_ns / 1e3,
                         per_substep_us = model.per_substep_ns / 1e3,

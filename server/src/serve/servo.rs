@@ -71,6 +71,12 @@ pub struct Slot {
     pub retuned_at: AtomicU64,
     /// Set by the servo thread when it stopped the session (diverged or singular).
     pub failed: AtomicBool,
+    /// The work per tick (ns) past which the slot's session is ended (0: no limit), set before
+    /// the session is added; read by the servo thread when it adds it.
+    pub tick_limit_ns: AtomicU64,
+    /// Set by the servo thread when it ended the session for passing its limit: the least
+    /// work per tick it measured over the stretch that decided (ns; 0: not ended so).
+    pub over_budget_ns: AtomicU64,
     /// Whether a driver or device port is attached to the slot (set by the servo thread when
     /// it applied the attach or moved the port to the graveyard).
     pub driver_attached: AtomicBool,
@@ -95,6 +101,8 @@ impl Slot {
             retuned: AtomicU64::new(0),
             retuned_at: AtomicU64::new(0),
             failed: AtomicBool::new(false),
+            tick_limit_ns: AtomicU64::new(0),
+            over_budget_ns: AtomicU64::new(0),
             driver_attached: AtomicBool::new(false),
             device_attached: AtomicBool::new(false),
             driver_fresh: AtomicU64::new(0),
@@ -179,6 +187,8 @@ pub struct ServoStats {
     pub wake_late_ns_max: AtomicU64,
     /// Sessions stopped by their law (diverged or singular).
     pub sessions_failed: AtomicU64,
+    /// Sessions ended for taking more of each tick than their limit.
+    pub sessions_over_budget: AtomicU64,
     /// Distribution of wake-up lateness past each deadline (ns): the loop's jitter.
     pub wake_late: teleop_core::metrics::AtomicHistogram,
     /// Distribution of the work per tick (ns).
@@ -213,6 +223,43 @@ impl Shared {
     }
 }
 
+/// Ticks over which a session's least work per tick is taken: a preemption or a cache miss
+/// makes one tick dear, not every tick of a stretch.
+const BUDGET_WINDOW: u32 = 128;
+/// Stretches in a row over its limit that end a session.
+const BUDGET_STRIKES: u8 = 2;
+
+/// A session's work per tick against its limit, on the servo thread.
+#[derive(Clone, Copy, Default)]
+struct Spend {
+    limit_ns: u64,
+    least_ns: u64,
+    ticks: u32,
+    strikes: u8,
+}
+
+impl Spend {
+    fn new(limit_ns: u64) -> Self {
+        Self { limit_ns, least_ns: u64::MAX, ticks: 0, strikes: 0 }
+    }
+
+    /// Counts one tick's work; the least of the stretch when it ends the session.
+    fn add(&mut self, took_ns: u64) -> Option<u64> {
+        if self.limit_ns == 0 {
+            return None;
+        }
+        self.least_ns = self.least_ns.min(took_ns);
+        self.ticks += 1;
+        if self.ticks < BUDGET_WINDOW {
+            return None;
+        }
+        let least = self.least_ns;
+        self.strikes = if least > self.limit_ns { self.strikes + 1 } else { 0 };
+        (self.ticks, self.least_ns) = (0, u64::MAX);
+        (self.strikes >= BUDGET_STRIKES).then_some(least)
+    }
+}
+
 /// Runs until `shared.stop`; `wake` is called after each tick (to unpark the sender thread),
 /// `on_loop_start` once, after the thread's own set-up and just before the first tick.
 pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
@@ -220,6 +267,7 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
     // The newest sample's (client send, server receive) times per slot: echoed until a newer one.
     let mut echo: Vec<(u64, u64)> = vec![(0, 0); shared.slots.len()];
     let mut io: Vec<LocalIo> = (0..shared.slots.len()).map(|_| LocalIo::default()).collect();
+    let mut spend: Vec<Spend> = vec![Spend::default(); shared.slots.len()];
     let bury_session = |s: Box<Hosted>| bury(&shared.graveyard, &shared.stats.leaked, Garbage::Session(s));
     let bury_port = |p: Box<Port>| bury(&shared.graveyard, &shared.stats.leaked, Garbage::Port(p));
     // Timer slack (50 µs by default for normal threads) would delay every wake-up by up to that
@@ -239,6 +287,8 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
                         c.store(0, Ordering::Relaxed);
                     }
                     echo[slot] = (0, 0);
+                    spend[slot] = Spend::new(sl.tick_limit_ns.load(Ordering::Acquire));
+                    sl.over_budget_ns.store(0, Ordering::Relaxed);
                     if let Some(old) = sessions[slot].replace(session) {
                         bury_session(old);
                     }
@@ -299,6 +349,8 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
                 }
             }
         }
+        // Each session's work is the time from the end of the one before it to its own end.
+        let mut since = now_ns();
         for (i, entry) in sessions.iter_mut().enumerate() {
             let Some(session) = entry.as_mut() else { continue };
             let slot = &shared.slots[i];
@@ -340,8 +392,20 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
                         bury_session(old);
                     }
                     clear_ports(&mut io[i], &shared, slot);
+                    since = now_ns();
+                    continue;
                 }
             }
+            let now = now_ns();
+            if let Some(least) = spend[i].add(now - since) {
+                shared.stats.sessions_over_budget.fetch_add(1, Ordering::Relaxed);
+                slot.over_budget_ns.store(least.max(1), Ordering::Release);
+                if let Some(old) = entry.take() {
+                    bury_session(old);
+                }
+                clear_ports(&mut io[i], &shared, slot);
+            }
+            since = now;
         }
         let end = now_ns();
         let compute = end - start;
@@ -370,5 +434,36 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
     }
     for (i, l) in io.iter_mut().enumerate() {
         clear_ports(l, &shared, &shared.slots[i]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn feed(s: &mut Spend, took: u64, ticks: u32) -> Option<u64> {
+        (0..ticks).fold(None, |ended, _| ended.or(s.add(took)))
+    }
+
+    #[test]
+    fn a_session_is_ended_only_when_every_tick_of_two_stretches_is_over_its_limit() {
+        let mut s = Spend::new(100);
+        assert_eq!(feed(&mut s, 150, BUDGET_WINDOW), None, "one stretch over: a strike, not the end");
+        assert_eq!(feed(&mut s, 150, BUDGET_WINDOW - 1), None);
+        assert_eq!(s.add(120), Some(120), "the second stretch ends it, with its least tick");
+        // One cheap tick a stretch (the work really is within the limit, the rest preempted).
+        let mut s = Spend::new(100);
+        for _ in 0..10 {
+            assert_eq!(feed(&mut s, 5_000, BUDGET_WINDOW - 1), None);
+            assert_eq!(s.add(90), None);
+        }
+        // A stretch within the limit forgives the strike before it.
+        let mut s = Spend::new(100);
+        assert_eq!(feed(&mut s, 150, BUDGET_WINDOW), None);
+        assert_eq!(feed(&mut s, 50, BUDGET_WINDOW), None);
+        assert_eq!(feed(&mut s, 150, BUDGET_WINDOW), None);
+        assert_eq!(feed(&mut s, 150, BUDGET_WINDOW), Some(150));
+        // No limit: never.
+        assert_eq!(feed(&mut Spend::new(0), u64::MAX / 2, 10 * BUDGET_WINDOW), None);
     }
 }

@@ -20,6 +20,7 @@ pub fn run(st: &State) {
     let mut task_buf = [0u8; TASK_LEN];
     let mut seen: Vec<(u64, Seen)> = Vec::new();
     let mut failed: Vec<u64> = Vec::new();
+    let mut over_budget: Vec<(u64, u64)> = Vec::new();
     while !st.shared.stop.load(Ordering::Relaxed) {
         std::thread::park_timeout(Duration::from_millis(5));
         {
@@ -31,6 +32,13 @@ pub fn run(st: &State) {
                 if slot.failed.swap(false, Ordering::Relaxed) {
                     s.failed = true;
                     failed.push(id);
+                }
+                match slot.over_budget_ns.swap(0, Ordering::Acquire) {
+                    0 => {}
+                    took => {
+                        s.failed = true;
+                        over_budget.push((id, took));
+                    }
                 }
                 while let Some(out) = slot.outbox.pop() {
                     let mut events = Vec::new();
@@ -76,13 +84,16 @@ pub fn run(st: &State) {
                 }
             }
         }
-        if !seen.is_empty() || !failed.is_empty() {
+        if !seen.is_empty() || !failed.is_empty() || !over_budget.is_empty() {
             st.with_plane(|p| {
                 for (id, (k, what, detail)) in seen.drain(..) {
                     p.stream_event(id, k, what, detail);
                 }
                 for id in failed.drain(..) {
                     p.failed(id);
+                }
+                for (id, took) in over_budget.drain(..) {
+                    p.over_budget(id, took);
                 }
             });
         }
