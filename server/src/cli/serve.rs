@@ -186,7 +186,10 @@ fn config(a: &Args, locals: &[Scenario]) -> Result<ServerConfig, Error> {
     )?;
     if let (Some(m), None) = (&metrics, &a.metrics_token) {
         if !m.ip().is_loopback() {
-            tracing::warn!(metrics = %m, "the metrics are served beyond this host without a token: set TELEOP_METRICS_TOKEN");
+            tracing::warn!(
+                metrics = %m,
+                "the metrics are served beyond this host without a token: scrapers elsewhere get the totals, not the sessions; set TELEOP_METRICS_TOKEN"
+            );
         }
     }
     ensure_usage(a.handshake_timeout_s.is_finite() && a.handshake_timeout_s >= 0.1, || {

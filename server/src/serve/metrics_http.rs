@@ -141,6 +141,13 @@ pub fn serve(st: &std::sync::Arc<State>, listener: &TcpListener) {
     }
 }
 
+/// Whether a scrape from `peer` gets the per-session series (session ids, their peers'
+/// figures): with a token, every scrape that passed it; without one, scrapes from this host
+/// only. Everyone else gets the servo loop's and the server's totals.
+fn shows_sessions(token: Option<&str>, peer: std::net::IpAddr) -> bool {
+    token.is_some() || peer.to_canonical().is_loopback()
+}
+
 fn answer(st: &State, mut stream: std::net::TcpStream) {
     let give_up = Instant::now() + Duration::from_secs(1);
     let mut req = Vec::new();
@@ -155,8 +162,16 @@ fn answer(st: &State, mut stream: std::net::TcpStream) {
             Ok(n) => req.extend_from_slice(&buf[..n]),
         }
     }
-    let (status, body) = match route(&req, st.config.metrics_token.as_deref()) {
-        Route::Metrics => ("200 OK", super::prometheus::render(&snapshot(st))),
+    let token = st.config.metrics_token.as_deref();
+    let peer = stream.peer_addr().map(|a| a.ip());
+    let (status, body) = match route(&req, token) {
+        Route::Metrics => {
+            let mut snap = snapshot(st);
+            if !peer.is_ok_and(|ip| shows_sessions(token, ip)) {
+                snap.sessions.clear();
+            }
+            ("200 OK", super::prometheus::render(&snap))
+        }
         Route::Unauthorized => {
             ("401 Unauthorized", "send Authorization: Bearer <the server's metrics token>\n".to_string())
         }
@@ -186,5 +201,14 @@ mod tests {
         assert_eq!(route(&with("Authorization: Basic czNjcmV0"), Some("s3cret-token")), Route::Unauthorized);
         assert_eq!(route(b"GET /secrets HTTP/1.0\r\n\r\n", Some("t")), Route::NotFound);
         assert_eq!(route(&[0xff; 300], Some("t")), Route::NotFound);
+    }
+
+    #[test]
+    fn session_ids_go_to_scrapers_with_the_token_or_on_this_host_only() {
+        let (here, far): (std::net::IpAddr, std::net::IpAddr) =
+            ("127.0.0.1".parse().unwrap(), "10.0.0.9".parse().unwrap());
+        assert!(shows_sessions(None, here) && shows_sessions(None, "::1".parse().unwrap()));
+        assert!(!shows_sessions(None, far), "without a token, a scraper beyond this host sees totals only");
+        assert!(shows_sessions(Some("s3cret-token-16ch"), far), "a scrape that passed the token sees everything");
     }
 }
