@@ -1,11 +1,12 @@
 //! Session control on a running server, on loopback with real sockets: live reconfiguration at
-//! a tick boundary, the session's events on the control channel and in the recording, and
-//! observers (read-only subscribers to a session's stream).
+//! a tick boundary, the session's events on the control channel and in the recording,
+//! observers (subscribers to a session's stream) and what each credential's role lets it do.
 
 use nalgebra::Vector2;
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 use teleop_client::{Connection, JoinError, Observer, SimMaster};
+use teleop_core::credential::Role;
 use teleop_core::sim::{scenario, Scenario};
 use teleop_plants::StepConfig;
 use teleop_protocol::control::{ScenarioRequest, ServerMsg};
@@ -15,15 +16,22 @@ use teleop_tests::{http_get, metric};
 
 const SECRET: &[u8] = b"test-secret";
 const TRAINER: &[u8] = b"trainer-secret";
+const WATCHER: &[u8] = b"watcher-secret";
 
 fn server(record_dir: Option<std::path::PathBuf>) -> Server {
     server_with(record_dir, None)
 }
 
 fn server_with(record_dir: Option<std::path::PathBuf>, metrics: Option<SocketAddr>) -> Server {
-    let credentials = vec![("test".into(), SECRET.to_vec()), ("trainer".into(), TRAINER.to_vec())];
-    Server::start(ServerConfig { max_sessions: 8, record_dir, metrics, ..ServerConfig::loopback(1000.0, credentials) })
-        .expect("server starts")
+    let credentials = vec![
+        ("test".into(), SECRET.to_vec()),
+        ("trainer".into(), TRAINER.to_vec()),
+        ("watcher".into(), WATCHER.to_vec()),
+    ];
+    let roles = vec![("trainer".into(), Role::Trainer), ("watcher".into(), Role::Observer)];
+    let config =
+        ServerConfig { max_sessions: 8, record_dir, metrics, roles, ..ServerConfig::loopback(1000.0, credentials) };
+    Server::start(config).expect("server starts")
 }
 
 fn umif() -> Scenario {
@@ -183,25 +191,26 @@ fn watchdog_events_reach_the_client_and_the_recording() {
     assert_eq!(py_events, ours);
 }
 
-/// An observer (another credential: a trainer watching a trainee) gets the session's stream
-/// under its own key — the same server samples the master gets — and its events, cannot
-/// reconfigure it, and is told when it ends. Bad observe requests are refused with the field.
+/// An observer (another credential, an observer's: a supervisor watching an operator) gets the
+/// session's stream under its own key — the same server samples the master gets — and its
+/// events, cannot reconfigure it, and is told when it ends. Bad observe requests are refused
+/// with the field.
 #[test]
 fn observers_watch_a_session_read_only() {
     let _rt = teleop_tests::real_time();
     let srv = server(None);
     let mut m = Master::join(srv.control_addr);
     m.run(300, true);
-    match Observer::<ServerSample>::connect(srv.control_addr, "trainer", b"wrong", m.conn.session) {
+    match Observer::<ServerSample>::connect(srv.control_addr, "watcher", b"wrong", m.conn.session) {
         Err(JoinError::Refused { field: Some(f), .. }) => assert_eq!(f, "proof"),
         other => panic!("a bad proof observed: {:?}", other.err()),
     }
-    match Observer::<ServerSample>::connect(srv.control_addr, "trainer", TRAINER, m.conn.session ^ 1) {
+    match Observer::<ServerSample>::connect(srv.control_addr, "watcher", WATCHER, m.conn.session ^ 1) {
         Err(JoinError::Refused { field: Some(f), .. }) => assert_eq!(f, "session"),
         other => panic!("observed a session that does not exist: {:?}", other.err()),
     }
     let mut obs =
-        Observer::<ServerSample>::connect(srv.control_addr, "trainer", TRAINER, m.conn.session).expect("observe");
+        Observer::<ServerSample>::connect(srv.control_addr, "watcher", WATCHER, m.conn.session).expect("observe");
     assert_eq!(obs.session, m.conn.session);
     let watcher = std::thread::spawn(move || {
         let mut seen = Vec::new();
@@ -224,12 +233,14 @@ fn observers_watch_a_session_read_only() {
     }
     assert!(same > 1000, "only {same} samples seen by both");
     match obs.try_reconfigure(&["law.assist=false"]).unwrap() {
-        ServerMsg::Refused { reason, .. } => assert!(reason.contains("observers"), "{reason}"),
+        ServerMsg::Refused { reason, .. } => {
+            assert_eq!(reason, "credential \"watcher\" (observer) may not reconfigure a session")
+        }
         other => panic!("an observer reconfigured the session: {other:?}"),
     }
     assert!(obs.wait_event("safe_state", Duration::from_secs(1)).unwrap().is_some(), "observer missed safe_state");
     let master_events = m.conn.events().unwrap();
-    assert!(master_events.iter().any(|e| e.what == "observer" && e.detail.contains("trainer")), "{master_events:?}");
+    assert!(master_events.iter().any(|e| e.what == "observer" && e.detail.contains("watcher")), "{master_events:?}");
     m.conn.finish().unwrap();
     assert!(obs.wait_event("ended", Duration::from_secs(2)).unwrap().is_some(), "observer not told the session ended");
     assert!(srv.counters().observed.load(std::sync::atomic::Ordering::Relaxed) >= seen.len() as u64);

@@ -374,7 +374,7 @@ impl Connection {
     /// Asks for live changes (e.g. `law.assist=false`, `law.k_t=[4,4,4,4]`); returns the
     /// server's answer (`Reconfigured` with the tick they took effect at, or `Refused`).
     pub fn reconfigure(&mut self, set: &[&str]) -> std::io::Result<ServerMsg> {
-        self.link.send(&ClientMsg::Reconfigure { set: set.iter().map(|s| s.to_string()).collect() })?;
+        self.link.send(&ClientMsg::Reconfigure { set: set.iter().map(|s| s.to_string()).collect(), session: None })?;
         self.link.reply(REPLY_TIMEOUT)
     }
 
@@ -483,9 +483,10 @@ impl<S: crate::downlink::Sample> Watch<S> {
         self.link.is_closed()
     }
 
-    /// Asks for a reconfiguration (which the server refuses to observers and task sessions).
+    /// Asks for a reconfiguration of the connection's session (which the server refuses to
+    /// observers' credentials, to operators' for others' sessions, and for task sessions).
     pub fn try_reconfigure(&mut self, set: &[&str]) -> std::io::Result<ServerMsg> {
-        self.request(&ClientMsg::Reconfigure { set: set.iter().map(|s| s.to_string()).collect() })
+        self.request(&ClientMsg::Reconfigure { set: set.iter().map(|s| s.to_string()).collect(), session: None })
     }
 
     fn request(&mut self, msg: &ClientMsg) -> std::io::Result<ServerMsg> {
@@ -494,7 +495,8 @@ impl<S: crate::downlink::Sample> Watch<S> {
     }
 }
 
-/// A read-only subscription to a running session: its server samples (under the observer's
+/// A subscription to a running session (read-only, but for a trainer's
+/// [`reconfigure`](Observer::reconfigure)): its server samples (under the observer's
 /// own key) and its events. Dropping it unsubscribes.
 pub struct Observer<S: crate::downlink::Sample = ServerSample> {
     watch: Watch<S>,
@@ -533,6 +535,14 @@ impl<S: crate::downlink::Sample> Observer<S> {
             },
         )?;
         Ok(Self { watch, session, observer, rate_hz })
+    }
+
+    /// Changes the observed session's law live, as its master's
+    /// [`Connection::reconfigure`] does: for a trainer's credential (or the session's own); the
+    /// answer is `Reconfigured` with the tick, or `Refused` with the reason.
+    pub fn reconfigure(&mut self, set: &[&str]) -> std::io::Result<ServerMsg> {
+        let set = set.iter().map(|s| s.to_string()).collect();
+        self.watch.request(&ClientMsg::Reconfigure { set, session: Some(self.session) })
     }
 }
 

@@ -61,11 +61,18 @@ pub enum ClientMsg {
     /// `teleop-server simulate --set` (e.g. `law.assist=false`, `law.k_t=[2.0,2.0]`).
     Reconfigure {
         set: Vec<String>,
+        /// The session to change; absent: the connection's own (the one it joined or
+        /// observes). A trainer's credential may name any session, an operator's only its
+        /// own. Left out of the line when absent, so a client that does not name one sends
+        /// what it always did.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        session: Option<u64>,
     },
     /// Subscribe read-only to a session's stream, instead of joining: the server sends this
     /// connection's client every server sample of `session` (to `udp_port` on the control
     /// connection's host), authenticated under the observer's own key, and the session's
-    /// events. Observing needs a credential but not the session's: trainers watch trainees.
+    /// events. An operator's credential observes its own sessions only, an observer's or a
+    /// trainer's any (trainers watch trainees; PROTOCOL.md, "Roles").
     Observe {
         /// As for `join`.
         proof: String,
@@ -266,6 +273,12 @@ mod tests {
         let line = to_line(&joined);
         assert!(line.contains("\"method\":\"tdpa\""), "{line}");
         assert_eq!(parse_server(line.trim_end()), Ok(joined));
+        let plain = ClientMsg::Reconfigure { set: vec!["law.ks=3".into()], session: None };
+        assert_eq!(to_line(&plain), "{\"type\":\"reconfigure\",\"set\":[\"law.ks=3\"]}\n", "as before sessions");
+        assert_eq!(parse_client(to_line(&plain).trim_end()), Ok(plain));
+        let named = ClientMsg::Reconfigure { set: vec!["law.ks=3".into()], session: Some(u64::MAX) };
+        assert!(to_line(&named).contains(&format!("\"session\":{}", u64::MAX)), "{}", to_line(&named));
+        assert_eq!(parse_client(to_line(&named).trim_end()), Ok(named));
         let task = ClientMsg::Task { action: TaskAction::Start };
         assert_eq!(to_line(&task), "{\"type\":\"task\",\"action\":\"start\"}\n");
         assert_eq!(parse_client(to_line(&task).trim_end()), Ok(task));

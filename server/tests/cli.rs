@@ -392,14 +392,51 @@ fn serve_refuses_bad_settings_by_their_flag_with_exit_2() {
     );
 }
 
+/// Hello, challenge and a join of `id` with `secret` on a control connection to `addr`: the
+/// server's answer (a `joined` checked for the server's signature).
+fn join_as(addr: &str, id: &str, secret: &[u8]) -> teleop_protocol::control::ServerMsg {
+    use std::io::{BufRead, BufReader, Write};
+    use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg};
+    use teleop_protocol::handshake::{parse_hex, ClientProof};
+    let s = std::net::TcpStream::connect(addr).unwrap();
+    let mut lines = BufReader::new(s.try_clone().unwrap());
+    let mut read = || {
+        let mut l = String::new();
+        lines.read_line(&mut l).unwrap();
+        control::parse_server(l.trim_end()).unwrap()
+    };
+    let cn = [7u8; 16];
+    let hello = ClientMsg::Hello {
+        version: teleop_protocol::PROTOCOL_VERSION,
+        credential_id: id.into(),
+        nonce: control::hex(&cn),
+    };
+    (&s).write_all(control::to_line(&hello).as_bytes()).unwrap();
+    let ServerMsg::Challenge { nonce, salt, kdf } = read() else { panic!("no challenge") };
+    let sn = parse_hex(&nonce).unwrap();
+    let proof = ClientProof::new(secret, id, &parse_hex(&salt).unwrap(), kdf, &cn, &sn).unwrap();
+    let msg = ClientMsg::Join {
+        client: "cli-test".into(),
+        proof: control::hex(&proof.proof),
+        scenario: ScenarioRequest::Builtin { name: "umif-assist".into() },
+        resume: None,
+        watch_port: None,
+    };
+    (&s).write_all(control::to_line(&msg).as_bytes()).unwrap();
+    let reply = read();
+    if let ServerMsg::Joined { signature, .. } = &reply {
+        assert!(proof.server_proved(&parse_hex(signature).unwrap()), "the server's signature");
+    }
+    reply
+}
+
 /// `credential add` writes a verifier (never the secret) from TELEOP_SECRET or stdin, `list`
 /// names the ids, `remove` takes one out; `serve --credentials FILE` admits a client that
 /// proves the secret (and proves itself back), and `TELEOP_CREDENTIALS` serves as well.
 #[test]
 fn a_credentials_file_holds_verifiers_and_serves_joins() {
     use std::io::{BufRead, BufReader, Write};
-    use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg};
-    use teleop_protocol::handshake::{parse_hex, ClientProof};
+    use teleop_protocol::control::ServerMsg;
     let dir = scratch("credentials");
     let file = dir.join("creds.toml");
     let f = file.to_str().unwrap();
@@ -429,38 +466,7 @@ fn a_credentials_file_holds_verifiers_and_serves_joins() {
     let mut first = String::new();
     BufReader::new(srv.stdout.take().unwrap()).read_line(&mut first).unwrap();
     assert!(first.starts_with("serving: control tcp://127.0.0.1:"), "{first}");
-    let join = |secret: &[u8]| -> ServerMsg {
-        let s = std::net::TcpStream::connect(&control_addr).unwrap();
-        let mut lines = BufReader::new(s.try_clone().unwrap());
-        let mut read = || {
-            let mut l = String::new();
-            lines.read_line(&mut l).unwrap();
-            control::parse_server(l.trim_end()).unwrap()
-        };
-        let cn = [7u8; 16];
-        let hello = ClientMsg::Hello {
-            version: teleop_protocol::PROTOCOL_VERSION,
-            credential_id: "alice".into(),
-            nonce: control::hex(&cn),
-        };
-        (&s).write_all(control::to_line(&hello).as_bytes()).unwrap();
-        let ServerMsg::Challenge { nonce, salt, kdf } = read() else { panic!("no challenge") };
-        let sn = parse_hex(&nonce).unwrap();
-        let proof = ClientProof::new(secret, "alice", &parse_hex(&salt).unwrap(), kdf, &cn, &sn).unwrap();
-        let msg = ClientMsg::Join {
-            client: "cli-test".into(),
-            proof: control::hex(&proof.proof),
-            scenario: ScenarioRequest::Builtin { name: "umif-assist".into() },
-            resume: None,
-            watch_port: None,
-        };
-        (&s).write_all(control::to_line(&msg).as_bytes()).unwrap();
-        let reply = read();
-        if let ServerMsg::Joined { signature, .. } = &reply {
-            assert!(proof.server_proved(&parse_hex(signature).unwrap()), "the server's signature");
-        }
-        reply
-    };
+    let join = |secret: &[u8]| join_as(&control_addr, "alice", secret);
     assert!(matches!(join(b"alice-long-secret"), ServerMsg::Joined { .. }));
     assert!(matches!(join(b"not-alices-secret"), ServerMsg::Refused { field: Some(f), .. } if f == "proof"));
     let _ = srv.kill();
@@ -476,6 +482,95 @@ fn a_credentials_file_holds_verifiers_and_serves_joins() {
     let bad = bin().env("TELEOP_CREDENTIALS", "demo").args(["serve", "--duration", "0.5"]).output().unwrap();
     assert_eq!(bad.status.code(), Some(2));
     assert!(text(&bad.stderr).contains("TELEOP_CREDENTIALS: expected ID:SECRET"), "{}", text(&bad.stderr));
+}
+
+/// Starts `serve` with `args` on a free control port for up to 10 s: the server and its
+/// control address, once it says it serves.
+fn serving(envs: &[(&str, &str)], args: &[&str]) -> (std::process::Child, String) {
+    use std::io::{BufRead, BufReader};
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let control_addr = format!("127.0.0.1:{port}");
+    let mut srv = bin()
+        .envs(envs.iter().copied())
+        .args(["serve", "--control", &control_addr, "--stream", "127.0.0.1:0", "--duration", "10"])
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    BufReader::new(srv.stdout.take().unwrap()).read_line(&mut first).unwrap();
+    assert!(first.starts_with("serving: control tcp://127.0.0.1:"), "{first}");
+    (srv, control_addr)
+}
+
+/// `credential add --role` gives an id its role (operator without one; an id replaced without
+/// `--role` keeps its own), `list` shows it, a role the server does not know is refused;
+/// served, an observer's credential that proves itself is refused a join with its role named,
+/// from the file and as `observer@ID:SECRET` in TELEOP_CREDENTIALS alike.
+#[test]
+fn credential_roles_are_set_by_add_shown_by_list_and_decide_what_a_proven_credential_may_do() {
+    use teleop_protocol::control::ServerMsg;
+    let dir = scratch("credential-roles");
+    let file = dir.join("creds.toml");
+    let f = file.to_str().unwrap();
+    let add = |id: &str, more: &[&str]| {
+        let secret = format!("{id}-long-secret");
+        bin().env("TELEOP_SECRET", secret).args(["credential", "add", f, id]).args(more).output().unwrap()
+    };
+    let said = |out: &Output| {
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        text(&out.stdout)
+    };
+    assert!(said(&add("op", &[])).starts_with("added \"op\" (operator) in "));
+    assert!(said(&add("coach", &["--role", "trainer"])).starts_with("added \"coach\" (trainer) in "));
+    assert!(said(&add("watcher", &["--role", "observer"])).starts_with("added \"watcher\" (observer) in "));
+    let bad = add("boss", &["--role", "admin"]);
+    let stderr = text(&bad.stderr);
+    assert_eq!(bad.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("the role \"admin\" is none of operator, observer, trainer"), "{stderr}");
+    assert!(said(&add("coach", &[])).starts_with("replaced \"coach\" (trainer) in "), "a new secret, the same role");
+    let list = text(&run(&["credential", "list", f]).stdout);
+    let roles: Vec<(&str, &str)> =
+        list.lines().map(|l| (l.split('\t').next().unwrap(), l.rsplit('\t').next().unwrap())).collect();
+    assert_eq!(roles, [("op", "operator"), ("coach", "trainer"), ("watcher", "observer")], "{list}");
+    assert!(list.starts_with("op\targon2id m=19456 KiB t=2 p=1\toperator\n"), "{list}");
+    let body = std::fs::read_to_string(&file).unwrap();
+    assert_eq!(body.matches("role = ").count(), 2, "an operator's role is left out:\n{body}");
+    assert!(body.contains("role = \"trainer\"") && body.contains("role = \"observer\""), "{body}");
+
+    // Served from the file: the operator joins, the observer is refused for its role.
+    let (mut srv, addr) = serving(&[], &["--credentials", f]);
+    assert!(matches!(join_as(&addr, "op", b"op-long-secret"), ServerMsg::Joined { .. }));
+    let refused = "credential \"watcher\" (observer) may not join or resume a session, only observe";
+    match join_as(&addr, "watcher", b"watcher-long-secret") {
+        ServerMsg::Refused { reason, field: None } => assert_eq!(reason, refused),
+        other => panic!("an observer joined: {other:?}"),
+    }
+    assert!(matches!(join_as(&addr, "coach", b"coach-long-secret"), ServerMsg::Joined { .. }), "a trainer joins");
+    let _ = srv.kill();
+    let _ = srv.wait();
+
+    // From the environment: ROLE@ID:SECRET, and ID:SECRET an operator as ever.
+    let creds = "demo:demo-secret\nobserver@watcher:watcher-long-secret";
+    let (mut srv, addr) = serving(&[("TELEOP_CREDENTIALS", creds)], &[]);
+    assert!(matches!(join_as(&addr, "demo", b"demo-secret"), ServerMsg::Joined { .. }));
+    assert!(
+        matches!(join_as(&addr, "watcher", b"watcher-long-secret"), ServerMsg::Refused { reason, .. } if reason == refused)
+    );
+    let _ = srv.kill();
+    let _ = srv.wait();
+    let out = serve(&["--credential", "admin@x:abcdefgh"]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("--credential (#2): the role \"admin\" is none of operator, observer, trainer"),
+        "{stderr}"
+    );
+    let help = text(&run(&["serve", "--help"]).stdout);
+    assert!(help.contains("--credential <[ROLE@]ID:SECRET>") && help.contains("trainer@ID:SECRET"), "{help}");
+    let help = text(&run(&["credential", "add", "--help"]).stdout);
+    assert!(help.contains("--role <operator|observer|trainer>"), "{help}");
 }
 
 /// The once-a-second status is a log event on stderr (text or JSON, with a timestamp and

@@ -50,7 +50,7 @@ pub enum Command {
         after_long_help = EXIT_CODES
     )]
     Run(RunArgs),
-    /// Watch a running session read-only (any valid credential may observe)
+    /// Watch a running session read-only: your own, or any with an observer's or a trainer's credential
     #[command(after_long_help = EXIT_CODES)]
     Observe(ObserveArgs),
     /// Open, start and watch a slave-side task session (the grasp, the continuum robot)
@@ -368,6 +368,13 @@ impl TypedValueParser for CredentialParser {
             cmd.error(clap::error::ErrorKind::ValueValidation, format!("invalid value for '{name}': {why}"))
         };
         let text = value.to_str().ok_or_else(|| refuse("not valid UTF-8".into()))?;
+        // A role is the server's to give (its credentials file or ROLE@ID:SECRET), not the client's
+        // to claim: the same text on both ends would suggest it is.
+        if text.split_once(':').is_some_and(|(name, _)| name.contains('@')) {
+            return Err(refuse(
+                "a role (ROLE@) is given by the server's credentials, not claimed by the client: give ID:SECRET".into(),
+            ));
+        }
         text.parse().map_err(|e: teleop_core::credential::CredentialError| refuse(e.to_string()))
     }
 }

@@ -3,6 +3,7 @@
 
 use super::throttle::ThrottleConfig;
 use crate::catalog::Named;
+use crate::credential::Stored;
 use crate::names::Claim;
 use crate::remote::{RemoteSession, WatchdogConfig};
 use crate::sim::scenario::LawConfig;
@@ -10,7 +11,6 @@ use crate::task::HostedTask;
 use std::net::SocketAddr;
 use teleop_protocol::auth::KEY_LEN;
 use teleop_protocol::control::ServerMsg;
-use teleop_protocol::handshake::Verifier;
 
 /// A control connection, as the shell numbers them.
 pub type ConnId = u64;
@@ -50,8 +50,9 @@ pub struct ControlConfig {
     /// How long a session whose control connection was lost (without `leave`) waits, in the
     /// safe state, to be resumed (ns).
     pub grace_ns: u64,
-    /// Credentials clients may join with: id → its verifier (never the secret).
-    pub credentials: Vec<(String, Verifier)>,
+    /// Credentials clients may join or observe with: each id's verifier (never the secret)
+    /// and role.
+    pub credentials: Vec<Stored>,
     /// Back-off of failed proofs per address and per credential id.
     pub throttle: (ThrottleConfig, ThrottleConfig),
     pub limits: ConnLimits,

@@ -6,8 +6,9 @@
 //!
 //! It decides everything a control connection can ask for — join (a teleoperation session, a
 //! slave-side task, or a resume), observe, reconfigure, start and stop a task, leave — and
-//! owns what those decisions rest on: the credentials (each connection's handshake, the
-//! back-off of failed proofs: [`throttle`]), the session slots, which session uses
+//! owns what those decisions rest on: the credentials and their roles (each connection's
+//! handshake, the back-off of failed proofs: [`throttle`]; what an operator, an observer or a
+//! trainer may do: [`crate::credential::Role`]), the session slots, which session uses
 //! which local driver or device, each session's master and observers, the grace period of a
 //! session whose connection was lost. It holds no socket, file, thread or clock, so every rule
 //! is unit-tested with bytes and times made up by the test (`tests.rs`).

@@ -5,6 +5,7 @@
 use super::effect::*;
 use super::framing::{Framed, LineBuffer};
 use super::throttle::Throttle;
+use crate::credential::Role;
 use crate::events;
 use crate::names::Claim;
 use crate::sim::scenario::Scenario;
@@ -44,6 +45,9 @@ pub struct AuthCounters {
     /// Joins and observes without a challenge to answer (a replayed line, or a client that
     /// skipped `hello`).
     pub unchallenged: u64,
+    /// Requests of proven credentials their role does not allow: an observer's join, an
+    /// operator's observe or reconfigure of another's session, an observer's reconfigure.
+    pub forbidden: u64,
     /// Connections refused at once: the server's or the address's cap was reached.
     pub over_cap: u64,
     /// Connections closed for not joining within the handshake timeout.
@@ -55,6 +59,9 @@ pub(super) struct Conn {
     /// When it opened (ns: the latest time the plane had been given).
     pub(super) opened_ns: u64,
     pub(super) handshake: Handshake,
+    /// The credential its last accepted proof proved, and that credential's role: what its
+    /// requests are allowed by once it has joined or observed.
+    pub(super) credential: Option<(String, Role)>,
     pub(super) lines: LineBuffer,
     pub(super) role: Option<ConnRole>,
     /// Closed by us, or asked to leave: nothing it sends is read any more.
@@ -84,6 +91,8 @@ pub(super) enum Kind {
 pub(super) struct Session {
     pub(super) slot: usize,
     pub(super) credential_id: String,
+    /// The server started it (`serve --local`): no credential owns it.
+    pub(super) local: bool,
     pub(super) kind: Kind,
     pub(super) dim: u8,
     /// The server's signature of the join's handshake (for the `joined` reply once admitted).
@@ -105,6 +114,11 @@ pub(super) struct Session {
 }
 
 impl Session {
+    /// Whether credential `id` started it (the server's own sessions are nobody's).
+    pub(super) fn owned_by(&self, id: &str) -> bool {
+        !self.local && self.credential_id == id
+    }
+
     /// The delay compensation whose master half the session's remote master runs, if any (a
     /// local device's session has none: see [`crate::remote::RemoteSession::new`]).
     pub(super) fn link_setting(&self) -> Option<control::LinkSetting> {
@@ -256,6 +270,7 @@ impl ControlPlane {
             peer_ip,
             opened_ns: self.now_ns,
             handshake: Handshake::Fresh,
+            credential: None,
             lines: LineBuffer::default(),
             role: None,
             closing: false,
@@ -530,6 +545,7 @@ impl ControlPlane {
         self.entropy.fill(&mut client_key);
         let proven = super::requests::Proven {
             id: "local".into(),
+            role: Role::Operator,
             client_key,
             client_nonce: self.nonce(),
             server_nonce: self.nonce(),
@@ -544,7 +560,7 @@ impl ControlPlane {
     /// rules and path as a connection's `reconfigure`; the outcome comes as an
     /// [`Effect::Answer`] for `request`.
     pub fn reconfigure_request(&mut self, request: u64, session: SessionId, set: &[String]) {
-        if let Err(r) = self.reconfigure(Origin::Request(request), session, set) {
+        if let Err(r) = self.reconfigure(Origin::Request(request), session, set, None) {
             self.effects.push_back(Effect::Answer { request, result: Err(refusal_text(&r)) });
         }
     }

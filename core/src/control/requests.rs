@@ -6,7 +6,7 @@ use super::effect::*;
 use super::plane::*;
 use super::throttle::addr_key;
 use crate::catalog::{self, Named};
-use crate::credential::MAX_ID;
+use crate::credential::{self, MAX_ID};
 use crate::events;
 use crate::names::{self, Claim, Role};
 use crate::remote::RemoteSession;
@@ -24,6 +24,8 @@ pub const NOT_VALID: &str = "the credential or its proof is not valid";
 /// signature are derived from.
 pub(super) struct Proven {
     pub(super) id: String,
+    /// Its role, looked up only once the proof succeeded.
+    pub(super) role: credential::Role,
     pub(super) client_key: [u8; PROOF_LEN],
     pub(super) client_nonce: [u8; NONCE_LEN],
     pub(super) server_nonce: [u8; NONCE_LEN],
@@ -67,6 +69,15 @@ impl ControlPlane {
                         self.refused(conn, "join", id, r);
                         self.close(conn);
                     }
+                    Ok(p) if !p.role.may_join() => {
+                        self.auth.forbidden += 1;
+                        let why = format!(
+                            "credential {:?} ({}) may not join or resume a session, only observe",
+                            p.id, p.role
+                        );
+                        self.refused(conn, "join", p.id, refuse(why, None));
+                        self.rechallenge(conn);
+                    }
                     Ok(p) => {
                         if let Err(r) = self.join(conn, &p, scenario, resume, watch_port) {
                             self.refused(conn, "join", p.id, r);
@@ -103,17 +114,22 @@ impl ControlPlane {
                 }
                 None => self.reply(conn, refuse("join first", None)),
             },
-            ClientMsg::Reconfigure { set } => match role {
-                Some(ConnRole::Master(session)) => {
-                    if let Err(r) = self.reconfigure(Origin::Conn(conn), session, &set) {
-                        self.reply(conn, r);
-                    }
+            ClientMsg::Reconfigure { set, session } => {
+                // The session named, else the connection's own (its master's, or the one it
+                // observes).
+                let target = match (session, role) {
+                    (_, None) => return self.reply(conn, refuse("join first", None)),
+                    (Some(s), _) => s,
+                    (None, Some(ConnRole::Master(s) | ConnRole::Observer { session: s, .. })) => s,
+                };
+                let by = match self.may_reconfigure(conn, target) {
+                    Ok(by) => by,
+                    Err((id, r)) => return self.refused(conn, "reconfigure", id, r),
+                };
+                if let Err(r) = self.reconfigure(Origin::Conn(conn), target, &set, by.as_deref()) {
+                    self.reply(conn, r);
                 }
-                Some(ConnRole::Observer { .. }) => {
-                    self.reply(conn, refuse("observers cannot reconfigure the session", None))
-                }
-                None => self.reply(conn, refuse("join first", None)),
-            },
+            }
             ClientMsg::Leave {} => self.leave(conn, role),
         }
     }
@@ -151,8 +167,8 @@ impl ControlPlane {
                 None,
             ));
         }
-        let verifier = match self.cfg.credentials.iter().find(|(known, _)| known == id) {
-            Some((_, v)) => v.clone(),
+        let verifier = match self.cfg.credentials.iter().find(|known| known.id == id) {
+            Some(known) => known.verifier.clone(),
             None => Verifier::decoy(&self.decoy_secret, id),
         };
         let server_nonce = self.nonce();
@@ -201,7 +217,33 @@ impl ControlPlane {
         self.throttle_id.succeeded(&id);
         self.auth.accepted += 1;
         let signature = verifier.signature(&id, &client_nonce, &server_nonce);
-        Ok(Proven { id, client_key, client_nonce, server_nonce, signature })
+        // Only now, the proof good: what the id may do is never told to whoever has not proven it.
+        let role = self.cfg.credentials.iter().find(|c| c.id == id).map_or_else(Default::default, |c| c.role);
+        self.conns.get_mut(&conn).expect("a line's connection").credential = Some((id.clone(), role));
+        Ok(Proven { id, role, client_key, client_nonce, server_nonce, signature })
+    }
+
+    /// Whether the credential a connection proved may reconfigure `session`: its own, or
+    /// anyone's for a trainer; never for an observer. `Ok`: who to name in the `reconfigured`
+    /// event (a trainer changing another's session); `Err`: the credential's id and the
+    /// refusal.
+    fn may_reconfigure(&mut self, conn: ConnId, session: SessionId) -> Result<Option<String>, (String, ServerMsg)> {
+        let (id, role) = self.conns[&conn].credential.clone().expect("a connection with a role proved a credential");
+        let own = self.sessions.get(&session).is_some_and(|s| s.owned_by(&id));
+        if !role.may_reconfigure(own) {
+            self.auth.forbidden += 1;
+            let why = match role {
+                credential::Role::Observer => format!("credential {id:?} (observer) may not reconfigure a session"),
+                _ => format!(
+                    "credential {id:?} ({role}) may reconfigure only its own sessions; it has none with this id"
+                ),
+            };
+            return Err((id, refuse(why, Some("session"))));
+        }
+        if !self.sessions.contains_key(&session) {
+            return Err((id, refuse("no such session", Some("session"))));
+        }
+        Ok((!own).then(|| format!("{role} {id}")))
     }
 
     fn join(
@@ -319,6 +361,17 @@ impl ControlPlane {
         }
         let observer = self.random_id();
         let max = self.cfg.max_observers;
+        // An operator is told the same whether the session is another's or none: it learns
+        // nothing of the others' sessions.
+        let own = self.sessions.get(&session).is_some_and(|s| s.owned_by(&proven.id));
+        if !proven.role.may_observe(own) {
+            self.auth.forbidden += 1;
+            let why = format!(
+                "credential {:?} ({}) may observe only its own sessions; it has none with this id",
+                proven.id, proven.role
+            );
+            return Err(refuse(why, Some("session")));
+        }
         let s = self
             .sessions
             .get_mut(&session)
@@ -361,7 +414,15 @@ impl ControlPlane {
         Ok(())
     }
 
-    pub(super) fn reconfigure(&mut self, origin: Origin, session: SessionId, set: &[String]) -> Result<(), ServerMsg> {
+    /// Reconfigures `session`, for its master, a trainer (`by`: named in the event) or the
+    /// ROS 2 services: one path, whoever asks.
+    pub(super) fn reconfigure(
+        &mut self,
+        origin: Origin,
+        session: SessionId,
+        set: &[String],
+        by: Option<&str>,
+    ) -> Result<(), ServerMsg> {
         if set.is_empty() {
             return Err(refuse("nothing to change: give KEY=VALUE settings, e.g. law.assist=false", Some("set")));
         }
@@ -391,7 +452,11 @@ impl ControlPlane {
         // acknowledgement comes late.
         let before = std::mem::replace(current, Box::new(updated));
         let slot = s.slot;
-        let what = Waiting::Reconfigure { set: set.join(" "), before };
+        let detail = match by {
+            Some(by) => format!("{} (by {by})", set.join(" ")),
+            None => set.join(" "),
+        };
+        let what = Waiting::Reconfigure { set: detail, before };
         self.servo(origin, session, slot, ServoCommand::Retune(law), what);
         Ok(())
     }
@@ -474,6 +539,7 @@ impl ControlPlane {
             Session {
                 slot,
                 credential_id: d.credential_id.clone(),
+                local: d.conn.is_none(),
                 kind,
                 dim,
                 signature: d.signature,

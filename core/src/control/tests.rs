@@ -4,6 +4,7 @@
 use super::requests::NOT_VALID;
 use super::*;
 use crate::catalog;
+use crate::credential::{self, Stored};
 use crate::events;
 use crate::names::{Claim, Role};
 use crate::remote::WatchdogConfig;
@@ -36,6 +37,10 @@ fn verifier(secret: &[u8], salt: u8) -> Verifier {
     Verifier::derive(secret, [salt; 16], CHEAP).unwrap()
 }
 
+fn stored(id: &str, secret: &[u8], salt: u8, role: credential::Role) -> Stored {
+    Stored { id: id.into(), verifier: verifier(secret, salt), role }
+}
+
 fn config() -> ControlConfig {
     ControlConfig {
         rate_hz: 1000.0,
@@ -43,7 +48,13 @@ fn config() -> ControlConfig {
         slots: 2,
         watchdog: WatchdogConfig::default_for(1000.0),
         grace_ns: 10 * SECOND,
-        credentials: vec![("demo".into(), verifier(SECRET, 1)), ("trainer".into(), verifier(b"trainer-secret", 2))],
+        credentials: vec![
+            stored("demo", SECRET, 1, credential::Role::Operator),
+            stored("trainer", b"trainer-secret", 2, credential::Role::Trainer),
+            stored("coach", b"coach-secret", 3, credential::Role::Trainer),
+            stored("watcher", b"watcher-secret", 4, credential::Role::Observer),
+            stored("other", b"other-secret", 5, credential::Role::Operator),
+        ],
         throttle: (throttle::ThrottleConfig::ADDRESS, throttle::ThrottleConfig::CREDENTIAL),
         limits: ConnLimits::default(),
         budget: None,
@@ -155,6 +166,8 @@ enum Req {
         watch: Option<u16>,
     },
     Observe {
+        credential: &'static str,
+        secret: &'static [u8],
         session: u64,
         udp_port: u16,
     },
@@ -174,8 +187,13 @@ fn builtin(name: &str) -> ScenarioRequest {
     ScenarioRequest::Builtin { name: name.into() }
 }
 
+/// An observe by the trainer's credential.
 fn observe_msg(session: u64, udp_port: u16) -> Req {
-    Req::Observe { session, udp_port }
+    observe_as("trainer", b"trainer-secret", session, udp_port)
+}
+
+fn observe_as(credential: &'static str, secret: &'static [u8], session: u64, udp_port: u16) -> Req {
+    Req::Observe { credential, secret, session, udp_port }
 }
 
 fn hello(credential: &str, client_nonce: u8) -> ClientMsg {
@@ -191,7 +209,7 @@ fn hello(credential: &str, client_nonce: u8) -> ClientMsg {
 fn handshake(p: &mut ControlPlane, shell: &mut Shell, conn: ConnId, req: &Req, now: u64) -> Option<ClientMsg> {
     let (credential, secret, cn): (&str, &[u8], u8) = match req {
         Req::Join { credential, secret, .. } => (credential, secret, 7),
-        Req::Observe { .. } => ("trainer", b"trainer-secret", 9),
+        Req::Observe { credential, secret, .. } => (credential, secret, 9),
     };
     send(p, shell, conn, &hello(credential, cn), now);
     let ServerMsg::Challenge { nonce: sn, salt, kdf } = shell.last_to(conn).clone() else { return None };
@@ -204,7 +222,7 @@ fn handshake(p: &mut ControlPlane, shell: &mut Shell, conn: ConnId, req: &Req, n
         Req::Join { scenario, resume, watch, .. } => {
             ClientMsg::Join { client: "test".into(), proof: hex_proof, scenario, resume, watch_port: watch }
         }
-        Req::Observe { session, udp_port } => ClientMsg::Observe { proof: hex_proof, session, udp_port },
+        Req::Observe { session, udp_port, .. } => ClientMsg::Observe { proof: hex_proof, session, udp_port },
     })
 }
 
@@ -241,6 +259,10 @@ fn joined(scenario: &str) -> (ControlPlane, Shell, SessionId) {
     let ServerMsg::Joined { session, .. } = shell.last_to(1) else { panic!("not joined: {:?}", shell.sent) };
     let id = *session;
     (p, shell, id)
+}
+
+fn reconfigure(set: &[&str], session: Option<SessionId>) -> ClientMsg {
+    ClientMsg::Reconfigure { set: set.iter().map(|s| s.to_string()).collect(), session }
 }
 
 fn refusal(m: &ServerMsg) -> (&str, Option<&str>) {
@@ -384,7 +406,7 @@ fn replaying_captured_control_lines_gains_nothing() {
         ("hello and join, as captured", vec![hello_line.clone(), join_line.clone()]),
         ("hello and observe, as captured", vec![hello("trainer", 9), observe.clone()]),
         ("hello and a resume made of the captured proof", vec![hello_line.clone(), resume]),
-        ("reconfigure", vec![ClientMsg::Reconfigure { set: vec!["law.ks=1".into()] }]),
+        ("reconfigure", vec![ClientMsg::Reconfigure { set: vec!["law.ks=1".into()], session: None }]),
         ("task", vec![ClientMsg::Task { action: TaskAction::Start }]),
     ];
     for (i, (what, lines)) in replays.into_iter().enumerate() {
@@ -460,7 +482,7 @@ fn a_connection_holds_one_session_and_requests_need_one() {
     let mut p = ControlPlane::new(config(), Box::new(Counter(0)));
     let mut shell = Shell::default();
     p.open(1, LOOPBACK);
-    send(&mut p, &mut shell, 1, &ClientMsg::Reconfigure { set: vec!["law.ks=3".into()] }, 0);
+    send(&mut p, &mut shell, 1, &ClientMsg::Reconfigure { set: vec!["law.ks=3".into()], session: None }, 0);
     assert_eq!(refusal(shell.last_to(1)).0, "join first");
     send(&mut p, &mut shell, 1, &ClientMsg::Task { action: TaskAction::Start }, 0);
     assert_eq!(refusal(shell.last_to(1)).0, "join first");
@@ -610,11 +632,12 @@ fn observers_subscribe_with_their_own_key_up_to_the_cap_and_cannot_steer() {
     for c in 2..=5 {
         p.open(c, LOOPBACK);
     }
-    send(&mut p, &mut shell, 2, &observe_msg(id + 1, 9100), 0);
+    let watch = |session, port| observe_as("watcher", b"watcher-secret", session, port);
+    send(&mut p, &mut shell, 2, &watch(id + 1, 9100), 0);
     assert_eq!(refusal(shell.last_to(2)), ("no such session", Some("session")));
-    send(&mut p, &mut shell, 2, &observe_msg(id, 0), 0);
+    send(&mut p, &mut shell, 2, &watch(id, 0), 0);
     assert_eq!(refusal(shell.last_to(2)).1, Some("udp_port"));
-    send(&mut p, &mut shell, 2, &observe_msg(id, 9100), 0);
+    send(&mut p, &mut shell, 2, &watch(id, 9100), 0);
     let ServerMsg::Observing { session, observer, dim, .. } = shell.last_to(2) else { panic!() };
     assert_eq!((*session, *dim), (id, 2));
     let key = shell.client_key(2, *observer);
@@ -622,13 +645,17 @@ fn observers_subscribe_with_their_own_key_up_to_the_cap_and_cannot_steer() {
     let ev = shell.events.last().unwrap();
     assert_eq!(
         (ev.2, ev.3.as_str(), ev.4.clone()),
-        (events::OBSERVER, "trainer observes from 127.0.0.1:9100", vec![1, 2])
+        (events::OBSERVER, "watcher observes from 127.0.0.1:9100", vec![1, 2])
     );
     send(&mut p, &mut shell, 3, &observe_msg(id, 9101), 0);
     send(&mut p, &mut shell, 4, &observe_msg(id, 9102), 0);
     assert_eq!(refusal(shell.last_to(4)).0, "the session already has 2 observers");
-    send(&mut p, &mut shell, 2, &ClientMsg::Reconfigure { set: vec!["law.ks=3".into()] }, 0);
-    assert_eq!(refusal(shell.last_to(2)).0, "observers cannot reconfigure the session");
+    for session in [None, Some(id)] {
+        send(&mut p, &mut shell, 2, &reconfigure(&["law.ks=3"], session), 0);
+        let refused = ("credential \"watcher\" (observer) may not reconfigure a session", Some("session"));
+        assert_eq!(refusal(shell.last_to(2)), refused, "{session:?}");
+    }
+    assert_eq!(p.auth_counters().forbidden, 2);
     send(&mut p, &mut shell, 2, &ClientMsg::Task { action: TaskAction::Start }, 0);
     assert_eq!(refusal(shell.last_to(2)).0, "observers cannot start or stop the task");
     assert!(shell.servo.is_empty());
@@ -646,7 +673,7 @@ fn observers_subscribe_with_their_own_key_up_to_the_cap_and_cannot_steer() {
 #[test]
 fn reconfiguration_changes_only_the_law_at_the_tick_the_servo_thread_names() {
     let (mut p, mut shell, id) = joined("umif-assist");
-    let reconf = |set: &[&str]| ClientMsg::Reconfigure { set: set.iter().map(|s| s.to_string()).collect() };
+    let reconf = |set: &[&str]| reconfigure(set, None);
     for (set, field) in [
         (&[][..], "set"),
         (&["run.rate_hz=2000"][..], "run.rate_hz"),
@@ -705,7 +732,7 @@ fn a_task_session_streams_to_its_supervisor_and_is_started_and_stopped() {
     assert_eq!(shell.last_to(1), &ServerMsg::TaskAck { running: false, tick: 120 });
     let names: Vec<_> = shell.events.iter().map(|e| (e.1, e.2)).collect();
     assert_eq!(names, vec![(At::Tick(0), events::STARTED), (At::Tick(120), events::PAUSED)]);
-    send(&mut p, &mut shell, 1, &ClientMsg::Reconfigure { set: vec!["law.ks=3".into()] }, 0);
+    send(&mut p, &mut shell, 1, &ClientMsg::Reconfigure { set: vec!["law.ks=3".into()], session: None }, 0);
     assert!(refusal(shell.last_to(1)).0.contains("a task session takes start and stop"));
     // Once finished it cannot be started again.
     p.stream_event(id, 5000, events::FINISHED, String::new());
@@ -826,14 +853,14 @@ fn a_refused_change_is_undone_unless_a_later_one_carries_it() {
     shell.hold_servo = true;
     // Two changes in flight (from the connection and the ROS 2 services); the first finds the
     // servo queue full, the second is taken: the second carried the first, so it stays.
-    send(&mut p, &mut shell, 1, &ClientMsg::Reconfigure { set: vec!["law.ks=30".into()] }, 0);
+    send(&mut p, &mut shell, 1, &ClientMsg::Reconfigure { set: vec!["law.ks=30".into()], session: None }, 0);
     p.reconfigure_request(5, id, &["law.beta=9".into()]);
     shell.run(&mut p);
     let (first, second) = (shell.servo[0].0, shell.servo[1].0);
     p.acked(first, Ack::Busy);
     p.acked(second, Ack::At(10));
     shell.hold_servo = false;
-    send(&mut p, &mut shell, 1, &ClientMsg::Reconfigure { set: vec!["law.alpha=5".into()] }, 0);
+    send(&mut p, &mut shell, 1, &ClientMsg::Reconfigure { set: vec!["law.alpha=5".into()], session: None }, 0);
     let ServoCommand::Retune(LawConfig::Umif { ks, beta, alpha, .. }) = shell.servo[2].2 else { panic!() };
     assert_eq!((ks, beta, alpha), (30.0, 9.0, 5.0), "the plane's scenario is the servo thread's");
 }
@@ -936,4 +963,155 @@ fn admission_keeps_the_servo_threads_budget_and_each_credentials_share() {
     // A refused join leaves the connection open for another try with fewer substeps.
     send(&mut p, &mut shell, 3, &join_msg("demo", SECRET, heavy(50), None, None), 0);
     assert!(matches!(shell.last_to(3), ServerMsg::Joined { .. }), "{:?}", shell.last_to(3));
+}
+
+/// An observer's credential proves itself and is then refused a join and a resume, with its
+/// role named (and counted): it may still observe, on the same connection.
+#[test]
+fn an_observer_credential_is_refused_a_join_and_a_resume_with_the_reason_named() {
+    let (mut p, mut shell, id) = joined("umif-assist");
+    p.closed(1, 0); // the session waits to be resumed
+    p.open(2, LOOPBACK);
+    let refused = "credential \"watcher\" (observer) may not join or resume a session, only observe";
+    for resume in [None, Some(id)] {
+        send(&mut p, &mut shell, 2, &join_msg("watcher", b"watcher-secret", builtin("umif-assist"), resume, None), 0);
+        assert_eq!(refusal(shell.last_to(2)), (refused, None), "{resume:?}");
+        let r = shell.refusals.last().unwrap();
+        assert_eq!((r.0, r.1, r.2.as_str(), r.3.as_str()), (2, "join", "watcher", refused), "for the log");
+    }
+    let a = p.auth_counters();
+    assert_eq!((a.accepted, a.failed, a.forbidden), (3, 0, 2), "the proofs were good; the role forbade");
+    assert_eq!((shell.admitted.len(), shell.rekeyed.len()), (1, 0), "no session, no resume");
+    assert!(p.session(id).unwrap().orphaned && !shell.closed.contains(&2), "the connection stays open");
+    send(&mut p, &mut shell, 2, &observe_as("watcher", b"watcher-secret", id, 9100), 0);
+    assert!(matches!(shell.last_to(2), ServerMsg::Observing { .. }), "{:?}", shell.last_to(2));
+    send(&mut p, &mut shell, 2, &ClientMsg::Task { action: TaskAction::Start }, 0);
+    assert_eq!(refusal(shell.last_to(2)).0, "observers cannot start or stop the task");
+}
+
+/// An operator observes and reconfigures its own sessions only: another operator's session
+/// is refused with the reason named, and alike a session that does not exist (an operator
+/// learns nothing of the others' sessions); its own it may observe from a second connection
+/// and reconfigure from there.
+#[test]
+fn an_operator_observes_and_reconfigures_only_its_own_sessions() {
+    let (mut p, mut shell, mine) = joined("umif-assist");
+    p.open(2, LOOPBACK);
+    send(&mut p, &mut shell, 2, &join_msg("other", b"other-secret", builtin("umif-assist"), None, None), 0);
+    let &ServerMsg::Joined { session: theirs, .. } = shell.last_to(2) else { panic!("{:?}", shell.sent) };
+    p.open(3, LOOPBACK);
+    let not_mine =
+        ("credential \"demo\" (operator) may observe only its own sessions; it has none with this id", Some("session"));
+    for session in [theirs, theirs ^ mine ^ 1] {
+        send(&mut p, &mut shell, 3, &observe_as("demo", SECRET, session, 9100), 0);
+        assert_eq!(refusal(shell.last_to(3)), not_mine, "{session:x}");
+        assert_eq!(shell.refusals.last().unwrap().1, "observe");
+    }
+    assert!(shell.observers.is_empty() && !shell.closed.contains(&3));
+    assert_eq!(p.auth_counters().forbidden, 2);
+    // Its master's connection cannot name another's session either.
+    send(&mut p, &mut shell, 1, &reconfigure(&["law.ks=3"], Some(theirs)), 0);
+    let not_mine = (
+        "credential \"demo\" (operator) may reconfigure only its own sessions; it has none with this id",
+        Some("session"),
+    );
+    assert_eq!(refusal(shell.last_to(1)), not_mine);
+    assert!(shell.servo.is_empty() && shell.events.iter().all(|e| e.2 != events::RECONFIGURED));
+    // Its own: observed from connection 3, reconfigured from there and named from its master's.
+    send(&mut p, &mut shell, 3, &observe_as("demo", SECRET, mine, 9100), 0);
+    let &ServerMsg::Observing { session, .. } = shell.last_to(3) else { panic!("{:?}", shell.last_to(3)) };
+    assert_eq!((session, shell.observers.len()), (mine, 1));
+    shell.acks = vec![Ack::At(21), Ack::At(22)];
+    send(&mut p, &mut shell, 3, &reconfigure(&["law.ks=7"], None), 0);
+    assert_eq!(shell.last_to(3), &ServerMsg::Reconfigured { tick: 21 });
+    send(&mut p, &mut shell, 1, &reconfigure(&["law.beta=4"], Some(mine)), 0);
+    assert_eq!(shell.last_to(1), &ServerMsg::Reconfigured { tick: 22 });
+    let slot = p.session(mine).unwrap().slot;
+    let ServoCommand::Retune(LawConfig::Umif { ks, beta, .. }) = shell.servo[1].2 else { panic!() };
+    assert_eq!((shell.servo[1].1, ks, beta), (slot, 7.0, 4.0));
+    let details: Vec<&str> =
+        shell.events.iter().filter(|e| e.2 == events::RECONFIGURED).map(|e| e.3.as_str()).collect();
+    assert_eq!(details, ["law.ks=7", "law.beta=4"], "its own changes name nobody");
+    assert_eq!(p.auth_counters().forbidden, 3);
+}
+
+/// A trainer observes another credential's session and reconfigures it — from its observer's
+/// connection, or naming it from the connection of a session of its own — through the owner's
+/// path: the same validation, the servo command for the session's slot, the `reconfigured`
+/// event to the master and every observer (naming the trainer), the next change built on it.
+#[test]
+fn a_trainer_observes_and_reconfigures_another_credentials_session_through_the_owners_path() {
+    let (mut p, mut shell, trainee) = joined("umif-assist");
+    p.open(2, LOOPBACK);
+    send(&mut p, &mut shell, 2, &observe_as("coach", b"coach-secret", trainee, 9100), 0);
+    assert!(matches!(shell.last_to(2), ServerMsg::Observing { .. }), "{:?}", shell.last_to(2));
+    // The same validation as the master's.
+    for (set, field) in [(&["run.rate_hz=2000"][..], "run.rate_hz"), (&["law.ks=-1"][..], "set"), (&[][..], "set")] {
+        send(&mut p, &mut shell, 2, &reconfigure(set, None), 0);
+        assert_eq!(refusal(shell.last_to(2)).1, Some(field), "{set:?}");
+    }
+    shell.acks = vec![Ack::At(130), Ack::At(140)];
+    send(&mut p, &mut shell, 2, &reconfigure(&["law.assist=false", "law.k_t=[12,12,12,12]"], None), 0);
+    assert_eq!(shell.last_to(2), &ServerMsg::Reconfigured { tick: 130 });
+    let slot = p.session(trainee).unwrap().slot;
+    let [(_, at_slot, ServoCommand::Retune(LawConfig::Umif { assist: false, .. }))] = shell.servo[..] else {
+        panic!("{:?}", shell.servo)
+    };
+    assert_eq!(at_slot, slot, "the trainee's session's slot");
+    let ev = shell.events.last().unwrap();
+    assert_eq!(
+        (ev.0, ev.1, ev.2, ev.3.as_str(), ev.4.clone()),
+        (
+            trainee,
+            At::Tick(130),
+            events::RECONFIGURED,
+            "law.assist=false law.k_t=[12,12,12,12] (by trainer coach)",
+            vec![1, 2]
+        ),
+        "told to the master and the observers, and recorded"
+    );
+    // From the connection of its own session, naming the trainee's; the master's next change
+    // starts from the trainer's.
+    p.open(3, LOOPBACK);
+    send(&mut p, &mut shell, 3, &join_msg("coach", b"coach-secret", builtin("umif-assist"), None, None), 0);
+    assert!(matches!(shell.last_to(3), ServerMsg::Joined { .. }));
+    send(&mut p, &mut shell, 3, &reconfigure(&["law.ks=25"], Some(trainee)), 0);
+    assert_eq!(shell.last_to(3), &ServerMsg::Reconfigured { tick: 140 });
+    send(&mut p, &mut shell, 1, &reconfigure(&["law.beta=9"], None), 0);
+    let ServoCommand::Retune(LawConfig::Umif { assist, ks, beta, k_t, .. }) = shell.servo[2].2 else { panic!() };
+    assert_eq!((assist, ks, beta, k_t[0]), (false, 25.0, 9.0, 12.0), "one scenario, whoever changed it");
+    assert!(shell.servo.iter().all(|s| s.1 == slot), "the trainer's own session was not touched");
+    // A session that does not exist is named so; a trainer ends nothing but its own.
+    send(&mut p, &mut shell, 2, &reconfigure(&["law.ks=3"], Some(trainee ^ 1)), 0);
+    assert_eq!(refusal(shell.last_to(2)), ("no such session", Some("session")));
+    send(&mut p, &mut shell, 2, &ClientMsg::Leave {}, 0);
+    assert!(shell.ended.is_empty() && p.session(trainee).unwrap().observers == 0, "only its subscription ended");
+    assert_eq!(p.auth_counters().forbidden, 0);
+}
+
+/// The server's own sessions (`serve --local`) are no credential's, not even one named
+/// "local": an operator may not observe or reconfigure them; a trainer and an observer may
+/// observe them.
+#[test]
+fn the_servers_own_sessions_belong_to_no_credential() {
+    let offers = Offers { local_path: true, ..Offers::default() };
+    let mut cfg = ControlConfig { offers, ..config() };
+    cfg.credentials.push(stored("local", b"local-secret", 6, credential::Role::Operator));
+    let mut p = ControlPlane::new(cfg, Box::new(Counter(0)));
+    let mut shell = Shell::default();
+    let mut own = catalog::load_teleop("umif-assist", &[], &|_| Err(std::io::ErrorKind::NotFound.into())).unwrap();
+    own.master.device = Some("d0".into());
+    let id = p.start_local(own).unwrap();
+    shell.run(&mut p);
+    p.open(1, LOOPBACK);
+    send(&mut p, &mut shell, 1, &observe_as("local", b"local-secret", id, 9100), 0);
+    assert!(refusal(shell.last_to(1)).0.contains("(operator) may observe only its own sessions"));
+    let others: [(ConnId, &'static str, &'static [u8]); 2] =
+        [(2, "coach", b"coach-secret"), (3, "watcher", b"watcher-secret")];
+    for (c, who, secret) in others {
+        p.open(c, LOOPBACK);
+        send(&mut p, &mut shell, c, &observe_as(who, secret, id, 9100 + c as u16), 0);
+        assert!(matches!(shell.last_to(c), ServerMsg::Observing { .. }), "{who}: {:?}", shell.last_to(c));
+    }
+    assert_eq!(p.session(id).unwrap().observers, 2);
 }

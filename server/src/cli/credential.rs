@@ -1,13 +1,13 @@
-//! `credential`: the server's credentials file — add (or replace) an id's verifier, remove
-//! one, list the ids. The secret is read from `TELEOP_SECRET` or the first line of stdin,
-//! never from the command line (where `ps` and shell histories would keep it), and is not
-//! written anywhere: the file holds SCRAM verifiers over Argon2id.
+//! `credential`: the server's credentials file — add (or replace) an id's verifier and role,
+//! remove one, list the ids and their roles. The secret is read from `TELEOP_SECRET` or the
+//! first line of stdin, never from the command line (where `ps` and shell histories would keep
+//! it), and is not written anywhere: the file holds SCRAM verifiers over Argon2id.
 
 use super::{ensure_usage, Error, Exit, OrExit};
 use anyhow::Context;
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
-use teleop_core::credential::{self, MIN_SECRET};
+use teleop_core::credential::{self, Role, Stored, MIN_SECRET};
 use teleop_protocol::handshake::{Kdf, Verifier, SALT_LEN};
 
 #[derive(clap::Args)]
@@ -23,6 +23,11 @@ pub enum Action {
     Add {
         file: PathBuf,
         id: String,
+        /// What the credential may do: operator (join sessions; observe and reconfigure its
+        /// own), observer (observe any session; nothing else), trainer (join; observe and
+        /// reconfigure any session). Default: operator for a new ID, its role for one replaced.
+        #[arg(long, value_name = "operator|observer|trainer", value_parser = parse_role)]
+        role: Option<Role>,
         /// Argon2id memory (KiB): the client derives with it at every join.
         #[arg(long, default_value_t = Kdf::DEFAULT.m_kib)]
         m_kib: u32,
@@ -32,12 +37,16 @@ pub enum Action {
     },
     /// Remove ID from FILE.
     Remove { file: PathBuf, id: String },
-    /// List the ids in FILE and their Argon2id cost.
+    /// List the ids in FILE, their Argon2id cost and their role.
     List { file: PathBuf },
 }
 
-/// A credentials file's verifiers; a missing file is none (for `add`).
-pub fn read(path: &Path, missing_ok: bool) -> Result<Vec<(String, Verifier)>, Error> {
+fn parse_role(text: &str) -> Result<Role, String> {
+    text.parse().map_err(|e: credential::CredentialError| e.to_string())
+}
+
+/// A credentials file's verifiers and roles; a missing file is none (for `add`).
+pub fn read(path: &Path, missing_ok: bool) -> Result<Vec<Stored>, Error> {
     match std::fs::read_to_string(path) {
         Ok(text) => credential::parse_file(&text)
             .with_context(|| {
@@ -50,7 +59,7 @@ pub fn read(path: &Path, missing_ok: bool) -> Result<Vec<(String, Verifier)>, Er
 }
 
 /// Writes the file whole, through a temporary beside it, so that a crash leaves the old one.
-fn write(path: &Path, entries: &[(String, Verifier)]) -> Result<(), Error> {
+fn write(path: &Path, entries: &[Stored]) -> Result<(), Error> {
     let tmp = path.with_extension("tmp");
     let text = credential::render_file(entries);
     let write = || -> std::io::Result<()> {
@@ -87,7 +96,7 @@ fn secret() -> Result<Vec<u8>, Error> {
 
 pub fn run(a: Args) -> Result<(), Error> {
     match a.action {
-        Action::Add { file, id, m_kib, passes } => {
+        Action::Add { file, id, role, m_kib, passes } => {
             credential::check_id(&id).map_err(|e| Error::usage(format_args!("ID: {e}")))?;
             let kdf = Kdf { m_kib, t: passes, p: 1 };
             kdf.acceptable_to_client()
@@ -96,27 +105,35 @@ pub fn run(a: Args) -> Result<(), Error> {
             let secret = secret()?;
             let mut salt = [0u8; SALT_LEN];
             getrandom::fill(&mut salt).context("the OS random source").or_exit(Exit::Failure)?;
-            let v = Verifier::derive(&secret, salt, kdf).map_err(Error::usage)?;
-            let replaced = entries.iter().position(|(i, _)| *i == id);
-            match replaced {
-                Some(k) => entries[k].1 = v,
-                None => entries.push((id.clone(), v)),
-            }
+            let verifier = Verifier::derive(&secret, salt, kdf).map_err(Error::usage)?;
+            let replaced = entries.iter().position(|e| e.id == id);
+            let role = match replaced {
+                Some(k) => {
+                    let role = role.unwrap_or(entries[k].role);
+                    entries[k] = Stored { id: id.clone(), verifier, role };
+                    role
+                }
+                None => {
+                    let role = role.unwrap_or_default();
+                    entries.push(Stored { id: id.clone(), verifier, role });
+                    role
+                }
+            };
             write(&file, &entries)?;
             let what = if replaced.is_some() { "replaced" } else { "added" };
-            println!("{what} {id:?} in {} ({} credentials)", file.display(), entries.len());
+            println!("{what} {id:?} ({role}) in {} ({} credentials)", file.display(), entries.len());
         }
         Action::Remove { file, id } => {
             let mut entries = read(&file, false)?;
             let before = entries.len();
-            entries.retain(|(i, _)| *i != id);
+            entries.retain(|e| e.id != id);
             ensure_usage(entries.len() < before, || format!("{}: no credential {id:?}", file.display()))?;
             write(&file, &entries)?;
             println!("removed {id:?} from {} ({} credentials)", file.display(), entries.len());
         }
         Action::List { file } => {
-            for (id, v) in read(&file, false)? {
-                println!("{id}\targon2id m={} KiB t={} p={}", v.kdf.m_kib, v.kdf.t, v.kdf.p);
+            for Stored { id, verifier: v, role } in read(&file, false)? {
+                println!("{id}\targon2id m={} KiB t={} p={}\t{role}", v.kdf.m_kib, v.kdf.t, v.kdf.p);
             }
         }
     }

@@ -52,15 +52,19 @@ pub struct Args {
     /// The credentials clients may join with: a file of verifiers written by `teleop-server
     /// credential add` (the server never sees their secrets). Credentials are needed unless
     /// only `--local` sessions are served: this file, TELEOP_CREDENTIALS, or --credential.
+    /// Each id has a role there (`credential add --role`): operator, observer or trainer.
     #[arg(long = "credentials", value_name = "FILE")]
     pub credentials_file: Option<PathBuf>,
-    /// Credentials as ID:SECRET lines, one per line (kept out of the command line, where `ps`
-    /// shows it).
+    /// Credentials as ID:SECRET (or ROLE@ID:SECRET) lines, one per line (kept out of the
+    /// command line, where `ps` shows it).
     #[arg(long = "credentials-env", env = "TELEOP_CREDENTIALS", hide = true, hide_env_values = true)]
     pub credentials_env: Option<String>,
     /// A credential clients may join with, ID:SECRET (repeatable): for trying things on one
-    /// machine; anyone who can list processes can read it. Prefer --credentials FILE.
-    #[arg(long = "credential", value_name = "ID:SECRET")]
+    /// machine; anyone who can list processes can read it. Prefer --credentials FILE. An
+    /// operator; ROLE@ID:SECRET gives another role: observer@ID:SECRET observes any session and
+    /// does nothing else, trainer@ID:SECRET also reconfigures any session (the same prefix in
+    /// TELEOP_CREDENTIALS).
+    #[arg(long = "credential", value_name = "[ROLE@]ID:SECRET")]
     pub credentials: Vec<String>,
     /// Turn on the local zero-copy path (iceoryx2 shared memory): arm drivers, local
     /// haptic devices and local observers on this host.
@@ -156,7 +160,7 @@ fn config(a: &Args, locals: &[Scenario]) -> Result<ServerConfig, Error> {
     let mut credentials = credentials;
     if let Some(text) = &a.credentials_env {
         let list = teleop_core::credential::parse_list(text)
-            .map_err(|e| Error::usage(format_args!("TELEOP_CREDENTIALS: {e} (one ID:SECRET per line)")))?;
+            .map_err(|e| Error::usage(format_args!("TELEOP_CREDENTIALS: {e} (one [ROLE@]ID:SECRET per line)")))?;
         credentials.extend(list);
     }
     let verifiers =
@@ -210,6 +214,7 @@ fn config(a: &Args, locals: &[Scenario]) -> Result<ServerConfig, Error> {
         max_sessions: a.max_sessions,
         watchdog: WatchdogConfig::with_timeout(ticks, a.rate),
         credentials: Vec::new(),
+        roles: Vec::new(),
         verifiers,
         limits: teleop_core::control::ConnLimits {
             total: a.max_connections,

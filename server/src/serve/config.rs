@@ -5,7 +5,7 @@
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
-use teleop_core::credential::{Credential, MIN_SECRET};
+use teleop_core::credential::{Credential, Role, Stored, MIN_SECRET};
 use teleop_core::remote::WatchdogConfig;
 use teleop_core::sim::scenario::MAX_RATE_HZ;
 // The local path's own crate, whose configuration part is built with or without the path.
@@ -24,8 +24,11 @@ pub struct ServerConfig {
     /// Credentials clients may join with, as secrets (`--credential`, `TELEOP_CREDENTIALS`):
     /// id → secret. The server keeps only their verifiers, derived at start.
     pub credentials: Vec<(String, Vec<u8>)>,
-    /// Credentials as verifiers (`--credentials FILE`): the server never sees their secrets.
-    pub verifiers: Vec<(String, teleop_protocol::handshake::Verifier)>,
+    /// The roles of those of `credentials` that are not operators (`ROLE@ID:SECRET`).
+    pub roles: Vec<(String, Role)>,
+    /// Credentials as verifiers, each with its role (`--credentials FILE`): the server never
+    /// sees their secrets.
+    pub verifiers: Vec<Stored>,
     /// Control connections at most (in all, per address) and the time one has to join.
     pub limits: teleop_core::control::ConnLimits,
     /// Admit a session only while its estimated work per tick fits the servo thread's budget
@@ -139,6 +142,7 @@ impl ServerConfig {
             max_sessions: 64,
             watchdog: WatchdogConfig::default_for(rate_hz),
             credentials,
+            roles: Vec::new(),
             verifiers: Vec::new(),
             limits: Default::default(),
             compute_budget: true,
@@ -154,10 +158,17 @@ impl ServerConfig {
         }
     }
 
-    /// The credentials as `ID:SECRET` gives them.
+    /// The credentials as `ID:SECRET` (or `ROLE@ID:SECRET`) gives them.
     pub fn with_credentials(mut self, credentials: &[Credential]) -> Self {
         self.credentials = credentials.iter().map(|c| (c.id.clone(), c.secret.clone())).collect();
+        self.roles = credentials.iter().filter(|c| c.role != Role::Operator).map(|c| (c.id.clone(), c.role)).collect();
         self
+    }
+
+    /// The role of credential `id` of [`credentials`](Self::credentials): operator unless
+    /// [`roles`](Self::roles) says otherwise.
+    pub fn role_of(&self, id: &str) -> Role {
+        self.roles.iter().find(|(i, _)| i == id).map_or(Role::Operator, |&(_, r)| r)
     }
 
     /// Checks every setting; [`Server::start`](super::Server::start) refuses what this
@@ -186,7 +197,7 @@ impl ServerConfig {
             } else if secret.len() < MIN_SECRET {
                 Some(format!("the secret must have at least {MIN_SECRET} bytes"))
             } else if self.credentials[..i].iter().any(|(other, _)| other == id)
-                || self.verifiers.iter().any(|(other, _)| other == id)
+                || self.verifiers.iter().any(|v| v.id == *id)
             {
                 Some("given twice".to_string())
             } else {
@@ -195,6 +206,9 @@ impl ServerConfig {
             if let Some(why) = why {
                 return Err(ConfigError::Credential { id: id.clone(), why });
             }
+        }
+        if let Some((id, _)) = self.roles.iter().find(|(id, _)| !self.credentials.iter().any(|(c, _)| c == id)) {
+            return Err(ConfigError::Credential { id: id.clone(), why: "has a role but no secret".into() });
         }
         if let Some(l) = &self.local {
             if !cfg!(feature = "shm") {
@@ -288,6 +302,7 @@ mod tests {
         assert!(bad(&|c| c.spin_ns = 2_000_000).contains("--spin-us"));
         assert!(bad(&|c| c.credentials.push(creds[0].clone())).contains("given twice"));
         assert!(bad(&|c| c.credentials[0].1 = b"short".to_vec()).contains("at least 8"));
+        assert!(bad(&|c| c.roles.push(("nobody".into(), Role::Trainer))).contains("has a role but no secret"));
         let local = |drivers: Vec<String>| Some(LocalConfig { shm: ShmConfig::default(), drivers });
         assert!(bad(&|c| c.local = local(vec!["ros2-wam".into()])).contains("--ros2-arm"));
         assert!(bad(&|c| c.local = local(vec!["a b".into()])).contains("--driver"));

@@ -140,6 +140,7 @@ pub fn render(s: &Snapshot) -> String {
         ("failed", a.failed),
         ("throttled", a.throttled),
         ("unchallenged", a.unchallenged),
+        ("forbidden", a.forbidden),
     ] {
         sample(&mut o, "teleop_auth_total", &format!("outcome=\"{outcome}\""), n);
     }
@@ -301,7 +302,7 @@ mod tests {
             observed: 0,
             outbox_dropped: 0,
             dropped: vec![("bad_tag", 3)],
-            auth: teleop_core::control::AuthCounters { failed: 4, ..Default::default() },
+            auth: teleop_core::control::AuthCounters { failed: 4, forbidden: 5, ..Default::default() },
             sessions: vec![SessionSnapshot {
                 id: 0xab,
                 counters: SessionCounters { accepted: 8, late: 1, lost: 2, refused: 3, sent: 9 },
@@ -337,6 +338,7 @@ mod tests {
         }
         assert!(text.contains("teleop_datagrams_dropped_total{reason=\"bad_tag\"} 3\n"));
         assert!(text.contains("teleop_auth_total{outcome=\"failed\"} 4\n"));
+        assert!(text.contains("teleop_auth_total{outcome=\"forbidden\"} 5\n"));
         assert!(text.contains("teleop_session_lost_total{session=\"00000000000000ab\"} 2\n"));
         assert!(
             text.contains("teleop_session_rtt_seconds{session=\"00000000000000ab\",quantile=\"1\"} 0.00004"),

@@ -38,15 +38,15 @@ impl Entropy for OsEntropy {
 
 /// Every credential as the control plane checks it: the file's verifiers, and one derived
 /// now (a fresh salt, the default Argon2id cost) for each secret given; the secrets are not
-/// kept.
-fn verifiers(config: &ServerConfig) -> std::io::Result<Vec<(String, Verifier)>> {
+/// kept. Each with its role.
+fn verifiers(config: &ServerConfig) -> std::io::Result<Vec<teleop_core::credential::Stored>> {
     let mut out = config.verifiers.clone();
     for (id, secret) in &config.credentials {
         let mut salt = [0u8; SALT_LEN];
         OsEntropy.fill(&mut salt);
         let v = Verifier::derive(secret, salt, Kdf::DEFAULT)
             .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
-        out.push((id.clone(), v));
+        out.push(teleop_core::credential::Stored { id: id.clone(), verifier: v, role: config.role_of(id) });
     }
     Ok(out)
 }
