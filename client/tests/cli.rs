@@ -430,6 +430,53 @@ fn the_observer_shows_assist_off_when_the_assist_is_off() {
     srv.stop();
 }
 
+/// `observe --at` with a trainer's credential changes the watched session's law live, as the
+/// master's `run --at` does its own: the answer's tick, the event naming the trainer, the
+/// flags following. Another operator may not observe the session, and a client does not claim
+/// a role.
+#[test]
+fn a_trainer_reconfigures_the_session_it_observes_and_another_operator_may_not_observe_it() {
+    let credentials = ["demo:demo-secret", "trainer@coach:coach-secret", "other:other-secret"];
+    let credentials: Vec<_> = credentials.iter().map(|c| c.parse().unwrap()).collect();
+    let srv = Server::start(ServerConfig::loopback(1000.0, Vec::new()).with_credentials(&credentials)).unwrap();
+    let addr = srv.control_addr.to_string();
+    let request = ScenarioRequest::Builtin { name: "umif-assist".into() };
+    let mut conn = Connection::join(srv.control_addr, "demo", b"demo-secret", request).unwrap();
+    conn.lost_after = Duration::from_secs(10);
+    let session = format!("{:x}", conn.session);
+    let stop = AtomicBool::new(false);
+    std::thread::scope(|s| {
+        let master = s.spawn(|| {
+            let sc = teleop_core::catalog::load_teleop("umif-assist", &[], &|p| std::fs::read_to_string(p)).unwrap();
+            let mut master = SimMaster::new(sc.master.arm(), sc.master.q0(), sc.operator, sc.run.step_config());
+            let give_up = Instant::now() + Duration::from_secs(30);
+            while !stop.load(Ordering::Relaxed) && Instant::now() < give_up {
+                teleop_client::drive(&mut conn, &mut master, 0.25).unwrap();
+            }
+            conn.finish().unwrap();
+        });
+        let watch = |credential: &'static str| {
+            ["observe", "--server", addr.as_str(), "--credential", credential, "--session", session.as_str()]
+        };
+        let r = run(&watch("other:other-secret"), QUICK);
+        assert_eq!(r.code(), Some(3), "{}", r.err);
+        assert!(r.err.contains("credential \"other\" (operator) may observe only its own sessions"), "{}", r.err);
+        let r = run(&watch("trainer@coach:coach-secret"), QUICK);
+        assert_eq!(r.code(), Some(2), "{}", r.err);
+        assert!(r.err.contains("a role (ROLE@) is given by the server's credentials"), "{}", r.err);
+        let at = ["--at", "1:law.assist=false", "--duration", "3"];
+        let r = run(&[&watch("coach:coach-secret")[..], &at[..], &PATIENT[..]].concat(), QUICK);
+        stop.store(true, Ordering::Relaxed);
+        assert_eq!(r.code(), Some(0), "{}\n{}", r.out, r.err);
+        assert!(r.out.contains("reconfigured from tick ") && r.out.contains(": law.assist=false\n"), "{}", r.out);
+        assert!(r.out.contains(" reconfigured law.assist=false (by trainer coach)\n"), "{}", r.out);
+        let after: Vec<&str> = r.out.lines().skip_while(|l| !l.starts_with("reconfigured from tick")).collect();
+        assert!(after.iter().any(|l| l.contains("samples") && l.ends_with("assist off")), "{}", r.out);
+        master.join().unwrap();
+    });
+    srv.stop();
+}
+
 /// `latency` over two worker processes: one row per client and the overall row, which pools
 /// them (its counts are their sums).
 #[test]

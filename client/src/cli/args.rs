@@ -50,7 +50,7 @@ pub enum Command {
         after_long_help = EXIT_CODES
     )]
     Run(RunArgs),
-    /// Watch a running session read-only: your own, or any with an observer's or a trainer's credential
+    /// Watch a running session: your own, or any with an observer's or a trainer's credential
     #[command(after_long_help = EXIT_CODES)]
     Observe(ObserveArgs),
     /// Open, start and watch a slave-side task session (the grasp, the continuum robot)
@@ -182,6 +182,10 @@ pub struct ObserveArgs {
     /// Seconds to watch
     #[arg(long, value_name = "SECONDS", default_value = "10", value_parser = seconds)]
     pub duration: f64,
+    /// Reconfigure the watched session T seconds in, as `run --at` does its own: with a
+    /// trainer's credential (any session) or the session's own; repeatable
+    #[arg(long = "at", value_name = "T:KEY=VALUE[,KEY=VALUE…]", value_parser = reconfiguration)]
+    pub at: Vec<Reconfiguration>,
 }
 
 #[derive(Args, Debug)]

@@ -1,4 +1,5 @@
-//! `observe`: a read-only view of a running session, once a second.
+//! `observe`: a view of a running session, once a second; with `--at`, a trainer's live
+//! changes of its law.
 
 use super::args::ObserveArgs;
 use super::figures::{mm, norm};
@@ -6,6 +7,7 @@ use super::print_events;
 use super::run::state_text;
 use std::time::{Duration, Instant};
 use teleop_client::{Observer, SessionLost};
+use teleop_protocol::control::ServerMsg;
 use teleop_protocol::ServerSample;
 
 pub fn main(args: &ObserveArgs) -> anyhow::Result<()> {
@@ -15,11 +17,28 @@ pub fn main(args: &ObserveArgs) -> anyhow::Result<()> {
     obs.lost_after = args.connect.lost_after;
     let server = obs.server;
     println!("observing session {:016x} at {} Hz on {server}", args.session, obs.rate_hz);
-    let end = Instant::now() + Duration::from_secs_f64(args.duration);
+    let start = Instant::now();
+    let end = start + Duration::from_secs_f64(args.duration);
+    let mut plan: Vec<_> = args.at.iter().collect();
+    plan.sort_by(|a, b| a.at.total_cmp(&b.at));
+    let mut plan = plan.into_iter().peekable();
     let mut heard = Instant::now();
     while Instant::now() < end {
+        while let Some(r) = plan.next_if(|r| start + Duration::from_secs_f64(r.at) <= Instant::now()) {
+            let sets: Vec<&str> = r.sets.iter().map(String::as_str).collect();
+            match obs.reconfigure(&sets).map_err(|source| SessionLost::Control { server, source })? {
+                ServerMsg::Reconfigured { tick } => println!("reconfigured from tick {tick}: {}", sets.join(" ")),
+                ServerMsg::Refused { reason, field: Some(field) } => {
+                    eprintln!("reconfiguration refused: {reason} (field {field})")
+                }
+                ServerMsg::Refused { reason, field: None } => eprintln!("reconfiguration refused: {reason}"),
+                other => eprintln!("unexpected answer to a reconfiguration: {other:?}"),
+            }
+        }
         let (mut n, mut e12_max, mut state) = (0u64, 0.0f64, None);
-        let second = (Instant::now() + Duration::from_secs(1)).min(end);
+        // A second, cut short by the next planned change.
+        let next = plan.peek().map(|r| start + Duration::from_secs_f64(r.at));
+        let second = (Instant::now() + Duration::from_secs(1)).min(end).min(next.unwrap_or(end));
         obs.receive_until(second, |s, _| {
             n += 1;
             e12_max = e12_max.max(norm([s.e12[0], s.e12[1]]));
