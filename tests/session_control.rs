@@ -247,6 +247,55 @@ fn observers_watch_a_session_read_only() {
     srv.stop();
 }
 
+/// A trainer's credential observes another credential's session and reconfigures it from its
+/// observer's connection: the answer names the tick, the master and the trainer are told
+/// (`reconfigured`, naming the trainer), and the recording holds it, as for the master's own
+/// change. An observer's credential may not join.
+#[test]
+fn a_trainer_reconfigures_the_session_it_observes_and_an_observer_may_not_join() {
+    let _rt = teleop_tests::real_time();
+    let dir = teleop_tests::scratch("trainer-reconfigures");
+    let srv = server(Some(dir.clone()));
+    let mut m = Master::join(srv.control_addr);
+    m.run(300, true);
+    let session = m.conn.session;
+    let mut coach = Observer::<ServerSample>::connect(srv.control_addr, "trainer", TRAINER, session).expect("observe");
+    match coach.reconfigure(&["law.ks=-1"]).unwrap() {
+        ServerMsg::Refused { field: Some(f), .. } => assert_eq!(f, "set", "the master's validation"),
+        other => panic!("a bad value was taken: {other:?}"),
+    }
+    let tick = match coach.reconfigure(&["law.assist=false", "law.ks=25"]).unwrap() {
+        ServerMsg::Reconfigured { tick } => tick,
+        other => panic!("the trainer's change was refused: {other:?}"),
+    };
+    let detail = "law.assist=false law.ks=25 (by trainer trainer)";
+    for (who, got) in [
+        ("master", m.conn.wait_event("reconfigured", Duration::from_secs(2)).unwrap()),
+        ("trainer", coach.wait_event("reconfigured", Duration::from_secs(2)).unwrap()),
+    ] {
+        let e = got.unwrap_or_else(|| panic!("the {who} was not told"));
+        assert_eq!((e.tick, e.detail.as_str()), (tick, detail), "{who}");
+    }
+    match Connection::join(
+        srv.control_addr,
+        "watcher",
+        WATCHER,
+        ScenarioRequest::Builtin { name: "umif-assist".into() },
+    ) {
+        Err(JoinError::Refused { reason, .. }) => {
+            assert_eq!(reason, "credential \"watcher\" (observer) may not join or resume a session, only observe")
+        }
+        other => panic!("an observer joined: {:?}", other.map(|c| c.session)),
+    }
+    m.run(300, true);
+    m.conn.finish().unwrap();
+    srv.stop();
+    let rec = teleop_server::record::read(&dir.join(format!("session-{session:016x}.mcap"))).unwrap();
+    let recorded: Vec<_> =
+        rec.events.iter().filter(|e| e.what == "reconfigured").map(|e| (e.tick, &e.detail)).collect();
+    assert_eq!(recorded, [(tick, &detail.to_string())], "{:?}", rec.events);
+}
+
 /// `serve --metrics`: a Prometheus scrape shows the servo loop, the drop counters by reason
 /// and, per session, its counters and its round trip as the server measures it from the echo
 /// in every master sample (server → client → server, the client's hold taken out). Anything
