@@ -150,6 +150,7 @@ pub fn render(s: &Snapshot) -> String {
         ("failed", a.failed),
         ("throttled", a.throttled),
         ("unchallenged", a.unchallenged),
+        ("forbidden", a.forbidden),
     ] {
         sample(&mut o, "teleop_auth_total", &format!("outcome=\"{outcome}\""), n);
     }
@@ -317,7 +318,7 @@ mod tests {
             observed: 0,
             outbox_dropped: 0,
             dropped: vec![("bad_tag", 3)],
-            auth: teleop_core::control::AuthCounters { failed: 4, ..Default::default() },
+            auth: teleop_core::control::AuthCounters { failed: 4, forbidden: 5, ..Default::default() },
             tls_failed: 2,
             not_reading: 0,
             sessions: vec![SessionSnapshot {
@@ -356,6 +357,7 @@ mod tests {
         assert!(text.contains("teleop_datagrams_dropped_total{reason=\"bad_tag\"} 3\n"));
         assert!(text.contains("teleop_auth_total{outcome=\"failed\"} 4\n"));
         assert!(text.contains("teleop_control_connections_closed_total{reason=\"tls_failed\"} 2\n"));
+        assert!(text.contains("teleop_auth_total{outcome=\"forbidden\"} 5\n"));
         assert!(text.contains("teleop_session_lost_total{session=\"00000000000000ab\"} 2\n"));
         assert!(
             text.contains("teleop_session_rtt_seconds{session=\"00000000000000ab\",quantile=\"1\"} 0.00004"),
