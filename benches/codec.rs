@@ -9,54 +9,14 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use hmac::{Hmac, KeyInit, Mac};
 use sha2::Sha256;
 use std::hint::black_box;
-use teleop_protocol::stream::SessionState;
-use teleop_protocol::{LinkReport, MasterSample, ServerSample, SessionKey, MASTER_LEN, SERVER_LEN};
-
-fn master() -> MasterSample {
-    MasterSample {
-        session: 7,
-        seq: 9,
-        send_time_ns: 1,
-        dim: 2,
-        position: [0.5, -0.1, 0.0, 0.0, 0.0, 0.0],
-        velocity: [0.1, -0.2, 0.0, 0.0, 0.0, 0.0],
-        wrench: [1.5, -2.5, 0.0, 0.0, 0.0, 0.0],
-        wrench_measured: false,
-        force_not_rendered: false,
-        clutch: false,
-        deadman: true,
-        echo_server_send_ns: 5,
-        hold_ns: 3,
-        link: LinkReport::default(),
-    }
-}
-
-fn server() -> ServerSample {
-    ServerSample {
-        session: 7,
-        seq: 1000,
-        send_time_ns: 55,
-        echo_seq: 9,
-        echo_send_time_ns: 1,
-        recv_time_ns: 44,
-        dim: 2,
-        state: SessionState { running: true, ..Default::default() },
-        force: [3.0, -1.0, 0.0, 0.0, 0.0, 0.0],
-        slave_position: [0.5, -0.2, 0.0, 0.0, 0.0, 0.0],
-        slave_velocity: [0.0, 0.1, 0.0, 0.0, 0.0, 0.0],
-        e11: [1e-4, -2e-4, 0.0, 0.0, 0.0, 0.0],
-        e12: [3e-4, 0.0, 0.0, 0.0, 0.0, 0.0],
-        f_hat: [0.0; 12],
-        passivity: -0.016,
-        link: LinkReport::default(),
-    }
-}
+use teleop_benches::{master_sample, server_sample};
+use teleop_protocol::{MasterSample, ServerSample, SessionKey, MASTER_LEN, SERVER_LEN};
 
 fn datagrams(c: &mut Criterion) {
     let key = SessionKey::new(&[0x42; 32]);
     let mac = <Hmac<Sha256> as KeyInit>::new_from_slice(&[0x42; 32]).unwrap();
     let mut g = c.benchmark_group("datagram");
-    let (m, s) = (master(), server());
+    let (m, s) = (master_sample(), server_sample());
     let (mut mb, mut sb) = ([0u8; MASTER_LEN], [0u8; SERVER_LEN]);
     m.encode(&key, &mut mb);
     s.encode(&key, &mut sb);
