@@ -97,6 +97,10 @@ trait Case {
     /// Up to `n` round trips, each one's time (µs) pushed to `out`, stopping at `deadline`;
     /// returns how many got no answer (datagrams only).
     fn run(&mut self, n: usize, out: &mut Vec<f64>, deadline: Instant) -> Result<usize>;
+    /// What the case's transport counted, if it counts anything.
+    fn note(&self) -> Option<String> {
+        None
+    }
 }
 
 /// `n` blocking round trips, `rt(seq)` answering whether its answer came.
@@ -511,9 +515,21 @@ mod quic {
         Ok(())
     }
 
+    /// What the client's end sent, per round trip (warm-up and set-up included).
+    fn client_sent(conn: &Connection, round_trips: u64) -> String {
+        let s = conn.stats();
+        let per = |n: u64| n as f64 / round_trips.max(1) as f64;
+        format!(
+            "the client sent {:.2} UDP datagrams and received {:.2} per round trip; packets lost: {}",
+            per(s.udp_tx.datagrams),
+            per(s.udp_rx.datagrams),
+            s.path.lost_packets
+        )
+    }
+
     pub(super) struct StreamEcho {
         rt: Arc<Runtime>,
-        _conn: Connection,
+        conn: Connection,
         send: SendStream,
         recv: RecvStream,
         line: Vec<u8>,
@@ -528,13 +544,16 @@ mod quic {
                 let (send, recv) = conn.open_bi().await?;
                 anyhow::Ok((conn, send, recv))
             })?;
-            Ok(Self { rt, _conn: conn, send, recv, line: control_line(), got: Vec::new(), seq: 0 })
+            Ok(Self { rt, conn, send, recv, line: control_line(), got: Vec::new(), seq: 0 })
         }
     }
 
     impl Case for StreamEcho {
         fn name(&self) -> String {
             format!("QUIC line echo, one bidirectional stream, {LINE_LEN} B")
+        }
+        fn note(&self) -> Option<String> {
+            Some(client_sent(&self.conn, self.seq))
         }
         fn run(&mut self, n: usize, out: &mut Vec<f64>, deadline: Instant) -> Result<usize> {
             let Self { rt, send, recv, line, got, seq, .. } = self;
@@ -583,6 +602,9 @@ mod quic {
     impl Case for DatagramEcho {
         fn name(&self) -> String {
             self.name.clone()
+        }
+        fn note(&self) -> Option<String> {
+            Some(client_sent(&self.conn, self.seq))
         }
         fn run(&mut self, n: usize, out: &mut Vec<f64>, deadline: Instant) -> Result<usize> {
             let Self { rt, conn, up, down, seq, .. } = self;
@@ -938,6 +960,15 @@ fn main() -> Result<()> {
             f.p99,
             f.max
         );
+    }
+    let notes: Vec<String> = rows
+        .iter()
+        .enumerate()
+        .filter_map(|(i, row)| Some(format!("* Row {}: {}.", i + 1, row.case.note()?)))
+        .collect();
+    if !notes.is_empty() {
+        println!();
+        println!("{}", notes.join("\n"));
     }
     println!();
     println!("{connects} connects per case after {CONNECT_WARMUP} of warm-up, in {ROUNDS} interleaved rounds; the server idle between connects.");
