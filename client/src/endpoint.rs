@@ -39,12 +39,14 @@ impl ClientTls {
         if roots.is_empty() {
             return Err("the certificate file holds no certificate (-----BEGIN CERTIFICATE-----)".into());
         }
-        let mut config =
-            rustls::ClientConfig::builder_with_provider(Arc::new(rustls::crypto::ring::default_provider()))
-                .with_protocol_versions(&[&rustls::version::TLS13])
-                .map_err(|e| e.to_string())?
-                .with_root_certificates(roots)
-                .with_no_client_auth();
+        // X25519 alone, as the server: no round trip lost to a retry for another group.
+        let mut provider = rustls::crypto::ring::default_provider();
+        provider.kx_groups = vec![rustls::crypto::ring::kx_group::X25519];
+        let mut config = rustls::ClientConfig::builder_with_provider(Arc::new(provider))
+            .with_protocol_versions(&[&rustls::version::TLS13])
+            .map_err(|e| e.to_string())?
+            .with_root_certificates(roots)
+            .with_no_client_auth();
         config.alpn_protocols = vec![TLS_ALPN.to_vec()];
         let name = ServerName::try_from(name.to_string())
             .map_err(|_| format!("{name:?} is neither a DNS name nor an IP address (--server-name)"))?;

@@ -801,6 +801,8 @@ fn tls_cert_makes_an_identity_that_serve_speaks_tls_with() {
     tls.write_all(control::to_line(&hello).as_bytes()).unwrap();
     assert_eq!(tls.conn.alpn_protocol(), Some(&b"teleop/4"[..]));
     assert_eq!(tls.conn.protocol_version(), Some(rustls::ProtocolVersion::TLSv1_3));
+    // X25519, whose handshake is a quarter of P-384's (a client offering every group).
+    assert_eq!(tls.conn.negotiated_key_exchange_group().map(|g| g.name()), Some(rustls::NamedGroup::X25519));
     let mut line = String::new();
     BufReader::new(&mut tls).read_line(&mut line).unwrap();
     assert!(matches!(control::parse_server(line.trim_end()).unwrap(), ServerMsg::Challenge { .. }), "{line}");

@@ -24,7 +24,7 @@ pub fn server_config(id: &TlsIdentity) -> Result<Arc<rustls::ServerConfig>, Stri
     }
     let key = PrivateKeyDer::from_pem_slice(&id.key_pem)
         .map_err(|e| format!("the key file holds no private key (PKCS#8, PKCS#1 or SEC1 PEM): {e}"))?;
-    let mut config = rustls::ServerConfig::builder_with_provider(Arc::new(rustls::crypto::ring::default_provider()))
+    let mut config = rustls::ServerConfig::builder_with_provider(Arc::new(provider()))
         .with_protocol_versions(&[&rustls::version::TLS13])
         .map_err(|e| e.to_string())?
         .with_no_client_auth()
@@ -32,6 +32,16 @@ pub fn server_config(id: &TlsIdentity) -> Result<Arc<rustls::ServerConfig>, Stri
         .map_err(|e| format!("the certificate and the key do not go together: {e}"))?;
     config.alpn_protocols = vec![TLS_ALPN.to_vec()];
     Ok(Arc::new(config))
+}
+
+/// ring's provider with X25519 alone for the key exchange: with ring's default groups rustls
+/// settles on P-384, whose handshake took 2.3–2.9 ms here against 0.6–0.7 ms (BENCHMARKS.md,
+/// "Control channel transport"), and every TLS client worth the name offers X25519.
+#[allow(deprecated)]
+pub fn provider() -> rustls::crypto::CryptoProvider {
+    let mut p = rustls::crypto::ring::default_provider();
+    p.kx_groups = vec![rustls::crypto::ring::kx_group::X25519];
+    p
 }
 
 /// The configuration [`super::Server::start`] uses: None for a plaintext channel.
@@ -48,5 +58,5 @@ pub(super) fn from_config(config: &super::ServerConfig) -> std::io::Result<Optio
 /// certificate is what clients pin (`--server-ca`).
 pub fn self_signed(names: &[String]) -> Result<(String, String), String> {
     let key = rcgen::generate_simple_self_signed(names.to_vec()).map_err(|e| e.to_string())?;
-    Ok((key.cert.pem(), key.signing_key.serialize_pem()))
+    Ok((key.cert.pem(), key.key_pair.serialize_pem()))
 }
