@@ -238,3 +238,47 @@ fn four_hundred_connections_take_no_thread_of_their_own() {
     assert_eq!(closed, 400, "connections still open past the handshake timeout");
     srv.stop();
 }
+
+/// A peer that sends its request and then ends its side (`nc -N`, a TLS client's
+/// close_notify) still gets its answer before the server closes: in plaintext and over TLS.
+/// And a refusal at open (the address's cap) reaches a TLS client as a refusal inside TLS,
+/// not as a failed handshake.
+#[test]
+fn a_peer_that_stops_sending_gets_its_answer_and_a_refusal_at_open_arrives_inside_tls() {
+    use teleop_protocol::control::{self, ClientMsg};
+    let _one = serialised();
+    let hello = control::to_line(&ClientMsg::Hello {
+        version: teleop_protocol::PROTOCOL_VERSION,
+        credential_id: "operator-7".into(),
+        nonce: control::hex(&[3u8; 16]),
+    });
+    let srv = server(None);
+    let mut s = TcpStream::connect(srv.control_addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    s.write_all(hello.as_bytes()).unwrap();
+    s.shutdown(std::net::Shutdown::Write).unwrap();
+    let mut answer = String::new();
+    s.read_to_string(&mut answer).expect("the server closes after answering");
+    assert!(answer.starts_with("{\"type\":\"challenge\""), "{answer:?}");
+    srv.stop();
+
+    let (cert, id) = identity();
+    let tls = ClientTls::pinned(cert.as_bytes(), "localhost").unwrap();
+    let mut cfg =
+        ServerConfig { tls: Some(id), ..ServerConfig::loopback(1000.0, vec![("operator-7".into(), SECRET.to_vec())]) };
+    cfg.limits.per_address = 2;
+    let srv = Server::start(cfg).unwrap();
+    let held: Vec<Connection> = (0..2)
+        .map(|_| {
+            Connection::join(Endpoint::tls(srv.control_addr, tls.clone()), "operator-7", SECRET, request()).unwrap()
+        })
+        .collect();
+    match Connection::join(Endpoint::tls(srv.control_addr, tls.clone()), "operator-7", SECRET, request()) {
+        Err(JoinError::Refused { reason, .. }) => {
+            assert!(reason.contains("control connections from this address already"), "{reason}")
+        }
+        other => panic!("not a refusal: {:?}", other.err()),
+    }
+    drop(held);
+    srv.stop();
+}

@@ -68,6 +68,12 @@ impl ControlLink {
                 control::parse_server(text.trim_end()).map(Some).map_err(invalid)
             }
             Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => Ok(None),
+            // TLS without its close_notify (the server stopped, or its host went away): as
+            // closed as an orderly end, what came before it kept.
+            Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
+                self.closed = true;
+                Ok(None)
+            }
             Err(e) => {
                 // A reset or broken connection is as closed as an orderly end.
                 self.closed = true;

@@ -96,6 +96,8 @@ impl ControlStream {
         }
         let sock = TcpStream::connect_timeout(&to.addr, timeout).map_err(ConnectError::Tcp)?;
         sock.set_nodelay(true).map_err(ConnectError::Tcp)?;
+        // A server that takes none of our lines for this long is as good as gone.
+        sock.set_write_timeout(Some(timeout)).map_err(ConnectError::Tcp)?;
         let Some(tls) = &to.tls else { return Ok(Self::Plain(sock)) };
         let conn = rustls::ClientConnection::new(tls.config.clone(), tls.name.clone())
             .map_err(|e| ConnectError::Tls(std::io::Error::other(e)))?;

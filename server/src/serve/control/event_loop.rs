@@ -31,6 +31,9 @@ const ACCEPTS_PER_TURN: usize = 256;
 const OVER_CAP: usize = 64;
 /// How long a stopping server tries to deliver what is queued (`ended`, last refusals).
 const FLUSH_AT_STOP: Duration = Duration::from_millis(500);
+/// How long a closed connection's input is read and dropped after our last byte, so that
+/// closing with input unread (a reset, which can discard our last lines at the peer) is rare.
+const LINGER: Duration = Duration::from_secs(1);
 
 const LISTENER: Token = Token(0);
 const WAKER: Token = Token(1);
@@ -70,10 +73,16 @@ struct Conn {
     stream: TcpStream,
     transport: Transport,
     flow: Arc<Flow>,
-    /// Close once what is queued is written.
-    closing: bool,
-    /// Since when bytes have waited for the peer.
+    /// Close once what is queued is written: since when.
+    closing: Option<Instant>,
+    /// The peer sent its last byte; its worker closes the connection once it has handled it.
+    eof: bool,
+    /// Everything is written and our side shut: the peer's input is dropped until its end.
+    lingering: Option<Instant>,
+    /// Since when bytes have waited for the peer without any being taken.
     stalled: Option<Instant>,
+    /// The connection failed: nothing more is written to it.
+    failed: bool,
 }
 
 /// Runs the control channel until the server stops.
@@ -88,16 +97,18 @@ pub fn run(st: &Arc<State>, mut el: EventLoop) {
     };
     let mut lp = Loop { st, workers: &workers, conns: HashMap::new(), paused: Vec::new(), dirty: Vec::new() };
     let mut events = Events::with_capacity(1024);
-    let (mut last_tick, mut accept_again) = (Instant::now(), false);
+    let (mut last_tick, mut backlog) = (Instant::now(), Backlog::Empty);
     while !st.shared.stop.load(Ordering::Relaxed) {
-        let timeout = if accept_again { Duration::ZERO } else { TICK };
+        let timeout = if backlog == Backlog::More { Duration::ZERO } else { TICK };
         if let Err(e) = el.poll.poll(&mut events, Some(timeout)) {
             if e.kind() != io::ErrorKind::Interrupted {
                 tracing::error!("control channel: cannot wait for its sockets: {e}");
                 std::thread::sleep(TICK);
             }
         }
-        let mut accept = std::mem::take(&mut accept_again);
+        // A backlog left (a bounded turn, or no descriptor to take it) is tried again: the
+        // listener is edge-triggered and says nothing more of what already waits.
+        let mut accept = backlog != Backlog::Empty;
         for ev in events.iter() {
             match ev.token() {
                 LISTENER => accept = true,
@@ -111,7 +122,7 @@ pub fn run(st: &Arc<State>, mut el: EventLoop) {
             }
         }
         if accept {
-            accept_again = lp.accept(&el);
+            backlog = lp.accept(&el);
         }
         lp.take_lines();
         lp.resume();
@@ -123,12 +134,23 @@ pub fn run(st: &Arc<State>, mut el: EventLoop) {
         }
     }
     lp.flush_at_stop(&mut el);
+    // (Dropping the loop closes every socket.)
     let conns: Vec<ConnId> = lp.conns.values().map(|c| c.id).collect();
     for conn in conns {
         workers.send(conn, Job::Closed { conn });
     }
     drop(lp);
     workers.stop();
+}
+
+/// What the listener may still hold after a turn of accepts.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Backlog {
+    Empty,
+    /// The turn's bound was reached: more at once.
+    More,
+    /// No descriptor (or memory) to accept with: again at the next tick.
+    Starved,
 }
 
 struct Loop<'a> {
@@ -142,18 +164,22 @@ struct Loop<'a> {
 }
 
 impl Loop<'_> {
-    /// Accepts what waits (a bounded number per turn); true if more may wait.
-    fn accept(&mut self, el: &EventLoop) -> bool {
+    /// Accepts what waits, a bounded number per turn.
+    fn accept(&mut self, el: &EventLoop) -> Backlog {
         let cap = self.st.config.limits.total + OVER_CAP;
         for _ in 0..ACCEPTS_PER_TURN {
             let (mut stream, peer) = match el.listener.accept() {
                 Ok(s) => s,
-                Err(e) if e.kind() == io::ErrorKind::WouldBlock => return false,
-                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => return Backlog::Empty,
+                Err(e) if starved(&e) => {
+                    tracing::warn!("control channel: cannot accept a connection now: {e}");
+                    return Backlog::Starved;
+                }
+                // One connection's trouble (aborted before it was taken, a network error): the
+                // next may be fine.
                 Err(e) => {
-                    // Out of descriptors, most likely: the connection waits in the backlog.
-                    tracing::warn!("control channel: cannot accept a connection: {e}");
-                    return false;
+                    tracing::debug!("control channel: a connection failed at accept: {e}");
+                    continue;
                 }
             };
             if self.conns.len() >= cap {
@@ -181,24 +207,44 @@ impl Loop<'_> {
             tracing::debug!(conn = id, %peer, "control connection opened");
             self.workers.send(id, Job::Open { conn: id, ip: peer.ip() });
             let flow = Arc::new(Flow::default());
-            self.conns.insert(t, Conn { id, stream, transport, flow, closing: false, stalled: None });
+            let conn = Conn {
+                id,
+                stream,
+                transport,
+                flow,
+                closing: None,
+                eof: false,
+                lingering: None,
+                stalled: None,
+                failed: false,
+            };
+            self.conns.insert(t, conn);
             // Bytes may have come with the connection.
             self.read(t);
             self.dirty.push(t);
         }
-        true
+        Backlog::More
     }
 
-    /// Reads what `t` has for the plane, up to its share in flight.
+    /// Reads what `t` has for the plane, up to its share in flight. A connection being closed
+    /// is read only to finish its TLS handshake (so that a refusal sent at once reaches the
+    /// peer inside TLS), and once it lingers, read to drop what comes.
     fn read(&mut self, t: Token) {
         let Some(c) = self.conns.get_mut(&t) else { return };
-        if c.closing || c.flow.paused.load(Ordering::Acquire) {
+        if c.failed || c.eof || c.flow.paused.load(Ordering::Acquire) {
+            return;
+        }
+        if c.lingering.is_some() {
+            return self.discard(t);
+        }
+        let handshaking = c.transport.handshaking();
+        if c.closing.is_some() && !handshaking {
             return;
         }
         let room = HIGH.saturating_sub(c.flow.inflight.load(Ordering::Acquire));
         let mut bytes = Vec::new();
         let got = c.transport.read(&mut c.stream, &mut bytes, room);
-        if !bytes.is_empty() {
+        if !bytes.is_empty() && c.closing.is_none() {
             c.flow.inflight.fetch_add(bytes.len(), Ordering::AcqRel);
             self.workers.send(c.id, Job::Bytes { conn: c.id, bytes, flow: c.flow.clone() });
         }
@@ -208,18 +254,36 @@ impl Loop<'_> {
                 c.flow.paused.store(true, Ordering::Release);
                 self.paused.push(t);
             }
-            // What is queued still goes out, as the peer may read after it stopped writing.
-            Ok(Got::Eof) => c.closing = true,
+            // The replies to what it sent still go out, and then it is closed: its worker
+            // says when, once it has handled every byte before the end.
+            Ok(Got::Eof) => {
+                c.eof = true;
+                self.workers.send(c.id, Job::Eof { conn: c.id });
+            }
             Err(e) => {
                 tracing::debug!(conn = c.id, "control connection: {e}");
                 if e.kind() == io::ErrorKind::InvalidData {
                     self.st.counters.tls_failed.fetch_add(1, Ordering::Relaxed);
                 }
-                c.closing = true;
-                // Nothing more is written to a connection that failed.
-                c.stalled = Some(Instant::now() - WRITE_TIMEOUT);
+                c.failed = true;
             }
         }
+    }
+
+    /// Drops what a lingering connection's peer still sends; closes it at its end.
+    fn discard(&mut self, t: Token) {
+        let Some(c) = self.conns.get_mut(&t) else { return };
+        let mut buf = [0u8; 4096];
+        loop {
+            match io::Read::read(&mut c.stream, &mut buf) {
+                Ok(0) => break,
+                Ok(_) => {}
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => return,
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+                Err(_) => break,
+            }
+        }
+        c.failed = true;
     }
 
     /// Queues every line the plane has for each connection.
@@ -231,7 +295,9 @@ impl Loop<'_> {
             for msg in &lines {
                 c.transport.queue(to_line(msg).as_bytes());
             }
-            c.closing |= close;
+            if close && c.closing.is_none() {
+                c.closing = Some(Instant::now());
+            }
             dirty.push(t);
         });
     }
@@ -263,40 +329,72 @@ impl Loop<'_> {
         }
     }
 
-    /// Writes what waits on `t`; closes it if it is done, or does not read.
+    /// Writes what waits on `t`; once a closing connection has written everything, shuts its
+    /// side and lingers; closes it if it failed or does not read.
     fn flush(&mut self, el: &EventLoop, t: Token) {
         let Some(c) = self.conns.get_mut(&t) else { return };
-        let failed = c.stalled.is_some_and(|s| s.elapsed() >= WRITE_TIMEOUT);
-        let written = !failed && c.transport.flush(&mut c.stream).is_ok();
-        let done = written && c.closing && c.transport.finish() && {
-            let _ = c.transport.flush(&mut c.stream);
-            c.transport.pending() == 0
+        if c.failed {
+            return self.drop_conn(el, t);
+        }
+        if c.lingering.is_some() {
+            return;
+        }
+        let wrote = match c.transport.flush(&mut c.stream) {
+            Ok(n) => n,
+            Err(e) => {
+                tracing::debug!(conn = c.id, "control connection: {e}");
+                return self.drop_conn(el, t);
+            }
         };
+        if c.closing.is_some() && !c.transport.handshaking() && c.transport.finish() {
+            if let Err(e) = c.transport.flush(&mut c.stream) {
+                tracing::debug!(conn = c.id, "control connection: {e}");
+                return self.drop_conn(el, t);
+            }
+        }
         let pending = c.transport.pending();
         if pending == 0 {
             c.stalled = None;
-        } else if c.stalled.is_none() {
+        } else if wrote > 0 || c.stalled.is_none() {
             c.stalled = Some(Instant::now());
         }
-        if !written || done {
-            self.drop_conn(el, t);
-        } else if pending > MAX_PENDING {
+        if pending > MAX_PENDING {
             tracing::warn!(conn = c.id, "control connection closed: its peer does not read ({pending} bytes waiting)");
             self.st.counters.not_reading.fetch_add(1, Ordering::Relaxed);
-            self.drop_conn(el, t);
+            return self.drop_conn(el, t);
+        }
+        let finished = c.closing.is_some() && !c.transport.handshaking() && c.transport.finished() && pending == 0;
+        if finished {
+            // Everything is the kernel's: our side ends, and the peer's input is read and
+            // dropped until its end (or a second), so that the close is no reset.
+            let _ = c.stream.shutdown(std::net::Shutdown::Write);
+            c.lingering = Some(Instant::now());
+            self.discard(t);
+            if self.conns.get(&t).is_some_and(|c| c.failed) {
+                self.drop_conn(el, t);
+            }
         }
     }
 
-    /// Closes the connections whose peers have not taken their bytes in time.
+    /// Closes the connections whose peers have not taken their bytes in time, those whose
+    /// close has waited too long (a TLS handshake never finished), and those done lingering.
     fn close_stalled(&mut self, el: &EventLoop) {
-        let stalled: Vec<Token> = self
+        let late = late_by;
+        let due: Vec<(Token, bool)> = self
             .conns
             .iter()
-            .filter(|(_, c)| c.stalled.is_some_and(|s| s.elapsed() >= WRITE_TIMEOUT))
-            .map(|(t, _)| *t)
+            .filter_map(|(t, c)| {
+                if late(c.lingering, LINGER) || (c.lingering.is_none() && late(c.closing, WRITE_TIMEOUT)) {
+                    Some((*t, false))
+                } else if late(c.stalled, WRITE_TIMEOUT) {
+                    Some((*t, true))
+                } else {
+                    None
+                }
+            })
             .collect();
-        for t in stalled {
-            if let Some(c) = self.conns.get(&t) {
+        for (t, stalled) in due {
+            if let Some(c) = self.conns.get(&t).filter(|_| stalled) {
                 tracing::debug!(conn = c.id, "control connection closed: its peer took nothing for {WRITE_TIMEOUT:?}");
                 self.st.counters.not_reading.fetch_add(1, Ordering::Relaxed);
             }
@@ -310,22 +408,36 @@ impl Loop<'_> {
         self.workers.send(c.id, Job::Closed { conn: c.id });
     }
 
-    /// A stopping server: what is queued goes out to the peers that take it, for a moment.
+    /// A stopping server: what is queued goes out to the peers that take it, for a moment,
+    /// with TLS's close_notify after it.
     fn flush_at_stop(&mut self, el: &mut EventLoop) {
         let until = Instant::now() + FLUSH_AT_STOP;
         let mut events = Events::with_capacity(256);
         loop {
             self.take_lines();
-            for c in self.conns.values_mut() {
-                if c.stalled.is_none_or(|s| s.elapsed() < WRITE_TIMEOUT) {
-                    let _ = c.transport.flush(&mut c.stream);
+            let mut left = 0;
+            for c in self.conns.values_mut().filter(|c| !c.failed && c.lingering.is_none()) {
+                let ok = c.transport.flush(&mut c.stream).is_ok()
+                    && (c.transport.handshaking() || !c.transport.finish() || c.transport.flush(&mut c.stream).is_ok());
+                if !ok {
+                    c.failed = true;
+                } else if c.transport.pending() > 0 && !late_by(c.stalled, WRITE_TIMEOUT) {
+                    left += 1;
                 }
             }
-            let left = self.conns.values().filter(|c| c.transport.pending() > 0).count();
             if left == 0 || Instant::now() >= until {
                 return;
             }
             let _ = el.poll.poll(&mut events, Some(Duration::from_millis(10)));
         }
     }
+}
+
+fn late_by(since: Option<Instant>, limit: Duration) -> bool {
+    since.is_some_and(|s| s.elapsed() >= limit)
+}
+
+/// An accept error that is the server's (no descriptor, no memory), not the connection's.
+fn starved(e: &io::Error) -> bool {
+    matches!(e.raw_os_error(), Some(libc::EMFILE | libc::ENFILE | libc::ENOBUFS | libc::ENOMEM))
 }

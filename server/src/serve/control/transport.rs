@@ -112,10 +112,22 @@ impl Transport {
         true
     }
 
-    /// Moves queued plaintext into the TLS session, as much as its buffer takes.
+    /// Whether [`finish`](Self::finish) has said its last (always, in plaintext, once every
+    /// line is written).
+    pub fn finished(&self) -> bool {
+        matches!(self.kind, Kind::Plain) || self.notified
+    }
+
+    /// A TLS handshake not yet complete: lines wait for it in our queue, not in the session.
+    pub fn handshaking(&self) -> bool {
+        matches!(&self.kind, Kind::Tls(tls) if tls.is_handshaking())
+    }
+
+    /// Moves queued plaintext into the TLS session, as much as its buffer takes, once its
+    /// handshake is done (before, rustls would hold it where `pending` cannot see it).
     fn flush_into_tls(&mut self) {
         if let Kind::Tls(tls) = &mut self.kind {
-            while self.sent < self.out.len() {
+            while !tls.is_handshaking() && self.sent < self.out.len() {
                 match tls.writer().write(&self.out[self.sent..]) {
                     Ok(0) | Err(_) => break,
                     Ok(n) => self.sent += n,
@@ -124,8 +136,9 @@ impl Transport {
         }
     }
 
-    /// Writes what waits, until the socket takes no more.
-    pub fn flush(&mut self, sock: &mut (impl Read + Write)) -> io::Result<()> {
+    /// Writes what waits, until the socket takes no more; how many bytes the socket took.
+    pub fn flush(&mut self, sock: &mut (impl Read + Write)) -> io::Result<usize> {
+        let mut wrote = 0;
         loop {
             let progressed = match &mut self.kind {
                 Kind::Plain => {
@@ -136,6 +149,7 @@ impl Transport {
                         Ok(0) => return Err(io::ErrorKind::WriteZero.into()),
                         Ok(n) => {
                             self.sent += n;
+                            wrote += n;
                             true
                         }
                         Err(e) if e.kind() == io::ErrorKind::WouldBlock => false,
@@ -151,7 +165,10 @@ impl Transport {
                     }
                     match tls.write_tls(sock) {
                         Ok(0) => return Err(io::ErrorKind::WriteZero.into()),
-                        Ok(_) => true,
+                        Ok(n) => {
+                            wrote += n;
+                            true
+                        }
                         Err(e) if e.kind() == io::ErrorKind::WouldBlock => false,
                         Err(e) if e.kind() == io::ErrorKind::Interrupted => true,
                         Err(e) => return Err(e),
@@ -165,11 +182,15 @@ impl Transport {
         if self.sent == self.out.len() {
             self.out.clear();
             self.sent = 0;
+            // A connection that once held a backlog does not keep its memory.
+            if self.out.capacity() > 64 * 1024 {
+                self.out.shrink_to(16 * 1024);
+            }
         } else if self.sent > 64 * 1024 {
             self.out.drain(..self.sent);
             self.sent = 0;
         }
-        Ok(())
+        Ok(wrote)
     }
 
     /// Bytes still to go out (plaintext not yet taken, or TLS records not yet written).

@@ -37,6 +37,11 @@ pub enum Job {
         bytes: Vec<u8>,
         flow: Arc<Flow>,
     },
+    /// The peer sent its last byte: close the connection once what it sent is handled (and
+    /// what that answered is written).
+    Eof {
+        conn: ConnId,
+    },
     Closed {
         conn: ConnId,
     },
@@ -91,30 +96,43 @@ impl Workers {
 
 fn work(st: &State, jobs: &Receiver<Job>, wake: &(dyn Fn() + Send + Sync), poll_queued: &AtomicBool) {
     while let Ok(job) = jobs.recv() {
-        match job {
-            Job::Open { conn, ip } => {
-                st.with_plane(|p| p.open(conn, ip));
+        // A bug that panics on one job must not take a quarter of the connections (or every
+        // poll, on worker 0) with it: the job is lost, the worker goes on.
+        let done = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(st, job, wake, poll_queued)));
+        if done.is_err() {
+            poll_queued.store(false, Ordering::Release);
+            tracing::error!("a control worker's job panicked; it goes on with the next");
+        }
+    }
+}
+
+fn run(st: &State, job: Job, wake: &(dyn Fn() + Send + Sync), poll_queued: &AtomicBool) {
+    match job {
+        Job::Open { conn, ip } => {
+            st.with_plane(|p| p.open(conn, ip));
+        }
+        Job::Bytes { conn, bytes, flow } => {
+            // Counted off first, so that a job that panics does not leave its connection
+            // paused for ever.
+            let left = flow.inflight.fetch_sub(bytes.len(), Ordering::AcqRel) - bytes.len();
+            let now = st.clock_ns();
+            st.with_plane(|p| p.receive(conn, &bytes, now));
+            if left < LOW && flow.paused.load(Ordering::Acquire) {
+                wake();
             }
-            Job::Bytes { conn, bytes, flow } => {
-                let now = st.clock_ns();
-                st.with_plane(|p| p.receive(conn, &bytes, now));
-                let left = flow.inflight.fetch_sub(bytes.len(), Ordering::AcqRel) - bytes.len();
-                if left < LOW && flow.paused.load(Ordering::Acquire) {
-                    wake();
-                }
-            }
-            Job::Closed { conn } => {
-                st.outboxes.remove(conn);
-                let now = st.clock_ns();
-                st.with_plane(|p| p.closed(conn, now));
-                tracing::debug!(conn, "control connection closed");
-            }
-            Job::Poll => {
-                poll_queued.store(false, Ordering::Release);
-                while st.shared.graveyard.pop().is_some() {}
-                let now = st.clock_ns();
-                st.with_plane(|p| p.poll(now));
-            }
+        }
+        Job::Eof { conn } => st.outboxes.close(conn),
+        Job::Closed { conn } => {
+            st.outboxes.remove(conn);
+            let now = st.clock_ns();
+            st.with_plane(|p| p.closed(conn, now));
+            tracing::debug!(conn, "control connection closed");
+        }
+        Job::Poll => {
+            poll_queued.store(false, Ordering::Release);
+            while st.shared.graveyard.pop().is_some() {}
+            let now = st.clock_ns();
+            st.with_plane(|p| p.poll(now));
         }
     }
 }
