@@ -165,14 +165,39 @@ impl Proof {
     /// The stream's key for `key_id`, once the server's `signature` showed it holds the
     /// credential's verifier (not whoever relayed the challenge).
     fn key(&self, server: SocketAddr, key_id: u64, signature: &str) -> Result<SessionKey, JoinError> {
-        let proved = handshake::parse_hex32(signature).is_some_and(|s| self.proof.server_proved(&s));
-        if !proved {
-            return Err(JoinError::Protocol {
-                server,
-                what: "the server did not prove it holds the credential".into(),
-            });
-        }
+        self.server_proved(server, signature)?;
         Ok(SessionKey::new(&self.proof.session_key(key_id, &self.client_nonce, &self.server_nonce)))
+    }
+
+    /// Whether the server's `signature` shows it holds the credential's verifier.
+    fn server_proved(&self, server: SocketAddr, signature: &str) -> Result<(), JoinError> {
+        if handshake::parse_hex32(signature).is_some_and(|s| self.proof.server_proved(&s)) {
+            return Ok(());
+        }
+        Err(JoinError::Protocol { server, what: "the server did not prove it holds the credential".into() })
+    }
+}
+
+/// The sessions a credential may observe on `server` (an operator's own; every one for an
+/// observer or a trainer), by id: the credential proves itself for it, and the server proves
+/// itself back, as for a join.
+pub fn list_sessions(
+    server: impl Into<Endpoint>,
+    credential_id: &str,
+    secret: &[u8],
+) -> Result<Vec<control::SessionInfo>, JoinError> {
+    let to: Endpoint = server.into();
+    let server = to.addr;
+    let mut link = connect_control(&to)?;
+    let proof = Proof::answer(&mut link, server, credential_id, secret)?;
+    link.send(&ClientMsg::List { proof: Some(proof.hex()) }).map_err(io_at(server))?;
+    match link.reply(REPLY_TIMEOUT).map_err(io_at(server))? {
+        ServerMsg::Sessions { sessions, signature: Some(signature) } => {
+            proof.server_proved(server, &signature)?;
+            Ok(sessions)
+        }
+        ServerMsg::Refused { reason, field } => Err(JoinError::Refused { server, reason, field }),
+        other => Err(JoinError::Protocol { server, what: format!("{other:?} instead of the sessions") }),
     }
 }
 

@@ -13,7 +13,7 @@ pub mod impair;
 pub mod lost;
 
 pub use address::ServerAddr;
-pub use connection::{Connection, JoinError, Observer, Supervisor, Watch};
+pub use connection::{list_sessions, Connection, JoinError, Observer, Supervisor, Watch};
 pub use control_link::Event;
 pub use device::{Device, DeviceError, HandleSample, SimDevice};
 pub use downlink::Downlink;

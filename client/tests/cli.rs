@@ -711,3 +711,50 @@ fn tls_from_the_command_line_and_no_plaintext_beyond_loopback_unasked() {
     assert_eq!(r.code(), Some(0), "{}", r.err);
     srv.stop();
 }
+
+/// `sessions` lists what the credential may observe: an operator its own, a trainer every
+/// session, as a table or one JSON object a line, with the ticks each has run and its master's
+/// round trip once it streams; a wrong secret is refused like a join.
+#[test]
+fn sessions_lists_what_the_credential_may_observe() {
+    let credentials = ["demo:demo-secret", "trainer@coach:coach-secret", "other:other-secret"];
+    let credentials: Vec<_> = credentials.iter().map(|c| c.parse().unwrap()).collect();
+    let srv = Server::start(ServerConfig::loopback(1000.0, Vec::new()).with_credentials(&credentials)).unwrap();
+    let addr = srv.control_addr.to_string();
+    let umif = ScenarioRequest::Builtin { name: "umif-assist".into() };
+    let mif = ScenarioRequest::Builtin { name: "mif-assist".into() };
+    let mut mine = Connection::join(srv.control_addr, "demo", b"demo-secret", umif).unwrap();
+    let theirs = Connection::join(srv.control_addr, "other", b"other-secret", mif).unwrap();
+    // A few hundred samples, so that the server has measured the master's round trip.
+    let sc = teleop_core::catalog::load_teleop("umif-assist", &[], &|p| std::fs::read_to_string(p)).unwrap();
+    let mut master = SimMaster::new(sc.master.arm(), sc.master.q0(), sc.operator, sc.run.step_config());
+    teleop_client::drive(&mut mine, &mut master, 0.5).unwrap();
+    let list = |credential: &str, json: bool| {
+        let mut args = vec!["sessions", "--server", addr.as_str(), "--credential", credential];
+        if json {
+            args.push("--json");
+        }
+        run(&args, QUICK)
+    };
+    let r = list("demo:demo-secret", true);
+    assert_eq!(r.code(), Some(0), "{}", r.err);
+    let rows: Vec<serde_json::Value> = r.out.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(rows.len(), 1, "an operator sees its own only: {}", r.out);
+    assert_eq!(rows[0]["session"].as_u64(), Some(mine.session));
+    assert_eq!((rows[0]["scenario"].as_str(), rows[0]["law"].as_str()), (Some("umif-assist"), Some("umif")));
+    assert!(rows[0]["ticks"].as_u64().unwrap() >= 400, "{}", r.out);
+    let rtt = rows[0]["rtt_p50_us"].as_f64().expect("a round trip");
+    assert!(rtt > 0.0 && rtt < 1e6, "{rtt} µs");
+    let r = list("coach:coach-secret", false);
+    assert_eq!(r.code(), Some(0), "{}", r.err);
+    assert!(r.out.starts_with("session "), "{}", r.out);
+    for s in [mine.session, theirs.session] {
+        assert!(r.out.contains(&format!("{s:016x}")), "a trainer sees every session: {}", r.out);
+    }
+    assert!(r.out.contains("mif-assist") && r.out.contains(" other "), "{}", r.out);
+    let r = list("demo:not-the-secret", false);
+    assert_eq!(r.code(), Some(3), "{}", r.err);
+    mine.finish().unwrap();
+    drop(theirs);
+    srv.stop();
+}

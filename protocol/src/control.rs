@@ -85,6 +85,36 @@ pub enum ClientMsg {
         udp_port: u16,
     },
     Leave {},
+    /// The sessions this connection's credential may observe (an operator's own; every one for
+    /// an observer or a trainer), answered with `sessions`. On a connection that has proven
+    /// no credential yet it carries the proof, as `join` does, and the connection may then
+    /// say `hello` again; on a joined or observing connection it carries none.
+    List {
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        proof: Option<String>,
+    },
+}
+
+/// One session as `list` shows it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SessionInfo {
+    pub session: u64,
+    /// The credential that started it; empty for the server's own (`serve --local`).
+    pub credential_id: String,
+    /// Its scenario's name (a task's kind for a task session).
+    pub scenario: String,
+    /// `mif` or `umif` for teleoperation, `task` for a slave-side task.
+    pub law: String,
+    /// `running`, `orphaned` (its master's connection lost, within the grace period),
+    /// `ending`.
+    pub state: String,
+    pub observers: u32,
+    /// Ticks it has run.
+    pub ticks: u64,
+    /// Its master's round trip as the server measures it (median, µs), once there is one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rtt_p50_us: Option<f64>,
 }
 
 /// What a supervisor tells its task.
@@ -177,6 +207,13 @@ pub enum ServerMsg {
         signature: String,
         rate_hz: f64,
         dim: u8,
+    },
+    /// The answer to `list`.
+    Sessions {
+        sessions: Vec<SessionInfo>,
+        /// When the list answered a proof: the server's, as in `joined`.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        signature: Option<String>,
     },
     /// The settings took effect from session tick `tick` on.
     Reconfigured { tick: u64 },
@@ -286,6 +323,24 @@ mod tests {
         let task = ClientMsg::Task { action: TaskAction::Start };
         assert_eq!(to_line(&task), "{\"type\":\"task\",\"action\":\"start\"}\n");
         assert_eq!(parse_client(to_line(&task).trim_end()), Ok(task));
+        let list = ClientMsg::List { proof: None };
+        assert_eq!(to_line(&list), "{\"type\":\"list\"}\n");
+        assert_eq!(parse_client(to_line(&list).trim_end()), Ok(list));
+        let info = SessionInfo {
+            session: u64::MAX,
+            credential_id: "demo".into(),
+            scenario: "umif-assist".into(),
+            law: "umif".into(),
+            state: "running".into(),
+            observers: 2,
+            ticks: 1234,
+            rtt_p50_us: Some(51.5),
+        };
+        let sessions = ServerMsg::Sessions {
+            sessions: vec![info.clone(), SessionInfo { rtt_p50_us: None, ..info }],
+            signature: None,
+        };
+        assert_eq!(parse_server(to_line(&sessions).trim_end()), Ok(sessions));
     }
 
     #[test]

@@ -54,6 +54,11 @@ pub enum Command {
     /// Watch a running session: your own, or any with an observer's or a trainer's credential
     #[command(after_long_help = EXIT_CODES)]
     Observe(ObserveArgs),
+    /// List the running sessions your credential may observe (your own; every one with an
+    /// observer's or a trainer's credential): id, credential, scenario, law, state, observers,
+    /// ticks, round trip
+    #[command(after_long_help = EXIT_CODES)]
+    Sessions(SessionsArgs),
     /// Open, start and watch a slave-side task session (the grasp, the continuum robot)
     #[command(
         long_about = "Opens a task session (the whole-arm grasp, `grasp` or `grasp-seed`; the continuum experiment, \
@@ -199,6 +204,15 @@ pub struct ObserveArgs {
     /// trainer's credential (any session) or the session's own; repeatable
     #[arg(long = "at", value_name = "T:KEY=VALUE[,KEY=VALUE…]", value_parser = reconfiguration)]
     pub at: Vec<Reconfiguration>,
+}
+
+#[derive(Args, Debug)]
+pub struct SessionsArgs {
+    #[command(flatten)]
+    pub connect: ConnectArgs,
+    /// One JSON object per session instead of the table (for programs)
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args, Debug)]

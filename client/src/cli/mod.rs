@@ -10,6 +10,7 @@ mod observe;
 mod proxy;
 mod run;
 mod scenario;
+mod sessions;
 mod task;
 
 use anyhow::Context;
@@ -23,6 +24,7 @@ pub fn main(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Run(a) => run::main(&a),
         Command::Observe(a) => observe::main(&a),
+        Command::Sessions(a) => sessions::main(&a),
         Command::Task(a) => task::main(&a),
         Command::Latency(a) => latency::main(&a),
         Command::Proxy(a) => proxy::main(&a),

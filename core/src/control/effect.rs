@@ -201,6 +201,13 @@ pub enum Effect {
         conns: Vec<ConnId>,
         record: bool,
     },
+    /// Answer a `list` on `conn` with these sessions (`sessions`), once the shell has added
+    /// what only it knows of each (ticks run, the master's round trip).
+    List {
+        conn: ConnId,
+        sessions: Vec<teleop_protocol::control::SessionInfo>,
+        signature: Option<String>,
+    },
     /// A join or an observe was refused (the refusal itself is a [`Effect::Send`] before this):
     /// for the log, with the credential id the request named.
     Refused {

@@ -131,7 +131,69 @@ impl ControlPlane {
                 }
             }
             ClientMsg::Leave {} => self.leave(conn, role),
+            ClientMsg::List { proof } => match (role, proof) {
+                (None, Some(proof)) => match self.prove(conn, &proof) {
+                    Err((id, r)) => {
+                        self.refused(conn, "list", id, r);
+                        self.close(conn);
+                    }
+                    Ok(p) => {
+                        let sessions = self.visible(&p.id, p.role);
+                        let signature = Some(control::hex(&p.signature));
+                        self.effects.push_back(Effect::List { conn, sessions, signature });
+                        self.rechallenge(conn);
+                    }
+                },
+                (None, None) => self.reply(
+                    conn,
+                    refuse(
+                        "list answers this connection's challenge: send hello, then list with the proof",
+                        Some("proof"),
+                    ),
+                ),
+                (Some(_), _) => {
+                    let (id, role) =
+                        self.conns[&conn].credential.clone().expect("a connection with a role proved a credential");
+                    let sessions = self.visible(&id, role);
+                    self.effects.push_back(Effect::List { conn, sessions, signature: None });
+                }
+            },
         }
+    }
+
+    /// The sessions credential `id` of `role` may observe, as `list` shows them (the shell adds
+    /// their ticks and round trips), by id.
+    fn visible(&self, id: &str, role: credential::Role) -> Vec<control::SessionInfo> {
+        let mut out: Vec<control::SessionInfo> = self
+            .sessions
+            .iter()
+            .filter(|(_, s)| !s.admitting && role.may_observe(s.owned_by(id)))
+            .map(|(&session, s)| {
+                let (scenario, law) = match &s.kind {
+                    Kind::Teleop(sc) => (sc.name.clone(), sc.law.name().to_ascii_lowercase()),
+                    Kind::Task { .. } => ("task".to_string(), "task".to_string()),
+                };
+                let state = if s.ending || s.failed {
+                    "ending"
+                } else if s.orphaned_since.is_some() {
+                    "orphaned"
+                } else {
+                    "running"
+                };
+                control::SessionInfo {
+                    session,
+                    credential_id: if s.local { String::new() } else { s.credential_id.clone() },
+                    scenario,
+                    law,
+                    state: state.into(),
+                    observers: s.observers.len() as u32,
+                    ticks: 0,
+                    rtt_p50_us: None,
+                }
+            })
+            .collect();
+        out.sort_by_key(|i| i.session);
+        out
     }
 
     /// A connection's `hello`: the challenge for its credential — a decoy's for an id the

@@ -12,7 +12,7 @@ use crate::sim::scenario::LawConfig;
 use std::collections::HashMap;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg, TaskAction, NONCE_LEN};
-use teleop_protocol::handshake::{parse_hex, ClientProof, Kdf, Verifier};
+use teleop_protocol::handshake::{parse_hex, parse_hex32, ClientProof, Kdf, Verifier};
 
 const SECRET: &[u8] = b"demo-secret";
 const LOOPBACK: IpAddr = IpAddr::V4(Ipv4Addr::LOCALHOST);
@@ -120,6 +120,9 @@ impl Shell {
                     self.events.push((session, at, what, detail, conns))
                 }
                 Effect::Answer { request, result } => self.answers.push((request, result)),
+                Effect::List { conn, sessions, signature } => {
+                    self.sent.push((conn, ServerMsg::Sessions { sessions, signature }))
+                }
                 Effect::Refused { conn, request, credential_id, reason } => {
                     self.refusals.push((conn, request, credential_id, reason))
                 }
@@ -164,6 +167,10 @@ enum Req {
         scenario: ScenarioRequest,
         resume: Option<u64>,
         watch: Option<u16>,
+    },
+    List {
+        credential: &'static str,
+        secret: &'static [u8],
     },
     Observe {
         credential: &'static str,
@@ -210,6 +217,7 @@ fn handshake(p: &mut ControlPlane, shell: &mut Shell, conn: ConnId, req: &Req, n
     let (credential, secret, cn): (&str, &[u8], u8) = match req {
         Req::Join { credential, secret, .. } => (credential, secret, 7),
         Req::Observe { credential, secret, .. } => (credential, secret, 9),
+        Req::List { credential, secret } => (credential, secret, 11),
     };
     send(p, shell, conn, &hello(credential, cn), now);
     let ServerMsg::Challenge { nonce: sn, salt, kdf } = shell.last_to(conn).clone() else { return None };
@@ -223,6 +231,7 @@ fn handshake(p: &mut ControlPlane, shell: &mut Shell, conn: ConnId, req: &Req, n
             ClientMsg::Join { client: "test".into(), proof: hex_proof, scenario, resume, watch_port: watch }
         }
         Req::Observe { session, udp_port, .. } => ClientMsg::Observe { proof: hex_proof, session, udp_port },
+        Req::List { .. } => ClientMsg::List { proof: Some(hex_proof) },
     })
 }
 
@@ -1114,4 +1123,57 @@ fn the_servers_own_sessions_belong_to_no_credential() {
         assert!(matches!(shell.last_to(c), ServerMsg::Observing { .. }), "{who}: {:?}", shell.last_to(c));
     }
     assert_eq!(p.session(id).unwrap().observers, 2);
+}
+
+/// The sessions a `list` names, and whether the server signed it (a list that answered a proof).
+fn listed(m: &ServerMsg) -> (Vec<SessionId>, bool) {
+    let ServerMsg::Sessions { sessions, signature } = m else { panic!("not a list: {m:?}") };
+    (sessions.iter().map(|s| s.session).collect(), signature.is_some())
+}
+
+/// `list` names the sessions a credential may observe — an operator's own, every one for an
+/// observer or a trainer — with what each is; answering a challenge it is signed by the
+/// server as a join is, and the connection may then say hello again; on a joined connection
+/// it needs no proof; without one elsewhere it is refused, and a wrong secret closes the
+/// connection as a failed join does.
+#[test]
+fn a_list_names_the_sessions_the_credential_may_observe() {
+    let (mut p, mut shell, mine) = joined("umif-assist");
+    p.open(2, LOOPBACK);
+    send(&mut p, &mut shell, 2, &join_msg("other", b"other-secret", builtin("mif-assist"), None, None), 0);
+    let &ServerMsg::Joined { session: theirs, .. } = shell.last_to(2) else { panic!("{:?}", shell.sent) };
+    let both = {
+        let mut b = vec![mine, theirs];
+        b.sort();
+        b
+    };
+    p.open(3, LOOPBACK);
+    send(&mut p, &mut shell, 3, &Req::List { credential: "demo", secret: SECRET }, 0);
+    assert_eq!(listed(shell.last_to(3)), (vec![mine], true), "an operator sees its own only");
+    let ServerMsg::Sessions { sessions, signature: Some(sig) } = shell.last_to(3).clone() else { unreachable!() };
+    let info = &sessions[0];
+    assert_eq!(
+        (info.credential_id.as_str(), info.scenario.as_str(), info.law.as_str(), info.state.as_str(), info.observers),
+        ("demo", "umif-assist", "umif", "running", 0)
+    );
+    assert!(shell.clients[&3].0.server_proved(&parse_hex32(&sig).unwrap()), "the server's signature");
+    assert!(!shell.closed.contains(&3));
+    // The connection may prove itself again, and then list as a trainer.
+    send(&mut p, &mut shell, 3, &Req::List { credential: "trainer", secret: b"trainer-secret" }, 0);
+    assert_eq!(listed(shell.last_to(3)), (both.clone(), true), "a trainer sees every session");
+    p.open(4, LOOPBACK);
+    send(&mut p, &mut shell, 4, &Req::List { credential: "watcher", secret: b"watcher-secret" }, 0);
+    assert_eq!(listed(shell.last_to(4)), (both, true), "an observer sees every session");
+    // On a joined connection: no proof, the same rule, no signature.
+    send(&mut p, &mut shell, 2, &ClientMsg::List { proof: None }, 0);
+    assert_eq!(listed(shell.last_to(2)), (vec![theirs], false));
+    // No proof and no credential proven: refused, the connection stays for a hello.
+    p.open(5, LOOPBACK);
+    send(&mut p, &mut shell, 5, &ClientMsg::List { proof: None }, 0);
+    assert_eq!(refusal(shell.last_to(5)).1, Some("proof"));
+    assert!(!shell.closed.contains(&5));
+    // A wrong secret: the same refusal as a join's, and the connection is closed.
+    send(&mut p, &mut shell, 5, &Req::List { credential: "demo", secret: b"not-the-secret" }, 0);
+    assert_eq!(refusal(shell.last_to(5)), (NOT_VALID, Some("proof")));
+    assert!(shell.closed.contains(&5));
 }

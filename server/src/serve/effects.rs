@@ -141,6 +141,18 @@ pub(super) fn step(st: &State, e: Effect, out: &mut Outcome, ending: Option<(u64
             }
         }
         Effect::Answer { request, result } => out.answers.push((request, result)),
+        Effect::List { conn, mut sessions, signature } => {
+            {
+                let registry = st.registry.lock().expect("registry lock");
+                for info in &mut sessions {
+                    if let Some(s) = registry.get(&info.session) {
+                        info.ticks = s.last_k;
+                        info.rtt_p50_us = (s.rtt.count() > 0).then(|| s.rtt.quantile(0.5) as f64 / 1e3);
+                    }
+                }
+            }
+            st.outboxes.reply(conn, ServerMsg::Sessions { sessions, signature });
+        }
         Effect::Refused { conn, request, credential_id, reason } => {
             let peer = st.outboxes.peer(conn).map(|p| p.to_string()).unwrap_or_default();
             tracing::warn!(conn, %peer, credential = %credential_id, request, "{request} refused: {reason}");
