@@ -32,8 +32,11 @@ const OVER_CAP: usize = 64;
 /// How long a stopping server tries to deliver what is queued (`ended`, last refusals).
 const FLUSH_AT_STOP: Duration = Duration::from_millis(500);
 /// How long a closed connection's input is read and dropped after our last byte, so that
-/// closing with input unread (a reset, which can discard our last lines at the peer) is rare.
-const LINGER: Duration = Duration::from_secs(1);
+/// closing with input unread (a reset, which can discard our last lines at the peer) is rare;
+/// and how many sockets may linger so at once (beyond them, one is closed as it is). A
+/// lingering socket counts against no cap: the plane has closed it.
+const LINGER: Duration = Duration::from_millis(500);
+const MAX_LINGERING: usize = 256;
 
 const LISTENER: Token = Token(0);
 const WAKER: Token = Token(1);
@@ -77,8 +80,6 @@ struct Conn {
     closing: Option<Instant>,
     /// The peer sent its last byte; its worker closes the connection once it has handled it.
     eof: bool,
-    /// Everything is written and our side shut: the peer's input is dropped until its end.
-    lingering: Option<Instant>,
     /// Since when bytes have waited for the peer without any being taken.
     stalled: Option<Instant>,
     /// The connection failed: nothing more is written to it.
@@ -95,7 +96,14 @@ pub fn run(st: &Arc<State>, mut el: EventLoop) {
             return;
         }
     };
-    let mut lp = Loop { st, workers: &workers, conns: HashMap::new(), paused: Vec::new(), dirty: Vec::new() };
+    let mut lp = Loop {
+        st,
+        workers: &workers,
+        conns: HashMap::new(),
+        paused: Vec::new(),
+        dirty: Vec::new(),
+        lingering: HashMap::new(),
+    };
     let mut events = Events::with_capacity(1024);
     let (mut last_tick, mut backlog) = (Instant::now(), Backlog::Empty);
     while !st.shared.stop.load(Ordering::Relaxed) {
@@ -113,6 +121,7 @@ pub fn run(st: &Arc<State>, mut el: EventLoop) {
             match ev.token() {
                 LISTENER => accept = true,
                 WAKER => {}
+                t if lp.lingering.contains_key(&t) => lp.discard(&el, t),
                 t => {
                     if ev.is_readable() || ev.is_read_closed() || ev.is_error() {
                         lp.read(t);
@@ -161,6 +170,8 @@ struct Loop<'a> {
     paused: Vec<Token>,
     /// Connections to flush this turn.
     dirty: Vec<Token>,
+    /// Sockets closed for the plane, shut on our side, read until the peer's end.
+    lingering: HashMap<Token, (TcpStream, Instant)>,
 }
 
 impl Loop<'_> {
@@ -214,7 +225,6 @@ impl Loop<'_> {
                 flow,
                 closing: None,
                 eof: false,
-                lingering: None,
                 stalled: None,
                 failed: false,
             };
@@ -233,9 +243,6 @@ impl Loop<'_> {
         let Some(c) = self.conns.get_mut(&t) else { return };
         if c.failed || c.eof || c.flow.paused.load(Ordering::Acquire) {
             return;
-        }
-        if c.lingering.is_some() {
-            return self.discard(t);
         }
         let handshaking = c.transport.handshaking();
         if c.closing.is_some() && !handshaking {
@@ -270,12 +277,12 @@ impl Loop<'_> {
         }
     }
 
-    /// Drops what a lingering connection's peer still sends; closes it at its end.
-    fn discard(&mut self, t: Token) {
-        let Some(c) = self.conns.get_mut(&t) else { return };
+    /// Drops what a lingering socket's peer still sends; closes it at its end.
+    fn discard(&mut self, el: &EventLoop, t: Token) {
+        let Some((sock, _)) = self.lingering.get_mut(&t) else { return };
         let mut buf = [0u8; 4096];
         loop {
-            match io::Read::read(&mut c.stream, &mut buf) {
+            match io::Read::read(sock, &mut buf) {
                 Ok(0) => break,
                 Ok(_) => {}
                 Err(e) if e.kind() == io::ErrorKind::WouldBlock => return,
@@ -283,7 +290,23 @@ impl Loop<'_> {
                 Err(_) => break,
             }
         }
-        c.failed = true;
+        if let Some((mut sock, _)) = self.lingering.remove(&t) {
+            let _ = el.poll.registry().deregister(&mut sock);
+        }
+    }
+
+    /// Everything is written: the plane hears the connection is closed, our side is shut, and
+    /// the socket lingers (reading and dropping) until the peer's end.
+    fn linger(&mut self, el: &EventLoop, t: Token) {
+        let Some(mut c) = self.conns.remove(&t) else { return };
+        self.workers.send(c.id, Job::Closed { conn: c.id });
+        let _ = c.stream.shutdown(std::net::Shutdown::Write);
+        if self.lingering.len() >= MAX_LINGERING {
+            let _ = el.poll.registry().deregister(&mut c.stream);
+            return;
+        }
+        self.lingering.insert(t, (c.stream, Instant::now()));
+        self.discard(el, t);
     }
 
     /// Queues every line the plane has for each connection.
@@ -336,9 +359,6 @@ impl Loop<'_> {
         if c.failed {
             return self.drop_conn(el, t);
         }
-        if c.lingering.is_some() {
-            return;
-        }
         let wrote = match c.transport.flush(&mut c.stream) {
             Ok(n) => n,
             Err(e) => {
@@ -365,14 +385,7 @@ impl Loop<'_> {
         }
         let finished = c.closing.is_some() && !c.transport.handshaking() && c.transport.finished() && pending == 0;
         if finished {
-            // Everything is the kernel's: our side ends, and the peer's input is read and
-            // dropped until its end (or a second), so that the close is no reset.
-            let _ = c.stream.shutdown(std::net::Shutdown::Write);
-            c.lingering = Some(Instant::now());
-            self.discard(t);
-            if self.conns.get(&t).is_some_and(|c| c.failed) {
-                self.drop_conn(el, t);
-            }
+            self.linger(el, t);
         }
     }
 
@@ -384,7 +397,7 @@ impl Loop<'_> {
             .conns
             .iter()
             .filter_map(|(t, c)| {
-                if late(c.lingering, LINGER) || (c.lingering.is_none() && late(c.closing, WRITE_TIMEOUT)) {
+                if late(c.closing, WRITE_TIMEOUT) {
                     Some((*t, false))
                 } else if late(c.stalled, WRITE_TIMEOUT) {
                     Some((*t, true))
@@ -393,6 +406,13 @@ impl Loop<'_> {
                 }
             })
             .collect();
+        let done: Vec<Token> =
+            self.lingering.iter().filter(|(_, (_, since))| since.elapsed() >= LINGER).map(|(t, _)| *t).collect();
+        for t in done {
+            if let Some((mut sock, _)) = self.lingering.remove(&t) {
+                let _ = el.poll.registry().deregister(&mut sock);
+            }
+        }
         for (t, stalled) in due {
             if let Some(c) = self.conns.get(&t).filter(|_| stalled) {
                 tracing::debug!(conn = c.id, "control connection closed: its peer took nothing for {WRITE_TIMEOUT:?}");
@@ -416,7 +436,7 @@ impl Loop<'_> {
         loop {
             self.take_lines();
             let mut left = 0;
-            for c in self.conns.values_mut().filter(|c| !c.failed && c.lingering.is_none()) {
+            for c in self.conns.values_mut().filter(|c| !c.failed) {
                 let ok = c.transport.flush(&mut c.stream).is_ok()
                     && (c.transport.handshaking() || !c.transport.finish() || c.transport.flush(&mut c.stream).is_ok());
                 if !ok {
