@@ -218,16 +218,7 @@ impl Loop<'_> {
             tracing::debug!(conn = id, %peer, "control connection opened");
             self.workers.send(id, Job::Open { conn: id, ip: peer.ip() });
             let flow = Arc::new(Flow::default());
-            let conn = Conn {
-                id,
-                stream,
-                transport,
-                flow,
-                closing: None,
-                eof: false,
-                stalled: None,
-                failed: false,
-            };
+            let conn = Conn { id, stream, transport, flow, closing: None, eof: false, stalled: None, failed: false };
             self.conns.insert(t, conn);
             // Bytes may have come with the connection.
             self.read(t);
