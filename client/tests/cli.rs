@@ -34,6 +34,13 @@ fn stand_in_handshake(conn: &std::net::TcpStream) -> (String, String) {
     (request, control::hex(&v.signature(&credential_id, &cn, &sn)))
 }
 
+/// A server for two operators, `demo` and `other`, and a trainer, `coach`.
+fn with_roles() -> Server {
+    let credentials = ["demo:demo-secret", "trainer@coach:coach-secret", "other:other-secret"];
+    let credentials: Vec<_> = credentials.iter().map(|c| c.parse().unwrap()).collect();
+    Server::start(ServerConfig::loopback(1000.0, Vec::new()).with_credentials(&credentials)).unwrap()
+}
+
 fn server() -> Server {
     Server::start(ServerConfig::loopback(1000.0, vec![("demo".into(), b"demo-secret".to_vec())])).expect("a server")
 }
@@ -436,9 +443,7 @@ fn the_observer_shows_assist_off_when_the_assist_is_off() {
 /// a role.
 #[test]
 fn a_trainer_reconfigures_the_session_it_observes_and_another_operator_may_not_observe_it() {
-    let credentials = ["demo:demo-secret", "trainer@coach:coach-secret", "other:other-secret"];
-    let credentials: Vec<_> = credentials.iter().map(|c| c.parse().unwrap()).collect();
-    let srv = Server::start(ServerConfig::loopback(1000.0, Vec::new()).with_credentials(&credentials)).unwrap();
+    let srv = with_roles();
     let addr = srv.control_addr.to_string();
     let request = ScenarioRequest::Builtin { name: "umif-assist".into() };
     let mut conn = Connection::join(srv.control_addr, "demo", b"demo-secret", request).unwrap();
@@ -717,9 +722,7 @@ fn tls_from_the_command_line_and_no_plaintext_beyond_loopback_unasked() {
 /// round trip once it streams; a wrong secret is refused like a join.
 #[test]
 fn sessions_lists_what_the_credential_may_observe() {
-    let credentials = ["demo:demo-secret", "trainer@coach:coach-secret", "other:other-secret"];
-    let credentials: Vec<_> = credentials.iter().map(|c| c.parse().unwrap()).collect();
-    let srv = Server::start(ServerConfig::loopback(1000.0, Vec::new()).with_credentials(&credentials)).unwrap();
+    let srv = with_roles();
     let addr = srv.control_addr.to_string();
     let umif = ScenarioRequest::Builtin { name: "umif-assist".into() };
     let mif = ScenarioRequest::Builtin { name: "mif-assist".into() };

@@ -435,7 +435,7 @@ fn join_as(addr: &str, id: &str, secret: &[u8]) -> teleop_protocol::control::Ser
 /// proves the secret (and proves itself back), and `TELEOP_CREDENTIALS` serves as well.
 #[test]
 fn a_credentials_file_holds_verifiers_and_serves_joins() {
-    use std::io::{BufRead, BufReader, Write};
+    use std::io::Write;
     use teleop_protocol::control::ServerMsg;
     let dir = scratch("credentials");
     let file = dir.join("creds.toml");
@@ -455,17 +455,7 @@ fn a_credentials_file_holds_verifiers_and_serves_joins() {
     assert!(!text(&run(&["credential", "list", f]).stdout).contains("bob"));
 
     // Served from the file: alice joins with her secret; a wrong one is refused.
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let control_addr = format!("127.0.0.1:{port}");
-    let mut srv = bin()
-        .args(["serve", "--credentials", f, "--control", &control_addr, "--stream", "127.0.0.1:0", "--duration", "10"])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut first = String::new();
-    BufReader::new(srv.stdout.take().unwrap()).read_line(&mut first).unwrap();
-    assert!(first.starts_with("serving: control tcp://127.0.0.1:"), "{first}");
+    let (mut srv, control_addr) = serving(&[], &["--credentials", f]);
     let join = |secret: &[u8]| join_as(&control_addr, "alice", secret);
     assert!(matches!(join(b"alice-long-secret"), ServerMsg::Joined { .. }));
     assert!(matches!(join(b"not-alices-secret"), ServerMsg::Refused { field: Some(f), .. } if f == "proof"));
@@ -774,19 +764,8 @@ fn tls_cert_makes_an_identity_that_serve_speaks_tls_with() {
     let half = serve(&["--tls-cert", c, "--duration", "1"]);
     assert_eq!(half.status.code(), Some(2), "{}", text(&half.stderr));
 
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let control_addr = format!("127.0.0.1:{port}");
-    let mut srv = bin()
-        .env("TELEOP_CREDENTIALS", "alice:alice-long-secret")
-        .args(["serve", "--control", &control_addr, "--stream", "127.0.0.1:0", "--duration", "10"])
-        .args(["--tls-cert", c, "--tls-key", k])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut first = String::new();
-    BufReader::new(srv.stdout.take().unwrap()).read_line(&mut first).unwrap();
-    assert!(first.starts_with("serving: control tcp://127.0.0.1:"), "{first}");
+    let (mut srv, control_addr) =
+        serving(&[("TELEOP_CREDENTIALS", "alice:alice-long-secret")], &["--tls-cert", c, "--tls-key", k]);
     let pinned = teleop_client_tls(&std::fs::read(&cert).unwrap());
     let name = rustls::pki_types::ServerName::try_from("localhost").unwrap();
     let conn = rustls::ClientConnection::new(pinned, name).unwrap();
