@@ -373,8 +373,10 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
                     .map(|t| t.map(|(tick, advanced)| OutTick::Task { tick, advanced, state: task.state() }))
                     .map_err(|_| ()),
             };
+            // One clock read: the device's stamp, and the end of this session's work.
+            let done = now_ns();
             if let Ok(Some(OutTick::Teleop(t))) = &out {
-                local.write(t, now_ns());
+                local.write(t, done);
             }
             match out {
                 Ok(Some(tick)) => {
@@ -392,12 +394,11 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
                         bury_session(old);
                     }
                     clear_ports(&mut io[i], &shared, slot);
-                    since = now_ns();
+                    since = done;
                     continue;
                 }
             }
-            let now = now_ns();
-            if let Some(least) = spend[i].add(now - since) {
+            if let Some(least) = spend[i].add(done - since) {
                 shared.stats.sessions_over_budget.fetch_add(1, Ordering::Relaxed);
                 slot.over_budget_ns.store(least.max(1), Ordering::Release);
                 if let Some(old) = entry.take() {
@@ -405,7 +406,7 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
                 }
                 clear_ports(&mut io[i], &shared, slot);
             }
-            since = now;
+            since = done;
         }
         let end = now_ns();
         let compute = end - start;

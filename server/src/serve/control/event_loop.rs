@@ -383,14 +383,13 @@ impl Loop<'_> {
     /// Closes the connections whose peers have not taken their bytes in time, those whose
     /// close has waited too long (a TLS handshake never finished), and those done lingering.
     fn close_stalled(&mut self, el: &EventLoop) {
-        let late = late_by;
         let due: Vec<(Token, bool)> = self
             .conns
             .iter()
             .filter_map(|(t, c)| {
-                if late(c.closing, WRITE_TIMEOUT) {
+                if late_by(c.closing, WRITE_TIMEOUT) {
                     Some((*t, false))
-                } else if late(c.stalled, WRITE_TIMEOUT) {
+                } else if late_by(c.stalled, WRITE_TIMEOUT) {
                     Some((*t, true))
                 } else {
                     None
