@@ -112,7 +112,8 @@ pub struct Admission {
     /// Its master's control connection; `None` for a session the server started itself.
     pub conn: Option<ConnId>,
     /// The work per tick (ns) past which the servo thread ends it
-    /// ([`super::budget::Budget::running_limit`]); 0: no limit (the budget is off).
+    /// ([`super::budget::Budget::running_limit`]); 0: no limit (the budget is off, or a task
+    /// session, whose estimate is not its own).
     pub tick_limit_ns: u64,
 }
 

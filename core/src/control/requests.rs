@@ -592,6 +592,7 @@ impl ControlPlane {
         for c in &claims {
             self.claims.insert(c.clone(), d.id);
         }
+        let is_task = matches!(d.scenario, Named::Task(_));
         let kind = match &d.scenario {
             Named::Teleop(sc) => Kind::Teleop(Box::new(sc.clone())),
             Named::Task(_) => Kind::Task { finished: false },
@@ -629,7 +630,13 @@ impl ControlPlane {
             peer,
             claims,
             conn: d.conn,
-            tick_limit_ns: self.cfg.budget.map_or(0, |b| b.running_limit(cost_ns) as u64),
+            // A teleoperation session only: its estimate comes from its own scenario. A task's
+            // is one figure measured on the rigid grasp, which the continuum task's tick
+            // passes several times over on a loaded machine (a CI run ended one).
+            tick_limit_ns: match (&self.cfg.budget, is_task) {
+                (Some(b), false) => b.running_limit(cost_ns) as u64,
+                _ => 0,
+            },
         })));
         Ok(())
     }

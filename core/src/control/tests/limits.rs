@@ -86,4 +86,12 @@ fn admission_keeps_the_servo_threads_budget_and_each_credentials_share() {
     // A refused join leaves the connection open for another try with fewer substeps.
     send(&mut p, &mut shell, 3, &join_msg("demo", SECRET, heavy(50), None, None), 0);
     assert!(matches!(shell.last_to(3), ServerMsg::Joined { .. }), "{:?}", shell.last_to(3));
+    // Each teleoperation session carries its running limit: four times its estimate (255 µs
+    // would be 1020 µs), at most one credential's 300 µs share.
+    assert_eq!(shell.admitted[0].tick_limit_ns, 300_000);
+    // A task's estimate is not its own (one figure for every task): it gets none.
+    p.open(5, LOOPBACK);
+    send(&mut p, &mut shell, 5, &join_msg("other", b"other-secret", builtin("grasp"), None, Some(9200)), 0);
+    assert!(matches!(shell.last_to(5), ServerMsg::Joined { .. }), "{:?}", shell.last_to(5));
+    assert_eq!(shell.admitted.last().unwrap().tick_limit_ns, 0);
 }
