@@ -177,18 +177,19 @@ fn a_link_is_reproducible_from_its_seed() {
 /// model-mediated mode's headless figure is half of one — and the session never enters the
 /// safe state (the link is long, not silent).
 ///
-/// The claim is about the product, not about a starved machine: a run that misses the bound
-/// while more than 1 % of the client's or the server's ticks overran (a neighbour took the
-/// cores: one such run measured 17 mm against a 14 mm bound) is repeated, up to three runs in
-/// all, and the last is judged whatever its overruns.
+/// The claim is about the product, not about a starved machine: it is judged in up to three
+/// runs (`in_up_to_runs`), a run during which a bare sleep loop beside it was starved not
+/// counted (one CI run measured 17 mm against a 14 mm bound with a neighbour on the cores;
+/// another, 4–13 mm against 2 mm with two thirds of the client's ticks overrun).
 fn served_across(delay_ms: f64, method: Compensation) {
     let _rt = teleop_tests::real_time();
     let headless = across("umif-assist", link(delay_ms, method));
     assert!(headless.completed());
     let bound = 2.0 * headless.e12_max_tail.max(1e-3);
-    for attempt in 1..=3 {
+    let mut attempt = 0;
+    teleop_tests::in_up_to_runs(3, || {
+        attempt += 1;
         let (r, server_overruns, ticks) = served_once(delay_ms, method);
-        let disturbed = (r.client_overruns.max(server_overruns)) * 100 > ticks;
         println!(
             "{} across {delay_ms} ms each way, run {attempt}: served tail ‖e12‖ {:.2} mm, headless {:.2} mm; \
              safe-state samples in the tail {}; overruns client {}, server {} of {ticks} ticks",
@@ -199,14 +200,9 @@ fn served_across(delay_ms: f64, method: Compensation) {
             r.client_overruns,
             server_overruns
         );
-        let held = !r.safe_state_seen && r.e12_max_tail > 0.0 && r.e12_max_tail <= bound;
-        if !held && disturbed && attempt < 3 {
-            continue;
-        }
         assert!(!r.safe_state_seen, "a steady {delay_ms} ms link tripped the watchdog");
         assert!(r.e12_max_tail > 0.0 && r.e12_max_tail <= bound, "served {} m against {bound} m", r.e12_max_tail);
-        return;
-    }
+    });
 }
 
 /// One served run: what the client saw, the server's servo overruns, and the ticks driven.

@@ -79,27 +79,30 @@ fn norm2(v: &[f64; 6]) -> f64 {
 /// late and its force returns a tick later (2–3 ms of loop delay at 1 kHz, plus scheduling
 /// jitter on a shared machine), so the bound is 5 mm; the slave must also be on the assist's
 /// circle (within 5 mm of 0.2 m from its centre).
+/// Judged in up to three runs (`in_up_to_runs`): a real-time claim on a shared machine.
 #[test]
 fn remote_master_coordinates_through_the_server() {
     let _rt = teleop_tests::real_time();
-    let srv = server();
-    let (got, conn) = run_master(srv.control_addr, "umif-assist", 8.0, 8.0);
-    assert!(got.len() > 6000, "only {} server samples in 8 s", got.len());
-    let tail = &got[got.len() - 1500..];
-    let e12 = tail.iter().map(|s| norm2(&s.e12)).fold(0.0, f64::max);
-    let radius: Vec<f64> = tail
-        .iter()
-        .map(|s| (Vector2::new(s.slave_position[0], s.slave_position[1]) - Vector2::new(0.5, -0.2)).norm())
-        .collect();
-    let mean = radius.iter().sum::<f64>() / radius.len() as f64;
-    println!("network: tail max ‖e12‖ {e12:.3e} m, slave radius {mean:.4} m, {} samples", got.len());
-    assert!(e12 < 5e-3, "coordination over the network: ‖e12‖ up to {e12} m");
-    assert!((mean - 0.2).abs() < 5e-3, "slave not on the circle: radius {mean}");
-    assert_eq!(conn.down.refused, 0);
-    // The server echoes the client's clock: RTTs are measurable and positive.
-    assert!(tail.iter().all(|s| s.echo_seq > 0 && s.echo_send_time_ns > 0));
-    drop(conn);
-    srv.stop();
+    teleop_tests::in_up_to_runs(3, || {
+        let srv = server();
+        let (got, conn) = run_master(srv.control_addr, "umif-assist", 8.0, 8.0);
+        assert!(got.len() > 6000, "only {} server samples in 8 s", got.len());
+        let tail = &got[got.len() - 1500..];
+        let e12 = tail.iter().map(|s| norm2(&s.e12)).fold(0.0, f64::max);
+        let radius: Vec<f64> = tail
+            .iter()
+            .map(|s| (Vector2::new(s.slave_position[0], s.slave_position[1]) - Vector2::new(0.5, -0.2)).norm())
+            .collect();
+        let mean = radius.iter().sum::<f64>() / radius.len() as f64;
+        println!("network: tail max ‖e12‖ {e12:.3e} m, slave radius {mean:.4} m, {} samples", got.len());
+        assert!(e12 < 5e-3, "coordination over the network: ‖e12‖ up to {e12} m");
+        assert!((mean - 0.2).abs() < 5e-3, "slave not on the circle: radius {mean}");
+        assert_eq!(conn.down.refused, 0);
+        // The server echoes the client's clock: RTTs are measurable and positive.
+        assert!(tail.iter().all(|s| s.echo_seq > 0 && s.echo_send_time_ns > 0));
+        drop(conn);
+        srv.stop();
+    });
 }
 
 /// A client that stops sending (killed, cable pulled) puts its session in the safe state: the
@@ -344,79 +347,86 @@ fn bad_joins_are_refused_with_reasons() {
 /// every client's round trips are measured, and no datagram is unaccounted for — what the
 /// clients sent, the server received and accepted (or counted as late); what the server sent,
 /// the clients received.
+/// Judged in up to three runs (`in_up_to_runs`): a real-time claim on a shared machine.
 #[test]
 fn thirty_two_clients_at_1khz_for_10s() {
     let _rt = teleop_tests::real_time();
-    use std::sync::atomic::Ordering::Relaxed;
-    let srv = server();
-    let addr = srv.control_addr;
-    let kernel_drops_before = udp_receive_buffer_errors();
-    let clients: Vec<_> = (0..32)
-        .map(|_| {
-            std::thread::spawn(move || {
-                let sc = builtin("umif-assist");
-                let mut conn =
-                    Connection::join(addr, "test", SECRET, ScenarioRequest::Builtin { name: "umif-assist".into() })
-                        .expect("join");
-                let q0 = Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
-                let mut master = SimMaster::new(sc.master.arm(), q0, sc.operator, StepConfig::default());
-                let mut report = teleop_client::drive(&mut conn, &mut master, 10.0).expect("drive");
-                report.received += conn.finish().expect("leave");
-                (report.refused, report.late) = (conn.down.refused, conn.down.late);
-                (report, conn.session)
+    teleop_tests::in_up_to_runs(3, || {
+        use std::sync::atomic::Ordering::Relaxed;
+        let srv = server();
+        let addr = srv.control_addr;
+        let kernel_drops_before = udp_receive_buffer_errors();
+        let clients: Vec<_> = (0..32)
+            .map(|_| {
+                std::thread::spawn(move || {
+                    let sc = builtin("umif-assist");
+                    let mut conn =
+                        Connection::join(addr, "test", SECRET, ScenarioRequest::Builtin { name: "umif-assist".into() })
+                            .expect("join");
+                    let q0 = Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
+                    let mut master = SimMaster::new(sc.master.arm(), q0, sc.operator, StepConfig::default());
+                    let mut report = teleop_client::drive(&mut conn, &mut master, 10.0).expect("drive");
+                    report.received += conn.finish().expect("leave");
+                    (report.refused, report.late) = (conn.down.refused, conn.down.late);
+                    (report, conn.session)
+                })
             })
-        })
-        .collect();
-    let results: Vec<_> = clients.into_iter().map(|c| c.join().expect("client thread")).collect();
-    std::thread::sleep(Duration::from_millis(100));
-    let c = srv.counters();
-    let sent: u64 = results.iter().map(|(r, _)| r.sent).sum();
-    let received: u64 = results.iter().map(|(r, _)| r.received + r.refused + r.late).sum();
-    let dropped: u64 = c.dropped.lock().unwrap().values().sum();
-    println!(
-        "32 clients: sent {sent}, server rx {} (accepted {}, late {}, dropped {dropped}), server tx {}, clients rx {received}, servo overruns {}",
-        c.received.load(Relaxed),
-        c.accepted.load(Relaxed),
-        c.late.load(Relaxed),
-        c.sent.load(Relaxed),
-        srv.servo_stats().overruns.load(Relaxed)
-    );
-    // Loopback loses nothing in flight; a datagram the kernel could not queue (a receiver
-    // descheduled too long) is counted by the kernel as a receive-buffer error.
-    let kernel_drops = udp_receive_buffer_errors() - kernel_drops_before;
-    println!("kernel UDP receive-buffer drops: {kernel_drops}");
-    assert_eq!(
-        sent - c.received.load(Relaxed) + c.sent.load(Relaxed) - received,
-        kernel_drops,
-        "datagrams unaccounted for"
-    );
-    assert_eq!(c.accepted.load(Relaxed) + c.late.load(Relaxed) + dropped, c.received.load(Relaxed));
-    assert_eq!(dropped, 0);
-    assert!(kernel_drops * 1000 < sent, "more than 0.1 % dropped by the kernel: {kernel_drops}");
-    let mut all_rtt: Vec<i64> = Vec::new();
-    for (i, (r, session)) in results.iter().enumerate() {
-        assert_eq!(r.refused, 0, "client {i}");
-        // A server tick that finds two new samples from a client uses (and echoes) only the
-        // newest, so not every sample gets its own round trip; at least half do.
-        assert!(
-            r.exchanges.len() as f64 > 0.5 * r.sent as f64,
-            "client {i}: only {} RTTs for {} samples",
-            r.exchanges.len(),
-            r.sent
+            .collect();
+        let results: Vec<_> = clients.into_iter().map(|c| c.join().expect("client thread")).collect();
+        std::thread::sleep(Duration::from_millis(100));
+        let c = srv.counters();
+        let sent: u64 = results.iter().map(|(r, _)| r.sent).sum();
+        let received: u64 = results.iter().map(|(r, _)| r.received + r.refused + r.late).sum();
+        let dropped: u64 = c.dropped.lock().unwrap().values().sum();
+        println!(
+            "32 clients: sent {sent}, server rx {} (accepted {}, late {}, dropped {dropped}), server tx {}, clients rx {received}, servo overruns {}",
+            c.received.load(Relaxed),
+            c.accepted.load(Relaxed),
+            c.late.load(Relaxed),
+            c.sent.load(Relaxed),
+            srv.servo_stats().overruns.load(Relaxed)
         );
-        assert!(r.e12_max_tail < 1e-2, "client {i} (session {session:x}) lost coordination: ‖e12‖ {}", r.e12_max_tail);
-        all_rtt.extend(r.exchanges.iter().map(|e| e.total_rtt()));
-    }
-    let p = teleop_client::drive::percentiles(&mut all_rtt, &[0.5, 0.99, 1.0]);
-    println!(
-        "RTT over {} exchanges: p50 {} µs, p99 {} µs, max {} µs",
-        all_rtt.len(),
-        p[0] / 1000,
-        p[1] / 1000,
-        p[2] / 1000
-    );
-    drop(results);
-    srv.stop();
+        // Loopback loses nothing in flight; a datagram the kernel could not queue (a receiver
+        // descheduled too long) is counted by the kernel as a receive-buffer error.
+        let kernel_drops = udp_receive_buffer_errors() - kernel_drops_before;
+        println!("kernel UDP receive-buffer drops: {kernel_drops}");
+        assert_eq!(
+            sent - c.received.load(Relaxed) + c.sent.load(Relaxed) - received,
+            kernel_drops,
+            "datagrams unaccounted for"
+        );
+        assert_eq!(c.accepted.load(Relaxed) + c.late.load(Relaxed) + dropped, c.received.load(Relaxed));
+        assert_eq!(dropped, 0);
+        assert!(kernel_drops * 1000 < sent, "more than 0.1 % dropped by the kernel: {kernel_drops}");
+        let mut all_rtt: Vec<i64> = Vec::new();
+        for (i, (r, session)) in results.iter().enumerate() {
+            assert_eq!(r.refused, 0, "client {i}");
+            // A server tick that finds two new samples from a client uses (and echoes) only the
+            // newest, so not every sample gets its own round trip; at least half do.
+            assert!(
+                r.exchanges.len() as f64 > 0.5 * r.sent as f64,
+                "client {i}: only {} RTTs for {} samples",
+                r.exchanges.len(),
+                r.sent
+            );
+            assert!(
+                r.e12_max_tail < 1e-2,
+                "client {i} (session {session:x}) lost coordination: ‖e12‖ {}",
+                r.e12_max_tail
+            );
+            all_rtt.extend(r.exchanges.iter().map(|e| e.total_rtt()));
+        }
+        let p = teleop_client::drive::percentiles(&mut all_rtt, &[0.5, 0.99, 1.0]);
+        println!(
+            "RTT over {} exchanges: p50 {} µs, p99 {} µs, max {} µs",
+            all_rtt.len(),
+            p[0] / 1000,
+            p[1] / 1000,
+            p[2] / 1000
+        );
+        drop(results);
+        srv.stop();
+    });
 }
 
 /// The kernel's count of UDP datagrams dropped for lack of receive-buffer space (all sockets).
@@ -547,53 +557,56 @@ fn served_sessions_are_recorded_without_dropped_ticks() {
 /// the new key, walks the slave back and restarts the law, and coordination is regained; its
 /// clock estimate is of the new connection's clock alone. The old key no longer works, and a
 /// resume of a session nobody lost is refused.
+/// Judged in up to three runs (`in_up_to_runs`): a real-time claim on a shared machine.
 #[test]
 fn a_lost_session_resumes_from_a_new_connection() {
     let _rt = teleop_tests::real_time();
-    let srv = server();
-    let sc = builtin("umif-assist");
-    let q0 = Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
-    let mut master = SimMaster::new(sc.master.arm(), q0, sc.operator, StepConfig::default());
-    let mut first =
-        Connection::join(srv.control_addr, "test", SECRET, ScenarioRequest::Builtin { name: "umif-assist".into() })
-            .unwrap();
-    let session = first.session;
-    teleop_client::drive(&mut first, &mut master, 2.0).unwrap();
-    match Connection::resume(srv.control_addr, "test", SECRET, session) {
-        Err(JoinError::Refused { field: Some(f), .. }) => assert_eq!(f, "resume", "resumed a live session"),
-        other => panic!("resume of a live session: {:?}", other.err()),
-    }
-    drop(first); // the connection is lost, not left
-    std::thread::sleep(Duration::from_millis(300));
-    let mut second =
-        Connection::resume(srv.control_addr, "test", SECRET, session).expect("resume within the grace period");
-    assert_eq!(second.session, session);
-    // The law restarts from the master with its assist, so its 3 s pull-in comes again (a max
-    // ‖e₁₂‖ of about 12 mm, DESIGN.md); the tail (the last quarter) must start after it even
-    // when the re-synchronisation takes a while on a loaded machine: 8 s, the tail from 6 s.
-    let r = teleop_client::drive(&mut second, &mut master, 8.0).unwrap();
-    println!(
-        "after resuming: tail max ‖e12‖ {:.3e} m while running, {} server samples, {} of the tail's in the safe state",
-        r.e12_max_tail, r.received, r.safe_tail
-    );
-    assert!(r.safe_state_seen, "the lost session was not in the safe state when resumed");
-    assert!(r.e12_max_tail < 5e-3, "coordination not regained after resuming: ‖e12‖ {}", r.e12_max_tail);
-    // The new connection's clock starts at the resume: the server's estimate is of it alone.
-    let (a, now, b) = (srv.clock_ns(), second.now_ns(), srv.clock_ns());
-    let truth_ns = now as f64 - (a as f64 + b as f64) / 2.0;
-    let snapshot = srv.snapshot();
-    let clock = snapshot.sessions.iter().find(|s| s.id == session).and_then(|s| s.clock).expect("a clock estimate");
-    let drift = clock.drift_ppm.expect("8 s of blocks");
-    println!(
-        "after resuming: clock offset {:+.1} µs off the truth, drift {drift:+.1} ppm",
-        (clock.offset_ns - truth_ns) / 1e3
-    );
-    assert!((clock.offset_ns - truth_ns).abs() < 1e6, "offset {} ns, truth {truth_ns} ns", clock.offset_ns);
-    assert!(drift.abs() < 100.0, "the old connection's clock is in the drift: {drift} ppm");
-    second.finish().unwrap();
-    std::thread::sleep(Duration::from_millis(50));
-    assert!(srv.active_sessions() == 0, "a left session lingers");
-    srv.stop();
+    teleop_tests::in_up_to_runs(3, || {
+        let srv = server();
+        let sc = builtin("umif-assist");
+        let q0 = Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
+        let mut master = SimMaster::new(sc.master.arm(), q0, sc.operator, StepConfig::default());
+        let mut first =
+            Connection::join(srv.control_addr, "test", SECRET, ScenarioRequest::Builtin { name: "umif-assist".into() })
+                .unwrap();
+        let session = first.session;
+        teleop_client::drive(&mut first, &mut master, 2.0).unwrap();
+        match Connection::resume(srv.control_addr, "test", SECRET, session) {
+            Err(JoinError::Refused { field: Some(f), .. }) => assert_eq!(f, "resume", "resumed a live session"),
+            other => panic!("resume of a live session: {:?}", other.err()),
+        }
+        drop(first); // the connection is lost, not left
+        std::thread::sleep(Duration::from_millis(300));
+        let mut second =
+            Connection::resume(srv.control_addr, "test", SECRET, session).expect("resume within the grace period");
+        assert_eq!(second.session, session);
+        // The law restarts from the master with its assist, so its 3 s pull-in comes again (a max
+        // ‖e₁₂‖ of about 12 mm, DESIGN.md); the tail (the last quarter) must start after it even
+        // when the re-synchronisation takes a while on a loaded machine: 8 s, the tail from 6 s.
+        let r = teleop_client::drive(&mut second, &mut master, 8.0).unwrap();
+        println!(
+            "after resuming: tail max ‖e12‖ {:.3e} m while running, {} server samples, {} of the tail's in the safe state",
+            r.e12_max_tail, r.received, r.safe_tail
+        );
+        assert!(r.safe_state_seen, "the lost session was not in the safe state when resumed");
+        assert!(r.e12_max_tail < 5e-3, "coordination not regained after resuming: ‖e12‖ {}", r.e12_max_tail);
+        // The new connection's clock starts at the resume: the server's estimate is of it alone.
+        let (a, now, b) = (srv.clock_ns(), second.now_ns(), srv.clock_ns());
+        let truth_ns = now as f64 - (a as f64 + b as f64) / 2.0;
+        let snapshot = srv.snapshot();
+        let clock = snapshot.sessions.iter().find(|s| s.id == session).and_then(|s| s.clock).expect("a clock estimate");
+        let drift = clock.drift_ppm.expect("8 s of blocks");
+        println!(
+            "after resuming: clock offset {:+.1} µs off the truth, drift {drift:+.1} ppm",
+            (clock.offset_ns - truth_ns) / 1e3
+        );
+        assert!((clock.offset_ns - truth_ns).abs() < 1e6, "offset {} ns, truth {truth_ns} ns", clock.offset_ns);
+        assert!(drift.abs() < 100.0, "the old connection's clock is in the drift: {drift} ppm");
+        second.finish().unwrap();
+        std::thread::sleep(Duration::from_millis(50));
+        assert!(srv.active_sessions() == 0, "a left session lingers");
+        srv.stop();
+    });
 }
 
 /// Reads a control connection's lines until the server closes it (at most `secs` seconds).

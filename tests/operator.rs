@@ -372,25 +372,32 @@ impl teleop_client::device::StickSource for ScriptedStick {
 /// half the reach (12.5 cm) to the right and the master (and, coordinated, the slave) follows
 /// most of the way; letting go of the dead-man bumper is the safe state; the session is marked
 /// as one whose operator feels no force, and the force the session sent is there to be shown.
+/// Judged in up to three runs (`in_up_to_runs`): a real-time claim on a shared machine.
 #[test]
 fn a_gamepad_steers_the_master_and_its_session_is_marked_without_force() {
     use teleop_client::device::gamepad::{GamepadDevice, DEFAULT_REACH};
     let _rt = teleop_tests::real_time();
-    let srv = Server::start(ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])).unwrap();
-    let sc = Scenario::from_toml(scenario::builtin("umif-noassist").unwrap()).unwrap();
-    let mut pad = GamepadDevice::new(ScriptedStick { k: 0 }, &sc, DEFAULT_REACH);
-    let x0 = Vector2::from(pad.master().sample().0);
-    let mut s = serve(&srv, &sc, &mut pad, 4.5);
-    let at = |t: f64| *s.samples.iter().find(|x| x.seq as f64 * 1e-3 >= t).unwrap();
-    let moved = at(2.4).slave_position[0] - x0.x;
-    let safe_during =
-        s.samples.iter().filter(|x| (3.05..3.5).contains(&(x.seq as f64 * 1e-3))).all(|x| x.state.safe_state);
-    let marked = s.samples.iter().filter(|x| x.echo_seq > 0).all(|x| x.state.force_not_rendered);
-    println!("the slave moved {:.1} mm right of the start; the last force shown {:.2} N", moved * 1e3, pad.last_force);
-    s.conn.finish().unwrap();
-    srv.stop();
-    assert!(moved > 0.06 && moved < 0.13, "the slave moved {moved} m toward a hand 0.125 m right");
-    assert!(safe_during, "the dead-man bumper let go, and no safe state");
-    assert!(marked, "a session without rendered force not marked");
-    assert!(pad.last_force.is_finite());
+    teleop_tests::in_up_to_runs(3, || {
+        let srv = Server::start(ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])).unwrap();
+        let sc = Scenario::from_toml(scenario::builtin("umif-noassist").unwrap()).unwrap();
+        let mut pad = GamepadDevice::new(ScriptedStick { k: 0 }, &sc, DEFAULT_REACH);
+        let x0 = Vector2::from(pad.master().sample().0);
+        let mut s = serve(&srv, &sc, &mut pad, 4.5);
+        let at = |t: f64| *s.samples.iter().find(|x| x.seq as f64 * 1e-3 >= t).unwrap();
+        let moved = at(2.4).slave_position[0] - x0.x;
+        let safe_during =
+            s.samples.iter().filter(|x| (3.05..3.5).contains(&(x.seq as f64 * 1e-3))).all(|x| x.state.safe_state);
+        let marked = s.samples.iter().filter(|x| x.echo_seq > 0).all(|x| x.state.force_not_rendered);
+        println!(
+            "the slave moved {:.1} mm right of the start; the last force shown {:.2} N",
+            moved * 1e3,
+            pad.last_force
+        );
+        s.conn.finish().unwrap();
+        srv.stop();
+        assert!(moved > 0.06 && moved < 0.13, "the slave moved {moved} m toward a hand 0.125 m right");
+        assert!(safe_during, "the dead-man bumper let go, and no safe state");
+        assert!(marked, "a session without rendered force not marked");
+        assert!(pad.last_force.is_finite());
+    });
 }

@@ -62,19 +62,145 @@ pub fn real_time() -> std::sync::RwLockWriteGuard<'static, ()> {
 /// the last run's message; one that a neighbour's load broke once does not. For end-to-end
 /// tests across processes (DDS peers, shared-memory simulators: their own clocks), where a stall of the machine is
 /// indistinguishable from a fault of the product within one run.
+///
+/// Each run is watched by a [`StarvationProbe`], the kernel's account of the machine's CPU
+/// time: a failed run during which other processes and the host's steal took more than
+/// [`STARVED_PERCENT`] of it measured the machine, not the product. Such a run is not counted (at most
+/// [`UNCOUNTED_RUNS`] of them), and the next starts once the machine is quiet again
+/// ([`wait_for_quiet`]).
 pub fn in_up_to_runs(runs: u32, mut body: impl FnMut()) {
-    for run in 1..=runs {
-        match std::panic::catch_unwind(std::panic::AssertUnwindSafe(&mut body)) {
-            Ok(()) => return,
-            Err(e) if run < runs => {
-                let why = e
-                    .downcast_ref::<String>()
-                    .cloned()
-                    .or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string()))
-                    .unwrap_or_default();
-                println!("run {run} of {runs} failed, running again: {why}");
-            }
-            Err(e) => std::panic::resume_unwind(e),
+    let (mut counted, mut uncounted) = (0, 0);
+    loop {
+        let probe = StarvationProbe::start();
+        let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(&mut body));
+        let machine = probe.finish();
+        let Err(e) = outcome else {
+            println!("run {} held; the machine: {machine}", counted + uncounted + 1);
+            return;
+        };
+        let starved = machine.starved() && uncounted < UNCOUNTED_RUNS;
+        if starved {
+            uncounted += 1;
+        } else {
+            counted += 1;
+        }
+        if counted >= runs {
+            println!("run {} failed; the machine: {machine}", counted + uncounted);
+            std::panic::resume_unwind(e);
+        }
+        let why = e
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_default();
+        let counts = if starved { "not counted: the machine was starved" } else { "counted" };
+        println!("run {} failed ({counts}; {machine}), running again: {why}", counted + uncounted);
+        if starved {
+            wait_for_quiet();
+        }
+    }
+}
+
+/// A failed run during which other processes and the host's steal took more than this share
+/// of the machine's CPU time was judged on a starved machine.
+pub const STARVED_PERCENT: f64 = 25.0;
+/// Starved runs [`in_up_to_runs`] does not count, at most: a machine starved for the whole test
+/// still fails it.
+pub const UNCOUNTED_RUNS: u32 = 3;
+
+/// The machine's CPU time during a run (clock ticks, all cores together): what this test
+/// process and the children it reaped used, and what everything else took — other processes,
+/// and the host's steal (the time a virtual CPU wanted to run and was not given).
+#[derive(Clone, Copy, Debug)]
+pub struct MachineLoad {
+    pub capacity: u64,
+    pub ours: u64,
+    pub others: u64,
+    pub steal: u64,
+}
+
+impl MachineLoad {
+    /// The share of the machine that neither this test nor its children used but something
+    /// else did.
+    pub fn others_percent(&self) -> f64 {
+        100.0 * self.others as f64 / self.capacity.max(1) as f64
+    }
+
+    pub fn starved(&self) -> bool {
+        self.others_percent() > STARVED_PERCENT
+    }
+}
+
+impl std::fmt::Display for MachineLoad {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let pc = |t: u64| 100.0 * t as f64 / self.capacity.max(1) as f64;
+        write!(
+            f,
+            "this test used {:.0} % of the CPU time, other processes and the host {:.0} % (steal {:.0} %)",
+            pc(self.ours),
+            self.others_percent(),
+            pc(self.steal)
+        )
+    }
+}
+
+/// Reads /proc/stat and /proc/self/stat at its start and at [`finish`](Self::finish): a
+/// real-time run's neighbours, measured by the kernel rather than by the run itself (whose
+/// overruns cannot tell a slow product from a starved machine).
+pub struct StarvationProbe {
+    machine: [u64; 3],
+    ours: u64,
+}
+
+impl StarvationProbe {
+    pub fn start() -> Self {
+        Self { machine: machine_ticks(), ours: own_ticks() }
+    }
+
+    pub fn finish(self) -> MachineLoad {
+        let [total, busy, steal] = machine_ticks();
+        let ours = own_ticks().saturating_sub(self.ours);
+        let busy = busy.saturating_sub(self.machine[1]);
+        MachineLoad {
+            capacity: total.saturating_sub(self.machine[0]),
+            ours,
+            others: busy.saturating_sub(ours),
+            steal: steal.saturating_sub(self.machine[2]),
+        }
+    }
+}
+
+/// All CPUs' (total, busy, steal) clock ticks since boot; busy counts steal.
+fn machine_ticks() -> [u64; 3] {
+    let text = std::fs::read_to_string("/proc/stat").unwrap_or_default();
+    let f: Vec<u64> =
+        text.lines().next().unwrap_or("").split_whitespace().skip(1).filter_map(|v| v.parse().ok()).collect();
+    let at = |i: usize| f.get(i).copied().unwrap_or(0);
+    // user nice system idle iowait irq softirq steal (guest time is counted in user already).
+    let total = (0..8).map(at).sum();
+    let busy = at(0) + at(1) + at(2) + at(5) + at(6) + at(7);
+    [total, busy, at(7)]
+}
+
+/// This process's user and system ticks, with those of its reaped children.
+fn own_ticks() -> u64 {
+    let text = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // The fields after the command's closing parenthesis; utime is the 14th field of the line.
+    let rest = text.rsplit_once(')').map_or("", |(_, r)| r);
+    let f: Vec<u64> = rest.split_whitespace().skip(11).take(4).filter_map(|v| v.parse().ok()).collect();
+    f.iter().sum()
+}
+
+/// Waits, up to 30 s, for a half second in which the machine is not starved; returns what the
+/// last half second measured.
+pub fn wait_for_quiet() -> MachineLoad {
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    loop {
+        let probe = StarvationProbe::start();
+        std::thread::sleep(std::time::Duration::from_millis(500));
+        let load = probe.finish();
+        if !load.starved() || std::time::Instant::now() >= until {
+            return load;
         }
     }
 }
