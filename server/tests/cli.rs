@@ -69,6 +69,18 @@ fn simulate_writes_a_recording_figures_and_a_summary() {
         .unwrap();
     assert!(out.status.success(), "{}", text(&out.stderr));
     assert!(dir.join("svg/fig4_13_e12.svg").exists());
+    // The errors' magnitudes on a log scale, where the sub-millimetre tail shows.
+    let out = bin()
+        .arg("plot")
+        .arg(dir.join("run.mcap"))
+        .args(["--format", "svg", "--log-errors", "--out"])
+        .arg(dir.join("log"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let e12 = std::fs::read_to_string(dir.join("log/fig4_13_e12.svg")).unwrap();
+    assert!(e12.contains("log scale") && e12.contains("‖e₁₂‖"), "not the log figure");
+    assert!(dir.join("log/master_slave_paths.svg").exists());
 }
 
 #[test]

@@ -8,10 +8,14 @@ use std::path::PathBuf;
 pub struct Args {
     /// The recording (.mcap) written by `simulate` or `serve --record`.
     pub recording: PathBuf,
-    /// A second teleoperation recording to overlay on the desired-path figure (e.g. assist off
-    /// vs on).
+    /// A second teleoperation recording to overlay (e.g. assist off vs on): drawn in vermillion
+    /// beside this one's blue on the desired path and on the overview's errors.
     #[arg(long, value_name = "FILE")]
     pub compare: Option<PathBuf>,
+    /// Draw the error figures (e11, e12) as magnitudes on a log scale, where the
+    /// sub-millimetre tail shows (on a linear scale it is a flat line at 0).
+    #[arg(long)]
+    pub log_errors: bool,
     /// Output directory (default: the recording's path without its extension, or with
     /// `-figures` if it has none).
     #[arg(long, value_name = "DIR")]
@@ -42,13 +46,20 @@ fn figures(a: &Args, dir: &std::path::Path) -> Result<Vec<PathBuf>, Error> {
         ensure_usage(a.compare.is_none(), || {
             format!("--compare overlays teleoperation recordings; {} is a {task} recording", a.recording.display())
         })?;
+        ensure_usage(!a.log_errors, || {
+            format!(
+                "--log-errors draws a teleoperation session's errors; {} is a {task} recording",
+                a.recording.display()
+            )
+        })?;
     }
     if let Some(drawn) = record::task::figures(&a.recording, dir, format) {
         return Ok(drawn?);
     }
     let rec = record::read(&a.recording)?;
     let cmp = a.compare.as_deref().map(record::read).transpose()?;
-    Ok(teleop_server::plot::figures(&rec, cmp.as_ref(), dir, format)?)
+    let options = teleop_server::plot::Options { log_errors: a.log_errors };
+    Ok(teleop_server::plot::figures_with(&rec, cmp.as_ref(), dir, format, options)?)
 }
 
 #[cfg(not(feature = "plot"))]

@@ -40,6 +40,7 @@ pub fn figures(rec: &ContinuumRecording, out_dir: &Path, format: Format) -> supe
                 y_desc: y.to_string(),
                 series: f(s),
                 log: false,
+                marks: Vec::new(),
             })
             .collect(),
     };

@@ -72,6 +72,7 @@ pub fn figures(rec: &GraspRecording, out_dir: &Path, format: Format) -> super::R
         y_desc: y.to_string(),
         series,
         log: false,
+        marks: Vec::new(),
     };
     let one = |label: &str, color, f: &dyn Fn(&GraspTick) -> f64| {
         vec![Series { label: label.to_string(), color, points: super::over_time(ticks, |t| t.t, f) }]

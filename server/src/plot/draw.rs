@@ -29,12 +29,19 @@ pub(super) fn ensure_font() -> super::Result<()> {
     }
 }
 
-/// Colours (the usual "tab10" cycle) and the assist contour's light grey.
-pub(super) const BLUE_: RGBColor = RGBColor(31, 119, 180);
-pub(super) const ORANGE_: RGBColor = RGBColor(255, 127, 14);
-pub(super) const GREEN_: RGBColor = RGBColor(44, 160, 44);
-pub(super) const RED_: RGBColor = RGBColor(214, 39, 40);
-pub(super) const PALETTE: [RGBColor; 4] = [BLUE_, ORANGE_, GREEN_, RED_];
+/// Colours told apart with the common colour-vision deficiencies and in greyscale print (the
+/// Okabe–Ito palette: "tab10"'s red and green are one colour to a deuteranope), and the
+/// assist contour's light grey.
+pub(super) const BLUE_: RGBColor = RGBColor(0, 114, 178);
+pub(super) const ORANGE_: RGBColor = RGBColor(230, 159, 0);
+pub(super) const GREEN_: RGBColor = RGBColor(0, 158, 115);
+/// Vermillion: the compared run, against this run's blue.
+pub(super) const RED_: RGBColor = RGBColor(213, 94, 0);
+pub(super) const PURPLE_: RGBColor = RGBColor(204, 121, 167);
+pub(super) const SKY_: RGBColor = RGBColor(86, 180, 233);
+pub(super) const PALETTE: [RGBColor; 6] = [BLUE_, ORANGE_, GREEN_, RED_, PURPLE_, SKY_];
+/// Event marks: dark enough to read, lighter than the data.
+const MARK: RGBColor = RGBColor(90, 90, 90);
 const CONTOUR: RGBColor = RGBColor(150, 150, 150);
 const GRID: RGBColor = RGBColor(232, 232, 232);
 const GRID_BOLD: RGBColor = RGBColor(205, 205, 205);
@@ -64,7 +71,17 @@ pub(super) enum Panel {
         y_desc: String,
         series: Vec<Series>,
         log: bool,
+        /// What happened when (assist toggled, reconfigured, the safe state…): a thin vertical
+        /// line and its name at each.
+        marks: Vec<Mark>,
     },
+}
+
+/// Something that happened at time `t` (s), marked on a time chart.
+#[derive(Clone, Debug, PartialEq)]
+pub(super) struct Mark {
+    pub t: f64,
+    pub label: String,
 }
 
 /// Axes of a path in the plane of the thesis' task spaces.
@@ -166,7 +183,7 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel, 
         Panel::Path { title, series, contour, contour_label, axes } => {
             draw_path(area, title, series, (contour.as_deref(), contour_label), *axes, sz)
         }
-        Panel::Time { title, y_desc, series, log } => draw_time(area, title, y_desc, series, *log, sz),
+        Panel::Time { title, y_desc, series, log, marks } => draw_time(area, title, y_desc, series, *log, marks, sz),
     }
 }
 
@@ -433,6 +450,7 @@ fn draw_time<DB: DrawingBackend>(
     y_desc: &str,
     series: &[Series],
     log: bool,
+    marks: &[Mark],
     sz: Sizes,
 ) -> Result<(), Failed> {
     let area = area.titled(title, (FONT, sz.title))?;
@@ -448,7 +466,7 @@ fn draw_time<DB: DrawingBackend>(
     let t_fmt = linear_label(ts, 10);
 
     macro_rules! finish {
-        ($chart:expr, $formatter:expr) => {{
+        ($chart:expr, $formatter:expr, $y_lo:expr, $y_hi:expr, $label_at:expr) => {{
             let mut chart = $chart;
             let mut mesh = chart.configure_mesh();
             mesh.x_label_formatter(&t_fmt)
@@ -465,6 +483,16 @@ fn draw_time<DB: DrawingBackend>(
                 mesh.y_label_formatter(f);
             }
             mesh.draw()?;
+            // Under the data: a mark explains a change, it does not hide it. Names alternate
+            // between two rows so that marks close together stay readable.
+            for (i, m) in marks.iter().filter(|m| ts.lo <= m.t && m.t <= ts.hi).enumerate() {
+                chart.draw_series(std::iter::once(PathElement::new(
+                    vec![(m.t, $y_lo), (m.t, $y_hi)],
+                    MARK.mix(0.7).stroke_width(1),
+                )))?;
+                let style = (FONT, sz.tick.saturating_sub(3)).into_font().color(&MARK);
+                chart.draw_series(std::iter::once(Text::new(m.label.clone(), (m.t, $label_at(i % 2)), style)))?;
+            }
             for s in series {
                 draw_line!(chart, s, sz.raster);
             }
@@ -488,13 +516,16 @@ fn draw_time<DB: DrawingBackend>(
         let (lo, hi) = if ys.hi > ys.lo { (ys.lo / 1.5, ys.hi * 1.5) } else { (ys.lo / 10.0, ys.hi * 10.0) };
         let chart = builder.build_cartesian_2d(ts.lo..ts.hi, (lo..hi).log_scale())?;
         let fmt: &dyn Fn(&f64) -> String = &log_label;
-        finish!(chart, Some(fmt));
+        // Label rows a little below the top, in log space.
+        let at = |row: usize| hi * (lo / hi).powf(0.02 + 0.05 * row as f64);
+        finish!(chart, Some(fmt), lo, hi, at);
     } else {
         let ys = Span::of(all().map(|p| p.1)).unwrap_or(Span { lo: -1.0, hi: 1.0 }).padded(0.05);
         let chart = builder.build_cartesian_2d(ts.lo..ts.hi, ys.lo..ys.hi)?;
         let y_fmt = linear_label(ys, 8);
         let fmt: &dyn Fn(&f64) -> String = &y_fmt;
-        finish!(chart, Some(fmt));
+        let at = |row: usize| ys.hi - ys.len() * (0.02 + 0.05 * row as f64);
+        finish!(chart, Some(fmt), ys.lo, ys.hi, at);
     }
     Ok(())
 }

@@ -37,8 +37,13 @@ pub fn figures(rec: &GraspRecording, out_dir: &Path, format: Format) -> super::R
     let ticks = &rec.ticks[..];
     super::prepare(ticks, out_dir)?;
     let name = &rec.scenario.name;
-    let time_panel =
-        |title: String, y: &str, series: Vec<Series>| Panel::Time { title, y_desc: y.to_string(), series, log: false };
+    let time_panel = |title: String, y: &str, series: Vec<Series>| Panel::Time {
+        title,
+        y_desc: y.to_string(),
+        series,
+        log: false,
+        marks: Vec::new(),
+    };
     let per_joint = |caption: &str, y: &str, f: &JointOf, desired: Option<&JointOf>| Figure {
         size: (1200, 1100),
         title: Some(format!("{caption} — {name}")),

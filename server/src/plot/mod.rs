@@ -7,9 +7,17 @@
 //! * `overview`: the desired path, |e₁₁| and |e₁₂| on a log scale, and the passivity
 //!   integral P(t) (4.6), in a 2×2 grid.
 //!
+//! * `master_slave_paths`: the master's and the slave's paths overlaid, and the desired one.
+//!
 //! Path figures draw the assist contour of the recording's scenario (dashed, light grey),
-//! mark the start, and use equal metres per pixel on both axes. Long recordings are decimated
-//! to at most [`MAX_POINTS`] (+1) points per series by keeping every k-th tick and the last.
+//! mark the start, and use equal metres per pixel on both axes. Every time figure marks what
+//! happened to the session (its recorded events: reconfigured, the safe state, …) and when the
+//! assist was switched or the safe state entered, as the ticks' flags say. [`Options`] draws
+//! the errors' magnitudes on a log scale (their sub-millimetre tail is a flat line at 0 on a
+//! linear one). A compared run is drawn in vermillion beside this run's blue on the desired
+//! path and on the overview's errors. Colours are the Okabe–Ito palette, told apart with the
+//! common colour-vision deficiencies. Long recordings are decimated to at most [`MAX_POINTS`]
+//! (+1) points per series by keeping every k-th tick and the last.
 
 pub mod continuum;
 pub mod continuum_grasp;
@@ -17,7 +25,7 @@ mod draw;
 pub mod grasp;
 
 use crate::record::{RecordError, Recording};
-use draw::{Figure, Panel, Series, BLUE_, ORANGE_, PALETTE, RED_};
+use draw::{Figure, Mark, Panel, Series, BLUE_, ORANGE_, PALETTE, RED_};
 use std::path::{Path, PathBuf};
 use teleop_core::sim::{LawConfig, Tick};
 
@@ -66,6 +74,54 @@ impl Format {
 
 /// At most this many points (plus the last tick) are drawn per series.
 pub const MAX_POINTS: usize = 4000;
+
+/// How the figures are drawn.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Options {
+    /// The error figures (e₁₁, e₁₂) as magnitudes |e_x|, |e_y| and ‖e‖ on a log scale.
+    pub log_errors: bool,
+}
+
+/// At most this many marks on a time figure (a session reconfigured every second would
+/// otherwise be a grey wall).
+const MAX_MARKS: usize = 24;
+
+/// What happened when: the recording's events, and the moments its ticks' flags say the assist
+/// was switched or the safe state entered or left (a headless run has flags but no events); a
+/// flag's change within a tick of an event is that event's, not a second mark.
+fn marks_of(rec: &Recording) -> Vec<Mark> {
+    let rate = rec.scenario.as_ref().map(|s| s.run.rate_hz).or_else(|| match &rec.ticks[..] {
+        [a, b, ..] if b.t > a.t => Some(1.0 / (b.t - a.t)),
+        _ => None,
+    });
+    let Some(rate) = rate.filter(|r| r.is_finite() && *r > 0.0) else { return Vec::new() };
+    let mut marks: Vec<(u64, String)> = rec.events.iter().map(|e| (e.tick, e.what.replace('_', " "))).collect();
+    let near_event = |k: u64| rec.events.iter().any(|e| e.tick.abs_diff(k) <= 1);
+    for w in rec.ticks.windows(2) {
+        let (a, b) = (&w[0], &w[1]);
+        if near_event(b.k) {
+            continue;
+        }
+        if a.assist != b.assist {
+            marks.push((b.k, if b.assist { "assist on" } else { "assist off" }.into()));
+        }
+        if a.safe_state != b.safe_state {
+            marks.push((b.k, if b.safe_state { "safe state" } else { "left the safe state" }.into()));
+        }
+    }
+    marks.sort_by_key(|m| m.0);
+    marks.truncate(MAX_MARKS);
+    marks.into_iter().map(|(k, label)| Mark { t: k as f64 / rate, label }).collect()
+}
+
+/// |v_x|, |v_y| and ‖v‖ of a planar error, each clamped to a floor for a log axis.
+fn magnitudes(ticks: &[Tick], sym: &str, f: impl Fn(&Tick) -> [f64; 2] + Copy) -> Vec<Series> {
+    vec![
+        norm_series(ticks, &format!("|{sym},x|"), PALETTE[0], |t| [f(t)[0], 0.0]),
+        norm_series(ticks, &format!("|{sym},y|"), PALETTE[1], |t| [0.0, f(t)[1]]),
+        norm_series(ticks, &format!("‖{sym}‖"), PALETTE[2], f),
+    ]
+}
 
 const PATH_SIZE: (u32, u32) = (1200, 860);
 const TIME_SIZE: (u32, u32) = (1200, 720);
@@ -223,6 +279,17 @@ fn norm_series(ticks: &[Tick], label: &str, color: plotters::style::RGBColor, f:
 /// recording labelled by its γ. Errors (an empty recording, an unwritable directory) are
 /// reported, never panicked on.
 pub fn figures(rec: &Recording, compare: Option<&Recording>, out_dir: &Path, format: Format) -> Result<Vec<PathBuf>> {
+    figures_with(rec, compare, out_dir, format, Options::default())
+}
+
+/// [`figures`], drawn as `options` say.
+pub fn figures_with(
+    rec: &Recording,
+    compare: Option<&Recording>,
+    out_dir: &Path,
+    format: Format,
+    options: Options,
+) -> Result<Vec<PathBuf>> {
     if rec.ticks.is_empty() {
         return Err(PlotError::NoTicks { which: "the recording" });
     }
@@ -254,11 +321,29 @@ pub fn figures(rec: &Recording, compare: Option<&Recording>, out_dir: &Path, for
             axes: draw::METRES,
         }],
     };
-    let time_fig = |t: String, y_desc: &str, series: Vec<Series>| Figure {
+    let marks = marks_of(rec);
+    let time_fig_scaled = |t: String, y_desc: &str, series: Vec<Series>, log: bool| Figure {
         size: TIME_SIZE,
         title: None,
         cols: 1,
-        panels: vec![Panel::Time { title: t, y_desc: y_desc.to_string(), series, log: false }],
+        panels: vec![Panel::Time { title: t, y_desc: y_desc.to_string(), series, log, marks: marks.clone() }],
+    };
+    let time_fig = |t: String, y_desc: &str, series: Vec<Series>| time_fig_scaled(t, y_desc, series, false);
+    let error_fig = |t: String, sym: &str, f: fn(&Tick) -> [f64; 2]| {
+        if options.log_errors {
+            time_fig_scaled(format!("{t}, log scale"), &format!("|{sym}| (m)"), magnitudes(ticks, sym, f), true)
+        } else {
+            time_fig(t, &format!("{sym} (m)"), components(ticks, sym, 2, |x| two(f(x))))
+        }
+    };
+    // The compared run beside this one on an error's log panel.
+    let error_norms = |sym: &str, color, f: fn(&Tick) -> [f64; 2]| {
+        let mut series = vec![norm_series(ticks, &format!("|{sym}|"), color, f)];
+        if let Some(c) = compare {
+            series[0].label = format!("|{sym}|, this run");
+            series.push(norm_series(&c.ticks, &format!("|{sym}|, compared run"), RED_, f));
+        }
+        series
     };
 
     let desired_caption = match kind {
@@ -286,19 +371,11 @@ pub fn figures(rec: &Recording, compare: Option<&Recording>, out_dir: &Path, for
         ),
         (
             format!("fig4_{:02}_e11", first + 3),
-            time_fig(
-                title(first + 3, "tracking error e₁₁ = ξ − x_m"),
-                "e₁₁ (m)",
-                components(ticks, "e₁₁", 2, |t| two(t.e11)),
-            ),
+            error_fig(title(first + 3, "tracking error e₁₁ = ξ − x_m"), "e₁₁", |t| t.e11),
         ),
         (
             format!("fig4_{:02}_e12", first + 4),
-            time_fig(
-                title(first + 4, "coordination error e₁₂ = x_s − x_m"),
-                "e₁₂ (m)",
-                components(ticks, "e₁₂", 2, |t| two(t.e12)),
-            ),
+            error_fig(title(first + 4, "coordination error e₁₂ = x_s − x_m"), "e₁₂", |t| t.e12),
         ),
         (
             format!("fig4_{:02}_t1", first + 5),
@@ -328,6 +405,17 @@ pub fn figures(rec: &Recording, compare: Option<&Recording>, out_dir: &Path, for
         ));
     }
     figs.push((
+        "master_slave_paths".to_string(),
+        path_fig(
+            format!("{law}: master and slave paths overlaid{suffix}"),
+            vec![
+                Series { label: format!("{xi_sym} (desired)"), color: draw::GREEN_, points: path_of(ticks, |t| t.xi) },
+                Series { label: "x_m (master)".into(), color: BLUE_, points: path_of(ticks, |t| t.x_m) },
+                Series { label: "x_s (slave)".into(), color: ORANGE_, points: path_of(ticks, |t| t.x_s) },
+            ],
+        ),
+    ));
+    figs.push((
         "overview".to_string(),
         Figure {
             size: OVERVIEW_SIZE,
@@ -344,14 +432,16 @@ pub fn figures(rec: &Recording, compare: Option<&Recording>, out_dir: &Path, for
                 Panel::Time {
                     title: "Tracking error |e₁₁|, log scale".into(),
                     y_desc: "|e₁₁| (m)".into(),
-                    series: vec![norm_series(ticks, "|e₁₁|", BLUE_, |t| t.e11)],
+                    series: error_norms("e₁₁", BLUE_, |t| t.e11),
                     log: true,
+                    marks: marks.clone(),
                 },
                 Panel::Time {
                     title: "Coordination error |e₁₂|, log scale".into(),
                     y_desc: "|e₁₂| (m)".into(),
-                    series: vec![norm_series(ticks, "|e₁₂|", ORANGE_, |t| t.e12)],
+                    series: error_norms("e₁₂", if compare.is_some() { BLUE_ } else { ORANGE_ }, |t| t.e12),
                     log: true,
+                    marks: marks.clone(),
                 },
                 Panel::Time {
                     title: "Passivity integral P(t), (4.6)".into(),
@@ -362,6 +452,7 @@ pub fn figures(rec: &Recording, compare: Option<&Recording>, out_dir: &Path, for
                         points: time_of(ticks, |t| t.passivity),
                     }],
                     log: false,
+                    marks: marks.clone(),
                 },
             ],
         },
@@ -458,7 +549,7 @@ mod tests {
         }
     }
 
-    const UMIF_STEMS: [&str; 9] = [
+    const UMIF_STEMS: [&str; 10] = [
         "fig4_09_desired_path",
         "fig4_10_master_path",
         "fig4_11_slave_path",
@@ -467,9 +558,10 @@ mod tests {
         "fig4_14_t1",
         "fig4_15_t2",
         "fig4_16_f_hat",
+        "master_slave_paths",
         "overview",
     ];
-    const MIF_STEMS: [&str; 8] = [
+    const MIF_STEMS: [&str; 9] = [
         "fig4_02_desired_path",
         "fig4_03_master_path",
         "fig4_04_slave_path",
@@ -477,6 +569,7 @@ mod tests {
         "fig4_06_e12",
         "fig4_07_t1",
         "fig4_08_t2",
+        "master_slave_paths",
         "overview",
     ];
 
@@ -502,6 +595,43 @@ mod tests {
         assert!(svg.contains("assist on (γ = 1)") && svg.contains("assist contour") && svg.contains("start"));
         let f16 = std::fs::read_to_string(&files[7]).unwrap();
         assert!(f16.contains("4.16") && f16.contains("F_hat,4"));
+        let both = std::fs::read_to_string(&files[8]).unwrap();
+        assert!(both.contains("x_m (master)") && both.contains("x_s (slave)") && both.contains("ξ₁ (desired)"));
+    }
+
+    /// Every time figure marks the recorded events and the flags' changes, once each; the log
+    /// option draws the errors' magnitudes on a log axis.
+    #[test]
+    fn events_are_marked_and_errors_can_be_drawn_on_a_log_scale() {
+        let mut rec = synthetic(true, 2000, true, true);
+        for t in &mut rec.ticks[1200..] {
+            t.assist = false;
+        }
+        for t in &mut rec.ticks[1500..1600] {
+            t.safe_state = true;
+        }
+        let rate = rec.scenario.as_ref().unwrap().run.rate_hz;
+        // An event at the assist's switch (a served session's toggle) names it; the flag's
+        // change is not marked again.
+        rec.events = vec![
+            crate::record::Event { tick: 400, what: "reconfigured".into(), detail: "ks 5".into() },
+            crate::record::Event { tick: 1200, what: "assist_off".into(), detail: String::new() },
+        ];
+        let marks = marks_of(&rec);
+        let labels: Vec<&str> = marks.iter().map(|m| m.label.as_str()).collect();
+        assert_eq!(labels, ["reconfigured", "assist off", "safe state", "left the safe state"]);
+        assert_eq!(marks[0].t, 400.0 / rate);
+        let dir = scratch("marks-svg");
+        let files = figures_with(&rec, None, &dir, Format::Svg, Options { log_errors: true }).unwrap();
+        let e12 = std::fs::read_to_string(&files[4]).unwrap();
+        assert!(e12.contains("log scale") && e12.contains("‖e₁₂‖") && e12.contains("|e₁₂,x|"), "the log figure");
+        for label in &labels {
+            assert!(e12.contains(label), "{label} not marked on e₁₂");
+        }
+        let t1 = std::fs::read_to_string(&files[5]).unwrap();
+        assert!(t1.contains("left the safe state"), "marks on every time figure");
+        let path = std::fs::read_to_string(&files[0]).unwrap();
+        assert!(!path.contains("reconfigured"), "no marks on a path");
     }
 
     #[test]
@@ -520,6 +650,7 @@ mod tests {
         assert!(svg.contains("assist on (γ = 1)") && svg.contains("assist off (γ = 0)"), "legends missing");
         let overview = std::fs::read_to_string(files.last().unwrap()).unwrap();
         assert!(overview.contains("MIF overview") && overview.contains("Passivity integral"));
+        assert!(overview.contains("|e₁₂|, this run") && overview.contains("|e₁₂|, compared run"), "both runs' errors");
     }
 
     #[test]
