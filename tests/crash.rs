@@ -226,7 +226,7 @@ fn killed_mid_session(run: &mut u32) {
     assert_eq!(summary["messages"], report["messages"]);
     assert_eq!(recovered["last_tick"], report["last_tick"]);
     assert!(summary["chunks"].as_u64().unwrap() > 0);
-    assert_eq!(recovered["metadata"], serde_json::json!(["scenario"]));
+    assert_eq!(recovered["metadata"], serde_json::json!(["clock", "scenario"]));
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -314,7 +314,9 @@ fn write_plain<W: Write + Seek>(out: W, chunks: bool, sc: &Scenario, ticks: &[Ti
 fn a_recording_left_as_a_kill_leaves_it_reads_to_its_last_checkpoint_at_little_cost() {
     let _cpu = support::cpu_bound();
     let dir = support::scratch(&format!("crash-checkpoint-{}", std::process::id()));
-    let (sc, ticks) = headless_ticks(5.0);
+    let (mut sc, ticks) = headless_ticks(5.0);
+    // The layouts compared carry the same messages: the old writer below has no scene.
+    sc.record.scene_hz = 0.0;
     let n = ticks.len();
     assert_eq!(n, 5000);
     let every = (checkpoint::CHECKPOINT_EVERY.as_secs_f64() * RATE_HZ) as usize;
@@ -344,7 +346,7 @@ fn a_recording_left_as_a_kill_leaves_it_reads_to_its_last_checkpoint_at_little_c
     assert_eq!(report["last_tick"], kept - 1);
     assert_eq!(report["topics"]["/teleop/coordination"], kept.div_ceil(sc.record.view_every(RATE_HZ) as usize));
     assert!(report["summary"].is_null());
-    assert_eq!(report["metadata"], serde_json::json!(["scenario"]));
+    assert_eq!(report["metadata"], serde_json::json!(["clock", "scenario"]));
     // And this project's readers (plot's), as they read any recording.
     let ours = record::read(&killed).unwrap();
     assert_eq!((ours.ticks.len(), ours.ticks[kept - 1].k), (kept, kept as u64 - 1));

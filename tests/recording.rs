@@ -56,7 +56,9 @@ fn a_recorded_session_reads_back_bit_for_bit_here_and_in_python() {
     let sc = scenario();
     let dir = scratch("recording");
     let path = dir.join("umif-assist.mcap");
+    let before = record::wall_clock_ns();
     let (ticks, summary) = record_run(&sc, &path);
+    let after = record::wall_clock_ns();
     assert_eq!(ticks.len(), TICKS);
 
     // (a) our reader
@@ -96,6 +98,17 @@ fn a_recorded_session_reads_back_bit_for_bit_here_and_in_python() {
     assert_eq!(views.len(), 10, "{views:?}");
     for (topic, n) in views {
         assert_eq!(n.as_u64(), Some(TICKS.div_ceil(every) as u64), "{topic}");
+    }
+    // Log times on the wall clock: the recording began while this test ran (the checker has
+    // checked every log time against that origin plus its tick's session time).
+    let origin = report["origin_unix_ns"].as_u64().expect("the clock's origin");
+    assert!((before..=after).contains(&origin), "origin {origin} ns outside the run's [{before}, {after}] ns");
+    // The scene for Foxglove's 3D panel at record.scene_hz (30 Hz: every 67th tick at 2 kHz), each
+    // drawing its tick (the checker compares the arms, arrows and target with it).
+    let scene_every = sc.record.scene_every(sc.run.rate_hz) as usize;
+    assert_eq!(scene_every, 67);
+    for topic in ["/teleop/scene", "/teleop/tf"] {
+        assert_eq!(report["scene"][topic].as_u64(), Some(TICKS.div_ceil(scene_every) as u64), "{topic}");
     }
 
     let _ = std::fs::remove_dir_all(&dir);

@@ -5,11 +5,16 @@ find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(geometry_msgs REQUIRED)
+find_package(builtin_interfaces REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Coordination.msg"
+  "msg/CoordinationTick.msg"
+  "msg/GraspTick.msg"
+  "msg/ContinuumTick.msg"
+  "msg/ContinuumGraspTick.msg"
   "srv/Reconfigure.srv"
-  DEPENDENCIES std_msgs geometry_msgs
+  DEPENDENCIES std_msgs geometry_msgs builtin_interfaces
 )
 
 ament_package()

@@ -3,7 +3,7 @@
 <package format="3">
   <name>teleop_msgs</name>
   <version>0.1.0</version>
-  <description>The teleop server's own ROS 2 interfaces: a session's coordination signals and its live reconfiguration.</description>
+  <description>The teleop server's own ROS 2 interfaces: a session's coordination signals, its live reconfiguration, and the tick messages its MCAP recordings carry (CoordinationTick, GraspTick, ContinuumTick, ContinuumGraspTick), so that ros2 bag and Foxglove decode recordings from this package.</description>
   <maintainer email="teleop@example.org">teleop</maintainer>
   <license>Apache-2.0</license>
 
@@ -11,6 +11,7 @@
   <buildtool_depend>rosidl_default_generators</buildtool_depend>
   <depend>std_msgs</depend>
   <depend>geometry_msgs</depend>
+  <depend>builtin_interfaces</depend>
   <exec_depend>rosidl_default_runtime</exec_depend>
   <member_of_group>rosidl_interface_packages</member_of_group>
 

@@ -15,6 +15,7 @@ pub mod record;
 #[cfg(feature = "ros2")]
 pub mod ros2;
 pub mod scenarios;
+pub mod scene;
 pub mod serve;
 #[cfg(feature = "shm")]
 pub mod shm;

@@ -8,7 +8,11 @@ Foxglove-compatible tooling uses), so a recording that passes is readable outsid
 and every message on /teleop/event as JSON against its JSON Schema's required fields. The CRTK
 view (the bridge's ten standard messages, e.g. /teleop/master/measured_cp as
 geometry_msgs/msg/PoseStamped) is decoded too, and each message must carry exactly the values of
-the tick logged at its time.
+the tick logged at its time. So is the scene for Foxglove's 3D panel (/teleop/scene as
+foxglove.SceneUpdate, /teleop/tf as foxglove.FrameTransforms, JSON): each scene's arms must end
+at the tools of the tick logged at its time, their links as long as the WAM's, its arrows at the
+tools with the forces' lengths. Log times must be on the wall clock: the 'clock' metadata's
+origin plus each message's session-time stamp.
 Prints a one-line JSON report; exits non-zero with the reason on the first failure.
 """
 
@@ -23,6 +27,13 @@ TOPIC = "/teleop/tick"
 EVENT_TOPIC = "/teleop/event"
 BOOL_FIELDS = ["assist", "held", "watchdog", "safe_state"]
 SCHEMA_NAME = "teleop_msgs/msg/CoordinationTick"
+SCENE_TOPIC = "/teleop/scene"
+TF_TOPIC = "/teleop/tf"
+# The WAM's links 1 and 4 (m), and the arrows' scale (m/N): what the scene must draw.
+LINKS = (0.558, 0.32)
+METRES_PER_NEWTON = 0.01
+# 2000-01-01 and 2100-01-01 (ns since the Unix epoch): a wall-clock origin lies between.
+WALL_CLOCK = (946_684_800 * 10**9, 4_102_444_800 * 10**9)
 
 # The CRTK view: topic → (schema, what the message must equal in the tick logged at its time).
 VIEWS = {
@@ -87,6 +98,15 @@ def check(path, expected):
     views = {}
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        meta = {}
+        for record in reader.iter_metadata():
+            meta[record.name] = record.metadata
+        try:
+            origin = int(meta["clock"]["origin_unix_ns"])
+        except (KeyError, ValueError):
+            fail(f"no 'clock' metadata with an integer 'origin_unix_ns': {meta.get('clock')!r}")
+        if not WALL_CLOCK[0] <= origin <= WALL_CLOCK[1]:
+            fail(f"the clock's origin {origin} ns is not a wall-clock time of this century")
         for schema, channel, message, tick in reader.iter_decoded_messages(topics=[TOPIC]):
             if schema is None or schema.name != SCHEMA_NAME:
                 fail(f"message {count}: schema is {schema and schema.name!r}, expected {SCHEMA_NAME!r}")
@@ -98,8 +118,9 @@ def check(path, expected):
             stamp = tick.stamp.sec * 1_000_000_000 + tick.stamp.nanosec
             if prev_stamp is not None and stamp <= prev_stamp:
                 fail(f"tick {count}: stamp {stamp} ns does not increase (previous {prev_stamp} ns)")
-            if message.log_time != stamp:
-                fail(f"tick {count}: log_time {message.log_time} ns differs from the stamp {stamp} ns")
+            if message.log_time != origin + stamp:
+                fail(f"tick {count}: log_time {message.log_time} ns is not the origin {origin} ns "
+                     f"plus the stamp {stamp} ns")
             prev_stamp = stamp
             for name in FLOAT_FIELDS:
                 vals = floats(getattr(tick, name))
@@ -123,13 +144,14 @@ def check(path, expected):
                 fail(f"{channel.topic}: schema {schema.name!r} ({channel.message_encoding}), expected {expected_schema!r}")
             stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
             tick = by_time.get(message.log_time)
-            if tick is None or stamp != message.log_time:
+            if tick is None or origin + stamp != message.log_time:
                 fail(f"{channel.topic}: a message at {message.log_time} ns (stamp {stamp} ns) with no tick logged then")
             said, wanted = view_values(side, name, m)
             if said != wanted(tick):
                 fail(f"{channel.topic} at {stamp} ns says {said}, the tick {wanted(tick)}")
             views[channel.topic] = views.get(channel.topic, 0) + 1
 
+        scenes = check_scene(reader, by_time)
         for schema, channel, message in reader.iter_messages(topics=[EVENT_TOPIC]):
             if schema is None or schema.encoding != "jsonschema" or channel.message_encoding != "json":
                 fail(f"event {len(events)}: not a jsonschema/json channel")
@@ -138,10 +160,6 @@ def check(path, expected):
             if sorted(event) != sorted(required):
                 fail(f"event {len(events)}: fields {sorted(event)}, schema requires {sorted(required)}")
             events.append([event["what"], event["tick"]])
-
-        meta = {}
-        for record in reader.iter_metadata():
-            meta[record.name] = record.metadata
 
     if count != expected:
         fail(f"{count} ticks on {TOPIC}, expected {expected}")
@@ -165,7 +183,65 @@ def check(path, expected):
         "safe_state_ticks": safe_ticks,
         "events": events,
         "views": views,
+        "origin_unix_ns": origin,
+        "scene": scenes,
     }
+
+
+def close(a, b, tol=1e-12):
+    return abs(a - b) <= tol
+
+
+def check_scene(reader, by_time):
+    """Checks the scene and its frames against the ticks; returns the count of each."""
+    counts = {SCENE_TOPIC: 0, TF_TOPIC: 0}
+    for schema, channel, message in reader.iter_messages(topics=[SCENE_TOPIC, TF_TOPIC]):
+        wanted = "foxglove.SceneUpdate" if channel.topic == SCENE_TOPIC else "foxglove.FrameTransforms"
+        if schema is None or schema.name != wanted or schema.encoding != "jsonschema" \
+                or channel.message_encoding != "json":
+            fail(f"{channel.topic}: schema {schema and schema.name!r}, expected {wanted!r} as jsonschema/json")
+        required = json.loads(schema.data)["required"]
+        m = json.loads(message.data)
+        if sorted(required) != sorted(m):
+            fail(f"{channel.topic}: fields {sorted(m)}, the schema requires {sorted(required)}")
+        counts[channel.topic] += 1
+        sec, nsec = divmod(message.log_time, 10**9)
+        if channel.topic == TF_TOPIC:
+            frames = sorted((t["parent_frame_id"], t["child_frame_id"]) for t in m["transforms"])
+            if frames != [("world", "master_base"), ("world", "slave_base")]:
+                fail(f"{TF_TOPIC}: frames {frames}")
+            continue
+        tick = by_time.get(message.log_time)
+        if tick is None:
+            fail(f"{SCENE_TOPIC}: a scene at {message.log_time} ns with no tick logged then")
+        entities = {e["id"]: e for e in m["entities"]}
+        if sorted(entities) != ["environment", "master", "slave"]:
+            fail(f"{SCENE_TOPIC}: entities {sorted(entities)}")
+        for side, key, force, frame in (("master", "x_m", "t1", "master_base"), ("slave", "x_s", "f_e", "slave_base")):
+            e = entities[side]
+            if e["frame_id"] != frame or e["timestamp"] != {"sec": sec, "nsec": nsec}:
+                fail(f"{SCENE_TOPIC}: {side} in {e['frame_id']!r} at {e['timestamp']}, expected {frame!r} at its log time")
+            p = [(q["x"], q["y"]) for q in e["lines"][0]["points"]]
+            x = tick[key]
+            if len(p) != 3 or p[0] != (0.0, 0.0) or not (close(p[2][0], x[0]) and close(p[2][1], x[1])):
+                fail(f"{SCENE_TOPIC}: the {side} arm {p} does not reach from the base to the tool {x}")
+            links = (math.dist(p[0], p[1]), math.dist(p[1], p[2]))
+            if not all(close(a, b, 1e-9) for a, b in zip(links, LINKS)):
+                fail(f"{SCENE_TOPIC}: the {side} arm's links are {links} m long, the WAM's {LINKS}")
+            f = tick[force]
+            arrows = e["arrows"]
+            if math.hypot(*f) * METRES_PER_NEWTON > 1e-4:
+                if len(arrows) != 1:
+                    fail(f"{SCENE_TOPIC}: {side}: {len(arrows)} arrows for the force {f}")
+                a = arrows[0]
+                at = a["pose"]["position"]
+                length = a["shaft_length"] + a["head_length"]
+                if not (close(at["x"], x[0]) and close(at["y"], x[1]) and close(length, math.hypot(*f) * METRES_PER_NEWTON)):
+                    fail(f"{SCENE_TOPIC}: {side}'s arrow at {at}, {length} m, for the force {f} at {x}")
+        xi = entities["master"]["spheres"][0]["pose"]["position"]
+        if (xi["x"], xi["y"]) != tuple(tick["xi"]):
+            fail(f"{SCENE_TOPIC}: the target at {xi}, the tick's xi {tick['xi']}")
+    return counts
 
 
 def main(argv):

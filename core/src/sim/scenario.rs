@@ -204,6 +204,11 @@ pub struct RecordConfig {
     /// servo rate). Teleoperation sessions only.
     #[serde(default = "RecordConfig::default_crtk_hz")]
     pub crtk_hz: f64,
+    /// Also write the session's scene for Foxglove's 3D panel (`/teleop/scene`, the arms, the
+    /// contour, the target and the forces, with its frames on `/teleop/tf`), this many times a
+    /// second (0: not; at most the servo rate). Teleoperation sessions only.
+    #[serde(default = "RecordConfig::default_scene_hz")]
+    pub scene_hz: f64,
 }
 
 impl RecordConfig {
@@ -223,19 +228,34 @@ impl RecordConfig {
         100.0
     }
 
+    /// A display's rate: smooth to the eye, a small part of a recording.
+    fn default_scene_hz() -> f64 {
+        30.0
+    }
+
     /// Every how many ticks at `rate_hz` the CRTK view is written (0: never).
     pub fn view_every(&self, rate_hz: f64) -> u64 {
-        if self.crtk_hz > 0.0 && self.crtk_hz.is_finite() {
-            (rate_hz / self.crtk_hz).round().max(1.0) as u64
-        } else {
-            0
-        }
+        every(self.crtk_hz, rate_hz)
+    }
+
+    /// Every how many ticks at `rate_hz` the scene is written (0: never).
+    pub fn scene_every(&self, rate_hz: f64) -> u64 {
+        every(self.scene_hz, rate_hz)
+    }
+}
+
+/// Every how many ticks at `rate_hz` something wanted `hz` times a second comes (0: never).
+fn every(hz: f64, rate_hz: f64) -> u64 {
+    if hz > 0.0 && hz.is_finite() {
+        (rate_hz / hz).round().max(1.0) as u64
+    } else {
+        0
     }
 }
 
 impl Default for RecordConfig {
     fn default() -> Self {
-        Self { enabled: true, path: None, crtk_hz: Self::default_crtk_hz() }
+        Self { enabled: true, path: None, crtk_hz: Self::default_crtk_hz(), scene_hz: Self::default_scene_hz() }
     }
 }
 
@@ -480,12 +500,10 @@ impl Scenario {
         if !(r.tail.is_finite() && r.tail > 0.0) {
             return Err(invalid("run.tail", format!("must be > 0 s, got {}", r.tail)));
         }
-        let crtk = self.record.crtk_hz;
-        if !(crtk.is_finite() && (0.0..=r.rate_hz).contains(&crtk)) {
-            return Err(invalid(
-                "record.crtk_hz",
-                format!("must be in [0, run.rate_hz = {}] Hz, got {crtk}", r.rate_hz),
-            ));
+        for (field, hz) in [("record.crtk_hz", self.record.crtk_hz), ("record.scene_hz", self.record.scene_hz)] {
+            if !(hz.is_finite() && (0.0..=r.rate_hz).contains(&hz)) {
+                return Err(invalid(field, format!("must be in [0, run.rate_hz = {}] Hz, got {hz}", r.rate_hz)));
+            }
         }
         if r.plant_substeps == 0 || r.plant_substeps > 1000 {
             return Err(invalid("run.plant_substeps", "must be in 1..=1000"));
@@ -650,6 +668,12 @@ mod tests {
         }
         assert_eq!(sc.with_sets(&["record.crtk_hz=0".into()]).unwrap().record.view_every(1000.0), 0);
         assert_eq!(sc.record.view_every(1000.0), 10);
+        for bad in ["record.scene_hz=-1", "record.scene_hz=2000", "record.scene_hz=inf"] {
+            let err = sc.with_sets(&[bad.to_string()]).map(|_| ()).unwrap_err().to_string();
+            assert!(err.contains("record.scene_hz"), "{bad}: {err}");
+        }
+        assert_eq!(sc.with_sets(&["record.scene_hz=0".into()]).unwrap().record.scene_every(1000.0), 0);
+        assert_eq!(sc.record.scene_every(1000.0), 33, "30 Hz at 1 kHz: every 33rd tick");
         for (bad, field) in [
             ("mapping.position_scale=0", "mapping.position_scale"),
             ("mapping.force_scale=-2", "mapping.force_scale"),

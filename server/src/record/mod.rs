@@ -6,6 +6,17 @@
 //! The scenario (TOML) and the end-of-run summary (JSON) ride along as MCAP metadata records,
 //! so a recording alone says what produced it and what the run concluded.
 //!
+//! Log times are on the wall clock: a message's `log_time` is the moment the recording began
+//! (ns since the Unix epoch, in the [`CLOCK_METADATA`] record) plus its tick's session time, so
+//! a viewer shows a recording at the time it was made and aligns it with other logs. The
+//! session time stays in the messages' own stamps. A headless run computes faster than real
+//! time, so its log times are the wall clock at its start plus simulated time.
+//!
+//! A teleoperation recording also carries its scene for Foxglove's 3D panel
+//! ([`crate::scene`]: the arms, the contour, the target and the forces) on
+//! [`SCENE_TOPIC`](crate::scene::SCENE_TOPIC), with its frames on
+//! [`TF_TOPIC`](crate::scene::TF_TOPIC), at the scenario's `record.scene_hz`.
+//!
 //! Writing and reading fail with a [`RecordError`]: the file or disk, or bytes that are not a
 //! recording of the kind asked for, named by file and by place in it.
 
@@ -72,6 +83,38 @@ pub const SCENARIO_KEY: &str = "toml";
 /// Metadata record holding the summary, under key [`SUMMARY_KEY`].
 pub const SUMMARY_METADATA: &str = "summary";
 pub const SUMMARY_KEY: &str = "json";
+/// Metadata record holding the wall-clock moment of session time 0, under key
+/// [`CLOCK_ORIGIN_KEY`] (ns since the Unix epoch, decimal): every `log_time` is that plus the
+/// message's session time.
+pub const CLOCK_METADATA: &str = "clock";
+pub const CLOCK_ORIGIN_KEY: &str = "origin_unix_ns";
+
+/// Now on the wall clock (ns since the Unix epoch); 0 on a clock set before 1970.
+pub fn wall_clock_ns() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// Log times from this one on (2000-01-01) are taken as the wall clock's; earlier ones as a
+/// session's time from 0 (recordings made before log times were on the wall clock).
+pub const WALL_CLOCK_SINCE_NS: u64 = 946_684_800 * 1_000_000_000;
+
+/// A wall-clock time (ns since the Unix epoch) as `YYYY-MM-DD hh:mm:ss.mmm UTC`.
+pub fn utc(ns: u64) -> String {
+    let secs = ns / 1_000_000_000;
+    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
+    // Days to the civil date (H. Hinnant's algorithm, proleptic Gregorian calendar).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    let ms = (ns / 1_000_000) % 1000;
+    format!("{year:04}-{month:02}-{day:02} {:02}:{:02}:{:02}.{ms:03} UTC", rem / 3600, rem / 60 % 60, rem % 60)
+}
 
 /// Ticks queued between the session and the writer thread: enough to ride out a slow chunk
 /// compression or a disk hiccup without stalling the loop, small enough (≈ 1.5 MB) not to
@@ -101,6 +144,10 @@ pub trait Recorded: Send + 'static {
         _f: &mut dyn FnMut(usize, &[u8]),
     ) {
     }
+    /// The teleoperation tick to draw in the recording's scene (none for a task's tick).
+    fn as_teleop(&self) -> Option<&Tick> {
+        None
+    }
 }
 
 impl Recorded for Tick {
@@ -117,6 +164,9 @@ impl Recorded for Tick {
         self.k
     }
     const VIEWS: &'static [crate::crtk::Topic] = &crate::crtk::TOPICS;
+    fn as_teleop(&self) -> Option<&Tick> {
+        Some(self)
+    }
     fn encode_views(
         &self,
         scratch: &mut Option<crate::crtk::CrtkMessages>,
@@ -192,7 +242,20 @@ pub struct Recorder<M: Recorded = Tick> {
     /// The view's messages, rewritten each view tick (see [`Recorded::encode_views`]).
     view_msgs: Option<crate::crtk::CrtkMessages>,
     view_seq: u32,
+    /// The wall clock at session time 0 (ns since the Unix epoch): added to every log time.
+    origin_ns: u64,
+    scene: Option<SceneChannels>,
     kind: std::marker::PhantomData<M>,
+}
+
+/// The scene's drawing and its channels in one recording, written every `every`-th tick.
+struct SceneChannels {
+    scene: crate::scene::Scene,
+    every: u64,
+    scene_channel: u16,
+    tf_channel: u16,
+    seq: u32,
+    buf: Vec<u8>,
 }
 
 impl Recorder<Tick> {
@@ -205,8 +268,31 @@ impl Recorder<Tick> {
 
     /// [`create`](Self::create) on any seekable stream; `path` only names it in errors.
     pub fn to_sink(sink: Box<dyn Sink>, path: &Path, scenario: &Scenario) -> Result<Self> {
-        let every = scenario.record.view_every(scenario.run.rate_hz);
-        Self::open(sink, path, &scenario.to_toml(), scenario.run.rate_hz, every)
+        let rate = scenario.run.rate_hz;
+        let every = scenario.record.view_every(rate);
+        let mut rec = Self::open(sink, path, &scenario.to_toml(), rate, every)?;
+        let scene_every = scenario.record.scene_every(rate);
+        if scene_every > 0 {
+            rec.add_scene(crate::scene::Scene::new(scenario), scene_every)?;
+        }
+        Ok(rec)
+    }
+
+    /// Adds the scene's channels, written every `every`-th tick from now on.
+    fn add_scene(&mut self, scene: crate::scene::Scene, every: u64) -> Result<()> {
+        use crate::scene::*;
+        let path = self.path.clone();
+        let start =
+            |source| RecordError::Mcap { what: "cannot start an MCAP file at".into(), path: path.clone(), source };
+        let w = &mut self.writer;
+        let schema = w.add_schema(SCENE_SCHEMA_NAME, "jsonschema", SCENE_SCHEMA.as_bytes()).map_err(start)?;
+        let scene_channel = w.add_channel(schema, SCENE_TOPIC, "json", &BTreeMap::new()).map_err(start)?;
+        let schema = w.add_schema(TF_SCHEMA_NAME, "jsonschema", TF_SCHEMA.as_bytes()).map_err(start)?;
+        let tf_channel = w.add_channel(schema, TF_TOPIC, "json", &BTreeMap::new()).map_err(start)?;
+        w.flush().map_err(start)?;
+        self.scene =
+            Some(SceneChannels { scene, every, scene_channel, tf_channel, seq: 0, buf: Vec::with_capacity(4096) });
+        Ok(())
     }
 }
 
@@ -259,6 +345,13 @@ impl<M: Recorded> Recorder<M> {
                 metadata: BTreeMap::from([(SCENARIO_KEY.into(), scenario_toml.to_string())]),
             })
             .map_err(start)?;
+        let origin_ns = wall_clock_ns();
+        writer
+            .write_metadata(&mcap::records::Metadata {
+                name: CLOCK_METADATA.into(),
+                metadata: BTreeMap::from([(CLOCK_ORIGIN_KEY.into(), origin_ns.to_string())]),
+            })
+            .map_err(start)?;
         // On disk at once: a recording killed before its first tick still says what it was.
         writer.flush().map_err(start)?;
         Ok(Self {
@@ -277,6 +370,8 @@ impl<M: Recorded> Recorder<M> {
             view_buf: Vec::with_capacity(512),
             view_msgs: None,
             view_seq: 0,
+            origin_ns,
+            scene: None,
             kind: std::marker::PhantomData,
         })
     }
@@ -285,7 +380,7 @@ impl<M: Recorded> Recorder<M> {
     pub fn write_event(&mut self, event: &Event) -> Result<()> {
         let json =
             serde_json::to_vec(event).map_err(|source| RecordError::Json { what: "serializing an event", source })?;
-        let ns = msg::time_ns(event.tick as f64 / self.rate_hz);
+        let ns = self.origin_ns + msg::time_ns(event.tick as f64 / self.rate_hz);
         let header = mcap::records::MessageHeader {
             channel_id: self.event_channel,
             sequence: self.events,
@@ -334,7 +429,7 @@ impl<M: Recorded> Recorder<M> {
 
     pub fn write(&mut self, tick: &M) -> Result<()> {
         tick.encode(&mut self.buf);
-        let ns = tick.stamp_ns();
+        let ns = self.origin_ns + tick.stamp_ns();
         let header = mcap::records::MessageHeader {
             channel_id: self.channel,
             sequence: tick.index().min(u32::MAX as u64) as u32,
@@ -370,6 +465,28 @@ impl<M: Recorded> Recorder<M> {
                     path: self.path.clone(),
                     source,
                 });
+            }
+        }
+        if let (Some(sc), Some(t)) = (&mut self.scene, tick.as_teleop()) {
+            if t.k % sc.every == 0 {
+                let header = |channel_id| mcap::records::MessageHeader {
+                    channel_id,
+                    sequence: sc.seq,
+                    log_time: ns,
+                    publish_time: ns,
+                };
+                let fail = |source| RecordError::Mcap {
+                    what: format!("writing tick {}'s scene to", t.k),
+                    path: self.path.clone(),
+                    source,
+                };
+                sc.scene.encode_frames(ns, &mut sc.buf);
+                self.writer.write_to_known_channel(&header(sc.tf_channel), &sc.buf).map_err(fail)?;
+                bytes += sc.buf.len() + 9 + 22;
+                sc.scene.encode(t, ns, &mut sc.buf);
+                self.writer.write_to_known_channel(&header(sc.scene_channel), &sc.buf).map_err(fail)?;
+                bytes += sc.buf.len() + 9 + 22;
+                sc.seq = sc.seq.wrapping_add(1);
             }
         }
         self.wrote(bytes)
@@ -995,5 +1112,45 @@ mod tests {
         flipped[bytes.len() / 2] ^= 0x10;
         let err = format!("{:#}", read_bytes(&flipped).unwrap_err());
         assert!(err.contains("CRC"), "{err}");
+    }
+
+    /// `ros2/teleop_msgs` defines every tick message a recording carries, word for word as the
+    /// recording's schema (its main definition; the dependencies after the `=` line are ROS 2's
+    /// own), and builds it: `ros2 bag` and Foxglove decode recordings from the package.
+    #[test]
+    fn the_ros2_package_defines_every_recorded_message() {
+        let pkg = Path::new(env!("CARGO_MANIFEST_DIR")).join("../ros2/teleop_msgs");
+        let cmake = std::fs::read_to_string(pkg.join("CMakeLists.txt")).unwrap();
+        let package = std::fs::read_to_string(pkg.join("package.xml")).unwrap();
+        for (name, text) in [
+            (msg::SCHEMA_NAME, msg::SCHEMA_TEXT),
+            (grasp::SCHEMA_NAME, grasp::SCHEMA_TEXT),
+            (continuum::SCHEMA_NAME, continuum::SCHEMA_TEXT),
+            (continuum_grasp::SCHEMA_NAME, continuum_grasp::SCHEMA_TEXT),
+        ] {
+            let ty = name.strip_prefix("teleop_msgs/msg/").expect("a teleop_msgs message");
+            let file = pkg.join(format!("msg/{ty}.msg"));
+            let defined = std::fs::read_to_string(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+            let (main, deps) = text.split_once(&"=".repeat(80)).expect("the schema names its dependencies");
+            assert_eq!(defined, main, "{} differs from the recording's schema", file.display());
+            assert!(cmake.contains(&format!("\"msg/{ty}.msg\"")), "CMakeLists.txt does not build {ty}");
+            for dep in deps.lines().filter_map(|l| l.strip_prefix("MSG: ")) {
+                let pkg_name = dep.split('/').next().unwrap();
+                assert!(package.contains(&format!("<depend>{pkg_name}</depend>")), "package.xml lacks {pkg_name}");
+                assert!(
+                    cmake.contains(&format!("find_package({pkg_name} REQUIRED)")),
+                    "CMakeLists.txt lacks {pkg_name}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn wall_clock_times_read_as_dates() {
+        assert_eq!(utc(0), "1970-01-01 00:00:00.000 UTC");
+        assert_eq!(utc(WALL_CLOCK_SINCE_NS), "2000-01-01 00:00:00.000 UTC");
+        // 2024-02-29 (a leap day) 12:34:56.789.
+        assert_eq!(utc(1_709_210_096_789_000_000), "2024-02-29 12:34:56.789 UTC");
+        assert_eq!(utc(4_102_444_799_999_999_999), "2099-12-31 23:59:59.999 UTC");
     }
 }

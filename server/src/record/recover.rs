@@ -57,7 +57,13 @@ impl std::fmt::Display for Recovered {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "{} messages", self.messages)?;
         if let Some((a, b)) = self.log_time {
-            write!(f, " ({:.3}–{:.3} s of log time)", a as f64 / 1e9, b as f64 / 1e9)?;
+            // A recording on the wall clock is told by its start; one made before log times
+            // were (they began at 0) by its span.
+            if a >= super::WALL_CLOCK_SINCE_NS {
+                write!(f, " ({:.3} s of log time from {})", (b - a) as f64 / 1e9, super::utc(a))?;
+            } else {
+                write!(f, " ({:.3}–{:.3} s of log time)", a as f64 / 1e9, b as f64 / 1e9)?;
+            }
         }
         let per: Vec<String> = self.channels.values().map(|(topic, n)| format!("{topic} {n}")).collect();
         write!(f, " on {} channels: {}", self.channels.len(), per.join(", "))?;

@@ -79,12 +79,12 @@ fn a_complete_recording_is_recovered_whole_with_its_summary() {
     assert_eq!((rec.dropped_bytes, rec.input_bytes), (0, w.bytes.len() as u64));
     assert_eq!(messages(&out), messages(&w.bytes));
     assert_eq!(rec.messages as usize, w.messages);
-    // The scenario and the summary.
-    assert_eq!(rec.metadata, 2);
+    // The scenario, the clock and the summary.
+    assert_eq!(rec.metadata, 3);
     let summary = mcap::read::Summary::read(&out).unwrap().expect("a summary section");
     let stats = summary.stats.unwrap();
     assert_eq!(stats.message_count, rec.messages);
-    assert_eq!(stats.metadata_count, 2);
+    assert_eq!(stats.metadata_count, 3);
     for (id, (topic, n)) in &rec.channels {
         assert_eq!(summary.channels[id].topic, *topic);
         assert_eq!(stats.channel_message_counts.get(id).copied().unwrap_or(0), *n, "{topic}");
@@ -92,7 +92,8 @@ fn a_complete_recording_is_recovered_whole_with_its_summary() {
     assert_eq!(rec.channels[&1], ("/teleop/tick".to_string(), 300));
     let line = rec.to_string();
     assert!(
-        line.starts_with(&format!("{} messages (0.000–0.299 s of log time) on 12 channels:", rec.messages)),
+        line.starts_with(&format!("{} messages (0.299 s of log time from 20", rec.messages))
+            && line.contains(" UTC) on 14 channels:"),
         "{line}"
     );
     assert!(line.contains("/teleop/tick 300, /teleop/event 1, /teleop/master/measured_cp 30"), "{line}");
@@ -116,8 +117,8 @@ fn a_killed_recording_is_recovered_to_its_last_checkpoint() {
     assert_eq!(messages(&out), messages(&w.bytes));
     let summary = mcap::read::Summary::read(&out).unwrap().expect("a summary section");
     assert_eq!(summary.stats.unwrap().message_count, rec.messages);
-    // The scenario is there; the run's summary never was.
-    assert_eq!(rec.metadata, 1);
+    // The scenario and the clock are there; the run's summary never was.
+    assert_eq!(rec.metadata, 2);
 }
 
 #[test]
