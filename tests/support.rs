@@ -101,7 +101,7 @@ pub fn in_up_to_runs(runs: u32, mut body: impl FnMut()) {
     }
 }
 
-/// A failed run during which other processes and the host's steal took more than this share
+/// A failed run during which other processes, or the host's steal, took more than this share
 /// of the machine's CPU time was judged on a starved machine.
 pub const STARVED_PERCENT: f64 = 25.0;
 /// Starved runs [`in_up_to_runs`] does not count, at most: a machine starved for the whole test
@@ -126,8 +126,16 @@ impl MachineLoad {
         100.0 * self.others as f64 / self.capacity.max(1) as f64
     }
 
+    /// The share of the machine the host's steal took.
+    pub fn steal_percent(&self) -> f64 {
+        100.0 * self.steal as f64 / self.capacity.max(1) as f64
+    }
+
+    /// Other processes, or the host's steal alone, took more than [`STARVED_PERCENT`]. Steal
+    /// is judged by itself because a virtual machine's process accounting counts the time
+    /// stolen from a running task as the task's: `others` then misses it.
     pub fn starved(&self) -> bool {
-        self.others_percent() > STARVED_PERCENT
+        self.others_percent() > STARVED_PERCENT || self.steal_percent() > STARVED_PERCENT
     }
 }
 
