@@ -160,8 +160,9 @@ fn local_peers(cfg: teleop_server::shm::ShmConfig, seconds: f64) -> std::thread:
 /// UDP (one going silent into the safe state, one reconfigured live), a grasp task started
 /// and paused beside them, and a local session whose master is a device and whose slave is an
 /// arm driver on shared memory (attached by the supervisor, its master silent for a while,
-/// then gone and back: its port detached and a new one attached, on the servo thread):
-/// not one allocation on that thread after its loop starts. (The network, control and
+/// then gone and back: its port detached and a new one attached, on the servo thread), with a
+/// Foxglove viewer subscribed to every session's scene and tick all along: not one allocation
+/// on that thread after its loop starts. (The network, control and
 /// supervisor threads may allocate; they are not the servo loop.)
 #[test]
 fn servo_thread_allocates_nothing_while_sessions_run() {
@@ -175,12 +176,14 @@ fn servo_thread_allocates_nothing_while_sessions_run() {
         max_sessions: 8,
         servo_thread_hook: Some(mark_servo_thread),
         local: Some(teleop_server::serve::LocalConfig { shm: shm.clone(), drivers: vec![] }),
+        foxglove: Some("127.0.0.1:0".parse().unwrap()),
         ..teleop_server::serve::ServerConfig::loopback(1000.0, vec![("t".into(), b"secret-secret".to_vec())])
     })
     .unwrap();
     let mut local = Scenario::from_toml(scenario::builtin("umif-assist").unwrap()).unwrap();
     (local.master.device, local.slave.driver) = (Some("na-dev".into()), Some("na-arm".into()));
     srv.start_local(local).unwrap();
+    let viewer = foxglove_viewer(srv.foxglove_addr.unwrap(), 2.5);
     let addr = srv.control_addr;
     let clients: Vec<_> = (0..4)
         .map(|i| {
@@ -229,15 +232,58 @@ fn servo_thread_allocates_nothing_while_sessions_run() {
     }
     supervisor.join().unwrap();
     let (commands, forces) = peers.join().unwrap();
+    let viewed = viewer.join().unwrap();
     let ticks = srv.servo_stats().ticks.load(Ordering::Relaxed);
     srv.stop();
     println!("local peers took {commands} driver commands, and {forces} device forces after the device came back");
     assert!(ticks > 1500, "the servo loop ran only {ticks} ticks");
     assert!(commands > 1000, "the local session hardly ran: {commands} commands");
     assert!(forces > 200, "the device was not re-attached: {forces} forces after it came back");
+    assert!(viewed > 100, "the Foxglove viewer got only {viewed} messages");
     assert_eq!(SERVO_ALLOCATIONS.load(Ordering::SeqCst), 0, "allocations on the servo thread");
     remove_prefix(&shm.prefix);
     teleop_tests::remove_shm_scratch(&shm.root);
+}
+
+/// A Foxglove viewer for `seconds`: it subscribes to every channel advertised and returns the
+/// data messages it got.
+fn foxglove_viewer(addr: std::net::SocketAddr, seconds: f64) -> std::thread::JoinHandle<u64> {
+    use tungstenite::client::IntoClientRequest;
+    std::thread::spawn(move || {
+        let mut req = format!("ws://{addr}").into_client_request().unwrap();
+        req.headers_mut().insert("Sec-WebSocket-Protocol", "foxglove.websocket.v1".parse().unwrap());
+        let stream = std::net::TcpStream::connect(addr).unwrap();
+        stream.set_read_timeout(Some(std::time::Duration::from_millis(50))).unwrap();
+        let (mut ws, _) = tungstenite::client(req, stream).unwrap();
+        let (mut data, mut next_sub) = (0u64, 0u32);
+        let end = std::time::Instant::now() + std::time::Duration::from_secs_f64(seconds);
+        while std::time::Instant::now() < end {
+            match ws.read() {
+                Ok(tungstenite::Message::Text(t)) => {
+                    let m: serde_json::Value = serde_json::from_str(t.as_str()).unwrap();
+                    if m["op"] == "advertise" {
+                        let subs: Vec<serde_json::Value> = m["channels"]
+                            .as_array()
+                            .unwrap()
+                            .iter()
+                            .map(|c| {
+                                next_sub += 1;
+                                serde_json::json!({"id": next_sub, "channelId": c["id"]})
+                            })
+                            .collect();
+                        let sub = serde_json::json!({"op": "subscribe", "subscriptions": subs});
+                        ws.send(tungstenite::Message::Text(sub.to_string().into())).unwrap();
+                    }
+                }
+                Ok(tungstenite::Message::Binary(_)) => data += 1,
+                Ok(_) => {}
+                Err(tungstenite::Error::Io(e))
+                    if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {}
+                Err(e) => panic!("the viewer's connection: {e}"),
+            }
+        }
+        data
+    })
 }
 
 /// Every /dev/shm object of an iceoryx2 prefix (its global segment outlives the nodes).

@@ -84,7 +84,8 @@ impl Scene {
             master: sc.master.arm(),
             slave: sc.slave.arm(),
             elbows: [sc.master.q0_deg[1], sc.slave.q0_deg[1]],
-            contour: sc.field.contour.polyline(180).into_iter().map(xy).collect(),
+            // 90 chords: within 0.12 mm of the thesis' circle, half the bytes of 180.
+            contour: sc.field.contour.polyline(90).into_iter().map(xy).collect(),
             walls,
             discs,
         }
@@ -357,6 +358,62 @@ pub struct Transform {
     pub translation: Point,
     pub rotation: Quaternion,
 }
+
+/// A tick's coordination signals for a live view's plots: what Foxglove's plot panel and the
+/// web view draw (‖e₁₁‖, ‖e₁₂‖, the passivity integral), with the positions and forces the
+/// scene is drawn from, stamped like the scene.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct LiveTick {
+    pub timestamp: Time,
+    /// The session's tick index and time (s).
+    pub k: u64,
+    pub t: f64,
+    pub x_m: [f64; 2],
+    pub x_s: [f64; 2],
+    pub xi: [f64; 2],
+    pub e11: [f64; 2],
+    pub e12: [f64; 2],
+    pub e11_norm: f64,
+    pub e12_norm: f64,
+    pub t1: [f64; 2],
+    pub f_e: [f64; 2],
+    pub passivity: f64,
+    pub assist: bool,
+    pub safe_state: bool,
+}
+
+impl LiveTick {
+    pub fn of(t: &Tick, log_ns: u64) -> Self {
+        Self {
+            timestamp: Time::of(log_ns),
+            k: t.k,
+            t: t.t,
+            x_m: t.x_m,
+            x_s: t.x_s,
+            xi: t.xi,
+            e11: t.e11,
+            e12: t.e12,
+            e11_norm: t.e11[0].hypot(t.e11[1]),
+            e12_norm: t.e12[0].hypot(t.e12[1]),
+            t1: t.t1,
+            f_e: t.f_e,
+            passivity: t.passivity,
+            assist: t.assist,
+            safe_state: t.safe_state,
+        }
+    }
+}
+
+/// The JSON Schema of a [`LiveTick`].
+pub const TICK_SCHEMA: &str = concat!(
+    r##"{"title":"teleop.LiveTick","description":"A teleop session's coordination signals at one tick (SI units)","type":"object","properties":{"##,
+    r##""timestamp":{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}},"required":["sec","nsec"]},"##,
+    r##""k":{"type":"integer","minimum":0},"t":{"type":"number"},"##,
+    r##""x_m":{"type":"array","items":{"type":"number"}},"x_s":{"type":"array","items":{"type":"number"}},"xi":{"type":"array","items":{"type":"number"}},"##,
+    r##""e11":{"type":"array","items":{"type":"number"}},"e12":{"type":"array","items":{"type":"number"}},"e11_norm":{"type":"number"},"e12_norm":{"type":"number"},"##,
+    r##""t1":{"type":"array","items":{"type":"number"}},"f_e":{"type":"array","items":{"type":"number"}},"passivity":{"type":"number"},"assist":{"type":"boolean"},"safe_state":{"type":"boolean"}},"##,
+    r##""required":["timestamp","k","t","x_m","x_s","xi","e11","e12","e11_norm","e12_norm","t1","f_e","passivity","assist","safe_state"]}"##
+);
 
 /// The JSON Schema of what [`Scene::update`] emits, under Foxglove's name for it.
 pub const SCENE_SCHEMA: &str = concat!(

@@ -117,6 +117,12 @@ pub struct Args {
     /// 127.0.0.1:9700; HOST as for --control).
     #[arg(long, value_name = "HOST:PORT")]
     pub metrics: Option<String>,
+    /// Serve every teleoperation session live to Foxglove at ws://HOST:PORT (its WebSocket
+    /// protocol: in Foxglove, open a connection, Foxglove WebSocket, that URL): each session's
+    /// scene for the 3D panel and its tick for plots, at 30 Hz. Loopback only (the protocol has
+    /// no authentication): tunnel to it from elsewhere (ssh -L 8765:127.0.0.1:8765 HOST).
+    #[arg(long, value_name = "HOST:PORT")]
+    pub foxglove: Option<String>,
     /// Spin this many µs before each servo deadline instead of sleeping (a busy core for
     /// that long every period; absorbs wake-up latency — for a core given to the server).
     #[arg(long, default_value_t = 0.0)]
@@ -162,6 +168,7 @@ fn config(a: &Args, locals: &[Scenario]) -> Result<ServerConfig, Error> {
     let control = resolve("--control", &a.control)?;
     let stream = resolve("--stream", &a.stream)?;
     let metrics = a.metrics.as_deref().map(|m| resolve("--metrics", m)).transpose()?;
+    let foxglove = a.foxglove.as_deref().map(|m| resolve("--foxglove", m)).transpose()?;
     let credentials = a
         .credentials
         .iter()
@@ -258,6 +265,7 @@ fn config(a: &Args, locals: &[Scenario]) -> Result<ServerConfig, Error> {
         servo_thread_hook: None,
         spin_ns: (a.spin_us * 1e3).round() as u64,
         metrics,
+        foxglove,
         metrics_token: a.metrics_token.clone(),
         tls,
         insecure_plaintext: a.insecure_plaintext,
@@ -277,6 +285,7 @@ fn start_error(cfg: &ServerConfig, e: std::io::Error) -> Error {
         ("--control", Some(cfg.control), tcp(cfg.control)),
         ("--stream", Some(cfg.stream), std::net::UdpSocket::bind(cfg.stream).err()),
         ("--metrics", cfg.metrics, cfg.metrics.and_then(tcp)),
+        ("--foxglove", cfg.foxglove, cfg.foxglove.and_then(tcp)),
     ];
     for (flag, addr, err) in binds {
         if let (Some(addr), Some(err)) = (addr, err) {
@@ -317,6 +326,9 @@ pub fn run(a: Args) -> Result<(), Error> {
     }
     if let Some(m) = srv.metrics_addr {
         println!("metrics: http://{m}/metrics");
+    }
+    if let Some(f) = srv.foxglove_addr {
+        println!("Foxglove live: ws://{f} (Foxglove: open a connection, Foxglove WebSocket)");
     }
     if cfg.realtime && !srv.realtime_refused.is_empty() {
         tracing::warn!(refused = %srv.realtime_refused.join(", "), "the servo thread runs without real-time settings (carrying on)");

@@ -34,14 +34,15 @@ pub fn admit(st: &State, a: Admission) -> Result<Ready, String> {
     let id = a.session;
     let recorder =
         open_recorder(st, id, &a.scenario).map_err(|e| format!("cannot record the session: {}", Chain(&e)))?;
-    let (ticks, assist) = match &a.scenario {
+    let (ticks, assist, live) = match &a.scenario {
         Named::Teleop(sc) => {
             // The gateways first: DDS discovery announces endpoints one after another, and
             // theirs are what the session waits for (its published topics can come later).
             st.ros2.lock().expect("ros2 lock").gateways(id, sc, st.config.local.as_ref());
-            (st.local_path.ticks(id), sc.law.assist())
+            let live = st.foxglove.as_ref().map(|f| (f.clone(), std::sync::Arc::new(crate::scene::Scene::new(sc))));
+            (st.local_path.ticks(id), sc.law.assist(), live)
         }
-        Named::Task(_) => (None, false),
+        Named::Task(_) => (None, false, None),
     };
     let stream = Stream {
         slot: a.slot,
@@ -62,6 +63,7 @@ pub fn admit(st: &State, a: Admission) -> Result<Ready, String> {
         ticks,
         claims: a.claims,
         failed: false,
+        live,
     };
     st.registry.lock().expect("registry lock").insert(id, stream);
     let peer = a.conn.and_then(|c| st.outboxes.peer(c)).map_or_else(|| "local".to_string(), |p| p.to_string());

@@ -52,6 +52,9 @@ pub struct ServerConfig {
     pub spin_ns: u64,
     /// Serve the metrics in the Prometheus text format at `GET /metrics` on this TCP address.
     pub metrics: Option<SocketAddr>,
+    /// Serve every teleoperation session live to Foxglove (its WebSocket protocol) on this TCP
+    /// address: loopback only, the protocol has no authentication ([`super::foxglove`]).
+    pub foxglove: Option<SocketAddr>,
     /// When set, a scrape must send `Authorization: Bearer <token>` (session ids, addresses
     /// and counters are for the operator of the server, not whoever reaches the port).
     pub metrics_token: Option<String>,
@@ -156,6 +159,12 @@ pub enum ConfigError {
     Plaintext(SocketAddr),
     #[error("the TLS identity (--tls-cert, --tls-key): {0}")]
     Tls(String),
+    #[error(
+        "the Foxglove view (--foxglove) at {0} is not loopback: its protocol has no authentication, so every \
+         session would be shown to anyone who reaches the port; serve it on 127.0.0.1 and tunnel to it \
+         (ssh -L 8765:127.0.0.1:8765 HOST)"
+    )]
+    FoxglovePublic(SocketAddr),
     #[error("{what} needs a teleop-server built with the `{feature}` feature (cargo build --features {feature})")]
     Feature { what: &'static str, feature: &'static str },
 }
@@ -184,6 +193,7 @@ impl ServerConfig {
             servo_thread_hook: None,
             spin_ns: 0,
             metrics: None,
+            foxglove: None,
             metrics_token: None,
             tls: None,
             insecure_plaintext: false,
@@ -252,6 +262,9 @@ impl ServerConfig {
                 super::tls::server_config(id).map_err(ConfigError::Tls)?;
             }
             None => {}
+        }
+        if let Some(f) = self.foxglove.filter(|f| !f.ip().is_loopback()) {
+            return Err(ConfigError::FoxglovePublic(f));
         }
         if let Some(l) = &self.local {
             if !cfg!(feature = "shm") {
@@ -344,6 +357,7 @@ mod tests {
         assert!(bad(&|c| c.grace = Duration::from_secs(4000)).contains("--grace-s"));
         assert!(bad(&|c| c.spin_ns = 2_000_000).contains("--spin-us"));
         assert!(bad(&|c| c.control = "0.0.0.0:0".parse().unwrap()).contains("--insecure-plaintext"));
+        assert!(bad(&|c| c.foxglove = Some("0.0.0.0:8765".parse().unwrap())).contains("no authentication"));
         let tls = |cert: &[u8], key: &[u8]| Some(TlsIdentity { cert_pem: cert.to_vec(), key_pem: key.to_vec() });
         assert!(bad(&|c| c.tls = tls(b"", b"")).contains("--tls-cert"));
         let (cert, key) = super::super::tls::self_signed(&["localhost".into()]).unwrap();

@@ -26,6 +26,7 @@ pub mod clock;
 pub mod config;
 mod control;
 mod effects;
+pub mod foxglove;
 #[cfg(feature = "shm")]
 pub mod local;
 mod local_path;

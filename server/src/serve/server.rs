@@ -77,6 +77,8 @@ pub(super) struct State {
     pub servo_commands: Vec<Mutex<()>>,
     pub local_path: LocalPath,
     pub ros2: Mutex<Ros2>,
+    /// Foxglove live's end of the send thread (`--foxglove`).
+    pub foxglove: Option<Arc<super::foxglove::Feed>>,
     next_request: AtomicU64,
 }
 
@@ -110,6 +112,9 @@ pub struct Server {
     pub stream_addr: SocketAddr,
     /// Where the metrics are served, if they are.
     pub metrics_addr: Option<SocketAddr>,
+    /// Where Foxglove live is served, if it is, and what it counted.
+    pub foxglove_addr: Option<SocketAddr>,
+    pub foxglove_counters: Option<Arc<super::foxglove::ViewCounters>>,
     threads: Vec<JoinHandle<()>>,
     /// What the servo thread could not get (real-time scheduling etc.).
     pub realtime_refused: Vec<String>,
@@ -121,6 +126,8 @@ impl Server {
         config.validate().map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
         // Everything that can fail is bound before any thread starts.
         let metrics_listener = config.metrics.map(TcpListener::bind).transpose()?;
+        let foxglove_listener = config.foxglove.map(TcpListener::bind).transpose()?;
+        let foxglove_addr = foxglove_listener.as_ref().map(TcpListener::local_addr).transpose()?;
         let listener = TcpListener::bind(config.control)?;
         let udp = UdpSocket::bind(config.stream)?;
         udp.set_read_timeout(Some(Duration::from_millis(20)))?;
@@ -129,6 +136,15 @@ impl Server {
         let tls = super::tls::from_config(&config)?;
         let event_loop = EventLoop::new(listener)?;
         let shared = Arc::new(Shared { spin_ns: config.spin_ns, ..Shared::new(config.max_sessions, config.rate_hz) });
+        let mut threads = Vec::new();
+        let (foxglove, foxglove_counters) = match foxglove_listener {
+            None => (None, None),
+            Some(l) => {
+                let (feed, counters, thread) = super::foxglove::start(l, config.rate_hz, shared.clone())?;
+                threads.push(thread);
+                (Some(feed), Some(counters))
+            }
+        };
         let plane = ControlPlane::new(
             ControlConfig {
                 rate_hz: config.rate_hz,
@@ -169,6 +185,7 @@ impl Server {
             epoch_ns: now_ns(),
             rtt: AtomicHistogram::new(),
             servo_commands: (0..shared.slots.len()).map(|_| Mutex::new(())).collect(),
+            foxglove,
             next_request: AtomicU64::new(0),
         });
         {
@@ -181,7 +198,6 @@ impl Server {
                 out.answer(request).unwrap_or_else(|| Err("the request was not answered".into()))
             }));
         }
-        let mut threads = Vec::new();
         let sup_state = state.clone();
         threads.extend(super::local_path::supervise(&state.config, shared.clone(), move || {
             super::admission::wanted_ports(&sup_state)
@@ -230,7 +246,16 @@ impl Server {
             control = %control_addr, stream = %stream_addr, rate_hz = state.config.rate_hz,
             "serving: control tcp://{control_addr}, stream udp://{stream_addr}"
         );
-        Ok(Self { state, control_addr, stream_addr, metrics_addr, threads, realtime_refused })
+        Ok(Self {
+            state,
+            control_addr,
+            stream_addr,
+            metrics_addr,
+            foxglove_addr,
+            foxglove_counters,
+            threads,
+            realtime_refused,
+        })
     }
 
     /// Starts a session of this server's own (`serve --local`): its master is the local device

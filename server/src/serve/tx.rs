@@ -115,6 +115,9 @@ pub fn record_and_tell(id: u64, s: &mut Stream, out: &OutTick, seen: &mut Vec<Se
                 summary.add(&tick, 0);
                 rec.send(tick);
             }
+            if let Some((feed, scene)) = &s.live {
+                feed.offer(id, &t.to_tick(), scene);
+            }
             if let Some(p) = &mut s.ticks {
                 p.send(id, t, &s.claims);
             }

@@ -1,0 +1,395 @@
+//! Foxglove live (`serve --foxglove HOST:PORT`): the Foxglove WebSocket protocol
+//! (`foxglove.websocket.v1`) on a thread of its own, so that Foxglove's app connected to
+//! `ws://HOST:PORT` shows every teleoperation session in its 3D and plot panels, drawn by the
+//! code that draws the recordings' scene ([`crate::scene`]).
+//!
+//! Per session three channels: `/session_<id>/scene` (`foxglove.SceneUpdate`),
+//! `/session_<id>/tf` (`foxglove.FrameTransforms`) and `/session_<id>/tick` (the tick's
+//! coordination signals for plots, [`crate::scene::LiveTick`]), all JSON with JSON Schemas.
+//!
+//! The send thread offers each session's ticks at [`HZ`] to a bounded queue ([`Feed::offer`]:
+//! never blocking, a full queue drops the frame and counts it); nothing of this reaches the
+//! servo thread. This thread advertises a session's channels at its first frame and withdraws
+//! them [`GONE_AFTER`] its last. A viewer that reads too slowly loses frames (counted), never
+//! the others' or the session's; bytes that are not the protocol get a status message, never a
+//! panic. The protocol has no authentication, so the view binds loopback only (see
+//! [`crate::serve::ServerConfig::validate`]); reach it from elsewhere through a tunnel.
+
+use super::servo::Shared;
+use crate::scene::{LiveTick, Scene, SCENE_SCHEMA, SCENE_SCHEMA_NAME, TF_SCHEMA, TF_SCHEMA_NAME, TICK_SCHEMA};
+use std::collections::{BTreeMap, HashMap};
+use std::net::{TcpListener, TcpStream};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, SyncSender};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use teleop_core::sim::Tick;
+use tungstenite::handshake::server::{ErrorResponse, Request, Response};
+use tungstenite::protocol::WebSocketConfig;
+use tungstenite::{Message, WebSocket};
+
+/// The protocol's subprotocol name; a client that does not offer it is refused.
+pub const SUBPROTOCOL: &str = "foxglove.websocket.v1";
+/// Frames a second per session: a display's rate.
+pub const HZ: f64 = 30.0;
+/// A session's channels are withdrawn this long after its last frame.
+pub const GONE_AFTER: Duration = Duration::from_secs(2);
+/// Viewers at most; one more is refused at its handshake.
+pub const MAX_VIEWERS: usize = 16;
+/// Frames waiting for this thread, all sessions together.
+const QUEUE: usize = 1024;
+/// Bytes a viewer may leave unread before its frames are dropped.
+const MAX_UNSENT: usize = 4 << 20;
+/// How long a new connection may take to finish its WebSocket handshake.
+const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(1);
+
+/// What the send thread hands this thread.
+struct Frame {
+    session: u64,
+    tick: Tick,
+    log_ns: u64,
+    scene: Arc<Scene>,
+}
+
+/// The send thread's end: frames offered, at most [`HZ`] a second per session.
+pub struct Feed {
+    tx: SyncSender<Frame>,
+    every: u64,
+    /// Frames the queue had no room for.
+    pub dropped: AtomicU64,
+}
+
+impl Feed {
+    /// Offers `tick` of `session` (every `every`-th tick is kept); never blocks.
+    pub fn offer(&self, session: u64, tick: &Tick, scene: &Arc<Scene>) {
+        if tick.k % self.every != 0 {
+            return;
+        }
+        let frame = Frame { session, tick: *tick, log_ns: crate::record::wall_clock_ns(), scene: scene.clone() };
+        if self.tx.try_send(frame).is_err() {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+/// What the view counted, for tests and the log.
+#[derive(Debug, Default)]
+pub struct ViewCounters {
+    pub viewers: AtomicU64,
+    pub refused: AtomicU64,
+    /// Messages a slow viewer did not get.
+    pub unsent: AtomicU64,
+    /// Text messages that were not the protocol.
+    pub bad_input: AtomicU64,
+}
+
+/// Starts the view on `listener` for a server ticking at `rate_hz`; it runs until the server
+/// stops.
+pub fn start(
+    listener: TcpListener,
+    rate_hz: f64,
+    stop: Arc<Shared>,
+) -> std::io::Result<(Arc<Feed>, Arc<ViewCounters>, std::thread::JoinHandle<()>)> {
+    listener.set_nonblocking(true)?;
+    let (tx, rx) = sync_channel(QUEUE);
+    let every = (rate_hz / HZ).round().max(1.0) as u64;
+    let feed = Arc::new(Feed { tx, every, dropped: AtomicU64::new(0) });
+    let counters = Arc::new(ViewCounters::default());
+    let c = counters.clone();
+    let thread = std::thread::Builder::new().name("teleop-foxglove".into()).spawn(move || {
+        View { listener, rx, stop, counters: c, viewers: Vec::new(), sessions: BTreeMap::new(), next_channel: 1 }.run()
+    })?;
+    Ok((feed, counters, thread))
+}
+
+/// One session's channels.
+struct Channels {
+    /// Its scene's; the frames' and the tick's are the next two.
+    first: u32,
+    last_frame: Instant,
+}
+
+impl Channels {
+    fn advertised(&self, session: u64) -> serde_json::Value {
+        let topic = |what: &str| format!("/session_{session:016x}/{what}");
+        let channel = |id: u32, what: &str, name: &str, schema: &str| {
+            serde_json::json!({
+                "id": id, "topic": topic(what), "encoding": "json",
+                "schemaName": name, "schema": schema, "schemaEncoding": "jsonschema",
+            })
+        };
+        serde_json::json!([
+            channel(self.first, "scene", SCENE_SCHEMA_NAME, SCENE_SCHEMA),
+            channel(self.first + 1, "tf", TF_SCHEMA_NAME, TF_SCHEMA),
+            channel(self.first + 2, "tick", "teleop.LiveTick", TICK_SCHEMA),
+        ])
+    }
+}
+
+struct Viewer {
+    ws: WebSocket<TcpStream>,
+    /// Channel id → the viewer's subscription id.
+    subscribed: HashMap<u32, u32>,
+}
+
+struct View {
+    listener: TcpListener,
+    rx: Receiver<Frame>,
+    stop: Arc<Shared>,
+    counters: Arc<ViewCounters>,
+    viewers: Vec<Viewer>,
+    sessions: BTreeMap<u64, Channels>,
+    next_channel: u32,
+}
+
+impl View {
+    fn run(mut self) {
+        let mut buf = Vec::with_capacity(8192);
+        while !self.stop.stop.load(Ordering::Relaxed) {
+            self.accept();
+            match self.rx.recv_timeout(Duration::from_millis(10)) {
+                Ok(frame) => self.publish(frame, &mut buf),
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => break,
+            }
+            while let Ok(frame) = self.rx.try_recv() {
+                self.publish(frame, &mut buf);
+            }
+            self.read();
+            self.withdraw_gone();
+            for v in &mut self.viewers {
+                let _ = v.ws.flush();
+            }
+        }
+        for mut v in self.viewers.drain(..) {
+            let _ = v.ws.close(None);
+            let _ = v.ws.flush();
+        }
+    }
+
+    fn accept(&mut self) {
+        while let Ok((stream, _)) = self.listener.accept() {
+            if self.viewers.len() >= MAX_VIEWERS {
+                self.counters.refused.fetch_add(1, Ordering::Relaxed);
+                continue;
+            }
+            match handshake(stream) {
+                Ok(ws) => {
+                    let mut v = Viewer { ws, subscribed: HashMap::new() };
+                    let info = serde_json::json!({
+                        "op": "serverInfo", "name": "teleop-server", "capabilities": [],
+                        "metadata": {"version": env!("CARGO_PKG_VERSION")},
+                    });
+                    let channels: Vec<serde_json::Value> = self
+                        .sessions
+                        .iter()
+                        .flat_map(|(id, c)| c.advertised(*id).as_array().cloned().unwrap_or_default())
+                        .collect();
+                    let advertise = serde_json::json!({"op": "advertise", "channels": channels});
+                    let sent = send_text(&mut v.ws, &info).and_then(|()| send_text(&mut v.ws, &advertise));
+                    if sent.is_ok() {
+                        self.viewers.push(v);
+                        self.counters.viewers.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+                Err(_) => {
+                    self.counters.refused.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        }
+    }
+
+    /// Sends a frame to its subscribers, advertising its session's channels first if new.
+    fn publish(&mut self, f: Frame, buf: &mut Vec<u8>) {
+        if !self.sessions.contains_key(&f.session) {
+            let c = Channels { first: self.next_channel, last_frame: Instant::now() };
+            self.next_channel += 3;
+            let advertise = serde_json::json!({"op": "advertise", "channels": c.advertised(f.session)});
+            self.viewers.retain_mut(|v| send_text(&mut v.ws, &advertise).is_ok());
+            self.sessions.insert(f.session, c);
+        }
+        let c = self.sessions.get_mut(&f.session).expect("inserted above");
+        c.last_frame = Instant::now();
+        let first = c.first;
+        // Drawn only when somebody looks: 64 sessions' scenes are megabytes of JSON a second.
+        let ids = first..first + 3;
+        if !self.viewers.iter().any(|v| v.subscribed.keys().any(|ch| ids.contains(ch))) {
+            return;
+        }
+        let mut payloads: [(u32, Vec<u8>); 3] = Default::default();
+        f.scene.encode(&f.tick, f.log_ns, buf);
+        payloads[0] = (first, buf.clone());
+        f.scene.encode_frames(f.log_ns, buf);
+        payloads[1] = (first + 1, buf.clone());
+        buf.clear();
+        serde_json::to_writer(&mut *buf, &LiveTick::of(&f.tick, f.log_ns)).expect("a tick serializes to memory");
+        payloads[2] = (first + 2, buf.clone());
+        let counters = &self.counters;
+        self.viewers.retain_mut(|v| {
+            for (channel, payload) in &payloads {
+                let Some(&sub) = v.subscribed.get(channel) else { continue };
+                // Message Data: opcode 1, the subscription, the time (ns), the payload.
+                let mut data = Vec::with_capacity(13 + payload.len());
+                data.push(0x01);
+                data.extend_from_slice(&sub.to_le_bytes());
+                data.extend_from_slice(&f.log_ns.to_le_bytes());
+                data.extend_from_slice(payload);
+                match v.ws.write(Message::Binary(data.into())) {
+                    Ok(()) => {}
+                    // Queued: the socket takes it later.
+                    Err(tungstenite::Error::Io(e)) if e.kind() == std::io::ErrorKind::WouldBlock => {}
+                    Err(tungstenite::Error::WriteBufferFull(_)) => {
+                        counters.unsent.fetch_add(1, Ordering::Relaxed);
+                    }
+                    Err(_) => return false,
+                }
+            }
+            true
+        });
+    }
+
+    /// Reads what each viewer sent: subscriptions, unsubscriptions, the close.
+    fn read(&mut self) {
+        let known: Vec<u32> = self.sessions.values().flat_map(|c| [c.first, c.first + 1, c.first + 2]).collect();
+        let counters = &self.counters;
+        self.viewers.retain_mut(|v| loop {
+            match v.ws.read() {
+                Ok(Message::Text(text)) => {
+                    if let Err(why) = request(&mut v.subscribed, text.as_str(), &known) {
+                        counters.bad_input.fetch_add(1, Ordering::Relaxed);
+                        let status = serde_json::json!({"op": "status", "level": 2, "message": why});
+                        if send_text(&mut v.ws, &status).is_err() {
+                            break false;
+                        }
+                    }
+                }
+                Ok(Message::Close(_)) => break false,
+                Ok(_) => {}
+                Err(tungstenite::Error::Io(e)) if e.kind() == std::io::ErrorKind::WouldBlock => break true,
+                Err(_) => break false,
+            }
+        });
+    }
+
+    /// Withdraws the channels of sessions that sent nothing for [`GONE_AFTER`].
+    fn withdraw_gone(&mut self) {
+        let gone: Vec<u64> =
+            self.sessions.iter().filter(|(_, c)| c.last_frame.elapsed() > GONE_AFTER).map(|(id, _)| *id).collect();
+        for id in gone {
+            let c = self.sessions.remove(&id).expect("listed above");
+            let ids = [c.first, c.first + 1, c.first + 2];
+            let unadvertise = serde_json::json!({"op": "unadvertise", "channelIds": ids});
+            self.viewers.retain_mut(|v| {
+                v.subscribed.retain(|ch, _| !ids.contains(ch));
+                send_text(&mut v.ws, &unadvertise).is_ok()
+            });
+        }
+    }
+}
+
+/// A viewer's JSON request applied to its subscriptions (channel → subscription id), or why it
+/// is not one this server answers; `known`: the channels advertised.
+fn request(subscribed: &mut HashMap<u32, u32>, text: &str, known: &[u32]) -> Result<(), String> {
+    #[derive(serde::Deserialize)]
+    struct Subscription {
+        id: u32,
+        #[serde(rename = "channelId")]
+        channel_id: u32,
+    }
+    #[derive(serde::Deserialize)]
+    #[serde(tag = "op", rename_all = "camelCase")]
+    enum Request {
+        Subscribe {
+            subscriptions: Vec<Subscription>,
+        },
+        Unsubscribe {
+            #[serde(rename = "subscriptionIds")]
+            subscription_ids: Vec<u32>,
+        },
+    }
+    let req: Request = serde_json::from_str(text)
+        .map_err(|e| format!("not a request this server answers (subscribe, unsubscribe): {e}"))?;
+    match req {
+        Request::Subscribe { subscriptions } => {
+            let mut unknown = Vec::new();
+            for s in subscriptions {
+                if !known.contains(&s.channel_id) {
+                    unknown.push(s.channel_id);
+                } else if subscribed.values().any(|&id| id == s.id) {
+                    return Err(format!("subscription id {} is in use", s.id));
+                } else {
+                    subscribed.insert(s.channel_id, s.id);
+                }
+            }
+            if !unknown.is_empty() {
+                return Err(format!("no channel {unknown:?}: subscribe to an advertised channel"));
+            }
+        }
+        Request::Unsubscribe { subscription_ids } => subscribed.retain(|_, id| !subscription_ids.contains(id)),
+    }
+    Ok(())
+}
+
+/// The WebSocket handshake of a new connection, choosing [`SUBPROTOCOL`]; then non-blocking.
+fn handshake(stream: TcpStream) -> Result<WebSocket<TcpStream>, String> {
+    stream.set_nonblocking(false).map_err(|e| e.to_string())?;
+    stream.set_read_timeout(Some(HANDSHAKE_TIMEOUT)).map_err(|e| e.to_string())?;
+    stream.set_write_timeout(Some(HANDSHAKE_TIMEOUT)).map_err(|e| e.to_string())?;
+    let choose = |req: &Request, mut resp: Response| -> Result<Response, ErrorResponse> {
+        let offered = req
+            .headers()
+            .get_all("Sec-WebSocket-Protocol")
+            .iter()
+            .filter_map(|h| h.to_str().ok())
+            .flat_map(|h| h.split(','))
+            .any(|p| p.trim() == SUBPROTOCOL);
+        if !offered {
+            let mut refusal = ErrorResponse::new(Some(format!("offer the subprotocol {SUBPROTOCOL}")));
+            *refusal.status_mut() = tungstenite::http::StatusCode::BAD_REQUEST;
+            return Err(refusal);
+        }
+        resp.headers_mut().insert("Sec-WebSocket-Protocol", tungstenite::http::HeaderValue::from_static(SUBPROTOCOL));
+        Ok(resp)
+    };
+    let config = WebSocketConfig::default().max_write_buffer_size(MAX_UNSENT).max_message_size(Some(64 << 10));
+    let ws = tungstenite::accept_hdr_with_config(stream, choose, Some(config)).map_err(|e| e.to_string())?;
+    ws.get_ref().set_nonblocking(true).map_err(|e| e.to_string())?;
+    Ok(ws)
+}
+
+fn send_text(ws: &mut WebSocket<TcpStream>, v: &serde_json::Value) -> Result<(), tungstenite::Error> {
+    match ws.write(Message::Text(v.to_string().into())) {
+        Err(tungstenite::Error::Io(e)) if e.kind() == std::io::ErrorKind::WouldBlock => Ok(()),
+        other => other,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Subscriptions to advertised channels are kept, an unknown channel or a reused id is
+    /// refused with the reason (the others of the same request still taken), unsubscribing
+    /// drops them, and what is not a request is refused whatever its bytes.
+    #[test]
+    fn requests_change_the_subscriptions_or_say_why_not() {
+        let known = [1, 2, 3];
+        let mut subs = HashMap::new();
+        let sub = r#"{"op":"subscribe","subscriptions":[{"id":10,"channelId":1},{"id":11,"channelId":3}]}"#;
+        request(&mut subs, sub, &known).unwrap();
+        assert_eq!(subs, HashMap::from([(1, 10), (3, 11)]));
+        let unknown = r#"{"op":"subscribe","subscriptions":[{"id":12,"channelId":2},{"id":13,"channelId":99}]}"#;
+        let why = request(&mut subs, unknown, &known).unwrap_err();
+        assert!(why.contains("no channel [99]"), "{why}");
+        assert_eq!(subs.get(&2), Some(&12), "the known channel of the same request is taken");
+        let reused = r#"{"op":"subscribe","subscriptions":[{"id":10,"channelId":2}]}"#;
+        assert!(request(&mut subs, reused, &known).unwrap_err().contains("in use"));
+        request(&mut subs, r#"{"op":"unsubscribe","subscriptionIds":[10,12]}"#, &known).unwrap();
+        assert_eq!(subs, HashMap::from([(3, 11)]));
+        for bad in ["", "null", "{}", r#"{"op":"getParameters"}"#, r#"{"op":"subscribe"}"#, "\u{0}\u{ff}"] {
+            let why = request(&mut subs, bad, &known).unwrap_err();
+            assert!(why.contains("not a request"), "{bad:?}: {why}");
+        }
+        assert_eq!(subs, HashMap::from([(3, 11)]), "refusals change nothing");
+    }
+}
