@@ -19,7 +19,8 @@ const SECRET: &[u8] = b"test-secret";
 
 /// A served session seen live: the scene of every frame draws its tick, at about 30 Hz; the
 /// view withdraws the session's channels once it ends; a client without the protocol's
-/// subprotocol is refused; the session's coordination is what it is without a viewer.
+/// subprotocol is refused, and a connection that never finishes its handshake stalls nobody;
+/// the session's coordination is what it is without a viewer.
 #[test]
 fn a_foxglove_client_sees_each_session_drawn_as_its_ticks_say() {
     let _rt = support::real_time();
@@ -43,6 +44,8 @@ fn a_foxglove_client_sees_each_session_drawn_as_its_ticks_say() {
             report
         });
         std::thread::sleep(Duration::from_millis(300));
+        // A connection that never sends its handshake: it must stall nobody, and is dropped.
+        let silent = std::net::TcpStream::connect(srv.foxglove_addr.unwrap()).unwrap();
         let out = Command::new(support::python())
             .arg(support::workspace_root().join("tests/py/foxglove_live.py"))
             .arg(&url)
@@ -75,7 +78,9 @@ fn a_foxglove_client_sees_each_session_drawn_as_its_ticks_say() {
         assert!(r["worst_m"].as_f64().unwrap() < 1e-9, "a scene drew {} m from its tick", r["worst_m"]);
         assert_eq!(r["unadvertised"], true, "the ended session's channels were not withdrawn");
         assert_eq!(counters.bad_input.load(Relaxed), 2);
-        assert!(counters.refused.load(Relaxed) >= 1);
+        // The client without the subprotocol, and the silent connection after its second.
+        assert_eq!(counters.refused.load(Relaxed), 2);
+        drop(silent);
         // The bad requests disturbed nothing: the session ran to its end, coordinated.
         assert_eq!(drove.refused, 0);
         assert!(drove.e12_max_tail < 5e-3, "‖e12‖ {} m in the tail", drove.e12_max_tail);

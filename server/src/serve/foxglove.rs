@@ -12,7 +12,8 @@
 //! servo thread. This thread advertises a session's channels at its first frame and withdraws
 //! them [`GONE_AFTER`] its last. A viewer that reads too slowly loses frames (counted), never
 //! the others' or the session's; bytes that are not the protocol get a status message, never a
-//! panic. The protocol has no authentication, so the view binds loopback only (see
+//! panic; handshakes are non-blocking, so a connection that never finishes one stalls nobody
+//! (it is dropped after a second). The protocol has no authentication, so the view binds loopback only (see
 //! [`crate::serve::ServerConfig::validate`]); reach it from elsewhere through a tunnel.
 
 use super::servo::Shared;
@@ -24,7 +25,8 @@ use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, SyncSender};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use teleop_core::sim::Tick;
-use tungstenite::handshake::server::{ErrorResponse, Request, Response};
+use tungstenite::handshake::server::{Callback, ErrorResponse, Request, Response, ServerHandshake};
+use tungstenite::handshake::{HandshakeError, MidHandshake};
 use tungstenite::protocol::WebSocketConfig;
 use tungstenite::{Message, WebSocket};
 
@@ -42,6 +44,10 @@ const QUEUE: usize = 1024;
 const MAX_UNSENT: usize = 4 << 20;
 /// How long a new connection may take to finish its WebSocket handshake.
 const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(1);
+
+/// A handshake waiting for the rest of its request (non-blocking: a connection that never sends
+/// it stalls nobody), with its deadline.
+type Pending = (MidHandshake<ServerHandshake<TcpStream, ChooseSubprotocol>>, Instant);
 
 /// What the send thread hands this thread.
 struct Frame {
@@ -83,23 +89,37 @@ pub struct ViewCounters {
     pub bad_input: AtomicU64,
 }
 
-/// Starts the view on `listener` for a server ticking at `rate_hz`; it runs until the server
-/// stops.
-pub fn start(
-    listener: TcpListener,
-    rate_hz: f64,
-    stop: Arc<Shared>,
-) -> std::io::Result<(Arc<Feed>, Arc<ViewCounters>, std::thread::JoinHandle<()>)> {
-    listener.set_nonblocking(true)?;
+/// The view's queue for a server ticking at `rate_hz`: the send thread's end, and the view's
+/// (for [`spawn`]).
+pub fn feed(rate_hz: f64) -> (Arc<Feed>, Frames) {
     let (tx, rx) = sync_channel(QUEUE);
     let every = (rate_hz / HZ).round().max(1.0) as u64;
-    let feed = Arc::new(Feed { tx, every, dropped: AtomicU64::new(0) });
+    (Arc::new(Feed { tx, every, dropped: AtomicU64::new(0) }), Frames(rx))
+}
+
+/// The view's end of its queue.
+pub struct Frames(Receiver<Frame>);
+
+/// Starts the view's thread on `listener`, serving `frames`; it runs until the server stops.
+pub fn spawn(
+    listener: TcpListener,
+    frames: Frames,
+    shared: Arc<Shared>,
+) -> std::io::Result<(Arc<ViewCounters>, std::thread::JoinHandle<()>)> {
+    listener.set_nonblocking(true)?;
     let counters = Arc::new(ViewCounters::default());
-    let c = counters.clone();
-    let thread = std::thread::Builder::new().name("teleop-foxglove".into()).spawn(move || {
-        View { listener, rx, stop, counters: c, viewers: Vec::new(), sessions: BTreeMap::new(), next_channel: 1 }.run()
-    })?;
-    Ok((feed, counters, thread))
+    let view = View {
+        listener,
+        rx: frames.0,
+        stop: shared,
+        counters: counters.clone(),
+        viewers: Vec::new(),
+        handshakes: Vec::new(),
+        sessions: BTreeMap::new(),
+        next_channel: 1,
+    };
+    let thread = std::thread::Builder::new().name("teleop-foxglove".into()).spawn(move || view.run())?;
+    Ok((counters, thread))
 }
 
 /// One session's channels.
@@ -138,6 +158,7 @@ struct View {
     stop: Arc<Shared>,
     counters: Arc<ViewCounters>,
     viewers: Vec<Viewer>,
+    handshakes: Vec<Pending>,
     sessions: BTreeMap<u64, Channels>,
     next_channel: u32,
 }
@@ -167,34 +188,57 @@ impl View {
         }
     }
 
+    /// Takes new connections and moves every pending handshake on; a connection becomes a
+    /// viewer once its handshake is done, and is told the server and the channels.
     fn accept(&mut self) {
         while let Ok((stream, _)) = self.listener.accept() {
-            if self.viewers.len() >= MAX_VIEWERS {
+            if self.viewers.len() + self.handshakes.len() >= MAX_VIEWERS {
                 self.counters.refused.fetch_add(1, Ordering::Relaxed);
                 continue;
             }
-            match handshake(stream) {
-                Ok(ws) => {
-                    let mut v = Viewer { ws, subscribed: HashMap::new() };
-                    let info = serde_json::json!({
-                        "op": "serverInfo", "name": "teleop-server", "capabilities": [],
-                        "metadata": {"version": env!("CARGO_PKG_VERSION")},
-                    });
-                    let channels: Vec<serde_json::Value> = self
-                        .sessions
-                        .iter()
-                        .flat_map(|(id, c)| c.advertised(*id).as_array().cloned().unwrap_or_default())
-                        .collect();
-                    let advertise = serde_json::json!({"op": "advertise", "channels": channels});
-                    let sent = send_text(&mut v.ws, &info).and_then(|()| send_text(&mut v.ws, &advertise));
-                    if sent.is_ok() {
-                        self.viewers.push(v);
-                        self.counters.viewers.fetch_add(1, Ordering::Relaxed);
-                    }
+            let config = WebSocketConfig::default().max_write_buffer_size(MAX_UNSENT).max_message_size(Some(64 << 10));
+            if stream.set_nonblocking(true).is_err() {
+                self.counters.refused.fetch_add(1, Ordering::Relaxed);
+                continue;
+            }
+            let started = tungstenite::accept_hdr_with_config(stream, ChooseSubprotocol, Some(config));
+            self.progress(started, Instant::now() + HANDSHAKE_TIMEOUT);
+        }
+        for (mid, deadline) in std::mem::take(&mut self.handshakes) {
+            if Instant::now() > deadline {
+                self.counters.refused.fetch_add(1, Ordering::Relaxed);
+                continue;
+            }
+            self.progress(mid.handshake(), deadline);
+        }
+    }
+
+    /// A handshake's next step: done (a viewer), waiting for bytes, or failed.
+    fn progress(
+        &mut self,
+        step: Result<WebSocket<TcpStream>, HandshakeError<ServerHandshake<TcpStream, ChooseSubprotocol>>>,
+        deadline: Instant,
+    ) {
+        match step {
+            Ok(mut ws) => {
+                let info = serde_json::json!({
+                    "op": "serverInfo", "name": "teleop-server", "capabilities": [],
+                    "metadata": {"version": env!("CARGO_PKG_VERSION")},
+                });
+                let channels: Vec<serde_json::Value> = self
+                    .sessions
+                    .iter()
+                    .flat_map(|(id, c)| c.advertised(*id).as_array().cloned().unwrap_or_default())
+                    .collect();
+                let advertise = serde_json::json!({"op": "advertise", "channels": channels});
+                if send_text(&mut ws, &info).and_then(|()| send_text(&mut ws, &advertise)).is_ok() {
+                    self.viewers.push(Viewer { ws, subscribed: HashMap::new() });
+                    self.counters.viewers.fetch_add(1, Ordering::Relaxed);
                 }
-                Err(_) => {
-                    self.counters.refused.fetch_add(1, Ordering::Relaxed);
-                }
+            }
+            Err(HandshakeError::Interrupted(mid)) => self.handshakes.push((mid, deadline)),
+            Err(HandshakeError::Failure(_)) => {
+                self.counters.refused.fetch_add(1, Ordering::Relaxed);
             }
         }
     }
@@ -330,12 +374,11 @@ fn request(subscribed: &mut HashMap<u32, u32>, text: &str, known: &[u32]) -> Res
     Ok(())
 }
 
-/// The WebSocket handshake of a new connection, choosing [`SUBPROTOCOL`]; then non-blocking.
-fn handshake(stream: TcpStream) -> Result<WebSocket<TcpStream>, String> {
-    stream.set_nonblocking(false).map_err(|e| e.to_string())?;
-    stream.set_read_timeout(Some(HANDSHAKE_TIMEOUT)).map_err(|e| e.to_string())?;
-    stream.set_write_timeout(Some(HANDSHAKE_TIMEOUT)).map_err(|e| e.to_string())?;
-    let choose = |req: &Request, mut resp: Response| -> Result<Response, ErrorResponse> {
+/// Answers a WebSocket handshake with [`SUBPROTOCOL`], or refuses one that does not offer it.
+struct ChooseSubprotocol;
+
+impl Callback for ChooseSubprotocol {
+    fn on_request(self, req: &Request, mut resp: Response) -> Result<Response, ErrorResponse> {
         let offered = req
             .headers()
             .get_all("Sec-WebSocket-Protocol")
@@ -350,11 +393,7 @@ fn handshake(stream: TcpStream) -> Result<WebSocket<TcpStream>, String> {
         }
         resp.headers_mut().insert("Sec-WebSocket-Protocol", tungstenite::http::HeaderValue::from_static(SUBPROTOCOL));
         Ok(resp)
-    };
-    let config = WebSocketConfig::default().max_write_buffer_size(MAX_UNSENT).max_message_size(Some(64 << 10));
-    let ws = tungstenite::accept_hdr_with_config(stream, choose, Some(config)).map_err(|e| e.to_string())?;
-    ws.get_ref().set_nonblocking(true).map_err(|e| e.to_string())?;
-    Ok(ws)
+    }
 }
 
 fn send_text(ws: &mut WebSocket<TcpStream>, v: &serde_json::Value) -> Result<(), tungstenite::Error> {

@@ -136,15 +136,7 @@ impl Server {
         let tls = super::tls::from_config(&config)?;
         let event_loop = EventLoop::new(listener)?;
         let shared = Arc::new(Shared { spin_ns: config.spin_ns, ..Shared::new(config.max_sessions, config.rate_hz) });
-        let mut threads = Vec::new();
-        let (foxglove, foxglove_counters) = match foxglove_listener {
-            None => (None, None),
-            Some(l) => {
-                let (feed, counters, thread) = super::foxglove::start(l, config.rate_hz, shared.clone())?;
-                threads.push(thread);
-                (Some(feed), Some(counters))
-            }
-        };
+        let (foxglove, frames) = foxglove_listener.as_ref().map(|_| super::foxglove::feed(config.rate_hz)).unzip();
         let plane = ControlPlane::new(
             ControlConfig {
                 rate_hz: config.rate_hz,
@@ -198,6 +190,15 @@ impl Server {
                 out.answer(request).unwrap_or_else(|| Err("the request was not answered".into()))
             }));
         }
+        let mut threads = Vec::new();
+        let foxglove_counters = match (foxglove_listener, frames) {
+            (Some(listener), Some(frames)) => {
+                let (counters, thread) = super::foxglove::spawn(listener, frames, shared.clone())?;
+                threads.push(thread);
+                Some(counters)
+            }
+            _ => None,
+        };
         let sup_state = state.clone();
         threads.extend(super::local_path::supervise(&state.config, shared.clone(), move || {
             super::admission::wanted_ports(&sup_state)

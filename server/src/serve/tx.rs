@@ -110,13 +110,13 @@ pub fn record_and_tell(id: u64, s: &mut Stream, out: &OutTick, seen: &mut Vec<Se
     };
     match out {
         OutTick::Teleop(t) => {
+            let tick = t.to_tick();
             if let SessionRecorder::Teleop(rec, summary) = &mut s.recorder {
-                let tick = t.to_tick();
                 summary.add(&tick, 0);
                 rec.send(tick);
             }
             if let Some((feed, scene)) = &s.live {
-                feed.offer(id, &t.to_tick(), scene);
+                feed.offer(id, &tick, scene);
             }
             if let Some(p) = &mut s.ticks {
                 p.send(id, t, &s.claims);
