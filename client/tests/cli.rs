@@ -748,6 +748,9 @@ fn sessions_lists_what_the_credential_may_observe() {
     assert!(rows[0]["ticks"].as_u64().unwrap() >= 400, "{}", r.out);
     let rtt = rows[0]["rtt_p50_us"].as_f64().expect("a round trip");
     assert!(rtt > 0.0 && rtt < 1e6, "{rtt} µs");
+    // Its coordination error at the last tick: the master is half a second in, still converging.
+    let e12 = rows[0]["e12_m"].as_f64().expect("the coordination error");
+    assert!(e12.is_finite() && (0.0..0.05).contains(&e12), "‖e12‖ {e12} m");
     let r = list("coach:coach-secret", false);
     assert_eq!(r.code(), Some(0), "{}", r.err);
     assert!(r.out.starts_with("session "), "{}", r.out);
@@ -755,6 +758,7 @@ fn sessions_lists_what_the_credential_may_observe() {
         assert!(r.out.contains(&format!("{s:016x}")), "a trainer sees every session: {}", r.out);
     }
     assert!(r.out.contains("mif-assist") && r.out.contains(" other "), "{}", r.out);
+    assert!(r.out.contains("‖e12‖ mm"), "{}", r.out);
     let r = list("demo:not-the-secret", false);
     assert_eq!(r.code(), Some(3), "{}", r.err);
     mine.finish().unwrap();

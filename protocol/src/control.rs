@@ -115,6 +115,10 @@ pub struct SessionInfo {
     /// Its master's round trip as the server measures it (median, µs), once there is one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rtt_p50_us: Option<f64>,
+    /// A teleoperation session's coordination error ‖e₁₂‖ = ‖x_s − x_m‖ at its last tick sent
+    /// (m), once it has ticked.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub e12_m: Option<f64>,
 }
 
 /// What a supervisor tells its task.
@@ -335,9 +339,10 @@ mod tests {
             observers: 2,
             ticks: 1234,
             rtt_p50_us: Some(51.5),
+            e12_m: Some(3.25e-4),
         };
         let sessions = ServerMsg::Sessions {
-            sessions: vec![info.clone(), SessionInfo { rtt_p50_us: None, ..info }],
+            sessions: vec![info.clone(), SessionInfo { rtt_p50_us: None, e12_m: None, ..info }],
             signature: None,
         };
         assert_eq!(parse_server(to_line(&sessions).trim_end()), Ok(sessions));

@@ -17,14 +17,15 @@ pub fn main(args: &SessionsArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     println!(
-        "{:<16}  {:<16}  {:<20}  {:<4}  {:<8}  {:>9}  {:>10}  {:>8}",
-        "session", "credential", "scenario", "law", "state", "observers", "ticks", "RTT µs"
+        "{:<16}  {:<16}  {:<20}  {:<4}  {:<8}  {:>9}  {:>10}  {:>8}  {:>9}",
+        "session", "credential", "scenario", "law", "state", "observers", "ticks", "RTT µs", "‖e12‖ mm"
     );
     for s in &sessions {
         let owner = if s.credential_id.is_empty() { "(server)" } else { &s.credential_id };
         let rtt = s.rtt_p50_us.map_or_else(|| "-".to_string(), |r| format!("{r:.0}"));
+        let e12 = s.e12_m.map_or_else(|| "-".to_string(), |e| format!("{:.3}", e * 1e3));
         println!(
-            "{:016x}  {owner:<16}  {:<20}  {:<4}  {:<8}  {:>9}  {:>10}  {rtt:>8}",
+            "{:016x}  {owner:<16}  {:<20}  {:<4}  {:<8}  {:>9}  {:>10}  {rtt:>8}  {e12:>9}",
             s.session, s.scenario, s.law, s.state, s.observers, s.ticks
         );
     }

@@ -189,6 +189,7 @@ impl ControlPlane {
                     observers: s.observers.len() as u32,
                     ticks: 0,
                     rtt_p50_us: None,
+                    e12_m: None,
                 }
             })
             .collect();

@@ -56,6 +56,7 @@ pub fn admit(st: &State, a: Admission) -> Result<Ready, String> {
         flags: Flags { assist, ..Flags::default() },
         task_state: TaskState::default(),
         last_k: 0,
+        last_e12: None,
         rtt: Histogram::new(),
         created_ns: st.clock_ns(),
         clock: ClockEstimator::new(Side::Server),
