@@ -105,7 +105,9 @@ fn session(to: Endpoint) -> Vec<ServerMsg> {
 fn over_tls_an_on_path_recorder_reads_nothing_of_the_control_channel() {
     let _one = serialised();
     let (cert, id) = identity();
-    let secret_words: [&[u8]; 5] = [b"operator-7", b"umif-assist", b"\"join\"", b"law.assist", b"{\""];
+    // Each long enough that ciphertext cannot hold it by chance: a two-byte `{"` turned up in
+    // one CI run's few kilobytes of TLS records (a few per cent of runs at that length).
+    let secret_words: [&[u8]; 5] = [b"operator-7", b"umif-assist", b"\"join\"", b"law.assist", b"{\"type\":"];
 
     let srv = server(Some(id));
     let tap = Tap::to(srv.control_addr);
