@@ -680,6 +680,12 @@ fn pipelined_requests_are_answered_in_order_and_leave_nothing_behind() {
     assert!(matches!(&msgs[1], ServerMsg::Refused { reason, .. } if reason == "this connection already has a session"));
     assert!(matches!(&msgs[2], ServerMsg::Event { what, .. } if what == "ended"), "{msgs:?}");
     assert_eq!(srv.active_sessions(), 0, "the session left with its connection");
+    // The session's counters join the ended list after its `ended` event is told (the end's
+    // last step): on a loaded machine the client can read the event first.
+    let until = Instant::now() + Duration::from_secs(2);
+    while srv.ended_sessions().is_empty() && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(5));
+    }
     assert_eq!(srv.ended_sessions().iter().map(|(id, _)| *id).collect::<Vec<_>>(), vec![session]);
     srv.stop();
 }
