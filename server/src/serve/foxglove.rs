@@ -66,12 +66,13 @@ pub struct Feed {
 }
 
 impl Feed {
-    /// Offers `tick` of `session` (every `every`-th tick is kept); never blocks.
-    pub fn offer(&self, session: u64, tick: &Tick, scene: &Arc<Scene>) {
-        if tick.k % self.every != 0 {
+    /// Offers tick `k` of `session` (every `every`-th tick is kept, and only then made by
+    /// `tick`); never blocks.
+    pub fn offer(&self, session: u64, k: u64, tick: impl FnOnce() -> Tick, scene: &Arc<Scene>) {
+        if k % self.every != 0 {
             return;
         }
-        let frame = Frame { session, tick: *tick, log_ns: crate::record::wall_clock_ns(), scene: scene.clone() };
+        let frame = Frame { session, tick: tick(), log_ns: crate::record::wall_clock_ns(), scene: scene.clone() };
         if self.tx.try_send(frame).is_err() {
             self.dropped.fetch_add(1, Ordering::Relaxed);
         }

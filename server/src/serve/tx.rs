@@ -110,13 +110,13 @@ pub fn record_and_tell(id: u64, s: &mut Stream, out: &OutTick, seen: &mut Vec<Se
     };
     match out {
         OutTick::Teleop(t) => {
-            let tick = t.to_tick();
             if let SessionRecorder::Teleop(rec, summary) = &mut s.recorder {
+                let tick = t.to_tick();
                 summary.add(&tick, 0);
                 rec.send(tick);
             }
             if let Some((feed, scene)) = &s.live {
-                feed.offer(id, &tick, scene);
+                feed.offer(id, t.k, || t.to_tick(), scene);
             }
             if let Some(p) = &mut s.ticks {
                 p.send(id, t, &s.claims);
@@ -125,7 +125,7 @@ pub fn record_and_tell(id: u64, s: &mut Stream, out: &OutTick, seen: &mut Vec<Se
             for (what, detail) in events::changes(s.flags, flags) {
                 tell(s, t.k, what, detail);
             }
-            (s.flags, s.last_k, s.last_e12) = (flags, t.k, Some(tick.e12[0].hypot(tick.e12[1])));
+            (s.flags, s.last_k, s.last_e12) = (flags, t.k, Some(t.e12[0].hypot(t.e12[1])));
         }
         OutTick::Task { tick, advanced, state } => {
             if *advanced {
