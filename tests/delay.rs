@@ -189,7 +189,6 @@ fn served_across(delay_ms: f64, method: Compensation) {
         attempt += 1;
         let (r, server_overruns, ticks) = served_once(delay_ms, method);
         teleop_tests::deadlines_missed(r.client_overruns, ticks);
-        teleop_tests::deadlines_missed(server_overruns, ticks);
         println!(
             "{} across {delay_ms} ms each way, run {attempt}: served tail ‖e12‖ {:.2} mm, headless up to {:.2} mm; \
              safe-state samples in the tail {}; overruns client {}, server {} of {ticks} ticks",
@@ -239,6 +238,7 @@ fn served_once(delay_ms: f64, method: Compensation) -> (teleop_client::DriveRepo
     let x0 = Vector2::from(master.sample().0);
     assert!(x0.iter().all(|v| v.is_finite()));
     let overruns = srv.servo_stats().overruns.load(std::sync::atomic::Ordering::Relaxed);
+    teleop_tests::servo_deadlines_missed(&srv);
     drop(proxy);
     srv.stop();
     (r, overruns, (sc.run.duration * sc.run.rate_hz) as u64)

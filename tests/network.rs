@@ -86,7 +86,7 @@ fn remote_master_coordinates_through_the_server() {
     teleop_tests::in_up_to_runs(3, || {
         let srv = server();
         let (got, conn) = run_master(srv.control_addr, "umif-assist", 8.0, 8.0);
-        teleop_tests::deadlines_missed(srv.servo_stats().overruns.load(std::sync::atomic::Ordering::Relaxed), 8000);
+        teleop_tests::servo_deadlines_missed(&srv);
         assert!(got.len() > 6000, "only {} server samples in 8 s", got.len());
         let tail = &got[got.len() - 1500..];
         let e12 = tail.iter().map(|s| norm2(&s.e12)).fold(0.0, f64::max);
@@ -378,7 +378,7 @@ fn thirty_two_clients_at_1khz_for_10s() {
         let c = srv.counters();
         let sent: u64 = results.iter().map(|(r, _)| r.sent).sum();
         teleop_tests::deadlines_missed(results.iter().map(|(r, _)| r.client_overruns).sum(), 32 * 10_000);
-        teleop_tests::deadlines_missed(srv.servo_stats().overruns.load(Relaxed), 10_000);
+        teleop_tests::servo_deadlines_missed(&srv);
         let received: u64 = results.iter().map(|(r, _)| r.received + r.refused + r.late).sum();
         let dropped: u64 = c.dropped.lock().unwrap().values().sum();
         println!(
@@ -588,7 +588,7 @@ fn a_lost_session_resumes_from_a_new_connection() {
         // when the re-synchronisation takes a while on a loaded machine: 8 s, the tail from 6 s.
         let r = teleop_client::drive(&mut second, &mut master, 8.0).unwrap();
         teleop_tests::deadlines_missed(r.client_overruns, 8000);
-        teleop_tests::deadlines_missed(srv.servo_stats().overruns.load(std::sync::atomic::Ordering::Relaxed), 10_000);
+        teleop_tests::servo_deadlines_missed(&srv);
         println!(
             "after resuming: tail max ‖e12‖ {:.3e} m while running, {} server samples, {} of the tail's in the safe state",
             r.e12_max_tail, r.received, r.safe_tail

@@ -120,6 +120,13 @@ pub fn deadlines_missed(missed: u64, of: u64) {
     MISSED.with(|m| m.set(m.get().max(percent)));
 }
 
+/// [`deadlines_missed`] with a served session's servo thread: its overruns among its ticks.
+pub fn servo_deadlines_missed(srv: &teleop_server::serve::Server) {
+    use std::sync::atomic::Ordering::Relaxed;
+    let stats = srv.servo_stats();
+    deadlines_missed(stats.overruns.load(Relaxed), stats.ticks.load(Relaxed));
+}
+
 thread_local! {
     static MISSED: std::cell::Cell<f64> = const { std::cell::Cell::new(0.0) };
 }
@@ -178,13 +185,12 @@ impl MachineLoad {
 
 impl std::fmt::Display for MachineLoad {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let pc = |t: u64| 100.0 * t as f64 / self.capacity.max(1) as f64;
+        let ours = 100.0 * self.ours as f64 / self.capacity.max(1) as f64;
         write!(
             f,
-            "this test used {:.0} % of the CPU time, other processes and the host {:.0} % (steal {:.0} %)",
-            pc(self.ours),
+            "this test used {ours:.0} % of the CPU time, other processes and the host {:.0} % (steal {:.0} %)",
             self.others_percent(),
-            pc(self.steal)
+            self.steal_percent()
         )
     }
 }
@@ -200,6 +206,13 @@ pub struct StarvationProbe {
 impl StarvationProbe {
     pub fn start() -> Self {
         Self { machine: machine_ticks(), ours: own_ticks() }
+    }
+
+    /// The machine's load over `span`, slept through.
+    pub fn during(span: std::time::Duration) -> MachineLoad {
+        let probe = Self::start();
+        std::thread::sleep(span);
+        probe.finish()
     }
 
     pub fn finish(self) -> MachineLoad {
@@ -236,17 +249,11 @@ fn own_ticks() -> u64 {
     f.iter().sum()
 }
 
-/// Waits, up to 30 s, for a half second in which the machine is not starved; returns what the
-/// last half second measured.
-pub fn wait_for_quiet() -> MachineLoad {
+/// Waits, up to 30 s, for a half second in which the machine is not starved.
+pub fn wait_for_quiet() {
     let until = std::time::Instant::now() + std::time::Duration::from_secs(30);
-    loop {
-        let probe = StarvationProbe::start();
-        std::thread::sleep(std::time::Duration::from_millis(500));
-        let load = probe.finish();
-        if !load.starved() || std::time::Instant::now() >= until {
-            return load;
-        }
+    while StarvationProbe::during(std::time::Duration::from_millis(500)).starved() && std::time::Instant::now() < until
+    {
     }
 }
 
