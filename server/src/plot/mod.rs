@@ -88,13 +88,15 @@ const MAX_MARKS: usize = 24;
 
 /// What happened when: the recording's events, and the moments its ticks' flags say the assist
 /// was switched or the safe state entered or left (a headless run has flags but no events); a
-/// flag's change within a tick of an event is that event's, not a second mark.
+/// flag's change within a tick of an event is that event's, not a second mark. Each mark is at
+/// its tick's own time; an event whose tick the recording lacks is placed by the scenario's
+/// rate, or not at all without one.
 fn marks_of(rec: &Recording) -> Vec<Mark> {
-    let rate = rec.scenario.as_ref().map(|s| s.run.rate_hz).or_else(|| match &rec.ticks[..] {
-        [a, b, ..] if b.t > a.t => Some(1.0 / (b.t - a.t)),
-        _ => None,
-    });
-    let Some(rate) = rate.filter(|r| r.is_finite() && *r > 0.0) else { return Vec::new() };
+    let rate = rec.scenario.as_ref().map(|s| s.run.rate_hz).filter(|r| r.is_finite() && *r > 0.0);
+    let time_of = |k: u64| match rec.ticks.binary_search_by_key(&k, |t| t.k) {
+        Ok(i) => Some(rec.ticks[i].t),
+        Err(_) => rate.map(|r| k as f64 / r),
+    };
     let mut marks: Vec<(u64, String)> = rec.events.iter().map(|e| (e.tick, e.what.replace('_', " "))).collect();
     let near_event = |k: u64| rec.events.iter().any(|e| e.tick.abs_diff(k) <= 1);
     for w in rec.ticks.windows(2) {
@@ -111,7 +113,7 @@ fn marks_of(rec: &Recording) -> Vec<Mark> {
     }
     marks.sort_by_key(|m| m.0);
     marks.truncate(MAX_MARKS);
-    marks.into_iter().map(|(k, label)| Mark { t: k as f64 / rate, label }).collect()
+    marks.into_iter().filter_map(|(k, label)| Some(Mark { t: time_of(k)?, label })).collect()
 }
 
 /// |v_x|, |v_y| and ‖v‖ of a planar error, each clamped to a floor for a log axis.
@@ -610,7 +612,6 @@ mod tests {
         for t in &mut rec.ticks[1500..1600] {
             t.safe_state = true;
         }
-        let rate = rec.scenario.as_ref().unwrap().run.rate_hz;
         // An event at the assist's switch (a served session's toggle) names it; the flag's
         // change is not marked again.
         rec.events = vec![
@@ -620,7 +621,12 @@ mod tests {
         let marks = marks_of(&rec);
         let labels: Vec<&str> = marks.iter().map(|m| m.label.as_str()).collect();
         assert_eq!(labels, ["reconfigured", "assist off", "safe state", "left the safe state"]);
-        assert_eq!(marks[0].t, 400.0 / rate);
+        // At the ticks' own times, whatever rate the scenario names (these ticks are 10 ms apart).
+        let at: Vec<f64> = marks.iter().map(|m| m.t).collect();
+        assert_eq!(at, [rec.ticks[400].t, rec.ticks[1200].t, rec.ticks[1500].t, rec.ticks[1600].t]);
+        rec.events.push(crate::record::Event { tick: 5000, what: "ended".into(), detail: String::new() });
+        let past_the_end = marks_of(&rec).last().unwrap().t;
+        assert_eq!(past_the_end, 5000.0 / rec.scenario.as_ref().unwrap().run.rate_hz, "an event past the ticks");
         let dir = scratch("marks-svg");
         let files = figures_with(&rec, None, &dir, Format::Svg, Options { log_errors: true }).unwrap();
         let e12 = std::fs::read_to_string(&files[4]).unwrap();
