@@ -20,6 +20,20 @@
 //! Writing and reading fail with a [`RecordError`]: the file or disk, or bytes that are not a
 //! recording of the kind asked for, named by file and by place in it.
 
+/// A tick message's `ros2msg` schema as ROS 2 tooling stores it: its definition in the ROS 2
+/// package `ros2/teleop_msgs` (what `ros2 bag` and Foxglove decode it with, and the one source
+/// of it), then its one dependency after a line of 80 `=` and a `MSG:` line.
+macro_rules! schema_text {
+    ($msg:literal) => {
+        concat!(
+            include_str!(concat!("../../../ros2/teleop_msgs/msg/", $msg, ".msg")),
+            "================================================================================\n",
+            "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
+        )
+    };
+}
+use schema_text;
+
 pub mod cdr;
 pub mod checkpoint;
 pub mod continuum;
@@ -888,9 +902,9 @@ mod tests {
         assert!(err.contains("CRC"), "{err}");
     }
 
-    /// `ros2/teleop_msgs` defines every tick message a recording carries, word for word as the
-    /// recording's schema (its main definition; the dependencies after the `=` line are ROS 2's
-    /// own), and builds it: `ros2 bag` and Foxglove decode recordings from the package.
+    /// `ros2/teleop_msgs` defines every tick message a recording carries (the recording's schema
+    /// is read from it: [`schema_text`]) and builds it with its dependencies: `ros2 bag` and
+    /// Foxglove decode recordings from the package.
     #[test]
     fn the_ros2_package_defines_every_recorded_message() {
         let pkg = Path::new(env!("CARGO_MANIFEST_DIR")).join("../ros2/teleop_msgs");
@@ -903,10 +917,8 @@ mod tests {
             (continuum_grasp::SCHEMA_NAME, continuum_grasp::SCHEMA_TEXT),
         ] {
             let ty = name.strip_prefix("teleop_msgs/msg/").expect("a teleop_msgs message");
-            let file = pkg.join(format!("msg/{ty}.msg"));
-            let defined = std::fs::read_to_string(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
-            let (main, deps) = text.split_once(&"=".repeat(80)).expect("the schema names its dependencies");
-            assert_eq!(defined, main, "{} differs from the recording's schema", file.display());
+            assert!(text.is_ascii(), "{ty}: not every consumer of ros2msg text decodes UTF-8");
+            let (_, deps) = text.split_once(&"=".repeat(80)).expect("the schema names its dependencies");
             assert!(cmake.contains(&format!("\"msg/{ty}.msg\"")), "CMakeLists.txt does not build {ty}");
             for dep in deps.lines().filter_map(|l| l.strip_prefix("MSG: ")) {
                 let pkg_name = dep.split('/').next().unwrap();
