@@ -895,11 +895,13 @@ mod tests {
         for cut in [0, 7, 8, 100, bytes.len() / 2, bytes.len() - 9, bytes.len() - 1] {
             assert!(read_bytes(&bytes[..cut]).is_err(), "a recording cut to {cut} of {} bytes read", bytes.len());
         }
-        // One flipped bit in the middle of the (only) chunk.
+        // One flipped bit in the middle of the (only) chunk: the chunk's CRC refuses it, or
+        // LZ4 already cannot decompress it (which of the two depends on the bytes, and they
+        // change with the wall-clock origin each recording carries).
         let mut flipped = bytes.clone();
         flipped[bytes.len() / 2] ^= 0x10;
         let err = format!("{:#}", read_bytes(&flipped).unwrap_err());
-        assert!(err.contains("CRC"), "{err}");
+        assert!(err.contains("CRC") || err.contains("LZ4"), "{err}");
     }
 
     /// `ros2/teleop_msgs` defines every tick message a recording carries (the recording's schema
