@@ -34,6 +34,10 @@ macro_rules! schema_text {
 }
 use schema_text;
 
+/// What an MCAP message record adds to its payload: the record's opcode and length (9 bytes)
+/// and the message header (22).
+const MESSAGE_OVERHEAD: usize = 9 + 22;
+
 pub mod cdr;
 pub mod checkpoint;
 pub mod continuum;
@@ -416,8 +420,7 @@ impl<M: Recorded> Recorder<M> {
 
     /// Counts a message of `len` payload bytes against the checkpoint by size.
     fn wrote(&mut self, len: usize) -> Result<()> {
-        // The record's opcode and length, and the message header.
-        self.unsaved += len as u64 + 9 + 22;
+        self.unsaved += (len + MESSAGE_OVERHEAD) as u64;
         if self.unsaved >= checkpoint::CHECKPOINT_BYTES {
             self.checkpoint()?;
         }
@@ -471,7 +474,7 @@ impl<M: Recorded> Recorder<M> {
                     log_time: ns,
                     publish_time: ns,
                 };
-                bytes += payload.len() + 9 + 22;
+                bytes += payload.len() + MESSAGE_OVERHEAD;
                 if let Err(e) = writer.write_to_known_channel(&header, payload) {
                     failed.get_or_insert(e);
                 }
@@ -500,10 +503,10 @@ impl<M: Recorded> Recorder<M> {
                 };
                 sc.scene.encode_frames(ns, &mut sc.buf);
                 self.writer.write_to_known_channel(&header(sc.tf_channel), &sc.buf).map_err(fail)?;
-                bytes += sc.buf.len() + 9 + 22;
+                bytes += sc.buf.len() + MESSAGE_OVERHEAD;
                 sc.scene.encode(t, ns, &mut sc.buf);
                 self.writer.write_to_known_channel(&header(sc.scene_channel), &sc.buf).map_err(fail)?;
-                bytes += sc.buf.len() + 9 + 22;
+                bytes += sc.buf.len() + MESSAGE_OVERHEAD;
                 sc.seq = sc.seq.wrapping_add(1);
             }
         }
