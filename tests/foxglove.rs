@@ -80,6 +80,10 @@ fn a_foxglove_client_sees_each_session_drawn_as_its_ticks_say() {
         assert_eq!(counters.bad_input.load(Relaxed), 2);
         // The client without the subprotocol, and the silent connection after its second.
         assert_eq!(counters.refused.load(Relaxed), 2);
+        // One viewer finished its handshake, and reading as it went it missed nothing.
+        assert_eq!(counters.viewers.load(Relaxed), 1);
+        assert_eq!(counters.unsent.load(Relaxed), 0, "a viewer reading everything was sent everything");
+        println!("frames the view's queue had no room for: {}", counters.dropped.load(Relaxed));
         drop(silent);
         // The bad requests disturbed nothing: the session ran to its end, coordinated.
         assert_eq!(drove.refused, 0);

@@ -245,7 +245,7 @@ impl RecordConfig {
 }
 
 /// Every how many ticks at `rate_hz` something wanted `hz` times a second comes (0: never).
-fn every(hz: f64, rate_hz: f64) -> u64 {
+pub fn every(hz: f64, rate_hz: f64) -> u64 {
     if hz > 0.0 && hz.is_finite() {
         (rate_hz / hz).round().max(1.0) as u64
     } else {

@@ -61,8 +61,7 @@ struct Frame {
 pub struct Feed {
     tx: SyncSender<Frame>,
     every: u64,
-    /// Frames the queue had no room for.
-    pub dropped: AtomicU64,
+    counters: Arc<ViewCounters>,
 }
 
 impl Feed {
@@ -74,15 +73,18 @@ impl Feed {
         }
         let frame = Frame { session, tick: tick(), log_ns: crate::record::wall_clock_ns(), scene: scene.clone() };
         if self.tx.try_send(frame).is_err() {
-            self.dropped.fetch_add(1, Ordering::Relaxed);
+            self.counters.dropped.fetch_add(1, Ordering::Relaxed);
         }
     }
 }
 
-/// What the view counted, for tests and the log.
+/// What the view counted ([`Server::foxglove_counters`](super::Server::foxglove_counters)).
 #[derive(Debug, Default)]
 pub struct ViewCounters {
+    /// Viewers whose handshake completed, since the start.
     pub viewers: AtomicU64,
+    /// Frames the send thread offered that the view's queue had no room for.
+    pub dropped: AtomicU64,
     pub refused: AtomicU64,
     /// Messages a slow viewer did not get.
     pub unsent: AtomicU64,
@@ -94,12 +96,16 @@ pub struct ViewCounters {
 /// (for [`spawn`]).
 pub fn feed(rate_hz: f64) -> (Arc<Feed>, Frames) {
     let (tx, rx) = sync_channel(QUEUE);
-    let every = (rate_hz / HZ).round().max(1.0) as u64;
-    (Arc::new(Feed { tx, every, dropped: AtomicU64::new(0) }), Frames(rx))
+    let every = teleop_core::sim::scenario::every(HZ, rate_hz);
+    let counters = Arc::new(ViewCounters::default());
+    (Arc::new(Feed { tx, every, counters: counters.clone() }), Frames { rx, counters })
 }
 
-/// The view's end of its queue.
-pub struct Frames(Receiver<Frame>);
+/// The view's end of its queue, and what it counts.
+pub struct Frames {
+    rx: Receiver<Frame>,
+    counters: Arc<ViewCounters>,
+}
 
 /// Starts the view's thread on `listener`, serving `frames`; it runs until the server stops.
 pub fn spawn(
@@ -108,16 +114,17 @@ pub fn spawn(
     shared: Arc<Shared>,
 ) -> std::io::Result<(Arc<ViewCounters>, std::thread::JoinHandle<()>)> {
     listener.set_nonblocking(true)?;
-    let counters = Arc::new(ViewCounters::default());
+    let counters = frames.counters;
     let view = View {
         listener,
-        rx: frames.0,
+        rx: frames.rx,
         stop: shared,
         counters: counters.clone(),
         viewers: Vec::new(),
         handshakes: Vec::new(),
         sessions: BTreeMap::new(),
         next_channel: 1,
+        payloads: Default::default(),
     };
     let thread = std::thread::Builder::new().name("teleop-foxglove".into()).spawn(move || view.run())?;
     Ok((counters, thread))
@@ -131,7 +138,7 @@ struct Channels {
 }
 
 impl Channels {
-    fn advertised(&self, session: u64) -> serde_json::Value {
+    fn advertised(&self, session: u64) -> [serde_json::Value; 3] {
         let topic = |what: &str| format!("/session_{session:016x}/{what}");
         let channel = |id: u32, what: &str, name: &str, schema: &str| {
             serde_json::json!({
@@ -139,11 +146,11 @@ impl Channels {
                 "schemaName": name, "schema": schema, "schemaEncoding": "jsonschema",
             })
         };
-        serde_json::json!([
+        [
             channel(self.first, "scene", SCENE_SCHEMA_NAME, SCENE_SCHEMA),
             channel(self.first + 1, "tf", TF_SCHEMA_NAME, TF_SCHEMA),
             channel(self.first + 2, "tick", "teleop.LiveTick", TICK_SCHEMA),
-        ])
+        ]
     }
 }
 
@@ -162,20 +169,21 @@ struct View {
     handshakes: Vec<Pending>,
     sessions: BTreeMap<u64, Channels>,
     next_channel: u32,
+    /// The scene's, the frames' and the tick's payloads of the frame being published.
+    payloads: [Vec<u8>; 3],
 }
 
 impl View {
     fn run(mut self) {
-        let mut buf = Vec::with_capacity(8192);
         while !self.stop.stop.load(Ordering::Relaxed) {
             self.accept();
             match self.rx.recv_timeout(Duration::from_millis(10)) {
-                Ok(frame) => self.publish(frame, &mut buf),
+                Ok(frame) => self.publish(frame),
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => break,
             }
             while let Ok(frame) = self.rx.try_recv() {
-                self.publish(frame, &mut buf);
+                self.publish(frame);
             }
             self.read();
             self.withdraw_gone();
@@ -226,11 +234,8 @@ impl View {
                     "op": "serverInfo", "name": "teleop-server", "capabilities": [],
                     "metadata": {"version": env!("CARGO_PKG_VERSION")},
                 });
-                let channels: Vec<serde_json::Value> = self
-                    .sessions
-                    .iter()
-                    .flat_map(|(id, c)| c.advertised(*id).as_array().cloned().unwrap_or_default())
-                    .collect();
+                let channels: Vec<serde_json::Value> =
+                    self.sessions.iter().flat_map(|(id, c)| c.advertised(*id)).collect();
                 let advertise = serde_json::json!({"op": "advertise", "channels": channels});
                 if send_text(&mut ws, &info).and_then(|()| send_text(&mut ws, &advertise)).is_ok() {
                     self.viewers.push(Viewer { ws, subscribed: HashMap::new() });
@@ -245,7 +250,7 @@ impl View {
     }
 
     /// Sends a frame to its subscribers, advertising its session's channels first if new.
-    fn publish(&mut self, f: Frame, buf: &mut Vec<u8>) {
+    fn publish(&mut self, f: Frame) {
         if !self.sessions.contains_key(&f.session) {
             let c = Channels { first: self.next_channel, last_frame: Instant::now() };
             self.next_channel += 3;
@@ -256,23 +261,30 @@ impl View {
         let c = self.sessions.get_mut(&f.session).expect("inserted above");
         c.last_frame = Instant::now();
         let first = c.first;
-        // Drawn only when somebody looks: 64 sessions' scenes are megabytes of JSON a second.
-        let ids = first..first + 3;
-        if !self.viewers.iter().any(|v| v.subscribed.keys().any(|ch| ids.contains(ch))) {
+        // Each payload drawn only when somebody looks at its channel: 64 sessions' scenes are
+        // megabytes of JSON a second, and a plot panel wants the tick alone.
+        let wanted: [bool; 3] =
+            std::array::from_fn(|i| self.viewers.iter().any(|v| v.subscribed.contains_key(&(first + i as u32))));
+        if !wanted.contains(&true) {
             return;
         }
-        let mut payloads: [(u32, Vec<u8>); 3] = Default::default();
-        f.scene.encode(&f.tick, f.log_ns, buf);
-        payloads[0] = (first, buf.clone());
-        f.scene.encode_frames(f.log_ns, buf);
-        payloads[1] = (first + 1, buf.clone());
-        buf.clear();
-        serde_json::to_writer(&mut *buf, &LiveTick::of(&f.tick, f.log_ns)).expect("a tick serializes to memory");
-        payloads[2] = (first + 2, buf.clone());
+        let [scene, frames, tick] = &mut self.payloads;
+        if wanted[0] {
+            f.scene.encode(&f.tick, f.log_ns, scene);
+        }
+        if wanted[1] {
+            f.scene.encode_frames(f.log_ns, frames);
+        }
+        if wanted[2] {
+            tick.clear();
+            serde_json::to_writer(&mut *tick, &LiveTick::of(&f.tick, f.log_ns)).expect("a tick serializes to memory");
+        }
+        // A channel nobody wants is in nobody's subscriptions: its stale buffer is never sent.
+        let payloads = [(first, &*scene), (first + 1, &*frames), (first + 2, &*tick)];
         let counters = &self.counters;
         self.viewers.retain_mut(|v| {
-            for (channel, payload) in &payloads {
-                let Some(&sub) = v.subscribed.get(channel) else { continue };
+            for (channel, payload) in payloads {
+                let Some(&sub) = v.subscribed.get(&channel) else { continue };
                 // Message Data: opcode 1, the subscription, the time (ns), the payload.
                 let mut data = Vec::with_capacity(13 + payload.len());
                 data.push(0x01);
