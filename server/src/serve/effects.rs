@@ -147,7 +147,7 @@ pub(super) fn step(st: &State, e: Effect, out: &mut Outcome, ending: Option<(u64
                 for info in &mut sessions {
                     if let Some(s) = registry.get(&info.session) {
                         info.ticks = s.last_k;
-                        info.e12_m = s.last_e12;
+                        info.e12_m = s.last_e12.map(|[x, y]| x.hypot(y));
                         info.rtt_p50_us = (s.rtt.count() > 0).then(|| s.rtt.quantile(0.5) as f64 / 1e3);
                     }
                 }

@@ -125,7 +125,7 @@ pub fn record_and_tell(id: u64, s: &mut Stream, out: &OutTick, seen: &mut Vec<Se
             for (what, detail) in events::changes(s.flags, flags) {
                 tell(s, t.k, what, detail);
             }
-            (s.flags, s.last_k, s.last_e12) = (flags, t.k, Some(t.e12[0].hypot(t.e12[1])));
+            (s.flags, s.last_k, s.last_e12) = (flags, t.k, Some(t.e12));
         }
         OutTick::Task { tick, advanced, state } => {
             if *advanced {
