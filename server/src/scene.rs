@@ -118,11 +118,14 @@ impl Scene {
         let stamp = Time::of(log_ns);
         let arm = |arm: &teleop_plants::Wam2, q: [f64; 2], x: [f64; 2], elbow: f64| -> Vec<Point> {
             let x = nalgebra::Vector2::from(x);
-            let mut q = nalgebra::Vector2::from(q);
-            if (arm.chain.end_effector(&q) - x).norm() > 1e-9 {
-                q = arm.chain.inverse(&x, elbow).unwrap_or(q);
+            let q = nalgebra::Vector2::from(q);
+            let mut p = arm.chain.joint_positions(&q);
+            // The tool not at x: q is absent (zeros, a served master's); drawn from x.
+            if (p[2] - x).norm() > 1e-9 {
+                if let Some(q) = arm.chain.inverse(&x, elbow) {
+                    p = arm.chain.joint_positions(&q);
+                }
             }
-            let p = arm.chain.joint_positions(&q);
             p[..3].iter().map(|v| Point { x: v[0], y: v[1], z: 0.0 }).collect()
         };
         let line = |kind, points, color, thickness| Line {
@@ -359,9 +362,9 @@ pub struct Transform {
     pub rotation: Quaternion,
 }
 
-/// A tick's coordination signals for a live view's plots: what Foxglove's plot panel and the
-/// web view draw (‖e₁₁‖, ‖e₁₂‖, the passivity integral), with the positions and forces the
-/// scene is drawn from, stamped like the scene.
+/// A tick's coordination signals for a live view's plots: what Foxglove's plot panel draws
+/// (‖e₁₁‖, ‖e₁₂‖, the passivity integral), with the positions and forces the scene is drawn
+/// from, stamped like the scene.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct LiveTick {
     pub timestamp: Time,
@@ -513,7 +516,7 @@ mod tests {
     }
 
     /// A force of zero draws no arrow (it has no direction); the JSON matches its schema's
-    /// required fields at every level that has them.
+    /// required fields at every level that has them, and the live tick its schema exactly.
     #[test]
     fn no_force_no_arrow_and_the_json_has_every_required_field() {
         let sc = scenario("umif-noassist");
@@ -536,6 +539,16 @@ mod tests {
             assert!(f["transforms"][0].get(key.as_str().unwrap()).is_some(), "transform field {key} missing");
         }
         assert_eq!(f["transforms"][1]["child_frame_id"], SLAVE_FRAME);
+        // The live tick's schema names exactly the fields it has, every one required.
+        let live = serde_json::to_value(LiveTick::of(&tick, 5)).unwrap();
+        let fields: std::collections::BTreeSet<&str> = live.as_object().unwrap().keys().map(String::as_str).collect();
+        let schema: serde_json::Value = serde_json::from_str(TICK_SCHEMA).unwrap();
+        let required: std::collections::BTreeSet<&str> =
+            schema["required"].as_array().unwrap().iter().map(|k| k.as_str().unwrap()).collect();
+        let described: std::collections::BTreeSet<&str> =
+            schema["properties"].as_object().unwrap().keys().map(String::as_str).collect();
+        assert_eq!(fields, required, "TICK_SCHEMA's required fields");
+        assert_eq!(fields, described, "TICK_SCHEMA's properties");
     }
 
     /// A wall is drawn as a segment through its point, across its normal; a disc as its circle.
