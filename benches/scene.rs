@@ -1,8 +1,9 @@
 //! What a live view costs per session: one frame of Foxglove live (the scene, its frames and
-//! the tick for plots, each serialized to JSON as `serve/foxglove.rs` sends them), beside, in
-//! the same run, what the recorder does with every tick (its CDR encoding) and one UMIF session
-//! tick of the servo thread. The view sends 30 frames a second per session; the figures and the
-//! arithmetic for 64 sessions are in BENCHMARKS.md.
+//! the tick for plots, each serialized to JSON as `serve/foxglove.rs` sends them) and the scene
+//! and frames a recording carries at `record.scene_hz`, beside, in the same run, what the
+//! recorder does with every tick (its CDR encoding). The view sends 30 frames a second per
+//! session; the figures, a servo tick's cost (`--bench laws`) and the arithmetic for 64 sessions
+//! are in BENCHMARKS.md.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
@@ -37,6 +38,15 @@ fn live(c: &mut Criterion) {
             scene.encode_frames(log_ns, &mut buf);
             buf.clear();
             serde_json::to_writer(&mut buf, &LiveTick::of(black_box(&tick), log_ns)).unwrap();
+            black_box(scene_len + buf.len())
+        })
+    });
+    // What the recorder writes at record.scene_hz: the scene and its frames, no plot tick.
+    g.bench_function("recorded_scene_json", |b| {
+        b.iter(|| {
+            scene.encode(black_box(&tick), log_ns, &mut buf);
+            let scene_len = buf.len();
+            scene.encode_frames(log_ns, &mut buf);
             black_box(scene_len + buf.len())
         })
     });
