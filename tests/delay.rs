@@ -177,7 +177,7 @@ fn a_link_is_reproducible_from_its_seed() {
 ///
 /// The claim is about the product, not about a starved machine: it is judged in up to three
 /// runs (`in_up_to_runs`), a run not counted when the kernel shows the machine starved or the
-/// client or the servo thread missed more than a tenth of their deadlines (one CI run measured
+/// servo thread missed more than a tenth of its deadlines (one CI run measured
 /// 17 mm against a 14 mm bound with a neighbour on the cores; another, 4–13 mm against 2 mm
 /// with two thirds of the client's ticks overrun and a third of the host's CPU time stolen).
 fn served_across(delay_ms: f64, method: Compensation) {
@@ -188,7 +188,6 @@ fn served_across(delay_ms: f64, method: Compensation) {
     teleop_tests::in_up_to_runs(3, || {
         attempt += 1;
         let (r, server_overruns, ticks) = served_once(delay_ms, method);
-        teleop_tests::deadlines_missed(r.client_overruns, ticks);
         println!(
             "{} across {delay_ms} ms each way, run {attempt}: served tail ‖e12‖ {:.2} mm, headless up to {:.2} mm; \
              safe-state samples in the tail {}; overruns client {}, server {} of {ticks} ticks",

@@ -67,8 +67,7 @@ pub fn real_time() -> std::sync::RwLockWriteGuard<'static, ()> {
 /// account of the CPU time ([`StarvationProbe`]) shows other processes or the host's steal took
 /// more than [`STARVED_PERCENT`] of it, or the run itself missed more than
 /// [`MISSED_DEADLINES_PERCENT`] of its deadlines (what the body told [`deadlines_missed`]: a
-/// session whose servo or client loop missed that many did not run in real time, whatever the
-/// reason). After [`UNCOUNTED_RUNS`] such runs without `runs` counted failures the claim is
+/// servo thread sleeping to absolute deadlines that missed that many did not get real time). After [`UNCOUNTED_RUNS`] such runs without `runs` counted failures the claim is
 /// **inconclusive**: the test says so, lists it in the file `TELEOP_INCONCLUSIVE` names (the test
 /// script prints them after the tests), and does not fail: it measured the machine, not the
 /// product.
@@ -114,7 +113,9 @@ pub fn in_up_to_runs(runs: u32, mut body: impl FnMut()) {
 }
 
 /// Tells [`in_up_to_runs`] how many of its deadlines the current run missed (the worst of what
-/// it is told counts): a servo thread's overruns, a client's late ticks.
+/// it is told counts): a servo thread's overruns. Not a client's late ticks: the client's wait is
+/// rounded up to the kernel's tick (see `teleop_client::downlink`), so its lateness is the
+/// product's, not the machine's.
 pub fn deadlines_missed(missed: u64, of: u64) {
     let percent = 100.0 * missed as f64 / of.max(1) as f64;
     MISSED.with(|m| m.set(m.get().max(percent)));

@@ -123,45 +123,41 @@ impl<S: Sample> Downlink<S> {
         deadline: std::time::Instant,
         mut on_sample: impl FnMut(S, u64),
     ) -> std::io::Result<()> {
-        let mut buf = [0u8; BUF];
-        loop {
-            // The socket stays non-blocking: drain what is there, then wait for more with a
-            // timeout kept to the microsecond. A blocking read with the socket's read timeout
-            // would round the wait up to the kernel's tick (measured: 8 ms for a 0.5 ms timeout
-            // at 250 Hz), so a tick with no sample due before its deadline would end at the next
-            // sample's arrival or milliseconds late, and the client would tick in bursts.
-            loop {
-                match self.udp.recv(&mut buf) {
-                    Ok(n) => {
-                        let at = self.now_ns();
-                        if let Some(s) = self.accept(&buf[..n], at) {
-                            on_sample(s, at);
-                        }
+        self.udp.set_nonblocking(false)?;
+        let result = self.receive_blocking_until(deadline, &mut on_sample);
+        // Non-blocking again whatever happened: `receive` and `receive_one` rely on it.
+        let restored = self.udp.set_nonblocking(true);
+        result.and(restored)
+    }
+
+    // The wait is a blocking read under the socket's read timeout, which the kernel rounds up
+    // to its tick (8 ms measured for 0.5 ms at 250 Hz): a tick ends at the first server sample
+    // after its deadline, or that late when none comes. A wait kept to the microsecond (ppoll)
+    // was measured too: it costs a second wake-up per tick, and 32 clients at 1 kHz on two
+    // cores then lost a tenth of their samples to the starved server where this wait loses none.
+    // Phase-locked masters (a sample's reply arriving just before the client's deadline) would
+    // make the precise wait free.
+    fn receive_blocking_until(
+        &mut self,
+        deadline: std::time::Instant,
+        on_sample: &mut impl FnMut(S, u64),
+    ) -> std::io::Result<()> {
+        while let Some(wait) = deadline.checked_duration_since(std::time::Instant::now()).filter(|w| !w.is_zero()) {
+            self.udp.set_read_timeout(Some(wait))?;
+            let mut buf = [0u8; BUF];
+            match self.udp.recv(&mut buf) {
+                Ok(n) => {
+                    let at = self.now_ns();
+                    if let Some(s) = self.accept(&buf[..n], at) {
+                        on_sample(s, at);
                     }
-                    Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
-                    Err(e) => return Err(e),
                 }
-            }
-            match deadline.checked_duration_since(std::time::Instant::now()).filter(|w| !w.is_zero()) {
-                Some(wait) => {
-                    wait_readable(&self.udp, wait);
-                }
-                None => return Ok(()),
+                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => break,
+                Err(e) => return Err(e),
             }
         }
+        Ok(())
     }
-}
-
-/// Waits up to `timeout` for the socket to be readable. `ppoll` because its timeout is kept to
-/// the microsecond, where a socket's read timeout (and `poll`'s milliseconds) is rounded up to
-/// the kernel's tick: up to 4 ms at 250 Hz, 8 ms measured.
-pub(crate) fn wait_readable(sock: &UdpSocket, timeout: std::time::Duration) {
-    use std::os::fd::AsRawFd;
-    let mut fd = libc::pollfd { fd: sock.as_raw_fd(), events: libc::POLLIN, revents: 0 };
-    let ts = libc::timespec { tv_sec: timeout.as_secs() as libc::time_t, tv_nsec: timeout.subsec_nanos() as _ };
-    // SAFETY: one valid pollfd, a valid timespec, no signal mask. An error (EINTR) only means
-    // the caller's loop comes round sooner.
-    unsafe { libc::ppoll(&mut fd, 1, &ts, std::ptr::null()) };
 }
 
 /// A larger receive buffer, so that a client thread descheduled for a few milliseconds does not
@@ -183,34 +179,5 @@ pub(crate) fn grow_receive_buffer(sock: &UdpSocket, bytes: i32) {
     };
     if set(libc::SO_RCVBUFFORCE) != 0 {
         set(libc::SO_RCVBUF);
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use std::time::{Duration, Instant};
-
-    /// A tick with nothing to receive ends at its deadline, not at the kernel's next tick: 200
-    /// ticks of 1 ms on a silent socket, counted by how late each wait ended. A wait rounded up
-    /// to the kernel's tick (a socket read timeout: 4 ms at 250 Hz, 8 ms measured) ends more than
-    /// 3 ms late every time; a loaded machine wakes that late now and then, not for a quarter of
-    /// the ticks.
-    #[test]
-    fn a_silent_tick_ends_at_its_deadline_not_at_the_kernels_next_tick() {
-        let udp = UdpSocket::bind("127.0.0.1:0").unwrap();
-        udp.set_nonblocking(true).unwrap();
-        let mut down = Downlink::<ServerSample>::new(udp, SessionKey::new(&[7; 32]));
-        let start = Instant::now();
-        let ticks = 200;
-        let mut very_late = 0;
-        for k in 1..=ticks {
-            let deadline = start + Duration::from_millis(k);
-            down.receive_until(deadline, |_, _| panic!("nothing was sent")).unwrap();
-            if Instant::now() > deadline + Duration::from_millis(3) {
-                very_late += 1;
-            }
-        }
-        assert!(very_late * 4 < ticks, "{very_late} of {ticks} silent ticks ended more than 3 ms late");
     }
 }
