@@ -364,6 +364,9 @@ fn thirty_two_clients_at_1khz_for_10s() {
                     let mut conn =
                         Connection::join(addr, "test", SECRET, ScenarioRequest::Builtin { name: "umif-assist".into() })
                             .expect("join");
+                    // 32 clients in one process on two cores: the wait that wakes once a tick
+                    // (`Downlink::precise_wait`), or their second wake-ups starve the server.
+                    conn.down.precise_wait = false;
                     let q0 = Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
                     let mut master = SimMaster::new(sc.master.arm(), q0, sc.operator, StepConfig::default());
                     let mut report = teleop_client::drive(&mut conn, &mut master, 10.0).expect("drive");

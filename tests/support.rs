@@ -113,9 +113,9 @@ pub fn in_up_to_runs(runs: u32, mut body: impl FnMut()) {
 }
 
 /// Tells [`in_up_to_runs`] how many of its deadlines the current run missed (the worst of what
-/// it is told counts): a servo thread's overruns. Not a client's late ticks: the client's wait is
-/// rounded up to the kernel's tick (see `teleop_client::downlink`), so its lateness is the
-/// product's, not the machine's.
+/// it is told counts): a servo thread's overruns, whose sleep to absolute deadlines only a
+/// starved machine makes late. Not a client's late ticks: a client waiting coarsely
+/// (`Downlink::precise_wait` off) is late by design.
 pub fn deadlines_missed(missed: u64, of: u64) {
     let percent = 100.0 * missed as f64 / of.max(1) as f64;
     MISSED.with(|m| m.set(m.get().max(percent)));

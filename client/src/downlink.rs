@@ -52,6 +52,15 @@ pub struct Downlink<S: Sample = ServerSample> {
     /// The newest server sample's send time (server clock) and its arrival (client clock),
     /// echoed in master samples so that the server measures every client's round trip.
     pub(crate) newest: Option<(u64, u64)>,
+    /// How [`receive_until`](Self::receive_until) waits. On (the default): to the microsecond
+    /// (`ppoll`), so a tick ends at its deadline, at the price of a second wake-up a tick (at
+    /// the deadline, beside the sample's arrival). Off: a blocking read under the socket's read
+    /// timeout, which the kernel rounds up to its tick (8 ms measured for 0.5 ms at 250 Hz), so
+    /// a tick ends at the first sample after its deadline, waking once. Measured: a served
+    /// model-mediated session across 150 ms, 1.5–2.0 mm of tail ‖e₁₂‖ on, 2.5–9.0 mm off (its
+    /// bound 2.05 mm); 32 clients at 1 kHz in one process on two cores, 1–23 % of their samples
+    /// lost on, none off (the server starved of the cores). Off for many clients in one process.
+    pub precise_wait: bool,
     kind: std::marker::PhantomData<S>,
 }
 
@@ -66,6 +75,7 @@ impl<S: Sample> Downlink<S> {
             late: 0,
             skipped: 0,
             newest: None,
+            precise_wait: true,
             kind: std::marker::PhantomData,
         }
     }
@@ -123,20 +133,46 @@ impl<S: Sample> Downlink<S> {
         deadline: std::time::Instant,
         mut on_sample: impl FnMut(S, u64),
     ) -> std::io::Result<()> {
+        if !self.precise_wait {
+            return self.receive_coarsely_until(deadline, &mut on_sample);
+        }
+        let mut buf = [0u8; BUF];
+        loop {
+            // The socket stays non-blocking: drain what is there, then wait for more with a
+            // timeout kept to the microsecond (`ppoll`).
+            loop {
+                match self.udp.recv(&mut buf) {
+                    Ok(n) => {
+                        let at = self.now_ns();
+                        if let Some(s) = self.accept(&buf[..n], at) {
+                            on_sample(s, at);
+                        }
+                    }
+                    Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                    Err(e) => return Err(e),
+                }
+            }
+            match deadline.checked_duration_since(std::time::Instant::now()).filter(|w| !w.is_zero()) {
+                Some(wait) => wait_readable(&self.udp, wait),
+                None => return Ok(()),
+            }
+        }
+    }
+
+    /// The wait with [`precise_wait`](Self::precise_wait) off: a blocking read under the
+    /// socket's read timeout.
+    fn receive_coarsely_until(
+        &mut self,
+        deadline: std::time::Instant,
+        on_sample: &mut impl FnMut(S, u64),
+    ) -> std::io::Result<()> {
         self.udp.set_nonblocking(false)?;
-        let result = self.receive_blocking_until(deadline, &mut on_sample);
+        let result = self.receive_blocking_until(deadline, on_sample);
         // Non-blocking again whatever happened: `receive` and `receive_one` rely on it.
         let restored = self.udp.set_nonblocking(true);
         result.and(restored)
     }
 
-    // The wait is a blocking read under the socket's read timeout, which the kernel rounds up
-    // to its tick (8 ms measured for 0.5 ms at 250 Hz): a tick ends at the first server sample
-    // after its deadline, or that late when none comes. A wait kept to the microsecond (ppoll)
-    // was measured too: it costs a second wake-up per tick, and 32 clients at 1 kHz on two
-    // cores then lost a tenth of their samples to the starved server where this wait loses none.
-    // Phase-locked masters (a sample's reply arriving just before the client's deadline) would
-    // make the precise wait free.
     fn receive_blocking_until(
         &mut self,
         deadline: std::time::Instant,
@@ -160,6 +196,18 @@ impl<S: Sample> Downlink<S> {
     }
 }
 
+/// Waits up to `timeout` for the socket to be readable. `ppoll` because its timeout is kept to
+/// the microsecond, where a socket's read timeout (and `poll`'s milliseconds) is rounded up to
+/// the kernel's tick: up to 4 ms at 250 Hz, 8 ms measured.
+pub(crate) fn wait_readable(sock: &UdpSocket, timeout: std::time::Duration) {
+    use std::os::fd::AsRawFd;
+    let mut fd = libc::pollfd { fd: sock.as_raw_fd(), events: libc::POLLIN, revents: 0 };
+    let ts = libc::timespec { tv_sec: timeout.as_secs() as libc::time_t, tv_nsec: timeout.subsec_nanos() as _ };
+    // SAFETY: one valid pollfd, a valid timespec, no signal mask. An error (EINTR) only means
+    // the caller's loop comes round sooner.
+    unsafe { libc::ppoll(&mut fd, 1, &ts, std::ptr::null()) };
+}
+
 /// A larger receive buffer, so that a client thread descheduled for a few milliseconds does not
 /// lose server samples (forced past `rmem_max` when privileged).
 pub(crate) fn grow_receive_buffer(sock: &UdpSocket, bytes: i32) {
@@ -179,5 +227,34 @@ pub(crate) fn grow_receive_buffer(sock: &UdpSocket, bytes: i32) {
     };
     if set(libc::SO_RCVBUFFORCE) != 0 {
         set(libc::SO_RCVBUF);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::{Duration, Instant};
+
+    /// A tick with nothing to receive ends at its deadline, not at the kernel's next tick: 200
+    /// ticks of 1 ms on a silent socket, counted by how late each wait ended. A wait rounded up
+    /// to the kernel's tick (a socket read timeout: 4 ms at 250 Hz, 8 ms measured) ends more than
+    /// 3 ms late every time; a loaded machine wakes that late now and then, not for a quarter of
+    /// the ticks.
+    #[test]
+    fn a_silent_tick_ends_at_its_deadline_not_at_the_kernels_next_tick() {
+        let udp = UdpSocket::bind("127.0.0.1:0").unwrap();
+        udp.set_nonblocking(true).unwrap();
+        let mut down = Downlink::<ServerSample>::new(udp, SessionKey::new(&[7; 32]));
+        let start = Instant::now();
+        let ticks = 200;
+        let mut very_late = 0;
+        for k in 1..=ticks {
+            let deadline = start + Duration::from_millis(k);
+            down.receive_until(deadline, |_, _| panic!("nothing was sent")).unwrap();
+            if Instant::now() > deadline + Duration::from_millis(3) {
+                very_late += 1;
+            }
+        }
+        assert!(very_late * 4 < ticks, "{very_late} of {ticks} silent ticks ended more than 3 ms late");
     }
 }

@@ -412,18 +412,6 @@ fn loopback_like(addr: SocketAddr) -> SocketAddr {
     if addr.is_ipv4() { "127.0.0.1:0" } else { "[::1]:0" }.parse().expect("literal")
 }
 
-/// Waits up to `timeout` for the socket to be readable. `ppoll` because its timeout is kept to
-/// the microsecond, where a socket's read timeout is rounded up to the kernel's tick (up to
-/// 4 ms): a release would be late by that much.
-fn wait_readable(sock: &UdpSocket, timeout: Duration) {
-    use std::os::fd::AsRawFd;
-    let mut fd = libc::pollfd { fd: sock.as_raw_fd(), events: libc::POLLIN, revents: 0 };
-    let ts = libc::timespec { tv_sec: timeout.as_secs() as libc::time_t, tv_nsec: timeout.subsec_nanos() as _ };
-    // SAFETY: one valid pollfd, a valid timespec, no signal mask. An error (EINTR) only means
-    // the loop comes round sooner.
-    unsafe { libc::ppoll(&mut fd, 1, &ts, std::ptr::null()) };
-}
-
 impl Proxy {
     /// Relays between clients and `upstream` (the server's streaming address) on loopback, `up`
     /// applied to what the client sends and `down` to what the server sends back.
@@ -471,7 +459,7 @@ impl Proxy {
             while !stop2.load(Ordering::Relaxed) {
                 let wait = relay.next_release().map_or(IDLE_WAIT, |at| at.saturating_duration_since(Instant::now()));
                 if !wait.is_zero() {
-                    wait_readable(&sock, wait.min(IDLE_WAIT));
+                    crate::downlink::wait_readable(&sock, wait.min(IDLE_WAIT));
                 }
                 for _ in 0..BATCH {
                     match sock.recv_from(&mut buf) {
