@@ -57,7 +57,7 @@ pub struct Downlink<S: Sample = ServerSample> {
     /// the deadline, beside the sample's arrival). Off: a blocking read under the socket's read
     /// timeout, which the kernel rounds up to its tick (8 ms measured for 0.5 ms at 250 Hz), so
     /// a tick ends at the first sample after its deadline, waking once. Measured: a served
-    /// model-mediated session across 150 ms, 1.5–2.0 mm of tail ‖e₁₂‖ on, 2.5–9.0 mm off (its
+    /// model-mediated session across 150 ms, 1.2–2.0 mm of tail ‖e₁₂‖ on, 2.5–9.0 mm off (its
     /// bound 2.05 mm); 32 clients at 1 kHz in one process on two cores, 1–23 % of their samples
     /// lost on, none off (the server starved of the cores). Off for many clients in one process.
     pub precise_wait: bool,
