@@ -144,6 +144,15 @@ impl Verifier {
         }
     }
 
+    /// Whether `secret` is the credential's, checked from its salted form in constant time:
+    /// how a server checks a secret typed into a page (the web view's login), where the
+    /// challenge–response of the control channel is not available. Costs one Argon2id.
+    pub fn accepts_secret(&self, secret: &[u8]) -> bool {
+        let Ok(salted) = salted(secret, &self.salt, self.kdf) else { return false };
+        let h = sha256(&keys(&salted).0);
+        h.iter().zip(&self.stored_key).fold(0u8, |d, (a, b)| d | (a ^ b)) == 0
+    }
+
     /// The ClientKey `proof` carries, if it is the credential's answer to this exchange.
     pub fn check(
         &self,
@@ -290,6 +299,19 @@ mod tests {
         assert_eq!(session_key(&client_key, 9, &CN, &SN), c.session_key(9, &CN, &SN), "one key on both sides");
         assert_ne!(c.session_key(9, &CN, &SN), c.session_key(10, &CN, &SN), "per session");
         assert_ne!(v.stored_key, client_key, "the verifier does not hold the key a client proves");
+    }
+
+    /// A page's login: the secret itself is accepted, any other (one byte off, empty, the
+    /// salted form) is not, nor is anything by an unknown id's decoy.
+    #[test]
+    fn a_typed_secret_is_checked_against_the_verifier() {
+        let v = Verifier::derive(b"correct horse", [7; SALT_LEN], CHEAP).unwrap();
+        assert!(v.accepts_secret(b"correct horse"));
+        let salted = salted(b"correct horse", &v.salt, CHEAP).unwrap();
+        for wrong in [&b"correct horsf"[..], b"", b"correct horse ", &salted[..]] {
+            assert!(!v.accepts_secret(wrong), "{wrong:?}");
+        }
+        assert!(!Verifier::decoy(b"server", "nobody").accepts_secret(b"correct horse"));
     }
 
     #[test]

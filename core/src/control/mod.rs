@@ -24,6 +24,7 @@ mod requests;
 #[cfg(test)]
 mod tests;
 pub mod throttle;
+mod web;
 
 pub use effect::*;
 pub use plane::{refusal_text, AuthCounters, ControlPlane};

@@ -163,7 +163,7 @@ impl ControlPlane {
 
     /// The sessions credential `id` of `role` may observe, as `list` shows them (the shell adds
     /// their ticks and round trips), by id.
-    fn visible(&self, id: &str, role: credential::Role) -> Vec<control::SessionInfo> {
+    pub(super) fn visible(&self, id: &str, role: credential::Role) -> Vec<control::SessionInfo> {
         let mut out: Vec<control::SessionInfo> = self
             .sessions
             .iter()

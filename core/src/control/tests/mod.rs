@@ -285,3 +285,4 @@ mod handshake;
 mod limits;
 mod roles;
 mod sessions;
+mod web;
