@@ -2,6 +2,8 @@
 
 use std::path::{Path, PathBuf};
 
+pub mod browser;
+
 /// The workspace root (tests run with the crate directory as cwd).
 pub fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ has a parent").to_path_buf()

@@ -123,6 +123,12 @@ pub struct Args {
     /// no authentication): tunnel to it from elsewhere (ssh -L 8765:127.0.0.1:8765 HOST).
     #[arg(long, value_name = "HOST:PORT")]
     pub foxglove: Option<String>,
+    /// Serve the live web page at http://HOST:PORT/ (https:// with --tls-cert): the session
+    /// list, each session drawn with its error charts and events, a classroom view of several
+    /// side by side, and trainer controls. Log in with a credential of this server. Plaintext
+    /// only on loopback unless --insecure-plaintext (the login carries the secret).
+    #[arg(long, value_name = "HOST:PORT")]
+    pub http: Option<String>,
     /// Spin this many µs before each servo deadline instead of sleeping (a busy core for
     /// that long every period; absorbs wake-up latency — for a core given to the server).
     #[arg(long, default_value_t = 0.0)]
@@ -169,6 +175,7 @@ fn config(a: &Args, locals: &[Scenario]) -> Result<ServerConfig, Error> {
     let stream = resolve("--stream", &a.stream)?;
     let metrics = a.metrics.as_deref().map(|m| resolve("--metrics", m)).transpose()?;
     let foxglove = a.foxglove.as_deref().map(|m| resolve("--foxglove", m)).transpose()?;
+    let http = a.http.as_deref().map(|m| resolve("--http", m)).transpose()?;
     let credentials = a
         .credentials
         .iter()
@@ -266,6 +273,7 @@ fn config(a: &Args, locals: &[Scenario]) -> Result<ServerConfig, Error> {
         spin_ns: (a.spin_us * 1e3).round() as u64,
         metrics,
         foxglove,
+        http,
         metrics_token: a.metrics_token.clone(),
         tls,
         insecure_plaintext: a.insecure_plaintext,
@@ -286,6 +294,7 @@ fn start_error(cfg: &ServerConfig, e: std::io::Error) -> Error {
         ("--stream", Some(cfg.stream), std::net::UdpSocket::bind(cfg.stream).err()),
         ("--metrics", cfg.metrics, cfg.metrics.and_then(tcp)),
         ("--foxglove", cfg.foxglove, cfg.foxglove.and_then(tcp)),
+        ("--http", cfg.http, cfg.http.and_then(tcp)),
     ];
     for (flag, addr, err) in binds {
         if let (Some(addr), Some(err)) = (addr, err) {
@@ -329,6 +338,10 @@ pub fn run(a: Args) -> Result<(), Error> {
     }
     if let Some(f) = srv.foxglove_addr {
         println!("Foxglove live: ws://{f} (Foxglove: open a connection, Foxglove WebSocket)");
+    }
+    if let Some(h) = srv.http_addr {
+        let scheme = if cfg.tls.is_some() { "https" } else { "http" };
+        println!("web view: {scheme}://{h}/ (log in with a credential of this server)");
     }
     if cfg.realtime && !srv.realtime_refused.is_empty() {
         tracing::warn!(refused = %srv.realtime_refused.join(", "), "the servo thread runs without real-time settings (carrying on)");

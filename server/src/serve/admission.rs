@@ -39,7 +39,7 @@ pub fn admit(st: &State, a: Admission) -> Result<Ready, String> {
             // The gateways first: DDS discovery announces endpoints one after another, and
             // theirs are what the session waits for (its published topics can come later).
             st.ros2.lock().expect("ros2 lock").gateways(id, sc, st.config.local.as_ref());
-            let live = st.foxglove.as_ref().map(|f| (f.clone(), std::sync::Arc::new(crate::scene::Scene::new(sc))));
+            let live = st.live.as_ref().map(|f| (f.clone(), std::sync::Arc::new(crate::scene::Scene::new(sc))));
             (st.local_path.ticks(id), sc.law.assist(), live)
         }
         Named::Task(_) => (None, false, None),

@@ -55,6 +55,11 @@ pub struct ServerConfig {
     /// Serve every teleoperation session live to Foxglove (its WebSocket protocol) on this TCP
     /// address: loopback only, the protocol has no authentication ([`super::foxglove`]).
     pub foxglove: Option<SocketAddr>,
+    /// Serve the live web page (sessions, arms, charts, trainer controls) on this TCP address,
+    /// behind the control channel's credentials ([`super::web`]); over TLS with the control
+    /// channel's identity when it has one, and in plaintext only on loopback unless
+    /// `insecure_plaintext` says otherwise (a page's login carries its secret).
+    pub http: Option<SocketAddr>,
     /// When set, a scrape must send `Authorization: Bearer <token>` (session ids, addresses
     /// and counters are for the operator of the server, not whoever reaches the port).
     pub metrics_token: Option<String>,
@@ -165,6 +170,13 @@ pub enum ConfigError {
          (ssh -L 8765:127.0.0.1:8765 HOST)"
     )]
     FoxglovePublic(SocketAddr),
+    #[error(
+        "the web view (--http) at {0} is not loopback, and it would be plaintext: its login carries the \
+         credential's secret. Give the server a certificate (--tls-cert FILE --tls-key FILE) to serve it over \
+         HTTPS, serve it on 127.0.0.1 and tunnel to it (ssh -L 8080:127.0.0.1:8080 HOST), or say \
+         --insecure-plaintext"
+    )]
+    HttpPlaintext(SocketAddr),
     #[error("{what} needs a teleop-server built with the `{feature}` feature (cargo build --features {feature})")]
     Feature { what: &'static str, feature: &'static str },
 }
@@ -194,6 +206,7 @@ impl ServerConfig {
             spin_ns: 0,
             metrics: None,
             foxglove: None,
+            http: None,
             metrics_token: None,
             tls: None,
             insecure_plaintext: false,
@@ -262,6 +275,9 @@ impl ServerConfig {
                 super::tls::server_config(id).map_err(ConfigError::Tls)?;
             }
             None => {}
+        }
+        if let Some(h) = self.http.filter(|h| !h.ip().is_loopback() && self.tls.is_none() && !self.insecure_plaintext) {
+            return Err(ConfigError::HttpPlaintext(h));
         }
         if let Some(f) = self.foxglove.filter(|f| !f.ip().is_loopback()) {
             return Err(ConfigError::FoxglovePublic(f));
@@ -358,6 +374,7 @@ mod tests {
         assert!(bad(&|c| c.spin_ns = 2_000_000).contains("--spin-us"));
         assert!(bad(&|c| c.control = "0.0.0.0:0".parse().unwrap()).contains("--insecure-plaintext"));
         assert!(bad(&|c| c.foxglove = Some("0.0.0.0:8765".parse().unwrap())).contains("no authentication"));
+        assert!(bad(&|c| c.http = Some("0.0.0.0:8080".parse().unwrap())).contains("carries the credential's secret"));
         let tls = |cert: &[u8], key: &[u8]| Some(TlsIdentity { cert_pem: cert.to_vec(), key_pem: key.to_vec() });
         assert!(bad(&|c| c.tls = tls(b"", b"")).contains("--tls-cert"));
         let (cert, key) = super::super::tls::self_signed(&["localhost".into()]).unwrap();

@@ -142,16 +142,7 @@ pub(super) fn step(st: &State, e: Effect, out: &mut Outcome, ending: Option<(u64
         }
         Effect::Answer { request, result } => out.answers.push((request, result)),
         Effect::List { conn, mut sessions, signature } => {
-            {
-                let registry = st.registry.lock().expect("registry lock");
-                for info in &mut sessions {
-                    if let Some(s) = registry.get(&info.session) {
-                        info.ticks = s.last_k;
-                        info.e12_m = s.last_e12.map(|[x, y]| x.hypot(y));
-                        info.rtt_p50_us = (s.rtt.count() > 0).then(|| s.rtt.quantile(0.5) as f64 / 1e3);
-                    }
-                }
-            }
+            add_live_figures(st, &mut sessions);
             st.outboxes.reply(conn, ServerMsg::Sessions { sessions, signature });
         }
         Effect::Refused { conn, request, credential_id, reason } => {
@@ -160,6 +151,19 @@ pub(super) fn step(st: &State, e: Effect, out: &mut Outcome, ending: Option<(u64
         }
     }
     Vec::new()
+}
+
+/// Fills in what the stream side knows of each listed session: its ticks, its coordination
+/// error at its last tick sent, its master's median round trip.
+pub(super) fn add_live_figures(st: &State, sessions: &mut [teleop_protocol::control::SessionInfo]) {
+    let registry = st.registry.lock().expect("registry lock");
+    for info in sessions {
+        if let Some(s) = registry.get(&info.session) {
+            info.ticks = s.last_k;
+            info.e12_m = s.last_e12.map(|[x, y]| x.hypot(y));
+            info.rtt_p50_us = (s.rtt.count() > 0).then(|| s.rtt.quantile(0.5) as f64 / 1e3);
+        }
+    }
 }
 
 /// Hands the servo thread a command for `slot` and waits (0.5 s and ten ticks at most) for

@@ -7,24 +7,24 @@
 //! `/session_<id>/tf` (`foxglove.FrameTransforms`) and `/session_<id>/tick` (the tick's
 //! coordination signals for plots, [`crate::scene::LiveTick`]), all JSON with JSON Schemas.
 //!
-//! The send thread offers each session's ticks at [`HZ`] to a bounded queue ([`Feed::offer`]:
-//! never blocking, a full queue drops the frame and counts it); nothing of this reaches the
-//! servo thread. This thread advertises a session's channels at its first frame and withdraws
+//! The send thread offers each session's ticks at [`super::live::HZ`] to a bounded queue
+//! ([`super::live::Feed`]: never blocking, a full queue drops the frame and counts it); nothing
+//! of this reaches the servo thread. This thread advertises a session's channels at its first frame and withdraws
 //! them [`GONE_AFTER`] its last. A viewer that reads too slowly loses frames (counted), never
 //! the others' or the session's; bytes that are not the protocol get a status message, never a
 //! panic; handshakes are non-blocking, so a connection that never finishes one stalls nobody
 //! (it is dropped after a second). The protocol has no authentication, so the view binds loopback only (see
 //! [`crate::serve::ServerConfig::validate`]); reach it from elsewhere through a tunnel.
 
+use super::live::{Frame, Frames, Live, ViewCounters};
 use super::servo::Shared;
-use crate::scene::{LiveTick, Scene, SCENE_SCHEMA, SCENE_SCHEMA_NAME, TF_SCHEMA, TF_SCHEMA_NAME, TICK_SCHEMA};
+use crate::scene::{LiveTick, SCENE_SCHEMA, SCENE_SCHEMA_NAME, TF_SCHEMA, TF_SCHEMA_NAME, TICK_SCHEMA};
 use std::collections::{BTreeMap, HashMap};
 use std::net::{TcpListener, TcpStream};
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, SyncSender};
+use std::sync::atomic::Ordering;
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use teleop_core::sim::Tick;
 use tungstenite::handshake::server::{Callback, ErrorResponse, Request, Response, ServerHandshake};
 use tungstenite::handshake::{HandshakeError, MidHandshake};
 use tungstenite::protocol::WebSocketConfig;
@@ -32,14 +32,10 @@ use tungstenite::{Message, WebSocket};
 
 /// The protocol's subprotocol name; a client that does not offer it is refused.
 pub const SUBPROTOCOL: &str = "foxglove.websocket.v1";
-/// Frames a second per session: a display's rate.
-pub const HZ: f64 = 30.0;
 /// A session's channels are withdrawn this long after its last frame.
 pub const GONE_AFTER: Duration = Duration::from_secs(2);
 /// Viewers at most; one more is refused at its handshake.
 pub const MAX_VIEWERS: usize = 16;
-/// Frames waiting for this thread, all sessions together.
-const QUEUE: usize = 1024;
 /// Bytes a viewer may leave unread before its frames are dropped.
 const MAX_UNSENT: usize = 4 << 20;
 /// How long a new connection may take to finish its WebSocket handshake.
@@ -48,64 +44,6 @@ const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(1);
 /// A handshake waiting for the rest of its request (non-blocking: a connection that never sends
 /// it stalls nobody), with its deadline.
 type Pending = (MidHandshake<ServerHandshake<TcpStream, ChooseSubprotocol>>, Instant);
-
-/// What the send thread hands this thread.
-struct Frame {
-    session: u64,
-    tick: Tick,
-    log_ns: u64,
-    scene: Arc<Scene>,
-}
-
-/// The send thread's end: frames offered, at most [`HZ`] a second per session.
-pub struct Feed {
-    tx: SyncSender<Frame>,
-    every: u64,
-    counters: Arc<ViewCounters>,
-}
-
-impl Feed {
-    /// Offers tick `k` of `session` (every `every`-th tick is kept, and only then made by
-    /// `tick`); never blocks.
-    pub fn offer(&self, session: u64, k: u64, tick: impl FnOnce() -> Tick, scene: &Arc<Scene>) {
-        if k % self.every != 0 {
-            return;
-        }
-        let frame = Frame { session, tick: tick(), log_ns: crate::record::wall_clock_ns(), scene: scene.clone() };
-        if self.tx.try_send(frame).is_err() {
-            self.counters.dropped.fetch_add(1, Ordering::Relaxed);
-        }
-    }
-}
-
-/// What the view counted ([`Server::foxglove_counters`](super::Server::foxglove_counters)).
-#[derive(Debug, Default)]
-pub struct ViewCounters {
-    /// Viewers whose handshake completed, since the start.
-    pub viewers: AtomicU64,
-    /// Frames the send thread offered that the view's queue had no room for.
-    pub dropped: AtomicU64,
-    pub refused: AtomicU64,
-    /// Messages a slow viewer did not get.
-    pub unsent: AtomicU64,
-    /// Text messages that were not the protocol.
-    pub bad_input: AtomicU64,
-}
-
-/// The view's queue for a server ticking at `rate_hz`: the send thread's end, and the view's
-/// (for [`spawn`]).
-pub fn feed(rate_hz: f64) -> (Arc<Feed>, Frames) {
-    let (tx, rx) = sync_channel(QUEUE);
-    let every = teleop_core::sim::scenario::every(HZ, rate_hz);
-    let counters = Arc::new(ViewCounters::default());
-    (Arc::new(Feed { tx, every, counters: counters.clone() }), Frames { rx, counters })
-}
-
-/// The view's end of its queue, and what it counts.
-pub struct Frames {
-    rx: Receiver<Frame>,
-    counters: Arc<ViewCounters>,
-}
 
 /// Starts the view's thread on `listener`, serving `frames`; it runs until the server stops.
 pub fn spawn(
@@ -162,7 +100,7 @@ struct Viewer {
 
 struct View {
     listener: TcpListener,
-    rx: Receiver<Frame>,
+    rx: Receiver<Live>,
     stop: Arc<Shared>,
     counters: Arc<ViewCounters>,
     viewers: Vec<Viewer>,
@@ -178,12 +116,14 @@ impl View {
         while !self.stop.stop.load(Ordering::Relaxed) {
             self.accept();
             match self.rx.recv_timeout(Duration::from_millis(10)) {
-                Ok(frame) => self.publish(frame),
-                Err(RecvTimeoutError::Timeout) => {}
+                Ok(Live::Frame(frame)) => self.publish(frame),
+                Ok(Live::Event { .. }) | Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => break,
             }
-            while let Ok(frame) = self.rx.try_recv() {
-                self.publish(frame);
+            while let Ok(live) = self.rx.try_recv() {
+                if let Live::Frame(frame) = live {
+                    self.publish(frame);
+                }
             }
             self.read();
             self.withdraw_gone();

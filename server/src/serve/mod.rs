@@ -27,6 +27,7 @@ pub mod config;
 mod control;
 mod effects;
 pub mod foxglove;
+pub mod live;
 #[cfg(feature = "shm")]
 pub mod local;
 mod local_path;
@@ -40,6 +41,7 @@ pub mod servo;
 pub mod servo_io;
 pub mod tls;
 mod tx;
+pub mod web;
 
 pub use bridge::ControlFn;
 pub use config::{ConfigError, LocalConfig, Ros2Config, ServerConfig, ShmConfig, TlsIdentity};

@@ -129,7 +129,7 @@ pub struct Stream {
     pub failed: bool,
     /// Its ticks for Foxglove live (teleoperation sessions of a server with `--foxglove`), and
     /// the drawing of its scene.
-    pub live: Option<(std::sync::Arc<super::foxglove::Feed>, std::sync::Arc<crate::scene::Scene>)>,
+    pub live: Option<(std::sync::Arc<super::live::Feed>, std::sync::Arc<crate::scene::Scene>)>,
 }
 
 /// Every running session's streaming state, by id.

@@ -77,9 +77,9 @@ pub(super) struct State {
     pub servo_commands: Vec<Mutex<()>>,
     pub local_path: LocalPath,
     pub ros2: Mutex<Ros2>,
-    /// Foxglove live's end of the send thread (`--foxglove`).
-    pub foxglove: Option<Arc<super::foxglove::Feed>>,
-    next_request: AtomicU64,
+    /// The live views' end of the send thread (`--foxglove`, `--http`).
+    pub live: Option<Arc<super::live::Feed>>,
+    pub(super) next_request: AtomicU64,
 }
 
 impl State {
@@ -114,7 +114,10 @@ pub struct Server {
     pub metrics_addr: Option<SocketAddr>,
     /// Where Foxglove live is served, if it is, and what it counted.
     pub foxglove_addr: Option<SocketAddr>,
-    pub foxglove_counters: Option<Arc<super::foxglove::ViewCounters>>,
+    pub foxglove_counters: Option<Arc<super::live::ViewCounters>>,
+    /// The web view's address (`--http`), once bound, and what it counted.
+    pub http_addr: Option<SocketAddr>,
+    pub web_counters: Option<Arc<super::live::ViewCounters>>,
     threads: Vec<JoinHandle<()>>,
     /// What the servo thread could not get (real-time scheduling etc.).
     pub realtime_refused: Vec<String>,
@@ -128,6 +131,8 @@ impl Server {
         let metrics_listener = config.metrics.map(TcpListener::bind).transpose()?;
         let foxglove_listener = config.foxglove.map(TcpListener::bind).transpose()?;
         let foxglove_addr = foxglove_listener.as_ref().map(TcpListener::local_addr).transpose()?;
+        let http_listener = config.http.map(TcpListener::bind).transpose()?;
+        let http_addr = http_listener.as_ref().map(TcpListener::local_addr).transpose()?;
         let listener = TcpListener::bind(config.control)?;
         let udp = UdpSocket::bind(config.stream)?;
         udp.set_read_timeout(Some(Duration::from_millis(20)))?;
@@ -136,7 +141,10 @@ impl Server {
         let tls = super::tls::from_config(&config)?;
         let event_loop = EventLoop::new(listener)?;
         let shared = Arc::new(Shared { spin_ns: config.spin_ns, ..Shared::new(config.max_sessions, config.rate_hz) });
-        let (foxglove, frames) = foxglove_listener.as_ref().map(|_| super::foxglove::feed(config.rate_hz)).unzip();
+        let mut feed = super::live::Feed::new(config.rate_hz);
+        let foxglove_frames = foxglove_listener.as_ref().map(|_| feed.view(false));
+        let web_frames = http_listener.as_ref().map(|_| feed.view(true));
+        let live = (foxglove_frames.is_some() || web_frames.is_some()).then(|| Arc::new(feed));
         let plane = ControlPlane::new(
             ControlConfig {
                 rate_hz: config.rate_hz,
@@ -177,7 +185,7 @@ impl Server {
             epoch_ns: now_ns(),
             rtt: AtomicHistogram::new(),
             servo_commands: (0..shared.slots.len()).map(|_| Mutex::new(())).collect(),
-            foxglove,
+            live,
             next_request: AtomicU64::new(0),
         });
         {
@@ -191,10 +199,19 @@ impl Server {
             }));
         }
         let mut threads = Vec::new();
-        let foxglove_counters = match (foxglove_listener, frames) {
+        let foxglove_counters = match (foxglove_listener, foxglove_frames) {
             (Some(listener), Some(frames)) => {
                 let (counters, thread) = super::foxglove::spawn(listener, frames, shared.clone())?;
                 threads.push(thread);
+                Some(counters)
+            }
+            _ => None,
+        };
+        let web_counters = match (http_listener, web_frames) {
+            (Some(listener), Some(frames)) => {
+                let tls = state.tls.as_ref().map(super::tls::http_config);
+                let (counters, web_threads) = super::web::spawn(state.clone(), listener, frames, tls)?;
+                threads.extend(web_threads);
                 Some(counters)
             }
             _ => None,
@@ -254,6 +271,8 @@ impl Server {
             metrics_addr,
             foxglove_addr,
             foxglove_counters,
+            http_addr,
+            web_counters,
             threads,
             realtime_refused,
         })
@@ -287,6 +306,11 @@ impl Server {
     /// session so far, server-measured (ns).
     pub fn rtt(&self) -> teleop_core::metrics::Histogram {
         self.state.rtt.snapshot()
+    }
+
+    /// What came of the credential handshakes and logins so far.
+    pub fn auth_counters(&self) -> teleop_core::control::AuthCounters {
+        self.state.plane().auth_counters()
     }
 
     pub fn counters(&self) -> &NetCounters {

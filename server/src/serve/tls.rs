@@ -34,6 +34,14 @@ pub fn server_config(id: &TlsIdentity) -> Result<Arc<rustls::ServerConfig>, Stri
     Ok(Arc::new(config))
 }
 
+/// The web view's HTTPS configuration: the control channel's identity and TLS 1.3, with
+/// HTTP/1.1's ALPN in place of this protocol's.
+pub fn http_config(control: &Arc<rustls::ServerConfig>) -> Arc<rustls::ServerConfig> {
+    let mut c = (**control).clone();
+    c.alpn_protocols = vec![b"http/1.1".to_vec()];
+    Arc::new(c)
+}
+
 /// ring's provider with X25519 alone for the key exchange: with ring's default groups rustls
 /// settles on P-384, whose handshake took 2.3–2.9 ms here against 0.6–0.7 ms (BENCHMARKS.md,
 /// "Control channel transport"), and every TLS client worth the name offers X25519.

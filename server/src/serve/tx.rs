@@ -106,6 +106,9 @@ pub fn record_and_tell(id: u64, s: &mut Stream, out: &OutTick, seen: &mut Vec<Se
     let mut tell = |s: &mut Stream, k: u64, what: &'static str, detail: &str| {
         let event = crate::record::Event { tick: k, what: what.to_string(), detail: detail.to_string() };
         s.recorder.send_event(event);
+        if let Some((feed, _)) = &s.live {
+            feed.event(id, k, what, detail);
+        }
         seen.push((k, what, detail.to_string()));
     };
     match out {

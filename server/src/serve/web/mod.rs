@@ -1,0 +1,172 @@
+//! The live web view (`serve --http ADDR`): a page served from the binary that lists the
+//! sessions, draws each (both arms in the task plane, the contour, the target ξ, the rendered
+//! force and F_E as arrows: the Foxglove scene of [`crate::scene`]), charts ‖e₁₁‖, ‖e₁₂‖, the
+//! passivity integral and the round trip, lists the events as they happen, shows several
+//! sessions side by side (the classroom view), and gives trainers the law's controls.
+//!
+//! Behind the control channel's credentials: the page logs in with a credential's id and
+//! secret over its WebSocket ([`page`]), checked against the same verifier, roles and back-off
+//! ([`teleop_core::control::ControlPlane::login_verifier`]); over TLS with the control
+//! channel's identity when the server has one, in plaintext on loopback only unless told
+//! `--insecure-plaintext` ([`super::ServerConfig::validate`]).
+//!
+//! Threads, none of them the servo thread's business: this one accepts; one per connection
+//! (at most [`MAX_PAGES`]) reads its request, answers an asset or talks with its page; the hub
+//! ([`hub`]) draws each watched session's frames at [`super::live::HZ`] once and queues them to
+//! every page watching it. Plain blocking std threads rather than an async stack: a few dozen
+//! pages at 30 Hz need no reactor, and the server already speaks WebSocket through
+//! `tungstenite` for Foxglove live (DESIGN.md, "The web view").
+
+pub mod http;
+pub mod hub;
+pub mod page;
+
+use super::live::{Frames, ViewCounters};
+use super::server::State;
+use std::io::{Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tungstenite::protocol::{Role, WebSocketConfig};
+use tungstenite::WebSocket;
+
+/// Connections at once (pages and asset requests); one more is answered 503 and closed.
+pub const MAX_PAGES: usize = 32;
+/// How long a connection may take to send its request head (and its TLS handshake).
+const HEAD_TIMEOUT: Duration = Duration::from_secs(2);
+/// A page's socket read timeout: how often its thread looks at its queue when the page is
+/// silent (a display frame is 33 ms).
+const POLL: Duration = Duration::from_millis(10);
+/// A write that takes longer means the page is gone.
+const WRITE_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// The web view's thread: accepts on `listener` until the server stops.
+pub(in crate::serve) fn spawn(
+    st: Arc<State>,
+    listener: TcpListener,
+    frames: Frames,
+    tls: Option<Arc<rustls::ServerConfig>>,
+) -> std::io::Result<(Arc<ViewCounters>, Vec<std::thread::JoinHandle<()>>)> {
+    listener.set_nonblocking(true)?;
+    let counters = frames.counters.clone();
+    let hub = Arc::new(hub::Hub::default());
+    let (hub_run, hub_st) = (hub.clone(), st.clone());
+    let fan_out = std::thread::Builder::new()
+        .name("teleop-web-hub".into())
+        .spawn(move || hub_run.run(frames, &hub_st.shared.stop))?;
+    let c = counters.clone();
+    let accept =
+        std::thread::Builder::new().name("teleop-web".into()).spawn(move || accept(&st, &listener, &hub, &c, tls))?;
+    Ok((counters, vec![fan_out, accept]))
+}
+
+fn accept(
+    st: &Arc<State>,
+    listener: &TcpListener,
+    hub: &Arc<hub::Hub>,
+    counters: &Arc<ViewCounters>,
+    tls: Option<Arc<rustls::ServerConfig>>,
+) {
+    let busy = Arc::new(AtomicUsize::new(0));
+    while !st.shared.stop.load(Ordering::Relaxed) {
+        let (mut stream, peer) = match listener.accept() {
+            Ok(s) => s,
+            Err(_) => {
+                std::thread::sleep(Duration::from_millis(20));
+                continue;
+            }
+        };
+        let _ = stream.set_nonblocking(false);
+        let _ = stream.set_write_timeout(Some(WRITE_TIMEOUT));
+        if busy.fetch_add(1, Ordering::AcqRel) >= MAX_PAGES {
+            busy.fetch_sub(1, Ordering::AcqRel);
+            counters.refused.fetch_add(1, Ordering::Relaxed);
+            if tls.is_none() {
+                let _ = stream.write_all(http::response_head("503 Service Unavailable", "text/plain", 0).as_bytes());
+            }
+            continue;
+        }
+        let (st, hub, counters, busy, tls) = (st.clone(), hub.clone(), counters.clone(), busy.clone(), tls.clone());
+        let spawned = std::thread::Builder::new().name("teleop-web-page".into()).spawn(move || {
+            let ip = peer.ip().to_canonical();
+            match tls {
+                None => serve(&st, &hub, &counters, stream, ip),
+                Some(cfg) => match rustls::ServerConnection::new(cfg) {
+                    Ok(conn) => serve(&st, &hub, &counters, rustls::StreamOwned::new(conn, stream), ip),
+                    Err(_) => {
+                        counters.refused.fetch_add(1, Ordering::Relaxed);
+                    }
+                },
+            }
+            busy.fetch_sub(1, Ordering::AcqRel);
+        });
+        if spawned.is_err() {
+            tracing::warn!("cannot start a thread for a web view connection");
+        }
+    }
+}
+
+/// What the view needs of a connection, plain or TLS: its socket's read timeout.
+trait Conn: Read + Write {
+    fn set_poll(&self, timeout: Duration) -> std::io::Result<()>;
+}
+
+impl Conn for TcpStream {
+    fn set_poll(&self, timeout: Duration) -> std::io::Result<()> {
+        self.set_read_timeout(Some(timeout))
+    }
+}
+
+impl Conn for rustls::StreamOwned<rustls::ServerConnection, TcpStream> {
+    fn set_poll(&self, timeout: Duration) -> std::io::Result<()> {
+        self.sock.set_read_timeout(Some(timeout))
+    }
+}
+
+/// One connection: its request head, then an asset or the page's conversation.
+fn serve<S: Conn>(st: &Arc<State>, hub: &hub::Hub, counters: &ViewCounters, mut conn: S, ip: std::net::IpAddr) {
+    let give_up = Instant::now() + HEAD_TIMEOUT;
+    let mut buf = Vec::with_capacity(2048);
+    let mut chunk = [0u8; 2048];
+    let end = loop {
+        if let Some(end) = http::head_end(&buf) {
+            break Some(end);
+        }
+        let left = give_up.saturating_duration_since(Instant::now());
+        if left.is_zero() || buf.len() > http::MAX_HEAD || conn.set_poll(left).is_err() {
+            break None;
+        }
+        match conn.read(&mut chunk) {
+            Ok(0) | Err(_) => break None,
+            Ok(n) => buf.extend_from_slice(&chunk[..n]),
+        }
+    };
+    let Some(end) = end else {
+        counters.refused.fetch_add(1, Ordering::Relaxed);
+        return;
+    };
+    let reply = |conn: &mut S, status: &str, content_type: &str, body: &[u8]| {
+        let head = http::response_head(status, content_type, body.len());
+        let _ = conn.write_all(head.as_bytes()).and_then(|()| conn.write_all(body)).and_then(|()| conn.flush());
+    };
+    match http::route(&buf[..end]) {
+        http::Route::Asset { content_type, body } => reply(&mut conn, "200 OK", content_type, body),
+        http::Route::NotFound => reply(&mut conn, "404 Not Found", "text/plain", b"not here: the page is at /\n"),
+        http::Route::Bad { status, why } => {
+            counters.bad_input.fetch_add(1, Ordering::Relaxed);
+            reply(&mut conn, status, "text/plain", format!("{why}\n").as_bytes());
+        }
+        http::Route::Socket { key } => {
+            if conn.write_all(http::upgrade_head(&key).as_bytes()).and_then(|()| conn.flush()).is_err()
+                || conn.set_poll(POLL).is_err()
+            {
+                return;
+            }
+            counters.viewers.fetch_add(1, Ordering::Relaxed);
+            let config = WebSocketConfig::default().max_message_size(Some(64 << 10)).max_frame_size(Some(64 << 10));
+            let ws = WebSocket::from_partially_read(conn, buf[end..].to_vec(), Role::Server, Some(config));
+            page::converse(st, hub, counters, ws, ip);
+        }
+    }
+}
