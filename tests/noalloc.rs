@@ -161,7 +161,8 @@ fn local_peers(cfg: teleop_server::shm::ShmConfig, seconds: f64) -> std::thread:
 /// and paused beside them, and a local session whose master is a device and whose slave is an
 /// arm driver on shared memory (attached by the supervisor, its master silent for a while,
 /// then gone and back: its port detached and a new one attached, on the servo thread), with a
-/// Foxglove viewer subscribed to every session's scene and tick all along: not one allocation
+/// Foxglove viewer subscribed to every session's scene and tick all along, and a web page
+/// logged in and watching every session it may (their frames and events): not one allocation
 /// on that thread after its loop starts. (The network, control and
 /// supervisor threads may allocate; they are not the servo loop.)
 #[test]
@@ -177,9 +178,11 @@ fn servo_thread_allocates_nothing_while_sessions_run() {
         servo_thread_hook: Some(mark_servo_thread),
         local: Some(teleop_server::serve::LocalConfig { shm: shm.clone(), drivers: vec![] }),
         foxglove: Some("127.0.0.1:0".parse().unwrap()),
+        http: Some("127.0.0.1:0".parse().unwrap()),
         ..teleop_server::serve::ServerConfig::loopback(1000.0, vec![("t".into(), b"secret-secret".to_vec())])
     })
     .unwrap();
+    let page = web_page(srv.http_addr.unwrap(), 2.5);
     let mut local = Scenario::from_toml(scenario::builtin("umif-assist").unwrap()).unwrap();
     (local.master.device, local.slave.driver) = (Some("na-dev".into()), Some("na-arm".into()));
     srv.start_local(local).unwrap();
@@ -233,6 +236,7 @@ fn servo_thread_allocates_nothing_while_sessions_run() {
     supervisor.join().unwrap();
     let (commands, forces) = peers.join().unwrap();
     let viewed = viewer.join().unwrap();
+    let (page_frames, page_events) = page.join().unwrap();
     let ticks = srv.servo_stats().ticks.load(Ordering::Relaxed);
     srv.stop();
     println!("local peers took {commands} driver commands, and {forces} device forces after the device came back");
@@ -240,9 +244,37 @@ fn servo_thread_allocates_nothing_while_sessions_run() {
     assert!(commands > 1000, "the local session hardly ran: {commands} commands");
     assert!(forces > 200, "the device was not re-attached: {forces} forces after it came back");
     assert!(viewed > 100, "the Foxglove viewer got only {viewed} messages");
+    assert!(page_frames > 50, "the web page got only {page_frames} frames");
+    assert!(page_events > 0, "the web page saw no event (a safe state, a reconfiguration)");
     assert_eq!(SERVO_ALLOCATIONS.load(Ordering::SeqCst), 0, "allocations on the servo thread");
     remove_prefix(&shm.prefix);
     teleop_tests::remove_shm_scratch(&shm.root);
+}
+
+/// A web page for `seconds`: logged in as the masters' credential, it watches every session
+/// the list shows and returns the frames and events it got.
+fn web_page(addr: std::net::SocketAddr, seconds: f64) -> std::thread::JoinHandle<(u64, u64)> {
+    std::thread::spawn(move || {
+        let mut page = teleop_tests::browser::PageClient::connect(addr);
+        page.send(&serde_json::json!({"op": "login", "id": "t", "secret": "secret-secret"}));
+        let (mut frames, mut events) = (0, 0);
+        let end = std::time::Instant::now() + std::time::Duration::from_secs_f64(seconds);
+        while std::time::Instant::now() < end {
+            let Some(m) = page.next_op(&["sessions", "frame", "event"], std::time::Duration::from_millis(100)) else {
+                continue;
+            };
+            match m["op"].as_str() {
+                Some("sessions") => {
+                    let ids: Vec<serde_json::Value> =
+                        m["sessions"].as_array().unwrap().iter().map(|s| s["session"].clone()).collect();
+                    page.send(&serde_json::json!({"op": "watch", "sessions": ids}));
+                }
+                Some("frame") => frames += 1,
+                _ => events += 1,
+            }
+        }
+        (frames, events)
+    })
 }
 
 /// A Foxglove viewer for `seconds`: it subscribes to every channel advertised and returns the

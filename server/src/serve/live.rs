@@ -5,7 +5,7 @@
 //! view's own thread.
 
 use crate::scene::Scene;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
 use std::sync::Arc;
 use teleop_core::sim::Tick;
@@ -60,6 +60,7 @@ struct Sink {
     counters: Arc<ViewCounters>,
     /// Whether it takes events too.
     events: bool,
+    wanted: Arc<AtomicBool>,
 }
 
 /// The send thread's end of every view's queue.
@@ -72,6 +73,9 @@ pub struct Feed {
 pub struct Frames {
     pub rx: Receiver<Live>,
     pub counters: Arc<ViewCounters>,
+    /// Whether the view wants anything now (true unless it says otherwise): while false,
+    /// nothing is offered to it, so a view nobody watches costs the send thread nothing.
+    pub wanted: Arc<AtomicBool>,
 }
 
 impl Feed {
@@ -84,18 +88,19 @@ impl Feed {
     pub fn view(&mut self, events: bool) -> Frames {
         let (tx, rx) = sync_channel(QUEUE);
         let counters = Arc::new(ViewCounters::default());
-        self.sinks.push(Sink { tx, counters: counters.clone(), events });
-        Frames { rx, counters }
+        let wanted = Arc::new(AtomicBool::new(true));
+        self.sinks.push(Sink { tx, counters: counters.clone(), events, wanted: wanted.clone() });
+        Frames { rx, counters, wanted }
     }
 
     /// Offers tick `k` of `session` (every `every`-th tick is kept, and only then made by
     /// `tick`); never blocks.
     pub fn offer(&self, session: u64, k: u64, tick: impl FnOnce() -> Tick, scene: &Arc<Scene>) {
-        if k % self.every != 0 || self.sinks.is_empty() {
+        if k % self.every != 0 || !self.sinks.iter().any(|s| s.wanted.load(Ordering::Relaxed)) {
             return;
         }
         let (tick, log_ns) = (tick(), crate::record::wall_clock_ns());
-        for s in &self.sinks {
+        for s in self.sinks.iter().filter(|s| s.wanted.load(Ordering::Relaxed)) {
             let frame = Frame { session, tick, log_ns, scene: scene.clone() };
             if s.tx.try_send(Live::Frame(frame)).is_err() {
                 s.counters.dropped.fetch_add(1, Ordering::Relaxed);
@@ -105,7 +110,7 @@ impl Feed {
 
     /// Offers an event of `session` at its tick `k` to the views that take events.
     pub fn event(&self, session: u64, k: u64, what: &'static str, detail: &str) {
-        for s in self.sinks.iter().filter(|s| s.events) {
+        for s in self.sinks.iter().filter(|s| s.events && s.wanted.load(Ordering::Relaxed)) {
             let event = Live::Event { session, k, what, detail: detail.to_string() };
             if s.tx.try_send(event).is_err() {
                 s.counters.dropped.fetch_add(1, Ordering::Relaxed);

@@ -21,13 +21,20 @@ struct Page {
 }
 
 /// The pages connected, and what they watch.
-#[derive(Default)]
 pub struct Hub {
     pages: Mutex<Vec<Page>>,
     next: AtomicU64,
+    /// Whether any page watches a session: the send thread offers nothing while none does.
+    wanted: Arc<AtomicBool>,
 }
 
 impl Hub {
+    /// The hub of the view whose queue says `wanted`.
+    pub fn new(wanted: Arc<AtomicBool>) -> Self {
+        wanted.store(false, Ordering::Relaxed);
+        Self { pages: Mutex::new(Vec::new()), next: AtomicU64::new(0), wanted }
+    }
+
     /// A new page: its id and the queue its connection reads.
     pub fn join(&self) -> (u64, Receiver<Arc<str>>) {
         let (tx, rx) = sync_channel(PAGE_QUEUE);
@@ -38,13 +45,17 @@ impl Hub {
 
     /// Page `id` watches `sessions` from now on (and no other).
     pub fn watch(&self, id: u64, sessions: Vec<u64>) {
-        if let Some(p) = self.lock().iter_mut().find(|p| p.id == id) {
+        let mut pages = self.lock();
+        if let Some(p) = pages.iter_mut().find(|p| p.id == id) {
             p.watching = sessions;
         }
+        self.wanted.store(pages.iter().any(|p| !p.watching.is_empty()), Ordering::Relaxed);
     }
 
     pub fn leave(&self, id: u64) {
-        self.lock().retain(|p| p.id != id);
+        let mut pages = self.lock();
+        pages.retain(|p| p.id != id);
+        self.wanted.store(pages.iter().any(|p| !p.watching.is_empty()), Ordering::Relaxed);
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, Vec<Page>> {

@@ -50,7 +50,7 @@ pub(in crate::serve) fn spawn(
 ) -> std::io::Result<(Arc<ViewCounters>, Vec<std::thread::JoinHandle<()>>)> {
     listener.set_nonblocking(true)?;
     let counters = frames.counters.clone();
-    let hub = Arc::new(hub::Hub::default());
+    let hub = Arc::new(hub::Hub::new(frames.wanted.clone()));
     let (hub_run, hub_st) = (hub.clone(), st.clone());
     let fan_out = std::thread::Builder::new()
         .name("teleop-web-hub".into())
