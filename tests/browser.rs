@@ -43,6 +43,11 @@ impl Browser {
     /// Starts Chromium headless with a fresh profile under `profile` (a window of
     /// `width`×`height` CSS pixels) and attaches to its page.
     pub fn launch(profile: PathBuf, width: u32, height: u32) -> Self {
+        Self::launch_with(profile, width, height, &[])
+    }
+
+    /// As [`launch`](Self::launch), with more of Chromium's flags.
+    pub fn launch_with(profile: PathBuf, width: u32, height: u32, flags: &[&str]) -> Self {
         let _ = std::fs::remove_dir_all(&profile);
         std::fs::create_dir_all(&profile).expect("the browser's profile directory");
         let mut child = Command::new(chromium())
@@ -59,8 +64,9 @@ impl Browser {
                 "--hide-scrollbars",
                 &format!("--window-size={width},{height}"),
                 &format!("--user-data-dir={}", profile.display()),
-                "about:blank",
             ])
+            .args(flags)
+            .arg("about:blank")
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::piped())

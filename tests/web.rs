@@ -33,17 +33,22 @@ fn config(record: Option<&Path>) -> ServerConfig {
 /// A master driving umif-assist for `seconds` as `id`: its id and session id once joined, then
 /// its report.
 fn master(
-    addr: std::net::SocketAddr,
+    addr: impl Into<teleop_client::Endpoint>,
     id: &'static str,
     secret: &'static str,
     seconds: f64,
     joined: std::sync::mpsc::Sender<(&'static str, u64)>,
 ) -> std::thread::JoinHandle<teleop_client::DriveReport> {
+    let addr = addr.into();
     std::thread::spawn(move || {
         let sc = Scenario::from_toml(scenario::builtin("umif-assist").unwrap()).unwrap();
-        let mut conn =
-            Connection::join(addr, id, secret.as_bytes(), ScenarioRequest::Builtin { name: "umif-assist".into() })
-                .expect("join");
+        let mut conn = Connection::join(
+            addr.clone(),
+            id,
+            secret.as_bytes(),
+            ScenarioRequest::Builtin { name: "umif-assist".into() },
+        )
+        .expect("join");
         joined.send((id, conn.session)).unwrap();
         let q0 = Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
         let mut m = SimMaster::new(sc.master.arm(), q0, sc.operator, StepConfig::default());
@@ -322,4 +327,42 @@ fn bad_input_to_the_web_view_is_refused_by_name_and_disturbs_nothing() {
     assert_eq!(counters.bad_input.load(Relaxed), 2 + 2, "junk and binary; POST and /ws without its upgrade");
     assert!(counters.refused.load(Relaxed) >= 1, "the head that never ended");
     assert_eq!((auth.failed, auth.forbidden), (2, 1), "two failed logins; one forbidden reconfiguration");
+}
+
+/// With a certificate, the page is served over HTTPS and its socket over WSS with the control
+/// channel's identity: Chromium (told to accept the self-signed certificate, as a user who
+/// pinned it would) logs in and lists the session; plain HTTP on the same port gets nothing.
+#[test]
+fn with_a_certificate_the_page_and_its_socket_are_served_over_tls() {
+    use std::io::{Read, Write};
+    let _rt = support::real_time();
+    let dir = support::scratch("web-tls");
+    let (cert, key) = teleop_server::serve::tls::self_signed(&["127.0.0.1".into()]).expect("a certificate");
+    let pinned = teleop_client::ClientTls::pinned(cert.as_bytes(), "127.0.0.1").expect("the certificate pinned");
+    let srv = Server::start(ServerConfig {
+        tls: Some(teleop_server::serve::TlsIdentity { cert_pem: cert.into_bytes(), key_pem: key.into_bytes() }),
+        ..config(None)
+    })
+    .expect("server starts");
+    let addr = srv.http_addr.unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let ann_master = master(teleop_client::Endpoint::tls(srv.control_addr, pinned), "ann", "ann-secret-1", 6.0, tx);
+    let (_, ann) = rx.recv_timeout(Duration::from_secs(10)).unwrap();
+
+    let mut plain = std::net::TcpStream::connect(addr).unwrap();
+    plain.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    plain.write_all(b"GET / HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
+    let mut got = Vec::new();
+    let _ = plain.read_to_end(&mut got);
+    assert!(!got.starts_with(b"HTTP/1.1 200"), "plain HTTP is not served on a TLS port");
+
+    let mut b = Browser::launch_with(dir.join("chromium"), 1024, 768, &["--ignore-certificate-errors"]);
+    log_in(&mut b, &format!("https://{addr}/"), "coach", "coach-secret", 1);
+    assert_eq!(b.eval("location.protocol"), "https:");
+    let listed = b.eval("document.querySelector('#sessions tr').dataset.session");
+    assert_eq!(listed, hex(ann));
+    watch(&mut b, &hex(ann));
+    drop(b);
+    ann_master.join().unwrap();
+    srv.stop();
 }
