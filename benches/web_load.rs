@@ -49,7 +49,8 @@ fn args() -> Args {
             other => panic!("unknown flag {other} (--help)"),
         }
     }
-    assert!((1..=256).contains(&a.sessions) && a.pages <= 16, "1..=256 sessions, at most 16 pages");
+    assert!((1..=256).contains(&a.sessions) && (1..=16).contains(&a.pages), "1..=256 sessions, 1..=16 pages");
+    assert!(a.sessions.div_ceil(a.pages) <= 16, "a page watches at most 16 sessions: give more --pages");
     a
 }
 

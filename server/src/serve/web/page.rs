@@ -51,7 +51,7 @@ pub fn parse(text: &str) -> Result<PageMsg, String> {
 
 /// A session id from the page's 16 hex digits.
 pub fn parse_session(s: &str) -> Result<u64, String> {
-    if s.len() != 16 {
+    if s.len() != 16 || !s.bytes().all(|b| b.is_ascii_hexdigit()) {
         return Err(format!("session {s:?}: 16 hex digits"));
     }
     u64::from_str_radix(s, 16).map_err(|_| format!("session {s:?}: 16 hex digits"))
@@ -269,8 +269,18 @@ mod tests {
             assert!(parse(bad).unwrap_err().starts_with("not a message"), "{bad:?}");
         }
         assert_eq!(parse_session("00000000000000ff"), Ok(255));
-        for bad in ["ff", "00000000000000fg", "-000000000000001", "0000000000000000ff"] {
+        for bad in ["ff", "00000000000000fg", "-000000000000001", "+00000000000000f", "0000000000000000ff"] {
             assert!(parse_session(bad).is_err(), "{bad}");
+        }
+    }
+
+    proptest::proptest! {
+        /// Whatever text a page sends, it is a message or a reason, never a panic.
+        #[test]
+        fn any_text_is_parsed_or_refused_without_a_panic(text in ".{0,300}", hex in "[0-9a-fA-F+-]{0,20}") {
+            let _ = parse(&text);
+            let _ = parse(&format!(r#"{{"op":"watch","sessions":["{hex}"]}}"#));
+            let _ = parse_session(&hex);
         }
     }
 }
