@@ -73,10 +73,10 @@ fn log_in(b: &mut Browser, url: &str, id: &str, secret: &str, sessions: usize) {
     b.wait_for(&format!("document.querySelectorAll('#sessions tr').length === {sessions}"), Duration::from_secs(10));
 }
 
-/// Opens `session`'s view from its row's button and waits for its first frame drawn.
+/// Opens `session`'s view from its row's button and waits for its first frame.
 fn watch(b: &mut Browser, session: &str) {
     b.eval(&format!("document.querySelector('#sessions tr[data-session=\"{session}\"] button.watch').click(); true"));
-    b.wait_for("document.getElementById('fig-e12').dataset.k !== undefined", Duration::from_secs(10));
+    b.wait_for(&format!("teleop.state.frames.has({session:?})"), Duration::from_secs(10));
 }
 
 /// The pixels that differ between two screenshots of one size.
@@ -145,6 +145,7 @@ fn a_browser_lists_draws_and_controls_the_sessions_a_credential_may() {
     // The session view draws, and moves where the arms are.
     let a = hex(ann);
     watch(&mut b, &a);
+    b.wait_for("document.getElementById('fig-e12').dataset.k !== undefined", Duration::from_secs(10));
     std::thread::sleep(Duration::from_millis(500));
     let canvas = b.rect("#plane");
     let tool = |b: &mut Browser| -> [f64; 2] {
@@ -203,6 +204,7 @@ fn a_browser_lists_draws_and_controls_the_sessions_a_credential_may() {
     // An observer: no controls, and a reconfiguration sent anyway is refused.
     log_in(&mut b, &url, "watch", "watch-secret", 2);
     watch(&mut b, &a);
+    b.wait_for("document.getElementById('fig-e12').dataset.k !== undefined", Duration::from_secs(10));
     assert_eq!(b.eval("document.getElementById('controls').hidden"), true, "an observer has no controls");
     b.eval(&format!("teleop.send({{op: 'reconfigure', request: 7, session: {a:?}, set: ['law.assist=true']}}); true"));
     let refused = b.wait_for("teleop.state.answers[0]", Duration::from_secs(10));
@@ -364,5 +366,46 @@ fn with_a_certificate_the_page_and_its_socket_are_served_over_tls() {
     watch(&mut b, &hex(ann));
     drop(b);
     ann_master.join().unwrap();
+    srv.stop();
+}
+
+/// A slave-side task is drawn too: a grasp task (Chapter 2) served and started by its
+/// supervisor shows in the list as a task, its view draws the arm and the object and names the
+/// task's figures (‖β‖ among them), and the drawing moves as the arm closes on the object.
+#[test]
+fn a_task_session_is_drawn_with_its_figures() {
+    let _rt = support::real_time();
+    let dir = support::scratch("web-task");
+    let srv = Server::start(config(None)).expect("server starts");
+    let url = format!("http://{}/", srv.http_addr.unwrap());
+    let addr = srv.control_addr;
+    let (tx, rx) = std::sync::mpsc::channel();
+    let supervisor = std::thread::spawn(move || {
+        let req = ScenarioRequest::Builtin { name: "grasp".into() };
+        let mut sup = teleop_client::Supervisor::join(addr, "ann", b"ann-secret-1", req).expect("join the task");
+        tx.send(sup.session).unwrap();
+        sup.start().expect("start");
+        sup.receive_until(std::time::Instant::now() + Duration::from_secs(12), |_, _| {}).expect("the task's samples");
+        sup.finish().expect("leave");
+    });
+    let task = rx.recv_timeout(Duration::from_secs(10)).expect("the task joined");
+    let mut b = Browser::launch(dir.join("chromium"), 1280, 900);
+    log_in(&mut b, &url, "coach", "coach-secret", 1);
+    let row = b.eval("[...document.querySelector('#sessions tr').cells].slice(0, 4).map(c => c.textContent)");
+    assert_eq!(row, json!([hex(task), "ann", "task", "task"]));
+    watch(&mut b, &hex(task));
+    let figures = b.wait_for("document.getElementById('task-figures').textContent", Duration::from_secs(10));
+    assert!(figures.as_str().unwrap().contains("‖β‖"), "{figures}");
+    assert_eq!(b.eval("document.getElementById('charts').hidden"), true, "no teleoperation charts for a task");
+    let canvas = b.rect("#plane");
+    let first = decode_png(&b.screenshot(Some(canvas)));
+    std::thread::sleep(Duration::from_secs(1));
+    let second = decode_png(&b.screenshot(Some(canvas)));
+    let moved = changed(&first, &second).len();
+    println!("{moved} pixels of the task's drawing changed in a second");
+    assert!(moved > 50, "the arm moved on the page ({moved} pixels changed)");
+    keep(&b.screenshot(None), "web-task.png");
+    drop(b);
+    supervisor.join().expect("the supervisor");
     srv.stop();
 }

@@ -84,7 +84,7 @@ const handlers = {
   frame(m) {
     state.frames.set(m.session, m);
     if (!state.bounds.has(m.session)) state.bounds.set(m.session, boundsOf(m.scene));
-    if (m.session === state.selected) {
+    if (m.session === state.selected && !m.tick.task) {
       const k = m.tick;
       const prev = state.series[state.series.length - 1];
       state.series.push({ t: k.t, e11: k.e11_norm * 1e3, e12: k.e12_norm * 1e3, passivity: k.passivity,
@@ -295,6 +295,9 @@ function render() {
     if (!f) return;
     drawScene($("plane"), f, state.bounds.get(state.selected));
     const k = f.tick;
+    $("teleop-figures").hidden = $("charts").hidden = !!k.task;
+    $("task-figures").hidden = !k.task;
+    if (k.task) { renderTaskFigures(k); return; }
     $("fig-t").textContent = k.t.toFixed(3);
     $("fig-e11").textContent = (k.e11_norm * 1e3).toFixed(3);
     $("fig-e12").textContent = (k.e12_norm * 1e3).toFixed(3);
@@ -312,10 +315,22 @@ function render() {
       const f = state.frames.get(t.dataset.session);
       if (!f) continue;
       drawScene(t.querySelector("canvas"), f, state.bounds.get(t.dataset.session));
-      t.querySelector("p").textContent =
-        `t ${f.tick.t.toFixed(1)} s · ‖e₁₂‖ ${(f.tick.e12_norm * 1e3).toFixed(2)} mm · assist ${f.tick.assist ? "on" : "off"}`;
+      const k = f.tick;
+      t.querySelector("p").textContent = k.task
+        ? `tick ${k.k} · ${k.figures[0][0]} ${k.figures[0][1].toPrecision(3)}`
+        : `t ${k.t.toFixed(1)} s · ‖e₁₂‖ ${(k.e12_norm * 1e3).toFixed(2)} mm · assist ${k.assist ? "on" : "off"}`;
     }
   }
+}
+
+// A task's figures, as its samples carry them (PROTOCOL.md, the task sample's metrics).
+function renderTaskFigures(k) {
+  const rows = [["tick", String(k.k)], ...k.figures.map(([name, v]) => [name, Math.abs(v) >= 1e4 || (v !== 0 && Math.abs(v) < 1e-3) ? v.toExponential(3) : v.toFixed(4)])];
+  $("task-figures").replaceChildren(...rows.flatMap(([name, v]) => {
+    const dt = document.createElement("dt"); dt.textContent = name;
+    const dd = document.createElement("dd"); dd.textContent = v;
+    return [dt, dd];
+  }));
 }
 
 function reconfigure(set) {

@@ -39,10 +39,14 @@ pub fn admit(st: &State, a: Admission) -> Result<Ready, String> {
             // The gateways first: DDS discovery announces endpoints one after another, and
             // theirs are what the session waits for (its published topics can come later).
             st.ros2.lock().expect("ros2 lock").gateways(id, sc, st.config.local.as_ref());
-            let live = st.live.as_ref().map(|f| (f.clone(), std::sync::Arc::new(crate::scene::Scene::new(sc))));
+            let drawing = || super::live::Drawing::Teleop(std::sync::Arc::new(crate::scene::Scene::new(sc)));
+            let live = st.live.as_ref().map(|f| (f.clone(), drawing()));
             (st.local_path.ticks(id), sc.law.assist(), live)
         }
-        Named::Task(_) => (None, false, None),
+        Named::Task(t) => {
+            let drawing = || super::live::Drawing::Task(std::sync::Arc::new(crate::scene::task::TaskScene::new(t)));
+            (None, false, st.live.as_ref().map(|f| (f.clone(), drawing())))
+        }
     };
     let stream = Stream {
         slot: a.slot,

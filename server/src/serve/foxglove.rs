@@ -117,7 +117,7 @@ impl View {
             self.accept();
             match self.rx.recv_timeout(Duration::from_millis(10)) {
                 Ok(Live::Frame(frame)) => self.publish(frame),
-                Ok(Live::Event { .. }) | Err(RecvTimeoutError::Timeout) => {}
+                Ok(Live::Event { .. } | Live::Task(_)) | Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => break,
             }
             while let Ok(live) = self.rx.try_recv() {

@@ -4,16 +4,25 @@
 //! counts it. Nothing of this reaches the servo thread, and a view's drawing happens on the
 //! view's own thread.
 
+use crate::scene::task::TaskScene;
 use crate::scene::Scene;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
 use std::sync::Arc;
 use teleop_core::sim::Tick;
+use teleop_core::task::TaskTick;
 
 /// Frames a second per session: a display's rate.
 pub const HZ: f64 = 30.0;
 /// Messages waiting for a view's thread, all sessions together.
 const QUEUE: usize = 1024;
+
+/// What a session is drawn with: a teleoperation session's scene or a task's.
+#[derive(Clone)]
+pub enum Drawing {
+    Teleop(Arc<Scene>),
+    Task(Arc<TaskScene>),
+}
 
 /// A session's tick, for a view to draw.
 pub struct Frame {
@@ -24,11 +33,22 @@ pub struct Frame {
     pub scene: Arc<Scene>,
 }
 
+/// A task session's tick, for a view to draw.
+pub struct TaskFrame {
+    pub session: u64,
+    pub tick: TaskTick,
+    pub log_ns: u64,
+    pub scene: Arc<TaskScene>,
+}
+
 /// What the send thread hands a view. Frames are nearly all of it, so they go unboxed (no
 /// allocation per frame on the send thread) and an event pays the size.
 #[allow(clippy::large_enum_variant)]
 pub enum Live {
     Frame(Frame),
+    /// Only for views that take events (the web view): Foxglove live's channels are the
+    /// teleoperation tick's.
+    Task(Box<TaskFrame>),
     /// Something happened to a session at its tick `k` (the events the recording and the
     /// session's connections get: `assist`, `safe_state`, `reconfigured`, …).
     Event {
@@ -103,6 +123,22 @@ impl Feed {
         for s in self.sinks.iter().filter(|s| s.wanted.load(Ordering::Relaxed)) {
             let frame = Frame { session, tick, log_ns, scene: scene.clone() };
             if s.tx.try_send(Live::Frame(frame)).is_err() {
+                s.counters.dropped.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+
+    /// Offers task tick `tick` of `session` (its `k`-th) to the views that take events, as
+    /// [`offer`](Self::offer) does a teleoperation tick.
+    pub fn offer_task(&self, session: u64, k: u64, tick: &TaskTick, scene: &Arc<TaskScene>) {
+        let wanted = |s: &&Sink| s.events && s.wanted.load(Ordering::Relaxed);
+        if k % self.every != 0 || !self.sinks.iter().any(|s| wanted(&s)) {
+            return;
+        }
+        let log_ns = crate::record::wall_clock_ns();
+        for s in self.sinks.iter().filter(wanted) {
+            let frame = TaskFrame { session, tick: *tick, log_ns, scene: scene.clone() };
+            if s.tx.try_send(Live::Task(Box::new(frame))).is_err() {
                 s.counters.dropped.fetch_add(1, Ordering::Relaxed);
             }
         }

@@ -127,9 +127,8 @@ pub struct Stream {
     pub claims: Vec<Claim>,
     /// The servo thread stopped it.
     pub failed: bool,
-    /// Its ticks for Foxglove live (teleoperation sessions of a server with `--foxglove`), and
-    /// the drawing of its scene.
-    pub live: Option<(std::sync::Arc<super::live::Feed>, std::sync::Arc<crate::scene::Scene>)>,
+    /// Its ticks for the live views (`--foxglove`, `--http`), with its drawing.
+    pub live: Option<(std::sync::Arc<super::live::Feed>, super::live::Drawing)>,
 }
 
 /// Every running session's streaming state, by id.

@@ -118,7 +118,7 @@ pub fn record_and_tell(id: u64, s: &mut Stream, out: &OutTick, seen: &mut Vec<Se
                 summary.add(&tick, 0);
                 rec.send(tick);
             }
-            if let Some((feed, scene)) = &s.live {
+            if let Some((feed, super::live::Drawing::Teleop(scene))) = &s.live {
                 feed.offer(id, t.k, || t.to_tick(), scene);
             }
             if let Some(p) = &mut s.ticks {
@@ -137,6 +137,9 @@ pub fn record_and_tell(id: u64, s: &mut Stream, out: &OutTick, seen: &mut Vec<Se
                 }
             }
             let k = tick.frame().k;
+            if let (true, Some((feed, super::live::Drawing::Task(scene)))) = (*advanced, &s.live) {
+                feed.offer_task(id, k, tick, scene);
+            }
             for (what, detail) in events::task_changes(s.task_state, *state) {
                 tell(s, k, what, detail);
             }

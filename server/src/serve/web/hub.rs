@@ -3,12 +3,13 @@
 //! bounded queue. A page that reads too slowly loses messages (counted as unsent), never the
 //! others' or the session's.
 
-use super::super::live::{Frame, Frames, Live, ViewCounters};
+use super::super::live::{Frame, Frames, Live, TaskFrame, ViewCounters};
 use crate::scene::LiveTick;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, SyncSender};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
+use teleop_core::task::TaskTick;
 
 /// Messages a page may have waiting for its connection: two seconds of four sessions.
 const PAGE_QUEUE: usize = 256;
@@ -83,6 +84,7 @@ impl Hub {
         while !stop.load(Ordering::Relaxed) {
             match frames.rx.recv_timeout(Duration::from_millis(50)) {
                 Ok(Live::Frame(f)) => self.send(f.session, || frame_message(&f, &mut scene), &frames.counters),
+                Ok(Live::Task(f)) => self.send(f.session, || task_message(&f, &mut scene), &frames.counters),
                 Ok(Live::Event { session, k, what, detail }) => {
                     let msg = || {
                         serde_json::json!({
@@ -109,6 +111,29 @@ pub fn session_hex(id: u64) -> String {
 fn frame_message(f: &Frame, scene: &mut Vec<u8>) -> String {
     f.scene.encode(&f.tick, f.log_ns, scene);
     let tick = serde_json::to_string(&LiveTick::of(&f.tick, f.log_ns)).expect("a tick serializes");
+    let scene = std::str::from_utf8(scene).expect("serde_json writes UTF-8");
+    format!(r#"{{"op":"frame","session":"{}","scene":{scene},"tick":{tick}}}"#, session_hex(f.session))
+}
+
+/// What a task's figures (its samples' `metrics`, PROTOCOL.md) are, by kind.
+fn figure_names(tick: &TaskTick) -> &'static [&'static str] {
+    match tick {
+        TaskTick::Grasp(_) => {
+            &["‖β‖", "y_a", "x_ee (m)", "y_ee (m)", "x_d (m)", "y_d (m)", "deepest link (m)", "contact force (N)"]
+        }
+        TaskTick::Continuum(_) => &["max |e₁| (cm)", "‖e₁‖ (cm)", "‖u‖ (psi)", "‖f̂‖ (psi)", "‖Ŵ‖", "‖V̂‖"],
+        TaskTick::ContinuumGrasp(_) => {
+            &["‖β‖", "depth (cm)", "wrap (°)", "touching", "max |e₁| (cm)", "‖Ŵ‖", "stopped"]
+        }
+    }
+}
+
+/// A task's frame for the page: its scene and its figures, named.
+fn task_message(f: &TaskFrame, scene: &mut Vec<u8>) -> String {
+    f.scene.encode(&f.tick, f.log_ns, scene);
+    let frame = f.tick.frame();
+    let figures: Vec<(&str, f64)> = figure_names(&f.tick).iter().copied().zip(frame.metrics).collect();
+    let tick = serde_json::json!({"k": frame.k, "task": true, "figures": figures});
     let scene = std::str::from_utf8(scene).expect("serde_json writes UTF-8");
     format!(r#"{{"op":"frame","session":"{}","scene":{scene},"tick":{tick}}}"#, session_hex(f.session))
 }

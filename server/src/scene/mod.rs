@@ -23,6 +23,8 @@
 //! The JSON Schemas written beside them describe exactly the fields emitted here (a subset of
 //! Foxglove's published schemas, whose names Foxglove recognises).
 
+pub mod task;
+
 use serde::Serialize;
 use teleop_core::sim::{Scenario, Tick};
 use teleop_plants::environment::Contact;
