@@ -309,6 +309,12 @@ macro_rules! task_enums {
             }
         }
 
+        $(impl From<<$k as TaskKind>::Scenario> for TaskScenario {
+            fn from(sc: <$k as TaskKind>::Scenario) -> Self {
+                Self::$v(sc)
+            }
+        })*
+
         impl TaskTick {
             pub fn frame(&self) -> TaskFrame {
                 match self { $(Self::$v(t) => <$k as TaskKind>::frame(t)),* }

@@ -119,9 +119,14 @@ pub fn run_path(base: &Path, suffix: Option<&str>) -> PathBuf {
 fn open<K: TaskKind>(path: &Path, sc: &K::Scenario) -> anyhow::Result<RecorderThread<K::Tick>>
 where
     K::Tick: Recorded,
+    K::Scenario: Into<teleop_core::task::TaskScenario>,
 {
+    // The scene the live view draws, in the recording too.
     create_parent(path)?;
-    let rec = Recorder::<K::Tick>::create_for(path, &task::to_toml::<K>(sc), K::rate_hz(sc))
+    let mut rec = Recorder::<K::Tick>::create_for(path, &task::to_toml::<K>(sc), K::rate_hz(sc))
+        .with_context(|| format!("cannot record to {}", path.display()))?;
+    let scene = teleop_server::scene::task::TaskScene::new(&sc.clone().into());
+    rec.add_scene(teleop_server::record::SceneOf::Task(scene), teleop_server::record::task_scene_every(K::rate_hz(sc)))
         .with_context(|| format!("cannot record to {}", path.display()))?;
     Ok(RecorderThread::start(rec)?)
 }

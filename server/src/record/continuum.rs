@@ -51,7 +51,7 @@ pub fn decode(data: &[u8], rate_hz: f64) -> Result<ContinuumTick, CdrError> {
     Ok(t)
 }
 
-crate::record::recorded_task!(ContinuumTick);
+crate::record::recorded_task!(ContinuumTick, Continuum);
 
 /// A continuum recording read back.
 pub type ContinuumRecording =

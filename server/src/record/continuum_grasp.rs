@@ -76,7 +76,7 @@ pub fn decode(data: &[u8], rate_hz: f64) -> Result<GraspTick, CdrError> {
     Ok(t)
 }
 
-crate::record::recorded_task!(GraspTick);
+crate::record::recorded_task!(GraspTick, ContinuumGrasp);
 
 /// A continuum grasp recording read back.
 pub type GraspRecording = crate::record::TaskRecording<GraspScenario, GraspSummary, GraspTick>;

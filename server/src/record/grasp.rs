@@ -59,7 +59,7 @@ pub fn decode(data: &[u8], rate_hz: f64) -> Result<GraspTick, CdrError> {
     Ok(t)
 }
 
-crate::record::recorded_task!(GraspTick);
+crate::record::recorded_task!(GraspTick, Grasp);
 
 /// A grasp recording read back.
 pub type GraspRecording =

@@ -166,10 +166,30 @@ pub trait Recorded: Send + 'static {
         _f: &mut dyn FnMut(usize, &[u8]),
     ) {
     }
-    /// The teleoperation tick to draw in the recording's scene (none for a task's tick).
-    fn as_teleop(&self) -> Option<&Tick> {
+    /// The tick as the recording's scene draws it.
+    fn drawn(&self) -> Option<Drawn<'_>> {
         None
     }
+}
+
+/// Every how many ticks at `rate_hz` a task's recording draws its scene: at 30 Hz, the
+/// teleoperation default (`record.scene_hz`), which task scenarios do not all have.
+pub fn task_scene_every(rate_hz: f64) -> u64 {
+    teleop_core::sim::scenario::every(30.0, rate_hz)
+}
+
+/// A tick as a scene draws it: a teleoperation session's, or a task's (a copy, made only for
+/// the ticks drawn: not worth a box each).
+#[allow(clippy::large_enum_variant)]
+pub enum Drawn<'a> {
+    Teleop(&'a Tick),
+    Task(teleop_core::task::TaskTick),
+}
+
+/// What a recording's scene is drawn with.
+pub enum SceneOf {
+    Teleop(crate::scene::Scene),
+    Task(crate::scene::task::TaskScene),
 }
 
 impl Recorded for Tick {
@@ -186,8 +206,8 @@ impl Recorded for Tick {
         self.k
     }
     const VIEWS: &'static [crate::crtk::Topic] = &crate::crtk::TOPICS;
-    fn as_teleop(&self) -> Option<&Tick> {
-        Some(self)
+    fn drawn(&self) -> Option<Drawn<'_>> {
+        Some(Drawn::Teleop(self))
     }
     fn encode_views(
         &self,
@@ -203,10 +223,11 @@ impl Recorded for Tick {
     }
 }
 
-/// [`Recorded`] for a task's tick type `$tick` (fields `t`, its time, and `k`, its index), in a
+/// [`Recorded`] for a task's tick type `$tick` (fields `t`, its time, and `k`, its index; the
+/// `TaskTick::$kind` variant), in a
 /// module that defines `TOPIC`, `SCHEMA_NAME`, `SCHEMA_TEXT` and `fn encode(&$tick, &mut Vec<u8>)`.
 macro_rules! recorded_task {
-    ($tick:ty) => {
+    ($tick:ty, $kind:ident) => {
         impl $crate::record::Recorded for $tick {
             const TOPIC: &'static str = TOPIC;
             const SCHEMA_NAME: &'static str = SCHEMA_NAME;
@@ -219,6 +240,9 @@ macro_rules! recorded_task {
             }
             fn index(&self) -> u64 {
                 self.k
+            }
+            fn drawn(&self) -> Option<$crate::record::Drawn<'_>> {
+                Some($crate::record::Drawn::Task(teleop_core::task::TaskTick::$kind(*self)))
             }
         }
     };
@@ -272,7 +296,7 @@ pub struct Recorder<M: Recorded = Tick> {
 
 /// The scene's drawing and its channels in one recording, written every `every`-th tick.
 struct SceneChannels {
-    scene: crate::scene::Scene,
+    scene: SceneOf,
     every: u64,
     scene_channel: u16,
     tf_channel: u16,
@@ -295,13 +319,18 @@ impl Recorder<Tick> {
         let mut rec = Self::open(sink, path, &scenario.to_toml(), rate, every)?;
         let scene_every = scenario.record.scene_every(rate);
         if scene_every > 0 {
-            rec.add_scene(crate::scene::Scene::new(scenario), scene_every)?;
+            rec.add_scene(SceneOf::Teleop(crate::scene::Scene::new(scenario)), scene_every)?;
         }
         Ok(rec)
     }
+}
 
-    /// Adds the scene's channels, written every `every`-th tick from now on.
-    fn add_scene(&mut self, scene: crate::scene::Scene, every: u64) -> Result<()> {
+impl<M: Recorded> Recorder<M> {
+    /// Adds the scene's channels, written every `every`-th tick from now on (0: never).
+    pub fn add_scene(&mut self, scene: SceneOf, every: u64) -> Result<()> {
+        if every == 0 {
+            return Ok(());
+        }
         use crate::scene::*;
         let path = self.path.clone();
         let start =
@@ -316,9 +345,7 @@ impl Recorder<Tick> {
             Some(SceneChannels { scene, every, scene_channel, tf_channel, seq: 0, buf: Vec::with_capacity(4096) });
         Ok(())
     }
-}
 
-impl<M: Recorded> Recorder<M> {
     /// A recording of `M` ticks at `rate_hz`, with the scenario's TOML as metadata.
     pub fn create_for(path: &Path, scenario_toml: &str, rate_hz: f64) -> Result<Self> {
         Self::open(Box::new(create_file(path)?), path, scenario_toml, rate_hz, 0)
@@ -488,27 +515,39 @@ impl<M: Recorded> Recorder<M> {
                 });
             }
         }
-        if let (Some(sc), Some(t)) = (&mut self.scene, tick.as_teleop()) {
-            if t.k % sc.every == 0 {
-                let header = |channel_id| mcap::records::MessageHeader {
-                    channel_id,
-                    sequence: sc.seq,
-                    log_time: ns,
-                    publish_time: ns,
-                };
-                let fail = |source| RecordError::Mcap {
-                    what: format!("writing tick {}'s scene to", t.k),
-                    path: self.path.clone(),
-                    source,
-                };
-                sc.scene.encode_frames(ns, &mut sc.buf);
-                self.writer.write_to_known_channel(&header(sc.tf_channel), &sc.buf).map_err(fail)?;
-                bytes += sc.buf.len() + MESSAGE_OVERHEAD;
-                sc.scene.encode(t, ns, &mut sc.buf);
+        let k = tick.index();
+        // Only the ticks drawn are asked for their drawing (a task's is copied out).
+        if let Some((sc, drawn)) =
+            self.scene.as_mut().filter(|sc| k % sc.every == 0).and_then(|sc| Some((sc, tick.drawn()?)))
+        {
+            let header = |channel_id| mcap::records::MessageHeader {
+                channel_id,
+                sequence: sc.seq,
+                log_time: ns,
+                publish_time: ns,
+            };
+            let fail = |source| RecordError::Mcap {
+                what: format!("writing tick {k}'s scene to"),
+                path: self.path.clone(),
+                source,
+            };
+            match &sc.scene {
+                SceneOf::Teleop(s) => s.encode_frames(ns, &mut sc.buf),
+                SceneOf::Task(s) => s.encode_frames(ns, &mut sc.buf),
+            }
+            self.writer.write_to_known_channel(&header(sc.tf_channel), &sc.buf).map_err(fail)?;
+            bytes += sc.buf.len() + MESSAGE_OVERHEAD;
+            // A tick of another kind than the scene's is not drawn (no recorder makes one).
+            match (&sc.scene, drawn) {
+                (SceneOf::Teleop(s), Drawn::Teleop(t)) => s.encode(t, ns, &mut sc.buf),
+                (SceneOf::Task(s), Drawn::Task(t)) => s.encode(&t, ns, &mut sc.buf),
+                _ => sc.buf.clear(),
+            }
+            if !sc.buf.is_empty() {
                 self.writer.write_to_known_channel(&header(sc.scene_channel), &sc.buf).map_err(fail)?;
                 bytes += sc.buf.len() + MESSAGE_OVERHEAD;
-                sc.seq = sc.seq.wrapping_add(1);
             }
+            sc.seq = sc.seq.wrapping_add(1);
         }
         self.wrote(bytes)
     }

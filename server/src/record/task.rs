@@ -11,7 +11,7 @@ use std::path::PathBuf;
 use teleop_core::task::{self, TaskKind, TaskScenario, TaskTick};
 
 /// A task kind whose ticks the server records.
-pub trait RecordedKind: TaskKind<Tick: Recorded> {
+pub trait RecordedKind: TaskKind<Tick: Recorded, Scenario: Into<teleop_core::task::TaskScenario>> {
     /// One tick of a recording made of `sc` (whose rate gives the tick's exact time).
     fn decode(data: &[u8], sc: &Self::Scenario) -> Result<Self::Tick, CdrError>;
 
@@ -89,7 +89,8 @@ macro_rules! server_task_kinds {
                 Ok(match sc {
                     $(TaskScenario::$v(sc) => {
                         let rate = <$k as TaskKind>::rate_hz(sc);
-                        let rec = super::Recorder::create_for(path, &task::to_toml::<$k>(sc), rate)?;
+                        let mut rec = super::Recorder::create_for(path, &task::to_toml::<$k>(sc), rate)?;
+                        rec.add_scene(super::SceneOf::Task(crate::scene::task::TaskScene::new(&sc.clone().into())), super::task_scene_every(rate))?;
                         Self::$v(RecorderThread::start(rec)?, <$k as TaskKind>::summary(sc), sc.clone())
                     })*
                 })
@@ -195,9 +196,34 @@ mod tests {
                     (back.ticks.len(), back.events.len(), summary)
                 }
             }
+            let every = super::super::task_scene_every(sc.rate_hz());
             let (ticks, events, summary) = visit(sc, Check(&path));
             assert_eq!((ticks, events), (50, 1), "{name}");
             assert!(summary.contains("stopped by the test"), "{name}: {summary}");
+            // The live view's drawing of the task rides along, as a teleoperation recording's.
+            let bytes = std::fs::read(&path).unwrap();
+            let mut scenes = 0;
+            let mut frames = 0;
+            for m in mcap::MessageStream::new(&bytes).unwrap() {
+                let m = m.unwrap();
+                let v: serde_json::Value = match m.channel.topic.as_str() {
+                    crate::scene::SCENE_TOPIC => serde_json::from_slice(&m.data).unwrap(),
+                    crate::scene::TF_TOPIC => {
+                        frames += 1;
+                        continue;
+                    }
+                    _ => continue,
+                };
+                scenes += 1;
+                let arm =
+                    v["entities"][1]["lines"].as_array().unwrap().last().unwrap()["points"].as_array().unwrap().len();
+                assert!(arm >= 4, "{name}: the arm drawn with {arm} points");
+            }
+            assert_eq!(
+                (scenes, frames),
+                (50u64.div_ceil(every), 50u64.div_ceil(every)),
+                "{name}: one scene every {every} ticks"
+            );
         }
         let _ = std::fs::remove_dir_all(dir);
     }

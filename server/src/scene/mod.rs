@@ -102,17 +102,7 @@ impl Scene {
 
     /// The frames at `log_ns`, as JSON into `buf` (cleared first).
     pub fn encode_frames(&self, log_ns: u64, buf: &mut Vec<u8>) {
-        buf.clear();
-        let stamp = Time::of(log_ns);
-        let identity = |child| Transform {
-            timestamp: stamp,
-            parent_frame_id: WORLD_FRAME,
-            child_frame_id: child,
-            translation: Point::default(),
-            rotation: Quaternion::IDENTITY,
-        };
-        let frames = FrameTransforms { transforms: vec![identity(MASTER_FRAME), identity(SLAVE_FRAME)] };
-        serde_json::to_writer(&mut *buf, &frames).expect("frames serialize to memory");
+        encode_identity_frames(&[MASTER_FRAME, SLAVE_FRAME], log_ns, buf);
     }
 
     /// The scene at `tick` as Foxglove's message.
@@ -160,6 +150,22 @@ impl Scene {
         }
         SceneUpdate { deletions: Vec::new(), entities: vec![world, master, slave] }
     }
+}
+
+/// `children`, each where `world` is, at `log_ns`, as `foxglove.FrameTransforms` JSON into `buf`
+/// (cleared first).
+fn encode_identity_frames(children: &[&'static str], log_ns: u64, buf: &mut Vec<u8>) {
+    buf.clear();
+    let stamp = Time::of(log_ns);
+    let identity = |&child: &&'static str| Transform {
+        timestamp: stamp,
+        parent_frame_id: WORLD_FRAME,
+        child_frame_id: child,
+        translation: Point::default(),
+        rotation: Quaternion::IDENTITY,
+    };
+    let frames = FrameTransforms { transforms: children.iter().map(identity).collect() };
+    serde_json::to_writer(&mut *buf, &frames).expect("frames serialize to memory");
 }
 
 const LINE_STRIP: u8 = 0;

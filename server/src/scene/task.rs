@@ -60,6 +60,11 @@ impl TaskScene {
         serde_json::to_writer(&mut *buf, &self.update(tick, log_ns)).expect("a scene serializes to memory");
     }
 
+    /// The frames at `log_ns` (the task's under `world`), as JSON into `buf` (cleared first).
+    pub fn encode_frames(&self, log_ns: u64, buf: &mut Vec<u8>) {
+        encode_identity_frames(&[TASK_FRAME], log_ns, buf);
+    }
+
     /// The task at `tick` as Foxglove's message: the environment, then the arm.
     pub fn update(&self, tick: &TaskTick, log_ns: u64) -> SceneUpdate {
         let stamp = Time::of(log_ns);
