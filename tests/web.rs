@@ -190,6 +190,11 @@ fn a_browser_lists_draws_and_controls_the_sessions_a_credential_may() {
     let assist_off_at = answer["tick"].as_u64().unwrap_or_else(|| panic!("the toggle was refused: {answer}"));
     b.wait_for("document.getElementById('fig-assist').textContent === 'off'", Duration::from_secs(5));
     b.wait_for("document.getElementById('events').textContent.includes('assist')", Duration::from_secs(5));
+    let reconfigured = format!("tick {assist_off_at} ");
+    b.wait_for(
+        &format!("[...document.querySelectorAll('#events li')].some(li => li.textContent.startsWith({reconfigured:?}) && li.textContent.includes('reconfigured — law.assist=false (by trainer coach)'))"),
+        Duration::from_secs(5),
+    );
     std::thread::sleep(Duration::from_secs(2)); // the charts fill
     keep(&b.screenshot(None), "web-session.png");
 

@@ -113,6 +113,11 @@ pub(super) fn step(st: &State, e: Effect, out: &mut Outcome, ending: Option<(u64
                 if record {
                     let event = crate::record::Event { tick, what: what.to_string(), detail: detail.clone() };
                     s.recorder.send_event(event);
+                    // The live views get what the recording gets (the stream side's own events
+                    // reach them where it records them).
+                    if let Some((feed, _)) = &s.live {
+                        feed.event(session, tick, what, &detail);
+                    }
                 }
                 tick
             };

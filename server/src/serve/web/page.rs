@@ -112,7 +112,7 @@ pub(super) fn converse<S: Read + Write>(
             if last_list.elapsed() >= LIST_EVERY {
                 last_list = Instant::now();
                 let (list, ids) = sessions(st, l);
-                // Sessions gone or no longer visible are no longer watched.
+                // What a later watch may name (a session gone sends no more frames).
                 visible = ids;
                 ok = ok && send(&mut ws, &list);
             }
