@@ -239,7 +239,8 @@ fn a_browser_lists_draws_and_controls_the_sessions_a_credential_may() {
 }
 
 /// The view's protocol spoken badly, each answered by name, and the session undisturbed:
-/// - HTTP that is not a GET, a path that is not served, a head that never ends;
+/// - HTTP that is not a GET, a path that is not served, a head that never ends, a socket
+///   opened by another site's page;
 /// - before a login: junk, binary frames, a watch; a wrong secret and an unknown id (told
 ///   alike); a second login after one;
 /// - after one: a session that is not one, another operator's session to watch (an operator
@@ -268,6 +269,9 @@ fn bad_input_to_the_web_view_is_refused_by_name_and_disturbs_nothing() {
     assert_eq!(http(b"GET /../../etc/passwd HTTP/1.1\r\n\r\n"), "HTTP/1.1 404 Not Found");
     assert_eq!(http(b"GET /ws HTTP/1.1\r\n\r\n"), "HTTP/1.1 400 Bad Request");
     assert_eq!(http(b"GET / HTTP/1.1\r\nHost: x\r\n"), "", "a head that never ends is dropped");
+    let foreign = b"GET /ws HTTP/1.1\r\nHost: 127.0.0.1\r\nOrigin: http://evil.example\r\nUpgrade: websocket\r\n\
+                    Connection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n\r\n";
+    assert_eq!(http(foreign), "HTTP/1.1 403 Forbidden", "another site's page may not open the socket");
     assert!(http(b"GET /app.js HTTP/1.1\r\n\r\n").starts_with("HTTP/1.1 200"));
 
     let refusal =
@@ -331,7 +335,11 @@ fn bad_input_to_the_web_view_is_refused_by_name_and_disturbs_nothing() {
     let counters = srv.web_counters.clone().unwrap();
     let auth = srv.auth_counters();
     srv.stop();
-    assert_eq!(counters.bad_input.load(Relaxed), 2 + 2, "junk and binary; POST and /ws without its upgrade");
+    assert_eq!(
+        counters.bad_input.load(Relaxed),
+        2 + 3,
+        "junk and binary; POST, /ws without its upgrade, a foreign origin"
+    );
     assert!(counters.refused.load(Relaxed) >= 1, "the head that never ended");
     assert_eq!((auth.failed, auth.forbidden), (2, 1), "two failed logins; one forbidden reconfiguration");
 }

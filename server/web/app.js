@@ -18,6 +18,7 @@ const state = {
   answers: [],          // the server's answers to this page's reconfigurations
   dirty: false,
   outbox: [],           // messages written before the socket opened
+  pending: null,        // this page's change awaiting its answer: {request, session}
 };
 
 function connect() {
@@ -61,10 +62,11 @@ const handlers = {
     if (m.of === "login") { $("login-error").textContent = m.reason; return; }
     if (m.of === "reconfigure") {
       state.answers.push({ request: m.request, refused: m.reason });
-      $("control-answer").textContent = `refused: ${m.reason}`;
-      $("control-answer").className = "error";
+      if (state.pending && state.pending.request === m.request) answered(`refused: ${m.reason}`, true);
       return;
     }
+    // A message the server could not read (e.g. too many settings): the pending change's.
+    if (m.of == null && state.pending) { answered(`refused: ${m.reason}`, true); return; }
     status(`refused: ${m.reason}`);
   },
   sessions(m) {
@@ -101,11 +103,21 @@ const handlers = {
   },
   reconfigured(m) {
     state.answers.push({ request: m.request, tick: m.tick, set: m.set });
-    $("control-answer").textContent = `${m.set.join(", ")} from tick ${m.tick} on`;
-    $("control-answer").className = "";
-    $("control-answer").dataset.tick = m.tick;
+    if (state.pending && state.pending.request === m.request) {
+      answered(`${m.set.join(", ")} from tick ${m.tick} on`, false);
+      $("control-answer").dataset.tick = m.tick;
+    }
   },
 };
+
+// The answer to this page's pending change, shown if its session is still the one on view.
+function answered(text, error) {
+  const p = state.pending;
+  state.pending = null;
+  if (!p || p.session !== state.selected) return;
+  $("control-answer").textContent = text;
+  $("control-answer").className = error ? "error" : "";
+}
 
 function addEvent(text) {
   const li = document.createElement("li");
@@ -143,21 +155,29 @@ function watch() {
 
 function fmt(v, digits) { return v == null ? "–" : v.toFixed(digits); }
 
+// Rows are kept by session and their cells updated in place: a row rebuilt twice a second
+// would lose a click on its button that straddles a rebuild.
 function renderList() {
+  const have = new Map([...$("sessions").children].map((r) => [r.dataset.session, r]));
   const rows = [...state.sessions.values()].map((s) => {
-    const tr = document.createElement("tr");
-    tr.dataset.session = s.session;
+    let tr = have.get(s.session);
+    if (!tr) {
+      tr = document.createElement("tr");
+      tr.dataset.session = s.session;
+      for (let i = 0; i < 8; i++) tr.append(document.createElement("td"));
+      const td = document.createElement("td");
+      const b = document.createElement("button");
+      b.type = "button"; b.textContent = "Watch"; b.className = "watch";
+      b.onclick = () => show("session", s.session);
+      td.append(b); tr.append(td);
+    }
     const cells = [s.session, s.credential_id || "(server)", s.scenario, s.law, s.state,
       fmt(s.e12_m == null ? null : s.e12_m * 1e3, 3), fmt(s.rtt_p50_us, 0), String(s.observers)];
-    for (const c of cells) { const td = document.createElement("td"); td.textContent = c; tr.append(td); }
-    const td = document.createElement("td");
-    const b = document.createElement("button");
-    b.type = "button"; b.textContent = "Watch"; b.className = "watch";
-    b.onclick = () => show("session", s.session);
-    td.append(b); tr.append(td);
+    cells.forEach((c, i) => { if (tr.cells[i].textContent !== c) tr.cells[i].textContent = c; });
     return tr;
   });
-  $("sessions").replaceChildren(...rows);
+  const same = rows.length === $("sessions").children.length && rows.every((r, i) => $("sessions").children[i] === r);
+  if (!same) $("sessions").replaceChildren(...rows);
   $("no-sessions").hidden = rows.length > 0;
 }
 
@@ -335,6 +355,7 @@ function renderTaskFigures(k) {
 
 function reconfigure(set) {
   const request = ++state.request;
+  state.pending = { request, session: state.selected };
   send({ op: "reconfigure", request, session: state.selected, set });
   $("control-answer").textContent = "…";
   return request;

@@ -41,15 +41,20 @@ impl ControlPlane {
             ));
         }
         self.auth.challenged += 1;
+        // Counted as failed until it succeeds: logins racing from one address (each waiting for
+        // its Argon2id off the lock) meet the back-off as sequential ones do.
+        self.throttle_addr.failed(&addr, self.now_ns);
+        self.throttle_id.failed(&id.to_string(), self.now_ns);
         Ok(match self.cfg.credentials.iter().find(|c| c.id == id) {
             Some(c) => c.verifier.clone(),
             None => Verifier::decoy(&self.decoy_secret, id),
         })
     }
 
-    /// What came of checking a login's secret: the credential's role if `accepted`, or the
-    /// refusal (the same for a wrong secret and an unknown id), counted against the address and
-    /// the id as a failed proof is.
+    /// What came of checking a login's secret: the credential's role if `accepted` (the
+    /// failure [`login_verifier`](Self::login_verifier) counted forgiven), or the refusal (the
+    /// same for a wrong secret and an unknown id; its failure stays counted against the
+    /// address and the id, as a failed proof's is).
     pub fn login_checked(&mut self, ip: IpAddr, id: &str, accepted: bool, now_ns: u64) -> Result<Role, String> {
         self.now_ns = self.now_ns.max(now_ns);
         let addr = addr_key(ip.to_canonical());
@@ -62,8 +67,6 @@ impl ControlPlane {
                 Ok(role)
             }
             None => {
-                self.throttle_addr.failed(&addr, self.now_ns);
-                self.throttle_id.failed(&id.to_string(), self.now_ns);
                 self.auth.failed += 1;
                 Err(NOT_VALID.into())
             }

@@ -43,6 +43,20 @@ fn a_page_login_takes_the_secret_and_shares_the_control_channels_back_off() {
     assert!(login(&mut p, LOOPBACK, "", b"x", 0).unwrap_err().contains("1 to"));
 }
 
+/// Logins racing from one address (each past the check before any outcome is known) meet the
+/// back-off as sequential ones would: five are free, the sixth locks, the seventh is refused.
+#[test]
+fn racing_logins_from_one_address_meet_the_back_off() {
+    let mut p = ControlPlane::new(config(), Box::new(Counter(0)));
+    let started: Vec<_> = (0..6).map(|_| p.login_verifier(LOOPBACK, "demo", 0)).collect();
+    assert!(started.iter().all(Result::is_ok), "six under way");
+    assert!(p.login_verifier(LOOPBACK, "demo", 0).unwrap_err().starts_with("too many failed logins"));
+    for _ in 0..6 {
+        assert!(p.login_checked(LOOPBACK, "demo", false, 0).is_err());
+    }
+    assert_eq!(p.auth_counters().failed, 6);
+}
+
 /// A page sees the sessions its credential may observe, and reconfigures as the control
 /// channel allows: a trainer anyone's (named in the event), an operator its own only, an
 /// observer none (each refusal counted as forbidden, nothing reaching the servo thread).

@@ -59,6 +59,19 @@ pub fn route(head: &[u8]) -> Route {
         let upgrade = header("upgrade").is_some_and(|u| u.eq_ignore_ascii_case("websocket"));
         let connection =
             header("connection").is_some_and(|c| c.split(',').any(|t| t.trim().eq_ignore_ascii_case("upgrade")));
+        // A browser names the page that opens a socket: only this server's own page may (a
+        // foreign site in the trainer's browser must not use the socket, not even to fail
+        // logins against this address's back-off). Programs send no Origin.
+        if let Some(origin) = header("origin") {
+            let host = header("host").unwrap_or_default();
+            let ours = ["http://", "https://"].iter().any(|s| origin.strip_prefix(s) == Some(host.as_str()));
+            if host.is_empty() || !ours {
+                return Route::Bad {
+                    status: "403 Forbidden",
+                    why: format!("the socket is for this server's own page, not for {origin}"),
+                };
+            }
+        }
         return match header("sec-websocket-key") {
             Some(key) if upgrade && connection && !key.is_empty() && key.len() <= 64 => Route::Socket { key },
             _ => bad("/ws is the page's WebSocket: send Upgrade: websocket with a Sec-WebSocket-Key"),
@@ -109,6 +122,14 @@ mod tests {
         }
         let ws = "GET /ws HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: keep-alive, Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n\r\n";
         assert_eq!(route(ws.as_bytes()), Route::Socket { key: "dGhlIHNhbXBsZSBub25jZQ==".into() });
+        // A browser's socket from this server's page is taken; from another site's, refused.
+        let from =
+            |origin: &str| route(format!("{}Origin: {origin}\r\n\r\n", ws.strip_suffix("\r\n").unwrap()).as_bytes());
+        assert!(matches!(from("http://x"), Route::Socket { .. }));
+        assert!(matches!(from("https://x"), Route::Socket { .. }));
+        for foreign in ["http://evil.example", "http://x.evil.example", "null", "http://x:8080"] {
+            assert!(matches!(from(foreign), Route::Bad { status: "403 Forbidden", .. }), "{foreign}");
+        }
         // RFC 6455's example key and answer.
         assert!(upgrade_head("dGhlIHNhbXBsZSBub25jZQ==").contains("Sec-WebSocket-Accept: s3pPLMBiTxaQ9kYGzzhZRbK+xOo="));
     }

@@ -33,6 +33,8 @@ use tungstenite::WebSocket;
 
 /// Connections at once (pages and asset requests); one more is answered 503 and closed.
 pub const MAX_PAGES: usize = 32;
+/// Connections at once from one address (an IPv6 /64): one host cannot take every slot.
+pub const MAX_PAGES_PER_ADDRESS: usize = 16;
 /// How long a connection may take to send its request head (and its TLS handshake).
 const HEAD_TIMEOUT: Duration = Duration::from_secs(2);
 /// A page's socket read timeout: how often its thread looks at its queue when the page is
@@ -69,6 +71,7 @@ fn accept(
     tls: Option<Arc<rustls::ServerConfig>>,
 ) {
     let busy = Arc::new(AtomicUsize::new(0));
+    let per_address: Arc<std::sync::Mutex<std::collections::HashMap<std::net::IpAddr, usize>>> = Arc::default();
     while !st.shared.stop.load(Ordering::Relaxed) {
         let (mut stream, peer) = match listener.accept() {
             Ok(s) => s,
@@ -79,17 +82,17 @@ fn accept(
         };
         let _ = stream.set_nonblocking(false);
         let _ = stream.set_write_timeout(Some(WRITE_TIMEOUT));
-        if busy.fetch_add(1, Ordering::AcqRel) >= MAX_PAGES {
-            busy.fetch_sub(1, Ordering::AcqRel);
+        let ip = peer.ip().to_canonical();
+        let Some(slot) = Slot::take(&busy, &per_address, ip) else {
             counters.refused.fetch_add(1, Ordering::Relaxed);
             if tls.is_none() {
                 let _ = stream.write_all(http::response_head("503 Service Unavailable", "text/plain", 0).as_bytes());
             }
             continue;
-        }
-        let (st, hub, counters, busy, tls) = (st.clone(), hub.clone(), counters.clone(), busy.clone(), tls.clone());
+        };
+        let (st, hub, counters, tls) = (st.clone(), hub.clone(), counters.clone(), tls.clone());
         let spawned = std::thread::Builder::new().name("teleop-web-page".into()).spawn(move || {
-            let ip = peer.ip().to_canonical();
+            let _slot = slot; // given back however the thread ends
             match tls {
                 None => serve(&st, &hub, &counters, stream, ip),
                 Some(cfg) => match rustls::ServerConnection::new(cfg) {
@@ -99,10 +102,48 @@ fn accept(
                     }
                 },
             }
-            busy.fetch_sub(1, Ordering::AcqRel);
         });
         if spawned.is_err() {
             tracing::warn!("cannot start a thread for a web view connection");
+        }
+    }
+}
+
+/// A connection's place under the caps ([`MAX_PAGES`], [`MAX_PAGES_PER_ADDRESS`]), given back
+/// when dropped — also by a thread that panicked.
+struct Slot {
+    busy: Arc<AtomicUsize>,
+    per_address: Arc<std::sync::Mutex<std::collections::HashMap<std::net::IpAddr, usize>>>,
+    key: std::net::IpAddr,
+}
+
+impl Slot {
+    fn take(
+        busy: &Arc<AtomicUsize>,
+        per_address: &Arc<std::sync::Mutex<std::collections::HashMap<std::net::IpAddr, usize>>>,
+        ip: std::net::IpAddr,
+    ) -> Option<Self> {
+        let key = teleop_core::control::throttle::addr_key(ip);
+        let mut map = per_address.lock().unwrap_or_else(|e| e.into_inner());
+        let here = map.entry(key).or_insert(0);
+        if busy.load(Ordering::Acquire) >= MAX_PAGES || *here >= MAX_PAGES_PER_ADDRESS {
+            return None;
+        }
+        *here += 1;
+        busy.fetch_add(1, Ordering::AcqRel);
+        Some(Self { busy: busy.clone(), per_address: per_address.clone(), key })
+    }
+}
+
+impl Drop for Slot {
+    fn drop(&mut self) {
+        self.busy.fetch_sub(1, Ordering::AcqRel);
+        let mut map = self.per_address.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(n) = map.get_mut(&self.key) {
+            *n -= 1;
+            if *n == 0 {
+                map.remove(&self.key);
+            }
         }
     }
 }
@@ -164,7 +205,10 @@ fn serve<S: Conn>(st: &Arc<State>, hub: &hub::Hub, counters: &ViewCounters, mut 
                 return;
             }
             counters.viewers.fetch_add(1, Ordering::Relaxed);
-            let config = WebSocketConfig::default().max_message_size(Some(64 << 10)).max_frame_size(Some(64 << 10));
+            let config = WebSocketConfig::default()
+                .max_message_size(Some(64 << 10))
+                .max_frame_size(Some(64 << 10))
+                .max_write_buffer_size(page::MAX_UNSENT);
             let ws = WebSocket::from_partially_read(conn, buf[end..].to_vec(), Role::Server, Some(config));
             page::converse(st, hub, counters, ws, ip);
         }

@@ -21,6 +21,17 @@ const LIST_EVERY: Duration = Duration::from_millis(500);
 pub const MAX_WATCHED: usize = 16;
 /// Settings in one reconfiguration at most.
 const MAX_SETTINGS: usize = 16;
+/// A connection that has not logged in this long after it opened is closed: idle sockets do
+/// not hold the connection slots.
+const LOGIN_WITHIN: Duration = Duration::from_secs(10);
+/// Bytes a page may leave unread before its messages are dropped (counted as unsent).
+pub const MAX_UNSENT: usize = 1 << 20;
+/// Messages handed to a page's socket per turn of its loop: a page falling behind still has
+/// its requests read and the server's stop seen.
+const DRAIN: usize = 64;
+/// Logins whose Argon2id may run at once, all pages together (each takes the KDF's memory).
+const MAX_CHECKING: usize = 4;
+static CHECKING: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
 
 /// What a page may send.
 #[derive(Debug, PartialEq, Deserialize)]
@@ -79,8 +90,13 @@ pub(super) fn converse<S: Read + Write>(
         "op": "hello", "server": "teleop-server", "version": env!("CARGO_PKG_VERSION"),
         "rate_hz": st.config.rate_hz, "protocol": 1,
     });
-    let mut ok = send(&mut ws, &hello.to_string());
+    let opened = Instant::now();
+    let mut ok = send(&mut ws, &hello.to_string(), counters);
     while ok && !st.shared.stop.load(Ordering::Relaxed) {
+        if login.is_none() && opened.elapsed() > LOGIN_WITHIN {
+            let _ = send(&mut ws, &refused("no login within 10 s: closed", Some("login")), counters);
+            break;
+        }
         match ws.read() {
             Ok(Message::Text(text)) => {
                 let was_in = login.is_some();
@@ -92,7 +108,7 @@ pub(super) fn converse<S: Read + Write>(
                     Ok(msg) => answer(st, hub, page, peer, &mut login, &visible, msg),
                 };
                 if let Some(r) = reply {
-                    ok = send(&mut ws, &r);
+                    ok = send(&mut ws, &r, counters);
                 }
                 if !was_in && login.is_some() {
                     last_list = Instant::now() - LIST_EVERY; // logged in: the list at once
@@ -101,7 +117,7 @@ pub(super) fn converse<S: Read + Write>(
             Ok(Message::Close(_)) => break,
             Ok(Message::Binary(_)) => {
                 counters.bad_input.fetch_add(1, Ordering::Relaxed);
-                ok = send(&mut ws, &refused("this page's messages are JSON text", None));
+                ok = send(&mut ws, &refused("this page's messages are JSON text", None), counters);
             }
             Ok(_) => {}
             Err(tungstenite::Error::Io(e))
@@ -114,11 +130,11 @@ pub(super) fn converse<S: Read + Write>(
                 let (list, ids) = sessions(st, l);
                 // What a later watch may name (a session gone sends no more frames).
                 visible = ids;
-                ok = ok && send(&mut ws, &list);
+                ok = ok && send(&mut ws, &list, counters);
             }
         }
-        while let Ok(msg) = queue.try_recv() {
-            ok = ok && send(&mut ws, &msg);
+        for msg in queue.try_iter().take(DRAIN) {
+            ok = ok && send(&mut ws, &msg, counters);
         }
         ok = ok && ws.flush().is_ok();
     }
@@ -185,8 +201,14 @@ fn answer(
 /// Checks a login: the verifier under the control channel's back-off, the Argon2id off the
 /// plane's lock, the outcome counted.
 fn log_in(st: &State, peer: IpAddr, id: &str, secret: &[u8]) -> Result<Role, String> {
-    let verifier = st.plane().login_verifier(peer, id, st.clock_ns())?;
-    let accepted = verifier.accepts_secret(secret);
+    if CHECKING.fetch_add(1, Ordering::AcqRel) >= MAX_CHECKING {
+        CHECKING.fetch_sub(1, Ordering::AcqRel);
+        return Err("the server is checking other logins: try again in a second".into());
+    }
+    let verifier = st.plane().login_verifier(peer, id, st.clock_ns());
+    let accepted = verifier.as_ref().is_ok_and(|v| v.accepts_secret(secret));
+    CHECKING.fetch_sub(1, Ordering::AcqRel);
+    verifier?;
     let outcome = st.plane().login_checked(peer, id, accepted, st.clock_ns());
     match &outcome {
         Ok(role) => tracing::info!(credential = %id, %peer, role = role.name(), "web view: logged in"),
@@ -222,13 +244,14 @@ fn refused(why: &str, of: Option<&str>) -> String {
     serde_json::json!({"op": "refused", "reason": why, "of": of}).to_string()
 }
 
-/// Sends a text message; false once the connection is lost.
-fn send<S: Read + Write>(ws: &mut WebSocket<S>, text: &str) -> bool {
+/// Sends a text message; false once the connection is lost. A page [`MAX_UNSENT`] behind
+/// loses the message (counted); a write that made no progress for the write timeout means the
+/// page is gone.
+fn send<S: Read + Write>(ws: &mut WebSocket<S>, text: &str, counters: &ViewCounters) -> bool {
     match ws.write(Message::Text(text.into())) {
         Ok(()) => true,
-        Err(tungstenite::Error::Io(e))
-            if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) =>
-        {
+        Err(tungstenite::Error::WriteBufferFull(_)) => {
+            counters.unsent.fetch_add(1, Ordering::Relaxed);
             true
         }
         Err(_) => false,
