@@ -91,11 +91,13 @@ fn changed(a: &(u32, u32, Vec<u8>), b: &(u32, u32, Vec<u8>)) -> Vec<(u32, u32)> 
         .collect()
 }
 
-/// Saves a screenshot where `$TELEOP_SCREENSHOTS` says (the README's come from here).
+/// Saves a screenshot where `$TELEOP_SCREENSHOTS` says, relative to the workspace (the
+/// README's come from here: `TELEOP_SCREENSHOTS=docs/img`).
 fn keep(png: &[u8], name: &str) {
     if let Ok(dir) = std::env::var("TELEOP_SCREENSHOTS") {
+        let dir = support::workspace_root().join(dir);
         std::fs::create_dir_all(&dir).unwrap();
-        std::fs::write(Path::new(&dir).join(name), png).unwrap();
+        std::fs::write(dir.join(name), png).unwrap();
     }
 }
 
