@@ -72,14 +72,7 @@ impl Scene {
                         xy([point[0] + along[0], point[1] + along[1]]),
                     ]);
                 }
-                Contact::Disc { centre, radius, .. } => discs.push(
-                    (0..=72)
-                        .map(|i| {
-                            let a = std::f64::consts::TAU * i as f64 / 72.0;
-                            xy([centre[0] + radius * a.cos(), centre[1] + radius * a.sin()])
-                        })
-                        .collect(),
-                ),
+                Contact::Disc { centre, radius, .. } => discs.push(circle(centre, radius)),
             }
         }
         Self {
@@ -96,8 +89,7 @@ impl Scene {
     /// The scene at `tick`, stamped `log_ns` (ns since the Unix epoch), as JSON into `buf`
     /// (cleared first).
     pub fn encode(&self, tick: &Tick, log_ns: u64, buf: &mut Vec<u8>) {
-        buf.clear();
-        serde_json::to_writer(&mut *buf, &self.update(tick, log_ns)).expect("a scene serializes to memory");
+        encode_update(&self.update(tick, log_ns), buf);
     }
 
     /// The frames at `log_ns`, as JSON into `buf` (cleared first).
@@ -120,16 +112,7 @@ impl Scene {
             }
             p[..3].iter().map(|v| Point { x: v[0], y: v[1], z: 0.0 }).collect()
         };
-        let line = |kind, points, color, thickness| Line {
-            kind,
-            pose: Pose::IDENTITY,
-            thickness,
-            scale_invariant: false,
-            points,
-            color,
-            colors: Vec::new(),
-            indices: Vec::new(),
-        };
+        let line = Line::plain;
         let mut world = Entity::new(stamp, WORLD_FRAME, "environment");
         world.lines.push(line(LINE_LOOP, self.contour.clone(), CONTOUR, 0.004));
         for w in &self.walls {
@@ -150,6 +133,22 @@ impl Scene {
         }
         SceneUpdate { deletions: Vec::new(), entities: vec![world, master, slave] }
     }
+}
+
+/// `update` as JSON into `buf` (cleared first).
+fn encode_update(update: &SceneUpdate, buf: &mut Vec<u8>) {
+    buf.clear();
+    serde_json::to_writer(&mut *buf, update).expect("a scene serializes to memory");
+}
+
+/// A circle of `radius` about `centre` in the plane, as a closed polyline of 72 chords.
+fn circle(centre: [f64; 2], radius: f64) -> Vec<Point> {
+    (0..=72)
+        .map(|i| {
+            let a = std::f64::consts::TAU * i as f64 / 72.0;
+            Point { x: centre[0] + radius * a.cos(), y: centre[1] + radius * a.sin(), z: 0.0 }
+        })
+        .collect()
 }
 
 /// `children`, each where `world` is, at `log_ns`, as `foxglove.FrameTransforms` JSON into `buf`
@@ -301,6 +300,22 @@ pub struct Line {
     pub color: Color,
     pub colors: Vec<Color>,
     pub indices: Vec<u32>,
+}
+
+impl Line {
+    /// A line of one colour in its frame, `thickness` in metres.
+    fn plain(kind: u8, points: Vec<Point>, color: Color, thickness: f64) -> Self {
+        Self {
+            kind,
+            pose: Pose::IDENTITY,
+            thickness,
+            scale_invariant: false,
+            points,
+            color,
+            colors: Vec::new(),
+            indices: Vec::new(),
+        }
+    }
 }
 
 /// `foxglove.ArrowPrimitive`: from its pose's position along its pose's +x.

@@ -26,15 +26,6 @@ pub enum TaskScene {
     Continuum { kin: Box<ContinuumKinematics>, object: Vec<Point> },
 }
 
-fn circle(centre: [f64; 2], radius: f64) -> Vec<Point> {
-    (0..=72)
-        .map(|i| {
-            let a = std::f64::consts::TAU * i as f64 / 72.0;
-            Point { x: centre[0] + radius * a.cos(), y: centre[1] + radius * a.sin(), z: 0.0 }
-        })
-        .collect()
-}
-
 impl TaskScene {
     pub fn new(sc: &TaskScenario) -> Self {
         match sc {
@@ -56,8 +47,7 @@ impl TaskScene {
 
     /// The task at `tick`, stamped `log_ns`, as JSON into `buf` (cleared first).
     pub fn encode(&self, tick: &TaskTick, log_ns: u64, buf: &mut Vec<u8>) {
-        buf.clear();
-        serde_json::to_writer(&mut *buf, &self.update(tick, log_ns)).expect("a scene serializes to memory");
+        encode_update(&self.update(tick, log_ns), buf);
     }
 
     /// The frames at `log_ns` (the task's under `world`), as JSON into `buf` (cleared first).
@@ -68,16 +58,7 @@ impl TaskScene {
     /// The task at `tick` as Foxglove's message: the environment, then the arm.
     pub fn update(&self, tick: &TaskTick, log_ns: u64) -> SceneUpdate {
         let stamp = Time::of(log_ns);
-        let line = |kind, points, color, thickness| Line {
-            kind,
-            pose: Pose::IDENTITY,
-            thickness,
-            scale_invariant: false,
-            points,
-            color,
-            colors: Vec::new(),
-            indices: Vec::new(),
-        };
+        let line = Line::plain;
         let mut world = Entity::new(stamp, TASK_FRAME, "environment");
         let mut arm = Entity::new(stamp, TASK_FRAME, "slave");
         arm.metadata.push(KeyValue { key: "arm", value: "task".into() });

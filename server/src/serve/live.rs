@@ -116,41 +116,46 @@ impl Feed {
     /// Offers tick `k` of `session` (every `every`-th tick is kept, and only then made by
     /// `tick`); never blocks.
     pub fn offer(&self, session: u64, k: u64, tick: impl FnOnce() -> Tick, scene: &Arc<Scene>) {
-        if k % self.every != 0 || !self.sinks.iter().any(|s| s.wanted.load(Ordering::Relaxed)) {
+        if k % self.every != 0 || !self.sinks.iter().any(Sink::wants) {
             return;
         }
         let (tick, log_ns) = (tick(), crate::record::wall_clock_ns());
-        for s in self.sinks.iter().filter(|s| s.wanted.load(Ordering::Relaxed)) {
-            let frame = Frame { session, tick, log_ns, scene: scene.clone() };
-            if s.tx.try_send(Live::Frame(frame)).is_err() {
-                s.counters.dropped.fetch_add(1, Ordering::Relaxed);
-            }
-        }
+        self.hand(Sink::wants, || Live::Frame(Frame { session, tick, log_ns, scene: scene.clone() }));
     }
 
     /// Offers task tick `tick` of `session` (its `k`-th) to the views that take events, as
     /// [`offer`](Self::offer) does a teleoperation tick.
     pub fn offer_task(&self, session: u64, k: u64, tick: &TaskTick, scene: &Arc<TaskScene>) {
-        let wanted = |s: &&Sink| s.events && s.wanted.load(Ordering::Relaxed);
-        if k % self.every != 0 || !self.sinks.iter().any(|s| wanted(&s)) {
+        if k % self.every != 0 || !self.sinks.iter().any(Sink::wants_events) {
             return;
         }
         let log_ns = crate::record::wall_clock_ns();
-        for s in self.sinks.iter().filter(wanted) {
-            let frame = TaskFrame { session, tick: *tick, log_ns, scene: scene.clone() };
-            if s.tx.try_send(Live::Task(Box::new(frame))).is_err() {
-                s.counters.dropped.fetch_add(1, Ordering::Relaxed);
-            }
-        }
+        let frame = || TaskFrame { session, tick: *tick, log_ns, scene: scene.clone() };
+        self.hand(Sink::wants_events, || Live::Task(Box::new(frame())));
     }
 
     /// Offers an event of `session` at its tick `k` to the views that take events.
     pub fn event(&self, session: u64, k: u64, what: &'static str, detail: &str) {
-        for s in self.sinks.iter().filter(|s| s.events && s.wanted.load(Ordering::Relaxed)) {
-            let event = Live::Event { session, k, what, detail: detail.to_string() };
-            if s.tx.try_send(event).is_err() {
+        self.hand(Sink::wants_events, || Live::Event { session, k, what, detail: detail.to_string() });
+    }
+
+    /// Hands a message made by `make` to every view `takes` says takes it, never blocking: a
+    /// full queue drops it and counts it.
+    fn hand(&self, takes: fn(&Sink) -> bool, make: impl Fn() -> Live) {
+        for s in self.sinks.iter().filter(|s| takes(s)) {
+            if s.tx.try_send(make()).is_err() {
                 s.counters.dropped.fetch_add(1, Ordering::Relaxed);
             }
         }
+    }
+}
+
+impl Sink {
+    fn wants(&self) -> bool {
+        self.wanted.load(Ordering::Relaxed)
+    }
+
+    fn wants_events(&self) -> bool {
+        self.events && self.wants()
     }
 }

@@ -111,8 +111,13 @@ pub fn session_hex(id: u64) -> String {
 fn frame_message(f: &Frame, scene: &mut Vec<u8>) -> String {
     f.scene.encode(&f.tick, f.log_ns, scene);
     let tick = serde_json::to_string(&LiveTick::of(&f.tick, f.log_ns)).expect("a tick serializes");
+    framed(f.session, scene, &tick)
+}
+
+/// The `frame` message of `session`: its scene's JSON and its tick's, as written.
+fn framed(session: u64, scene: &[u8], tick: &str) -> String {
     let scene = std::str::from_utf8(scene).expect("serde_json writes UTF-8");
-    format!(r#"{{"op":"frame","session":"{}","scene":{scene},"tick":{tick}}}"#, session_hex(f.session))
+    format!(r#"{{"op":"frame","session":"{}","scene":{scene},"tick":{tick}}}"#, session_hex(session))
 }
 
 /// What a task's figures (its samples' `metrics`, PROTOCOL.md) are, by kind.
@@ -134,6 +139,5 @@ fn task_message(f: &TaskFrame, scene: &mut Vec<u8>) -> String {
     let frame = f.tick.frame();
     let figures: Vec<(&str, f64)> = figure_names(&f.tick).iter().copied().zip(frame.metrics).collect();
     let tick = serde_json::json!({"k": frame.k, "task": true, "figures": figures});
-    let scene = std::str::from_utf8(scene).expect("serde_json writes UTF-8");
-    format!(r#"{{"op":"frame","session":"{}","scene":{scene},"tick":{tick}}}"#, session_hex(f.session))
+    framed(f.session, scene, &tick.to_string())
 }
