@@ -25,7 +25,7 @@ use super::live::{Frames, ViewCounters};
 use super::server::State;
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tungstenite::protocol::{Role, WebSocketConfig};
@@ -70,8 +70,7 @@ fn accept(
     counters: &Arc<ViewCounters>,
     tls: Option<Arc<rustls::ServerConfig>>,
 ) {
-    let busy = Arc::new(AtomicUsize::new(0));
-    let per_address: Arc<std::sync::Mutex<std::collections::HashMap<std::net::IpAddr, usize>>> = Arc::default();
+    let per_address = PerAddress::default();
     while !st.shared.stop.load(Ordering::Relaxed) {
         let (mut stream, peer) = match listener.accept() {
             Ok(s) => s,
@@ -83,7 +82,7 @@ fn accept(
         let _ = stream.set_nonblocking(false);
         let _ = stream.set_write_timeout(Some(WRITE_TIMEOUT));
         let ip = peer.ip().to_canonical();
-        let Some(slot) = Slot::take(&busy, &per_address, ip) else {
+        let Some(slot) = Slot::take(&per_address, ip) else {
             counters.refused.fetch_add(1, Ordering::Relaxed);
             if tls.is_none() {
                 let _ = stream.write_all(http::response_head("503 Service Unavailable", "text/plain", 0).as_bytes());
@@ -109,35 +108,31 @@ fn accept(
     }
 }
 
+/// Connections open per address key ([`teleop_core::control::throttle::addr_key`]).
+type PerAddress = Arc<std::sync::Mutex<std::collections::HashMap<std::net::IpAddr, usize>>>;
+
 /// A connection's place under the caps ([`MAX_PAGES`], [`MAX_PAGES_PER_ADDRESS`]), given back
-/// when dropped — also by a thread that panicked.
+/// when dropped — also by a thread that panicked. The total is the sum of the addresses'.
 struct Slot {
-    busy: Arc<AtomicUsize>,
-    per_address: Arc<std::sync::Mutex<std::collections::HashMap<std::net::IpAddr, usize>>>,
+    per_address: PerAddress,
     key: std::net::IpAddr,
 }
 
 impl Slot {
-    fn take(
-        busy: &Arc<AtomicUsize>,
-        per_address: &Arc<std::sync::Mutex<std::collections::HashMap<std::net::IpAddr, usize>>>,
-        ip: std::net::IpAddr,
-    ) -> Option<Self> {
+    fn take(per_address: &PerAddress, ip: std::net::IpAddr) -> Option<Self> {
         let key = teleop_core::control::throttle::addr_key(ip);
         let mut map = per_address.lock().unwrap_or_else(|e| e.into_inner());
-        let here = map.entry(key).or_insert(0);
-        if busy.load(Ordering::Acquire) >= MAX_PAGES || *here >= MAX_PAGES_PER_ADDRESS {
+        let here = map.get(&key).copied().unwrap_or(0);
+        if map.values().sum::<usize>() >= MAX_PAGES || here >= MAX_PAGES_PER_ADDRESS {
             return None;
         }
-        *here += 1;
-        busy.fetch_add(1, Ordering::AcqRel);
-        Some(Self { busy: busy.clone(), per_address: per_address.clone(), key })
+        map.insert(key, here + 1);
+        Some(Self { per_address: per_address.clone(), key })
     }
 }
 
 impl Drop for Slot {
     fn drop(&mut self) {
-        self.busy.fetch_sub(1, Ordering::AcqRel);
         let mut map = self.per_address.lock().unwrap_or_else(|e| e.into_inner());
         if let Some(n) = map.get_mut(&self.key) {
             *n -= 1;
@@ -212,5 +207,26 @@ fn serve<S: Conn>(st: &Arc<State>, hub: &hub::Hub, counters: &ViewCounters, mut 
             let ws = WebSocket::from_partially_read(conn, buf[end..].to_vec(), Role::Server, Some(config));
             page::converse(st, hub, counters, ws, ip);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// 16 connections from one address, 32 in all; each place is given back when dropped, and
+    /// an address refused or gone leaves nothing behind.
+    #[test]
+    fn connections_are_capped_per_address_and_in_all() {
+        let caps = PerAddress::default();
+        let ip = |i: u8| std::net::IpAddr::from([10, 0, 0, i]);
+        let mut held: Vec<Slot> = (0..MAX_PAGES_PER_ADDRESS).map(|_| Slot::take(&caps, ip(1)).unwrap()).collect();
+        assert!(Slot::take(&caps, ip(1)).is_none(), "the 17th from one address");
+        held.extend((0..MAX_PAGES - MAX_PAGES_PER_ADDRESS).map(|i| Slot::take(&caps, ip(2 + i as u8)).unwrap()));
+        assert!(Slot::take(&caps, ip(200)).is_none(), "the 33rd in all");
+        held.pop();
+        assert!(Slot::take(&caps, ip(201)).is_some(), "a place given back is taken again (and given back)");
+        held.clear();
+        assert!(caps.lock().unwrap().is_empty(), "no address left behind");
     }
 }
