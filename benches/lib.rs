@@ -51,6 +51,7 @@ pub fn server_sample() -> ServerSample {
         echo_seq: 9,
         echo_send_time_ns: 1,
         recv_time_ns: 44,
+        wait_ns: 120_000,
         dim: 2,
         state: SessionState { running: true, ..Default::default() },
         force: [3.0, -1.0, 0.0, 0.0, 0.0, 0.0],

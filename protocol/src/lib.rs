@@ -35,7 +35,7 @@ pub use stream::{
 };
 
 /// Version of the wire format; bumped on any change of layout.
-pub const PROTOCOL_VERSION: u16 = 4;
+pub const PROTOCOL_VERSION: u16 = 5;
 
 /// The first four bytes of every teleop datagram.
 pub const MAGIC: [u8; 4] = *b"TLOP";

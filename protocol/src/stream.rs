@@ -377,8 +377,13 @@ pub struct ServerSample {
     pub echo_seq: u64,
     /// That master sample's send time, echoed (for the client's RTT).
     pub echo_send_time_ns: u64,
-    /// The server's clock when that master sample arrived (ns).
+    /// The server's clock when that master sample arrived (ns): the kernel's arrival stamp.
     pub recv_time_ns: u64,
+    /// How long that master sample waited in the server before its session's tick took it
+    /// (ns, ≥ 0): where the sample stands against the servo tick, for a client that sends each
+    /// sample to arrive just before it (phase lock). From an old echo (no new sample reached
+    /// this tick) it is longer than a period; clamped to `i32::MAX`.
+    pub wait_ns: i32,
     pub dim: u8,
     pub state: SessionState,
     /// T₁: the force to render on the master device.
@@ -405,7 +410,8 @@ impl ServerSample {
         w.u64(self.recv_time_ns);
         w.u8(self.dim);
         w.u8(self.state.to_bits());
-        w.zeros(6);
+        w.i32(self.wait_ns);
+        w.zeros(2);
         w.f64s(&self.force);
         w.f64s(&self.slave_position);
         w.f64s(&self.slave_velocity);
@@ -433,7 +439,11 @@ impl ServerSample {
         if state & !SessionState::BITS != 0 {
             return Err(DecodeError::ReservedNotZero);
         }
-        check_reserved(&mut r, 6)?;
+        let wait_ns = r.i32();
+        if wait_ns < 0 {
+            return Err(DecodeError::OutOfRange { field: "wait_ns", index: 0, limit: 0.0 });
+        }
+        check_reserved(&mut r, 2)?;
         let dim = check_dim(dim_byte)?;
         let force = r.f64s::<MAX_TASK_DIM>();
         let slave_position = r.f64s::<MAX_TASK_DIM>();
@@ -459,6 +469,7 @@ impl ServerSample {
             echo_seq,
             echo_send_time_ns,
             recv_time_ns,
+            wait_ns,
             dim: dim_byte,
             state: SessionState::from_bits(state),
             force,

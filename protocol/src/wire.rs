@@ -23,6 +23,9 @@ impl<'a> Writer<'a> {
     pub(crate) fn u64(&mut self, v: u64) {
         self.bytes(&v.to_le_bytes());
     }
+    pub(crate) fn i32(&mut self, v: i32) {
+        self.bytes(&v.to_le_bytes());
+    }
     pub(crate) fn f64(&mut self, v: f64) {
         self.bytes(&v.to_le_bytes());
     }
@@ -63,6 +66,9 @@ impl<'a> Reader<'a> {
     }
     pub(crate) fn u64(&mut self) -> u64 {
         u64::from_le_bytes(self.bytes())
+    }
+    pub(crate) fn i32(&mut self) -> i32 {
+        i32::from_le_bytes(self.bytes())
     }
     pub(crate) fn f64(&mut self) -> f64 {
         f64::from_le_bytes(self.bytes())

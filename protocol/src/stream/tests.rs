@@ -33,6 +33,7 @@ fn server() -> ServerSample {
         echo_seq: 9,
         echo_send_time_ns: 123_456_789,
         recv_time_ns: 44,
+        wait_ns: 250_000,
         dim: 2,
         state: SessionState { running: true, assist: true, clutched: true, ..Default::default() },
         force: [3.0, -1.0, 0.0, 0.0, 0.0, 0.0],
@@ -110,6 +111,8 @@ fn layout_matches_protocol_md() {
     assert_eq!(u64::from_le_bytes(s[48..56].try_into().unwrap()), 44, "recv time at 48");
     assert_eq!(s[56], 2, "dim at 56");
     assert_eq!(s[57], 0b1_0011, "state at 57: running, assist, clutched");
+    assert_eq!(i32::from_le_bytes(s[58..62].try_into().unwrap()), 250_000, "wait at 58");
+    assert_eq!(&s[62..64], &[0, 0], "reserved at 62");
     assert_eq!(f64::from_le_bytes(s[64..72].try_into().unwrap()), 3.0, "force at 64");
     assert_eq!(f64::from_le_bytes(s[112..120].try_into().unwrap()), 0.5, "slave position at 112");
     assert_eq!(f64::from_le_bytes(s[160..168].try_into().unwrap()), 0.0, "slave velocity at 160");
@@ -226,6 +229,17 @@ fn every_refusal_is_named() {
     bad_state[57] |= 0x80;
     resign(&mut bad_state);
     assert_eq!(ServerSample::decode(&bad_state, &k).unwrap_err(), DecodeError::ReservedNotZero, "state bit 7");
+    let mut bad_wait = clear(&s);
+    bad_wait[58..62].copy_from_slice(&(-1i32).to_le_bytes());
+    resign(&mut bad_wait);
+    assert!(matches!(
+        ServerSample::decode(&bad_wait, &k).unwrap_err(),
+        DecodeError::OutOfRange { field: "wait_ns", .. }
+    ));
+    let mut bad_reserved = clear(&s);
+    bad_reserved[63] = 1;
+    resign(&mut bad_reserved);
+    assert_eq!(ServerSample::decode(&bad_reserved, &k).unwrap_err(), DecodeError::ReservedNotZero, "byte 63");
 }
 
 #[test]
@@ -313,8 +327,9 @@ proptest! {
     }
 
     #[test]
-    fn server_round_trips(dim in 2usize..=6, f in vec6(6, 1e4), p in -1e9..1e9f64, state in 0u8..16, seq in any::<u64>(), e in 0.0..=1e9f64, wave in vec6(6, MAX_WAVE)) {
+    fn server_round_trips(dim in 2usize..=6, f in vec6(6, 1e4), p in -1e9..1e9f64, state in 0u8..16, seq in any::<u64>(), e in 0.0..=1e9f64, wave in vec6(6, MAX_WAVE), wait in 0..=i32::MAX) {
         let mut s = server();
+        s.wait_ns = wait;
         s.dim = dim as u8;
         s.seq = seq;
         s.force = f;

@@ -30,9 +30,20 @@ fn bad_hellos_and_proofs_are_refused_alike_for_unknown_ids_and_wrong_secrets_and
     // Hellos the server cannot take: the field named, the connection closed.
     let bad_hellos = [
         (ClientMsg::Hello { version: 3, credential_id: "demo".into(), nonce: control::hex(&nonce(1)) }, "version"),
-        (ClientMsg::Hello { version: 4, credential_id: "demo".into(), nonce: "zz".into() }, "nonce"),
         (
-            ClientMsg::Hello { version: 4, credential_id: "x".repeat(65), nonce: control::hex(&nonce(1)) },
+            ClientMsg::Hello {
+                version: teleop_protocol::PROTOCOL_VERSION,
+                credential_id: "demo".into(),
+                nonce: "zz".into(),
+            },
+            "nonce",
+        ),
+        (
+            ClientMsg::Hello {
+                version: teleop_protocol::PROTOCOL_VERSION,
+                credential_id: "x".repeat(65),
+                nonce: control::hex(&nonce(1)),
+            },
             "credential_id",
         ),
     ];
