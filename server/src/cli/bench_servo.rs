@@ -22,6 +22,24 @@ pub struct Args {
     /// Spin this many µs before each deadline (as `serve --spin-us`); 0 sleeps.
     #[arg(long, default_value_t = 0.0)]
     pub spin_us: f64,
+    /// How the loop sends each session's sample, comma-separated to compare: `none` (the loop
+    /// alone), `each` (sealed and sent at once, as the server does), `batch` (one `sendmmsg`
+    /// per 5 µs of ticks), `tick` (one `sendmmsg` per 16 samples, the rest at the tick's end);
+    /// the samples go to a loopback socket a thread drains (which may miss some on a busy
+    /// machine: its socket's buffer then overflows)
+    #[arg(long, value_delimiter = ',', default_value = "none", value_name = "MODE,…", value_parser = send_mode)]
+    pub send: Vec<(&'static str, teleop_server::serve::bench::Send)>,
+}
+
+fn send_mode(s: &str) -> Result<(&'static str, teleop_server::serve::bench::Send), String> {
+    use teleop_server::serve::bench::Send;
+    Ok(match s {
+        "none" => ("none", Send::None),
+        "each" => ("each", Send::Loopback { max_queued_ns: 0 }),
+        "batch" => ("batch", Send::Loopback { max_queued_ns: 5_000 }),
+        "tick" => ("tick", Send::Loopback { max_queued_ns: u64::MAX }),
+        other => return Err(format!("{other:?}: one of none, each, batch, tick")),
+    })
 }
 
 /// The scenario every benchmarked session runs: the built-in `umif-assist` (never a file of
@@ -42,7 +60,7 @@ pub fn spin_ns(spin_us: f64, rate: f64) -> Result<u64, Error> {
 
 pub fn run(a: Args) -> Result<(), Error> {
     use teleop_server::serve::bench;
-    let Args { rates, sessions, seconds, find_max, realtime, spin_us } = a;
+    let Args { rates, sessions, seconds, find_max, realtime, spin_us, send } = a;
     ensure_usage(
         seconds > 0.0
             && seconds <= 600.0
@@ -52,12 +70,12 @@ pub fn run(a: Args) -> Result<(), Error> {
     )?;
     let sc = bench_scenario()?;
     let us = |ns: u64| ns as f64 / 1e3;
-    println!("| loop | rate (Hz) | sessions | ticks | overruns | wake-up late p50 / p99 / p99.9 / max (µs) | work per tick p50 / p99 (µs) |");
-    println!("|---|---:|---:|---:|---:|---|---|");
+    println!("| loop | sends | rate (Hz) | sessions | ticks | overruns | wake-up late p50 / p99 / p99.9 / max (µs) | work per tick p50 / p99 (µs) | samples received |");
+    println!("|---|---|---:|---:|---:|---:|---|---|---:|");
     for &rate in &rates {
         let (late, perr) = bench::naive_sleep_loop(rate, seconds);
         println!(
-            "| naive sleep (baseline) | {rate} | 0 | {} | — | drift: {:.1} / {:.1} / {:.1} / {:.1}; period error p50 {:.1}, p99 {:.1}, max {:.1} | — |",
+            "| naive sleep (baseline) | — | {rate} | 0 | {} | — | drift: {:.1} / {:.1} / {:.1} / {:.1}; period error p50 {:.1}, p99 {:.1}, max {:.1} | — | — |",
             late.count(),
             us(late.quantile(0.5)),
             us(late.quantile(0.99)),
@@ -69,14 +87,18 @@ pub fn run(a: Args) -> Result<(), Error> {
         );
         let spin = spin_ns(spin_us, rate)?;
         for &n in &sessions {
-            let b = bench::servo(&sc, rate, n, seconds, realtime, spin);
-            println!(
-                "| servo (absolute deadlines) | {rate} | {n} | {} | {} | {} |",
-                b.ticks,
-                b.overruns,
-                timing_cells(&b.wake_late, &b.compute)
-            );
+            for &(mode, how) in &send {
+                let b = bench::servo(&sc, rate, n, seconds, realtime, spin, how);
+                println!(
+                    "| servo (absolute deadlines) | {mode} | {rate} | {n} | {} | {} | {} | {} |",
+                    b.ticks,
+                    b.overruns,
+                    timing_cells(&b.wake_late, &b.compute),
+                    b.received
+                );
+            }
         }
+        let (mode, how) = send.first().copied().unwrap_or(("none", bench::Send::None));
         if find_max {
             // Doubling, then bisection, on "the work of 99 % of ticks fits in 90 % of the
             // period": the loop's capacity. Overruns are not the criterion: on a shared machine
@@ -84,7 +106,8 @@ pub fn run(a: Args) -> Result<(), Error> {
             // even one session overruns a few ticks; they are reported at the count found.
             let budget = 0.9e9 / rate;
             let fits = |n: usize| {
-                bench::servo(&sc, rate, n, seconds.min(2.0), realtime, spin).compute.quantile(0.99) as f64 <= budget
+                bench::servo(&sc, rate, n, seconds.min(2.0), realtime, spin, how).compute.quantile(0.99) as f64
+                    <= budget
             };
             let (mut lo, mut hi) = (0usize, 1usize);
             while hi <= 65536 && fits(hi) {
@@ -99,13 +122,14 @@ pub fn run(a: Args) -> Result<(), Error> {
                     hi = mid
                 }
             }
-            let at = bench::servo(&sc, rate, lo.max(1), seconds, realtime, spin);
+            let at = bench::servo(&sc, rate, lo.max(1), seconds, realtime, spin, how);
             println!(
-                "| most sessions with p99 work ≤ 90 % of the period | {rate} | {lo} | {} | {} ({:.2} %) | {} |",
+                "| most sessions with p99 work ≤ 90 % of the period | {mode} | {rate} | {lo} | {} | {} ({:.2} %) | {} | {} |",
                 at.ticks,
                 at.overruns,
                 100.0 * at.overruns as f64 / at.ticks.max(1) as f64,
-                timing_cells(&at.wake_late, &at.compute)
+                timing_cells(&at.wake_late, &at.compute),
+                at.received
             );
         }
     }

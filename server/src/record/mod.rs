@@ -138,10 +138,12 @@ pub fn utc(ns: u64) -> String {
     format!("{year:04}-{month:02}-{day:02} {:02}:{:02}:{:02}.{ms:03} UTC", rem / 3600, rem / 60 % 60, rem % 60)
 }
 
-/// Ticks queued between the session and the writer thread: enough to ride out a slow chunk
-/// compression or a disk hiccup without stalling the loop, small enough (≈ 1.5 MB) not to
-/// matter.
-pub const QUEUE_TICKS: usize = 4096;
+/// Ticks queued between the session and the writer thread: a second at 1 kHz, to ride out a
+/// slow chunk compression or a disk hiccup (the slot's outbox adds a quarter of a second
+/// before a tick is lost, and counted). Each queued tick is 368 bytes, allocated for the whole
+/// queue when the recording starts: 4096 of them were 1.5 MB of every recorded session's
+/// 2.1 MB.
+pub const QUEUE_TICKS: usize = 1024;
 
 /// What a recording holds on its main topic, one message per tick: the teleoperation
 /// [`Tick`], or another task's (the grasp's).

@@ -23,6 +23,7 @@ use teleop_protocol::{ReplayWindow, SessionKey, TaskState};
 pub struct Ready {
     slot: usize,
     hosted: Box<Hosted>,
+    wire: Box<super::servo_net::Wire>,
     tick_limit_ns: u64,
 }
 
@@ -48,12 +49,18 @@ pub fn admit(st: &State, a: Admission) -> Result<Ready, String> {
             (None, false, st.live.as_ref().map(|f| (f.clone(), drawing())))
         }
     };
+    let wire = Box::new(super::servo_net::Wire {
+        session: id,
+        key: SessionKey::new(&a.key),
+        dim: a.dim,
+        peer: a.peer,
+        seq: 0,
+    });
     let stream = Stream {
         slot: a.slot,
         key: SessionKey::new(&a.key),
         window: ReplayWindow::new(),
         peer: a.peer,
-        seq_out: 0,
         dim: a.dim,
         recorder,
         stats: SessionCounters::default(),
@@ -76,13 +83,13 @@ pub fn admit(st: &State, a: Admission) -> Result<Ready, String> {
         session = %hex(id), credential = %a.credential_id, %peer, scenario = a.scenario.name(), slot = a.slot,
         "session {} joined by {} from {peer}", hex(id), a.credential_id
     );
-    Ok(Ready { slot: a.slot, hosted: a.hosted, tick_limit_ns: a.tick_limit_ns })
+    Ok(Ready { slot: a.slot, hosted: a.hosted, wire, tick_limit_ns: a.tick_limit_ns })
 }
 
 /// Hands a prepared session to the servo thread.
 pub fn start(st: &State, r: Ready) {
     st.shared.slots[r.slot].tick_limit_ns.store(r.tick_limit_ns, Ordering::Release);
-    push(st, Command::Add { slot: r.slot, session: r.hosted });
+    push(st, Command::Add { slot: r.slot, session: r.hosted, wire: Some(r.wire) });
 }
 
 fn open_recorder(st: &State, id: u64, sc: &Named) -> Result<SessionRecorder, RecordError> {
@@ -131,7 +138,7 @@ pub fn end(st: &State, id: u64, slot: usize, out: &mut Outcome) -> Vec<Effect> {
             rest.extend(step(st, e, out, Some((id, &mut s))));
         }
         effects = rest;
-        let c = s.stats;
+        let c = SessionCounters { sent: st.shared.slots[slot].sent.load(Ordering::Relaxed), ..s.stats };
         tracing::info!(
             session = %hex(id), accepted = c.accepted, late = c.late, lost = c.lost, refused = c.refused, sent = c.sent,
             "session {} ended: master samples accepted {}, late {}, lost {}, refused {}; server samples sent {}",

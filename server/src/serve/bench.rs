@@ -21,17 +21,83 @@ pub struct ServoBench {
     pub wake_late: Histogram,
     /// Work per tick (ns).
     pub compute: Histogram,
+    /// Samples that reached the loopback socket (0 without sends).
+    pub received: u64,
+}
+
+/// How the benchmarked servo loop sends its sessions' samples.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Send {
+    /// Not at all: the loop alone.
+    None,
+    /// To a loopback socket a thread drains, a batch sent once its oldest datagram is this old
+    /// (ns; 0: each at once, as the server does; `u64::MAX`: all at the end of the tick).
+    Loopback { max_queued_ns: u64 },
+}
+
+/// Where the benchmark's samples go, drained by a thread of its own while it runs.
+struct Drain {
+    addr: std::net::SocketAddr,
+    received: Arc<std::sync::atomic::AtomicU64>,
+    thread: std::thread::JoinHandle<()>,
+}
+
+fn drain(stop: Arc<Shared>) -> std::io::Result<Drain> {
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0")?;
+    socket.set_read_timeout(Some(std::time::Duration::from_millis(20)))?;
+    let addr = socket.local_addr()?;
+    let received = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let count = received.clone();
+    let thread = std::thread::spawn(move || {
+        let mut buf = [0u8; 2048];
+        while !stop.stop.load(Ordering::Relaxed) {
+            if socket.recv(&mut buf).is_ok() {
+                count.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    });
+    Ok(Drain { addr, received, thread })
 }
 
 /// Runs the servo loop at `rate_hz` with `sessions` copies of `sc`, each fed a master sample
-/// per tick moving round the assist's circle, for `seconds`.
-pub fn servo(sc: &Scenario, rate_hz: f64, sessions: usize, seconds: f64, realtime: bool, spin_ns: u64) -> ServoBench {
+/// per tick moving round the assist's circle, for `seconds`, sending as `send` says.
+pub fn servo(
+    sc: &Scenario,
+    rate_hz: f64,
+    sessions: usize,
+    seconds: f64,
+    realtime: bool,
+    spin_ns: u64,
+    send: Send,
+) -> ServoBench {
     let mut sc = sc.clone();
     sc.run.rate_hz = rate_hz;
     let shared = Arc::new(Shared { spin_ns, ..Shared::new(sessions, rate_hz) });
+    let drain = match send {
+        Send::None => None,
+        Send::Loopback { .. } => Some(drain(shared.clone()).expect("a loopback socket to send to")),
+    };
+    let net = match (send, &drain) {
+        (Send::Loopback { max_queued_ns }, Some(_)) => {
+            let socket = std::net::UdpSocket::bind("127.0.0.1:0").expect("a loopback socket to send from");
+            // Every sample sent here, whatever it costs: that cost is what is measured.
+            let always = super::servo_net::SendPolicy::always();
+            Some(super::servo_net::Outgoing::new(socket, now_ns(), Default::default(), max_queued_ns, always))
+        }
+        _ => None,
+    };
     for slot in 0..sessions {
         let session = RemoteSession::new(&sc, WatchdogConfig::default_for(rate_hz)).expect("scenario starts");
-        let mut cmd = Command::Add { slot, session: Box::new(servo::Hosted::Teleop(session)) };
+        let wire = drain.as_ref().map(|d| {
+            Box::new(super::servo_net::Wire {
+                session: slot as u64 + 1,
+                key: teleop_protocol::SessionKey::new(&[7; 32]),
+                dim: 2,
+                peer: Some(d.addr),
+                seq: 0,
+            })
+        });
+        let mut cmd = Command::Add { slot, session: Box::new(servo::Hosted::Teleop(session)), wire };
         while let Err(back) = shared.commands.push(cmd) {
             cmd = back;
         }
@@ -41,7 +107,7 @@ pub fn servo(sc: &Scenario, rate_hz: f64, sessions: usize, seconds: f64, realtim
         if realtime {
             let _ = super::clock::try_realtime(80, None);
         }
-        servo::run(servo_shared, || {}, || {})
+        servo::run(servo_shared, net, || {}, || {})
     });
     // The feeder: what the receive thread would do, one sample per session per tick.
     let period = shared.period_ns;
@@ -60,14 +126,20 @@ pub fn servo(sc: &Scenario, rate_hz: f64, sessions: usize, seconds: f64, realtim
             renders_force: true,
         };
         for slot in &shared.slots {
-            let _ = slot.inbox.force_push(Inbound { input, client_send_ns: 0, server_recv_ns: 0 });
+            let from = drain.as_ref().map_or(([127, 0, 0, 1], 9).into(), |d| d.addr);
+            let _ = slot.inbox.force_push(Inbound { input, client_send_ns: 0, server_recv_ns: 0, from });
             while slot.outbox.pop().is_some() {}
         }
         sleep_until(start + (k + 1) * period);
     }
     shared.stop.store(true, Ordering::Relaxed);
     servo.join().expect("servo thread");
+    let received = drain.map_or(0, |d| {
+        let _ = d.thread.join();
+        d.received.load(Ordering::Relaxed)
+    });
     ServoBench {
+        received,
         rate_hz,
         sessions,
         ticks: shared.stats.ticks.load(Ordering::Relaxed),

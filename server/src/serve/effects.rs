@@ -80,11 +80,18 @@ pub(super) fn step(st: &State, e: Effect, out: &mut Outcome, ending: Option<(u64
             };
         }
         Effect::Rekey { session, key, peer } => {
-            if let Some(s) = st.registry.lock().expect("registry lock").get_mut(&session) {
+            let slot = st.registry.lock().expect("registry lock").get_mut(&session).map(|s| {
                 (s.key, s.window, s.peer) = (SessionKey::new(&key), ReplayWindow::new(), peer);
                 // The new connection's clock starts at its resume: what the estimator holds was
                 // another clock's, and its drift blocks would read the jump as a rate.
                 s.clock = ClockEstimator::new(Side::Server);
+                (s.slot, s.dim)
+            });
+            // The servo thread seals and sends the session's samples itself: it needs the new
+            // key and address too, or the resumed master hears nothing it can open.
+            if let Some((slot, dim)) = slot {
+                let wire = super::servo_net::Wire { session, key: SessionKey::new(&key), dim, peer, seq: 0 };
+                super::admission::push(st, Command::Rekey { slot, wire: Box::new(wire) });
             }
             tracing::info!(session = %hex(session), "resumed under a fresh key");
         }

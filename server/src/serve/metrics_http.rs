@@ -2,6 +2,7 @@
 //! text format, [`super::prometheus`]), and the snapshot it renders.
 
 use super::prometheus::{LocalSnapshot, SessionSnapshot, Snapshot};
+use super::registry::SessionCounters;
 use super::server::State;
 use std::io::{Read, Write};
 use std::net::TcpListener;
@@ -26,7 +27,7 @@ pub fn snapshot(st: &State) -> Snapshot {
             let slot = &shared.slots[v.slot];
             let snapshot = SessionSnapshot {
                 id: v.id,
-                counters: s.stats,
+                counters: SessionCounters { sent: load(&slot.sent), ..s.stats },
                 rtt: s.rtt.clone(),
                 clock: None,
                 clock_rejected: Rejected::ALL.map(|r| (r, s.clock.rejected_for(r))),
@@ -62,6 +63,9 @@ pub fn snapshot(st: &State) -> Snapshot {
         late: load(&c.late),
         skipped: load(&c.skipped),
         sent: load(&c.sent),
+        sent_by_servo: load(&shared.stats.sent_here),
+        send_failed: load(&c.send_failed),
+        rx_wake: c.rx_wake.snapshot(),
         observed: load(&c.observed),
         outbox_dropped: shared.slots.iter().map(|s| load(&s.outbox_dropped)).sum(),
         dropped,

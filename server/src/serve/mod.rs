@@ -39,6 +39,7 @@ mod samples;
 mod server;
 pub mod servo;
 pub mod servo_io;
+pub mod servo_net;
 pub mod tls;
 mod tx;
 pub mod web;

@@ -52,6 +52,12 @@ pub struct Snapshot {
     pub late: u64,
     pub skipped: u64,
     pub sent: u64,
+    /// Of `sent`, by the servo thread itself (the rest by the send thread).
+    pub sent_by_servo: u64,
+    /// Datagrams to masters the kernel refused.
+    pub send_failed: u64,
+    /// From each datagram's arrival (the kernel's stamp) to the receive thread's read (ns).
+    pub rx_wake: Histogram,
     pub observed: u64,
     pub outbox_dropped: u64,
     /// Refused datagrams by reason.
@@ -131,6 +137,25 @@ pub fn render(s: &Snapshot) -> String {
         s.skipped,
     );
     counter(&mut o, "teleop_server_samples_sent_total", "Server samples sent to masters.", s.sent);
+    counter(
+        &mut o,
+        "teleop_server_samples_sent_by_servo_total",
+        "Of those, sent by the servo thread itself right after the session's tick (the rest by the send thread).",
+        s.sent_by_servo,
+    );
+    counter(
+        &mut o,
+        "teleop_server_samples_send_failed_total",
+        "Server samples the kernel refused to send.",
+        s.send_failed,
+    );
+    header(
+        &mut o,
+        "teleop_rx_wakeup_seconds",
+        "summary",
+        "From a datagram's arrival (the kernel's stamp) to the receive thread's read of it.",
+    );
+    summary_body(&mut o, "teleop_rx_wakeup_seconds", "", &s.rx_wake);
     counter(&mut o, "teleop_server_samples_observed_total", "Server samples sent to observers.", s.observed);
     counter(
         &mut o,
@@ -315,6 +340,9 @@ mod tests {
             late: 1,
             skipped: 2,
             sent: 9,
+            sent_by_servo: 7,
+            send_failed: 0,
+            rx_wake: h.clone(),
             observed: 0,
             outbox_dropped: 0,
             dropped: vec![("bad_tag", 3)],

@@ -23,7 +23,15 @@ pub struct NetCounters {
     pub late: AtomicU64,
     /// Master sequence numbers never received (the sum of the sessions' `lost`).
     pub skipped: AtomicU64,
+    /// Server samples sent to masters and supervisors (by the servo thread).
     pub sent: AtomicU64,
+    /// Of those, datagrams the kernel refused (a full socket buffer, an unreachable peer):
+    /// counted, never retried, never waited for.
+    pub send_failed: AtomicU64,
+    /// The servo thread's `sendmmsg` calls.
+    pub send_batches: AtomicU64,
+    /// Receive-thread wake-ups: from a datagram's arrival (the kernel's stamp) to its read (ns).
+    pub rx_wake: teleop_core::metrics::AtomicHistogram,
     /// Server samples sent to observers.
     pub observed: AtomicU64,
     /// Refused datagrams by reason (`DecodeError::reason`), and `unknown_session`.
@@ -100,7 +108,6 @@ pub struct Stream {
     /// Where the master's (or the supervisor's) samples go; a master's comes with its first
     /// datagram.
     pub peer: Option<SocketAddr>,
-    pub seq_out: u64,
     pub dim: u8,
     pub recorder: SessionRecorder,
     pub stats: SessionCounters,

@@ -14,12 +14,16 @@ use teleop_protocol::{DecodeError, MasterSample, SeqVerdict};
 
 pub fn run(st: &State) {
     let mut buf = [0u8; 2048];
+    let fd = std::os::fd::AsRawFd::as_raw_fd(&st.udp);
     while !st.shared.stop.load(Ordering::Relaxed) {
-        let (n, from) = match st.udp.recv_from(&mut buf) {
-            Ok(r) => r,
-            Err(_) => continue,
-        };
-        let recv_ns = st.clock_ns();
+        let Ok(arrival) = super::servo_net::receive(fd, &mut buf, super::clock::now_ns) else { continue };
+        let (n, from) = (arrival.len, arrival.from);
+        // The kernel's arrival stamp: this thread's wake-up is the sample's wait in the server,
+        // not the network's share of its round trip.
+        let recv_ns = arrival.at_ns.saturating_sub(st.epoch_ns);
+        if arrival.woke_after_ns > 0 {
+            st.counters.rx_wake.record(arrival.woke_after_ns);
+        }
         st.counters.received.fetch_add(1, Ordering::Relaxed);
         let data = &buf[..n];
         let header = match teleop_protocol::stream::peek(data) {
@@ -93,7 +97,7 @@ pub fn run(st: &State) {
             buttons: Buttons { clutch: m.clutch, deadman: m.deadman },
             renders_force: !m.force_not_rendered,
         };
-        let inbound = Inbound { input, client_send_ns: m.send_time_ns, server_recv_ns: recv_ns };
+        let inbound = Inbound { input, client_send_ns: m.send_time_ns, server_recv_ns: recv_ns, from };
         let _ = st.shared.slots[s.slot].inbox.force_push(inbound);
     }
 }

@@ -28,6 +28,7 @@ pub fn server_sample(
         echo_seq: t.echo_seq,
         echo_send_time_ns: out.echo_send_ns,
         recv_time_ns: out.echo_recv_ns,
+        wait_ns: out.wait_ns,
         dim,
         state: SessionState {
             running: true,

@@ -64,7 +64,7 @@ pub(super) struct State {
     pub outboxes: Outboxes,
     /// The control channel's TLS configuration; None: plaintext.
     pub tls: Option<Arc<rustls::ServerConfig>>,
-    pub counters: NetCounters,
+    pub counters: Arc<NetCounters>,
     /// Sessions that ended, with their counters (for the shutdown report and tests).
     pub ended: Mutex<Vec<(u64, SessionCounters)>>,
     pub udp: UdpSocket,
@@ -137,6 +137,9 @@ impl Server {
         let udp = UdpSocket::bind(config.stream)?;
         udp.set_read_timeout(Some(Duration::from_millis(20)))?;
         super::clock::grow_receive_buffer(std::os::fd::AsRawFd::as_raw_fd(&udp), 8 << 20);
+        if !super::servo_net::stamp_arrivals(std::os::fd::AsRawFd::as_raw_fd(&udp)) {
+            tracing::warn!("the kernel does not stamp arrivals (SO_TIMESTAMPNS): they are stamped when read");
+        }
         let (control_addr, stream_addr) = (listener.local_addr()?, udp.local_addr()?);
         let tls = super::tls::from_config(&config)?;
         let event_loop = EventLoop::new(listener)?;
@@ -179,7 +182,7 @@ impl Server {
             registry: Mutex::new(Registry::new()),
             outboxes: event_loop.outboxes(),
             tls,
-            counters: NetCounters::default(),
+            counters: Arc::new(NetCounters::default()),
             ended: Mutex::new(Vec::new()),
             udp: udp.try_clone()?,
             epoch_ns: now_ns(),
@@ -228,12 +231,19 @@ impl Server {
 
         let (rt_tx, rt_rx) = std::sync::mpsc::channel();
         let servo_shared = shared.clone();
+        let outgoing = super::servo_net::Outgoing::new(
+            udp.try_clone()?,
+            state.epoch_ns,
+            state.counters.clone(),
+            super::servo_net::MAX_QUEUED_NS,
+            super::servo_net::SendPolicy::default(),
+        );
         let realtime = state.config.realtime;
         let hook = state.config.servo_thread_hook;
         threads.push(std::thread::Builder::new().name("teleop-servo".into()).spawn(move || {
             let refused = if realtime { super::clock::try_realtime(80, None) } else { vec!["not requested".into()] };
             let _ = rt_tx.send(refused);
-            servo::run(servo_shared, || sender_thread.unpark(), || hook.into_iter().for_each(|h| h()));
+            servo::run(servo_shared, Some(outgoing), || sender_thread.unpark(), || hook.into_iter().for_each(|h| h()));
         })?);
         let realtime_refused = rt_rx.recv().unwrap_or_default();
 

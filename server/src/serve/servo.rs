@@ -1,7 +1,9 @@
 //! The servo thread: every tick, against absolute deadlines, it steps every session — newest
-//! master sample in, law and slave plant, output out — through preallocated lock-free queues.
+//! master sample in, law and slave plant, output out — through preallocated lock-free queues,
+//! and sends each session's sample to its master itself while it has time (`servo_net`).
 //! On this thread: no allocation, no locks, no logging; the only blocking call is the sleep to
-//! the next deadline. Sessions arrive boxed (allocated by the control thread) and leave through
+//! the next deadline (its sends are `sendmmsg` with `MSG_DONTWAIT`: what the kernel cannot take
+//! at once is counted, not waited for). Sessions arrive boxed (allocated by the control thread) and leave through
 //! a graveyard queue so that they are freed elsewhere.
 //!
 //! A session's master may be a local device and its slave an arm driver, both on shared-memory
@@ -13,6 +15,7 @@
 
 use super::clock::{now_ns, sleep_then_spin_until};
 use super::servo_io::{LocalIo, Port};
+use super::servo_net::{Outgoing, Wire};
 use teleop_core::names::Role;
 use teleop_core::remote::{MasterInput, RemoteTick};
 use teleop_core::task::TaskTick;
@@ -43,7 +46,10 @@ use std::sync::Arc;
 pub struct Inbound {
     pub input: MasterInput,
     pub client_send_ns: u64,
+    /// Its arrival (server clock, ns): the kernel's stamp.
     pub server_recv_ns: u64,
+    /// Where it came from: where the session's samples go from then on.
+    pub from: std::net::SocketAddr,
 }
 
 /// What the servo thread hands the network thread per session and tick.
@@ -52,6 +58,13 @@ pub struct Outbound {
     pub tick: OutTick,
     pub echo_send_ns: u64,
     pub echo_recv_ns: u64,
+    /// How long that sample waited in the server before this tick read it (ns).
+    pub wait_ns: i32,
+    /// Its sequence number, for the master (or supervisor) and every observer alike (0: a
+    /// session without a wire, as in the servo bench).
+    pub seq: u64,
+    /// The servo thread has sent it to the master or supervisor (else the send thread does).
+    pub sent: bool,
     /// When the tick that computed it started (CLOCK_MONOTONIC, ns): where latencies to the
     /// network, DDS and local observers start.
     pub servo_ns: u64,
@@ -65,6 +78,8 @@ pub struct Slot {
     /// and counted: a stale server sample is worth nothing to the master.
     pub outbox: ArrayQueue<Outbound>,
     pub outbox_dropped: AtomicU64,
+    /// Server samples the servo thread sent the session's master or supervisor.
+    pub sent: AtomicU64,
     /// The last [`Command::Retune`] ticket applied, and the session tick it took effect at
     /// (`u64::MAX` when the session refused it).
     pub retuned: AtomicU64,
@@ -91,13 +106,22 @@ pub struct Slot {
     pub generation: AtomicU64,
 }
 
+/// How long the send thread may stall before a slot's outbox drops its oldest output: a
+/// quarter of a second, as long as the longest watchdog. The send thread is woken every tick
+/// and parks 5 ms at most; what stalls it longer is the recorder's queue filling (its own
+/// second of ticks, `record::QUEUE_TICKS`). A server sample that old is worth nothing to the
+/// master, and the recording has lost nothing until both are full.
+const OUTBOX_STALL_S: f64 = 0.25;
+
 impl Slot {
-    fn new() -> Self {
+    /// A slot whose outbox holds `outbox` outputs. Every slot is allocated at start, so this is
+    /// most of an idle server's memory: 2048 outputs were 1.36 MB a slot.
+    fn new(outbox: usize) -> Self {
         Self {
             inbox: ArrayQueue::new(64),
-            // Two seconds at 1 kHz: the send thread drains it every tick.
-            outbox: ArrayQueue::new(2048),
+            outbox: ArrayQueue::new(outbox),
             outbox_dropped: AtomicU64::new(0),
+            sent: AtomicU64::new(0),
             retuned: AtomicU64::new(0),
             retuned_at: AtomicU64::new(0),
             failed: AtomicBool::new(false),
@@ -118,9 +142,17 @@ pub enum Command {
     Add {
         slot: usize,
         session: Box<Hosted>,
+        /// Where its samples go and under which key (`None`: nowhere, as in the servo bench).
+        wire: Option<Box<Wire>>,
     },
     Remove {
         slot: usize,
+    },
+    /// The slot's session resumed from a new connection: its samples go under this key and to
+    /// this peer from now on (numbered on from where the old wire was).
+    Rekey {
+        slot: usize,
+        wire: Box<Wire>,
     },
     /// New law settings (same law) from the next tick on; acknowledged through the slot's
     /// `retuned`/`retuned_at` under `ticket`.
@@ -154,6 +186,7 @@ pub enum Command {
 pub enum Garbage {
     Session(Box<Hosted>),
     Port(Box<Port>),
+    Wire(Box<Wire>),
 }
 
 /// Hands `g` to the graveyard to be freed off the servo thread; should the graveyard be full
@@ -195,6 +228,8 @@ pub struct ServoStats {
     pub compute: teleop_core::metrics::AtomicHistogram,
     /// Sessions or ports leaked instead of freed on the servo thread (the graveyard was full).
     pub leaked: AtomicU64,
+    /// Samples the servo thread sent its masters itself (the rest the send thread sent).
+    pub sent_here: AtomicU64,
 }
 
 /// Everything the servo thread shares.
@@ -210,9 +245,14 @@ pub struct Shared {
 }
 
 impl Shared {
+    /// A slot's outbox at `rate_hz`: [`OUTBOX_STALL_S`] of ticks, 64 to 4096 of them.
+    pub fn outbox_len(rate_hz: f64) -> usize {
+        ((OUTBOX_STALL_S * rate_hz).ceil() as usize).clamp(64, 4096)
+    }
+
     pub fn new(capacity: usize, rate_hz: f64) -> Self {
         Self {
-            slots: (0..capacity).map(|_| Slot::new()).collect(),
+            slots: (0..capacity).map(|_| Slot::new(Self::outbox_len(rate_hz))).collect(),
             commands: ArrayQueue::new(capacity * 2 + 16),
             graveyard: ArrayQueue::new(3 * capacity + 16),
             stop: AtomicBool::new(false),
@@ -260,16 +300,29 @@ impl Spend {
     }
 }
 
-/// Runs until `shared.stop`; `wake` is called after each tick (to unpark the sender thread),
-/// `on_loop_start` once, after the thread's own set-up and just before the first tick.
-pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
+/// How long a sample waited: from its arrival to the tick's read of it (server clock, ns).
+fn waited(read_ns: u64, arrived_ns: u64) -> i32 {
+    read_ns.saturating_sub(arrived_ns).min(i32::MAX as u64) as i32
+}
+
+/// Runs until `shared.stop`; sends each session's output to its master or supervisor through
+/// `net` (see [`super::servo_net`]) as soon as it is computed; `wake` is called after each tick
+/// (to unpark the send thread), `on_loop_start` once, after the thread's own set-up and just
+/// before the first tick.
+pub fn run(shared: Arc<Shared>, mut net: Option<Outgoing>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
     let mut sessions: Vec<Option<Box<Hosted>>> = (0..shared.slots.len()).map(|_| None).collect();
+    let mut wires: Vec<Option<Box<Wire>>> = (0..shared.slots.len()).map(|_| None).collect();
     // The newest sample's (client send, server receive) times per slot: echoed until a newer one.
     let mut echo: Vec<(u64, u64)> = vec![(0, 0); shared.slots.len()];
     let mut io: Vec<LocalIo> = (0..shared.slots.len()).map(|_| LocalIo::default()).collect();
     let mut spend: Vec<Spend> = vec![Spend::default(); shared.slots.len()];
     let bury_session = |s: Box<Hosted>| bury(&shared.graveyard, &shared.stats.leaked, Garbage::Session(s));
     let bury_port = |p: Box<Port>| bury(&shared.graveyard, &shared.stats.leaked, Garbage::Port(p));
+    let bury_wire = |w: Option<Box<Wire>>| {
+        if let Some(w) = w {
+            bury(&shared.graveyard, &shared.stats.leaked, Garbage::Wire(w));
+        }
+    };
     // Timer slack (50 µs by default for normal threads) would delay every wake-up by up to that
     // much; the servo thread wants its deadlines to the microsecond.
     // SAFETY: prctl on the calling thread with an integer argument.
@@ -278,12 +331,15 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
     let mut deadline = now_ns() + shared.period_ns;
     while !shared.stop.load(Ordering::Relaxed) {
         let start = now_ns();
+        let sending_here = net.as_ref().is_some_and(|n| n.policy.here());
+        let (mut send_ns, mut sent_here, mut receivers) = (0u64, 0u64, 0u64);
         while let Some(cmd) = shared.commands.pop() {
             match cmd {
-                Command::Add { slot, session } => {
+                Command::Add { slot, session, wire } => {
                     let sl = &shared.slots[slot];
                     while sl.inbox.pop().is_some() {}
-                    for c in [&sl.driver_fresh, &sl.device_fresh, &sl.shm_invalid] {
+                    bury_wire(std::mem::replace(&mut wires[slot], wire));
+                    for c in [&sl.driver_fresh, &sl.device_fresh, &sl.shm_invalid, &sl.sent] {
                         c.store(0, Ordering::Relaxed);
                     }
                     echo[slot] = (0, 0);
@@ -298,8 +354,16 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
                     if let Some(old) = sessions[slot].take() {
                         bury_session(old);
                     }
+                    bury_wire(wires[slot].take());
                     clear_ports(&mut io[slot], &shared, &shared.slots[slot]);
                 }
+                Command::Rekey { slot, mut wire } => match wires[slot].as_deref() {
+                    Some(old) => {
+                        wire.seq = old.seq;
+                        bury_wire(wires[slot].replace(wire));
+                    }
+                    None => bury_wire(Some(wire)),
+                },
                 Command::Attach { slot, generation, port } => {
                     let sl = &shared.slots[slot];
                     let wanted = match sessions[slot].as_deref() {
@@ -360,7 +424,12 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
             }
             if let Some(n) = newest {
                 echo[i] = (n.client_send_ns, n.server_recv_ns);
+                if let Some(w) = wires[i].as_deref_mut() {
+                    w.peer = Some(n.from);
+                }
             }
+            // The inbox was read now: what the sample's wait ends at.
+            let read_ns = since;
             let local = &mut io[i];
             // A local device, when attached, is the master; else the network's newest sample.
             let master = local.read_master(slot).unwrap_or(newest.map(|n| n.input));
@@ -381,8 +450,22 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
             match out {
                 Ok(Some(tick)) => {
                     let (echo_send_ns, echo_recv_ns) = echo[i];
-                    if slot.outbox.force_push(Outbound { tick, echo_send_ns, echo_recv_ns, servo_ns: start }).is_some()
-                    {
+                    let wait_ns = match &net {
+                        Some(n) if echo_recv_ns != 0 => waited(n.server_ns(read_ns), echo_recv_ns),
+                        _ => 0,
+                    };
+                    let mut out =
+                        Outbound { tick, echo_send_ns, echo_recv_ns, wait_ns, seq: 0, sent: false, servo_ns: start };
+                    if let Some(w) = wires[i].as_deref_mut() {
+                        w.seq += 1;
+                        out.seq = w.seq;
+                        receivers += u64::from(w.peer.is_some());
+                        if let (true, Some(n)) = (sending_here, &mut net) {
+                            out.sent = n.queue(w, i, &out, done, &shared.slots);
+                            sent_here += u64::from(out.sent);
+                        }
+                    }
+                    if slot.outbox.force_push(out).is_some() {
                         slot.outbox_dropped.fetch_add(1, Ordering::Relaxed);
                     }
                 }
@@ -393,6 +476,7 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
                     if let Some(old) = entry.take() {
                         bury_session(old);
                     }
+                    bury_wire(wires[i].take());
                     clear_ports(&mut io[i], &shared, slot);
                     since = done;
                     continue;
@@ -404,9 +488,21 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
                 if let Some(old) = entry.take() {
                     bury_session(old);
                 }
+                bury_wire(wires[i].take());
                 clear_ports(&mut io[i], &shared, slot);
             }
             since = done;
+            if let (true, Some(n)) = (sending_here, &mut net) {
+                // Sending is the servo thread's, not the session's: out of its work per tick.
+                n.flush_if_due(done, &shared.slots);
+                since = now_ns();
+                send_ns += since - done;
+            }
+        }
+        if let (true, Some(n)) = (sending_here, &mut net) {
+            let before = now_ns();
+            n.flush(&shared.slots);
+            send_ns += now_ns() - before;
         }
         let end = now_ns();
         let compute = end - start;
@@ -417,6 +513,10 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
         st.compute.record(compute);
         if end > deadline {
             st.overruns.fetch_add(1, Ordering::Relaxed);
+        }
+        st.sent_here.fetch_add(sent_here, Ordering::Relaxed);
+        if let Some(n) = &mut net {
+            n.policy.after_tick(compute, send_ns, sent_here, receivers, shared.period_ns);
         }
         wake();
         sleep_then_spin_until(deadline, shared.spin_ns);
@@ -432,6 +532,9 @@ pub fn run(shared: Arc<Shared>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
     }
     for s in sessions.into_iter().flatten() {
         bury_session(s);
+    }
+    for w in wires {
+        bury_wire(w);
     }
     for (i, l) in io.iter_mut().enumerate() {
         clear_ports(l, &shared, &shared.slots[i]);

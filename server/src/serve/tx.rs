@@ -1,7 +1,7 @@
 //! The send thread: woken after every servo tick, it takes each session's outputs from its
 //! outbox, records them, tells the events they imply, offers teleoperation ticks to the ROS 2
-//! bridge and sends each receiver (the master or supervisor, every observer) its sample under
-//! its own key.
+//! bridge and sends every observer its sample under its own key, and the master (or the
+//! supervisor) its sample when the servo thread has handed that over (`servo_net::SendPolicy`).
 
 use super::registry::{SessionRecorder, Stream};
 use super::samples::{server_sample, task_sample};
@@ -47,34 +47,35 @@ pub fn run(st: &State) {
                     if let OutTick::Teleop(t) = &out.tick {
                         ros2.offer(id, t, out.servo_ns);
                     }
-                    if s.peer.is_none() && s.observers.is_empty() {
-                        continue;
-                    }
-                    s.seq_out += 1;
-                    let send_time_ns = st.clock_ns();
-                    // One encoding per receiver (each has its own key); the master's first.
-                    let mut send = |key: &teleop_protocol::SessionKey, to| -> bool {
+                    // One encoding per receiver (each has its own key).
+                    let mut send = |key: &teleop_protocol::SessionKey, seq: u64, to| -> bool {
+                        let send_time_ns = st.clock_ns();
                         let bytes: &[u8] = match &out.tick {
                             OutTick::Teleop(t) => {
-                                server_sample(id, s.seq_out, send_time_ns, s.dim, t, &out).encode(key, &mut buf);
+                                server_sample(id, seq, send_time_ns, s.dim, t, &out).encode(key, &mut buf);
                                 &buf
                             }
                             OutTick::Task { tick, state, .. } => {
-                                task_sample(id, s.seq_out, send_time_ns, &tick.frame(), *state)
-                                    .encode(key, &mut task_buf);
+                                task_sample(id, seq, send_time_ns, &tick.frame(), *state).encode(key, &mut task_buf);
                                 &task_buf
                             }
                         };
                         st.udp.send_to(bytes, to).is_ok()
                     };
-                    if let Some(peer) = s.peer {
-                        if send(&s.key, peer) {
+                    // Numbered by the servo thread, for every receiver alike: an observer's sample
+                    // is the master's, under its own key.
+                    if out.seq == 0 {
+                        continue;
+                    }
+                    // The master's (or supervisor's), unless the servo thread has sent it.
+                    if let (false, Some(peer)) = (out.sent, s.peer) {
+                        if send(&s.key, out.seq, peer) {
                             st.counters.sent.fetch_add(1, Ordering::Relaxed);
-                            s.stats.sent += 1;
+                            slot.sent.fetch_add(1, Ordering::Relaxed);
                         }
                     }
                     for o in &s.observers {
-                        if send(&o.key, o.addr) {
+                        if send(&o.key, out.seq, o.addr) {
                             st.counters.observed.fetch_add(1, Ordering::Relaxed);
                         }
                     }

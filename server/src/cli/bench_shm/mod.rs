@@ -158,7 +158,15 @@ fn bench(round_trips: u64, rates: &[f64], seconds: f64, shm_root: PathBuf) -> Re
             us(late.quantile(0.999)),
             us(late.max())
         );
-        let b = teleop_server::serve::bench::servo(&sc, rate, 1, seconds, false, 0);
+        let b = teleop_server::serve::bench::servo(
+            &sc,
+            rate,
+            1,
+            seconds,
+            false,
+            0,
+            teleop_server::serve::bench::Send::None,
+        );
         println!(
             "| servo, one session, no local process | {rate} | {} | {} | {} |",
             b.ticks,
