@@ -162,7 +162,8 @@ fn local_peers(cfg: teleop_server::shm::ShmConfig, seconds: f64) -> std::thread:
 /// arm driver on shared memory (attached by the supervisor, its master silent for a while,
 /// then gone and back: its port detached and a new one attached, on the servo thread), with a
 /// Foxglove viewer subscribed to every session's scene and tick all along, and a web page
-/// logged in and watching every session it may (their frames and events): not one allocation
+/// logged in and watching every session it may (their frames and events), the masters' samples
+/// sealed and sent by the servo thread itself: not one allocation
 /// on that thread after its loop starts. (The network, control and
 /// supervisor threads may allocate; they are not the servo loop.)
 #[test]
@@ -238,7 +239,11 @@ fn servo_thread_allocates_nothing_while_sessions_run() {
     let viewed = viewer.join().unwrap();
     let (page_frames, page_events) = page.join().unwrap();
     let ticks = srv.servo_stats().ticks.load(Ordering::Relaxed);
+    // The masters' samples were sealed and sent from the servo thread itself (sendmmsg): that
+    // path is among what allocated nothing.
+    let sent_by_servo = srv.servo_stats().sent_here.load(Ordering::Relaxed);
     srv.stop();
+    assert!(sent_by_servo > 1000, "the servo thread sent only {sent_by_servo} samples itself");
     println!("local peers took {commands} driver commands, and {forces} device forces after the device came back");
     assert!(ticks > 1500, "the servo loop ran only {ticks} ticks");
     assert!(commands > 1000, "the local session hardly ran: {commands} commands");
