@@ -106,6 +106,80 @@ fn remote_master_coordinates_through_the_server() {
     });
 }
 
+/// Phase lock: a master that steers its sends by the waits the server reports has each sample
+/// wait the margin for the servo tick that takes it, so the law uses the operator's hand as it
+/// was a margin ago, not as it was up to a period ago at whatever phase the join gave, and the
+/// force computed from it is back before the master's next tick. Over the second half of 6 s
+/// at 1 kHz, holding the lock: the median wait in the server is the margin (150 µs) to within
+/// 50 µs, and at least 90 % of the exchanges come back within the period. Should the machine's
+/// jitter exceed the margin, the lock lets go as it should, to the middle of the period: then
+/// the median wait is half a period to within 150 µs, and still 90 % come back in time. A
+/// master without the lock is driven beside it, for the figures (its wait is wherever its phase
+/// fell). Judged in up to three runs (`in_up_to_runs`): a real-time claim on a shared machine.
+#[test]
+fn a_phase_locked_masters_samples_wait_the_margin_for_the_servo_tick() {
+    let _rt = teleop_tests::real_time();
+    let margin = Duration::from_micros(150);
+    teleop_tests::in_up_to_runs(3, || {
+        let srv = server();
+        let sc = builtin("umif-assist");
+        let drive = |lock: Option<Duration>| {
+            let mut conn = Connection::join(
+                srv.control_addr,
+                "test",
+                SECRET,
+                ScenarioRequest::Builtin { name: "umif-assist".into() },
+            )
+            .expect("join");
+            conn.phase_margin = lock;
+            let mut master = SimMaster::new(sc.master.arm(), sc.master.q0(), sc.operator, sc.run.step_config());
+            teleop_client::drive(&mut conn, &mut master, 6.0).expect("drive")
+        };
+        let unlocked = drive(None);
+        let locked = drive(Some(margin));
+        teleop_tests::servo_deadlines_missed(&srv);
+        srv.stop();
+        let period = 1_000_000i64;
+        let figures = |r: &teleop_client::DriveReport| {
+            let tail = &r.exchanges[r.exchanges.len() / 2..];
+            let mut waits: Vec<i64> = tail.iter().map(|e| e.wait_ns).collect();
+            waits.sort_unstable();
+            let within = tail.iter().filter(|e| e.total_rtt() < period).count() as f64 / tail.len() as f64;
+            let mut totals: Vec<i64> = tail.iter().map(|e| e.total_rtt()).collect();
+            totals.sort_unstable();
+            (within, waits[waits.len() / 2], totals[totals.len() / 2], tail.len())
+        };
+        let (within, wait, total, n) = figures(&locked);
+        let (u_within, u_wait, u_total, _) = figures(&unlocked);
+        let state = locked.lock.as_ref().map(|l| l.state());
+        println!(
+            "phase locked ({state:?}): {:.1} % of {n} exchanges back within the period, median wait {:.1} µs, \
+             median total RTT {:.1} µs; unlocked: {:.1} %, {:.1} µs, {:.1} µs",
+            within * 100.0,
+            wait as f64 / 1e3,
+            total as f64 / 1e3,
+            u_within * 100.0,
+            u_wait as f64 / 1e3,
+            u_total as f64 / 1e3
+        );
+        assert!(unlocked.lock.is_none(), "a master without a margin runs without a lock");
+        assert!(within >= 0.9, "only {:.1} % of the exchanges came back before the next tick", within * 100.0);
+        match state {
+            Some(teleop_client::LockState::Released { spread_ns }) => {
+                assert!(spread_ns * 2 > margin.as_nanos() as i64, "released for a spread of {spread_ns} ns");
+                assert!((wait - period / 2).abs() <= 150_000, "released, yet the median wait is {wait} ns");
+            }
+            Some(_) => {
+                assert!(
+                    (wait - margin.as_nanos() as i64).abs() <= 50_000,
+                    "median wait {wait} ns against a margin of 150 µs"
+                )
+            }
+            None => panic!("a master given a margin ran without a lock"),
+        }
+    });
+}
+
 /// A client that stops sending (killed, cable pulled) puts its session in the safe state: the
 /// server's samples say so, and the force they carry ramps to exactly zero.
 #[test]

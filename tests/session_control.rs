@@ -222,12 +222,16 @@ fn observers_watch_a_session_read_only() {
     let (mut obs, seen) = watcher.join().unwrap();
     assert!(seen.len() > 1500, "the observer got only {} samples", seen.len());
     assert_eq!(obs.down.refused, 0, "observer samples failed to authenticate");
-    // The observer's samples are the master's, field for field.
+    // The observer's samples are the master's, field for field, numbered alike; only the send
+    // time is the observer's own (the servo thread sends the master's as soon as the tick has
+    // computed it, the send thread the observers' after).
     let by_seq: std::collections::HashMap<u64, &ServerSample> = m.got.iter().map(|s| (s.seq, s)).collect();
     let mut same = 0;
     for s in &seen {
         if let Some(g) = by_seq.get(&s.seq) {
-            assert_eq!(format!("{s:?}"), format!("{g:?}"), "sample {} differs", s.seq);
+            assert!(s.send_time_ns >= g.send_time_ns, "sample {}: observed before it was sent to the master", s.seq);
+            let as_sent_to_master = ServerSample { send_time_ns: g.send_time_ns, ..*s };
+            assert_eq!(format!("{as_sent_to_master:?}"), format!("{g:?}"), "sample {} differs", s.seq);
             same += 1;
         }
     }

@@ -100,6 +100,10 @@ pub struct Connection {
     pub lost_after: Duration,
     /// The session's delay compensation, whose master half this client runs (None: none).
     pub compensation: Option<control::LinkSetting>,
+    /// How long before the server's tick this client's samples should arrive
+    /// ([`crate::phase`]; [`crate::phase::DEFAULT_MARGIN`] unless set); None: no phase lock,
+    /// the client ticks from its join at the server's rate.
+    pub phase_margin: Option<Duration>,
     /// The teleoperation scenario this client asked for, as it reads it (the model-mediated
     /// mode runs its law here); None for a task's or one it cannot read.
     scenario: Option<Box<teleop_core::sim::Scenario>>,
@@ -292,6 +296,7 @@ impl Connection {
                     server,
                     lost_after: LOST_AFTER,
                     compensation: setting,
+                    phase_margin: Some(crate::phase::DEFAULT_MARGIN),
                     scenario: asked,
                     key,
                     seq: 0,

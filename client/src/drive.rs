@@ -22,6 +22,8 @@ pub struct Exchange {
     pub t2: u64,
     pub t3: u64,
     pub t4: u64,
+    /// How long the sample waited in the server for its tick (ns), as the server said.
+    pub wait_ns: i64,
 }
 
 impl Exchange {
@@ -64,6 +66,8 @@ pub struct DriveReport {
     pub client_overruns: u64,
     /// What the device sent and what of it was not used (ticks without a master sample).
     pub device: DeviceStats,
+    /// The phase lock at the end (None: the master ran without one).
+    pub lock: Option<crate::PhaseLock>,
 }
 
 /// Streams `device` for `seconds` at the connection's rate against absolute deadlines: each tick
@@ -90,7 +94,7 @@ pub fn drive<D: Device + ?Sized>(
     let (mut last_echo, mut heard_at) = (0, 0u64);
     let mut last = None;
     let mut safe = false;
-    let start = Instant::now();
+    let mut pacer = crate::Pacer::new(conn.rate_hz, conn.phase_margin);
     for k in 0..ticks {
         if let Read::Fresh(s) = device.read(k as f64 * h) {
             last = Some(s);
@@ -103,7 +107,7 @@ pub fn drive<D: Device + ?Sized>(
             port.render(force.into(), &report, &now, h).into()
         });
         device.render(rendered, safe, h)?;
-        let deadline = start + Duration::from_secs_f64((k + 1) as f64 * h);
+        let deadline = pacer.deadline(k);
         if Instant::now() > deadline {
             r.client_overruns += 1;
         }
@@ -116,7 +120,14 @@ pub fn drive<D: Device + ?Sized>(
             report = crate::Connection::server_report(&s);
             if s.echo_seq != last_echo {
                 last_echo = s.echo_seq;
-                r.exchanges.push(Exchange { t1: s.echo_send_time_ns, t2: s.recv_time_ns, t3: s.send_time_ns, t4 });
+                pacer.observe(s.wait_ns);
+                r.exchanges.push(Exchange {
+                    t1: s.echo_send_time_ns,
+                    t2: s.recv_time_ns,
+                    t3: s.send_time_ns,
+                    t4,
+                    wait_ns: s.wait_ns.into(),
+                });
             } else {
                 r.repeated_echo += 1;
             }
@@ -149,6 +160,7 @@ pub fn drive<D: Device + ?Sized>(
     r.refused = conn.down.refused;
     r.late = conn.down.late;
     r.device = device.stats();
+    r.lock = pacer.lock().cloned();
     Ok(r)
 }
 

@@ -11,6 +11,7 @@ pub mod drive;
 pub mod endpoint;
 pub mod impair;
 pub mod lost;
+pub mod phase;
 
 pub use address::ServerAddr;
 pub use connection::{list_sessions, Connection, JoinError, Observer, Supervisor, Watch};
@@ -20,5 +21,6 @@ pub use downlink::Downlink;
 pub use drive::{drive, DriveError, DriveReport, Exchange};
 pub use endpoint::{ClientTls, Endpoint};
 pub use lost::{SessionLost, LOST_AFTER};
+pub use phase::{LockState, Pacer, PhaseLock};
 pub use teleop_plants::SimMaster;
 pub use teleop_protocol::PROTOCOL_VERSION;

@@ -138,6 +138,28 @@ pub struct ConnectArgs {
     pub insecure_plaintext: bool,
 }
 
+/// The phase lock of a streaming master (`teleop_client::phase`).
+#[derive(Args, Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PhaseArgs {
+    /// Send each sample to arrive this long before the server's servo tick reads it (phase
+    /// lock; at most a quarter of the period), so that the force coming back was computed from
+    /// the sample just sent. It must cover the jitter of the link and of both hosts' wake-ups:
+    /// waits that spread more than it release the lock
+    #[arg(long, value_name = "MICROSECONDS", default_value = "150", value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    pub phase_margin_us: u64,
+    /// No phase lock: tick at the server's rate from the join, at whatever phase (each sample
+    /// then waits up to a period in the server, half of one on average)
+    #[arg(long)]
+    pub no_phase_lock: bool,
+}
+
+impl PhaseArgs {
+    /// The margin, or None without a phase lock.
+    pub fn margin(&self) -> Option<Duration> {
+        (!self.no_phase_lock).then(|| Duration::from_micros(self.phase_margin_us))
+    }
+}
+
 /// A teleoperation scenario and its overrides.
 #[derive(Args, Clone, Debug, PartialEq)]
 pub struct TeleopScenarioArgs {
@@ -166,6 +188,8 @@ pub struct RunArgs {
     pub connect: ConnectArgs,
     #[command(flatten)]
     pub scenario: TeleopScenarioArgs,
+    #[command(flatten)]
+    pub phase: PhaseArgs,
     /// Seconds to stream
     #[arg(long, value_name = "SECONDS", default_value = "10", value_parser = seconds)]
     pub duration: f64,
@@ -236,6 +260,8 @@ pub struct ClientsArgs {
     pub connect: ConnectArgs,
     #[command(flatten)]
     pub scenario: TeleopScenarioArgs,
+    #[command(flatten)]
+    pub phase: PhaseArgs,
     /// Seconds every client streams
     #[arg(long, value_name = "SECONDS", default_value = "10", value_parser = seconds)]
     pub duration: f64,
@@ -273,6 +299,10 @@ impl ClientsArgs {
         for set in &self.scenario.sets {
             args.extend(["--set".to_string(), set.clone()]);
         }
+        args.extend(["--phase-margin-us".to_string(), self.phase.phase_margin_us.to_string()]);
+        if self.phase.no_phase_lock {
+            args.push("--no-phase-lock".into());
+        }
         args.extend(["--duration".into(), self.duration.to_string(), "--clients".into(), clients.to_string()]);
         args
     }
@@ -288,7 +318,8 @@ pub struct LatencyArgs {
     /// JSON lines at full precision instead of the table
     #[arg(long)]
     pub json: bool,
-    /// First measure a bare UDP echo on loopback at the same rate, in the same run
+    /// First measure a bare UDP echo on loopback at the same rate with as many clients at once
+    /// (threads of this process), in the same run: the floor for the server path
     #[arg(long)]
     pub baseline: bool,
 }

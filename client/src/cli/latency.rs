@@ -23,6 +23,10 @@ struct ClientRun {
     /// Per exchange, in arrival order (ns).
     total_rtt_ns: Vec<i64>,
     net_rtt_ns: Vec<i64>,
+    /// How long each sample waited in the server for its tick, as the server said (ns).
+    wait_ns: Vec<i64>,
+    /// The phase lock at the end ("off" without one).
+    lock: String,
     e12_tail_m: f64,
     /// The client's clock against the server's at the end; `None` without an exchange.
     clock: Option<Clock>,
@@ -61,7 +65,7 @@ impl Clock {
 pub fn main(a: &LatencyArgs) -> anyhow::Result<()> {
     let chosen = Teleop::load(&a.clients.scenario)?;
     if a.baseline {
-        baseline(chosen.scenario.run.rate_hz, a.clients.duration.min(5.0), a.json)?;
+        baseline(chosen.scenario.run.rate_hz, a.clients.duration.min(5.0), usize::from(a.clients.clients), a.json)?;
     }
     let runs = if a.processes > 1 { in_workers(a)? } else { in_threads(&a.clients, &chosen)? };
     let rows: Vec<Row> = runs
@@ -75,10 +79,10 @@ pub fn main(a: &LatencyArgs) -> anyhow::Result<()> {
         }
     } else {
         println!(
-            "| session | sent | received | lost | late | total RTT p50 | p90 | p99 | p99.9 | max (µs) | net RTT p50 | p99 (µs) | uplink p50 (µs) | jitter (µs) | tail ‖e12‖ max (mm) | clock offset (ms) | drift (ppm) | one way, symmetric (µs) | jitter up | down (µs) |"
+            "| session | sent | received | lost | late | total RTT p50 | p90 | p99 | p99.9 | max (µs) | net RTT p50 | p99 (µs) | wait in server p50 | p99 (µs) | phase lock | uplink p50 (µs) | jitter (µs) | tail ‖e12‖ max (mm) | clock offset (ms) | drift (ppm) | one way, symmetric (µs) | jitter up | down (µs) |"
         );
         println!(
-            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"
         );
         for row in &rows {
             println!("{}", row.table());
@@ -142,6 +146,7 @@ fn in_workers(a: &LatencyArgs) -> anyhow::Result<Vec<ClientRun>> {
 
 fn one_client(a: &ClientsArgs, chosen: &Teleop) -> anyhow::Result<ClientRun> {
     let mut conn = a.connect.join(&chosen.request)?;
+    conn.phase_margin = a.phase.margin();
     let mut master = chosen.master();
     let mut r = drive(&mut conn, &mut master, a.duration)?;
     let server = conn.server;
@@ -163,6 +168,8 @@ fn one_client(a: &ClientsArgs, chosen: &Teleop) -> anyhow::Result<ClientRun> {
         late: conn.down.late,
         total_rtt_ns: r.exchanges.iter().map(|e| e.total_rtt()).collect(),
         net_rtt_ns: r.exchanges.iter().map(|e| e.network_rtt()).collect(),
+        wait_ns: r.exchanges.iter().map(|e| e.wait_ns).collect(),
+        lock: r.lock.map_or("off".to_string(), |l| l.state().to_string()),
         e12_tail_m: r.e12_max_tail,
         clock: Clock::of(&r.exchanges),
     })
@@ -180,6 +187,9 @@ struct Row {
     late: u64,
     total: [i64; 5],
     net: [i64; 5],
+    wait: [i64; 5],
+    /// The clients' phase locks at the end: one's state, or how many of them were locked.
+    lock: String,
     /// The mean change of the total RTT from one exchange to the next.
     jitter: f64,
     e12_tail_m: f64,
@@ -207,6 +217,11 @@ impl Row {
             late: runs.iter().map(|r| r.late).sum(),
             total: pooled(|r| &r.total_rtt_ns),
             net: pooled(|r| &r.net_rtt_ns),
+            wait: pooled(|r| &r.wait_ns),
+            lock: match runs {
+                [one] => one.lock.clone(),
+                _ => format!("{} of {} locked", runs.iter().filter(|r| r.lock == "locked").count(), runs.len()),
+            },
             jitter: if pairs > 0 { steps / pairs as f64 } else { 0.0 },
             e12_tail_m: runs.iter().map(|r| r.e12_tail_m).fold(0.0, f64::max),
             clock: match runs {
@@ -235,6 +250,8 @@ impl Row {
             "late": self.late,
             "total_rtt_us": q(self.total),
             "net_rtt_us": q(self.net),
+            "wait_in_server_us": q(self.wait),
+            "phase_lock": self.lock,
             "uplink_p50_us": self.uplink_p50() / 1e3,
             "jitter_us": self.jitter / 1e3,
             "e12_tail_m": self.e12_tail_m,
@@ -263,7 +280,7 @@ impl Row {
             ),
         };
         format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} {clock}",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} {clock}",
             self.session,
             self.sent,
             self.received,
@@ -276,6 +293,9 @@ impl Row {
             t[4],
             us(self.net[0]),
             us(self.net[2]),
+            us(self.wait[0]),
+            us(self.wait[2]),
+            self.lock,
             us(self.uplink_p50().round() as i64),
             us(self.jitter.round() as i64),
             mm(self.e12_tail_m)
@@ -283,22 +303,25 @@ impl Row {
     }
 }
 
-/// Round trips of a bare UDP echo on loopback at the clients' rate: the floor any server path
-/// is compared with.
-fn baseline(rate_hz: f64, seconds: f64, json: bool) -> anyhow::Result<()> {
-    let rtts = bare_echo(rate_hz, seconds).context("the bare UDP echo baseline")?;
+/// Round trips of a bare UDP echo on loopback at the clients' rate, with as many clients at
+/// once (each a thread of this process, one echo thread answering them all): the floor any
+/// server path is compared with, on the same CPUs under the same load of client wake-ups.
+fn baseline(rate_hz: f64, seconds: f64, clients: usize, json: bool) -> anyhow::Result<()> {
+    let rtts = bare_echo(rate_hz, seconds, clients).context("the bare UDP echo baseline")?;
     let p = QUANTILES.map(|q| percentile(&rtts, q));
     if json {
         let us = p.map(|ns| ns as f64 / 1e3);
         let line = serde_json::json!({
             "baseline": "bare UDP echo on loopback",
+            "clients": clients,
             "round_trips": rtts.len(),
             "rtt_us": { "p50": us[0], "p90": us[1], "p99": us[2], "p999": us[3], "max": us[4] },
         });
         println!("{line}");
     } else {
         println!(
-            "baseline: bare UDP echo on loopback, {} round trips: p50 {} µs, p90 {}, p99 {}, p99.9 {}, max {}",
+            "baseline: bare UDP echo on loopback, {clients} client{} at once, {} round trips: p50 {} µs, p90 {}, p99 {}, p99.9 {}, max {}",
+            if clients == 1 { "" } else { "s" },
             rtts.len(),
             us(p[0]),
             us(p[1]),
@@ -310,7 +333,7 @@ fn baseline(rate_hz: f64, seconds: f64, json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn bare_echo(rate_hz: f64, seconds: f64) -> std::io::Result<Vec<i64>> {
+fn bare_echo(rate_hz: f64, seconds: f64, clients: usize) -> std::io::Result<Vec<i64>> {
     use std::net::UdpSocket;
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::time::{Duration, Instant};
@@ -327,7 +350,7 @@ fn bare_echo(rate_hz: f64, seconds: f64) -> std::io::Result<Vec<i64>> {
                 }
             }
         });
-        let measured = (|| {
+        let one = || -> std::io::Result<Vec<i64>> {
             let sock = UdpSocket::bind("127.0.0.1:0")?;
             sock.connect(echo_addr)?;
             let payload = [0u8; teleop_protocol::MASTER_LEN];
@@ -347,11 +370,18 @@ fn bare_echo(rate_hz: f64, seconds: f64) -> std::io::Result<Vec<i64>> {
                     std::thread::sleep(w);
                 }
             }
-            rtts.sort_unstable();
             Ok(rtts)
-        })();
+        };
+        let threads: Vec<_> = (0..clients.max(1)).map(|_| s.spawn(one)).collect();
+        let measured = threads.into_iter().try_fold(Vec::new(), |mut all, t| {
+            all.extend(t.join().unwrap_or_else(|_| Err(std::io::Error::other("an echo client panicked")))?);
+            Ok(all)
+        });
         stop.store(true, Ordering::Relaxed);
-        measured
+        measured.map(|mut all: Vec<i64>| {
+            all.sort_unstable();
+            all
+        })
     })
 }
 
@@ -369,6 +399,8 @@ mod tests {
             late: 0,
             total_rtt_ns: total,
             net_rtt_ns: net,
+            wait_ns: vec![150_000; n as usize],
+            lock: "locked".into(),
             e12_tail_m: e12,
             clock: None,
         }
@@ -392,6 +424,11 @@ mod tests {
         let json = overall.json();
         assert_eq!(json["total_rtt_us"]["p50"], 2.0);
         assert_eq!(json["e12_tail_m"], 5e-4, "full precision in JSON");
+        assert_eq!(
+            (json["wait_in_server_us"]["p50"].as_f64(), json["phase_lock"].as_str()),
+            (Some(150.0), Some("2 of 2 locked"))
+        );
+        assert!(table.contains("| 150.0 | 150.0 | 2 of 2 locked |"), "{table}");
         assert!(json["clock"].is_null(), "each client's clock has its own epoch: none pooled");
     }
 
@@ -404,7 +441,7 @@ mod tests {
             .map(|k| {
                 let t1 = k * 1_000_000;
                 let t2 = t1 + 2_500_000_000 + 100_000;
-                Exchange { t1, t2, t3: t2 + 400_000, t4: t1 + 800_000 }
+                Exchange { t1, t2, t3: t2 + 400_000, t4: t1 + 800_000, wait_ns: 150_000 }
             })
             .collect();
         let clock = Clock::of(&exchanges).unwrap();

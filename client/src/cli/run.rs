@@ -6,7 +6,7 @@ use super::figures::{mm, norm, percentile, us};
 use super::print_events;
 use super::scenario::Teleop;
 use anyhow::bail;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use teleop_client::device::Read;
 use teleop_client::{Connection, Exchange, SessionLost};
 use teleop_core::clock::{ClockEstimator, Quad, Side};
@@ -17,6 +17,7 @@ use teleop_protocol::stream::SessionState;
 pub fn main(args: &RunArgs) -> anyhow::Result<()> {
     let chosen = Teleop::load(&args.scenario)?;
     let mut conn = args.connect.join_via(&chosen.request, args.stream_via)?;
+    conn.phase_margin = args.phase.margin();
     println!(
         "joined session {:016x} at {} Hz on {} ({})",
         conn.session, conn.rate_hz, conn.server, chosen.scenario.name
@@ -43,6 +44,7 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
     // Every figure's storage is allocated here, before streaming: the loop only fills it.
     let mut total: Vec<i64> = Vec::with_capacity(ticks as usize);
     let mut net: Vec<i64> = Vec::with_capacity(ticks as usize);
+    let mut waits: Vec<i64> = Vec::with_capacity(ticks as usize);
     let mut sorted: Vec<i64> = Vec::with_capacity(2 * conn.rate_hz.ceil() as usize + 16);
     let mut clock = ClockEstimator::new(Side::Client);
     let mut plan: Vec<&Reconfiguration> = args.at.iter().collect();
@@ -52,7 +54,7 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
     let (mut last, mut safe, mut sent) = (None, false, 0u64);
     let mut second = Second::default();
     let (mut last_print, mut shown) = (0.0, 0usize);
-    let start = Instant::now();
+    let mut pacer = teleop_client::Pacer::new(conn.rate_hz, conn.phase_margin);
     for k in 0..ticks {
         if let Some(r) = plan.next_if(|r| r.at <= k as f64 * h) {
             reconfigure(&mut conn, &r.sets)?;
@@ -76,7 +78,7 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
             second.unfelt_max = Some(second.unfelt_max.unwrap_or(0.0).max(f));
         }
         // Wait for the next tick while receiving, so that every arrival time is exact.
-        let deadline = start + Duration::from_secs_f64((k + 1) as f64 * h);
+        let deadline = pacer.deadline(k);
         let before = received;
         conn.receive_until(deadline, |s, t4| {
             received += 1;
@@ -85,9 +87,17 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
             // A tick without a new master sample repeats the last echo: no new round trip.
             if s.echo_seq != last_echo {
                 last_echo = s.echo_seq;
-                let e = Exchange { t1: s.echo_send_time_ns, t2: s.recv_time_ns, t3: s.send_time_ns, t4 };
+                pacer.observe(s.wait_ns);
+                let e = Exchange {
+                    t1: s.echo_send_time_ns,
+                    t2: s.recv_time_ns,
+                    t3: s.send_time_ns,
+                    t4,
+                    wait_ns: s.wait_ns.into(),
+                };
                 total.push(e.total_rtt());
                 net.push(e.network_rtt());
+                waits.push(e.wait_ns);
                 let _ = clock.feed(Quad { t1: e.t1, t2: e.t2, t3: e.t3, t4: e.t4 });
             }
             second.e12_max = second.e12_max.max(norm([s.e12[0], s.e12[1]]));
@@ -134,9 +144,11 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
     check_alive(&mut conn)?;
     total.sort_unstable();
     net.sort_unstable();
+    waits.sort_unstable();
     println!(
         "done: {} master samples sent, {received} server samples received (lost {}, late {}, refused {}); \
-         total RTT p50 {} µs p99 {} µs max {} µs; net RTT p50 {} µs p99 {} µs",
+         total RTT p50 {} µs p99 {} µs max {} µs; net RTT p50 {} µs p99 {} µs; wait in the server p50 {} µs \
+         p99 {} µs; phase lock {}",
         sent,
         conn.down.skipped,
         conn.down.late,
@@ -146,6 +158,9 @@ pub fn main(args: &RunArgs) -> anyhow::Result<()> {
         us(percentile(&total, 1.0)),
         us(percentile(&net, 0.5)),
         us(percentile(&net, 0.99)),
+        us(percentile(&waits, 0.5)),
+        us(percentile(&waits, 0.99)),
+        pacer.lock().map_or("off".to_string(), |l| l.state().to_string()),
     );
     match clock.estimate() {
         Some(e) => println!("clock (client - server): {e}; {} exchanges refused", clock.rejected()),
