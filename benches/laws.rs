@@ -1,6 +1,8 @@
-//! Cost of one servo tick: the law alone (MIF, UMIF) and the law with both plants (read →
-//! update → write of a whole session), to set against the 1 ms (1 kHz) and 100 µs (10 kHz)
-//! tick budgets. Figures and the command are in BENCHMARKS.md.
+//! Cost of one servo tick: the law alone (MIF, UMIF), the law with both plants (read → update →
+//! write of a whole headless session), and a served session's tick (what the servo thread
+//! steps for each remote master: the master from its sample, the law, the slave's plant), to
+//! set against the 1 ms (1 kHz) and 100 µs (10 kHz) tick budgets. Figures and the command are
+//! in BENCHMARKS.md.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
@@ -45,6 +47,30 @@ fn whole_tick(c: &mut Criterion) {
     g.finish();
 }
 
+fn remote_tick(c: &mut Criterion) {
+    use teleop_core::remote::{RemoteSession, WatchdogConfig};
+    let mut g = c.benchmark_group("remote_tick");
+    for (name, scenario) in [("mif", "mif-assist"), ("umif", "umif-assist")] {
+        let sc = teleop_core::sim::Scenario::from_toml(teleop_core::sim::scenario::builtin(scenario).unwrap()).unwrap();
+        let start = RemoteSession::new(&sc, WatchdogConfig::default_for(sc.run.rate_hz)).expect("scenario starts");
+        let mut session = start.clone();
+        // The servo bench's master (`teleop-server bench-servo`): a sample every tick; the
+        // session restarted every 10 000 ticks.
+        let mut k = 0u64;
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                k = (k + 1) % 10_000;
+                if k == 0 {
+                    session = start.clone();
+                }
+                let input = teleop_server::serve::bench::master_input(k, sc.run.rate_hz);
+                black_box(session.tick(Some(black_box(input))).expect("tick"))
+            })
+        });
+    }
+    g.finish();
+}
+
 fn task_model(c: &mut Criterion) {
     let (session, _, _) = session_at("umif-assist", 2000);
     c.bench_function("task_model_wam2", |b| {
@@ -52,5 +78,5 @@ fn task_model(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, law_only, whole_tick, task_model);
+criterion_group!(benches, law_only, whole_tick, remote_tick, task_model);
 criterion_main!(benches);

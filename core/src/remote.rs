@@ -604,7 +604,7 @@ impl RemoteSession {
                 self.stats.resumes += 1;
             }
         }
-        let f_e = slave_f_e.unwrap_or_else(|| self.env.force(t, &self.slave, &self.ss, &slave_tm));
+        let f_e = slave_f_e.unwrap_or_else(|| self.env.force(t, &self.slave, &self.ss, &slave_tm.contact()));
         self.port.environment(f_e);
 
         let w = HOLD_BANDWIDTH;

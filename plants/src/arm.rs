@@ -148,15 +148,50 @@ pub struct TaskModel {
 /// already a million times M).
 pub const SINGULAR_SIN: f64 = 1e-3;
 
+/// J and J⁻¹ at `q`, or None within [`SINGULAR_SIN`] of the elbow singularity.
+fn jacobian_and_inverse<A: Arm<2> + ?Sized>(arm: &A, q: &Vector2<f64>) -> Option<(Matrix2<f64>, Matrix2<f64>)> {
+    let chain = arm.chain();
+    let j = chain.jacobian(q);
+    let [l1, l2] = chain.lengths;
+    if j.determinant().abs() < SINGULAR_SIN * l1 * l2 {
+        return None;
+    }
+    Some((j, j.try_inverse()?))
+}
+
+/// What an environment's force needs of the slave at one state ((4.75) and the contacts): the
+/// end effector's position and velocity, J, J⁻¹ and M_x — a [`TaskModel`] without Ṁ_x and N_x,
+/// whose J̇, Ṁ and Christoffel terms are most of its cost. The integrator evaluates F_E at
+/// every stage, where nothing else of the task model is used; its fields are bit for bit those
+/// of the task model of the same state (unit-tested), so a session's outputs do not change.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ContactModel {
+    pub x: Vector2<f64>,
+    pub xd: Vector2<f64>,
+    pub jacobian: Matrix2<f64>,
+    pub jacobian_inv: Matrix2<f64>,
+    pub m_x: Matrix2<f64>,
+}
+
+impl ContactModel {
+    /// None where [`TaskModel::of`] is None: at or near the elbow singularity.
+    pub fn of<A: Arm<2> + ?Sized>(arm: &A, s: &ArmState<2>) -> Option<Self> {
+        let (j, a) = jacobian_and_inverse(arm, &s.q)?;
+        let m_x = a.transpose() * arm.mass_matrix(&s.q) * a;
+        Some(Self {
+            x: arm.chain().end_effector(&s.q),
+            xd: j * s.qd,
+            jacobian: j,
+            jacobian_inv: a,
+            m_x: crate::linalg::sym(&m_x),
+        })
+    }
+}
+
 impl TaskModel {
     pub fn of<A: Arm<2> + ?Sized>(arm: &A, s: &ArmState<2>) -> Option<Self> {
         let chain = arm.chain();
-        let j = chain.jacobian(&s.q);
-        let [l1, l2] = chain.lengths;
-        if j.determinant().abs() < SINGULAR_SIN * l1 * l2 {
-            return None;
-        }
-        let a = j.try_inverse()?;
+        let (j, a) = jacobian_and_inverse(arm, &s.q)?;
         let jd = chain.jacobian_dot(&s.q, &s.qd);
         let m = arm.mass_matrix(&s.q);
         let mdot = arm.mass_matrix_dot(&s.q, &s.qd);
@@ -180,5 +215,42 @@ impl TaskModel {
     /// Joint torque that realises the task-space force `t`: τ = Jᵀ T.
     pub fn joint_torque(&self, t: &Vector2<f64>) -> Vector2<f64> {
         self.jacobian.transpose() * t
+    }
+
+    /// What an environment's force needs of this state.
+    pub fn contact(&self) -> ContactModel {
+        ContactModel { x: self.x, xd: self.xd, jacobian: self.jacobian, jacobian_inv: self.jacobian_inv, m_x: self.m_x }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wam2::Wam2;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The integrator's F_E comes from the contact model: it must be the task model's own
+        /// fields to the bit, or every session's outputs (and a replay of its recording) change.
+        #[test]
+        fn the_contact_model_is_the_task_models_to_the_bit(
+            q1 in -3.0f64..3.0, q2 in -3.0f64..3.0, qd1 in -5.0f64..5.0, qd2 in -5.0f64..5.0,
+        ) {
+            for arm in [Wam2::thesis(), Wam2::thesis().without_coulomb()] {
+                let s = ArmState { q: Vector2::new(q1, q2), qd: Vector2::new(qd1, qd2) };
+                match (TaskModel::of(&arm, &s), ContactModel::of(&arm, &s)) {
+                    (Some(tm), Some(c)) => prop_assert_eq!(tm.contact(), c),
+                    (None, None) => {}
+                    (tm, c) => prop_assert!(false, "singular for one only: {:?} vs {:?}", tm.is_some(), c.is_some()),
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_contact_model_refuses_the_elbow_singularity_as_the_task_model_does() {
+        let s = ArmState::at_rest(Vector2::new(0.3, 0.0));
+        assert!(TaskModel::of(&Wam2::thesis(), &s).is_none());
+        assert!(ContactModel::of(&Wam2::thesis(), &s).is_none());
     }
 }

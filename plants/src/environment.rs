@@ -15,7 +15,7 @@
 //! the forcing, at the target's resonance (1 rad/s with M_T = B_T = K_T = I), moves the desired
 //! trajectory by tens of centimetres — comparable to the 0.2 m circle. See docs/DESIGN.md.
 
-use crate::arm::{Arm, ArmState, TaskModel};
+use crate::arm::{Arm, ArmState, ContactModel};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
@@ -42,7 +42,7 @@ impl ThesisForce {
         0.1
     }
 
-    pub fn force<A: Arm<2>>(&self, t: f64, arm: &A, s: &ArmState<2>, tm: &TaskModel) -> Vector2<f64> {
+    pub fn force<A: Arm<2>>(&self, t: f64, arm: &A, s: &ArmState<2>, tm: &ContactModel) -> Vector2<f64> {
         let w = Vector2::new(-t.sin(), -t.cos()) * self.scale;
         match self.space {
             ForceSpace::Joint => tm.jacobian_inv.transpose() * (arm.mass_matrix(&s.q) * w),
@@ -104,8 +104,8 @@ pub struct Environment {
 }
 
 impl Environment {
-    /// F_E at time t for the slave in state `s` (task model `tm` of that state).
-    pub fn force<A: Arm<2>>(&self, t: f64, arm: &A, s: &ArmState<2>, tm: &TaskModel) -> Vector2<f64> {
+    /// F_E at time t for the slave in state `s` (`tm` of that state).
+    pub fn force<A: Arm<2>>(&self, t: f64, arm: &A, s: &ArmState<2>, tm: &ContactModel) -> Vector2<f64> {
         let mut f = self.thesis_force.map_or(Vector2::zeros(), |e| e.force(t, arm, s, tm));
         for c in &self.contacts {
             f += c.force(&tm.x, &tm.xd);
@@ -140,10 +140,10 @@ mod tests {
     fn thesis_force_joint_reading_maps_through_the_jacobian() {
         let arm = Wam2::thesis();
         let s = ArmState::at_rest(Wam2::start_pose());
-        let tm = TaskModel::of(&arm, &s).unwrap();
+        let tm = crate::TaskModel::of(&arm, &s).unwrap();
         let e = ThesisForce { scale: 0.1, space: ForceSpace::Joint };
         let t = 0.7;
-        let fe = e.force(t, &arm, &s, &tm);
+        let fe = e.force(t, &arm, &s, &tm.contact());
         // Jᵀ F_E must give back the printed joint torque 0.1 M₂ [−sin t, −cos t]ᵀ.
         let tau = arm.mass_matrix(&s.q) * Vector2::new(-t.sin(), -t.cos()) * 0.1;
         assert!((tm.jacobian.transpose() * fe - tau).norm() < 1e-12);

@@ -30,7 +30,7 @@ pub mod planar;
 pub mod wam2;
 pub mod wam3;
 
-pub use arm::{Arm, ArmState, Friction, TaskModel};
+pub use arm::{Arm, ArmState, ContactModel, Friction, TaskModel};
 pub use integrate::{CoulombModel, Integrator, StepConfig, StepInput};
 pub use kinematics::PlanarChain;
 pub use master::SimMaster;

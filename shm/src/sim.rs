@@ -285,7 +285,8 @@ pub fn run_driver(args: &SimArgs) -> Result<SimReport> {
         } else {
             hold = None;
         }
-        let f_e = TaskModel::of(&arm, &s).map_or(Vector2::zeros(), |tm| sc.environment.force(t, &arm, &s, &tm));
+        let f_e =
+            TaskModel::of(&arm, &s).map_or(Vector2::zeros(), |tm| sc.environment.force(t, &arm, &s, &tm.contact()));
         if !run.stalled(t) {
             let mut m = ArmStateMsg::at(r.published + 1, clock.now_ns(), &[s.q[0], s.q[1]]);
             m.qd[..2].copy_from_slice(&[s.qd[0], s.qd[1]]);

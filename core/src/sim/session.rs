@@ -14,7 +14,7 @@ use nalgebra::{SVector, Vector2};
 use teleop_plants::environment::Environment;
 use teleop_plants::integrate::{step, StepInput};
 use teleop_plants::operator::Hand;
-use teleop_plants::{ArmState, StepConfig, TaskModel, Wam2};
+use teleop_plants::{ArmState, ContactModel, StepConfig, TaskModel, Wam2};
 
 /// The law of a session, monomorphised for the planar two-link case (n = 2, 2n = 4).
 #[derive(Clone, Copy, Debug)]
@@ -108,8 +108,10 @@ pub fn models_of(master: &TaskModel, slave: &TaskModel) -> Models<2> {
 }
 
 /// Integrates the slave one (sub)step under the held torque `tau` and the environment's force,
-/// evaluated at every integrator stage. A slave at its singularity has no task model; its F_E
-/// is zero for that stage and the next read stops the session as singular.
+/// evaluated at every integrator stage from the stage's [`ContactModel`] (not a whole task
+/// model: its derivatives and bias were a third of a session's tick, unused here). A slave at
+/// its singularity has none; its F_E is zero for that stage and the next read stops the
+/// session as singular.
 pub fn step_slave(
     slave: &Wam2,
     env: &Environment,
@@ -120,8 +122,8 @@ pub fn step_slave(
     tau: &SVector<f64, 2>,
 ) -> Result<ArmState<2>, SimError> {
     let ext = |tt: f64, st: &ArmState<2>| -> SVector<f64, 2> {
-        match TaskModel::of(slave, st) {
-            Some(tm) => tm.jacobian.transpose() * env.force(tt, slave, st, &tm),
+        match ContactModel::of(slave, st) {
+            Some(c) => c.jacobian.transpose() * env.force(tt, slave, st, &c),
             None => SVector::zeros(),
         }
     };
@@ -243,7 +245,7 @@ impl Session {
         let master = TaskModel::of(&self.master, &self.ms).ok_or(SimError::Singular("master", t))?;
         let slave = TaskModel::of(&self.slave, &self.ss).ok_or(SimError::Singular("slave", t))?;
         let f_h = self.hand.force(t, &master.x, &master.xd);
-        let f_e = self.env.force(t, &self.slave, &self.ss, &slave);
+        let f_e = self.env.force(t, &self.slave, &self.ss, &slave.contact());
         Ok(Sampled {
             master,
             slave,

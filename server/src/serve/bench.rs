@@ -113,18 +113,8 @@ pub fn servo(
     let period = shared.period_ns;
     let start = now_ns();
     let ticks = (seconds * rate_hz) as u64;
-    let x0 = Vector2::new(0.578, -0.1324);
     for k in 0..ticks {
-        let a = k as f64 / rate_hz;
-        let input = MasterInput {
-            seq: k + 1,
-            x: x0 + Vector2::new(0.0, 0.01 * a.sin()),
-            xd: Vector2::new(0.0, 0.01 * a.cos()),
-            f_h: Vector2::zeros(),
-            report: Default::default(),
-            buttons: Default::default(),
-            renders_force: true,
-        };
+        let input = master_input(k, rate_hz);
         for slot in &shared.slots {
             let from = drain.as_ref().map_or(([127, 0, 0, 1], 9).into(), |d| d.addr);
             let _ = slot.inbox.force_push(Inbound { input, client_send_ns: 0, server_recv_ns: 0, from });
@@ -166,4 +156,20 @@ pub fn naive_sleep_loop(rate_hz: f64, seconds: f64) -> (Histogram, Histogram) {
         prev = now;
     }
     (late, period_err)
+}
+
+/// The benchmarks' master: its sample of tick `k` at `rate_hz` (numbered `k + 1`), moving slowly
+/// near the `umif-assist` start pose.
+pub fn master_input(k: u64, rate_hz: f64) -> MasterInput {
+    let x0 = Vector2::new(0.578, -0.1324);
+    let a = k as f64 / rate_hz;
+    MasterInput {
+        seq: k + 1,
+        x: x0 + Vector2::new(0.0, 0.01 * a.sin()),
+        xd: Vector2::new(0.0, 0.01 * a.cos()),
+        f_h: Vector2::zeros(),
+        report: Default::default(),
+        buttons: Default::default(),
+        renders_force: true,
+    }
 }
