@@ -177,6 +177,9 @@ fn servo_thread_allocates_nothing_while_sessions_run() {
     let srv = teleop_server::serve::Server::start(teleop_server::serve::ServerConfig {
         max_sessions: 8,
         servo_thread_hook: Some(mark_servo_thread),
+        // Every master's sample sealed and sent by the servo thread, however loaded the machine
+        // (the default hands the sends over when they would not fit the period).
+        send_policy: teleop_server::serve::servo_net::SendPolicy::always(),
         local: Some(teleop_server::serve::LocalConfig { shm: shm.clone(), drivers: vec![] }),
         foxglove: Some("127.0.0.1:0".parse().unwrap()),
         http: Some("127.0.0.1:0".parse().unwrap()),
@@ -239,8 +242,8 @@ fn servo_thread_allocates_nothing_while_sessions_run() {
     let viewed = viewer.join().unwrap();
     let (page_frames, page_events) = page.join().unwrap();
     let ticks = srv.servo_stats().ticks.load(Ordering::Relaxed);
-    // The masters' samples were sealed and sent from the servo thread itself (sendmmsg): that
-    // path is among what allocated nothing.
+    // The masters' samples were sealed and sent from the servo thread itself (sendmmsg,
+    // `SendPolicy::always`): that path is among what allocated nothing.
     let sent_by_servo = srv.servo_stats().sent_here.load(Ordering::Relaxed);
     srv.stop();
     assert!(sent_by_servo > 1000, "the servo thread sent only {sent_by_servo} samples itself");

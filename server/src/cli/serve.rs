@@ -270,6 +270,7 @@ fn config(a: &Args, locals: &[Scenario]) -> Result<ServerConfig, Error> {
         grace,
         record_dir: a.record.clone(),
         servo_thread_hook: None,
+        send_policy: Default::default(),
         spin_ns: (a.spin_us * 1e3).round() as u64,
         metrics,
         foxglove,

@@ -47,6 +47,10 @@ pub struct ServerConfig {
     /// Called on the servo thread just before its first tick, after its set-up (tests use it
     /// to watch that thread's allocations).
     pub servo_thread_hook: Option<fn()>,
+    /// Who sends the masters' samples (`SendPolicy::default()`: the servo thread while it has
+    /// time; tests that must exercise the servo thread's sends whatever the machine's load use
+    /// `SendPolicy::always()`).
+    pub send_policy: super::servo_net::SendPolicy,
     /// Spin this long before each servo deadline instead of sleeping through it (0: sleep):
     /// for a core given to the servo loop, it absorbs the wake-up latency.
     pub spin_ns: u64,
@@ -203,6 +207,7 @@ impl ServerConfig {
             grace: Duration::from_secs(10),
             record_dir: None,
             servo_thread_hook: None,
+            send_policy: Default::default(),
             spin_ns: 0,
             metrics: None,
             foxglove: None,

@@ -236,7 +236,7 @@ impl Server {
             state.epoch_ns,
             state.counters.clone(),
             super::servo_net::MAX_QUEUED_NS,
-            super::servo_net::SendPolicy::default(),
+            state.config.send_policy,
         );
         let realtime = state.config.realtime;
         let hook = state.config.servo_thread_hook;

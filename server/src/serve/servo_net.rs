@@ -328,9 +328,35 @@ pub struct Arrival {
 /// step of CLOCK_REALTIME, not a wait): 1 s.
 const MAX_BELIEVED_WAIT_NS: u64 = 1_000_000_000;
 
+/// Widest CLOCK_MONOTONIC window around a CLOCK_REALTIME read that carries a stamp over: the
+/// carried arrival is off by at most half of it. Reads are tens of ns; a wider window is a
+/// preemption between them.
+const CLOCKS_TOGETHER_NS: u64 = 4_000;
+
+/// CLOCK_MONOTONIC (the middle of a window at most [`CLOCKS_TOGETHER_NS`] wide) and
+/// CLOCK_REALTIME read together, or None if four tries were all preempted.
+fn clocks_together(now_ns: &impl Fn() -> u64) -> Option<(u64, i128)> {
+    for _ in 0..4 {
+        let before = now_ns();
+        let mut real = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+        // SAFETY: `real` is a live timespec for the call to fill.
+        unsafe { libc::clock_gettime(libc::CLOCK_REALTIME, &mut real) };
+        let after = now_ns();
+        if after.saturating_sub(before) <= CLOCKS_TOGETHER_NS {
+            return Some((before + (after - before) / 2, real.tv_sec as i128 * 1_000_000_000 + real.tv_nsec as i128));
+        }
+    }
+    None
+}
+
 /// Reads one datagram into `buf` (blocking under the socket's read timeout), with its sender
 /// and its arrival time: the kernel's `SO_TIMESTAMPNS` stamp (CLOCK_REALTIME) carried over to
-/// CLOCK_MONOTONIC by the age it had when read. `now_ns` reads CLOCK_MONOTONIC.
+/// CLOCK_MONOTONIC by the age it had when read, both clocks read together
+/// ([`clocks_together`]: a preemption between two separate reads would have moved the arrival
+/// back by its length, before the server's own send of the sample it answers — a CI run saw
+/// it). Without a stamp, or without the two clocks read together, the read's time stands: a
+/// wait then reads shorter, never a round trip impossibly short. `now_ns` reads
+/// CLOCK_MONOTONIC.
 pub fn receive(fd: RawFd, buf: &mut [u8], now_ns: impl Fn() -> u64) -> std::io::Result<Arrival> {
     // SAFETY: all-zero is a valid value of these plain C structs.
     let mut addr: libc::sockaddr_storage = unsafe { std::mem::zeroed() };
@@ -353,7 +379,7 @@ pub fn receive(fd: RawFd, buf: &mut [u8], now_ns: impl Fn() -> u64) -> std::io::
     let mono = now_ns();
     let from = read_addr(&addr, msg.msg_namelen)
         .ok_or_else(|| std::io::Error::new(std::io::ErrorKind::InvalidData, "not an IP sender"))?;
-    let mut woke_after_ns = 0;
+    let mut stamp = None;
     // SAFETY: the CMSG walk stays within `msg.msg_control[..msg_controllen]`, which the kernel
     // filled; a timestamp message's data is one timespec.
     unsafe {
@@ -361,18 +387,18 @@ pub fn receive(fd: RawFd, buf: &mut [u8], now_ns: impl Fn() -> u64) -> std::io::
         while !c.is_null() {
             if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == libc::SCM_TIMESTAMPNS {
                 let ts = std::ptr::read_unaligned(libc::CMSG_DATA(c).cast::<libc::timespec>());
-                let mut real = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-                libc::clock_gettime(libc::CLOCK_REALTIME, &mut real);
-                let ns = |t: &libc::timespec| t.tv_sec as i128 * 1_000_000_000 + t.tv_nsec as i128;
-                let age = ns(&real) - ns(&ts);
-                if (0..=MAX_BELIEVED_WAIT_NS as i128).contains(&age) {
-                    woke_after_ns = age as u64;
-                }
+                stamp = Some(ts.tv_sec as i128 * 1_000_000_000 + ts.tv_nsec as i128);
             }
             c = libc::CMSG_NXTHDR(&msg, c);
         }
     }
-    Ok(Arrival { len: n as usize, from, at_ns: mono.saturating_sub(woke_after_ns), woke_after_ns })
+    let carried = stamp.zip(clocks_together(&now_ns)).and_then(|(stamp, (mono_then, real))| {
+        let age = real - stamp;
+        (0..=MAX_BELIEVED_WAIT_NS as i128).contains(&age).then(|| mono_then.saturating_sub(age as u64))
+    });
+    // Never later than the read itself (the window's middle can be a little after it).
+    let at_ns = carried.map_or(mono, |at| at.min(mono));
+    Ok(Arrival { len: n as usize, from, at_ns, woke_after_ns: mono - at_ns })
 }
 
 #[cfg(test)]
@@ -446,5 +472,30 @@ mod tests {
             "the kernel stamped the arrival, not the read: {} ns between them",
             a.woke_after_ns
         );
+    }
+
+    /// The carried-over arrival lies between the send and the read, as the server's round trips
+    /// and waits need (a stamp carried across a preemption fell before the send: a negative
+    /// round trip); within the clocks' read-together window at the send's side.
+    #[test]
+    fn an_arrival_falls_between_its_send_and_its_read() {
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        assert!(stamp_arrivals(rx.as_raw_fd()));
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        let now = super::super::clock::now_ns;
+        let mut buf = [0u8; 64];
+        for i in 0..2000u32 {
+            let sent = now();
+            tx.send_to(&i.to_le_bytes(), rx.local_addr().unwrap()).unwrap();
+            if i % 100 == 0 {
+                std::thread::sleep(std::time::Duration::from_micros(300));
+            }
+            let a = receive(rx.as_raw_fd(), &mut buf, now).unwrap();
+            let read = now();
+            assert_eq!(&buf[..a.len], &i.to_le_bytes());
+            assert!(a.at_ns + CLOCKS_TOGETHER_NS / 2 >= sent, "arrival {} ns before its send", sent - a.at_ns);
+            assert!(a.at_ns <= read, "arrival {} ns after its read", a.at_ns - read);
+        }
     }
 }
