@@ -56,6 +56,10 @@ pub struct DriveReport {
     pub exchanges: Vec<Exchange>,
     /// max ‖e₁₂‖ over the last quarter of the run, safe-state samples left out (m).
     pub e12_max_tail: f64,
+    /// The sum of ‖e₁₂‖² over the same samples (m²) and how many there were: their RMS is less
+    /// at the mercy of one stall of either host than the max.
+    pub e12_sq_tail: f64,
+    pub e12_n_tail: u64,
     pub safe_state_seen: bool,
     /// Server samples of the last quarter that came in the safe state (a stall of the client
     /// longer than the watchdog's timeout puts it there).
@@ -137,7 +141,9 @@ pub fn drive<D: Device + ?Sized>(
                 if s.state.safe_state {
                     r.safe_tail += 1;
                 } else {
-                    r.e12_max_tail = r.e12_max_tail.max((s.e12[0] * s.e12[0] + s.e12[1] * s.e12[1]).sqrt());
+                    let sq = s.e12[0] * s.e12[0] + s.e12[1] * s.e12[1];
+                    r.e12_max_tail = r.e12_max_tail.max(sq.sqrt());
+                    (r.e12_sq_tail, r.e12_n_tail) = (r.e12_sq_tail + sq, r.e12_n_tail + 1);
                 }
             }
             r.safe_state_seen |= s.state.safe_state;

@@ -28,6 +28,9 @@ struct ClientRun {
     /// The phase lock at the end ("off" without one).
     lock: String,
     e12_tail_m: f64,
+    /// Σ‖e₁₂‖² over the tail's samples (m²) and their count, for the pooled RMS.
+    e12_tail_sq_m2: f64,
+    e12_tail_n: u64,
     /// The client's clock against the server's at the end; `None` without an exchange.
     clock: Option<Clock>,
 }
@@ -171,6 +174,8 @@ fn one_client(a: &ClientsArgs, chosen: &Teleop) -> anyhow::Result<ClientRun> {
         wait_ns: r.exchanges.iter().map(|e| e.wait_ns).collect(),
         lock: r.lock.map_or("off".to_string(), |l| l.state().to_string()),
         e12_tail_m: r.e12_max_tail,
+        e12_tail_sq_m2: r.e12_sq_tail,
+        e12_tail_n: r.e12_n_tail,
         clock: Clock::of(&r.exchanges),
     })
 }
@@ -193,6 +198,8 @@ struct Row {
     /// The mean change of the total RTT from one exchange to the next.
     jitter: f64,
     e12_tail_m: f64,
+    /// The RMS of ‖e₁₂‖ over every client's tail samples pooled (m).
+    e12_rms_tail_m: f64,
     /// A single client's; the clients' clocks start at their joins, so none is pooled.
     clock: Option<Clock>,
 }
@@ -224,6 +231,14 @@ impl Row {
             },
             jitter: if pairs > 0 { steps / pairs as f64 } else { 0.0 },
             e12_tail_m: runs.iter().map(|r| r.e12_tail_m).fold(0.0, f64::max),
+            e12_rms_tail_m: {
+                let (sq, n) = runs.iter().fold((0.0, 0u64), |(sq, n), r| (sq + r.e12_tail_sq_m2, n + r.e12_tail_n));
+                if n > 0 {
+                    (sq / n as f64).sqrt()
+                } else {
+                    0.0
+                }
+            },
             clock: match runs {
                 [one] => one.clock,
                 _ => None,
@@ -255,6 +270,7 @@ impl Row {
             "uplink_p50_us": self.uplink_p50() / 1e3,
             "jitter_us": self.jitter / 1e3,
             "e12_tail_m": self.e12_tail_m,
+            "e12_rms_tail_m": self.e12_rms_tail_m,
             "clock": self.clock.map(|c| serde_json::json!({
                 "offset_ms": c.offset_ns / 1e6,
                 "offset_bound_us": c.offset_bound_ns / 1e3,
@@ -402,6 +418,9 @@ mod tests {
             wait_ns: vec![150_000; n as usize],
             lock: "locked".into(),
             e12_tail_m: e12,
+            // As if every tail sample had the max: n of them.
+            e12_tail_sq_m2: e12 * e12 * n as f64,
+            e12_tail_n: n,
             clock: None,
         }
     }
@@ -419,11 +438,15 @@ mod tests {
         // Steps |Δ|: a 2000, 2000; b 0, 0, 7000 → 11000 over 5 pairs.
         assert_eq!(overall.jitter, 2200.0);
         assert_eq!(overall.e12_tail_m, 5e-4);
+        // RMS over all seven tail samples: √((3 · (2e-4)² + 4 · (5e-4)²) / 7) = 4e-4, not a
+        // mean of the two clients' RMS (3.5e-4).
+        assert!((overall.e12_rms_tail_m - 4e-4).abs() < 1e-15, "{}", overall.e12_rms_tail_m);
         let table = overall.table();
         assert!(table.contains("| 2.0 | 9.0 |") && table.ends_with("| 2.2 | 0.50 | — | — | — | — | — |"), "{table}");
         let json = overall.json();
         assert_eq!(json["total_rtt_us"]["p50"], 2.0);
         assert_eq!(json["e12_tail_m"], 5e-4, "full precision in JSON");
+        assert_eq!(json["e12_rms_tail_m"].as_f64(), Some(overall.e12_rms_tail_m));
         assert_eq!(
             (json["wait_in_server_us"]["p50"].as_f64(), json["phase_lock"].as_str()),
             (Some(150.0), Some("2 of 2 locked"))
@@ -465,5 +488,6 @@ mod tests {
         let back: ClientRun = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
         assert_eq!((back.session, back.total_rtt_ns, back.net_rtt_ns), (r.session, r.total_rtt_ns, r.net_rtt_ns));
         assert_eq!(back.e12_tail_m, r.e12_tail_m);
+        assert_eq!((back.e12_tail_sq_m2, back.e12_tail_n), (r.e12_tail_sq_m2, r.e12_tail_n));
     }
 }

@@ -19,6 +19,8 @@ pub struct Summary {
     pub tail_from: f64,
     pub e11_max_tail: f64,
     pub e12_max_tail: f64,
+    /// RMS of ‖e₁₂‖ over the tail (m): beside the max, which one outlier sets.
+    pub e12_rms_tail: f64,
     pub e11_final: f64,
     pub e12_final: f64,
     pub passivity_min: f64,
@@ -69,6 +71,8 @@ pub struct SummaryBuilder {
     r_n: u64,
     r_mean: f64,
     r_m2: f64,
+    e12_sq: f64,
+    e12_n: u64,
     last_x_m: Option<[f64; 2]>,
     law_ns: crate::metrics::Histogram,
     rate_hz: f64,
@@ -92,6 +96,7 @@ impl SummaryBuilder {
                 tail_from: (sc.run.duration - sc.run.tail).max(0.0),
                 e11_max_tail: 0.0,
                 e12_max_tail: 0.0,
+                e12_rms_tail: f64::NAN,
                 e11_final: f64::NAN,
                 e12_final: f64::NAN,
                 passivity_min: 0.0,
@@ -110,6 +115,8 @@ impl SummaryBuilder {
             r_n: 0,
             r_mean: 0.0,
             r_m2: 0.0,
+            e12_sq: 0.0,
+            e12_n: 0,
             last_x_m: None,
             law_ns: crate::metrics::Histogram::new(),
             rate_hz: sc.run.rate_hz,
@@ -132,6 +139,7 @@ impl SummaryBuilder {
         if t.t >= self.s.tail_from {
             self.s.e11_max_tail = self.s.e11_max_tail.max(e11);
             self.s.e12_max_tail = self.s.e12_max_tail.max(e12);
+            (self.e12_sq, self.e12_n) = (self.e12_sq + e12 * e12, self.e12_n + 1);
             if let Some(c) = self.centre {
                 let r = norm([t.xi[0] - c[0], t.xi[1] - c[1]]);
                 self.r_n += 1;
@@ -149,6 +157,11 @@ impl SummaryBuilder {
             self.s.e11_max_tail = f64::INFINITY;
             self.s.e12_max_tail = f64::INFINITY;
         }
+        self.s.e12_rms_tail = match (self.s.stopped_early.is_some(), self.e12_n) {
+            (true, _) => f64::INFINITY,
+            (false, 0) => f64::NAN,
+            (false, n) => (self.e12_sq / n as f64).sqrt(),
+        };
         if self.r_n > 0 {
             self.s.xi_radius_mean_tail = self.r_mean;
             self.s.xi_radius_std_tail = (self.r_m2 / self.r_n as f64).sqrt();
@@ -180,7 +193,11 @@ impl std::fmt::Display for Summary {
         }
         writeln!(f, "tail window   t ≥ {:.2} s", s.tail_from)?;
         writeln!(f, "‖e11‖         max over tail {:.3e} m, final {:.3e} m", s.e11_max_tail, s.e11_final)?;
-        writeln!(f, "‖e12‖         max over tail {:.3e} m, final {:.3e} m", s.e12_max_tail, s.e12_final)?;
+        writeln!(
+            f,
+            "‖e12‖         max over tail {:.3e} m, RMS {:.3e} m, final {:.3e} m",
+            s.e12_max_tail, s.e12_rms_tail, s.e12_final
+        )?;
         writeln!(f, "master travel {:.3} m", s.master_travel)?;
         writeln!(f, "passivity ∫   min {:.4e} J, final {:.4e} J", s.passivity_min, s.passivity_final)?;
         if s.xi_radius_mean_tail.is_finite() {
@@ -236,5 +253,28 @@ impl std::fmt::Display for Summary {
             s.law_ns_max,
             s.law_ns_p99 as f64 * s.rate_hz * 1e-7
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The tail's RMS is over the tail's ticks only, and a run that stopped has none finite.
+    #[test]
+    fn the_tail_rms_of_e12_is_over_the_tail_only() {
+        let sc = Scenario::from_toml(crate::sim::scenario::builtin("umif-assist").unwrap()).unwrap();
+        let tail_from = (sc.run.duration - sc.run.tail).max(0.0);
+        let at = |t: f64, e12: [f64; 2]| Tick { t, e12, ..Default::default() };
+        let mut b = SummaryBuilder::new(&sc);
+        b.add(&at(tail_from - 1.0, [1.0, 0.0]), 0); // before the tail: not counted
+        b.add(&at(tail_from, [3e-3, 4e-3]), 0);
+        b.add(&at(tail_from + 1.0, [0.0, 1e-3]), 0);
+        let s = b.finish(None);
+        assert!((s.e12_rms_tail - 13e-6f64.sqrt()).abs() < 1e-15, "{}", s.e12_rms_tail);
+        assert!((s.e12_max_tail - 5e-3).abs() < 1e-15);
+        let mut b = SummaryBuilder::new(&sc);
+        b.add(&at(tail_from, [3e-3, 4e-3]), 0);
+        assert_eq!(b.finish(Some(SimError::Diverged(1.0))).e12_rms_tail, f64::INFINITY);
     }
 }
