@@ -453,14 +453,20 @@ mod tests {
         assert_eq!(read_addr(&unix, 16), None, "family 0 is no IP address");
     }
 
-    #[test]
-    fn an_arrival_is_stamped_by_the_kernel_before_it_is_read() {
+    /// A receiving socket whose arrivals the kernel stamps, and a socket to send to it from.
+    fn stamped_pair() -> (UdpSocket, UdpSocket) {
         let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
         let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
         assert!(stamp_arrivals(rx.as_raw_fd()));
         // The kernel turns its arrival stamps on a moment after the first socket asks (a
         // deferred switch); until then a datagram is stamped when read.
         std::thread::sleep(std::time::Duration::from_millis(50));
+        (rx, tx)
+    }
+
+    #[test]
+    fn an_arrival_is_stamped_by_the_kernel_before_it_is_read() {
+        let (rx, tx) = stamped_pair();
         tx.send_to(b"hello", rx.local_addr().unwrap()).unwrap();
         // The datagram sits in the socket while this thread does something else.
         std::thread::sleep(std::time::Duration::from_millis(30));
@@ -479,10 +485,7 @@ mod tests {
     /// round trip); within the clocks' read-together window at the send's side.
     #[test]
     fn an_arrival_falls_between_its_send_and_its_read() {
-        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
-        let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
-        assert!(stamp_arrivals(rx.as_raw_fd()));
-        std::thread::sleep(std::time::Duration::from_millis(50));
+        let (rx, tx) = stamped_pair();
         let now = super::super::clock::now_ns;
         let mut buf = [0u8; 64];
         for i in 0..2000u32 {
