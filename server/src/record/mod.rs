@@ -924,11 +924,11 @@ mod tests {
         std::fs::remove_file(&path).unwrap();
     }
 
-    #[test]
-    fn a_truncated_or_corrupted_recording_is_an_error() {
+    /// A recording of 500 synthetic ticks: the ticks and the file's bytes.
+    fn five_hundred_ticks(name: &str) -> (Vec<Tick>, Vec<u8>) {
         let sc = scenario();
         let ticks: Vec<Tick> = (0..500).map(|k| synthetic_tick(k, 1.0 / sc.run.rate_hz)).collect();
-        let path = scratch_file("truncated");
+        let path = scratch_file(name);
         let mut rec = Recorder::create(&path, &sc).unwrap();
         for t in &ticks {
             rec.write(t).unwrap();
@@ -936,16 +936,80 @@ mod tests {
         rec.finish(&summary_of(&sc, &ticks)).unwrap();
         let bytes = std::fs::read(&path).unwrap();
         std::fs::remove_file(&path).unwrap();
+        (ticks, bytes)
+    }
+
+    #[test]
+    fn a_truncated_or_corrupted_recording_is_an_error() {
+        let (ticks, bytes) = five_hundred_ticks("truncated");
         for cut in [0, 7, 8, 100, bytes.len() / 2, bytes.len() - 9, bytes.len() - 1] {
             assert!(read_bytes(&bytes[..cut]).is_err(), "a recording cut to {cut} of {} bytes read", bytes.len());
         }
-        // One flipped bit in the middle of the (only) chunk: the chunk's CRC refuses it, or
-        // LZ4 already cannot decompress it (which of the two depends on the bytes, and they
-        // change with the wall-clock origin each recording carries).
-        let mut flipped = bytes.clone();
-        flipped[bytes.len() / 2] ^= 0x10;
-        let err = format!("{:#}", read_bytes(&flipped).unwrap_err());
-        assert!(err.contains("CRC") || err.contains("LZ4"), "{err}");
+        // One flipped bit anywhere in a chunk's records: the chunk's CRC refuses it, or LZ4
+        // already cannot decompress it or decompresses to another size (which depends on the
+        // bytes, and they change with the wall-clock origin each recording carries). A flip
+        // that made garbage of a record's length inside the chunk once aborted the reader (the
+        // `mcap` crate reserved what it said: `capacity overflow`), one run in a hundred. Every
+        // 251st byte of every chunk, each bit: refused with a reason, or (an LZ4 match's
+        // offset moved onto the same bytes: the content and its CRC are unchanged) read back
+        // bit for bit as written.
+        let spans = recover::chunk_spans(&bytes);
+        assert!(!spans.is_empty());
+        let (mut refused, mut same) = (0, 0);
+        for at in spans.into_iter().flat_map(|s| s.step_by(251)) {
+            for bit in 0..8 {
+                let mut flipped = bytes.clone();
+                flipped[at] ^= 1 << bit;
+                match read_bytes(&flipped) {
+                    Err(err) => {
+                        let err = format!("{err:#}");
+                        assert!(
+                            err.contains("damaged MCAP file: ") && err.contains("chunk"),
+                            "byte {at} bit {bit}: {err}"
+                        );
+                        refused += 1;
+                    }
+                    Ok(r) => {
+                        assert_eq!(r.ticks.len(), ticks.len(), "byte {at} bit {bit}");
+                        r.ticks.iter().zip(&ticks).for_each(|(a, b)| assert_bits_eq(a, b));
+                        same += 1;
+                    }
+                }
+            }
+        }
+        assert!(refused > 20 * same, "{refused} flips refused, {same} harmless");
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig { cases: 256, ..Default::default() })]
+
+        /// Bytes overwritten anywhere in a recording, then maybe cut: read back or refused,
+        /// never a panic or an abort.
+        #[test]
+        fn a_damaged_recording_is_read_or_refused_never_a_panic(
+            at in 0.0..1.0f64,
+            junk in proptest::collection::vec(proptest::prelude::any::<u8>(), 1..32),
+            cut in proptest::option::of(0.0..=1.0f64),
+        ) {
+            let mut bytes = DAMAGE_ME.with(|b| b.clone());
+            let at = (at * bytes.len() as f64) as usize;
+            let end = (at + junk.len()).min(bytes.len());
+            bytes[at..end].copy_from_slice(&junk[..end - at]);
+            if let Some(cut) = cut {
+                bytes.truncate((cut * bytes.len() as f64) as usize);
+            }
+            // What reads is what was written: the chunk's CRC guards the ticks.
+            if let Ok(r) = read_bytes(&bytes) {
+                let k: Vec<u64> = r.ticks.iter().map(|t| t.k).collect();
+                proptest::prop_assert_eq!(k, (0..500).collect::<Vec<u64>>());
+            }
+            let _ = read::has_topic_in(&bytes, TICK_TOPIC);
+        }
+    }
+
+    thread_local! {
+        /// A 500-tick recording to damage.
+        static DAMAGE_ME: Vec<u8> = five_hundred_ticks("damage-me").1;
     }
 
     /// `ros2/teleop_msgs` defines every tick message a recording carries (the recording's schema

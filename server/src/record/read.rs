@@ -133,17 +133,24 @@ pub(super) fn read_file(path: &Path) -> Result<Vec<u8>> {
 
 /// Whether a file is an MCAP recording with a channel on `topic` (what `plot` dispatches on).
 pub fn has_topic(path: &Path, topic: &str) -> bool {
-    std::fs::read(path).ok().is_some_and(|b| match mcap::read::Summary::read(&b) {
+    std::fs::read(path).ok().is_some_and(|b| has_topic_in(&b, topic))
+}
+
+/// [`has_topic`] of a file's bytes.
+pub fn has_topic_in(b: &[u8], topic: &str) -> bool {
+    match mcap::read::Summary::read(b) {
         Ok(Some(s)) => s.channels.values().any(|c| c.topic == topic),
-        // No summary (a recording as a kill left it): its channel records are in its data.
-        _ => mcap::read::ChunkFlattener::new_with_options(&b, mcap::read::Options::IgnoreEndMagic.into()).is_ok_and(
+        // No summary (a recording as a kill left it): its channel records are in its data,
+        // read once its chunks are known to read (see `read_raw`).
+        _ if super::recover::check_chunks(b).is_err() => false,
+        _ => mcap::read::ChunkFlattener::new_with_options(b, mcap::read::Options::IgnoreEndMagic.into()).is_ok_and(
             |records| {
                 records
                     .map_while(|r| r.ok())
                     .any(|r| matches!(r, mcap::records::Record::Channel(c) if c.topic == topic))
             },
         ),
-    })
+    }
 }
 
 /// Reads the metadata, the events and the payloads of `M`'s topic, checking that the topic
@@ -166,6 +173,19 @@ pub fn read_raw<M: Recorded>(bytes: &[u8]) -> Result<RawRecording> {
                 ))
             })?,
         };
+        // The `mcap` crate's message stream reserves whatever a record's length inside a
+        // chunk says, and a damaged chunk's garbage length can abort the process (capacity
+        // overflow, or an allocation the machine cannot give): each chunk is checked here,
+        // decompressed within bounds, its CRC and every record's length, before that stream
+        // reads it.
+        if let mcap::records::Record::Chunk { header, data } = &record {
+            super::recover::check_chunk(header, data).map_err(|why| {
+                RecordError::not_a_recording(format!(
+                    "damaged MCAP file: {why} (`teleop-server recover` writes what reads of it to a new file)"
+                ))
+            })?;
+            continue;
+        }
         if let mcap::records::Record::Metadata(m) = record {
             let (slot, key) = match m.name.as_str() {
                 SCENARIO_METADATA => (&mut rec.scenario_toml, SCENARIO_KEY),

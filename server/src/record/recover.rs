@@ -312,7 +312,7 @@ fn chunk_content(header: &ChunkHeader, data: &[u8]) -> Result<Vec<u8>, String> {
         "" => data.to_vec(),
         "lz4" => {
             let mut out = Vec::with_capacity(size as usize);
-            let mut decoder = lz4::Decoder::new(data).map_err(|e| format!("a chunk's lz4 stream: {e}"))?;
+            let mut decoder = lz4::Decoder::new(data).map_err(|e| format!("a chunk's LZ4 stream: {e}"))?;
             // One byte more than claimed tells a chunk that holds more than it says.
             let mut limited = (&mut decoder).take(size + 1);
             let mut buf = [0u8; 16 * 1024];
@@ -320,7 +320,7 @@ fn chunk_content(header: &ChunkHeader, data: &[u8]) -> Result<Vec<u8>, String> {
                 match limited.read(&mut buf) {
                     Ok(0) => break,
                     Ok(n) => out.extend_from_slice(&buf[..n]),
-                    Err(e) => return Err(format!("a chunk's lz4 stream does not decompress: {e}")),
+                    Err(e) => return Err(format!("a chunk's LZ4 stream does not decompress: {e}")),
                 }
             }
             out
@@ -337,6 +337,54 @@ fn chunk_content(header: &ChunkHeader, data: &[u8]) -> Result<Vec<u8>, String> {
         }
     }
     Ok(content)
+}
+
+/// Whether a chunk reads whole: decompressed to the size it claims (itself bounded), its CRC
+/// right, and every record in it complete with lengths that fit in it. What the `mcap`
+/// crate's readers take on trust before they allocate by those lengths.
+pub(super) fn check_chunk(header: &ChunkHeader, data: &[u8]) -> Result<(), String> {
+    let content = chunk_content(header, data)?;
+    let mut at = 0;
+    while let Some((op, body, end)) = next_record(&content, at).map_err(|why| format!("in a chunk, {why}"))? {
+        if !fits(op, body) {
+            return Err(format!("in a chunk, {} record whose fields do not fit in its {} bytes", name(op), body.len()));
+        }
+        at = end;
+    }
+    Ok(())
+}
+
+/// [`check_chunk`] for every chunk of a file, up to its footer or as far as it is whole.
+pub(super) fn check_chunks(bytes: &[u8]) -> Result<(), String> {
+    let mut at = mcap::MAGIC.len().min(bytes.len());
+    while let Some((op, body, end)) = next_record(bytes, at)? {
+        match op {
+            op::FOOTER => break,
+            op::CHUNK => match parse(op, body)? {
+                Record::Chunk { header, data } => check_chunk(&header, &data)?,
+                _ => return Err("a chunk record that is not a chunk".into()),
+            },
+            _ => {}
+        }
+        at = end;
+    }
+    Ok(())
+}
+
+/// Where each chunk's records lie in a file (its compressed bytes), for tests that damage them.
+#[cfg(test)]
+pub(super) fn chunk_spans(bytes: &[u8]) -> Vec<std::ops::Range<usize>> {
+    let mut spans = Vec::new();
+    let mut at = mcap::MAGIC.len();
+    while let Ok(Some((op, body, end))) = next_record(bytes, at) {
+        if op == op::CHUNK {
+            if let Ok(Record::Chunk { data, .. }) = parse(op, body) {
+                spans.push(end - data.len()..end);
+            }
+        }
+        at = end;
+    }
+    spans
 }
 
 /// A record's body parsed, once its lengths are known to fit.
