@@ -236,7 +236,7 @@ fn served_once(delay_ms: f64, method: Compensation) -> (teleop_client::DriveRepo
     std::thread::sleep(Duration::from_millis(20));
     let x0 = Vector2::from(master.sample().0);
     assert!(x0.iter().all(|v| v.is_finite()));
-    let overruns = srv.servo_stats().overruns.load(std::sync::atomic::Ordering::Relaxed);
+    let overruns = srv.servo_stats().overruns;
     teleop_tests::servo_deadlines_missed(&srv);
     drop(proxy);
     srv.stop();

@@ -193,7 +193,7 @@ fn silent_master_goes_to_the_safe_state() {
     let last = after.last().unwrap();
     assert!(last.state.watchdog && last.state.safe_state);
     assert_eq!([last.force[0], last.force[1]], [0.0, 0.0], "force not ramped to zero");
-    assert!(srv.servo_stats().ticks.load(std::sync::atomic::Ordering::Relaxed) > 2500);
+    assert!(srv.servo_stats().ticks_per_thread() > 2500);
     drop(conn);
     srv.stop();
 }
@@ -463,7 +463,7 @@ fn thirty_two_clients_at_1khz_for_10s() {
             c.accepted.load(Relaxed),
             c.late.load(Relaxed),
             c.sent.load(Relaxed),
-            srv.servo_stats().overruns.load(Relaxed)
+            srv.servo_stats().overruns
         );
         // Loopback loses nothing in flight; a datagram the kernel could not queue (a receiver
         // descheduled too long) is counted by the kernel as a receive-buffer error.
@@ -768,4 +768,74 @@ fn pipelined_requests_are_answered_in_order_and_leave_nothing_behind() {
     }
     assert_eq!(srv.ended_sessions().iter().map(|(id, _)| *id).collect::<Vec<_>>(), vec![session]);
     srv.stop();
+}
+
+/// A simulated master driven for `seconds` on a thread of its own, returned once it has joined.
+fn spawn_master(addr: SocketAddr, seconds: f64) -> std::thread::JoinHandle<teleop_client::DriveReport> {
+    let (joined, wait) = std::sync::mpsc::channel();
+    let master = std::thread::spawn(move || {
+        let sc = builtin("umif-assist");
+        let mut conn = Connection::join(addr, "test", SECRET, ScenarioRequest::Builtin { name: "umif-assist".into() })
+            .expect("join");
+        joined.send(()).unwrap();
+        let q0 = Vector2::new(sc.master.q0_deg[0].to_radians(), sc.master.q0_deg[1].to_radians());
+        let mut m = SimMaster::new(sc.master.arm(), q0, sc.operator, StepConfig::default());
+        let mut r = teleop_client::drive(&mut conn, &mut m, seconds).expect("drive");
+        r.refused = conn.down.refused;
+        conn.finish().expect("leave");
+        r
+    });
+    wait.recv().expect("the master joined");
+    master
+}
+
+/// Sessions spread over two servo threads: four masters join one after another and go two to
+/// each thread (admission puts each on the least loaded); two of them leave, from different
+/// threads, and the two who join next take their slots, each on the thread the other's slot
+/// was on (the free slots are handed out last freed first, the threads by load): the servo
+/// thread a slot left lets go of it before the slot is handed on. Every session coordinates
+/// as on one thread (tail ‖e₁₂‖ < 5 mm, the bound of the one-master test), both threads tick
+/// all along, and once all have left neither runs a session.
+/// Judged in up to three runs (`in_up_to_runs`): a real-time claim on a shared machine.
+#[test]
+fn sessions_spread_over_two_servo_threads_and_each_coordinates() {
+    let _rt = teleop_tests::real_time();
+    teleop_tests::in_up_to_runs(3, || {
+        let srv = Server::start(ServerConfig {
+            servo_threads: 2,
+            ..ServerConfig::loopback(1000.0, vec![("test".into(), SECRET.to_vec())])
+        })
+        .expect("server starts");
+        let addr = srv.control_addr;
+        // Joined one after another, so that each admission sees the ones before it: threads
+        // 0, 1, 0, 1. The third (thread 0) leaves first, the fourth (thread 1) after it.
+        let mut running: Vec<_> = [6.0, 6.0, 2.0, 2.5].into_iter().map(|s| spawn_master(addr, s)).collect();
+        std::thread::sleep(Duration::from_millis(1000));
+        let four = srv.servo_thread_sessions();
+        std::thread::sleep(Duration::from_millis(2000));
+        let two = srv.servo_thread_sessions();
+        running.extend((0..2).map(|_| spawn_master(addr, 2.5)));
+        std::thread::sleep(Duration::from_millis(1000));
+        let again = srv.servo_thread_sessions();
+        let reports: Vec<_> = running.into_iter().map(|t| t.join().unwrap()).collect();
+        std::thread::sleep(Duration::from_millis(100));
+        let after = srv.servo_thread_sessions();
+        let ticks: Vec<u64> = srv.servo_thread_stats().iter().map(|t| t.ticks).collect();
+        teleop_tests::servo_deadlines_missed(&srv);
+        srv.stop();
+        let tails: Vec<String> = reports.iter().map(|r| format!("{:.3}", r.e12_max_tail * 1e3)).collect();
+        println!(
+            "sessions per servo thread: four {four:?}, two {two:?}, four again {again:?}, after {after:?}; \
+             ticks {ticks:?}; tail max ‖e12‖ (mm) {tails:?}"
+        );
+        assert_eq!(four, vec![2, 2], "four sessions, two per thread");
+        assert_eq!(two, vec![1, 1], "one left each thread");
+        assert_eq!(again, vec![2, 2], "the two who joined next went one to each thread");
+        assert_eq!(after, vec![0, 0]);
+        assert!(ticks.iter().all(|&t| t > 5000), "a servo thread did not tick all along: {ticks:?}");
+        for (i, r) in reports.iter().enumerate() {
+            assert_eq!(r.refused, 0, "master {i}");
+            assert!(r.e12_max_tail < 5e-3, "master {i} lost coordination: ‖e12‖ {} m", r.e12_max_tail);
+        }
+    });
 }

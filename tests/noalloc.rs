@@ -156,15 +156,15 @@ fn local_peers(cfg: teleop_server::shm::ShmConfig, seconds: f64) -> std::thread:
     })
 }
 
-/// The running server's servo thread, with four remote masters streaming to it over loopback
+/// The running server's two servo threads, with four remote masters streaming to it over loopback
 /// UDP (one going silent into the safe state, one reconfigured live), a grasp task started
 /// and paused beside them, and a local session whose master is a device and whose slave is an
 /// arm driver on shared memory (attached by the supervisor, its master silent for a while,
 /// then gone and back: its port detached and a new one attached, on the servo thread), with a
 /// Foxglove viewer subscribed to every session's scene and tick all along, and a web page
 /// logged in and watching every session it may (their frames and events), the masters' samples
-/// sealed and sent by the servo thread itself: not one allocation
-/// on that thread after its loop starts. (The network, control and
+/// sealed and sent by the servo threads themselves: not one allocation
+/// on either thread after its loop starts. (The network, control and
 /// supervisor threads may allocate; they are not the servo loop.)
 #[test]
 fn servo_thread_allocates_nothing_while_sessions_run() {
@@ -176,6 +176,8 @@ fn servo_thread_allocates_nothing_while_sessions_run() {
     let peers = local_peers(shm.clone(), 2.5);
     let srv = teleop_server::serve::Server::start(teleop_server::serve::ServerConfig {
         max_sessions: 8,
+        // Two servo threads, whatever the machine: the sessions are spread over both.
+        servo_threads: 2,
         servo_thread_hook: Some(mark_servo_thread),
         // Every master's sample sealed and sent by the servo thread, however loaded the machine
         // (the default hands the sends over when they would not fit the period).
@@ -241,12 +243,14 @@ fn servo_thread_allocates_nothing_while_sessions_run() {
     let (commands, forces) = peers.join().unwrap();
     let viewed = viewer.join().unwrap();
     let (page_frames, page_events) = page.join().unwrap();
-    let ticks = srv.servo_stats().ticks.load(Ordering::Relaxed);
+    let ticks = srv.servo_stats().ticks_per_thread();
     // The masters' samples were sealed and sent from the servo thread itself (sendmmsg,
     // `SendPolicy::always`): that path is among what allocated nothing.
-    let sent_by_servo = srv.servo_stats().sent_here.load(Ordering::Relaxed);
+    let sent_by_servo = srv.servo_stats().sent_here;
+    let sent_by_each: Vec<u64> = srv.servo_thread_stats().iter().map(|t| t.sent_here).collect();
     srv.stop();
-    assert!(sent_by_servo > 1000, "the servo thread sent only {sent_by_servo} samples itself");
+    assert!(sent_by_servo > 1000, "the servo threads sent only {sent_by_servo} samples themselves");
+    assert!(sent_by_each.iter().all(|&n| n > 100), "a servo thread hardly sent: {sent_by_each:?}");
     println!("local peers took {commands} driver commands, and {forces} device forces after the device came back");
     assert!(ticks > 1500, "the servo loop ran only {ticks} ticks");
     assert!(commands > 1000, "the local session hardly ran: {commands} commands");

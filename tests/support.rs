@@ -125,9 +125,8 @@ pub fn deadlines_missed(missed: u64, of: u64) {
 
 /// [`deadlines_missed`] with a served session's servo thread: its overruns among its ticks.
 pub fn servo_deadlines_missed(srv: &teleop_server::serve::Server) {
-    use std::sync::atomic::Ordering::Relaxed;
     let stats = srv.servo_stats();
-    deadlines_missed(stats.overruns.load(Relaxed), stats.ticks.load(Relaxed));
+    deadlines_missed(stats.overruns, stats.ticks);
 }
 
 thread_local! {

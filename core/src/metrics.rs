@@ -83,6 +83,16 @@ impl Histogram {
         h
     }
 
+    /// Adds what `other` recorded (another thread's histogram of the same quantity).
+    pub fn merge(&mut self, other: &Histogram) {
+        for (c, o) in self.counts.iter_mut().zip(other.counts.iter()) {
+            *c += *o;
+        }
+        self.n += other.n;
+        self.sum += other.sum;
+        self.max = self.max.max(other.max);
+    }
+
     /// The q-quantile (0 ≤ q ≤ 1) by nearest rank, reported as its bucket's upper edge (never
     /// above the maximum seen).
     pub fn quantile(&self, q: f64) -> u64 {
@@ -156,6 +166,20 @@ mod tests {
             prev = b;
             assert!(bucket_top(b) >= v, "{v} above its bucket's top {}", bucket_top(b));
             assert!((bucket_top(b) - v) as f64 <= v as f64 / 16.0 + 1.0, "bucket of {v} too wide");
+        }
+    }
+
+    #[test]
+    fn two_threads_histograms_merged_are_the_histogram_of_all_their_values() {
+        let (mut odd, mut even, mut all) = (Histogram::new(), Histogram::new(), Histogram::new());
+        for v in 1..=5_000u64 {
+            if v % 2 == 1 { &mut odd } else { &mut even }.record(v * 7);
+            all.record(v * 7);
+        }
+        odd.merge(&even);
+        assert_eq!((odd.count(), odd.max(), odd.mean()), (all.count(), all.max(), all.mean()));
+        for q in [0.0, 0.5, 0.9, 0.99, 1.0] {
+            assert_eq!(odd.quantile(q), all.quantile(q), "q{q}");
         }
     }
 

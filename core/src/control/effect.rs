@@ -44,8 +44,11 @@ pub struct ControlConfig {
     pub rate_hz: f64,
     /// The streaming port `joined` tells masters to send to.
     pub udp_port: u16,
-    /// Sessions at most (the servo thread's slots).
+    /// Sessions at most (the servo threads' slots, shared by all of them).
     pub slots: usize,
+    /// Servo threads sessions are placed on (at least one): the least loaded one at admission,
+    /// by the budget's estimates, or by how many sessions each runs without a budget.
+    pub servo_threads: usize,
     pub watchdog: WatchdogConfig,
     /// How long a session whose control connection was lost (without `leave`) waits, in the
     /// safe state, to be resumed (ns).
@@ -56,7 +59,7 @@ pub struct ControlConfig {
     /// Back-off of failed proofs per address and per credential id.
     pub throttle: (ThrottleConfig, ThrottleConfig),
     pub limits: ConnLimits,
-    /// The servo thread's compute budget at admission; None: none (every session admitted
+    /// The servo threads' compute budget at admission (its `threads` as `servo_threads`); None: none (every session admitted
     /// while a slot is free).
     pub budget: Option<super::budget::Budget>,
     pub max_observers: usize,
@@ -115,6 +118,8 @@ pub struct Admission {
     /// ([`super::budget::Budget::running_limit`]); 0: no limit (the budget is off, or a task
     /// session, whose estimate is not its own).
     pub tick_limit_ns: u64,
+    /// The servo thread it runs on, in `0..servo_threads`.
+    pub thread: usize,
 }
 
 /// A command for the servo thread, acknowledged with the tick it took effect at.
@@ -236,4 +241,6 @@ pub struct SessionView {
     pub ending: bool,
     pub observers: usize,
     pub claims: Vec<Claim>,
+    /// The servo thread it runs on.
+    pub thread: usize,
 }

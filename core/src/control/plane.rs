@@ -111,6 +111,8 @@ pub(super) struct Session {
     pub(super) claims: Vec<Claim>,
     /// Its estimated work per servo tick (ns; [`super::budget`]).
     pub(super) cost_ns: f64,
+    /// The servo thread it runs on.
+    pub(super) thread: usize,
 }
 
 impl Session {
@@ -605,6 +607,7 @@ impl ControlPlane {
                 ending: s.ending,
                 observers: s.observers.len(),
                 claims: s.claims.clone(),
+                thread: s.thread,
             })
             .collect()
     }

@@ -588,7 +588,7 @@ impl ControlPlane {
         peer: Option<SocketAddr>,
         claims: Vec<Claim>,
     ) -> Result<(), ServerMsg> {
-        let cost_ns = self.afford(&d)?;
+        let (cost_ns, thread) = self.afford(&d)?;
         let slot = self.free.pop().ok_or_else(|| refuse("the server is full", None))?;
         for c in &claims {
             self.claims.insert(c.clone(), d.id);
@@ -615,6 +615,7 @@ impl ControlPlane {
                 observers: Vec::new(),
                 claims: claims.clone(),
                 cost_ns,
+                thread,
             },
         );
         if let Some(c) = d.conn.and_then(|c| self.conns.get_mut(&c)) {
@@ -638,26 +639,35 @@ impl ControlPlane {
                 (Some(b), false) => b.running_limit(cost_ns) as u64,
                 _ => 0,
             },
+            thread,
         })));
         Ok(())
     }
 
-    /// The session's estimated work per tick, if the budget has room for it beside the
-    /// sessions admitted (or being admitted) and its credential's own.
-    fn afford(&self, d: &Draft) -> Result<f64, ServerMsg> {
-        let Some(budget) = self.cfg.budget else { return Ok(0.0) };
+    /// The session's estimated work per tick and the servo thread it goes to, if the budget
+    /// has room for it beside the sessions admitted (or being admitted) and its credential's
+    /// own. Without a budget, the thread running the fewest sessions.
+    fn afford(&self, d: &Draft) -> Result<(f64, usize), ServerMsg> {
+        let threads = self.cfg.servo_threads.max(1);
+        let live = || self.sessions.values().filter(|s| !s.ending);
+        let Some(budget) = self.cfg.budget else {
+            let mut count = vec![0.0; threads];
+            live().for_each(|s| count[s.thread.min(threads - 1)] += 1.0);
+            return Ok((0.0, super::budget::least_loaded(&count).0));
+        };
         let (cost, field) = match &d.scenario {
             Named::Teleop(sc) => (budget.model.teleop(sc), Some("run.plant_substeps")),
             Named::Task(_) => (budget.model.task_ns, None),
         };
-        let live = self.sessions.values().filter(|s| !s.ending);
-        let (used, mine) = live.fold((0.0, 0.0), |(u, m), s| {
-            (u + s.cost_ns, if s.credential_id == d.credential_id { m + s.cost_ns } else { m })
-        });
-        match budget.refusal(cost, used, mine) {
-            Some(why) => Err(refuse(why, field)),
-            None => Ok(cost),
+        let mut used = vec![0.0; threads];
+        let mut mine = 0.0;
+        for s in live() {
+            used[s.thread.min(threads - 1)] += s.cost_ns;
+            if s.credential_id == d.credential_id {
+                mine += s.cost_ns;
+            }
         }
+        budget.place(cost, &used, mine).map(|t| (cost, t)).map_err(|why| refuse(why, field))
     }
 
     /// The local drivers and devices `sc` names, claimed for nobody yet but checked: offered

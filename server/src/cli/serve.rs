@@ -28,6 +28,11 @@ pub struct Args {
     pub rate: f64,
     #[arg(long, default_value_t = 64)]
     pub max_sessions: usize,
+    /// Servo threads the sessions are spread over, each session on the least loaded one at
+    /// admission (default: one per CPU this process may run on; with --realtime, thread i is
+    /// pinned to the i-th of those CPUs).
+    #[arg(long, value_name = "N")]
+    pub servo_threads: Option<usize>,
     /// Control connections at most, all clients together (one beyond is told so and closed).
     #[arg(long, default_value_t = 512)]
     pub max_connections: usize,
@@ -100,7 +105,8 @@ pub struct Args {
     /// --shm.
     #[arg(long = "local", value_name = "SCENARIO")]
     pub locals: Vec<String>,
-    /// Try real-time scheduling, CPU affinity and locked memory for the servo thread.
+    /// Try real-time scheduling, CPU affinity (each servo thread its own CPU) and locked memory
+    /// for the servo threads.
     #[arg(long)]
     pub realtime: bool,
     /// Stop after this many seconds (default: run until killed).
@@ -255,6 +261,7 @@ fn config(a: &Args, locals: &[Scenario]) -> Result<ServerConfig, Error> {
         stream,
         rate_hz: a.rate,
         max_sessions: a.max_sessions,
+        servo_threads: a.servo_threads.unwrap_or_else(teleop_server::serve::default_servo_threads),
         watchdog: WatchdogConfig::with_timeout(ticks, a.rate),
         credentials: Vec::new(),
         roles: Vec::new(),
@@ -412,25 +419,26 @@ fn watch(srv: &Server, duration: Option<f64>) {
 /// One status event (and the ROS 2 bridge's); the servo ticks so far.
 fn status(srv: &Server, last_ticks: u64) -> u64 {
     let st = srv.servo_stats();
-    let ticks = st.ticks.load(Relaxed);
+    let ticks = st.ticks_per_thread();
     let c = srv.counters();
     let rtt = srv.rtt();
     let us = |ns: u64| (ns as f64 / 100.0).round() / 10.0;
     tracing::info!(
         sessions = srv.active_sessions(),
-        sessions_failed = st.sessions_failed.load(Relaxed),
-        ticks_per_s = ticks - last_ticks,
-        overruns = st.overruns.load(Relaxed),
-        work_mean_ns = (st.compute_ns_sum.load(Relaxed) as f64 / ticks.max(1) as f64).round() as u64,
-        work_max_ns = st.compute_ns_max.load(Relaxed),
-        late_p99_ns = st.wake_late.snapshot().quantile(0.99),
-        late_max_ns = st.wake_late_ns_max.load(Relaxed),
+        per_servo_thread = ?srv.servo_thread_sessions(),
+        sessions_failed = st.sessions_failed,
+        ticks_per_s = ticks.saturating_sub(last_ticks),
+        overruns = st.overruns,
+        work_mean_ns = (st.compute_ns_sum as f64 / st.ticks.max(1) as f64).round() as u64,
+        work_max_ns = st.compute_ns_max,
+        late_p99_ns = st.wake_late.quantile(0.99),
+        late_max_ns = st.wake_late_ns_max,
         rx = c.received.load(Relaxed),
         accepted = c.accepted.load(Relaxed),
         late = c.late.load(Relaxed),
         lost = c.skipped.load(Relaxed),
         tx = c.sent.load(Relaxed),
-        tx_by_servo = st.sent_here.load(Relaxed),
+        tx_by_servo = st.sent_here,
         rx_wakeup_p50_us = us(c.rx_wake.snapshot().quantile(0.5)),
         rx_wakeup_p99_us = us(c.rx_wake.snapshot().quantile(0.99)),
         outbox_drops = srv.outbox_dropped(),

@@ -25,6 +25,7 @@ pub struct Ready {
     hosted: Box<Hosted>,
     wire: Box<super::servo_net::Wire>,
     tick_limit_ns: u64,
+    thread: usize,
 }
 
 /// Prepares an admitted session: its recording (if the server records), its local observers'
@@ -83,12 +84,13 @@ pub fn admit(st: &State, a: Admission) -> Result<Ready, String> {
         session = %hex(id), credential = %a.credential_id, %peer, scenario = a.scenario.name(), slot = a.slot,
         "session {} joined by {} from {peer}", hex(id), a.credential_id
     );
-    Ok(Ready { slot: a.slot, hosted: a.hosted, wire, tick_limit_ns: a.tick_limit_ns })
+    Ok(Ready { slot: a.slot, hosted: a.hosted, wire, tick_limit_ns: a.tick_limit_ns, thread: a.thread })
 }
 
 /// Hands a prepared session to the servo thread.
 pub fn start(st: &State, r: Ready) {
     st.shared.slots[r.slot].tick_limit_ns.store(r.tick_limit_ns, Ordering::Release);
+    st.shared.place(r.slot, r.thread);
     push(st, Command::Add { slot: r.slot, session: r.hosted, wire: Some(r.wire) });
 }
 
@@ -114,8 +116,9 @@ fn open_recorder(st: &State, id: u64, sc: &Named) -> Result<SessionRecorder, Rec
 /// plane decided meanwhile is carried out here, before the recording closes.
 pub fn end(st: &State, id: u64, slot: usize, out: &mut Outcome) -> Vec<Effect> {
     push(st, Command::Remove { slot });
-    // Let the servo thread apply the removal, so that its last outputs are in the outbox.
-    std::thread::sleep(Duration::from_nanos(3 * st.shared.period_ns) + Duration::from_millis(5));
+    // Let the servo thread apply the removal, so that its last outputs are in the outbox and
+    // the slot is free for a session on any thread.
+    let_go(st, slot);
     let stream = st.registry.lock().expect("registry lock").remove(&id);
     st.ros2.lock().expect("ros2 lock").ended(id);
     let mut seen = Vec::new();
@@ -167,9 +170,30 @@ pub fn end(st: &State, id: u64, slot: usize, out: &mut Outcome) -> Vec<Effect> {
     effects
 }
 
+/// Waits until no servo thread holds a session in `slot` (three ticks and 5 ms, then up to a
+/// second more of a stalled servo thread). Past that, the slot is freed anyway, with a
+/// warning: the stalled thread removes the session when it wakes, and until then a next
+/// session in the slot on another thread could share the slot's queues with it.
+fn let_go(st: &State, slot: usize) {
+    std::thread::sleep(Duration::from_nanos(3 * st.shared.period_ns) + Duration::from_millis(5));
+    let s = &st.shared.slots[slot];
+    let give_up = std::time::Instant::now() + Duration::from_secs(1);
+    while s.held_by.load(Ordering::Acquire) != 0 {
+        if std::time::Instant::now() > give_up {
+            tracing::warn!(
+                slot,
+                "servo thread {} has not let go of slot {slot} after a second",
+                s.held_by.load(Ordering::Relaxed) - 1
+            );
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
 /// Hands the servo thread a command that must not be lost (waits for room).
 pub(super) fn push(st: &State, mut cmd: Command) {
-    while let Err(back) = st.shared.commands.push(cmd) {
+    while let Err(back) = st.shared.push(cmd) {
         cmd = back;
         std::thread::sleep(Duration::from_millis(1));
     }

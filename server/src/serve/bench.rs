@@ -1,6 +1,6 @@
 //! Measuring the servo loop itself: period jitter with N sessions streaming (a feeder thread
-//! plays the network side), against a naive relative-sleep loop as the baseline, and the most
-//! sessions one servo thread steps without overruns.
+//! plays the network side) on one or more servo threads, against a naive relative-sleep loop
+//! as the baseline, and the most sessions the threads step within budget.
 
 use super::clock::{now_ns, sleep_until};
 use super::servo::{self, Command, Inbound, Shared};
@@ -15,11 +15,12 @@ use teleop_core::sim::Scenario;
 pub struct ServoBench {
     pub rate_hz: f64,
     pub sessions: usize,
+    pub threads: usize,
     pub ticks: u64,
     pub overruns: u64,
-    /// Wake-up lateness past each absolute deadline (ns).
+    /// Wake-up lateness past each absolute deadline (ns), all threads.
     pub wake_late: Histogram,
-    /// Work per tick (ns).
+    /// Work per tick (ns), all threads' ticks.
     pub compute: Histogram,
     /// Samples that reached the loopback socket (0 without sends).
     pub received: u64,
@@ -59,25 +60,42 @@ fn drain(stop: Arc<Shared>) -> std::io::Result<Drain> {
     Ok(Drain { addr, received, thread })
 }
 
-/// Runs the servo loop at `rate_hz` with `sessions` copies of `sc`, each fed a master sample
-/// per tick moving round the assist's circle, for `seconds`, sending as `send` says.
-pub fn servo(
-    sc: &Scenario,
-    rate_hz: f64,
-    sessions: usize,
-    seconds: f64,
-    realtime: bool,
-    spin_ns: u64,
-    send: Send,
-) -> ServoBench {
+/// One servo-loop measurement.
+#[derive(Clone, Copy, Debug)]
+pub struct Run {
+    pub rate_hz: f64,
+    pub sessions: usize,
+    pub seconds: f64,
+    /// Servo threads, the sessions dealt round them in turn (as admission places equal ones).
+    pub threads: usize,
+    /// SCHED_FIFO, and servo thread i pinned to the i-th CPU allowed.
+    pub realtime: bool,
+    pub spin_ns: u64,
+    pub send: Send,
+}
+
+impl Run {
+    /// `sessions` at `rate_hz` for `seconds` on one servo thread, sending nothing, no
+    /// real-time settings, no spin.
+    pub fn new(rate_hz: f64, sessions: usize, seconds: f64) -> Self {
+        Self { rate_hz, sessions, seconds, threads: 1, realtime: false, spin_ns: 0, send: Send::None }
+    }
+}
+
+/// Runs the servo loop as `run` says with `run.sessions` copies of `sc`, each fed a master
+/// sample per tick moving round the assist's circle.
+pub fn servo(sc: &Scenario, run: &Run) -> ServoBench {
+    let Run { rate_hz, sessions, seconds, threads, realtime, spin_ns, send } = *run;
     let mut sc = sc.clone();
     sc.run.rate_hz = rate_hz;
-    let shared = Arc::new(Shared { spin_ns, ..Shared::new(sessions, rate_hz) });
+    let shared = Arc::new(Shared { spin_ns, ..Shared::new(sessions, rate_hz, threads) });
+    let threads = shared.threads.len();
     let drain = match send {
         Send::None => None,
         Send::Loopback { .. } => Some(drain(shared.clone()).expect("a loopback socket to send to")),
     };
-    let net = match (send, &drain) {
+    // Each thread its own socket, as in the server.
+    let net = |_| match (send, &drain) {
         (Send::Loopback { max_queued_ns }, Some(_)) => {
             let socket = std::net::UdpSocket::bind("127.0.0.1:0").expect("a loopback socket to send from");
             // Every sample sent here, whatever it costs: that cost is what is measured.
@@ -97,18 +115,25 @@ pub fn servo(
                 seq: 0,
             })
         });
+        shared.place(slot, slot % threads);
         let mut cmd = Command::Add { slot, session: Box::new(servo::Hosted::Teleop(session)), wire };
-        while let Err(back) = shared.commands.push(cmd) {
+        while let Err(back) = shared.push(cmd) {
             cmd = back;
         }
     }
-    let servo_shared = shared.clone();
-    let servo = std::thread::spawn(move || {
-        if realtime {
-            let _ = super::clock::try_realtime(80, None);
-        }
-        servo::run(servo_shared, net, || {}, || {})
-    });
+    let cpus = super::clock::allowed_cpus();
+    let servos: Vec<_> = (0..threads)
+        .map(|thread| {
+            let (servo_shared, net) = (shared.clone(), net(thread));
+            let cpu = (!cpus.is_empty()).then(|| cpus[thread % cpus.len()]);
+            std::thread::spawn(move || {
+                if realtime {
+                    let _ = super::clock::try_realtime(80, cpu);
+                }
+                servo::run(servo_shared, thread, net, || {}, || {})
+            })
+        })
+        .collect();
     // The feeder: what the receive thread would do, one sample per session per tick.
     let period = shared.period_ns;
     let start = now_ns();
@@ -123,20 +148,60 @@ pub fn servo(
         sleep_until(start + (k + 1) * period);
     }
     shared.stop.store(true, Ordering::Relaxed);
-    servo.join().expect("servo thread");
+    for s in servos {
+        s.join().expect("servo thread");
+    }
     let received = drain.map_or(0, |d| {
         let _ = d.thread.join();
         d.received.load(Ordering::Relaxed)
     });
+    let t = shared.totals();
     ServoBench {
         received,
         rate_hz,
         sessions,
-        ticks: shared.stats.ticks.load(Ordering::Relaxed),
-        overruns: shared.stats.overruns.load(Ordering::Relaxed),
-        wake_late: shared.stats.wake_late.snapshot(),
-        compute: shared.stats.compute.snapshot(),
+        threads,
+        ticks: t.ticks,
+        overruns: t.overruns,
+        wake_late: t.wake_late,
+        compute: t.compute,
     }
+}
+
+/// The machine's own ceiling for servo threads: `threads` threads, each ticking its own
+/// `sessions` copies of `sc` round and round as fast as it can for `seconds` (no deadlines, no
+/// queues, no feeder), the session ticks per second of all of them together. Two cores that
+/// are really one (hyperthreads of one core behind a virtual machine's two CPUs) or a host
+/// that takes turns shows here as less than twice one thread's figure.
+pub fn flat_out_ticks_per_s(sc: &Scenario, threads: usize, sessions: usize, seconds: f64) -> f64 {
+    let start = std::sync::Barrier::new(threads);
+    let total: u64 = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads)
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut all: Vec<RemoteSession> = (0..sessions)
+                        .map(|_| {
+                            RemoteSession::new(sc, WatchdogConfig::default_for(sc.run.rate_hz))
+                                .expect("scenario starts")
+                        })
+                        .collect();
+                    start.wait();
+                    let until = now_ns() + (seconds * 1e9) as u64;
+                    let mut ticks = 0u64;
+                    while now_ns() < until {
+                        let input = master_input(ticks / sessions as u64, sc.run.rate_hz);
+                        for s in &mut all {
+                            let _ = std::hint::black_box(s.tick(Some(input)));
+                        }
+                        ticks += sessions as u64;
+                    }
+                    ticks
+                })
+            })
+            .collect();
+        workers.into_iter().map(|w| w.join().expect("a worker")).sum()
+    });
+    total as f64 / seconds
 }
 
 /// The baseline: `loop { work; sleep(period) }` with a relative sleep, as naive loops are

@@ -68,6 +68,18 @@ pub fn try_realtime(priority: i32, cpu: Option<usize>) -> Vec<String> {
     refused
 }
 
+/// The CPUs this process may run on (its affinity mask), in order; empty if it cannot be read.
+pub fn allowed_cpus() -> Vec<usize> {
+    // SAFETY: sched_getaffinity of this thread into a cpu_set_t we own.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return Vec::new();
+        }
+        (0..libc::CPU_SETSIZE as usize).filter(|&c| libc::CPU_ISSET(c, &set)).collect()
+    }
+}
+
 /// Asks for a large socket receive buffer (`bytes`), forcing past `rmem_max` when privileged:
 /// at 32 × 1 kHz a default-sized UDP buffer overflows whenever the receiving thread is
 /// descheduled for a few milliseconds. Returns the size the kernel granted.
@@ -97,6 +109,15 @@ pub fn grow_receive_buffer(fd: std::os::fd::RawFd, bytes: i32) -> i32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_cpus_allowed_are_as_many_as_the_parallelism_std_sees() {
+        let cpus = allowed_cpus();
+        let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+        // std also honours cgroup quotas, which can only make it fewer.
+        assert!(!cpus.is_empty() && n <= cpus.len(), "{cpus:?} vs {n}");
+        assert!(cpus.windows(2).all(|w| w[0] < w[1]));
+    }
 
     #[test]
     fn sleeps_until_an_absolute_deadline() {

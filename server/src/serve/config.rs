@@ -20,6 +20,9 @@ pub struct ServerConfig {
     pub stream: SocketAddr,
     pub rate_hz: f64,
     pub max_sessions: usize,
+    /// Servo threads the sessions are spread over (`--servo-threads`; default: the CPUs this
+    /// process may run on), each session on one of them.
+    pub servo_threads: usize,
     pub watchdog: WatchdogConfig,
     /// Credentials clients may join with, as secrets (`--credential`, `TELEOP_CREDENTIALS`):
     /// id → secret. The server keeps only their verifiers, derived at start.
@@ -31,21 +34,23 @@ pub struct ServerConfig {
     pub verifiers: Vec<Stored>,
     /// Control connections at most (in all, per address) and the time one has to join.
     pub limits: teleop_core::control::ConnLimits,
-    /// Admit a session only while its estimated work per tick fits the servo thread's budget
-    /// (60 % of the period; half of that per credential), measured on this machine at start.
+    /// Admit a session only while its estimated work per tick fits a servo thread's budget
+    /// (60 % of the period each; half of all threads per credential), measured on this
+    /// machine at start.
     pub compute_budget: bool,
     /// The cost model the budget uses; None: measured on this machine at start (what a
     /// server does; tests give one to admit sessions dearer than they are).
     pub cost_model: Option<teleop_core::control::budget::CostModel>,
-    /// Try SCHED_FIFO, affinity and mlockall on the servo thread.
+    /// Try SCHED_FIFO, affinity (servo thread i on the i-th CPU allowed) and mlockall on the
+    /// servo threads.
     pub realtime: bool,
     /// How long a session whose control connection was lost (without `leave`) stays, in the
     /// safe state, for a `join` with `resume` to re-attach it.
     pub grace: Duration,
     /// Record every tick of every session to `<dir>/session-<id>.mcap` (off the servo thread).
     pub record_dir: Option<PathBuf>,
-    /// Called on the servo thread just before its first tick, after its set-up (tests use it
-    /// to watch that thread's allocations).
+    /// Called on each servo thread just before its first tick, after its set-up (tests use it
+    /// to watch those threads' allocations).
     pub servo_thread_hook: Option<fn()>,
     /// Who sends the masters' samples (`SendPolicy::default()`: the servo thread while it has
     /// time; tests that must exercise the servo thread's sends whatever the machine's load use
@@ -146,6 +151,8 @@ pub enum ConfigError {
     Rate(f64),
     #[error("max_sessions (--max-sessions) must be in 1..=4096, got {0}")]
     MaxSessions(usize),
+    #[error("servo_threads (--servo-threads) must be in 1..={MAX_SERVO_THREADS}, got {0}")]
+    ServoThreads(usize),
     #[error("the watchdog (--watchdog-ms) must time out after at least one tick")]
     Watchdog,
     #[error("grace (--grace-s) must be at most 3600 s, got {0:?}")]
@@ -185,9 +192,18 @@ pub enum ConfigError {
     Feature { what: &'static str, feature: &'static str },
 }
 
+/// Servo threads at most: more than the cores would only take turns on them.
+pub const MAX_SERVO_THREADS: usize = 64;
+
+/// One servo thread per CPU this process may run on (at least one, at most
+/// [`MAX_SERVO_THREADS`]).
+pub fn default_servo_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, MAX_SERVO_THREADS)
+}
+
 impl ServerConfig {
-    /// A server on loopback with ports picked by the system, `rate_hz`, 64 sessions, the default
-    /// 30 ms watchdog, a 10 s grace, no recording, no metrics, no local path: what tests and
+    /// A server on loopback with ports picked by the system, `rate_hz`, 64 sessions on one servo
+    /// thread per CPU, the default 30 ms watchdog, a 10 s grace, no recording, no metrics, no local path: what tests and
     /// benches start from (`ServerConfig { record_dir: …, ..ServerConfig::loopback(…) }`).
     pub fn loopback(rate_hz: f64, credentials: Vec<(String, Vec<u8>)>) -> Self {
         let any: SocketAddr = "127.0.0.1:0".parse().expect("a loopback address");
@@ -196,6 +212,7 @@ impl ServerConfig {
             stream: any,
             rate_hz,
             max_sessions: 64,
+            servo_threads: default_servo_threads(),
             watchdog: WatchdogConfig::default_for(rate_hz),
             credentials,
             roles: Vec::new(),
@@ -242,6 +259,9 @@ impl ServerConfig {
         }
         if !(1..=4096).contains(&self.max_sessions) {
             return Err(ConfigError::MaxSessions(self.max_sessions));
+        }
+        if !(1..=MAX_SERVO_THREADS).contains(&self.servo_threads) {
+            return Err(ConfigError::ServoThreads(self.servo_threads));
         }
         if self.watchdog.timeout == 0 {
             return Err(ConfigError::Watchdog);
@@ -374,6 +394,8 @@ mod tests {
         };
         assert!(bad(&|c| c.rate_hz = 5.0).contains("--rate"));
         assert!(bad(&|c| c.max_sessions = 0).contains("--max-sessions"));
+        assert!(bad(&|c| c.servo_threads = 0).contains("--servo-threads"));
+        assert!(bad(&|c| c.servo_threads = MAX_SERVO_THREADS + 1).contains("--servo-threads"));
         assert!(bad(&|c| c.watchdog.timeout = 0).contains("--watchdog-ms"));
         assert!(bad(&|c| c.grace = Duration::from_secs(4000)).contains("--grace-s"));
         assert!(bad(&|c| c.spin_ns = 2_000_000).contains("--spin-us"));

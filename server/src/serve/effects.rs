@@ -188,7 +188,7 @@ fn servo_command(st: &State, slot: usize, ticket: u64, command: ServoCommand) ->
         ServoCommand::Retune(law) => Command::Retune { slot, law, ticket },
         ServoCommand::Task(run) => Command::Task { slot, run, ticket },
     };
-    if st.shared.commands.push(cmd).is_err() {
+    if st.shared.push(cmd).is_err() {
         return Ack::Busy;
     }
     let s = &st.shared.slots[slot];

@@ -116,7 +116,7 @@ fn word(role: Role) -> &'static str {
 }
 
 fn push(shared: &Shared, mut cmd: Command) {
-    while let Err(back) = shared.commands.push(cmd) {
+    while let Err(back) = shared.push(cmd) {
         cmd = back;
         std::thread::sleep(Duration::from_millis(1));
     }

@@ -13,6 +13,7 @@ use teleop_core::clock::{ClockEstimator, Rejected};
 /// Every metric at this moment.
 pub fn snapshot(st: &State) -> Snapshot {
     let shared = &st.shared;
+    let servo = shared.totals();
     let c = &st.counters;
     let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
     let mut dropped: Vec<(&'static str, u64)> =
@@ -52,18 +53,27 @@ pub fn snapshot(st: &State) -> Snapshot {
     sessions.sort_by_key(|s| s.id);
     Snapshot {
         rate_hz: st.config.rate_hz,
-        ticks: load(&shared.stats.ticks),
-        overruns: load(&shared.stats.overruns),
-        sessions_failed: load(&shared.stats.sessions_failed),
-        sessions_over_budget: load(&shared.stats.sessions_over_budget),
-        wake_late: shared.stats.wake_late.snapshot(),
-        compute: shared.stats.compute.snapshot(),
+        ticks: servo.ticks,
+        overruns: servo.overruns,
+        sessions_failed: servo.sessions_failed,
+        sessions_over_budget: servo.sessions_over_budget,
+        wake_late: servo.wake_late,
+        compute: servo.compute,
+        servo_threads: shared
+            .threads
+            .iter()
+            .map(|t| super::prometheus::ThreadSnapshot {
+                sessions: load(&t.sessions),
+                overruns: load(&t.stats.overruns),
+                compute: t.stats.compute.snapshot(),
+            })
+            .collect(),
         received: load(&c.received),
         accepted: load(&c.accepted),
         late: load(&c.late),
         skipped: load(&c.skipped),
         sent: load(&c.sent),
-        sent_by_servo: load(&shared.stats.sent_here),
+        sent_by_servo: servo.sent_here,
         send_failed: load(&c.send_failed),
         rx_wake: c.rx_wake.snapshot(),
         observed: load(&c.observed),

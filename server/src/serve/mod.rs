@@ -45,6 +45,9 @@ mod tx;
 pub mod web;
 
 pub use bridge::ControlFn;
-pub use config::{ConfigError, LocalConfig, Ros2Config, ServerConfig, ShmConfig, TlsIdentity};
+pub use config::{
+    default_servo_threads, ConfigError, LocalConfig, Ros2Config, ServerConfig, ShmConfig, TlsIdentity,
+    MAX_SERVO_THREADS,
+};
 pub use registry::{NetCounters, SessionCounters};
 pub use server::Server;

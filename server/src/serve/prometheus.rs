@@ -37,6 +37,14 @@ pub struct LocalSnapshot {
 }
 
 /// Everything exported, read at one moment.
+pub struct ThreadSnapshot {
+    /// Sessions it runs now.
+    pub sessions: u64,
+    pub overruns: u64,
+    /// Work per tick (ns).
+    pub compute: Histogram,
+}
+
 pub struct Snapshot {
     pub rate_hz: f64,
     pub ticks: u64,
@@ -47,6 +55,8 @@ pub struct Snapshot {
     pub wake_late: Histogram,
     /// Work per tick (ns).
     pub compute: Histogram,
+    /// Each servo thread's own figures.
+    pub servo_threads: Vec<ThreadSnapshot>,
     pub received: u64,
     pub accepted: u64,
     pub late: u64,
@@ -122,6 +132,24 @@ pub fn render(s: &Snapshot) -> String {
     summary_body(&mut o, "teleop_servo_wake_late_seconds", "", &s.wake_late);
     header(&mut o, "teleop_servo_tick_work_seconds", "summary", "Work per servo tick, all sessions.");
     summary_body(&mut o, "teleop_servo_tick_work_seconds", "", &s.compute);
+    let thread = |i: usize| format!("thread=\"{i}\"");
+    header(&mut o, "teleop_servo_thread_sessions", "gauge", "Sessions each servo thread runs.");
+    for (i, t) in s.servo_threads.iter().enumerate() {
+        sample(&mut o, "teleop_servo_thread_sessions", &thread(i), t.sessions);
+    }
+    header(
+        &mut o,
+        "teleop_servo_thread_overruns_total",
+        "counter",
+        "Each servo thread's ticks whose work ended after the next deadline.",
+    );
+    for (i, t) in s.servo_threads.iter().enumerate() {
+        sample(&mut o, "teleop_servo_thread_overruns_total", &thread(i), t.overruns);
+    }
+    header(&mut o, "teleop_servo_thread_tick_work_seconds", "summary", "Work per tick of each servo thread.");
+    for (i, t) in s.servo_threads.iter().enumerate() {
+        summary_body(&mut o, "teleop_servo_thread_tick_work_seconds", &thread(i), &t.compute);
+    }
     counter(&mut o, "teleop_datagrams_received_total", "UDP datagrams received.", s.received);
     counter(&mut o, "teleop_master_samples_accepted_total", "Master samples accepted.", s.accepted);
     counter(
@@ -335,6 +363,10 @@ mod tests {
             sessions_over_budget: 0,
             wake_late: h.clone(),
             compute: Histogram::new(),
+            servo_threads: vec![
+                ThreadSnapshot { sessions: 1, overruns: 1, compute: h.clone() },
+                ThreadSnapshot { sessions: 0, overruns: 0, compute: Histogram::new() },
+            ],
             received: 10,
             accepted: 8,
             late: 1,
@@ -393,6 +425,9 @@ mod tests {
         );
         assert!(text.contains("teleop_session_rtt_seconds_count{session=\"00000000000000ab\"} 4\n"));
         assert!(text.contains("teleop_servo_overruns_total 1\n"));
+        assert!(text.contains("teleop_servo_thread_sessions{thread=\"0\"} 1\n"));
+        assert!(text.contains("teleop_servo_thread_sessions{thread=\"1\"} 0\n"));
+        assert!(text.contains("teleop_servo_thread_tick_work_seconds_count{thread=\"0\"} 4\n"), "{text}");
         assert!(text.contains("teleop_local_driver_attached{session=\"00000000000000ab\"} 1\n"));
         assert!(text.contains("teleop_local_refused_total{session=\"00000000000000ab\"} 1\n"));
         // The minimum-delay exchanges (10 ms down, 30 ms up): θ̂ = 3.7 s − (30 − 10)/2 ms.

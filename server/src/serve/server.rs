@@ -143,7 +143,10 @@ impl Server {
         let (control_addr, stream_addr) = (listener.local_addr()?, udp.local_addr()?);
         let tls = super::tls::from_config(&config)?;
         let event_loop = EventLoop::new(listener)?;
-        let shared = Arc::new(Shared { spin_ns: config.spin_ns, ..Shared::new(config.max_sessions, config.rate_hz) });
+        let shared = Arc::new(Shared {
+            spin_ns: config.spin_ns,
+            ..Shared::new(config.max_sessions, config.rate_hz, config.servo_threads)
+        });
         let mut feed = super::live::Feed::new(config.rate_hz);
         let foxglove_frames = foxglove_listener.as_ref().map(|_| feed.view(false));
         let web_frames = http_listener.as_ref().map(|_| feed.view(true));
@@ -153,6 +156,7 @@ impl Server {
                 rate_hz: config.rate_hz,
                 udp_port: stream_addr.port(),
                 slots: config.max_sessions,
+                servo_threads: config.servo_threads,
                 watchdog: config.watchdog,
                 grace_ns: config.grace.as_nanos() as u64,
                 credentials: verifiers(&config)?,
@@ -164,9 +168,10 @@ impl Server {
                         base_us = model.base_ns / 1e3,
                         per_substep_us = model.per_substep_ns / 1e3,
                         task_us = model.task_ns / 1e3,
-                        "compute budget: sessions may take 60 % of each servo period, one credential's half of that"
+                        threads = config.servo_threads,
+                        "compute budget: sessions may take 60 % of each servo period on each servo thread, one credential half of all of it"
                     );
-                    teleop_core::control::budget::Budget::for_period(1e9 / config.rate_hz, model)
+                    teleop_core::control::budget::Budget::for_threads(1e9 / config.rate_hz, config.servo_threads, model)
                 }),
                 max_observers: teleop_core::control::MAX_OBSERVERS,
                 offers: config.offers(),
@@ -229,23 +234,38 @@ impl Server {
         let sender_thread = sender.thread().clone();
         threads.push(sender);
 
-        let (rt_tx, rt_rx) = std::sync::mpsc::channel();
-        let servo_shared = shared.clone();
-        let outgoing = super::servo_net::Outgoing::new(
-            udp.try_clone()?,
-            state.epoch_ns,
-            state.counters.clone(),
-            super::servo_net::MAX_QUEUED_NS,
-            state.config.send_policy,
-        );
-        let realtime = state.config.realtime;
-        let hook = state.config.servo_thread_hook;
-        threads.push(std::thread::Builder::new().name("teleop-servo".into()).spawn(move || {
-            let refused = if realtime { super::clock::try_realtime(80, None) } else { vec!["not requested".into()] };
-            let _ = rt_tx.send(refused);
-            servo::run(servo_shared, Some(outgoing), || sender_thread.unpark(), || hook.into_iter().for_each(|h| h()));
-        })?);
-        let realtime_refused = rt_rx.recv().unwrap_or_default();
+        let (rt_tx, rt_rx) = std::sync::mpsc::channel::<Vec<String>>();
+        let cpus = super::clock::allowed_cpus();
+        for thread in 0..shared.threads.len() {
+            let servo_shared = shared.clone();
+            let outgoing = super::servo_net::Outgoing::new(
+                udp.try_clone()?,
+                state.epoch_ns,
+                state.counters.clone(),
+                super::servo_net::MAX_QUEUED_NS,
+                state.config.send_policy,
+            );
+            let realtime = state.config.realtime;
+            // Servo thread i on the i-th CPU allowed: two never share a core while there are
+            // cores enough.
+            let cpu = (!cpus.is_empty()).then(|| cpus[thread % cpus.len()]);
+            let hook = state.config.servo_thread_hook;
+            let (rt_tx, sender) = (rt_tx.clone(), sender_thread.clone());
+            threads.push(std::thread::Builder::new().name(format!("teleop-servo-{thread}")).spawn(move || {
+                let refused = if realtime { super::clock::try_realtime(80, cpu) } else { vec!["not requested".into()] };
+                let _ = rt_tx.send(refused.into_iter().map(|r| format!("servo thread {thread}: {r}")).collect());
+                servo::run(
+                    servo_shared,
+                    thread,
+                    Some(outgoing),
+                    || sender.unpark(),
+                    || hook.into_iter().for_each(|h| h()),
+                );
+            })?);
+        }
+        drop(rt_tx);
+        let mut realtime_refused: Vec<String> = rt_rx.iter().take(shared.threads.len()).flatten().collect();
+        realtime_refused.sort();
 
         let rx_state = state.clone();
         threads.push(std::thread::Builder::new().name("teleop-rx".into()).spawn(move || super::rx::run(&rx_state))?);
@@ -327,8 +347,19 @@ impl Server {
         &self.state.counters
     }
 
-    pub fn servo_stats(&self) -> &servo::ServoStats {
-        &self.state.shared.stats
+    /// Every servo thread's counters together.
+    pub fn servo_stats(&self) -> servo::ServoTotals {
+        self.state.shared.totals()
+    }
+
+    /// Each servo thread's own counters.
+    pub fn servo_thread_stats(&self) -> Vec<servo::ServoTotals> {
+        self.state.shared.threads.iter().map(|t| t.stats.totals()).collect()
+    }
+
+    /// How many sessions each servo thread runs now.
+    pub fn servo_thread_sessions(&self) -> Vec<u64> {
+        self.state.shared.threads.iter().map(|t| t.sessions.load(Ordering::Relaxed)).collect()
     }
 
     /// What the ROS 2 bridge published, dropped (its queue full) and failed to publish; None

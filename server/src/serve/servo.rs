@@ -1,7 +1,10 @@
-//! The servo thread: every tick, against absolute deadlines, it steps every session — newest
-//! master sample in, law and slave plant, output out — through preallocated lock-free queues,
-//! and sends each session's sample to its master itself while it has time (`servo_net`).
-//! On this thread: no allocation, no locks, no logging; the only blocking call is the sleep to
+//! The servo threads: every tick, against absolute deadlines, each steps every session placed
+//! on it — newest master sample in, law and slave plant, output out — through preallocated
+//! lock-free queues, and sends each session's sample to its master itself while it has time
+//! (`servo_net`). Admission places a session on the least loaded thread (by the budget's
+//! estimates, `teleop_core::control::budget`); its state is that thread's alone. The slots
+//! are shared (the network and control threads find a session by its slot whichever thread
+//! runs it); each thread has its own command queue, counters and socket. On a servo thread: no allocation, no locks, no logging; the only blocking call is the sleep to
 //! the next deadline (its sends are `sendmmsg` with `MSG_DONTWAIT`: what the kernel cannot take
 //! at once is counted, not waited for). Sessions arrive boxed (allocated by the control thread) and leave through
 //! a graveyard queue so that they are freed elsewhere.
@@ -38,7 +41,7 @@ pub enum OutTick {
     },
 }
 use crossbeam_queue::ArrayQueue;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::Arc;
 
 /// A master sample as it arrived, with the times the server sample will echo.
@@ -104,6 +107,13 @@ pub struct Slot {
     /// +1 each time the slot's session changes (added, removed, failed): a port opened for one
     /// session is never attached to the next.
     pub generation: AtomicU64,
+    /// The servo thread the slot's session is placed on (set by the shell before its
+    /// [`Command::Add`]): every command for the slot goes to that thread's queue.
+    pub thread: AtomicUsize,
+    /// The servo thread that holds a session in this slot, plus one (0: none). Set by that
+    /// thread when it adds the session and cleared when it lets it go, so that a slot is
+    /// placed on another thread only once the last one let go of it.
+    pub held_by: AtomicUsize,
 }
 
 /// How long the send thread may stall before a slot's outbox drops its oldest output: a
@@ -133,11 +143,14 @@ impl Slot {
             device_fresh: AtomicU64::new(0),
             shm_invalid: AtomicU64::new(0),
             generation: AtomicU64::new(0),
+            thread: AtomicUsize::new(0),
+            held_by: AtomicUsize::new(0),
         }
     }
 }
 
-/// Commands from the control thread, applied at a tick boundary.
+/// Commands from the control thread, applied at a tick boundary by the servo thread the
+/// slot is placed on.
 pub enum Command {
     Add {
         slot: usize,
@@ -182,6 +195,21 @@ pub enum Command {
     },
 }
 
+impl Command {
+    /// The slot it is for.
+    pub fn slot(&self) -> usize {
+        match self {
+            Command::Add { slot, .. }
+            | Command::Remove { slot }
+            | Command::Rekey { slot, .. }
+            | Command::Retune { slot, .. }
+            | Command::Task { slot, .. }
+            | Command::Attach { slot, .. }
+            | Command::Detach { slot, .. } => *slot,
+        }
+    }
+}
+
 /// What the servo thread hands back to be freed elsewhere.
 pub enum Garbage {
     Session(Box<Hosted>),
@@ -199,9 +227,9 @@ fn bury(graveyard: &ArrayQueue<Garbage>, leaked: &AtomicU64, g: Garbage) {
 }
 
 /// Buries both of a slot's ports and starts the slot's next generation.
-fn clear_ports(io: &mut LocalIo, shared: &Shared, slot: &Slot) {
+fn bury_ports(io: &mut LocalIo, graveyard: &ArrayQueue<Garbage>, leaked: &AtomicU64, slot: &Slot) {
     for p in [io.driver.take(), io.device.take()].into_iter().flatten() {
-        bury(&shared.graveyard, &shared.stats.leaked, Garbage::Port(p));
+        bury(graveyard, leaked, Garbage::Port(p));
     }
     slot.driver_attached.store(false, Ordering::Release);
     slot.device_attached.store(false, Ordering::Release);
@@ -232,15 +260,47 @@ pub struct ServoStats {
     pub sent_here: AtomicU64,
 }
 
-/// Everything the servo thread shares.
+/// What all servo threads counted, summed (maxima and histograms over all of them): each
+/// thread's ticks count, so `overruns / ticks` is the share of late ticks.
+#[derive(Clone, Debug, Default)]
+pub struct ServoTotals {
+    pub threads: usize,
+    pub ticks: u64,
+    pub overruns: u64,
+    pub compute_ns_max: u64,
+    pub compute_ns_sum: u64,
+    pub wake_late_ns_max: u64,
+    pub sessions_failed: u64,
+    pub sessions_over_budget: u64,
+    pub leaked: u64,
+    pub sent_here: u64,
+    pub wake_late: teleop_core::metrics::Histogram,
+    pub compute: teleop_core::metrics::Histogram,
+}
+
+impl ServoTotals {
+    /// Ticks each thread ran (the most of any: they all tick at the same rate).
+    pub fn ticks_per_thread(&self) -> u64 {
+        self.ticks.div_ceil(self.threads.max(1) as u64)
+    }
+}
+
+/// One servo thread's own: its command queue and counters.
+pub struct ServoThread {
+    pub commands: ArrayQueue<Command>,
+    pub stats: ServoStats,
+    /// Sessions it runs now.
+    pub sessions: AtomicU64,
+}
+
+/// Everything the servo threads share.
 pub struct Shared {
     pub slots: Vec<Slot>,
-    pub commands: ArrayQueue<Command>,
+    pub threads: Vec<ServoThread>,
     pub graveyard: ArrayQueue<Garbage>,
     pub stop: AtomicBool,
-    pub stats: ServoStats,
     pub period_ns: u64,
-    /// How long before each deadline the servo thread stops sleeping and spins (0: it sleeps).
+    /// How long before each deadline the servo threads stop sleeping and spin (0: they sleep).
     pub spin_ns: u64,
 }
 
@@ -250,16 +310,84 @@ impl Shared {
         ((OUTBOX_STALL_S * rate_hz).ceil() as usize).clamp(64, 4096)
     }
 
-    pub fn new(capacity: usize, rate_hz: f64) -> Self {
+    /// `capacity` slots served by `threads` servo threads (at least one).
+    pub fn new(capacity: usize, rate_hz: f64, threads: usize) -> Self {
         Self {
             slots: (0..capacity).map(|_| Slot::new(Self::outbox_len(rate_hz))).collect(),
-            commands: ArrayQueue::new(capacity * 2 + 16),
+            threads: (0..threads.max(1))
+                .map(|_| ServoThread {
+                    commands: ArrayQueue::new(capacity * 2 + 16),
+                    stats: ServoStats::default(),
+                    sessions: AtomicU64::new(0),
+                })
+                .collect(),
             graveyard: ArrayQueue::new(3 * capacity + 16),
             stop: AtomicBool::new(false),
-            stats: ServoStats::default(),
             period_ns: (1e9 / rate_hz).round() as u64,
             spin_ns: 0,
         }
+    }
+
+    /// Places `slot`'s next session on servo thread `thread` (clamped to the threads there
+    /// are): its [`Command::Add`] and every command after it go there.
+    pub fn place(&self, slot: usize, thread: usize) {
+        self.slots[slot].thread.store(thread.min(self.threads.len() - 1), Ordering::Release);
+    }
+
+    /// Queues `cmd` for the servo thread its slot is placed on; gives it back when that queue
+    /// is full (as the queue itself does: boxing it to make the error small would allocate).
+    #[allow(clippy::result_large_err)]
+    pub fn push(&self, cmd: Command) -> Result<(), Command> {
+        let thread = self.slots[cmd.slot()].thread.load(Ordering::Acquire);
+        self.threads[thread].commands.push(cmd)
+    }
+
+    /// Every servo thread's counters together.
+    pub fn totals(&self) -> ServoTotals {
+        let mut t = ServoTotals::default();
+        for th in &self.threads {
+            t.add(&th.stats.totals());
+        }
+        t
+    }
+}
+
+impl ServoStats {
+    /// This thread's counters as totals (of one thread).
+    pub fn totals(&self) -> ServoTotals {
+        let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        ServoTotals {
+            threads: 1,
+            ticks: load(&self.ticks),
+            overruns: load(&self.overruns),
+            compute_ns_max: load(&self.compute_ns_max),
+            compute_ns_sum: load(&self.compute_ns_sum),
+            wake_late_ns_max: load(&self.wake_late_ns_max),
+            sessions_failed: load(&self.sessions_failed),
+            sessions_over_budget: load(&self.sessions_over_budget),
+            leaked: load(&self.leaked),
+            sent_here: load(&self.sent_here),
+            wake_late: self.wake_late.snapshot(),
+            compute: self.compute.snapshot(),
+        }
+    }
+}
+
+impl ServoTotals {
+    /// Adds another thread's (or threads') totals.
+    pub fn add(&mut self, o: &ServoTotals) {
+        self.threads += o.threads;
+        self.ticks += o.ticks;
+        self.overruns += o.overruns;
+        self.compute_ns_max = self.compute_ns_max.max(o.compute_ns_max);
+        self.compute_ns_sum += o.compute_ns_sum;
+        self.wake_late_ns_max = self.wake_late_ns_max.max(o.wake_late_ns_max);
+        self.sessions_failed += o.sessions_failed;
+        self.sessions_over_budget += o.sessions_over_budget;
+        self.leaked += o.leaked;
+        self.sent_here += o.sent_here;
+        self.wake_late.merge(&o.wake_late);
+        self.compute.merge(&o.compute);
     }
 }
 
@@ -305,22 +433,42 @@ fn waited(read_ns: u64, arrived_ns: u64) -> i32 {
     read_ns.saturating_sub(arrived_ns).min(i32::MAX as u64) as i32
 }
 
-/// Runs until `shared.stop`; sends each session's output to its master or supervisor through
-/// `net` (see [`super::servo_net`]) as soon as it is computed; `wake` is called after each tick
-/// (to unpark the send thread), `on_loop_start` once, after the thread's own set-up and just
-/// before the first tick.
-pub fn run(shared: Arc<Shared>, mut net: Option<Outgoing>, wake: impl Fn(), on_loop_start: impl FnOnce()) {
+/// Runs servo thread `thread` until `shared.stop`: the sessions placed on it. Sends each
+/// session's output to its master or supervisor through `net` (see [`super::servo_net`]) as
+/// soon as it is computed; `wake` is called after each tick (to unpark the send thread),
+/// `on_loop_start` once, after the thread's own set-up and just before the first tick.
+pub fn run(
+    shared: Arc<Shared>,
+    thread: usize,
+    mut net: Option<Outgoing>,
+    wake: impl Fn(),
+    on_loop_start: impl FnOnce(),
+) {
+    let me = &shared.threads[thread];
+    let st = &me.stats;
+    let (graveyard, leaked) = (&shared.graveyard, &st.leaked);
+    let clear_ports = |io: &mut LocalIo, slot: &Slot| bury_ports(io, graveyard, leaked, slot);
+    // A session placed here arrives and leaves: the slot is held by this thread meanwhile.
+    let hold = |slot: &Slot| {
+        slot.held_by.store(thread + 1, Ordering::Release);
+        me.sessions.fetch_add(1, Ordering::Relaxed);
+    };
+    let let_go = |slot: &Slot| {
+        // Only if still this thread's (see `admission::let_go` for when it may not be).
+        let _ = slot.held_by.compare_exchange(thread + 1, 0, Ordering::Release, Ordering::Relaxed);
+        me.sessions.fetch_sub(1, Ordering::Relaxed);
+    };
     let mut sessions: Vec<Option<Box<Hosted>>> = (0..shared.slots.len()).map(|_| None).collect();
     let mut wires: Vec<Option<Box<Wire>>> = (0..shared.slots.len()).map(|_| None).collect();
     // The newest sample's (client send, server receive) times per slot: echoed until a newer one.
     let mut echo: Vec<(u64, u64)> = vec![(0, 0); shared.slots.len()];
     let mut io: Vec<LocalIo> = (0..shared.slots.len()).map(|_| LocalIo::default()).collect();
     let mut spend: Vec<Spend> = vec![Spend::default(); shared.slots.len()];
-    let bury_session = |s: Box<Hosted>| bury(&shared.graveyard, &shared.stats.leaked, Garbage::Session(s));
-    let bury_port = |p: Box<Port>| bury(&shared.graveyard, &shared.stats.leaked, Garbage::Port(p));
+    let bury_session = |s: Box<Hosted>| bury(graveyard, leaked, Garbage::Session(s));
+    let bury_port = |p: Box<Port>| bury(graveyard, leaked, Garbage::Port(p));
     let bury_wire = |w: Option<Box<Wire>>| {
         if let Some(w) = w {
-            bury(&shared.graveyard, &shared.stats.leaked, Garbage::Wire(w));
+            bury(graveyard, leaked, Garbage::Wire(w));
         }
     };
     // Timer slack (50 µs by default for normal threads) would delay every wake-up by up to that
@@ -333,7 +481,7 @@ pub fn run(shared: Arc<Shared>, mut net: Option<Outgoing>, wake: impl Fn(), on_l
         let start = now_ns();
         let sending_here = net.as_ref().is_some_and(|n| n.policy.here());
         let (mut send_ns, mut sent_here, mut receivers) = (0u64, 0u64, 0u64);
-        while let Some(cmd) = shared.commands.pop() {
+        while let Some(cmd) = me.commands.pop() {
             match cmd {
                 Command::Add { slot, session, wire } => {
                     let sl = &shared.slots[slot];
@@ -345,17 +493,19 @@ pub fn run(shared: Arc<Shared>, mut net: Option<Outgoing>, wake: impl Fn(), on_l
                     echo[slot] = (0, 0);
                     spend[slot] = Spend::new(sl.tick_limit_ns.load(Ordering::Acquire));
                     sl.over_budget_ns.store(0, Ordering::Relaxed);
-                    if let Some(old) = sessions[slot].replace(session) {
-                        bury_session(old);
+                    match sessions[slot].replace(session) {
+                        Some(old) => bury_session(old),
+                        None => hold(sl),
                     }
-                    clear_ports(&mut io[slot], &shared, sl);
+                    clear_ports(&mut io[slot], sl);
                 }
                 Command::Remove { slot } => {
+                    bury_wire(wires[slot].take());
+                    clear_ports(&mut io[slot], &shared.slots[slot]);
                     if let Some(old) = sessions[slot].take() {
                         bury_session(old);
+                        let_go(&shared.slots[slot]);
                     }
-                    bury_wire(wires[slot].take());
-                    clear_ports(&mut io[slot], &shared, &shared.slots[slot]);
                 }
                 Command::Rekey { slot, mut wire } => match wires[slot].as_deref() {
                     Some(old) => {
@@ -471,25 +621,27 @@ pub fn run(shared: Arc<Shared>, mut net: Option<Outgoing>, wake: impl Fn(), on_l
                 }
                 Ok(None) => {}
                 Err(()) => {
-                    shared.stats.sessions_failed.fetch_add(1, Ordering::Relaxed);
+                    st.sessions_failed.fetch_add(1, Ordering::Relaxed);
                     slot.failed.store(true, Ordering::Relaxed);
+                    bury_wire(wires[i].take());
+                    clear_ports(&mut io[i], slot);
                     if let Some(old) = entry.take() {
                         bury_session(old);
+                        let_go(slot);
                     }
-                    bury_wire(wires[i].take());
-                    clear_ports(&mut io[i], &shared, slot);
                     since = done;
                     continue;
                 }
             }
             if let Some(least) = spend[i].add(done - since) {
-                shared.stats.sessions_over_budget.fetch_add(1, Ordering::Relaxed);
+                st.sessions_over_budget.fetch_add(1, Ordering::Relaxed);
                 slot.over_budget_ns.store(least.max(1), Ordering::Release);
+                bury_wire(wires[i].take());
+                clear_ports(&mut io[i], slot);
                 if let Some(old) = entry.take() {
                     bury_session(old);
+                    let_go(slot);
                 }
-                bury_wire(wires[i].take());
-                clear_ports(&mut io[i], &shared, slot);
             }
             since = done;
             if let (true, Some(n)) = (sending_here, &mut net) {
@@ -506,7 +658,6 @@ pub fn run(shared: Arc<Shared>, mut net: Option<Outgoing>, wake: impl Fn(), on_l
         }
         let end = now_ns();
         let compute = end - start;
-        let st = &shared.stats;
         st.ticks.fetch_add(1, Ordering::Relaxed);
         st.compute_ns_sum.fetch_add(compute, Ordering::Relaxed);
         st.compute_ns_max.fetch_max(compute, Ordering::Relaxed);
@@ -530,14 +681,15 @@ pub fn run(shared: Arc<Shared>, mut net: Option<Outgoing>, wake: impl Fn(), on_l
             deadline = now + shared.period_ns;
         }
     }
-    for s in sessions.into_iter().flatten() {
-        bury_session(s);
-    }
     for w in wires {
         bury_wire(w);
     }
     for (i, l) in io.iter_mut().enumerate() {
-        clear_ports(l, &shared, &shared.slots[i]);
+        if let Some(s) = sessions[i].take() {
+            clear_ports(l, &shared.slots[i]);
+            bury_session(s);
+            let_go(&shared.slots[i]);
+        }
     }
 }
 

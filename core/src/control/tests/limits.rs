@@ -95,3 +95,65 @@ fn admission_keeps_the_servo_threads_budget_and_each_credentials_share() {
     assert!(matches!(shell.last_to(5), ServerMsg::Joined { .. }), "{:?}", shell.last_to(5));
     assert_eq!(shell.admitted.last().unwrap().tick_limit_ns, 0);
 }
+
+/// With two servo threads, each session goes to the thread with the least estimated work (by
+/// its scenario's cost), a session ended frees its thread's share, and a credential's share
+/// spans both threads; without a budget, sessions alternate by count.
+#[test]
+fn sessions_are_placed_on_the_least_loaded_servo_thread() {
+    use super::budget::{Budget, CostModel};
+    let model = CostModel { base_ns: 5_000.0, per_substep_ns: 500.0, task_ns: 20_000.0 };
+    let budget = Some(Budget::for_threads(1e6, 2, model));
+    let mut p =
+        ControlPlane::new(ControlConfig { budget, servo_threads: 2, slots: 16, ..config() }, Box::new(Counter(0)));
+    let mut shell = Shell::default();
+    let substeps = |n: u32| ScenarioRequest::Toml {
+        text: catalog::builtin("umif-assist").unwrap().text.replacen(
+            "[run]",
+            &format!("[run]\nplant_substeps = {n}"),
+            1,
+        ),
+    };
+    let join = |p: &mut ControlPlane, shell: &mut Shell, c: ConnId, who: (&'static str, &'static [u8]), n: u32| {
+        p.open(c, LOOPBACK);
+        send(p, shell, c, &join_msg(who.0, who.1, substeps(n), None, None), 0);
+        shell.last_to(c).clone()
+    };
+    let demo = ("demo", SECRET);
+    let other = ("other", &b"other-secret"[..]);
+    // 400 substeps (205 µs) on thread 0, then 10 (10 µs) on the idle thread 1, then another
+    // 10 on thread 1 (10 µs < 205 µs), then 400 on thread 1 (20 µs < 205 µs).
+    for (c, who, n, thread) in [(1, demo, 400, 0), (2, other, 10, 1), (3, other, 10, 1), (4, demo, 400, 1)] {
+        assert!(matches!(join(&mut p, &mut shell, c, who, n), ServerMsg::Joined { .. }), "{:?}", shell.last_to(c));
+        assert_eq!(shell.admitted.last().unwrap().thread, thread, "connection {c}");
+    }
+    // Thread 0: 205 µs, thread 1: 225 µs. Demo has 410 µs of its 600 µs share: 400 more
+    // substeps (205 µs) would pass it, though thread 0 has room.
+    assert!(refusal(&join(&mut p, &mut shell, 5, demo, 400)).0.contains("end one first"));
+    // The other credential's 700 substeps (355 µs) goes to thread 0, the least loaded.
+    assert!(matches!(join(&mut p, &mut shell, 6, other, 700), ServerMsg::Joined { .. }));
+    assert_eq!(shell.admitted.last().unwrap().thread, 0);
+    // Now thread 0 takes 560 µs, thread 1 225 µs: 300 substeps (155 µs) go to thread 1, and
+    // then 500 (255 µs) fit on neither (560 and 380 µs taken of 600), though 260 µs are free
+    // in all.
+    assert!(matches!(join(&mut p, &mut shell, 7, other, 300), ServerMsg::Joined { .. }));
+    assert_eq!(shell.admitted.last().unwrap().thread, 1);
+    assert!(refusal(&join(&mut p, &mut shell, 8, ("trainer", b"trainer-secret"), 500))
+        .0
+        .contains("servo threads are busy"));
+    // Connection 6's session (thread 0) leaves: thread 0 is the least loaded again.
+    send(&mut p, &mut shell, 6, &ClientMsg::Leave {}, 0);
+    assert!(matches!(join(&mut p, &mut shell, 9, ("trainer", b"trainer-secret"), 500), ServerMsg::Joined { .. }));
+    assert_eq!(shell.admitted.last().unwrap().thread, 0);
+    let threads: Vec<usize> = p.sessions().iter().map(|s| s.thread).collect();
+    assert_eq!(threads.iter().filter(|&&t| t == 0).count(), 2, "{threads:?}");
+
+    // No budget: by how many sessions each thread runs.
+    let mut p = ControlPlane::new(ControlConfig { servo_threads: 3, slots: 16, ..config() }, Box::new(Counter(0)));
+    let mut shell = Shell::default();
+    for c in 1..=7 {
+        assert!(matches!(join(&mut p, &mut shell, c, demo, 1), ServerMsg::Joined { .. }));
+    }
+    let placed: Vec<usize> = shell.admitted.iter().map(|a| a.thread).collect();
+    assert_eq!(placed, vec![0, 1, 2, 0, 1, 2, 0]);
+}

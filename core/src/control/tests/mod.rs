@@ -46,6 +46,7 @@ fn config() -> ControlConfig {
         rate_hz: 1000.0,
         udp_port: 7701,
         slots: 2,
+        servo_threads: 1,
         watchdog: WatchdogConfig::default_for(1000.0),
         grace_ns: 10 * SECOND,
         credentials: vec![

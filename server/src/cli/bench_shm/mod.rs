@@ -158,15 +158,7 @@ fn bench(round_trips: u64, rates: &[f64], seconds: f64, shm_root: PathBuf) -> Re
             us(late.quantile(0.999)),
             us(late.max())
         );
-        let b = teleop_server::serve::bench::servo(
-            &sc,
-            rate,
-            1,
-            seconds,
-            false,
-            0,
-            teleop_server::serve::bench::Send::None,
-        );
+        let b = teleop_server::serve::bench::servo(&sc, &teleop_server::serve::bench::Run::new(rate, 1, seconds));
         println!(
             "| servo, one session, no local process | {rate} | {} | {} | {} |",
             b.ticks,
@@ -199,7 +191,6 @@ fn servo_with_driver(
     seconds: f64,
     shm_flags: &dyn Fn(&[&str]) -> Vec<String>,
 ) -> Result<JitterRun> {
-    use std::sync::atomic::Ordering::Relaxed;
     use teleop_server::serve::{LocalConfig, Server, ServerConfig};
     let mut sc = local.clone();
     sc.run.rate_hz = rate;
@@ -215,21 +206,22 @@ fn servo_with_driver(
     device.ready()?;
     let srv = Server::start(ServerConfig {
         max_sessions: 4,
+        // One session's jitter: on one servo thread, as the bare loop it is compared with.
+        servo_threads: 1,
         grace: std::time::Duration::from_secs(1),
         local: Some(LocalConfig { shm: cfg.clone(), drivers: vec![] }),
         ..ServerConfig::loopback(rate, vec![])
     })?;
     srv.start_local(sc).map_err(anyhow::Error::msg)?;
     std::thread::sleep(std::time::Duration::from_millis(500));
-    let st = srv.servo_stats();
-    let (t0, o0, l0, w0) =
-        (st.ticks.load(Relaxed), st.overruns.load(Relaxed), st.wake_late.snapshot(), st.compute.snapshot());
+    let before = srv.servo_stats();
     std::thread::sleep(std::time::Duration::from_secs_f64(seconds));
+    let after = srv.servo_stats();
     let out = (
-        st.ticks.load(Relaxed) - t0,
-        st.overruns.load(Relaxed) - o0,
-        st.wake_late.snapshot().since(&l0),
-        st.compute.snapshot().since(&w0),
+        after.ticks - before.ticks,
+        after.overruns - before.overruns,
+        after.wake_late.since(&before.wake_late),
+        after.compute.since(&before.compute),
     );
     srv.stop();
     drop((driver, device));
