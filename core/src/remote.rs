@@ -47,7 +47,7 @@ use crate::laws::{Measured, PassivityIntegral};
 use crate::link::{PortEnergy, PortReport, ServerPort};
 use crate::sim::scenario::{LawConfig, Scenario};
 use crate::sim::session::{models_of, step_slave, Law, SimError, RUNAWAY_JOINT_SPEED};
-use nalgebra::Vector2;
+use nalgebra::{Matrix2, Vector2};
 use teleop_plants::environment::Environment;
 use teleop_plants::{ArmState, StepConfig, TaskModel, Wam2};
 
@@ -484,11 +484,12 @@ impl RemoteSession {
     }
 
     /// The master's joint state for a sample (inverse kinematics on the session's elbow
-    /// branch), or None if the arm cannot be there.
-    fn master_state_at(&self, s: &MasterInput) -> Option<ArmState<2>> {
+    /// branch) and its J there, or None if the arm cannot be there.
+    fn master_state_at(&self, s: &MasterInput) -> Option<(ArmState<2>, Matrix2<f64>)> {
         let q = self.master_model.chain.inverse(&s.x, self.elbow)?;
-        let qd = self.master_model.chain.jacobian(&q).try_inverse()? * s.xd;
-        Some(ArmState { q, qd })
+        let j = self.master_model.chain.jacobian(&q);
+        let qd = j.try_inverse()? * s.xd;
+        Some((ArmState { q, qd }, j))
     }
 
     /// One servo tick with the newest master sample, if a new one arrived since the last tick.
@@ -614,7 +615,9 @@ impl RemoteSession {
         let hold_at = |target: Vector2<f64>| track(target, Vector2::zeros());
         let mut xi_d: Option<([f64; 2], [f64; 4])> = None;
         let (force, t2, e11, e12, f_hat, master) = match (self.mode, seen) {
-            (Mode::Running, Some(m)) => match seen_state.and_then(|st| TaskModel::of(&self.master_model, &st)) {
+            (Mode::Running, Some(m)) => match seen_state
+                .and_then(|(st, j)| TaskModel::with_jacobian(&self.master_model, &st, j))
+            {
                 Some(master) => {
                     let f_e = self.port.law_environment(f_e, &m.report);
                     let measured =
@@ -666,8 +669,13 @@ impl RemoteSession {
 
         let tau_s = slave_tm.joint_torque(&t2);
         let pre_step = self.ss;
-        let (q_m, qd_m) = seen_state.map_or((Vector2::zeros(), Vector2::zeros()), |st| (st.q, st.qd));
-        let tau_m = self.master_model.chain.jacobian(&q_m).transpose() * force;
+        let (q_m, qd_m) = seen_state.map_or((Vector2::zeros(), Vector2::zeros()), |(st, _)| (st.q, st.qd));
+        // τ_m = Jᵀ(q_m) F, with the J the inverse kinematics already computed at q_m (the
+        // same bits as J afresh); zero torque without a master state.
+        let tau_m = match seen_state {
+            Some((_, j)) => j.transpose() * force,
+            None => self.master_model.chain.jacobian(&q_m).transpose() * force,
+        };
         let (xi, xi_full) = xi_d.unwrap_or(([x_m[0], x_m[1]], [x_m[0], x_m[1], 0.0, 0.0]));
         // A driven slave moves by itself; `tau_s` is its command.
         if !self.is_driven() {

@@ -150,9 +150,13 @@ pub const SINGULAR_SIN: f64 = 1e-3;
 
 /// J and J⁻¹ at `q`, or None within [`SINGULAR_SIN`] of the elbow singularity.
 fn jacobian_and_inverse<A: Arm<2> + ?Sized>(arm: &A, q: &Vector2<f64>) -> Option<(Matrix2<f64>, Matrix2<f64>)> {
-    let chain = arm.chain();
-    let j = chain.jacobian(q);
-    let [l1, l2] = chain.lengths;
+    inverse_if_regular(arm, arm.chain().jacobian(q))
+}
+
+/// `j` (the arm's J at some q) and its inverse, or None within [`SINGULAR_SIN`] of the elbow
+/// singularity.
+fn inverse_if_regular<A: Arm<2> + ?Sized>(arm: &A, j: Matrix2<f64>) -> Option<(Matrix2<f64>, Matrix2<f64>)> {
+    let [l1, l2] = arm.chain().lengths;
     if j.determinant().abs() < SINGULAR_SIN * l1 * l2 {
         return None;
     }
@@ -190,8 +194,15 @@ impl ContactModel {
 
 impl TaskModel {
     pub fn of<A: Arm<2> + ?Sized>(arm: &A, s: &ArmState<2>) -> Option<Self> {
+        Self::with_jacobian(arm, s, arm.chain().jacobian(&s.q))
+    }
+
+    /// [`TaskModel::of`] given J at `s.q`, for a caller that has it already (the served
+    /// master's inverse kinematics needs it for q̇): the same model to the bit, one Jacobian
+    /// less.
+    pub fn with_jacobian<A: Arm<2> + ?Sized>(arm: &A, s: &ArmState<2>, j: Matrix2<f64>) -> Option<Self> {
         let chain = arm.chain();
-        let (j, a) = jacobian_and_inverse(arm, &s.q)?;
+        let (j, a) = inverse_if_regular(arm, j)?;
         let jd = chain.jacobian_dot(&s.q, &s.qd);
         let m = arm.mass_matrix(&s.q);
         let mdot = arm.mass_matrix_dot(&s.q, &s.qd);
@@ -244,6 +255,20 @@ mod tests {
                     (tm, c) => prop_assert!(false, "singular for one only: {:?} vs {:?}", tm.is_some(), c.is_some()),
                 }
             }
+        }
+    }
+
+    proptest! {
+        /// Given J, the task model is the one computed from the state alone, to the bit.
+        #[test]
+        fn a_task_model_given_its_jacobian_is_the_same_to_the_bit(
+            q1 in -3.0f64..3.0, q2 in -3.0f64..3.0, qd1 in -5.0f64..5.0, qd2 in -5.0f64..5.0,
+        ) {
+            let arm = Wam2::thesis();
+            let s = ArmState { q: Vector2::new(q1, q2), qd: Vector2::new(qd1, qd2) };
+            let given = TaskModel::with_jacobian(&arm, &s, arm.chain().jacobian(&s.q));
+            // Compared as printed: -0.0 and 0.0 differ there, as their bits do.
+            prop_assert_eq!(format!("{given:?}"), format!("{:?}", TaskModel::of(&arm, &s)));
         }
     }
 

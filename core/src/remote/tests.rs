@@ -52,6 +52,37 @@ fn remote_core_reproduces_the_headless_session() {
     }
 }
 
+/// τ_m, the joint torque a master arm needs to render the force (the recording's `tau_m`),
+/// is Jᵀ(q_m) F to the bit in every mode: from the law's own task model while it runs (one
+/// Jacobian less a tick), from J afresh in the safe state, on a held sample and before the
+/// law resumes.
+#[test]
+fn the_masters_joint_torque_is_its_jacobians_transpose_times_the_force_to_the_bit() {
+    for name in ["umif-assist", "mif-assist"] {
+        let mut sc = builtin(name);
+        sc.run.duration = 2.0;
+        let ticks = headless(&sc);
+        let mut remote = RemoteSession::new(&sc, WatchdogConfig::default_for(sc.run.rate_hz)).unwrap();
+        let arm = sc.master.arm();
+        let (mut safe, mut running) = (0, 0);
+        for (i, t) in ticks.iter().enumerate() {
+            // Silent from 0.5 s to 0.6 s: the watchdog trips, the force ramps down, the law
+            // resumes after.
+            let silent = (500..600).contains(&i);
+            let r = remote.tick((!silent).then(|| input(t))).unwrap();
+            let want =
+                teleop_plants::Arm::chain(&arm).jacobian(&Vector2::from(r.q_m)).transpose() * Vector2::from(r.force);
+            assert_eq!(r.tau_m, <[f64; 2]>::from(want), "{name}: tick {i}");
+            if r.safe_state {
+                safe += 1
+            } else {
+                running += 1
+            }
+        }
+        assert!(safe > 10 && running > 1500, "{name}: {safe} safe, {running} running ticks");
+    }
+}
+
 /// Every 10th sample lost (10 % loss): the law runs on the held, extrapolated sample, each
 /// hold is counted, and coordination degrades but stays within 5 mm (measured 2.7 mm, against
 /// 0.14 mm with no loss, over t > 2 s).
