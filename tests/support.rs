@@ -123,10 +123,16 @@ pub fn deadlines_missed(missed: u64, of: u64) {
     MISSED.with(|m| m.set(m.get().max(percent)));
 }
 
-/// [`deadlines_missed`] with a served session's servo thread: its overruns among its ticks.
+/// [`deadlines_missed`] with a served session's servo threads: the worst thread's overruns
+/// among its ticks (an idle thread's punctual ticks must not dilute a busy one's late ones).
 pub fn servo_deadlines_missed(srv: &teleop_server::serve::Server) {
-    let stats = srv.servo_stats();
-    deadlines_missed(stats.overruns, stats.ticks);
+    let worst = srv
+        .servo_thread_stats()
+        .into_iter()
+        .map(|t| (t.overruns, t.ticks))
+        .max_by(|a, b| (a.0 as f64 / a.1.max(1) as f64).total_cmp(&(b.0 as f64 / b.1.max(1) as f64)))
+        .unwrap_or((0, 0));
+    deadlines_missed(worst.0, worst.1);
 }
 
 thread_local! {

@@ -4,10 +4,11 @@
 //! (`servo_net`). Admission places a session on the least loaded thread (by the budget's
 //! estimates, `teleop_core::control::budget`); its state is that thread's alone. The slots
 //! are shared (the network and control threads find a session by its slot whichever thread
-//! runs it); each thread has its own command queue, counters and socket. On a servo thread: no allocation, no locks, no logging; the only blocking call is the sleep to
-//! the next deadline (its sends are `sendmmsg` with `MSG_DONTWAIT`: what the kernel cannot take
-//! at once is counted, not waited for). Sessions arrive boxed (allocated by the control thread) and leave through
-//! a graveyard queue so that they are freed elsewhere.
+//! runs it); each thread has its own command queue, counters and socket. On a servo thread:
+//! no allocation, no locks, no logging; the only blocking call is the sleep to the next
+//! deadline (its sends are `sendmmsg` with `MSG_DONTWAIT`: what the kernel cannot take at
+//! once is counted, not waited for). Sessions arrive boxed (allocated by the control thread)
+//! and leave through a graveyard queue so that they are freed elsewhere.
 //!
 //! A session's master may be a local device and its slave an arm driver, both on shared-memory
 //! blackboards (`crate::shm`, through `servo_io`) that this thread reads and writes itself — a few atomic
@@ -278,13 +279,6 @@ pub struct ServoTotals {
     pub compute: teleop_core::metrics::Histogram,
 }
 
-impl ServoTotals {
-    /// Ticks each thread ran (the most of any: they all tick at the same rate).
-    pub fn ticks_per_thread(&self) -> u64 {
-        self.ticks.div_ceil(self.threads.max(1) as u64)
-    }
-}
-
 /// One servo thread's own: its command queue and counters.
 pub struct ServoThread {
     pub commands: ArrayQueue<Command>,
@@ -374,6 +368,11 @@ impl ServoStats {
 }
 
 impl ServoTotals {
+    /// Ticks a thread ran, on average (rounded up): they all tick at the same rate.
+    pub fn ticks_per_thread(&self) -> u64 {
+        self.ticks.div_ceil(self.threads.max(1) as u64)
+    }
+
     /// Adds another thread's (or threads') totals.
     pub fn add(&mut self, o: &ServoTotals) {
         self.threads += o.threads;
