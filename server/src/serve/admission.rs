@@ -183,7 +183,7 @@ fn let_go(st: &State, slot: usize) {
             tracing::warn!(
                 slot,
                 "servo thread {} has not let go of slot {slot} after a second",
-                s.held_by.load(Ordering::Relaxed) - 1
+                s.held_by.load(Ordering::Relaxed).saturating_sub(1)
             );
             return;
         }
