@@ -52,7 +52,8 @@ impl<const N: usize, const N2: usize> Mif<N, N2> {
     pub fn step(&mut self, m: &Measured<N>, h: f64) -> LawOutput<N, N2> {
         let g = self.gains;
         let xi = self.target.xi;
-        let xi_dot = self.target.xi_dot();
+        let now = self.target.now();
+        let xi_dot = now.xi_dot;
         let x: SVector<f64, N2> = s_mul(&m.x_m, &m.x_s);
         let xd: SVector<f64, N2> = s_mul(&m.xd_m, &m.xd_s);
         let zero = SVector::<f64, N>::zeros();
@@ -67,7 +68,7 @@ impl<const N: usize, const N2: usize> Mif<N, N2> {
         let (t1, t2) = split::<N, N2>(&st_mul_stacked::<N, N2>(&t_bar));
 
         // The target is driven by the measured F = F_H + F_E (4.21), held over the tick.
-        self.target.advance(&(m.f_h + m.f_e), h);
+        self.target.advance_at(&now, &(m.f_h + m.f_e), h);
 
         let (e11, e12) = split::<N, N2>(&e1);
         LawOutput { t1, t2, e11, e12, xi, xi_dot, xi_d: stack::<N, N2>(&xi, &zero), f_hat: SVector::zeros(), e2 }

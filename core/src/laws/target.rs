@@ -67,15 +67,16 @@ impl<const K: usize> Target<K> {
         Vector2::new(xi[0], xi[1])
     }
 
-    /// γ [φ(ξ_p); 0].
-    fn field_term(&self, xi: &SVector<f64, K>) -> SVector<f64, K> {
-        let mut v = SVector::zeros();
-        if self.params.assist {
-            let p = self.params.field.phi(&Self::position(xi));
-            v[0] = p[0];
-            v[1] = p[1];
+    /// φ(ξ_p) and γ [φ(ξ_p); 0] (both zero with γ = 0): φ once for both ξ̇_d and ∫φ.
+    fn field_at(&self, xi: &SVector<f64, K>) -> (Vector2<f64>, SVector<f64, K>) {
+        let mut field = SVector::<f64, K>::zeros();
+        if !self.params.assist {
+            return (Vector2::zeros(), field);
         }
-        v
+        let phi = self.params.field.phi(&Self::position(xi));
+        field[0] = phi[0];
+        field[1] = phi[1];
+        (phi, field)
     }
 
     fn lambda_of(&self, xi: &SVector<f64, K>, phi_int: &Vector2<f64>) -> SVector<f64, K> {
@@ -92,11 +93,9 @@ impl<const K: usize> Target<K> {
         phi_int: &Vector2<f64>,
         u: &SVector<f64, K>,
     ) -> Rates<K> {
-        let p = &self.params;
-        let lambda = self.lambda_of(xi, phi_int);
-        let eta_dot = (u - p.b_t.component_mul(eta) - p.k_t.component_mul(&lambda)).component_div(&p.m_t);
-        let phi = if p.assist { p.field.phi(&Self::position(xi)) } else { Vector2::zeros() };
-        Rates { xi: self.field_term(xi) + eta, eta: eta_dot, phi }
+        let (phi, field) = self.field_at(xi);
+        let eta_dot = self.eta_rate(xi, eta, phi_int, u);
+        Rates { xi: field + eta, eta: eta_dot, phi }
     }
 
     /// Switches γ at a tick boundary without a jump in λ_d: the integral γ∫φ accumulated so far
@@ -119,21 +118,48 @@ impl<const K: usize> Target<K> {
         self.lambda_of(&self.xi, &self.phi_int)
     }
 
+    /// φ(ξ_p) and ξ̇_d at the current state, for a tick that needs them several times (ξ̇_d,
+    /// d/dt φ, the first RK4 stage): φ is most of the target's cost, so a law evaluates it once
+    /// a tick through this and passes it on. Every method taking a [`TargetNow`] gives the
+    /// same bits as its plain form.
+    pub fn now(&self) -> TargetNow<K> {
+        let (phi, field) = self.field_at(&self.xi);
+        TargetNow { phi, xi_dot: field + self.eta }
+    }
+
     /// ξ̇_d now (exact, from (4.20)/(4.48)).
     pub fn xi_dot(&self) -> SVector<f64, K> {
-        self.field_term(&self.xi) + self.eta
+        self.now().xi_dot
+    }
+
+    /// η̇_d under drive `u` from (4.21)/(4.49) (φ does not enter it).
+    fn eta_rate(
+        &self,
+        xi: &SVector<f64, K>,
+        eta: &SVector<f64, K>,
+        phi_int: &Vector2<f64>,
+        u: &SVector<f64, K>,
+    ) -> SVector<f64, K> {
+        let p = &self.params;
+        let lambda = self.lambda_of(xi, phi_int);
+        (u - p.b_t.component_mul(eta) - p.k_t.component_mul(&lambda)).component_div(&p.m_t)
     }
 
     /// η̇_d now under drive `u` (exact, from (4.21)/(4.49)).
     pub fn eta_dot(&self, u: &SVector<f64, K>) -> SVector<f64, K> {
-        self.rates(&self.xi, &self.eta, &self.phi_int, u).eta
+        self.eta_rate(&self.xi, &self.eta, &self.phi_int, u)
     }
 
     /// γ d/dt [φ(ξ_p); 0] now (exact).
     pub fn field_term_dot(&self) -> SVector<f64, K> {
+        self.field_term_dot_at(&self.now())
+    }
+
+    /// [`Self::field_term_dot`] given [`Self::now`].
+    pub fn field_term_dot_at(&self, now: &TargetNow<K>) -> SVector<f64, K> {
         let mut v = SVector::zeros();
         if self.params.assist {
-            let xd = self.xi_dot();
+            let xd = now.xi_dot;
             let d = self.params.field.phi_dot(&Self::position(&self.xi), &Vector2::new(xd[0], xd[1]));
             v[0] = d[0];
             v[1] = d[1];
@@ -148,8 +174,13 @@ impl<const K: usize> Target<K> {
 
     /// Advances the target from t_k to t_k + h with the drive `u` held (RK4).
     pub fn advance(&mut self, u: &SVector<f64, K>, h: f64) {
+        self.advance_at(&self.now(), u, h)
+    }
+
+    /// [`Self::advance`] given [`Self::now`], the first stage's φ and ξ̇_d.
+    pub fn advance_at(&mut self, now: &TargetNow<K>, u: &SVector<f64, K>, h: f64) {
         let (x0, e0, p0) = (self.xi, self.eta, self.phi_int);
-        let k1 = self.rates(&x0, &e0, &p0, u);
+        let k1 = Rates { xi: now.xi_dot, eta: self.eta_rate(&x0, &e0, &p0, u), phi: now.phi };
         let k2 = self.rates(&(x0 + k1.xi * (h / 2.0)), &(e0 + k1.eta * (h / 2.0)), &(p0 + k1.phi * (h / 2.0)), u);
         let k3 = self.rates(&(x0 + k2.xi * (h / 2.0)), &(e0 + k2.eta * (h / 2.0)), &(p0 + k2.phi * (h / 2.0)), u);
         let k4 = self.rates(&(x0 + k3.xi * h), &(e0 + k3.eta * h), &(p0 + k3.phi * h), u);
@@ -157,6 +188,13 @@ impl<const K: usize> Target<K> {
         self.eta = e0 + (k1.eta + k2.eta * 2.0 + k3.eta * 2.0 + k4.eta) * (h / 6.0);
         self.phi_int = p0 + (k1.phi + k2.phi * 2.0 + k3.phi * 2.0 + k4.phi) * (h / 6.0);
     }
+}
+
+/// φ(ξ_p) and ξ̇_d of a target at one state ([`Target::now`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TargetNow<const K: usize> {
+    pub phi: Vector2<f64>,
+    pub xi_dot: SVector<f64, K>,
 }
 
 #[cfg(test)]

@@ -68,7 +68,8 @@ impl<const N: usize, const N2: usize> Umif<N, N2> {
         let nbar: SVector<f64, N2> = st_mul(&models.n1, &models.n2);
 
         let xi_d = self.target.xi;
-        let xi_d_dot = self.target.xi_dot();
+        let now = self.target.now();
+        let xi_d_dot = now.xi_dot;
         let (xi1, xi2) = split::<N, N2>(&xi_d);
         let (xi1_dot, xi2_dot) = split::<N, N2>(&xi_d_dot);
         let zero = SVector::<f64, N>::zeros();
@@ -85,9 +86,9 @@ impl<const N: usize, const N2: usize> Umif<N, N2> {
         let impedance = p.b_t.component_mul(&self.target.eta) + p.k_t.component_mul(&self.target.lambda());
         // u = M_T M̄⁻¹ F̂, so that M_T η̇ = u − B_T η − K_T λ  ⇔  η̇ = M̄⁻¹F̂ − M_T⁻¹(B_T η + K_T λ).
         let u = p.m_t.component_mul(&(mbar_inv * f_hat));
-        let xi_ddot = self.target.xi_ddot(&u);
+        let field_dot = self.target.field_term_dot_at(&now);
+        let xi_ddot = field_dot + self.target.eta_dot(&u);
         let (_, xi2_ddot) = split::<N, N2>(&xi_ddot);
-        let field_dot = self.target.field_term_dot();
 
         let t1_bar = mbar_dot * e1_dot + mbar_dot * e1 * g.alpha + mbar * e1_dot * g.alpha;
         let t_bar = t1_bar - mbar * impedance.component_div(&p.m_t) - mbar * stack::<N, N2>(&zero, &xi2_ddot)
@@ -95,7 +96,7 @@ impl<const N: usize, const N2: usize> Umif<N, N2> {
             + mbar * field_dot;
         let (t1, t2) = split::<N, N2>(&st_mul_stacked::<N, N2>(&t_bar));
 
-        self.target.advance(&u, h);
+        self.target.advance_at(&now, &u, h);
 
         let (e11, e12) = split::<N, N2>(&e1);
         Ok(LawOutput { t1, t2, e11, e12, xi: xi1, xi_dot: xi1_dot, xi_d, f_hat, e2 })
