@@ -317,7 +317,7 @@ pub fn delayed_core(sc: &teleop_core::sim::Scenario, d: Delays, a: f64, b: f64) 
             renders_force: true,
         });
         let tm = teleop_plants::TaskModel::of(&arm, &s).unwrap();
-        let f_e = sc.environment.force(t, &arm, &s, &tm.contact());
+        let f_e = sc.environment.force(t, &tm.contact());
         measured.push_back(SlaveMeasurement { seq: k + 1, q: s.q, qd: s.qd, f_e: Some(f_e) });
         let m = (to_servo.len() > d.master).then(|| to_servo.pop_front()).flatten();
         let sm = (measured.len() > d.slave).then(|| measured.pop_front()).flatten();
@@ -334,7 +334,7 @@ pub fn delayed_core(sc: &teleop_core::sim::Scenario, d: Delays, a: f64, b: f64) 
         if forces.len() > d.force {
             force = forces.pop_front().unwrap();
         }
-        s = teleop_core::sim::session::step_slave(&arm, &sc.environment, step_cfg, &s, t, h, &tau).unwrap();
+        s = teleop_core::sim::session::step_slave(&arm, &sc.environment, step_cfg, &s, t, h, &tau, None).unwrap();
         assert!(master.step(force, h));
     }
     max

@@ -49,7 +49,7 @@ use crate::sim::scenario::{LawConfig, Scenario};
 use crate::sim::session::{models_of, step_slave, Law, SimError, RUNAWAY_JOINT_SPEED};
 use nalgebra::{Matrix2, Vector2};
 use teleop_plants::environment::Environment;
-use teleop_plants::{ArmState, StepConfig, TaskModel, Wam2};
+use teleop_plants::{ArmState, LinkAngles, PlanarChain, StepConfig, TaskModel, Wam2};
 
 /// One master sample as the servo loop uses it (already decoded and validated).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -289,6 +289,16 @@ pub const RESYNC_TOL: f64 = 2e-3;
 /// through the slave's own model, critically damped, T₂ = M₂(ω²(x_hold − x_s) − 2ω ẋ_s) + N₂.
 const HOLD_BANDWIDTH: f64 = 20.0;
 
+/// The served master's joints for one sample: its state from the inverse kinematics, the link
+/// angles' sines and cosines and J there, each computed once a tick and shared by q̇, the
+/// task model and τ_m = Jᵀ F.
+#[derive(Clone, Copy, Debug)]
+struct MasterJoints {
+    state: ArmState<2>,
+    angles: LinkAngles<f64, 2>,
+    j: Matrix2<f64>,
+}
+
 #[derive(Clone)]
 pub struct RemoteSession {
     h: f64,
@@ -485,11 +495,12 @@ impl RemoteSession {
 
     /// The master's joint state for a sample (inverse kinematics on the session's elbow
     /// branch) and its J there, or None if the arm cannot be there.
-    fn master_state_at(&self, s: &MasterInput) -> Option<(ArmState<2>, Matrix2<f64>)> {
+    fn master_state_at(&self, s: &MasterInput) -> Option<MasterJoints> {
         let q = self.master_model.chain.inverse(&s.x, self.elbow)?;
-        let j = self.master_model.chain.jacobian(&q);
+        let angles = PlanarChain::angles(&q);
+        let j = self.master_model.chain.jacobian_at(&angles);
         let qd = j.try_inverse()? * s.xd;
-        Some((ArmState { q, qd }, j))
+        Some(MasterJoints { state: ArmState { q, qd }, angles, j })
     }
 
     /// One servo tick with the newest master sample, if a new one arrived since the last tick.
@@ -605,7 +616,7 @@ impl RemoteSession {
                 self.stats.resumes += 1;
             }
         }
-        let f_e = slave_f_e.unwrap_or_else(|| self.env.force(t, &self.slave, &self.ss, &slave_tm.contact()));
+        let f_e = slave_f_e.unwrap_or_else(|| self.env.force(t, &slave_tm.contact()));
         self.port.environment(f_e);
 
         let w = HOLD_BANDWIDTH;
@@ -616,7 +627,7 @@ impl RemoteSession {
         let mut xi_d: Option<([f64; 2], [f64; 4])> = None;
         let (force, t2, e11, e12, f_hat, master) = match (self.mode, seen) {
             (Mode::Running, Some(m)) => match seen_state
-                .and_then(|(st, j)| TaskModel::with_jacobian(&self.master_model, &st, j))
+                .and_then(|mj| TaskModel::with_jacobian_at(&self.master_model, &mj.state, &mj.angles, mj.j))
             {
                 Some(master) => {
                     let f_e = self.port.law_environment(f_e, &m.report);
@@ -669,19 +680,22 @@ impl RemoteSession {
 
         let tau_s = slave_tm.joint_torque(&t2);
         let pre_step = self.ss;
-        let (q_m, qd_m) = seen_state.map_or((Vector2::zeros(), Vector2::zeros()), |(st, _)| (st.q, st.qd));
+        let (q_m, qd_m) = seen_state.map_or((Vector2::zeros(), Vector2::zeros()), |mj| (mj.state.q, mj.state.qd));
         // τ_m = Jᵀ(q_m) F, with the J the inverse kinematics already computed at q_m (the
         // same bits as J afresh); zero torque without a master state.
         let tau_m = match seen_state {
-            Some((_, j)) => j.transpose() * force,
+            Some(mj) => mj.j.transpose() * force,
             None => self.master_model.chain.jacobian(&q_m).transpose() * force,
         };
         let (xi, xi_full) = xi_d.unwrap_or(([x_m[0], x_m[1]], [x_m[0], x_m[1], 0.0, 0.0]));
         // A driven slave moves by itself; `tau_s` is its command.
         if !self.is_driven() {
             let dt = self.h / self.substeps as f64;
+            // The first stage is the read's state at the read's time: its Jᵀ F_E is known.
+            let mut first = Some(slave_tm.jacobian.transpose() * f_e);
             for i in 0..self.substeps {
-                self.ss = step_slave(&self.slave, &self.env, self.step_cfg, &self.ss, t + i as f64 * dt, dt, &tau_s)?;
+                let ti = t + i as f64 * dt;
+                self.ss = step_slave(&self.slave, &self.env, self.step_cfg, &self.ss, ti, dt, &tau_s, first.take())?;
             }
         }
         if self.ss.qd.amax() > RUNAWAY_JOINT_SPEED {

@@ -5,7 +5,7 @@
 //! and its task-space form (4.1)–(4.2), M_x(x) ẍ + N_x(x, ẋ) = T + F, with x the end-effector
 //! position of a planar arm.
 
-use crate::kinematics::PlanarChain;
+use crate::kinematics::{LinkAngles, PlanarChain};
 use crate::linalg::{seed, sgn_vec};
 use crate::Real;
 use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
@@ -100,6 +100,24 @@ pub trait Arm<const N: usize> {
         self.coriolis_matrix(q, qd) * qd + self.gravity(q)
     }
 
+    /// M(q), Ṁ(q, q̇) and C(q, q̇) q̇ + g(q) at one state: each the same to the bit as from
+    /// its own method. An arm whose terms share trigonometry (all of them are functions of the
+    /// same sines and cosines) overrides this and [`Arm::mass_and_bias`] to compute it once: the
+    /// task model asks for all three of each state, every integrator stage for two.
+    fn inertia_and_bias(
+        &self,
+        q: &SVector<f64, N>,
+        qd: &SVector<f64, N>,
+    ) -> (SMatrix<f64, N, N>, SMatrix<f64, N, N>, SVector<f64, N>) {
+        (self.mass_matrix(q), self.mass_matrix_dot(q, qd), self.bias_torque(q, qd))
+    }
+
+    /// M(q) and C(q, q̇) q̇ + g(q), what the integrator needs of a state: [`Arm::inertia_and_bias`]
+    /// without Ṁ.
+    fn mass_and_bias(&self, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> (SMatrix<f64, N, N>, SVector<f64, N>) {
+        (self.mass_matrix(q), self.bias_torque(q, qd))
+    }
+
     fn kinetic_energy(&self, s: &ArmState<N>) -> f64 {
         0.5 * s.qd.dot(&(self.mass_matrix(&s.q) * s.qd))
     }
@@ -113,11 +131,23 @@ pub fn christoffel_coriolis<A: Arm<N> + ?Sized, const N: usize>(
     q: &SVector<f64, N>,
     qd: &SVector<f64, N>,
 ) -> SMatrix<f64, N, N> {
-    let mdot = arm.mass_matrix_dot(q, qd);
+    christoffel_from(|dir| arm.mass_matrix_dot(q, dir), qd)
+}
+
+/// [`christoffel_coriolis`] from `dm(v)` = Σ_k ∂M/∂q_k v_k at the state's q, the directional
+/// derivative of M (Ṁ along v = q̇, ∂M/∂q_j along the unit vector e_j): for an arm that has
+/// it cheaper than by dual numbers.
+pub fn christoffel_from<const N: usize>(
+    dm: impl Fn(&SVector<f64, N>) -> SMatrix<f64, N, N>,
+    qd: &SVector<f64, N>,
+) -> SMatrix<f64, N, N> {
+    let mdot = dm(qd);
     // g[:, j] = ∂M/∂q_j · q̇
     let mut g = SMatrix::<f64, N, N>::zeros();
     for j in 0..N {
-        let col = arm.mass_matrix_partial(q, j) * qd;
+        let mut e = SVector::<f64, N>::zeros();
+        e[j] = 1.0;
+        let col = dm(&e) * qd;
         g.set_column(j, &col);
     }
     (mdot + g - g.transpose()) * 0.5
@@ -133,6 +163,8 @@ pub fn christoffel_coriolis<A: Arm<N> + ?Sized, const N: usize>(
 /// so that M_x ẍ + N_x = T + F_ext with joint torque τ = Jᵀ T.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TaskModel {
+    /// M(q), the joint-space inertia the task model was built from.
+    pub mass: Matrix2<f64>,
     pub x: Vector2<f64>,
     pub xd: Vector2<f64>,
     pub jacobian: Matrix2<f64>,
@@ -147,11 +179,6 @@ pub struct TaskModel {
 /// refused: the arm is at or near its elbow singularity, where M_x grows as 1/sin² q₂ (at 1e-3
 /// already a million times M).
 pub const SINGULAR_SIN: f64 = 1e-3;
-
-/// J and J⁻¹ at `q`, or None within [`SINGULAR_SIN`] of the elbow singularity.
-fn jacobian_and_inverse<A: Arm<2> + ?Sized>(arm: &A, q: &Vector2<f64>) -> Option<(Matrix2<f64>, Matrix2<f64>)> {
-    inverse_if_regular(arm, arm.chain().jacobian(q))
-}
 
 /// `j` (the arm's J at some q) and its inverse, or None within [`SINGULAR_SIN`] of the elbow
 /// singularity.
@@ -170,6 +197,8 @@ fn inverse_if_regular<A: Arm<2> + ?Sized>(arm: &A, j: Matrix2<f64>) -> Option<(M
 /// of the task model of the same state (unit-tested), so a session's outputs do not change.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ContactModel {
+    /// M(q) (joint space): the thesis' F_E (4.75) is built of it.
+    pub mass: Matrix2<f64>,
     pub x: Vector2<f64>,
     pub xd: Vector2<f64>,
     pub jacobian: Matrix2<f64>,
@@ -180,10 +209,17 @@ pub struct ContactModel {
 impl ContactModel {
     /// None where [`TaskModel::of`] is None: at or near the elbow singularity.
     pub fn of<A: Arm<2> + ?Sized>(arm: &A, s: &ArmState<2>) -> Option<Self> {
-        let (j, a) = jacobian_and_inverse(arm, &s.q)?;
-        let m_x = a.transpose() * arm.mass_matrix(&s.q) * a;
+        Self::with_inertia(arm, s, arm.mass_matrix(&s.q))
+    }
+
+    /// [`ContactModel::of`] given M(`s.q`), for the integrator, whose stage has it already.
+    pub fn with_inertia<A: Arm<2> + ?Sized>(arm: &A, s: &ArmState<2>, mass: Matrix2<f64>) -> Option<Self> {
+        let angles = PlanarChain::angles(&s.q);
+        let (j, a) = inverse_if_regular(arm, arm.chain().jacobian_at(&angles))?;
+        let m_x = a.transpose() * mass * a;
         Some(Self {
-            x: arm.chain().end_effector(&s.q),
+            mass,
+            x: arm.chain().end_effector_at(&angles),
             xd: j * s.qd,
             jacobian: j,
             jacobian_inv: a,
@@ -194,26 +230,38 @@ impl ContactModel {
 
 impl TaskModel {
     pub fn of<A: Arm<2> + ?Sized>(arm: &A, s: &ArmState<2>) -> Option<Self> {
-        Self::with_jacobian(arm, s, arm.chain().jacobian(&s.q))
+        let angles = PlanarChain::angles(&s.q);
+        Self::with_jacobian_at(arm, s, &angles, arm.chain().jacobian_at(&angles))
     }
 
     /// [`TaskModel::of`] given J at `s.q`, for a caller that has it already (the served
     /// master's inverse kinematics needs it for q̇): the same model to the bit, one Jacobian
     /// less.
     pub fn with_jacobian<A: Arm<2> + ?Sized>(arm: &A, s: &ArmState<2>, j: Matrix2<f64>) -> Option<Self> {
+        Self::with_jacobian_at(arm, s, &PlanarChain::angles(&s.q), j)
+    }
+
+    /// [`TaskModel::with_jacobian`] given also the link angles' cosines and sines at `s.q`
+    /// (which J was built of): x and J̇ come from them, the same to the bit.
+    pub fn with_jacobian_at<A: Arm<2> + ?Sized>(
+        arm: &A,
+        s: &ArmState<2>,
+        angles: &LinkAngles<f64, 2>,
+        j: Matrix2<f64>,
+    ) -> Option<Self> {
         let chain = arm.chain();
         let (j, a) = inverse_if_regular(arm, j)?;
-        let jd = chain.jacobian_dot(&s.q, &s.qd);
-        let m = arm.mass_matrix(&s.q);
-        let mdot = arm.mass_matrix_dot(&s.q, &s.qd);
+        let jd = chain.jacobian_dot_at(angles, &s.qd);
+        let (m, mdot, bias) = arm.inertia_and_bias(&s.q, &s.qd);
         let ad = -a * jd * a;
         let m_x = a.transpose() * m * a;
         let m_x_dot = ad.transpose() * m * a + a.transpose() * mdot * a + a.transpose() * m * ad;
         let fr = arm.friction();
-        let h = arm.bias_torque(&s.q, &s.qd) + fr.viscous_torque(&s.qd) + fr.coulomb_torque(&s.qd);
+        let h = bias + fr.viscous_torque(&s.qd) + fr.coulomb_torque(&s.qd);
         let n_x = a.transpose() * h - m_x * (jd * s.qd);
         Some(Self {
-            x: chain.end_effector(&s.q),
+            mass: m,
+            x: chain.end_effector_at(angles),
             xd: j * s.qd,
             jacobian: j,
             jacobian_inv: a,
@@ -230,7 +278,14 @@ impl TaskModel {
 
     /// What an environment's force needs of this state.
     pub fn contact(&self) -> ContactModel {
-        ContactModel { x: self.x, xd: self.xd, jacobian: self.jacobian, jacobian_inv: self.jacobian_inv, m_x: self.m_x }
+        ContactModel {
+            mass: self.mass,
+            x: self.x,
+            xd: self.xd,
+            jacobian: self.jacobian,
+            jacobian_inv: self.jacobian_inv,
+            m_x: self.m_x,
+        }
     }
 }
 

@@ -15,7 +15,7 @@
 //! the forcing, at the target's resonance (1 rad/s with M_T = B_T = K_T = I), moves the desired
 //! trajectory by tens of centimetres — comparable to the 0.2 m circle. See docs/DESIGN.md.
 
-use crate::arm::{Arm, ArmState, ContactModel};
+use crate::arm::ContactModel;
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
@@ -42,11 +42,12 @@ impl ThesisForce {
         0.1
     }
 
-    pub fn force<A: Arm<2>>(&self, t: f64, arm: &A, s: &ArmState<2>, tm: &ContactModel) -> Vector2<f64> {
+    /// F_E at time `t` for the slave state `at` describes.
+    pub fn force(&self, t: f64, at: &ContactModel) -> Vector2<f64> {
         let w = Vector2::new(-t.sin(), -t.cos()) * self.scale;
         match self.space {
-            ForceSpace::Joint => tm.jacobian_inv.transpose() * (arm.mass_matrix(&s.q) * w),
-            ForceSpace::Task => tm.m_x * w,
+            ForceSpace::Joint => at.jacobian_inv.transpose() * (at.mass * w),
+            ForceSpace::Task => at.m_x * w,
         }
     }
 }
@@ -104,11 +105,11 @@ pub struct Environment {
 }
 
 impl Environment {
-    /// F_E at time t for the slave in state `s` (`tm` of that state).
-    pub fn force<A: Arm<2>>(&self, t: f64, arm: &A, s: &ArmState<2>, tm: &ContactModel) -> Vector2<f64> {
-        let mut f = self.thesis_force.map_or(Vector2::zeros(), |e| e.force(t, arm, s, tm));
+    /// F_E at time t for the slave state `at` describes.
+    pub fn force(&self, t: f64, at: &ContactModel) -> Vector2<f64> {
+        let mut f = self.thesis_force.map_or(Vector2::zeros(), |e| e.force(t, at));
         for c in &self.contacts {
-            f += c.force(&tm.x, &tm.xd);
+            f += c.force(&at.x, &at.xd);
         }
         f
     }
@@ -117,6 +118,7 @@ impl Environment {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::arm::{Arm, ArmState};
     use crate::wam2::Wam2;
 
     #[test]
@@ -143,7 +145,7 @@ mod tests {
         let tm = crate::TaskModel::of(&arm, &s).unwrap();
         let e = ThesisForce { scale: 0.1, space: ForceSpace::Joint };
         let t = 0.7;
-        let fe = e.force(t, &arm, &s, &tm.contact());
+        let fe = e.force(t, &tm.contact());
         // Jᵀ F_E must give back the printed joint torque 0.1 M₂ [−sin t, −cos t]ᵀ.
         let tau = arm.mass_matrix(&s.q) * Vector2::new(-t.sin(), -t.cos()) * 0.1;
         assert!((tm.jacobian.transpose() * fe - tau).norm() < 1e-12);

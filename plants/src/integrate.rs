@@ -66,8 +66,20 @@ pub fn smooth_acceleration<A: Arm<N>, const N: usize>(
     s: &ArmState<N>,
     tau: &SVector<f64, N>,
 ) -> Option<SVector<f64, N>> {
-    let rhs = tau - arm.bias_torque(&s.q, &s.qd) - arm.friction().viscous_torque(&s.qd);
-    nalgebra::Cholesky::new(arm.mass_matrix(&s.q)).map(|c| c.solve(&rhs))
+    let (m, bias) = arm.mass_and_bias(&s.q, &s.qd);
+    acceleration_of(arm, s, m, &bias, tau)
+}
+
+/// M⁻¹ (τ − C q̇ − g − F_v q̇) given M and C q̇ + g at `s`.
+fn acceleration_of<A: Arm<N>, const N: usize>(
+    arm: &A,
+    s: &ArmState<N>,
+    m: SMatrix<f64, N, N>,
+    bias: &SVector<f64, N>,
+    tau: &SVector<f64, N>,
+) -> Option<SVector<f64, N>> {
+    let rhs = tau - bias - arm.friction().viscous_torque(&s.qd);
+    nalgebra::Cholesky::new(m).map(|c| c.solve(&rhs))
 }
 
 /// Advances `s` by `h` seconds from time `t`. `ext(t, state)` returns the external joint torque
@@ -86,15 +98,40 @@ where
     A: Arm<N>,
     E: Fn(f64, &ArmState<N>) -> SVector<f64, N>,
 {
+    step_with(arm, cfg, s, t, h, input, |t, st: &ArmState<N>, _: &SMatrix<f64, N, N>| ext(t, st), None)
+}
+
+/// [`step`] for an external torque that needs the stage's joint inertia (`ext(t, state, M)`,
+/// M computed once a stage for the dynamics and passed on), and whose first stage's value the
+/// caller may know already: `first_ext`, when given, must be `ext(t, s, M(s.q))` — the read of
+/// the same state at the same time computed it — and the step is then the same to the bit
+/// with one evaluation of `ext` less.
+#[allow(clippy::too_many_arguments)]
+pub fn step_with<A, E, const N: usize>(
+    arm: &A,
+    cfg: impl Into<StepConfig>,
+    s: &ArmState<N>,
+    t: f64,
+    h: f64,
+    input: &StepInput<N>,
+    ext: E,
+    first_ext: Option<SVector<f64, N>>,
+) -> Option<ArmState<N>>
+where
+    A: Arm<N>,
+    E: Fn(f64, &ArmState<N>, &SMatrix<f64, N, N>) -> SVector<f64, N>,
+{
     let cfg: StepConfig = cfg.into();
     let sgn_friction = cfg.coulomb == CoulombModel::Sgn;
-    let acc = |t: f64, st: &ArmState<N>| {
-        let mut tau = input.tau + ext(t, st);
+    let acc_given = |t: f64, st: &ArmState<N>, known: Option<SVector<f64, N>>| {
+        let (m, bias) = arm.mass_and_bias(&st.q, &st.qd);
+        let mut tau = input.tau + known.unwrap_or_else(|| ext(t, st, &m));
         if sgn_friction {
             tau -= arm.friction().coulomb_torque(&st.qd);
         }
-        smooth_acceleration(arm, st, &tau)
+        acceleration_of(arm, st, m, &bias, &tau)
     };
+    let acc = |t: f64, st: &ArmState<N>| acc_given(t, st, None);
     let coulomb = |free: &ArmState<N>| {
         if sgn_friction {
             Some(SVector::zeros())
@@ -104,7 +141,7 @@ where
     };
     let next = match cfg.integrator {
         Integrator::Rk4 => {
-            let k1v = acc(t, s)?;
+            let k1v = acc_given(t, s, first_ext)?;
             let k1q = s.qd;
             let s2 = ArmState { q: s.q + k1q * (h / 2.0), qd: s.qd + k1v * (h / 2.0) };
             let k2v = acc(t + h / 2.0, &s2)?;
@@ -134,7 +171,7 @@ where
             ArmState { q, qd }
         }
         Integrator::SemiImplicitEuler => {
-            let a = acc(t, s)?;
+            let a = acc_given(t, s, first_ext)?;
             let free = ArmState { q: s.q, qd: s.qd + a * h };
             let dv = coulomb(&free)?;
             let qd = free.qd + dv;
@@ -216,6 +253,35 @@ pub fn coulomb_velocity_change<A: Arm<N>, const N: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A first stage's external torque handed in is that stage's, not an approximation: the
+    /// step is the same to the bit as computing it, and a different value changes the step.
+    #[test]
+    fn a_known_first_stage_torque_gives_the_same_step_to_the_bit() {
+        use crate::wam2::Wam2;
+        let arm = Wam2::thesis();
+        let ext = |t: f64, st: &ArmState<2>, m: &SMatrix<f64, 2, 2>| -> SVector<f64, 2> {
+            m * SVector::<f64, 2>::new((3.0 * t).sin() - st.q[0], st.qd[1].cos()) * 0.7
+        };
+        let input = StepInput { tau: SVector::<f64, 2>::new(0.4, -0.3) };
+        for integrator in [Integrator::Rk4, Integrator::SemiImplicitEuler] {
+            for coulomb in [CoulombModel::StickSlip, CoulombModel::Sgn] {
+                let cfg = StepConfig { integrator, coulomb };
+                for &(q, qd, t) in &[([-0.78, 1.74], [0.2, -0.9], 0.37), ([0.1, -2.0], [0.0, 0.0], 4.0)] {
+                    let s = ArmState { q: SVector::from(q), qd: SVector::from(qd) };
+                    let first = ext(t, &s, &arm.mass_matrix(&s.q));
+                    let computed = step_with(&arm, cfg, &s, t, 1e-3, &input, ext, None).unwrap();
+                    let given = step_with(&arm, cfg, &s, t, 1e-3, &input, ext, Some(first)).unwrap();
+                    assert_eq!(format!("{computed:?}"), format!("{given:?}"), "{cfg:?}");
+                    // (At rest, stick–slip friction holds the arm against either torque.)
+                    if s.qd.norm() > 0.0 {
+                        let off = step_with(&arm, cfg, &s, t, 1e-3, &input, ext, Some(first * 1.5)).unwrap();
+                        assert_ne!(off, computed, "{cfg:?}: the given first stage was not used");
+                    }
+                }
+            }
+        }
+    }
     use crate::wam2::{CoriolisForm, Wam2};
     use nalgebra::Vector2;
 

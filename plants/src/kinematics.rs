@@ -8,6 +8,14 @@
 use crate::Real;
 use nalgebra::{SMatrix, SVector, Vector2};
 
+/// cos θᵢ and sin θᵢ of a chain's absolute link angles at one configuration
+/// ([`PlanarChain::angles`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LinkAngles<D, const N: usize> {
+    pub cos: [D; N],
+    pub sin: [D; N],
+}
+
 /// A planar chain of `N` revolute joints, link `i` of length `lengths[i]`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PlanarChain<const N: usize> {
@@ -30,15 +38,27 @@ impl<const N: usize> PlanarChain<N> {
         th
     }
 
+    /// Cosines and sines of the absolute link angles at `q`: what every point, Jacobian and J̇
+    /// of the chain is built of. Computing them once per state, not once per term, is most of
+    /// the cost of a two-link model (each θᵢ appears in every column of J up to link i).
+    pub fn angles<D: Real>(q: &SVector<D, N>) -> LinkAngles<D, N> {
+        let th = Self::absolute_angles(q);
+        LinkAngles { cos: th.map(|t| t.cos()), sin: th.map(|t| t.sin()) }
+    }
+
     /// Position of the point at fraction `s ∈ [0, 1]` along link `link` (0 = its joint,
     /// 1 = the next joint or the end effector).
     pub fn point<D: Real>(&self, q: &SVector<D, N>, link: usize, s: f64) -> Vector2<D> {
-        let th = Self::absolute_angles(q);
+        self.point_at(&Self::angles(q), link, s)
+    }
+
+    /// [`Self::point`] from the angles' cosines and sines.
+    pub fn point_at<D: Real>(&self, a: &LinkAngles<D, N>, link: usize, s: f64) -> Vector2<D> {
         let mut p = Vector2::new(D::zero(), D::zero());
-        for (i, &t) in th.iter().enumerate().take(link + 1) {
+        for i in 0..=link {
             let l = if i == link { self.lengths[i] * s } else { self.lengths[i] };
-            p[0] += t.cos() * l;
-            p[1] += t.sin() * l;
+            p[0] += a.cos[i] * l;
+            p[1] += a.sin[i] * l;
         }
         p
     }
@@ -46,13 +66,17 @@ impl<const N: usize> PlanarChain<N> {
     /// Jacobian ∂p/∂q of the point at fraction `s` along link `link` (columns beyond the link
     /// are zero: those joints do not move it).
     pub fn point_jacobian<D: Real>(&self, q: &SVector<D, N>, link: usize, s: f64) -> SMatrix<D, 2, N> {
-        let th = Self::absolute_angles(q);
+        self.point_jacobian_at(&Self::angles(q), link, s)
+    }
+
+    /// [`Self::point_jacobian`] from the angles' cosines and sines.
+    pub fn point_jacobian_at<D: Real>(&self, a: &LinkAngles<D, N>, link: usize, s: f64) -> SMatrix<D, 2, N> {
         let mut j = SMatrix::<D, 2, N>::zeros();
         for k in 0..=link {
-            for (i, &t) in th.iter().enumerate().take(link + 1).skip(k) {
+            for i in k..=link {
                 let l = if i == link { self.lengths[i] * s } else { self.lengths[i] };
-                j[(0, k)] -= t.sin() * l;
-                j[(1, k)] += t.cos() * l;
+                j[(0, k)] -= a.sin[i] * l;
+                j[(1, k)] += a.cos[i] * l;
             }
         }
         j
@@ -66,14 +90,24 @@ impl<const N: usize> PlanarChain<N> {
         link: usize,
         s: f64,
     ) -> SMatrix<f64, 2, N> {
-        let th = Self::absolute_angles(q);
+        self.point_jacobian_dot_at(&Self::angles(q), qd, link, s)
+    }
+
+    /// [`Self::point_jacobian_dot`] from the angles' cosines and sines.
+    pub fn point_jacobian_dot_at(
+        &self,
+        a: &LinkAngles<f64, N>,
+        qd: &SVector<f64, N>,
+        link: usize,
+        s: f64,
+    ) -> SMatrix<f64, 2, N> {
         let thd = Self::absolute_angles(qd);
         let mut jd = SMatrix::<f64, 2, N>::zeros();
         for k in 0..=link {
-            for i in k..=link {
+            for (i, &w) in thd.iter().enumerate().take(link + 1).skip(k) {
                 let l = if i == link { self.lengths[i] * s } else { self.lengths[i] };
-                jd[(0, k)] -= th[i].cos() * thd[i] * l;
-                jd[(1, k)] -= th[i].sin() * thd[i] * l;
+                jd[(0, k)] -= a.cos[i] * w * l;
+                jd[(1, k)] -= a.sin[i] * w * l;
             }
         }
         jd
@@ -90,6 +124,18 @@ impl<const N: usize> PlanarChain<N> {
 
     pub fn jacobian_dot(&self, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> SMatrix<f64, 2, N> {
         self.point_jacobian_dot(q, qd, N - 1, 1.0)
+    }
+
+    pub fn end_effector_at<D: Real>(&self, a: &LinkAngles<D, N>) -> Vector2<D> {
+        self.point_at(a, N - 1, 1.0)
+    }
+
+    pub fn jacobian_at<D: Real>(&self, a: &LinkAngles<D, N>) -> SMatrix<D, 2, N> {
+        self.point_jacobian_at(a, N - 1, 1.0)
+    }
+
+    pub fn jacobian_dot_at(&self, a: &LinkAngles<f64, N>, qd: &SVector<f64, N>) -> SMatrix<f64, 2, N> {
+        self.point_jacobian_dot_at(a, qd, N - 1, 1.0)
     }
 
     /// Positions of the base, every joint and the end effector: `N + 1` points after the base.
@@ -190,6 +236,49 @@ mod tests {
             // Joints beyond the link feel nothing.
             for k in link + 1..3 {
                 assert_eq!(tau[k], 0.0);
+            }
+        }
+    }
+
+    /// Sines and cosines once per angle give every term the same bits as one sine or cosine per
+    /// term (the formulation before), so a session's outputs do not move.
+    #[test]
+    fn shared_angles_give_the_per_term_bits() {
+        fn per_term<const N: usize>(
+            c: &PlanarChain<N>,
+            q: &SVector<f64, N>,
+            qd: &SVector<f64, N>,
+            link: usize,
+            s: f64,
+        ) -> (Vector2<f64>, SMatrix<f64, 2, N>, SMatrix<f64, 2, N>) {
+            let th = PlanarChain::<N>::absolute_angles(q);
+            let thd = PlanarChain::<N>::absolute_angles(qd);
+            let len = |i: usize| if i == link { c.lengths[i] * s } else { c.lengths[i] };
+            let mut p = Vector2::zeros();
+            let (mut j, mut jd) = (SMatrix::<f64, 2, N>::zeros(), SMatrix::<f64, 2, N>::zeros());
+            for (i, t) in th.iter().enumerate().take(link + 1) {
+                p[0] += t.cos() * len(i);
+                p[1] += t.sin() * len(i);
+            }
+            for k in 0..=link {
+                for i in k..=link {
+                    j[(0, k)] -= th[i].sin() * len(i);
+                    j[(1, k)] += th[i].cos() * len(i);
+                    jd[(0, k)] -= th[i].cos() * thd[i] * len(i);
+                    jd[(1, k)] -= th[i].sin() * thd[i] * len(i);
+                }
+            }
+            (p, j, jd)
+        }
+        let c = PlanarChain::new([0.4, 0.3, 0.2]);
+        for &(q, qd) in &[([0.3, -0.7, 1.1], [0.5, 1.5, -2.0]), ([-2.9, 3.1, -0.01], [-4.0, 0.0, 7.5])] {
+            let (q, qd) = (SVector::<f64, 3>::from(q), SVector::<f64, 3>::from(qd));
+            for link in 0..3 {
+                for &s in &[0.5, 1.0] {
+                    let shared =
+                        (c.point(&q, link, s), c.point_jacobian(&q, link, s), c.point_jacobian_dot(&q, &qd, link, s));
+                    assert_eq!(format!("{shared:?}"), format!("{:?}", per_term(&c, &q, &qd, link, s)));
+                }
             }
         }
     }

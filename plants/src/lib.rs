@@ -32,7 +32,7 @@ pub mod wam3;
 
 pub use arm::{Arm, ArmState, ContactModel, Friction, TaskModel};
 pub use integrate::{CoulombModel, Integrator, StepConfig, StepInput};
-pub use kinematics::PlanarChain;
+pub use kinematics::{LinkAngles, PlanarChain};
 pub use master::SimMaster;
 pub use planar::{LinkParams, PlanarArm};
 pub use wam2::{CoriolisForm, Wam2};

@@ -4,7 +4,7 @@
 
 use crate::integrate::{step, StepInput};
 use crate::operator::{Hand, HandTarget, Operator};
-use crate::{ArmState, StepConfig, Wam2};
+use crate::{ArmState, PlanarChain, StepConfig, Wam2};
 use nalgebra::{SVector, Vector2};
 
 pub struct SimMaster {
@@ -49,8 +49,9 @@ impl SimMaster {
         let tau = j.transpose() * Vector2::from(t1);
         let (arm, hand) = (&self.arm, &self.hand);
         let ext = |tt: f64, st: &ArmState<2>| -> SVector<f64, 2> {
-            let j = arm.chain.jacobian(&st.q);
-            j.transpose() * hand.force(tt, &arm.chain.end_effector(&st.q), &(j * st.qd))
+            let angles = PlanarChain::angles(&st.q);
+            let j = arm.chain.jacobian_at(&angles);
+            j.transpose() * hand.force(tt, &arm.chain.end_effector_at(&angles), &(j * st.qd))
         };
         match step(&self.arm, self.cfg, &self.state, self.t, h, &StepInput { tau }, ext) {
             Some(s) => {

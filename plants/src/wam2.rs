@@ -95,6 +95,32 @@ impl Wam2 {
         Matrix2::new(-s * qd[1], -s * (qd[0] + qd[1]), s * qd[0], 0.0)
     }
 
+    /// The printed inertia from sin q₄ (what [`Arm::mass_matrix_generic`] computes for `f64`).
+    fn inertia(&self, sin_q4: f64) -> Matrix2<f64> {
+        let m12 = sin_q4 * self.p2 + self.p3;
+        Matrix2::new(sin_q4 * (2.0 * self.p2) + self.p1, m12, m12, self.p3)
+    }
+
+    /// Σ_k ∂M/∂q_k v_k from cos q₄: the dual-number derivative of the printed inertia written
+    /// out operation for operation (sin(q₄ + v₄ε) = sin q₄ + v₄ cos q₄ ε, then the same products),
+    /// so that it is the generic path's Ṁ to the bit at the cost of one cosine.
+    fn inertia_derivative(&self, cos_q4: f64, v: &SVector<f64, 2>) -> Matrix2<f64> {
+        let e = v[1] * cos_q4;
+        let m12 = e * self.p2;
+        Matrix2::new(e * (2.0 * self.p2), m12, m12, 0.0)
+    }
+
+    /// M, Ṁ and C q̇ from one sine and cosine of q₄.
+    fn terms(&self, q: &SVector<f64, 2>, qd: &SVector<f64, 2>) -> (Matrix2<f64>, Matrix2<f64>, Vector2<f64>) {
+        let (sin_q4, cos_q4) = q[1].sin_cos();
+        let dm = |v: &SVector<f64, 2>| self.inertia_derivative(cos_q4, v);
+        let c = match self.coriolis {
+            CoriolisForm::Christoffel => crate::arm::christoffel_from(dm, qd),
+            CoriolisForm::Printed => self.printed_coriolis(q, qd),
+        };
+        (self.inertia(sin_q4), dm(qd), c * qd + self.gravity(q))
+    }
+
     /// The Christoffel C of the printed inertia in closed form (cross-checks the generic
     /// derivation).
     pub fn consistent_coriolis_closed_form(&self, q: &SVector<f64, 2>, qd: &SVector<f64, 2>) -> Matrix2<f64> {
@@ -120,11 +146,31 @@ impl Arm<2> for Wam2 {
         &self.friction
     }
 
+    fn mass_matrix_dot(&self, q: &SVector<f64, 2>, qd: &SVector<f64, 2>) -> Matrix2<f64> {
+        self.inertia_derivative(q[1].cos(), qd)
+    }
+
     fn coriolis_matrix(&self, q: &SVector<f64, 2>, qd: &SVector<f64, 2>) -> Matrix2<f64> {
         match self.coriolis {
-            CoriolisForm::Christoffel => crate::arm::christoffel_coriolis(self, q, qd),
+            CoriolisForm::Christoffel => {
+                let cos_q4 = q[1].cos();
+                crate::arm::christoffel_from(|v| self.inertia_derivative(cos_q4, v), qd)
+            }
             CoriolisForm::Printed => self.printed_coriolis(q, qd),
         }
+    }
+
+    fn inertia_and_bias(
+        &self,
+        q: &SVector<f64, 2>,
+        qd: &SVector<f64, 2>,
+    ) -> (Matrix2<f64>, Matrix2<f64>, Vector2<f64>) {
+        self.terms(q, qd)
+    }
+
+    fn mass_and_bias(&self, q: &SVector<f64, 2>, qd: &SVector<f64, 2>) -> (Matrix2<f64>, Vector2<f64>) {
+        let (m, _, bias) = self.terms(q, qd);
+        (m, bias)
     }
 }
 
@@ -154,6 +200,31 @@ mod tests {
                                                      w1 in -5.0..5.0f64, w4 in -5.0..5.0f64) {
             let arm = Wam2::thesis();
             prop_assert!(skew_defect(&arm, &Vector2::new(q1, q4), &Vector2::new(w1, w4)) < 1e-12);
+        }
+
+        /// The closed-form Ṁ, C and bias are the dual-number path's to the bit (the integrator
+        /// and the task model use them; a session's outputs must not move by a bit).
+        #[test]
+        fn closed_form_terms_are_the_dual_number_paths_to_the_bit(q1 in -3.2..3.2f64, q4 in -10.0..10.0f64,
+                                                                   w1 in -5.0..5.0f64, w4 in -5.0..5.0f64) {
+            for form in [CoriolisForm::Christoffel, CoriolisForm::Printed] {
+                let arm = Wam2::thesis().with_coriolis(form);
+                let (q, qd) = (Vector2::new(q1, q4), Vector2::new(w1, w4));
+                let dual_dm = |v: &Vector2<f64>| arm.mass_matrix_generic(&crate::linalg::seed(&q, v)).map(|d| d.eps);
+                let c = match form {
+                    CoriolisForm::Christoffel => crate::arm::christoffel_from(dual_dm, &qd),
+                    CoriolisForm::Printed => arm.printed_coriolis(&q, &qd),
+                };
+                let (m, mdot, bias) = arm.inertia_and_bias(&q, &qd);
+                // Compared as printed: -0.0 and 0.0 differ there, as their bits do.
+                let bits = |x: &dyn std::fmt::Debug| format!("{x:?}");
+                prop_assert_eq!(bits(&m), bits(&arm.mass_matrix_generic(&q)));
+                prop_assert_eq!(bits(&mdot), bits(&dual_dm(&qd)));
+                prop_assert_eq!(bits(&arm.mass_matrix_dot(&q, &qd)), bits(&dual_dm(&qd)));
+                prop_assert_eq!(bits(&arm.coriolis_matrix(&q, &qd)), bits(&c));
+                prop_assert_eq!(bits(&bias), bits(&(c * qd + arm.gravity(&q))));
+                prop_assert_eq!(bits(&arm.mass_and_bias(&q, &qd)), bits(&(m, bias)));
+            }
         }
 
         #[test]

@@ -285,8 +285,7 @@ pub fn run_driver(args: &SimArgs) -> Result<SimReport> {
         } else {
             hold = None;
         }
-        let f_e =
-            TaskModel::of(&arm, &s).map_or(Vector2::zeros(), |tm| sc.environment.force(t, &arm, &s, &tm.contact()));
+        let f_e = TaskModel::of(&arm, &s).map_or(Vector2::zeros(), |tm| sc.environment.force(t, &tm.contact()));
         if !run.stalled(t) {
             let mut m = ArmStateMsg::at(r.published + 1, clock.now_ns(), &[s.q[0], s.q[1]]);
             m.qd[..2].copy_from_slice(&[s.qd[0], s.qd[1]]);
@@ -295,7 +294,7 @@ pub fn run_driver(args: &SimArgs) -> Result<SimReport> {
             end.state.write(m);
             r.published += 1;
         }
-        s = teleop_core::sim::session::step_slave(&arm, &sc.environment, step_cfg, &s, t, clock.h, &tau)
+        s = teleop_core::sim::session::step_slave(&arm, &sc.environment, step_cfg, &s, t, clock.h, &tau, None)
             .map_err(|e| SimError::Diverged { what: "arm", why: e.to_string() })?;
         r.ticks += 1;
         clock.sleep_until_tick(k + 1);

@@ -10,11 +10,11 @@
 
 use super::scenario::{LawConfig, Scenario};
 use crate::laws::{LawOutput, Measured, Mif, MifGains, Models, PassivityIntegral, TargetParams, Umif, UmifGains};
-use nalgebra::{SVector, Vector2};
+use nalgebra::{Matrix2, SVector, Vector2};
 use teleop_plants::environment::Environment;
-use teleop_plants::integrate::{step, StepInput};
+use teleop_plants::integrate::{step_with, StepInput};
 use teleop_plants::operator::Hand;
-use teleop_plants::{ArmState, ContactModel, StepConfig, TaskModel, Wam2};
+use teleop_plants::{ArmState, ContactModel, PlanarChain, StepConfig, TaskModel, Wam2};
 
 /// The law of a session, monomorphised for the planar two-link case (n = 2, 2n = 4).
 #[derive(Clone, Copy, Debug)]
@@ -109,9 +109,11 @@ pub fn models_of(master: &TaskModel, slave: &TaskModel) -> Models<2> {
 
 /// Integrates the slave one (sub)step under the held torque `tau` and the environment's force,
 /// evaluated at every integrator stage from the stage's [`ContactModel`] (not a whole task
-/// model: its derivatives and bias were a third of a session's tick, unused here). A slave at
-/// its singularity has none; its F_E is zero for that stage and the next read stops the
-/// session as singular.
+/// model: its derivatives and bias were a third of a session's tick, unused here), built with
+/// the stage's M. A slave at its singularity has none; its F_E is zero for that stage and the
+/// next read stops the session as singular. `first_ext`: Jᵀ F_E at (`t`, `ss`) when the read
+/// computed it (see [`step_with`]).
+#[allow(clippy::too_many_arguments)]
 pub fn step_slave(
     slave: &Wam2,
     env: &Environment,
@@ -120,14 +122,15 @@ pub fn step_slave(
     t: f64,
     dt: f64,
     tau: &SVector<f64, 2>,
+    first_ext: Option<SVector<f64, 2>>,
 ) -> Result<ArmState<2>, SimError> {
-    let ext = |tt: f64, st: &ArmState<2>| -> SVector<f64, 2> {
-        match ContactModel::of(slave, st) {
-            Some(c) => c.jacobian.transpose() * env.force(tt, slave, st, &c),
+    let ext = |tt: f64, st: &ArmState<2>, m: &Matrix2<f64>| -> SVector<f64, 2> {
+        match ContactModel::with_inertia(slave, st, *m) {
+            Some(c) => c.jacobian.transpose() * env.force(tt, &c),
             None => SVector::zeros(),
         }
     };
-    step(slave, cfg, ss, t, dt, &StepInput { tau: *tau }, ext).ok_or(SimError::Diverged(t))
+    step_with(slave, cfg, ss, t, dt, &StepInput { tau: *tau }, ext, first_ext).ok_or(SimError::Diverged(t))
 }
 
 /// Everything sampled at the start of a tick.
@@ -245,7 +248,7 @@ impl Session {
         let master = TaskModel::of(&self.master, &self.ms).ok_or(SimError::Singular("master", t))?;
         let slave = TaskModel::of(&self.slave, &self.ss).ok_or(SimError::Singular("slave", t))?;
         let f_h = self.hand.force(t, &master.x, &master.xd);
-        let f_e = self.env.force(t, &self.slave, &self.ss, &slave.contact());
+        let f_e = self.env.force(t, &slave.contact());
         Ok(Sampled {
             master,
             slave,
@@ -297,16 +300,22 @@ impl Session {
 
         let dt = self.h / self.substeps as f64;
         let (hand, env, master, slave) = (&self.hand, &self.env, &self.master, &self.slave);
+        // The first stage of the first substep is the read's state at the read's time: its
+        // external torques are the read's Jᵀ F_H and Jᵀ F_E.
+        let mut first_m = Some(s.master.jacobian.transpose() * s.measured.f_h);
+        let mut first_s = Some(s.slave.jacobian.transpose() * s.measured.f_e);
         for i in 0..self.substeps {
             let ti = t + i as f64 * dt;
-            let ext_m = |tt: f64, st: &ArmState<2>| -> SVector<f64, 2> {
-                let j = master.chain.jacobian(&st.q);
-                let x = master.chain.end_effector(&st.q);
+            let ext_m = |tt: f64, st: &ArmState<2>, _: &Matrix2<f64>| -> SVector<f64, 2> {
+                let angles = PlanarChain::angles(&st.q);
+                let j = master.chain.jacobian_at(&angles);
+                let x = master.chain.end_effector_at(&angles);
                 j.transpose() * hand.force(tt, &x, &(j * st.qd))
             };
-            self.ms = step(master, self.step_cfg, &self.ms, ti, dt, &StepInput { tau: tau_m }, ext_m)
-                .ok_or(SimError::Diverged(ti))?;
-            self.ss = step_slave(slave, env, self.step_cfg, &self.ss, ti, dt, &tau_s)?;
+            self.ms =
+                step_with(master, self.step_cfg, &self.ms, ti, dt, &StepInput { tau: tau_m }, ext_m, first_m.take())
+                    .ok_or(SimError::Diverged(ti))?;
+            self.ss = step_slave(slave, env, self.step_cfg, &self.ss, ti, dt, &tau_s, first_s.take())?;
         }
         if self.ms.qd.amax() > RUNAWAY_JOINT_SPEED || self.ss.qd.amax() > RUNAWAY_JOINT_SPEED {
             return Err(SimError::Diverged(t));
