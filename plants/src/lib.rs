@@ -27,6 +27,7 @@ pub mod linalg;
 pub mod master;
 pub mod operator;
 pub mod planar;
+pub mod spatial;
 pub mod wam2;
 pub mod wam3;
 

@@ -11,6 +11,7 @@ import sys
 
 import numpy as np
 import pinocchio as pin
+from pin_common import joint_space, state
 
 
 def planar_chain(links, gravity):
@@ -37,11 +38,8 @@ def main():
     data = model.createData()
     out = []
     for st in req["states"]:
-        q = np.array(st["q"], dtype=float)
-        v = np.array(st["v"], dtype=float)
-        m = pin.crba(model, data, q)
-        m = np.triu(m) + np.triu(m, 1).T
-        nle = pin.nonLinearEffects(model, data, q, v)
+        q, v = state(st)
+        m, nle = joint_space(model, data, q, v)
         out.append({"M": m.tolist(), "nle": nle.tolist()})
     json.dump({"pinocchio": pin.__version__, "results": out}, sys.stdout)
 
