@@ -366,6 +366,12 @@ fn flood() {
 /// tick) while the operator's session runs: admission refuses what the servo thread's budget
 /// (and that user's share of it) cannot hold, and the operator's session keeps the servo loop's
 /// overruns of a clean run and its coordination.
+///
+/// One servo thread, so that a credential's share (half of all threads' budgets) is 300 µs a
+/// tick. Since the plants share their trigonometry, a 1000-substep session costs about 550 µs:
+/// with two threads it fits a credential's 600 µs share, and one is admitted beside the
+/// operator's. That is right by the budget, but it is not what this test is about, and on a
+/// two-core machine it leaves the I/O threads no core (BENCHMARKS.md, "Servo threads").
 #[test]
 fn a_user_asking_for_dear_sessions_is_held_to_the_compute_budget() {
     let _rt = teleop_tests::real_time();
@@ -375,6 +381,7 @@ fn a_user_asking_for_dear_sessions_is_held_to_the_compute_budget() {
 fn dear_sessions() {
     let srv = Server::start(ServerConfig {
         metrics: Some("127.0.0.1:0".parse().unwrap()),
+        servo_threads: 1,
         ..ServerConfig::loopback(
             1000.0,
             vec![("operator".into(), SECRET.to_vec()), ("other".into(), b"other-user-secret".to_vec())],
@@ -409,7 +416,7 @@ fn dear_sessions() {
         attacked.1,
         attacked.2
     );
-    assert!(held.len() <= 1, "{} dear sessions admitted: more than one credential's share", held.len());
+    assert!(held.is_empty(), "{} dear sessions admitted within one credential's 300 µs share", held.len());
     assert_eq!(held.len() + refusals.len(), 8);
     assert!(refusals.iter().all(|(_, f)| f.as_deref() == Some("run.plant_substeps")), "{refusals:?}");
     println!("safe state seen: clean {}, beside the dear joins {}", clean.3, attacked.3);
