@@ -123,6 +123,29 @@ pub trait Arm<const N: usize> {
     }
 }
 
+/// What the integrator needs of an arm: M(q), M(q) with the bias C(q, q̇) q̇ + g(q), and the
+/// joint friction. Every planar [`Arm`] has it; a spatial chain
+/// ([`crate::spatial::SpatialChain`]) has it without being planar.
+pub trait JointDynamics<const N: usize> {
+    fn joint_mass_matrix(&self, q: &SVector<f64, N>) -> SMatrix<f64, N, N>;
+    fn joint_mass_and_bias(&self, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> (SMatrix<f64, N, N>, SVector<f64, N>);
+    fn joint_friction(&self) -> &Friction<N>;
+}
+
+impl<A: Arm<N>, const N: usize> JointDynamics<N> for A {
+    fn joint_mass_matrix(&self, q: &SVector<f64, N>) -> SMatrix<f64, N, N> {
+        self.mass_matrix(q)
+    }
+
+    fn joint_mass_and_bias(&self, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> (SMatrix<f64, N, N>, SVector<f64, N>) {
+        self.mass_and_bias(q, qd)
+    }
+
+    fn joint_friction(&self) -> &Friction<N> {
+        self.friction()
+    }
+}
+
 /// Coriolis matrix from the Christoffel symbols of the first kind,
 /// C_ij = Σ_k ½(∂M_ij/∂q_k + ∂M_ik/∂q_j − ∂M_jk/∂q_i) q̇_k
 ///      = ½ Ṁ_ij + ½ (∂M/∂q_j · q̇)_i − ½ (∂M/∂q_i · q̇)_j.

@@ -11,7 +11,7 @@
 //! few N² flops. The result dissipates energy by construction, never produces NaN, and is the
 //! same at 1 kHz and 20 kHz up to O(h).
 
-use crate::arm::{Arm, ArmState};
+use crate::arm::{ArmState, JointDynamics};
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
@@ -61,24 +61,24 @@ pub struct StepInput<const N: usize> {
 const PGS_SWEEPS: usize = 200;
 
 /// Joint acceleration of the smooth dynamics (everything but Coulomb friction).
-pub fn smooth_acceleration<A: Arm<N>, const N: usize>(
+pub fn smooth_acceleration<A: JointDynamics<N> + ?Sized, const N: usize>(
     arm: &A,
     s: &ArmState<N>,
     tau: &SVector<f64, N>,
 ) -> Option<SVector<f64, N>> {
-    let (m, bias) = arm.mass_and_bias(&s.q, &s.qd);
+    let (m, bias) = arm.joint_mass_and_bias(&s.q, &s.qd);
     acceleration_of(arm, s, m, &bias, tau)
 }
 
 /// M⁻¹ (τ − C q̇ − g − F_v q̇) given M and C q̇ + g at `s`.
-fn acceleration_of<A: Arm<N>, const N: usize>(
+fn acceleration_of<A: JointDynamics<N> + ?Sized, const N: usize>(
     arm: &A,
     s: &ArmState<N>,
     m: SMatrix<f64, N, N>,
     bias: &SVector<f64, N>,
     tau: &SVector<f64, N>,
 ) -> Option<SVector<f64, N>> {
-    let rhs = tau - bias - arm.friction().viscous_torque(&s.qd);
+    let rhs = tau - bias - arm.joint_friction().viscous_torque(&s.qd);
     nalgebra::Cholesky::new(m).map(|c| c.solve(&rhs))
 }
 
@@ -95,7 +95,7 @@ pub fn step<A, E, const N: usize>(
     ext: E,
 ) -> Option<ArmState<N>>
 where
-    A: Arm<N>,
+    A: JointDynamics<N>,
     E: Fn(f64, &ArmState<N>) -> SVector<f64, N>,
 {
     step_with(arm, cfg, s, t, h, input, |t, st: &ArmState<N>, _: &SMatrix<f64, N, N>| ext(t, st), None)
@@ -118,16 +118,16 @@ pub fn step_with<A, E, const N: usize>(
     first_ext: Option<SVector<f64, N>>,
 ) -> Option<ArmState<N>>
 where
-    A: Arm<N>,
+    A: JointDynamics<N>,
     E: Fn(f64, &ArmState<N>, &SMatrix<f64, N, N>) -> SVector<f64, N>,
 {
     let cfg: StepConfig = cfg.into();
     let sgn_friction = cfg.coulomb == CoulombModel::Sgn;
     let acc_given = |t: f64, st: &ArmState<N>, known: Option<SVector<f64, N>>| {
-        let (m, bias) = arm.mass_and_bias(&st.q, &st.qd);
+        let (m, bias) = arm.joint_mass_and_bias(&st.q, &st.qd);
         let mut tau = input.tau + known.unwrap_or_else(|| ext(t, st, &m));
         if sgn_friction {
-            tau -= arm.friction().coulomb_torque(&st.qd);
+            tau -= arm.joint_friction().coulomb_torque(&st.qd);
         }
         acceleration_of(arm, st, m, &bias, &tau)
     };
@@ -184,16 +184,16 @@ where
 /// Velocity change Δv = W λ from the Coulomb impulse, |λᵢ| ≤ F_cᵢ h, that brings the free
 /// end-of-step velocity `free.qd` as close to rest as the bounds allow (per-joint maximal
 /// dissipation).
-pub fn coulomb_velocity_change<A: Arm<N>, const N: usize>(
+pub fn coulomb_velocity_change<A: JointDynamics<N> + ?Sized, const N: usize>(
     arm: &A,
     free: &ArmState<N>,
     h: f64,
 ) -> Option<SVector<f64, N>> {
-    let fr = arm.friction();
+    let fr = arm.joint_friction();
     if !fr.has_coulomb() {
         return Some(SVector::zeros());
     }
-    let w = crate::linalg::spd_inverse(&arm.mass_matrix(&free.q))?;
+    let w = crate::linalg::spd_inverse(&arm.joint_mass_matrix(&free.q))?;
     let bound = SVector::<f64, N>::from_fn(|i, _| fr.coulomb[i] * h);
     let mut lambda = SVector::<f64, N>::zeros();
     let mut v = free.qd;
@@ -253,6 +253,7 @@ pub fn coulomb_velocity_change<A: Arm<N>, const N: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::arm::Arm;
 
     /// A first stage's external torque handed in is that stage's, not an approximation: the
     /// step is the same to the bit as computing it, and a different value changes the step.

@@ -204,6 +204,34 @@ impl<const N: usize> SpatialChain<N> {
     }
 }
 
+impl<const N: usize> crate::arm::JointDynamics<N> for SpatialChain<N> {
+    fn joint_mass_matrix(&self, q: &SVector<f64, N>) -> SMatrix<f64, N, N> {
+        self.mass_matrix_generic(q)
+    }
+
+    fn joint_mass_and_bias(&self, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> (SMatrix<f64, N, N>, SVector<f64, N>) {
+        (self.mass_matrix_generic(q), self.bias_torque(q, qd))
+    }
+
+    fn joint_friction(&self) -> &Friction<N> {
+        &self.friction
+    }
+}
+
+impl<const N: usize> SpatialChain<N> {
+    /// Kinetic plus potential energy, ½ q̇ᵀ M q̇ − Σ mᵢ g·cᵢ (cᵢ each body's centre in the base
+    /// frame).
+    pub fn energy(&self, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> f64 {
+        let potential: f64 = self
+            .link_poses(q)
+            .iter()
+            .zip(&self.joints)
+            .map(|((r, p), j)| -j.body.mass * self.gravity.dot(&(r * j.body.com + p)))
+            .sum();
+        0.5 * qd.dot(&(self.mass_matrix_generic(q) * qd)) + potential
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -236,6 +264,42 @@ mod tests {
     fn state() -> impl Strategy<Value = (SVector<f64, 4>, SVector<f64, 4>)> {
         (prop::array::uniform4(-3.0..3.0f64), prop::array::uniform4(-3.0..3.0f64))
             .prop_map(|(q, v)| (SVector::from(q), SVector::from(v)))
+    }
+
+    /// The unforced, frictionless WAM swinging under gravity for 5 s, integrated by the plants'
+    /// RK4: its energy (kinetic plus potential) drifts by what RK4's truncation error allows and
+    /// no more. The drift shrinks at RK4's order when the step halves (measured: 1.4e-5 J at
+    /// 1 kHz, 4.3e-7 J at 2 kHz, of a 5.4 J total), which an inconsistent model (a bias that is
+    /// not M's Christoffel terms, a gravity that is not the potential's gradient) cannot do.
+    #[test]
+    fn the_wam_swinging_under_gravity_conserves_energy_at_rk4s_order() {
+        use crate::integrate::{step, Integrator, StepInput};
+        use crate::ArmState;
+        let w = wam4().chain;
+        let start = ArmState {
+            q: SVector::<f64, 4>::new(0.3, 0.9, -0.4, 1.4),
+            qd: SVector::<f64, 4>::new(1.0, -0.5, 2.0, 0.0),
+        };
+        let e0 = w.energy(&start.q, &start.qd);
+        let drift = |h: f64| {
+            let (mut s, mut worst) = (start, 0.0f64);
+            for k in 0..(5.0 / h).round() as usize {
+                let zero = |_: f64, _: &ArmState<4>| SVector::<f64, 4>::zeros();
+                s = step(&w, Integrator::Rk4, &s, k as f64 * h, h, &StepInput { tau: SVector::zeros() }, zero)
+                    .expect("step");
+                worst = worst.max((w.energy(&s.q, &s.qd) - e0).abs());
+            }
+            assert!(s.qd.norm() > 0.5, "the arm came to rest: nothing was tested");
+            worst
+        };
+        let (coarse, fine) = (drift(1e-3), drift(5e-4));
+        assert!(coarse < 5e-5, "energy drifted by {coarse:e} J of {e0} J at 1 kHz");
+        // Fourth order would be 16×; at least 8× (third order) from a consistent model.
+        assert!(
+            fine < coarse / 8.0,
+            "halving the step cut the drift only {:.1}× ({coarse:e} → {fine:e} J)",
+            coarse / fine
+        );
     }
 
     proptest! {
@@ -283,9 +347,7 @@ mod tests {
         #[test]
         fn gravity_torque_is_the_potential_energys_gradient((q, _) in state()) {
             let w = wam4().chain;
-            let potential = |q: &SVector<f64, 4>| -> f64 {
-                w.link_poses(q).iter().zip(&w.joints).map(|((r, p), j)| -j.body.mass * w.gravity.dot(&(r * j.body.com + p))).sum()
-            };
+            let potential = |q: &SVector<f64, 4>| w.energy(q, &SVector::zeros());
             let g = w.bias_torque(&q, &SVector::zeros());
             let h = 1e-6;
             for k in 0..4 {
