@@ -130,8 +130,12 @@ pub fn chain_from_urdf<const N: usize>(text: &str, tip: &str, gravity: [f64; 3])
             }
         }
     }
-    let parent_joint: HashMap<&str, &urdf_rs::Joint> =
-        robot.joints.iter().map(|j| (j.child.link.as_str(), j)).collect();
+    let mut parent_joint: HashMap<&str, &urdf_rs::Joint> = HashMap::new();
+    for j in &robot.joints {
+        if parent_joint.insert(j.child.link.as_str(), j).is_some() {
+            return Err(UrdfError::Invalid(format!("link {:?} is the child of two joints", j.child.link)));
+        }
+    }
     let roots: Vec<&str> =
         robot.links.iter().map(|l| l.name.as_str()).filter(|l| !parent_joint.contains_key(l)).collect();
     if roots.len() != 1 {
@@ -159,13 +163,11 @@ pub fn chain_from_urdf<const N: usize>(text: &str, tip: &str, gravity: [f64; 3])
     }
     let lumped = |start: &str| lumped_body(&links, &children, &on_path, start);
 
-    let mut joints = Vec::new();
+    let mut joints: Vec<RevoluteJoint> = Vec::new();
     let mut names = Vec::new();
     let (mut viscous, mut coulomb) = (Vec::new(), Vec::new());
-    // The pose of the frame we are in (the last moving link's, or the base's) and of the
-    // current link within it.
+    // The pose of the current link in the frame of the last moving link (or the base).
     let (mut rot, mut pos) = (Matrix3::identity(), Vector3::zeros());
-    let mut limits = (f64::NEG_INFINITY, f64::INFINITY);
     for j in &path {
         let (r, p) = origin_of(j)?;
         match j.joint_type {
@@ -174,8 +176,7 @@ pub fn chain_from_urdf<const N: usize>(text: &str, tip: &str, gravity: [f64; 3])
                 rot *= r;
                 // The fixed child's mass rides on the last moving link (the base's is ignored).
                 if let Some(last) = joints.last_mut() {
-                    let b: &mut RevoluteJoint = last;
-                    b.body = b.body.joined(&lumped(&j.child.link)?.moved(&rot, &pos));
+                    last.body = last.body.joined(&lumped(&j.child.link)?.moved(&rot, &pos));
                 }
             }
             urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
@@ -184,8 +185,15 @@ pub fn chain_from_urdf<const N: usize>(text: &str, tip: &str, gravity: [f64; 3])
                 if axis.norm() < 1e-9 {
                     return Err(UrdfError::Invalid(format!("joint {:?} has a zero axis", j.name)));
                 }
-                if j.joint_type == urdf_rs::JointType::Revolute {
-                    limits = (j.limit.lower, j.limit.upper);
+                let limits = match j.joint_type {
+                    urdf_rs::JointType::Revolute => (j.limit.lower, j.limit.upper),
+                    _ => (f64::NEG_INFINITY, f64::INFINITY),
+                };
+                if limits.0.is_nan() || limits.1.is_nan() || limits.0 > limits.1 {
+                    return Err(UrdfError::Invalid(format!(
+                        "joint {:?}: limits {} … {} are not a range",
+                        j.name, limits.0, limits.1
+                    )));
                 }
                 joints.push(RevoluteJoint {
                     origin_rot: rot * r,
@@ -205,7 +213,6 @@ pub fn chain_from_urdf<const N: usize>(text: &str, tip: &str, gravity: [f64; 3])
                 viscous.push(damping);
                 coulomb.push(friction);
                 (rot, pos) = (Matrix3::identity(), Vector3::zeros());
-                limits = (f64::NEG_INFINITY, f64::INFINITY);
             }
             ref other => {
                 return Err(UrdfError::JointType { joint: j.name.clone(), kind: format!("{other:?}").to_lowercase() })
@@ -330,6 +337,16 @@ mod tests {
         assert_eq!(err(&two_link(branch, arm, "revolute", "0.5", "0.01"), "tip"), UrdfError::Branch("side_j".into()));
         let orphan = r#"<link name="orphan"/>"#;
         assert_eq!(err(&two_link("", orphan, "revolute", "0.5", "0.01"), "tip"), UrdfError::Roots(2));
+        let twice = r#"<link name="x"/><joint name="again" type="fixed"><parent link="x"/><child link="b"/></joint>"#;
+        match err(&two_link("", twice, "revolute", "0.5", "0.01"), "tip") {
+            UrdfError::Invalid(why) => assert!(why.contains("child of two joints"), "{why}"),
+            other => panic!("a link with two parents: {other:?}"),
+        }
+        let backwards = ok().replace(r#"lower="-2" upper="2""#, r#"lower="2" upper="-2""#);
+        match err(&backwards, "tip") {
+            UrdfError::Invalid(why) => assert!(why.contains("not a range"), "{why}"),
+            other => panic!("limits the wrong way round: {other:?}"),
+        }
         for (mass, ixx, says) in [
             ("-1", "0.01", "negative mass"),
             ("0.5", "-0.5", "not positive semi-definite"),
