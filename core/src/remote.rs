@@ -682,7 +682,8 @@ impl RemoteSession {
         let pre_step = self.ss;
         let (q_m, qd_m) = seen_state.map_or((Vector2::zeros(), Vector2::zeros()), |mj| (mj.state.q, mj.state.qd));
         // τ_m = Jᵀ(q_m) F, with the J the inverse kinematics already computed at q_m (the
-        // same bits as J afresh); zero torque without a master state.
+        // same bits as J afresh). Without a master state q_m reads zero and τ_m is Jᵀ(0) F,
+        // as it always was (F is zero there but while the safe state or the clutch ramps it down).
         let tau_m = match seen_state {
             Some(mj) => mj.j.transpose() * force,
             None => self.master_model.chain.jacobian(&q_m).transpose() * force,

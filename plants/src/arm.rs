@@ -77,13 +77,6 @@ pub trait Arm<const N: usize> {
         self.mass_matrix_generic(&seed(q, qd)).map(|d| d.eps)
     }
 
-    /// ∂M/∂q_k, exact.
-    fn mass_matrix_partial(&self, q: &SVector<f64, N>, k: usize) -> SMatrix<f64, N, N> {
-        let mut e = SVector::<f64, N>::zeros();
-        e[k] = 1.0;
-        self.mass_matrix_dot(q, &e)
-    }
-
     /// C(q, q̇) such that C q̇ is the Coriolis/centripetal torque.
     fn coriolis_matrix(&self, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> SMatrix<f64, N, N> {
         christoffel_coriolis(self, q, qd)
@@ -257,15 +250,9 @@ impl TaskModel {
         Self::with_jacobian_at(arm, s, &angles, arm.chain().jacobian_at(&angles))
     }
 
-    /// [`TaskModel::of`] given J at `s.q`, for a caller that has it already (the served
-    /// master's inverse kinematics needs it for q̇): the same model to the bit, one Jacobian
-    /// less.
-    pub fn with_jacobian<A: Arm<2> + ?Sized>(arm: &A, s: &ArmState<2>, j: Matrix2<f64>) -> Option<Self> {
-        Self::with_jacobian_at(arm, s, &PlanarChain::angles(&s.q), j)
-    }
-
-    /// [`TaskModel::with_jacobian`] given also the link angles' cosines and sines at `s.q`
-    /// (which J was built of): x and J̇ come from them, the same to the bit.
+    /// [`TaskModel::of`] given the link angles at `s.q` and J built of them, for a caller that
+    /// has both already (the served master's inverse kinematics needs J for q̇): the same
+    /// model, one evaluation of each less.
     pub fn with_jacobian_at<A: Arm<2> + ?Sized>(
         arm: &A,
         s: &ArmState<2>,
@@ -333,20 +320,6 @@ mod tests {
                     (tm, c) => prop_assert!(false, "singular for one only: {:?} vs {:?}", tm.is_some(), c.is_some()),
                 }
             }
-        }
-    }
-
-    proptest! {
-        /// Given J, the task model is the one computed from the state alone, to the bit.
-        #[test]
-        fn a_task_model_given_its_jacobian_is_the_same_to_the_bit(
-            q1 in -3.0f64..3.0, q2 in -3.0f64..3.0, qd1 in -5.0f64..5.0, qd2 in -5.0f64..5.0,
-        ) {
-            let arm = Wam2::thesis();
-            let s = ArmState { q: Vector2::new(q1, q2), qd: Vector2::new(qd1, qd2) };
-            let given = TaskModel::with_jacobian(&arm, &s, arm.chain().jacobian(&s.q));
-            // Compared as printed: -0.0 and 0.0 differ there, as their bits do.
-            prop_assert_eq!(format!("{given:?}"), format!("{:?}", TaskModel::of(&arm, &s)));
         }
     }
 

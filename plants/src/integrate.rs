@@ -60,17 +60,8 @@ pub struct StepInput<const N: usize> {
 /// Upper bound on Gauss–Seidel sweeps for the Coulomb impulse (it stops when converged).
 const PGS_SWEEPS: usize = 200;
 
-/// Joint acceleration of the smooth dynamics (everything but Coulomb friction).
-pub fn smooth_acceleration<A: JointDynamics<N> + ?Sized, const N: usize>(
-    arm: &A,
-    s: &ArmState<N>,
-    tau: &SVector<f64, N>,
-) -> Option<SVector<f64, N>> {
-    let (m, bias) = arm.joint_mass_and_bias(&s.q, &s.qd);
-    acceleration_of(arm, s, m, &bias, tau)
-}
-
-/// M⁻¹ (τ − C q̇ − g − F_v q̇) given M and C q̇ + g at `s`.
+/// Joint acceleration of the smooth dynamics (everything but Coulomb friction),
+/// M⁻¹ (τ − C q̇ − g − F_v q̇), given M and C q̇ + g at `s`.
 fn acceleration_of<A: JointDynamics<N> + ?Sized, const N: usize>(
     arm: &A,
     s: &ArmState<N>,
@@ -255,11 +246,13 @@ mod tests {
     use super::*;
     use crate::arm::Arm;
 
+    use crate::wam2::{CoriolisForm, Wam2};
+    use nalgebra::Vector2;
+
     /// A first stage's external torque handed in is that stage's, not an approximation: the
     /// step is the same to the bit as computing it, and a different value changes the step.
     #[test]
     fn a_known_first_stage_torque_gives_the_same_step_to_the_bit() {
-        use crate::wam2::Wam2;
         let arm = Wam2::thesis();
         let ext = |t: f64, st: &ArmState<2>, m: &SMatrix<f64, 2, 2>| -> SVector<f64, 2> {
             m * SVector::<f64, 2>::new((3.0 * t).sin() - st.q[0], st.qd[1].cos()) * 0.7
@@ -283,8 +276,6 @@ mod tests {
             }
         }
     }
-    use crate::wam2::{CoriolisForm, Wam2};
-    use nalgebra::Vector2;
 
     fn no_ext(_: f64, _: &ArmState<2>) -> Vector2<f64> {
         Vector2::zeros()

@@ -110,15 +110,19 @@ impl Wam2 {
         Matrix2::new(e * (2.0 * self.p2), m12, m12, 0.0)
     }
 
+    /// C of the model's [`CoriolisForm`], given cos q₄.
+    fn coriolis_given(&self, cos_q4: f64, q: &SVector<f64, 2>, qd: &SVector<f64, 2>) -> Matrix2<f64> {
+        match self.coriolis {
+            CoriolisForm::Christoffel => crate::arm::christoffel_from(|v| self.inertia_derivative(cos_q4, v), qd),
+            CoriolisForm::Printed => self.printed_coriolis(q, qd),
+        }
+    }
+
     /// M, Ṁ and C q̇ from one sine and cosine of q₄.
     fn terms(&self, q: &SVector<f64, 2>, qd: &SVector<f64, 2>) -> (Matrix2<f64>, Matrix2<f64>, Vector2<f64>) {
         let (sin_q4, cos_q4) = q[1].sin_cos();
-        let dm = |v: &SVector<f64, 2>| self.inertia_derivative(cos_q4, v);
-        let c = match self.coriolis {
-            CoriolisForm::Christoffel => crate::arm::christoffel_from(dm, qd),
-            CoriolisForm::Printed => self.printed_coriolis(q, qd),
-        };
-        (self.inertia(sin_q4), dm(qd), c * qd + self.gravity(q))
+        let c = self.coriolis_given(cos_q4, q, qd);
+        (self.inertia(sin_q4), self.inertia_derivative(cos_q4, qd), c * qd + self.gravity(q))
     }
 
     /// The Christoffel C of the printed inertia in closed form (cross-checks the generic
@@ -151,13 +155,7 @@ impl Arm<2> for Wam2 {
     }
 
     fn coriolis_matrix(&self, q: &SVector<f64, 2>, qd: &SVector<f64, 2>) -> Matrix2<f64> {
-        match self.coriolis {
-            CoriolisForm::Christoffel => {
-                let cos_q4 = q[1].cos();
-                crate::arm::christoffel_from(|v| self.inertia_derivative(cos_q4, v), qd)
-            }
-            CoriolisForm::Printed => self.printed_coriolis(q, qd),
-        }
+        self.coriolis_given(q[1].cos(), q, qd)
     }
 
     fn inertia_and_bias(

@@ -118,18 +118,12 @@ impl<const K: usize> Target<K> {
         self.lambda_of(&self.xi, &self.phi_int)
     }
 
-    /// φ(ξ_p) and ξ̇_d at the current state, for a tick that needs them several times (ξ̇_d,
-    /// d/dt φ, the first RK4 stage): φ is most of the target's cost, so a law evaluates it once
-    /// a tick through this and passes it on. Every method taking a [`TargetNow`] gives the
-    /// same bits as its plain form.
+    /// φ(ξ_p) and ξ̇_d at the current state (ξ̇_d exact, from (4.20)/(4.48)), for a tick that
+    /// needs them several times (ξ̇_d, d/dt φ, the first RK4 stage): φ is most of the target's
+    /// cost, so a law evaluates it once a tick through this and passes it on.
     pub fn now(&self) -> TargetNow<K> {
         let (phi, field) = self.field_at(&self.xi);
         TargetNow { phi, xi_dot: field + self.eta }
-    }
-
-    /// ξ̇_d now (exact, from (4.20)/(4.48)).
-    pub fn xi_dot(&self) -> SVector<f64, K> {
-        self.now().xi_dot
     }
 
     /// η̇_d under drive `u` from (4.21)/(4.49) (φ does not enter it).
@@ -150,13 +144,8 @@ impl<const K: usize> Target<K> {
         self.eta_rate(&self.xi, &self.eta, &self.phi_int, u)
     }
 
-    /// γ d/dt [φ(ξ_p); 0] now (exact).
-    pub fn field_term_dot(&self) -> SVector<f64, K> {
-        self.field_term_dot_at(&self.now())
-    }
-
-    /// [`Self::field_term_dot`] given [`Self::now`].
-    pub fn field_term_dot_at(&self, now: &TargetNow<K>) -> SVector<f64, K> {
+    /// γ d/dt [φ(ξ_p); 0] now (exact), given [`Self::now`].
+    pub fn field_term_dot(&self, now: &TargetNow<K>) -> SVector<f64, K> {
         let mut v = SVector::zeros();
         if self.params.assist {
             let xd = now.xi_dot;
@@ -165,11 +154,6 @@ impl<const K: usize> Target<K> {
             v[1] = d[1];
         }
         v
-    }
-
-    /// ξ̈_d = γ d/dt[φ; 0] + η̇_d under drive `u`.
-    pub fn xi_ddot(&self, u: &SVector<f64, K>) -> SVector<f64, K> {
-        self.field_term_dot() + self.eta_dot(u)
     }
 
     /// Advances the target from t_k to t_k + h with the drive `u` held (RK4).

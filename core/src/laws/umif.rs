@@ -86,7 +86,7 @@ impl<const N: usize, const N2: usize> Umif<N, N2> {
         let impedance = p.b_t.component_mul(&self.target.eta) + p.k_t.component_mul(&self.target.lambda());
         // u = M_T M̄⁻¹ F̂, so that M_T η̇ = u − B_T η − K_T λ  ⇔  η̇ = M̄⁻¹F̂ − M_T⁻¹(B_T η + K_T λ).
         let u = p.m_t.component_mul(&(mbar_inv * f_hat));
-        let field_dot = self.target.field_term_dot_at(&now);
+        let field_dot = self.target.field_term_dot(&now);
         let xi_ddot = field_dot + self.target.eta_dot(&u);
         let (_, xi2_ddot) = split::<N, N2>(&xi_ddot);
 

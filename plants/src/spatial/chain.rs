@@ -119,12 +119,13 @@ impl<const N: usize> SpatialChain<N> {
         let poses = self.link_poses(q);
         let (r, p) = poses[N - 1];
         let x = p + r * lift3::<D>(&self.tool_pos);
-        SMatrix::<D, 3, N>::from_fn(|row, i| {
-            let (ri, pi) = poses[i];
+        let mut j = SMatrix::<D, 3, N>::zeros();
+        for (i, (ri, pi)) in poses.iter().enumerate() {
             // The axis is the same before and after the joint's own rotation.
             let z = ri * lift3::<D>(&self.joints[i].axis);
-            z.cross(&(x - pi))[row]
-        })
+            j.set_column(i, &z.cross(&(x - pi)));
+        }
+        j
     }
 
     /// J̇ along q̇, exact (dual numbers).
@@ -202,6 +203,18 @@ impl<const N: usize> SpatialChain<N> {
     pub fn mass_matrix_dot(&self, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> SMatrix<f64, N, N> {
         self.mass_matrix_generic(&crate::linalg::seed(q, qd)).map(|d| d.eps)
     }
+
+    /// Kinetic plus potential energy, ½ q̇ᵀ M q̇ − Σ mᵢ g·cᵢ (cᵢ each body's centre in the base
+    /// frame).
+    pub fn energy(&self, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> f64 {
+        let potential: f64 = self
+            .link_poses(q)
+            .iter()
+            .zip(&self.joints)
+            .map(|((r, p), j)| -j.body.mass * self.gravity.dot(&(r * j.body.com + p)))
+            .sum();
+        0.5 * qd.dot(&(self.mass_matrix_generic(q) * qd)) + potential
+    }
 }
 
 impl<const N: usize> crate::arm::JointDynamics<N> for SpatialChain<N> {
@@ -215,20 +228,6 @@ impl<const N: usize> crate::arm::JointDynamics<N> for SpatialChain<N> {
 
     fn joint_friction(&self) -> &Friction<N> {
         &self.friction
-    }
-}
-
-impl<const N: usize> SpatialChain<N> {
-    /// Kinetic plus potential energy, ½ q̇ᵀ M q̇ − Σ mᵢ g·cᵢ (cᵢ each body's centre in the base
-    /// frame).
-    pub fn energy(&self, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> f64 {
-        let potential: f64 = self
-            .link_poses(q)
-            .iter()
-            .zip(&self.joints)
-            .map(|((r, p), j)| -j.body.mass * self.gravity.dot(&(r * j.body.com + p)))
-            .sum();
-        0.5 * qd.dot(&(self.mass_matrix_generic(q) * qd)) + potential
     }
 }
 
