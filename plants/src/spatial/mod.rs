@@ -5,10 +5,14 @@
 //! first step of the task-space laws in n = 3.
 
 pub mod chain;
+pub mod environment;
 pub mod models;
+pub mod operator;
 pub mod task;
 pub mod urdf;
 
 pub use chain::{Body, RevoluteJoint, SpatialChain};
+pub use environment::{Environment3, Object3};
+pub use operator::{plane_basis, ForceProfile3, Hand3, HandTarget3, Operator3};
 pub use task::SpatialTaskModel;
 pub use urdf::{chain_from_urdf, UrdfChain, UrdfError};
