@@ -15,7 +15,7 @@
 //! d/dt φ are evaluated exactly with dual numbers (SPEC trap 4). |f| is evaluated as `abs`,
 //! whose derivative sgn(f) is defined everywhere (√(f²) would give 0/0 on the contour).
 
-use nalgebra::{Matrix2, Vector2};
+use nalgebra::{Matrix2, SVector, Vector2};
 use num_dual::Dual64;
 use serde::{Deserialize, Serialize};
 use teleop_plants::Real;
@@ -131,6 +131,35 @@ fn line_normal(direction: [f64; 2]) -> [f64; 2] {
     let n = (direction[0] * direction[0] + direction[1] * direction[1]).sqrt();
     // Chosen so that R∇f = direction: the field runs along the line's direction.
     [direction[1] / n, -direction[0] / n]
+}
+
+/// A velocity field as the target systems (4.20) and (4.48) use it: φ of the position part of
+/// a K-dimensional ξ (its first [`DIM`](Self::DIM) components), padded with zeros to K, and
+/// its exact time derivative along ξ̇.
+pub trait AssistField<const K: usize>: Copy + std::fmt::Debug + PartialEq {
+    /// The components of ξ it acts on: 2 for a planar field, 3 for a spatial one.
+    const DIM: usize;
+    /// [φ(ξ_p); 0].
+    fn phi_of(&self, xi: &SVector<f64, K>) -> SVector<f64, K>;
+    /// [d/dt φ(ξ_p); 0] along ξ̇ (exact).
+    fn phi_dot_of(&self, xi: &SVector<f64, K>, xi_dot: &SVector<f64, K>) -> SVector<f64, K>;
+}
+
+/// Pads a field's value to the target's dimension.
+pub(crate) fn padded<const P: usize, const K: usize>(v: &SVector<f64, P>) -> SVector<f64, K> {
+    let mut o = SVector::<f64, K>::zeros();
+    o.fixed_rows_mut::<P>(0).copy_from(v);
+    o
+}
+
+impl<const K: usize> AssistField<K> for VelocityField {
+    const DIM: usize = 2;
+    fn phi_of(&self, xi: &SVector<f64, K>) -> SVector<f64, K> {
+        padded(&self.phi(&Vector2::new(xi[0], xi[1])))
+    }
+    fn phi_dot_of(&self, xi: &SVector<f64, K>, xd: &SVector<f64, K>) -> SVector<f64, K> {
+        padded(&self.phi_dot(&Vector2::new(xi[0], xi[1]), &Vector2::new(xd[0], xd[1])))
+    }
 }
 
 /// The velocity field (4.76)–(4.77) with its constants.

@@ -9,6 +9,7 @@
 //! it cancels the measured F_H and F_E and drives the combined error with a continuous,
 //! RISE-type integral feedback. See [`super`] for the discretization.
 
+use super::field::{AssistField, VelocityField};
 use super::target::{Target, TargetParams};
 use super::transform::{s_mul, split, st_mul, st_mul_stacked, stack};
 use super::{LawOutput, Measured, RiseIntegrals};
@@ -29,16 +30,17 @@ impl MifGains {
     pub const THESIS: Self = Self { ks: 10.0, beta: 3.0, alpha1: 1.5, alpha2: 1.0 };
 }
 
+/// `F`: the assist field, the thesis' planar one by default.
 #[derive(Clone, Copy, Debug)]
-pub struct Mif<const N: usize, const N2: usize> {
+pub struct Mif<const N: usize, const N2: usize, F = VelocityField> {
     pub gains: MifGains,
-    pub target: Target<N>,
+    pub target: Target<N, F>,
     rise: RiseIntegrals<N2>,
 }
 
-impl<const N: usize, const N2: usize> Mif<N, N2> {
+impl<const N: usize, const N2: usize, F: AssistField<N>> Mif<N, N2, F> {
     /// A law whose target starts at `xi0` (normally the master's start position).
-    pub fn new(gains: MifGains, target: TargetParams<N>, xi0: SVector<f64, N>) -> Self {
+    pub fn new(gains: MifGains, target: TargetParams<N, F>, xi0: SVector<f64, N>) -> Self {
         let () = super::Dims::<N, N2>::OK;
         Self { gains, target: Target::new(target, xi0), rise: RiseIntegrals::new() }
     }

@@ -28,6 +28,7 @@
 //! `docs/STABILITY.md` and `teleop-server sweep`.
 
 pub mod field;
+pub mod field3;
 pub mod mif;
 pub mod passivity;
 pub mod target;
@@ -35,7 +36,8 @@ pub mod trajectory_filter;
 pub mod transform;
 pub mod umif;
 
-pub use field::{Contour, VelocityField};
+pub use field::{AssistField, Contour, VelocityField};
+pub use field3::{SpatialContour, SpatialField};
 pub use mif::{Mif, MifGains};
 pub use passivity::PassivityIntegral;
 pub use target::{Target, TargetParams};

@@ -6,7 +6,9 @@
 //! λ_d = ξ_d − ξ_d(t₀) − γ [∫φ(ξ_p) dτ; 0]                       (4.23) / (4.50), anchored
 //!
 //! with u = F = F_H + F_E for MIF and u = (M̄ M_T⁻¹)⁻¹ F̂ = M_T M̄⁻¹ F̂ for UMIF. The field acts
-//! on the first two components (the planar position ξ_p, or ξ_{1p} of ξ₁ for UMIF).
+//! on the position part of ξ_d, its first [`AssistField::DIM`] components (ξ_p, or ξ_{1p} of
+//! ξ₁ for UMIF): two for the thesis' planar field, three for a spatial one
+//! ([`super::field3::SpatialField`]).
 //!
 //! # The anchor ξ_d(t₀) (a documented deviation)
 //!
@@ -18,27 +20,28 @@
 //! shift of coordinates, Appendices A, C, F), and with γ = 1 and no force, η_d stays zero and
 //! ξ_d flows exactly along φ.
 
-use super::field::VelocityField;
-use nalgebra::{SVector, Vector2};
+use super::field::{AssistField, VelocityField};
+use nalgebra::SVector;
 
 /// Diagonal target impedance and the assist switch γ.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct TargetParams<const K: usize> {
+pub struct TargetParams<const K: usize, F = VelocityField> {
     pub m_t: SVector<f64, K>,
     pub b_t: SVector<f64, K>,
     pub k_t: SVector<f64, K>,
     /// γ = 1 when true (assist on), γ = 0 when false.
     pub assist: bool,
-    pub field: VelocityField,
+    pub field: F,
 }
 
-/// The target system's state: ξ_d, η_d and Φ = ∫ φ(ξ_p) dτ.
+/// The target system's state: ξ_d, η_d and Φ = ∫ φ(ξ_p) dτ (Φ padded with zeros beyond the
+/// field's position part, as φ is).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Target<const K: usize> {
-    pub params: TargetParams<K>,
+pub struct Target<const K: usize, F = VelocityField> {
+    pub params: TargetParams<K, F>,
     pub xi: SVector<f64, K>,
     pub eta: SVector<f64, K>,
-    pub phi_int: Vector2<f64>,
+    pub phi_int: SVector<f64, K>,
     pub anchor: SVector<f64, K>,
 }
 
@@ -46,13 +49,13 @@ pub struct Target<const K: usize> {
 struct Rates<const K: usize> {
     xi: SVector<f64, K>,
     eta: SVector<f64, K>,
-    phi: Vector2<f64>,
+    phi: SVector<f64, K>,
 }
 
-impl<const K: usize> Target<K> {
-    pub fn new(params: TargetParams<K>, xi0: SVector<f64, K>) -> Self {
-        assert!(K >= 2, "the velocity field needs a planar position part");
-        Self { params, xi: xi0, eta: SVector::zeros(), phi_int: Vector2::zeros(), anchor: xi0 }
+impl<const K: usize, F: AssistField<K>> Target<K, F> {
+    pub fn new(params: TargetParams<K, F>, xi0: SVector<f64, K>) -> Self {
+        assert!(K >= F::DIM, "the velocity field needs a position part of {} components", F::DIM);
+        Self { params, xi: xi0, eta: SVector::zeros(), phi_int: SVector::zeros(), anchor: xi0 }
     }
 
     fn gamma(&self) -> f64 {
@@ -63,26 +66,19 @@ impl<const K: usize> Target<K> {
         }
     }
 
-    fn position(xi: &SVector<f64, K>) -> Vector2<f64> {
-        Vector2::new(xi[0], xi[1])
-    }
-
-    /// φ(ξ_p) and γ [φ(ξ_p); 0] (both zero with γ = 0): φ once for both ξ̇_d and ∫φ.
-    fn field_at(&self, xi: &SVector<f64, K>) -> (Vector2<f64>, SVector<f64, K>) {
-        let mut field = SVector::<f64, K>::zeros();
+    /// γ [φ(ξ_p); 0] (zero with γ = 0): φ once for both ξ̇_d and ∫φ.
+    fn field_at(&self, xi: &SVector<f64, K>) -> SVector<f64, K> {
         if !self.params.assist {
-            return (Vector2::zeros(), field);
+            return SVector::zeros();
         }
-        let phi = self.params.field.phi(&Self::position(xi));
-        field[0] = phi[0];
-        field[1] = phi[1];
-        (phi, field)
+        self.params.field.phi_of(xi)
     }
 
-    fn lambda_of(&self, xi: &SVector<f64, K>, phi_int: &Vector2<f64>) -> SVector<f64, K> {
+    fn lambda_of(&self, xi: &SVector<f64, K>, phi_int: &SVector<f64, K>) -> SVector<f64, K> {
         let mut l = xi - self.anchor;
-        l[0] -= self.gamma() * phi_int[0];
-        l[1] -= self.gamma() * phi_int[1];
+        for i in 0..F::DIM {
+            l[i] -= self.gamma() * phi_int[i];
+        }
         l
     }
 
@@ -90,12 +86,12 @@ impl<const K: usize> Target<K> {
         &self,
         xi: &SVector<f64, K>,
         eta: &SVector<f64, K>,
-        phi_int: &Vector2<f64>,
+        phi_int: &SVector<f64, K>,
         u: &SVector<f64, K>,
     ) -> Rates<K> {
-        let (phi, field) = self.field_at(xi);
+        let phi = self.field_at(xi);
         let eta_dot = self.eta_rate(xi, eta, phi_int, u);
-        Rates { xi: field + eta, eta: eta_dot, phi }
+        Rates { xi: phi + eta, eta: eta_dot, phi }
     }
 
     /// Switches γ at a tick boundary without a jump in λ_d: the integral γ∫φ accumulated so far
@@ -106,10 +102,11 @@ impl<const K: usize> Target<K> {
             return;
         }
         if self.params.assist {
-            self.anchor[0] += self.phi_int[0];
-            self.anchor[1] += self.phi_int[1];
+            for i in 0..F::DIM {
+                self.anchor[i] += self.phi_int[i];
+            }
         }
-        self.phi_int = Vector2::zeros();
+        self.phi_int = SVector::zeros();
         self.params.assist = on;
     }
 
@@ -122,8 +119,8 @@ impl<const K: usize> Target<K> {
     /// needs them several times (ξ̇_d, d/dt φ, the first RK4 stage): φ is most of the target's
     /// cost, so a law evaluates it once a tick through this and passes it on.
     pub fn now(&self) -> TargetNow<K> {
-        let (phi, field) = self.field_at(&self.xi);
-        TargetNow { phi, xi_dot: field + self.eta }
+        let phi = self.field_at(&self.xi);
+        TargetNow { phi, xi_dot: phi + self.eta }
     }
 
     /// η̇_d under drive `u` from (4.21)/(4.49) (φ does not enter it).
@@ -131,7 +128,7 @@ impl<const K: usize> Target<K> {
         &self,
         xi: &SVector<f64, K>,
         eta: &SVector<f64, K>,
-        phi_int: &Vector2<f64>,
+        phi_int: &SVector<f64, K>,
         u: &SVector<f64, K>,
     ) -> SVector<f64, K> {
         let p = &self.params;
@@ -146,14 +143,10 @@ impl<const K: usize> Target<K> {
 
     /// γ d/dt [φ(ξ_p); 0] now (exact), given [`Self::now`].
     pub fn field_term_dot(&self, now: &TargetNow<K>) -> SVector<f64, K> {
-        let mut v = SVector::zeros();
-        if self.params.assist {
-            let xd = now.xi_dot;
-            let d = self.params.field.phi_dot(&Self::position(&self.xi), &Vector2::new(xd[0], xd[1]));
-            v[0] = d[0];
-            v[1] = d[1];
+        if !self.params.assist {
+            return SVector::zeros();
         }
-        v
+        self.params.field.phi_dot_of(&self.xi, &now.xi_dot)
     }
 
     /// Advances the target from t_k to t_k + h with the drive `u` held (RK4).
@@ -174,10 +167,10 @@ impl<const K: usize> Target<K> {
     }
 }
 
-/// φ(ξ_p) and ξ̇_d of a target at one state ([`Target::now`]).
+/// γ [φ(ξ_p); 0] and ξ̇_d of a target at one state ([`Target::now`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TargetNow<const K: usize> {
-    pub phi: Vector2<f64>,
+    pub phi: SVector<f64, K>,
     pub xi_dot: SVector<f64, K>,
 }
 

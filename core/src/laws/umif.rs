@@ -10,6 +10,7 @@
 //! acceleration η̇_d = M̄⁻¹F̂ − M_T⁻¹(B_T η_d + K_T λ_d), and ξ̈₂ = η̇_{d,2} (the field acts
 //! on ξ₁ only). The law assumes exact knowledge of M_i, Ṁ_i and N_i (including friction).
 
+use super::field::{AssistField, VelocityField};
 use super::target::{Target, TargetParams};
 use super::transform::{congruence, inverse_congruence, s_mul, split, st_mul, st_mul_stacked, stack};
 use super::{LawOutput, Measured, Models, RiseIntegrals};
@@ -30,10 +31,11 @@ impl UmifGains {
     pub const THESIS: Self = Self { ks: 20.0, beta: 8.0, alpha: 22.0 };
 }
 
+/// `F`: the assist field, the thesis' planar one by default.
 #[derive(Clone, Copy, Debug)]
-pub struct Umif<const N: usize, const N2: usize> {
+pub struct Umif<const N: usize, const N2: usize, F = VelocityField> {
     pub gains: UmifGains,
-    pub target: Target<N2>,
+    pub target: Target<N2, F>,
     rise: RiseIntegrals<N2>,
 }
 
@@ -44,10 +46,10 @@ pub enum UmifError {
     SingularInertia,
 }
 
-impl<const N: usize, const N2: usize> Umif<N, N2> {
+impl<const N: usize, const N2: usize, F: AssistField<N2>> Umif<N, N2, F> {
     /// A law whose master target ξ₁ starts at `xi1_0` (normally x_m(t₀)); ξ₂ starts at zero,
     /// its value being eliminated from the error system (Remark 6).
-    pub fn new(gains: UmifGains, target: TargetParams<N2>, xi1_0: SVector<f64, N>) -> Self {
+    pub fn new(gains: UmifGains, target: TargetParams<N2, F>, xi1_0: SVector<f64, N>) -> Self {
         let () = super::Dims::<N, N2>::OK;
         let xi0 = stack::<N, N2>(&xi1_0, &SVector::zeros());
         Self { gains, target: Target::new(target, xi0), rise: RiseIntegrals::new() }

@@ -9,40 +9,94 @@
 //! Deterministic: the same scenario gives the same ticks bit for bit.
 
 use super::scenario::{LawConfig, Scenario};
-use crate::laws::{LawOutput, Measured, Mif, MifGains, Models, PassivityIntegral, TargetParams, Umif, UmifGains};
+use crate::laws::{
+    AssistField, LawOutput, Measured, Mif, MifGains, Models, PassivityIntegral, TargetParams, Umif, UmifGains,
+    VelocityField,
+};
 use nalgebra::{Matrix2, SVector, Vector2};
 use teleop_plants::environment::Environment;
 use teleop_plants::integrate::{step_with, StepInput};
 use teleop_plants::operator::Hand;
 use teleop_plants::{ArmState, ContactModel, PlanarChain, StepConfig, TaskModel, Wam2};
 
-/// The law of a session, monomorphised for the planar two-link case (n = 2, 2n = 4).
+/// A session's coordination law, MIF or UMIF, in task dimension `N` (`N2` = 2N) with the assist
+/// field `F`.
 #[derive(Clone, Copy, Debug)]
-pub enum Law {
-    Mif(Mif<2, 4>),
-    Umif(Umif<2, 4>),
+pub enum CoordinationLaw<const N: usize, const N2: usize, F = VelocityField> {
+    Mif(Mif<N, N2, F>),
+    Umif(Umif<N, N2, F>),
 }
 
-impl Law {
-    pub fn from_config(cfg: &LawConfig, field: crate::laws::VelocityField, x_m0: Vector2<f64>) -> Self {
-        match *cfg {
-            LawConfig::Mif { assist, ks, beta, alpha1, alpha2, m_t, b_t, k_t } => Law::Mif(Mif::new(
-                MifGains { ks, beta, alpha1, alpha2 },
-                TargetParams { m_t: m_t.into(), b_t: b_t.into(), k_t: k_t.into(), assist, field },
-                x_m0,
-            )),
-            LawConfig::Umif { assist, ks, beta, alpha, m_t, b_t, k_t } => Law::Umif(Umif::new(
-                UmifGains { ks, beta, alpha },
-                TargetParams { m_t: m_t.into(), b_t: b_t.into(), k_t: k_t.into(), assist, field },
-                x_m0,
-            )),
-        }
+/// The law of a planar session (n = 2, 2n = 4), the thesis' case.
+pub type Law = CoordinationLaw<2, 4>;
+
+impl<const N: usize, const N2: usize, F: AssistField<N> + AssistField<N2>> CoordinationLaw<N, N2, F> {
+    /// MIF (4.26), (4.34) with its target impedance (diagonals) and γ.
+    pub fn mif(
+        gains: MifGains,
+        [m_t, b_t, k_t]: [SVector<f64, N>; 3],
+        assist: bool,
+        field: F,
+        x_m0: SVector<f64, N>,
+    ) -> Self {
+        Self::Mif(Mif::new(gains, TargetParams { m_t, b_t, k_t, assist, field }, x_m0))
+    }
+
+    /// UMIF (4.54), (4.57), (4.61) with its target impedance (2N diagonals) and γ.
+    pub fn umif(
+        gains: UmifGains,
+        [m_t, b_t, k_t]: [SVector<f64, N2>; 3],
+        assist: bool,
+        field: F,
+        x_m0: SVector<f64, N>,
+    ) -> Self {
+        Self::Umif(Umif::new(gains, TargetParams { m_t, b_t, k_t, assist, field }, x_m0))
     }
 
     pub fn set_assist(&mut self, on: bool) {
         match self {
-            Law::Mif(l) => l.set_assist(on),
-            Law::Umif(l) => l.set_assist(on),
+            Self::Mif(l) => l.set_assist(on),
+            Self::Umif(l) => l.set_assist(on),
+        }
+    }
+
+    pub fn assist(&self) -> bool {
+        match self {
+            Self::Mif(l) => l.target.params.assist,
+            Self::Umif(l) => l.target.params.assist,
+        }
+    }
+
+    /// One tick of the law at time `t` (for error reports): MIF uses the measured forces, UMIF
+    /// the models.
+    pub fn step(&mut self, m: &Measured<N>, models: &Models<N>, h: f64, t: f64) -> Result<LawOutput<N, N2>, SimError> {
+        let out = match self {
+            Self::Mif(l) => l.step(m, h),
+            Self::Umif(l) => l
+                .step(m, models, h)
+                .map_err(|_| SimError::Singular("master or slave (task inertia not positive definite)", t))?,
+        };
+        if out.is_finite() {
+            Ok(out)
+        } else {
+            Err(SimError::Diverged(t))
+        }
+    }
+}
+
+impl Law {
+    pub fn from_config(cfg: &LawConfig, field: VelocityField, x_m0: Vector2<f64>) -> Self {
+        match *cfg {
+            LawConfig::Mif { assist, ks, beta, alpha1, alpha2, m_t, b_t, k_t } => Self::mif(
+                MifGains { ks, beta, alpha1, alpha2 },
+                [m_t.into(), b_t.into(), k_t.into()],
+                assist,
+                field,
+                x_m0,
+            ),
+            LawConfig::Umif { assist, ks, beta, alpha, m_t, b_t, k_t } => {
+                Self::umif(UmifGains { ks, beta, alpha }, [m_t.into(), b_t.into(), k_t.into()], assist, field, x_m0)
+            }
         }
     }
 
@@ -68,29 +122,6 @@ impl Law {
                 true
             }
             _ => false,
-        }
-    }
-
-    pub fn assist(&self) -> bool {
-        match self {
-            Law::Mif(l) => l.target.params.assist,
-            Law::Umif(l) => l.target.params.assist,
-        }
-    }
-
-    /// One tick of the law at time `t` (for error reports): MIF uses the measured forces, UMIF
-    /// the models.
-    pub fn step(&mut self, m: &Measured<2>, models: &Models<2>, h: f64, t: f64) -> Result<LawOutput<2, 4>, SimError> {
-        let out = match self {
-            Law::Mif(l) => l.step(m, h),
-            Law::Umif(l) => l
-                .step(m, models, h)
-                .map_err(|_| SimError::Singular("master or slave (task inertia not positive definite)", t))?,
-        };
-        if out.is_finite() {
-            Ok(out)
-        } else {
-            Err(SimError::Diverged(t))
         }
     }
 }
