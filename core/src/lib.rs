@@ -38,4 +38,5 @@ pub mod metrics;
 pub mod names;
 pub mod remote;
 pub mod sim;
+pub mod spatial;
 pub mod task;

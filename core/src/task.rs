@@ -212,6 +212,7 @@ macro_rules! for_each_task_kind {
             Grasp => $crate::grasp::task::Grasp,
             Continuum => $crate::continuum::task::ContinuumTable,
             ContinuumGrasp => $crate::continuum::grasp::ContinuumGrasp,
+            Teleop3 => $crate::spatial::task::Teleop3,
         }
     };
 }
@@ -244,6 +245,9 @@ macro_rules! task_enums {
         pub const TASK_KINDS: &[(&str, &str, &[(&str, &str)])] =
             &[$((<$k as TaskKind>::TASK, <$k as TaskKind>::WHAT, <$k as TaskKind>::BUILTIN)),*];
 
+        /// How many task kinds this build knows.
+        pub const TASK_KIND_COUNT: usize = TASK_KINDS.len();
+
         impl TaskScenario {
             /// The task scenario `text` is, if it declares a task kind this build knows:
             /// parsed, with `sets` applied, and validated.
@@ -262,6 +266,11 @@ macro_rules! task_enums {
 
             pub fn task(&self) -> &'static str {
                 match self { $(Self::$v(_) => <$k as TaskKind>::TASK),* }
+            }
+
+            /// Its kind's place in [`TASK_KINDS`].
+            pub fn kind_index(&self) -> usize {
+                TASK_KINDS.iter().position(|(t, ..)| *t == self.task()).expect("every kind is listed")
             }
 
             pub fn name(&self) -> &str {

@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/GraspTick.msg"
   "msg/ContinuumTick.msg"
   "msg/ContinuumGraspTick.msg"
+  "msg/Teleop3Tick.msg"
   "srv/Reconfigure.srv"
   DEPENDENCIES std_msgs geometry_msgs builtin_interfaces
 )

@@ -59,11 +59,13 @@ pub enum Command {
     /// ticks, round trip
     #[command(after_long_help = EXIT_CODES)]
     Sessions(SessionsArgs),
-    /// Open, start and watch a slave-side task session (the grasp, the continuum robot)
+    /// Open, start and watch a slave-side task session (the grasp, the continuum robot, a 3-D session)
     #[command(
         long_about = "Opens a task session (the whole-arm grasp, `grasp` or `grasp-seed`; the continuum experiment, \
-                      `continuum-table`, or the continuum grasp, `continuum-grasp`, on a server run with --rate 500), \
-                      starts it and watches it once a second until it finishes, or for --duration seconds.",
+                      `continuum-table`, or the continuum grasp, `continuum-grasp`, on a server run with --rate 500; \
+                      a 3-D teleoperation session with its simulated master, `umif-3d-circle`, `mif-3d-surface` or \
+                      `trainee-3d`), starts it and watches it once a second until it finishes, or for --duration \
+                      seconds.",
         after_long_help = EXIT_CODES
     )]
     Task(TaskArgs),

@@ -114,6 +114,16 @@ fn figures(kind: &str, s: &TaskSample) -> String {
             m[4],
             if m[6] > 0.0 { "  stopped" } else { "" }
         )
+    } else if kind == "teleop-3d" {
+        format!(
+            "‖x_s − x_m‖ {:.3} mm  ‖ξ − x_m‖ {:.3} mm  slave tool ({:.3}, {:.3}, {:.3}) m  ‖F_E‖ {:.2} N",
+            m[1] * 1e3,
+            m[0] * 1e3,
+            m[2],
+            m[3],
+            m[4],
+            m[6]
+        )
     } else if s.joints == 9 {
         format!("max |e₁| {:.3} cm  ‖u‖ {:.1} psi  ‖f̂‖ {:.2} psi  ‖Ŵ‖ {:.2}", m[0], m[2], m[3], m[4])
     } else {

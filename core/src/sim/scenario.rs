@@ -269,6 +269,10 @@ pub enum ScenarioError {
     Parse(String),
     #[error("{field}: {why}")]
     Invalid { field: &'static str, why: String },
+    /// Invalid, with the field's path inside the message (for fields whose path is built, such
+    /// as `environment.objects[2].radius`).
+    #[error("{0}")]
+    Named(String),
 }
 
 impl From<toml::de::Error> for ScenarioError {

@@ -23,6 +23,7 @@ pub mod continuum;
 pub mod continuum_grasp;
 mod draw;
 pub mod grasp;
+pub mod teleop3;
 
 use crate::record::{RecordError, Recording};
 use draw::{Figure, Mark, Panel, Series, BLUE_, ORANGE_, PALETTE, RED_};

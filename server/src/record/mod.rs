@@ -48,6 +48,7 @@ pub mod msg;
 mod read;
 pub mod recover;
 pub mod task;
+pub mod teleop3;
 
 pub use error::{RecordError, RecordingFile, Result};
 pub use read::{
@@ -1025,6 +1026,7 @@ mod tests {
             (grasp::SCHEMA_NAME, grasp::SCHEMA_TEXT),
             (continuum::SCHEMA_NAME, continuum::SCHEMA_TEXT),
             (continuum_grasp::SCHEMA_NAME, continuum_grasp::SCHEMA_TEXT),
+            (teleop3::SCHEMA_NAME, teleop3::SCHEMA_TEXT),
         ] {
             let ty = name.strip_prefix("teleop_msgs/msg/").expect("a teleop_msgs message");
             assert!(text.is_ascii(), "{ty}: not every consumer of ros2msg text decodes UTF-8");

@@ -74,6 +74,16 @@ impl RecordedKind for teleop_core::continuum::grasp::ContinuumGrasp {
     }
 }
 
+impl RecordedKind for teleop_core::spatial::task::Teleop3 {
+    fn decode(data: &[u8], sc: &Self::Scenario) -> Result<Self::Tick, CdrError> {
+        super::teleop3::decode(data, sc.run.rate_hz)
+    }
+    #[cfg(feature = "plot")]
+    fn figures(rec: &RecordingOf<Self>, dir: &Path, format: crate::plot::Format) -> crate::plot::Result<Vec<PathBuf>> {
+        crate::plot::teleop3::figures(rec, dir, format)
+    }
+}
+
 macro_rules! server_task_kinds {
     ($($v:ident => $k:ty),* $(,)?) => {
         /// A served task's recording, with the summary it builds from the ticks (the same way

@@ -130,6 +130,9 @@ fn figure_names(tick: &TaskTick) -> &'static [&'static str] {
         TaskTick::ContinuumGrasp(_) => {
             &["‖β‖", "depth (cm)", "wrap (°)", "touching", "max |e₁| (cm)", "‖Ŵ‖", "stopped"]
         }
+        TaskTick::Teleop3(_) => {
+            &["‖e₁₁‖ (m)", "‖e₁₂‖ (m)", "x_s (m)", "y_s (m)", "z_s (m)", "P (J)", "‖F_E‖ (N)", "depth (m)"]
+        }
     }
 }
 
