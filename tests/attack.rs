@@ -448,7 +448,11 @@ fn dearer_than_admitted() {
     use teleop_core::control::budget::CostModel;
     let srv = Server::start(ServerConfig {
         metrics: Some("127.0.0.1:0".parse().unwrap()),
-        cost_model: Some(CostModel { base_ns: 1_000.0, per_substep_ns: 1.0, task_ns: 1_000.0 }),
+        cost_model: Some(CostModel {
+            base_ns: 1_000.0,
+            per_substep_ns: 1.0,
+            task_ns: [1_000.0; teleop_core::task::TASK_KIND_COUNT],
+        }),
         ..ServerConfig::loopback(
             1000.0,
             vec![("operator".into(), SECRET.to_vec()), ("other".into(), b"other-user-secret".to_vec())],

@@ -16,11 +16,22 @@ pub struct CostModel {
     pub base_ns: f64,
     /// One substep of a simulated slave's plant.
     pub per_substep_ns: f64,
-    /// A slave-side task's tick (the dearest built-in task, measured).
-    pub task_ns: f64,
+    /// A slave-side task's tick, per kind in [`TASK_KINDS`](crate::task::TASK_KINDS) order
+    /// (each kind's first built-in, measured).
+    pub task_ns: [f64; crate::task::TASK_KIND_COUNT],
 }
 
 impl CostModel {
+    /// A task of `sc`'s kind.
+    pub fn task(&self, sc: &crate::task::TaskScenario) -> f64 {
+        self.task_ns[sc.kind_index()]
+    }
+
+    /// The dearest task kind's tick.
+    pub fn dearest_task_ns(&self) -> f64 {
+        self.task_ns.iter().copied().fold(0.0, f64::max)
+    }
+
     /// A teleoperation session of `sc`: a driven slave (an arm driver, a ROS 2 arm) has no
     /// plant on the servo thread.
     pub fn teleop(&self, sc: &Scenario) -> f64 {
@@ -120,7 +131,8 @@ pub fn least_loaded(used: &[f64]) -> (usize, f64) {
 mod tests {
     use super::*;
 
-    const MODEL: CostModel = CostModel { base_ns: 5_000.0, per_substep_ns: 500.0, task_ns: 20_000.0 };
+    const MODEL: CostModel =
+        CostModel { base_ns: 5_000.0, per_substep_ns: 500.0, task_ns: [20_000.0; crate::task::TASK_KIND_COUNT] };
 
     #[test]
     fn a_sessions_cost_grows_with_its_simulated_plant_substeps_only() {

@@ -116,7 +116,7 @@ pub struct Admission {
     pub conn: Option<ConnId>,
     /// The work per tick (ns) past which the servo thread ends it
     /// ([`super::budget::Budget::running_limit`]); 0: no limit (the budget is off, or a task
-    /// session, whose estimate is not its own).
+    /// session, whose estimate is its kind's, measured on one built-in, not its own scenario's).
     pub tick_limit_ns: u64,
     /// The servo thread it runs on, in `0..servo_threads`.
     pub thread: usize,

@@ -657,7 +657,7 @@ impl ControlPlane {
         };
         let (cost, field) = match &d.scenario {
             Named::Teleop(sc) => (budget.model.teleop(sc), Some("run.plant_substeps")),
-            Named::Task(_) => (budget.model.task_ns, None),
+            Named::Task(t) => (budget.model.task(t), None),
         };
         let mut used = vec![0.0; threads];
         let mut mine = 0.0;

@@ -1,6 +1,6 @@
 //! Measuring the compute budget's cost model on this machine, once at start, on the starting
 //! thread (before the servo thread runs): a built-in teleoperation session's tick at 1 and at
-//! 33 plant substeps, and the grasp task's tick.
+//! 33 plant substeps, and each task kind's tick.
 
 use std::time::Instant;
 use teleop_core::catalog::{self, Named};
@@ -48,15 +48,20 @@ pub fn measure(rate_hz: f64) -> CostModel {
     let many = teleop_tick_ns(MANY, rate_hz);
     let per_substep_ns = ((many - one) / (MANY - 1) as f64).max(1.0);
     let base_ns = (one - per_substep_ns).max(1.0);
-    let task_ns = match catalog::parse(catalog::builtin("grasp").expect("the grasp is built in").text, &[]) {
-        Ok(Named::Task(t)) => {
-            let mut hosted = t.hosted();
-            hosted.set_running(true);
-            median_ns(|| {
-                let _ = std::hint::black_box(hosted.tick());
-            })
+    // Each kind's tick, from its first built-in: the kinds differ by an order of magnitude (a
+    // planar arm's grasp, two spatial task models, a nine-actuator continuum arm).
+    let task_ns = std::array::from_fn(|i| {
+        let (_, _, builtins) = teleop_core::task::TASK_KINDS[i];
+        match builtins.first().map(|(_, text)| catalog::parse(text, &[])) {
+            Some(Ok(Named::Task(t))) => {
+                let mut hosted = t.hosted();
+                hosted.set_running(true);
+                median_ns(|| {
+                    let _ = std::hint::black_box(hosted.tick());
+                })
+            }
+            _ => base_ns,
         }
-        _ => base_ns,
-    };
+    });
     CostModel { base_ns, per_substep_ns, task_ns }
 }

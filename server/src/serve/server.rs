@@ -167,7 +167,11 @@ impl Server {
                     tracing::info!(
                         base_us = model.base_ns / 1e3,
                         per_substep_us = model.per_substep_ns / 1e3,
-                        task_us = model.task_ns / 1e3,
+                        task_us = ?teleop_core::task::TASK_KINDS
+                            .iter()
+                            .zip(model.task_ns)
+                            .map(|((kind, ..), ns)| format!("{kind} {:.1}", ns / 1e3))
+                            .collect::<Vec<_>>(),
                         threads = config.servo_threads,
                         "compute budget: sessions may take 60 % of each servo period on each servo thread, one credential half of all of it"
                     );

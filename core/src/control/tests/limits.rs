@@ -55,7 +55,8 @@ fn connections_are_capped_per_address_and_in_all_and_must_join_in_time() {
 #[test]
 fn admission_keeps_the_servo_threads_budget_and_each_credentials_share() {
     use super::budget::{Budget, CostModel};
-    let model = CostModel { base_ns: 5_000.0, per_substep_ns: 500.0, task_ns: 20_000.0 };
+    let model =
+        CostModel { base_ns: 5_000.0, per_substep_ns: 500.0, task_ns: [20_000.0; crate::task::TASK_KIND_COUNT] };
     let budget = Some(Budget::for_period(1e6, model));
     let mut p = ControlPlane::new(ControlConfig { budget, slots: 16, ..config() }, Box::new(Counter(0)));
     let mut shell = Shell::default();
@@ -89,11 +90,33 @@ fn admission_keeps_the_servo_threads_budget_and_each_credentials_share() {
     // Each teleoperation session carries its running limit: four times its estimate (255 µs
     // would be 1020 µs), at most one credential's 300 µs share.
     assert_eq!(shell.admitted[0].tick_limit_ns, 300_000);
-    // A task's estimate is not its own (one figure for every task): it gets none.
+    // A task's estimate is its kind's (one built-in measured), not its own scenario's: it gets none.
     p.open(5, LOOPBACK);
     send(&mut p, &mut shell, 5, &join_msg("other", b"other-secret", builtin("grasp"), None, Some(9200)), 0);
     assert!(matches!(shell.last_to(5), ServerMsg::Joined { .. }), "{:?}", shell.last_to(5));
     assert_eq!(shell.admitted.last().unwrap().tick_limit_ns, 0);
+}
+
+/// A task is charged its own kind's cost: with the 3-D session's tick measured at 400 µs and
+/// the grasp's at 20 µs, the 3-D task is refused as more than one credential's 300 µs share
+/// while the grasp is admitted.
+#[test]
+fn each_task_kind_is_charged_its_own_cost() {
+    use super::budget::{Budget, CostModel};
+    use crate::task::TASK_KINDS;
+    let mut task_ns = [20_000.0; crate::task::TASK_KIND_COUNT];
+    task_ns[TASK_KINDS.iter().position(|(t, ..)| *t == "teleop-3d").unwrap()] = 400_000.0;
+    let model = CostModel { base_ns: 5_000.0, per_substep_ns: 500.0, task_ns };
+    let budget = Some(Budget::for_period(1e6, model));
+    let mut p = ControlPlane::new(ControlConfig { budget, slots: 16, ..config() }, Box::new(Counter(0)));
+    let mut shell = Shell::default();
+    p.open(1, LOOPBACK);
+    send(&mut p, &mut shell, 1, &join_msg("demo", SECRET, builtin("umif-3d-circle"), None, Some(9200)), 0);
+    let (why, _) = refusal(shell.last_to(1));
+    assert!(why.contains("more than one credential's share"), "{why}");
+    p.open(2, LOOPBACK);
+    send(&mut p, &mut shell, 2, &join_msg("demo", SECRET, builtin("grasp"), None, Some(9200)), 0);
+    assert!(matches!(shell.last_to(2), ServerMsg::Joined { .. }), "{:?}", shell.last_to(2));
 }
 
 /// With two servo threads, each session goes to the thread with the least estimated work (by
@@ -102,7 +125,8 @@ fn admission_keeps_the_servo_threads_budget_and_each_credentials_share() {
 #[test]
 fn sessions_are_placed_on_the_least_loaded_servo_thread() {
     use super::budget::{Budget, CostModel};
-    let model = CostModel { base_ns: 5_000.0, per_substep_ns: 500.0, task_ns: 20_000.0 };
+    let model =
+        CostModel { base_ns: 5_000.0, per_substep_ns: 500.0, task_ns: [20_000.0; crate::task::TASK_KIND_COUNT] };
     let budget = Some(Budget::for_threads(1e6, 2, model));
     let mut p =
         ControlPlane::new(ControlConfig { budget, servo_threads: 2, slots: 16, ..config() }, Box::new(Counter(0)));
