@@ -160,48 +160,6 @@ fn a_recorded_run_is_read_back_by_an_independent_reader_and_plotted() {
     assert!(files.iter().all(|f| std::fs::metadata(f).unwrap().len() > 10_000), "empty figures");
 }
 
-/// What a supervisor saw of a served task it started, paused for 0.2 s after a second,
-/// resumed and watched to its end.
-struct Served {
-    seen: Vec<teleop_protocol::stream::TaskSample>,
-    paused_at: u64,
-    /// The tick of the `finished` event.
-    finished: u64,
-    /// The session's recording.
-    recording: std::path::PathBuf,
-}
-
-/// Serves the task scenario `toml` at 500 Hz, recording into a scratch directory `name`.
-fn serve_task(name: &str, toml: &str) -> Served {
-    use std::time::{Duration, Instant};
-    use teleop_protocol::control::{ScenarioRequest, ServerMsg};
-    let dir = teleop_tests::scratch(name);
-    let srv = teleop_server::serve::Server::start(teleop_server::serve::ServerConfig {
-        max_sessions: 4,
-        grace: Duration::from_secs(5),
-        record_dir: Some(dir.clone()),
-        ..teleop_server::serve::ServerConfig::loopback(500.0, vec![("test".into(), b"continuum-secret".to_vec())])
-    })
-    .unwrap();
-    let req = ScenarioRequest::Toml { text: toml.to_string() };
-    let mut sup = teleop_client::Supervisor::join(srv.control_addr, "test", b"continuum-secret", req).unwrap();
-    let mut seen = Vec::new();
-    assert!(matches!(sup.start().unwrap(), ServerMsg::TaskAck { running: true, tick: 0 }));
-    sup.receive_until(Instant::now() + Duration::from_millis(1000), |s, _| seen.push(s)).unwrap();
-    let paused_at = match sup.stop().unwrap() {
-        ServerMsg::TaskAck { running: false, tick } => tick,
-        other => panic!("stop: {other:?}"),
-    };
-    sup.receive_until(Instant::now() + Duration::from_millis(200), |s, _| seen.push(s)).unwrap();
-    assert!(matches!(sup.start().unwrap(), ServerMsg::TaskAck { running: true, tick } if tick == paused_at));
-    let finished = sup.wait_event("finished", Duration::from_secs(10)).unwrap().expect("the task never finished");
-    sup.receive_until(Instant::now() + Duration::from_millis(100), |s, _| seen.push(s)).unwrap();
-    let session = sup.session;
-    sup.finish().unwrap();
-    srv.stop();
-    Served { seen, paused_at, finished: finished.tick, recording: dir.join(format!("session-{session:016x}.mcap")) }
-}
-
 /// The experiment as a served task: a supervisor opens it (stopped, at rest), starts it, pauses
 /// it and lets it finish; every task sample it received is the headless run's tick, bit for
 /// bit (lengths, rates, desired lengths, pressures), the session's recording is the headless
@@ -211,7 +169,8 @@ fn serve_task(name: &str, toml: &str) -> Served {
 fn the_experiment_served_as_a_task_is_the_headless_run() {
     let _rt = teleop_tests::real_time();
     let sc = scenario(&["run.duration=3.0"]);
-    let Served { seen, paused_at, finished, recording } = serve_task("continuum-task", &sc.to_toml());
+    let teleop_tests::ServedTask { seen, paused_at, finished, recording } =
+        teleop_tests::serve_task("continuum-task", &sc.to_toml(), 500.0);
 
     let mut headless = Vec::new();
     let summary = run(&sc, Which::RiseNn, |t| headless.push(*t));
@@ -346,7 +305,8 @@ fn stopping_only_the_field_loosens_the_grasp() {
 fn the_grasp_served_as_a_task_is_the_headless_run() {
     let _rt = teleop_tests::real_time();
     let sc = grasp_scenario(&["run.duration=3.0"]);
-    let Served { seen, finished, recording, .. } = serve_task("continuum-grasp-task", &sc.to_toml());
+    let teleop_tests::ServedTask { seen, finished, recording, .. } =
+        teleop_tests::serve_task("continuum-grasp-task", &sc.to_toml(), 500.0);
 
     let mut headless = Vec::new();
     let summary = teleop_core::continuum::grasp::run(&sc, |t| headless.push(*t));

@@ -489,3 +489,30 @@ fn continuum_grasp_task_ticks_allocate_nothing() {
     );
     assert_eq!(allocs, 0, "{allocs} heap allocations in the continuum grasp task");
 }
+
+/// Every built-in 3-D teleoperation session as a served task: both spatial task models (the
+/// WAM's dynamically consistent inverse, Newton–Euler by dual numbers), the law in n = 3, the
+/// posture term and the 3-D environment's contact and friction — started, paused and run on —
+/// allocate nothing.
+#[test]
+fn spatial_session_ticks_allocate_nothing() {
+    use teleop_core::task::TaskScenario;
+    for (name, text) in teleop_core::spatial::scenario::BUILTIN {
+        let sc = TaskScenario::parse(text, &[]).expect("a task").expect("valid");
+        let mut task = sc.hosted();
+        task.set_running(true);
+        for _ in 0..10 {
+            task.tick().unwrap();
+        }
+        let (ok, allocs) = count(|| {
+            (0..3000).all(|k| {
+                if k == 1000 || k == 1500 {
+                    task.set_running(k == 1500);
+                }
+                task.tick().is_ok()
+            })
+        });
+        assert!(ok, "{name}: the task stopped while counting");
+        assert_eq!(allocs, 0, "{name}: {allocs} heap allocations in 3000 ticks");
+    }
+}

@@ -538,3 +538,47 @@ pub mod served {
         Served { samples, sent, ticks, conn }
     }
 }
+
+/// What a supervisor saw of a served task it started, paused for 0.2 s after a second,
+/// resumed and watched to its end.
+pub struct ServedTask {
+    pub seen: Vec<teleop_protocol::stream::TaskSample>,
+    pub paused_at: u64,
+    /// The tick of the `finished` event.
+    pub finished: u64,
+    /// The session's recording.
+    pub recording: std::path::PathBuf,
+}
+
+/// Serves the task scenario `toml` at `rate_hz` on loopback, recording into a scratch directory
+/// `name`: a supervisor starts it, pauses it for 0.2 s after a second, resumes it and watches it
+/// to its end.
+pub fn serve_task(name: &str, toml: &str, rate_hz: f64) -> ServedTask {
+    use std::time::{Duration, Instant};
+    use teleop_protocol::control::{ScenarioRequest, ServerMsg};
+    let dir = scratch(name);
+    let srv = teleop_server::serve::Server::start(teleop_server::serve::ServerConfig {
+        max_sessions: 4,
+        grace: Duration::from_secs(5),
+        record_dir: Some(dir.clone()),
+        ..teleop_server::serve::ServerConfig::loopback(rate_hz, vec![("test".into(), b"task-secret".to_vec())])
+    })
+    .unwrap();
+    let req = ScenarioRequest::Toml { text: toml.to_string() };
+    let mut sup = teleop_client::Supervisor::join(srv.control_addr, "test", b"task-secret", req).unwrap();
+    let mut seen = Vec::new();
+    assert!(matches!(sup.start().unwrap(), ServerMsg::TaskAck { running: true, tick: 0 }));
+    sup.receive_until(Instant::now() + Duration::from_millis(1000), |s, _| seen.push(s)).unwrap();
+    let paused_at = match sup.stop().unwrap() {
+        ServerMsg::TaskAck { running: false, tick } => tick,
+        other => panic!("stop: {other:?}"),
+    };
+    sup.receive_until(Instant::now() + Duration::from_millis(200), |s, _| seen.push(s)).unwrap();
+    assert!(matches!(sup.start().unwrap(), ServerMsg::TaskAck { running: true, tick } if tick == paused_at));
+    let finished = sup.wait_event("finished", Duration::from_secs(10)).unwrap().expect("the task never finished");
+    sup.receive_until(Instant::now() + Duration::from_millis(100), |s, _| seen.push(s)).unwrap();
+    let session = sup.session;
+    sup.finish().unwrap();
+    srv.stop();
+    ServedTask { seen, paused_at, finished: finished.tick, recording: dir.join(format!("session-{session:016x}.mcap")) }
+}

@@ -307,3 +307,201 @@ fn hand_tracing_a_circle(stiffness: f64) -> Operator {
         push: None,
     }
 }
+
+// ── Theorems 1–4 in three dimensions ────────────────────────────────────────────────────────
+//
+// The same properties, with the 3-DOF desk device as master and the 4-DOF WAM as slave
+// (`teleop_core::spatial`), n = 3. Measured first at 1 kHz, stated with a margin of 2–5×.
+
+mod in_3d {
+    use nalgebra::{SVector, Vector3};
+    use teleop_core::spatial::scenario::{Law3Config, Scenario3, BUILTIN};
+    use teleop_core::spatial::{Summary3, Tick3};
+    use teleop_plants::spatial::operator::{ForceProfile3, HandTarget3, Operator3};
+    use teleop_plants::spatial::SpatialTaskModel;
+
+    fn builtin(name: &str) -> Scenario3 {
+        let text = BUILTIN.iter().find(|(n, _)| *n == name).expect("a built-in 3-D scenario").1;
+        Scenario3::from_toml(text).expect("valid")
+    }
+
+    fn run(sc: &Scenario3) -> (Summary3, Vec<Tick3>) {
+        let mut ticks = Vec::new();
+        let s = teleop_core::task::run::<teleop_core::spatial::task::Teleop3>(sc, |t| ticks.push(*t));
+        assert!(s.completed(), "{} stopped early: {:?}", sc.name, s.error);
+        (s, ticks)
+    }
+
+    fn set_assist(sc: &mut Scenario3, on: bool) {
+        match &mut sc.law {
+            Law3Config::Mif { assist, .. } | Law3Config::Umif { assist, .. } => *assist = on,
+        }
+    }
+
+    fn tail<'a>(sc: &Scenario3, ticks: &'a [Tick3], secs: f64) -> &'a [Tick3] {
+        &ticks[ticks.len() - (secs * sc.run.rate_hz) as usize..]
+    }
+
+    fn mean_distance(sc: &Scenario3, ticks: &[Tick3]) -> f64 {
+        ticks.iter().map(|t| sc.contour().distance(&Vector3::from(t.xi))).sum::<f64>() / ticks.len() as f64
+    }
+
+    /// A hand tracing a level 3 cm circle of its own, off the assist's: stiffness in N/m.
+    fn hand_tracing_a_circle(stiffness: f64) -> Operator3 {
+        Operator3::SpringDamper {
+            stiffness,
+            damping: 0.1 * stiffness,
+            target: HandTarget3::Circle {
+                centre: [0.64, 0.01, 0.21],
+                normal: [0.0, 0.0, 1.0],
+                radius: 0.03,
+                period: 6.0,
+                phase: 0.0,
+            },
+            push: None,
+        }
+    }
+
+    /// Theorem 3 in 3-D (UMIF, γ = 1): coordination and tracking, and ξ₁ on the tilted circle.
+    /// Measured: tail max ‖e₁₂‖ 0.28 mm, ‖e₁₁‖ 0.27 mm, ξ₁ within 0.32 mm of the circle (mean
+    /// 0.09 mm) — the 1 mm coordination bound, headless.
+    #[test]
+    fn umif_3d_coordinates_tracks_and_draws_the_tilted_circle() {
+        let sc = builtin("umif-3d-circle");
+        let (s, ticks) = run(&sc);
+        assert!(s.tail_max_coordination < 1e-3, "tail ‖e12‖ {:e}", s.tail_max_coordination);
+        assert!(s.tail_max_tracking < 1e-3, "tail ‖e11‖ {:e}", s.tail_max_tracking);
+        assert!(s.tail_max_contour_distance < 1e-3, "ξ₁ off the circle by {:e}", s.tail_max_contour_distance);
+        assert!(mean_distance(&sc, tail(&sc, &ticks, 5.0)) < 3e-4);
+        // It goes round: in the tail ξ₁ covers the circle's whole height range in z.
+        let z = tail(&sc, &ticks, 5.0).iter().map(|t| t.xi[2]);
+        let span = z.clone().fold(f64::NEG_INFINITY, f64::max) - z.fold(f64::INFINITY, f64::min);
+        assert!(span > 0.03, "ξ₁ spans {span} m in z; the tilted circle spans 0.035");
+    }
+
+    /// Theorem 1 in 3-D (MIF, γ = 1) on a surface: the tool traces the circle on the table
+    /// pressing with the operator's 1 N, sliding against friction. Measured over the last 5 s:
+    /// mean F_E,z 0.996 N, tangential 0.199 N (μ f_n, μ = 0.2), the tool 0.9–1.2 mm into the
+    /// table, ξ within 0.2 mm of the circle, ‖e₁₂‖ ≤ 0.2 mm.
+    #[test]
+    fn mif_3d_traces_the_table_carrying_the_push_against_friction() {
+        let sc = builtin("mif-3d-surface");
+        let (s, ticks) = run(&sc);
+        let last = tail(&sc, &ticks, 5.0);
+        let n = last.len() as f64;
+        let fz = last.iter().map(|t| t.f_e[2]).sum::<f64>() / n;
+        let ft = last.iter().map(|t| t.f_e[0].hypot(t.f_e[1])).sum::<f64>() / n;
+        assert!((fz - 1.0).abs() < 0.02, "the table carries {fz} N of the 1 N push");
+        assert!((ft - 0.2 * fz).abs() < 0.01, "friction {ft} N, μ f_n = {}", 0.2 * fz);
+        assert!(last.iter().all(|t| (0.0..3e-3).contains(&t.depth)), "the tool left the table or sank");
+        assert!(s.tail_max_contour_distance < 1e-3, "ξ off the circle by {:e}", s.tail_max_contour_distance);
+        assert!(s.tail_max_coordination < 1e-3, "tail ‖e12‖ {:e}", s.tail_max_coordination);
+    }
+
+    /// Without the arms' own gravity compensation the seed's MIF gains cannot hold the WAM's
+    /// weight: the tool sinks 0.1 m into the table and the run stops at a singularity within
+    /// a second (docs/STABILITY.md, "Three dimensions"; why mif-3d-surface compensates).
+    #[test]
+    fn mif_3d_without_gravity_compensation_fails() {
+        let mut sc = builtin("mif-3d-surface");
+        sc.master.gravity_compensation = false;
+        sc.slave.gravity_compensation = false;
+        let s = teleop_core::task::run::<teleop_core::spatial::task::Teleop3>(&sc, |_| {});
+        assert!(s.error.is_some() && s.duration < 1.0, "MIF held the WAM's weight: {s}");
+        assert!(s.max_depth > 0.05, "sank only {} m", s.max_depth);
+    }
+
+    /// The assist keeps a 3-D trainee near the circle: with γ = 1 the target's mean distance
+    /// from it over the last 10 s is half what it is with γ = 0 (measured 17.5 vs 33 mm).
+    #[test]
+    fn the_3d_assist_keeps_a_trainee_near_the_circle() {
+        let on = builtin("trainee-3d");
+        let mut off = on.clone();
+        set_assist(&mut off, false);
+        let (s_on, t_on) = run(&on);
+        let (s_off, t_off) = run(&off);
+        let (d_on, d_off) = (mean_distance(&on, tail(&on, &t_on, 10.0)), mean_distance(&off, tail(&off, &t_off, 10.0)));
+        assert!(d_on < 0.6 * d_off, "assist on {d_on} m, off {d_off} m");
+        for s in [&s_on, &s_off] {
+            assert!(s.tail_max_coordination < 1e-3 && s.tail_max_tracking < 1e-3, "{s}");
+        }
+    }
+
+    /// Theorems 2 and 4 in 3-D (γ = 0): with a hand tracing a circle of its own, the passivity
+    /// integral (4.6) never goes below zero and does not drift down (measured: it rises to
+    /// 0.035 J for UMIF and 0.19 J for MIF in 30 s).
+    #[test]
+    fn both_laws_without_assist_are_passive_in_3d() {
+        for name in ["umif-3d-circle", "mif-3d-surface"] {
+            let mut sc = builtin(name);
+            sc.run.duration = 30.0;
+            sc.environment = Default::default();
+            sc.operator = hand_tracing_a_circle(20.0);
+            set_assist(&mut sc, false);
+            let (s, ticks) = run(&sc);
+            let half = ticks.len() / 2;
+            let min = |t: &[Tick3]| t.iter().map(|t| t.passivity).fold(f64::INFINITY, f64::min);
+            assert!(s.passivity_min > -0.01, "{name}: ∫ went down to {} J", s.passivity_min);
+            assert!(min(&ticks[half..]) >= min(&ticks[..half]) - 1e-3, "{name}: ∫ drifts down");
+            assert!(s.tail_max_coordination < 2e-3, "{name}: coordination lost, {:e}", s.tail_max_coordination);
+        }
+    }
+
+    /// (4.25) in 3-D: a constant hand force displaces the MIF target by K_T⁻¹F at rest (K_T =
+    /// diag(1, 2, 4)), and the master follows it there (measured: to 1e-8 m of the prediction).
+    #[test]
+    fn mif_3d_constant_force_displaces_the_target_by_kt_inverse_f() {
+        let mut sc = builtin("mif-3d-surface");
+        sc.environment = Default::default();
+        sc.run.duration = 30.0;
+        if let Law3Config::Mif { assist, k_t, b_t, .. } = &mut sc.law {
+            (*assist, *k_t, *b_t) = (false, [1.0, 2.0, 4.0], [1.0; 3]);
+        }
+        let f = [0.03, -0.02, 0.04];
+        sc.operator =
+            Operator3::Force { profile: ForceProfile3::Constant { force: f, start: 0.0, end: None, ramp: 1.0 } };
+        let (_, ticks) = run(&sc);
+        let last = ticks.last().unwrap();
+        let moved = Vector3::from(last.xi) - Vector3::from(ticks[0].xi);
+        let predicted = Vector3::new(f[0], f[1] / 2.0, f[2] / 4.0);
+        assert!((moved - predicted).norm() < 0.01 * predicted.norm(), "moved {moved}, predicted {predicted}");
+        assert!((Vector3::from(last.x_m) - Vector3::from(last.xi)).norm() < 1e-3, "the master did not follow");
+    }
+
+    /// (4.52) in 3-D: the UMIF target settles where K_T λ = M_T M̄⁻¹ F̂ puts it, its master part
+    /// ξ₁ − ξ₁(t₀) = K_T⁻¹ M_T M₁⁻¹ F_H with the desk device's task inertia M₁ — the observer
+    /// has found F_H (measured: within 0.04 % of the prediction).
+    #[test]
+    fn umif_3d_constant_force_displaces_the_target_as_predicted() {
+        let mut sc = builtin("umif-3d-circle");
+        sc.run.duration = 10.0;
+        set_assist(&mut sc, false);
+        let f = [0.02, -0.015, 0.01];
+        sc.operator =
+            Operator3::Force { profile: ForceProfile3::Constant { force: f, start: 0.0, end: None, ramp: 0.5 } };
+        let (_, ticks) = run(&sc);
+        let last = ticks.last().unwrap();
+        let st = teleop_plants::ArmState::at_rest(SVector::<f64, 3>::from(last.q_m));
+        let m1 = SpatialTaskModel::of(&sc.master.chain::<3>(), &st).unwrap().m_x;
+        let predicted = m1.try_inverse().unwrap() * Vector3::from(f) * (0.5 / 8.0);
+        let window = tail(&sc, &ticks, 4.0);
+        let xi = window.iter().fold(Vector3::zeros(), |a, t| a + Vector3::from(t.xi)) / window.len() as f64;
+        let moved = xi - Vector3::from(ticks[0].xi);
+        assert!((moved - predicted).norm() < 0.01 * predicted.norm(), "moved {moved}, predicted {predicted}");
+    }
+
+    /// The 3-D UMIF holds from 1 to 10 kHz and its tail error shrinks with the rate (measured
+    /// 0.21, 0.14, 0.026, 0.0075 mm over 10 s).
+    #[test]
+    fn umif_3d_is_stable_from_1_to_10_khz() {
+        let mut prev = f64::INFINITY;
+        for rate in [1000.0, 2000.0, 5000.0, 10_000.0] {
+            let mut sc = builtin("umif-3d-circle");
+            (sc.run.rate_hz, sc.run.duration) = (rate, 10.0);
+            let (s, _) = run(&sc);
+            assert!(s.tail_max_coordination < prev, "{rate} Hz: {:e} ≥ {prev:e}", s.tail_max_coordination);
+            prev = s.tail_max_coordination;
+        }
+        assert!(prev < 1e-4, "10 kHz: {prev:e}");
+    }
+}
