@@ -262,7 +262,7 @@ fn clip_segment(a: (f64, f64), b: (f64, f64), x: Span, y: Span) -> Option<((f64,
 /// "-0", scientific notation for very small or large values.
 fn linear_label(span: Span, labels: usize) -> impl Fn(&f64) -> String {
     let big = span.lo.abs().max(span.hi.abs());
-    let step = nice_step(span.len(), labels);
+    let step = label_step(span, labels);
     let scientific = big >= 1e5 || (step > 0.0 && step < 1e-5);
     let decimals = if step > 0.0 { (-step.log10().floor()).clamp(0.0, 6.0) as usize } else { 2 };
     move |v: &f64| {
@@ -274,14 +274,46 @@ fn linear_label(span: Span, labels: usize) -> impl Fn(&f64) -> String {
     }
 }
 
-/// The label step plotters picks: the smallest 1, 2 or 5 × 10ᵏ giving at most `labels`.
-fn nice_step(len: f64, labels: usize) -> f64 {
-    if !(len.is_finite() && len > 0.0) {
+/// The label step plotters picks for `span` with at most `labels` labels, found as plotters'
+/// `compute_f64_key_points` finds it: from 10ᵏ ≤ the span it refines by 2, 5 and 10 while the
+/// labels that fall on multiples of the step *inside the span* stay few enough. Counting only
+/// the multiples inside (not span / step) lets it go one notch finer than span / step ≤ labels
+/// would, and the labels' decimals must follow the step it takes.
+fn label_step(span: Span, labels: usize) -> f64 {
+    let (lo, hi) = (span.lo.min(span.hi), span.lo.max(span.hi));
+    if !(lo.is_finite() && hi.is_finite() && hi - lo > f64::EPSILON) || labels == 0 {
         return 0.0;
     }
-    let n = labels.max(1) as f64;
-    let base = 10f64.powf((len / n).log10().floor());
-    [1.0, 2.0, 5.0, 10.0].iter().map(|m| m * base).find(|s| len / s <= n * (1.0 + 1e-9)).unwrap_or(10.0 * base)
+    let rem = |a: f64, b: f64| {
+        let r = a - (a / b).floor() * b;
+        if (r - b).abs() < f64::EPSILON {
+            0.0
+        } else {
+            r
+        }
+    };
+    let mut scale = 10f64.powf((hi - lo).log10().floor());
+    if 1 + ((hi - lo) / scale).floor() as usize > labels {
+        scale *= 10.0;
+    }
+    // Bounded: each round divides the step by 10, and a step below the span's 1e-12 would have
+    // far more than `labels` multiples in it.
+    for _ in 0..40 {
+        let old = scale;
+        for nxt in [2.0, 5.0, 10.0] {
+            let step = old / nxt;
+            let mut left = lo - rem(lo, step);
+            if left < lo {
+                left += step;
+            }
+            let right = hi - rem(hi, step);
+            if (1.0 + (right - left) / step).round() as usize > labels {
+                return scale;
+            }
+            scale = step;
+        }
+    }
+    scale
 }
 
 /// Draws the series `$s` 2 px wide, labelled in the legend: natively on vector output, with
@@ -558,9 +590,18 @@ mod tests {
         assert_eq!(t(&4.0), "4");
         let tiny = linear_label(Span { lo: 0.0, hi: 2e-6 }, 10);
         assert_eq!(tiny(&1e-6), "1.00e-6");
-        assert_eq!(nice_step(0.8, 10), 0.1);
-        assert_eq!(nice_step(20.0, 10), 2.0);
-        assert_eq!(nice_step(0.0, 10), 0.0);
+        assert_eq!(label_step(Span { lo: 0.1, hi: 0.9 }, 10), 0.1);
+        // Not the finest step that fits (2 would give 11 labels): plotters refines 10 by 2, 5
+        // and 10 from the same start, and stops at the first too fine, so 5.
+        assert_eq!(label_step(Span { lo: 0.0, hi: 20.0 }, 10), 5.0);
+        assert_eq!(label_step(Span { lo: 0.5, hi: 0.5 }, 10), 0.0);
+        // 0.1 to 4.4 with 8 labels: span / 0.5 = 8.6 labels, too many by that count, but only
+        // 0.5, 1.0, …, 4.0 (eight) fall inside, so plotters labels every 0.5 — and the labels
+        // need a decimal (they read 0, 1, 2, 2, 3, 4, … when the step was taken to be 1).
+        let step = label_step(Span { lo: 0.1, hi: 4.4 }, 8);
+        assert_eq!(step, 0.5, "the step plotters labels 0.1…4.4 with");
+        let f = linear_label(Span { lo: 0.1, hi: 4.4 }, 8);
+        assert_eq!((f(&3.5), f(&4.0)), ("3.5".to_string(), "4.0".to_string()), "3.5 must not read 4");
     }
 
     #[test]
