@@ -17,17 +17,27 @@
 //! * **A sphere** ([`SpatialContour::Sphere`]): f = ‖d‖² − r₀², approach −K f ∇f, and a
 //!   circulation c₀ e^{−μ|f|} (a × ∇f)/‖∇f‖ round the unit axis a: on the sphere ξ_p turns
 //!   rigidly about a at c₀/r₀ rad/s, at speed c₀ sin θ (θ from the axis; still at the poles).
+//! * **A path tube** ([`SpatialContour::Path`]): the spline through a list of points
+//!   ([`super::path`]). With r = ξ_p − c(s*) from the nearest point of the path, f = 2ρ‖r‖ (the
+//!   circle's f near its contour, with the tube radius ρ for r₀), so the approach
+//!   −K f ∇f = −k₀ 4ρ² r / (4ρ²‖r‖ + ε) is linear within the tube at 4ρ²k₀/ε and saturates at
+//!   k₀ far from it, and the flow c₀ e^{−μ f} t̂ runs along the unit tangent t̂ at s*, from the
+//!   first point to the last (round and round on a closed path; on an open one it fades over
+//!   the last half segment, so that the target comes to rest on the last point).
 //!
 //! As in [`super::field`], everything is generic over the scalar so that d/dt φ is exact
 //! (dual numbers), and |f| is `abs`.
 
 use super::field::{padded, AssistField};
+use super::path::{PathPoints, Spline};
 use nalgebra::{SVector, Vector3};
 use num_dual::Dual64;
 use serde::{Deserialize, Serialize};
 use teleop_plants::Real;
 
-/// A contour in space for the assist field.
+/// A contour in space for the assist field. The path's points are held inline (about 400
+/// bytes), not boxed: the field is `Copy`, as the target and the law it drives are.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum SpatialContour {
@@ -36,6 +46,14 @@ pub enum SpatialContour {
     Circle { centre: [f64; 3], normal: [f64; 3], radius: f64 },
     /// The sphere of `radius` about `centre`; the flow turns about `axis` (normalised here).
     Sphere { centre: [f64; 3], radius: f64, axis: [f64; 3] },
+    /// A tube of `radius` about the spline through `points` (2 to 16), closed into a loop when
+    /// `closed`; the flow runs from the first point toward the last.
+    Path {
+        points: PathPoints,
+        #[serde(default)]
+        closed: bool,
+        radius: f64,
+    },
 }
 
 fn unit(v: [f64; 3]) -> Vector3<f64> {
@@ -57,6 +75,19 @@ fn norm2<D: Real>(v: &Vector3<D>) -> D {
 impl SpatialContour {
     /// Why the contour cannot be used, if it cannot (named for the scenario's `field.contour`).
     pub fn validate(&self) -> Result<(), String> {
+        if let SpatialContour::Path { points, radius, .. } = self {
+            let p = points.points();
+            if p.iter().flatten().any(|v| !v.is_finite()) {
+                return Err("field.contour.points: every number must be finite".into());
+            }
+            if let Some(i) = (1..p.len()).find(|&i| (Vector3::from(p[i]) - Vector3::from(p[i - 1])).norm() < 1e-6) {
+                return Err(format!("field.contour.points: points {} and {i} coincide (a path must move)", i - 1));
+            }
+            if !(radius.is_finite() && *radius > 0.0) {
+                return Err(format!("field.contour.radius must be > 0 (got {radius})"));
+            }
+            return Ok(());
+        }
         let (numbers, radius, dir, dir_name): (Vec<f64>, f64, [f64; 3], &str) = match *self {
             SpatialContour::Circle { centre, normal, radius } => {
                 ([&centre[..], &normal[..], &[radius]].concat(), radius, normal, "normal")
@@ -64,6 +95,7 @@ impl SpatialContour {
             SpatialContour::Sphere { centre, radius, axis } => {
                 ([&centre[..], &axis[..], &[radius]].concat(), radius, axis, "axis")
             }
+            SpatialContour::Path { .. } => unreachable!("checked above"),
         };
         if numbers.iter().any(|v| !v.is_finite()) {
             return Err("field.contour: every number must be finite".into());
@@ -77,9 +109,14 @@ impl SpatialContour {
         Ok(())
     }
 
+    /// The centre (a path's: the mean of its points).
     pub fn centre(&self) -> Vector3<f64> {
         match *self {
             SpatialContour::Circle { centre, .. } | SpatialContour::Sphere { centre, .. } => Vector3::from(centre),
+            SpatialContour::Path { points, .. } => {
+                let p = points.points();
+                p.iter().fold(Vector3::zeros(), |a, q| a + Vector3::from(*q)) / p.len() as f64
+            }
         }
     }
 
@@ -94,6 +131,10 @@ impl SpatialContour {
                 ((rho - radius).powi(2) + h * h).sqrt()
             }
             SpatialContour::Sphere { centre, radius, .. } => ((p - Vector3::from(centre)).norm() - radius).abs(),
+            SpatialContour::Path { points, closed, .. } => {
+                let sp = Spline::new(&points, closed);
+                (sp.eval(sp.nearest(p))[0] - p).norm()
+            }
         }
     }
 
@@ -103,6 +144,10 @@ impl SpatialContour {
         let (c, axis, r) = match *self {
             SpatialContour::Circle { centre, normal, radius } => (Vector3::from(centre), unit(normal), radius),
             SpatialContour::Sphere { centre, radius, axis } => (Vector3::from(centre), unit(axis), radius),
+            SpatialContour::Path { points, closed, .. } => {
+                let sp = Spline::new(&points, closed);
+                return sp.polyline(n.div_ceil(sp.segments()));
+            }
         };
         let (u, v) = teleop_plants::spatial::operator::plane_basis(&axis);
         (0..=n)
@@ -190,6 +235,23 @@ impl SpatialField {
                 let c = (f.abs() * (-self.mu)).exp() * self.c0 / gn;
                 self.approach(f, &g, gn) + cross(&lift::<D>(&a), &g) * (c * sign)
             }
+            SpatialContour::Path { points, closed, radius } => {
+                let sp = Spline::new(&points, closed);
+                let s = sp.nearest_dual(p);
+                let [c, tangent, _] = sp.eval(s);
+                let r = p - c;
+                let d2 = norm2(&r);
+                // ‖r‖ has no derivative on the path itself; there f∇f = 4ρ² r vanishes anyway.
+                let d = if d2.re() < 1e-24 { D::from(0.0) * d2 } else { d2.sqrt() };
+                let f = d * (2.0 * radius);
+                let approach = r * (-(f * (2.0 * radius) + self.eps).recip() * (self.k0 * 4.0 * radius * radius));
+                let t_norm = norm2(&tangent).sqrt();
+                // An open path's flow fades over its last half segment (smoothstep, C¹), so
+                // that the target comes to rest on the last point, not past it.
+                let taper = if closed { D::from(1.0) } else { end_taper(D::from(sp.segments() as f64) - s) };
+                let flow = tangent * ((f * (-self.mu)).exp() * taper * self.c0 * sign / t_norm);
+                approach + flow
+            }
         }
     }
 
@@ -197,6 +259,19 @@ impl SpatialField {
     pub fn phi_dot(&self, p: &Vector3<f64>, pd: &Vector3<f64>) -> Vector3<f64> {
         let d = Vector3::new(Dual64::new(p[0], pd[0]), Dual64::new(p[1], pd[1]), Dual64::new(p[2], pd[2]));
         self.phi(&d).map(|v| v.eps)
+    }
+}
+
+/// 1 more than half a segment before an open path's end, 0 at it: 3u² − 2u³ of u = 2 × the
+/// parameter left (C¹, so that d/dt φ has no jump).
+fn end_taper<D: Real>(left: D) -> D {
+    let u = left * 2.0;
+    if u.re() >= 1.0 {
+        D::from(1.0)
+    } else if u.re() <= 0.0 {
+        D::from(0.0)
+    } else {
+        u * u * (D::from(3.0) - u * 2.0)
     }
 }
 
@@ -290,7 +365,9 @@ mod tests {
 
     #[test]
     fn exact_derivatives_match_central_differences() {
-        for f in [circle([0.3, -0.5, 1.0]), sphere(), SpatialField { clockwise: true, ..sphere() }] {
+        for f in
+            [circle([0.3, -0.5, 1.0]), sphere(), SpatialField { clockwise: true, ..sphere() }, path(true), path(false)]
+        {
             let p = Vector3::new(0.61, -0.05, 0.37);
             let pd = Vector3::new(0.1, -0.3, 0.2);
             let h = 1e-6;
@@ -312,6 +389,45 @@ mod tests {
         assert!(s.phi_dot(&s.contour.centre(), &Vector3::new(0.1, 0.2, 0.3)).iter().all(|v| v.is_finite()));
     }
 
+    fn path(closed: bool) -> SpatialField {
+        let points = vec![[0.55, -0.05, 0.2], [0.62, 0.04, 0.24], [0.7, 0.0, 0.2], [0.66, -0.06, 0.17]];
+        SpatialField::with_thesis_constants(SpatialContour::Path {
+            points: points.try_into().unwrap(),
+            closed,
+            radius: 0.05,
+        })
+    }
+
+    /// A closed path tube: from starts off it the flow ends within 1 mm of the spline (the
+    /// approach, 0.4/s near the path, balances the tangent flow's drift off a curved path at
+    /// a standing 0.26 mm here) and runs along it at c₀, the way its points are listed.
+    #[test]
+    fn a_path_tube_draws_points_onto_its_spline_and_along_it() {
+        let f = path(true);
+        let SpatialContour::Path { points, closed, .. } = f.contour else { unreachable!() };
+        let sp = Spline::new(&points, closed);
+        for start in [Vector3::new(0.6, 0.1, 0.3), Vector3::new(0.64, -0.02, 0.2)] {
+            let p = flow(&f, start, 15.0);
+            assert!(f.contour.distance(&p) < 1e-3, "from {start}: {} m off", f.contour.distance(&p));
+            let v = f.phi(&p);
+            assert!((v.norm() - 0.2).abs() < 5e-3, "speed {}", v.norm());
+            let s0 = sp.nearest(&p);
+            let ahead = sp.nearest(&(p + v * 0.01));
+            let m = sp.segments() as f64;
+            assert!((ahead - s0).rem_euclid(m) < 0.5 * m, "flows backwards: s {s0} → {ahead}");
+        }
+    }
+
+    /// An open path: the flow fades at its end and the target comes to rest on the last point.
+    #[test]
+    fn an_open_path_brings_the_target_to_rest_on_its_last_point() {
+        let f = path(false);
+        let p = flow(&f, Vector3::new(0.56, -0.04, 0.21), 30.0);
+        let end = Vector3::new(0.66, -0.06, 0.17);
+        assert!((p - end).norm() < 1e-3, "rests {} m from the last point", (p - end).norm());
+        assert!(f.phi(&p).norm() < 1e-3, "still moving at {}", f.phi(&p).norm());
+    }
+
     #[test]
     fn bad_contours_are_named() {
         let bad = SpatialField::with_thesis_constants(SpatialContour::Circle {
@@ -326,5 +442,8 @@ mod tests {
         };
         assert!(bad.validate().unwrap_err().starts_with("field.contour.radius"));
         assert!(SpatialField { eps: 0.0, ..sphere() }.validate().unwrap_err().starts_with("field.eps"));
+        let stuck =
+            SpatialContour::Path { points: vec![[0.0; 3], [0.0; 3]].try_into().unwrap(), closed: false, radius: 0.05 };
+        assert_eq!(stuck.validate().unwrap_err(), "field.contour.points: points 0 and 1 coincide (a path must move)");
     }
 }

@@ -31,6 +31,7 @@ pub mod field;
 pub mod field3;
 pub mod mif;
 pub mod passivity;
+pub mod path;
 pub mod target;
 pub mod trajectory_filter;
 pub mod transform;

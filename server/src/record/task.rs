@@ -89,7 +89,7 @@ macro_rules! server_task_kinds {
         /// A served task's recording, with the summary it builds from the ticks (the same way
         /// the headless run does) and writes when it closes.
         pub enum TaskRecorder {
-            $($v(RecorderThread<<$k as TaskKind>::Tick>, <$k as TaskKind>::Summary, <$k as TaskKind>::Scenario)),*
+            $($v(RecorderThread<<$k as TaskKind>::Tick>, <$k as TaskKind>::Summary, Box<<$k as TaskKind>::Scenario>)),*
         }
 
         impl TaskRecorder {
@@ -101,7 +101,7 @@ macro_rules! server_task_kinds {
                         let rate = <$k as TaskKind>::rate_hz(sc);
                         let mut rec = super::Recorder::create_for(path, &task::to_toml::<$k>(sc), rate)?;
                         rec.add_scene(super::SceneOf::Task(crate::scene::task::TaskScene::new(&sc.clone().into())), super::task_scene_every(rate))?;
-                        Self::$v(RecorderThread::start(rec)?, <$k as TaskKind>::summary(sc), sc.clone())
+                        Self::$v(RecorderThread::start(rec)?, <$k as TaskKind>::summary(sc), Box::new(sc.clone()))
                     })*
                 })
             }
