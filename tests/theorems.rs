@@ -411,6 +411,19 @@ mod in_3d {
         assert!(s.max_depth > 0.05, "sank only {} m", s.max_depth);
     }
 
+    /// Through F_E the table is a 1 kN/m spring on the MIF target; with the seed's target
+    /// damping B_T = I (the scenario uses 60 I) the target is thrown off it and the run stops
+    /// within 2 s (measured: 1.87 s, the desk device pulled out to a singularity).
+    #[test]
+    fn mif_3d_with_the_seeds_target_damping_is_thrown_off_the_table() {
+        let mut sc = builtin("mif-3d-surface");
+        if let Law3Config::Mif { b_t, .. } = &mut sc.law {
+            *b_t = [1.0; 3];
+        }
+        let s = teleop_core::task::run::<teleop_core::spatial::task::Teleop3>(&sc, |_| {});
+        assert!(s.error.as_deref().is_some_and(|e| e.contains("singularity")) && s.duration < 2.0, "{s}");
+    }
+
     /// The assist keeps a 3-D trainee near the circle: with γ = 1 the target's mean distance
     /// from it over the last 10 s is half what it is with γ = 0 (measured 17.5 vs 33 mm).
     #[test]
@@ -488,6 +501,48 @@ mod in_3d {
         let xi = window.iter().fold(Vector3::zeros(), |a, t| a + Vector3::from(t.xi)) / window.len() as f64;
         let moved = xi - Vector3::from(ticks[0].xi);
         assert!((moved - predicted).norm() < 0.01 * predicted.norm(), "moved {moved}, predicted {predicted}");
+    }
+
+    /// The contour is a plug-in in 3-D too: with a closed path tube (a spline through four
+    /// points) in place of the circle, the UMIF assist draws the path — ξ₁ ends within 1 mm of
+    /// the spline and moves along it at c₀ — and the arms still coordinate.
+    #[test]
+    fn umif_3d_assist_follows_a_path_tube() {
+        use teleop_core::laws::SpatialContour;
+        let mut sc = builtin("umif-3d-circle");
+        let points = vec![[0.65, -0.05, 0.2], [0.7, 0.0, 0.23], [0.65, 0.05, 0.24], [0.6, 0.0, 0.21]];
+        sc.field.contour = SpatialContour::Path { points: points.try_into().unwrap(), closed: true, radius: 0.05 };
+        let (s, ticks) = run(&sc);
+        let window = tail(&sc, &ticks, 5.0);
+        let worst = window.iter().map(|t| sc.contour().distance(&Vector3::from(t.xi))).fold(0.0, f64::max);
+        assert!(worst < 1e-3, "ξ₁ up to {worst} m off the path");
+        let travelled: f64 = window.windows(2).map(|w| (Vector3::from(w[1].xi) - Vector3::from(w[0].xi)).norm()).sum();
+        let c0 = sc.field.c0;
+        assert!((travelled / 5.0 - c0).abs() < 0.1 * c0, "speed along the path {} m/s, c₀ = {c0}", travelled / 5.0);
+        assert!(s.tail_max_coordination < 1e-3, "{s}");
+    }
+
+    /// Near a singularity the task model is refused and the session stops with the reason
+    /// named, never commanding unbounded forces: a hand pulls the desk device toward a point
+    /// past its reach, its arm straightens, and the run ends "singular" with the commanded
+    /// forces within the device's 3.3 N (measured 1.5 N). With the old 1e-3 margin the same
+    /// run commanded 578 N and its joints ran away first.
+    #[test]
+    fn a_3d_arm_pulled_past_its_reach_stops_as_singular() {
+        let mut sc = builtin("umif-3d-circle");
+        set_assist(&mut sc, false);
+        sc.operator = Operator3::SpringDamper {
+            stiffness: 1.0,
+            damping: 0.2,
+            target: HandTarget3::Fixed { point: [1.0, 0.0, 0.3] },
+            push: None,
+        };
+        let mut ticks = Vec::new();
+        let s = teleop_core::task::run::<teleop_core::spatial::task::Teleop3>(&sc, |t| ticks.push(*t));
+        let why = s.error.as_deref().unwrap_or("");
+        assert!(why.contains("master arm reached a kinematic singularity"), "the run ended: {why:?} ({s})");
+        let worst = ticks.iter().map(|t| Vector3::from(t.t1).norm()).fold(0.0, f64::max);
+        assert!(worst < 3.3, "commanded {worst} N on the desk device on the way");
     }
 
     /// The 3-D UMIF holds from 1 to 10 kHz and its tail error shrinks with the rate (measured

@@ -273,13 +273,18 @@ impl Scenario3 {
         self.field.validate().map_err(named)?;
         self.master.validate("master", 3)?;
         self.slave.validate("slave", 4)?;
+        use teleop_plants::spatial::task::SINGULAR_SIGMA;
         use teleop_plants::spatial::SpatialTaskModel;
         use teleop_plants::ArmState;
         if SpatialTaskModel::of(&self.master.chain::<3>(), &ArmState::at_rest(self.master.q0::<3>())).is_none() {
-            return Err(named("master.q0_deg: the start pose is at (or within 1e-3 of) a singularity".into()));
+            return Err(named(format!(
+                "master.q0_deg: the start pose is at (or within {SINGULAR_SIGMA} of) a singularity"
+            )));
         }
         if SpatialTaskModel::of(&self.slave.chain::<4>(), &ArmState::at_rest(self.slave.q0::<4>())).is_none() {
-            return Err(named("slave.q0_deg: the start pose is at (or within 1e-3 of) a singularity".into()));
+            return Err(named(format!(
+                "slave.q0_deg: the start pose is at (or within {SINGULAR_SIGMA} of) a singularity"
+            )));
         }
         self.operator.validate().map_err(|e| named(format!("operator: {e}")))?;
         self.environment.validate().map_err(named)?;

@@ -18,14 +18,17 @@
 //!
 //! Near a singularity J M⁻¹ Jᵀ loses rank and M_x grows without bound: the model is refused
 //! (None) when the smallest singular value of J falls below [`SINGULAR_SIGMA`] times its
-//! largest, so that a session holds or stops instead of commanding unbounded forces.
+//! largest, so that a session stops instead of commanding unbounded forces. The margin is
+//! measured, not guessed: the desk device pulled out straight by a 1 N/m hand under UMIF
+//! commands 1.5 N at σ ratio 0.05, 8 N (past the device's 3.3 N) at 0.035 and 578 N at 0.012,
+//! where its joints run away (> 200 rad/s) before a 1e-3 margin is ever reached.
 
 use super::chain::SpatialChain;
 use crate::arm::ArmState;
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
 /// J's smallest singular value over its largest below which the task model is refused.
-pub const SINGULAR_SIGMA: f64 = 1e-3;
+pub const SINGULAR_SIGMA: f64 = 0.05;
 
 /// J's smallest singular value over its largest (from the eigenvalues of the 3×3 J Jᵀ, σ²);
 /// NaN for a non-finite J.
