@@ -78,5 +78,43 @@ fn task_model(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, law_only, whole_tick, remote_tick, task_model);
+/// A 3-D session's tick (the desk device and the 4-DOF WAM, n = 3) beside the planar one, and
+/// the spatial task models alone: what the Newton–Euler dynamics by dual numbers cost.
+fn spatial_tick(c: &mut Criterion) {
+    use teleop_core::spatial::scenario::{Scenario3, BUILTIN};
+    use teleop_core::spatial::Session3;
+    let mut g = c.benchmark_group("spatial_tick");
+    for (name, text) in BUILTIN.iter().take(2) {
+        let sc = Scenario3::from_toml(text).unwrap();
+        let mut start = Session3::new(&sc).unwrap();
+        for _ in 0..2000 {
+            start.tick().expect("tick");
+        }
+        let mut session = start.clone();
+        let mut n = 0u32;
+        g.bench_function(*name, |b| {
+            b.iter(|| {
+                n += 1;
+                if n == 10_000 {
+                    n = 0;
+                    session = start.clone();
+                }
+                black_box(session.tick().expect("tick"))
+            })
+        });
+    }
+    let sc = Scenario3::from_toml(BUILTIN[0].1).unwrap();
+    let (master, slave) = (sc.master.chain::<3>(), sc.slave.chain::<4>());
+    let (ms, ss) =
+        (teleop_plants::ArmState::at_rest(sc.master.q0::<3>()), teleop_plants::ArmState::at_rest(sc.slave.q0::<4>()));
+    g.bench_function("task_model_touch3", |b| {
+        b.iter(|| black_box(teleop_plants::spatial::SpatialTaskModel::of(black_box(&master), black_box(&ms))))
+    });
+    g.bench_function("task_model_wam4", |b| {
+        b.iter(|| black_box(teleop_plants::spatial::SpatialTaskModel::of(black_box(&slave), black_box(&ss))))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, law_only, whole_tick, remote_tick, task_model, spatial_tick);
 criterion_main!(benches);
