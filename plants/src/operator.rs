@@ -54,15 +54,24 @@ pub enum ForceProfile {
     },
 }
 
+/// The share of a constant profile's force acting at `t`: 0 outside [`start`, `end`), ramped
+/// from 0 to 1 over `ramp` seconds after `start` (a step if `ramp` is 0).
+pub fn constant_weight(t: f64, start: f64, end: Option<f64>, ramp: f64) -> f64 {
+    if t < start || end.is_some_and(|e| t >= e) {
+        return 0.0;
+    }
+    if ramp > 0.0 {
+        ((t - start) / ramp).min(1.0)
+    } else {
+        1.0
+    }
+}
+
 impl ForceProfile {
     pub fn at(&self, t: f64) -> Vector2<f64> {
         match *self {
             ForceProfile::Constant { force, start, end, ramp } => {
-                if t < start || end.is_some_and(|e| t >= e) {
-                    return Vector2::zeros();
-                }
-                let w = if ramp > 0.0 { ((t - start) / ramp).min(1.0) } else { 1.0 };
-                Vector2::from(force) * w
+                Vector2::from(force) * constant_weight(t, start, end, ramp)
             }
             ForceProfile::Sine { amplitude, frequency, phase, offset, start } => {
                 if t < start {

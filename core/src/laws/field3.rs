@@ -75,36 +75,31 @@ fn norm2<D: Real>(v: &Vector3<D>) -> D {
 impl SpatialContour {
     /// Why the contour cannot be used, if it cannot (named for the scenario's `field.contour`).
     pub fn validate(&self) -> Result<(), String> {
-        if let SpatialContour::Path { points, radius, .. } = self {
-            let p = points.points();
-            if p.iter().flatten().any(|v| !v.is_finite()) {
-                return Err("field.contour.points: every number must be finite".into());
-            }
-            if let Some(i) = (1..p.len()).find(|&i| (Vector3::from(p[i]) - Vector3::from(p[i - 1])).norm() < 1e-6) {
-                return Err(format!("field.contour.points: points {} and {i} coincide (a path must move)", i - 1));
-            }
-            if !(radius.is_finite() && *radius > 0.0) {
-                return Err(format!("field.contour.radius must be > 0 (got {radius})"));
-            }
-            return Ok(());
-        }
-        let (numbers, radius, dir, dir_name): (Vec<f64>, f64, [f64; 3], &str) = match *self {
+        // Every number, the radius, and the direction (and its name) a circle or sphere has.
+        type Direction = Option<([f64; 3], &'static str)>;
+        let (numbers, radius, dir): (Vec<f64>, f64, Direction) = match *self {
             SpatialContour::Circle { centre, normal, radius } => {
-                ([&centre[..], &normal[..], &[radius]].concat(), radius, normal, "normal")
+                ([&centre[..], &normal[..]].concat(), radius, Some((normal, "normal")))
             }
             SpatialContour::Sphere { centre, radius, axis } => {
-                ([&centre[..], &axis[..], &[radius]].concat(), radius, axis, "axis")
+                ([&centre[..], &axis[..]].concat(), radius, Some((axis, "axis")))
             }
-            SpatialContour::Path { .. } => unreachable!("checked above"),
+            SpatialContour::Path { points, radius, .. } => {
+                let p = points.points();
+                if let Some(i) = (1..p.len()).find(|&i| (Vector3::from(p[i]) - Vector3::from(p[i - 1])).norm() < 1e-6) {
+                    return Err(format!("field.contour.points: points {} and {i} coincide (a path must move)", i - 1));
+                }
+                (p.iter().flatten().copied().collect(), radius, None)
+            }
         };
         if numbers.iter().any(|v| !v.is_finite()) {
             return Err("field.contour: every number must be finite".into());
         }
-        if radius <= 0.0 {
+        if !(radius.is_finite() && radius > 0.0) {
             return Err(format!("field.contour.radius must be > 0 (got {radius})"));
         }
-        if Vector3::from(dir).norm() < 1e-9 {
-            return Err(format!("field.contour.{dir_name} must not be zero"));
+        if let Some((dir, name)) = dir.filter(|(d, _)| Vector3::from(*d).norm() < 1e-9) {
+            return Err(format!("field.contour.{name} must not be zero (got {dir:?})"));
         }
         Ok(())
     }
@@ -435,7 +430,7 @@ mod tests {
             normal: [0.0; 3],
             radius: 0.2,
         });
-        assert_eq!(bad.validate().unwrap_err(), "field.contour.normal must not be zero");
+        assert_eq!(bad.validate().unwrap_err(), "field.contour.normal must not be zero (got [0.0, 0.0, 0.0])");
         let bad = SpatialField {
             contour: SpatialContour::Sphere { centre: [0.0; 3], radius: -1.0, axis: [0.0, 0.0, 1.0] },
             ..sphere()

@@ -166,12 +166,17 @@ impl Arm3Config {
         nalgebra::SVector::from_fn(|i, _| self.q0_deg.get(i).copied().unwrap_or(0.0).to_radians())
     }
 
-    /// The model as a chain, with this configuration's friction.
+    /// The model as a chain, with this configuration's friction (N: the model's joints, as
+    /// validation checks).
     pub fn chain<const N: usize>(&self) -> teleop_plants::spatial::SpatialChain<N> {
-        let mut chain = match self.model {
-            SpatialModel::Wam4 => model_chain::<N>(teleop_plants::spatial::models::WAM4_URDF, "wam/tool"),
-            SpatialModel::Touch3 => model_chain::<N>(teleop_plants::spatial::models::TOUCH3_URDF, "touch/gimbal"),
+        use teleop_plants::spatial::models as m;
+        let (urdf, tip) = match self.model {
+            SpatialModel::Wam4 => (m::WAM4_URDF, m::WAM4_TIP),
+            SpatialModel::Touch3 => (m::TOUCH3_URDF, m::TOUCH3_TIP),
         };
+        let mut chain = teleop_plants::spatial::chain_from_urdf::<N>(urdf, tip, m::GRAVITY)
+            .expect("a shipped model with the joint count validation checked")
+            .chain;
         if self.gravity_compensation {
             chain.gravity = nalgebra::Vector3::zeros();
         }
@@ -209,12 +214,6 @@ impl Arm3Config {
         }
         Ok(())
     }
-}
-
-fn model_chain<const N: usize>(urdf: &str, tip: &str) -> teleop_plants::spatial::SpatialChain<N> {
-    teleop_plants::spatial::chain_from_urdf::<N>(urdf, tip, [0.0, 0.0, -9.81])
-        .expect("a shipped model with the joint count validation checked")
-        .chain
 }
 
 /// Built-in 3-D scenarios (also in `scenarios/`).

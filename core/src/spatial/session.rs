@@ -227,12 +227,12 @@ impl Session3 {
         for i in 0..self.substeps {
             let ti = t + i as f64 * dt;
             let ext_m = |tt: f64, st: &ArmState<3>, _: &SMatrix<f64, 3, 3>| {
-                let j = master.position_jacobian(&st.q);
-                j.transpose() * hand.force(tt, &(base_m + master.tool_position(&st.q)), &(j * st.qd))
+                let (x, j) = master.tool_position_and_jacobian(&st.q);
+                j.transpose() * hand.force(tt, &(base_m + x), &(j * st.qd))
             };
             let ext_s = |_: f64, st: &ArmState<4>, _: &SMatrix<f64, 4, 4>| {
-                let j = slave.position_jacobian(&st.q);
-                j.transpose() * env.force(&(base_s + slave.tool_position(&st.q)), &(j * st.qd))
+                let (x, j) = slave.tool_position_and_jacobian(&st.q);
+                j.transpose() * env.force(&(base_s + x), &(j * st.qd))
             };
             self.ms =
                 step_with(master, self.step_cfg, &self.ms, ti, dt, &StepInput { tau: tau_m }, ext_m, first_m.take())

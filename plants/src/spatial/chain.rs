@@ -116,6 +116,12 @@ impl<const N: usize> SpatialChain<N> {
 
     /// ∂x/∂q of the tool point: column i is zᵢ × (x − pᵢ), zᵢ joint i's axis in the base frame.
     pub fn position_jacobian<D: Real>(&self, q: &SVector<D, N>) -> SMatrix<D, 3, N> {
+        self.tool_position_and_jacobian(q).1
+    }
+
+    /// x and ∂x/∂q from one pass over the links (a simulated tool force needs both at every
+    /// integrator stage).
+    pub fn tool_position_and_jacobian<D: Real>(&self, q: &SVector<D, N>) -> (Vector3<D>, SMatrix<D, 3, N>) {
         let poses = self.link_poses(q);
         let (r, p) = poses[N - 1];
         let x = p + r * lift3::<D>(&self.tool_pos);
@@ -125,7 +131,7 @@ impl<const N: usize> SpatialChain<N> {
             let z = ri * lift3::<D>(&self.joints[i].axis);
             j.set_column(i, &z.cross(&(x - pi)));
         }
-        j
+        (x, j)
     }
 
     /// J̇ along q̇, exact (dual numbers).

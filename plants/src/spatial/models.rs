@@ -18,15 +18,24 @@ use super::{chain_from_urdf, UrdfChain};
 /// The 4-DOF WAM's URDF.
 pub const WAM4_URDF: &str = include_str!("../../models/wam4.urdf");
 
+/// The WAM's tool link in [`WAM4_URDF`].
+pub const WAM4_TIP: &str = "wam/tool";
+
+/// Gravity in the shipped models' base frames (m/s²).
+pub const GRAVITY: [f64; 3] = [0.0, 0.0, -9.81];
+
 /// The 4-DOF WAM, base to tool plate, gravity −9.81 m/s² along the base's z.
 pub fn wam4() -> UrdfChain<4> {
-    chain_from_urdf(WAM4_URDF, "wam/tool", [0.0, 0.0, -9.81]).expect("the shipped WAM model is valid (tested)")
+    chain_from_urdf(WAM4_URDF, WAM4_TIP, GRAVITY).expect("the shipped WAM model is valid (tested)")
 }
 
 /// The 3-DOF desktop device's URDF.
 pub const TOUCH3_URDF: &str = include_str!("../../models/touch3.urdf");
 
+/// The device's gimbal-centre link in [`TOUCH3_URDF`].
+pub const TOUCH3_TIP: &str = "touch/gimbal";
+
 /// The 3-DOF desktop device, base to the gimbal's centre, gravity −9.81 m/s² along the base's z.
 pub fn touch3() -> UrdfChain<3> {
-    chain_from_urdf(TOUCH3_URDF, "touch/gimbal", [0.0, 0.0, -9.81]).expect("the shipped device model is valid (tested)")
+    chain_from_urdf(TOUCH3_URDF, TOUCH3_TIP, GRAVITY).expect("the shipped device model is valid (tested)")
 }

@@ -73,11 +73,7 @@ impl ForceProfile3 {
     pub fn at(&self, t: f64) -> Vector3<f64> {
         match *self {
             ForceProfile3::Constant { force, start, end, ramp } => {
-                if t < start || end.is_some_and(|e| t >= e) {
-                    return Vector3::zeros();
-                }
-                let w = if ramp > 0.0 { ((t - start) / ramp).min(1.0) } else { 1.0 };
-                Vector3::from(force) * w
+                Vector3::from(force) * crate::operator::constant_weight(t, start, end, ramp)
             }
         }
     }
@@ -180,11 +176,20 @@ fn validate_target(target: &HandTarget3) -> Result<(), String> {
 pub struct Hand3 {
     model: Operator3,
     start: Vector3<f64>,
+    /// A circle target's (u, v), found once: the hand's force is evaluated at every integrator
+    /// stage on the servo thread.
+    circle_basis: (Vector3<f64>, Vector3<f64>),
 }
 
 impl Hand3 {
     pub fn new(model: Operator3, handle_start: Vector3<f64>) -> Self {
-        Self { model, start: handle_start }
+        let circle_basis = match model {
+            Operator3::SpringDamper { target: HandTarget3::Circle { normal, .. }, .. } => {
+                plane_basis(&Vector3::from(normal))
+            }
+            _ => (Vector3::x(), Vector3::y()),
+        };
+        Self { model, start: handle_start, circle_basis }
     }
 
     /// The operator model it was made from.
@@ -203,8 +208,8 @@ impl Hand3 {
             Operator3::SpringDamper { target, .. } => Some(match target {
                 HandTarget3::Fixed { point } => Vector3::from(point),
                 HandTarget3::Hold => self.start,
-                HandTarget3::Circle { centre, normal, radius, period, phase } => {
-                    let (u, v) = plane_basis(&Vector3::from(normal));
+                HandTarget3::Circle { centre, radius, period, phase, .. } => {
+                    let (u, v) = self.circle_basis;
                     let a = phase + 2.0 * PI * t / period;
                     Vector3::from(centre) + (u * a.cos() + v * a.sin()) * radius
                 }

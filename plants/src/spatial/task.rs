@@ -53,7 +53,7 @@ pub struct SpatialTaskModel<const N: usize> {
 impl<const N: usize> SpatialTaskModel<N> {
     /// None within [`SINGULAR_SIGMA`] of a singularity.
     pub fn of(arm: &SpatialChain<N>, s: &ArmState<N>) -> Option<Self> {
-        let j = arm.position_jacobian(&s.q);
+        let (x, j) = arm.tool_position_and_jacobian(&s.q);
         let ratio = sigma_ratio(&j);
         if ratio.is_nan() || ratio < SINGULAR_SIGMA {
             return None;
@@ -72,7 +72,7 @@ impl<const N: usize> SpatialTaskModel<N> {
         let h = arm.bias_torque(&s.q, &s.qd) + fr.viscous_torque(&s.qd) + fr.coulomb_torque(&s.qd);
         let n_x = j_bar.transpose() * h - m_x * (jd * s.qd);
         Some(Self {
-            x: arm.tool_position(&s.q),
+            x,
             xd: j * s.qd,
             jacobian: j,
             jacobian_inv: j_bar,
