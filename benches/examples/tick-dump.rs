@@ -1,5 +1,5 @@
-//! Every tick of every built-in two-link scenario, headless and served, and of the grasp
-//! scenarios, printed in full (`{:?}`, which tells −0.0 from 0.0): run it on the tree before a
+//! Every tick of every built-in two-link scenario, headless and served, of the grasp
+//! scenarios and of the 3-D sessions, printed in full (`{:?}`, which tells −0.0 from 0.0): run it on the tree before a
 //! change that must not move a session's outputs and on the tree after, and compare the files.
 //!
 //! `cargo run --release -p teleop-benches --example tick-dump -- OUT.txt [SECONDS]`
@@ -54,6 +54,20 @@ fn main() -> anyhow::Result<()> {
                 Ok(t) => writeln!(out, "{name} grasp {t:?}")?,
                 Err(e) => {
                     writeln!(out, "{name} grasp stopped: {e:?}")?;
+                    break;
+                }
+            }
+        }
+    }
+    // Last, so that the lines above compare with a dump from before the 3-D sessions.
+    for (name, text) in teleop_core::spatial::scenario::BUILTIN {
+        let sc = teleop_core::spatial::Scenario3::from_toml(text)?;
+        let mut s = teleop_core::spatial::Session3::new(&sc)?;
+        for _ in 0..(seconds * sc.run.rate_hz) as u64 {
+            match s.tick() {
+                Ok(t) => writeln!(out, "{name} 3d {t:?}")?,
+                Err(e) => {
+                    writeln!(out, "{name} 3d stopped: {e}")?;
                     break;
                 }
             }

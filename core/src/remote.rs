@@ -47,17 +47,18 @@ use crate::laws::{Measured, PassivityIntegral};
 use crate::link::{PortEnergy, PortReport, ServerPort};
 use crate::sim::scenario::{LawConfig, Scenario};
 use crate::sim::session::{models_of, step_slave, Law, SimError, RUNAWAY_JOINT_SPEED};
-use nalgebra::{Matrix2, Vector2};
+use nalgebra::{Matrix2, SVector, Vector2};
 use teleop_plants::environment::Environment;
 use teleop_plants::{ArmState, LinkAngles, PlanarChain, StepConfig, TaskModel, Wam2};
 
-/// One master sample as the servo loop uses it (already decoded and validated).
+/// One master sample as the servo loop uses it (already decoded and validated), in n task
+/// coordinates: 2 for the planar sessions here, 3 for a 3-D one (`crate::spatial::remote`).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct MasterInput {
+pub struct MasterInput<const N: usize = 2> {
     pub seq: u64,
-    pub x: Vector2<f64>,
-    pub xd: Vector2<f64>,
-    pub f_h: Vector2<f64>,
+    pub x: SVector<f64, N>,
+    pub xd: SVector<f64, N>,
+    pub f_h: SVector<f64, N>,
     /// What the master's half of the delay compensation reported with it (zero without one).
     pub report: PortReport,
     /// The operator's clutch and dead-man with it.
@@ -65,6 +66,24 @@ pub struct MasterInput {
     /// The master renders the force it is sent (false: a position-only device, whose
     /// operator feels nothing; the session is marked so).
     pub renders_force: bool,
+}
+
+impl<const N: usize> MasterInput<N> {
+    /// The same sample in `M` coordinates: its first M, or padded with zeros. What a session
+    /// of dimension M takes from a sample the network thread decoded into N (the wire has
+    /// checked that the coordinates past the sample's own dimension are zero).
+    pub fn resized<const M: usize>(&self) -> MasterInput<M> {
+        let cut = |v: &SVector<f64, N>| SVector::<f64, M>::from_fn(|i, _| if i < N { v[i] } else { 0.0 });
+        MasterInput {
+            seq: self.seq,
+            x: cut(&self.x),
+            xd: cut(&self.xd),
+            f_h: cut(&self.f_h),
+            report: self.report,
+            buttons: self.buttons,
+            renders_force: self.renders_force,
+        }
+    }
 }
 
 /// One arm-driver measurement as the servo loop uses it (already validated).
@@ -130,6 +149,75 @@ pub struct WatchdogConfig {
 
 /// Half-life (s) of the watchdog's memory of the gaps between new master samples.
 pub const GAP_MEMORY_S: f64 = 5.0;
+
+/// The watchdog's memory of the gaps between new master samples: what lengthens its timeout on
+/// a jittery link and tells delay spikes from loss bursts (see [`WatchdogConfig`]). Shared by
+/// the planar and the 3-D served sessions.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GapMemory {
+    /// The longest recent gap (ticks, decaying by `decay` a tick).
+    longest: f64,
+    decay: f64,
+}
+
+impl GapMemory {
+    pub fn new(rate_hz: f64) -> Self {
+        Self { longest: 0.0, decay: 0.5f64.powf(1.0 / (GAP_MEMORY_S * rate_hz)) }
+    }
+
+    /// One tick older.
+    pub fn tick(&mut self) {
+        self.longest *= self.decay;
+    }
+
+    /// The watchdog's timeout now (ticks): the base one, or longer on a link whose samples come
+    /// in bunches.
+    pub fn timeout(&self, w: &WatchdogConfig) -> u32 {
+        let allowance = (2.0 * self.longest).ceil() as u32;
+        allowance.clamp(w.timeout, w.max_timeout.max(w.timeout))
+    }
+
+    /// One tick's sample taken: `fresh` becomes the newest (`last`, `age` 0) with its gap
+    /// noted, or, with none, the last one ages a tick and the tick is counted `held`.
+    pub fn take<const N: usize>(
+        &mut self,
+        fresh: Option<MasterInput<N>>,
+        last: &mut Option<MasterInput<N>>,
+        age: &mut u32,
+        w: &WatchdogConfig,
+        stats: &mut RemoteStats,
+    ) {
+        self.tick();
+        match fresh {
+            Some(s) => {
+                if let Some(prev) = *last {
+                    self.note(*age, s.seq.saturating_sub(prev.seq), w, stats);
+                }
+                (*last, *age) = (Some(s), 0);
+            }
+            None => {
+                *age = age.saturating_add(1);
+                stats.held += 1;
+            }
+        }
+    }
+
+    /// A new master sample after `gap` ticks without one, `advance` sequence numbers past the
+    /// last: remembered for the timeout, and told apart when it is one the base timeout covers
+    /// no more.
+    pub fn note(&mut self, gap: u32, advance: u64, w: &WatchdogConfig, stats: &mut RemoteStats) {
+        let gap_ticks = u64::from(gap) + 1;
+        stats.longest_gap = stats.longest_gap.max(gap_ticks);
+        self.longest = self.longest.max(gap_ticks as f64);
+        if gap >= w.timeout {
+            if advance * 2 <= gap_ticks {
+                stats.delay_spikes += 1;
+            } else {
+                stats.loss_bursts += 1;
+            }
+        }
+    }
+}
 
 impl WatchdogConfig {
     /// 30 ms timeout and a 30 ms ramp at `rate_hz`, growing to at most 250 ms on a jittery link.
@@ -285,6 +373,24 @@ pub const RESYNC_SPEED: f64 = 0.2;
 /// Distance between slave and master at which the law restarts (m).
 pub const RESYNC_TOL: f64 = 2e-3;
 
+/// The re-synchronisation setpoint one tick of `h` on: carried with the master's velocity `xd`
+/// and closing on its position `x` by at most [`RESYNC_SPEED`] · h.
+pub fn resync_step<const N: usize>(
+    setpoint: &SVector<f64, N>,
+    x: &SVector<f64, N>,
+    xd: &SVector<f64, N>,
+    h: f64,
+) -> SVector<f64, N> {
+    let carried = setpoint + xd * h;
+    let to_go = x - carried;
+    let max_step = RESYNC_SPEED * h;
+    if to_go.norm() <= max_step {
+        *x
+    } else {
+        carried + to_go * (max_step / to_go.norm())
+    }
+}
+
 /// Bandwidth (rad/s) of the slave's hold in the safe state: a computed-torque task-space PD
 /// through the slave's own model, critically damped, T₂ = M₂(ω²(x_hold − x_s) − 2ω ẋ_s) + N₂.
 const HOLD_BANDWIDTH: f64 = 20.0;
@@ -318,9 +424,7 @@ pub struct RemoteSession {
     mode: Mode,
     last: Option<MasterInput>,
     age: u32,
-    /// The longest recent gap between new master samples (ticks, decaying by `gap_decay` a tick).
-    gap_memory: f64,
-    gap_decay: f64,
+    gaps: GapMemory,
     /// 0..=1: the share of T₁ sent to the master (ramps in the safe state and after resuming).
     scale: f64,
     last_force: Vector2<f64>,
@@ -366,8 +470,7 @@ impl RemoteSession {
             mode: Mode::Running,
             last: None,
             age: 0,
-            gap_memory: 0.0,
-            gap_decay: 0.5f64.powf(1.0 / (GAP_MEMORY_S * sc.run.rate_hz)),
+            gaps: GapMemory::new(sc.run.rate_hz),
             scale: 1.0,
             last_force: Vector2::zeros(),
             slave_side: if sc.is_driven() { SlaveSide::Driver { last: None, age: 0 } } else { SlaveSide::Virtual },
@@ -385,24 +488,7 @@ impl RemoteSession {
     /// The watchdog's timeout now (ticks): the base one, or longer on a link whose samples come
     /// in bunches (see [`WatchdogConfig`]).
     pub fn timeout(&self) -> u32 {
-        let allowance = (2.0 * self.gap_memory).ceil() as u32;
-        allowance.clamp(self.watchdog.timeout, self.watchdog.max_timeout.max(self.watchdog.timeout))
-    }
-
-    /// A new master sample after `gap` ticks without one, `advance` sequence numbers past the
-    /// last: remembered for the timeout, and told apart when it is one the base timeout covers
-    /// no more.
-    fn note_gap(&mut self, gap: u32, advance: u64) {
-        let gap_ticks = u64::from(gap) + 1;
-        self.stats.longest_gap = self.stats.longest_gap.max(gap_ticks);
-        self.gap_memory = self.gap_memory.max(gap_ticks as f64);
-        if gap >= self.watchdog.timeout {
-            if advance * 2 <= gap_ticks {
-                self.stats.delay_spikes += 1;
-            } else {
-                self.stats.loss_bursts += 1;
-            }
-        }
+        self.gaps.timeout(&self.watchdog)
     }
 
     /// Whether the master is a local device (its samples come from shared memory, not the
@@ -527,20 +613,7 @@ impl RemoteSession {
         }
         let fresh = fresh_state.map(|(s, _)| s);
         let ramp_step = 1.0 / self.watchdog.ramp.max(1) as f64;
-        self.gap_memory *= self.gap_decay;
-        match fresh {
-            Some(s) => {
-                if let Some(prev) = self.last {
-                    self.note_gap(self.age, s.seq.saturating_sub(prev.seq));
-                }
-                self.last = Some(s);
-                self.age = 0;
-            }
-            None => {
-                self.age = self.age.saturating_add(1);
-                self.stats.held += 1;
-            }
-        }
+        self.gaps.take(fresh, &mut self.last, &mut self.age, &self.watchdog, &mut self.stats);
         let slave_tm = TaskModel::of(&self.slave, &self.ss).ok_or(SimError::Singular("slave", t))?;
         let master_lost = self.last.is_some() && self.age >= self.timeout();
         // The arm is back after a loss (or measured for the first time): it holds where it is
@@ -648,10 +721,7 @@ impl RemoteSession {
                 (self.last_force * self.scale, hold_at(hold), Vector2::zeros(), slave_tm.x - x_m, [0.0; 4], m)
             }
             (Mode::Resync { setpoint }, Some(m)) => {
-                let carried = setpoint + m.xd * self.h;
-                let to_go = m.x - carried;
-                let max_step = RESYNC_SPEED * self.h;
-                let next = if to_go.norm() <= max_step { m.x } else { carried + to_go * (max_step / to_go.norm()) };
+                let next = resync_step(&setpoint, &m.x, &m.xd, self.h);
                 self.mode = Mode::Resync { setpoint: next };
                 self.scale = 0.0;
                 let v = (next - setpoint) / self.h;

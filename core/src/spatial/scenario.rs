@@ -71,6 +71,13 @@ pub enum Law3Config {
 }
 
 impl Law3Config {
+    /// Whether the assist (γ = 1) is on.
+    pub fn assist(&self) -> bool {
+        match *self {
+            Law3Config::Mif { assist, .. } | Law3Config::Umif { assist, .. } => assist,
+        }
+    }
+
     pub fn name(&self) -> &'static str {
         match self {
             Law3Config::Mif { .. } => "MIF",

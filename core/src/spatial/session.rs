@@ -12,20 +12,20 @@
 //!
 //! Deterministic, and allocation-free per tick.
 
-use super::scenario::{Law3Config, Posture, Scenario3};
+use super::scenario::{Law3Config, Scenario3};
+use super::slave::SpatialSlave;
 use crate::laws::{LawOutput, Measured, MifGains, Models, PassivityIntegral, SpatialField, UmifGains};
 use crate::sim::session::CoordinationLaw;
 use crate::sim::SimError;
-use nalgebra::{SMatrix, SVector, Vector3};
+use nalgebra::{SMatrix, Vector3};
 use teleop_plants::integrate::{step_with, StepInput};
-use teleop_plants::spatial::environment::Environment3;
 use teleop_plants::spatial::operator::Hand3;
 use teleop_plants::spatial::{SpatialChain, SpatialTaskModel};
 use teleop_plants::{ArmState, StepConfig};
 
 /// Joints of the master and of the slave.
 pub const MASTER_JOINTS: usize = 3;
-pub const SLAVE_JOINTS: usize = 4;
+pub use super::slave::SLAVE_JOINTS;
 
 /// The law of a 3-D session (n = 3, 2n = 6) with a spatial assist field.
 pub type Law3 = CoordinationLaw<3, 6, SpatialField>;
@@ -58,6 +58,7 @@ pub struct Tick3 {
     pub xd_s: [f64; 3],
     pub f_h: [f64; 3],
     pub f_e: [f64; 3],
+    /// T₁ (served: what the master was sent, the safe state's ramp applied).
     pub t1: [f64; 3],
     pub t2: [f64; 3],
     pub tau_m: [f64; MASTER_JOINTS],
@@ -77,7 +78,7 @@ pub struct Tick3 {
 }
 
 /// The task-space models the UMIF needs.
-fn models_of(m: &SpatialTaskModel<3>, s: &SpatialTaskModel<4>) -> Models<3> {
+pub(super) fn models_of(m: &SpatialTaskModel<3>, s: &SpatialTaskModel<4>) -> Models<3> {
     Models { m1: m.m_x, m1_dot: m.m_x_dot, n1: m.n_x, m2: s.m_x, m2_dot: s.m_x_dot, n2: s.n_x }
 }
 
@@ -95,15 +96,10 @@ pub struct Session3 {
     step_cfg: StepConfig,
     substeps: u32,
     pub master: SpatialChain<3>,
-    pub slave: SpatialChain<4>,
     pub ms: ArmState<3>,
-    pub ss: ArmState<4>,
-    q0_s: SVector<f64, 4>,
     base_m: Vector3<f64>,
-    base_s: Vector3<f64>,
-    posture: Option<Posture>,
+    pub slave: SpatialSlave,
     hand: Hand3,
-    env: Environment3,
     pub law: Law3,
     passivity: PassivityIntegral,
     ticks: u64,
@@ -113,27 +109,20 @@ pub struct Session3 {
 impl Session3 {
     pub fn new(sc: &Scenario3) -> Result<Self, SimError> {
         let master = sc.master.chain::<3>();
-        let slave = sc.slave.chain::<4>();
         let ms = ArmState::at_rest(sc.master.q0::<3>());
-        let ss = ArmState::at_rest(sc.slave.q0::<4>());
-        let (base_m, base_s) = (Vector3::from(sc.master.base), Vector3::from(sc.slave.base));
+        let base_m = Vector3::from(sc.master.base);
         let mut tm = SpatialTaskModel::of(&master, &ms).ok_or(SimError::Singular("master", 0.0))?;
         tm.x += base_m;
-        SpatialTaskModel::of(&slave, &ss).ok_or(SimError::Singular("slave", 0.0))?;
+        let slave = SpatialSlave::of(sc)?;
         Ok(Self {
             h: 1.0 / sc.run.rate_hz,
             step_cfg: sc.run.step_config(),
             substeps: sc.run.plant_substeps,
             master,
-            slave,
             ms,
-            q0_s: ss.q,
             base_m,
-            base_s,
-            ss,
-            posture: sc.slave.posture,
+            slave,
             hand: Hand3::new(sc.operator, tm.x),
-            env: sc.environment.clone(),
             law: law_of(&sc.law, sc.field, tm.x),
             passivity: PassivityIntegral::default(),
             ticks: (sc.run.duration * sc.run.rate_hz).round() as u64,
@@ -162,11 +151,10 @@ impl Session3 {
     pub fn read(&self) -> Result<Sampled3, SimError> {
         let t = self.time();
         let mut master = SpatialTaskModel::of(&self.master, &self.ms).ok_or(SimError::Singular("master", t))?;
-        let mut slave = SpatialTaskModel::of(&self.slave, &self.ss).ok_or(SimError::Singular("slave", t))?;
+        let slave = self.slave.model(t)?;
         master.x += self.base_m;
-        slave.x += self.base_s;
         let f_h = self.hand.force(t, &master.x, &master.xd);
-        let f_e = self.env.force(&slave.x, &slave.xd);
+        let f_e = self.slave.environment_force(&slave);
         Ok(Sampled3 {
             master,
             slave,
@@ -179,19 +167,11 @@ impl Session3 {
         self.law.step(&s.measured, &models_of(&s.master, &s.slave), self.h, self.time())
     }
 
-    /// The posture torque τ₀ = −K_p (q − q₀) − K_d q̇ in the slave's null space.
-    fn posture_torque(&self, slave: &SpatialTaskModel<4>) -> SVector<f64, 4> {
-        match self.posture {
-            Some(p) => slave.null_space_torque(&(-(self.ss.q - self.q0_s) * p.stiffness - self.ss.qd * p.damping)),
-            None => SVector::zeros(),
-        }
-    }
-
     /// Write: hold the torques and integrate both arms to t_{k+1}.
     pub fn write(&mut self, s: &Sampled3, out: &LawOutput<3, 6>) -> Result<Tick3, SimError> {
         let t = self.time();
         let tau_m = s.master.joint_torque(&out.t1);
-        let tau_s = s.slave.joint_torque(&out.t2) + self.posture_torque(&s.slave);
+        let tau_s = self.slave.joint_torque(&s.slave, &out.t2);
         let m = &s.measured;
         let passivity = self.passivity.update(&m.xd_m, &m.f_h, &m.xd_s, &m.f_e, self.h);
         let tick = Tick3 {
@@ -199,8 +179,8 @@ impl Session3 {
             t,
             q_m: self.ms.q.into(),
             qd_m: self.ms.qd.into(),
-            q_s: self.ss.q.into(),
-            qd_s: self.ss.qd.into(),
+            q_s: self.slave.state.q.into(),
+            qd_s: self.slave.state.qd.into(),
             x_m: m.x_m.into(),
             xd_m: m.xd_m.into(),
             x_s: m.x_s.into(),
@@ -215,35 +195,26 @@ impl Session3 {
             e12: out.e12.into(),
             xi: out.xi.into(),
             passivity,
-            depth: self.env.depth(&m.x_s),
+            depth: self.slave.depth(&m.x_s),
             assist: self.law.assist(),
         };
 
+        // The arms are independent over the tick: the master is integrated first, then the slave.
         let dt = self.h / self.substeps as f64;
-        let (hand, env, master, slave) = (&self.hand, &self.env, &self.master, &self.slave);
-        let (base_m, base_s) = (self.base_m, self.base_s);
+        let (hand, master, base_m) = (&self.hand, &self.master, self.base_m);
         let mut first_m = Some(s.master.jacobian.transpose() * m.f_h);
-        let mut first_s = Some(s.slave.jacobian.transpose() * m.f_e);
         for i in 0..self.substeps {
             let ti = t + i as f64 * dt;
             let ext_m = |tt: f64, st: &ArmState<3>, _: &SMatrix<f64, 3, 3>| {
                 let (x, j) = master.tool_position_and_jacobian(&st.q);
                 j.transpose() * hand.force(tt, &(base_m + x), &(j * st.qd))
             };
-            let ext_s = |_: f64, st: &ArmState<4>, _: &SMatrix<f64, 4, 4>| {
-                let (x, j) = slave.tool_position_and_jacobian(&st.q);
-                j.transpose() * env.force(&(base_s + x), &(j * st.qd))
-            };
             self.ms =
                 step_with(master, self.step_cfg, &self.ms, ti, dt, &StepInput { tau: tau_m }, ext_m, first_m.take())
                     .ok_or(SimError::Diverged(ti))?;
-            self.ss =
-                step_with(slave, self.step_cfg, &self.ss, ti, dt, &StepInput { tau: tau_s }, ext_s, first_s.take())
-                    .ok_or(SimError::Diverged(ti))?;
         }
-        if self.ms.qd.amax() > crate::sim::session::RUNAWAY_JOINT_SPEED
-            || self.ss.qd.amax() > crate::sim::session::RUNAWAY_JOINT_SPEED
-        {
+        self.slave.step(&s.slave, &m.f_e, &tau_s, t, self.h)?;
+        if self.ms.qd.amax() > crate::sim::session::RUNAWAY_JOINT_SPEED {
             return Err(SimError::Diverged(t));
         }
         self.k += 1;
@@ -261,7 +232,7 @@ impl Session3 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::spatial::scenario::BUILTIN;
+    use crate::spatial::scenario::{Posture, BUILTIN};
 
     fn run(sc: &Scenario3) -> (crate::spatial::Summary3, Vec<Tick3>) {
         let mut s = Session3::new(sc).unwrap();

@@ -223,6 +223,37 @@ impl<const N: usize> SpatialChain<N> {
     }
 }
 
+/// Newton steps the position inverse takes at most, the longest step (rad, norm) and the
+/// residual (m) at which it stops.
+const INVERSE_ITERATIONS: usize = 30;
+const INVERSE_MAX_STEP: f64 = 0.3;
+pub const INVERSE_TOLERANCE: f64 = 1e-12;
+
+impl SpatialChain<3> {
+    /// The joints that put the tool at `x` (base frame), found by Newton's method from `near`
+    /// (a 3-joint arm has up to four branches: the one `near` is on is kept, as a served
+    /// master's last pose keeps it). None when it does not converge within
+    /// [`INVERSE_TOLERANCE`] (out of reach, or through a singularity). Deterministic and
+    /// allocation-free.
+    pub fn inverse_position(&self, x: &Vector3<f64>, near: &SVector<f64, 3>) -> Option<SVector<f64, 3>> {
+        let mut q = *near;
+        for _ in 0..INVERSE_ITERATIONS {
+            let (at, j) = self.tool_position_and_jacobian(&q);
+            let e = x - at;
+            if !e.iter().all(|v| v.is_finite()) {
+                return None;
+            }
+            if e.norm() <= INVERSE_TOLERANCE {
+                return Some(q);
+            }
+            let dq = j.try_inverse()? * e;
+            let n = dq.norm();
+            q += if n > INVERSE_MAX_STEP { dq * (INVERSE_MAX_STEP / n) } else { dq };
+        }
+        (self.tool_position(&q) - x).norm().le(&INVERSE_TOLERANCE).then_some(q)
+    }
+}
+
 impl<const N: usize> crate::arm::JointDynamics<N> for SpatialChain<N> {
     fn joint_mass_matrix(&self, q: &SVector<f64, N>) -> SMatrix<f64, N, N> {
         self.mass_matrix_generic(q)
@@ -362,5 +393,25 @@ mod tests {
                 prop_assert!((g[k] - fd).abs() < 1e-6, "joint {k}: {} vs {fd}", g[k]);
             }
         }
+    }
+
+    /// The desk device's position inverse finds the pose back from nearby starts (the last
+    /// sample's pose, as a served master's is), on the branch it started on, to 1e-9 rad; and it
+    /// refuses a point out of reach rather than returning a pose that is not there.
+    #[test]
+    fn the_desk_devices_inverse_finds_its_pose_back_and_refuses_the_unreachable() {
+        let touch = crate::spatial::models::touch3().chain;
+        let mut worst = 0.0f64;
+        for i in 0..200 {
+            let a = i as f64 * 0.37;
+            let q = SVector::<f64, 3>::new(0.6 * a.sin(), 0.35 + 0.3 * (1.3 * a).cos(), -1.2 + 0.3 * (0.7 * a).sin());
+            let near = q + SVector::<f64, 3>::new(0.05 * a.cos(), -0.04, 0.03 * (2.0 * a).sin());
+            let found = touch.inverse_position(&touch.tool_position(&q), &near).expect("a reachable point");
+            worst = worst.max((found - q).amax());
+        }
+        assert!(worst < 1e-9, "found poses off by {worst} rad");
+        let q0 = SVector::<f64, 3>::new(0.0, 0.7, -1.2);
+        assert_eq!(touch.inverse_position(&Vector3::new(2.0, 0.0, 0.0), &q0), None, "2 m is out of reach");
+        assert_eq!(touch.inverse_position(&Vector3::new(f64::NAN, 0.0, 0.0), &q0), None);
     }
 }

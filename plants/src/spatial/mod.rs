@@ -6,6 +6,7 @@
 
 pub mod chain;
 pub mod environment;
+pub mod master;
 pub mod models;
 pub mod operator;
 pub mod task;
@@ -13,6 +14,7 @@ pub mod urdf;
 
 pub use chain::{Body, RevoluteJoint, SpatialChain};
 pub use environment::{Environment3, Object3};
+pub use master::SimMaster3;
 pub use operator::{plane_basis, ForceProfile3, Hand3, HandTarget3, Operator3};
 pub use task::SpatialTaskModel;
 pub use urdf::{chain_from_urdf, UrdfChain, UrdfError};
