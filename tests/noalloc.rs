@@ -220,6 +220,26 @@ fn servo_thread_allocates_nothing_while_sessions_run() {
             })
         })
         .collect();
+    // A 3-D session with a remote master (n = 3 samples in, its server samples sealed on the
+    // servo thread), silent for a while mid-run: held, safe state, re-synchronised.
+    let spatial = std::thread::spawn(move || {
+        let req = teleop_protocol::control::ScenarioRequest::Builtin { name: "umif-3d-circle".into() };
+        let mut conn = Connection::join(addr, "t", b"secret-secret", req).unwrap();
+        let sc = teleop_core::spatial::Scenario3::from_toml(teleop_core::spatial::scenario::BUILTIN[0].1).unwrap();
+        let base = nalgebra::Vector3::from(sc.master.base);
+        let mut master = teleop_client::SimMaster3::new(
+            teleop_core::spatial::scenario::Arm3Config { gravity_compensation: true, ..sc.master.clone() }.chain(),
+            base,
+            sc.master.q0(),
+            sc.operator,
+            sc.run.step_config(),
+        );
+        teleop_client::drive3(&mut conn, &mut master, 1.0).unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        let r = teleop_client::drive3(&mut conn, &mut master, 1.0).unwrap();
+        assert!(r.safe_state_seen, "the silence was not a safe state");
+        conn.finish().unwrap();
+    });
     // A grasp task session on the same servo thread, started, paused and run on.
     let supervisor = std::thread::spawn(move || {
         let req = teleop_protocol::control::ScenarioRequest::Builtin { name: "grasp".into() };
@@ -240,6 +260,7 @@ fn servo_thread_allocates_nothing_while_sessions_run() {
         c.join().unwrap();
     }
     supervisor.join().unwrap();
+    spatial.join().unwrap();
     let (commands, forces) = peers.join().unwrap();
     let viewed = viewer.join().unwrap();
     let (page_frames, page_events) = page.join().unwrap();
@@ -488,6 +509,42 @@ fn continuum_grasp_task_ticks_allocate_nothing() {
         task.state()
     );
     assert_eq!(allocs, 0, "{allocs} heap allocations in the continuum grasp task");
+}
+
+/// A 3-D session with a remote master, tick by tick as the servo thread runs it: the device's
+/// inverse kinematics and task model from each sample, the law, the WAM — through held samples,
+/// the watchdog's safe state and the re-synchronisation — allocates nothing.
+#[test]
+fn remote_3d_session_ticks_allocate_nothing() {
+    use teleop_core::spatial::{MasterInput3, RemoteSession3, Scenario3};
+    let sc = Scenario3::from_toml(teleop_core::spatial::scenario::BUILTIN[0].1).unwrap();
+    let mut s = RemoteSession3::new(&sc, teleop_core::remote::WatchdogConfig::default_for(1000.0)).unwrap();
+    let (chain, base) = (sc.master.chain::<3>(), nalgebra::Vector3::from(sc.master.base));
+    let x0 = base + chain.tool_position(&sc.master.q0::<3>());
+    let sample = |k: u64| {
+        let a = k as f64 * 1e-3;
+        MasterInput3 {
+            seq: k + 1,
+            x: x0 + nalgebra::Vector3::new(0.01 * a.sin(), 0.01 * (1.0 - a.cos()), 0.0),
+            xd: nalgebra::Vector3::new(0.01 * a.cos(), 0.01 * a.sin(), 0.0),
+            f_h: nalgebra::Vector3::zeros(),
+            report: Default::default(),
+            buttons: teleop_core::buttons::Buttons::PRESENT,
+            renders_force: true,
+        }
+    };
+    for k in 0..10 {
+        s.tick(Some(sample(k))).unwrap();
+    }
+    let (safe, allocs) = count(|| {
+        (10..3000u64).fold(0u64, |safe, k| {
+            let input = (!(1000..1100).contains(&k)).then(|| sample(k));
+            safe + u64::from(s.tick(input).expect("the session runs").safe_state)
+        })
+    });
+    assert!(safe > 50, "the silence was no safe state ({safe} ticks)");
+    assert_eq!(s.stats.resumes, 1, "the session did not resume: {:?}", s.stats);
+    assert_eq!(allocs, 0, "{allocs} heap allocations in 2990 ticks");
 }
 
 /// Every built-in 3-D teleoperation session as a served task: both spatial task models (the

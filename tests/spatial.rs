@@ -92,3 +92,57 @@ fn a_3d_recording_is_read_back_by_the_independent_reader_and_plotted() {
     assert!(figures.len() >= 4, "{figures:?}");
     assert!(figures.iter().all(|f| std::fs::metadata(f).is_ok_and(|m| m.len() > 10_000)), "{figures:?}");
 }
+
+/// A served 3-D session whose master is remote: the client simulates the scenario's desk device
+/// and its operator and streams it over real UDP on loopback at 1 kHz (n = 3 samples); the
+/// server runs the law, the 4-DOF WAM and its environment, and sends T₁ back. UMIF coordinates
+/// within 1 mm over the last quarter, MIF (tracing the table, pressing 1 N) within 5 mm — the
+/// issue's bounds; the recording holds every served tick with the session's summary, and a
+/// planar master's sample sent to the 3-D session is refused as `wrong_dimension`, the session
+/// undisturbed.
+#[test]
+fn a_3d_session_with_a_remote_master_coordinates_over_loopback() {
+    use teleop_protocol::control::ScenarioRequest;
+    let _rt = teleop_tests::real_time();
+    let dir = teleop_tests::scratch("teleop3-remote");
+    let srv = teleop_server::serve::Server::start(teleop_server::serve::ServerConfig {
+        max_sessions: 4,
+        record_dir: Some(dir.clone()),
+        ..teleop_server::serve::ServerConfig::loopback(1000.0, vec![("test".into(), b"remote-3d".to_vec())])
+    })
+    .unwrap();
+    for (name, bound) in [("umif-3d-circle", 1e-3), ("mif-3d-surface", 5e-3)] {
+        let sc = builtin(name, 16.0);
+        let request = ScenarioRequest::Builtin { name: name.into() };
+        let mut conn = teleop_client::Connection::join(srv.control_addr, "test", b"remote-3d", request).unwrap();
+        assert_eq!(conn.dim, 3, "{name}: joined as a 3-D session");
+        let base = nalgebra::Vector3::from(sc.master.base);
+        let mut master =
+            teleop_client::SimMaster3::new(sc.master.chain(), base, sc.master.q0(), sc.operator, sc.run.step_config());
+        let refused_before = srv.counters().dropped("wrong_dimension");
+        conn.send([0.5, -0.2], [0.0; 2], [0.0; 2]).unwrap();
+        let r = teleop_client::drive3(&mut conn, &mut master, sc.run.duration).expect("drive");
+        assert!(r.received as f64 > 0.95 * r.sent as f64, "{name}: {} of {} samples back", r.received, r.sent);
+        assert!(!r.safe_state_seen, "{name}: the session went to its safe state");
+        assert!(r.e12_n_tail > 3000, "{name}: {} tail samples", r.e12_n_tail);
+        assert!(r.e12_max_tail < bound, "{name}: served tail ‖e12‖ max {} m (bound {bound})", r.e12_max_tail);
+        let session = conn.session;
+        conn.leave().unwrap();
+        assert_eq!(srv.counters().dropped("wrong_dimension"), refused_before + 1, "{name}: the planar sample");
+        let path = dir.join(format!("session-{session:016x}.mcap"));
+        let rec = (0..100)
+            .find_map(|_| {
+                std::thread::sleep(std::time::Duration::from_millis(50));
+                teleop_server::record::task::read::<Teleop3>(&path).ok().filter(|r| r.summary.is_some())
+            })
+            .expect("the recording is closed with its summary");
+        let summary = rec.summary.unwrap();
+        assert!(rec.ticks.len() as f64 > 0.95 * sc.run.duration * sc.run.rate_hz, "{name}: {} ticks", rec.ticks.len());
+        assert!(rec.ticks.windows(2).all(|w| w[1].k == w[0].k + 1), "{name}: ticks missing from the recording");
+        assert!(summary.error.is_none(), "{name}: {summary}");
+        let names: Vec<&str> = rec.events.iter().map(|e| e.what.as_str()).collect();
+        assert_eq!(names.last(), Some(&"ended"), "{name}: {names:?}");
+        println!("{name}: served tail ‖e12‖ max {:.3} mm; recorded {summary}", r.e12_max_tail * 1e3);
+    }
+    srv.stop();
+}

@@ -93,6 +93,9 @@ pub struct Connection {
     pub down: Downlink,
     pub session: u64,
     pub rate_hz: f64,
+    /// The session's task dimension, as `joined` said: 2 (planar, [`send_sample`](Self::send_sample))
+    /// or 3 (a 3-D session, [`send3`](Self::send3)).
+    pub dim: u8,
     /// The server's control address.
     pub server: SocketAddr,
     /// How long without a valid server sample before the session counts as lost
@@ -273,7 +276,7 @@ impl Connection {
         })
         .map_err(&io)?;
         match link.reply(REPLY_TIMEOUT).map_err(&io)? {
-            ServerMsg::Joined { session, signature, udp_port, rate_hz, link: setting, .. } => {
+            ServerMsg::Joined { session, signature, udp_port, rate_hz, dim, link: setting } => {
                 let key = proof.key(server, session, &signature)?;
                 if let Some(l) = setting.filter(|l| !l.is_valid()) {
                     return Err(JoinError::Protocol {
@@ -293,6 +296,7 @@ impl Connection {
                     down: Downlink::new(udp, key.clone()),
                     session,
                     rate_hz,
+                    dim,
                     server,
                     lost_after: LOST_AFTER,
                     compensation: setting,
@@ -367,9 +371,36 @@ impl Connection {
         renders_force: bool,
         report: &teleop_core::link::PortReport,
     ) -> std::io::Result<u64> {
-        let (x, xd, f_h) = (s.x, s.xd, s.f_h);
-        self.seq += 1;
         let pad = |v: [f64; 2]| [v[0], v[1], 0.0, 0.0, 0.0, 0.0];
+        let link = teleop_protocol::LinkReport::planar(report.energy, report.wave.into());
+        let handle = (pad(s.x), pad(s.xd), pad(s.f_h));
+        self.send_padded(2, handle, s.wrench_measured, renders_force, s.buttons, link)
+    }
+
+    /// Sends one sample of a 3-D session's master (n = 3: the handle's position, velocity and
+    /// the operator's force in the task frame); a 3-D session has no delay compensation.
+    pub fn send3(
+        &mut self,
+        x: [f64; 3],
+        xd: [f64; 3],
+        f_h: [f64; 3],
+        buttons: teleop_core::buttons::Buttons,
+    ) -> std::io::Result<u64> {
+        let pad = |v: [f64; 3]| [v[0], v[1], v[2], 0.0, 0.0, 0.0];
+        let link = teleop_protocol::LinkReport::default();
+        self.send_padded(3, (pad(x), pad(xd), pad(f_h)), true, true, buttons, link)
+    }
+
+    fn send_padded(
+        &mut self,
+        dim: u8,
+        (position, velocity, wrench): ([f64; 6], [f64; 6], [f64; 6]),
+        wrench_measured: bool,
+        renders_force: bool,
+        buttons: teleop_core::buttons::Buttons,
+        link: teleop_protocol::LinkReport,
+    ) -> std::io::Result<u64> {
+        self.seq += 1;
         let now = self.now_ns();
         // No echo for a server sample held longer than the protocol allows: a clamped hold
         // would give the server a wrong round trip.
@@ -385,17 +416,17 @@ impl Connection {
             session: self.session,
             seq: self.seq,
             send_time_ns: now,
-            dim: 2,
-            position: pad(x),
-            velocity: pad(xd),
-            wrench: pad(f_h),
-            wrench_measured: s.wrench_measured,
+            dim,
+            position,
+            velocity,
+            wrench,
+            wrench_measured,
             force_not_rendered: !renders_force,
-            clutch: s.buttons.clutch,
-            deadman: s.buttons.deadman,
+            clutch: buttons.clutch,
+            deadman: buttons.deadman,
             echo_server_send_ns,
             hold_ns,
-            link: teleop_protocol::LinkReport::planar(report.energy, report.wave.into()),
+            link,
         };
         m.encode(&self.key, &mut self.last_sent);
         self.down.udp.send(&self.last_sent)?;

@@ -1,9 +1,12 @@
-//! Driving a session from a simulated master at the server's rate, with per-sample timing.
+//! Driving a session from a device (a planar one, or the simulated 3-D desk device) at the
+//! server's rate, with per-sample timing.
 
 use crate::device::{Device, DeviceError, DeviceStats, Read};
 use crate::{Connection, SessionLost};
 use std::time::{Duration, Instant};
+use teleop_core::buttons::Buttons;
 use teleop_core::link::PortReport;
+use teleop_plants::spatial::SimMaster3;
 
 /// Why [`drive`] stopped before its time.
 #[derive(Debug, thiserror::Error)]
@@ -74,6 +77,17 @@ pub struct DriveReport {
     pub lock: Option<crate::PhaseLock>,
 }
 
+/// What the newest server sample asks the master to render, as a tick's step gets it.
+#[derive(Clone, Copy, Debug, Default)]
+struct Downward {
+    /// T₁ (the session's dimension's components; zero beyond).
+    force: [f64; 6],
+    /// What it tells the master half of the compensation.
+    report: PortReport,
+    /// The session is in its safe state.
+    safe: bool,
+}
+
 /// Streams `device` for `seconds` at the connection's rate against absolute deadlines: each tick
 /// reads it, sends its sample if it gave a new, plausible one (else nothing: the server holds,
 /// then goes to its safe state), and has it render the force. A server silent for the
@@ -84,33 +98,70 @@ pub fn drive<D: Device + ?Sized>(
     seconds: f64,
 ) -> Result<DriveReport, DriveError> {
     let h = 1.0 / conn.rate_hz;
+    // The master half of the session's delay compensation (passes the force through without
+    // one): it renders from the newest server sample and reports with every master sample.
+    let mut port = conn.master_port();
+    let mut last = None;
+    let mut r = stream(conn, seconds, |conn, k, got| {
+        let mut sent = false;
+        if let Read::Fresh(s) = device.read(k as f64 * h) {
+            last = Some(s);
+            conn.send_sample(&s, device.renders_force(), &port.report()).map_err(|source| lost(conn, source))?;
+            sent = true;
+        }
+        // The compensation's half renders from the newest sample the device gave.
+        let rendered = last.map_or([0.0; 2], |s| {
+            let now = teleop_core::link::MasterNow { x: s.x.into(), xd: s.xd.into(), f_h: s.f_h.into() };
+            port.render([got.force[0], got.force[1]].into(), &got.report, &now, h).into()
+        });
+        device.render(rendered, got.safe, h)?;
+        Ok(sent)
+    })?;
+    r.device = device.stats();
+    Ok(r)
+}
+
+/// [`drive`] for a 3-D session (n = 3): `master` is the simulated desk device the scenario
+/// names, pushed by its operator, sampled and sent every tick, rendering T₁ through Jᵀ.
+pub fn drive3(conn: &mut Connection, master: &mut SimMaster3, seconds: f64) -> Result<DriveReport, DriveError> {
+    let h = 1.0 / conn.rate_hz;
+    let mut r = stream(conn, seconds, |conn, _, got| {
+        let (x, xd, f_h) = master.sample();
+        conn.send3(x, xd, f_h, Buttons::PRESENT).map_err(|source| lost(conn, source))?;
+        match master.step([got.force[0], got.force[1], got.force[2]], h) {
+            true => Ok(true),
+            false => Err(DeviceError::Diverged.into()),
+        }
+    })?;
+    r.device.fresh = r.sent;
+    Ok(r)
+}
+
+fn lost(conn: &Connection, source: std::io::Error) -> DriveError {
+    SessionLost::Stream { server: conn.server, source }.into()
+}
+
+/// The loop both drive: `step` sends the tick's sample (true if it sent one) and renders what
+/// the newest server sample said; this paces the ticks, receives, and keeps the figures.
+fn stream(
+    conn: &mut Connection,
+    seconds: f64,
+    mut step: impl FnMut(&mut Connection, u64, &Downward) -> Result<bool, DriveError>,
+) -> Result<DriveReport, DriveError> {
+    let h = 1.0 / conn.rate_hz;
     let ticks = (seconds * conn.rate_hz) as u64;
     // Counted in ticks, which the deadlines pace: no clock read for it.
     let silent_ticks = (conn.lost_after.as_secs_f64() * conn.rate_hz).ceil() as u64;
     let server = conn.server;
     let stream_failed = |source| SessionLost::Stream { server, source };
     let mut r = DriveReport { exchanges: Vec::with_capacity(ticks as usize), ..Default::default() };
-    let mut force = [0.0; 2];
-    // The master half of the session's delay compensation (passes the force through without
-    // one): it renders from the newest server sample and reports with every master sample.
-    let mut port = conn.master_port();
-    let mut report = PortReport::default();
+    let mut got = Downward::default();
     let (mut last_echo, mut heard_at) = (0, 0u64);
-    let mut last = None;
-    let mut safe = false;
     let mut pacer = crate::Pacer::new(conn.rate_hz, conn.phase_margin);
     for k in 0..ticks {
-        if let Read::Fresh(s) = device.read(k as f64 * h) {
-            last = Some(s);
-            conn.send_sample(&s, device.renders_force(), &port.report()).map_err(stream_failed)?;
+        if step(conn, k, &got)? {
             r.sent += 1;
         }
-        // The compensation's half renders from the newest sample the device gave.
-        let rendered = last.map_or([0.0; 2], |s| {
-            let now = teleop_core::link::MasterNow { x: s.x.into(), xd: s.xd.into(), f_h: s.f_h.into() };
-            port.render(force.into(), &report, &now, h).into()
-        });
-        device.render(rendered, safe, h)?;
         let deadline = pacer.deadline(k);
         if Instant::now() > deadline {
             r.client_overruns += 1;
@@ -120,8 +171,8 @@ pub fn drive<D: Device + ?Sized>(
         let received = r.received;
         conn.receive_until(deadline, |s, t4| {
             r.received += 1;
-            force = [s.force[0], s.force[1]];
-            report = crate::Connection::server_report(&s);
+            got.force = s.force;
+            got.report = crate::Connection::server_report(&s);
             if s.echo_seq != last_echo {
                 last_echo = s.echo_seq;
                 pacer.observe(s.wait_ns);
@@ -141,13 +192,13 @@ pub fn drive<D: Device + ?Sized>(
                 if s.state.safe_state {
                     r.safe_tail += 1;
                 } else {
-                    let sq = s.e12[0] * s.e12[0] + s.e12[1] * s.e12[1];
+                    let sq: f64 = s.e12.iter().map(|e| e * e).sum();
                     r.e12_max_tail = r.e12_max_tail.max(sq.sqrt());
                     (r.e12_sq_tail, r.e12_n_tail) = (r.e12_sq_tail + sq, r.e12_n_tail + 1);
                 }
             }
             r.safe_state_seen |= s.state.safe_state;
-            safe = s.state.safe_state;
+            got.safe = s.state.safe_state;
         })
         .map_err(stream_failed)?;
         if r.received > received {
@@ -165,7 +216,6 @@ pub fn drive<D: Device + ?Sized>(
     }
     r.refused = conn.down.refused;
     r.late = conn.down.late;
-    r.device = device.stats();
     r.lock = pacer.lock().cloned();
     Ok(r)
 }

@@ -18,9 +18,10 @@ pub use connection::{list_sessions, Connection, JoinError, Observer, Supervisor,
 pub use control_link::Event;
 pub use device::{Device, DeviceError, HandleSample, SimDevice};
 pub use downlink::Downlink;
-pub use drive::{drive, DriveError, DriveReport, Exchange};
+pub use drive::{drive, drive3, DriveError, DriveReport, Exchange};
 pub use endpoint::{ClientTls, Endpoint};
 pub use lost::{SessionLost, LOST_AFTER};
 pub use phase::{LockState, Pacer, PhaseLock};
+pub use teleop_plants::spatial::SimMaster3;
 pub use teleop_plants::SimMaster;
 pub use teleop_protocol::PROTOCOL_VERSION;

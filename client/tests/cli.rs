@@ -323,6 +323,27 @@ fn a_trainees_hand_travels_and_umif_assists_stays_off_the_handle() {
     assert!(number_after(master, "the handle travelled") > 1.0, "{master}");
 }
 
+/// `run` with a 3-D scenario streams the scenario's simulated desk device to the server (dim 3)
+/// and reports the coordination the server's samples showed: under 1 mm for UMIF on loopback.
+/// A device that is not the simulated one is refused before joining, saying what to use.
+#[test]
+fn run_with_a_3d_scenario_is_the_master_of_a_3d_session() {
+    let srv = server();
+    let addr = srv.control_addr.to_string();
+    let args = ["run", "--server", &addr, "--credential", CREDENTIAL, PATIENT[0], PATIENT[1], "--scenario"];
+    let r = run(&[&args[..], &["umif-3d-circle", "--duration", "4"]].concat(), QUICK);
+    srv.stop();
+    assert_eq!(r.code(), Some(0), "{}\n{}", r.out, r.err);
+    assert!(r.out.contains("joined 3-D session") && r.out.contains("UMIF with a Touch3 master"), "{}", r.out);
+    let line = r.out.lines().find(|l| l.starts_with("coordination")).unwrap_or_else(|| panic!("{}", r.out));
+    let e12 = number_after(line, "max");
+    assert!(e12 > 0.0 && e12 < 1.0, "‖e12‖ max {e12} mm over the last quarter: {line}");
+    assert!(number_after(r.out.lines().find(|l| l.starts_with("done")).unwrap(), "done:") > 3000.0, "{}", r.out);
+    let r = run(&["run", "--credential", CREDENTIAL, "--scenario", "umif-3d-circle", "--device", "gamepad"], QUICK);
+    assert_eq!(r.code(), Some(2), "{}\n{}", r.out, r.err);
+    assert!(r.err.contains("--device sim"), "{}", r.err);
+}
+
 /// The server going away while the client streams: exit 5, soon, naming the server.
 #[test]
 fn a_dead_server_loses_the_session_with_exit_5() {

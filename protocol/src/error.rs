@@ -20,6 +20,10 @@ pub enum DecodeError {
     ReservedNotZero,
     #[error("task dimension {0} outside 1..=6")]
     BadDimension(u8),
+    /// A well-formed sample whose dimension is not its session's (a planar master's sample to a
+    /// 3-D session, or the other way round).
+    #[error("a sample of dimension {got} for a session of dimension {session}")]
+    WrongDimension { got: u8, session: u8 },
     #[error("{field} component {index} is not finite")]
     NonFinite { field: &'static str, index: usize },
     #[error("{field} component {index} is out of range (|v| ≤ {limit})")]
@@ -46,6 +50,7 @@ impl DecodeError {
             DecodeError::UnknownFlags(_) => "unknown_flags",
             DecodeError::ReservedNotZero => "reserved_not_zero",
             DecodeError::BadDimension(_) => "bad_dimension",
+            DecodeError::WrongDimension { .. } => "wrong_dimension",
             DecodeError::NonFinite { .. } => "non_finite",
             DecodeError::OutOfRange { .. } => "out_of_range",
             DecodeError::UnusedNotZero { .. } => "unused_not_zero",

@@ -11,6 +11,18 @@ pub const REFUSED: u8 = 3;
 pub const UNREACHABLE: u8 = 4;
 pub const LOST: u8 = 5;
 
+/// Options that cannot go together (found after clap, which cannot know them): exit 2.
+#[derive(Debug)]
+pub struct Usage(pub String);
+
+impl std::fmt::Display for Usage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Usage {}
+
 /// A worker process of `latency` failed: the parent fails as it did (the worker has said why).
 #[derive(Debug)]
 pub struct WorkerFailed {
@@ -38,6 +50,9 @@ pub fn code(e: &anyhow::Error) -> u8 {
         }
         if cause.is::<SessionLost>() || matches!(cause.downcast_ref::<DriveError>(), Some(DriveError::Lost(_))) {
             return LOST;
+        }
+        if cause.is::<Usage>() {
+            return USAGE;
         }
         if let Some(w) = cause.downcast_ref::<WorkerFailed>() {
             return w.code;

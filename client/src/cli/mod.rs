@@ -9,6 +9,7 @@ mod latency;
 mod observe;
 mod proxy;
 mod run;
+mod run3;
 mod scenario;
 mod sessions;
 mod task;

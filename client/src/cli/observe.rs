@@ -2,7 +2,7 @@
 //! changes of its law.
 
 use super::args::ObserveArgs;
-use super::figures::{mm, norm};
+use super::figures::mm;
 use super::print_events;
 use super::run::state_text;
 use std::time::{Duration, Instant};
@@ -40,7 +40,8 @@ pub fn main(args: &ObserveArgs) -> anyhow::Result<()> {
         let second = (Instant::now() + Duration::from_secs(1)).min(end).min(next.unwrap_or(end));
         obs.receive_until(second, |s, _| {
             n += 1;
-            e12_max = e12_max.max(norm([s.e12[0], s.e12[1]]));
+            // Every component the sample carries (zero past its dimension): a 3-D session's too.
+            e12_max = e12_max.max(s.e12.iter().map(|e| e * e).sum::<f64>().sqrt());
             state = Some(s.state);
         })
         .map_err(|source| SessionLost::Stream { server, source })?;

@@ -15,6 +15,9 @@ use teleop_protocol::control::ServerMsg;
 use teleop_protocol::stream::SessionState;
 
 pub fn main(args: &RunArgs) -> anyhow::Result<()> {
+    if let Some(spatial) = super::scenario::Spatial::load(&args.scenario) {
+        return super::run3::main(args, spatial);
+    }
     let chosen = Teleop::load(&args.scenario)?;
     let mut conn = args.connect.join_via(&chosen.request, args.stream_via)?;
     conn.phase_margin = args.phase.margin();

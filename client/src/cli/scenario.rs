@@ -31,6 +31,26 @@ impl Teleop {
     }
 }
 
+/// A 3-D teleoperation scenario (`task = "teleop-3d"`) and the request that joins a session
+/// with it as its master.
+pub struct Spatial {
+    pub scenario: teleop_core::spatial::Scenario3,
+    pub request: ScenarioRequest,
+}
+
+impl Spatial {
+    /// The 3-D scenario the arguments name, if they name one (None for anything else, which
+    /// [`Teleop::load`] then loads, or says what is wrong with).
+    pub fn load(args: &TeleopScenarioArgs) -> Option<Self> {
+        let (named, builtin) = from_files(|read| catalog::load(&args.scenario, &args.sets, read)).ok()?;
+        let Named::Task(TaskScenario::Teleop3(scenario)) = named else { return None };
+        let request = request(&args.scenario, builtin && args.sets.is_empty(), || {
+            TaskScenario::Teleop3(scenario.clone()).to_toml()
+        });
+        Some(Self { scenario, request })
+    }
+}
+
 /// A task scenario and the request that opens a task session with it.
 pub struct Task {
     pub scenario: TaskScenario,

@@ -93,6 +93,8 @@ pub const MAX_OBSERVERS: usize = 8;
 #[allow(clippy::large_enum_variant)]
 pub enum Hosted {
     Teleop(RemoteSession),
+    /// A 3-D teleoperation session whose master streams in (n = 3).
+    Teleop3(Box<crate::spatial::RemoteSession3>),
     Task(HostedTask),
 }
 

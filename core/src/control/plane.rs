@@ -86,6 +86,12 @@ pub(super) enum Kind {
     Task {
         finished: bool,
     },
+    /// A 3-D teleoperation session (its scenario a `teleop-3d` one, its master remote): not
+    /// reconfigured live yet.
+    Teleop3 {
+        name: String,
+        law: &'static str,
+    },
 }
 
 pub(super) struct Session {

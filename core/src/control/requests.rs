@@ -11,6 +11,7 @@ use crate::events;
 use crate::names::{self, Claim, Role};
 use crate::remote::RemoteSession;
 use crate::sim::scenario::Scenario;
+use crate::task::TaskScenario;
 use std::net::SocketAddr;
 use teleop_protocol::auth::KEY_LEN;
 use teleop_protocol::control::{self, ClientMsg, ScenarioRequest, ServerMsg, TaskAction, NONCE_LEN};
@@ -172,6 +173,7 @@ impl ControlPlane {
                 let (scenario, law) = match &s.kind {
                     Kind::Teleop(sc) => (sc.name.clone(), sc.law.name().to_ascii_lowercase()),
                     Kind::Task { .. } => ("task".to_string(), "task".to_string()),
+                    Kind::Teleop3 { name, law } => (name.clone(), law.to_ascii_lowercase()),
                 };
                 let state = if s.ending || s.failed {
                     "ending"
@@ -309,6 +311,16 @@ impl ControlPlane {
         Ok((!own).then(|| format!("{role} {id}")))
     }
 
+    /// A session of `what` at `rate_hz` runs on this server only at its servo rate.
+    fn servo_rate_is(&self, what: &str, rate_hz: f64) -> Result<(), ServerMsg> {
+        if (rate_hz - self.cfg.rate_hz).abs() > 1e-9 {
+            let why =
+                format!("the {what} runs at {rate_hz} Hz; this server's servo loop runs at {} Hz", self.cfg.rate_hz);
+            return Err(refuse(why, Some("run.rate_hz")));
+        }
+        Ok(())
+    }
+
     fn join(
         &mut self,
         conn: ConnId,
@@ -332,6 +344,15 @@ impl ControlPlane {
         .map_err(|e| refuse(e.to_string(), Some("scenario")))?;
         let id = self.random_id();
         match scenario {
+            // A 3-D teleoperation scenario joined without a supervisor's port: the client is its
+            // master (with a port, the server simulates the master and the client supervises).
+            Named::Task(TaskScenario::Teleop3(sc)) if watch_port.filter(|&p| p != 0).is_none() => {
+                self.servo_rate_is("scenario", sc.run.rate_hz)?;
+                let core = crate::spatial::RemoteSession3::new(&sc, self.cfg.watchdog)
+                    .map_err(|e| refuse(e.to_string(), Some("scenario")))?;
+                let a = self.admission(Some(conn), id, proven, Named::Task(TaskScenario::Teleop3(sc)));
+                self.admit(a, Box::new(Hosted::Teleop3(Box::new(core))), 3, None, Vec::new())
+            }
             Named::Task(task) => {
                 let watch = watch_port.filter(|&p| p != 0).map(|p| SocketAddr::new(peer_ip, p)).ok_or_else(|| {
                     refuse(
@@ -339,31 +360,14 @@ impl ControlPlane {
                         Some("watch_port"),
                     )
                 })?;
-                if (task.rate_hz() - self.cfg.rate_hz).abs() > 1e-9 {
-                    return Err(refuse(
-                        format!(
-                            "the task runs at {} Hz; this server's servo loop runs at {} Hz",
-                            task.rate_hz(),
-                            self.cfg.rate_hz
-                        ),
-                        Some("run.rate_hz"),
-                    ));
-                }
+                self.servo_rate_is("task", task.rate_hz())?;
                 let hosted = Box::new(Hosted::Task(task.hosted()));
                 let dim = task.joints();
                 let a = self.admission(Some(conn), id, proven, Named::Task(task));
                 self.admit(a, hosted, dim, Some(watch), Vec::new())
             }
             Named::Teleop(sc) => {
-                if (sc.run.rate_hz - self.cfg.rate_hz).abs() > 1e-9 {
-                    return Err(refuse(
-                        format!(
-                            "the scenario runs at {} Hz; this server's servo loop runs at {} Hz",
-                            sc.run.rate_hz, self.cfg.rate_hz
-                        ),
-                        Some("run.rate_hz"),
-                    ));
-                }
+                self.servo_rate_is("scenario", sc.run.rate_hz)?;
                 if sc.has_local_master() {
                     let field = if sc.master.device.is_some() { "master.device" } else { "master.ros2" };
                     return Err(refuse(
@@ -394,7 +398,7 @@ impl ControlPlane {
         // A master's new address comes with its first datagram; a supervisor sends none, so it
         // names its port again.
         let peer = match (&s.kind, watch_port) {
-            (Kind::Teleop(_), _) => None,
+            (Kind::Teleop(_) | Kind::Teleop3 { .. }, _) => None,
             (Kind::Task { .. }, Some(p)) if p != 0 => Some(SocketAddr::new(peer_ip, p)),
             (Kind::Task { .. }, _) => {
                 return Err(refuse("resuming a task session needs watch_port", Some("watch_port")))
@@ -464,7 +468,7 @@ impl ControlPlane {
         let s = self.sessions.get(&session).filter(|s| !s.ending);
         match s.map(|s| &s.kind) {
             None => return Err(refuse("the session has ended", None)),
-            Some(Kind::Teleop(_)) => {
+            Some(Kind::Teleop(_) | Kind::Teleop3 { .. }) => {
                 return Err(refuse("this session is not a task session: start and stop are for slave-side tasks", None))
             }
             Some(Kind::Task { finished: true }) => {
@@ -506,8 +510,20 @@ impl ControlPlane {
             .get_mut(&session)
             .filter(|s| !s.ending && !s.admitting)
             .ok_or_else(|| refuse("the session has ended", None))?;
-        let Kind::Teleop(current) = &mut s.kind else {
-            return Err(refuse("a task session takes start and stop; reconfiguration is for teleoperation laws", None));
+        let current = match &mut s.kind {
+            Kind::Teleop(current) => current,
+            Kind::Teleop3 { .. } => {
+                return Err(refuse(
+                    "a 3-D session's law is not reconfigured live yet; start a new session with the settings",
+                    None,
+                ))
+            }
+            Kind::Task { .. } => {
+                return Err(refuse(
+                    "a task session takes start and stop; reconfiguration is for teleoperation laws",
+                    None,
+                ))
+            }
         };
         let updated = current.with_sets(set).map_err(|e| refuse(e.to_string(), Some("set")))?;
         let law = updated.law;
@@ -594,9 +610,12 @@ impl ControlPlane {
             self.claims.insert(c.clone(), d.id);
         }
         let is_task = matches!(d.scenario, Named::Task(_));
-        let kind = match &d.scenario {
-            Named::Teleop(sc) => Kind::Teleop(Box::new(sc.clone())),
-            Named::Task(_) => Kind::Task { finished: false },
+        let kind = match (&d.scenario, &*hosted) {
+            (Named::Teleop(sc), _) => Kind::Teleop(Box::new(sc.clone())),
+            (Named::Task(TaskScenario::Teleop3(sc)), Hosted::Teleop3(_)) => {
+                Kind::Teleop3 { name: sc.name.clone(), law: sc.law.name() }
+            }
+            (Named::Task(_), _) => Kind::Task { finished: false },
         };
         self.sessions.insert(
             d.id,
@@ -632,9 +651,9 @@ impl ControlPlane {
             peer,
             claims,
             conn: d.conn,
-            // A teleoperation session only: its estimate comes from its own scenario. A task's
-            // is one figure measured on the rigid grasp, which the continuum task's tick
-            // passes several times over on a loaded machine (a CI run ended one).
+            // A planar teleoperation session only: its estimate comes from its own scenario. A
+            // task's (and a 3-D session's) is its kind's, measured on one built-in, which
+            // another scenario of the kind may pass on a loaded machine (a CI run ended one).
             tick_limit_ns: match (&self.cfg.budget, is_task) {
                 (Some(b), false) => b.running_limit(cost_ns) as u64,
                 _ => 0,

@@ -47,7 +47,12 @@ pub fn admit(st: &State, a: Admission) -> Result<Ready, String> {
         }
         Named::Task(t) => {
             let drawing = || super::live::Drawing::Task(std::sync::Arc::new(crate::scene::task::TaskScene::new(t)));
-            (None, false, st.live.as_ref().map(|f| (f.clone(), drawing())))
+            // A 3-D session with a remote master tells its assist's switches as a planar one does.
+            let assist = match (t, &*a.hosted) {
+                (teleop_core::task::TaskScenario::Teleop3(sc), Hosted::Teleop3(_)) => sc.law.assist(),
+                _ => false,
+            };
+            (None, assist, st.live.as_ref().map(|f| (f.clone(), drawing())))
         }
     };
     let wire = Box::new(super::servo_net::Wire {

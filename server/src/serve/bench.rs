@@ -142,7 +142,8 @@ pub fn servo(sc: &Scenario, run: &Run) -> ServoBench {
         let input = master_input(k, rate_hz);
         for slot in &shared.slots {
             let from = drain.as_ref().map_or(([127, 0, 0, 1], 9).into(), |d| d.addr);
-            let _ = slot.inbox.force_push(Inbound { input, client_send_ns: 0, server_recv_ns: 0, from });
+            let _ =
+                slot.inbox.force_push(Inbound { input: input.resized(), client_send_ns: 0, server_recv_ns: 0, from });
             while slot.outbox.pop().is_some() {}
         }
         sleep_until(start + (k + 1) * period);

@@ -5,7 +5,7 @@
 
 use super::server::State;
 use super::servo::Inbound;
-use nalgebra::Vector2;
+use nalgebra::{Vector2, Vector3};
 use std::sync::atomic::Ordering;
 use teleop_core::buttons::Buttons;
 use teleop_core::link::PortReport;
@@ -39,7 +39,15 @@ pub fn run(st: &State) {
             st.counters.drop_reason("unknown_session");
             continue;
         };
-        let verdict = MasterSample::decode(data, &s.key).and_then(|m| s.window.accept(m.seq).map(|v| (m, v)));
+        // A sample of another dimension than its session's is no sample of it: refused before
+        // the replay window, which it must not advance.
+        let session_dim = s.dim;
+        let verdict = MasterSample::decode(data, &s.key)
+            .and_then(|m| match m.dim == session_dim {
+                true => Ok(m),
+                false => Err(DecodeError::WrongDimension { got: m.dim, session: session_dim }),
+            })
+            .and_then(|m| s.window.accept(m.seq).map(|v| (m, v)));
         let (m, v) = match verdict {
             Ok(mv) => mv,
             Err(e) => {
@@ -86,9 +94,9 @@ pub fn run(st: &State) {
         }
         let input = MasterInput {
             seq: m.seq,
-            x: Vector2::new(m.position[0], m.position[1]),
-            xd: Vector2::new(m.velocity[0], m.velocity[1]),
-            f_h: Vector2::new(m.wrench[0], m.wrench[1]),
+            x: Vector3::new(m.position[0], m.position[1], m.position[2]),
+            xd: Vector3::new(m.velocity[0], m.velocity[1], m.velocity[2]),
+            f_h: Vector3::new(m.wrench[0], m.wrench[1], m.wrench[2]),
             report: PortReport {
                 energy: m.link.energy,
                 wave: Vector2::new(m.link.wave[0], m.link.wave[1]),

@@ -4,6 +4,7 @@
 
 use super::servo::Outbound;
 use teleop_core::remote::RemoteTick;
+use teleop_core::spatial::RemoteTick3;
 use teleop_core::task::TaskFrame;
 use teleop_protocol::stream::SessionState;
 use teleop_protocol::{LinkReport, ServerSample, TaskSample, TaskState};
@@ -22,13 +23,6 @@ pub fn server_sample(
     let mut f_hat = [0.0; 12];
     f_hat[..4].copy_from_slice(&t.f_hat);
     ServerSample {
-        session,
-        seq,
-        send_time_ns,
-        echo_seq: t.echo_seq,
-        echo_send_time_ns: out.echo_send_ns,
-        recv_time_ns: out.echo_recv_ns,
-        wait_ns: out.wait_ns,
         dim,
         state: SessionState {
             running: true,
@@ -47,6 +41,59 @@ pub fn server_sample(
         f_hat,
         passivity: t.passivity,
         link: link_report(&t.link),
+        ..exchange(session, seq, send_time_ns, t.echo_seq, out)
+    }
+}
+
+/// A 3-D teleoperation tick as a server sample (dim 3; no delay compensation, no clutch).
+pub fn server_sample3(session: u64, seq: u64, send_time_ns: u64, t: &RemoteTick3, out: &Outbound) -> ServerSample {
+    let pad = |v: [f64; 3]| [v[0], v[1], v[2], 0.0, 0.0, 0.0];
+    let mut f_hat = [0.0; 12];
+    f_hat[..6].copy_from_slice(&t.f_hat);
+    let k = &t.tick;
+    ServerSample {
+        dim: 3,
+        state: SessionState {
+            running: true,
+            assist: k.assist,
+            watchdog: t.watchdog,
+            safe_state: t.safe_state,
+            clutched: false,
+            deadman_released: t.deadman_released,
+            force_not_rendered: t.force_not_rendered,
+        },
+        force: pad(k.t1),
+        slave_position: pad(k.x_s),
+        slave_velocity: pad(k.xd_s),
+        e11: pad(k.e11),
+        e12: pad(k.e12),
+        f_hat,
+        passivity: k.passivity,
+        ..exchange(session, seq, send_time_ns, t.echo_seq, out)
+    }
+}
+
+/// A server sample's numbering and times (what every kind of teleoperation tick shares), the
+/// rest zero.
+fn exchange(session: u64, seq: u64, send_time_ns: u64, echo_seq: u64, out: &Outbound) -> ServerSample {
+    ServerSample {
+        session,
+        seq,
+        send_time_ns,
+        echo_seq,
+        echo_send_time_ns: out.echo_send_ns,
+        recv_time_ns: out.echo_recv_ns,
+        wait_ns: out.wait_ns,
+        dim: 0,
+        state: SessionState::default(),
+        force: [0.0; 6],
+        slave_position: [0.0; 6],
+        slave_velocity: [0.0; 6],
+        e11: [0.0; 6],
+        e12: [0.0; 6],
+        f_hat: [0.0; 12],
+        passivity: 0.0,
+        link: LinkReport::default(),
     }
 }
 

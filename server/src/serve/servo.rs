@@ -22,6 +22,7 @@ use super::servo_io::{LocalIo, Port};
 use super::servo_net::{Outgoing, Wire};
 use teleop_core::names::Role;
 use teleop_core::remote::{MasterInput, RemoteTick};
+use teleop_core::spatial::RemoteTick3;
 use teleop_core::task::TaskTick;
 use teleop_protocol::TaskState;
 
@@ -34,6 +35,7 @@ pub use teleop_core::control::Hosted;
 #[allow(clippy::large_enum_variant)]
 pub enum OutTick {
     Teleop(RemoteTick),
+    Teleop3(RemoteTick3),
     /// `advanced`: a new task tick (not the paused task's last one again).
     Task {
         tick: TaskTick,
@@ -48,7 +50,10 @@ use std::sync::Arc;
 /// A master sample as it arrived, with the times the server sample will echo.
 #[derive(Clone, Copy, Debug)]
 pub struct Inbound {
-    pub input: MasterInput,
+    /// In three task coordinates: a planar session takes the first two (the wire checked that
+    /// a sample's coordinates past its dimension are zero, and the receive thread that its
+    /// dimension is its session's).
+    pub input: MasterInput<3>,
     pub client_send_ns: u64,
     /// Its arrival (server clock, ns): the kernel's stamp.
     pub server_recv_ns: u64,
@@ -580,12 +585,17 @@ pub fn run(
             // The inbox was read now: what the sample's wait ends at.
             let read_ns = since;
             let local = &mut io[i];
-            // A local device, when attached, is the master; else the network's newest sample.
-            let master = local.read_master(slot).unwrap_or(newest.map(|n| n.input));
-            let measured = local.read_slave(slot, start);
             // (Ports are attached only to sessions that use them: see `Command::Attach`.)
             let out = match &mut **session {
-                Hosted::Teleop(s) => s.tick_driven(master, measured).map(|t| Some(OutTick::Teleop(t))).map_err(|_| ()),
+                Hosted::Teleop(s) => {
+                    // A local device, when attached, is the master; else the network's newest sample.
+                    let master = local.read_master(slot).unwrap_or(newest.map(|n| n.input.resized()));
+                    let measured = local.read_slave(slot, start);
+                    s.tick_driven(master, measured).map(|t| Some(OutTick::Teleop(t))).map_err(|_| ())
+                }
+                Hosted::Teleop3(s) => {
+                    s.tick(newest.map(|n| n.input)).map(|t| Some(OutTick::Teleop3(t))).map_err(|_| ())
+                }
                 Hosted::Task(task) => task
                     .tick()
                     .map(|t| t.map(|(tick, advanced)| OutTick::Task { tick, advanced, state: task.state() }))

@@ -240,6 +240,10 @@ fn seal(wire: &Wire, out: &Outbound, send_time_ns: u64, buf: &mut [u8; SERVER_LE
             super::samples::server_sample(wire.session, out.seq, send_time_ns, wire.dim, t, out).encode(&wire.key, buf);
             SERVER_LEN
         }
+        OutTick::Teleop3(t) => {
+            super::samples::server_sample3(wire.session, out.seq, send_time_ns, t, out).encode(&wire.key, buf);
+            SERVER_LEN
+        }
         OutTick::Task { tick, state, .. } => {
             let task: &mut [u8; TASK_LEN] = (&mut buf[..TASK_LEN]).try_into().expect("a task sample fits");
             super::samples::task_sample(wire.session, out.seq, send_time_ns, &tick.frame(), *state)

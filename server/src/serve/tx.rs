@@ -4,7 +4,7 @@
 //! supervisor) its sample when the servo thread has handed that over (`servo_net::SendPolicy`).
 
 use super::registry::{SessionRecorder, Stream};
-use super::samples::{server_sample, task_sample};
+use super::samples::{server_sample, server_sample3, task_sample};
 use super::server::State;
 use super::servo::OutTick;
 use std::sync::atomic::Ordering;
@@ -53,6 +53,10 @@ pub fn run(st: &State) {
                         let bytes: &[u8] = match &out.tick {
                             OutTick::Teleop(t) => {
                                 server_sample(id, seq, send_time_ns, s.dim, t, &out).encode(key, &mut buf);
+                                &buf
+                            }
+                            OutTick::Teleop3(t) => {
+                                server_sample3(id, seq, send_time_ns, t, &out).encode(key, &mut buf);
                                 &buf
                             }
                             OutTick::Task { tick, state, .. } => {
@@ -130,6 +134,21 @@ pub fn record_and_tell(id: u64, s: &mut Stream, out: &OutTick, seen: &mut Vec<Se
                 tell(s, t.k, what, detail);
             }
             (s.flags, s.last_k, s.last_e12) = (flags, t.k, Some(t.e12));
+        }
+        OutTick::Teleop3(t) => {
+            // Recorded and drawn as the served 3-D task is (`/teleop/teleop3`, the task scene).
+            let tick = teleop_core::task::TaskTick::Teleop3(t.tick);
+            if let SessionRecorder::Task(rec) = &mut s.recorder {
+                rec.send(&tick);
+            }
+            if let Some((feed, super::live::Drawing::Task(scene))) = &s.live {
+                feed.offer_task(id, t.tick.k, &tick, scene);
+            }
+            let flags = t.flags();
+            for (what, detail) in events::changes(s.flags, flags) {
+                tell(s, t.tick.k, what, detail);
+            }
+            (s.flags, s.last_k, s.last_e12) = (flags, t.tick.k, None);
         }
         OutTick::Task { tick, advanced, state } => {
             if *advanced {

@@ -278,6 +278,29 @@ fn a_task_session_streams_to_its_supervisor_and_is_started_and_stopped() {
     assert!(refusal(shell.last_to(1)).0.contains("not a task session"));
 }
 
+/// A 3-D scenario joined without a supervisor's port is a teleoperation session with the
+/// client as its master (n = 3, no peer before its first datagram): not a task to start, its
+/// law not reconfigured live (yet), listed under its own name and law. With a port, the same
+/// scenario is the served task it always was.
+#[test]
+fn a_3d_scenario_joined_without_a_watch_port_has_the_client_as_its_master() {
+    let mut p = ControlPlane::new(config(), Box::new(Counter(0)));
+    let mut shell = Shell::default();
+    p.open(1, LOOPBACK);
+    send(&mut p, &mut shell, 1, &join_msg("demo", SECRET, builtin("umif-3d-circle"), None, None), 0);
+    assert!(matches!(shell.last_to(1), ServerMsg::Joined { dim: 3, link: None, .. }), "{:?}", shell.last_to(1));
+    let a = &shell.admitted[0];
+    assert!(matches!(*a.hosted, Hosted::Teleop3(_)) && a.dim == 3 && a.peer.is_none());
+    send(&mut p, &mut shell, 1, &ClientMsg::Task { action: TaskAction::Start }, 0);
+    assert!(refusal(shell.last_to(1)).0.contains("not a task session"));
+    send(&mut p, &mut shell, 1, &reconfigure(&["law.ks=25"], None), 0);
+    assert!(refusal(shell.last_to(1)).0.contains("not reconfigured live yet"));
+    let listed = p.visible("demo", credential::Role::Operator);
+    assert_eq!((listed[0].scenario.as_str(), listed[0].law.as_str()), ("umif-3d-circle", "umif"));
+    let (_, shell, _) = joined("umif-3d-circle");
+    assert!(matches!(*shell.admitted[0].hosted, Hosted::Task(_)), "with a watch port: the served task");
+}
+
 #[test]
 fn a_session_the_servo_thread_stopped_is_told_and_ended() {
     let (mut p, mut shell, id) = joined("umif-assist");
