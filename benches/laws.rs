@@ -78,8 +78,9 @@ fn task_model(c: &mut Criterion) {
     });
 }
 
-/// A 3-D session's tick (the desk device and the 4-DOF WAM, n = 3) beside the planar one, and
-/// the spatial task models alone: what the Newton–Euler dynamics by dual numbers cost.
+/// A 3-D session's tick (the desk device and the 4-DOF WAM, n = 3) beside the planar one,
+/// headless and served to a remote master, and the spatial task models alone: what the
+/// Newton–Euler dynamics by dual numbers cost.
 fn spatial_tick(c: &mut Criterion) {
     use teleop_core::spatial::scenario::{Scenario3, BUILTIN};
     use teleop_core::spatial::Session3;
@@ -100,6 +101,54 @@ fn spatial_tick(c: &mut Criterion) {
                     session = start.clone();
                 }
                 black_box(session.tick().expect("tick"))
+            })
+        });
+    }
+    // Served to a remote master: the inputs a simulated device streams (recorded in lockstep
+    // first), through the device's inverse kinematics into the law — what the servo thread does
+    // per 3-D session with a master on the network.
+    for (name, text) in BUILTIN.iter().take(2) {
+        let sc = Scenario3::from_toml(text).unwrap();
+        let watchdog = teleop_core::remote::WatchdogConfig::default_for(sc.run.rate_hz);
+        let mut dev = teleop_plants::spatial::SimMaster3::new(
+            sc.master.chain(),
+            nalgebra::Vector3::from(sc.master.base),
+            sc.master.q0(),
+            sc.operator,
+            sc.run.step_config(),
+        );
+        let mut start = teleop_core::spatial::RemoteSession3::new(&sc, watchdog).unwrap();
+        let mut inputs = Vec::with_capacity(12_000);
+        for k in 0..12_000u64 {
+            let (x, xd, f_h) = dev.sample();
+            let input = teleop_core::spatial::MasterInput3 {
+                seq: k + 1,
+                x: x.into(),
+                xd: xd.into(),
+                f_h: f_h.into(),
+                report: Default::default(),
+                buttons: teleop_core::buttons::Buttons::PRESENT,
+                renders_force: true,
+            };
+            let out = start.tick(Some(input)).expect("tick");
+            assert!(dev.step(out.tick.t1, 1.0 / sc.run.rate_hz));
+            inputs.push(input);
+        }
+        // From the state after 2 s, fed the inputs of the next 10 s round and round.
+        let mut replay = teleop_core::spatial::RemoteSession3::new(&sc, watchdog).unwrap();
+        for input in &inputs[..2000] {
+            replay.tick(Some(*input)).expect("tick");
+        }
+        let mut session = replay.clone();
+        let mut n = 2000usize;
+        g.bench_function(format!("remote_{name}"), |b| {
+            b.iter(|| {
+                n += 1;
+                if n == inputs.len() {
+                    n = 2000;
+                    session = replay.clone();
+                }
+                black_box(session.tick(Some(inputs[n])).expect("tick"))
             })
         });
     }
