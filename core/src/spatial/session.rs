@@ -8,7 +8,7 @@
 //! * **update**: the law;
 //! * **write**: τ_m = J_mᵀ T₁ and τ_s = J_sᵀ T₂ + (I − J_sᵀ J̄_sᵀ) τ₀ with the posture term τ₀,
 //!   held over the tick while both plants are integrated under the operator's and the
-//!   environment's forces.
+//!   environment's forces and their joints' end stops.
 //!
 //! Deterministic, and allocation-free per tick.
 
@@ -202,12 +202,17 @@ impl Session3 {
         // The arms are independent over the tick: the master is integrated first, then the slave.
         let dt = self.h / self.substeps as f64;
         let (hand, master, base_m) = (&self.hand, &self.master, self.base_m);
-        let mut first_m = Some(s.master.jacobian.transpose() * m.f_h);
+        let mut first_m = (!master.past_a_limit(&self.ms.q)).then(|| s.master.jacobian.transpose() * m.f_h);
         for i in 0..self.substeps {
             let ti = t + i as f64 * dt;
-            let ext_m = |tt: f64, st: &ArmState<3>, _: &SMatrix<f64, 3, 3>| {
+            let ext_m = |tt: f64, st: &ArmState<3>, mass: &SMatrix<f64, 3, 3>| {
                 let (x, j) = master.tool_position_and_jacobian(&st.q);
-                j.transpose() * hand.force(tt, &(base_m + x), &(j * st.qd))
+                let hand = j.transpose() * hand.force(tt, &(base_m + x), &(j * st.qd));
+                if master.past_a_limit(&st.q) {
+                    hand + master.limit_torque(&st.q, &st.qd, mass)
+                } else {
+                    hand
+                }
             };
             self.ms =
                 step_with(master, self.step_cfg, &self.ms, ti, dt, &StepInput { tau: tau_m }, ext_m, first_m.take())
@@ -254,22 +259,25 @@ mod tests {
     }
 
     /// The WAM has one joint more than a position task needs. Unheld, its self-motion drifts
-    /// under gravity's share in the null space — the third joint turns 3.6 rad in a minute, past
-    /// its ±2.8 rad range — while the tool still coordinates; the posture term holds it within
-    /// 0.05 rad (measured), and coordination is no worse for it (tail 0.30 vs 0.50 mm).
+    /// under gravity's share in the null space into the third joint's end stop (±2.8 rad), and
+    /// the stop, which the law does not know of, throws the tool off (tail ‖e₁₂‖ 12.8 mm,
+    /// measured; before the plants had end stops the joint turned 3.6 rad in a minute and the
+    /// tool still coordinated). The posture term holds the joint within 0.05 rad and the tool
+    /// within 1 mm (tail 0.30 mm).
     #[test]
     fn the_posture_term_holds_the_redundant_wams_self_motion() {
         let spread = |posture: Option<Posture>| {
             let mut sc = Scenario3::from_toml(BUILTIN[0].1).unwrap();
             (sc.slave.posture, sc.run.duration) = (posture, 60.0);
             let (s, t) = run(&sc);
-            assert!(s.error.is_none() && s.tail_max_coordination < 1e-3, "{s}");
-            t.iter().map(|t| t.q_s[2].abs()).fold(0.0, f64::max)
+            assert!(s.error.is_none(), "{s}");
+            (t.iter().map(|t| t.q_s[2].abs()).fold(0.0, f64::max), s.tail_max_coordination)
         };
-        let free = spread(None);
-        let held = spread(Some(Posture { stiffness: 10.0, damping: 2.0 }));
-        assert!(free > 2.8, "the unheld self-motion stayed within {free} rad");
-        assert!(held < 0.1, "the posture term let the third joint turn {held} rad");
+        let (free, thrown) = spread(None);
+        let (held, coordinated) = spread(Some(Posture { stiffness: 10.0, damping: 2.0 }));
+        assert!(free > 2.75, "the unheld self-motion stayed within {free} rad");
+        assert!(thrown > 5e-3, "the end stop did not disturb the tool: tail {thrown} m");
+        assert!(held < 0.1 && coordinated < 1e-3, "held: joint {held} rad, tail {coordinated} m");
     }
 
     /// Deterministic: the same scenario gives the same ticks bit for bit.

@@ -5,7 +5,8 @@
 //! * **read**: its task model ([`SpatialTaskModel`], redundancy resolved by the dynamically
 //!   consistent inverse) in the task frame, and F_E at the tool (what a wrist sensor reads);
 //! * **write**: τ_s = J_sᵀ T₂ + (I − J_sᵀ J̄_sᵀ) τ₀, held over the tick while the arm is
-//!   integrated under the environment's force.
+//!   integrated under the environment's force and its joints' end stops
+//!   ([`SpatialChain::limit_torque`]).
 
 use super::scenario::{Posture, Scenario3};
 use crate::sim::SimError;
@@ -102,12 +103,18 @@ impl SpatialSlave {
     ) -> Result<(), SimError> {
         let dt = h / self.substeps as f64;
         let (env, chain, base) = (&self.env, &self.chain, self.base);
-        let mut first = Some(m.jacobian.transpose() * f_e);
+        // Past a joint limit the first stage's force is not known: the end stop needs M.
+        let mut first = (!chain.past_a_limit(&self.state.q)).then(|| m.jacobian.transpose() * f_e);
         for i in 0..self.substeps {
             let ti = t + i as f64 * dt;
-            let ext = |_: f64, st: &ArmState<SLAVE_JOINTS>, _: &SMatrix<f64, SLAVE_JOINTS, SLAVE_JOINTS>| {
+            let ext = |_: f64, st: &ArmState<SLAVE_JOINTS>, mass: &SMatrix<f64, SLAVE_JOINTS, SLAVE_JOINTS>| {
                 let (x, j) = chain.tool_position_and_jacobian(&st.q);
-                j.transpose() * env.force(&(base + x), &(j * st.qd))
+                let tool = j.transpose() * env.force(&(base + x), &(j * st.qd));
+                if chain.past_a_limit(&st.q) {
+                    tool + chain.limit_torque(&st.q, &st.qd, mass)
+                } else {
+                    tool
+                }
             };
             self.state =
                 step_with(chain, self.step_cfg, &self.state, ti, dt, &StepInput { tau: *tau }, ext, first.take())

@@ -223,6 +223,34 @@ impl<const N: usize> SpatialChain<N> {
     }
 }
 
+/// Bandwidth (rad/s) of a joint's end stop: past a limit the joint meets a critically damped
+/// spring of stiffness ω² M_ii and damping 2ω M_ii (its own inertia), which only pushes back.
+/// 200 rad/s keeps ω h at 0.2 at 1 kHz (RK4 is stable to about 2.8) and stops a joint arriving
+/// at 10 rad/s within 0.05 rad.
+pub const LIMIT_BANDWIDTH: f64 = 200.0;
+
+impl<const N: usize> SpatialChain<N> {
+    /// Whether a joint is past one of its limits at `q`.
+    pub fn past_a_limit(&self, q: &SVector<f64, N>) -> bool {
+        self.joints.iter().zip(q.iter()).any(|(j, &qi)| qi < j.limits.0 || qi > j.limits.1)
+    }
+
+    /// The end stops' torque at (q, q̇) with mass matrix `m` (zero within the limits): what a
+    /// real arm's mechanical stops do, which the laws do not know of.
+    pub fn limit_torque(&self, q: &SVector<f64, N>, qd: &SVector<f64, N>, m: &SMatrix<f64, N, N>) -> SVector<f64, N> {
+        let w = LIMIT_BANDWIDTH;
+        SVector::from_fn(|i, _| {
+            let (lo, hi) = self.joints[i].limits;
+            let stop = |past: f64| -m[(i, i)] * (w * w * past + 2.0 * w * qd[i]);
+            match q[i] {
+                qi if qi > hi => stop(qi - hi).min(0.0),
+                qi if qi < lo => stop(qi - lo).max(0.0),
+                _ => 0.0,
+            }
+        })
+    }
+}
+
 /// Newton steps the position inverse takes at most, the longest step (rad, norm) and the
 /// residual (m) at which it stops.
 const INVERSE_ITERATIONS: usize = 30;
@@ -393,6 +421,41 @@ mod tests {
                 prop_assert!((g[k] - fd).abs() < 1e-6, "joint {k}: {} vs {fd}", g[k]);
             }
         }
+    }
+
+    /// The end stops hold a joint driven into its limit: the desk device's elbow, pushed toward
+    /// straight by a constant torque from rest (the arm weightless, lightly damped), arrives at
+    /// its −0.2 rad limit and stays within 0.05 rad past it for 6 s while the rest of the arm
+    /// swings on the push's reaction, and the stop never adds energy: the arm's energy stays
+    /// below the work the push did. Within the limits the stops add nothing.
+    #[test]
+    fn the_end_stops_hold_a_joint_driven_into_its_limit() {
+        use crate::integrate::{step_with, StepInput};
+        let mut touch = crate::spatial::models::touch3().chain;
+        (touch.gravity, touch.friction.viscous) = (Vector3::zeros(), [0.002; 3]);
+        let upper = touch.joints[2].limits.1;
+        let mut s = crate::ArmState::at_rest(SVector::<f64, 3>::new(0.0, 0.5, upper - 0.3));
+        let tau = SVector::<f64, 3>::new(0.0, 0.0, 0.02);
+        let (h, mut deepest, mut arrived) = (1e-3, f64::NEG_INFINITY, None);
+        let (mut work, e0) = (0.0, touch.energy(&s.q, &s.qd));
+        for k in 0..6000 {
+            let ext = |_: f64, st: &crate::ArmState<3>, m: &SMatrix<f64, 3, 3>| touch.limit_torque(&st.q, &st.qd, m);
+            let before = s.q;
+            s = step_with(&touch, crate::StepConfig::default(), &s, k as f64 * h, h, &StepInput { tau }, ext, None)
+                .expect("finite");
+            work += tau.dot(&(s.q - before));
+            deepest = deepest.max(s.q[2] - upper);
+            if s.q[2] > upper && arrived.is_none() {
+                arrived = Some(k);
+            }
+            assert!(touch.energy(&s.q, &s.qd) - e0 <= work + 1e-12, "the stop added energy at tick {k}");
+        }
+        assert!(arrived.is_some_and(|k| k < 2000), "the elbow did not reach its stop: {arrived:?}");
+        assert!(deepest < 0.05, "the elbow went {deepest} rad past its stop");
+        let inside = SVector::<f64, 3>::new(0.0, 0.5, -1.0);
+        assert!(!touch.past_a_limit(&inside));
+        let none = touch.limit_torque(&inside, &SVector::<f64, 3>::repeat(1.0), &SMatrix::<f64, 3, 3>::identity());
+        assert_eq!(none, SVector::<f64, 3>::zeros());
     }
 
     /// The desk device's position inverse finds the pose back from nearby starts (the last

@@ -1,5 +1,5 @@
 //! The simulated 3-D master device: a 3-joint spatial chain (the desk device) at its base,
-//! pushed by a simulated operator's hand ([`Hand3`]) and by the force the server sends back —
+//! stopped at its joint limits, pushed by a simulated operator's hand ([`Hand3`]) and by the force the server sends back —
 //! what a client streams when it has no device of its own, as [`crate::SimMaster`] is for the
 //! planar arm.
 
@@ -53,12 +53,18 @@ impl SimMaster3 {
         let (x, j) = self.chain.tool_position_and_jacobian(&self.state.q);
         let tau = j.transpose() * Vector3::from(t1);
         let (chain, hand, base) = (&self.chain, &self.hand, self.base);
-        let first = j.transpose() * hand.force(t, &(base + x), &(j * self.state.qd));
-        let ext = |tt: f64, st: &ArmState<3>, _: &SMatrix<f64, 3, 3>| {
+        let first = (!chain.past_a_limit(&self.state.q))
+            .then(|| j.transpose() * hand.force(t, &(base + x), &(j * self.state.qd)));
+        let ext = |tt: f64, st: &ArmState<3>, mass: &SMatrix<f64, 3, 3>| {
             let (x, j) = chain.tool_position_and_jacobian(&st.q);
-            j.transpose() * hand.force(tt, &(base + x), &(j * st.qd))
+            let push = j.transpose() * hand.force(tt, &(base + x), &(j * st.qd));
+            if chain.past_a_limit(&st.q) {
+                push + chain.limit_torque(&st.q, &st.qd, mass)
+            } else {
+                push
+            }
         };
-        match step_with(&self.chain, self.cfg, &self.state, t, h, &StepInput { tau }, ext, Some(first)) {
+        match step_with(&self.chain, self.cfg, &self.state, t, h, &StepInput { tau }, ext, first) {
             Some(s) if s.qd.iter().all(|v| v.is_finite()) => {
                 self.state = s;
                 self.k += 1;
