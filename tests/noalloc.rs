@@ -227,13 +227,8 @@ fn servo_thread_allocates_nothing_while_sessions_run() {
         let mut conn = Connection::join(addr, "t", b"secret-secret", req).unwrap();
         let sc = teleop_core::spatial::Scenario3::from_toml(teleop_core::spatial::scenario::BUILTIN[0].1).unwrap();
         let base = nalgebra::Vector3::from(sc.master.base);
-        let mut master = teleop_client::SimMaster3::new(
-            teleop_core::spatial::scenario::Arm3Config { gravity_compensation: true, ..sc.master.clone() }.chain(),
-            base,
-            sc.master.q0(),
-            sc.operator,
-            sc.run.step_config(),
-        );
+        let mut master =
+            teleop_client::SimMaster3::new(sc.master.chain(), base, sc.master.q0(), sc.operator, sc.run.step_config());
         teleop_client::drive3(&mut conn, &mut master, 1.0).unwrap();
         std::thread::sleep(std::time::Duration::from_millis(100));
         let r = teleop_client::drive3(&mut conn, &mut master, 1.0).unwrap();

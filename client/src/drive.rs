@@ -15,6 +15,9 @@ pub enum DriveError {
     Lost(#[from] SessionLost),
     #[error(transparent)]
     Device(#[from] DeviceError),
+    /// The session's task dimension is not the device's: every sample would be refused.
+    #[error("the session has task dimension {session}; this device streams {device}")]
+    Dimension { session: u8, device: u8 },
 }
 
 /// The four timestamps of one exchange (NTP-style): client send t₁, server receive t₂, server
@@ -97,6 +100,9 @@ pub fn drive<D: Device + ?Sized>(
     device: &mut D,
     seconds: f64,
 ) -> Result<DriveReport, DriveError> {
+    if conn.dim != 2 {
+        return Err(DriveError::Dimension { session: conn.dim, device: 2 });
+    }
     let h = 1.0 / conn.rate_hz;
     // The master half of the session's delay compensation (passes the force through without
     // one): it renders from the newest server sample and reports with every master sample.
@@ -124,6 +130,9 @@ pub fn drive<D: Device + ?Sized>(
 /// [`drive`] for a 3-D session (n = 3): `master` is the simulated desk device the scenario
 /// names, pushed by its operator, sampled and sent every tick, rendering T₁ through Jᵀ.
 pub fn drive3(conn: &mut Connection, master: &mut SimMaster3, seconds: f64) -> Result<DriveReport, DriveError> {
+    if conn.dim != 3 {
+        return Err(DriveError::Dimension { session: conn.dim, device: 3 });
+    }
     let h = 1.0 / conn.rate_hz;
     let mut r = stream(conn, seconds, |conn, _, got| {
         let (x, xd, f_h) = master.sample();

@@ -210,7 +210,7 @@ impl GapMemory {
         stats.longest_gap = stats.longest_gap.max(gap_ticks);
         self.longest = self.longest.max(gap_ticks as f64);
         if gap >= w.timeout {
-            if advance * 2 <= gap_ticks {
+            if advance.saturating_mul(2) <= gap_ticks {
                 stats.delay_spikes += 1;
             } else {
                 stats.loss_bursts += 1;

@@ -7,9 +7,13 @@
 //! * **late or lost sample**: the last one held and extrapolated along its own velocity, the
 //!   tick counted `held`;
 //! * **no sample for the watchdog's timeout** (adaptive on a jittery link, [`GapMemory`]), or
-//!   the dead-man switch released: the **safe state** — the law frozen, the master force ramped
-//!   to zero, the slave holding where it was under a critically damped computed-torque PD
-//!   through its own model (its null-space posture term kept);
+//!   the dead-man switch released: the **safe state** — the law frozen, the law's share of the
+//!   master force ramped out, the slave holding where it was under a critically damped
+//!   computed-torque PD through its own model (its null-space posture term kept). What the
+//!   master is still sent is its own weight, J⁻ᵀ g(q_m) from its model (zero for a device that
+//!   carries its own): a planar master moves in a level plane, a spatial device sent nothing
+//!   falls — measured, 30 cm in 0.4 s, out of its workspace, where every sample is unreachable
+//!   and the session could never resume;
 //! * **samples again**: the slave re-synchronised to the master along a setpoint closing at
 //!   [`RESYNC_SPEED`](crate::remote::RESYNC_SPEED), then the law restarted from there and the force ramped back up.
 //!
@@ -223,6 +227,15 @@ impl RemoteSession3 {
         let f_e = self.slave.environment_force(&slave_tm);
         let hold_at = |target: Vector3<f64>| SpatialSlave::hold_force(&slave_tm, &target, &Vector3::zeros());
         let zero = Vector3::zeros();
+        // The device's weight as a task force, J⁻ᵀ g(q_m) (zero for a device that carries its
+        // own): what the force sent keeps while the law's share of it is ramped out, so that an
+        // uncompensated device left alone does not fall (the law, UMIF's N₁, carried it).
+        // (Computed only on the ticks that send it: one more Newton–Euler pass.)
+        let master = &self.master;
+        let weight = || {
+            joints
+                .map_or(zero, |j| j.model.jacobian_inv.transpose() * master.bias_torque(&j.state.q, &SVector::zeros()))
+        };
         let mut law_out = None;
         let (force, t2, e12) = match (self.mode, seen) {
             (Mode::Running, Some(m)) => match joints {
@@ -233,7 +246,11 @@ impl RemoteSession3 {
                     self.scale = (self.scale + ramp_step).min(1.0);
                     self.last_force = out.t1;
                     law_out = Some(out);
-                    (out.t1 * self.scale, out.t2, out.e12)
+                    let force = match self.scale < 1.0 {
+                        true => out.t1 * self.scale + weight() * (1.0 - self.scale),
+                        false => out.t1 * self.scale,
+                    };
+                    (force, out.t2, out.e12)
                 }
                 // Extrapolated out of reach: hold the slave and send nothing this tick.
                 None => (zero, hold_at(slave_tm.x), slave_tm.x - m.x),
@@ -241,14 +258,14 @@ impl RemoteSession3 {
             (Mode::Safe { hold }, m) => {
                 self.scale = (self.scale - ramp_step).max(0.0);
                 let x_m = m.map_or(slave_tm.x, |l| l.x);
-                (self.last_force * self.scale, hold_at(hold), slave_tm.x - x_m)
+                (self.last_force * self.scale + weight() * (1.0 - self.scale), hold_at(hold), slave_tm.x - x_m)
             }
             (Mode::Resync { setpoint }, Some(m)) => {
                 let next = resync_step(&setpoint, &m.x, &m.xd, self.h);
                 self.mode = Mode::Resync { setpoint: next };
                 self.scale = 0.0;
                 let v = (next - setpoint) / self.h;
-                (zero, SpatialSlave::hold_force(&slave_tm, &next, &v), slave_tm.x - m.x)
+                (weight(), SpatialSlave::hold_force(&slave_tm, &next, &v), slave_tm.x - m.x)
             }
             // No master sample yet: hold the slave where it is.
             (_, None) => (zero, hold_at(slave_tm.x), zero),
@@ -386,30 +403,37 @@ mod tests {
     }
 
     /// Lost samples are held and extrapolated; a silence past the watchdog's 30 ms is the safe
-    /// state (force ramped to zero, slave held), and samples again bring the slave back to the
-    /// master before the law restarts.
-    ///
-    /// The device holds its own weight here, as a desk device's counterbalance does: in the safe
-    /// state it is sent no force, and an uncompensated one left alone falls — measured, this
-    /// one fell 30 cm in 0.4 s, past the table and out of its workspace, where every sample is
-    /// `unreachable` and the session stays safe (the served 3-D scenarios say so).
+    /// state (the law's force ramped out, the slave held), and samples again bring the slave
+    /// back to the master before the law restarts. Both for a device that carries its own
+    /// weight (sent nothing once the ramp is over) and for the scenario's, which does not and
+    /// is sent its own weight: either coasts on 15–16 mm through the 0.2 s silence at the speed
+    /// it had (measured); sent nothing, the uncompensated one fell 30 cm in 0.4 s and the
+    /// session never resumed.
     #[test]
     fn a_silent_3d_master_trips_the_watchdog_and_the_session_resumes() {
-        let mut sc = scenario("umif-3d-circle", 6.0);
-        (sc.master.gravity_compensation, sc.run.tail) = (true, 2.0);
-        let (sum, ticks) = serve(&sc, 1, |k| (1000..1010).contains(&k) || (2000..2200).contains(&k));
-        let held: Vec<_> = ticks.iter().filter(|t| t.held).map(|t| t.tick.k).collect();
-
-        assert_eq!(held.len(), 210, "every silent tick held");
-        assert!(ticks[1000..1010].iter().all(|t| !t.safe_state), "10 ms is not a loss");
-        let trip = ticks.iter().position(|t| t.watchdog).expect("the watchdog trips");
-        assert_eq!(trip, 2029, "tripped on the 30th silent tick (30 ms)");
-        let hold = Vector3::from(ticks[trip].tick.x_s);
-        let drift = ticks[trip..2200].iter().map(|t| (Vector3::from(t.tick.x_s) - hold).norm()).fold(0.0, f64::max);
-        assert!(drift < 2e-3, "the slave drifted {drift} m from its hold");
-        assert!(ticks[trip + 30..2200].iter().all(|t| t.tick.t1 == [0.0; 3]), "the force ramped to zero in 30 ms");
-        let back = ticks[2200..].iter().position(|t| !t.safe_state).expect("the law restarts") + 2200;
-        assert!(back < 3000, "resumed only at tick {back}");
-        assert!(sum.tail_max_coordination < 1e-3, "coordinated again in the last 2 s: {sum}");
+        for carries_its_weight in [true, false] {
+            let mut sc = scenario("umif-3d-circle", 6.0);
+            (sc.master.gravity_compensation, sc.run.tail) = (carries_its_weight, 2.0);
+            let (sum, ticks) = serve(&sc, 1, |k| (1000..1010).contains(&k) || (2000..2200).contains(&k));
+            let held = ticks.iter().filter(|t| t.held).count();
+            assert_eq!(held, 210, "every silent tick held");
+            assert!(ticks[1000..1010].iter().all(|t| !t.safe_state), "10 ms is not a loss");
+            let trip = ticks.iter().position(|t| t.watchdog).expect("the watchdog trips");
+            assert_eq!(trip, 2029, "tripped on the 30th silent tick (30 ms)");
+            let hold = Vector3::from(ticks[trip].tick.x_s);
+            let drift = ticks[trip..2200].iter().map(|t| (Vector3::from(t.tick.x_s) - hold).norm()).fold(0.0, f64::max);
+            assert!(drift < 2e-3, "the slave drifted {drift} m from its hold");
+            let sent = |t: &RemoteTick3| Vector3::from(t.tick.t1).norm();
+            if carries_its_weight {
+                assert!(ticks[trip + 30..2200].iter().all(|t| sent(t) == 0.0), "the force ramped to zero in 30 ms");
+            } else {
+                assert!(ticks[trip + 30..2200].iter().all(|t| sent(t) > 0.01), "the device's weight not carried");
+            }
+            let moved = (Vector3::from(ticks[2200].tick.x_m) - Vector3::from(ticks[1999].tick.x_m)).norm();
+            assert!(moved < 0.03, "the device moved {moved} m through the silence");
+            let back = ticks[2200..].iter().position(|t| !t.safe_state).expect("the law restarts") + 2200;
+            assert!(back < 3000, "resumed only at tick {back}");
+            assert!(sum.tail_max_coordination < 1e-3, "coordinated again in the last 2 s: {sum}");
+        }
     }
 }

@@ -1,7 +1,8 @@
 //! A 3-D teleoperation session as a kind of task ([`crate::task`]): `simulate` runs it
 //! headless, a served session hosts it on the servo thread (started and stopped by its
 //! supervisor), and the server records and draws it. Its master is simulated (the scenario's
-//! operator on the desktop device's model); a remote 3-D master is not served yet.
+//! operator on the desktop device's model). Joined as a master instead, the same scenario is
+//! served to the client ([`super::remote`]), recorded and drawn as this kind is.
 
 use super::scenario::{Scenario3, BUILTIN};
 use super::session::{Session3, Tick3};
