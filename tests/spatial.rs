@@ -97,9 +97,9 @@ fn a_3d_recording_is_read_back_by_the_independent_reader_and_plotted() {
 /// and its operator and streams it over real UDP on loopback at 1 kHz (n = 3 samples); the
 /// server runs the law, the 4-DOF WAM and its environment, and sends T₁ back. UMIF coordinates
 /// within 1 mm over the last quarter, MIF (tracing the table, pressing 1 N) within 5 mm — the
-/// issue's bounds; the recording holds every served tick with the session's summary, and a
-/// planar master's sample sent to the 3-D session is refused as `wrong_dimension`, the session
-/// undisturbed.
+/// issue's bounds; the session list shows its ‖e₁₂‖, the recording holds every served tick
+/// with the session's summary, and a planar master's sample sent to the 3-D session is refused
+/// as `wrong_dimension`, the session undisturbed.
 #[test]
 fn a_3d_session_with_a_remote_master_coordinates_over_loopback() {
     use teleop_protocol::control::ScenarioRequest;
@@ -127,6 +127,12 @@ fn a_3d_session_with_a_remote_master_coordinates_over_loopback() {
         assert!(r.e12_n_tail > 3000, "{name}: {} tail samples", r.e12_n_tail);
         assert!(r.e12_max_tail < bound, "{name}: served tail ‖e12‖ max {} m (bound {bound})", r.e12_max_tail);
         let session = conn.session;
+        // The session list names it and shows its ‖e₁₂‖ (all three components): millimetres,
+        // the stream over (the slave holding, the master's last sample extrapolated).
+        let listed = teleop_client::list_sessions(srv.control_addr, "test", b"remote-3d").unwrap();
+        let info = listed.iter().find(|i| i.session == session).expect("listed");
+        assert_eq!(info.scenario, name);
+        assert!(info.e12_m.is_some_and(|e| e > 0.0 && e < 0.01), "{name}: listed ‖e12‖ {:?}", info.e12_m);
         conn.leave().unwrap();
         assert_eq!(srv.counters().dropped("wrong_dimension"), refused_before + 1, "{name}: the planar sample");
         let path = dir.join(format!("session-{session:016x}.mcap"));

@@ -165,7 +165,9 @@ impl PhaseArgs {
 /// A teleoperation scenario and its overrides.
 #[derive(Args, Clone, Debug, PartialEq)]
 pub struct TeleopScenarioArgs {
-    /// A built-in teleoperation scenario (`teleop-server scenarios` lists them) or a TOML file
+    /// A built-in teleoperation scenario (`teleop-server scenarios` lists them) or a TOML file;
+    /// a 3-D one (`task = "teleop-3d"`, e.g. umif-3d-circle) makes this client the master of a
+    /// 3-D session, streaming the scenario's simulated desk device
     #[arg(long, value_name = "NAME|FILE", default_value = "umif-assist")]
     pub scenario: String,
     /// Override a scenario setting before joining, as `teleop-server simulate --set` does (repeatable)

@@ -172,7 +172,7 @@ pub(super) fn add_live_figures(st: &State, sessions: &mut [teleop_protocol::cont
     for info in sessions {
         if let Some(s) = registry.get(&info.session) {
             info.ticks = s.last_k;
-            info.e12_m = s.last_e12.map(|[x, y]| x.hypot(y));
+            info.e12_m = s.last_e12.map(|[x, y, z]| x.hypot(y).hypot(z));
             info.rtt_p50_us = (s.rtt.count() > 0).then(|| s.rtt.quantile(0.5) as f64 / 1e3);
         }
     }

@@ -117,9 +117,9 @@ pub struct Stream {
     pub task_state: TaskState,
     /// The last session tick sent (events between ticks are stamped with the next one).
     pub last_k: u64,
-    /// e₁₂ at the last teleoperation tick sent (m), for the session list (its norm taken there,
-    /// not on every tick).
-    pub last_e12: Option<[f64; 2]>,
+    /// e₁₂ at the last teleoperation tick sent (m; z zero for a planar session), for the
+    /// session list (its norm taken there, not on every tick).
+    pub last_e12: Option<[f64; 3]>,
     /// Round trips server → client → server (ns, the server's clock, without the client's
     /// hold), from the echo in every master sample: the net RTT, server-measured.
     pub rtt: Histogram,

@@ -133,7 +133,7 @@ pub fn record_and_tell(id: u64, s: &mut Stream, out: &OutTick, seen: &mut Vec<Se
             for (what, detail) in events::changes(s.flags, flags) {
                 tell(s, t.k, what, detail);
             }
-            (s.flags, s.last_k, s.last_e12) = (flags, t.k, Some(t.e12));
+            (s.flags, s.last_k, s.last_e12) = (flags, t.k, Some([t.e12[0], t.e12[1], 0.0]));
         }
         OutTick::Teleop3(t) => {
             // Recorded and drawn as the served 3-D task is (`/teleop/teleop3`, the task scene).
@@ -148,7 +148,7 @@ pub fn record_and_tell(id: u64, s: &mut Stream, out: &OutTick, seen: &mut Vec<Se
             for (what, detail) in events::changes(s.flags, flags) {
                 tell(s, t.tick.k, what, detail);
             }
-            (s.flags, s.last_k, s.last_e12) = (flags, t.tick.k, None);
+            (s.flags, s.last_k, s.last_e12) = (flags, t.tick.k, Some(t.tick.e12));
         }
         OutTick::Task { tick, advanced, state } => {
             if *advanced {
