@@ -171,8 +171,8 @@ impl RemoteSession3 {
 
     /// The master's joints and model for a sample, or None if the device cannot be there.
     fn master_at(&self, s: &MasterInput3) -> Option<MasterJoints> {
-        let q = self.master.inverse_position(&(s.x - self.base_m), &self.q_m)?;
-        let qd = self.master.position_jacobian(&q).try_inverse()? * s.xd;
+        let (q, j) = self.master.inverse_position(&(s.x - self.base_m), &self.q_m)?;
+        let qd = j.try_inverse()? * s.xd;
         let state = ArmState { q, qd };
         let mut model = SpatialTaskModel::of(&self.master, &state)?;
         model.x += self.base_m;

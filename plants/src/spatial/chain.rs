@@ -261,24 +261,32 @@ impl SpatialChain<3> {
     /// The joints that put the tool at `x` (base frame), found by Newton's method from `near`
     /// (a 3-joint arm has up to four branches: the one `near` is on is kept, as a served
     /// master's last pose keeps it). None when it does not converge within
-    /// [`INVERSE_TOLERANCE`] (out of reach, or through a singularity). Deterministic and
-    /// allocation-free.
-    pub fn inverse_position(&self, x: &Vector3<f64>, near: &SVector<f64, 3>) -> Option<SVector<f64, 3>> {
+    /// [`INVERSE_TOLERANCE`] (out of reach, or through a singularity). With the joints, J there
+    /// (the last iteration's: a caller needs it, and it is the same bits afresh). Deterministic
+    /// and allocation-free.
+    pub fn inverse_position(
+        &self,
+        x: &Vector3<f64>,
+        near: &SVector<f64, 3>,
+    ) -> Option<(SVector<f64, 3>, SMatrix<f64, 3, 3>)> {
         let mut q = *near;
-        for _ in 0..INVERSE_ITERATIONS {
+        for iteration in 0..=INVERSE_ITERATIONS {
             let (at, j) = self.tool_position_and_jacobian(&q);
             let e = x - at;
             if !e.iter().all(|v| v.is_finite()) {
                 return None;
             }
             if e.norm() <= INVERSE_TOLERANCE {
-                return Some(q);
+                return Some((q, j));
+            }
+            if iteration == INVERSE_ITERATIONS {
+                return None;
             }
             let dq = j.try_inverse()? * e;
             let n = dq.norm();
             q += if n > INVERSE_MAX_STEP { dq * (INVERSE_MAX_STEP / n) } else { dq };
         }
-        (self.tool_position(&q) - x).norm().le(&INVERSE_TOLERANCE).then_some(q)
+        None
     }
 }
 
@@ -469,7 +477,8 @@ mod tests {
             let a = i as f64 * 0.37;
             let q = SVector::<f64, 3>::new(0.6 * a.sin(), 0.35 + 0.3 * (1.3 * a).cos(), -1.2 + 0.3 * (0.7 * a).sin());
             let near = q + SVector::<f64, 3>::new(0.05 * a.cos(), -0.04, 0.03 * (2.0 * a).sin());
-            let found = touch.inverse_position(&touch.tool_position(&q), &near).expect("a reachable point");
+            let (found, j) = touch.inverse_position(&touch.tool_position(&q), &near).expect("a reachable point");
+            assert_eq!(j, touch.position_jacobian(&found), "J is not the found pose's");
             worst = worst.max((found - q).amax());
         }
         assert!(worst < 1e-9, "found poses off by {worst} rad");
